@@ -1,0 +1,183 @@
+"""The state-space abstraction of Goman & Khrabrov (1994), Eq. 1.
+
+    dx/dt = f(x, u; p)        C = g(x, u; p)
+
+Every model in this package (airfoil, delta wing, aircraft, the generalized
+and bistable forms) is an instance of :class:`StateSpaceModel`: explicit
+parameters ``p`` (the constructor), named states ``x``, the common input
+vector ``u`` (:class:`Inputs`) and named outputs ``C`` (coefficients).
+
+Most flow states of the paper obey a first-order relaxation,
+T(u)·dx/dt + x = x_target(u) (Eqs. 3, 9, 10); :class:`RelaxationModel`
+gives those a closed-form one-step discretization.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """Kinematic and control inputs h of the paper, SI units and radians.
+
+    Rates are body rates (FRD): p roll, q pitch, r yaw, rad/s. ``alpha_dot``
+    and ``beta_dot`` are rad/s. Control deflections in rad. Fields accept
+    floats or equally shaped numpy arrays (vectorized output evaluation).
+    """
+
+    alpha: float
+    airspeed: float
+    alpha_dot: float = 0.0
+    beta: float = 0.0
+    beta_dot: float = 0.0
+    p: float = 0.0
+    q: float = 0.0
+    r: float = 0.0
+    elevator: float = 0.0
+    aileron: float = 0.0
+    rudder: float = 0.0
+
+    def with_(self, **changes) -> "Inputs":
+        return replace(self, **changes)
+
+    def interpolate(self, other: "Inputs", weight: float) -> "Inputs":
+        """Linear blend (1 − weight)·self + weight·other, field by field."""
+        return Inputs(**{
+            f.name: (1.0 - weight) * getattr(self, f.name) + weight * getattr(other, f.name)
+            for f in fields(self)
+        })
+
+
+INPUT_NAMES = tuple(f.name for f in fields(Inputs))
+
+
+class StateSpaceModel:
+    """dx/dt = f(x, u), C = g(x, u) (Goman & Khrabrov 1994, Eq. 1).
+
+    Subclasses define ``state_names``, ``output_names``, ``state_bounds``
+    and implement :meth:`derivatives`, :meth:`outputs` and
+    :meth:`steady_state`. :meth:`step` integrates f over one sample interval
+    with the inputs held as a first-order hold between ``u0`` and ``u1``;
+    relaxation models override it with their closed form.
+    """
+
+    state_names: tuple = ()
+    output_names: tuple = ()
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def state_bounds(self):
+        """(lower, upper) arrays; ±inf where a state is unbounded."""
+        return (np.full(self.n_states, -np.inf), np.full(self.n_states, np.inf))
+
+    def clamp(self, x):
+        lower, upper = self.state_bounds
+        return np.clip(x, lower, upper)
+
+    def derivatives(self, x, u: Inputs):
+        """f(x, u): time derivative of the state, 1/s."""
+        raise NotImplementedError
+
+    def outputs(self, x, u: Inputs) -> dict:
+        """g(x, u): the aerodynamic coefficients, nondimensional."""
+        raise NotImplementedError
+
+    def steady_state(self, u: Inputs):
+        """The state the model settles to with u held constant."""
+        raise NotImplementedError
+
+    def step(self, x, u0: Inputs, u1: Inputs, dt: float):
+        """State after ``dt`` seconds, inputs varying linearly from u0 to u1."""
+        if dt <= 0.0:
+            return np.array(x, dtype=float)
+
+        def rhs(t, state):
+            return self.derivatives(state, u0.interpolate(u1, t / dt))
+
+        sol = solve_ivp(rhs, (0.0, dt), np.asarray(x, dtype=float), method="LSODA",
+                        rtol=1e-9, atol=1e-12)
+        return self.clamp(sol.y[:, -1])
+
+    def simulate(self, times, inputs, x_initial=None):
+        """Step the model through sampled inputs; return states and outputs.
+
+        ``inputs`` is a sequence of :class:`Inputs`, one per time. The state
+        starts at ``x_initial`` or at the steady state of the first input.
+        Returns ``(states, outputs)``: an (N, n_states) array and a dict of
+        (N,) arrays keyed by output name.
+        """
+        times = np.asarray(times, dtype=float)
+        x = self.steady_state(inputs[0]) if x_initial is None else np.asarray(x_initial, float)
+        states = np.empty((len(times), self.n_states))
+        outputs = {name: np.empty(len(times)) for name in self.output_names}
+        for k, u in enumerate(inputs):
+            if k > 0:
+                x = self.step(x, inputs[k - 1], u, times[k] - times[k - 1])
+            states[k] = x
+            for name, value in self.outputs(x, u).items():
+                outputs[name][k] = value
+        return states, outputs
+
+
+class RelaxationModel(StateSpaceModel):
+    """States with first-order relaxation, T_i(u)·dx_i/dt + x_i = target_i(u).
+
+    This is Eq. 3 of Goman & Khrabrov (1994) (and Eqs. 9, 10 for the
+    lateral states). Subclasses implement :meth:`targets` and
+    :meth:`time_constants` (seconds).
+
+    The one-step discretization is exact when the target varies linearly
+    over the step (first-order hold) and T is held at its value for the
+    step's mean input. With a = exp(−h/T), targets y0 → y1:
+
+        x(t+h) = y1 + (x(t) − y0)·a − (y1 − y0)·(T/h)·(1 − a)
+
+    which reduces to x0 + (x − x0)·a when the target is held (Eq. 3 sheet).
+    """
+
+    def targets(self, u: Inputs):
+        raise NotImplementedError
+
+    def time_constants(self, u: Inputs):
+        raise NotImplementedError
+
+    def derivatives(self, x, u: Inputs):
+        return (self.targets(u) - np.asarray(x, dtype=float)) / self.time_constants(u)
+
+    def steady_state(self, u: Inputs):
+        return self.clamp(self.targets(u))
+
+    def step(self, x, u0: Inputs, u1: Inputs, dt: float):
+        x = np.asarray(x, dtype=float)
+        if dt <= 0.0:
+            return x.copy()
+        y0 = self.targets(u0)
+        y1 = self.targets(u1)
+        tau = self.time_constants(u0.interpolate(u1, 0.5))
+        decay = np.exp(-dt / tau)
+        ramp = (tau / dt) * -np.expm1(-dt / tau)
+        return self.clamp(y1 + (x - y0) * decay - (y1 - y0) * ramp)
+
+    def step_jacobian(self, u0: Inputs, u1: Inputs, dt: float):
+        """∂x(t+h)/∂x(t): diagonal exp(−h/T), for the Kalman filter."""
+        tau = self.time_constants(u0.interpolate(u1, 0.5))
+        return np.diag(np.exp(-dt / np.asarray(tau, dtype=float)))
+
+
+def seconds(tau_reduced: float, length_m: float, airspeed_mps: float) -> float:
+    """Convert a time in units of length/V (e.g. c/V) to seconds."""
+    return tau_reduced * length_m / max(airspeed_mps, MIN_AIRSPEED_MPS)
+
+
+# Below this the c/V time scale is meaningless; it keeps τ finite at V → 0.
+MIN_AIRSPEED_MPS = 1.0
+
+__all__ = ["Inputs", "INPUT_NAMES", "StateSpaceModel", "RelaxationModel", "seconds",
+           "MIN_AIRSPEED_MPS"]
