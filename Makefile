@@ -1,0 +1,46 @@
+# Development entry points. `make test` and `make demo` do all set-up
+# themselves: they create .venv from requirements.txt when it is missing or
+# out of date.
+
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.aerostate-installed
+OUT    := out
+
+# The demo command; change it here as the CLI grows.
+DEMO_CMD ?= $(VENV)/bin/aerostate simulate config/naca0015.yaml --motion ramp \
+            --csv $(OUT)/demo.csv --plot $(OUT)/demo.png
+
+.PHONY: all venv test demo bench clean
+
+all: test
+
+venv: $(STAMP)
+
+# Re-installs only when requirements.txt, setup.py or setup.cfg change (or the
+# venv is new). The package goes in editable (PEP 660), so its console scripts
+# land in .venv/bin; colcon builds put them in lib/aerostate_ros (setup.cfg).
+$(STAMP): requirements.txt setup.py setup.cfg
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	$(VPY) -m pip install --disable-pip-version-check -q --no-deps -e .
+	touch $@
+
+# pytest exits 5 when it collected no test; that is a failure here too.
+test: venv
+	@echo "$(VPY) -m pytest -q test"
+	@rc=0; $(VPY) -m pytest -q test || rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5)" >&2; fi; \
+	exit $$rc
+
+demo: venv
+	mkdir -p $(OUT)
+	$(DEMO_CMD)
+
+bench: venv
+	$(VPY) -m aerostate_ros.bench
+
+clean:
+	rm -rf $(OUT) build install log .pytest_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,200 @@
+"""Full-aircraft unsteady aerodynamics (Goman & Khrabrov 1994, Eqs. 9–14).
+
+Six body-axis coefficients in the aerospace convention (FRD): C_X forward,
+C_Y right, C_Z down; C_l roll (right wing down), C_m pitch (nose up), C_n
+yaw (nose right). Rates are normalized as in the paper: q·c̄/V, α̇·c̄/V,
+p·b/V, r·b/V, β̇·b/V.
+
+States: the generalized flow state x (Eq. 3, 13) and the vortex rolling
+moment C_l^vor (Eq. 10).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
+from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D
+
+COEFFICIENTS = ("C_X", "C_Y", "C_Z", "C_l", "C_m", "C_n")
+
+
+@dataclass(frozen=True)
+class Geometry:
+    area_m2: float
+    chord_m: float          # mean aerodynamic chord c̄
+    span_m: float           # b
+
+    def __post_init__(self):
+        for key in ("area_m2", "chord_m", "span_m"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise AerostateError(f"reference.{key}: must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MassProperties:
+    """Mass and inertia about the CG, body axes (FRD), kg and kg·m²."""
+
+    mass_kg: float
+    Ixx: float
+    Iyy: float
+    Izz: float
+    Ixz: float = 0.0
+
+    def __post_init__(self):
+        for key in ("mass_kg", "Ixx", "Iyy", "Izz"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise AerostateError(f"mass.{key}: must be positive, got {value!r}")
+        if not math.isfinite(self.Ixz):
+            raise AerostateError(f"mass.Ixz: must be finite, got {self.Ixz!r}")
+
+    @property
+    def inertia(self):
+        return np.array([[self.Ixx, 0.0, -self.Ixz],
+                         [0.0, self.Iyy, 0.0],
+                         [-self.Ixz, 0.0, self.Izz]])
+
+
+def blend(x, a):
+    """g(x) = x + a·x·(x − 1), the weight of the x = 1 envelope (Eq. 14)."""
+    return x + a * x * (x - 1.0)
+
+
+def blend_slope(x, a):
+    """dg/dx = 1 + a·(2x − 1)."""
+    return 1.0 + a * (2.0 * x - 1.0)
+
+
+class Aircraft(RelaxationModel):
+    """Aircraft with separated/vortex flow state (Goman & Khrabrov 1994, Eqs. 13–14).
+
+        τ1·ẋ + x = x0(α − τ2·α̇),  x ∈ [0, 1]                      (Eq. 13)
+        C_Z = C_Z1(α)·g(x) + C_Z2(α)·[1 − g(x)]
+              + C_Zq·qc̄/V + C_Zα̇·α̇c̄/V + C_Zδe·δe                  (Eqs. 13–14)
+        C_m likewise
+        τ1·Ċ_l^vor + C_l^vor = 2·(dC_l^vor/dx)(α)·K_β·(β − τ3·β̇)   (Eq. 10)
+        C_l = C_l^vor + C_lβ(α)·β + C_lp·pb/V + C_lr·rb/V
+              + C_lβ̇·β̇b/V + C_lδa·δa + C_lδr·δr                    (Eq. 11)
+
+    C_X, C_Y and C_n are conventional: a C_X0(α) table, C_nβ(α), and
+    constant derivatives.
+    """
+
+    state_names = ("x", "C_l_vor")
+    output_names = COEFFICIENTS
+    primary_output = "C_Z"
+    lateral_output = "C_l"
+
+    def __init__(self, flow: FlowStateDynamics, geometry: Geometry, mass: MassProperties,
+                 tables: dict, derivatives: dict, blend_a: float, K_beta: float, tau3: float):
+        if not (-1.0 <= blend_a <= 1.0):
+            raise AerostateError(f"blend_a: must lie in [-1, 1], got {blend_a!r}")
+        if not (math.isfinite(tau3) and tau3 >= 0.0):
+            raise AerostateError(f"roll_vortex.tau3: must be a non-negative number, got {tau3!r}")
+        self.flow = flow
+        self.geometry = geometry
+        self.mass = mass
+        self.blend_a = float(blend_a)
+        self.K_beta = float(K_beta)
+        self.tau3 = float(tau3)
+        self.tables = tables
+        self.d = derivatives
+        (self._Z1, self._Z2, self._m1, self._m2, self._X0,
+         self._lbeta, self._nbeta, self._Dvor) = (
+            tables[name] for name in ("C_Z1", "C_Z2", "C_m1", "C_m2", "C_X0",
+                                      "C_l_beta", "C_n_beta", "dCl_vor_dx"))
+
+    @property
+    def state_bounds(self):
+        return np.array([0.0, -np.inf]), np.array([1.0, np.inf])
+
+    def vortex_roll_target(self, u: Inputs):
+        """2·(dC_l^vor/dx)·K_β·(β − τ3·β̇), the right side of Eq. 10."""
+        tau3_s = seconds(self.tau3, self.geometry.chord_m, u.airspeed)
+        return 2.0 * self._Dvor(u.alpha) * self.K_beta * (u.beta - tau3_s * u.beta_dot)
+
+    def targets(self, u: Inputs):
+        return np.array([self.flow.target(u), self.vortex_roll_target(u)])
+
+    def time_constants(self, u: Inputs):
+        tau = self.flow.tau1_s(u.airspeed)
+        return np.array([tau, tau])
+
+    def outputs(self, x, u: Inputs) -> dict:
+        d = self.d
+        a = u.alpha
+        V = np.maximum(u.airspeed, MIN_AIRSPEED_MPS)
+        qn = u.q * self.geometry.chord_m / V
+        adn = u.alpha_dot * self.geometry.chord_m / V
+        pn = u.p * self.geometry.span_m / V
+        rn = u.r * self.geometry.span_m / V
+        bdn = u.beta_dot * self.geometry.span_m / V
+        g = blend(x[0], self.blend_a)
+        return {
+            "C_X": self._X0(a) + d["C_Xq"] * qn + d["C_Xde"] * u.elevator,
+            "C_Y": (d["C_Ybeta"] * u.beta + d["C_Yp"] * pn + d["C_Yr"] * rn
+                    + d["C_Yda"] * u.aileron + d["C_Ydr"] * u.rudder),
+            "C_Z": (self._Z1(a) * g + self._Z2(a) * (1.0 - g)
+                    + d["C_Zq"] * qn + d["C_Zalpha_dot"] * adn + d["C_Zde"] * u.elevator),
+            "C_l": (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * pn + d["C_lr"] * rn
+                    + d["C_lbeta_dot"] * bdn + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder),
+            "C_m": (self._m1(a) * g + self._m2(a) * (1.0 - g)
+                    + d["C_mq"] * qn + d["C_malpha_dot"] * adn + d["C_mde"] * u.elevator),
+            "C_n": (self._nbeta(a) * u.beta + d["C_np"] * pn + d["C_nr"] * rn
+                    + d["C_nda"] * u.aileron + d["C_ndr"] * u.rudder),
+        }
+
+    def output_jacobian(self, x, u: Inputs):
+        """∂C/∂x, a (6, 2) array in COEFFICIENTS order; for the Kalman filter.
+
+        Only C_Z and C_m depend on x (through g), and only C_l on C_l^vor.
+        """
+        a = u.alpha
+        slope = blend_slope(x[0], self.blend_a)
+        jac = np.zeros((6, 2))
+        jac[2, 0] = (self._Z1(a) - self._Z2(a)) * slope
+        jac[4, 0] = (self._m1(a) - self._m2(a)) * slope
+        jac[3, 1] = 1.0
+        return jac
+
+    def static_outputs(self, alpha) -> dict:
+        """C^st(α): steady flow at β = 0, no rates, controls neutral."""
+        x0 = self.flow.x0(alpha)
+        g = blend(x0, self.blend_a)
+        return {
+            "C_X": self._X0(alpha),
+            "C_Z": self._Z1(alpha) * g + self._Z2(alpha) * (1.0 - g),
+            "C_m": self._m1(alpha) * g + self._m2(alpha) * (1.0 - g),
+        }
+
+    def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
+                                       output: str = "C_Z"):
+        """Pitch forced-oscillation derivatives of C_Z or C_m (Eq. 8 applied to Eq. 13).
+
+        With ∂C/∂x = (C_1 − C_2)·g'(x0) and K = −(τ1 + τ2)·∂C/∂x·x0', k = ω·c̄/V:
+
+            C_α^fo          = dC^st/dα + K·k²τ1/(1 + k²τ1²)
+            (C_q + C_α̇)^fo  = C_q^att + C_α̇^att + K/(1 + k²τ1²)
+        """
+        pairs = {"C_Z": (self._Z1, self._Z2, "C_Zq", "C_Zalpha_dot"),
+                 "C_m": (self._m1, self._m2, "C_mq", "C_malpha_dot")}
+        if output not in pairs:
+            raise AerostateError(f"derivatives: the aircraft model linearizes C_Z or C_m, not {output}")
+        upper, lower, rate, alpha_rate = pairs[output]
+        x0 = self.flow.x0(alpha)
+        slope_x0 = self.flow.x0.derivative(alpha)
+        g = blend(x0, self.blend_a)
+        d_x = (upper(alpha) - lower(alpha)) * blend_slope(x0, self.blend_a)
+        d_alpha = upper.derivative(alpha) * g + lower.derivative(alpha) * (1.0 - g)
+        gain = -(self.flow.tau1 + self.flow.tau2) * d_x * slope_x0
+        k, t1 = reduced_frequency, self.flow.tau1
+        lag = 1.0 + (k * t1) ** 2
+        in_phase = d_alpha + d_x * slope_x0 + gain * k * k * t1 / lag
+        out_of_phase = self.d[rate] + self.d[alpha_rate] + gain / lag
+        return in_phase, out_of_phase

@@ -1,0 +1,262 @@
+"""Sensor and truth records of the topic contract, and their ROS messages.
+
+The core (estimator, synthesis, identification) works on these plain
+records, in SI units, radians and the body frame FRD (REP-147
+``base_link_frd``). This module is the one place where they are converted
+from and to the ROS messages of the topic contract (README, "Topic
+contract"); it uses message classes and no DDS.
+
+Frames: ``base_link`` is FLU (REP-103), ``base_link_frd`` FRD. A vector
+converts between them by negating y and z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerostate_ros.errors import AerostateError
+
+FRAME_FRD = "base_link_frd"
+FRAME_FLU = "base_link"
+FRAMES = (FRAME_FRD, FRAME_FLU)
+CONTROL_NAMES = ("elevator", "aileron", "rudder")
+
+TOPIC_AIR_DATA = "air_data"
+TOPIC_DYNAMIC_PRESSURE = "air_data/dynamic_pressure"
+TOPIC_IMU = "imu"
+TOPIC_CONTROLS = "control_surfaces"
+TOPIC_TRUTH_AIR_DATA = "truth/air_data"
+TOPIC_TRUTH_FLOW_STATE = "truth/flow_state"
+TOPIC_TRUTH_COEFFICIENTS = "truth/coefficients"
+
+TOPIC_TYPES = {
+    TOPIC_AIR_DATA: "geometry_msgs/msg/TwistWithCovarianceStamped",
+    TOPIC_DYNAMIC_PRESSURE: "sensor_msgs/msg/FluidPressure",
+    TOPIC_IMU: "sensor_msgs/msg/Imu",
+    TOPIC_CONTROLS: "sensor_msgs/msg/JointState",
+    TOPIC_TRUTH_AIR_DATA: "geometry_msgs/msg/TwistWithCovarianceStamped",
+    TOPIC_TRUTH_FLOW_STATE: "sensor_msgs/msg/JointState",
+    TOPIC_TRUTH_COEFFICIENTS: "geometry_msgs/msg/WrenchStamped",
+}
+
+_FLU_FROM_FRD = np.array([1.0, -1.0, -1.0])
+
+
+@dataclass
+class AirData:
+    """Air-relative velocity in FRD, m/s, with its 3x3 covariance, m²/s²."""
+
+    t: float
+    velocity: np.ndarray
+    covariance: np.ndarray
+
+    @property
+    def airspeed(self) -> float:
+        return float(np.linalg.norm(self.velocity))
+
+    @property
+    def alpha(self) -> float:
+        """α = atan2(w, u)."""
+        return math.atan2(self.velocity[2], self.velocity[0])
+
+    @property
+    def beta(self) -> float:
+        """β = asin(v / V)."""
+        V = self.airspeed
+        return math.asin(max(-1.0, min(1.0, self.velocity[1] / V))) if V > 0.0 else 0.0
+
+    @staticmethod
+    def from_angles(t, airspeed, alpha, beta, covariance=None) -> "AirData":
+        velocity = airspeed * np.array([math.cos(alpha) * math.cos(beta), math.sin(beta),
+                                        math.sin(alpha) * math.cos(beta)])
+        cov = np.zeros((3, 3)) if covariance is None else np.asarray(covariance, float)
+        return AirData(t, velocity, cov)
+
+
+@dataclass
+class DynamicPressure:
+    t: float
+    pascal: float
+    variance: float = 0.0
+
+
+@dataclass
+class ImuSample:
+    """Body rates (rad/s) and specific force (m/s², gravity not removed, REP-145), FRD."""
+
+    t: float
+    angular_velocity: np.ndarray
+    linear_acceleration: np.ndarray
+
+
+@dataclass
+class Controls:
+    """Control-surface positions, rad."""
+
+    t: float
+    elevator: float
+    aileron: float
+    rudder: float
+
+
+@dataclass
+class FlowStateTruth:
+    t: float
+    names: tuple
+    values: np.ndarray
+    rates: np.ndarray
+
+
+@dataclass
+class Coefficients:
+    """(C_X, C_Y, C_Z, C_l, C_m, C_n), body FRD, nondimensional."""
+
+    t: float
+    values: np.ndarray
+
+
+# --- ROS message conversion -------------------------------------------------
+
+def stamp_to_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(t: float):
+    from builtin_interfaces.msg import Time
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def to_frd(vector, frame_id: str) -> np.ndarray:
+    if frame_id == FRAME_FRD:
+        return np.asarray(vector, dtype=float)
+    if frame_id == FRAME_FLU:
+        return np.asarray(vector, dtype=float) * _FLU_FROM_FRD
+    raise AerostateError(f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
+
+
+def _covariance_to_frd(cov3, frame_id):
+    if frame_id == FRAME_FLU:
+        flip = np.diag(_FLU_FROM_FRD)
+        return flip @ cov3 @ flip
+    return cov3
+
+
+def _header(msg_header, t, frame_id):
+    msg_header.stamp = seconds_to_stamp(t)
+    msg_header.frame_id = frame_id
+
+
+def air_data_to_msg(record: AirData, frame_id: str = FRAME_FRD):
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    msg = TwistWithCovarianceStamped()
+    _header(msg.header, record.t, frame_id)
+    v = to_frd(record.velocity, frame_id)   # FRD↔FLU is its own inverse
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = map(float, v)
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = _covariance_to_frd(np.asarray(record.covariance, float), frame_id)
+    msg.twist.covariance = [float(c) for c in cov.ravel()]
+    return msg
+
+
+def air_data_from_msg(msg) -> AirData:
+    frame = msg.header.frame_id
+    lin = msg.twist.twist.linear
+    cov = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    return AirData(stamp_to_seconds(msg.header.stamp), to_frd([lin.x, lin.y, lin.z], frame),
+                   _covariance_to_frd(cov, frame))
+
+
+def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
+    from sensor_msgs.msg import FluidPressure
+    msg = FluidPressure()
+    _header(msg.header, record.t, frame_id)
+    msg.fluid_pressure = float(record.pascal)
+    msg.variance = float(record.variance)
+    return msg
+
+
+def dynamic_pressure_from_msg(msg) -> DynamicPressure:
+    return DynamicPressure(stamp_to_seconds(msg.header.stamp), float(msg.fluid_pressure),
+                           float(msg.variance))
+
+
+def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
+               accel_variance=0.0):
+    from sensor_msgs.msg import Imu
+    msg = Imu()
+    _header(msg.header, record.t, frame_id)
+    w = to_frd(record.angular_velocity, frame_id)
+    a = to_frd(record.linear_acceleration, frame_id)
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(float, w)
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = map(float, a)
+    msg.orientation_covariance[0] = -1.0            # no orientation estimate (sensor_msgs/Imu)
+    msg.angular_velocity_covariance = [float(v) for v in (np.eye(3) * gyro_variance).ravel()]
+    msg.linear_acceleration_covariance = [float(v) for v in (np.eye(3) * accel_variance).ravel()]
+    return msg
+
+
+def imu_from_msg(msg) -> ImuSample:
+    frame = msg.header.frame_id
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    return ImuSample(stamp_to_seconds(msg.header.stamp), to_frd([w.x, w.y, w.z], frame),
+                     to_frd([a.x, a.y, a.z], frame))
+
+
+def controls_to_msg(record: Controls):
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    _header(msg.header, record.t, "")
+    msg.name = list(CONTROL_NAMES)
+    msg.position = [float(record.elevator), float(record.aileron), float(record.rudder)]
+    return msg
+
+
+def controls_from_msg(msg) -> Controls:
+    names = list(msg.name)
+    if len(msg.position) != len(names):
+        raise AerostateError(
+            f"control_surfaces: {len(names)} names but {len(msg.position)} positions")
+    missing = [n for n in CONTROL_NAMES if n not in names]
+    if missing:
+        raise AerostateError(f"control_surfaces: missing {', '.join(missing)}")
+    pos = dict(zip(names, msg.position))
+    return Controls(stamp_to_seconds(msg.header.stamp), *(float(pos[n]) for n in CONTROL_NAMES))
+
+
+def flow_state_to_msg(record: FlowStateTruth, stddev=None):
+    """JointState: name per flow state, position = value, velocity = rate, effort = 1σ."""
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    _header(msg.header, record.t, "")
+    msg.name = list(record.names)
+    msg.position = [float(v) for v in record.values]
+    msg.velocity = [float(v) for v in record.rates]
+    if stddev is not None:
+        msg.effort = [float(v) for v in stddev]
+    return msg
+
+
+def flow_state_from_msg(msg) -> FlowStateTruth:
+    return FlowStateTruth(stamp_to_seconds(msg.header.stamp), tuple(msg.name),
+                          np.asarray(msg.position, float), np.asarray(msg.velocity, float))
+
+
+def coefficients_to_msg(record: Coefficients):
+    """WrenchStamped in base_link_frd: force = (C_X, C_Y, C_Z), torque = (C_l, C_m, C_n)."""
+    from geometry_msgs.msg import WrenchStamped
+    msg = WrenchStamped()
+    _header(msg.header, record.t, FRAME_FRD)
+    c = [float(v) for v in record.values]
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = c[0], c[1], c[2]
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = c[3], c[4], c[5]
+    return msg
+
+
+def coefficients_from_msg(msg) -> Coefficients:
+    f, m = msg.wrench.force, msg.wrench.torque
+    return Coefficients(stamp_to_seconds(msg.header.stamp),
+                        np.array([f.x, f.y, f.z, m.x, m.y, m.z], dtype=float))

@@ -1,0 +1,48 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>aerostate_ros</name>
+  <!-- Keep in step with __version__ in aerostate_ros/__init__.py
+       (test/test_package_build.py checks this). -->
+  <version>0.1.0</version>
+  <description>
+    Real-time unsteady aerodynamic state estimation at high angle of attack:
+    the Goman-Khrabrov (1994) state-space model, an extended Kalman filter for
+    the flow-separation variable, and a ROS 2 node around them.
+  </description>
+  <maintainer email="maintainers@aerostate.invalid">aerostate_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <!-- ROS 2 client library and message packages used by the node. -->
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+
+  <!-- Python libraries with system-package rosdep keys (rosdep/python.yaml). -->
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+
+  <!-- PyPI-only libraries. rosdep/python.yaml maps these keys to pip:
+       python3-filterpy-pip -> filterpy, mcap-ros2-support -> mcap-ros2-support
+       (which pulls in mcap). -->
+  <exec_depend>python3-filterpy-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- jsbsim (PyPI "jsbsim") has no rosdep key; it is only needed by the
+       JSBSim-driven simulation and is installed from requirements.txt.
+       Install it with `pip install jsbsim` on a system built with rosdep. -->
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
