@@ -9,8 +9,8 @@ temporary workspace, then checks of the install tree:
   <prefix>/lib/<package>/);
 * the ament index marker and package.xml are in share/;
 * every Python module of the source package is installed;
-* the installed `aerostate` runs from the install tree alone, with the
-  environment a sourced install/setup.bash gives it.
+* the installed `aerostate` runs from the install tree alone, in the
+  environment that `source install/setup.bash` gives.
 
 TODO(node): once aerostate_ros/ros/estimator_node.py lands, add
 test_installed_estimator_help, running install/.../lib/aerostate_ros/estimator
@@ -95,22 +95,16 @@ def site_packages(prefix):
 
 
 @pytest.fixture(scope="module")
-def sourced_env(prefix, site_packages):
-    """The environment `source install/setup.bash` gives, for this package.
-
-    colcon's hooks for an ament_python package set exactly these two
-    variables (share/aerostate_ros/hook/{ament_prefix_path,pythonpath}.dsv).
-    """
-    hooks = prefix / "share" / PKG / "hook"
-    assert (hooks / "pythonpath.dsv").read_text().strip() == \
-        f"prepend-non-duplicate;PYTHONPATH;{site_packages.relative_to(prefix)}"
-    assert (hooks / "ament_prefix_path.dsv").read_text().strip() == \
-        "prepend-non-duplicate;AMENT_PREFIX_PATH;"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(site_packages)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+def sourced_env(workspace, prefix, site_packages):
+    """The environment after `source install/setup.bash` (run in bash, for real)."""
+    proc = subprocess.run(
+        ["bash", "-c", 'source "$1" && env -0', "bash", str(workspace / "install" / "setup.bash")],
+        cwd=str(workspace), stdin=subprocess.DEVNULL, capture_output=True, timeout=60,
     )
-    env["AMENT_PREFIX_PATH"] = str(prefix)
+    assert proc.returncode == 0, proc.stderr.decode(errors="replace")
+    env = dict(item.split("=", 1) for item in proc.stdout.decode().split("\0") if "=" in item)
+    assert env["PYTHONPATH"].split(os.pathsep)[0] == str(site_packages)
+    assert str(prefix) in env["AMENT_PREFIX_PATH"].split(os.pathsep)
     return env
 
 
