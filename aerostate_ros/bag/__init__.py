@@ -1,0 +1,31 @@
+"""Bag I/O: MCAP files laid out as rosbag2 (Jazzy) writes them.
+
+ROS-free core: rclpy.serialization and the generated message classes, no
+rclpy.init and no DDS. See :mod:`aerostate_ros.bag.mcap_io` for what matches
+rosbag2 and what differs.
+
+* :class:`BagWriter` -- atomic writer (``<path>.partial`` renamed on close);
+* :class:`BagReader` -- validating reader, with a ``salvage`` mode for
+  truncated files;
+* :func:`full_definition` -- the ``ros2msg`` schema text rosbag2 stores;
+* :func:`canonical_cdr` -- rclpy's CDR cut to length with zeroed padding;
+* :func:`type_name_of` / :func:`message_class` -- ``pkg/msg/Type`` <-> class.
+"""
+
+from aerostate_ros.bag.cdr import canonical_cdr
+from aerostate_ros.bag.mcap_io import METADATA_NAME, BagReader, BagWriter
+from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
+from aerostate_ros.bag.qos import RELIABLE, SENSOR_DATA, offered_qos_profiles_yaml
+
+__all__ = [
+    "BagReader",
+    "BagWriter",
+    "METADATA_NAME",
+    "RELIABLE",
+    "SENSOR_DATA",
+    "canonical_cdr",
+    "full_definition",
+    "message_class",
+    "offered_qos_profiles_yaml",
+    "type_name_of",
+]

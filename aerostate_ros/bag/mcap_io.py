@@ -1,0 +1,650 @@
+"""MCAP bag writer and reader, laid out as rosbag2 (Jazzy) lays out its .mcap files.
+
+ROS-free: messages are (de)serialized with ``rclpy.serialization``, which needs
+the message type support libraries but no ``rclpy.init`` and no DDS.
+
+What a :class:`BagWriter` file shares with one written by ``ros2 bag record -s
+mcap`` (rosbag2_storage_mcap, Jazzy):
+
+* header profile ``ros2``;
+* one schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``,
+  data = the .msg text with its dependencies concatenated
+  (:func:`aerostate_ros.bag.msgdefs.full_definition`);
+* one channel per topic: message encoding ``cdr``, metadata
+  ``offered_qos_profiles`` (:mod:`aerostate_ros.bag.qos`) and
+  ``topic_type_hash`` (REP-2011 hash from the installed interface .json);
+* chunked data with message indexes, a summary section with repeated schemas
+  and channels, statistics (which rosbag2 needs: it takes message counts and
+  the time range from them), chunk and metadata indexes, summary offsets.
+
+Where it differs, on purpose:
+
+* chunks are zstd-compressed (rosbag2's default is uncompressed chunks; its
+  ``zstd_fast``/``zstd_small`` presets and the rosbags reader handle zstd), and
+  chunk CRCs are written (rosbag2 sets ``noChunkCRC``);
+* ``sequence`` counts messages per channel from 0 (rosbag2 writes 0);
+* message data is ``serialize_message`` output cut to its true length with
+  zeroed padding (:mod:`aerostate_ros.bag.cdr`): the Jazzy wheels return
+  trailing and padding bytes with uninitialized memory in them;
+* ``log_time`` and ``publish_time`` come from the message header stamp (rosbag2
+  uses receive and send time);
+* the header's library string names this package and the MCAP library it uses
+  (rosbag2's is libmcap's default, ``libmcap <version>``);
+* no ``rosbag2`` metadata record (``serialized_metadata`` bag-info YAML).
+  rosbag2 writes one when it closes a bag, but reading a single .mcap needs
+  none: without it rosbag2_storage_mcap builds the bag info from the summary
+  (statistics, channels, schemas) and only ``ros_distro`` stays empty. The
+  project's own key/values go in a metadata record named ``aerostate``
+  (``name=``), written at the start so that a salvage read of a truncated file
+  still finds it.
+
+Output is atomic: the file is written as ``<path>.partial`` in the same
+directory and renamed onto ``<path>`` only when it is complete.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import os
+import struct
+import zlib
+from typing import Any, Iterable, Iterator, Mapping
+
+import zstandard
+from mcap import __version__ as _mcap_version
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk
+from mcap.writer import CompressionType, Writer
+from rclpy.serialization import deserialize_message, serialize_message
+
+from aerostate_ros import __version__
+from aerostate_ros.bag import msgdefs
+from aerostate_ros.bag import qos as _qos
+from aerostate_ros.bag.cdr import canonical_cdr
+from aerostate_ros.errors import AerostateError
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+METADATA_NAME = "aerostate"
+LIBRARY = f"aerostate_ros {__version__} (mcap-python {_mcap_version})"
+# libmcap's DefaultChunkSize, which rosbag2 uses.
+DEFAULT_CHUNK_SIZE = 768 * 1024
+PARTIAL_SUFFIX = ".partial"
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
+_SCHEMA_ENCODINGS = ("ros2msg", "ros2idl")
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+# What damaged MCAP data raises inside the mcap library, zstandard and lz4.
+_DAMAGE = (
+    McapError, EOFError, struct.error, ValueError, KeyError, IndexError,
+    OverflowError, RuntimeError, zstandard.ZstdError,
+)
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception as one line; the mcap library's own messages need no type name."""
+    text = " ".join(str(exc).split())
+    if not text:
+        return type(exc).__name__
+    return text if isinstance(exc, McapError) else f"{type(exc).__name__}: {text}"
+
+
+def _stamp_ns(msg) -> int | None:
+    header = getattr(msg, "header", None)
+    stamp = getattr(header, "stamp", None)
+    if stamp is None or not hasattr(stamp, "nanosec"):
+        return None
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _normalize_type(type_or_class) -> str:
+    if isinstance(type_or_class, str):
+        pkg, name = msgdefs.split_type_name(type_or_class)
+        return f"{pkg}/msg/{name}"
+    return msgdefs.type_name_of(type_or_class)
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.normcase(os.path.realpath(a)) == os.path.normcase(os.path.realpath(b))
+
+
+def _fsync_directory(directory: str) -> None:
+    """Make a rename durable (best effort: not every platform can fsync a directory)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+class BagWriter:
+    """Write ROS 2 messages to an MCAP bag that ``ros2 bag play`` and Foxglove read.
+
+    ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens
+    ``path + '.partial'``; :meth:`close` (or leaving the ``with`` block
+    normally) completes the file and renames it onto ``path``. An exception in
+    the ``with`` block, or :meth:`abort`, deletes the partial file, so a
+    half-written bag never sits under the final name (a killed process can
+    leave the ``.partial`` file behind, never ``path``).
+
+    ``metadata`` (str -> str) is stored as an MCAP metadata record called
+    ``name``. ``protect`` lists input files the output must not replace.
+    ``compression`` is ``'zstd'`` (default), ``'lz4'`` or ``'none'``;
+    ``chunk_size`` is the uncompressed chunk size in bytes.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        metadata: Mapping[str, str] | None = None,
+        *,
+        name: str = METADATA_NAME,
+        protect: Iterable[str | os.PathLike] = (),
+        compression: str = "zstd",
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+    ) -> None:
+        self.path = os.fspath(path)
+        self.partial_path = self.path + PARTIAL_SUFFIX
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, not {compression!r}")
+        if metadata is not None:
+            for key, value in metadata.items():
+                if not isinstance(key, str) or not isinstance(value, str):
+                    raise TypeError(
+                        f"bag metadata must map str to str; {key!r}: {type(value).__name__}"
+                    )
+        for protected in protect:
+            protected = os.fspath(protected)
+            if _same_file(self.path, protected) or _same_file(self.partial_path, protected):
+                raise AerostateError(
+                    f"refusing to write {self.path}: it is the input file {protected}"
+                )
+        try:
+            self._file = open(self.partial_path, "wb")
+        except OSError as exc:
+            raise AerostateError(f"cannot create {self.path}: {exc.strerror or exc}") from None
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=_COMPRESSION[compression],
+        )
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type name)
+        self._sequence: dict[int, int] = {}
+        self._closed = False
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            if metadata is not None:
+                self._writer.add_metadata(name, dict(metadata))
+        except BaseException:
+            self.abort()
+            raise
+
+    # -- context manager -------------------------------------------------
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    # -- writing -----------------------------------------------------------
+    def add_topic(self, topic: str, msg_type, *, qos=None) -> None:
+        """Register ``topic`` with a type (``'pkg/msg/Type'`` or a message class).
+
+        :meth:`write` does this on a topic's first message; call it directly to
+        give a topic a QoS profile or to list a topic that gets no messages.
+        ``qos``: a ``rclpy.qos.QoSProfile``, ``'reliable'`` (default: keep_last
+        10, reliable, volatile) or ``'sensor_data'`` (keep_last 5, best_effort).
+        """
+        self._check_open()
+        type_name = _normalize_type(msg_type)
+        known = self._channels.get(topic)
+        if known is not None:
+            if known[1] != type_name:
+                raise ValueError(f"topic {topic} already has type {known[1]}, not {type_name}")
+            return
+        profile = _qos.resolve(qos)
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            text = msgdefs.full_definition(type_name)
+            schema_id = self._writer.register_schema(
+                name=type_name, encoding=SCHEMA_ENCODING, data=text.encode("utf-8")
+            )
+            self._schemas[type_name] = schema_id
+        channel_id = self._writer.register_channel(
+            topic=topic,
+            message_encoding=MESSAGE_ENCODING,
+            schema_id=schema_id,
+            metadata={
+                "offered_qos_profiles": _qos.offered_qos_profiles_yaml([profile]),
+                "topic_type_hash": msgdefs.type_hash(type_name),
+            },
+        )
+        self._channels[topic] = (channel_id, type_name)
+        self._sequence[channel_id] = 0
+
+    def write(self, topic: str, msg, time_ns: int | None = None, *, qos=None) -> None:
+        """Append one message.
+
+        ``log_time`` is ``time_ns`` if given, else the message's
+        ``header.stamp``; messages without a header need ``time_ns``.
+        ``publish_time`` is the header stamp when there is one, else
+        ``log_time``. ``qos`` applies only when this call registers the topic.
+        """
+        self._check_open()
+        if topic not in self._channels:
+            self.add_topic(topic, type(msg), qos=qos)
+        channel_id, type_name = self._channels[topic]
+        msg_type = msgdefs.type_name_of(msg)
+        if msg_type != type_name:
+            raise ValueError(f"topic {topic} has type {type_name}, got a {msg_type}")
+        stamp = _stamp_ns(msg)
+        log_time = int(time_ns) if time_ns is not None else stamp
+        if log_time is None:
+            raise ValueError(f"{msg_type} on {topic} has no header stamp; pass time_ns")
+        publish_time = stamp if stamp is not None else log_time
+        if log_time < 0 or publish_time < 0:
+            raise ValueError(f"negative time for {topic}: log {log_time} ns, publish {publish_time} ns")
+        sequence = self._sequence[channel_id]
+        self._sequence[channel_id] = sequence + 1
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=log_time,
+            data=canonical_cdr(serialize_message(msg), type(msg)),
+            publish_time=publish_time,
+            sequence=sequence,
+        )
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add another MCAP metadata record (str -> str)."""
+        self._check_open()
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
+    # -- finishing ---------------------------------------------------------
+    def close(self) -> None:
+        """Complete the file and move it to :attr:`path`. Idempotent."""
+        if self._closed:
+            return
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self.partial_path, self.path)
+            _fsync_directory(os.path.dirname(os.path.abspath(self.path)))
+        except BaseException as exc:
+            self.abort()
+            if isinstance(exc, OSError):
+                raise AerostateError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise
+        self._closed = True
+
+    def abort(self) -> None:
+        """Discard the output: close and delete the partial file. Idempotent."""
+        self._closed = True
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        try:
+            os.remove(self.partial_path)
+        except FileNotFoundError:
+            pass
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"BagWriter for {self.path} is closed")
+
+
+class BagReader:
+    """Read a ROS 2 MCAP bag (ours or rosbag2's), validating it on open.
+
+    Problems a user can cause raise a one-line :class:`AerostateError` naming
+    the file: missing or empty file, not an MCAP file, truncated or corrupt
+    data, a message encoding other than ``cdr``, a type that is not installed.
+
+    With ``salvage=True`` a damaged file is read up to the damage instead:
+    :attr:`damaged` says what is wrong with the file, :attr:`truncated` says
+    why reading stopped before the end of the data (both None for an intact
+    file). Both are known after :meth:`messages` has run to the end; a damaged
+    end of file (no usable summary or footer, the usual result of a recorder
+    that was killed or a copy that was cut short) is already found on open.
+    Without a usable summary the file is read front to back (once on open to
+    find the readable records, again by :meth:`messages`, which merges them
+    into log-time order as the indexed read does).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, salvage: bool = False, name: str = METADATA_NAME) -> None:
+        self.path = os.fspath(path)
+        self.salvage = salvage
+        self.name = name
+        self.damaged: str | None = None
+        self.truncated: str | None = None
+        self.profile = ""
+        self.library = ""
+        self.message_count: int | None = None
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._metadata: dict[str, dict[str, str]] = {}
+        self._linear = False  # no usable summary: read front to back
+        self._classes: dict[str, Any] = {}
+        self._open()
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        return False
+
+    def close(self) -> None:
+        """Nothing to release (each :meth:`messages` call opens its own handle)."""
+
+    # -- opening -----------------------------------------------------------
+    def _fail(self, problem: str) -> AerostateError:
+        return AerostateError(f"{self.path}: {problem}")
+
+    def _open(self) -> None:
+        if not os.path.exists(self.path):
+            raise self._fail("no such file")
+        if os.path.isdir(self.path):
+            raise self._fail("is a directory; give the .mcap file inside it")
+        try:
+            size = os.path.getsize(self.path)
+            f = open(self.path, "rb")
+        except OSError as exc:
+            raise self._fail(f"cannot open: {exc.strerror or exc}") from None
+        with f:
+            if size == 0:
+                raise self._fail("file is empty")
+            magic = f.read(len(MAGIC))
+            if magic != MAGIC:
+                if len(magic) < len(MAGIC) and MAGIC.startswith(magic):
+                    raise self._fail(f"truncated MCAP file (only {size} bytes)")
+                raise self._fail("not an MCAP file (bad magic bytes)")
+            try:
+                self._read_summary(f, size)
+            except _DAMAGE as exc:
+                problem = f"truncated or corrupt MCAP file ({_one_line(exc)})"
+                if not self.salvage:
+                    raise self._fail(
+                        problem + "; a salvage read can recover the messages before the damage"
+                    ) from None
+                self.damaged = problem
+                self._linear = True
+            if self._linear:
+                self._scan(f, size)
+        self._check_encodings()
+
+    def _read_summary(self, f, size: int) -> None:
+        """Header, footer and summary of an intact file; sets _linear if there is no summary."""
+        f.seek(0)
+        reader = SeekingReader(f, validate_crcs=True)
+        header = reader.get_header()
+        self.profile, self.library = header.profile, header.library
+        if size < len(MAGIC) * 2 + _FOOTER_LEN:
+            raise McapError(f"file too short for an MCAP footer ({size} bytes)")
+        f.seek(-len(MAGIC), io.SEEK_END)
+        if f.read(len(MAGIC)) != MAGIC:
+            raise McapError("file does not end with the MCAP magic bytes")
+        f.seek(-(len(MAGIC) + _FOOTER_LEN), io.SEEK_END)
+        footer_bytes = f.read(_FOOTER_LEN)
+        if footer_bytes[0] != Opcode.FOOTER:
+            raise McapError("no footer record at the end of the file")
+        summary_start, _, summary_crc = struct.unpack("<QQI", footer_bytes[9:])
+        footer_start = size - len(MAGIC) - _FOOTER_LEN
+        if summary_start and not len(MAGIC) <= summary_start <= footer_start:
+            raise McapError(f"footer points at summary offset {summary_start} outside the file")
+        if summary_start and summary_crc:
+            f.seek(summary_start)
+            covered = f.read(footer_start - summary_start) + footer_bytes[:-4]
+            if zlib.crc32(covered) != summary_crc:
+                raise McapError("summary section CRC mismatch")
+        summary = reader.get_summary()
+        if summary is None:
+            self._linear = True  # valid MCAP without a summary section
+            return
+        self._schemas = dict(summary.schemas)
+        self._channels = dict(summary.channels)
+        if summary.statistics is not None:
+            self.message_count = summary.statistics.message_count
+        for record in reader.iter_metadata():
+            self._metadata[record.name] = dict(record.metadata)
+
+    def _scan(self, f, size: int) -> None:
+        """Read the data section front to back (no usable summary).
+
+        Collects schemas, channels, metadata and, for each record holding
+        messages, (earliest log time, offset, length) in ``_index``. Stops at
+        the first damaged record: a salvage read records why in ``truncated``,
+        a strict read raises.
+        """
+        self._index: list[tuple[int, int, int]] = []
+        count = 0
+        f.seek(len(MAGIC))
+        offset = len(MAGIC)
+
+        def stop(problem: str) -> None:
+            problem = f"stopped at byte {offset} of {size}: {problem}"
+            if not self.salvage:
+                raise self._fail(f"truncated or corrupt MCAP file ({problem})")
+            self.truncated = problem
+            if self.damaged is None:
+                self.damaged = problem
+
+        try:
+            while True:
+                head = f.read(9)
+                if not head:
+                    return stop("file ends before the data-end record")
+                if len(head) < 9:
+                    return stop("record header cut short")
+                opcode, length = struct.unpack("<BQ", head)
+                if length > size - offset - 9:
+                    return stop(
+                        f"record (opcode 0x{opcode:02x}) of {length} bytes runs past the end of the file"
+                    )
+                body = f.read(length)
+                if len(body) != length:
+                    return stop("record cut short")
+                try:
+                    records = self._parse_record(opcode, body)
+                except _DAMAGE as exc:
+                    return stop(f"unreadable record (opcode 0x{opcode:02x}): {_one_line(exc)}")
+                if records is None:  # data end: the rest is the summary
+                    return None
+                times = []
+                for record in records:
+                    if isinstance(record, Message):
+                        times.append(record.log_time)
+                    elif isinstance(record, Schema):
+                        self._schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        self._channels[record.id] = record
+                    elif isinstance(record, Metadata):
+                        self._metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Header):
+                        self.profile, self.library = record.profile, record.library
+                if times:
+                    self._index.append((min(times), offset, 9 + length))
+                    count += len(times)
+                offset += 9 + length
+        finally:
+            self.message_count = count
+
+    def _scanned_messages(self, f, topics) -> Iterator[Message]:
+        """The messages found by _scan, merged into log-time order.
+
+        Same order as mcap's indexed reader: by log time, then file position.
+        Only the records whose time range has been reached are decoded.
+        """
+        wanted = None if topics is None else set(topics)
+        heap: list[tuple[int, int, int, Any]] = [(t, off, -1, n) for t, off, n in self._index]
+        heapq.heapify(heap)
+        while heap:
+            _, offset, position, item = heapq.heappop(heap)
+            if position >= 0:
+                yield item
+                continue
+            f.seek(offset)
+            raw = f.read(item)
+            if len(raw) != item:
+                raise McapError(f"record at byte {offset} changed since the file was opened")
+            opcode, length = struct.unpack("<BQ", raw[:9])
+            records = self._parse_record(opcode, raw[9:]) or []
+            messages = [r for r in records if isinstance(r, Message)]
+            for position, message in enumerate(messages):
+                channel = self._channels.get(message.channel_id)
+                if wanted is None or (channel is not None and channel.topic in wanted):
+                    heapq.heappush(heap, (message.log_time, offset, position, message))
+
+    @staticmethod
+    def _parse_record(opcode: int, body: bytes) -> list | None:
+        stream = ReadDataStream(io.BytesIO(body))
+        if opcode == Opcode.CHUNK:
+            return breakup_chunk(Chunk.read(stream), validate_crc=True)
+        if opcode == Opcode.MESSAGE:
+            return [Message.read(stream, len(body))]
+        if opcode == Opcode.SCHEMA:
+            return [Schema.read(stream)]
+        if opcode == Opcode.CHANNEL:
+            return [Channel.read(stream)]
+        if opcode == Opcode.METADATA:
+            return [Metadata.read(stream)]
+        if opcode == Opcode.HEADER:
+            return [Header.read(stream)]
+        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+            return None
+        return []  # indexes, attachments, unknown records
+
+    def _check_encodings(self) -> None:
+        for channel in self._channels.values():
+            if channel.message_encoding != MESSAGE_ENCODING:
+                raise self._fail(
+                    f"topic {channel.topic} has message encoding {channel.message_encoding!r}; "
+                    f"only {MESSAGE_ENCODING!r} (ROS 2) is supported"
+                )
+            schema = self._schemas.get(channel.schema_id)
+            if schema is None:
+                if self._linear and self.truncated:
+                    continue  # schema lost with the damaged part; its messages are skipped
+                raise self._fail(f"topic {channel.topic} has no schema (message type unknown)")
+            if schema.encoding not in _SCHEMA_ENCODINGS:
+                raise self._fail(
+                    f"topic {channel.topic} has schema encoding {schema.encoding!r}; "
+                    f"expected one of {', '.join(_SCHEMA_ENCODINGS)}"
+                )
+
+    # -- queries -----------------------------------------------------------
+    def topics(self) -> dict[str, str]:
+        """Topic -> type name ``pkg/msg/Type``."""
+        out: dict[str, str] = {}
+        for channel in sorted(self._channels.values(), key=lambda c: c.id):
+            schema = self._schemas.get(channel.schema_id)
+            if schema is not None:
+                out[channel.topic] = schema.name
+        return out
+
+    def metadata(self) -> dict[str, str]:
+        """The key/values of the metadata record called ``name`` ('aerostate'); {} if absent."""
+        return dict(self._metadata.get(self.name, {}))
+
+    def metadata_records(self) -> dict[str, dict[str, str]]:
+        """Every metadata record, by name."""
+        return {k: dict(v) for k, v in self._metadata.items()}
+
+    def require(self, topic_types: Mapping[str, Any]) -> None:
+        """Check that each topic exists with its type (a name or message class)."""
+        have = self.topics()
+        missing = []
+        for topic, expected in topic_types.items():
+            expected = _normalize_type(expected)
+            if topic not in have:
+                missing.append(f"{topic} ({expected})")
+            elif _normalize_type(have[topic]) != expected:
+                raise self._fail(f"topic {topic} has type {have[topic]}, expected {expected}")
+        if missing:
+            raise self._fail(f"missing topic{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+
+    def _class_for(self, type_name: str, topic: str):
+        cls = self._classes.get(type_name)
+        if cls is None:
+            try:
+                cls = msgdefs.message_class(type_name)
+            except (LookupError, ValueError) as exc:
+                raise self._fail(f"cannot read topic {topic}: {exc}") from None
+            self._classes[type_name] = cls
+        return cls
+
+    def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[tuple[str, int, Any]]:
+        """Yield ``(topic, log_time_ns, message)`` in log-time order.
+
+        ``topics`` restricts the output to those topics (unknown names yield
+        nothing). Each call reads the file anew.
+        """
+        if isinstance(topics, str):
+            topics = [topics]
+        topics = None if topics is None else list(topics)
+        with open(self.path, "rb") as f:
+            if self._linear:
+                source = self._scanned_messages(f, topics)
+            else:
+                reader = SeekingReader(f, validate_crcs=True)
+                source = (m for _, _, m in reader.iter_messages(topics=topics, log_time_order=True))
+            channels = self._channels
+            while True:
+                try:
+                    message = next(source)
+                except StopIteration:
+                    return
+                except _DAMAGE as exc:
+                    problem = f"corrupt MCAP data ({_one_line(exc)})"
+                    if not self.salvage:
+                        raise self._fail(problem) from None
+                    self.truncated = self.damaged = problem
+                    return
+                channel = channels.get(message.channel_id)
+                schema = None if channel is None else self._schemas.get(channel.schema_id)
+                if channel is None or schema is None:
+                    problem = f"message on unknown channel {message.channel_id}"
+                    if not self.salvage:
+                        raise self._fail(problem)
+                    continue
+                cls = self._class_for(schema.name, channel.topic)
+                try:
+                    msg = deserialize_message(message.data, cls)
+                except Exception as exc:  # the C type support raises various types
+                    problem = (
+                        f"message at {message.log_time} ns on {channel.topic} does not "
+                        f"deserialize as {schema.name} ({_one_line(exc)})"
+                    )
+                    if not self.salvage:
+                        raise self._fail(problem) from None
+                    self.truncated = self.damaged = problem
+                    return
+                yield channel.topic, message.log_time, msg
