@@ -15,6 +15,7 @@ from aerostate_ros.errors import AerostateError
 COMMAND_MODULES = (
     "simulate",
     "derivatives",
+    "stability",
 )
 
 
