@@ -1,0 +1,64 @@
+"""Short-period eigenvalues with and without the flow state, at trims over angle of attack.
+
+For each angle of attack the aircraft is trimmed at the given airspeed (q = 0,
+x = x0(alpha), elevator for C_m = 0) and the coupled short-period + flow-state
+system (alpha, q, x) is linearized about it; its eigenvalues are printed next
+to those of the quasi-steady model (x = x0(alpha) at once, no flow lag).
+Damping ratio zeta = -Re/|lambda| (+1/-1 for a real decaying/diverging root),
+natural frequency w_n = |lambda|. The trim holds the flight path level: n is
+the load factor (lift/weight) the trim implies at that airspeed.
+"""
+
+import csv
+import math
+from pathlib import Path
+
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model import load_model
+from aerostate_ros.model.stability import (SEA_LEVEL_DENSITY, STABILITY_COLUMNS,
+                                           format_stability_table, stability_table)
+
+NAME = "stability"
+HELP = "short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)"
+
+
+def degree_list(text: str):
+    """'5,10,20' -> [5.0, 10.0, 20.0]."""
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise AerostateError(f"--alpha-deg: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise AerostateError(f"--alpha-deg: expected comma-separated finite numbers, got {text!r}")
+    return values
+
+
+def add_arguments(parser):
+    parser.add_argument("config", help="aircraft configuration file, e.g. config/generic_fighter.yaml")
+    parser.add_argument("--alpha-deg", required=True, metavar="LIST",
+                        help="trim angles of attack, deg, comma-separated (e.g. 5,10,20,30)")
+    parser.add_argument("--airspeed", type=float, default=100.0, metavar="V",
+                        help="true airspeed, m/s (default 100)")
+    parser.add_argument("--air-density", type=float, default=SEA_LEVEL_DENSITY, metavar="RHO",
+                        help=f"air density, kg/m^3 (default {SEA_LEVEL_DENSITY}, ISA sea level)")
+    parser.add_argument("--csv", metavar="OUT", help="also write the table to this CSV file")
+
+
+def run(args) -> int:
+    alphas = [math.radians(a) for a in degree_list(args.alpha_deg)]
+    model = load_model(args.config)
+    rows = stability_table(model, alphas, args.airspeed, args.air_density)
+    print(f"{model.name}: short period at V = {args.airspeed:g} m/s, "
+          f"rho = {args.air_density:g} kg/m^3; flow_state = (alpha, q, x), "
+          f"quasi_steady = (alpha, q) with x = x0(alpha)")
+    print(format_stability_table(rows))
+    if args.csv:
+        path = Path(args.csv)
+        if not path.parent.is_dir():
+            raise AerostateError(f"--csv: directory {path.parent} does not exist")
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=STABILITY_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        print(f"wrote {path}")
+    return 0
