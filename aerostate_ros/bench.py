@@ -1,0 +1,249 @@
+"""Throughput benchmarks: ``python -m aerostate_ros.bench`` (``make bench``).
+
+A benchmark is a function registered with :func:`benchmark` that takes the
+:class:`Runner` and returns one figure (e.g. model steps per second). Later
+work adds its own the same way (estimator filter steps, node throughput,
+replay)::
+
+    @benchmark("filter_step", unit="steps/s", target=20_000)
+    def filter_step(runner):
+        ...                                    # build the workload once
+        return runner.rate(run_batch, calls=runner.count(20_000, quick=2_000))
+
+:func:`main` runs all or ``--only`` the named ones and prints a table with
+the figure, its target and the ratio, headed by the machine and the date.
+Everything runs in this one Python thread (single core). Each figure is the
+median over ``--repeats`` timed batches (time.perf_counter) after one
+untimed warm-up batch, with the garbage collector paused as in ``timeit``.
+The machine is shared with other work, so the load average is printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import gc
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import scipy
+
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model import Inputs, SeparationModel, load_model
+from aerostate_ros.model.generalized import BistableSeparation, GeneralizedFlowState
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    name: str
+    function: Callable[["Runner"], float]
+    unit: str
+    target: float | None
+    description: str
+
+
+BENCHMARKS: dict[str, Benchmark] = {}
+
+
+def benchmark(name: str, unit: str = "steps/s", target: float | None = None):
+    """Register ``function(runner) -> figure`` under ``name``; a higher figure is better."""
+
+    def register(function):
+        if name in BENCHMARKS:
+            raise ValueError(f"benchmark {name!r} registered twice")
+        doc = (function.__doc__ or "").strip().splitlines()
+        BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else "")
+        return function
+
+    return register
+
+
+@dataclass(frozen=True)
+class Runner:
+    """What a benchmark gets: the run settings and the timing loop."""
+
+    quick: bool = False
+    repeats: int = 5
+
+    def count(self, full: int, quick: int) -> int:
+        """Batch size: ``quick`` with --quick (a smoke run), else ``full``."""
+        return quick if self.quick else full
+
+    def rate(self, batch: Callable[[], object], calls: int) -> float:
+        """Median calls per second of ``batch()``, which makes ``calls`` calls."""
+        batch()                                           # warm-up: caches, first-call paths
+        elapsed = []
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            for _ in range(self.repeats):
+                start = time.perf_counter()
+                batch()
+                elapsed.append(time.perf_counter() - start)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+        return calls / statistics.median(elapsed)
+
+
+@lru_cache(maxsize=None)
+def config_model(name: str):
+    """A model from the repository's config/ (e.g. ``generic_fighter``), loaded once."""
+    return load_model(CONFIG_DIR / f"{name}.yaml")
+
+
+def manoeuvre_inputs(airspeed: float, samples: int, dt: float):
+    """A pitch oscillation 10°..50° at 0.5 Hz with sideslip and rates: realistic, varied inputs."""
+    t = np.arange(samples + 1) * dt
+    omega = 2.0 * math.pi * 0.5
+    alpha = np.radians(30.0 + 20.0 * np.sin(omega * t))
+    alpha_dot = np.radians(20.0) * omega * np.cos(omega * t)
+    beta = np.radians(3.0) * np.sin(0.7 * omega * t)
+    return [Inputs(alpha=a, airspeed=airspeed, alpha_dot=ad, beta=b, q=ad, p=0.1 * b,
+                   elevator=-0.1) for a, ad, b in zip(alpha, alpha_dot, beta)]
+
+
+def _step_rate(runner: Runner, model, calls: int) -> float:
+    inputs = manoeuvre_inputs(100.0, calls, dt=0.01)
+    x_start = model.steady_state(inputs[0])
+
+    def batch():
+        x = x_start
+        for u0, u1 in zip(inputs[:-1], inputs[1:]):
+            x = model.step(x, u0, u1, 0.01)
+        return x
+
+    return runner.rate(batch, calls)
+
+
+@benchmark("separation_step")
+def separation_step(runner: Runner) -> float:
+    """Eq. 3 flow-state step (SeparationModel.step, exact FOH), generic fighter flow."""
+    model = SeparationModel(config_model("generic_fighter").flow)
+    return _step_rate(runner, model, runner.count(20_000, quick=500))
+
+
+@benchmark("aircraft_step")
+def aircraft_step(runner: Runner) -> float:
+    """Aircraft.step: x and C_l^vor (Eqs. 3, 10), exact FOH."""
+    return _step_rate(runner, config_model("generic_fighter"), runner.count(20_000, quick=500))
+
+
+@benchmark("aircraft_outputs", unit="evals/s")
+def aircraft_outputs(runner: Runner) -> float:
+    """Aircraft.outputs: all six coefficients (Eqs. 11, 13, 14)."""
+    model = config_model("generic_fighter")
+    calls = runner.count(20_000, quick=500)
+    inputs = manoeuvre_inputs(100.0, calls - 1, dt=0.01)
+    states = [np.array([model.flow.target(u), 0.01]) for u in inputs]
+
+    def batch():
+        for x, u in zip(states, inputs):
+            model.outputs(x, u)
+
+    return runner.rate(batch, calls)
+
+
+@benchmark("bistable_step")
+def bistable_step(runner: Runner) -> float:
+    """BistableSeparation.step (nonlinear F, solve_ivp per step): the cost of no closed form."""
+    fighter = config_model("generic_fighter")
+    model = BistableSeparation(GeneralizedFlowState(fighter.flow), feedback_angle=0.6)
+    return _step_rate(runner, model, runner.count(400, quick=20))
+
+
+def machine_description() -> list:
+    """Lines naming the machine, the interpreter and the date, for the table header."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = ", load average %.2f %.2f %.2f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
+    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return [
+        f"date:    {now}",
+        f"machine: {platform.platform()}; {cpu}; {usable} usable CPUs{load}",
+        f"python:  {platform.python_implementation()} {platform.python_version()}, "
+        f"numpy {np.__version__}, scipy {scipy.__version__}",
+    ]
+
+
+def _format_figure(value: float) -> str:
+    return f"{value:,.0f}" if value >= 100 else f"{value:.3g}"
+
+
+def format_results(results) -> str:
+    """Table of (Benchmark, figure) pairs: name, figure, unit, target, ratio, description."""
+    header = f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6}  what"
+    lines = [header, "-" * len(header)]
+    for bench, figure in results:
+        target = "-" if bench.target is None else _format_figure(bench.target)
+        ratio = "-" if bench.target is None else f"{figure / bench.target:.2f}"
+        lines.append(f"{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} "
+                     f"{target:>10} {ratio:>6}  {bench.description}")
+    return "\n".join(lines)
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="python -m aerostate_ros.bench",
+        description="Single-thread throughput of the aerostate_ros core (higher is better).")
+    parser.add_argument("--only", action="append", metavar="NAME",
+                        help="run only this benchmark (repeatable); see --list")
+    parser.add_argument("--list", action="store_true", help="list the benchmarks and exit")
+    parser.add_argument("--quick", action="store_true",
+                        help="tiny batches: checks that the benchmarks run, figures are rough")
+    parser.add_argument("--repeats", type=int, default=5, metavar="N",
+                        help="timed batches per benchmark; the median is reported (default 5)")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.list:
+            for bench in BENCHMARKS.values():
+                print(f"{bench.name:<18} {bench.unit:<9} {bench.description}")
+            return 0
+        if args.repeats < 1:
+            raise AerostateError(f"--repeats: must be at least 1, got {args.repeats}")
+        names = args.only or list(BENCHMARKS)
+        unknown = [name for name in names if name not in BENCHMARKS]
+        if unknown:
+            raise AerostateError(f"--only: no benchmark named {', '.join(unknown)} "
+                                 f"(have {', '.join(BENCHMARKS)})")
+        runner = Runner(quick=args.quick, repeats=args.repeats)
+        print("\n".join(machine_description()))
+        print(f"single thread; median of {runner.repeats} timed batches after a warm-up"
+              + ("; QUICK run: figures are rough" if runner.quick else ""))
+        print()
+        results = []
+        for name in names:
+            bench = BENCHMARKS[name]
+            results.append((bench, bench.function(runner)))
+        print(format_results(results))
+        return 0
+    except AerostateError as exc:
+        print(f"bench: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
