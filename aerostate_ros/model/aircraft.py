@@ -18,7 +18,7 @@ import numpy as np
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
-from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D
+from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D, common_alpha_range
 
 COEFFICIENTS = ("C_X", "C_Y", "C_Z", "C_l", "C_m", "C_n")
 
@@ -113,6 +113,12 @@ class Aircraft(RelaxationModel):
     @property
     def state_bounds(self):
         return np.array([0.0, -np.inf]), np.array([1.0, np.inf])
+
+    @property
+    def alpha_range(self):
+        """α interval (rad) covered by all tables; beyond it they hold their end values."""
+        return common_alpha_range(self.flow.alpha_range,
+                                  *(table.alpha_range for table in self.tables.values()))
 
     def vortex_roll_target(self, u: Inputs):
         """2·(dC_l^vor/dx)·K_β·(β − τ3·β̇), the right side of Eq. 10."""

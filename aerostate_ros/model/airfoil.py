@@ -62,6 +62,11 @@ class Airfoil(RelaxationModel):
     def state_bounds(self):
         return np.zeros(1), np.ones(1)
 
+    @property
+    def alpha_range(self):
+        """α interval (rad) covered by x0(α); beyond it the tables hold their end values."""
+        return self.flow.alpha_range
+
     def targets(self, u: Inputs):
         return np.array([self.flow.target(u)])
 

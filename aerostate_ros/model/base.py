@@ -78,8 +78,11 @@ class StateSpaceModel:
         return (np.full(self.n_states, -np.inf), np.full(self.n_states, np.inf))
 
     def clamp(self, x):
+        """x clipped to the state bounds; x is (n_states,) or (n_states, ...) (vectorized)."""
+        x = np.asarray(x, dtype=float)
         lower, upper = self.state_bounds
-        return np.clip(x, lower, upper)
+        trailing = (1,) * max(x.ndim - 1, 0)
+        return np.clip(x, lower.reshape(lower.shape + trailing), upper.reshape(upper.shape + trailing))
 
     def derivatives(self, x, u: Inputs):
         """f(x, u): time derivative of the state, 1/s."""

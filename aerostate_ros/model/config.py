@@ -34,39 +34,84 @@ AIRCRAFT_DERIVATIVES = (
 )
 
 
+# Checks on a number: (predicate, what the message says it must be).
+POSITIVE = (lambda v: v > 0.0, "positive")
+NON_NEGATIVE = (lambda v: v >= 0.0, "non-negative")
+UNIT_INTERVAL = (lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
+SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, "in [-1, 1]")
+
+
 class _Reader:
-    """Walks a nested dict, collecting every problem with its dotted key."""
+    """Walks a nested dict, collecting every problem with its dotted key.
+
+    A getter that finds a problem records it and returns None; the model is
+    only built when no problem was found, so every problem is listed at once.
+    """
 
     def __init__(self, data: dict, source: str):
         self.data = data
         self.source = source
         self.problems: list[str] = []
 
-    def get(self, key: str, kind=float, default=None, required=True):
+    def problem(self, text: str):
+        if text not in self.problems:
+            self.problems.append(text)
+
+    def get(self, key: str, kind=float, default=None, required=True, check=None):
         node = self.data
-        for part in key.split("."):
-            if not isinstance(node, dict) or part not in node:
+        parts = key.split(".")
+        for depth, part in enumerate(parts):
+            if not isinstance(node, dict):
+                self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, got {node!r}")
+                return None
+            if part not in node:
                 if required and default is None:
-                    self.problems.append(f"{key}: missing")
+                    self.problem(f"{key}: missing")
                 return default
             node = node[part]
         if kind is float:
             if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
-                self.problems.append(f"{key}: must be a finite number, got {node!r}")
-                return default if default is not None else float("nan")
+                self.problem(f"{key}: must be a finite number, got {node!r}")
+                return None
+            if check is not None and not check[0](float(node)):
+                self.problem(f"{key}: must be {check[1]}, got {node!r}")
+                return None
             return float(node)
         if kind is list:
             if (not isinstance(node, list) or len(node) < 2
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in node)):
-                self.problems.append(f"{key}: must be a list of at least 2 numbers")
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                               and math.isfinite(v) for v in node)):
+                self.problem(f"{key}: must be a list of at least 2 finite numbers")
                 return None
-            return [float(v) for v in node]
+            values = [float(v) for v in node]
+            if check is not None and not all(check[0](v) for v in values):
+                self.problem(f"{key}: every value must be {check[1]}")
+                return None
+            return values
         if kind is str:
             if not isinstance(node, str):
-                self.problems.append(f"{key}: must be a string, got {node!r}")
-                return default
+                self.problem(f"{key}: must be a string, got {node!r}")
+                return None
             return node
         return node
+
+    def grid(self, key: str):
+        """A strictly increasing α grid in degrees, returned in rad."""
+        alpha = self.get(key, kind=list)
+        if alpha is None:
+            return None
+        if any(b <= a for a, b in zip(alpha, alpha[1:])):
+            self.problem(f"{key}: must be strictly increasing")
+            return None
+        return np.radians(alpha)
+
+    def column(self, key: str, grid_key: str, grid, check=None):
+        """A list of values, one per point of the grid at ``grid_key``."""
+        values = self.get(key, kind=list, check=check)
+        if values is not None and grid is not None and len(values) != len(grid):
+            self.problem(f"{key}: has {len(values)} values, {grid_key} has {len(grid)}")
+            return None
+        return values
 
     def guard(self, key: str, build):
         """Run a constructor, recording its AerostateError under ``key``."""
@@ -74,7 +119,7 @@ class _Reader:
             return build()
         except AerostateError as exc:
             message = str(exc)
-            self.problems.append(message if message.startswith(key) else f"{key}: {message}")
+            self.problem(message if message.startswith(key) else f"{key}: {message}")
             return None
 
     def finish(self):
@@ -87,7 +132,9 @@ def read_yaml(path) -> dict:
     if not path.is_file():
         raise AerostateError(f"{path}: configuration file not found")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AerostateError(f"{path}: cannot read: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark else ""
@@ -105,39 +152,39 @@ def load_model(path):
 def _separation(r: _Reader, key: str):
     form = r.get(f"{key}.form", kind=str)
     if form == "smooth":
-        a1 = r.get(f"{key}.a1_per_rad")
+        a1 = r.get(f"{key}.a1_per_rad", check=POSITIVE)
         alpha_star = r.get(f"{key}.alpha_star_deg")
         if a1 is None or alpha_star is None:
             return None
         return r.guard(key, lambda: SmoothSeparation(a1, math.radians(alpha_star)))
     if form == "table":
-        alpha = r.get(f"{key}.alpha_deg", kind=list)
-        values = r.get(f"{key}.values", kind=list)
+        alpha = r.grid(f"{key}.alpha_deg")
+        values = r.column(f"{key}.values", f"{key}.alpha_deg", alpha, check=UNIT_INTERVAL)
         if alpha is None or values is None:
             return None
-        return r.guard(key, lambda: TabulatedSeparation(np.radians(alpha), values, name=key))
+        return r.guard(key, lambda: TabulatedSeparation(alpha, values, name=key))
     if form == "static_lift":
-        alpha = r.get(f"{key}.alpha_deg", kind=list)
-        lift = r.get(f"{key}.C_L", kind=list)
+        alpha = r.grid(f"{key}.alpha_deg")
+        lift = r.column(f"{key}.C_L", f"{key}.alpha_deg", alpha)
         if alpha is None or lift is None:
             return None
-        return r.guard(key, lambda: separation_from_static_lift(np.radians(alpha), lift))
+        return r.guard(key, lambda: separation_from_static_lift(alpha, lift))
     if form is not None:
-        r.problems.append(f"{key}.form: must be smooth, table or static_lift, got {form!r}")
+        r.problem(f"{key}.form: must be smooth, table or static_lift, got {form!r}")
     return None
 
 
 def _flow(r: _Reader, length_m):
     x0 = _separation(r, "flow_state.x0")
-    tau1 = r.get("flow_state.tau1")
-    tau2 = r.get("flow_state.tau2")
-    if x0 is None or length_m is None or r.problems:
+    tau1 = r.get("flow_state.tau1", check=POSITIVE)
+    tau2 = r.get("flow_state.tau2", check=NON_NEGATIVE)
+    if None in (x0, tau1, tau2, length_m):
         return None
     return r.guard("flow_state", lambda: FlowStateDynamics(x0, tau1, tau2, length_m))
 
 
-def _table(r: _Reader, key: str, alpha_rad):
-    values = r.get(key, kind=list)
+def _table(r: _Reader, key: str, grid_key: str, alpha_rad):
+    values = r.column(key, grid_key, alpha_rad)
     if values is None or alpha_rad is None:
         return None
     return r.guard(key, lambda: Table1D(alpha_rad, values, name=key))
@@ -148,11 +195,11 @@ def build_model(data: dict, source: str = "configuration"):
     kind = r.get("model", kind=str)
     if kind not in MODEL_KINDS:
         if kind is not None:
-            r.problems.append(f"model: must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
+            r.problem(f"model: must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
         r.finish()
-    chord = r.get("reference.chord_m")
-    if chord is not None and not chord > 0.0:
-        r.problems.append(f"reference.chord_m: must be positive, got {chord!r}")
+    chord = r.get("reference.chord_m", check=POSITIVE)
+    name = r.get("name", kind=str, default=Path(source).stem, required=False)
+    airspeed = r.get("tunnel.airspeed_mps", check=POSITIVE, required=False)
     flow = _flow(r, chord)
     model = None
     if kind == "airfoil":
@@ -163,28 +210,28 @@ def build_model(data: dict, source: str = "configuration"):
     else:
         model = _aircraft(r, flow, chord)
     r.finish()
-    model.name = data.get("name", Path(source).stem)
+    model.name = name
     model.reference_length_m = chord
+    model.tunnel_airspeed_mps = airspeed
     return model
 
 
 def _delta_wing(r: _Reader, flow, chord):
-    aspect = r.get("geometry.aspect_ratio")
+    aspect = r.get("geometry.aspect_ratio", check=POSITIVE)
     pitch = dict(C_Lq=r.get("attached.C_Lq", default=0.0, required=False),
                  C_Lalpha_dot=r.get("attached.C_Lalpha_dot", default=0.0, required=False),
-                 k_p=r.get("geometry.k_p", default=None, required=False),
+                 k_p=r.get("geometry.k_p", required=False),
                  k_v=r.get("geometry.k_v", default=math.pi, required=False))
     if "roll" not in r.data:
         if flow is None or r.problems:
             return None
         return r.guard("geometry", lambda: DeltaWing(flow, aspect, chord, **pitch))
-    span = r.get("reference.span_m")
-    alpha = r.get("roll.alpha_deg", kind=list)
-    alpha_rad = None if alpha is None else np.radians(alpha)
-    dcl = _table(r, "roll.dCl_vor_dx", alpha_rad)
-    clb = _table(r, "roll.C_l_beta", alpha_rad)
+    span = r.get("reference.span_m", check=POSITIVE)
+    alpha = r.grid("roll.alpha_deg")
+    dcl = _table(r, "roll.dCl_vor_dx", "roll.alpha_deg", alpha)
+    clb = _table(r, "roll.C_l_beta", "roll.alpha_deg", alpha)
     K_beta = r.get("roll.K_beta")
-    tau3 = r.get("roll.tau3")
+    tau3 = r.get("roll.tau3", check=NON_NEGATIVE)
     C_lp = r.get("roll.C_lp", default=0.0, required=False)
     C_lbd = r.get("roll.C_lbeta_dot", default=0.0, required=False)
     if flow is None or r.problems:
@@ -194,23 +241,22 @@ def _delta_wing(r: _Reader, flow, chord):
 
 
 def _aircraft(r: _Reader, flow, chord):
-    area = r.get("reference.area_m2")
-    span = r.get("reference.span_m")
-    geometry = r.guard("reference", lambda: Geometry(area, chord, span)) if None not in (
-        area, span, chord) else None
-    mass_values = {k: r.get(f"mass.{k}", default=0.0 if k == "Ixz" else None,
-                            required=k != "Ixz")
-                   for k in ("mass_kg", "Ixx", "Iyy", "Izz", "Ixz")}
-    mass = (r.guard("mass", lambda: MassProperties(**mass_values))
-            if None not in mass_values.values() else None)
-    alpha = r.get("tables.alpha_deg", kind=list)
-    alpha_rad = None if alpha is None else np.radians(alpha)
-    tables = {name: _table(r, f"tables.{name}", alpha_rad) for name in AIRCRAFT_TABLES}
+    area = r.get("reference.area_m2", check=POSITIVE)
+    span = r.get("reference.span_m", check=POSITIVE)
+    mass_values = {k: r.get(f"mass.{k}", check=POSITIVE) for k in ("mass_kg", "Ixx", "Iyy", "Izz")}
+    mass_values["Ixz"] = r.get("mass.Ixz", default=0.0, required=False)
+    alpha = r.grid("tables.alpha_deg")
+    tables = {name: _table(r, f"tables.{name}", "tables.alpha_deg", alpha)
+              for name in AIRCRAFT_TABLES}
     derivatives = {name: r.get(f"derivatives.{name}") for name in AIRCRAFT_DERIVATIVES}
-    blend_a = r.get("blend_a")
+    blend_a = r.get("blend_a", check=SYMMETRIC_UNIT_INTERVAL)
     K_beta = r.get("roll_vortex.K_beta")
-    tau3 = r.get("roll_vortex.tau3")
+    tau3 = r.get("roll_vortex.tau3", check=NON_NEGATIVE)
     if flow is None or r.problems:
+        return None
+    geometry = r.guard("reference", lambda: Geometry(area, chord, span))
+    mass = r.guard("mass", lambda: MassProperties(**mass_values))
+    if geometry is None or mass is None:
         return None
     return r.guard("aircraft", lambda: Aircraft(flow, geometry, mass, tables, derivatives,
                                                 blend_a, K_beta, tau3))

@@ -11,8 +11,8 @@ import math
 import numpy as np
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import Inputs, RelaxationModel, seconds
-from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D
+from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
+from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D, common_alpha_range
 
 
 def polhamus_lift(alpha, x, k_p, k_v):
@@ -53,6 +53,11 @@ class DeltaWing(RelaxationModel):
     def state_bounds(self):
         return np.zeros(self.n_states), np.ones(self.n_states)
 
+    @property
+    def alpha_range(self):
+        """α interval (rad) covered by x0(α); beyond it the tables hold their end values."""
+        return self.flow.alpha_range
+
     def targets(self, u: Inputs):
         return np.array([self.flow.target(u)])
 
@@ -60,7 +65,7 @@ class DeltaWing(RelaxationModel):
         return np.full(self.n_states, self.flow.tau1_s(u.airspeed))
 
     def _attached_rate_lift(self, u: Inputs):
-        scale = self.chord_m / np.maximum(u.airspeed, 1.0)
+        scale = self.chord_m / np.maximum(u.airspeed, MIN_AIRSPEED_MPS)
         return self.C_Lq * u.q * scale + self.C_Lalpha_dot * u.alpha_dot * scale
 
     def outputs(self, x, u: Inputs) -> dict:
@@ -141,6 +146,12 @@ class DeltaWingRoll(DeltaWing):
         self.C_lp = float(C_lp)
         self.C_lbeta_dot = float(C_lbeta_dot)
 
+    @property
+    def alpha_range(self):
+        """α interval (rad) covered by x0(α) and the roll tables."""
+        return common_alpha_range(self.flow.alpha_range, self.dCl_vor_dx.alpha_range,
+                                  self.C_l_beta.alpha_range)
+
     def sideslip_shift(self, u: Inputs) -> float:
         """K_β·(β − τ3·β̇), τ3 in c/V (Eq. 9)."""
         return self.K_beta * (u.beta - seconds(self.tau3, self.chord_m, u.airspeed) * u.beta_dot)
@@ -154,7 +165,7 @@ class DeltaWingRoll(DeltaWing):
         x_l, x_r = x[0], x[1]
         mean_square = 0.5 * (x_l * x_l + x_r * x_r)
         lift = polhamus_lift(u.alpha, np.sqrt(mean_square), self.k_p, self.k_v)
-        scale = self.span_m / np.maximum(u.airspeed, 1.0)
+        scale = self.span_m / np.maximum(u.airspeed, MIN_AIRSPEED_MPS)
         roll = (self.dCl_vor_dx(u.alpha) * (x_l - x_r) + self.C_l_beta(u.alpha) * u.beta
                 + self.C_lp * u.p * scale + self.C_lbeta_dot * u.beta_dot * scale)
         return {"C_L": lift + self._attached_rate_lift(u), "C_l": roll}

@@ -114,6 +114,11 @@ class SmoothSeparation:
         return -0.5 * self.a1 * (1.0 - t * t)
 
 
+def common_alpha_range(*ranges):
+    """The intersection of (low, high) α intervals."""
+    return max(low for low, _ in ranges), min(high for _, high in ranges)
+
+
 class TabulatedSeparation(Table1D):
     """x0(α) from a table with values in [0, 1] (PCHIP, no overshoot)."""
 
@@ -146,6 +151,11 @@ class FlowStateDynamics:
             raise AerostateError(f"tau1: must be positive, got {self.tau1!r}")
         if not (self.length_m > 0.0 and math.isfinite(self.length_m)):
             raise AerostateError(f"reference length: must be positive, got {self.length_m!r}")
+
+    @property
+    def alpha_range(self):
+        """(lowest, highest) α in rad that x0 is tabulated for; unbounded for the smooth form."""
+        return getattr(self.x0, "alpha_range", (-math.inf, math.inf))
 
     def tau1_s(self, airspeed: float) -> float:
         return seconds(self.tau1, self.length_m, airspeed)
