@@ -1,0 +1,51 @@
+"""Atomic output files: written to a temporary file beside the target, then renamed.
+
+A reader never sees a half-written file, and a failed run leaves no partial
+output: the temporary file is in the target's directory (so the rename is
+atomic on one file system) and is removed on failure.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from aerostate_ros.errors import AerostateError
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path``; on success it replaces ``path``."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise AerostateError(f"{path}: directory {path.parent} does not exist")
+    try:
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                             suffix=".partial" + path.suffix)
+    except OSError as exc:
+        raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None
+    os.close(handle)
+    try:
+        yield Path(temporary)
+        os.replace(temporary, path)
+    except OSError as exc:
+        raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def write_csv(path, columns: dict):
+    """Write equally long columns (name → sequence of numbers) as CSV with a header row."""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
+    with atomic_path(path) as temporary:
+        np.savetxt(temporary, data, delimiter=",", header=",".join(names), comments="",
+                   fmt="%.10g")
+
+
+__all__ = ["atomic_path", "write_csv"]
