@@ -156,6 +156,8 @@ def test_bad_stability_requests_are_refused(fighter, repo_root):
         trim_for_alpha(naca, 0.2, AIRSPEED)
     with pytest.raises(AerostateError, match="airspeed"):
         trim_for_alpha(fighter, 0.2, -5.0)
+    with pytest.raises(AerostateError, match="outside the aircraft's tables"):
+        trim_for_alpha(fighter, math.radians(95.0), AIRSPEED)
     with pytest.raises(AerostateError, match="no angle of attack"):
         trim_for_elevator(fighter, math.radians(80.0), AIRSPEED)
 

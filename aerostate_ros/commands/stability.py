@@ -11,26 +11,15 @@ the load factor (lift/weight) the trim implies at that airspeed.
 
 import csv
 import math
-from pathlib import Path
 
-from aerostate_ros.errors import AerostateError
+from aerostate_ros.commands.derivatives import parse_list
 from aerostate_ros.model import load_model
 from aerostate_ros.model.stability import (SEA_LEVEL_DENSITY, STABILITY_COLUMNS,
                                            format_stability_table, stability_table)
+from aerostate_ros.output_files import atomic_path
 
 NAME = "stability"
 HELP = "short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)"
-
-
-def degree_list(text: str):
-    """'5,10,20' -> [5.0, 10.0, 20.0]."""
-    try:
-        values = [float(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise AerostateError(f"--alpha-deg: expected comma-separated numbers, got {text!r}") from None
-    if not values or not all(math.isfinite(v) for v in values):
-        raise AerostateError(f"--alpha-deg: expected comma-separated finite numbers, got {text!r}")
-    return values
 
 
 def add_arguments(parser):
@@ -41,11 +30,12 @@ def add_arguments(parser):
                         help="true airspeed, m/s (default 100)")
     parser.add_argument("--air-density", type=float, default=SEA_LEVEL_DENSITY, metavar="RHO",
                         help=f"air density, kg/m^3 (default {SEA_LEVEL_DENSITY}, ISA sea level)")
-    parser.add_argument("--csv", metavar="OUT", help="also write the table to this CSV file")
+    parser.add_argument("--csv", metavar="OUT",
+                        help="also write the table to this CSV file (written atomically)")
 
 
 def run(args) -> int:
-    alphas = [math.radians(a) for a in degree_list(args.alpha_deg)]
+    alphas = [math.radians(a) for a in parse_list(args.alpha_deg, "--alpha-deg")]
     model = load_model(args.config)
     rows = stability_table(model, alphas, args.airspeed, args.air_density)
     print(f"{model.name}: short period at V = {args.airspeed:g} m/s, "
@@ -53,12 +43,9 @@ def run(args) -> int:
           f"quasi_steady = (alpha, q) with x = x0(alpha)")
     print(format_stability_table(rows))
     if args.csv:
-        path = Path(args.csv)
-        if not path.parent.is_dir():
-            raise AerostateError(f"--csv: directory {path.parent} does not exist")
-        with path.open("w", newline="") as f:
+        with atomic_path(args.csv) as temporary, temporary.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=STABILITY_COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
-        print(f"wrote {path}")
+        print(f"wrote {args.csv}")
     return 0

@@ -213,9 +213,12 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
         most one root; those zeros are found first, so roots a hair apart
         near a fold are not merged by a grid.
         """
-        residual = lambda x: self.flow.x0(self.separation_angle(x, u)) - x  # noqa: E731
-        slope = lambda x: -1.0 - self.feedback_angle * self.flow.x0.derivative(  # noqa: E731
-            self.separation_angle(x, u))
+        def residual(x):
+            return self.flow.x0(self.separation_angle(x, u)) - x
+
+        def slope(x):
+            return -1.0 - self.feedback_angle * self.flow.x0.derivative(self.separation_angle(x, u))
+
         grid = np.linspace(0.0, 1.0, 401)
         turning = _sign_change_roots(slope, grid)
         edges = [0.0, *turning, 1.0]

@@ -14,16 +14,17 @@ z = (α, q, x):
     τ1·ẋ + x = x0(α − τ2·α̇)                              (Eq. 13)
 
 with k_N = q̄S/(mV) (1/s), k_M = q̄Sc̄/I_yy (1/s²), q̄ = ½ρV². The first
-line is the exact α kinematics α̇ = q + (Z·cos α − X·sin α)/(mV) of planar
-flight; with the flight path held level (γ = 0, the short-period
-approximation γ̇ ≈ 0 over the short-period time scale), gravity g·cos γ/V
-and thrust are constant and, at trim, balance the aerodynamic normal
-force: they appear only as the constant −k_N·N_e, which makes the trim an
-equilibrium and drops out of the Jacobian. At (α_e, V) the trim is a
-physical level flight only if lift equals weight; :attr:`TrimPoint.load_factor`
-n = −N_e·q̄S/(m·g) says which flight condition (n ≠ 1: a pull-up or turn
-held at that load factor) the perturbation model describes. Trim: q_e = 0,
-α̇_e = 0, x_e = x0(α_e), C_m(α_e, δe) = 0.
+line is the α kinematics of planar flight, α̇ = q − γ̇ with
+γ̇ = (Z·cos α − X·sin α)/(mV) + g·cos γ/V (Z, X the aerodynamic forces).
+Short-period approximation: V constant, the flight path held at γ = 0, so
+gravity contributes the constant g/V; thrust is not modelled. The constant
+−k_N·N_e replaces it so that the trim is an equilibrium at any (α_e, V);
+it drops out of the Jacobian, so the eigenvalues are those of the standard
+perturbation equations. The trim is 1-g level flight only where lift
+equals weight; :attr:`TrimPoint.load_factor` n = −N_e·q̄S/(m·g) says which
+load factor the trim normal force implies (n ≠ 1: the perturbation model
+of a manoeuvre held at that n). Trim: q_e = 0, α̇_e = 0, x_e = x0(α_e),
+C_m(α_e, δe) = 0.
 
 Linearization. α̇ appears on both sides: C_Z and C_m carry C_Zα̇, C_mα̇
 (Eq. 13) and x0's argument carries τ2. Writing ż = f(z, α̇), the
@@ -111,6 +112,11 @@ def trim_for_alpha(aircraft: Aircraft, alpha: float, airspeed: float,
     """
     _require_aircraft(aircraft)
     _check_flight_condition(airspeed, air_density)
+    low, high = aircraft.alpha_range
+    if not low <= alpha <= high:
+        raise AerostateError(
+            f"trim: alpha {math.degrees(alpha):g} deg is outside the aircraft's tables "
+            f"[{math.degrees(low):g}, {math.degrees(high):g}] deg")
     x = aircraft.flow.x0(alpha)
     pitching = aircraft.outputs((x, 0.0), Inputs(alpha, airspeed))["C_m"]
     elevator = -pitching / aircraft.d["C_mde"]
@@ -131,7 +137,7 @@ def trim_for_elevator(aircraft: Aircraft, elevator: float, airspeed: float,
         x = aircraft.flow.x0(alpha)
         return aircraft.outputs((x, 0.0), Inputs(alpha, airspeed, elevator=elevator))["C_m"]
 
-    low, high = aircraft.tables["C_m1"].alpha_range
+    low, high = aircraft.alpha_range
     grid = np.linspace(low, high, int(round(math.degrees(high - low) / 0.25)) + 1)
     values = np.array([pitching(a) for a in grid])
     roots = [brentq(pitching, grid[i], grid[i + 1], xtol=1e-13)
