@@ -42,6 +42,11 @@ TOPIC_TYPES = {
     TOPIC_TRUTH_COEFFICIENTS: "geometry_msgs/msg/WrenchStamped",
 }
 
+# Wind-tunnel bags only, not part of the flight/node contract: the balance's
+# measured coefficients (same message and meaning as truth/coefficients).
+TOPIC_TUNNEL_BALANCE = "tunnel/balance"
+TUNNEL_TOPIC_TYPES = {TOPIC_TUNNEL_BALANCE: "geometry_msgs/msg/WrenchStamped"}
+
 _FLU_FROM_FRD = np.array([1.0, -1.0, -1.0])
 
 

@@ -1,8 +1,13 @@
 """The truth history of a synthesized run: what the sensors sample.
 
-Flight (JSBSim) and wind-tunnel simulations both return a
-:class:`TruthHistory` on a uniform time grid. Every array is SI, radians,
-body axes FRD (REP-147 ``base_link_frd``); vectors are (N, 3) arrays.
+Wind-tunnel rigs return a :class:`TruthHistory`; the JSBSim flight
+simulation returns its own, aircraft-specific record
+(:class:`aerostate_ros.sim.flight.FlightHistory`), which
+:meth:`TruthHistory.from_flight` converts. This type is the one the sensor
+models read; it is generic over the flow states (x for an airfoil, x_l and
+x_r for a rolling delta wing, x and C_l^vor for an aircraft). Every array
+is SI, radians, body axes FRD (REP-147 ``base_link_frd``); vectors are
+(N, 3) arrays.
 """
 
 from __future__ import annotations
@@ -24,8 +29,10 @@ class TruthHistory:
     * ``velocity``: (u, v, w), velocity of the CG relative to the air mass, m/s,
       with α = atan2(w, u), β = asin(v/V), V = |velocity| (``alpha``, ``beta``,
       ``airspeed`` hold these, and ``alpha_dot``, ``beta_dot`` their rates);
-    * ``rates``: body rates (p, q, r), rad/s; ``angular_acceleration`` their
-      time derivative, rad/s²;
+    * ``rates``: body rates (p, q, r) relative to the air mass (and the
+      Earth), rad/s; ``angular_acceleration`` their time derivative, rad/s²;
+      ``earth_rate`` the Earth's rotation in body axes, which a gyro adds
+      (zero for a tunnel rig, where it is neglected);
     * ``euler``: (φ, θ, ψ), rad (ZYX);
     * ``specific_force``: (aerodynamic + thrust + support force)/m at the CG,
       m/s², gravity not removed (REP-145: at rest it reads 1 g upward,
@@ -47,6 +54,7 @@ class TruthHistory:
     alpha_dot: np.ndarray
     beta_dot: np.ndarray
     rates: np.ndarray
+    earth_rate: np.ndarray
     angular_acceleration: np.ndarray
     euler: np.ndarray
     specific_force: np.ndarray
@@ -58,9 +66,6 @@ class TruthHistory:
     coefficients: np.ndarray
     thrust: np.ndarray
     flow_state_names: tuple = field(default=())
-
-    VECTOR_FIELDS = ("velocity", "rates", "angular_acceleration", "euler", "specific_force",
-                     "controls", "thrust")
 
     def __post_init__(self):
         n = len(self.t)
@@ -79,6 +84,29 @@ class TruthHistory:
         if self.flow_state.shape != (n, len(self.flow_state_names)):
             raise AerostateError("truth history: flow_state columns must match flow_state_names")
         self.flow_state_rate = self.flow_state_rate.reshape(self.flow_state.shape)
+
+    @classmethod
+    def from_flight(cls, history) -> "TruthHistory":
+        """The truth of a JSBSim :class:`~aerostate_ros.sim.flight.FlightHistory`.
+
+        Thrust acts along +x through the CG: thrust = (T, 0, 0).
+        """
+        n = len(history.t)
+        zeros = np.zeros(n)
+        return cls(
+            t=history.t, velocity=history.air_velocity, alpha=history.alpha, beta=history.beta,
+            airspeed=history.airspeed, alpha_dot=history.alpha_dot, beta_dot=history.beta_dot,
+            rates=history.body_rates, earth_rate=history.earth_rate,
+            angular_acceleration=history.angular_acceleration,
+            euler=np.column_stack((history.phi, history.theta, history.psi)),
+            specific_force=history.specific_force,
+            controls=np.column_stack((history.elevator, history.aileron, history.rudder)),
+            dynamic_pressure=history.qbar, density=history.density,
+            flow_state=history.flow_states,
+            flow_state_rate=np.column_stack((history.x_dot, history.C_l_vor_dot)),
+            coefficients=history.coefficients,
+            thrust=np.column_stack((history.thrust, zeros, zeros)),
+            flow_state_names=("x", "C_l_vor"))
 
     @property
     def duration(self) -> float:

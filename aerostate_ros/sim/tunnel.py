@@ -93,16 +93,6 @@ def gravity_reaction(euler) -> np.ndarray:
         (np.sin(theta), -np.sin(phi) * np.cos(theta), -np.cos(phi) * np.cos(theta)))
 
 
-def tunnel_airspeed(config: dict, source: str) -> float:
-    """The ``tunnel.airspeed_mps`` of a configuration."""
-    value = config.get("tunnel", {}).get("airspeed_mps") if isinstance(
-        config.get("tunnel"), dict) else None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0.0:
-        raise AerostateError(f"{source}: tunnel.airspeed_mps: a positive number is needed "
-                             "for a wind-tunnel run")
-    return float(value)
-
-
 def _time_grid(duration: float, rate_hz: float, warm_up_samples: int = 0) -> np.ndarray:
     """Uniform times from −warm_up_samples/rate to ``duration``, with a sample at 0."""
     if not (duration > 0.0 and math.isfinite(duration)):
@@ -131,7 +121,8 @@ def _prescribed_history(model, t, alpha, alpha_dot, beta, beta_dot, rates, angul
         velocity=velocity[keep],
         alpha=alpha[keep], beta=beta[keep], airspeed=np.full(n, airspeed),
         alpha_dot=alpha_dot[keep], beta_dot=beta_dot[keep],
-        rates=rates[keep], angular_acceleration=angular_acceleration[keep],
+        rates=rates[keep], earth_rate=np.zeros((n, 3)),
+        angular_acceleration=angular_acceleration[keep],
         euler=euler[keep], specific_force=gravity_reaction(euler[keep]),
         controls=np.tile(np.asarray(controls, float), (n, 1)),
         dynamic_pressure=np.full(n, 0.5 * density * airspeed ** 2),
@@ -380,7 +371,7 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
     return TruthHistory(
         t=t, velocity=V * np.column_stack((np.cos(alpha), zeros, np.sin(alpha))),
         alpha=alpha, beta=zeros, airspeed=np.full(n, V), alpha_dot=q, beta_dot=zeros,
-        rates=np.column_stack((zeros, q, zeros)),
+        rates=np.column_stack((zeros, q, zeros)), earth_rate=np.zeros((n, 3)),
         angular_acceleration=np.column_stack((zeros, q_dot, zeros)),
         euler=euler, specific_force=gravity_reaction(euler),
         controls=np.tile([elevator, 0.0, 0.0], (n, 1)),
@@ -392,4 +383,4 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
 __all__ = ["FreePitchRig", "RampProgram", "STANDARD_GRAVITY", "TRUTH_RATE_HZ", "airfoil_ramps",
            "body_coefficients", "forced_pitch_oscillation", "forced_roll_oscillation",
            "free_pitch_release", "gravity_reaction", "lift_coefficient",
-           "smoothed_piecewise_linear", "tunnel_airspeed"]
+           "smoothed_piecewise_linear"]

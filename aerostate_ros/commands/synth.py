@@ -1,0 +1,88 @@
+"""Synthesize a flight-test or wind-tunnel run and record it as a rosbag2-compatible MCAP bag.
+
+A preset names the truth simulation (JSBSim flight maneuver flown by a
+scripted pilot, or a wind-tunnel rig) and its instrumentation; --seed
+fixes the sensor noise and biases, so preset, seed, duration and
+configuration determine every message. The bag holds the sensor topics
+(air_data, air_data/dynamic_pressure, imu, control_surfaces; tunnel runs
+also tunnel/balance) and the truth topics (truth/air_data,
+truth/flow_state, truth/coefficients), each message logged at its header
+stamp, and a metadata record 'aerostate' with the preset, seed, duration,
+configuration (path, SHA-256 and text), package version and sensor
+specification. `aerostate synth --list` lists the presets.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+from tqdm import tqdm
+
+from aerostate_ros.bag import BagWriter
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.sim.presets import PRESETS, synthesize
+
+NAME = "synth"
+HELP = "synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)"
+
+
+def add_arguments(parser):
+    parser.add_argument("preset", nargs="?", help="preset name (see --list)")
+    parser.add_argument("--list", action="store_true",
+                        help="list the presets (name, kind, default duration, description)")
+    parser.add_argument("--out", metavar="BAG.mcap", help="output bag (written atomically)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the sensor noise and biases (default 0)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="duration [s] (default: the preset's)")
+    parser.add_argument("--config", metavar="FILE",
+                        help="configuration YAML (default: the preset's); an optional "
+                             "'sensors:' section overrides the instrumentation")
+
+
+def run(args) -> int:
+    if args.list:
+        if args.preset is not None or args.out is not None:
+            raise AerostateError("--list: takes no preset and no --out")
+        _print_list()
+        return 0
+    if args.preset is None:
+        raise AerostateError("a preset name is needed (see `aerostate synth --list`)")
+    if args.out is None:
+        raise AerostateError("--out: required (the bag to write, BAG.mcap)")
+    if not args.out.endswith(".mcap"):
+        raise AerostateError(f"--out: must name a .mcap file, got {args.out}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
+        raise AerostateError(f"--duration: must be a positive number of seconds, "
+                             f"got {args.duration:g}")
+    if args.seed < 0:
+        raise AerostateError(f"--seed: must be a non-negative integer, got {args.seed}")
+
+    with tqdm(total=100, desc=f"{args.preset}: simulate", unit="%", file=sys.stderr,
+              bar_format="{desc} {bar} {n:.0f}% [{elapsed}]") as bar:
+        def progress(fraction):
+            bar.update(100.0 * fraction - bar.n)
+        synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
+                               config=args.config, progress=progress)
+        bar.update(100 - bar.n)
+    messages = synthesis.messages()
+    with BagWriter(args.out, synthesis.metadata, protect=(synthesis.config_path,)) as writer:
+        for _, topic, msg in tqdm(messages, desc=f"{args.preset}: write", unit="msg",
+                                  file=sys.stderr):
+            writer.write(topic, msg)
+    size = os.path.getsize(args.out)
+    print(f"{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, "
+          f"{len(messages)} messages, {size / 1e6:.2f} MB")
+    return 0
+
+
+def _print_list():
+    rows = [(p.name, p.kind, f"{p.default_duration_s:g} s", p.description)
+            for p in PRESETS.values()]
+    widths = [max(len(row[i]) for row in rows + [("preset", "kind", "duration", "")])
+              for i in range(3)]
+    print(f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
+    for name, kind, duration, description in rows:
+        print(f"{name:<{widths[0]}}  {kind:<{widths[1]}}  {duration:>{widths[2]}}  {description}")

@@ -1,0 +1,228 @@
+"""The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
+
+A preset names a truth simulation with fixed parameters, its default
+configuration file and duration, and its instrumentation. A run is
+determined by (preset, seed, duration, configuration): :func:`synthesize`
+returns its truth, its sensor streams and the metadata a bag records, and
+running it again with the same four gives the same messages.
+
+Flight presets are those of :data:`aerostate_ros.sim.flight.FLIGHT_PRESETS`
+(JSBSim, flown by a scripted pilot); the wind-tunnel presets are defined
+here with the rigs of :mod:`aerostate_ros.sim.tunnel`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import yaml
+
+from aerostate_ros import __version__
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model.config import build_model, read_yaml
+from aerostate_ros.sim import tunnel
+from aerostate_ros.sim.sensors import (FLIGHT_SENSORS, TUNNEL_SENSORS, SensorSpec,
+                                       SensorStreams, synthesize_sensors)
+from aerostate_ros.sim.truth import TruthHistory
+
+KINDS = ("flight", "tunnel")
+
+
+def config_directory() -> Path:
+    """The configuration files: ``config/`` of a source tree, else share/aerostate_ros/config."""
+    source = Path(__file__).resolve().parents[2] / "config"
+    if source.is_dir():
+        return source
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory("aerostate_ros")) / "config"
+
+
+def resolve_config(path) -> Path:
+    """``path`` if it is a file, else the file of that name in :func:`config_directory`."""
+    given = Path(path)
+    if given.is_file():
+        return given
+    bundled = config_directory() / given
+    if not given.is_absolute() and bundled.is_file():
+        return bundled
+    raise AerostateError(f"{path}: configuration file not found")
+
+
+def _display_path(path: Path) -> str:
+    """The path relative to the config directory when it is a bundled file."""
+    try:
+        return str(path.resolve().relative_to(config_directory().resolve()))
+    except ValueError:
+        return str(path)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``."""
+
+    name: str
+    kind: str
+    description: str
+    default_duration_s: float
+    default_config: str
+    sensors: SensorSpec
+    truth: Callable
+
+
+# --- wind-tunnel presets ------------------------------------------------------
+
+_DEG = math.pi / 180.0
+_DELTA_MEAN_ALPHA = 30.0 * _DEG        # in the breakdown range of x0(α), Fig. 3
+_DELTA_PITCH_AMPLITUDE = 5.0 * _DEG
+_ROLL_INCIDENCE = 30.0 * _DEG
+_ROLL_AMPLITUDE = 10.0 * _DEG
+FREE_PITCH_RIG = tunnel.FreePitchRig(
+    scale=1.0 / 15.0, airspeed=40.0, pitch_inertia=0.03, trim_alpha=35.0 * _DEG,
+    hold_alpha=5.0 * _DEG, release_s=0.5)
+AIRFOIL_RAMPS = tunnel.RampProgram(
+    alpha_low=0.0, alpha_high=30.0 * _DEG, reduced_rates=(0.005, 0.01, 0.02, 0.04),
+    hold_s=0.5, corner_s=0.05)
+
+
+def _tunnel_model(config: dict, source: str):
+    """The model and its ``tunnel.airspeed_mps``."""
+    model = build_model(config, source=source)
+    if model.tunnel_airspeed_mps is None:
+        raise AerostateError(f"{source}: tunnel.airspeed_mps: needed for a wind-tunnel run")
+    return model, model.tunnel_airspeed_mps
+
+
+def _pitch_oscillation(reduced_frequency: float):
+    def truth(config, source, duration, seed, progress):
+        model, airspeed = _tunnel_model(config, source)
+        return tunnel.forced_pitch_oscillation(
+            model, _DELTA_MEAN_ALPHA, _DELTA_PITCH_AMPLITUDE, reduced_frequency, duration,
+            airspeed)
+    return truth
+
+
+def _roll_oscillation(reduced_frequency: float):
+    def truth(config, source, duration, seed, progress):
+        model, airspeed = _tunnel_model(config, source)
+        span = getattr(model, "span_m", None)
+        if span is None:
+            raise AerostateError(f"{source}: a roll oscillation needs a delta wing with a "
+                                 "roll block (reference.span_m, roll:)")
+        return tunnel.forced_roll_oscillation(
+            model, _ROLL_INCIDENCE, _ROLL_AMPLITUDE, reduced_frequency, duration, airspeed, span)
+    return truth
+
+
+def _airfoil_ramps(config, source, duration, seed, progress):
+    model, airspeed = _tunnel_model(config, source)
+    return tunnel.airfoil_ramps(model, AIRFOIL_RAMPS, duration, airspeed)
+
+
+def _free_pitch(config, source, duration, seed, progress):
+    model = FREE_PITCH_RIG.scaled_model(config, source)
+    return tunnel.free_pitch_release(model, FREE_PITCH_RIG, duration)
+
+
+def _tunnel_presets():
+    presets = [
+        Preset("tunnel_free_pitch", "tunnel",
+               "Fig. 6: 1:15 generic fighter on a cardan joint at 40 m/s, held at alpha 5 deg, "
+               "released at 0.5 s to the 35 deg trim of its fixed elevator",
+               5.0, "generic_fighter.yaml", TUNNEL_SENSORS, _free_pitch),
+        Preset("tunnel_airfoil_ramps", "tunnel",
+               "Fig. 2: NACA 0015 ramps 0 -> 30 -> 0 deg at alpha_dot c/V = 0.005, 0.01, "
+               "0.02, 0.04",
+               20.0, "naca0015.yaml", TUNNEL_SENSORS, _airfoil_ramps),
+    ]
+    for k, duration in ((0.015, 25.0), (0.144, 9.0), (0.306, 8.0)):
+        presets.append(Preset(
+            f"tunnel_delta_pitch_k{round(k * 1000):03d}", "tunnel",
+            f"Fig. 4: A = 1.5 delta wing, forced pitch oscillation alpha = 30 +/- 5 deg at "
+            f"omega = {k} V/c", duration, "delta_wing_a15_wind.yaml", TUNNEL_SENSORS,
+            _pitch_oscillation(k)))
+    for k, duration in ((0.030, 8.0), (0.061, 6.0), (0.122, 4.0)):
+        presets.append(Preset(
+            f"tunnel_delta_roll_k{round(k * 1000):03d}", "tunnel",
+            f"Fig. 5: A = 1.5 delta wing on a rolling sting at 30 deg, phi = +/- 10 deg "
+            f"at omega = {k} V/b", duration, "delta_wing_a15_wind.yaml", TUNNEL_SENSORS,
+            _roll_oscillation(k)))
+    return presets
+
+
+def _registry() -> dict:
+    return {p.name: p for p in _tunnel_presets()}
+
+
+PRESETS = _registry()
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise AerostateError(f"unknown preset {name!r}; `aerostate synth --list` lists "
+                             f"{len(PRESETS)} presets")
+    return PRESETS[name]
+
+
+# --- synthesis ---------------------------------------------------------------
+
+@dataclass
+class Synthesis:
+    """One synthesized run: its truth, sensor streams and bag metadata."""
+
+    preset: Preset
+    seed: int
+    duration: float
+    config_path: Path
+    truth: TruthHistory
+    streams: SensorStreams
+    metadata: dict
+
+    def messages(self):
+        """(stamp_ns, topic, ROS message), in stamp order."""
+        return self.streams.messages()
+
+
+def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
+               progress=None) -> Synthesis:
+    """Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
+
+    ``config`` is a configuration file (default: the preset's); its optional
+    ``sensors:`` section overrides the preset's instrumentation
+    (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
+    truth simulation.
+    """
+    preset = get_preset(name)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise AerostateError(f"seed: must be a non-negative integer, got {seed!r}")
+    duration = preset.default_duration_s if duration is None else float(duration)
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise AerostateError(f"duration: must be a positive number of seconds, got {duration!r}")
+    path = resolve_config(preset.default_config if config is None else config)
+    text = path.read_bytes()
+    data = read_yaml(path)
+    spec = preset.sensors.with_mapping(data.get("sensors"), source=str(path))
+    truth = preset.truth(data, str(path), duration, seed, progress)
+    streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == "tunnel")
+    metadata = {
+        "preset": preset.name,
+        "kind": preset.kind,
+        "description": preset.description,
+        "seed": str(seed),
+        "duration_s": repr(duration),
+        "config": _display_path(path),
+        "config_sha256": hashlib.sha256(text).hexdigest(),
+        "config_yaml": text.decode("utf-8"),
+        "package_version": __version__,
+        "sensor_spec": spec.to_yaml(),
+        "sensor_errors": yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
+        "frame_id": "base_link_frd",
+    }
+    return Synthesis(preset, seed, duration, path, truth, streams, metadata)
+
+
+__all__ = ["KINDS", "PRESETS", "Preset", "Synthesis", "config_directory", "get_preset",
+           "resolve_config", "synthesize"]
