@@ -179,8 +179,9 @@ def seconds(tau_reduced: float, length_m: float, airspeed_mps: float) -> float:
     return tau_reduced * length_m / max(airspeed_mps, MIN_AIRSPEED_MPS)
 
 
-# Below this the c/V time scale is meaningless; it keeps τ finite at V → 0.
-MIN_AIRSPEED_MPS = 1.0
+# Keeps τ and the rate normalizations finite at V → 0; well below the slowest
+# configuration (the water tunnel, 0.1 m/s), which must not be clipped.
+MIN_AIRSPEED_MPS = 0.01
 
 __all__ = ["Inputs", "INPUT_NAMES", "StateSpaceModel", "RelaxationModel", "seconds",
            "MIN_AIRSPEED_MPS"]
