@@ -16,6 +16,8 @@ COMMAND_MODULES = (
     "simulate",
     "derivatives",
     "stability",
+    "synth",
+    "plot",
 )
 
 
