@@ -19,6 +19,10 @@
 # Rates are normalized as in the paper: q cbar/V, alpha_dot cbar/V, p b/V,
 # r b/V, beta_dot b/V. Controls in rad; positive elevator trailing edge
 # down, positive aileron rolls right, positive rudder yaws left.
+# Elevator power C_mde = -0.9 (C_Zde = -0.6, implied tail arm 1.5 cbar) is
+# that of a supermaneuverable fighter: with the F-16's 25 deg stabilator
+# travel it lets the JSBSim flight reach alpha ~ 90 deg in a Cobra-like pull
+# (aerostate_ros/sim/flight.py); with -0.6 the pull peaked below 80 deg.
 name: generic_fighter
 model: aircraft
 reference:
@@ -62,7 +66,7 @@ derivatives:
   C_Ydr: 0.15
   C_Zq: -4.0
   C_Zalpha_dot: -1.5
-  C_Zde: -0.4
+  C_Zde: -0.6
   C_lp: -0.2
   C_lr: 0.05
   C_lbeta_dot: 0.0
@@ -70,7 +74,7 @@ derivatives:
   C_ldr: 0.01
   C_mq: -2.5
   C_malpha_dot: -1.0
-  C_mde: -0.6
+  C_mde: -0.9
   C_np: -0.02
   C_nr: -0.2
   C_nda: 0.0
