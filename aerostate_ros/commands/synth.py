@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.sim.presets import PRESETS, synthesize
+from aerostate_ros.sim.presets import PRESETS, get_preset, synthesize
 
 NAME = "synth"
 HELP = "synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)"
@@ -50,6 +50,7 @@ def run(args) -> int:
         return 0
     if args.preset is None:
         raise AerostateError("a preset name is needed (see `aerostate synth --list`)")
+    get_preset(args.preset)
     if args.out is None:
         raise AerostateError("--out: required (the bag to write, BAG.mcap)")
     if not args.out.endswith(".mcap"):
