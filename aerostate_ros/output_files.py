@@ -45,7 +45,7 @@ def write_csv(path, columns: dict):
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_path(path) as temporary:
         np.savetxt(temporary, data, delimiter=",", header=",".join(names), comments="",
-                   fmt="%.10g")
+                   fmt="%.12g")
 
 
 __all__ = ["atomic_path", "write_csv"]
