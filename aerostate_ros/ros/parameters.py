@@ -1,0 +1,142 @@
+"""The node's ROS parameters, declared from :class:`EstimatorSettings`' field metadata.
+
+Every setting is one parameter of the same name. Its descriptor comes from
+the field's metadata (the single source of truth): the description with
+its unit, the range as a ``FloatingPointRange`` / ``IntegerRange`` (for
+scalar numbers; lists state it in ``additional_constraints``), the choices
+of a string, and ``read_only`` for the settings that define the filter's
+structure (only ``runtime`` settings -- noise, gate, timeouts, margin
+thresholds -- may change while the node runs). Defaults are the packaged
+``config/estimator.yaml``; ``--params-file`` and ``-p`` override them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import array
+from dataclasses import fields
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+
+from aerostate_ros import records
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import EstimatorSettings
+
+SETTINGS_KEYS = EstimatorSettings.keys()
+
+# Input topic -> the name EstimatorSettings.timeout_s() knows it by.
+TIMEOUT_NAMES = {
+    records.TOPIC_AIR_DATA: "air_data",
+    records.TOPIC_DYNAMIC_PRESSURE: "dynamic_pressure",
+    records.TOPIC_IMU: "imu",
+    records.TOPIC_CONTROLS: "controls",
+}
+
+_TYPE_NAMES = {
+    ParameterType.PARAMETER_STRING: "string",
+    ParameterType.PARAMETER_DOUBLE: "double",
+    ParameterType.PARAMETER_INTEGER: "integer",
+    ParameterType.PARAMETER_STRING_ARRAY: "string array",
+    ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+}
+
+
+def _parameter_type(field_type: str, meta: dict) -> int:
+    if field_type == "str":
+        return ParameterType.PARAMETER_STRING
+    if field_type == "int":
+        return ParameterType.PARAMETER_INTEGER
+    if field_type == "tuple":
+        return (ParameterType.PARAMETER_STRING_ARRAY if meta["choices"]
+                else ParameterType.PARAMETER_DOUBLE_ARRAY)
+    return ParameterType.PARAMETER_DOUBLE
+
+
+def _field_types() -> dict:
+    return {f.name: f.type for f in fields(EstimatorSettings)}
+
+
+def descriptors() -> dict:
+    """name -> ParameterDescriptor, in the order EstimatorSettings declares them."""
+    types = _field_types()
+    out = {}
+    for name, meta in EstimatorSettings.parameters():
+        kind = _parameter_type(types[name], meta)
+        unit = f" [{meta['unit']}]" if meta["unit"] else ""
+        descriptor = ParameterDescriptor(
+            name=name, type=kind, description=meta["description"] + unit,
+            read_only=not meta["runtime"])
+        low, high = meta["range"]
+        constraints = []
+        if meta["choices"]:
+            constraints.append("one of: " + ", ".join(meta["choices"]))
+        if low is not None and high is not None:
+            if kind == ParameterType.PARAMETER_DOUBLE:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+            elif kind == ParameterType.PARAMETER_INTEGER:
+                descriptor.integer_range = [
+                    IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+            else:
+                constraints.append(f"each element in [{low:g}, {high:g}]")
+        if not meta["runtime"]:
+            constraints.append("set at start-up only")
+        descriptor.additional_constraints = "; ".join(constraints)
+        out[name] = descriptor
+    return out
+
+
+def plain(value):
+    """A ROS parameter value as EstimatorSettings takes it (lists, not array.array)."""
+    return list(value) if isinstance(value, (array.array, list, tuple)) else value
+
+
+def declare_settings(node) -> EstimatorSettings:
+    """Declare every setting on ``node`` (packaged defaults); return the validated settings.
+
+    Raises AerostateError naming the parameter when an override has the
+    wrong type or is out of range, or when the values fail validation.
+    """
+    defaults = EstimatorSettings.default().to_dict()
+    for name, descriptor in descriptors().items():
+        try:
+            node.declare_parameter(name, defaults[name], descriptor)
+        except ParameterException as exc:   # wrong type, out of range: rclpy's reason
+            reason = " ".join(str(exc).split()).removesuffix(f": {name}")
+            raise AerostateError(f"parameter {name}: {reason}") from None
+    values = {name: plain(node.get_parameter(name).value) for name in SETTINGS_KEYS}
+    return EstimatorSettings.from_dict(values, source=f"{node.get_name()} parameters")
+
+
+def timeout_s(settings: EstimatorSettings, topic: str) -> float:
+    return settings.timeout_s(TIMEOUT_NAMES[topic])
+
+
+def parameters_help() -> str:
+    """The parameter list for ``estimator --help``."""
+    defaults = EstimatorSettings.default().to_dict()
+    lines = ["parameters (--ros-args -p NAME:=VALUE or --params-file FILE; "
+             "* = changeable at run time):"]
+    for name, d in descriptors().items():
+        marker = " " if d.read_only else "*"
+        lines.append(f"  {marker} {name} ({_TYPE_NAMES[d.type]}, default {defaults[name]!r})")
+        lines.append(f"      {d.description}")
+        if d.floating_point_range:
+            r = d.floating_point_range[0]
+            lines.append(f"      range [{r.from_value:g}, {r.to_value:g}]")
+        if d.integer_range:
+            r = d.integer_range[0]
+            lines.append(f"      range [{r.from_value}, {r.to_value}]")
+        extra = d.additional_constraints.replace("; set at start-up only", "").replace(
+            "set at start-up only", "")
+        if extra:
+            lines.append(f"      {extra}")
+    return "\n".join(lines)
+
+
+def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """Parser of the non-ROS arguments: only --help, which also lists the parameters."""
+    return argparse.ArgumentParser(
+        prog=prog, description=description, epilog=parameters_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -1,0 +1,222 @@
+"""Replay a bag through the estimator node: player -> node -> recorder, in one process.
+
+:func:`replay_through_node` starts three nodes on a private rclpy
+:class:`~rclpy.context.Context` and one executor:
+
+* :class:`BagPlayer` publishes the bag's input topics (sensor-data QoS, as
+  the sensor drivers do) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 100 Hz
+  of bag time, like ``ros2 bag play --clock 100``);
+* the :class:`~aerostate_ros.ros.estimator_node.EstimatorNode`, with
+  ``use_sim_time`` on, exactly as it runs on an aircraft;
+* :class:`BagRecorder` subscribes to every output topic and writes what it
+  receives into an MCAP bag with :class:`~aerostate_ros.bag.BagWriter`.
+
+Flow control, so that nothing is dropped on the way (the node's
+subscriptions are best effort): the player publishes one message, then spins
+the executor until the node has taken it (its input counters), the node's
+clock has reached the message's ``/clock`` time and the recorder holds every
+output the node has published; only then the next message goes out. The node
+therefore sees the bag's messages in the bag's order, as
+``aerostate replay --direct`` feeds them to the core, which is what makes
+both paths give the same estimates. A message that does not arrive within
+:data:`DELIVERY_TIMEOUT_S` is an error, never a silent drop. ``rate=None``
+runs as fast as this allows; ``rate=R`` also paces the messages at R× the
+bag's time.
+
+The private context has DDS discovery switched off
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` while it initialises): the three nodes
+share one participant and match inside the process, and no replayed ``imu``
+message can reach, or be disturbed by, a live ROS system on the same domain.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from tqdm import tqdm
+
+from aerostate_ros import __version__, records
+from aerostate_ros.bag import BagReader, BagWriter, message_class
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.ros.estimator_node import INPUT_TOPICS, OUTPUT_TOPICS, EstimatorNode, make_executor
+
+CLOCK_PERIOD_NS = 10_000_000
+# rclpy's TimeSource subscribes /clock best effort, depth 1.
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# Deep enough that the recorder never loses an output between two spins.
+RECORDER_QOS = QoSProfile(depth=1000)
+DELIVERY_TIMEOUT_S = 10.0
+REQUIRED_TOPICS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
+
+
+class BagPlayer(Node):
+    """Publishes recorded input messages and the bag's time on ``/clock``."""
+
+    def __init__(self, topic_types: dict, *, context: Context):
+        super().__init__("aerostate_replay_player", context=context)
+        self._pubs = {topic: self.create_publisher(message_class(type_name), topic,
+                                                   qos_profile_sensor_data)
+                      for topic, type_name in topic_types.items()}
+        self._clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.sent = Counter()
+        self.clock_ns: int | None = None
+
+    def matched(self) -> bool:
+        pubs = [*self._pubs.values(), self._clock_pub]
+        return all(p.get_subscription_count() > 0 for p in pubs)
+
+    def publish_clock(self, time_ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(time_ns, 1_000_000_000)
+        self._clock_pub.publish(msg)
+        self.clock_ns = time_ns
+
+    def publish(self, topic: str, msg) -> None:
+        self._pubs[topic].publish(msg)
+        self.sent[topic] += 1
+
+
+class BagRecorder(Node):
+    """Writes every message of the given topics into a :class:`BagWriter`."""
+
+    def __init__(self, writer: BagWriter, topic_classes: dict, *, context: Context):
+        super().__init__("aerostate_replay_recorder", context=context)
+        self._writer = writer
+        self.received = Counter()
+        self._subs = [self.create_subscription(cls, topic, self._recorder_for(topic), RECORDER_QOS)
+                      for topic, cls in topic_classes.items()]
+
+    def _recorder_for(self, topic: str):
+        def record(msg):
+            self._writer.write(topic, msg)
+            self.received[topic] += 1
+        return record
+
+    def matched(self) -> bool:
+        return all(s.get_publisher_count() > 0 for s in self._subs)
+
+
+@dataclass
+class NodeReplayResult:
+    """What a replay through the node produced, besides the output bag."""
+
+    estimates: list = field(default_factory=list)   # aerostate_ros.estimation.Estimate, in order
+    messages_in: Counter = field(default_factory=Counter)
+    messages_out: Counter = field(default_factory=Counter)
+    dropped: dict = field(default_factory=dict)      # topic -> {reason: count}, by the node
+    bag_duration_s: float = 0.0
+    wall_time_s: float = 0.0
+
+    @property
+    def speed(self) -> float:
+        """Bag time replayed per wall-clock second."""
+        return self.bag_duration_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+
+def _private_context() -> Context:
+    context = Context()
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    # rcl reads the discovery range from the environment when a context is
+    # initialised; rclpy offers no other way to set it per context.
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    try:
+        rclpy.init(args=[], context=context)
+    finally:
+        if previous is None:
+            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    return context
+
+
+def _spin_until(executor, done, what: str) -> None:
+    deadline = time.monotonic() + DELIVERY_TIMEOUT_S
+    while not done():
+        if time.monotonic() > deadline:
+            raise AerostateError(f"replay through the node: {what} not delivered within "
+                                 f"{DELIVERY_TIMEOUT_S:g} s")
+        executor.spin_once(timeout_sec=0.1)
+
+
+def replay_through_node(bag_path, out_path, parameters: dict, *, rate: float | None = None,
+                        progress: bool = True) -> NodeReplayResult:
+    """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
+
+    ``parameters`` are the node's parameters (the ``ros__parameters`` of an
+    estimator configuration), over the package defaults. ``rate``: None for
+    as fast as the node keeps up, else the speed-up over the bag's time.
+    """
+    if rate is not None and not rate > 0.0:
+        raise AerostateError(f"--rate must be > 0, got {rate}")
+    reader = BagReader(bag_path)
+    reader.require({topic: records.TOPIC_TYPES[topic] for topic in REQUIRED_TOPICS})
+    bag_topics = reader.topics()
+    inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
+    total = sum(1 for _ in reader.messages(list(inputs)))   # for the progress bar
+    result = NodeReplayResult()
+    overrides = [Parameter(k, value=v) for k, v in parameters.items()]
+    overrides.append(Parameter("use_sim_time", value=True))
+
+    context = _private_context()
+    executor = make_executor(context)
+    nodes = []
+    try:
+        node = EstimatorNode(context=context, parameter_overrides=overrides,
+                             on_estimate=result.estimates.append)
+        nodes.append(node)
+        metadata = {"source_bag": os.fspath(bag_path), "replay": "node",
+                    "package_version": __version__}
+        with BagWriter(out_path, metadata, protect=[bag_path]) as writer:
+            player = BagPlayer(inputs, context=context)
+            recorder = BagRecorder(writer, OUTPUT_TOPICS, context=context)
+            nodes += [player, recorder]
+            for n in nodes:
+                executor.add_node(n)
+            _spin_until(executor, lambda: player.matched() and recorder.matched(),
+                        "discovery of the player, node and recorder")
+
+            def delivered():
+                return (all(node.inputs[t].received == player.sent[t] for t in inputs)
+                        and node.clock_ns() >= player.clock_ns
+                        and all(recorder.received[t] == node.published[t] for t in OUTPUT_TOPICS))
+
+            first_ns = last_ns = None
+            start = time.perf_counter()
+            with tqdm(total=total, unit="msg", desc="replay (node)", disable=not progress,
+                      leave=False) as bar:
+                for topic, time_ns, msg in reader.messages(list(inputs)):
+                    if first_ns is None:
+                        first_ns = time_ns
+                    last_ns = time_ns
+                    if rate is not None:
+                        due = start + (time_ns - first_ns) * 1e-9 / rate
+                        while (wait := due - time.perf_counter()) > 0.0:
+                            executor.spin_once(timeout_sec=wait)
+                    if player.clock_ns is None or time_ns >= player.clock_ns + CLOCK_PERIOD_NS:
+                        player.publish_clock(time_ns)
+                    player.publish(topic, msg)
+                    _spin_until(executor, delivered, f"{topic} message at {time_ns} ns")
+                    bar.update()
+            node.finish()   # end of the stream: release what the reorder window holds
+            _spin_until(executor, delivered, "the last outputs")
+            result.wall_time_s = time.perf_counter() - start
+        result.bag_duration_s = 0.0 if first_ns is None else (last_ns - first_ns) * 1e-9
+        result.messages_in = Counter(player.sent)
+        result.messages_out = Counter(recorder.received)
+        result.dropped = node.dropped_counts()
+    finally:
+        for n in nodes:
+            executor.remove_node(n)
+            n.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    return result
