@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "stability",
     "synth",
     "plot",
+    "identify_fo",
 )
 
 
