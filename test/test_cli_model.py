@@ -168,6 +168,8 @@ def test_derivatives_csv_equals_the_analytic_method(configs, out_dir, capsys, na
      "does not exist"),
     (["simulate", "{naca0015}", "--motion", "ramp", "--csv", "{out}/a.csv", "--plot", "{out}/a.svg"],
      "--plot: must name a .png file"),
+    (["simulate", "{naca0015}", "--motion", "ramp", "--sample-rate", "1e9", "--csv", "{out}/a.csv"],
+     "use a lower sample rate"),
     (["simulate", "{bad}", "--motion", "ramp", "--csv", "{out}/a.csv"],
      "flow_state.tau1: must be positive, got -1"),
 ])

@@ -19,6 +19,8 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import load_model
 from aerostate_ros.model.linearization import (fourier_projection, pitch_oscillation_derivatives,
                                                roll_oscillation_derivatives)
+from aerostate_ros.model.motions import (alpha_rate, angular_frequency, harmonic_pitch,
+                                         harmonic_roll, pitch_ramp)
 
 DEG = math.pi / 180.0
 TOLERANCE = 0.02
@@ -43,6 +45,40 @@ def pitch_grid(model, angles_deg, frequencies, airspeed, output=None, amplitude=
             measured.append(pitch_oscillation_derivatives(model, angle * DEG, k, airspeed,
                                                           output=output, amplitude=amplitude))
     return worst_relative_error(measured, analytic)
+
+
+def test_harmonic_motions_have_consistent_rates():
+    omega = angular_frequency(0.3, 20.0, 0.5)
+    assert omega == pytest.approx(12.0)
+    times, inputs = harmonic_pitch(0.4, 0.05, omega, 20.0, cycles=2, sample_interval=1e-4)
+    assert times[-1] == pytest.approx(2 * 2 * math.pi / omega)
+    alpha = np.array([u.alpha for u in inputs])
+    alpha_dot = np.array([u.alpha_dot for u in inputs])
+    np.testing.assert_allclose(np.gradient(alpha, times)[1:-1], alpha_dot[1:-1], atol=1e-6)
+    assert all(u.q == u.alpha_dot and u.airspeed == 20.0 for u in inputs)
+    times, inputs = harmonic_roll(0.6, 0.1, omega, 20.0, cycles=1, sample_interval=1e-4)
+    beta = np.array([u.beta for u in inputs])
+    p = np.array([u.p for u in inputs])
+    np.testing.assert_allclose(beta, 0.1 * np.sin(omega * times) * math.sin(0.6), atol=1e-15)
+    np.testing.assert_allclose(np.gradient(beta, times)[1:-1] / math.sin(0.6), p[1:-1], atol=1e-6)
+    np.testing.assert_allclose([u.beta_dot for u in inputs], p * math.sin(0.6), atol=1e-15)
+    assert all(u.alpha == 0.6 and u.q == 0.0 for u in inputs)
+
+
+def test_ramp_holds_ramps_and_holds():
+    rate = alpha_rate(0.02, 14.0, 0.55)
+    times, inputs = pitch_ramp(0.0, 0.5, rate, 14.0, 1e-3, hold_before=0.1, hold_after=0.2)
+    alpha = np.array([u.alpha for u in inputs])
+    alpha_dot = np.array([u.alpha_dot for u in inputs])
+    np.testing.assert_allclose(np.diff(times), 1e-3)
+    assert times[-1] >= 0.1 + 0.5 / rate + 0.2
+    assert np.all(alpha[times < 0.1] == 0.0) and np.all(alpha[times > 0.1 + 0.5 / rate] == 0.5)
+    moving = (times > 0.1) & (times < 0.1 + 0.5 / rate)
+    np.testing.assert_allclose(alpha[moving], rate * (times[moving] - 0.1), atol=1e-12)
+    assert np.all(alpha_dot[moving] == rate) and np.all(alpha_dot[times < 0.1] == 0.0)
+    assert all(u.q == u.alpha_dot for u in inputs)
+    with pytest.raises(AerostateError, match="sign of end"):
+        pitch_ramp(0.5, 0.0, rate, 14.0, 1e-3)
 
 
 def test_fourier_projection_recovers_a_known_harmonic():

@@ -57,23 +57,23 @@ def add_arguments(parser):
     parser.add_argument("--motion", choices=MOTIONS, default="harmonic",
                         help="prescribed motion (default: harmonic); roll-harmonic needs the "
                              "delta-wing roll model")
-    parser.add_argument("--alpha0-deg", type=float,
+    parser.add_argument("--alpha0-deg", type=float, metavar="A",
                         help="harmonic: mean angle of attack; roll-harmonic: the fixed incidence "
                              "[deg] (required for both)")
-    parser.add_argument("--amplitude-deg", type=float,
+    parser.add_argument("--amplitude-deg", type=float, metavar="D",
                         help="harmonic: pitch amplitude D; roll-harmonic: roll amplitude Φ [deg] "
                              "(required)")
-    parser.add_argument("--reduced-frequency", type=float,
+    parser.add_argument("--reduced-frequency", type=float, metavar="K",
                         help="harmonic: k = ω·c/V with c = reference.chord_m; roll-harmonic: "
                              "k = ω·b/V with b = reference.span_m (required)")
-    parser.add_argument("--cycles", type=float,
+    parser.add_argument("--cycles", type=float, metavar="N",
                         help=f"harmonic motions: number of periods (default "
                              f"{HARMONIC_DEFAULTS['cycles']:g})")
-    parser.add_argument("--alpha-start-deg", type=float,
+    parser.add_argument("--alpha-start-deg", type=float, metavar="A",
                         help=f"ramp: initial angle [deg] (default {RAMP_DEFAULTS['alpha_start_deg']:g})")
-    parser.add_argument("--alpha-end-deg", type=float,
+    parser.add_argument("--alpha-end-deg", type=float, metavar="B",
                         help=f"ramp: final angle [deg] (default {RAMP_DEFAULTS['alpha_end_deg']:g})")
-    parser.add_argument("--rate", type=float,
+    parser.add_argument("--rate", type=float, metavar="R",
                         help="ramp: R = α̇·c/V, nondimensional, negative for a down-ramp "
                              f"(default ±{RAMP_DEFAULTS['rate']:g}, signed by the ramp's direction)")
     parser.add_argument("--airspeed", type=float, metavar="MPS",

@@ -42,6 +42,17 @@ def harmonic_signal(times, mean: float, amplitude: float, omega: float):
     return mean + amplitude * np.sin(omega * times), amplitude * omega * np.cos(omega * times)
 
 
+# A motion is a list of Inputs (~0.3 kB each): beyond this it would not fit in memory.
+MAX_SAMPLES = 5_000_000
+
+
+def _sample_count(intervals: int) -> int:
+    if intervals + 1 > MAX_SAMPLES:
+        raise AerostateError(f"motion: {intervals + 1} samples is more than {MAX_SAMPLES}; "
+                             "use a lower sample rate or a shorter motion")
+    return intervals
+
+
 def _periodic_times(omega: float, cycles: float, sample_interval: float):
     """Uniform times over ``cycles`` periods, the interval shortened to fit them exactly."""
     if not (omega > 0.0 and math.isfinite(omega)):
@@ -50,7 +61,7 @@ def _periodic_times(omega: float, cycles: float, sample_interval: float):
         raise AerostateError(f"cycles: must be positive, got {cycles!r}")
     _check_interval(sample_interval)
     duration = cycles * 2.0 * math.pi / omega
-    intervals = max(1, math.ceil(duration / sample_interval - 1e-9))
+    intervals = _sample_count(max(1, math.ceil(duration / sample_interval - 1e-9)))
     return np.linspace(0.0, duration, intervals + 1)
 
 
@@ -108,7 +119,7 @@ def pitch_ramp(alpha_start: float, alpha_end: float, rate: float, airspeed: floa
         raise AerostateError("ramp: hold times must not be negative")
     ramp_start = hold_before
     ramp_end = hold_before + (alpha_end - alpha_start) / rate
-    intervals = math.ceil((ramp_end + hold_after) / sample_interval - 1e-9)
+    intervals = _sample_count(math.ceil((ramp_end + hold_after) / sample_interval - 1e-9))
     times = np.arange(intervals + 1) * sample_interval
     alpha = np.clip(alpha_start + rate * (times - ramp_start),
                     min(alpha_start, alpha_end), max(alpha_start, alpha_end))
