@@ -30,8 +30,8 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.motions import angular_frequency, harmonic_pitch, harmonic_roll
 
-# 0.25°: small enough that the response is linear to ~1e-4, large enough to stay
-# far above round-off.
+# 0.25°, the test amplitude: the fundamental's nonlinear part stays below
+# 1% of the largest derivative for the shipped configurations (k ≤ 0.4 for the airfoil).
 DEFAULT_AMPLITUDE = math.radians(0.25)
 # The transient decays as exp(−t/τ1); it is discarded until it is below this
 # fraction of its initial size.
