@@ -13,7 +13,7 @@ Reduction (body FRD, at the IMU samples):
 * forces: (C_X, C_Y, C_Z) = (m·f − T)/(q̄·S), f the specific force;
 * moments from the Euler equations, M = J·ω̇ + ω × (J·ω), with
   C_l = M_x/(q̄·S·b), C_m = M_y/(q̄·S·c̄), C_n = M_z/(q̄·S·b);
-* ω, ω̇, f and the air data are smoothed (and ω differentiated) with a
+* ω, ω̇, f, T and the air data are smoothed (and ω differentiated) with a
   Savitzky–Golay filter (scipy ``savgol_filter``, cubic, ``window_s`` wide)
   on the nominal sample interval; the timestamp jitter is ignored.
 
@@ -112,7 +112,8 @@ def measured_coefficients(t_imu, gyro, accel, t_air, velocity_boom, dynamic_pres
     alpha, beta, speed = flow_angles(v_cg)
 
     S, c, b = geometry.area_m2, geometry.chord_m, geometry.span_m
-    thrust = np.zeros_like(force) if thrust is None else np.asarray(thrust, dtype=float)
+    # smoothed like f, so that a thrust step cancels in m·f − T
+    thrust = np.zeros_like(force) if thrust is None else smooth(t_imu, thrust, window_s)
     forces = (mass.mass_kg * force - thrust) / (qbar * S)[:, None]
     J = mass.inertia
     moments = rates_dot @ J.T + np.cross(rates, rates @ J.T)

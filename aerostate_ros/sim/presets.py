@@ -25,6 +25,7 @@ from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim import tunnel
+from aerostate_ros.sim.flight import FLIGHT_PRESETS, simulate_flight
 from aerostate_ros.sim.sensors import (FLIGHT_SENSORS, TUNNEL_SENSORS, SensorSpec,
                                        SensorStreams, synthesize_sensors)
 from aerostate_ros.sim.truth import TruthHistory
@@ -153,8 +154,26 @@ def _tunnel_presets():
     return presets
 
 
+# --- flight presets ------------------------------------------------------------
+
+FLIGHT_CONFIG = "generic_fighter.yaml"
+
+
+def _flight(name: str):
+    def truth(config, source, duration, seed, progress):
+        return TruthHistory.from_flight(simulate_flight(
+            name, duration=duration, seed=seed, config_path=source, progress=progress))
+    return truth
+
+
+def _flight_presets():
+    return [Preset(p.name, "flight", p.description, p.default_duration_s, FLIGHT_CONFIG,
+                   FLIGHT_SENSORS, _flight(p.name))
+            for p in FLIGHT_PRESETS.values()]
+
+
 def _registry() -> dict:
-    return {p.name: p for p in _tunnel_presets()}
+    return {p.name: p for p in _flight_presets() + _tunnel_presets()}
 
 
 PRESETS = _registry()

@@ -50,6 +50,9 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.sim.truth import TruthHistory
 
 _DEG = math.pi / 180.0
+# Sample counts are rounded with this slack (in samples): a simulator's clock
+# accumulates its step and ends a few ulps away from the nominal duration.
+CLOCK_TOLERANCE = 1e-6
 
 
 def _spec(default, key: str, scale: float = 1.0, doc: str = ""):
@@ -242,7 +245,7 @@ class SensorStreams:
 
 def sample_times(rate_hz: float, t_end: float, jitter_s: float, rng) -> np.ndarray:
     """k/f + U(−j, j) for k ≥ 1, all within (0, t_end]."""
-    last = int(math.floor((t_end - jitter_s) * rate_hz + 1e-9))
+    last = int(math.floor((t_end - jitter_s) * rate_hz + CLOCK_TOLERANCE))
     nominal = np.arange(1, last + 1) / rate_hz
     return nominal + rng.uniform(-jitter_s, jitter_s, size=nominal.shape)
 
@@ -270,8 +273,11 @@ class _Resampler:
             raise AerostateError("truth history: a channel is NaN only in part of the run")
         self._pchip = PchipInterpolator(truth.t, channels[:, self._finite], axis=0,
                                         extrapolate=False)
+        self._start, self._end = float(truth.t[0]), float(truth.t[-1])
 
     def __call__(self, t) -> dict:
+        # A simulator's accumulated clock may end a few ulps short of the nominal end.
+        t = np.clip(t, self._start, self._end)
         values = np.full((len(t), len(self._finite)), np.nan)
         values[:, self._finite] = self._pchip(t)
         return {name: values[:, s] for name, s in self._slices.items()}
@@ -356,7 +362,8 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
         balance_records = [records.Coefficients(float(t), c) for t, c in zip(t_bal, measured)]
 
     # truth at exact times
-    t_truth = np.arange(0, int(math.floor(t_end * spec.truth_rate_hz + 1e-9)) + 1) / spec.truth_rate_hz
+    last = int(math.floor(t_end * spec.truth_rate_hz + CLOCK_TOLERANCE))
+    t_truth = np.arange(last + 1) / spec.truth_rate_hz
     tt = resample(t_truth)
     names = truth.flow_state_names
     truth_air = [records.AirData(float(t), v, np.zeros((3, 3)))
