@@ -88,8 +88,10 @@ class EstimatorNode(Node):
     collects them for its CSV).
     """
 
-    def __init__(self, *, context=None, parameter_overrides=None, on_estimate=None):
-        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
+    def __init__(self, *, context=None, namespace=None, parameter_overrides=None,
+                 on_estimate=None):
+        super().__init__(NODE_NAME, context=context, namespace=namespace,
+                         parameter_overrides=parameter_overrides)
         self.settings = parameters.declare_settings(self)
         model = load_model(resolve_config(self.settings.model_config))
         self.estimator = FlowStateEstimator(model, self.settings)
@@ -222,7 +224,10 @@ def main(args=None):
         node = EstimatorNode()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            # EventsExecutor.spin() would block Ctrl-C in C++; returning to Python
+            # every 0.1 s lets the KeyboardInterrupt through.
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except AerostateError as exc:

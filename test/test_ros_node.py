@@ -1,0 +1,371 @@
+"""The estimator node on real rclpy / Fast DDS, in-process, launch-free.
+
+Each test gets a fresh rclpy Context (``ros_context``, conftest.py), runs the
+node and a test node in one executor and talks to the node over topics,
+services and the parameter services only. Waits are for matching and for
+delivery (counters), never fixed sleeps. Inputs are a steady pull-up
+written with the records module: α oscillating 8°..16° at 100 m/s, IMU at
+200 Hz, air data at 100 Hz.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+
+from aerostate_ros import records
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import EstimatorSettings
+from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+
+TIMEOUT_S = 10.0
+
+
+def stream(t0, seconds, frame=records.FRAME_FRD):
+    """(topic, message) in stamp order: IMU at 200 Hz, air data at 100 Hz."""
+    out = []
+    for k in range(int(round(seconds / 0.005))):
+        t = t0 + 0.005 * k
+        alpha = math.radians(12.0 + 4.0 * math.sin(2.0 * math.pi * 0.5 * t))
+        q = math.radians(4.0) * math.pi * math.cos(2.0 * math.pi * 0.5 * t)
+        if k % 2 == 0:
+            air = records.AirData.from_angles(t, 100.0, alpha, math.radians(1.0),
+                                              np.diag([0.25, 0.25, 0.25]))
+            out.append((records.TOPIC_AIR_DATA, records.air_data_to_msg(air, frame)))
+        imu = records.ImuSample(t, np.array([0.01, q, 0.0]),
+                                np.array([0.5, 0.1, -9.81 * (1.0 + 2.0 * (alpha - 0.1))]))
+        out.append((records.TOPIC_IMU, records.imu_to_msg(imu, frame)))
+    return out
+
+
+class Harness:
+    """An EstimatorNode and a test node sharing one context and executor."""
+
+    def __init__(self, context, parameters=(), namespace=None, name="aerostate_test"):
+        self.context = context
+        self.executor = make_executor(context)
+        self.estimates = []
+        self.node = EstimatorNode(context=context, namespace=namespace,
+                                  parameter_overrides=list(parameters),
+                                  on_estimate=self.estimates.append)
+        self.tester = rclpy.create_node(name, context=context, namespace=namespace)
+        self.pubs = {
+            records.TOPIC_AIR_DATA: self.tester.create_publisher(
+                TwistWithCovarianceStamped, records.TOPIC_AIR_DATA, qos_profile_sensor_data),
+            records.TOPIC_IMU: self.tester.create_publisher(
+                Imu, records.TOPIC_IMU, qos_profile_sensor_data),
+        }
+        self.clock_pub = self.tester.create_publisher(
+            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.coefficients = []
+        self.flow_states = []
+        self.diagnostics = []
+        self.tester.create_subscription(WrenchStamped, "aero/coefficients",
+                                        self.coefficients.append, 100)
+        self.tester.create_subscription(JointState, "aero/flow_state", self.flow_states.append, 100)
+        self.tester.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        for node in (self.node, self.tester):
+            self.executor.add_node(node)
+        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
+                        "input subscriptions matched")
+
+    def spin_until(self, done, what):
+        deadline = time.monotonic() + TIMEOUT_S
+        while not done():
+            assert time.monotonic() < deadline, f"timed out waiting for: {what}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def send(self, topic, msg):
+        """Publish one input and wait until the node has taken it."""
+        monitor = self.node.inputs[topic]
+        before = monitor.received
+        self.pubs[topic].publish(msg)
+        self.spin_until(lambda: monitor.received > before, f"{topic} delivered")
+
+    def send_all(self, messages):
+        for topic, msg in messages:
+            self.send(topic, msg)
+
+    def set_clock(self, t):
+        msg = Clock()
+        msg.clock = records.seconds_to_stamp(t)
+        self.clock_pub.publish(msg)
+        self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= int(round(t * 1e9)),
+                        f"/clock at {t} s")
+
+    def wait_for_diagnostics(self, after_stamp_s):
+        def latest_is_late_enough():
+            return self.diagnostics and records.stamp_to_seconds(
+                self.diagnostics[-1].header.stamp) >= after_stamp_s
+        self.spin_until(latest_is_late_enough, f"/diagnostics stamped at {after_stamp_s} s")
+        return {s.name.split(": ", 1)[1]: s for s in self.diagnostics[-1].status}
+
+    def close(self):
+        for node in (self.node, self.tester):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def harness(ros_context):
+    made = []
+
+    def make(*parameters, **kwargs):
+        h = Harness(ros_context, parameters, **kwargs)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def values(diagnostic_status):
+    return {kv.key: kv.value for kv in diagnostic_status.values}
+
+
+# -- parameters -------------------------------------------------------------------
+
+def _client(h):
+    client = AsyncParameterClient(h.tester, h.node.get_fully_qualified_name())
+    h.spin_until(lambda: client.services_are_ready(), "parameter services")
+    return client
+
+
+def _call(h, future):
+    h.spin_until(future.done, "parameter service reply")
+    return future.result()
+
+
+def test_parameters_are_declared_from_the_settings_metadata(harness):
+    h = harness()
+    client = _client(h)
+    listed = _call(h, client.list_parameters()).result.names
+    keys = EstimatorSettings.keys()
+    assert set(keys) <= set(listed)
+    descriptors = {d.name: d for d in _call(h, client.describe_parameters(list(keys))).descriptors}
+    defaults = EstimatorSettings.default().to_dict()
+    got_values = _call(h, client.get_parameters(list(keys))).values
+    for (name, meta), value in zip(EstimatorSettings.parameters(), got_values):
+        d = descriptors[name]
+        assert d.description.startswith(meta["description"]), name
+        assert d.read_only == (not meta["runtime"]), name
+        low, high = meta["range"]
+        if isinstance(defaults[name], float):
+            assert value.double_value == defaults[name], name
+            assert [(r.from_value, r.to_value) for r in d.floating_point_range] == [(low, high)], name
+        elif isinstance(defaults[name], int):
+            assert value.integer_value == defaults[name], name
+            assert [(r.from_value, r.to_value) for r in d.integer_range] == [(low, high)], name
+        elif meta["choices"]:
+            assert "one of: " + ", ".join(meta["choices"]) in d.additional_constraints, name
+    # spot checks against the packaged file, independent of the metadata walk above
+    assert descriptors["gate"].floating_point_range[0].from_value == 1.0
+    assert descriptors["model_config"].read_only
+    assert not descriptors["x_process_noise"].read_only
+
+
+def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(harness):
+    h = harness()
+    client = _client(h)
+
+    def set_one(name, value):
+        return _call(h, client.set_parameters([Parameter(name, value=value)])).results[0]
+
+    assert set_one("gate", 3.0).successful
+    assert h.node.estimator.settings.gate == 3.0
+    assert h.node.get_parameter("gate").value == 3.0
+
+    refused = {
+        "gate": -1.0,                       # outside the declared range (rclpy checks)
+        "margin_error": 0.9,                # in range, but above margin_warn (EstimatorSettings)
+        "model_config": "naca0015.yaml",    # structure: start-up only (read-only)
+    }
+    for name, value in refused.items():
+        result = set_one(name, value)
+        assert not result.successful, name
+        assert name in result.reason, (name, result.reason)
+    # ROS parameters are statically typed: rclpy refuses an integer for a double
+    # before the node sees it (its reason names the types; the result is per parameter)
+    result = set_one("x_process_noise", 1)
+    assert not result.successful and "type" in result.reason
+    assert h.node.estimator.settings.gate == 3.0
+    assert h.node.estimator.settings.margin_error == EstimatorSettings.default().margin_error
+
+
+def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
+    with pytest.raises(AerostateError, match=r"^parameter gate: .*out of range"):
+        EstimatorNode(context=ros_context, parameter_overrides=[Parameter("gate", value=500.0)])
+    with pytest.raises(AerostateError, match=r"margin_error"):
+        EstimatorNode(context=ros_context, parameter_overrides=[
+            Parameter("margin_error", value=0.6), Parameter("margin_warn", value=0.4)])
+
+
+# -- service --------------------------------------------------------------------
+
+def test_reset_service_reinitialises_the_filter(harness):
+    h = harness()
+    h.send_all(stream(0.0, 0.5))
+    assert h.node.estimator.health["initialized"]
+    client = h.tester.create_client(Trigger, "/aerostate_estimator/reset")
+    h.spin_until(client.service_is_ready, "~/reset service")
+    response = _call(h, client.call_async(Trigger.Request()))
+    assert response.success, response.message
+    health = h.node.estimator.health
+    assert health["resets"] == 1 and not health["initialized"]
+    count = len(h.estimates)
+    h.send_all(stream(0.5, 0.2))
+    assert h.node.estimator.health["initialized"]
+    assert len(h.estimates) > count
+    # re-initialised from the data: the uncertainty is back up from the converged value
+    assert h.estimates[count].state_std[0] > 1.5 * h.estimates[count - 1].state_std[0]
+
+
+# -- frames ---------------------------------------------------------------------
+
+def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped(harness):
+    frd = harness(namespace="frd", name="tester_frd")
+    flu = harness(namespace="flu", name="tester_flu")
+    frd.send_all(stream(0.0, 0.4, records.FRAME_FRD))
+    flu.send_all(stream(0.0, 0.4, records.FRAME_FLU))
+    assert len(frd.estimates) > 50
+    assert len(flu.estimates) == len(frd.estimates)
+    for a, b in zip(frd.estimates, flu.estimates):
+        assert a.t == b.t
+        np.testing.assert_array_equal(a.state, b.state)
+        np.testing.assert_array_equal(a.coefficients, b.coefficients)
+        np.testing.assert_array_equal(a.measured, b.measured)
+    # the published messages are the estimates
+    frd.spin_until(lambda: len(frd.coefficients) == len(frd.estimates), "coefficients received")
+    last = frd.coefficients[-1]
+    assert last.header.frame_id == records.FRAME_FRD
+    assert records.coefficients_from_msg(last).values.tolist() == \
+        frd.estimates[-1].coefficients.tolist()
+
+    count = len(frd.estimates)
+    topic, msg = stream(0.4, 0.005)[-1]          # an IMU message
+    msg.header.frame_id = "imu_link"
+    frd.send(topic, msg)
+    assert len(frd.estimates) == count
+    frd.node.publish_diagnostics()
+    frd.spin_until(lambda: frd.diagnostics, "/diagnostics")
+    imu_status = {s.name: s for s in frd.diagnostics[-1].status}["aerostate_estimator: input imu"]
+    assert imu_status.level == DiagnosticStatus.WARN
+    assert values(imu_status)["dropped_unknown_frame"] == "1"
+    assert "imu_link" in imu_status.message
+
+
+# -- time: sim time, staleness, reorder window ------------------------------------
+
+def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
+    h = harness(Parameter("use_sim_time", value=True))
+    messages = stream(0.5, 0.4)
+    for topic, msg in messages:               # /clock follows the data, 100 Hz
+        t = records.stamp_to_seconds(msg.header.stamp)
+        if round(t * 1000) % 10 == 0:
+            h.set_clock(t)
+        h.send(topic, msg)
+    assert not h.estimates[-1].stale
+    # air data stops; the IMU goes on past air_data_timeout_s (0.1 s)
+    imu_only = [(topic, msg) for topic, msg in stream(0.9, 0.3) if topic == records.TOPIC_IMU]
+    predict_only_before = h.node.estimator.health["predict_only"]
+    for topic, msg in imu_only:
+        h.set_clock(records.stamp_to_seconds(msg.header.stamp))
+        h.send(topic, msg)
+    assert h.estimates[-1].stale == ("air_data",)
+    assert h.node.estimator.health["predict_only"] > predict_only_before
+    # the diagnostics timer runs on /clock: it fired at 1 s of sim time
+    statuses = h.wait_for_diagnostics(1.0)
+    stamp = records.stamp_to_seconds(h.diagnostics[-1].header.stamp)
+    assert 1.0 <= stamp < 1.2
+    h.set_clock(2.0)
+    statuses = h.wait_for_diagnostics(2.0)
+    assert statuses["input air_data"].level == DiagnosticStatus.STALE
+    assert "no data for" in statuses["input air_data"].message
+    assert statuses["input imu"].level == DiagnosticStatus.STALE   # 0.8 s without IMU by now
+    assert statuses["filter"].level == DiagnosticStatus.STALE
+    assert statuses["input air_data/dynamic_pressure"].level == DiagnosticStatus.OK  # optional
+
+
+def test_reorder_window_sorts_late_inputs_and_drops_older_ones(harness):
+    h = harness()                             # reorder_window_s 0.02 (packaged default)
+    messages = stream(0.0, 0.3)
+    imu = [i for i, (topic, _) in enumerate(messages) if topic == records.TOPIC_IMU]
+    # swap two IMU samples 5 ms apart: the later one arrives first
+    a, b = imu[30], imu[31]
+    messages[a], messages[b] = messages[b], messages[a]
+    h.send_all(messages)
+    times = [e.t for e in h.estimates]
+    assert times == sorted(times)
+    assert len(times) < len(imu)              # the last 20 ms are still in the window
+    assert h.node.reorder.dropped == 0
+    # 50 ms old: beyond the window, dropped and counted
+    late_topic, late_msg = stream(0.25, 0.005)[-1]
+    h.send(late_topic, late_msg)
+    assert h.node.reorder.dropped == 1
+    h.node.finish()
+    assert [e.t for e in h.estimates] == sorted(e.t for e in h.estimates)
+    assert len(h.estimates) == len(imu)
+    h.node.publish_diagnostics()
+    h.spin_until(lambda: h.diagnostics, "/diagnostics")
+    filter_status = {s.name: s for s in h.diagnostics[-1].status}["aerostate_estimator: filter"]
+    assert values(filter_status)["dropped_reorder_window"] == "1"
+
+
+# -- the executable -----------------------------------------------------------------
+
+def _run_module(*args, **kwargs):
+    return subprocess.Popen(
+        [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
+                               "sys.exit(main())", *args],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        **kwargs)
+
+
+def test_main_stops_cleanly_on_ctrl_c(ros_context):
+    proc = _run_module()
+    try:
+        probe = rclpy.create_node("aerostate_probe", context=ros_context)
+        client = probe.create_client(Trigger, "/aerostate_estimator/reset")
+        assert client.wait_for_service(timeout_sec=30.0), "the node did not come up"
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "Traceback" not in out, err
+
+
+def test_main_reports_a_bad_parameter_in_one_line():
+    proc = _run_module("--ros-args", "-p", "gate:=500.0")
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("estimator: error: parameter gate"), err
+    assert "Traceback" not in err
+
+
+def test_main_help_lists_the_parameters():
+    proc = _run_module("--help")
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert out.startswith("usage: estimator")
+    for name, meta in EstimatorSettings.parameters():
+        assert name in out and meta["description"] in out.replace("\n      ", " ")
