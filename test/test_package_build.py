@@ -10,11 +10,9 @@ temporary workspace, then checks of the install tree:
 * the ament index marker and package.xml are in share/;
 * every Python module of the source package is installed;
 * the installed `aerostate` runs from the install tree alone, in the
-  environment that `source install/setup.bash` gives.
-
-TODO(node): once aerostate_ros/ros/estimator_node.py lands, add
-test_installed_estimator_help, running install/.../lib/aerostate_ros/estimator
---help the same way as test_installed_aerostate_help below.
+  environment that `source install/setup.bash` gives;
+* the installed `estimator` answers --help, and starts (its ~/reset service
+  appears on the graph) and stops on Ctrl-C without a traceback.
 """
 
 import os
@@ -207,3 +205,41 @@ def test_installed_aerostate_help(prefix, site_packages, sourced_env, tmp_path):
     )
     assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     assert proc.stdout.startswith("usage: aerostate"), proc.stdout
+
+
+def test_installed_estimator_help(prefix, sourced_env, tmp_path):
+    proc = subprocess.run(
+        [str(prefix / "lib" / PKG / "estimator"), "--help"],
+        cwd=str(tmp_path), env=sourced_env, stdin=subprocess.DEVNULL,
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert proc.stdout.startswith("usage: estimator"), proc.stdout
+    assert "reorder_window_s" in proc.stdout   # the parameter list, from the installed config
+
+
+def test_installed_estimator_starts_and_stops_on_ctrl_c(prefix, sourced_env, tmp_path,
+                                                        ros_context):
+    import signal
+
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    proc = subprocess.Popen(
+        [str(prefix / "lib" / PKG / "estimator")],
+        cwd=str(tmp_path), env=sourced_env, stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        probe = rclpy.create_node("aerostate_build_probe", context=ros_context)
+        client = probe.create_client(Trigger, "/aerostate_estimator/reset")
+        up = client.wait_for_service(timeout_sec=60.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert up, f"the installed estimator did not come up; stderr:\n{err}"
+    assert proc.returncode == 0, err
+    assert "Traceback" not in out + err, err
