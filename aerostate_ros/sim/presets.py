@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Callable
 
@@ -63,7 +63,11 @@ def _display_path(path: Path) -> str:
 
 @dataclass(frozen=True)
 class Preset:
-    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``."""
+    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
+
+    ``parameters`` is the dataclass the run is built from (a rig, a motion or
+    the flight maneuver); its fields are recorded in the bag's metadata.
+    """
 
     name: str
     kind: str
@@ -72,21 +76,44 @@ class Preset:
     default_config: str
     sensors: SensorSpec
     truth: Callable
+    parameters: object
 
 
 # --- wind-tunnel presets ------------------------------------------------------
 
 _DEG = math.pi / 180.0
-_DELTA_MEAN_ALPHA = 30.0 * _DEG        # in the breakdown range of x0(α), Fig. 3
-_DELTA_PITCH_AMPLITUDE = 5.0 * _DEG
-_ROLL_INCIDENCE = 30.0 * _DEG
-_ROLL_AMPLITUDE = 10.0 * _DEG
-FREE_PITCH_RIG = tunnel.FreePitchRig(
-    scale=1.0 / 15.0, airspeed=40.0, pitch_inertia=0.03, trim_alpha=35.0 * _DEG,
-    hold_alpha=5.0 * _DEG, release_s=0.5)
-AIRFOIL_RAMPS = tunnel.RampProgram(
-    alpha_low=0.0, alpha_high=30.0 * _DEG, reduced_rates=(0.005, 0.01, 0.02, 0.04),
-    hold_s=0.5, corner_s=0.05)
+
+
+@dataclass(frozen=True)
+class PitchOscillation:
+    """α = α1 + αs·sin ωt at ω = k·V/c (Fig. 4)."""
+
+    mean_alpha: float
+    amplitude: float
+    reduced_frequency: float
+
+    def truth(self, config, source, duration, seed, progress):
+        model, airspeed = _tunnel_model(config, source)
+        return tunnel.forced_pitch_oscillation(model, self.mean_alpha, self.amplitude,
+                                               self.reduced_frequency, duration, airspeed)
+
+
+@dataclass(frozen=True)
+class RollOscillation:
+    """Rolling sting at incidence σ, φ = φs·sin ωt at ω = k·V/b (Fig. 5)."""
+
+    incidence: float
+    roll_amplitude: float
+    reduced_frequency: float
+
+    def truth(self, config, source, duration, seed, progress):
+        model, airspeed = _tunnel_model(config, source)
+        span = getattr(model, "span_m", None)
+        if span is None:
+            raise AerostateError(f"{source}: a roll oscillation needs a delta wing with a "
+                                 "roll block (reference.span_m, roll:)")
+        return tunnel.forced_roll_oscillation(model, self.incidence, self.roll_amplitude,
+                                              self.reduced_frequency, duration, airspeed, span)
 
 
 def _tunnel_model(config: dict, source: str):
@@ -95,27 +122,6 @@ def _tunnel_model(config: dict, source: str):
     if model.tunnel_airspeed_mps is None:
         raise AerostateError(f"{source}: tunnel.airspeed_mps: needed for a wind-tunnel run")
     return model, model.tunnel_airspeed_mps
-
-
-def _pitch_oscillation(reduced_frequency: float):
-    def truth(config, source, duration, seed, progress):
-        model, airspeed = _tunnel_model(config, source)
-        return tunnel.forced_pitch_oscillation(
-            model, _DELTA_MEAN_ALPHA, _DELTA_PITCH_AMPLITUDE, reduced_frequency, duration,
-            airspeed)
-    return truth
-
-
-def _roll_oscillation(reduced_frequency: float):
-    def truth(config, source, duration, seed, progress):
-        model, airspeed = _tunnel_model(config, source)
-        span = getattr(model, "span_m", None)
-        if span is None:
-            raise AerostateError(f"{source}: a roll oscillation needs a delta wing with a "
-                                 "roll block (reference.span_m, roll:)")
-        return tunnel.forced_roll_oscillation(
-            model, _ROLL_INCIDENCE, _ROLL_AMPLITUDE, reduced_frequency, duration, airspeed, span)
-    return truth
 
 
 def _airfoil_ramps(config, source, duration, seed, progress):
@@ -128,29 +134,47 @@ def _free_pitch(config, source, duration, seed, progress):
     return tunnel.free_pitch_release(model, FREE_PITCH_RIG, duration)
 
 
+FREE_PITCH_RIG = tunnel.FreePitchRig(
+    scale=1.0 / 15.0, airspeed=40.0, pitch_inertia=0.03, trim_alpha=35.0 * _DEG,
+    hold_alpha=5.0 * _DEG, release_s=0.5)
+AIRFOIL_RAMPS = tunnel.RampProgram(
+    alpha_low=0.0, alpha_high=30.0 * _DEG, reduced_rates=(0.005, 0.01, 0.02, 0.04),
+    hold_s=0.5, corner_s=0.05)
+# Mean α in the breakdown range of x0(α) (Fig. 3); durations give 3 cycles at the
+# lowest frequency and 10 or more at the others (default configuration).
+DELTA_PITCH_OSCILLATIONS = {
+    f"tunnel_delta_pitch_k{round(k * 1000):03d}": (PitchOscillation(30.0 * _DEG, 5.0 * _DEG, k),
+                                                   duration)
+    for k, duration in ((0.015, 25.0), (0.144, 9.0), (0.306, 8.0))}
+DELTA_ROLL_OSCILLATIONS = {
+    f"tunnel_delta_roll_k{round(k * 1000):03d}": (RollOscillation(30.0 * _DEG, 10.0 * _DEG, k),
+                                                  duration)
+    for k, duration in ((0.030, 8.0), (0.061, 6.0), (0.122, 4.0))}
+
+
 def _tunnel_presets():
     presets = [
         Preset("tunnel_free_pitch", "tunnel",
                "Fig. 6: 1:15 generic fighter on a cardan joint at 40 m/s, held at alpha 5 deg, "
                "released at 0.5 s to the 35 deg trim of its fixed elevator",
-               5.0, "generic_fighter.yaml", TUNNEL_SENSORS, _free_pitch),
+               5.0, "generic_fighter.yaml", TUNNEL_SENSORS, _free_pitch, FREE_PITCH_RIG),
         Preset("tunnel_airfoil_ramps", "tunnel",
                "Fig. 2: NACA 0015 ramps 0 -> 30 -> 0 deg at alpha_dot c/V = 0.005, 0.01, "
                "0.02, 0.04",
-               20.0, "naca0015.yaml", TUNNEL_SENSORS, _airfoil_ramps),
+               20.0, "naca0015.yaml", TUNNEL_SENSORS, _airfoil_ramps, AIRFOIL_RAMPS),
     ]
-    for k, duration in ((0.015, 25.0), (0.144, 9.0), (0.306, 8.0)):
+    for name, (motion, duration) in DELTA_PITCH_OSCILLATIONS.items():
         presets.append(Preset(
-            f"tunnel_delta_pitch_k{round(k * 1000):03d}", "tunnel",
+            name, "tunnel",
             f"Fig. 4: A = 1.5 delta wing, forced pitch oscillation alpha = 30 +/- 5 deg at "
-            f"omega = {k} V/c", duration, "delta_wing_a15_wind.yaml", TUNNEL_SENSORS,
-            _pitch_oscillation(k)))
-    for k, duration in ((0.030, 8.0), (0.061, 6.0), (0.122, 4.0)):
+            f"omega = {motion.reduced_frequency} V/c", duration, "delta_wing_a15_wind.yaml",
+            TUNNEL_SENSORS, motion.truth, motion))
+    for name, (motion, duration) in DELTA_ROLL_OSCILLATIONS.items():
         presets.append(Preset(
-            f"tunnel_delta_roll_k{round(k * 1000):03d}", "tunnel",
+            name, "tunnel",
             f"Fig. 5: A = 1.5 delta wing on a rolling sting at 30 deg, phi = +/- 10 deg "
-            f"at omega = {k} V/b", duration, "delta_wing_a15_wind.yaml", TUNNEL_SENSORS,
-            _roll_oscillation(k)))
+            f"at omega = {motion.reduced_frequency} V/b", duration, "delta_wing_a15_wind.yaml",
+            TUNNEL_SENSORS, motion.truth, motion))
     return presets
 
 
@@ -168,7 +192,7 @@ def _flight(name: str):
 
 def _flight_presets():
     return [Preset(p.name, "flight", p.description, p.default_duration_s, FLIGHT_CONFIG,
-                   FLIGHT_SENSORS, _flight(p.name))
+                   FLIGHT_SENSORS, _flight(p.name), p)
             for p in FLIGHT_PRESETS.values()]
 
 
@@ -238,9 +262,22 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         "package_version": __version__,
         "sensor_spec": spec.to_yaml(),
         "sensor_errors": yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
+        "parameters": _parameters_yaml(preset.parameters),
         "frame_id": "base_link_frd",
     }
     return Synthesis(preset, seed, duration, path, truth, streams, metadata)
+
+
+def _parameters_yaml(parameters) -> str:
+    """The numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
+    values = {}
+    for f in fields(parameters):
+        value = getattr(parameters, f.name)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            values[f.name] = float(value)
+        elif isinstance(value, tuple) and all(isinstance(v, (int, float)) for v in value):
+            values[f.name] = [float(v) for v in value]
+    return yaml.safe_dump(values, sort_keys=False)
 
 
 __all__ = ["KINDS", "PRESETS", "Preset", "Synthesis", "config_directory", "get_preset",
