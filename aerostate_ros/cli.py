@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "synth",
     "plot",
     "identify_fo",
+    "identify",
 )
 
 

@@ -1,0 +1,371 @@
+"""Output-error identification of the flow-state parameters from recorded maneuvers.
+
+The model (Goman & Khrabrov 1994, Eqs. 3, 9–14, :class:`~aerostate_ros.model.aircraft.Aircraft`)
+is driven along the *measured* α(t), V(t), β(t), rates and controls of each
+bag and its predicted C_Z, C_m, C_l are compared with the coefficients
+reduced from the sensors (IMU + air data + the configuration's mass and
+geometry, :func:`aerostate_ros.sim.consistency.measured_coefficients`). The
+truth topics of a synthesized bag are never read. The free parameters θ
+(a subset of τ1, τ2, a1, α*, blend_a, K_β, τ3) minimize
+
+    Σ_bags Σ_c Σ_k ((C_c^meas(t_k) − C_c^model(t_k; θ)) / σ_c)²
+
+with ``scipy.optimize.least_squares``. Each bag also gets two nuisance
+parameters, constant air-data angle biases δα and δβ (the model is driven
+with α_meas − δα, β_meas − δβ): a vane bias of 0.1° moves C_Z by ~0.006
+and α* by as much, which would otherwise be charged to the flow
+parameters. σ_c is each bag's and coefficient's
+residual standard deviation, estimated by a first fit and held for the
+second. Standard errors come from the Jacobian at the optimum, inflated by
+the residuals' autocorrelation (:mod:`aerostate_ros.identification.statistics`):
+the sensor noise is white at the IMU rate, but the Savitzky–Golay reduction
+(0.1 s window) and any model error make neighbouring residuals correlated,
+and ignoring that would make the intervals too narrow.
+
+Simulation: the model's own exact first-order-hold step
+(:meth:`RelaxationModel.step`) sample by sample, outputs evaluated
+vectorized over the record. The fit runs on the IMU samples decimated to
+``FIT_RATE_HZ`` (the step is exact for any interval; the decimation keeps
+the cost down and the residual correlation short).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.optimize import least_squares
+
+from aerostate_ros import records
+from aerostate_ros.bag import BagReader
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.identification.statistics import (ParameterEstimate, estimate_from_jacobian,
+                                                     residual_correlation_factor)
+from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
+from aerostate_ros.model.base import INPUT_NAMES, Inputs
+from aerostate_ros.model.config import build_model
+from aerostate_ros.sim.consistency import DEFAULT_WINDOW_S, measured_coefficients, smooth
+from aerostate_ros.sim.sensors import SensorSpec
+
+FITTED_COEFFICIENTS = ("C_Z", "C_m", "C_l")
+FIT_RATE_HZ = 50.0
+SENSOR_TOPICS = {
+    records.TOPIC_AIR_DATA: records.TOPIC_TYPES[records.TOPIC_AIR_DATA],
+    records.TOPIC_DYNAMIC_PRESSURE: records.TOPIC_TYPES[records.TOPIC_DYNAMIC_PRESSURE],
+    records.TOPIC_IMU: records.TOPIC_TYPES[records.TOPIC_IMU],
+    records.TOPIC_CONTROLS: records.TOPIC_TYPES[records.TOPIC_CONTROLS],
+}
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A fittable parameter: its configuration key, and the factor from SI to the file's unit."""
+
+    name: str
+    key: str                 # dotted key in the configuration YAML
+    file_scale: float        # file value = internal value · file_scale
+    unit: str
+    lower: float
+    upper: float
+
+
+DEG = math.pi / 180.0
+PARAMETERS = {p.name: p for p in (
+    Parameter("tau1", "flow_state.tau1", 1.0, "c/V", 1e-3, math.inf),
+    Parameter("tau2", "flow_state.tau2", 1.0, "c/V", 0.0, math.inf),
+    Parameter("a1", "flow_state.x0.a1_per_rad", 1.0, "1/rad", 1e-3, math.inf),
+    Parameter("alpha_star", "flow_state.x0.alpha_star_deg", 1.0 / DEG, "deg", -math.pi, math.pi),
+    Parameter("blend_a", "blend_a", 1.0, "", -1.0, 1.0),
+    Parameter("K_beta", "roll_vortex.K_beta", 1.0, "1/rad", -math.inf, math.inf),
+    Parameter("tau3", "roll_vortex.tau3", 1.0, "c/V", 0.0, math.inf),
+)}
+DEFAULT_FREE = tuple(PARAMETERS)
+
+
+def _get(data: dict, key: str):
+    node = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise AerostateError(f"{key}: missing from the start configuration")
+        node = node[part]
+    return node
+
+
+def _set(data: dict, key: str, value: float):
+    *parents, last = key.split(".")
+    node = data
+    for part in parents:
+        node = node[part]
+    node[last] = value
+
+
+def parse_free(text: str) -> tuple:
+    """Comma-separated parameter names, checked against :data:`PARAMETERS`."""
+    names = tuple(name.strip() for name in text.split(",") if name.strip())
+    unknown = [name for name in names if name not in PARAMETERS]
+    if unknown or not names:
+        raise AerostateError(f"--free: unknown parameter(s) {', '.join(unknown) or '(none)'}; "
+                             f"choose from {', '.join(PARAMETERS)}")
+    if len(set(names)) != len(names):
+        raise AerostateError("--free: a parameter is listed twice")
+    return names
+
+
+@dataclass
+class Maneuver:
+    """One bag reduced to the model's inputs and the measured coefficients, on the fit grid."""
+
+    source: str
+    sha256: str
+    description: str
+    t: np.ndarray
+    inputs: dict               # input name → (N,) array (the fields of Inputs)
+    measured: np.ndarray       # (N, 3): C_Z, C_m, C_l
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def _sensor_arrays(reader: BagReader, source: str):
+    air, pressure, imu, controls = [], [], [], []
+    for topic, _, msg in reader.messages(list(SENSOR_TOPICS)):
+        if topic == records.TOPIC_AIR_DATA:
+            air.append(records.air_data_from_msg(msg))
+        elif topic == records.TOPIC_DYNAMIC_PRESSURE:
+            pressure.append(records.dynamic_pressure_from_msg(msg))
+        elif topic == records.TOPIC_IMU:
+            imu.append(records.imu_from_msg(msg))
+        else:
+            controls.append(records.controls_from_msg(msg))
+    for name, stream in (("air_data", air), ("air_data/dynamic_pressure", pressure),
+                         ("imu", imu), ("control_surfaces", controls)):
+        if len(stream) < 20:
+            raise AerostateError(f"{source}: topic {name} has {len(stream)} messages, too few to fit")
+    return air, pressure, imu, controls
+
+
+def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Maneuver:
+    """Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients."""
+    path = Path(path)
+    if not path.is_file():
+        raise AerostateError(f"{path}: bag not found")
+    with BagReader(path) as reader:
+        reader.require(SENSOR_TOPICS)
+        metadata = reader.metadata()
+        air, pressure, imu, controls = _sensor_arrays(reader, str(path))
+    spec_text = metadata.get("sensor_spec")
+    if spec_text is None:
+        raise AerostateError(f"{path}: no sensor_spec in the bag metadata (needed for the "
+                             "air-data boom position)")
+    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f"{path} metadata")
+
+    t_imu = np.array([s.t for s in imu])
+    gyro = np.array([s.angular_velocity for s in imu])
+    accel = np.array([s.linear_acceleration for s in imu])
+    t_air = np.array([s.t for s in air])
+    velocity = np.array([s.velocity for s in air])
+    t_q = np.array([s.t for s in pressure])
+    qbar = np.interp(t_air, t_q, [s.pascal for s in pressure])
+    reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
+                                    model.mass, spec.boom_position)
+    alpha_dot = smooth(t_imu, reduced.alpha, DEFAULT_WINDOW_S, deriv=1)
+    beta_dot = smooth(t_imu, reduced.beta, DEFAULT_WINDOW_S, deriv=1)
+    t_c = np.array([c.t for c in controls])
+    surfaces = {name: np.interp(t_imu, t_c, [getattr(c, name) for c in controls])
+                for name in records.CONTROL_NAMES}
+
+    # Both ends lose half a smoothing window to the filter's edge fit.
+    start, stop = t_imu[0] + DEFAULT_WINDOW_S, t_imu[-1] - DEFAULT_WINDOW_S
+    stride = max(1, int(round(spec.imu_rate_hz / fit_rate_hz)))
+    keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
+    fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
+                  beta=reduced.beta, beta_dot=beta_dot, p=reduced.rates[:, 0],
+                  q=reduced.rates[:, 1], r=reduced.rates[:, 2], **surfaces)
+    arrays = {name: np.asarray(fields[name], dtype=float)[keep] for name in INPUT_NAMES}
+    columns = [COEFFICIENTS.index(name) for name in FITTED_COEFFICIENTS]
+    description = ", ".join(f"{k} {metadata[k]}" for k in ("preset", "seed") if k in metadata)
+    return Maneuver(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), description,
+                    t_imu[keep], arrays, reduced.coefficients[keep][:, columns])
+
+
+def predict(model: Aircraft, maneuver: Maneuver, alpha_bias: float = 0.0,
+            beta_bias: float = 0.0) -> np.ndarray:
+    """(N, 3) model C_Z, C_m, C_l along the maneuver, from the steady state at its start.
+
+    The model is driven with α − ``alpha_bias`` and β − ``beta_bias`` (rad).
+    """
+    arrays = dict(maneuver.inputs)
+    arrays["alpha"] = arrays["alpha"] - alpha_bias
+    arrays["beta"] = arrays["beta"] - beta_bias
+    inputs = [Inputs(*row) for row in zip(*(arrays[name].tolist() for name in INPUT_NAMES))]
+    states = np.empty((len(maneuver.t), model.n_states))
+    x = model.steady_state(inputs[0])
+    states[0] = x
+    for k in range(1, len(inputs)):
+        x = model.step(x, inputs[k - 1], inputs[k], maneuver.t[k] - maneuver.t[k - 1])
+        states[k] = x
+    outputs = model.outputs(states.T, Inputs(**arrays))
+    return np.column_stack([outputs[name] for name in FITTED_COEFFICIENTS])
+
+
+@dataclass
+class OutputErrorFit:
+    """The fitted configuration, the estimate and the per-bag residuals."""
+
+    config: dict                    # start configuration with the fitted values
+    estimate: ParameterEstimate     # internal units (rad, c/V)
+    free: tuple
+    maneuvers: list
+    residual_std: np.ndarray        # (bags, 3): σ of C_Z, C_m, C_l residuals
+    start_prediction: list
+    fitted_prediction: list
+
+
+class OutputErrorProblem:
+    """Weighted residuals for θ = (free parameters…, δα per bag…, δβ per bag…)."""
+
+    def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = "start"):
+        self.start_config = start_config
+        self.maneuvers = maneuvers
+        self.free = free
+        self.source = source
+        self.parameters = [PARAMETERS[name] for name in free]
+        self.weights = np.ones((len(maneuvers), len(FITTED_COEFFICIENTS)))
+        self.on_evaluation = None
+
+    @property
+    def names(self) -> tuple:
+        bags = range(1, len(self.maneuvers) + 1)
+        return (self.free + tuple(f"alpha_bias[{b}]" for b in bags)
+                + tuple(f"beta_bias[{b}]" for b in bags))
+
+    def start_vector(self) -> np.ndarray:
+        flow = [float(_get(self.start_config, p.key)) / p.file_scale for p in self.parameters]
+        return np.concatenate((flow, np.zeros(2 * len(self.maneuvers))))
+
+    def config_for(self, theta) -> dict:
+        data = copy.deepcopy(self.start_config)
+        for p, value in zip(self.parameters, theta):
+            _set(data, p.key, float(value) * p.file_scale)
+        return data
+
+    def biases(self, theta):
+        n, b = len(self.free), len(self.maneuvers)
+        return theta[n:n + b], theta[n + b:n + 2 * b]
+
+    def predictions(self, theta) -> list:
+        model = build_model(self.config_for(theta), source=self.source)
+        alpha_bias, beta_bias = self.biases(theta)
+        return [predict(model, m, da, db)
+                for m, da, db in zip(self.maneuvers, alpha_bias, beta_bias)]
+
+    def residual_blocks(self, theta) -> list:
+        """Per bag, (N, 3) unweighted measured − predicted."""
+        return [m.measured - p for m, p in zip(self.maneuvers, self.predictions(theta))]
+
+    def residuals(self, theta) -> np.ndarray:
+        if self.on_evaluation is not None:
+            self.on_evaluation()
+        blocks = self.residual_blocks(theta)
+        return np.concatenate([(b * w).ravel(order="F") for b, w in zip(blocks, self.weights)])
+
+    def sparsity(self) -> np.ndarray:
+        """Which residuals each parameter can move: a bag's biases only its own rows.
+
+        Lets ``least_squares`` perturb all bags' biases in one evaluation.
+        """
+        rows = [3 * len(m.t) for m in self.maneuvers]
+        pattern = np.zeros((sum(rows), len(self.names)))
+        pattern[:, :len(self.free)] = 1.0
+        offset = 0
+        for b, n in enumerate(rows):
+            pattern[offset:offset + n, len(self.free) + b] = 1.0
+            pattern[offset:offset + n, len(self.free) + len(self.maneuvers) + b] = 1.0
+            offset += n
+        return pattern
+
+    def bounds(self):
+        bias = np.full(2 * len(self.maneuvers), 5.0 * DEG)
+        return (np.concatenate(([p.lower for p in self.parameters], -bias)),
+                np.concatenate(([p.upper for p in self.parameters], bias)))
+
+
+def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
+                     source: str = "start", on_evaluation=None) -> OutputErrorFit:
+    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring)."""
+    if not maneuvers:
+        raise AerostateError("identify: no maneuvers to fit")
+    problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source)
+    problem.on_evaluation = on_evaluation
+    start = problem.start_vector()
+    lower, upper = problem.bounds()
+    if np.any(start < lower) or np.any(start > upper):
+        raise AerostateError(f"{source}: a start value lies outside its parameter's bounds")
+    start_blocks = problem.residual_blocks(start)
+    theta, blocks = start, start_blocks
+    for _ in range(2):     # weights: first each channel's spread, then the fit's residual σ
+        sigma = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
+        problem.weights = 1.0 / np.maximum(sigma, 1e-9)
+        solution = least_squares(problem.residuals, theta, bounds=(lower, upper),
+                                 x_scale="jac", method="trf", diff_step=1e-4,
+                                 jac_sparsity=problem.sparsity(), tr_solver="lsmr",
+                                 xtol=1e-10, ftol=1e-10, max_nfev=200)
+        theta = solution.x
+        blocks = problem.residual_blocks(theta)
+    residual_std = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
+    # Correlated residuals: inflate the covariance by their long-run variance ratio.
+    series = [(b * w)[:, c] for b, w in zip(blocks, problem.weights) for c in range(b.shape[1])]
+    inflation = residual_correlation_factor(series)
+    jacobian = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac
+    estimate = estimate_from_jacobian(problem.names, start, theta, jacobian, solution.fun,
+                                      variance_inflation=inflation, checked=problem.free)
+    start_prediction = [m.measured - b for m, b in zip(maneuvers, start_blocks)]
+    fitted_prediction = [m.measured - b for m, b in zip(maneuvers, blocks)]
+    return OutputErrorFit(problem.config_for(theta), estimate, problem.free, maneuvers,
+                          residual_std, start_prediction, fitted_prediction)
+
+
+def identification_block(fit: OutputErrorFit) -> dict:
+    """The ``identification:`` metadata the fitted configuration carries (the loader ignores it)."""
+    est = fit.estimate
+    parameters = {}
+    for i, name in enumerate(fit.free):
+        p = PARAMETERS[name]
+        parameters[name] = {
+            "key": p.key, "unit": p.unit,
+            "start": float(f"{est.start[i] * p.file_scale:.6g}"),
+            "estimate": float(f"{est.values[i] * p.file_scale:.6g}"),
+            "standard_error": float(f"{est.standard_errors[i] * p.file_scale:.4g}"),
+        }
+    n = len(fit.free)
+    nuisance = {name: float(f"{est.values[n + i] / DEG:.4g}")
+                for i, name in enumerate(est.names[n:])}
+    return {
+        "method": ("output-error least squares (scipy.optimize.least_squares) of C_Z, C_m, C_l "
+                   "reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces; "
+                   "standard errors from the Jacobian, scaled by the residual variance and "
+                   "inflated for residual autocorrelation"),
+        "parameters": parameters,
+        "air_data_bias_deg": nuisance,
+        "correlation": {"order": list(fit.free),
+                        "matrix": [[float(f"{v:.4f}") for v in row]
+                                   for row in est.correlation[:n, :n]]},
+        "residual_variance_inflation": float(f"{est.variance_inflation:.4g}"),
+        "bags": [{"path": m.source, "sha256": m.sha256, "recorded": m.description,
+                  "duration_s": float(f"{m.duration_s:.4g}"), "samples": int(len(m.t)),
+                  "residual_std": dict(zip(FITTED_COEFFICIENTS,
+                                           (float(f"{v:.4g}") for v in fit.residual_std[i])))}
+                 for i, m in enumerate(fit.maneuvers)],
+        "warnings": list(est.warnings),
+    }
+
+
+__all__ = ["DEFAULT_FREE", "FITTED_COEFFICIENTS", "FIT_RATE_HZ", "Maneuver", "OutputErrorFit",
+           "OutputErrorProblem", "PARAMETERS", "Parameter", "fit_output_error",
+           "identification_block", "parse_free", "predict", "read_maneuver"]
