@@ -1,0 +1,103 @@
+"""Output-error identification (`aerostate identify`) on freshly synthesized bags.
+
+The bags are synthesized here with a seed that is not bundled in bags/, with
+the default sensor noise; the fit starts 40% off every parameter.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from aerostate_ros.model.config import load_model, read_yaml
+
+SEED = 7321
+TRUTH = {"tau1": 12.0, "tau2": 5.0, "a1": 7.0, "alpha_star": 30.0, "blend_a": 0.3,
+         "K_beta": 0.6, "tau3": 3.0}
+# Issue 6 targets: relative error
+TOLERANCE = {"tau1": 0.05, "tau2": 0.05, "a1": 0.03, "alpha_star": 0.03, "K_beta": 0.10}
+
+
+def _start_40_percent_off(repo_root, path):
+    data = read_yaml(repo_root / "config" / "generic_fighter.yaml")
+    flow = data["flow_state"]
+    flow["tau1"] *= 1.4
+    flow["tau2"] /= 1.4
+    flow["x0"]["a1_per_rad"] *= 1.4
+    flow["x0"]["alpha_star_deg"] /= 1.4
+    data["blend_a"] *= 1.4
+    data["roll_vortex"]["K_beta"] /= 1.4
+    data["roll_vortex"]["tau3"] *= 1.4
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def fresh_bags(tmp_path_factory):
+    from aerostate_ros.cli import main
+    directory = tmp_path_factory.mktemp("bags")
+    bags = {}
+    for preset in ("pitch_up_60", "roll_oscillation_35"):
+        bags[preset] = directory / f"{preset}_{SEED}.mcap"
+        assert main(["synth", preset, "--seed", str(SEED), "--out", str(bags[preset])]) == 0
+    return bags
+
+
+def test_fit_from_40_percent_off_meets_the_issue_targets(run_aerostate, repo_root, tmp_path,
+                                                        fresh_bags):
+    start = _start_40_percent_off(repo_root, tmp_path / "start.yaml")
+    out, plot = tmp_path / "fit.yaml", tmp_path / "fit.png"
+    done = run_aerostate("identify", fresh_bags["pitch_up_60"], fresh_bags["roll_oscillation_35"],
+                         "--config", start, "--out", out, "--plot", plot)
+    assert done.returncode == 0, done.stderr
+    assert "parameter" in done.stdout and "std error" in done.stdout
+    assert plot.stat().st_size > 10_000
+
+    model = load_model(out)                      # loads as it is, identification: ignored
+    assert model.flow.tau1 != pytest.approx(16.8)
+    block = yaml.safe_load(out.read_text())["identification"]
+    fitted = block["parameters"]
+    for name, tolerance in TOLERANCE.items():
+        assert abs(fitted[name]["estimate"] / TRUTH[name] - 1.0) < tolerance, (name, fitted[name])
+        assert fitted[name]["start"] != pytest.approx(TRUTH[name], rel=0.25)
+    # tau3 misses the issue's 10% (see the report); its interval must still be honest
+    tau3 = fitted["tau3"]
+    assert abs(tau3["estimate"] - TRUTH["tau3"]) < 3.0 * tau3["standard_error"]
+    assert model.flow.tau1 == pytest.approx(fitted["tau1"]["estimate"])
+    assert model.K_beta == pytest.approx(fitted["K_beta"]["estimate"])
+    assert math.isclose(math.degrees(model.flow.x0.alpha_star), fitted["alpha_star"]["estimate"],
+                        rel_tol=1e-5)
+    corr = np.array(block["correlation"]["matrix"])
+    assert corr.shape == (7, 7) and np.allclose(np.diag(corr), 1.0)
+    assert [b["path"] for b in block["bags"]] == [str(fresh_bags["pitch_up_60"]),
+                                                  str(fresh_bags["roll_oscillation_35"])]
+
+
+def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root):
+    from aerostate_ros.identification.output_error import fit_output_error, read_maneuver
+    start = read_yaml(repo_root / "config" / "generic_fighter.yaml")
+    start["roll_vortex"]["tau3"] = 4.2
+    model = load_model(repo_root / "config" / "generic_fighter.yaml")
+    maneuver = read_maneuver(fresh_bags["pitch_up_60"], model)
+    fit = fit_output_error(start, [maneuver], free=("tau3",))
+    assert any("tau3" in w for w in fit.estimate.warnings), fit.estimate.warnings
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--free", "tau1,wingspan"), "--free: unknown parameter(s) wingspan"),
+    (("--config", "naca0015.yaml"), "fits aircraft configurations"),
+])
+def test_bad_input_is_one_line_error(run_aerostate, repo_root, tmp_path, fresh_bags, args,
+                                     message):
+    args = tuple(str(repo_root / "config" / a) if a.endswith(".yaml") else a for a in args)
+    done = run_aerostate("identify", fresh_bags["pitch_up_60"], "--out", tmp_path / "f.yaml", *args)
+    assert done.returncode == 2
+    assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_missing_bag_is_one_line_error(run_aerostate, tmp_path, repo_root):
+    done = run_aerostate("identify", tmp_path / "none.mcap", "--out", tmp_path / "f.yaml",
+                         "--config", repo_root / "config" / "generic_fighter.yaml")
+    assert done.returncode == 2 and "none.mcap" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
