@@ -84,17 +84,18 @@ class EstimatorNode(Node):
     """rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
 
     ``on_estimate``, if given, is called with each published
-    :class:`~aerostate_ros.estimation.Estimate` (the in-process replay
-    collects them for its CSV).
+    :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` keeps
+    the filter run for the RTS smoother: the in-process replay uses both for
+    its CSV (a node in flight needs neither).
     """
 
     def __init__(self, *, context=None, namespace=None, parameter_overrides=None,
-                 on_estimate=None):
+                 on_estimate=None, keep_history=False):
         super().__init__(NODE_NAME, context=context, namespace=namespace,
                          parameter_overrides=parameter_overrides)
         self.settings = parameters.declare_settings(self)
         model = load_model(resolve_config(self.settings.model_config))
-        self.estimator = FlowStateEstimator(model, self.settings)
+        self.estimator = FlowStateEstimator(model, self.settings, keep_history=keep_history)
         self.reorder = ReorderBuffer(self.settings.reorder_window_s)
         self._on_estimate = on_estimate
         self.published = Counter()

@@ -31,22 +31,25 @@ message can reach, or be disturbed by, a live ROS system on the same domain.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass, field
 
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from mcap.reader import make_reader
 from rosgraph_msgs.msg import Clock
 from tqdm import tqdm
 
 from aerostate_ros import __version__, records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import EstimatorSettings
+from aerostate_ros.estimation.replay import ReplayResult, read_bag
 from aerostate_ros.ros.estimator_node import INPUT_TOPICS, OUTPUT_TOPICS, EstimatorNode, make_executor
 
 CLOCK_PERIOD_NS = 10_000_000
@@ -105,23 +108,6 @@ class BagRecorder(Node):
         return all(s.get_publisher_count() > 0 for s in self._subs)
 
 
-@dataclass
-class NodeReplayResult:
-    """What a replay through the node produced, besides the output bag."""
-
-    estimates: list = field(default_factory=list)   # aerostate_ros.estimation.Estimate, in order
-    messages_in: Counter = field(default_factory=Counter)
-    messages_out: Counter = field(default_factory=Counter)
-    dropped: dict = field(default_factory=dict)      # topic -> {reason: count}, by the node
-    bag_duration_s: float = 0.0
-    wall_time_s: float = 0.0
-
-    @property
-    def speed(self) -> float:
-        """Bag time replayed per wall-clock second."""
-        return self.bag_duration_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
-
-
 def _private_context() -> Context:
     context = Context()
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
@@ -147,23 +133,40 @@ def _spin_until(executor, done, what: str) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-def replay_through_node(bag_path, out_path, parameters: dict, *, rate: float | None = None,
-                        progress: bool = True) -> NodeReplayResult:
+def _input_counts(path, topics) -> dict:
+    """Messages per topic from the MCAP summary statistics (no pass over the data)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None or summary.statistics is None:
+        return {}
+    counts = summary.statistics.channel_message_counts
+    return {c.topic: counts.get(c.id, 0) for c in summary.channels.values() if c.topic in topics}
+
+
+def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
+                        rate: float | None = None, smooth: bool = True,
+                        progress: bool = True) -> ReplayResult:
     """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
 
-    ``parameters`` are the node's parameters (the ``ros__parameters`` of an
-    estimator configuration), over the package defaults. ``rate``: None for
-    as fast as the node keeps up, else the speed-up over the bag's time.
+    The node runs with ``settings`` as its parameters. ``rate``: None for as
+    fast as the node keeps up, else the speed-up over the bag's time.
+    ``smooth`` keeps the filter run for the RTS smoother, as the direct
+    replay does. Returns the :class:`ReplayResult` of the direct replay
+    (``elapsed_s`` is the wall time of the whole replay through ROS), with
+    ``extra``: messages published per input topic (``messages_in``), recorded
+    per output topic (``messages_out``) and dropped by the node
+    (``dropped``).
     """
-    if rate is not None and not rate > 0.0:
-        raise AerostateError(f"--rate must be > 0, got {rate}")
+    if rate is not None and not (math.isfinite(rate) and rate > 0.0):
+        raise AerostateError(f"--rate: must be a positive number, got {rate}")
     reader = BagReader(bag_path)
     reader.require({topic: records.TOPIC_TYPES[topic] for topic in REQUIRED_TOPICS})
     bag_topics = reader.topics()
     inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
-    total = sum(1 for _ in reader.messages(list(inputs)))   # for the progress bar
-    result = NodeReplayResult()
-    overrides = [Parameter(k, value=v) for k, v in parameters.items()]
+    total = sum(_input_counts(bag_path, inputs).values()) or None
+    _, truth = read_bag(bag_path)
+    estimates = []
+    overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter("use_sim_time", value=True))
 
     context = _private_context()
@@ -171,7 +174,7 @@ def replay_through_node(bag_path, out_path, parameters: dict, *, rate: float | N
     nodes = []
     try:
         node = EstimatorNode(context=context, parameter_overrides=overrides,
-                             on_estimate=result.estimates.append)
+                             on_estimate=estimates.append, keep_history=smooth)
         nodes.append(node)
         metadata = {"source_bag": os.fspath(bag_path), "replay": "node",
                     "package_version": __version__}
@@ -183,16 +186,17 @@ def replay_through_node(bag_path, out_path, parameters: dict, *, rate: float | N
                 executor.add_node(n)
             _spin_until(executor, lambda: player.matched() and recorder.matched(),
                         "discovery of the player, node and recorder")
+            monitors = [(node.inputs[t], t) for t in inputs]
 
             def delivered():
-                return (all(node.inputs[t].received == player.sent[t] for t in inputs)
-                        and node.clock_ns() >= player.clock_ns
-                        and all(recorder.received[t] == node.published[t] for t in OUTPUT_TOPICS))
+                return (all(m.received == player.sent[t] for m, t in monitors)
+                        and recorder.received == node.published
+                        and node.clock_ns() >= player.clock_ns)
 
             first_ns = last_ns = None
             start = time.perf_counter()
-            with tqdm(total=total, unit="msg", desc="replay (node)", disable=not progress,
-                      leave=False) as bar:
+            with tqdm(total=total, unit="msg", desc="replay through the node",
+                      disable=not progress, leave=False) as bar:
                 for topic, time_ns, msg in reader.messages(list(inputs)):
                     if first_ns is None:
                         first_ns = time_ns
@@ -208,11 +212,21 @@ def replay_through_node(bag_path, out_path, parameters: dict, *, rate: float | N
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
             _spin_until(executor, delivered, "the last outputs")
-            result.wall_time_s = time.perf_counter() - start
-        result.bag_duration_s = 0.0 if first_ns is None else (last_ns - first_ns) * 1e-9
-        result.messages_in = Counter(player.sent)
-        result.messages_out = Counter(recorder.received)
-        result.dropped = node.dropped_counts()
+            elapsed = time.perf_counter() - start
+        if not estimates:
+            raise AerostateError(f"{bag_path}: the estimator produced no estimate "
+                                 f"(no IMU sample after the first air data)")
+        estimator = node.estimator
+        result = ReplayResult(
+            bag=str(bag_path), model=estimator.model, settings=node.settings,
+            estimates=estimates, health=estimator.health, elapsed_s=elapsed,
+            records=sum(player.sent.values()),
+            duration_s=(last_ns - first_ns) * 1e-9, truth=truth,
+            dropped_by_reorder=node.reorder.dropped,
+            extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
+                   "dropped": node.dropped_counts()})
+        if smooth and len(estimates) >= 2:
+            _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     finally:
         for n in nodes:
             executor.remove_node(n)

@@ -1,0 +1,164 @@
+"""Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
+
+The central property: on every bundled bag, the estimates of the replay
+through the node equal those of ``aerostate replay --direct`` (the core run
+without ROS) to 1e-9, both as the Estimate objects the node published and
+as the messages the recorder wrote into the output bag; nothing is dropped
+on the way.
+"""
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+
+from aerostate_ros import records
+from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
+                                              TOPIC_FLOW_STATE)
+from aerostate_ros.ros.replay import replay_through_node
+
+REPO = Path(__file__).resolve().parent.parent
+BAGS = sorted((REPO / "bags").glob("*.mcap"))
+ESTIMATE_ARRAYS = ("state", "state_rate", "state_std", "coefficients", "measured", "quasi_steady")
+ESTIMATE_SCALARS = ("t", "alpha", "beta", "airspeed", "qbar", "alpha_dot", "beta_dot", "margin")
+TOLERANCE = 1e-9
+
+
+def assert_close(a, b, what):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape, what
+    assert np.array_equal(np.isnan(a), np.isnan(b)), what
+    finite = np.isfinite(a)
+    worst = float(np.max(np.abs(a[finite] - b[finite]), initial=0.0))
+    assert worst <= TOLERANCE, f"{what}: differs by {worst:g}"
+
+
+def recorded(path, topic):
+    return [msg for _, _, msg in BagReader(path).messages(topic)]
+
+
+def input_counts(bag):
+    counts = {}
+    for topic, _, _ in BagReader(bag).messages([records.TOPIC_AIR_DATA, records.TOPIC_IMU,
+                                                records.TOPIC_DYNAMIC_PRESSURE,
+                                                records.TOPIC_CONTROLS]):
+        counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def test_there_are_bundled_bags():
+    assert len(BAGS) >= 6, BAGS
+
+
+@pytest.mark.parametrize("bag", BAGS, ids=lambda p: p.stem)
+def test_node_replay_equals_direct_replay(bag, tmp_path):
+    settings = load_settings()
+    direct = run_direct(bag, settings, smooth=False)
+    out = tmp_path / "node.mcap"
+    node = replay_through_node(bag, out, settings, smooth=False, progress=False)
+
+    # nothing lost between player, node and recorder
+    assert node.extra["messages_in"] == input_counts(bag)
+    assert all(v == 0 for d in node.extra["dropped"].values() for v in d.values())
+    n = len(direct.estimates)
+    assert n > 500 and len(node.estimates) == n
+    assert node.health == direct.health
+
+    for i, (d, r) in enumerate(zip(direct.estimates, node.estimates)):
+        for name in ESTIMATE_SCALARS:
+            assert_close(getattr(d, name), getattr(r, name), f"estimate {i}: {name}")
+        for name in ESTIMATE_ARRAYS:
+            assert_close(getattr(d, name), getattr(r, name), f"estimate {i}: {name}")
+        assert d.test_ratios.keys() == r.test_ratios.keys()
+        assert_close(list(d.test_ratios.values()), list(r.test_ratios.values()),
+                     f"estimate {i}: test ratios")
+
+    # what went over DDS into the output bag is the same
+    coefficients = recorded(out, TOPIC_COEFFICIENTS)
+    measured = recorded(out, TOPIC_COEFFICIENTS_MEASURED)
+    flow = recorded(out, TOPIC_FLOW_STATE)
+    assert len(coefficients) == len(measured) == len(flow) == n
+    t = np.array([e.t for e in direct.estimates])
+    assert_close([records.stamp_to_seconds(m.header.stamp) for m in coefficients], t, "stamps")
+    assert_close([records.coefficients_from_msg(m).values for m in coefficients],
+                 [e.coefficients for e in direct.estimates], "aero/coefficients")
+    assert_close([records.coefficients_from_msg(m).values for m in measured],
+                 [e.measured for e in direct.estimates], "aero/coefficients_measured")
+    assert_close([m.position for m in flow], [e.state for e in direct.estimates],
+                 "aero/flow_state position")
+    assert_close([m.velocity for m in flow], [e.state_rate for e in direct.estimates],
+                 "aero/flow_state velocity")
+    assert_close([m.effort for m in flow], [e.state_std for e in direct.estimates],
+                 "aero/flow_state effort")
+    assert list(flow[0].name) == list(direct.estimates[0].state_names)
+    assert BagReader(out).topics()["/diagnostics"] == "diagnostic_msgs/msg/DiagnosticArray"
+
+
+def _shortest_bag():
+    return min(BAGS, key=lambda p: p.stat().st_size)
+
+
+def test_rate_paces_the_replay_in_bag_time(tmp_path):
+    bag = _shortest_bag()
+    result = replay_through_node(bag, tmp_path / "out.mcap", load_settings(), rate=8.0,
+                                 smooth=False, progress=False)
+    # paced: the wall time cannot be shorter than bag time / rate
+    assert result.elapsed_s >= result.duration_s / 8.0
+
+
+def test_replay_is_invisible_to_the_ros_graph(tmp_path, ros_context):
+    """The replay's private context has discovery off: a node on this domain sees none of it."""
+    heard = []
+    listener = rclpy.create_node("aerostate_listener", context=ros_context)
+    listener.create_subscription(Imu, records.TOPIC_IMU, heard.append, qos_profile_sensor_data)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(listener)
+    seen_nodes = set()
+    done = threading.Event()
+    failure = []
+
+    def replay():
+        try:
+            replay_through_node(_shortest_bag(), tmp_path / "out.mcap", load_settings(),
+                                rate=4.0, smooth=False, progress=False)
+        except Exception as exc:   # reported by the main thread
+            failure.append(exc)
+        finally:
+            done.set()
+
+    thread = threading.Thread(target=replay)
+    thread.start()
+    while not done.is_set():
+        executor.spin_once(timeout_sec=0.05)
+        seen_nodes.update(listener.get_node_names())
+    thread.join()
+    executor.shutdown()
+    assert not failure, failure
+    assert "aerostate_estimator" not in seen_nodes and "aerostate_replay_player" not in seen_nodes
+    assert heard == []
+
+
+def test_replay_errors_name_the_problem(tmp_path):
+    settings = load_settings()
+    with pytest.raises(AerostateError, match="no such file"):
+        replay_through_node(tmp_path / "missing.mcap", tmp_path / "o.mcap", settings,
+                            progress=False)
+    with pytest.raises(AerostateError, match="--rate"):
+        replay_through_node(_shortest_bag(), tmp_path / "o.mcap", settings, rate=0.0,
+                            progress=False)
+    with pytest.raises(AerostateError, match="input file"):
+        replay_through_node(_shortest_bag(), _shortest_bag(), settings, progress=False)
+    no_imu = tmp_path / "no_imu.mcap"
+    with BagWriter(no_imu, {}) as writer:
+        writer.write(records.TOPIC_AIR_DATA, records.air_data_to_msg(
+            records.AirData.from_angles(0.0, 100.0, 0.1, 0.0)))
+    with pytest.raises(AerostateError, match="imu"):
+        replay_through_node(no_imu, tmp_path / "o.mcap", settings, progress=False)
+    assert not (tmp_path / "o.mcap").exists()
