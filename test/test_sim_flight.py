@@ -12,6 +12,7 @@ import yaml
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import COEFFICIENTS, load_model
+from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.sim.flight import (FLIGHT_PRESETS, FlightHistory, get_flight_preset,
                                       simulate_flight)
 from aerostate_ros.sim.flight_jsbsim import (ELEVATOR, FT, SLUG, ControlCommand,
@@ -103,16 +104,16 @@ def _jsbsim_coefficients(h: FlightHistory) -> np.ndarray:
 def test_jsbsim_coefficients_are_the_library_outputs(which, request, fighter):
     """JSBSim's loads and the library, driven by the same α(t), V(t), … agree to 1e-6."""
     h = request.getfixturevalue(which)
-    inputs = h.model_inputs()
-    samples = [inputs.__class__(**{name: float(getattr(inputs, name)[k])
-                                   for name in inputs.__dataclass_fields__})
+    arrays = h.model_inputs()
+    samples = [Inputs(**{name: float(getattr(arrays, name)[k]) for name in INPUT_NAMES})
                for k in range(len(h))]
     states, outputs = fighter.simulate(h.t, samples)
     library = np.column_stack([outputs[name] for name in COEFFICIENTS])
     np.testing.assert_allclose(_jsbsim_coefficients(h), library, rtol=0, atol=1e-6)
     np.testing.assert_allclose(h.coefficients, library, rtol=0, atol=1e-9)
     np.testing.assert_allclose(h.flow_states, states, rtol=0, atol=1e-9)
-    assert np.ptp(library, axis=0)[[0, 2, 4] if which == "pitch_up_90" else [1, 3, 5]].min() > 0.005
+    excited = [0, 2, 4] if which == "pitch_up_90" else [1, 3, 5]     # C_X, C_Z, C_m or C_Y, C_l, C_n
+    assert np.ptp(library[:, excited], axis=0).min() > 0.005
 
 
 def test_specific_force_is_the_aerodynamic_force_plus_thrust(pitch_up_90, roll_oscillation):

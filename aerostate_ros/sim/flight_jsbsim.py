@@ -26,8 +26,8 @@ forces to belong to the state they are computed at):
    C_(k-1): the aerodynamic part of α̇ lags by one step h (2.5 ms at
    400 Hz); the kinematic and gravity parts are current. This breaks the
    algebraic loop through C_Zα̇ and C_mα̇;
-3. the pilot's commands move the actuators; x_k = step(x_(k-1), u_(k-1), u_k, h);
-   C_k = outputs(x_k, u_k);
+3. the pilot's commands move the actuators and the engine;
+   x_k = step(x_(k-1), u_(k-1), u_k, h); C_k = outputs(x_k, u_k);
 4. a pass with integration suspended recomputes JSBSim's forces,
    moments and accelerations at s_k with C_k (this is the recorded sample k);
 5. an integrating pass advances s_k → s_(k+1) with those accelerations.
@@ -238,7 +238,7 @@ class FlightSimulation:
         """The XML's mass properties and geometry must be the configuration's."""
         fdm, g, m = self.fdm, self.model.geometry, self.model.mass
         self._set_initial(1000.0, 100.0, 0.0)
-        fdm.run_ic()                          # JSBSim computes the inertia tensor in its first pass
+        fdm.run_ic()                # JSBSim computes the inertia tensor in its first pass
         J = self.inertia_tensor()
         pairs = {
             "reference.area_m2": (fdm["metrics/Sw-sqft"] * FT ** 2, g.area_m2),
@@ -445,7 +445,8 @@ class _Recorder:
 def fly(simulation: FlightSimulation, trim: Trim, pilot, n_samples: int, progress=None) -> dict:
     """Start at ``trim`` and fly ``n_samples`` steps; ``pilot(state) -> ControlCommand``.
 
-    Returns the sample arrays keyed by :class:`FlightHistory` field name.
+    Returns the sample arrays keyed by
+    :class:`~aerostate_ros.sim.flight.FlightHistory` field name.
     ``progress(fraction)`` is called about a hundred times.
     """
     simulation.start(trim)

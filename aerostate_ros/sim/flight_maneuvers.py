@@ -3,8 +3,9 @@
 A pilot is a callable ``pilot(state: FlightState) -> ControlCommand`` called
 once per simulation step; the maneuvers are flown, not prescribed: the
 elevator, aileron and throttle come from scripted stick inputs and simple
-feedback laws (:class:`AlphaHold`, :class:`BankHold`) acting on the
-simulated state, and α(t) is whatever the aircraft does in response.
+feedback laws (:class:`AlphaHold`, :class:`BankHold`, :class:`AltitudeHold`)
+acting on the simulated state, and α(t) is whatever the aircraft does in
+response.
 
 A seed varies a preset's pilot slightly (:class:`PilotVariation`: input
 amplitudes by a few percent, timings by a fraction of a second), so that
@@ -24,6 +25,9 @@ from aerostate_ros.model.aircraft import Aircraft
 from aerostate_ros.sim.flight_jsbsim import ELEVATOR, ControlCommand, FlightState, Trim
 
 DEG = math.pi / 180.0
+
+# Dynamic pressure at which the AlphaHold gains were tuned (150 m/s at sea level).
+REFERENCE_QBAR = 0.5 * 1.225 * 150.0 ** 2      # Pa
 
 
 class PilotVariation:
@@ -96,7 +100,7 @@ class BankHold:
 
 
 class AltitudeHold:
-    """Autothrottle holding an altitude: T_cmd = trim + k_h·(h_c − h) − k_ḣ·ḣ, in [0, 1]."""
+    """Autothrottle at the trim altitude: throttle = trim + k_h·(h_c − h) − k_ḣ·ḣ, in [0, 1]."""
 
     def __init__(self, trim: Trim, k_h: float = 0.002, k_climb: float = 0.02):
         self.trim = trim
@@ -113,10 +117,13 @@ class PitchUpPilot:
     """Rapid pitch-up and recovery, the Cobra-like maneuver of Fig. 7.
 
     Trimmed flight until ``pull_s``; then full aft stick with full throttle
-    until α reaches ``push_alpha`` (or α stops rising); then the α-hold law
+    until α reaches ``push_alpha`` (or the pitch rate reverses more than
+    ``APEX_MARGIN`` above the trim α); then the α-hold law
     commands ``recovery_alpha``, which first saturates the elevator nose down
     (the push) and then arrests the pitch-down and levels the aircraft.
     """
+
+    APEX_MARGIN = 20.0 * DEG
 
     def __init__(self, trim: Trim, alpha_hold: AlphaHold, pull_s: float, push_alpha: float,
                  recovery_alpha: float):
@@ -131,7 +138,8 @@ class PitchUpPilot:
         if self.phase == "trim" and state.t >= self.pull_s:
             self.phase = "pull"
         if self.phase == "pull" and (state.alpha >= self.push_alpha
-                                     or (state.q <= 0.0 and state.alpha > self.trim.alpha + 0.35)):
+                                     or (state.q <= 0.0
+                                         and state.alpha > self.trim.alpha + self.APEX_MARGIN)):
             self.phase = "recover"
         if self.phase == "trim":
             return ControlCommand(self.trim.elevator, throttle=self.trim.throttle)
@@ -225,13 +233,9 @@ class FlightPreset:
     make_pilot: Callable
 
 
-def _alpha_hold(trim: Trim, model: Aircraft) -> AlphaHold:
-    return AlphaHold(model, reference_qbar=0.5 * 1.225 * 150.0 ** 2)
-
-
 def _pitch_up(push_alpha_deg: float):
     def make_pilot(trim, model, variation):
-        return PitchUpPilot(trim, _alpha_hold(trim, model),
+        return PitchUpPilot(trim, AlphaHold(model, REFERENCE_QBAR),
                             pull_s=variation.shift(1.0, 0.2),
                             push_alpha=variation.shift(push_alpha_deg, 1.0) * DEG,
                             recovery_alpha=8.0 * DEG)
@@ -247,7 +251,7 @@ def _stall_approach(trim, model, variation):
     hold = top + variation.scale(4.0, 0.1)
     program = AlphaProgram((start, top, hold, hold + (peak - recovery) / (3.0 * DEG)),
                            (trim.alpha, peak, peak, recovery))
-    return AlphaProgramPilot(trim, _alpha_hold(trim, model), program)
+    return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program)
 
 
 def _roll_oscillation(trim, model, variation):
@@ -266,7 +270,8 @@ def _roll_oscillation(trim, model, variation):
             return amplitude * math.sin(2.0 * math.pi * frequency * (t - start))
         return 0.0
 
-    return AlphaProgramPilot(trim, _alpha_hold(trim, model), program, roll_input=roll_input)
+    return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program,
+                             roll_input=roll_input)
 
 
 def _doublets(surface: str, amplitude_deg: float, half_period_s: float):
