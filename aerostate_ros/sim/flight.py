@@ -30,8 +30,9 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "generic_fight
 class FlightHistory:
     """Truth of one simulated flight, sampled at every simulation step.
 
-    Every array has one entry per sample ``t`` (s, from 0, uniform step
-    1/``rate_hz``); vectors are (N, 3) arrays. Units SI, angles rad, body
+    Every array has one entry per sample ``t`` = k/``rate_hz`` (s); vectors
+    are (N, 3) arrays. ``mass_kg`` and the reference geometry (``area_m2``,
+    ``chord_m``, ``span_m``) are the configuration's (and JSBSim's). Units SI, angles rad, body
     axes FRD (REP-147 ``base_link_frd``); coefficients in the aerospace body
     convention (Goman & Khrabrov 1994, Eqs. 13, 14). There is no wind or
     turbulence, so air-relative and Earth-relative velocities coincide.
@@ -53,18 +54,22 @@ class FlightHistory:
     * ``p``, ``q``, ``r`` — body rates relative to the Earth (= to the air
       mass), rad/s. An ideal gyro reads these plus Earth's rotation
       (≤ 7.3e-5 rad/s, ``earth_rate`` holds it in body axes).
-    * ``phi``, ``theta``, ``psi`` — Euler angles of the body relative to the
-      local NED frame; ``altitude`` above sea level (m).
+    * ``phi``, ``theta``, ``psi`` — Euler angles (ZYX) of the body relative
+      to the local NED frame; ``altitude`` above sea level (m). When the nose
+      passes the vertical (θ → 90°, e.g. in ``pitch_up_90``) φ and ψ jump by
+      180° as the Euler angles require; the attitude itself is continuous.
     * ``specific_force`` — f = a_inertial − g at the CG (m/s², gravity not
       removed, what an ideal accelerometer at the CG reads, REP-145):
       the total non-gravitational body force over the mass, so that
       m·f = q̄S·(C_X, C_Y, C_Z) + (T, 0, 0).
-    * ``angular_acceleration`` — (ṗ, q̇, ṙ) from JSBSim's Euler equations
-      J·ω̇ = M − ω×Jω (rad/s²).
+    * ``angular_acceleration`` — (ṗ, q̇, ṙ), rad/s², from JSBSim's Euler
+      equations in the inertial rates ω_i = ω + Ω_earth:
+      J·ω̇_i = M − ω_i×Jω_i, ω̇ = ω̇_i + ω_i×Ω_earth (J from the mass fields).
     * ``elevator``, ``aileron``, ``rudder`` — actuator positions (rad;
       elevator trailing edge down, aileron right roll, rudder left yaw
-      positive); ``throttle`` in [0, 1] and ``thrust`` T (N, along +x through
-      the CG). C_X measured = (m·f_x − T)/(q̄S).
+      positive); ``throttle`` the pilot's command in [0, 1] and ``thrust`` T
+      (N, along +x through the CG, lagging the throttle by the engine's 1 s
+      spool time constant). C_X measured = (m·f_x − T)/(q̄S).
     * ``qbar`` dynamic pressure ½ρV² (Pa), ``density`` ρ (kg/m³).
     * ``x``, ``C_l_vor`` — the flow states (Eqs. 3, 10) and ``x_dot``,
       ``C_l_vor_dot`` their rates (1/s), from the model at sample k.
