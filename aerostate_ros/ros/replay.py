@@ -73,8 +73,9 @@ class BagPlayer(Node):
         self.sent = Counter()
         self.clock_ns: int | None = None
 
-    def matched(self) -> bool:
-        pubs = [*self._pubs.values(), self._clock_pub]
+    def matched(self, clock: bool = True) -> bool:
+        """Every input publisher (and the /clock one) has a subscriber."""
+        pubs = [*self._pubs.values(), *([self._clock_pub] if clock else [])]
         return all(p.get_subscription_count() > 0 for p in pubs)
 
     def publish_clock(self, time_ns: int) -> None:

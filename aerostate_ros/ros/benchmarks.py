@@ -1,0 +1,271 @@
+"""Benchmarks of the ROS node (``make bench``; registered in :mod:`aerostate_ros.bench`).
+
+* ``node_replay`` -- ``aerostate replay`` through the node (player -> node
+  -> recorder, one process, flow-controlled so that nothing is dropped):
+  bag time per wall-clock second on each 200 Hz flight bag; the figure is
+  the slowest bag.
+* ``node_vs_relay`` -- input messages per second the estimator node takes,
+  over those a bare rclpy relay node (subscribe, republish) takes, the same
+  messages (a flight bag's air data, dynamic pressure, IMU, controls) fed
+  the same way (one at a time, each only once the node has taken it and its
+  outputs have reached a subscriber), alternating in one run; medians.
+* ``node_latency_p99`` -- the node in its own process (the installed
+  ``main()``), fed a flight bag at real time (200 Hz IMU) from this one:
+  from an IMU message's publication here to the node's publication of the
+  matching ``aero/coefficients`` (same stamp; the DDS source timestamp of
+  the output, so this one's scheduling does not count), i.e. the node's
+  arrival-to-publish latency plus one local DDS hop. With
+  ``reorder_window_s`` 0: the packaged 20 ms window holds every input for
+  20 ms by design; that run is printed too.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from aerostate_ros import records
+from aerostate_ros.bench import benchmark
+
+BAGS_DIR = Path(__file__).resolve().parent.parent.parent / "bags"
+
+
+def flight_bags() -> list:
+    from aerostate_ros.bag import BagReader
+    return [p for p in sorted(BAGS_DIR.glob("*.mcap"))
+            if BagReader(p).metadata().get("kind") == "flight"]
+
+
+def _input_messages(bag, limit=None) -> list:
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.ros.estimator_node import INPUT_TOPICS
+    out = []
+    for topic, _, msg in BagReader(bag).messages(list(INPUT_TOPICS)):
+        out.append((topic, msg))
+        if limit is not None and len(out) >= limit:
+            break
+    return out
+
+
+@benchmark("node_replay", unit="x realtime", target=10)
+def node_replay(runner) -> float:
+    """Replay through the node (player, node, recorder; nothing dropped), slowest flight bag."""
+    from aerostate_ros.estimation import EstimatorSettings
+    from aerostate_ros.ros.replay import replay_through_node
+    import tempfile
+
+    bags = flight_bags()[:1] if runner.quick else flight_bags()
+    speeds = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for bag in bags:
+            result = replay_through_node(bag, Path(tmp) / "out.mcap", EstimatorSettings.default(),
+                                         smooth=False, progress=False)
+            speeds.append(result.duration_s / result.elapsed_s)
+            print(f"  node_replay {bag.stem}: {speeds[-1]:.1f}x real time "
+                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.1f} s)")
+    return min(speeds)
+
+
+class _Relay:
+    """A bare rclpy relay: each input message republished on relay/<topic>."""
+
+    def __init__(self, context, topics):
+        import rclpy
+        from rclpy.qos import qos_profile_sensor_data
+        from aerostate_ros.ros.estimator_node import INPUTS
+
+        self.node = rclpy.create_node("aerostate_relay", context=context)
+        self.received = Counter()
+        self.published = Counter()
+        self.output_topics = {}
+        for topic in topics:
+            cls = INPUTS[topic][0]
+            pub = self.node.create_publisher(cls, f"relay/{topic}", 10)
+            self.output_topics[f"relay/{topic}"] = cls
+            self.node.create_subscription(cls, topic, self._relay(topic, pub),
+                                          qos_profile_sensor_data)
+
+    def _relay(self, topic, pub):
+        def relay(msg):
+            self.received[topic] += 1
+            pub.publish(msg)
+            self.published[f"relay/{topic}"] += 1
+        return relay
+
+
+class _Sink:
+    def __init__(self, context, topic_classes):
+        import rclpy
+        self.node = rclpy.create_node("aerostate_sink", context=context)
+        self.received = Counter()
+        self.subs = [self.node.create_subscription(cls, topic, self._count(topic), 1000)
+                     for topic, cls in topic_classes.items()]
+
+    def _count(self, topic):
+        def count(_msg):
+            self.received[topic] += 1
+        return count
+
+
+def _lockstep_rate(messages, target: str) -> float:
+    """Input messages per second through the relay or the estimator node, fed one at a time."""
+    import rclpy
+    from aerostate_ros.ros.estimator_node import OUTPUT_TOPICS, EstimatorNode, make_executor
+    from aerostate_ros.ros.replay import BagPlayer, _private_context, _spin_until
+
+    topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
+    context = _private_context()
+    executor = make_executor(context)
+    nodes = []
+    try:
+        player = BagPlayer(topics, context=context)
+        if target == "relay":
+            relay = _Relay(context, topics)
+            node, received, published, outputs = relay.node, relay.received, relay.published, \
+                relay.output_topics
+        else:
+            estimator = EstimatorNode(context=context)
+            node, published, outputs = estimator, estimator.published, \
+                {t: c for t, c in OUTPUT_TOPICS.items() if t != "/diagnostics"}
+            received = None
+        sink = _Sink(context, outputs)
+        nodes = [player, node, sink.node]
+        for n in nodes:
+            executor.add_node(n)
+        _spin_until(executor, lambda: player.matched(clock=False) and all(
+            s.get_publisher_count() > 0 for s in sink.subs), "matching")
+
+        if received is None:
+            def taken(topic):
+                return estimator.inputs[topic].received
+        else:
+            def taken(topic):
+                return received[topic]
+
+        start = time.perf_counter()
+        for topic, msg in messages:
+            player.publish(topic, msg)
+            sent = player.sent[topic]
+            _spin_until(executor, lambda: taken(topic) == sent and all(
+                sink.received[t] == published[t] for t in outputs), f"{topic} through {target}")
+        return len(messages) / (time.perf_counter() - start)
+    finally:
+        for n in nodes:
+            executor.remove_node(n)
+            n.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+@benchmark("node_vs_relay", unit="ratio", target=0.8)
+def node_vs_relay(runner) -> float:
+    """Estimator node / bare rclpy relay: input messages per second, same messages, alternating."""
+    messages = _input_messages(flight_bags()[0], limit=runner.count(4000, quick=400))
+    relay, node = [], []
+    for _ in range(runner.repeats):
+        relay.append(_lockstep_rate(messages, "relay"))
+        node.append(_lockstep_rate(messages, "estimator"))
+    relay_rate, node_rate = statistics.median(relay), statistics.median(node)
+    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s, estimator node {node_rate:,.0f} msg/s "
+          f"(medians of {runner.repeats})")
+    return node_rate / relay_rate
+
+
+def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
+    """Latencies (s) of aero/coefficients after each IMU input, node in a subprocess, real time."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data
+    from std_srvs.srv import Trigger
+
+    from aerostate_ros.ros.estimator_node import INPUTS
+
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    previous = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
+    os.environ.update({k: env[k] for k in previous})
+    node_proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
+                               "sys.exit(main())",
+         "--ros-args", "-p", f"reorder_window_s:={float(reorder_window_s)}",
+         "--log-level", "warn"],
+        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    context = Context()
+    rclpy.init(args=[], context=context)
+    try:
+        bench = rclpy.create_node("aerostate_latency_bench", context=context)
+        pubs = {topic: bench.create_publisher(INPUTS[topic][0], topic, qos_profile_sensor_data)
+                for topic in dict(messages)}
+        published_ns = {}
+        output_ns = {}
+
+        def on_coefficients(msg, info):
+            output_ns[records.stamp_to_seconds(msg.header.stamp)] = info["source_timestamp"]
+
+        bench.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients, 100)
+        executor = SingleThreadedExecutor(context=context)   # message info: EventsExecutor lacks it
+        executor.add_node(bench)
+        client = bench.create_client(Trigger, "/aerostate_estimator/reset")
+        if not client.wait_for_service(timeout_sec=60.0):
+            raise RuntimeError("the estimator node did not come up: "
+                               + node_proc.stderr.read().decode(errors="replace")[-500:])
+        deadline = time.monotonic() + 30.0
+        while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the estimator node's subscriptions did not match")
+            executor.spin_once(timeout_sec=0.05)
+        t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
+        start = time.perf_counter()
+        for topic, msg in messages:
+            due = start + records.stamp_to_seconds(msg.header.stamp) - t0
+            while (wait := due - time.perf_counter()) > 0.0:
+                executor.spin_once(timeout_sec=wait)
+            if topic == records.TOPIC_IMU:
+                published_ns[records.stamp_to_seconds(msg.header.stamp)] = time.time_ns()
+            pubs[topic].publish(msg)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        matched = [stamp for stamp in published_ns if stamp in output_ns]
+        return np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched])
+    finally:
+        node_proc.terminate()
+        node_proc.wait(timeout=30)
+        rclpy.try_shutdown(context=context)
+        for k, v in previous.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@benchmark("node_latency_p99", unit="ms", target=2.0)
+def node_latency_p99(runner) -> float:
+    """IMU in -> aero/coefficients out, node in its own process, 200 Hz real time, p99."""
+    seconds = 2.0 if runner.quick else 10.0
+    bag = flight_bags()[0]
+    messages = _input_messages(bag)
+    t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
+    messages = [(t, m) for t, m in messages
+                if records.stamp_to_seconds(m.header.stamp) - t0 < seconds]
+    figures = {}
+    for window in (0.0, None):
+        from aerostate_ros.estimation import EstimatorSettings
+        w = EstimatorSettings.default().reorder_window_s if window is None else window
+        latency_ms = _latency_run(messages, w) * 1e3
+        imu = sum(1 for t, _ in messages if t == records.TOPIC_IMU)
+        figures[w] = latency_ms
+        print(f"  node_latency reorder_window_s {w:g}: {latency_ms.size}/{imu} IMU outputs, "
+              f"median {np.median(latency_ms):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms, "
+              f"max {latency_ms.max():.2f} ms ({bag.stem}, {seconds:g} s at real time)")
+    return float(np.percentile(figures[0.0], 99))
