@@ -29,7 +29,9 @@ from std_srvs.srv import Trigger
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import EstimatorSettings
+from aerostate_ros.estimation import (EstimatorSettings, FlowStateEstimator, ReorderBuffer,
+                                      resolve_config)
+from aerostate_ros.model import load_model
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 
 TIMEOUT_S = 10.0
@@ -208,6 +210,26 @@ def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(har
     assert h.node.estimator.settings.margin_error == EstimatorSettings.default().margin_error
 
 
+def test_a_params_file_in_the_format_of_config_estimator_yaml_sets_the_parameters(
+        repo_root, write_yaml):
+    import yaml
+    from rclpy.context import Context
+
+    data = yaml.safe_load((repo_root / "config" / "estimator.yaml").read_text())
+    data["aerostate_estimator"]["ros__parameters"].update(gate=4.5, reorder_window_s=0.05)
+    path = write_yaml(data, name="estimator.yaml")
+    context = Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    try:
+        node = EstimatorNode(context=context)
+        assert node.settings.gate == 4.5 and node.estimator.settings.gate == 4.5
+        assert node.reorder.window_s == 0.05
+        assert node.get_parameter("gate").value == 4.5
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
     with pytest.raises(AerostateError, match=r"^parameter gate: .*out of range"):
         EstimatorNode(context=ros_context, parameter_overrides=[Parameter("gate", value=500.0)])
@@ -218,9 +240,26 @@ def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
 
 # -- service --------------------------------------------------------------------
 
+def core_pipeline(messages, reset_before=None):
+    """What the node should compute, without ROS: records -> ReorderBuffer -> estimator."""
+    settings = EstimatorSettings.default()
+    estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
+    reorder = ReorderBuffer(settings.reorder_window_s)
+    convert = {records.TOPIC_AIR_DATA: records.air_data_from_msg,
+               records.TOPIC_IMU: records.imu_from_msg}
+    out = []
+    for i, (topic, msg) in enumerate(messages):
+        if i == reset_before:
+            estimator.reset()
+        for record in reorder.push(convert[topic](msg)):
+            out.extend(estimator.process(record))
+    return out
+
+
 def test_reset_service_reinitialises_the_filter(harness):
     h = harness()
-    h.send_all(stream(0.0, 0.5))
+    before, after = stream(0.0, 0.5), stream(0.5, 0.3)
+    h.send_all(before)
     assert h.node.estimator.health["initialized"]
     client = h.tester.create_client(Trigger, "/aerostate_estimator/reset")
     h.spin_until(client.service_is_ready, "~/reset service")
@@ -228,12 +267,15 @@ def test_reset_service_reinitialises_the_filter(harness):
     assert response.success, response.message
     health = h.node.estimator.health
     assert health["resets"] == 1 and not health["initialized"]
-    count = len(h.estimates)
-    h.send_all(stream(0.5, 0.2))
+    h.send_all(after)
     assert h.node.estimator.health["initialized"]
-    assert len(h.estimates) > count
-    # re-initialised from the data: the uncertainty is back up from the converged value
-    assert h.estimates[count].state_std[0] > 1.5 * h.estimates[count - 1].state_std[0]
+    # the same as the core reset at that point of the stream, and not as no reset
+    expected = core_pipeline(before + after, reset_before=len(before))
+    without_reset = core_pipeline(before + after)
+    assert len(h.estimates) == len(expected)
+    assert [e.t for e in h.estimates] == [e.t for e in expected]
+    np.testing.assert_array_equal([e.state for e in h.estimates], [e.state for e in expected])
+    assert not np.array_equal([e.state for e in h.estimates], [e.state for e in without_reset])
 
 
 # -- frames ---------------------------------------------------------------------
@@ -353,13 +395,20 @@ def test_main_stops_cleanly_on_ctrl_c(ros_context):
     assert "Traceback" not in err and "Traceback" not in out, err
 
 
-def test_main_reports_a_bad_parameter_in_one_line():
-    proc = _run_module("--ros-args", "-p", "gate:=500.0")
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("estimator: error: parameter gate"), err
-    assert "Traceback" not in err
+def test_main_reports_a_bad_parameter_in_one_line(repo_root, write_yaml):
+    import yaml
+
+    data = yaml.safe_load((repo_root / "config" / "estimator.yaml").read_text())
+    data["aerostate_estimator"]["ros__parameters"]["imu_timeout_s"] = -1.0
+    path = write_yaml(data, name="estimator.yaml")
+    for args in (("-p", "gate:=500.0"), ("--params-file", str(path))):
+        proc = _run_module("--ros-args", *args)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 2, err
+        lines = err.strip().splitlines()
+        name = "gate" if args[0] == "-p" else "imu_timeout_s"
+        assert len(lines) == 1 and lines[0].startswith(f"estimator: error: parameter {name}"), err
+        assert "Traceback" not in err
 
 
 def test_main_help_lists_the_parameters():
