@@ -66,6 +66,12 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
+USAGE = (
+    f"ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu "
+    "(and, if published, air_data/dynamic_pressure and control_surfaces); publishes "
+    "aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; "
+    "service ~/reset. ROS arguments go after --ros-args, e.g. "
+    "estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true")
 
 
 def make_executor(context=None):
@@ -214,7 +220,7 @@ class EstimatorNode(Node):
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
     argv = sys.argv if args is None else args
-    parser = parameters.argument_parser("estimator", __doc__.split("\n\n")[0])
+    parser = parameters.argument_parser("estimator", USAGE)
     parser.parse_args(remove_ros_args(argv)[1:])   # --help, and nothing else, outside --ros-args
     try:
         rclpy.init(args=argv)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import array
+import textwrap
 from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
@@ -138,5 +139,5 @@ def parameters_help() -> str:
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """Parser of the non-ROS arguments: only --help, which also lists the parameters."""
     return argparse.ArgumentParser(
-        prog=prog, description=description, epilog=parameters_help(),
+        prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
