@@ -16,7 +16,8 @@ SEED = 7321
 TRUTH = {"tau1": 12.0, "tau2": 5.0, "a1": 7.0, "alpha_star": 30.0, "blend_a": 0.3,
          "K_beta": 0.6, "tau3": 3.0}
 # Issue 6 targets: relative error
-TOLERANCE = {"tau1": 0.05, "tau2": 0.05, "a1": 0.03, "alpha_star": 0.03, "K_beta": 0.10}
+TOLERANCE = {"tau1": 0.05, "tau2": 0.05, "a1": 0.03, "alpha_star": 0.03, "K_beta": 0.10,
+             "tau3": 0.10}
 
 
 def _start_40_percent_off(repo_root, path):
@@ -61,9 +62,8 @@ def test_fit_from_40_percent_off_meets_the_issue_targets(run_aerostate, repo_roo
     for name, tolerance in TOLERANCE.items():
         assert abs(fitted[name]["estimate"] / TRUTH[name] - 1.0) < tolerance, (name, fitted[name])
         assert fitted[name]["start"] != pytest.approx(TRUTH[name], rel=0.25)
-    # tau3 misses the issue's 10% (see the report); its interval must still be honest
-    tau3 = fitted["tau3"]
-    assert abs(tau3["estimate"] - TRUTH["tau3"]) < 3.0 * tau3["standard_error"]
+    # interval coverage is the calibration benchmark's job (python -m ...identification.calibration)
+    assert all(fitted[name]["standard_error"] > 0.0 for name in TRUTH)
     assert model.flow.tau1 == pytest.approx(fitted["tau1"]["estimate"])
     assert model.K_beta == pytest.approx(fitted["K_beta"]["estimate"])
     assert math.isclose(math.degrees(model.flow.x0.alpha_star), fitted["alpha_star"]["estimate"],
