@@ -9,7 +9,7 @@ C_Z·cos α for an airfoil or delta wing) with the static curve C^st(α) of
 the configuration recorded in the bag's metadata (Goman & Khrabrov 1994,
 Figs. 6-7). When the run varies β by more than a degree (roll
 oscillations, aileron inputs) a fourth panel shows C_l against β with its
-static curve at the mean α.
+static curve at the mean α of the sideslip (weighted by |β|).
 """
 
 from __future__ import annotations
@@ -160,7 +160,8 @@ def _draw(args, data, model, metadata):
                 label="C_l truth")
         if model is not None and "C_l" in model.output_names:
             beta = np.linspace(data["beta"].min(), data["beta"].max(), 200)
-            mean_alpha = float(np.mean(data["alpha"]))
+            # the α where the sideslip happens
+            mean_alpha = float(np.average(data["alpha"], weights=np.abs(data["beta"])))
             u = Inputs(alpha=np.full_like(beta, mean_alpha),
                        airspeed=float(np.mean(data["airspeed"])), beta=beta)
             static = model.outputs(model.steady_state(u), u)["C_l"]
