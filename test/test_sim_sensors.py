@@ -1,4 +1,4 @@
-"""Sensor models (aerostate_ros.sim.sensors): statistics, boom geometry, stamps, covariance, spec."""
+"""Sensor models (aerostate_ros.sim.sensors): statistics, boom, stamps, covariance, spec."""
 
 import math
 from dataclasses import replace
@@ -140,7 +140,8 @@ def test_imu_noise_bias_and_earth_rate(streams):
     n = len(t)
     walk = 3 * spec.gyro_bias_random_walk * math.sqrt(DURATION)
     expected_gyro = np.array([0.0, Q, 0.0]) + EARTH_RATE + np.array(streams.errors.gyro_bias)
-    assert np.allclose(gyro.mean(axis=0), expected_gyro, atol=4 * spec.gyro_noise / math.sqrt(n) + walk)
+    assert np.allclose(gyro.mean(axis=0), expected_gyro,
+                       atol=4 * spec.gyro_noise / math.sqrt(n) + walk)
     expected_accel = np.array([1.0, 0.0, -9.8]) + np.array(streams.errors.accel_bias)
     assert np.allclose(accel.mean(axis=0), expected_accel, atol=4 * spec.accel_noise / math.sqrt(n))
     assert np.allclose(np.diff(gyro, axis=0).std(axis=0) / math.sqrt(2), spec.gyro_noise, rtol=0.1)

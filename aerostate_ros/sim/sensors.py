@@ -330,7 +330,8 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
     covariance = jac @ noise @ np.transpose(jac, (0, 2, 1))
     air_data = [records.AirData.from_angles(float(t), float(V), float(a), float(b), cov)
                 for t, V, a, b, cov in zip(t_air, airspeed_m, alpha_m, beta_m, covariance)]
-    dynamic_pressure = [records.DynamicPressure(float(t), float(q), spec.dynamic_pressure_noise ** 2)
+    q_variance = spec.dynamic_pressure_noise ** 2
+    dynamic_pressure = [records.DynamicPressure(float(t), float(q), q_variance)
                         for t, q in zip(t_air, qbar_m)]
 
     # IMU at the CG

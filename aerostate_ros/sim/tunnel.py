@@ -170,9 +170,9 @@ def forced_roll_oscillation(model, incidence: float, roll_amplitude: float,
                             reduced_frequency: float, duration: float, airspeed: float,
                             span_m: float, density: float = SEA_LEVEL_DENSITY,
                             rate_hz: float = TRUTH_RATE_HZ) -> TruthHistory:
-    """Rolling sting: φ = φs·sin ωt about the body x axis at incidence σ, ω = k·V/b (Eq. 12, Fig. 5).
+    """Rolling sting: φ = φs·sin ωt about the body x axis at incidence σ (Eq. 12, Fig. 5).
 
-    u = V·cos σ, v = V·sin σ·sin φ, w = V·sin σ·cos φ, so
+    ω = k·V/b with b = ``span_m``; u = V·cos σ, v = V·sin σ·sin φ, w = V·sin σ·cos φ, so
     α = atan(tan σ·cos φ) and β = asin(sin σ·sin φ) ≈ φ·sin α; p = φ̇, q = r = 0;
     attitude (φ, σ, 0).
     """
