@@ -135,7 +135,8 @@ class Aircraft(RelaxationModel):
     def outputs(self, x, u: Inputs) -> dict:
         d = self.d
         a = u.alpha
-        V = np.maximum(u.airspeed, MIN_AIRSPEED_MPS)
+        V = (max(u.airspeed, MIN_AIRSPEED_MPS) if type(u.airspeed) is float
+             else np.maximum(u.airspeed, MIN_AIRSPEED_MPS))
         qn = u.q * self.geometry.chord_m / V
         adn = u.alpha_dot * self.geometry.chord_m / V
         pn = u.p * self.geometry.span_m / V

@@ -46,10 +46,9 @@ class Inputs:
 
     def interpolate(self, other: "Inputs", weight: float) -> "Inputs":
         """Linear blend (1 − weight)·self + weight·other, field by field."""
-        return Inputs(**{
-            f.name: (1.0 - weight) * getattr(self, f.name) + weight * getattr(other, f.name)
-            for f in fields(self)
-        })
+        keep = 1.0 - weight
+        return Inputs(*[keep * getattr(self, name) + weight * getattr(other, name)
+                        for name in INPUT_NAMES])
 
 
 INPUT_NAMES = tuple(f.name for f in fields(Inputs))
@@ -81,6 +80,8 @@ class StateSpaceModel:
         """x clipped to the state bounds; x is (n_states,) or (n_states, ...) (vectorized)."""
         x = np.asarray(x, dtype=float)
         lower, upper = self.state_bounds
+        if x.ndim == 1:     # the filter's hot path; np.clip costs 3x more
+            return np.minimum(np.maximum(x, lower), upper)
         trailing = (1,) * max(x.ndim - 1, 0)
         return np.clip(x, lower.reshape(lower.shape + trailing), upper.reshape(upper.shape + trailing))
 
@@ -161,12 +162,26 @@ class RelaxationModel(StateSpaceModel):
         x = np.asarray(x, dtype=float)
         if dt <= 0.0:
             return x.copy()
+        return self._step(x, u0, u1, dt)[0]
+
+    def step_with_jacobian(self, x, u0: Inputs, u1: Inputs, dt: float):
+        """(:meth:`step`, :meth:`step_jacobian`) from one evaluation of targets and τ.
+
+        The Kalman filter's prediction needs both every sample.
+        """
+        x = np.asarray(x, dtype=float)
+        if dt <= 0.0:
+            return x.copy(), np.eye(x.shape[0])
+        x_next, decay = self._step(x, u0, u1, dt)
+        return x_next, np.diag(decay)
+
+    def _step(self, x, u0: Inputs, u1: Inputs, dt: float):
         y0 = self.targets(u0)
         y1 = self.targets(u1)
         tau = self.time_constants(u0.interpolate(u1, 0.5))
         decay = np.exp(-dt / tau)
         ramp = (tau / dt) * -np.expm1(-dt / tau)
-        return self.clamp(y1 + (x - y0) * decay - (y1 - y0) * ramp)
+        return self.clamp(y1 + (x - y0) * decay - (y1 - y0) * ramp), decay
 
     def step_jacobian(self, u0: Inputs, u1: Inputs, dt: float):
         """∂x(t+h)/∂x(t): diagonal exp(−h/T), for the Kalman filter."""

@@ -65,7 +65,8 @@ class Table1D:
         return y
 
     def __call__(self, alpha):
-        if np.ndim(alpha) == 0:
+        # type() first: np.ndim costs ~0.5 µs, and the filter calls this ~10^5 times a second.
+        if type(alpha) is float or np.ndim(alpha) == 0:
             a = float(alpha)
             y = self._eval_scalar(a, self._coeffs)
             if y is None:
@@ -77,7 +78,7 @@ class Table1D:
 
     def derivative(self, alpha):
         """dy/dα, zero beyond the table ends (where the value is held)."""
-        if np.ndim(alpha) == 0:
+        if type(alpha) is float or np.ndim(alpha) == 0:
             d = self._eval_scalar(float(alpha), self._dcoeffs)
             return 0.0 if d is None else d
         a = np.asarray(alpha, dtype=float)
@@ -102,12 +103,12 @@ class SmoothSeparation:
         self.alpha_star = float(alpha_star)
 
     def __call__(self, alpha):
-        if np.ndim(alpha) == 0:
+        if type(alpha) is float or np.ndim(alpha) == 0:
             return 0.5 * (1.0 - math.tanh(self.a1 * (float(alpha) - self.alpha_star)))
         return 0.5 * (1.0 - np.tanh(self.a1 * (np.asarray(alpha, float) - self.alpha_star)))
 
     def derivative(self, alpha):
-        if np.ndim(alpha) == 0:
+        if type(alpha) is float or np.ndim(alpha) == 0:
             t = math.tanh(self.a1 * (float(alpha) - self.alpha_star))
             return -0.5 * self.a1 * (1.0 - t * t)
         t = np.tanh(self.a1 * (np.asarray(alpha, float) - self.alpha_star))

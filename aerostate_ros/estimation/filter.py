@@ -1,0 +1,276 @@
+"""The Kalman filter of the flow states, its process model the model's exact step.
+
+State: the flow states of the model (for the aircraft x and C_l^vor).
+Process model, over each sample interval h with the inputs u varying
+linearly (first-order hold) from u0 to u1: the model's own
+:meth:`~aerostate_ros.model.base.RelaxationModel.step`, the exact solution of
+τ1·ẋ + x = x0(α − τ2·α̇) (Goman & Khrabrov 1994, Eq. 3) and of Eq. 10 with
+τ1 in seconds from the current airspeed. Its Jacobian is
+:meth:`~aerostate_ros.model.base.RelaxationModel.step_jacobian`,
+diag(exp(−h/τ)). Process noise: white noise on each ẋ_i, Q = diag(q_i·h), with the
+intensities q_i of :class:`ProcessNoise` (state- and input-dependent for x).
+
+Measurement model: the model's coefficients C(x, u)
+(:meth:`~aerostate_ros.model.aircraft.Aircraft.outputs`, Eqs. 10–14) at the
+fused names, Jacobian
+:meth:`~aerostate_ros.model.aircraft.Aircraft.output_jacobian`.
+
+Kalman equations are filterpy's. ``kind="ekf"``: ``ExtendedKalmanFilter``,
+whose update is the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0,
+EKF.update), symmetric and positive definite by construction.
+``kind="ukf"``: ``UnscentedKalmanFilter`` with Van der Merwe sigma points;
+its update P − KSKᵀ is not the Joseph form, so after every step the
+covariance is symmetrized and checked for positive diagonal
+(:meth:`FlowStateFilter.healthy`). States are kept inside the model's
+bounds (x ∈ [0, 1]) by projecting the mean after the update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from aerostate_ros.model.aircraft import COEFFICIENTS
+
+
+class _ModelEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the state prediction replaced by the model's step.
+
+    filterpy documents :meth:`predict_x` as the override point when x = F·x
+    does not describe the process; the covariance prediction stays its own
+    (P = F·P·Fᵀ + Q, with F the step Jacobian). The states after the
+    model's (measurement biases) are random walks: identity rows of F.
+    """
+
+    def __init__(self, model, n_biases: int):
+        super().__init__(dim_x=model.n_states + n_biases, dim_z=1)
+        self.model = model
+        self.F = np.eye(self.dim_x)
+
+    def predict_x(self, u=0):
+        """x ← model.step(x, u0, u1, dt); F ← its Jacobian, used next by predict()."""
+        u0, u1, dt = u
+        n = self.model.n_states
+        self.x[:n], self.F[:n, :n] = self.model.step_with_jacobian(self.x[:n], u0, u1, dt)
+
+
+class ProcessNoise:
+    """Intensities q_i (1/s) of the white noise on each flow-state rate; Q = diag(q_i·h).
+
+    For x, Eq. 3 is uncertain in two ways, and the noise follows them:
+
+    * its target x0(α − τ2·α̇): white noise of density σ_t (rad·√s) on the
+      argument (α, α̇ and τ2 errors, the position of the static curve) moves
+      ẋ by x0'/τ1 times it;
+    * its rate 1/τ1: a relative error of density σ_r (√s) moves ẋ by
+      (x0 − x)/τ1 times it;
+
+        q_x = q_0 + (x0'(α − τ2·α̇)/τ1)²·σ_t² + ((x0 − x)/τ1)²·σ_r²
+
+    so x is held to the model where x0 is flat and settled (attached flow,
+    where C_Z hardly depends on x) and freed where the flow is changing.
+    The other states (C_l^vor) take a constant q_i.
+    """
+
+    def __init__(self, model, floor, target_noise_rad: float, rate_noise: float):
+        self.flow = model.flow
+        self.floor = np.asarray(floor, dtype=float)
+        self.target_var = target_noise_rad ** 2
+        self.rate_var = rate_noise ** 2
+
+    def intensities(self, x, u) -> np.ndarray:
+        flow = self.flow
+        argument = flow.delayed_alpha(u)
+        tau = flow.tau1_s(u.airspeed)
+        slope = flow.x0.derivative(argument) / tau
+        gap = (flow.x0(argument) - x[0]) / tau
+        q = self.floor.copy()
+        q[0] += slope * slope * self.target_var + gap * gap * self.rate_var
+        return q
+
+
+class FlowStateFilter:
+    """Kalman filter of ``model.state_names`` (and one bias per fused coefficient).
+
+    ``outputs`` names the model's coefficients that are fused, in the order
+    of the measurement vectors passed to :meth:`update`. Each has a bias
+    state b (random walk of density ``bias_noise``, 1/√s): the measurement
+    model is C_meas = C(x, u) + b. The biases take up what is correlated in
+    time in the measurement errors (vane and accelerometer biases, which
+    would otherwise pull x where C hardly depends on it); they are
+    learned where x is known (settled flow) and held through a manoeuvre.
+    ``process_noise`` is a :class:`ProcessNoise`.
+    """
+
+    def __init__(self, model, kind: str, outputs, process_noise: ProcessNoise, bias_noise,
+                 keep_history: bool = False):
+        self.model = model
+        self.kind = kind
+        self.outputs = tuple(outputs)
+        self.rows = np.array([COEFFICIENTS.index(name) for name in self.outputs])
+        self.process_noise = process_noise
+        self.bias_noise = np.asarray(bias_noise, dtype=float)
+        self.n = n = model.n_states
+        m = len(self.outputs)
+        self.dim = n + m
+        if kind == "ekf":
+            self._kf = _ModelEKF(model, m)
+        else:
+            points = MerweScaledSigmaPoints(self.dim, alpha=0.5, beta=2.0, kappa=3.0 - self.dim)
+            self._kf = UnscentedKalmanFilter(dim_x=self.dim, dim_z=m, dt=0.0, hx=None,
+                                             fx=self._fx, points=points)
+        self._H = np.zeros((m, self.dim))
+        self._H[:, n:] = np.eye(m)
+        self.keep_history = keep_history
+        self.history = FilterHistory(self.dim) if keep_history else None
+
+    # -- state ----------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """The mean: flow states, then biases."""
+        return self._kf.x
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._kf.P
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.maximum(self._kf.P.diagonal(), 0.0))
+
+    def _start(self, x, std, bias_std):
+        self._kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n)))
+        self._kf.P = np.diag(np.concatenate((std, bias_std)) ** 2)
+        self.bias_seeded = np.zeros(self.dim - self.n, dtype=bool)
+
+    def seed_biases(self, mask, residual) -> np.ndarray:
+        """Set the biases where ``mask`` to the first residuals z − h(x); returns the change.
+
+        The filter starts at the steady state of the first inputs, so the
+        first residual of a coefficient is taken as its bias (1σ stays the
+        configured initial one).
+        """
+        change = np.where(mask, residual, 0.0)
+        self._kf.x[self.n:] += change
+        self.bias_seeded |= mask
+        return change
+
+    def initialize(self, x, std, bias_std) -> None:
+        """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``)."""
+        self._start(x, std, bias_std)
+        if self.keep_history:
+            self.history.start(self._kf.x)
+
+    def reinitialize(self, x, std, bias_std) -> None:
+        """Start again at this step (after a numerical failure), unrelated to the past."""
+        self._start(x, std, bias_std)
+        if self.keep_history:
+            self.history.restart(self._kf.x, self._kf.P)
+
+    def healthy(self) -> bool:
+        """Finite mean, finite covariance with positive diagonal."""
+        P = self._kf.P
+        return bool(np.isfinite(P).all() and np.isfinite(self._kf.x).all()
+                    and (P.diagonal() > 0.0).all())
+
+    # -- predict -----------------------------------------------------------------
+    def _fx(self, x, dt, u0, u1):
+        out = x.copy()
+        out[:self.n] = self.model.step(x[:self.n], u0, u1, dt)
+        return out
+
+    def predict(self, u0, u1, dt: float) -> None:
+        """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
+        kf = self._kf
+        q = np.concatenate((self.process_noise.intensities(kf.x, u1), self.bias_noise ** 2))
+        kf.Q = Q = np.diag(q * dt)
+        if self.kind == "ekf":
+            kf.predict(u=(u0, u1, dt))
+            F = kf.F.copy() if self.keep_history else None
+        else:
+            kf.predict(dt=dt, u0=u0, u1=u1)
+            if self.keep_history:
+                F = np.eye(self.dim)
+                F[:self.n, :self.n] = self.model.step_jacobian(u0, u1, dt)
+        if self.keep_history:
+            self.history.predicted(kf.x, F, Q)
+
+    # -- update ---------------------------------------------------------------------
+    def predicted_measurement(self, u):
+        """(h(x), H): the fused coefficients (model + bias) at the mean and their Jacobian."""
+        x = self._kf.x
+        n = self.n
+        out = self.model.outputs(x[:n], u)
+        hx = np.array([out[name] for name in self.outputs]) + x[n:]
+        H = self._H.copy()
+        H[:, :n] = self.model.output_jacobian(x[:n], u)[self.rows]
+        return hx, H
+
+    def innovation_variance(self, H, R) -> np.ndarray:
+        """diag(H·P·Hᵀ + R), for gating."""
+        return np.einsum("ij,jk,ik->i", H, self._kf.P, H) + R.diagonal()
+
+    def update(self, z, R, u, keep, hx, H) -> None:
+        """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``)."""
+        kf = self._kf
+        rows = np.flatnonzero(keep)
+        if len(rows):
+            if len(rows) == len(keep):
+                Rk, Hk, hk, zk = R, H, hx, z
+            else:
+                Rk, Hk, hk, zk = R[np.ix_(rows, rows)], H[rows], hx[rows], z[rows]
+            if self.kind == "ekf":
+                kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
+            else:
+                names, model, n = self.outputs, self.model, self.n
+
+                def measure(x):
+                    out = model.outputs(x[:n], u)
+                    return np.array([out[names[i]] + x[n + i] for i in rows])
+
+                kf.update(zk, R=Rk, hx=measure)
+                kf.P = 0.5 * (kf.P + kf.P.T)
+            kf.x[:self.n] = self.model.clamp(kf.x[:self.n])
+        if self.keep_history:
+            self.history.updated(kf.x, kf.P)
+
+
+class FilterHistory:
+    """Per-step means, covariances and transition data, for the RTS smoother.
+
+    Step k holds the posterior (x_k, P_k), the prior mean x_k⁻ and the F_k,
+    Q_k that predicted it from step k − 1 (identity and zero at k = 0).
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self.x, self.P, self.x_prior, self.F, self.Q = [], [], [], [], []
+
+    def start(self, x) -> None:
+        """The first step's prior; its posterior follows with :meth:`updated`."""
+        self.x_prior.append(np.array(x))
+        self.F.append(np.eye(self.n))
+        self.Q.append(np.zeros((self.n, self.n)))
+
+    def predicted(self, x_prior, F, Q) -> None:
+        self.x_prior.append(np.array(x_prior))
+        self.F.append(F)
+        self.Q.append(Q)
+
+    def updated(self, x, P) -> None:
+        self.x.append(np.array(x))
+        self.P.append(np.array(P))
+
+    def restart(self, x, P) -> None:
+        """Replace the last step by a fresh start: F = 0, Q = P, so no smoothing across it."""
+        self.x[-1] = np.array(x)
+        self.P[-1] = np.array(P)
+        self.x_prior[-1] = np.array(x)
+        self.F[-1] = np.zeros((self.n, self.n))
+        self.Q[-1] = np.array(P)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+
+__all__ = ["FilterHistory", "FlowStateFilter", "ProcessNoise"]

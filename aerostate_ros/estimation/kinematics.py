@@ -1,0 +1,273 @@
+"""The motion inputs of the flow-state model from air data and IMU: α, β, V and their rates.
+
+Eq. 3 needs α̇ (x0 is evaluated at α − τ2·α̇) and Eq. 9–10 need β̇; the
+vanes are too noisy to differentiate (0.15° at 100 Hz gives ~30°/s of
+noise). :class:`AirDataTracker` gets them from the kinematic relation
+instead. In the body frame, for air at rest or in a steady wind,
+
+    dv/dt = f + g − ω × v          (v air-relative velocity at the CG)
+    dg/dt = −ω × g                 (gravity is fixed in the Earth frame)
+
+with f the specific force (accelerometer) and ω the body rates (gyro). The
+tracker is a Kalman filter on (v, g): the IMU drives the prediction, the
+air-data head (pitot and vanes, boom-corrected) corrects it, and the
+gravity vector — unknown without an attitude source — is estimated as the
+part of dv/dt that the accelerometer does not see. α̇ and β̇ then follow
+from dv/dt without any differencing:
+
+    α̇ = (u·ẇ − w·u̇)/(u² + w²)
+    β̇ = (v̇·(u² + w²) − v·(u·u̇ + w·ẇ)) / (V²·√(u² + w²))
+
+Their noise is that of the gyro and accelerometer (≈ 0.1°/s), their lag
+that of the gravity estimate, which moves only as fast as the attitude.
+
+The angular accelerations of the moment equations have no such relation
+(they are what the moments cause): :class:`AngularAccelerationFit` takes
+them from a causal Savitzky–Golay fit of the gyro samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.signal import savgol_coeffs
+
+from aerostate_ros.model.base import MIN_AIRSPEED_MPS
+
+AIR_DATA_NAMES = ("airspeed", "alpha", "beta")
+
+
+def skew(w) -> np.ndarray:
+    """[w×]: skew(w) @ v = w × v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def cross(a, b):
+    """a × b for 3-sequences, as a tuple (numpy's cross costs ~10 µs per call)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def rotation_and_integral(w, h: float):
+    """R = exp(−[ω×]h) and Γ = ∫₀ʰ exp(−[ω×]s) ds, ω held (Rodrigues' formula).
+
+    With θ = |ω|h and K = [ω×]/|ω|:
+        R = I − sin θ·K + (1 − cos θ)·K²
+        Γ = h·I − (1 − cos θ)/|ω|·K + (h − sin θ/|ω|)·K²
+    """
+    rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    eye = np.eye(3)
+    if rate * h < 1e-9:
+        return eye, h * eye
+    K = skew(w) / rate
+    K2 = K @ K
+    theta = rate * h
+    s, c = math.sin(theta), math.cos(theta)
+    return eye - s * K + (1.0 - c) * K2, h * eye - ((1.0 - c) / rate) * K + (h - s / rate) * K2
+
+
+def angles(v):
+    """(V, α, β) of a body velocity v = (u, v, w)."""
+    u, side, w = v
+    V = math.sqrt(u * u + side * side + w * w)
+    beta = math.asin(max(-1.0, min(1.0, side / V))) if V > 0.0 else 0.0
+    return V, math.atan2(w, u), beta
+
+
+def angles_jacobian(v) -> np.ndarray:
+    """∂(V, α, β)/∂(u, v, w)."""
+    u, side, w = v
+    uw2 = u * u + w * w
+    V2 = uw2 + side * side
+    V = math.sqrt(V2)
+    uw = math.sqrt(uw2)
+    return np.array([
+        [u / V, side / V, w / V],
+        [-w / uw2, 0.0, u / uw2],
+        [-u * side / (V2 * uw), uw / V2, -side * w / (V2 * uw)],
+    ])
+
+
+class AirDataTracker:
+    """Kalman filter of the air-relative velocity v and body-axis gravity g (6 states).
+
+    Prediction over an interval h with the mean ω̄ and f̄ of the IMU over it:
+
+        [v; g] ← [[R, h·R], [0, R]]·[v; g] + [Γ; 0]·f̄,   R, Γ from :func:`rotation_and_integral`
+
+    (gravity turns with R and feeds v through ∫R·R = h·R). The IMU is taken
+    as linear in time between its samples; up to an air-data stamp between
+    two samples, where the next one is not known yet, the line through the
+    last two is extrapolated. A zero-order hold instead would lag α by half
+    an IMU interval times α̇ (0.15° at 60°/s and 200 Hz). Process noise:
+    (σ_f·h)² on v (specific-force error over the interval), σ_g²·h on g
+    (random walk that also absorbs accelerometer bias). Measurement: the
+    air-data head at ``boom`` r sees v + ω × r, read as (V, α, β) with
+    independent pitot and vane noise; each is gated on its own.
+    """
+
+    def __init__(self, settings):
+        self._kf = ExtendedKalmanFilter(dim_x=6, dim_z=3)
+        self._F = np.eye(6)
+        self._B = np.zeros((6, 3))
+        self._H = np.zeros((3, 6))
+        self.configure(settings)
+        self.t = None
+
+    def configure(self, settings) -> None:
+        self.boom = tuple(settings.boom_position_m)
+        self.sigma_f = settings.specific_force_process_noise_mps2
+        self.sigma_g = settings.gravity_random_walk_mps2
+        self.R = np.diag([settings.airspeed_noise_mps ** 2, settings.vane_noise_rad ** 2,
+                          settings.vane_noise_rad ** 2])
+        self.gate = settings.gate
+
+    @property
+    def initialized(self) -> bool:
+        return self.t is not None
+
+    def initialize(self, t: float, airspeed: float, alpha: float, beta: float,
+                   rates, specific_force) -> None:
+        """Start at the measured air data and an IMU sample at ``t``; gravity from level,
+        unaccelerated flight (g = −f)."""
+        ca, cb = math.cos(alpha), math.cos(beta)
+        v_boom = (airspeed * ca * cb, airspeed * math.sin(beta), airspeed * math.sin(alpha) * cb)
+        v = np.subtract(v_boom, cross(rates, self.boom))
+        jac = np.linalg.inv(angles_jacobian(v))
+        self._kf.x = np.concatenate((v, -np.asarray(specific_force, dtype=float)))
+        P = np.zeros((6, 6))
+        P[:3, :3] = jac @ self.R @ jac.T
+        P[3:, 3:] = np.eye(3) * 3.0 ** 2      # an unknown load factor of ±0.3 g
+        self._kf.P = P
+        self.t = t
+        self._sample_t = t
+        self._sample = np.concatenate((rates, specific_force)).astype(float)
+        self._slope = np.zeros(6)
+
+    def _imu_line(self, t: float) -> np.ndarray:
+        """(ω, f) at t on the line through the last two IMU samples."""
+        return self._sample + (t - self._sample_t) * self._slope
+
+    def add_imu(self, t: float, rates, specific_force) -> None:
+        """Predict to the stamp of a new IMU sample, the IMU linear up to it."""
+        sample = np.concatenate((rates, specific_force)).astype(float)
+        if t > self.t:
+            self._predict(t, 0.5 * (self._imu_line(self.t) + sample))
+        if t > self._sample_t:
+            self._slope = (sample - self._sample) / (t - self._sample_t)
+        self._sample, self._sample_t = sample, t
+
+    def predict(self, t: float) -> None:
+        """Predict to ``t`` (an air-data stamp) on the extrapolated IMU line."""
+        if t > self.t:
+            self._predict(t, 0.5 * (self._imu_line(self.t) + self._imu_line(t)))
+
+    def _predict(self, t: float, mean) -> None:
+        h = t - self.t
+        R, gamma = rotation_and_integral(mean[:3], h)
+        F, B = self._F, self._B
+        F[:3, :3] = R
+        F[:3, 3:] = h * R
+        F[3:, 3:] = R
+        B[:3, :] = gamma
+        kf = self._kf
+        kf.F, kf.B = F, B
+        q_v = (self.sigma_f * h) ** 2
+        q_g = self.sigma_g ** 2 * h
+        kf.Q = np.diag([q_v, q_v, q_v, q_g, q_g, q_g])
+        kf.predict(u=mean[3:])
+        self.t = t
+
+    def velocity(self) -> np.ndarray:
+        return self._kf.x[:3]
+
+    def gravity(self) -> np.ndarray:
+        return self._kf.x[3:]
+
+    def _boom_velocity(self, x, rates):
+        return x[:3] + np.array(cross(rates, self.boom))
+
+    def update(self, airspeed: float, alpha: float, beta: float):
+        """Fuse one air-data sample at the current time; (innovations, test_ratios, rejected)."""
+        kf = self._kf
+        v_boom = self._boom_velocity(kf.x, self._imu_line(self.t)[:3])
+        predicted = angles(v_boom)
+        H = self._H
+        H[:, :3] = angles_jacobian(v_boom)
+        z = np.array([airspeed, alpha, beta])
+        y = z - predicted
+        S = H @ kf.P @ H.T + self.R
+        ratios = y * y / (self.gate ** 2 * np.diag(S))
+        keep = ratios <= 1.0
+        if keep.any():
+            rows = np.flatnonzero(keep)
+            Hk = H[rows]
+            hx = np.asarray(predicted)[rows]
+            kf.update(z[rows], lambda _x: Hk, lambda _x: hx, R=self.R[np.ix_(rows, rows)])
+        return (dict(zip(AIR_DATA_NAMES, y.tolist())), dict(zip(AIR_DATA_NAMES, ratios.tolist())),
+                dict(zip(AIR_DATA_NAMES, (~keep).tolist())))
+
+    def motion(self, rates, specific_force):
+        """(V, α, β, α̇, β̇) at the CG now, from the state and dv/dt = f + g − ω × v."""
+        x = self._kf.x
+        u, side, w = x[0], x[1], x[2]
+        wxv = cross(rates, (u, side, w))
+        du = specific_force[0] + x[3] - wxv[0]
+        dv = specific_force[1] + x[4] - wxv[1]
+        dw = specific_force[2] + x[5] - wxv[2]
+        uw2 = u * u + w * w
+        V2 = uw2 + side * side
+        V = math.sqrt(V2)
+        alpha_dot = (u * dw - w * du) / uw2
+        beta_dot = (dv * uw2 - side * (u * du + w * dw)) / (V2 * math.sqrt(uw2))
+        beta = math.asin(max(-1.0, min(1.0, side / max(V, MIN_AIRSPEED_MPS))))
+        return V, math.atan2(w, u), beta, alpha_dot, beta_dot
+
+
+class AngularAccelerationFit:
+    """dω/dt from the last N gyro samples: a causal Savitzky–Golay fit (scipy's savgol_coeffs).
+
+    A polynomial of order ``order`` is fitted by least squares to the N
+    newest samples and differentiated at the newest one, so it uses no
+    future data. For order ≥ 2 it is exact on rates that are locally
+    quadratic, i.e. no lag at low frequency; the price is noise: the
+    derivative's σ is ``noise_gain`` × the gyro's σ (≈ 28/s for N = 21,
+    order 2, 200 Hz). Samples are taken as equally spaced at the window's
+    mean interval (IMU stamp jitter is ~4% of it).
+    """
+
+    def __init__(self, window: int, order: int):
+        self.window = window
+        unit = savgol_coeffs(window, order, deriv=1, delta=1.0, pos=window - 1, use="dot")
+        # Row k: the coefficients for a ring buffer whose oldest sample is at index k.
+        self._coeffs = np.stack([np.roll(unit, k) for k in range(window)])
+        self._unit_gain = float(np.sqrt(np.sum(unit ** 2)))
+        self.reset()
+
+    def reset(self) -> None:
+        self._rates = np.zeros((self.window, 3))
+        self._stamps = np.zeros(self.window)
+        self._count = 0
+
+    def noise_gain(self, interval_s: float) -> float:
+        """σ(dω/dt)/σ(ω) for samples ``interval_s`` apart, 1/s."""
+        return self._unit_gain / interval_s
+
+    def push(self, t: float, rates):
+        """Add a gyro sample; return (dω/dt, sample interval) or None until the window fills."""
+        slot = self._count % self.window
+        self._rates[slot] = rates
+        self._stamps[slot] = t
+        self._count += 1
+        if self._count < self.window:
+            return None
+        oldest = self._count % self.window
+        interval = (t - self._stamps[oldest]) / (self.window - 1)
+        if interval <= 0.0:
+            return None
+        return self._coeffs[oldest] @ self._rates / interval, interval
+
+
+__all__ = ["AIR_DATA_NAMES", "AirDataTracker", "AngularAccelerationFit", "angles",
+           "angles_jacobian", "cross", "rotation_and_integral", "skew"]

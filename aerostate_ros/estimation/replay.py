@@ -1,0 +1,187 @@
+"""Replay a bag through the estimator core, without ROS (``aerostate replay --direct``).
+
+:func:`run_direct` reads the sensor topics of a bag, passes them in the
+bag's order through the same :class:`~aerostate_ros.estimation.ReorderBuffer`
+the node uses, runs the :class:`~aerostate_ros.estimation.FlowStateEstimator`
+(with the run recorded for the RTS smoother) and returns a
+:class:`ReplayResult`: the estimates, the smoothed flow states, the bag's
+truth topics when it has them, health counters and the estimator's wall
+time. The CSV, summary and plot of a result are in
+:mod:`aerostate_ros.estimation.report`, shared with the replay through the
+node.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aerostate_ros import records
+from aerostate_ros.bag import BagReader
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.estimator import FlowStateEstimator
+from aerostate_ros.estimation.reorder import ReorderBuffer
+from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
+from aerostate_ros.model import load_model
+
+INPUT_CONVERTERS = {
+    records.TOPIC_AIR_DATA: records.air_data_from_msg,
+    records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
+    records.TOPIC_IMU: records.imu_from_msg,
+    records.TOPIC_CONTROLS: records.controls_from_msg,
+}
+REQUIRED_INPUTS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
+TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
+                records.TOPIC_TRUTH_COEFFICIENTS)
+
+
+@dataclass
+class Truth:
+    """The bag's truth topics, each on its own time base (s, rad, FRD)."""
+
+    air_t: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    airspeed: np.ndarray
+    flow_t: np.ndarray
+    flow_names: tuple
+    flow: np.ndarray            # (N, n_states)
+    coefficients_t: np.ndarray
+    coefficients: np.ndarray    # (N, 6), COEFFICIENTS order
+
+    def at(self, t) -> dict:
+        """Truth linearly interpolated to times ``t``: alpha, alpha_dot, beta, airspeed,
+        one entry per flow state name, and ``coefficients`` (len(t), 6)."""
+        t = np.asarray(t, dtype=float)
+        out = {
+            "alpha": np.interp(t, self.air_t, self.alpha),
+            "alpha_dot": np.interp(t, self.air_t, np.gradient(self.alpha, self.air_t)),
+            "beta": np.interp(t, self.air_t, self.beta),
+            "airspeed": np.interp(t, self.air_t, self.airspeed),
+            "coefficients": np.column_stack([np.interp(t, self.coefficients_t, c)
+                                             for c in self.coefficients.T]),
+        }
+        for i, name in enumerate(self.flow_names):
+            out[name] = np.interp(t, self.flow_t, self.flow[:, i])
+        return out
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced; ``smoothed_*`` and ``truth`` are None when unavailable."""
+
+    bag: str
+    model: object
+    settings: EstimatorSettings
+    estimates: list
+    health: dict
+    elapsed_s: float                    # wall time spent in the estimator
+    records: int                        # input records fed to it
+    duration_s: float                   # bag time covered by the inputs
+    truth: Truth | None = None
+    smoothed_state: np.ndarray | None = None
+    smoothed_std: np.ndarray | None = None
+    dropped_by_reorder: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+def read_bag(path):
+    """(input records in bag order, Truth or None) of a bag with the topic contract."""
+    with BagReader(path) as reader:
+        topics = reader.topics()
+        missing = [t for t in REQUIRED_INPUTS if t not in topics]
+        if missing:
+            raise AerostateError(f"{path}: no {' and no '.join(missing)} topic; the estimator "
+                                 f"needs air data and IMU")
+        has_truth = all(t in topics for t in TRUTH_TOPICS)
+        wanted = list(INPUT_CONVERTERS) + (list(TRUTH_TOPICS) if has_truth else [])
+        inputs = []
+        truth_air, truth_flow, truth_coeff = [], [], []
+        for topic, _, msg in reader.messages(topics=[t for t in wanted if t in topics]):
+            convert = INPUT_CONVERTERS.get(topic)
+            if convert is not None:
+                if topic in (records.TOPIC_AIR_DATA, records.TOPIC_IMU) and \
+                        msg.header.frame_id not in records.FRAMES:
+                    continue          # as the node: other frames are dropped
+                inputs.append(convert(msg))
+            elif topic == records.TOPIC_TRUTH_AIR_DATA:
+                truth_air.append(records.air_data_from_msg(msg))
+            elif topic == records.TOPIC_TRUTH_FLOW_STATE:
+                truth_flow.append(records.flow_state_from_msg(msg))
+            else:
+                truth_coeff.append(records.coefficients_from_msg(msg))
+    truth = None
+    if has_truth and truth_air and truth_flow and truth_coeff:
+        truth = Truth(
+            air_t=np.array([r.t for r in truth_air]),
+            alpha=np.array([r.alpha for r in truth_air]),
+            beta=np.array([r.beta for r in truth_air]),
+            airspeed=np.array([r.airspeed for r in truth_air]),
+            flow_t=np.array([r.t for r in truth_flow]),
+            flow_names=tuple(truth_flow[0].names),
+            flow=np.array([r.values for r in truth_flow]),
+            coefficients_t=np.array([r.t for r in truth_coeff]),
+            coefficients=np.array([r.values for r in truth_coeff]))
+    return inputs, truth
+
+
+def load_settings(config=None) -> EstimatorSettings:
+    """The settings of ``config`` (a parameter file) or the packaged defaults."""
+    return EstimatorSettings.default() if config is None else EstimatorSettings.from_yaml(config)
+
+
+def load_estimator_model(settings: EstimatorSettings):
+    return load_model(resolve_config(settings.model_config))
+
+
+def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool = True,
+               progress=None) -> ReplayResult:
+    """Run the estimator over a bag's sensor topics in the bag's order.
+
+    ``model`` defaults to the one ``settings.model_config`` names;
+    ``progress``, if given, wraps the record sequence (e.g. tqdm).
+    """
+    model = load_estimator_model(settings) if model is None else model
+    inputs, truth = read_bag(bag_path)
+    if not inputs:
+        raise AerostateError(f"{bag_path}: no sensor messages")
+    estimator = FlowStateEstimator(model, settings, keep_history=smooth)
+    reorder = ReorderBuffer(settings.reorder_window_s)
+    estimates = []
+    sequence = inputs if progress is None else progress(inputs)
+    start = time.perf_counter()
+    for record in sequence:
+        for ready in reorder.push(record):
+            estimates.extend(estimator.process(ready))
+    for ready in reorder.flush():
+        estimates.extend(estimator.process(ready))
+    elapsed = time.perf_counter() - start
+    if not estimates:
+        raise AerostateError(f"{bag_path}: the estimator produced no estimate "
+                             f"(no IMU sample after the first air data)")
+    result = ReplayResult(
+        bag=str(bag_path), model=model, settings=settings, estimates=estimates,
+        health=estimator.health, elapsed_s=elapsed, records=len(inputs),
+        duration_s=inputs[-1].t - inputs[0].t, truth=truth, dropped_by_reorder=reorder.dropped)
+    if smooth and len(estimates) >= 2:
+        _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
+    return result
+
+
+def perturbed_model(path, tau_scale: float):
+    """The model of ``path`` with its flow-state τ1 and τ2 multiplied by ``tau_scale``
+    (robustness to model error)."""
+    from aerostate_ros.model.config import build_model, read_yaml
+    if not (math.isfinite(tau_scale) and tau_scale > 0.0):
+        raise AerostateError(f"tau scale: must be positive, got {tau_scale!r}")
+    data = read_yaml(path)
+    data["flow_state"]["tau1"] *= tau_scale
+    data["flow_state"]["tau2"] *= tau_scale
+    return build_model(data, source=f"{path} (tau x {tau_scale:g})")
+
+
+__all__ = ["INPUT_CONVERTERS", "ReplayResult", "Truth", "load_estimator_model",
+           "load_settings", "perturbed_model", "read_bag", "run_direct"]

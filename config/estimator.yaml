@@ -1,0 +1,48 @@
+# Flow-state estimator (aerostate_ros.estimation) and the `estimator` node.
+# Descriptions, units, ranges: aerostate_ros/estimation/settings.py
+# (`estimator --help` lists them). Angles in degrees, everything else SI.
+aerostate_estimator:
+  ros__parameters:
+    model_config: generic_fighter.yaml
+    filter: ekf
+    fused_coefficients: [C_Z, C_l]
+    # flow-state process noise and initial uncertainty
+    x_process_noise: 0.00001
+    x_target_noise_deg: 1.0
+    x_rate_noise: 0.5
+    C_l_vor_process_noise: 0.0001
+    x_initial_std: 0.01
+    C_l_vor_initial_std: 0.01
+    # model and input error of the coefficient measurements
+    C_Z_model_std: 0.02
+    C_m_model_std: 0.005
+    C_l_model_std: 0.001
+    # measurement biases (random walks)
+    C_Z_bias_std: 0.01
+    C_Z_bias_random_walk: 0.001
+    C_m_bias_std: 0.005
+    C_m_bias_random_walk: 0.0005
+    C_l_bias_std: 0.001
+    C_l_bias_random_walk: 0.0001
+    # instrumentation (the aircraft's data sheet)
+    accel_noise_mps2: 0.014
+    gyro_noise_deg_s: 0.07
+    vane_noise_deg: 0.15
+    airspeed_noise_mps: 0.6
+    boom_position_m: [7.5, 0.0, 0.0]
+    # air-data tracker and angular-acceleration fit
+    specific_force_process_noise_mps2: 0.05
+    gravity_random_walk_mps2: 0.02
+    angular_accel_window: 21
+    angular_accel_order: 2
+    density_kgpm3: 1.225
+    density_time_constant_s: 0.1
+    # gating, ordering, staleness, alerts
+    gate: 5.0
+    reorder_window_s: 0.02
+    air_data_timeout_s: 0.1
+    dynamic_pressure_timeout_s: 0.1
+    imu_timeout_s: 0.05
+    controls_timeout_s: 0.2
+    margin_warn: 0.5
+    margin_error: 0.2
