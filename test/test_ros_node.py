@@ -236,6 +236,15 @@ def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
     with pytest.raises(AerostateError, match=r"margin_error"):
         EstimatorNode(context=ros_context, parameter_overrides=[
             Parameter("margin_error", value=0.6), Parameter("margin_warn", value=0.4)])
+    # every problem at once
+    with pytest.raises(AerostateError) as raised:
+        EstimatorNode(context=ros_context, parameter_overrides=[
+            Parameter("gate", value=0.1), Parameter("imu_timeout_s", value="fast"),
+            Parameter("margin_error", value=0.9)])
+    message = str(raised.value)
+    assert "\n" not in message
+    for name in ("gate", "imu_timeout_s", "margin_error"):
+        assert f"{name}:" in message, message
 
 
 # -- service --------------------------------------------------------------------

@@ -71,14 +71,14 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     assert n > 500 and len(node.estimates) == n
     assert node.health == direct.health
 
-    for i, (d, r) in enumerate(zip(direct.estimates, node.estimates)):
-        for name in ESTIMATE_SCALARS:
-            assert_close(getattr(d, name), getattr(r, name), f"estimate {i}: {name}")
-        for name in ESTIMATE_ARRAYS:
-            assert_close(getattr(d, name), getattr(r, name), f"estimate {i}: {name}")
-        assert d.test_ratios.keys() == r.test_ratios.keys()
-        assert_close(list(d.test_ratios.values()), list(r.test_ratios.values()),
-                     f"estimate {i}: test ratios")
+    for name in ESTIMATE_SCALARS + ESTIMATE_ARRAYS:
+        assert_close([getattr(e, name) for e in direct.estimates],
+                     [getattr(e, name) for e in node.estimates], f"Estimate.{name}")
+    assert [e.test_ratios.keys() for e in direct.estimates] == \
+        [e.test_ratios.keys() for e in node.estimates]
+    assert_close([v for e in direct.estimates for v in e.test_ratios.values()],
+                 [v for e in node.estimates for v in e.test_ratios.values()], "test ratios")
+    assert [e.stale for e in direct.estimates] == [e.stale for e in node.estimates]
 
     # what went over DDS into the output bag is the same
     coefficients = recorded(out, TOPIC_COEFFICIENTS)

@@ -96,18 +96,27 @@ def plain(value):
 def declare_settings(node) -> EstimatorSettings:
     """Declare every setting on ``node`` (packaged defaults); return the validated settings.
 
-    Raises AerostateError naming the parameter when an override has the
-    wrong type or is out of range, or when the values fail validation.
+    Raises one AerostateError listing every parameter whose override has
+    the wrong type or is out of range, and every value that fails the
+    settings' validation.
     """
     defaults = EstimatorSettings.default().to_dict()
+    problems = []
     for name, descriptor in descriptors().items():
         try:
             node.declare_parameter(name, defaults[name], descriptor)
         except ParameterException as exc:   # wrong type, out of range: rclpy's reason
-            reason = " ".join(str(exc).split()).removesuffix(f": {name}")
-            raise AerostateError(f"parameter {name}: {reason}") from None
+            problems.append(f"parameter {name}: "
+                            + " ".join(str(exc).split()).removesuffix(f": {name}"))
+            node.declare_parameter(name, defaults[name], descriptor, ignore_override=True)
     values = {name: plain(node.get_parameter(name).value) for name in SETTINGS_KEYS}
-    return EstimatorSettings.from_dict(values, source=f"{node.get_name()} parameters")
+    try:
+        settings = EstimatorSettings.from_dict(values, source=f"{node.get_name()} parameters")
+    except AerostateError as exc:
+        problems.append(str(exc))
+    if problems:
+        raise AerostateError("; ".join(problems))
+    return settings
 
 
 def timeout_s(settings: EstimatorSettings, topic: str) -> float:
