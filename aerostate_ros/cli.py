@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "plot",
     "identify_fo",
     "identify",
+    "replay",
 )
 
 

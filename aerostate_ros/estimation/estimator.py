@@ -331,8 +331,9 @@ class FlowStateEstimator:
             test = y * y / (self._gate2 * S)
             keep = available & (test <= 1.0)
             filt.update(z, R, u, keep, hx, H)
-            for i in np.flatnonzero(available):
-                name = self._fused[i]
+            for i, name in enumerate(self._fused):
+                if not available[i]:
+                    continue
                 innovations[name] = float(y[i])
                 ratios[name] = float(test[i])
                 rejected[name] = not keep[i]

@@ -109,10 +109,11 @@ class FlowStateFilter:
         self.outputs = tuple(outputs)
         self.rows = np.array([COEFFICIENTS.index(name) for name in self.outputs])
         self.process_noise = process_noise
-        self.bias_noise = np.asarray(bias_noise, dtype=float)
         self.n = n = model.n_states
         m = len(self.outputs)
         self.dim = n + m
+        self.bias_noise = bias_noise
+        self._Q = np.zeros((self.dim, self.dim))
         if kind == "ekf":
             self._kf = _ModelEKF(model, m)
         else:
@@ -123,6 +124,15 @@ class FlowStateFilter:
         self._H[:, n:] = np.eye(m)
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
+
+    @property
+    def bias_noise(self) -> np.ndarray:
+        """Random-walk density of each bias, 1/√s."""
+        return np.sqrt(self._bias_variance)
+
+    @bias_noise.setter
+    def bias_noise(self, density) -> None:
+        self._bias_variance = np.asarray(density, dtype=float) ** 2
 
     # -- state ----------------------------------------------------------------
     @property
@@ -182,8 +192,12 @@ class FlowStateFilter:
     def predict(self, u0, u1, dt: float) -> None:
         """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
         kf = self._kf
-        q = np.concatenate((self.process_noise.intensities(kf.x, u1), self.bias_noise ** 2))
-        kf.Q = Q = np.diag(q * dt)
+        n = self.n
+        Q = np.zeros((self.dim, self.dim)) if self.keep_history else self._Q
+        diagonal = Q.reshape(-1)[::self.dim + 1]
+        diagonal[:n] = self.process_noise.intensities(kf.x, u1) * dt
+        diagonal[n:] = self._bias_variance * dt
+        kf.Q = Q
         if self.kind == "ekf":
             kf.predict(u=(u0, u1, dt))
             F = kf.F.copy() if self.keep_history else None
@@ -208,21 +222,23 @@ class FlowStateFilter:
 
     def innovation_variance(self, H, R) -> np.ndarray:
         """diag(H·P·Hᵀ + R), for gating."""
-        return np.einsum("ij,jk,ik->i", H, self._kf.P, H) + R.diagonal()
+        return (H @ self._kf.P * H).sum(axis=1) + R.diagonal()
 
     def update(self, z, R, u, keep, hx, H) -> None:
         """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``)."""
         kf = self._kf
-        rows = np.flatnonzero(keep)
-        if len(rows):
-            if len(rows) == len(keep):
+        if keep.any():
+            if keep.all():
                 Rk, Hk, hk, zk = R, H, hx, z
             else:
+                rows = np.flatnonzero(keep)
                 Rk, Hk, hk, zk = R[np.ix_(rows, rows)], H[rows], hx[rows], z[rows]
             if self.kind == "ekf":
                 kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
             else:
                 names, model, n = self.outputs, self.model, self.n
+
+                rows = np.flatnonzero(keep)
 
                 def measure(x):
                     out = model.outputs(x[:n], u)

@@ -200,7 +200,10 @@ class AirDataTracker:
         S = H @ kf.P @ H.T + self.R
         ratios = y * y / (self.gate ** 2 * np.diag(S))
         keep = ratios <= 1.0
-        if keep.any():
+        if keep.all():
+            hx = np.asarray(predicted)
+            kf.update(z, lambda _x: H, lambda _x: hx, R=self.R)
+        elif keep.any():
             rows = np.flatnonzero(keep)
             Hk = H[rows]
             hx = np.asarray(predicted)[rows]

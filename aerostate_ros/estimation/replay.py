@@ -86,6 +86,7 @@ class ReplayResult:
     smoothed_std: np.ndarray | None = None
     dropped_by_reorder: int = 0
     extra: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)    # the bag's 'aerostate' record (preset, ...)
 
 
 def read_bag(path):
@@ -128,6 +129,12 @@ def read_bag(path):
     return inputs, truth
 
 
+def bag_metadata(path) -> dict:
+    """The key/values of the bag's ``aerostate`` metadata record ({} if it has none)."""
+    with BagReader(path) as reader:
+        return reader.metadata()
+
+
 def load_settings(config=None) -> EstimatorSettings:
     """The settings of ``config`` (a parameter file) or the packaged defaults."""
     return EstimatorSettings.default() if config is None else EstimatorSettings.from_yaml(config)
@@ -165,7 +172,8 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     result = ReplayResult(
         bag=str(bag_path), model=model, settings=settings, estimates=estimates,
         health=estimator.health, elapsed_s=elapsed, records=len(inputs),
-        duration_s=inputs[-1].t - inputs[0].t, truth=truth, dropped_by_reorder=reorder.dropped)
+        duration_s=inputs[-1].t - inputs[0].t, truth=truth, dropped_by_reorder=reorder.dropped,
+        metadata=bag_metadata(bag_path))
     if smooth and len(estimates) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return result
@@ -183,5 +191,5 @@ def perturbed_model(path, tau_scale: float):
     return build_model(data, source=f"{path} (tau x {tau_scale:g})")
 
 
-__all__ = ["INPUT_CONVERTERS", "ReplayResult", "Truth", "load_estimator_model",
+__all__ = ["INPUT_CONVERTERS", "ReplayResult", "Truth", "bag_metadata", "load_estimator_model",
            "load_settings", "perturbed_model", "read_bag", "run_direct"]

@@ -49,6 +49,9 @@ class Table1D:
         self._breaks = alpha.tolist()
         self._coeffs = self._spline.c.T.tolist()          # per interval, highest power first
         self._dcoeffs = self._dspline.c.T.tolist()
+        # The last scalar (α, value): the estimator evaluates each table ~3 times per sample
+        # at the same α (innovation, estimate, quasi-steady baseline).
+        self._last = (None, None)
 
     @property
     def alpha_range(self):
@@ -68,9 +71,13 @@ class Table1D:
         # type() first: np.ndim costs ~0.5 µs, and the filter calls this ~10^5 times a second.
         if type(alpha) is float or np.ndim(alpha) == 0:
             a = float(alpha)
+            last = self._last
+            if last[0] == a:
+                return last[1]
             y = self._eval_scalar(a, self._coeffs)
             if y is None:
-                return float(self.values[0] if a <= self._breaks[0] else self.values[-1])
+                y = float(self.values[0] if a <= self._breaks[0] else self.values[-1])
+            self._last = (a, y)
             return y
         a = np.asarray(alpha, dtype=float)
         y = self._spline(np.clip(a, self.alpha[0], self.alpha[-1]))

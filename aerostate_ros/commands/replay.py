@@ -1,0 +1,72 @@
+"""Replay a bag through the flow-state estimator and write its estimates as CSV.
+
+With --direct the estimator core runs on the bag's sensor topics without
+ROS (aerostate_ros.estimation.replay.run_direct), in the bag's order
+through the node's reorder window, and the offline RTS smoother runs after
+it. The CSV has one row per estimate (per IMU sample): motion (t_s,
+alpha_deg, beta_deg, airspeed_mps, ...), the flow states with 1-sigma and
+rate, the predicted, measured (_meas) and quasi-steady (_qs) coefficients,
+innovations and test ratios, the smoothed flow states, and, when the bag
+has truth topics, x_true, C_Z_true, C_m_true, C_l_true, .... --plot draws
+x(t) with its 2-sigma band against truth and C_Z, C_m against alpha. The
+run ends with a summary table (x RMSE of filter, smoother and quasi-steady
+baseline, dynamic-segment C_Z/C_m errors, 2-sigma coverage, throughput).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from tqdm import tqdm
+
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import report
+from aerostate_ros.estimation.replay import load_settings, run_direct
+
+NAME = "replay"
+HELP = "run the flow-state estimator over a bag (--direct: without ROS); CSV, plot, summary"
+
+
+def add_arguments(parser):
+    parser.add_argument("bag", metavar="BAG", help="input bag (.mcap) with the sensor topics")
+    parser.add_argument("--direct", action="store_true",
+                        help="run the estimator core directly, without ROS")
+    parser.add_argument("--csv", metavar="OUT.csv", required=True,
+                        help="estimates, one row per IMU sample (written atomically)")
+    parser.add_argument("--config", metavar="FILE",
+                        help="estimator parameter file (default: the packaged "
+                             "config/estimator.yaml)")
+    parser.add_argument("--plot", metavar="OUT.png",
+                        help="x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha")
+
+
+def _check_outputs(args) -> None:
+    if not args.csv.endswith(".csv"):
+        raise AerostateError(f"--csv: must name a .csv file, got {args.csv}")
+    if args.plot is not None and not args.plot.endswith(".png"):
+        raise AerostateError(f"--plot: must name a .png file, got {args.plot}")
+
+
+def _progress(bag):
+    return lambda records: tqdm(records, desc=f"{bag}: estimate", unit="msg", file=sys.stderr,
+                                mininterval=0.5)
+
+
+def run(args) -> int:
+    _check_outputs(args)
+    settings = load_settings(args.config)
+    if not args.direct:
+        raise AerostateError("replay through the ROS node is not available yet; use --direct")
+    result = run_direct(args.bag, settings, progress=_progress(args.bag))
+    return finish(result, args)
+
+
+def finish(result, args) -> int:
+    """Outputs shared by every replay mode: CSV, plot, summary table."""
+    report.write_csv(args.csv, result)
+    if args.plot is not None:
+        report.plot(args.plot, result)
+    pitch_up = result.metadata.get("preset", "").startswith("pitch_up")
+    print(report.format_summary(report.summary(result), title=f"{args.bag}: {result.model.name}, "
+                                f"{result.settings.filter}", pitch_up=pitch_up))
+    return 0
