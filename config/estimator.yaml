@@ -11,7 +11,7 @@ aerostate_estimator:
     x_target_noise_deg: 1.0
     x_rate_noise: 0.5
     C_l_vor_process_noise: 0.0001
-    x_initial_std: 0.01
+    x_initial_std: 0.002
     C_l_vor_initial_std: 0.01
     # model and input error of the coefficient measurements
     C_Z_model_std: 0.02
@@ -39,6 +39,7 @@ aerostate_estimator:
     density_time_constant_s: 0.1
     # gating, ordering, staleness, alerts
     gate: 5.0
+    rejection_timeout_s: 0.5
     reorder_window_s: 0.02
     air_data_timeout_s: 0.1
     dynamic_pressure_timeout_s: 0.1

@@ -188,7 +188,7 @@ class FlowStateEstimator:
         s = self.settings
         self._tracker = AirDataTracker(s)
         self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
-        self._filter = FlowStateFilter(self.model, s.filter, self._fused, self._process_noise,
+        self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
                                        self._bias_noise, keep_history=self.keep_history)
         self._filter_ready = False
         self._t = None
@@ -199,6 +199,7 @@ class FlowStateEstimator:
         self._u_prev = None
         self._t_filter = None
         self._air_report = ({}, {}, {})
+        self._rejected_since = np.full(len(self._fused), math.inf)
         self._times = []
 
     def reset(self) -> None:
@@ -303,7 +304,7 @@ class FlowStateEstimator:
 
         filt = self._filter
         if not self._filter_ready:
-            filt.initialize(self.model.steady_state(u), self._initial_std, self._bias_std)
+            filt.initialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
             self._filter_ready = True
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
@@ -316,21 +317,20 @@ class FlowStateEstimator:
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
         available = np.isfinite(z)
         if "air_data" in stale or not available.any():
-            filt.update(z, None, u, np.zeros(len(z), dtype=bool), None, None)
+            filt.update(z, None, np.zeros(len(z), dtype=bool), None, None)
             self._health["predict_only"] += 1
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
             sensor_var = self._extractor.variances(qbar, s.accel_noise_mps2, gyro)
             R = np.diag(sensor_var[self._fused_rows] + self._model_var)
             hx, H = filt.predicted_measurement(u)
-            first = available & ~filt.bias_seeded
-            if first.any():
-                hx = hx + filt.seed_biases(first, z - hx)
             y = z - hx
             S = filt.innovation_variance(H, R)
             test = y * y / (self._gate2 * S)
             keep = available & (test <= 1.0)
-            filt.update(z, R, u, keep, hx, H)
+            filt.update(z, R, keep, hx, H)
+            self._rejected_since = np.where(keep | ~available, math.inf,
+                                            np.minimum(self._rejected_since, t))
             for i, name in enumerate(self._fused):
                 if not available[i]:
                     continue
@@ -338,15 +338,31 @@ class FlowStateEstimator:
                 ratios[name] = float(test[i])
                 rejected[name] = not keep[i]
                 self._health["rejected" if not keep[i] else "fused"][name] += 1
-        if not filt.healthy():
+        if not filt.healthy() or (t - self._rejected_since >= s.rejection_timeout_s).any():
             self._health["reinitialisations"] += 1
-            filt.reinitialize(self.model.steady_state(u), self._initial_std, self._bias_std)
+            filt.reinitialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
+            self._rejected_since[:] = math.inf
         self._u_prev = u
         self._t_filter = t
         if self.keep_history:
             self._times.append(t)
         self._health["estimates"] += 1
         return [self._estimate(t, u, qbar, measured, innovations, ratios, rejected, stale)]
+
+    def _start_std(self, u) -> np.ndarray:
+        """1σ of the flow states when the filter starts at the steady state of ``u``.
+
+        x lies between its static value now and the one a relaxation time
+        ago (Eq. 3), so its 1σ is ``x_initial_std`` plus
+        |x0(α_d) − x0(α_d − α̇·(τ1 + τ2))|: small in steady flight, large when
+        the start (or a restart) falls in a manoeuvre.
+        """
+        flow = self.model.flow
+        argument = flow.delayed_alpha(u)
+        history = u.alpha_dot * (flow.tau1_s(u.airspeed) + flow.tau2_s(u.airspeed))
+        std = self._initial_std.copy()
+        std[0] += abs(flow.x0(argument) - flow.x0(argument - history))
+        return std
 
     def _estimate(self, t, u, qbar, measured, innovations, ratios, rejected, stale) -> Estimate:
         model = self.model

@@ -15,20 +15,20 @@ Measurement model: the model's coefficients C(x, u)
 fused names, Jacobian
 :meth:`~aerostate_ros.model.aircraft.Aircraft.output_jacobian`.
 
-Kalman equations are filterpy's. ``kind="ekf"``: ``ExtendedKalmanFilter``,
-whose update is the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0,
-EKF.update), symmetric and positive definite by construction.
-``kind="ukf"``: ``UnscentedKalmanFilter`` with Van der Merwe sigma points;
-its update P − KSKᵀ is not the Joseph form, so after every step the
-covariance is symmetrized and checked for positive diagonal
-(:meth:`FlowStateFilter.healthy`). States are kept inside the model's
-bounds (x ∈ [0, 1]) by projecting the mean after the update.
+Kalman equations are filterpy's ``ExtendedKalmanFilter``, whose update is
+the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0, EKF.update), which
+keeps P symmetric and positive definite; :meth:`FlowStateFilter.healthy`
+checks it after every step all the same. States are kept inside the
+model's bounds (x ∈ [0, 1]) by projecting the mean after the update.
+filterpy's UnscentedKalmanFilter was tried in this place and is not used:
+on the bundled flight bags its x RMSE was the same within 2 % on the
+manoeuvres, 5× higher at x ≈ 1 (doublets), and it ran 2.5× slower.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import ExtendedKalmanFilter
 
 from aerostate_ros.model.aircraft import COEFFICIENTS
 
@@ -102,10 +102,9 @@ class FlowStateFilter:
     ``process_noise`` is a :class:`ProcessNoise`.
     """
 
-    def __init__(self, model, kind: str, outputs, process_noise: ProcessNoise, bias_noise,
+    def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise,
                  keep_history: bool = False):
         self.model = model
-        self.kind = kind
         self.outputs = tuple(outputs)
         self.rows = np.array([COEFFICIENTS.index(name) for name in self.outputs])
         self.process_noise = process_noise
@@ -114,12 +113,7 @@ class FlowStateFilter:
         self.dim = n + m
         self.bias_noise = bias_noise
         self._Q = np.zeros((self.dim, self.dim))
-        if kind == "ekf":
-            self._kf = _ModelEKF(model, m)
-        else:
-            points = MerweScaledSigmaPoints(self.dim, alpha=0.5, beta=2.0, kappa=3.0 - self.dim)
-            self._kf = UnscentedKalmanFilter(dim_x=self.dim, dim_z=m, dt=0.0, hx=None,
-                                             fx=self._fx, points=points)
+        self._kf = _ModelEKF(model, m)
         self._H = np.zeros((m, self.dim))
         self._H[:, n:] = np.eye(m)
         self.keep_history = keep_history
@@ -151,19 +145,6 @@ class FlowStateFilter:
     def _start(self, x, std, bias_std):
         self._kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n)))
         self._kf.P = np.diag(np.concatenate((std, bias_std)) ** 2)
-        self.bias_seeded = np.zeros(self.dim - self.n, dtype=bool)
-
-    def seed_biases(self, mask, residual) -> np.ndarray:
-        """Set the biases where ``mask`` to the first residuals z − h(x); returns the change.
-
-        The filter starts at the steady state of the first inputs, so the
-        first residual of a coefficient is taken as its bias (1σ stays the
-        configured initial one).
-        """
-        change = np.where(mask, residual, 0.0)
-        self._kf.x[self.n:] += change
-        self.bias_seeded |= mask
-        return change
 
     def initialize(self, x, std, bias_std) -> None:
         """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``)."""
@@ -184,11 +165,6 @@ class FlowStateFilter:
                     and (P.diagonal() > 0.0).all())
 
     # -- predict -----------------------------------------------------------------
-    def _fx(self, x, dt, u0, u1):
-        out = x.copy()
-        out[:self.n] = self.model.step(x[:self.n], u0, u1, dt)
-        return out
-
     def predict(self, u0, u1, dt: float) -> None:
         """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
         kf = self._kf
@@ -198,16 +174,9 @@ class FlowStateFilter:
         diagonal[:n] = self.process_noise.intensities(kf.x, u1) * dt
         diagonal[n:] = self._bias_variance * dt
         kf.Q = Q
-        if self.kind == "ekf":
-            kf.predict(u=(u0, u1, dt))
-            F = kf.F.copy() if self.keep_history else None
-        else:
-            kf.predict(dt=dt, u0=u0, u1=u1)
-            if self.keep_history:
-                F = np.eye(self.dim)
-                F[:self.n, :self.n] = self.model.step_jacobian(u0, u1, dt)
+        kf.predict(u=(u0, u1, dt))
         if self.keep_history:
-            self.history.predicted(kf.x, F, Q)
+            self.history.predicted(kf.x, kf.F.copy(), Q)
 
     # -- update ---------------------------------------------------------------------
     def predicted_measurement(self, u):
@@ -224,8 +193,9 @@ class FlowStateFilter:
         """diag(H·P·Hᵀ + R), for gating."""
         return (H @ self._kf.P * H).sum(axis=1) + R.diagonal()
 
-    def update(self, z, R, u, keep, hx, H) -> None:
-        """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``)."""
+    def update(self, z, R, keep, hx, H) -> None:
+        """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``);
+        ``hx``, ``H`` from :meth:`predicted_measurement`."""
         kf = self._kf
         if keep.any():
             if keep.all():
@@ -233,19 +203,7 @@ class FlowStateFilter:
             else:
                 rows = np.flatnonzero(keep)
                 Rk, Hk, hk, zk = R[np.ix_(rows, rows)], H[rows], hx[rows], z[rows]
-            if self.kind == "ekf":
-                kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
-            else:
-                names, model, n = self.outputs, self.model, self.n
-
-                rows = np.flatnonzero(keep)
-
-                def measure(x):
-                    out = model.outputs(x[:n], u)
-                    return np.array([out[names[i]] + x[n + i] for i in rows])
-
-                kf.update(zk, R=Rk, hx=measure)
-                kf.P = 0.5 * (kf.P + kf.P.T)
+            kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
             kf.x[:self.n] = self.model.clamp(kf.x[:self.n])
         if self.keep_history:
             self.history.updated(kf.x, kf.P)

@@ -25,7 +25,8 @@ from aerostate_ros.model.config import read_yaml
 
 NODE_NAME = "aerostate_estimator"
 SETTINGS_FILE = "estimator.yaml"
-FILTER_KINDS = ("ekf", "ukf")
+# filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
+FILTER_KINDS = ("ekf",)
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ("C_Z", "C_m", "C_l")
 
@@ -48,8 +49,8 @@ class EstimatorSettings:
 
     model_config: str = _setting(
         "aircraft model configuration: absolute path, or a file name in the package's config/")
-    filter: str = _setting("flow-state filter: filterpy ExtendedKalmanFilter (ekf) or "
-                           "UnscentedKalmanFilter (ukf)", choices=FILTER_KINDS)
+    filter: str = _setting("flow-state filter: filterpy's ExtendedKalmanFilter (ekf)",
+                           choices=FILTER_KINDS)
     fused_coefficients: tuple = _setting(
         "measured coefficients fused by the flow-state filter", choices=FUSIBLE_COEFFICIENTS)
 
@@ -123,6 +124,9 @@ class EstimatorSettings:
     gate: float = _setting(
         "innovation gate in sigmas: a measurement whose test ratio innovation^2/(gate^2 S) "
         "exceeds 1 is rejected", "sigma", 1.0, 100.0, runtime=True)
+    rejection_timeout_s: float = _setting(
+        "a fused coefficient rejected by the gate for this long restarts the filter", "s",
+        0.01, 60.0, runtime=True)
     reorder_window_s: float = _setting(
         "records are held this long to be put in stamp order; older ones are dropped", "s",
         0.0, 1.0)
