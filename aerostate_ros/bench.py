@@ -11,8 +11,11 @@ replay)::
         return runner.rate(run_batch, calls=runner.count(20_000, quick=2_000))
 
 :func:`main` runs all or ``--only`` the named ones and prints a table with
-the figure, its target and the ratio, headed by the machine and the date.
-Everything runs in this one Python thread (single core). Each figure is the
+the figure, its target and the ratio (figure/target, target/figure for a
+latency: >= 1 meets the target), headed by the machine and the date. Modules
+in :data:`BENCHMARK_MODULES` register more (the ROS node's, which run DDS and
+a node process of their own and describe their method in their module).
+Everything else runs in this one Python thread (single core). Each figure is the
 median over ``--repeats`` timed batches (time.perf_counter) after one
 untimed warm-up batch, with the garbage collector paused as in ``timeit``.
 The machine is shared with other work, so the load average is printed too.
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import gc
+import importlib
 import math
 import os
 import platform
@@ -51,19 +55,26 @@ class Benchmark:
     unit: str
     target: float | None
     description: str
+    lower_is_better: bool = False
 
 
 BENCHMARKS: dict[str, Benchmark] = {}
+# Modules of other parts that register benchmarks here; imported by main() only,
+# so that importing this module stays free of rclpy.
+BENCHMARK_MODULES = ("aerostate_ros.ros.benchmarks",)
 
 
-def benchmark(name: str, unit: str = "steps/s", target: float | None = None):
-    """Register ``function(runner) -> figure`` under ``name``; a higher figure is better."""
+def benchmark(name: str, unit: str = "steps/s", target: float | None = None,
+              lower_is_better: bool = False):
+    """Register ``function(runner) -> figure`` under ``name``; a higher figure is better
+    unless ``lower_is_better`` (a latency)."""
 
     def register(function):
         if name in BENCHMARKS:
             raise ValueError(f"benchmark {name!r} registered twice")
         doc = (function.__doc__ or "").strip().splitlines()
-        BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else "")
+        BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else "",
+                                     lower_is_better)
         return function
 
     return register
@@ -195,7 +206,8 @@ def format_results(results) -> str:
     lines = [header, "-" * len(header)]
     for bench, figure in results:
         target = "-" if bench.target is None else _format_figure(bench.target)
-        ratio = "-" if bench.target is None else f"{figure / bench.target:.2f}"
+        ratio = "-" if bench.target is None else \
+            f"{(bench.target / figure if bench.lower_is_better else figure / bench.target):.2f}"
         lines.append(f"{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} "
                      f"{target:>10} {ratio:>6}  {bench.description}")
     return "\n".join(lines)
@@ -217,6 +229,8 @@ def build_parser():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    for module in BENCHMARK_MODULES:
+        importlib.import_module(module)
     try:
         if args.list:
             for bench in BENCHMARKS.values():
@@ -246,4 +260,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the registry of the imported module, where BENCHMARK_MODULES register.
+    sys.exit(importlib.import_module("aerostate_ros.bench").main())

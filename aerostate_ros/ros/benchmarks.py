@@ -61,7 +61,9 @@ def node_replay(runner) -> float:
     from aerostate_ros.ros.replay import replay_through_node
     import tempfile
 
-    bags = flight_bags()[:1] if runner.quick else flight_bags()
+    bags = flight_bags()
+    if runner.quick:
+        bags = [min(bags, key=lambda p: p.stat().st_size)]
     speeds = []
     with tempfile.TemporaryDirectory() as tmp:
         for bag in bags:
@@ -178,8 +180,12 @@ def node_vs_relay(runner) -> float:
     return node_rate / relay_rate
 
 
-def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
-    """Latencies (s) of aero/coefficients after each IMU input, node in a subprocess, real time."""
+LATENCY_WARMUP_S = 1.0
+
+
+def _latency_run(messages, reorder_window_s: float, warmup_s: float):
+    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured): the node
+    in a subprocess, inputs at real time, the first ``warmup_s`` of them not measured."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from rclpy.context import Context
@@ -212,7 +218,8 @@ def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
         def on_coefficients(msg, info):
             output_ns[records.stamp_to_seconds(msg.header.stamp)] = info["source_timestamp"]
 
-        bench.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients, 100)
+        probe = bench.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients,
+                                          100)
         executor = SingleThreadedExecutor(context=context)   # message info: EventsExecutor lacks it
         executor.add_node(bench)
         client = bench.create_client(Trigger, "/aerostate_estimator/reset")
@@ -220,7 +227,8 @@ def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
             raise RuntimeError("the estimator node did not come up: "
                                + node_proc.stderr.read().decode(errors="replace")[-500:])
         deadline = time.monotonic() + 30.0
-        while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+        while not (all(p.get_subscription_count() > 0 for p in pubs.values())
+                   and probe.get_publisher_count() > 0):
             if time.monotonic() > deadline:
                 raise RuntimeError("the estimator node's subscriptions did not match")
             executor.spin_once(timeout_sec=0.05)
@@ -230,14 +238,16 @@ def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
             due = start + records.stamp_to_seconds(msg.header.stamp) - t0
             while (wait := due - time.perf_counter()) > 0.0:
                 executor.spin_once(timeout_sec=wait)
-            if topic == records.TOPIC_IMU:
-                published_ns[records.stamp_to_seconds(msg.header.stamp)] = time.time_ns()
+            stamp = records.stamp_to_seconds(msg.header.stamp)
+            if topic == records.TOPIC_IMU and stamp - t0 >= warmup_s:
+                published_ns[stamp] = time.time_ns()
             pubs[topic].publish(msg)
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         matched = [stamp for stamp in published_ns if stamp in output_ns]
-        return np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched])
+        return (np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched]),
+                len(published_ns))
     finally:
         node_proc.terminate()
         node_proc.wait(timeout=30)
@@ -249,23 +259,26 @@ def _latency_run(messages, reorder_window_s: float) -> np.ndarray:
                 os.environ[k] = v
 
 
-@benchmark("node_latency_p99", unit="ms", target=2.0)
+@benchmark("node_latency_p99", unit="ms", target=2.0, lower_is_better=True)
 def node_latency_p99(runner) -> float:
     """IMU in -> aero/coefficients out, node in its own process, 200 Hz real time, p99."""
-    seconds = 2.0 if runner.quick else 10.0
+    from aerostate_ros.estimation import EstimatorSettings
+
+    seconds = 2.0 if runner.quick else 12.0
     bag = flight_bags()[0]
     messages = _input_messages(bag)
     t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
     messages = [(t, m) for t, m in messages
                 if records.stamp_to_seconds(m.header.stamp) - t0 < seconds]
-    figures = {}
-    for window in (0.0, None):
-        from aerostate_ros.estimation import EstimatorSettings
-        w = EstimatorSettings.default().reorder_window_s if window is None else window
-        latency_ms = _latency_run(messages, w) * 1e3
-        imu = sum(1 for t, _ in messages if t == records.TOPIC_IMU)
-        figures[w] = latency_ms
-        print(f"  node_latency reorder_window_s {w:g}: {latency_ms.size}/{imu} IMU outputs, "
+    p99 = None
+    windows = [0.0] + ([] if runner.quick else [EstimatorSettings.default().reorder_window_s])
+    for window in windows:
+        latency, sent = _latency_run(messages, window, warmup_s=LATENCY_WARMUP_S)
+        latency_ms = latency * 1e3
+        print(f"  node_latency reorder_window_s {window:g}: {latency_ms.size}/{sent} IMU outputs, "
               f"median {np.median(latency_ms):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms, "
-              f"max {latency_ms.max():.2f} ms ({bag.stem}, {seconds:g} s at real time)")
-    return float(np.percentile(figures[0.0], 99))
+              f"max {latency_ms.max():.2f} ms ({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s "
+              f"at real time after {LATENCY_WARMUP_S:g} s warm-up)")
+        if p99 is None:
+            p99 = float(np.percentile(latency_ms, 99))
+    return p99

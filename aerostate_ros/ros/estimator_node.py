@@ -83,7 +83,17 @@ def make_executor(context=None):
     target need (measured in aerostate_ros/ros/benchmarks.py).
     """
     from rclpy.experimental import EventsExecutor
-    return EventsExecutor(context=context)
+    # EventsExecutor() calls faulthandler.enable(), which needs a stderr with a
+    # file descriptor; a captured one (Jupyter, pytest's capsys) has none.
+    stderr = sys.stderr
+    try:
+        stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        sys.stderr = sys.__stderr__
+    try:
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = stderr
 
 
 class EstimatorNode(Node):
