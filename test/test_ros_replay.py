@@ -7,6 +7,7 @@ as the messages the recorder wrote into the output bag; nothing is dropped
 on the way.
 """
 
+import csv
 import threading
 from pathlib import Path
 
@@ -162,3 +163,56 @@ def test_replay_errors_name_the_problem(tmp_path):
     with pytest.raises(AerostateError, match="imu"):
         replay_through_node(no_imu, tmp_path / "o.mcap", settings, progress=False)
     assert not (tmp_path / "o.mcap").exists()
+
+
+def _read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    return header, np.array([[float(v) for v in row] for row in body])
+
+
+def test_cli_replay_through_the_node_writes_the_direct_csv_and_a_rosbag2_bag(run_aerostate,
+                                                                             tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    bag = REPO / "bags" / "tunnel_free_pitch.mcap"      # short, and the estimator's model
+    out, node_csv, direct_csv, plot = (tmp_path / n for n in
+                                       ("out.mcap", "node.csv", "direct.csv", "node.png"))
+    node = run_aerostate("replay", bag, "--out", out, "--csv", node_csv, "--plot", plot)
+    assert node.returncode == 0, node.stderr
+    assert "Traceback" not in node.stderr
+    direct = run_aerostate("replay", bag, "--direct", "--csv", direct_csv)
+    assert direct.returncode == 0, direct.stderr
+    assert "x RMSE, filter" in node.stdout          # the summary table of the direct mode
+    assert plot.stat().st_size > 10_000
+
+    header, values = _read_csv(node_csv)
+    direct_header, direct_values = _read_csv(direct_csv)
+    assert header == direct_header and {"t_s", "x", "x_std", "x_true"} <= set(header)
+    assert_close(values, direct_values, "CSV of the replay through the node vs --direct")
+
+    with AnyReader([out]) as reader:                 # an independent rosbag2/MCAP reader
+        types = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert types == {TOPIC_COEFFICIENTS: "geometry_msgs/msg/WrenchStamped",
+                     TOPIC_COEFFICIENTS_MEASURED: "geometry_msgs/msg/WrenchStamped",
+                     TOPIC_FLOW_STATE: "sensor_msgs/msg/JointState",
+                     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+    assert counts[TOPIC_COEFFICIENTS] == counts[TOPIC_FLOW_STATE] == len(values)
+
+
+def test_cli_replay_errors_are_one_line(run_aerostate, tmp_path):
+    bag = _shortest_bag()
+    for args, words in (
+            (("--csv", tmp_path / "a.csv"), "--out"),                     # node mode needs it
+            (("--out", tmp_path / "a.mcap", "--csv", tmp_path / "a.csv", "--rate", "-2"),
+             "--rate"),
+            (("--direct", "--out", tmp_path / "a.mcap", "--csv", tmp_path / "a.csv"), "--out"),
+    ):
+        proc = run_aerostate("replay", bag, *args)
+        assert proc.returncode == 2, (args, proc.stderr)
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in proc.stderr, \
+            proc.stderr
+    assert not (tmp_path / "a.csv").exists() and not (tmp_path / "a.mcap").exists()

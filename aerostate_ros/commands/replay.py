@@ -11,6 +11,14 @@ has truth topics, x_true, C_Z_true, C_m_true, C_l_true, .... --plot draws
 x(t) with its 2-sigma band against truth and C_Z, C_m against alpha. The
 run ends with a summary table (x RMSE of filter, smoother and quasi-steady
 baseline, dynamic-segment C_Z/C_m errors, 2-sigma coverage, throughput).
+
+Without --direct the bag goes through the estimator node over real ROS 2
+pub/sub, in this process (aerostate_ros.ros.replay): a player publishes the
+sensor topics and /clock, the node runs with use_sim_time, a recorder
+writes every output topic to --out (a rosbag2 MCAP bag); messages are
+handed over one at a time, so none is dropped, and the estimates equal those
+of --direct. --rate R paces the player at R times the bag's speed. The CSV,
+plot and summary are those of --direct.
 """
 
 from __future__ import annotations
@@ -24,7 +32,8 @@ from aerostate_ros.estimation import report
 from aerostate_ros.estimation.replay import load_settings, run_direct
 
 NAME = "replay"
-HELP = "run the flow-state estimator over a bag (--direct: without ROS); CSV, plot, summary"
+HELP = ("run the flow-state estimator over a bag, through the ROS node (--direct: without "
+        "ROS); CSV, plot, summary")
 
 
 def add_arguments(parser):
@@ -38,6 +47,12 @@ def add_arguments(parser):
                              "config/estimator.yaml)")
     parser.add_argument("--plot", metavar="OUT.png",
                         help="x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha")
+    parser.add_argument("--out", metavar="OUT.mcap",
+                        help="through the node: record its output topics to this bag "
+                             "(required without --direct)")
+    parser.add_argument("--rate", type=float, metavar="R",
+                        help="through the node: publish at R times the bag's speed (1: real "
+                             "time; default: as fast as the node keeps up without a drop)")
 
 
 def _check_outputs(args) -> None:
@@ -55,9 +70,14 @@ def _progress(bag):
 def run(args) -> int:
     _check_outputs(args)
     settings = load_settings(args.config)
-    if not args.direct:
-        raise AerostateError("replay through the ROS node is not available yet; use --direct")
-    result = run_direct(args.bag, settings, progress=_progress(args.bag))
+    if args.direct:
+        if args.out is not None or args.rate is not None:
+            raise AerostateError("--out and --rate are for the replay through the node, "
+                                 "not --direct")
+        result = run_direct(args.bag, settings, progress=_progress(args.bag))
+    else:
+        from aerostate_ros.ros.replay import run_command   # rclpy only for this mode
+        result = run_command(args, settings)
     return finish(result, args)
 
 

@@ -50,7 +50,8 @@ from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.replay import ReplayResult, read_bag
-from aerostate_ros.ros.estimator_node import INPUT_TOPICS, OUTPUT_TOPICS, EstimatorNode, make_executor
+from aerostate_ros.ros.estimator_node import (INPUT_TOPICS, NODE_NAME, OUTPUT_TOPICS,
+                                              EstimatorNode, make_executor)
 
 CLOCK_PERIOD_NS = 10_000_000
 # rclpy's TimeSource subscribes /clock best effort, depth 1.
@@ -116,7 +117,8 @@ def _private_context() -> Context:
     # initialised; rclpy offers no other way to set it per context.
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     try:
-        rclpy.init(args=[], context=context)
+        # the node's start-up line would interleave with the progress bar and summary
+        rclpy.init(args=["--ros-args", "--log-level", f"{NODE_NAME}:=warn"], context=context)
     finally:
         if previous is None:
             del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
@@ -196,8 +198,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
 
             first_ns = last_ns = None
             start = time.perf_counter()
-            with tqdm(total=total, unit="msg", desc="replay through the node",
-                      disable=not progress, leave=False) as bar:
+            with tqdm(total=total, unit="msg", desc=f"{bag_path}: through the node",
+                      disable=not progress, leave=False, mininterval=0.5) as bar:
                 for topic, time_ns, msg in reader.messages(list(inputs)):
                     if first_ns is None:
                         first_ns = time_ns
@@ -225,7 +227,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             duration_s=(last_ns - first_ns) * 1e-9, truth=truth,
             dropped_by_reorder=node.reorder.dropped,
             extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
-                   "dropped": node.dropped_counts()})
+                   "dropped": node.dropped_counts()},
+            metadata=reader.metadata())
         if smooth and len(estimates) >= 2:
             _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     finally:
@@ -234,4 +237,20 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             n.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+    return result
+
+
+def run_command(args, settings: EstimatorSettings) -> ReplayResult:
+    """``aerostate replay BAG --out OUT.mcap ...`` (without --direct): replay, then one line
+    on what went through."""
+    if args.out is None:
+        raise AerostateError("--out: required without --direct (the bag of the node's outputs)")
+    if not args.out.endswith(".mcap"):
+        raise AerostateError(f"--out: must name a .mcap file, got {args.out}")
+    result = replay_through_node(args.bag, args.out, settings, rate=args.rate)
+    dropped = {f"{topic} {reason}": n for topic, reasons in result.extra["dropped"].items()
+               for reason, n in reasons.items() if n}
+    print(f"through the node: {result.records} messages published and taken, "
+          f"{sum(result.extra['messages_out'].values())} outputs recorded to {args.out}; "
+          f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}")
     return result
