@@ -186,10 +186,11 @@ def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> st
         ("real-time factor", figures["real_time_factor"], ""),
     ]
     width = max(len(r[0]) for r in rows)
-    vwidth = max(len(_fmt(r[1])) for r in rows)
+    vwidth = max(len(_fmt(r[1])) for r in rows if not isinstance(r[1], str))
     lines = [title] if title else []
-    lines += [f"  {name:<{width}}  {_fmt(value):>{vwidth}}  {target}".rstrip()
-              for name, value, target in rows]
+    for name, value, target in rows:
+        text = value if isinstance(value, str) else f"{_fmt(value):>{vwidth}}"
+        lines.append(f"  {name:<{width}}  {text}  {target}".rstrip())
     return "\n".join(lines)
 
 

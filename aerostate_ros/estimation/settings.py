@@ -66,8 +66,11 @@ class EstimatorSettings:
     C_l_vor_process_noise: float = _setting(
         "vortex rolling moment C_l_vor: white-noise intensity of Eq. 10", "1/s",
         0.0, 1.0, runtime=True)
-    x_initial_std: float = _setting("x: 1-sigma at initialisation", "", 0.0, 1.0)
-    C_l_vor_initial_std: float = _setting("C_l_vor: 1-sigma at initialisation", "", 0.0, 1.0)
+    x_initial_std: float = _setting(
+        "x: 1-sigma at (re)initialisation in steady flow (more is added in a manoeuvre)", "",
+        1e-6, 1.0)
+    C_l_vor_initial_std: float = _setting("C_l_vor: 1-sigma at (re)initialisation", "",
+                                          1e-6, 1.0)
     C_Z_model_std: float = _setting(
         "C_Z measurement: model and input error added to the sensor noise, 1-sigma", "",
         0.0, 1.0, runtime=True)
@@ -80,15 +83,15 @@ class EstimatorSettings:
 
     C_Z_bias_std: float = _setting(
         "C_Z measurement bias (vane and accelerometer biases): 1-sigma at initialisation", "",
-        0.0, 1.0)
+        1e-6, 1.0)
     C_Z_bias_random_walk: float = _setting(
         "C_Z measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
     C_m_bias_std: float = _setting(
-        "C_m measurement bias: 1-sigma at initialisation", "", 0.0, 1.0)
+        "C_m measurement bias: 1-sigma at initialisation", "", 1e-6, 1.0)
     C_m_bias_random_walk: float = _setting(
         "C_m measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
     C_l_bias_std: float = _setting(
-        "C_l measurement bias: 1-sigma at initialisation", "", 0.0, 1.0)
+        "C_l measurement bias: 1-sigma at initialisation", "", 1e-6, 1.0)
     C_l_bias_random_walk: float = _setting(
         "C_l measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
 
@@ -193,6 +196,10 @@ class EstimatorSettings:
                     values[name] = _coerce(f, data[name])
                 except AerostateError as exc:
                     problems.append(str(exc))
+                    continue
+                problem = _check(f, values[name])
+                if problem:
+                    problems.append(problem)
             elif base is not None:
                 values[name] = getattr(base, name)
             else:
