@@ -8,8 +8,10 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.aerostate-installed
 OUT    := out
 
-# The demo command; change it here as the CLI grows.
-DEMO_CMD ?= $(VENV)/bin/aerostate simulate config/naca0015.yaml --motion ramp \
+# The demo: the pitch-up bag replayed through the estimator node (summary on
+# stdout, plot in out/); synthesized into out/ first when no bag is bundled.
+DEMO_BAG := $(if $(wildcard bags/pitch_up_60.mcap),bags/pitch_up_60.mcap,$(OUT)/pitch_up_60.mcap)
+DEMO_CMD ?= $(VENV)/bin/aerostate replay $(DEMO_BAG) --out $(OUT)/demo_replay.mcap \
             --csv $(OUT)/demo.csv --plot $(OUT)/demo.png
 
 .PHONY: all venv test demo bench clean
@@ -36,6 +38,7 @@ test: venv
 
 demo: venv
 	mkdir -p $(OUT)
+	test -f $(DEMO_BAG) || $(VENV)/bin/aerostate synth pitch_up_60 --out $(DEMO_BAG)
 	$(DEMO_CMD)
 
 bench: venv
