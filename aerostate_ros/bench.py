@@ -61,7 +61,7 @@ class Benchmark:
 BENCHMARKS: dict[str, Benchmark] = {}
 # Modules of other parts that register benchmarks here; imported by main() only,
 # so that importing this module stays free of rclpy.
-BENCHMARK_MODULES = ("aerostate_ros.ros.benchmarks",)
+BENCHMARK_MODULES = ("aerostate_ros.estimation.bench", "aerostate_ros.ros.benchmarks")
 
 
 def benchmark(name: str, unit: str = "steps/s", target: float | None = None,

@@ -208,6 +208,11 @@ class FlowStateEstimator:
         self._health["resets"] += 1
 
     @property
+    def flow_filter(self):
+        """The :class:`~aerostate_ros.estimation.filter.FlowStateFilter` (benchmarks, analysis)."""
+        return self._filter
+
+    @property
     def health(self) -> dict:
         """Counters: records per input, invalid and out-of-order ones dropped, fusions and
         rejections per measurement, IMU steps with a stale input, predict-only steps, resets,

@@ -176,12 +176,17 @@ class RelaxationModel(StateSpaceModel):
         return x_next, np.diag(decay)
 
     def _step(self, x, u0: Inputs, u1: Inputs, dt: float):
-        y0 = self.targets(u0)
+        # A filter steps u0 → u1, then u1 → u2: the targets at u1 are reused (Inputs is frozen).
+        last_u, last_y = self._last_targets
+        y0 = last_y if u0 is last_u else self.targets(u0)
         y1 = self.targets(u1)
-        tau = self.time_constants(u0.interpolate(u1, 0.5))
-        decay = np.exp(-dt / tau)
-        ramp = (tau / dt) * -np.expm1(-dt / tau)
+        self._last_targets = (u1, y1)
+        rate = -dt / self.time_constants(u0.interpolate(u1, 0.5))
+        decay = np.exp(rate)
+        ramp = np.expm1(rate) / rate              # (T/h)·(1 − exp(−h/T))
         return self.clamp(y1 + (x - y0) * decay - (y1 - y0) * ramp), decay
+
+    _last_targets = (None, None)
 
     def step_jacobian(self, u0: Inputs, u1: Inputs, dt: float):
         """∂x(t+h)/∂x(t): diagonal exp(−h/T), for the Kalman filter."""
