@@ -192,6 +192,8 @@ def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(har
     assert set_one("gate", 3.0).successful
     assert h.node.estimator.settings.gate == 3.0
     assert h.node.get_parameter("gate").value == 3.0
+    assert set_one("boom_position_m", [7.0, 0.0, 0.1]).successful       # a double array
+    assert h.node.estimator.settings.boom_position_m == (7.0, 0.0, 0.1)
 
     refused = {
         "gate": -1.0,                       # outside the declared range (rclpy checks)

@@ -8,7 +8,9 @@
   over those a bare rclpy relay node (subscribe, republish) takes, the same
   messages (a flight bag's air data, dynamic pressure, IMU, controls) fed
   the same way (one at a time, each only once the node has taken it and its
-  outputs have reached a subscriber), alternating in one run; medians.
+  outputs have reached a subscriber), alternating in one run; medians. The
+  relay's rate in rclpy's SingleThreadedExecutor is printed beside it (why
+  the node runs in the EventsExecutor).
 * ``node_latency_p99`` -- the node in its own process (the installed
   ``main()``), fed a flight bag at real time (200 Hz IMU) from this one:
   from an IMU message's publication here to the node's publication of the
@@ -116,15 +118,18 @@ class _Sink:
         return count
 
 
-def _lockstep_rate(messages, target: str) -> float:
-    """Input messages per second through the relay or the estimator node, fed one at a time."""
+def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> float:
+    """Input messages per second through the relay or the estimator node, fed one at a time,
+    in the node's executor (or rclpy's SingleThreadedExecutor)."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from aerostate_ros.ros.estimator_node import OUTPUT_TOPICS, EstimatorNode, make_executor
     from aerostate_ros.ros.replay import BagPlayer, _private_context, _spin_until
 
     topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
     context = _private_context()
-    executor = make_executor(context)
+    executor = (SingleThreadedExecutor(context=context) if single_threaded
+                else make_executor(context))
     nodes = []
     try:
         player = BagPlayer(topics, context=context)
@@ -175,8 +180,10 @@ def node_vs_relay(runner) -> float:
         relay.append(_lockstep_rate(messages, "relay"))
         node.append(_lockstep_rate(messages, "estimator"))
     relay_rate, node_rate = statistics.median(relay), statistics.median(node)
+    single = _lockstep_rate(messages, "relay", single_threaded=True)
     print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s, estimator node {node_rate:,.0f} msg/s "
-          f"(medians of {runner.repeats})")
+          f"(medians of {runner.repeats}; EventsExecutor); relay in rclpy's "
+          f"SingleThreadedExecutor {single:,.0f} msg/s")
     return node_rate / relay_rate
 
 

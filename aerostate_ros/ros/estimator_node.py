@@ -78,9 +78,9 @@ def make_executor(context=None):
     """The executor the node runs in (also for in-process replays).
 
     rclpy's experimental EventsExecutor (C++, shipped with Jazzy's rclpy)
-    rather than the SingleThreadedExecutor: it handles a message with its
-    publications about 4x faster, which the replay speed and the latency
-    target need (measured in aerostate_ros/ros/benchmarks.py).
+    rather than the SingleThreadedExecutor: it relays messages several times
+    faster, which the replay speed and the latency target need (the
+    ``node_vs_relay`` benchmark prints both executors' relay rates).
     """
     from rclpy.experimental import EventsExecutor
     # EventsExecutor() calls faulthandler.enable(), which needs a stderr with a
@@ -214,7 +214,8 @@ class EstimatorNode(Node):
         return response
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in parameters.SETTINGS_KEYS}
+        changes = {p.name: parameters.plain(p.value) for p in params
+                   if p.name in parameters.SETTINGS_KEYS}
         if not changes:
             return SetParametersResult(successful=True)
         try:
