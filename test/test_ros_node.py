@@ -9,7 +9,6 @@ written with the records module: α oscillating 8°..16° at 100 m/s, IMU at
 """
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -79,7 +78,8 @@ class Harness:
         self.tester.create_subscription(WrenchStamped, "aero/coefficients",
                                         self.coefficients.append, 100)
         self.tester.create_subscription(JointState, "aero/flow_state", self.flow_states.append, 100)
-        self.tester.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.tester.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
+                                        10)
         for node in (self.node, self.tester):
             self.executor.add_node(node)
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
@@ -170,7 +170,8 @@ def test_parameters_are_declared_from_the_settings_metadata(harness):
         low, high = meta["range"]
         if isinstance(defaults[name], float):
             assert value.double_value == defaults[name], name
-            assert [(r.from_value, r.to_value) for r in d.floating_point_range] == [(low, high)], name
+            ranges = [(r.from_value, r.to_value) for r in d.floating_point_range]
+            assert ranges == [(low, high)], name
         elif isinstance(defaults[name], int):
             assert value.integer_value == defaults[name], name
             assert [(r.from_value, r.to_value) for r in d.integer_range] == [(low, high)], name

@@ -123,44 +123,41 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
     in the node's executor (or rclpy's SingleThreadedExecutor)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from aerostate_ros.ros.estimator_node import OUTPUT_TOPICS, EstimatorNode, make_executor
-    from aerostate_ros.ros.replay import BagPlayer, _private_context, _spin_until
+    from aerostate_ros.ros.estimator_node import (OUTPUT_TOPICS, TOPIC_DIAGNOSTICS, EstimatorNode,
+                                                  make_executor)
+    from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
 
     topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
-    context = _private_context()
+    context = private_context()
     executor = (SingleThreadedExecutor(context=context) if single_threaded
                 else make_executor(context))
     nodes = []
     try:
         player = BagPlayer(topics, context=context)
+        nodes.append(player)
         if target == "relay":
             relay = _Relay(context, topics)
-            node, received, published, outputs = relay.node, relay.received, relay.published, \
-                relay.output_topics
+            node, published, outputs = relay.node, relay.published, relay.output_topics
+            taken = relay.received.__getitem__
         else:
-            estimator = EstimatorNode(context=context)
-            node, published, outputs = estimator, estimator.published, \
-                {t: c for t, c in OUTPUT_TOPICS.items() if t != "/diagnostics"}
-            received = None
+            node = EstimatorNode(context=context)
+            published = node.published
+            outputs = {t: c for t, c in OUTPUT_TOPICS.items() if t != TOPIC_DIAGNOSTICS}
+
+            def taken(topic):
+                return node.inputs[topic].received
         sink = _Sink(context, outputs)
-        nodes = [player, node, sink.node]
+        nodes += [node, sink.node]
         for n in nodes:
             executor.add_node(n)
-        _spin_until(executor, lambda: player.matched(clock=False) and all(
+        spin_until(executor, lambda: player.matched(clock=False) and all(
             s.get_publisher_count() > 0 for s in sink.subs), "matching")
-
-        if received is None:
-            def taken(topic):
-                return estimator.inputs[topic].received
-        else:
-            def taken(topic):
-                return received[topic]
 
         start = time.perf_counter()
         for topic, msg in messages:
             player.publish(topic, msg)
             sent = player.sent[topic]
-            _spin_until(executor, lambda: taken(topic) == sent and all(
+            spin_until(executor, lambda: taken(topic) == sent and all(
                 sink.received[t] == published[t] for t in outputs), f"{topic} through {target}")
         return len(messages) / (time.perf_counter() - start)
     finally:

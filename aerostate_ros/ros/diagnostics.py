@@ -41,8 +41,8 @@ def _text(value) -> str:
 
 
 def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="",
-                            values=[KeyValue(key=str(k), value=_text(v)) for k, v in values.items()])
+    pairs = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="", values=pairs)
 
 
 class InputMonitor:
@@ -192,7 +192,8 @@ class EstimatorReporter:
         values["margin"] = margin
         values["alpha_deg"] = math.degrees(last_estimate.alpha)
         if margin < settings.margin_error:
-            level, message = ERROR, f"margin {margin:.2f} below {settings.margin_error:g}: separated"
+            level = ERROR
+            message = f"margin {margin:.2f} below {settings.margin_error:g}: separated"
         elif margin < settings.margin_warn:
             level, message = WARN, f"margin {margin:.2f} below {settings.margin_warn:g}"
         else:

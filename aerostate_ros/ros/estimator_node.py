@@ -54,7 +54,8 @@ TOPIC_DIAGNOSTICS = "/diagnostics"
 # topic -> (message class, records converter, frame-carrying vector topic, required)
 INPUTS = {
     records.TOPIC_AIR_DATA: (TwistWithCovarianceStamped, records.air_data_from_msg, True, True),
-    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, records.dynamic_pressure_from_msg, False, False),
+    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, records.dynamic_pressure_from_msg, False,
+                                     False),
     records.TOPIC_IMU: (Imu, records.imu_from_msg, True, True),
     records.TOPIC_CONTROLS: (JointState, records.controls_from_msg, False, False),
 }

@@ -6,8 +6,8 @@
 * :class:`BagPlayer` publishes the bag's input topics (sensor-data QoS, as
   the sensor drivers do) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 100 Hz
   of bag time, like ``ros2 bag play --clock 100``);
-* the :class:`~aerostate_ros.ros.estimator_node.EstimatorNode`, with
-  ``use_sim_time`` on, exactly as it runs on an aircraft;
+* the :class:`~aerostate_ros.ros.estimator_node.EstimatorNode`, the node
+  that runs on the aircraft, here with ``use_sim_time`` on;
 * :class:`BagRecorder` subscribes to every output topic and writes what it
   receives into an MCAP bag with :class:`~aerostate_ros.bag.BagWriter`.
 
@@ -37,11 +37,11 @@ import time
 from collections import Counter
 
 import rclpy
+from mcap.reader import make_reader
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from mcap.reader import make_reader
 from rosgraph_msgs.msg import Clock
 from tqdm import tqdm
 
@@ -91,12 +91,18 @@ class BagPlayer(Node):
 
 
 class BagRecorder(Node):
-    """Writes every message of the given topics into a :class:`BagWriter`."""
+    """Writes every message of the given topics into a :class:`BagWriter`.
+
+    Each topic is in the bag, with the QoS its publisher offers (rclpy's
+    default, reliable keep last 10), even if no message comes.
+    """
 
     def __init__(self, writer: BagWriter, topic_classes: dict, *, context: Context):
         super().__init__("aerostate_replay_recorder", context=context)
         self._writer = writer
         self.received = Counter()
+        for topic, cls in topic_classes.items():
+            writer.add_topic(topic, cls)
         self._subs = [self.create_subscription(cls, topic, self._recorder_for(topic), RECORDER_QOS)
                       for topic, cls in topic_classes.items()]
 
@@ -110,7 +116,8 @@ class BagRecorder(Node):
         return all(s.get_publisher_count() > 0 for s in self._subs)
 
 
-def _private_context() -> Context:
+def private_context() -> Context:
+    """An initialised rclpy Context whose nodes see only each other (discovery off)."""
     context = Context()
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     # rcl reads the discovery range from the environment when a context is
@@ -127,7 +134,8 @@ def _private_context() -> Context:
     return context
 
 
-def _spin_until(executor, done, what: str) -> None:
+def spin_until(executor, done, what: str) -> None:
+    """Spin until ``done()``; AerostateError naming ``what`` after DELIVERY_TIMEOUT_S."""
     deadline = time.monotonic() + DELIVERY_TIMEOUT_S
     while not done():
         if time.monotonic() > deadline:
@@ -172,7 +180,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter("use_sim_time", value=True))
 
-    context = _private_context()
+    context = private_context()
     executor = make_executor(context)
     nodes = []
     try:
@@ -187,7 +195,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             nodes += [player, recorder]
             for n in nodes:
                 executor.add_node(n)
-            _spin_until(executor, lambda: player.matched() and recorder.matched(),
+            spin_until(executor, lambda: player.matched() and recorder.matched(),
                         "discovery of the player, node and recorder")
             monitors = [(node.inputs[t], t) for t in inputs]
 
@@ -211,10 +219,10 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                     if player.clock_ns is None or time_ns >= player.clock_ns + CLOCK_PERIOD_NS:
                         player.publish_clock(time_ns)
                     player.publish(topic, msg)
-                    _spin_until(executor, delivered, f"{topic} message at {time_ns} ns")
+                    spin_until(executor, delivered, f"{topic} message at {time_ns} ns")
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
-            _spin_until(executor, delivered, "the last outputs")
+            spin_until(executor, delivered, "the last outputs")
             elapsed = time.perf_counter() - start
         if not estimates:
             raise AerostateError(f"{bag_path}: the estimator produced no estimate "
