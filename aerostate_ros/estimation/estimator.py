@@ -3,25 +3,34 @@
 Pipeline, per record, in stamp order (each input is used at its own stamp):
 
 * ``AirData`` (100 Hz): the :class:`~aerostate_ros.estimation.kinematics.AirDataTracker`
-  predicts to the stamp with the last IMU sample held and fuses pitot
-  airspeed and the boom-corrected vanes.
+  (Kalman filter of the body velocity and gravity, driven by the IMU)
+  predicts to the stamp and fuses pitot airspeed and the boom-corrected
+  vanes, each gated on its own.
 * ``DynamicPressure``: with the air-data airspeed of the same instant it
-  gives the density ρ = 2q̄/V², low-passed (time constant
-  ``density_time_constant_s``); q̄ = ½ρV̂² then uses the tracker's smooth
-  airspeed V̂. Without this topic ρ is ``density_kgpm3``.
+  gives the density ρ = 2q̄/V², low-passed (``density_time_constant_s``);
+  q̄ = ½ρV̂² then uses the tracker's smooth airspeed V̂. Without this topic
+  ρ is ``density_kgpm3``.
 * ``Controls`` (50 Hz): held until the next sample.
 * ``ImuSample`` (200 Hz) drives the output: the tracker predicts to the
-  stamp and gives (V, α, β, α̇, β̇); the gyro gives (p, q, r) and, through a
-  causal Savitzky–Golay fit, ω̇; the coefficients measured from specific
-  force and Euler's equations
+  stamp and gives (V, α, β) and, from the kinematic relation, (α̇, β̇); the
+  gyro gives (p, q, r) and, through a causal Savitzky–Golay fit, ω̇; the
+  coefficients measured from specific force and Euler's equations
   (:class:`~aerostate_ros.estimation.measurements.CoefficientExtractor`)
   are gated and fused by the
-  :class:`~aerostate_ros.estimation.filter.FlowStateFilter`, whose
-  prediction is the model's exact step from the previous IMU stamp. One
-  :class:`Estimate` per IMU sample.
+  :class:`~aerostate_ros.estimation.filter.FlowStateFilter` (EKF on the flow
+  states and one bias per fused coefficient), whose prediction is the
+  model's exact step from the previous IMU stamp. One :class:`Estimate`
+  per IMU sample.
+
+Fused by default: C_Z (it carries x: ∂C_Z/∂x ≈ −1.6 at 40°) and C_l (the
+only measurement of C_l^vor). C_m can be fused too (``fused_coefficients``)
+but is not by default: ∂C_m/∂x is ten times smaller and its measurement
+carries the angular-acceleration noise, and on the bundled pitch-up bags
+fusing it made the x RMSE 2.5× worse.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
-with test ratio > 1 is rejected and counted. Stale air data (older than
+with test ratio > 1 is rejected and counted; one rejected for
+``rejection_timeout_s`` restarts the filter. Stale air data (older than
 ``air_data_timeout_s`` at an IMU stamp) makes the filter predict only.
 """
 
@@ -101,7 +110,7 @@ def _usable(name: str, record) -> bool:
         return all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2]))
     if name == "air_data":
         v = record.velocity
-        return all(isfinite(c) for c in (v[0], v[1], v[2])) and record.airspeed > 0.0
+        return all(isfinite(c) for c in (v[0], v[1], v[2])) and bool(v[0] or v[1] or v[2])
     if name == "dynamic_pressure":
         return isfinite(record.pascal) and record.pascal > 0.0
     return all(isfinite(v) for v in (record.elevator, record.aileron, record.rudder))
@@ -216,7 +225,8 @@ class FlowStateEstimator:
     def health(self) -> dict:
         """Counters: records per input, invalid and out-of-order ones dropped, fusions and
         rejections per measurement, IMU steps with a stale input, predict-only steps, resets,
-        re-initialisations after a numerical failure; and ``initialized``."""
+        re-initialisations (numerical failure or a coefficient gated out for
+        ``rejection_timeout_s``); and ``initialized``."""
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
         out["initialized"] = self._filter_ready
         return out
