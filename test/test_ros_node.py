@@ -75,15 +75,19 @@ class Harness:
         self.coefficients = []
         self.flow_states = []
         self.diagnostics = []
-        self.tester.create_subscription(WrenchStamped, "aero/coefficients",
-                                        self.coefficients.append, 100)
-        self.tester.create_subscription(JointState, "aero/flow_state", self.flow_states.append, 100)
-        self.tester.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
-                                        10)
+        subs = [
+            self.tester.create_subscription(WrenchStamped, "aero/coefficients",
+                                            self.coefficients.append, 100),
+            self.tester.create_subscription(JointState, "aero/flow_state",
+                                            self.flow_states.append, 100),
+            self.tester.create_subscription(DiagnosticArray, "/diagnostics",
+                                            self.diagnostics.append, 10),
+        ]
         for node in (self.node, self.tester):
             self.executor.add_node(node)
-        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
-                        "input subscriptions matched")
+        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+                        and all(s.get_publisher_count() > 0 for s in subs),
+                        "inputs and outputs matched")
 
     def spin_until(self, done, what):
         deadline = time.monotonic() + TIMEOUT_S
