@@ -183,22 +183,24 @@ class FlowStateFilter:
         """(h(x), H): the fused coefficients (model + bias) at the mean and their Jacobian."""
         x = self._kf.x
         n = self.n
-        out = self.model.outputs(x[:n], u)
+        flow = x[:n]
+        out = self.model.outputs(flow, u)
         hx = np.array([out[name] for name in self.outputs]) + x[n:]
         H = self._H.copy()
-        H[:, :n] = self.model.output_jacobian(x[:n], u)[self.rows]
+        H[:, :n] = self.model.output_jacobian(flow, u)[self.rows]
         return hx, H
 
     def innovation_variance(self, H, R) -> np.ndarray:
         """diag(H·P·Hᵀ + R), for gating."""
-        return (H @ self._kf.P * H).sum(axis=1) + R.diagonal()
+        return np.einsum("ij,ij->i", H @ self._kf.P, H) + R.diagonal()
 
     def update(self, z, R, keep, hx, H) -> None:
         """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``);
         ``hx``, ``H`` from :meth:`predicted_measurement`."""
         kf = self._kf
-        if keep.any():
-            if keep.all():
+        kept = keep.tolist()
+        if any(kept):
+            if all(kept):
                 Rk, Hk, hk, zk = R, H, hx, z
             else:
                 rows = np.flatnonzero(keep)

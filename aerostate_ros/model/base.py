@@ -14,6 +14,7 @@ gives those a closed-form one-step discretization.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -176,17 +177,27 @@ class RelaxationModel(StateSpaceModel):
         return x_next, np.diag(decay)
 
     def _step(self, x, u0: Inputs, u1: Inputs, dt: float):
+        """(x(t+h), decay per state). Python floats: with 1–3 states numpy's per-call
+        overhead would be most of the cost, and the Kalman filter steps ~10^4 times a second."""
         # A filter steps u0 → u1, then u1 → u2: the targets at u1 are reused (Inputs is frozen).
         last_u, last_y = self._last_targets
-        y0 = last_y if u0 is last_u else self.targets(u0)
-        y1 = self.targets(u1)
+        y0 = last_y if u0 is last_u else self.targets(u0).tolist()
+        y1 = self.targets(u1).tolist()
         self._last_targets = (u1, y1)
-        rate = -dt / self.time_constants(u0.interpolate(u1, 0.5))
-        decay = np.exp(rate)
-        ramp = np.expm1(rate) / rate              # (T/h)·(1 − exp(−h/T))
-        return self.clamp(y1 + (x - y0) * decay - (y1 - y0) * ramp), decay
+        taus = self.time_constants(u0.interpolate(u1, 0.5)).tolist()
+        if self._bound_lists is None:
+            self._bound_lists = tuple(b.tolist() for b in self.state_bounds)
+        x_next, decay = [], []
+        for xi, a0, a1, tau, low, high in zip(x.tolist(), y0, y1, taus, *self._bound_lists):
+            rate = -dt / tau
+            a = math.exp(rate)
+            ramp = math.expm1(rate) / rate        # (T/h)·(1 − exp(−h/T))
+            x_next.append(min(max(a1 + (xi - a0) * a - (a1 - a0) * ramp, low), high))
+            decay.append(a)
+        return np.array(x_next), decay
 
     _last_targets = (None, None)
+    _bound_lists = None
 
     def step_jacobian(self, u0: Inputs, u1: Inputs, dt: float):
         """∂x(t+h)/∂x(t): diagonal exp(−h/T), for the Kalman filter."""
