@@ -208,7 +208,7 @@ class FlowStateEstimator:
         self._u_prev = None
         self._t_filter = None
         self._air_report = ({}, {}, {})
-        self._rejected_since = np.full(len(self._fused), math.inf)
+        self._rejected_since = [math.inf] * len(self._fused)   # start of a run of rejections
         self._times = []
 
     def reset(self) -> None:
@@ -311,9 +311,9 @@ class FlowStateEstimator:
         stale = ()
         last, timeouts = self._last, self._timeouts
         for name in ("air_data", "dynamic_pressure", "controls"):
-            record = last.get(name)
-            if record is None and name == "air_data" or (
-                    record is not None and t - record.t > timeouts[name]):
+            latest = last.get(name)
+            if latest is None and name == "air_data" or (
+                    latest is not None and t - latest.t > timeouts[name]):
                 stale += (name,)
                 self._health["stale"][name] += 1
 
@@ -330,8 +330,9 @@ class FlowStateEstimator:
         measured = self._extractor.measure(qbar, f, w, angular_accel)
         z = measured[self._fused_rows]
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
-        available = np.isfinite(z)
-        if "air_data" in stale or not available.any():
+        available = [v == v for v in z.tolist()]          # not NaN
+        since = self._rejected_since
+        if "air_data" in stale or not any(available):
             filt.update(z, None, np.zeros(len(z), dtype=bool), None, None)
             self._health["predict_only"] += 1
         else:
@@ -340,23 +341,27 @@ class FlowStateEstimator:
             R = np.diag(sensor_var[self._fused_rows] + self._model_var)
             hx, H = filt.predicted_measurement(u)
             y = z - hx
-            S = filt.innovation_variance(H, R)
-            test = y * y / (self._gate2 * S)
-            keep = available & (test <= 1.0)
-            filt.update(z, R, keep, hx, H)
-            self._rejected_since = np.where(keep | ~available, math.inf,
-                                            np.minimum(self._rejected_since, t))
-            for i, name in enumerate(self._fused):
+            test = (y * y / (self._gate2 * filt.innovation_variance(H, R))).tolist()
+            keep = [a and r <= 1.0 for a, r in zip(available, test)]
+            filt.update(z, R, np.array(keep), hx, H)
+            counts = self._health
+            for i, (name, innovation) in enumerate(zip(self._fused, y.tolist())):
                 if not available[i]:
+                    since[i] = math.inf
                     continue
-                innovations[name] = float(y[i])
-                ratios[name] = float(test[i])
+                innovations[name] = innovation
+                ratios[name] = test[i]
                 rejected[name] = not keep[i]
-                self._health["rejected" if not keep[i] else "fused"][name] += 1
-        if not filt.healthy() or (t - self._rejected_since >= s.rejection_timeout_s).any():
+                if keep[i]:
+                    since[i] = math.inf
+                    counts["fused"][name] += 1
+                else:
+                    since[i] = min(since[i], t)
+                    counts["rejected"][name] += 1
+        if not filt.healthy() or any(t - v >= s.rejection_timeout_s for v in since):
             self._health["reinitialisations"] += 1
             filt.reinitialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
-            self._rejected_since[:] = math.inf
+            since[:] = [math.inf] * len(since)
         self._u_prev = u
         self._t_filter = t
         if self.keep_history:
@@ -394,9 +399,9 @@ class FlowStateEstimator:
             state_names=tuple(model.state_names), state=x,
             state_rate=np.asarray(model.derivatives(x, u), dtype=float),
             state_std=std[:n],
-            coefficients=np.array([out[n] for n in COEFFICIENTS]),
+            coefficients=np.array([out[name] for name in COEFFICIENTS]),
             measured=measured,
-            quasi_steady=np.array([quasi[n] for n in COEFFICIENTS]),
+            quasi_steady=np.array([quasi[name] for name in COEFFICIENTS]),
             innovations=innovations, test_ratios=ratios, rejected=rejected,
             margin=float(x[0]), stale=stale,
             biases=dict(zip(self._fused, mean[n:].tolist())),
