@@ -30,7 +30,7 @@ Fused by default: C_Z (it carries x: ∂C_Z/∂x ≈ −1.6 at 40°) and C_l (th
 only measurement of C_l^vor). C_m can be fused too (``fused_coefficients``)
 but is not by default: ∂C_m/∂x is ten times smaller and its measurement
 carries the angular-acceleration noise, and on the bundled pitch-up bags
-fusing it made the x RMSE 2.5× worse.
+fusing it made the x RMSE 2.4–6× worse.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
 with test ratio > 1 is rejected and counted; one rejected for
