@@ -158,15 +158,15 @@ def _marks(name: str, row: dict) -> list:
 
 
 def _format(rows) -> str:
-    head = (f"{'bag':<28} {'x filt':>7} {'smooth':>7} {'qs':>6} {'cov2s':>6} {'NEES':>5} "
+    head = (f"{'bag':<29} {'x filt':>8} {'smooth':>8} {'qs':>6} {'cov2s':>6} {'NEES':>5} "
             f"{'std min':>7} {'C_Z r':>6} {'C_m r':>6} "
             + " ".join(f"{'tau x' + format(s, 'g'):>8}" for s in TAU_SCALES) + "  misses")
     lines = [head, "-" * len(head)]
     for name, row in rows:
-        taus = " ".join(f"{row[f'x_rmse_tau_x{s:g}']:8.4f}" for s in TAU_SCALES)
+        taus = " ".join(f"{row[f'x_rmse_tau_x{s:g}']:8.5f}" for s in TAU_SCALES)
         misses = _marks(name, row)
         lines.append(
-            f"{name:<28} {row['x_rmse_filter']:7.4f} {row['x_rmse_smoother']:7.4f} "
+            f"{name:<29} {row['x_rmse_filter']:8.5f} {row['x_rmse_smoother']:8.5f} "
             f"{row['x_rmse_quasi_steady']:6.3f} {row['coverage_2sigma']:6.3f} "
             f"{row['x_nees']:5.2f} {row['x_std_min']:7.4f} "
             f"{row['C_Z_ratio_dynamic']:6.1f} {row['C_m_ratio_dynamic']:6.1f} {taus}  "
