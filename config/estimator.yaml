@@ -45,5 +45,12 @@ aerostate_estimator:
     dynamic_pressure_timeout_s: 0.1
     imu_timeout_s: 0.05
     controls_timeout_s: 0.2
+    # robustness (README "Robustness"): time line, low airspeed, model range, instrument ranges
+    max_stamp_jump_s: 0.5
+    min_dynamic_pressure_pa: 100.0
+    beta_limit_deg: 30.0
+    gyro_range_deg_s: 2000.0
+    accel_range_mps2: 160.0
+    airspeed_range_mps: 400.0
     margin_warn: 0.5
     margin_error: 0.2

@@ -144,6 +144,25 @@ class EstimatorSettings:
     controls_timeout_s: float = _setting(
         "control_surfaces older than this is stale: the last positions are held", "s",
         0.001, 60.0, runtime=True)
+    max_stamp_jump_s: float = _setting(
+        "an input stamp further than this after the newest accepted one is rejected (far in "
+        "the future); 20 such records that agree with each other start a new time line", "s",
+        0.01, 3600.0, runtime=True)
+    min_dynamic_pressure_pa: float = _setting(
+        "below this dynamic pressure the coefficients are not measured (the filter predicts "
+        "only) and the air-data angles are not fused", "Pa", 0.0, 100000.0, runtime=True)
+    beta_limit_deg: float = _setting(
+        "sideslip beyond which the model's (linear) beta terms are not trusted: the model "
+        "takes beta clamped to +-this, flagged", "deg", 0.1, 90.0, runtime=True)
+    gyro_range_deg_s: float = _setting(
+        "gyro measuring range: a rate beyond it is rejected", "deg/s", 1.0, 100000.0,
+        runtime=True)
+    accel_range_mps2: float = _setting(
+        "accelerometer measuring range: a specific force beyond it is rejected", "m/s^2",
+        1.0, 10000.0, runtime=True)
+    airspeed_range_mps: float = _setting(
+        "air-data measuring range: a velocity component beyond it is rejected", "m/s",
+        1.0, 2000.0, runtime=True)
     margin_warn: float = _setting(
         "stall/breakdown margin (x, 1 attached, 0 separated) below which to warn", "",
         0.0, 1.0, runtime=True)

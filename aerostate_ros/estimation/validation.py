@@ -1,0 +1,283 @@
+"""Sensor input validation: the one place where an input is accepted or rejected, and why.
+
+The node and ``aerostate replay --direct`` feed the estimator through the
+same :class:`InputPipeline` (validation, then the
+:class:`~aerostate_ros.estimation.ReorderBuffer`, then the
+:class:`~aerostate_ros.estimation.FlowStateEstimator`), so both reject the
+same inputs for the same reasons and count them alike. Two stages:
+
+* :meth:`InputValidator.convert` -- the message at the records boundary
+  (:mod:`aerostate_ros.records` raises :class:`~aerostate_ros.errors.InvalidInput`):
+  an unknown ``frame_id``, a ``control_surfaces`` JointState whose arrays
+  differ in length or that lacks a surface, a negative or non-finite
+  variance, an IMU field marked absent (``covariance[0] = -1``).
+* :meth:`InputValidator.admit` -- the record: non-finite stamp or value
+  (:func:`record_problem`, which the estimator also applies to what it is
+  given directly), a value beyond the instrument's range, and its stamp
+  against the time line: not later than the same input's previous one
+  (repeated or backwards), or more than ``max_stamp_jump_s`` ahead of the
+  newest accepted stamp (far in the future).
+
+A stamp rejection must not lock the estimator out for good when the source
+itself changed its time line (its clock was reset, a bag loops, every
+sensor resumes after an outage longer than ``max_stamp_jump_s``):
+:data:`NEW_TIMELINE_RECORDS` records in a row that are rejected for their
+stamps yet agree with each other (each input's stamps increasing, all
+within ``max_stamp_jump_s`` of each other) are taken as the new time line.
+The pipeline then releases what the reorder window holds and restarts the
+estimator, which re-initialises from the new data. A single input with a
+bad clock never gets there: the other inputs' accepted records break the
+run.
+
+What is *not* rejected here, because it is valid data the estimator must
+handle (README, "Robustness"): a low airspeed (predict only), α or β beyond
+the model's tables (clamped and flagged), spikes (the innovation gates),
+gaps (staleness).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+from aerostate_ros import records
+from aerostate_ros.errors import InvalidInput
+from aerostate_ros.estimation.reorder import ReorderBuffer
+
+# reason -> what it means (README "Robustness", /diagnostics, the replay summary)
+REASONS = {
+    "unknown_frame": "frame_id neither base_link (FLU) nor base_link_frd (FRD)",
+    "wrong_length": "control_surfaces: name and position arrays of different lengths",
+    "missing_name": "control_surfaces: elevator, aileron or rudder missing",
+    "bad_covariance": "a negative or non-finite variance in the message",
+    "no_data": "sensor_msgs/Imu: covariance[0] = -1 on the rates or the specific force",
+    "non_finite": "a NaN or infinite stamp or value",
+    "out_of_range": "beyond the instrument's range (gyro_range_deg_s, accel_range_mps2, "
+                    "airspeed_range_mps), a negative dynamic pressure, a surface beyond 90 deg",
+    "stamp_repeated": "the same stamp as the input's previous record",
+    "stamp_backwards": "a stamp earlier than the input's previous record",
+    "stamp_future": "a stamp more than max_stamp_jump_s after the newest accepted one",
+}
+# Consecutive stamp-rejected but mutually consistent records that start a new time line.
+NEW_TIMELINE_RECORDS = 20
+CONTROL_LIMIT_RAD = math.pi / 2.0
+
+INPUT_OF_TOPIC = {
+    records.TOPIC_AIR_DATA: "air_data",
+    records.TOPIC_DYNAMIC_PRESSURE: "dynamic_pressure",
+    records.TOPIC_IMU: "imu",
+    records.TOPIC_CONTROLS: "controls",
+}
+CONVERTERS = {
+    records.TOPIC_AIR_DATA: records.air_data_from_msg,
+    records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
+    records.TOPIC_IMU: records.imu_from_msg,
+    records.TOPIC_CONTROLS: records.controls_from_msg,
+}
+INPUT_OF_RECORD = {records.AirData: "air_data", records.DynamicPressure: "dynamic_pressure",
+                   records.ImuSample: "imu", records.Controls: "controls"}
+
+
+class Limits:
+    """The instrument ranges of :func:`record_problem`, in SI units, from the settings."""
+
+    def __init__(self, settings):
+        self.gyro = math.radians(settings.gyro_range_deg_s)
+        self.accel = settings.accel_range_mps2
+        self.airspeed = settings.airspeed_range_mps
+        # q̄ of the airspeed range at twice sea-level density
+        self.pressure = 0.5 * 2.45 * self.airspeed ** 2
+
+
+def _beyond(values, limit: float) -> bool:
+    return abs(values[0]) > limit or abs(values[1]) > limit or abs(values[2]) > limit
+
+
+def record_problem(record, limits: Limits):
+    """(reason, one-line text) of what makes ``record`` unusable, or None.
+
+    Finite stamp and values, each within its instrument range (a NaN fails
+    every comparison, so ``not (|v| <= limit)`` catches it too).
+    """
+    name = INPUT_OF_RECORD[type(record)]
+    if not math.isfinite(record.t):
+        return "non_finite", f"{name}: stamp {record.t!r}"
+    isfinite = math.isfinite
+    if name == "imu":
+        w, f = record.angular_velocity, record.linear_acceleration
+        if not all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2])):
+            return "non_finite", f"imu at {record.t:.6f} s: non-finite rate or specific force"
+        if _beyond(w, limits.gyro) or _beyond(f, limits.accel):
+            return "out_of_range", f"imu at {record.t:.6f} s: beyond the gyro or accelerometer range"
+    elif name == "air_data":
+        v = record.velocity
+        if not all(isfinite(c) for c in (v[0], v[1], v[2])):
+            return "non_finite", f"air_data at {record.t:.6f} s: non-finite velocity"
+        if _beyond(v, limits.airspeed):
+            return "out_of_range", f"air_data at {record.t:.6f} s: beyond the airspeed range"
+    elif name == "dynamic_pressure":
+        if not isfinite(record.pascal):
+            return "non_finite", f"dynamic_pressure at {record.t:.6f} s: {record.pascal!r} Pa"
+        if not 0.0 <= record.pascal <= limits.pressure:
+            return "out_of_range", f"dynamic_pressure at {record.t:.6f} s: {record.pascal:g} Pa"
+    else:
+        positions = (record.elevator, record.aileron, record.rudder)
+        if not all(isfinite(v) for v in positions):
+            return "non_finite", f"control_surfaces at {record.t:.6f} s: non-finite position"
+        if _beyond(positions, CONTROL_LIMIT_RAD):
+            return "out_of_range", f"control_surfaces at {record.t:.6f} s: beyond 90 deg"
+    return None
+
+
+class Rejections:
+    """Rejected inputs of one input: count per reason, and the last one's text."""
+
+    def __init__(self):
+        self.by_reason = Counter()
+        self.last = ""
+
+    @property
+    def total(self) -> int:
+        return sum(self.by_reason.values())
+
+    def add(self, reason: str, text: str) -> None:
+        self.by_reason[reason] += 1
+        self.last = text
+
+
+class InputValidator:
+    """Accepts or rejects each input message/record, counting rejections per input and reason.
+
+    ``rejections[input]`` is a :class:`Rejections` (inputs: ``air_data``,
+    ``dynamic_pressure``, ``imu``, ``controls``); ``new_timelines`` counts
+    the time-line changes taken (see the module docstring). After
+    :meth:`admit` returned True, :attr:`new_timeline` says whether that
+    record started a new time line.
+    """
+
+    def __init__(self, settings):
+        self.rejections = {name: Rejections() for name in INPUT_OF_TOPIC.values()}
+        self.new_timelines = 0
+        self.new_timeline = False
+        self.configure(settings)
+        self.restart()
+
+    def configure(self, settings) -> None:
+        """Take new run-time settings (ranges, ``max_stamp_jump_s``)."""
+        self.limits = Limits(settings)
+        self.max_jump_s = settings.max_stamp_jump_s
+
+    def restart(self) -> None:
+        """Forget the time line (after a reset): the next finite stamps are accepted."""
+        self._last = {}                # input -> last accepted stamp
+        self._newest = -math.inf
+        self._run = 0                  # stamp-rejected, mutually consistent records in a row
+        self._run_last = {}
+        self._run_newest = -math.inf
+
+    @property
+    def total(self) -> int:
+        return sum(r.total for r in self.rejections.values())
+
+    def counts(self) -> dict:
+        """input -> {reason: count} (only reasons that occurred)."""
+        return {name: dict(r.by_reason) for name, r in self.rejections.items()}
+
+    def convert(self, topic: str, msg):
+        """The record of a message on an input topic, or None (rejected and counted)."""
+        try:
+            return CONVERTERS[topic](msg)
+        except InvalidInput as exc:
+            self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
+            return None
+
+    def admit(self, record) -> bool:
+        """Whether ``record`` may go on to the estimator; a rejection is counted."""
+        self.new_timeline = False
+        name = INPUT_OF_RECORD[type(record)]
+        problem = record_problem(record, self.limits)
+        if problem is not None:
+            self.rejections[name].add(*problem)
+            return False
+        t = record.t
+        last = self._last.get(name)
+        if last is not None and t <= last:
+            reason = "stamp_repeated" if t == last else "stamp_backwards"
+            text = f"{name}: stamp {t:.6f} s not after the previous {last:.6f} s"
+        elif t > self._newest + self.max_jump_s:
+            reason = "stamp_future"
+            text = (f"{name}: stamp {t:.6f} s more than {self.max_jump_s:g} s after the newest "
+                    f"{self._newest:.6f} s")
+        else:
+            self._last[name] = t
+            self._newest = max(self._newest, t)
+            self._run = 0
+            return True
+        if self._extends_run(name, t):
+            self._run += 1
+        else:
+            self._run, self._run_last, self._run_newest = 1, {}, t
+        self._run_last[name] = t
+        self._run_newest = max(self._run_newest, t)
+        if self._run >= NEW_TIMELINE_RECORDS:
+            self._last, self._newest = dict(self._run_last), self._run_newest
+            self._run = 0
+            self.new_timelines += 1
+            self.new_timeline = True
+            return True
+        self.rejections[name].add(reason, text)
+        return False
+
+    def _extends_run(self, name: str, t: float) -> bool:
+        return (self._run > 0 and t > self._run_last.get(name, -math.inf)
+                and abs(t - self._run_newest) <= self.max_jump_s)
+
+
+class InputPipeline:
+    """Validation, reorder window and estimator, as the node and the direct replay run them.
+
+    :meth:`push_message` (a ROS message on an input topic) and :meth:`push`
+    (a record) return the estimates produced; :meth:`finish` releases what
+    the reorder window still holds (end of the stream); :meth:`reset`
+    forgets the filter state and the time line.
+    """
+
+    def __init__(self, estimator, settings):
+        self.estimator = estimator
+        self.validator = InputValidator(settings)
+        self.reorder = ReorderBuffer(settings.reorder_window_s)
+
+    def configure(self, settings) -> None:
+        self.validator.configure(settings)
+
+    def push_message(self, topic: str, msg) -> list:
+        record = self.validator.convert(topic, msg)
+        return [] if record is None else self.push(record)
+
+    def push(self, record) -> list:
+        if not self.validator.admit(record):
+            return []
+        out = []
+        if self.validator.new_timeline:
+            out = self.finish()            # the old time line's records first
+            self.reorder.clear()
+            self.estimator.reset()
+        process = self.estimator.process
+        for ready in self.reorder.push(record):
+            out += process(ready)
+        return out
+
+    def finish(self) -> list:
+        out = []
+        for ready in self.reorder.flush():
+            out += self.estimator.process(ready)
+        return out
+
+    def reset(self) -> None:
+        self.reorder.clear()
+        self.validator.restart()
+        self.estimator.reset()
+
+
+__all__ = ["CONVERTERS", "INPUT_OF_TOPIC", "InputPipeline", "InputValidator", "Limits",
+           "NEW_TIMELINE_RECORDS", "REASONS", "Rejections", "record_problem"]
