@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerostate_ros.errors import InvalidInput
+from aerostate_ros.errors import AerostateError
 
 FRAME_FRD = "base_link_frd"
 FRAME_FLU = "base_link"
@@ -140,19 +140,7 @@ def to_frd(vector, frame_id: str) -> np.ndarray:
         return np.asarray(vector, dtype=float)
     if frame_id == FRAME_FLU:
         return np.asarray(vector, dtype=float) * _FLU_FROM_FRD
-    raise InvalidInput("unknown_frame",
-                       f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
-
-
-def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
-    """A message's 3x3 covariance block: finite, no negative variance (all zeros: unknown,
-    as sensor_msgs documents). ``absent_marker``: sensor_msgs/Imu's covariance[0] = -1,
-    "no estimate of this field", which for the rates or specific force means no data."""
-    if absent_marker and cov[0] == -1.0:
-        raise InvalidInput("no_data", f"{what}: covariance[0] = -1 (the sensor marks it absent)")
-    if not (np.isfinite(cov).all() and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
-        raise InvalidInput("bad_covariance",
-                           f"{what}: covariance has a negative or non-finite value")
+    raise AerostateError(f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
 
 
 def _covariance_to_frd(cov3, frame_id):
@@ -163,7 +151,8 @@ def _covariance_to_frd(cov3, frame_id):
 
 
 def _header(msg_header, t, frame_id):
-    msg_header.stamp = seconds_to_stamp(t)
+    ns = int(round(t * 1e9))
+    msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(ns, 1_000_000_000)
     msg_header.frame_id = frame_id
 
 
@@ -183,7 +172,6 @@ def air_data_from_msg(msg) -> AirData:
     frame = msg.header.frame_id
     lin = msg.twist.twist.linear
     cov = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
-    _check_covariance(cov.ravel(), "air_data linear velocity")
     return AirData(stamp_to_seconds(msg.header.stamp), to_frd([lin.x, lin.y, lin.z], frame),
                    _covariance_to_frd(cov, frame))
 
@@ -198,8 +186,6 @@ def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
 
 
 def dynamic_pressure_from_msg(msg) -> DynamicPressure:
-    if not msg.variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
-        raise InvalidInput("bad_covariance", f"dynamic pressure variance {msg.variance!r}")
     return DynamicPressure(stamp_to_seconds(msg.header.stamp), float(msg.fluid_pressure),
                            float(msg.variance))
 
@@ -220,11 +206,7 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
 
 
 def imu_from_msg(msg) -> ImuSample:
-    """Rates and specific force; the orientation (and its covariance) is not used, so a
-    zero or non-finite quaternion does not matter."""
     frame = msg.header.frame_id
-    _check_covariance(msg.angular_velocity_covariance, "imu angular_velocity", True)
-    _check_covariance(msg.linear_acceleration_covariance, "imu linear_acceleration", True)
     w, a = msg.angular_velocity, msg.linear_acceleration
     return ImuSample(stamp_to_seconds(msg.header.stamp), to_frd([w.x, w.y, w.z], frame),
                      to_frd([a.x, a.y, a.z], frame))
@@ -242,26 +224,29 @@ def controls_to_msg(record: Controls):
 def controls_from_msg(msg) -> Controls:
     names = list(msg.name)
     if len(msg.position) != len(names):
-        raise InvalidInput("wrong_length",
-                           f"control_surfaces: {len(names)} names but {len(msg.position)} "
-                           f"positions")
+        raise AerostateError(
+            f"control_surfaces: {len(names)} names but {len(msg.position)} positions")
     missing = [n for n in CONTROL_NAMES if n not in names]
     if missing:
-        raise InvalidInput("missing_name", f"control_surfaces: missing {', '.join(missing)}")
+        raise AerostateError(f"control_surfaces: missing {', '.join(missing)}")
     pos = dict(zip(names, msg.position))
     return Controls(stamp_to_seconds(msg.header.stamp), *(float(pos[n]) for n in CONTROL_NAMES))
 
 
-def flow_state_to_msg(record: FlowStateTruth, stddev=None):
-    """JointState: name per flow state, position = value, velocity = rate, effort = 1σ."""
-    from sensor_msgs.msg import JointState
-    msg = JointState()
+def flow_state_to_msg(record: FlowStateTruth, stddev=None, msg=None):
+    """JointState: name per flow state, position = value, velocity = rate, effort = 1σ.
+
+    ``msg``: a JointState to fill in place and return (a publisher that sends
+    one per estimate reuses it); a new one if None.
+    """
+    if msg is None:
+        from sensor_msgs.msg import JointState
+        msg = JointState()
     _header(msg.header, record.t, "")
     msg.name = list(record.names)
     msg.position = [float(v) for v in record.values]
     msg.velocity = [float(v) for v in record.rates]
-    if stddev is not None:
-        msg.effort = [float(v) for v in stddev]
+    msg.effort = [] if stddev is None else [float(v) for v in stddev]
     return msg
 
 
@@ -270,14 +255,19 @@ def flow_state_from_msg(msg) -> FlowStateTruth:
                           np.asarray(msg.position, float), np.asarray(msg.velocity, float))
 
 
-def coefficients_to_msg(record: Coefficients):
-    """WrenchStamped in base_link_frd: force = (C_X, C_Y, C_Z), torque = (C_l, C_m, C_n)."""
-    from geometry_msgs.msg import WrenchStamped
-    msg = WrenchStamped()
+def coefficients_to_msg(record: Coefficients, msg=None):
+    """WrenchStamped in base_link_frd: force = (C_X, C_Y, C_Z), torque = (C_l, C_m, C_n).
+
+    ``msg``: a WrenchStamped to fill in place and return; a new one if None.
+    """
+    if msg is None:
+        from geometry_msgs.msg import WrenchStamped
+        msg = WrenchStamped()
     _header(msg.header, record.t, FRAME_FRD)
     c = [float(v) for v in record.values]
-    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = c[0], c[1], c[2]
-    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = c[3], c[4], c[5]
+    force, torque = msg.wrench.force, msg.wrench.torque
+    force.x, force.y, force.z = c[0], c[1], c[2]
+    torque.x, torque.y, torque.z = c[3], c[4], c[5]
     return msg
 
 

@@ -65,7 +65,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from aerostate_ros import __version__
 from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
-from aerostate_ros.bag.cdr import canonical_cdr
+from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
 
 PROFILE = "ros2"
@@ -189,6 +189,7 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type name)
         self._sequence: dict[int, int] = {}
+        self._classes: dict[str, Any] = {}  # topic -> message class, for write_serialized
         self._closed = False
         try:
             self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -256,14 +257,35 @@ class BagWriter:
         self._check_open()
         if topic not in self._channels:
             self.add_topic(topic, type(msg), qos=qos)
-        channel_id, type_name = self._channels[topic]
+        type_name = self._channels[topic][1]
         msg_type = msgdefs.type_name_of(msg)
         if msg_type != type_name:
             raise ValueError(f"topic {topic} has type {type_name}, got a {msg_type}")
-        stamp = _stamp_ns(msg)
+        self._append(topic, canonical_cdr(serialize_message(msg), type(msg)), _stamp_ns(msg),
+                     time_ns)
+
+    def write_serialized(self, topic: str, data: bytes, time_ns: int | None = None) -> None:
+        """Append one message given as its CDR bytes (e.g. from a ``raw=True``
+        subscription) on a topic registered with :meth:`add_topic`.
+
+        The bytes are cut to length with zeroed padding (:func:`canonical_cdr`)
+        and the times taken as :meth:`write` takes them, so a message gives the
+        same record either way.
+        """
+        self._check_open()
+        if topic not in self._channels:
+            raise ValueError(f"topic {topic} is not registered; add_topic() it first")
+        cls = self._classes.get(topic)
+        if cls is None:
+            cls = self._classes[topic] = msgdefs.message_class(self._channels[topic][1])
+        data = canonical_cdr(bytes(data), cls)
+        self._append(topic, data, header_stamp_ns(data, cls), time_ns)
+
+    def _append(self, topic: str, data: bytes, stamp: int | None, time_ns: int | None) -> None:
+        channel_id, type_name = self._channels[topic]
         log_time = int(time_ns) if time_ns is not None else stamp
         if log_time is None:
-            raise ValueError(f"{msg_type} on {topic} has no header stamp; pass time_ns")
+            raise ValueError(f"{type_name} on {topic} has no header stamp; pass time_ns")
         publish_time = stamp if stamp is not None else log_time
         if log_time < 0 or publish_time < 0:
             raise ValueError(f"negative time for {topic}: log {log_time} ns, publish {publish_time} ns")
@@ -272,7 +294,7 @@ class BagWriter:
         self._writer.add_message(
             channel_id=channel_id,
             log_time=log_time,
-            data=canonical_cdr(serialize_message(msg), type(msg)),
+            data=data,
             publish_time=publish_time,
             sequence=sequence,
         )
@@ -601,11 +623,14 @@ class BagReader:
             self._classes[type_name] = cls
         return cls
 
-    def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[tuple[str, int, Any]]:
+    def messages(self, topics: Iterable[str] | str | None = None, *,
+                 raw: bool = False) -> Iterator[tuple[str, int, Any]]:
         """Yield ``(topic, log_time_ns, message)`` in log-time order.
 
         ``topics`` restricts the output to those topics (unknown names yield
-        nothing). Each call reads the file anew.
+        nothing). With ``raw=True`` the message is its CDR ``bytes``, not
+        deserialized (as rclpy's ``raw=True`` subscriptions give it; a
+        publisher takes such bytes too). Each call reads the file anew.
         """
         if isinstance(topics, str):
             topics = [topics]
@@ -634,6 +659,9 @@ class BagReader:
                     problem = f"message on unknown channel {message.channel_id}"
                     if not self.salvage:
                         raise self._fail(problem)
+                    continue
+                if raw:
+                    yield channel.topic, message.log_time, message.data
                     continue
                 cls = self._class_for(schema.name, channel.topic)
                 try:

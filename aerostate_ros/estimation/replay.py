@@ -89,8 +89,12 @@ class ReplayResult:
     metadata: dict = field(default_factory=dict)    # the bag's 'aerostate' record (preset, ...)
 
 
-def read_bag(path):
-    """(input records in bag order, Truth or None) of a bag with the topic contract."""
+def read_bag(path, with_inputs: bool = True):
+    """(input records in bag order, Truth or None) of a bag with the topic contract.
+
+    ``with_inputs=False`` reads only the truth topics and returns no input
+    records (the replay through the node publishes the inputs itself).
+    """
     with BagReader(path) as reader:
         topics = reader.topics()
         missing = [t for t in REQUIRED_INPUTS if t not in topics]
@@ -98,7 +102,8 @@ def read_bag(path):
             raise AerostateError(f"{path}: no {' and no '.join(missing)} topic; the estimator "
                                  f"needs air data and IMU")
         has_truth = all(t in topics for t in TRUTH_TOPICS)
-        wanted = list(INPUT_CONVERTERS) + (list(TRUTH_TOPICS) if has_truth else [])
+        wanted = ((list(INPUT_CONVERTERS) if with_inputs else [])
+                  + (list(TRUTH_TOPICS) if has_truth else []))
         inputs = []
         truth_air, truth_flow, truth_coeff = [], [], []
         for topic, _, msg in reader.messages(topics=[t for t in wanted if t in topics]):

@@ -11,6 +11,10 @@
 * :class:`BagRecorder` subscribes to every output topic and writes what it
   receives into an MCAP bag with :class:`~aerostate_ros.bag.BagWriter`.
 
+The player publishes the CDR bytes read from the bag and the recorder writes
+the CDR bytes it receives (``raw`` subscriptions): the node's subscriptions
+and publishers are the only (de)serialization on the way, as in flight.
+
 Flow control, so that nothing is dropped on the way (the node's
 subscriptions are best effort): the player publishes one message, then spins
 the executor until the node has taken it (its input counters), the node's
@@ -18,7 +22,10 @@ clock has reached the message's ``/clock`` time and the recorder holds every
 output the node has published; only then the next message goes out. The node
 therefore sees the bag's messages in the bag's order, as
 ``aerostate replay --direct`` feeds them to the core, which is what makes
-both paths give the same estimates. A message that does not arrive within
+both paths give the same estimates. (In one process ``publish()`` hands a
+message to the subscriptions before it returns, so sending a window of
+messages before spinning would save no work: measured, the same CPU time
+per message.) A message that does not arrive within
 :data:`DELIVERY_TIMEOUT_S` is an error, never a silent drop. ``rate=None``
 runs as fast as this allows; ``rate=R`` also paces the messages at R× the
 bag's time.
@@ -63,7 +70,12 @@ REQUIRED_TOPICS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 
 
 class BagPlayer(Node):
-    """Publishes recorded input messages and the bag's time on ``/clock``."""
+    """Publishes recorded input messages and the bag's time on ``/clock``.
+
+    :meth:`publish` takes a message or, as :meth:`BagReader.messages` gives it
+    with ``raw=True``, its CDR bytes, which go out as they are (rclpy's
+    ``publish_raw``): no deserialization in the player.
+    """
 
     def __init__(self, topic_types: dict, *, context: Context):
         super().__init__("aerostate_replay_player", context=context)
@@ -86,6 +98,7 @@ class BagPlayer(Node):
         self.clock_ns = time_ns
 
     def publish(self, topic: str, msg) -> None:
+        """``msg``: a message of the topic's type, or its serialized ``bytes``."""
         self._pubs[topic].publish(msg)
         self.sent[topic] += 1
 
@@ -94,7 +107,9 @@ class BagRecorder(Node):
     """Writes every message of the given topics into a :class:`BagWriter`.
 
     Each topic is in the bag, with the QoS its publisher offers (rclpy's
-    default, reliable keep last 10), even if no message comes.
+    default, reliable keep last 10), even if no message comes. The
+    subscriptions are ``raw``: the CDR bytes go into the bag without a
+    deserialize/serialize round trip (:meth:`BagWriter.write_serialized`).
     """
 
     def __init__(self, writer: BagWriter, topic_classes: dict, *, context: Context):
@@ -103,12 +118,15 @@ class BagRecorder(Node):
         self.received = Counter()
         for topic, cls in topic_classes.items():
             writer.add_topic(topic, cls)
-        self._subs = [self.create_subscription(cls, topic, self._recorder_for(topic), RECORDER_QOS)
+        self._subs = [self.create_subscription(cls, topic, self._recorder_for(topic), RECORDER_QOS,
+                                               raw=True)
                       for topic, cls in topic_classes.items()]
 
     def _recorder_for(self, topic: str):
-        def record(msg):
-            self._writer.write(topic, msg)
+        write = self._writer.write_serialized
+
+        def record(data: bytes):
+            write(topic, data)
             self.received[topic] += 1
         return record
 
@@ -175,7 +193,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     bag_topics = reader.topics()
     inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
     total = sum(_input_counts(bag_path, inputs).values()) or None
-    _, truth = read_bag(bag_path)
+    _, truth = read_bag(bag_path, with_inputs=False)
     estimates = []
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter("use_sim_time", value=True))
@@ -197,18 +215,22 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
                         "discovery of the player, node and recorder")
-            monitors = [(node.inputs[t], t) for t in inputs]
+            published, recorded = node.published, recorder.received
 
-            def delivered():
-                return (all(m.received == player.sent[t] for m, t in monitors)
-                        and recorder.received == node.published
-                        and node.clock_ns() >= player.clock_ns)
+            def delivered(monitor=None, sent: int = 0, clock_ns: int | None = None):
+                """The recorder has every output; the node has taken its ``sent``-th
+                message on ``monitor``'s topic and the /clock sent with it. (The
+                recorder gets only what the node publishes: equal totals are equal
+                counts per topic.)"""
+                return lambda: (recorded.total() == published.total()
+                                and (monitor is None or monitor.received == sent)
+                                and (clock_ns is None or node.clock_ns() >= clock_ns))
 
             first_ns = last_ns = None
             start = time.perf_counter()
             with tqdm(total=total, unit="msg", desc=f"{bag_path}: through the node",
                       disable=not progress, leave=False, mininterval=0.5) as bar:
-                for topic, time_ns, msg in reader.messages(list(inputs)):
+                for topic, time_ns, data in reader.messages(list(inputs), raw=True):
                     if first_ns is None:
                         first_ns = time_ns
                     last_ns = time_ns
@@ -216,13 +238,16 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                         due = start + (time_ns - first_ns) * 1e-9 / rate
                         while (wait := due - time.perf_counter()) > 0.0:
                             executor.spin_once(timeout_sec=wait)
+                    clock_ns = None
                     if player.clock_ns is None or time_ns >= player.clock_ns + CLOCK_PERIOD_NS:
-                        player.publish_clock(time_ns)
-                    player.publish(topic, msg)
-                    spin_until(executor, delivered, f"{topic} message at {time_ns} ns")
+                        player.publish_clock(clock_ns := time_ns)
+                    player.publish(topic, data)
+                    spin_until(executor,
+                               delivered(node.inputs[topic], player.sent[topic], clock_ns),
+                               f"{topic} message at {time_ns} ns")
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
-            spin_until(executor, delivered, "the last outputs")
+            spin_until(executor, delivered(), "the last outputs")
             elapsed = time.perf_counter() - start
         if not estimates:
             raise AerostateError(f"{bag_path}: the estimator produced no estimate "
