@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerostate_ros.errors import AerostateError
+from aerostate_ros.errors import InvalidInput
 
 FRAME_FRD = "base_link_frd"
 FRAME_FLU = "base_link"
@@ -140,7 +140,19 @@ def to_frd(vector, frame_id: str) -> np.ndarray:
         return np.asarray(vector, dtype=float)
     if frame_id == FRAME_FLU:
         return np.asarray(vector, dtype=float) * _FLU_FROM_FRD
-    raise AerostateError(f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
+    raise InvalidInput("unknown_frame",
+                       f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
+
+
+def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
+    """A message's 3x3 covariance block: finite, no negative variance (all zeros: unknown,
+    as sensor_msgs documents). ``absent_marker``: sensor_msgs/Imu's covariance[0] = -1,
+    "no estimate of this field", which for the rates or specific force means no data."""
+    if absent_marker and cov[0] == -1.0:
+        raise InvalidInput("no_data", f"{what}: covariance[0] = -1 (the sensor marks it absent)")
+    if not (np.isfinite(cov).all() and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
+        raise InvalidInput("bad_covariance",
+                           f"{what}: covariance has a negative or non-finite value")
 
 
 def _covariance_to_frd(cov3, frame_id):
@@ -172,6 +184,7 @@ def air_data_from_msg(msg) -> AirData:
     frame = msg.header.frame_id
     lin = msg.twist.twist.linear
     cov = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    _check_covariance(cov.ravel(), "air_data linear velocity")
     return AirData(stamp_to_seconds(msg.header.stamp), to_frd([lin.x, lin.y, lin.z], frame),
                    _covariance_to_frd(cov, frame))
 
@@ -186,6 +199,8 @@ def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
 
 
 def dynamic_pressure_from_msg(msg) -> DynamicPressure:
+    if not msg.variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
+        raise InvalidInput("bad_covariance", f"dynamic pressure variance {msg.variance!r}")
     return DynamicPressure(stamp_to_seconds(msg.header.stamp), float(msg.fluid_pressure),
                            float(msg.variance))
 
@@ -206,7 +221,11 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
 
 
 def imu_from_msg(msg) -> ImuSample:
+    """Rates and specific force; the orientation (and its covariance) is not used, so a
+    zero or non-finite quaternion does not matter."""
     frame = msg.header.frame_id
+    _check_covariance(msg.angular_velocity_covariance, "imu angular_velocity", True)
+    _check_covariance(msg.linear_acceleration_covariance, "imu linear_acceleration", True)
     w, a = msg.angular_velocity, msg.linear_acceleration
     return ImuSample(stamp_to_seconds(msg.header.stamp), to_frd([w.x, w.y, w.z], frame),
                      to_frd([a.x, a.y, a.z], frame))
@@ -224,11 +243,12 @@ def controls_to_msg(record: Controls):
 def controls_from_msg(msg) -> Controls:
     names = list(msg.name)
     if len(msg.position) != len(names):
-        raise AerostateError(
-            f"control_surfaces: {len(names)} names but {len(msg.position)} positions")
+        raise InvalidInput("wrong_length",
+                           f"control_surfaces: {len(names)} names but {len(msg.position)} "
+                           f"positions")
     missing = [n for n in CONTROL_NAMES if n not in names]
     if missing:
-        raise AerostateError(f"control_surfaces: missing {', '.join(missing)}")
+        raise InvalidInput("missing_name", f"control_surfaces: missing {', '.join(missing)}")
     pos = dict(zip(names, msg.position))
     return Controls(stamp_to_seconds(msg.header.stamp), *(float(pos[n]) for n in CONTROL_NAMES))
 
