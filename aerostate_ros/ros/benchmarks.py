@@ -5,12 +5,18 @@
   bag time per wall-clock second on each 200 Hz flight bag; the figure is
   the slowest bag.
 * ``node_vs_relay`` -- input messages per second the estimator node takes,
-  over those a bare rclpy relay node (subscribe, republish) takes, the same
-  messages (a flight bag's air data, dynamic pressure, IMU, controls) fed
-  the same way (one at a time, each only once the node has taken it and its
-  outputs have reached a subscriber), alternating in one run; medians. The
-  relay's rate in rclpy's SingleThreadedExecutor is printed beside it (why
-  the node runs in the EventsExecutor).
+  over those a bare rclpy relay node takes, alternating in one run; medians.
+  Both get the same messages (a flight bag's air data, dynamic pressure,
+  IMU, controls, published as their CDR bytes like the replay's player
+  does) the same way: one at a time, each only once the previous one has
+  been taken and every output it caused has reached a counting subscriber;
+  same executor (the EventsExecutor), same QoS (sensor data in, reliable
+  keep last 10 out). The relay takes each message as a message object, as
+  the node does, and republishes it on ``relay/<topic>``; the node publishes
+  its three outputs per IMU message. Printed beside it: the estimator core
+  alone on the same records (no ROS: the part of the node's time a relay
+  cannot have), and the relay in rclpy's SingleThreadedExecutor (why the
+  node runs in the EventsExecutor).
 * ``node_latency_p99`` -- the node in its own process (the installed
   ``main()``), fed a flight bag at real time (200 Hz IMU) from this one:
   from an IMU message's publication here to the node's publication of the
@@ -45,11 +51,12 @@ def flight_bags() -> list:
             if BagReader(p).metadata().get("kind") == "flight"]
 
 
-def _input_messages(bag, limit=None) -> list:
+def _input_messages(bag, limit=None, raw=False) -> list:
+    """(topic, message) of the bag's input topics in bag order; ``raw``: CDR bytes."""
     from aerostate_ros.bag import BagReader
     from aerostate_ros.ros.estimator_node import INPUT_TOPICS
     out = []
-    for topic, _, msg in BagReader(bag).messages(list(INPUT_TOPICS)):
+    for topic, _, msg in BagReader(bag).messages(list(INPUT_TOPICS), raw=raw):
         out.append((topic, msg))
         if limit is not None and len(out) >= limit:
             break
@@ -105,26 +112,30 @@ class _Relay:
 
 
 class _Sink:
+    """Counts what arrives on the given topics (raw: no deserialization, the same cost for
+    the relay's outputs and the node's)."""
+
     def __init__(self, context, topic_classes):
         import rclpy
         self.node = rclpy.create_node("aerostate_sink", context=context)
         self.received = Counter()
-        self.subs = [self.node.create_subscription(cls, topic, self._count(topic), 1000)
+        self.subs = [self.node.create_subscription(cls, topic, self._count(topic), 1000, raw=True)
                      for topic, cls in topic_classes.items()]
 
     def _count(self, topic):
-        def count(_msg):
+        def count(_data):
             self.received[topic] += 1
         return count
 
 
 def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> float:
-    """Input messages per second through the relay or the estimator node, fed one at a time,
-    in the node's executor (or rclpy's SingleThreadedExecutor)."""
+    """Input messages per second through the relay or the estimator node, fed one at a time
+    (CDR bytes, as the replay's player sends them), in the node's executor (or rclpy's
+    SingleThreadedExecutor): the next message goes out when the previous one has been taken
+    and every output it caused has reached the sink."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from aerostate_ros.ros.estimator_node import (OUTPUT_TOPICS, TOPIC_DIAGNOSTICS, EstimatorNode,
-                                                  make_executor)
+    from aerostate_ros.ros.estimator_node import OUTPUT_TOPICS, EstimatorNode, make_executor
     from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
 
     topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
@@ -141,8 +152,7 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
             taken = relay.received.__getitem__
         else:
             node = EstimatorNode(context=context)
-            published = node.published
-            outputs = {t: c for t, c in OUTPUT_TOPICS.items() if t != TOPIC_DIAGNOSTICS}
+            published, outputs = node.published, OUTPUT_TOPICS
 
             def taken(topic):
                 return node.inputs[topic].received
@@ -153,12 +163,14 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
         spin_until(executor, lambda: player.matched(clock=False) and all(
             s.get_publisher_count() > 0 for s in sink.subs), "matching")
 
+        received = sink.received
         start = time.perf_counter()
-        for topic, msg in messages:
-            player.publish(topic, msg)
+        for topic, data in messages:
+            player.publish(topic, data)
             sent = player.sent[topic]
-            spin_until(executor, lambda: taken(topic) == sent and all(
-                sink.received[t] == published[t] for t in outputs), f"{topic} through {target}")
+            # the sink gets only what was published: equal totals are equal counts
+            spin_until(executor, lambda: taken(topic) == sent
+                       and received.total() == published.total(), f"{topic} through {target}")
         return len(messages) / (time.perf_counter() - start)
     finally:
         for n in nodes:
@@ -168,19 +180,45 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
         rclpy.try_shutdown(context=context)
 
 
+def _core_rate(bag, count: int) -> float:
+    """Input records per second through the estimator core alone (reorder window and
+    FlowStateEstimator, no ROS) over the first ``count`` inputs of ``bag``."""
+    from aerostate_ros.estimation import (EstimatorSettings, FlowStateEstimator, ReorderBuffer,
+                                          resolve_config)
+    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.model import load_model
+
+    inputs = read_bag(bag)[0][:count]
+    settings = EstimatorSettings.default()
+    estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
+    reorder = ReorderBuffer(settings.reorder_window_s)
+    start = time.perf_counter()
+    for record in inputs:
+        for ready in reorder.push(record):
+            estimator.process(ready)
+    for ready in reorder.flush():
+        estimator.process(ready)
+    return len(inputs) / (time.perf_counter() - start)
+
+
 @benchmark("node_vs_relay", unit="ratio", target=0.8)
 def node_vs_relay(runner) -> float:
     """Estimator node / bare rclpy relay: input messages per second, same messages, alternating."""
-    messages = _input_messages(flight_bags()[0], limit=runner.count(4000, quick=400))
-    relay, node = [], []
+    bag = flight_bags()[0]
+    messages = _input_messages(bag, limit=runner.count(4000, quick=400), raw=True)
+    relay, node, core = [], [], []
     for _ in range(runner.repeats):
         relay.append(_lockstep_rate(messages, "relay"))
         node.append(_lockstep_rate(messages, "estimator"))
+        core.append(_core_rate(bag, len(messages)))
     relay_rate, node_rate = statistics.median(relay), statistics.median(node)
+    core_rate = statistics.median(core)
     single = _lockstep_rate(messages, "relay", single_threaded=True)
-    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s, estimator node {node_rate:,.0f} msg/s "
-          f"(medians of {runner.repeats}; EventsExecutor); relay in rclpy's "
-          f"SingleThreadedExecutor {single:,.0f} msg/s")
+    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s ({1e6 / relay_rate:.0f} us/msg), "
+          f"estimator node {node_rate:,.0f} msg/s ({1e6 / node_rate:.0f} us/msg), medians of "
+          f"{runner.repeats}, EventsExecutor, {len(messages)} messages of {bag.stem}; the "
+          f"estimator core alone (no ROS) {core_rate:,.0f} records/s ({1e6 / core_rate:.0f} "
+          f"us/msg); relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s")
     return node_rate / relay_rate
 
 
