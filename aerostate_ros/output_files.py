@@ -39,13 +39,17 @@ def atomic_path(path):
             os.unlink(temporary)
 
 
-def write_csv(path, columns: dict):
-    """Write equally long columns (name → sequence of numbers) as CSV with a header row."""
+def write_csv(path, columns: dict, comment: str | None = None):
+    """Write equally long columns (name → sequence of numbers) as CSV with a header row;
+    ``comment``, if given, goes before it as ``#`` lines."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_path(path) as temporary:
-        np.savetxt(temporary, data, delimiter=",", header=",".join(names), comments="",
-                   fmt="%.12g")
+        with open(temporary, "w", encoding="utf-8") as handle:
+            if comment:
+                handle.writelines(f"# {line}\n" for line in comment.splitlines())
+            np.savetxt(handle, data, delimiter=",", header=",".join(names), comments="",
+                       fmt="%.12g")
 
 
 __all__ = ["atomic_path", "write_csv"]

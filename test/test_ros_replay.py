@@ -22,7 +22,7 @@ from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.replay import load_settings, run_direct
 from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
-                                              TOPIC_FLOW_STATE)
+                                              TOPIC_FLOW_STATE, measured_for_publication)
 from aerostate_ros.ros.replay import replay_through_node
 
 REPO = Path(__file__).resolve().parent.parent
@@ -90,8 +90,11 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     assert_close([records.stamp_to_seconds(m.header.stamp) for m in coefficients], t, "stamps")
     assert_close([records.coefficients_from_msg(m).values for m in coefficients],
                  [e.coefficients for e in direct.estimates], "aero/coefficients")
+    # published: the measured values, the model's where not measured (all finite)
     assert_close([records.coefficients_from_msg(m).values for m in measured],
-                 [e.measured for e in direct.estimates], "aero/coefficients_measured")
+                 [measured_for_publication(e) for e in direct.estimates],
+                 "aero/coefficients_measured")
+    assert all(np.isfinite(records.coefficients_from_msg(m).values).all() for m in measured)
     assert_close([m.position for m in flow], [e.state for e in direct.estimates],
                  "aero/flow_state position")
     assert_close([m.velocity for m in flow], [e.state_rate for e in direct.estimates],

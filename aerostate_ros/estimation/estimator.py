@@ -33,9 +33,33 @@ carries the angular-acceleration noise, and on the bundled pitch-up bags
 fusing it made the x RMSE 2.4–6× worse.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
-with test ratio > 1 is rejected and counted; one rejected for
-``rejection_timeout_s`` restarts the filter. Stale air data (older than
-``air_data_timeout_s`` at an IMU stamp) makes the filter predict only.
+with test ratio > 1 is rejected and counted. This holds for the fused
+coefficients, the air-data airspeed, α and β, and the density 2q̄/V²
+implied by the dynamic pressure. A single-sample spike is rejected; a
+measurement rejected for ``rejection_timeout_s`` is a sustained shift and
+is accepted (counted in ``shifts_accepted``): for a coefficient the filter
+restarts with the bias's 1σ widened to the shift, for the air data the
+tracker's velocity is reset to the measurement, for the density it is set
+to the sample.
+
+Predict only (no coefficient update, counted by reason): stale air data
+(older than ``air_data_timeout_s`` at an IMU stamp), dynamic pressure below
+``min_dynamic_pressure_pa`` (q̄ → 0: the measured coefficients are
+force/(q̄S) and mean nothing; such air data are not fused either, their
+angles are undefined without flow), or no measurement available.
+
+Outside the model: α beyond the α range of the model's tables and |β| beyond
+``beta_limit_deg`` are clamped for the model (the tables hold their end
+values anyway) and flagged in the estimate (``flags``) and counted.
+
+Divergence: after every step the filter's mean and covariance must be
+finite, the covariance symmetric positive definite (the Joseph-form update
+keeps it so; a Cholesky factorisation checks it) and x's 1σ below 1 (its
+whole range); the air-data tracker's must be finite with a speed above
+1 m/s. A failure restarts what diverged and is counted with its reason
+(``divergences``, ``last_divergence``; the node reports it as an ERROR).
+Validation of the records themselves (non-finite values, instrument
+ranges, stamps) is :mod:`aerostate_ros.estimation.validation`.
 """
 
 from __future__ import annotations
@@ -45,7 +69,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.filter import FlowStateFilter, ProcessNoise
 from aerostate_ros.estimation.kinematics import (AIR_DATA_NAMES, AirDataTracker,
@@ -53,12 +76,14 @@ from aerostate_ros.estimation.kinematics import (AIR_DATA_NAMES, AirDataTracker,
 from aerostate_ros.estimation.measurements import CoefficientExtractor
 from aerostate_ros.estimation.settings import EstimatorSettings
 from aerostate_ros.estimation.smoother import rts_smooth
+from aerostate_ros.estimation.validation import INPUT_OF_RECORD, Limits, record_problem
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.base import Inputs
 
 INPUT_NAMES = ("air_data", "dynamic_pressure", "imu", "controls")
-_RECORD_INPUT = {records.AirData: "air_data", records.DynamicPressure: "dynamic_pressure",
-                 records.ImuSample: "imu", records.Controls: "controls"}
+# The gated measurement of the dynamic pressure: the density it implies with the airspeed.
+DENSITY = "density"
+PREDICT_ONLY_REASONS = ("stale_air_data", "low_dynamic_pressure", "no_measurement")
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
 _SAME_INSTANT_S = 1e-4
 
@@ -80,7 +105,11 @@ class Estimate:
     remains (1 attached, 0 fully separated / burst at the apex).
     ``stale`` names the inputs older than their timeout; ``biases`` (and
     ``bias_std``) the estimated measurement bias of each fused coefficient
-    (C_meas = C + bias).
+    (C_meas = C + bias). ``flags`` names what was unusual in this step:
+    ``alpha_clamped``, ``beta_clamped`` (the model took α or β clamped to its
+    range; ``alpha``/``beta`` are the measured values), ``low_dynamic_pressure``,
+    ``predict_only``, ``shift_accepted``, ``diverged`` (the filter restarted
+    in this step).
     """
 
     t: float
@@ -104,20 +133,7 @@ class Estimate:
     stale: tuple = field(default=())
     biases: dict = field(default_factory=dict)
     bias_std: dict = field(default_factory=dict)
-
-
-def _usable(name: str, record) -> bool:
-    """Finite values (and a positive airspeed and pressure)."""
-    isfinite = math.isfinite
-    if name == "imu":
-        w, f = record.angular_velocity, record.linear_acceleration
-        return all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2]))
-    if name == "air_data":
-        v = record.velocity
-        return all(isfinite(c) for c in (v[0], v[1], v[2])) and bool(v[0] or v[1] or v[2])
-    if name == "dynamic_pressure":
-        return isfinite(record.pascal) and record.pascal > 0.0
-    return all(isfinite(v) for v in (record.elevator, record.aileron, record.rudder))
+    flags: tuple = field(default=())
 
 
 def require_aircraft(model) -> None:
@@ -169,6 +185,9 @@ class FlowStateEstimator:
         self._model_var = np.array([getattr(settings, f"{n}_model_std") ** 2 for n in self._fused])
         self._gate2 = settings.gate ** 2
         self._timeouts = {name: settings.timeout_s(name) for name in INPUT_NAMES}
+        self._limits = Limits(settings)
+        self._beta_limit = math.radians(settings.beta_limit_deg)
+        self._alpha_range = self.model.alpha_range
 
     def update_settings(self, **changes) -> None:
         """Change run-time settings (noise, gate, thresholds, timeouts) without a restart."""
@@ -184,15 +203,22 @@ class FlowStateEstimator:
         self._filter.bias_noise = self._bias_noise
 
     def _new_health(self) -> dict:
+        gated = self._fused + AIR_DATA_NAMES + (DENSITY,)
         return {
             "records": {name: 0 for name in INPUT_NAMES},
             "invalid_records": {name: 0 for name in INPUT_NAMES},
             "dropped_out_of_order": 0,
             "estimates": 0,
-            "fused": {name: 0 for name in self._fused + AIR_DATA_NAMES},
-            "rejected": {name: 0 for name in self._fused + AIR_DATA_NAMES},
+            "fused": {name: 0 for name in gated},
+            "rejected": {name: 0 for name in gated},
+            "shifts_accepted": {name: 0 for name in gated},
             "stale": {name: 0 for name in INPUT_NAMES},
             "predict_only": 0,
+            "predict_only_reasons": {name: 0 for name in PREDICT_ONLY_REASONS},
+            "low_dynamic_pressure": 0,
+            "clamped": {"alpha": 0, "beta": 0},
+            "divergences": 0,
+            "last_divergence": "",
             "resets": 0,
             "reinitialisations": 0,
         }
@@ -206,6 +232,12 @@ class FlowStateEstimator:
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
+        self._air_usable = None       # latest air data with enough dynamic pressure
+        self._air_low = False         # the latest air data had too little
+        self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
+        self._density_rejected_since = math.inf
+        self._shift_accepted = False
+        self._imu_t = None
         self._controls_before = None
         self._pressure_pending = None
         self._density = None
@@ -217,8 +249,12 @@ class FlowStateEstimator:
         self._times = []
 
     def reset(self) -> None:
-        """Forget everything; re-initialise from the next valid data."""
+        """Forget everything; re-initialise from the next valid data. With ``keep_history``
+        the run recorded so far is kept: the smoother covers it all, not across the reset."""
+        history, times = self._filter.history, self._times
         self._start()
+        if self.keep_history:
+            self._filter.history, self._times = history, times
         self._health["resets"] += 1
 
     @property
@@ -228,10 +264,12 @@ class FlowStateEstimator:
 
     @property
     def health(self) -> dict:
-        """Counters: records per input, invalid and out-of-order ones dropped, fusions and
-        rejections per measurement, IMU steps with a stale input, predict-only steps, resets,
-        re-initialisations (numerical failure or a coefficient gated out for
-        ``rejection_timeout_s``); and ``initialized``."""
+        """Counters: records per input, invalid and out-of-order ones dropped, fusions,
+        rejections and accepted sustained shifts per gated measurement, IMU steps with a stale
+        input, predict-only steps (and per reason), air-data samples below
+        ``min_dynamic_pressure_pa``, steps with α or β clamped, divergences (and the last
+        one's reason), resets, re-initialisations of the filter (divergence or a coefficient's
+        sustained shift); and ``initialized``."""
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
         out["initialized"] = self._filter_ready
         return out
@@ -239,10 +277,10 @@ class FlowStateEstimator:
     # -- records ---------------------------------------------------------------------------
     def process(self, record) -> list:
         """Advance to ``record.t`` and use the record; returns 0 or 1 :class:`Estimate`."""
-        name = _RECORD_INPUT.get(type(record))
+        name = INPUT_OF_RECORD.get(type(record))
         if name is None:
             raise AerostateError(f"estimator: cannot use a {type(record).__name__} record")
-        if not (math.isfinite(record.t) and _usable(name, record)):
+        if record_problem(record, self._limits) is not None:
             self._health["invalid_records"][name] += 1
             return []
         if self._t is not None and record.t < self._t:
@@ -262,29 +300,81 @@ class FlowStateEstimator:
         return []
 
     def _air_data(self, record) -> None:
-        if self._tracker.initialized:
-            self._tracker.predict(record.t)
-            report = self._tracker.update(record.airspeed, record.alpha, record.beta)
-            self._air_report = report
-            for key, rejected in report[2].items():
-                self._health["rejected" if rejected else "fused"][key] += 1
+        s = self.settings
+        t = record.t
+        density = s.density_kgpm3 if self._density is None else self._density
+        self._air_low = 0.5 * density * record.airspeed ** 2 < s.min_dynamic_pressure_pa
+        if self._air_low:
+            self._health["low_dynamic_pressure"] += 1
+            self._pressure_pending = None
+            return
+        tracker = self._tracker
+        previous = self._air_usable
+        self._air_usable = record
+        if tracker.initialized:
+            tracker.predict(t)
+            if previous is None or t - previous.t > s.air_data_timeout_s:
+                # back after a gap: the IMU-only velocity has drifted, take the measurement
+                tracker.reset_velocity(record.airspeed, record.alpha, record.beta)
+            else:
+                self._fuse_air_data(tracker, record)
         pending = self._pressure_pending
         if pending is not None:
             self._update_density(pending, record)
             self._pressure_pending = None
 
+    def _fuse_air_data(self, tracker, record) -> None:
+        report = tracker.update(record.airspeed, record.alpha, record.beta)
+        self._air_report = report
+        since = self._air_rejected_since
+        counts = self._health
+        shifted = []
+        for key, rejected in report[2].items():
+            counts["rejected" if rejected else "fused"][key] += 1
+            if not rejected:
+                since[key] = math.inf
+                continue
+            since[key] = min(since[key], record.t)
+            if record.t - since[key] >= self.settings.rejection_timeout_s:
+                shifted.append(key)
+        if shifted:      # a sustained shift: the measurement is right, not the tracker
+            tracker.reset_velocity(record.airspeed, record.alpha, record.beta)
+            for key in shifted:
+                counts["shifts_accepted"][key] += 1
+            self._shift_accepted = True
+            self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
+
     def _dynamic_pressure(self, record) -> None:
-        air = self._last.get("air_data")
+        air = self._air_usable
         if air is not None and abs(air.t - record.t) <= _SAME_INSTANT_S:
             self._update_density(record, air)
         else:
             self._pressure_pending = record
 
     def _update_density(self, pressure, air) -> None:
-        """ρ = 2q̄/V² of one (pressure, airspeed) pair, low-passed."""
+        """ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
+
+        Gate: the sample's relative 1σ is taken as 2σ_V/V (q̄ and V from one
+        pitot, ``airspeed_noise_mps``): test ratio (ρ_s − ρ̂)²/(gate²·(2σ_V/V·ρ̂)²).
+        """
+        s = self.settings
         sample = 2.0 * pressure.pascal / air.airspeed ** 2
         t = max(pressure.t, air.t)
-        tau = self.settings.density_time_constant_s
+        tau = s.density_time_constant_s
+        counts = self._health
+        if self._density is not None:
+            spread = 2.0 * s.airspeed_noise_mps / air.airspeed * self._density
+            if (sample - self._density) ** 2 > self._gate2 * spread * spread:
+                counts["rejected"][DENSITY] += 1
+                self._density_rejected_since = min(self._density_rejected_since, t)
+                if t - self._density_rejected_since < s.rejection_timeout_s:
+                    return
+                counts["shifts_accepted"][DENSITY] += 1
+                self._shift_accepted = True
+                self._density = None           # a sustained shift: start from this sample
+            else:
+                counts["fused"][DENSITY] += 1
+            self._density_rejected_since = math.inf
         if self._density is None or tau <= 0.0:
             self._density = sample
         else:
@@ -296,22 +386,32 @@ class FlowStateEstimator:
         t = record.t
         w = record.angular_velocity
         f = record.linear_acceleration
+        s = self.settings
+        if self._imu_t is not None and t - self._imu_t > self._timeouts["imu"]:
+            self._fit.reset()          # after an IMU gap: the fit's window would span it
+        self._imu_t = t
         fit = self._fit.push(t, w)
         self._last["imu"] = record
+        flags = ()
         tracker = self._tracker
-        s = self.settings
+        if tracker.initialized:
+            tracker.add_imu(t, w, f)
+            problem = tracker.divergence()
+            if problem is not None:
+                self._diverged(t, f"air-data tracker: {problem}")
+                flags += ("diverged",)
+                self._tracker = tracker = AirDataTracker(s)
         if not tracker.initialized:
-            air = self._last.get("air_data")
+            air = self._air_usable
             if air is None or t - air.t > s.air_data_timeout_s:
                 return []
             tracker.initialize(t, air.airspeed, air.alpha, air.beta, w, f)
-        else:
-            tracker.add_imu(t, w, f)
         V, alpha, beta, alpha_dot, beta_dot = tracker.motion(w, f)
-        elevator, aileron, rudder = self._controls_at(t)
-        u = Inputs(alpha=alpha, airspeed=V, alpha_dot=alpha_dot, beta=beta, beta_dot=beta_dot,
-                   p=float(w[0]), q=float(w[1]), r=float(w[2]),
-                   elevator=elevator, aileron=aileron, rudder=rudder)
+        u = self._model_inputs(V, alpha, beta, alpha_dot, beta_dot, w, t)
+        if u.alpha != alpha:
+            flags += ("alpha_clamped",)
+        if u.beta != beta:
+            flags += ("beta_clamped",)
 
         stale = ()
         last, timeouts = self._last, self._timeouts
@@ -331,15 +431,26 @@ class FlowStateEstimator:
 
         density = s.density_kgpm3 if self._density is None else self._density
         qbar = 0.5 * density * V * V
-        angular_accel = None if fit is None else fit[0]
-        measured = self._extractor.measure(qbar, f, w, angular_accel)
+        low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
+        if low_qbar:             # force/(q̄S) means nothing: nothing is measured
+            flags += ("low_dynamic_pressure",)
+            measured = np.full(len(COEFFICIENTS), math.nan)
+        else:
+            angular_accel = None if fit is None else fit[0]
+            measured = self._extractor.measure(qbar, f, w, angular_accel)
         z = measured[self._fused_rows]
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
         available = [v == v for v in z.tolist()]          # not NaN
         since = self._rejected_since
-        if "air_data" in stale or not any(available):
+        reason = ("stale_air_data" if "air_data" in stale else
+                  "low_dynamic_pressure" if low_qbar else
+                  None if any(available) else "no_measurement")
+        if reason is not None:
             filt.update(z, None, np.zeros(len(z), dtype=bool), None, None)
             self._health["predict_only"] += 1
+            self._health["predict_only_reasons"][reason] += 1
+            flags += ("predict_only",)
+            since[:] = [math.inf] * len(since)
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
             sensor_var = self._extractor.variances(qbar, s.accel_noise_mps2, gyro)
@@ -363,16 +474,67 @@ class FlowStateEstimator:
                 else:
                     since[i] = min(since[i], t)
                     counts["rejected"][name] += 1
-        if not filt.healthy() or any(t - v >= s.rejection_timeout_s for v in since):
-            self._health["reinitialisations"] += 1
-            filt.reinitialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
-            since[:] = [math.inf] * len(since)
+        problem = filt.divergence()
+        shifted = [i for i, v in enumerate(since) if t - v >= s.rejection_timeout_s]
+        if problem is not None or "diverged" in flags:
+            if problem is not None:
+                self._diverged(t, problem)
+                flags += ("diverged",)
+            self._restart_filter(u)
+        elif shifted:
+            self._accept_shift(u, z, shifted)
+        if self._shift_accepted:
+            flags += ("shift_accepted",)
+            self._shift_accepted = False
         self._u_prev = u
         self._t_filter = t
         if self.keep_history:
             self._times.append(t)
         self._health["estimates"] += 1
-        return [self._estimate(t, u, qbar, measured, innovations, ratios, rejected, stale)]
+        return [self._estimate(t, u, alpha, beta, qbar, measured, innovations, ratios, rejected,
+                               stale, flags)]
+
+    def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
+        """The model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
+        low, high = self._alpha_range
+        clamped = self._health["clamped"]
+        if not low <= alpha <= high:
+            clamped["alpha"] += 1
+            alpha = min(max(alpha, low), high)
+        limit = self._beta_limit
+        if not -limit <= beta <= limit:
+            clamped["beta"] += 1
+            beta = min(max(beta, -limit), limit)
+        elevator, aileron, rudder = self._controls_at(t)
+        return Inputs(alpha=alpha, airspeed=V, alpha_dot=alpha_dot, beta=beta,
+                      beta_dot=beta_dot, p=float(w[0]), q=float(w[1]), r=float(w[2]),
+                      elevator=elevator, aileron=aileron, rudder=rudder)
+
+    def _diverged(self, t: float, problem: str) -> None:
+        self._health["divergences"] += 1
+        self._health["last_divergence"] = f"at {t:.3f} s: {problem}"
+
+    def _restart_filter(self, u) -> None:
+        """Start the flow-state filter again at the steady state of ``u``."""
+        self._health["reinitialisations"] += 1
+        self._filter.reinitialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
+        self._rejected_since = [math.inf] * len(self._fused)
+
+    def _accept_shift(self, u, z, shifted) -> None:
+        """A fused coefficient rejected for ``rejection_timeout_s``: restart at the steady
+        state with the 1σ of its bias widened to the residual there, so that the next update
+        fuses it (instead of locking it out) and splits it between x and the bias."""
+        self._health["reinitialisations"] += 1
+        start = self.model.steady_state(u)
+        outputs = self.model.outputs(start, u)
+        bias_std = self._bias_std.copy()
+        for i in shifted:
+            name = self._fused[i]
+            bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[name])
+            self._health["shifts_accepted"][name] += 1
+        self._filter.reinitialize(start, self._start_std(u), bias_std)
+        self._rejected_since = [math.inf] * len(self._fused)
+        self._shift_accepted = True
 
     def _controls_at(self, t: float):
         """Control positions at ``t``: the line through the last two samples, extrapolated at
@@ -404,7 +566,8 @@ class FlowStateEstimator:
         std[0] += abs(flow.x0(argument) - flow.x0(argument - history))
         return std
 
-    def _estimate(self, t, u, qbar, measured, innovations, ratios, rejected, stale) -> Estimate:
+    def _estimate(self, t, u, alpha, beta, qbar, measured, innovations, ratios, rejected, stale,
+                  flags) -> Estimate:
         model = self.model
         n = model.n_states
         mean = self._filter.x
@@ -414,7 +577,7 @@ class FlowStateEstimator:
         static = model.steady_state(Inputs(alpha=u.alpha, airspeed=u.airspeed, beta=u.beta))
         quasi = model.outputs(static, u)
         return Estimate(
-            t=t, alpha=u.alpha, beta=u.beta, airspeed=u.airspeed, qbar=qbar,
+            t=t, alpha=alpha, beta=beta, airspeed=u.airspeed, qbar=qbar,
             alpha_dot=u.alpha_dot, beta_dot=u.beta_dot,
             state_names=tuple(model.state_names), state=x,
             state_rate=np.asarray(model.derivatives(x, u), dtype=float),
@@ -425,7 +588,7 @@ class FlowStateEstimator:
             innovations=innovations, test_ratios=ratios, rejected=rejected,
             margin=float(x[0]), stale=stale,
             biases=dict(zip(self._fused, mean[n:].tolist())),
-            bias_std=dict(zip(self._fused, std[n:].tolist())))
+            bias_std=dict(zip(self._fused, std[n:].tolist())), flags=flags)
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):

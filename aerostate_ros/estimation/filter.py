@@ -17,15 +17,18 @@ fused names, Jacobian
 
 Kalman equations are filterpy's ``ExtendedKalmanFilter``, whose update is
 the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0, EKF.update), which
-keeps P symmetric and positive definite; :meth:`FlowStateFilter.healthy`
-checks it after every step all the same. States are kept inside the
-model's bounds (x ∈ [0, 1]) by projecting the mean after the update.
+keeps P positive definite; the update symmetrises P against rounding, and
+:meth:`FlowStateFilter.divergence` checks it after every step all the same.
+States are kept inside the model's bounds (x ∈ [0, 1]) by projecting the
+mean after the update.
 filterpy's UnscentedKalmanFilter was tried in this place and is not used:
 on the bundled flight bags its x RMSE was the same within 2 % on the
 manoeuvres, 5× higher at x ≈ 1 (doublets), and it ran 2.5× slower.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -150,7 +153,7 @@ class FlowStateFilter:
         """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``)."""
         self._start(x, std, bias_std)
         if self.keep_history:
-            self.history.start(self._kf.x)
+            self.history.start(self._kf.x, self._kf.P)
 
     def reinitialize(self, x, std, bias_std) -> None:
         """Start again at this step (after a numerical failure), unrelated to the past."""
@@ -158,11 +161,21 @@ class FlowStateFilter:
         if self.keep_history:
             self.history.restart(self._kf.x, self._kf.P)
 
-    def healthy(self) -> bool:
-        """Finite mean, finite covariance with positive diagonal."""
+    def divergence(self) -> str | None:
+        """Why the filter has diverged, or None: a non-finite mean or covariance, a covariance
+        that is not positive definite (its Cholesky factorisation fails), or a 1σ of x above 1,
+        its whole range (no information left)."""
         P = self._kf.P
-        return bool(np.isfinite(P).all() and np.isfinite(self._kf.x).all()
-                    and (P.diagonal() > 0.0).all())
+        # A sum is finite only if every term is (NaN and ±inf propagate): one reduction.
+        if not math.isfinite(P.sum() + self._kf.x.sum()):
+            return "non-finite mean or covariance"
+        try:
+            np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            return "covariance not positive definite"
+        if P[0, 0] > 1.0:
+            return f"x 1-sigma {P[0, 0] ** 0.5:.3g} above 1"
+        return None
 
     # -- predict -----------------------------------------------------------------
     def predict(self, u0, u1, dt: float) -> None:
@@ -206,6 +219,8 @@ class FlowStateFilter:
                 rows = np.flatnonzero(keep)
                 Rk, Hk, hk, zk = R[np.ix_(rows, rows)], H[rows], hx[rows], z[rows]
             kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
+            P = kf.P
+            kf.P = 0.5 * (P + P.T)         # rounding leaves the Joseph form slightly asymmetric
             kf.x[:self.n] = self.model.clamp(kf.x[:self.n])
         if self.keep_history:
             self.history.updated(kf.x, kf.P)
@@ -222,11 +237,16 @@ class FilterHistory:
         self.n = n
         self.x, self.P, self.x_prior, self.F, self.Q = [], [], [], [], []
 
-    def start(self, x) -> None:
-        """The first step's prior; its posterior follows with :meth:`updated`."""
+    def start(self, x, P=None) -> None:
+        """A (re)start's prior x (covariance P); its posterior follows with :meth:`updated`.
+        After earlier steps (the estimator was reset) it is unrelated to them: F = 0, Q = P."""
         self.x_prior.append(np.array(x))
-        self.F.append(np.eye(self.n))
-        self.Q.append(np.zeros((self.n, self.n)))
+        if self.x:
+            self.F.append(np.zeros((self.n, self.n)))
+            self.Q.append(np.array(P))
+        else:
+            self.F.append(np.eye(self.n))
+            self.Q.append(np.zeros((self.n, self.n)))
 
     def predicted(self, x_prior, F, Q) -> None:
         self.x_prior.append(np.array(x_prior))

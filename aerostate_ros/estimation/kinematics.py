@@ -101,8 +101,9 @@ class AirDataTracker:
     (gravity turns with R and feeds v through ∫R·R = h·R). The IMU is taken
     as linear in time between its samples; up to an air-data stamp between
     two samples, where the next one is not known yet, the line through the
-    last two is extrapolated. A zero-order hold instead would lag α by half
-    an IMU interval times α̇ (0.15° at 60°/s and 200 Hz). Process noise:
+    last two is extrapolated, at most one sample interval (then held: an IMU
+    gap must not run the line off). A zero-order hold instead would lag α by
+    half an IMU interval times α̇ (0.15° at 60°/s and 200 Hz). Process noise:
     (σ_f·h)² on v (specific-force error over the interval), σ_g²·h on g
     (random walk that also absorbs accelerometer bias). Measurement: the
     air-data head at ``boom`` r sees v + ω × r, read as (V, α, β) with
@@ -146,10 +147,38 @@ class AirDataTracker:
         self._sample_t = t
         self._sample = np.concatenate((rates, specific_force)).astype(float)
         self._slope = np.zeros(6)
+        self._interval = 0.0
+
+    def reset_velocity(self, airspeed: float, alpha: float, beta: float) -> None:
+        """Take the velocity from an air-data sample now (after a gap, or a sustained shift
+        the gate would otherwise reject for good); gravity and its uncertainty are kept."""
+        ca, cb = math.cos(alpha), math.cos(beta)
+        v_boom = (airspeed * ca * cb, airspeed * math.sin(beta), airspeed * math.sin(alpha) * cb)
+        v = np.subtract(v_boom, cross(self._imu_line(self.t)[:3], self.boom))
+        jac = np.linalg.inv(angles_jacobian(v))
+        kf = self._kf
+        kf.x = np.concatenate((v, kf.x[3:]))
+        P = kf.P.copy()
+        P[:3, :] = 0.0
+        P[:, :3] = 0.0
+        P[:3, :3] = jac @ self.R @ jac.T
+        kf.P = P
+
+    def divergence(self) -> str | None:
+        """Why the tracker has diverged, or None: a non-finite mean or covariance, or a speed
+        below 1 m/s (it only runs on air data with enough dynamic pressure)."""
+        x, P = self._kf.x, self._kf.P
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            return "non-finite velocity, gravity or covariance"
+        speed = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+        if speed < 1.0:
+            return f"speed {speed:.3g} m/s"
+        return None
 
     def _imu_line(self, t: float) -> np.ndarray:
-        """(ω, f) at t on the line through the last two IMU samples."""
-        return self._sample + (t - self._sample_t) * self._slope
+        """(ω, f) at t on the line through the last two IMU samples (at most one interval
+        beyond the last, then held)."""
+        return self._sample + min(t - self._sample_t, self._interval) * self._slope
 
     def add_imu(self, t: float, rates, specific_force) -> None:
         """Predict to the stamp of a new IMU sample, the IMU linear up to it."""
@@ -157,7 +186,8 @@ class AirDataTracker:
         if t > self.t:
             self._predict(t, 0.5 * (self._imu_line(self.t) + sample))
         if t > self._sample_t:
-            self._slope = (sample - self._sample) / (t - self._sample_t)
+            self._interval = t - self._sample_t
+            self._slope = (sample - self._sample) / self._interval
         self._sample, self._sample_t = sample, t
 
     def predict(self, t: float) -> None:
@@ -215,7 +245,9 @@ class AirDataTracker:
         du = specific_force[0] + x[3] - wxv[0]
         dv = specific_force[1] + x[4] - wxv[1]
         dw = specific_force[2] + x[5] - wxv[2]
-        uw2 = u * u + w * w
+        # u² + w² floored: the tracker's speed is checked (divergence()), this only keeps
+        # a step that is about to be caught from dividing by zero
+        uw2 = max(u * u + w * w, MIN_AIRSPEED_MPS ** 2)
         V2 = uw2 + side * side
         V = math.sqrt(V2)
         alpha_dot = (u * dw - w * du) / uw2

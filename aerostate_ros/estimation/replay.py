@@ -1,12 +1,15 @@
 """Replay a bag through the estimator core, without ROS (``aerostate replay --direct``).
 
 :func:`run_direct` reads the sensor topics of a bag, passes them in the
-bag's order through the same :class:`~aerostate_ros.estimation.ReorderBuffer`
-the node uses, runs the :class:`~aerostate_ros.estimation.FlowStateEstimator`
-(with the run recorded for the RTS smoother) and returns a
-:class:`ReplayResult`: the estimates, the smoothed flow states, the bag's
-truth topics when it has them, health counters and the estimator's wall
-time. The CSV, summary and plot of a result are in
+bag's order through the same
+:class:`~aerostate_ros.estimation.validation.InputPipeline` the node uses
+(validation, reorder window), runs the
+:class:`~aerostate_ros.estimation.FlowStateEstimator` (with the run recorded
+for the RTS smoother) and returns a :class:`ReplayResult`: the estimates,
+the smoothed flow states, the bag's truth topics when it has them, health
+and rejection counters and the estimator's wall time. With ``salvage`` a
+truncated or corrupt bag is read up to the damage, and the result says
+what the damage was. The CSV, summary and plot of a result are in
 :mod:`aerostate_ros.estimation.report`, shared with the replay through the
 node.
 """
@@ -23,16 +26,11 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.estimator import FlowStateEstimator
-from aerostate_ros.estimation.reorder import ReorderBuffer
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
+from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline, InputValidator
 from aerostate_ros.model import load_model
 
-INPUT_CONVERTERS = {
-    records.TOPIC_AIR_DATA: records.air_data_from_msg,
-    records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
-    records.TOPIC_IMU: records.imu_from_msg,
-    records.TOPIC_CONTROLS: records.controls_from_msg,
-}
+INPUT_CONVERTERS = CONVERTERS
 REQUIRED_INPUTS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
                 records.TOPIC_TRUTH_COEFFICIENTS)
@@ -87,32 +85,43 @@ class ReplayResult:
     dropped_by_reorder: int = 0
     extra: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)    # the bag's 'aerostate' record (preset, ...)
+    rejected: dict = field(default_factory=dict)    # input -> {reason: count}
+    new_timelines: int = 0
+    damage: str | None = None           # salvage: what stopped the read of a damaged bag
 
 
-def read_bag(path, with_inputs: bool = True):
+def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
+             reader: BagReader | None = None):
     """(input records in bag order, Truth or None) of a bag with the topic contract.
 
     ``with_inputs=False`` reads only the truth topics and returns no input
     records (the replay through the node publishes the inputs itself).
+    Input messages go through ``validator.convert`` (the records boundary:
+    what it rejects is counted there, as the node counts it); a validator
+    with the packaged settings if None. ``reader``: the
+    :class:`~aerostate_ros.bag.BagReader` to read with (a salvage reader for
+    a damaged bag); one on ``path`` if None. A topic of the contract with
+    another type is an error.
     """
-    with BagReader(path) as reader:
+    reader = BagReader(path) if reader is None else reader
+    validator = InputValidator(EstimatorSettings.default()) if validator is None else validator
+    with reader:
         topics = reader.topics()
         missing = [t for t in REQUIRED_INPUTS if t not in topics]
         if missing:
             raise AerostateError(f"{path}: no {' and no '.join(missing)} topic; the estimator "
                                  f"needs air data and IMU")
         has_truth = all(t in topics for t in TRUTH_TOPICS)
-        wanted = ((list(INPUT_CONVERTERS) if with_inputs else [])
-                  + (list(TRUTH_TOPICS) if has_truth else []))
+        wanted = [t for t in ((list(INPUT_CONVERTERS) if with_inputs else [])
+                              + (list(TRUTH_TOPICS) if has_truth else [])) if t in topics]
+        reader.require({t: records.TOPIC_TYPES[t] for t in wanted})
         inputs = []
         truth_air, truth_flow, truth_coeff = [], [], []
-        for topic, _, msg in reader.messages(topics=[t for t in wanted if t in topics]):
-            convert = INPUT_CONVERTERS.get(topic)
-            if convert is not None:
-                if topic in (records.TOPIC_AIR_DATA, records.TOPIC_IMU) and \
-                        msg.header.frame_id not in records.FRAMES:
-                    continue          # as the node: other frames are dropped
-                inputs.append(convert(msg))
+        for topic, _, msg in reader.messages(topics=wanted):
+            if topic in INPUT_CONVERTERS:
+                record = validator.convert(topic, msg)
+                if record is not None:
+                    inputs.append(record)
             elif topic == records.TOPIC_TRUTH_AIR_DATA:
                 truth_air.append(records.air_data_from_msg(msg))
             elif topic == records.TOPIC_TRUTH_FLOW_STATE:
@@ -150,26 +159,29 @@ def load_estimator_model(settings: EstimatorSettings):
 
 
 def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool = True,
-               progress=None) -> ReplayResult:
+               progress=None, salvage: bool = False) -> ReplayResult:
     """Run the estimator over a bag's sensor topics in the bag's order.
 
     ``model`` defaults to the one ``settings.model_config`` names;
-    ``progress``, if given, wraps the record sequence (e.g. tqdm).
+    ``progress``, if given, wraps the record sequence (e.g. tqdm);
+    ``salvage`` reads a truncated or corrupt bag up to the damage (the
+    result's ``damage`` says what it was) instead of refusing it.
     """
     model = load_estimator_model(settings) if model is None else model
-    inputs, truth = read_bag(bag_path)
-    if not inputs:
-        raise AerostateError(f"{bag_path}: no sensor messages")
     estimator = FlowStateEstimator(model, settings, keep_history=smooth)
-    reorder = ReorderBuffer(settings.reorder_window_s)
+    pipeline = InputPipeline(estimator, settings)
+    reader = BagReader(bag_path, salvage=salvage)
+    inputs, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader)
+    if not inputs:
+        raise AerostateError(f"{bag_path}: no usable sensor messages"
+                             + (f" before the damage ({reader.damaged})" if reader.damaged
+                                else ""))
     estimates = []
     sequence = inputs if progress is None else progress(inputs)
     start = time.perf_counter()
     for record in sequence:
-        for ready in reorder.push(record):
-            estimates.extend(estimator.process(ready))
-    for ready in reorder.flush():
-        estimates.extend(estimator.process(ready))
+        estimates.extend(pipeline.push(record))
+    estimates.extend(pipeline.finish())
     elapsed = time.perf_counter() - start
     if not estimates:
         raise AerostateError(f"{bag_path}: the estimator produced no estimate "
@@ -177,8 +189,10 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     result = ReplayResult(
         bag=str(bag_path), model=model, settings=settings, estimates=estimates,
         health=estimator.health, elapsed_s=elapsed, records=len(inputs),
-        duration_s=inputs[-1].t - inputs[0].t, truth=truth, dropped_by_reorder=reorder.dropped,
-        metadata=bag_metadata(bag_path))
+        duration_s=inputs[-1].t - inputs[0].t, truth=truth,
+        dropped_by_reorder=pipeline.reorder.dropped, metadata=reader.metadata(),
+        rejected=pipeline.validator.counts(), new_timelines=pipeline.validator.new_timelines,
+        damage=reader.damaged)
     if smooth and len(estimates) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return result

@@ -11,7 +11,11 @@ compared at the estimate stamps, truth linearly interpolated):
 * dynamic segments, |α̇_true| > 10°/s: RMSE of the predicted C_Z and C_m
   against truth, of the quasi-steady baseline's, and their ratio;
 * throughput: IMU steps (predict + update) per second of estimator wall
-  time and the real-time factor.
+  time and the real-time factor;
+* robustness: inputs rejected per input and reason, predict-only steps per
+  reason, sustained shifts accepted, divergences, steps with α or β
+  clamped, new input time lines, and for a salvaged bag what the damage was
+  (also the first line of the CSV, as a ``#`` comment).
 """
 
 from __future__ import annotations
@@ -85,8 +89,11 @@ def columns(result) -> dict:
 
 
 def write_csv(path, result) -> None:
-    """The CSV of :func:`columns`, header row first, written atomically."""
-    _write_columns(path, columns(result))
+    """The CSV of :func:`columns`, header row first, written atomically; a salvaged bag's
+    damage in a ``#`` comment line before it."""
+    comment = None if result.damage is None else (
+        f"salvaged: {result.bag} was read up to the damage ({result.damage})")
+    _write_columns(path, columns(result), comment=comment)
 
 
 def _rmse(a, b, mask=None):
@@ -109,6 +116,15 @@ def summary(result) -> dict:
                              if result.elapsed_s > 0 else math.inf),
         "rejected": dict(result.health["rejected"]),
         "predict_only": result.health["predict_only"],
+        "predict_only_reasons": dict(result.health["predict_only_reasons"]),
+        "rejected_inputs": {name: dict(reasons) for name, reasons in result.rejected.items()
+                            if reasons},
+        "shifts_accepted": {k: v for k, v in result.health["shifts_accepted"].items() if v},
+        "divergences": result.health["divergences"],
+        "last_divergence": result.health["last_divergence"],
+        "clamped": dict(result.health["clamped"]),
+        "new_timelines": result.new_timelines,
+        "damage": result.damage,
     }
     t = _column(est, "t")
     x = np.array([e.state[0] for e in est])
@@ -153,11 +169,21 @@ def _fmt(value, digits=4):
     return str(value)
 
 
+def _counts(counts: dict, total=None) -> str:
+    """'name n, ...' of the non-zero counts ('none' without), after ``total`` if given."""
+    text = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+    if total is None:
+        return text or "none"
+    return f"{total} ({text})" if text else str(total)
+
+
 def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> str:
     """A plain-text table of :func:`summary`, with the issue's targets beside the figures."""
     x_target = TARGET_X_RMSE_PITCH_UP if pitch_up else TARGET_X_RMSE
-    rows = [("estimates (IMU steps)", figures["estimates"], ""),
-            ("bag time [s]", figures["duration_s"], "")]
+    rows = [("salvaged: read up to the damage", figures["damage"], "")] if figures.get(
+        "damage") else []
+    rows += [("estimates (IMU steps)", figures["estimates"], ""),
+             ("bag time [s]", figures["duration_s"], "")]
     if "x_rmse_filter" in figures:
         rows += [
             ("x RMSE, filter", figures["x_rmse_filter"], f"<= {x_target:g}"),
@@ -181,7 +207,17 @@ def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> st
          ""),
         ("rejected measurements", ", ".join(f"{k} {v}" for k, v in figures["rejected"].items()),
          ""),
-        ("predict-only steps (stale air data)", figures["predict_only"], ""),
+        ("predict-only steps", _counts(figures["predict_only_reasons"], figures["predict_only"]),
+         ""),
+        ("rejected inputs", ", ".join(f"{name} {reason} {n}" for name, reasons in
+                                      figures["rejected_inputs"].items()
+                                      for reason, n in reasons.items()) or "none", ""),
+        ("sustained shifts accepted", _counts(figures["shifts_accepted"]), ""),
+        ("divergences (filter restarted)", f"{figures['divergences']}" + (
+            f" (last {figures['last_divergence']})" if figures["divergences"] else ""), ""),
+        ("steps with alpha / beta clamped",
+         f"{figures['clamped']['alpha']} / {figures['clamped']['beta']}", ""),
+        ("new input time lines", figures["new_timelines"], ""),
         ("throughput [IMU steps/s]", figures["imu_steps_per_s"], ""),
         ("real-time factor", figures["real_time_factor"], ""),
     ]

@@ -128,7 +128,9 @@ class EstimatorSettings:
         "innovation gate in sigmas: a measurement whose test ratio innovation^2/(gate^2 S) "
         "exceeds 1 is rejected", "sigma", 1.0, 100.0, runtime=True)
     rejection_timeout_s: float = _setting(
-        "a fused coefficient rejected by the gate for this long restarts the filter", "s",
+        "a gated measurement rejected this long is a sustained shift and is accepted (WARN): "
+        "the filter restarts with the bias widened, the air-data velocity or the density is "
+        "reset to it", "s",
         0.01, 60.0, runtime=True)
     reorder_window_s: float = _setting(
         "records are held this long to be put in stamp order; older ones are dropped", "s",

@@ -14,9 +14,12 @@ same inputs for the same reasons and count them alike. Two stages:
 * :meth:`InputValidator.admit` -- the record: non-finite stamp or value
   (:func:`record_problem`, which the estimator also applies to what it is
   given directly), a value beyond the instrument's range, and its stamp
-  against the time line: not later than the same input's previous one
-  (repeated or backwards), or more than ``max_stamp_jump_s`` ahead of the
-  newest accepted stamp (far in the future).
+  against the time line: the same as the input's previous one (repeated),
+  or more than ``max_stamp_jump_s`` ahead of the newest accepted stamp (far
+  in the future). A stamp older than what the reorder window has already
+  released is the window's to judge (it can no longer be put in order): the
+  pipeline hands it back with :meth:`InputValidator.late`, which counts it
+  as ``stamp_backwards``.
 
 A stamp rejection must not lock the estimator out for good when the source
 itself changed its time line (its clock was reset, a bag loops, every
@@ -55,7 +58,7 @@ REASONS = {
     "out_of_range": "beyond the instrument's range (gyro_range_deg_s, accel_range_mps2, "
                     "airspeed_range_mps), a negative dynamic pressure, a surface beyond 90 deg",
     "stamp_repeated": "the same stamp as the input's previous record",
-    "stamp_backwards": "a stamp earlier than the input's previous record",
+    "stamp_backwards": "a stamp older than what the reorder window has already released",
     "stamp_future": "a stamp more than max_stamp_jump_s after the newest accepted one",
 }
 # Consecutive stamp-rejected but mutually consistent records that start a new time line.
@@ -108,7 +111,8 @@ def record_problem(record, limits: Limits):
         if not all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2])):
             return "non_finite", f"imu at {record.t:.6f} s: non-finite rate or specific force"
         if _beyond(w, limits.gyro) or _beyond(f, limits.accel):
-            return "out_of_range", f"imu at {record.t:.6f} s: beyond the gyro or accelerometer range"
+            return "out_of_range", (f"imu at {record.t:.6f} s: beyond the gyro or "
+                                    f"accelerometer range")
     elif name == "air_data":
         v = record.velocity
         if not all(isfinite(c) for c in (v[0], v[1], v[2])):
@@ -160,20 +164,17 @@ class InputValidator:
         self.new_timelines = 0
         self.new_timeline = False
         self.configure(settings)
-        self.restart()
+        self._last = {}                # input -> last accepted stamp
+        self._before = None            # the input's previous stamp, while a record is admitted
+        self._newest = -math.inf
+        self._run = 0                  # stamp-rejected, mutually consistent records in a row
+        self._run_last = {}
+        self._run_newest = -math.inf
 
     def configure(self, settings) -> None:
         """Take new run-time settings (ranges, ``max_stamp_jump_s``)."""
         self.limits = Limits(settings)
         self.max_jump_s = settings.max_stamp_jump_s
-
-    def restart(self) -> None:
-        """Forget the time line (after a reset): the next finite stamps are accepted."""
-        self._last = {}                # input -> last accepted stamp
-        self._newest = -math.inf
-        self._run = 0                  # stamp-rejected, mutually consistent records in a row
-        self._run_last = {}
-        self._run_newest = -math.inf
 
     @property
     def total(self) -> int:
@@ -201,18 +202,33 @@ class InputValidator:
             return False
         t = record.t
         last = self._last.get(name)
-        if last is not None and t <= last:
-            reason = "stamp_repeated" if t == last else "stamp_backwards"
-            text = f"{name}: stamp {t:.6f} s not after the previous {last:.6f} s"
-        elif t > self._newest + self.max_jump_s:
-            reason = "stamp_future"
-            text = (f"{name}: stamp {t:.6f} s more than {self.max_jump_s:g} s after the newest "
-                    f"{self._newest:.6f} s")
+        if t == last:
+            return self._stamp_rejected(name, t, "stamp_repeated",
+                                        f"{name}: stamp {t:.6f} s repeated")
+        if t > self._newest + self.max_jump_s and self._newest > -math.inf:
+            return self._stamp_rejected(
+                name, t, "stamp_future", f"{name}: stamp {t:.6f} s more than "
+                f"{self.max_jump_s:g} s after the newest {self._newest:.6f} s")
+        self._before = last
+        self._last[name] = t
+        self._newest = max(self._newest, t)
+        self._run = 0
+        return True
+
+    def late(self, record) -> bool:
+        """``record``, admitted, was older than what the reorder window had released: count
+        it (``stamp_backwards``); True if it starts a new time line (then push it again)."""
+        name = INPUT_OF_RECORD[type(record)]
+        if self._before is None:
+            del self._last[name]
         else:
-            self._last[name] = t
-            self._newest = max(self._newest, t)
-            self._run = 0
-            return True
+            self._last[name] = self._before
+        return self._stamp_rejected(name, record.t, "stamp_backwards",
+                                    f"{name}: stamp {record.t:.6f} s older than what the "
+                                    f"reorder window has released")
+
+    def _stamp_rejected(self, name: str, t: float, reason: str, text: str) -> bool:
+        """Count a stamp rejection, unless it completes a new time line (True)."""
         if self._extends_run(name, t):
             self._run += 1
         else:
@@ -238,8 +254,7 @@ class InputPipeline:
 
     :meth:`push_message` (a ROS message on an input topic) and :meth:`push`
     (a record) return the estimates produced; :meth:`finish` releases what
-    the reorder window still holds (end of the stream); :meth:`reset`
-    forgets the filter state and the time line.
+    the reorder window still holds (end of the stream).
     """
 
     def __init__(self, estimator, settings):
@@ -255,16 +270,27 @@ class InputPipeline:
         return [] if record is None else self.push(record)
 
     def push(self, record) -> list:
-        if not self.validator.admit(record):
+        validator, reorder = self.validator, self.reorder
+        if not validator.admit(record):
             return []
-        out = []
-        if self.validator.new_timeline:
-            out = self.finish()            # the old time line's records first
-            self.reorder.clear()
-            self.estimator.reset()
+        out = self._new_timeline() if validator.new_timeline else []
+        dropped = reorder.dropped
+        ready = reorder.push(record)
+        if reorder.dropped != dropped:               # older than the window has released
+            if not validator.late(record):
+                return out
+            out += self._new_timeline()
+            ready = reorder.push(record)
         process = self.estimator.process
-        for ready in self.reorder.push(record):
-            out += process(ready)
+        for r in ready:
+            out += process(r)
+        return out
+
+    def _new_timeline(self) -> list:
+        """Release the old time line's records, then start the estimator again."""
+        out = self.finish()
+        self.reorder.clear()
+        self.estimator.reset()
         return out
 
     def finish(self) -> list:
@@ -272,11 +298,6 @@ class InputPipeline:
         for ready in self.reorder.flush():
             out += self.estimator.process(ready)
         return out
-
-    def reset(self) -> None:
-        self.reorder.clear()
-        self.validator.restart()
-        self.estimator.reset()
 
 
 __all__ = ["CONVERTERS", "INPUT_OF_TOPIC", "InputPipeline", "InputValidator", "Limits",

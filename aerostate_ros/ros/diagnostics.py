@@ -4,17 +4,21 @@ One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
 ``"<node>: <concern>"``, each covering the period since the previous report:
 
 * ``input <topic>`` (:class:`InputMonitor`): rate, age of the last message
-  on the node's clock, messages received and dropped (unknown frame,
-  invalid content). STALE when the last message is older than the topic's
-  timeout, or none ever came on a required topic. WARN while messages are
-  being dropped.
+  on the node's clock, messages received and dropped, per reason of
+  :data:`aerostate_ros.estimation.validation.REASONS` (``dropped_<reason>``).
+  STALE when the last message is older than the topic's timeout, or none
+  ever came on a required topic. WARN while messages are being dropped.
 * ``measurement <name>``: one per measurement the filters gate (the fused
   coefficients and the air-data airspeed, α, β): the last normalized test
-  ratio innovation²/(gate²·S) (PX4 EKF2 style) and innovation, fusions and
-  rejections; WARN when some were rejected in the period.
-* ``filter``: the core's health counters. STALE when no estimate came for
-  longer than the IMU timeout, WARN when it predicted only (stale air data)
-  or re-initialised in the period, or is not initialised yet.
+  ratio innovation²/(gate²·S) (PX4 EKF2 style) and innovation, fusions,
+  rejections and accepted sustained shifts; WARN when some were rejected or
+  a shift was accepted in the period.
+* ``filter``: the core's health counters. ERROR when the filter diverged
+  (and was restarted) or an estimate was withheld for a non-finite value in
+  the period; STALE when no estimate came for longer than the IMU timeout;
+  WARN when it predicted only (with the reasons), accepted a sustained
+  shift, clamped α or β to the model's range, took a new input time line,
+  or is not initialised yet.
 * ``stall margin``: the stall/breakdown margin of the last estimate (the
   estimated x: 1 attached, 0 separated), WARN below ``margin_warn``, ERROR
   below ``margin_error``.
@@ -26,6 +30,9 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from aerostate_ros.estimation.validation import REASONS
+from aerostate_ros.model.aircraft import COEFFICIENTS
+
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
@@ -36,7 +43,7 @@ def _text(value) -> str:
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, float):
-        return f"{value:.6g}"
+        return f"{value:.6g}" if math.isfinite(value) else "none"   # nothing non-finite out
     return str(value)
 
 
@@ -50,37 +57,29 @@ class InputMonitor:
 
     ``required`` topics are STALE until their first message; optional ones
     report OK ("not received") until then, and STALE once they have started
-    and then stopped.
+    and then stopped. ``rejections`` is the topic's
+    :class:`~aerostate_ros.estimation.validation.Rejections`, counted by
+    the validator the node's messages go through.
     """
 
-    def __init__(self, topic: str, timeout_s: float, required: bool):
+    def __init__(self, topic: str, timeout_s: float, required: bool, rejections):
         self.topic = topic
         self.timeout_s = timeout_s
         self.required = required
+        self.rejections = rejections
         self.received = 0
-        self.dropped_frame = 0
-        self.dropped_invalid = 0
-        self.last_problem = ""
         self.last_arrival_s: float | None = None
         self._period_start = (None, 0, 0)   # (time, received, dropped) at the last report
 
     @property
     def dropped(self) -> int:
-        return self.dropped_frame + self.dropped_invalid
+        return self.rejections.total
 
     def arrived(self, now_s: float) -> None:
         self.received += 1
         self.last_arrival_s = now_s
         if self._period_start[0] is None:
             self._period_start = (now_s, 0, 0)
-
-    def drop_frame(self, frame_id: str) -> None:
-        self.dropped_frame += 1
-        self.last_problem = f"unknown frame_id {frame_id!r}"
-
-    def drop_invalid(self, problem: str) -> None:
-        self.dropped_invalid += 1
-        self.last_problem = problem
 
     def age_s(self, now_s: float) -> float:
         return math.inf if self.last_arrival_s is None else now_s - self.last_arrival_s
@@ -99,16 +98,18 @@ class InputMonitor:
         if start_s is not None:
             self._period_start = (now_s, self.received, self.dropped)
         age = self.age_s(now_s)
+        by_reason = self.rejections.by_reason
         values = {"rate_hz": rate, "age_s": age, "timeout_s": self.timeout_s,
-                  "received": self.received, "dropped_unknown_frame": self.dropped_frame,
-                  "dropped_invalid": self.dropped_invalid, "last_problem": self.last_problem}
+                  "received": self.received, "dropped": self.dropped,
+                  **{f"dropped_{reason}": by_reason[reason] for reason in REASONS},
+                  "last_problem": self.rejections.last}
         if self.last_arrival_s is None:
             level = STALE if self.required else OK
             message = "no data" if self.required else "not received (optional)"
         elif age > self.timeout_s:
             level, message = STALE, f"no data for {age:.3g} s (timeout {self.timeout_s:g} s)"
         elif dropped_now:
-            level, message = WARN, f"{rate:.1f} Hz, {dropped_now} dropped: {self.last_problem}"
+            level, message = WARN, f"{rate:.1f} Hz, {dropped_now} dropped: {self.rejections.last}"
         else:
             level, message = OK, f"{rate:.1f} Hz"
         return status(f"{node_name}: input {self.topic}", level, message, values)
@@ -129,41 +130,86 @@ class EstimatorReporter:
         self._previous = None
 
     def report(self, health: dict, last_estimate, estimate_age_s: float, settings,
-               reorder_dropped: int) -> list:
-        previous = self._previous or _zeroed(health)
-        self._previous = health
-        statuses = [self._filter(health, previous, estimate_age_s, settings, reorder_dropped)]
+               node_counts: dict) -> list:
+        """``node_counts``: the node's own counters (``dropped_reorder_window``,
+        ``new_timelines``, ``withheld_non_finite``), totals."""
+        counts = {**health, **node_counts}
+        previous = self._previous or _zeroed(counts)
+        self._previous = counts
+        statuses = [self._filter(counts, previous, estimate_age_s, settings, last_estimate)]
         for name in health["fused"]:
             statuses.append(self._measurement(name, health, previous, last_estimate))
         statuses.append(self._margin(last_estimate, settings))
         return statuses
 
-    def _filter(self, health, previous, estimate_age_s, settings, reorder_dropped):
-        predict_only = health["predict_only"] - previous["predict_only"]
-        reinitialised = health["reinitialisations"] - previous["reinitialisations"]
+    def _filter(self, health, previous, estimate_age_s, settings, last_estimate):
+        def new(key, name=None):
+            if name is None:
+                return health[key] - previous[key]
+            return health[key][name] - previous[key][name]
+
+        reasons = health["predict_only_reasons"]
         values = {
             "initialized": health["initialized"],
             "estimates": health["estimates"],
             "estimate_age_s": estimate_age_s,
             "predict_only_steps": health["predict_only"],
+            **{f"predict_only_{k}": v for k, v in reasons.items()},
+            "low_dynamic_pressure_samples": health["low_dynamic_pressure"],
+            "clamped_alpha_steps": health["clamped"]["alpha"],
+            "clamped_beta_steps": health["clamped"]["beta"],
+            "divergences": health["divergences"],
+            "last_divergence": health["last_divergence"],
             "reinitialisations": health["reinitialisations"],
             "resets": health["resets"],
-            "dropped_reorder_window": reorder_dropped,
+            "new_timelines": health["new_timelines"],
+            "withheld_non_finite": health["withheld_non_finite"],
+            "dropped_reorder_window": health["dropped_reorder_window"],
             "dropped_out_of_order": health["dropped_out_of_order"],
             **{f"records_{k}": v for k, v in health["records"].items()},
             **{f"invalid_{k}": v for k, v in health["invalid_records"].items()},
             **{f"stale_steps_{k}": v for k, v in health["stale"].items()},
+            # the components of aero/coefficients_measured that are measured (the others
+            # carry the model's value)
+            "measured": "" if last_estimate is None else " ".join(
+                name for name, v in zip(COEFFICIENTS, last_estimate.measured) if v == v),
         }
-        if estimate_age_s > settings.imu_timeout_s:
+        predict_only = {k: new("predict_only_reasons", k) for k in reasons}
+        shifted = [k for k in health["shifts_accepted"] if new("shifts_accepted", k)]
+        clamped = [k for k in ("alpha", "beta") if new("clamped", k)]
+        if new("divergences"):
+            level = ERROR
+            message = (f"diverged {new('divergences')}x and restarted: "
+                       f"{health['last_divergence']}")
+        elif new("withheld_non_finite"):
+            level = ERROR
+            message = f"{new('withheld_non_finite')} estimates with a non-finite value withheld"
+        elif estimate_age_s > settings.imu_timeout_s:
             level = STALE
             message = ("no estimate yet" if math.isinf(estimate_age_s)
                        else f"no estimate for {estimate_age_s:.3g} s")
         elif not health["initialized"]:
             level, message = WARN, "not initialised"
-        elif predict_only:
-            level, message = WARN, f"predicting only ({predict_only} steps): air data stale"
-        elif reinitialised:
-            level, message = WARN, f"re-initialised {reinitialised}x after a numerical failure"
+        elif any(predict_only.values()):
+            why = {"stale_air_data": "air data stale",
+                   "low_dynamic_pressure": f"dynamic pressure below "
+                                           f"{settings.min_dynamic_pressure_pa:g} Pa",
+                   "no_measurement": "nothing measured"}
+            level = WARN
+            message = "predicting only: " + ", ".join(
+                f"{why[k]} ({n} steps)" for k, n in predict_only.items() if n)
+        elif shifted:
+            level = WARN
+            message = (f"sustained shift accepted after {settings.rejection_timeout_s:g} s: "
+                       + ", ".join(shifted))
+        elif clamped:
+            level = WARN
+            message = (", ".join(clamped) + " outside the model's range: clamped "
+                       f"({', '.join(str(new('clamped', k)) for k in clamped)} steps)")
+        elif new("new_timelines"):
+            level, message = WARN, "input stamps jumped: new time line taken, filter restarted"
+        elif new("reinitialisations"):
+            level, message = WARN, f"re-initialised {new('reinitialisations')}x"
         else:
             level, message = OK, f"{settings.filter} running"
         return status(f"{self.node_name}: filter", level, message, values)
@@ -171,14 +217,18 @@ class EstimatorReporter:
     def _measurement(self, name, health, previous, last_estimate):
         fused = health["fused"][name] - previous["fused"][name]
         rejected = health["rejected"][name] - previous["rejected"][name]
-        values = {"fused": health["fused"][name], "rejected": health["rejected"][name]}
+        shifted = health["shifts_accepted"][name] - previous["shifts_accepted"][name]
+        values = {"fused": health["fused"][name], "rejected": health["rejected"][name],
+                  "shifts_accepted": health["shifts_accepted"][name]}
         if last_estimate is not None and name in last_estimate.test_ratios:
             values["test_ratio"] = last_estimate.test_ratios[name]
             values["innovation"] = last_estimate.innovations[name]
             values["last_rejected"] = last_estimate.rejected[name]
         ratio = values.get("test_ratio")
         ratio_text = "no test yet" if ratio is None else f"test ratio {ratio:.3g}"
-        if rejected:
+        if shifted:
+            level, message = WARN, f"{ratio_text}; sustained shift accepted"
+        elif rejected:
             level, message = WARN, f"{ratio_text}; {rejected} of {fused + rejected} rejected"
         else:
             level, message = OK, f"{ratio_text}; {fused} fused"
@@ -202,4 +252,5 @@ class EstimatorReporter:
 
 
 def _zeroed(health: dict) -> dict:
-    return {k: ({n: 0 for n in v} if isinstance(v, dict) else 0) for k, v in health.items()}
+    return {k: ({n: 0 for n in v} if isinstance(v, dict) else 0 if isinstance(v, int) else v)
+            for k, v in health.items()}

@@ -3,10 +3,13 @@
 ``ros2 run aerostate_ros estimator [--ros-args --params-file config/estimator.yaml]``
 
 Subscribes (sensor-data QoS, REP-2003) to ``air_data``, ``imu`` and the
-optional ``air_data/dynamic_pressure`` and ``control_surfaces``; converts
-each message with :mod:`aerostate_ros.records` (``base_link`` FLU and
-``base_link_frd`` FRD accepted, other frames dropped and counted); orders
-them by header stamp in the core's reorder window; feeds them to
+optional ``air_data/dynamic_pressure`` and ``control_surfaces``; passes
+each message through the core's
+:class:`~aerostate_ros.estimation.validation.InputPipeline`, as
+``aerostate replay --direct`` does: conversion with
+:mod:`aerostate_ros.records` (``base_link`` FLU and ``base_link_frd`` FRD
+accepted), validation (every rejection counted by reason), the reorder
+window by header stamp, the
 :class:`~aerostate_ros.estimation.FlowStateEstimator`; publishes each
 estimate on ``aero/coefficients``, ``aero/coefficients_measured``
 (``geometry_msgs/msg/WrenchStamped``, ``base_link_frd``) and
@@ -23,10 +26,12 @@ replays.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from collections import Counter
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
@@ -40,7 +45,8 @@ from std_srvs.srv import Trigger
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import FlowStateEstimator, ReorderBuffer, resolve_config
+from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
 
@@ -51,13 +57,12 @@ TOPIC_COEFFICIENTS_MEASURED = "aero/coefficients_measured"
 TOPIC_FLOW_STATE = "aero/flow_state"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 
-# topic -> (message class, records converter, frame-carrying vector topic, required)
+# topic -> (message class, required)
 INPUTS = {
-    records.TOPIC_AIR_DATA: (TwistWithCovarianceStamped, records.air_data_from_msg, True, True),
-    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, records.dynamic_pressure_from_msg, False,
-                                     False),
-    records.TOPIC_IMU: (Imu, records.imu_from_msg, True, True),
-    records.TOPIC_CONTROLS: (JointState, records.controls_from_msg, False, False),
+    records.TOPIC_AIR_DATA: (TwistWithCovarianceStamped, True),
+    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, False),
+    records.TOPIC_IMU: (Imu, True),
+    records.TOPIC_CONTROLS: (JointState, False),
 }
 INPUT_TOPICS = tuple(INPUTS)
 OUTPUT_TOPICS = {
@@ -73,6 +78,16 @@ USAGE = (
     "aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; "
     "service ~/reset. ROS arguments go after --ros-args, e.g. "
     "estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true")
+
+
+def measured_for_publication(estimate) -> np.ndarray:
+    """What ``aero/coefficients_measured`` carries: the measured coefficients, and where one
+    is not measured (C_X, which needs thrust; the moments until the angular-acceleration fit
+    has filled; all six while predicting only) the model's value from ``aero/coefficients``.
+    Every field stays finite and measured − model is 0 where nothing was measured; which
+    ones were measured is on /diagnostics (``filter``: ``measured``)."""
+    measured = estimate.measured
+    return np.where(np.isnan(measured), estimate.coefficients, measured)
 
 
 def make_executor(context=None):
@@ -113,20 +128,24 @@ class EstimatorNode(Node):
         self.settings = parameters.declare_settings(self)
         model = load_model(resolve_config(self.settings.model_config))
         self.estimator = FlowStateEstimator(model, self.settings, keep_history=keep_history)
-        self.reorder = ReorderBuffer(self.settings.reorder_window_s)
+        self.pipeline = InputPipeline(self.estimator, self.settings)
+        self.reorder = self.pipeline.reorder
         self._on_estimate = on_estimate
         self.published = Counter()
+        self.withheld = 0              # estimates with a non-finite value, not published
+        self._previous_flags = ()
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
         self._reporter = diagnostics.EstimatorReporter(self.get_name())
 
+        rejections = self.pipeline.validator.rejections
         self.inputs = {
             topic: diagnostics.InputMonitor(topic, parameters.timeout_s(self.settings, topic),
-                                            required)
-            for topic, (_, _, _, required) in INPUTS.items()
+                                            required, rejections[INPUT_OF_TOPIC[topic]])
+            for topic, (_, required) in INPUTS.items()
         }
-        for topic, (msg_class, convert, has_frame, _) in INPUTS.items():
-            self.create_subscription(msg_class, topic, self._receiver(topic, convert, has_frame),
+        for topic, (msg_class, _) in INPUTS.items():
+            self.create_subscription(msg_class, topic, self._receiver(topic),
                                      qos_profile_sensor_data)
         self._pubs = {topic: self.create_publisher(cls, topic, 10)
                       for topic, cls in OUTPUT_TOPICS.items()}
@@ -147,39 +166,37 @@ class EstimatorNode(Node):
     def clock_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _receiver(self, topic, convert, has_frame):
+    def _receiver(self, topic):
         monitor = self.inputs[topic]
+        push = self.pipeline.push_message
 
         def receive(msg):
             monitor.arrived(self.clock_ns() * 1e-9)
-            if has_frame and msg.header.frame_id not in records.FRAMES:
-                monitor.drop_frame(msg.header.frame_id)
-                return
-            try:
-                record = convert(msg)
-            except AerostateError as exc:
-                monitor.drop_invalid(str(exc))
-                return
-            for ready in self.reorder.push(record):
-                self._process(ready)
+            for estimate in push(topic, msg):
+                self._publish(estimate)
         return receive
 
     def finish(self) -> None:
         """End of the input stream: process what the reorder window still holds."""
-        for ready in self.reorder.flush():
-            self._process(ready)
-
-    def _process(self, record) -> None:
-        for estimate in self.estimator.process(record):
+        for estimate in self.pipeline.finish():
             self._publish(estimate)
 
     # -- outputs --------------------------------------------------------
     def _publish(self, estimate) -> None:
+        measured = measured_for_publication(estimate)
+        if not np.isfinite(np.concatenate((estimate.coefficients, measured, estimate.state,
+                                           estimate.state_rate, estimate.state_std))).all():
+            self.withheld += 1          # the core's guarantees failed: never publish it
+            self.get_logger().error(f"estimate at {estimate.t:.6f} s has a non-finite value; "
+                                    f"not published", throttle_duration_sec=1.0)
+            return
+        if estimate.flags or self._previous_flags:
+            self._log_flags(estimate.flags)
         t, out = estimate.t, self._out_msgs
         self._send(TOPIC_COEFFICIENTS, records.coefficients_to_msg(
             records.Coefficients(t, estimate.coefficients), out[TOPIC_COEFFICIENTS]))
         self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_msg(
-            records.Coefficients(t, estimate.measured), out[TOPIC_COEFFICIENTS_MEASURED]))
+            records.Coefficients(t, measured), out[TOPIC_COEFFICIENTS_MEASURED]))
         self._send(TOPIC_FLOW_STATE, records.flow_state_to_msg(
             records.FlowStateTruth(t, estimate.state_names, estimate.state, estimate.state_rate),
             stddev=estimate.state_std, msg=out[TOPIC_FLOW_STATE]))
@@ -187,6 +204,25 @@ class EstimatorNode(Node):
         self._last_estimate_s = self.clock_ns() * 1e-9
         if self._on_estimate is not None:
             self._on_estimate(estimate)
+
+    def _log_flags(self, flags) -> None:
+        """A log line for a divergence and an accepted shift, and when a low dynamic pressure
+        or α or β beyond the model's range begins."""
+        log = self.get_logger()
+        if "diverged" in flags:
+            log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
+        if "shift_accepted" in flags:
+            log.warning(f"a measurement rejected for {self.settings.rejection_timeout_s:g} s "
+                        f"was accepted as a sustained shift")
+        onsets = {"low_dynamic_pressure": f"dynamic pressure below "
+                                          f"{self.settings.min_dynamic_pressure_pa:g} Pa: "
+                                          f"predicting only",
+                  "alpha_clamped": "alpha outside the model's tables: clamped",
+                  "beta_clamped": f"beta beyond {self.settings.beta_limit_deg:g} deg: clamped"}
+        for flag, text in onsets.items():
+            if flag in flags and flag not in self._previous_flags:
+                log.warning(text)
+        self._previous_flags = flags
 
     def _send(self, topic, msg) -> None:
         self._pubs[topic].publish(msg)
@@ -199,16 +235,17 @@ class EstimatorNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
         msg.status = [monitor.report(self.get_name(), now_s) for monitor in self.inputs.values()]
+        node_counts = {"dropped_reorder_window": self.reorder.dropped,
+                       "new_timelines": self.pipeline.validator.new_timelines,
+                       "withheld_non_finite": self.withheld}
         msg.status += self._reporter.report(self.estimator.health, self._last_estimate, age,
-                                            self.settings, self.reorder.dropped)
+                                            self.settings, node_counts)
         self._send(TOPIC_DIAGNOSTICS, msg)
 
     def dropped_counts(self) -> dict:
-        """topic -> {reason: count} of the inputs the node did not use."""
-        counts = {topic: {"unknown_frame": m.dropped_frame, "invalid": m.dropped_invalid}
-                  for topic, m in self.inputs.items()}
-        counts["reorder_window"] = {"too_old": self.reorder.dropped}
-        return counts
+        """topic -> {reason: count} of the inputs the node did not use (the reasons of
+        :data:`aerostate_ros.estimation.validation.REASONS` that occurred)."""
+        return {topic: dict(m.rejections.by_reason) for topic, m in self.inputs.items()}
 
     # -- service and parameters ----------------------------------------------
     def _reset(self, request, response):
@@ -230,6 +267,7 @@ class EstimatorNode(Node):
         except AerostateError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.settings = self.estimator.settings
+        self.pipeline.configure(self.settings)
         for topic, monitor in self.inputs.items():
             monitor.timeout_s = parameters.timeout_s(self.settings, topic)
         return SetParametersResult(successful=True)
@@ -249,6 +287,10 @@ def main(args=None):
         node = EstimatorNode()
         executor = make_executor()
         executor.add_node(node)
+        # What exists now (modules, model tables, rclpy) lives as long as the process: frozen,
+        # it is out of the collector's sight, so a full collection scans only what the running
+        # node allocates -- about 20 ms less, a pause that at 200 Hz delays several messages.
+        gc.freeze()
         while rclpy.ok():
             # EventsExecutor.spin() would block Ctrl-C in C++; returning to Python
             # every 0.1 s lets the KeyboardInterrupt through.

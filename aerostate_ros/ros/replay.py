@@ -259,6 +259,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             records=sum(player.sent.values()),
             duration_s=(last_ns - first_ns) * 1e-9, truth=truth,
             dropped_by_reorder=node.reorder.dropped,
+            rejected=node.pipeline.validator.counts(),
+            new_timelines=node.pipeline.validator.new_timelines,
             extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
                    "dropped": node.dropped_counts()},
             metadata=reader.metadata())
