@@ -166,6 +166,7 @@ class InputValidator:
         self.configure(settings)
         self._last = {}                # input -> last accepted stamp
         self._before = None            # the input's previous stamp, while a record is admitted
+        self._run_before = 0
         self._newest = -math.inf
         self._run = 0                  # stamp-rejected, mutually consistent records in a row
         self._run_last = {}
@@ -209,7 +210,8 @@ class InputValidator:
             return self._stamp_rejected(
                 name, t, "stamp_future", f"{name}: stamp {t:.6f} s more than "
                 f"{self.max_jump_s:g} s after the newest {self._newest:.6f} s")
-        self._before = last
+        # kept until late() has had its say on this record
+        self._before, self._run_before = last, self._run
         self._last[name] = t
         self._newest = max(self._newest, t)
         self._run = 0
@@ -223,6 +225,7 @@ class InputValidator:
             del self._last[name]
         else:
             self._last[name] = self._before
+        self._run = self._run_before
         return self._stamp_rejected(name, record.t, "stamp_backwards",
                                     f"{name}: stamp {record.t:.6f} s older than what the "
                                     f"reorder window has released")
