@@ -9,6 +9,7 @@ mcap_ros2 decoder (which parses the schema text too).
 import json
 import math
 import os
+import random
 import re
 import struct
 from pathlib import Path
@@ -288,6 +289,54 @@ def test_own_reader_round_trip(sample):
         assert {t for t, _, _ in only} == {"/clock", "/diagnostics"}
         assert len(only) == N + len(range(0, N, 5))
         bag.require({"/imu": "sensor_msgs/msg/Imu", "/clock": Clock, "/wrench": "geometry_msgs/WrenchStamped"})
+
+
+def test_raw_read_and_serialized_write_give_the_same_file(sample, tmp_path):
+    """messages(raw=True) gives the stored CDR; write_serialized() of rclpy's (padded,
+    garbage-carrying) bytes stores what write() of the message stores."""
+    path, expected = sample
+    with BagReader(path) as bag:
+        raw = list(bag.messages(raw=True))
+    assert [(t, ns) for t, ns, _ in raw] == [(t, ns) for t, ns, _ in expected]
+    assert all(deserialize_message(data, type(msg)) == msg
+               for (_, _, data), (_, _, msg) in zip(raw, expected))
+    copy = tmp_path / "copy.mcap"
+    with BagWriter(copy, METADATA) as bag:
+        bag.add_topic("/imu", Imu, qos="sensor_data")
+        for topic, type_name in TOPICS.items():
+            bag.add_topic(topic, type_name)
+        for topic, time_ns, msg in expected:
+            bag.write_serialized(topic, serialize_message(msg), time_ns)
+    with BagReader(copy) as bag:
+        assert list(bag.messages(raw=True)) == raw
+    with pytest.raises(ValueError, match="not registered"):
+        with BagWriter(tmp_path / "bad.mcap") as bag:
+            bag.write_serialized("/unknown", raw[0][2])
+
+
+@pytest.mark.parametrize("order, chunk_size", [
+    ("in_time_order", 2000), ("ties", 2000), ("jittered", 2000), ("random", 2000),
+    ("random", mcap_io.DEFAULT_CHUNK_SIZE),     # one chunk: its messages sorted
+])
+def test_read_order_is_mcaps_log_time_order(tmp_path, order, chunk_size):
+    """Chunks in time order are sorted one by one; the result equals mcap's heap merge,
+    as does the merge used when chunks overlap in time."""
+    rng = random.Random(7)
+    path = tmp_path / f"{order}.mcap"
+    with BagWriter(path, chunk_size=chunk_size) as bag:
+        for i in range(600):
+            t = {"in_time_order": T0 + i * DT, "ties": T0 + (i // 7) * DT,
+                 "jittered": T0 + i * DT + rng.randrange(-3 * DT, 3 * DT),
+                 "random": T0 + rng.randrange(600 * DT)}[order]
+            msg = WrenchStamped()
+            msg.wrench.force.x = float(i)
+            bag.write(rng.choice(["/a", "/b", "/c"]), msg, t)
+    for topics in (None, ["/a"], ["/b", "/c"]):
+        with open(path, "rb") as f:
+            mcap_order = [(c.topic, m.log_time, m.data) for _, c, m in
+                          make_reader(f).iter_messages(topics=topics, log_time_order=True)]
+        assert len(mcap_order) > 100
+        assert list(BagReader(path).messages(topics, raw=True)) == mcap_order
 
 
 def test_rosbags_reader_reads_schemas_from_file(sample):

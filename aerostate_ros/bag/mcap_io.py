@@ -545,6 +545,37 @@ class BagReader:
                 if wanted is None or (channel is not None and channel.topic in wanted):
                     heapq.heappush(heap, (message.log_time, offset, position, message))
 
+    def _indexed_messages(self, f, topics) -> Iterator[Message]:
+        """The messages of a file with a summary, in mcap's log-time order (by log time, then
+        file position).
+
+        When the chunks, in file order, cover times one after the other (as BagWriter and
+        rosbag2 write them from messages in time order), sorting each chunk on its own by
+        log time (stable) gives that same order; mcap's ``iter_messages(log_time_order=True)``
+        merges every message through a heap of Python objects instead, which cost as much as
+        the rest of reading. Files whose chunks overlap in time go through mcap's merge.
+        """
+        reader = SeekingReader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        if not chunks or any(a.message_end_time > b.message_start_time
+                             for a, b in zip(chunks, chunks[1:])):
+            yield from (m for _, _, m in reader.iter_messages(topics=topics, log_time_order=True))
+            return
+        wanted = None if topics is None else {
+            channel_id for channel_id, channel in summary.channels.items()
+            if channel.topic in topics}
+        for chunk_index in chunks:
+            indexed = chunk_index.message_index_offsets
+            if wanted is not None and indexed and wanted.isdisjoint(indexed):
+                continue
+            f.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and length
+            records = breakup_chunk(Chunk.read(ReadDataStream(f)), validate_crc=True)
+            messages = [r for r in records if isinstance(r, Message)
+                        and (wanted is None or r.channel_id in wanted)]
+            messages.sort(key=lambda m: m.log_time)
+            yield from messages
+
     @staticmethod
     def _parse_record(opcode: int, body: bytes) -> list | None:
         stream = ReadDataStream(io.BytesIO(body))
@@ -639,8 +670,7 @@ class BagReader:
             if self._linear:
                 source = self._scanned_messages(f, topics)
             else:
-                reader = SeekingReader(f, validate_crcs=True)
-                source = (m for _, _, m in reader.iter_messages(topics=topics, log_time_order=True))
+                source = self._indexed_messages(f, topics)
             channels = self._channels
             while True:
                 try:
