@@ -79,8 +79,12 @@ def node_replay(runner) -> float:
             result = replay_through_node(bag, Path(tmp) / "out.mcap", EstimatorSettings.default(),
                                          smooth=False, progress=False)
             speeds.append(result.duration_s / result.elapsed_s)
+            _, _, core_cpu = _core_time(bag)
+            cpu = result.extra["cpu_s"]
             print(f"  node_replay {bag.stem}: {speeds[-1]:.1f}x real time "
-                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.1f} s)")
+                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.1f} s; CPU "
+                  f"{cpu:.1f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator "
+                  f"core alone {core_cpu:.1f} s of CPU)")
     return min(speeds)
 
 
@@ -128,8 +132,8 @@ class _Sink:
         return count
 
 
-def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> float:
-    """Input messages per second through the relay or the estimator node, fed one at a time
+def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tuple:
+    """Input messages per second (wall, CPU) through the relay or the estimator node, fed one at a time
     (CDR bytes, as the replay's player sends them), in the node's executor (or rclpy's
     SingleThreadedExecutor): the next message goes out when the previous one has been taken
     and every output it caused has reached the sink."""
@@ -164,14 +168,15 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
             s.get_publisher_count() > 0 for s in sink.subs), "matching")
 
         received = sink.received
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         for topic, data in messages:
             player.publish(topic, data)
             sent = player.sent[topic]
             # the sink gets only what was published: equal totals are equal counts
             spin_until(executor, lambda: taken(topic) == sent
                        and received.total() == published.total(), f"{topic} through {target}")
-        return len(messages) / (time.perf_counter() - start)
+        return (len(messages) / (time.perf_counter() - start),
+                len(messages) / (time.process_time() - start_cpu))
     finally:
         for n in nodes:
             executor.remove_node(n)
@@ -180,9 +185,9 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> floa
         rclpy.try_shutdown(context=context)
 
 
-def _core_rate(bag, count: int) -> float:
-    """Input records per second through the estimator core alone (reorder window and
-    FlowStateEstimator, no ROS) over the first ``count`` inputs of ``bag``."""
+def _core_time(bag, count=None) -> tuple:
+    """(records, wall s, CPU s) of the estimator core alone (reorder window and
+    FlowStateEstimator, no ROS) over the first ``count`` (default all) inputs of ``bag``."""
     from aerostate_ros.estimation import (EstimatorSettings, FlowStateEstimator, ReorderBuffer,
                                           resolve_config)
     from aerostate_ros.estimation.replay import read_bag
@@ -192,13 +197,13 @@ def _core_rate(bag, count: int) -> float:
     settings = EstimatorSettings.default()
     estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
     reorder = ReorderBuffer(settings.reorder_window_s)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     for record in inputs:
         for ready in reorder.push(record):
             estimator.process(ready)
     for ready in reorder.flush():
         estimator.process(ready)
-    return len(inputs) / (time.perf_counter() - start)
+    return len(inputs), time.perf_counter() - start, time.process_time() - start_cpu
 
 
 @benchmark("node_vs_relay", unit="ratio", target=0.8)
@@ -210,15 +215,17 @@ def node_vs_relay(runner) -> float:
     for _ in range(runner.repeats):
         relay.append(_lockstep_rate(messages, "relay"))
         node.append(_lockstep_rate(messages, "estimator"))
-        core.append(_core_rate(bag, len(messages)))
-    relay_rate, node_rate = statistics.median(relay), statistics.median(node)
-    core_rate = statistics.median(core)
-    single = _lockstep_rate(messages, "relay", single_threaded=True)
-    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s ({1e6 / relay_rate:.0f} us/msg), "
-          f"estimator node {node_rate:,.0f} msg/s ({1e6 / node_rate:.0f} us/msg), medians of "
-          f"{runner.repeats}, EventsExecutor, {len(messages)} messages of {bag.stem}; the "
-          f"estimator core alone (no ROS) {core_rate:,.0f} records/s ({1e6 / core_rate:.0f} "
-          f"us/msg); relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s")
+        count, _, core_cpu = _core_time(bag, len(messages))
+        core.append(core_cpu / count)
+    relay_rate, relay_cpu = (statistics.median(r[k] for r in relay) for k in (0, 1))
+    node_rate, node_cpu = (statistics.median(r[k] for r in node) for k in (0, 1))
+    single, _ = _lockstep_rate(messages, "relay", single_threaded=True)
+    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s, estimator node {node_rate:,.0f} msg/s "
+          f"(medians of {runner.repeats}, EventsExecutor, {len(messages)} messages of "
+          f"{bag.stem}); CPU per message: relay {1e6 / relay_cpu:.0f} us, node "
+          f"{1e6 / node_cpu:.0f} us, of which the estimator core alone (no ROS) "
+          f"{1e6 * statistics.median(core):.0f} us; CPU-time ratio {node_cpu / relay_cpu:.3f}; "
+          f"relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s")
     return node_rate / relay_rate
 
 

@@ -184,7 +184,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     (``elapsed_s`` is the wall time of the whole replay through ROS), with
     ``extra``: messages published per input topic (``messages_in``), recorded
     per output topic (``messages_out``) and dropped by the node
-    (``dropped``).
+    (``dropped``), and the CPU time of this process over the same span
+    (``cpu_s``: what the replay costs, whatever else the machine runs).
     """
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise AerostateError(f"--rate: must be a positive number, got {rate}")
@@ -227,7 +228,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                                 and (clock_ns is None or node.clock_ns() >= clock_ns))
 
             first_ns = last_ns = None
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             with tqdm(total=total, unit="msg", desc=f"{bag_path}: through the node",
                       disable=not progress, leave=False, mininterval=0.5) as bar:
                 for topic, time_ns, data in reader.messages(list(inputs), raw=True):
@@ -248,7 +249,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
             spin_until(executor, delivered(), "the last outputs")
-            elapsed = time.perf_counter() - start
+            elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
         if not estimates:
             raise AerostateError(f"{bag_path}: the estimator produced no estimate "
                                  f"(no IMU sample after the first air data)")
@@ -262,6 +263,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             rejected=node.pipeline.validator.counts(),
             new_timelines=node.pipeline.validator.new_timelines,
             extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
+                   "cpu_s": cpu,
                    "dropped": node.dropped_counts()},
             metadata=reader.metadata())
         if smooth and len(estimates) >= 2:
