@@ -46,7 +46,7 @@ aerostate_estimator:
     imu_timeout_s: 0.05
     controls_timeout_s: 0.2
     # robustness (README "Robustness"): time line, low airspeed, model range, instrument ranges
-    max_stamp_jump_s: 0.5
+    max_stamp_jump_s: 0.2
     min_dynamic_pressure_pa: 100.0
     beta_limit_deg: 30.0
     gyro_range_deg_s: 2000.0

@@ -25,12 +25,18 @@ A stamp rejection must not lock the estimator out for good when the source
 itself changed its time line (its clock was reset, a bag loops, every
 sensor resumes after an outage longer than ``max_stamp_jump_s``):
 :data:`NEW_TIMELINE_RECORDS` records in a row that are rejected for their
-stamps yet agree with each other (each input's stamps increasing, all
+stamps, lie more than ``max_stamp_jump_s`` away from the newest accepted
+stamp, yet agree with each other (each input's stamps increasing, all
 within ``max_stamp_jump_s`` of each other) are taken as the new time line.
-The pipeline then releases what the reorder window holds and restarts the
-estimator, which re-initialises from the new data. A single input with a
-bad clock never gets there: the other inputs' accepted records break the
-run.
+Records only a little late (a link that reorders more than the window)
+are dropped, and never move the time line. A time line ahead (the end of an
+outage) is simply taken: the estimator bridges gaps itself (staleness,
+predict only, the air-data tracker taking the air data again). A time line
+behind (a clock reset) restarts the estimator, whose time is ahead of it.
+For one behind, the pipeline then releases what the reorder window holds
+and restarts the estimator, which re-initialises from the new data. A
+single input with a bad clock never gets there: the other inputs' accepted
+records break the run.
 
 What is *not* rejected here, because it is valid data the estimator must
 handle (README, "Robustness"): a low airspeed (predict only), α or β beyond
@@ -154,15 +160,13 @@ class InputValidator:
 
     ``rejections[input]`` is a :class:`Rejections` (inputs: ``air_data``,
     ``dynamic_pressure``, ``imu``, ``controls``); ``new_timelines`` counts
-    the time-line changes taken (see the module docstring). After
-    :meth:`admit` returned True, :attr:`new_timeline` says whether that
-    record started a new time line.
+    the time-line changes taken (see the module docstring); :meth:`late`
+    returns True for a record that starts one behind.
     """
 
     def __init__(self, settings):
         self.rejections = {name: Rejections() for name in INPUT_OF_TOPIC.values()}
         self.new_timelines = 0
-        self.new_timeline = False
         self.configure(settings)
         self._last = {}                # input -> last accepted stamp
         self._before = None            # the input's previous stamp, while a record is admitted
@@ -195,7 +199,6 @@ class InputValidator:
 
     def admit(self, record) -> bool:
         """Whether ``record`` may go on to the estimator; a rejection is counted."""
-        self.new_timeline = False
         name = INPUT_OF_RECORD[type(record)]
         problem = record_problem(record, self.limits)
         if problem is not None:
@@ -226,9 +229,13 @@ class InputValidator:
         else:
             self._last[name] = self._before
         self._run = self._run_before
-        return self._stamp_rejected(name, record.t, "stamp_backwards",
-                                    f"{name}: stamp {record.t:.6f} s older than what the "
-                                    f"reorder window has released")
+        text = (f"{name}: stamp {record.t:.6f} s older than what the reorder window has "
+                f"released")
+        if self._newest - record.t <= self.max_jump_s:
+            # merely late (a link that reorders more than the window): no clock reset
+            self.rejections[name].add("stamp_backwards", text)
+            return False
+        return self._stamp_rejected(name, record.t, "stamp_backwards", text)
 
     def _stamp_rejected(self, name: str, t: float, reason: str, text: str) -> bool:
         """Count a stamp rejection, unless it completes a new time line (True)."""
@@ -242,7 +249,6 @@ class InputValidator:
             self._last, self._newest = dict(self._run_last), self._run_newest
             self._run = 0
             self.new_timelines += 1
-            self.new_timeline = True
             return True
         self.rejections[name].add(reason, text)
         return False
@@ -276,13 +282,13 @@ class InputPipeline:
         validator, reorder = self.validator, self.reorder
         if not validator.admit(record):
             return []
-        out = self._new_timeline() if validator.new_timeline else []
+        out = []
         dropped = reorder.dropped
         ready = reorder.push(record)
         if reorder.dropped != dropped:               # older than the window has released
             if not validator.late(record):
                 return out
-            out += self._new_timeline()
+            out = self._new_timeline()
             ready = reorder.push(record)
         process = self.estimator.process
         for r in ready:
@@ -290,7 +296,8 @@ class InputPipeline:
         return out
 
     def _new_timeline(self) -> list:
-        """Release the old time line's records, then start the estimator again."""
+        """A time line behind: release the old one's records, then start the estimator
+        again."""
         out = self.finish()
         self.reorder.clear()
         self.estimator.reset()
