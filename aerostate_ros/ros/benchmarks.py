@@ -3,7 +3,9 @@
 * ``node_replay`` -- ``aerostate replay`` through the node (player -> node
   -> recorder, one process, flow-controlled so that nothing is dropped):
   bag time per wall-clock second on each 200 Hz flight bag; the figure is
-  the slowest bag.
+  the slowest bag. Printed beside it: the replay's CPU time (bag time per
+  CPU second is what a core of its own would give) and the estimator core's
+  CPU time alone on the same bag.
 * ``node_vs_relay`` -- input messages per second the estimator node takes,
   over those a bare rclpy relay node takes, alternating in one run; medians.
   Both get the same messages (a flight bag's air data, dynamic pressure,
@@ -21,8 +23,13 @@
   ``main()``), fed a flight bag at real time (200 Hz IMU) from this one:
   from an IMU message's publication here to the node's publication of the
   matching ``aero/coefficients`` (same stamp; the DDS source timestamp of
-  the output, so this one's scheduling does not count), i.e. the node's
-  arrival-to-publish latency plus one local DDS hop. With
+  the output, recorded by a probe in a third process, so no one's
+  scheduling after the publication counts), i.e. the node's
+  arrival-to-publish latency plus one local DDS hop. This process only
+  publishes, from a SCHED_FIFO thread where allowed (a sensor driver's
+  timing is the hardware's); how late it published against the bag's
+  schedule is printed, since a late publisher sends bursts that queue (and,
+  past the sensor-data depth of 5, drop) in the node. With
   ``reorder_window_s`` 0: the packaged 20 ms window holds every input for
   20 ms by design; that run is printed too.
 """
@@ -232,13 +239,65 @@ def node_vs_relay(runner) -> float:
 LATENCY_WARMUP_S = 1.0
 
 
-def _latency_run(messages, reorder_window_s: float, warmup_s: float):
-    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured): the node
-    in a subprocess, inputs at real time, the first ``warmup_s`` of them not measured."""
+def latency_probe() -> None:
+    """The latency benchmark's probe, run in a process of its own: records the DDS source
+    timestamp of every ``aero/coefficients`` message by its stamp; prints ``ready`` once
+    matched with the node, and the record as JSON when its stdin closes."""
+    import json
+    import threading
+
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init(args=[])
+    node = rclpy.create_node("aerostate_latency_probe")
+    source_ns = {}
+
+    def on_coefficients(msg, info):
+        source_ns[repr(records.stamp_to_seconds(msg.header.stamp))] = info["source_timestamp"]
+
+    sub = node.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients, 100)
+    executor = SingleThreadedExecutor()   # message info: rclpy 7.1's EventsExecutor fails on it
+    executor.add_node(node)
+    done = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+    while sub.get_publisher_count() == 0 and not done.is_set():
+        executor.spin_once(timeout_sec=0.05)
+    print("ready", flush=True)
+    while not done.is_set():
+        executor.spin_once(timeout_sec=0.05)
+    json.dump(source_ns, sys.stdout)
+    rclpy.try_shutdown()
+
+
+# The input publisher stands in for a sensor driver, whose timing is the hardware's, not the
+# scheduler's: it publishes from a SCHED_FIFO thread (this priority) where the system allows.
+INPUT_PRIORITY = 20
+
+
+def _set_realtime(priority: int | None) -> bool:
+    """This thread to SCHED_FIFO ``priority`` (None: back to SCHED_OTHER); False if refused."""
+    try:
+        if priority is None:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        else:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):   # not Linux, or no CAP_SYS_NICE
+        return False
+    return True
+
+
+def _latency_run(messages, reorder_window_s: float, warmup_s: float):
+    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
+    (s) of this process's publications against the bag's schedule, input publisher real-time):
+    the node and the probe in subprocesses, inputs published here at real time and nothing
+    else done here (no executor to spin between publications), from a SCHED_FIFO thread when
+    the system allows it; the first ``warmup_s`` of them not measured."""
+    import json
+
+    import rclpy
+    from rclpy.context import Context
     from rclpy.qos import qos_profile_sensor_data
     from std_srvs.srv import Trigger
 
@@ -255,51 +314,54 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float):
          "--ros-args", "-p", f"reorder_window_s:={float(reorder_window_s)}",
          "--log-level", "warn"],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    probe_proc = subprocess.Popen(
+        [sys.executable, "-c", "from aerostate_ros.ros.benchmarks import latency_probe; "
+                               "latency_probe()"],
+        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     context = Context()
     rclpy.init(args=[], context=context)
     try:
         bench = rclpy.create_node("aerostate_latency_bench", context=context)
         pubs = {topic: bench.create_publisher(INPUTS[topic][0], topic, qos_profile_sensor_data)
                 for topic in dict(messages)}
-        published_ns = {}
-        output_ns = {}
-
-        def on_coefficients(msg, info):
-            output_ns[records.stamp_to_seconds(msg.header.stamp)] = info["source_timestamp"]
-
-        probe = bench.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients,
-                                          100)
-        executor = SingleThreadedExecutor(context=context)   # message info: EventsExecutor lacks it
-        executor.add_node(bench)
         client = bench.create_client(Trigger, "/aerostate_estimator/reset")
         if not client.wait_for_service(timeout_sec=60.0):
             raise RuntimeError("the estimator node did not come up: "
                                + node_proc.stderr.read().decode(errors="replace")[-500:])
+        if probe_proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the latency probe did not come up")
         deadline = time.monotonic() + 30.0
-        while not (all(p.get_subscription_count() > 0 for p in pubs.values())
-                   and probe.get_publisher_count() > 0):
+        while not all(p.get_subscription_count() > 0 for p in pubs.values()):
             if time.monotonic() > deadline:
                 raise RuntimeError("the estimator node's subscriptions did not match")
-            executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.05)
+        published_ns, lateness = {}, []
         t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
-        start = time.perf_counter()
-        for topic, msg in messages:
-            due = start + records.stamp_to_seconds(msg.header.stamp) - t0
-            while (wait := due - time.perf_counter()) > 0.0:
-                executor.spin_once(timeout_sec=wait)
-            stamp = records.stamp_to_seconds(msg.header.stamp)
-            if topic == records.TOPIC_IMU and stamp - t0 >= warmup_s:
-                published_ns[stamp] = time.time_ns()
-            pubs[topic].publish(msg)
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        realtime_input = _set_realtime(INPUT_PRIORITY)
+        try:
+            start = time.perf_counter()
+            for topic, msg in messages:
+                stamp = records.stamp_to_seconds(msg.header.stamp)
+                due = start + stamp - t0
+                if (wait := due - time.perf_counter()) > 0.0:
+                    time.sleep(wait)
+                if topic == records.TOPIC_IMU and stamp - t0 >= warmup_s:
+                    published_ns[repr(stamp)] = time.time_ns()
+                    lateness.append(time.perf_counter() - due)
+                pubs[topic].publish(msg)
+        finally:
+            if realtime_input:
+                _set_realtime(None)
+        time.sleep(1.0)                          # the last outputs
+        output_ns = json.loads(probe_proc.communicate(timeout=30)[0])
         matched = [stamp for stamp in published_ns if stamp in output_ns]
         return (np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched]),
-                len(published_ns))
+                len(published_ns), np.array(lateness), realtime_input)
     finally:
-        node_proc.terminate()
-        node_proc.wait(timeout=30)
+        for proc in (probe_proc, node_proc):
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait(timeout=30)
         rclpy.try_shutdown(context=context)
         for k, v in previous.items():
             if v is None:
@@ -322,12 +384,16 @@ def node_latency_p99(runner) -> float:
     p99 = None
     windows = [0.0] + ([] if runner.quick else [EstimatorSettings.default().reorder_window_s])
     for window in windows:
-        latency, sent = _latency_run(messages, window, warmup_s=LATENCY_WARMUP_S)
+        latency, sent, lateness, realtime_input = _latency_run(messages, window,
+                                                               warmup_s=LATENCY_WARMUP_S)
         latency_ms = latency * 1e3
-        print(f"  node_latency reorder_window_s {window:g}: {latency_ms.size}/{sent} IMU outputs, "
-              f"median {np.median(latency_ms):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms, "
-              f"max {latency_ms.max():.2f} ms ({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s "
-              f"at real time after {LATENCY_WARMUP_S:g} s warm-up)")
+        publisher = "SCHED_FIFO" if realtime_input else "normal priority"
+        print(f"  node_latency reorder_window_s {window:g}: {latency_ms.size}/{sent} IMU "
+              f"outputs, median {np.median(latency_ms):.2f} ms, p99 "
+              f"{np.percentile(latency_ms, 99):.2f} ms, max {latency_ms.max():.2f} ms "
+              f"({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s at real time after "
+              f"{LATENCY_WARMUP_S:g} s warm-up); input publisher ({publisher}) late by median "
+              f"{np.median(lateness) * 1e3:.2f} ms, p99 {np.percentile(lateness, 99) * 1e3:.2f} ms")
         if p99 is None:
             p99 = float(np.percentile(latency_ms, 99))
     return p99
