@@ -225,7 +225,8 @@ class EstimatorSettings:
                 values[name] = getattr(base, name)
             else:
                 problems.append(f"{name}: missing")
-        if problems:
+        if problems:     # with the checks between keys whose values could be read
+            problems += _cross_problems(values)
             raise AerostateError(f"{source}: invalid settings: " + "; ".join(problems))
         settings = cls(**values)
         settings.validate(source)
@@ -247,12 +248,7 @@ class EstimatorSettings:
             problem = _check(f, getattr(self, f.name))
             if problem:
                 problems.append(problem)
-        if self.margin_error > self.margin_warn:
-            problems.append(f"margin_error: must not exceed margin_warn ({self.margin_warn:g}), "
-                            f"got {self.margin_error:g}")
-        if self.angular_accel_order >= self.angular_accel_window:
-            problems.append(f"angular_accel_order: must be below angular_accel_window "
-                            f"({self.angular_accel_window}), got {self.angular_accel_order}")
+        problems += _cross_problems(self.to_dict())
         if problems:
             raise AerostateError(f"{source}: invalid settings: " + "; ".join(problems))
 
@@ -273,6 +269,20 @@ class EstimatorSettings:
         """Names of non-runtime settings that differ between self and other."""
         return [f.name for f in fields(self)
                 if not f.metadata["runtime"] and getattr(self, f.name) != getattr(other, f.name)]
+
+
+def _cross_problems(values: dict) -> list:
+    """Problems between settings (each key checked alone elsewhere); keys not in ``values``
+    (unreadable ones) are skipped."""
+    problems = []
+    error, warn = values.get("margin_error"), values.get("margin_warn")
+    if error is not None and warn is not None and error > warn:
+        problems.append(f"margin_error: must not exceed margin_warn ({warn:g}), got {error:g}")
+    order, window = values.get("angular_accel_order"), values.get("angular_accel_window")
+    if order is not None and window is not None and order >= window:
+        problems.append(f"angular_accel_order: must be below angular_accel_window "
+                        f"({window}), got {order}")
+    return problems
 
 
 def _coerce(f, value):
