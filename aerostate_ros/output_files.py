@@ -1,8 +1,10 @@
 """Atomic output files: written to a temporary file beside the target, then renamed.
 
-A reader never sees a half-written file, and a failed run leaves no partial
-output: the temporary file is in the target's directory (so the rename is
-atomic on one file system) and is removed on failure.
+A reader never sees a half-written file, and a failed (or interrupted: the
+removal is in a ``finally``) run leaves no partial output: the temporary
+file is in the target's directory (so the rename is atomic on one file
+system) and is removed on failure. An input file given in ``protect`` is
+never overwritten.
 """
 
 from __future__ import annotations
@@ -17,10 +19,23 @@ import numpy as np
 from aerostate_ros.errors import AerostateError
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 @contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; on success it replaces ``path``."""
+def atomic_path(path, protect=()):
+    """Yield a temporary path beside ``path``; on success it replaces ``path``.
+
+    ``protect``: input files ``path`` must not be (the same file, also through a link).
+    """
     path = Path(path)
+    for protected in protect:
+        if _same_file(path, Path(protected)) or path.resolve() == Path(protected).resolve():
+            raise AerostateError(f"refusing to write {path}: it is the input file {protected}")
     if not path.parent.is_dir():
         raise AerostateError(f"{path}: directory {path.parent} does not exist")
     try:

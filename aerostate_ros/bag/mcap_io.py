@@ -614,6 +614,13 @@ class BagReader:
                 )
 
     # -- queries -----------------------------------------------------------
+    @property
+    def damage(self) -> str | None:
+        """What a salvage read met, in one line: the damage found and, if it came to it,
+        where reading stopped; None for an intact file."""
+        parts = [p for p in (self.damaged, self.truncated) if p]
+        return "; ".join(dict.fromkeys(parts)) or None
+
     def topics(self) -> dict[str, str]:
         """Topic -> type name ``pkg/msg/Type``."""
         out: dict[str, str] = {}

@@ -9,7 +9,9 @@ C_Z·cos α for an airfoil or delta wing) with the static curve C^st(α) of
 the configuration recorded in the bag's metadata (Goman & Khrabrov 1994,
 Figs. 6-7). When the run varies β by more than a degree (roll
 oscillations, aileron inputs) a fourth panel shows C_l against β with its
-static curve at the mean α of the sideslip (weighted by |β|).
+static curve at the mean α of the sideslip (weighted by |β|). --salvage
+plots what a truncated or corrupt bag holds before the damage, and says
+so in the title and on stdout.
 """
 
 from __future__ import annotations
@@ -40,18 +42,25 @@ LATERAL_PANEL_MIN_BETA = math.radians(1.0)
 def add_arguments(parser):
     parser.add_argument("bag", metavar="BAG.mcap", help="bag written by `aerostate synth`")
     parser.add_argument("--out", required=True, metavar="PNG", help="output image (.png)")
+    parser.add_argument("--salvage", action="store_true",
+                        help="read a truncated or corrupt bag up to the damage")
 
 
 def run(args) -> int:
     if not args.out.lower().endswith(".png"):
         raise AerostateError(f"--out: must name a .png file, got {args.out}")
-    reader = BagReader(args.bag)
-    reader.require(TRUTH_TOPICS)
+    reader = BagReader(args.bag, salvage=args.salvage)
+    expected = dict(TRUTH_TOPICS)
+    if records.TOPIC_AIR_DATA in reader.topics():       # optional, but of the contract's type
+        expected[records.TOPIC_AIR_DATA] = records.TOPIC_TYPES[records.TOPIC_AIR_DATA]
+    reader.require(expected)
     data = _read(reader)
     metadata = reader.metadata()
     model = _model(metadata, args.bag)
-    _draw(args, data, model, metadata)
-    print(f"{args.out}: {metadata.get('preset', args.bag)}, {len(data['t'])} truth samples")
+    _draw(args, data, model, metadata, reader.damage)
+    salvaged = f"; salvaged: read up to the damage ({reader.damage})" if reader.damage else ""
+    print(f"{args.out}: {metadata.get('preset', args.bag)}, {len(data['t'])} truth samples"
+          + salvaged)
     return 0
 
 
@@ -113,7 +122,7 @@ def _model(metadata: dict, source: str):
     return build_model(config, source=f"{source} (metadata config_yaml)")
 
 
-def _draw(args, data, model, metadata):
+def _draw(args, data, model, metadata, damage=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -178,6 +187,8 @@ def _draw(args, data, model, metadata):
         title += f" (seed {metadata['seed']})"
     if model is None:
         title += ": no configuration in the bag, static curve omitted"
+    if damage:
+        title += "\n(salvaged: the bag is damaged, only what precedes the damage)"
     axes[0].set_title(title)
     figure.tight_layout()
     with atomic_path(args.out) as temporary:

@@ -19,6 +19,10 @@ writes every output topic to --out (a rosbag2 MCAP bag); messages are
 handed over one at a time, so none is dropped, and the estimates equal those
 of --direct. --rate R paces the player at R times the bag's speed. The CSV,
 plot and summary are those of --direct.
+
+--salvage replays what a truncated or corrupt bag holds before the damage;
+the summary's first line, a '#' comment line at the top of the CSV and
+(through the node) a metadata record of the output bag say so.
 """
 
 from __future__ import annotations
@@ -50,6 +54,9 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="OUT.mcap",
                         help="through the node: record its output topics to this bag "
                              "(required without --direct)")
+    parser.add_argument("--salvage", action="store_true",
+                        help="read a truncated or corrupt bag up to the damage (the output "
+                             "says so)")
     parser.add_argument("--rate", type=float, metavar="R",
                         help="through the node: publish at R times the bag's speed (1: real "
                              "time; default: as fast as the node keeps up without a drop)")
@@ -74,7 +81,8 @@ def run(args) -> int:
         if args.out is not None or args.rate is not None:
             raise AerostateError("--out and --rate are for the replay through the node, "
                                  "not --direct")
-        result = run_direct(args.bag, settings, progress=_progress(args.bag))
+        result = run_direct(args.bag, settings, progress=_progress(args.bag),
+                            salvage=args.salvage)
     else:
         from aerostate_ros.ros.replay import run_command   # rclpy only for this mode
         result = run_command(args, settings)

@@ -174,7 +174,7 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     inputs, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader)
     if not inputs:
         raise AerostateError(f"{bag_path}: no usable sensor messages"
-                             + (f" before the damage ({reader.damaged})" if reader.damaged
+                             + (f" before the damage ({reader.damage})" if reader.damage
                                 else ""))
     estimates = []
     sequence = inputs if progress is None else progress(inputs)
@@ -192,7 +192,7 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
         duration_s=inputs[-1].t - inputs[0].t, truth=truth,
         dropped_by_reorder=pipeline.reorder.dropped, metadata=reader.metadata(),
         rejected=pipeline.validator.counts(), new_timelines=pipeline.validator.new_timelines,
-        damage=reader.damaged)
+        damage=reader.damage)
     if smooth and len(estimates) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return result

@@ -174,7 +174,7 @@ def _input_counts(path, topics) -> dict:
 
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                         rate: float | None = None, smooth: bool = True,
-                        progress: bool = True) -> ReplayResult:
+                        progress: bool = True, salvage: bool = False) -> ReplayResult:
     """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
 
     The node runs with ``settings`` as its parameters. ``rate``: None for as
@@ -186,15 +186,19 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     per output topic (``messages_out``) and dropped by the node
     (``dropped``), and the CPU time of this process over the same span
     (``cpu_s``: what the replay costs, whatever else the machine runs).
+    ``salvage`` replays a truncated or corrupt bag up to the damage; the
+    result's ``damage`` and a metadata record ``aerostate_salvage`` in the
+    output bag say what it was.
     """
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise AerostateError(f"--rate: must be a positive number, got {rate}")
-    reader = BagReader(bag_path)
-    reader.require({topic: records.TOPIC_TYPES[topic] for topic in REQUIRED_TOPICS})
+    reader = BagReader(bag_path, salvage=salvage)
     bag_topics = reader.topics()
     inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
-    total = sum(_input_counts(bag_path, inputs).values()) or None
-    _, truth = read_bag(bag_path, with_inputs=False)
+    reader.require({topic: records.TOPIC_TYPES[topic]
+                    for topic in REQUIRED_TOPICS + tuple(inputs)})
+    total = None if reader.damage else sum(_input_counts(bag_path, inputs).values()) or None
+    _, truth = read_bag(bag_path, with_inputs=False, reader=BagReader(bag_path, salvage=salvage))
     estimates = []
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter("use_sim_time", value=True))
@@ -250,6 +254,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             node.finish()   # end of the stream: release what the reorder window holds
             spin_until(executor, delivered(), "the last outputs")
             elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+            if reader.damage:
+                writer.add_metadata("aerostate_salvage", {"source_bag": os.fspath(bag_path),
+                                                          "damage": reader.damage})
         if not estimates:
             raise AerostateError(f"{bag_path}: the estimator produced no estimate "
                                  f"(no IMU sample after the first air data)")
@@ -261,7 +268,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             duration_s=(last_ns - first_ns) * 1e-9, truth=truth,
             dropped_by_reorder=node.reorder.dropped,
             rejected=node.pipeline.validator.counts(),
-            new_timelines=node.pipeline.validator.new_timelines,
+            new_timelines=node.pipeline.validator.new_timelines, damage=reader.damage,
             extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
                    "cpu_s": cpu,
                    "dropped": node.dropped_counts()},
@@ -284,10 +291,12 @@ def run_command(args, settings: EstimatorSettings) -> ReplayResult:
         raise AerostateError("--out: required without --direct (the bag of the node's outputs)")
     if not args.out.endswith(".mcap"):
         raise AerostateError(f"--out: must name a .mcap file, got {args.out}")
-    result = replay_through_node(args.bag, args.out, settings, rate=args.rate)
+    result = replay_through_node(args.bag, args.out, settings, rate=args.rate,
+                                 salvage=args.salvage)
     dropped = {f"{topic} {reason}": n for topic, reasons in result.extra["dropped"].items()
                for reason, n in reasons.items() if n}
     print(f"through the node: {result.records} messages published and taken, "
           f"{sum(result.extra['messages_out'].values())} outputs recorded to {args.out}; "
-          f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}")
+          f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}"
+          + (f"; salvaged: read up to the damage ({result.damage})" if result.damage else ""))
     return result

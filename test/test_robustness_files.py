@@ -1,0 +1,219 @@
+"""Bad files and configurations at the command line: one line, no traceback, nothing half-written.
+
+The bad bags are made from the bundled elevator doublet: empty, not MCAP,
+truncated (the first 60 % of its bytes), corrupt (64 flipped bytes inside a
+zstd chunk: its CRC fails), without the air-data and truth flow-state topics,
+and with ``air_data`` of another message type. ``aerostate`` runs in this
+process through :func:`aerostate_ros.cli.main` (an exception escaping it
+would fail the test: that is the "no traceback"), except where a signal or
+the node executable is needed.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from sensor_msgs.msg import Imu
+
+from aerostate_ros import cli, records
+from aerostate_ros.bag import BagReader, BagWriter
+
+REPO = Path(__file__).resolve().parent.parent
+SOURCE = REPO / "bags" / "elevator_doublet.mcap"
+BAD = {   # name -> what the one error line must say
+    "empty": "file is empty",
+    "not_mcap": "not an MCAP file",
+    "truncated": "truncated or corrupt MCAP file",
+    "corrupt": "crc validation failed",
+    "missing_topics": "topic",            # with the name of the one missing
+    "wrong_type": "topic air_data has type sensor_msgs/msg/Imu",
+}
+
+
+@pytest.fixture(scope="module")
+def bad_bags(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad_bags")
+    data = SOURCE.read_bytes()
+    (d / "empty.mcap").write_bytes(b"")
+    (d / "not_mcap.mcap").write_text("time,alpha\n0,1\n")
+    (d / "truncated.mcap").write_bytes(data[: len(data) * 6 // 10])
+    with open(SOURCE, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[2]
+    corrupt = bytearray(data)
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    corrupt[middle:middle + 64] = bytes(b ^ 0xFF for b in corrupt[middle:middle + 64])
+    (d / "corrupt.mcap").write_bytes(bytes(corrupt))
+    reader = BagReader(SOURCE)
+    with BagWriter(d / "missing_topics.mcap", reader.metadata()) as w:
+        for topic, t, msg in reader.messages():
+            if topic not in (records.TOPIC_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE):
+                w.write(topic, msg, t)
+    with BagWriter(d / "wrong_type.mcap", reader.metadata()) as w:
+        for topic, t, msg in reader.messages():
+            if topic == records.TOPIC_AIR_DATA:
+                imu = Imu()
+                imu.header = msg.header
+                msg = imu
+            w.write(topic, msg, t)
+    return d
+
+
+def aerostate(capsys, *args):
+    """(exit status, stdout, stderr lines without progress bars) of ``aerostate ARGS``."""
+    status = cli.main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    lines = [line for line in err.splitlines() if line.strip() and "it/s" not in line
+             and "msg/s" not in line and "run/s" not in line]
+    return status, out, lines
+
+
+COMMANDS = {
+    "replay --direct": lambda bag, o: ["replay", bag, "--direct", "--csv", o / "out.csv"],
+    "replay (node)": lambda bag, o: ["replay", bag, "--csv", o / "out.csv", "--out",
+                                     o / "out.mcap"],
+    "plot": lambda bag, o: ["plot", bag, "--out", o / "out.png"],
+    "identify": lambda bag, o: ["identify", bag, "--out", o / "fit.yaml",
+                                "--config", REPO / "config" / "generic_fighter.yaml"],
+}
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+@pytest.mark.parametrize("bad", BAD)
+def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsys, command,
+                                                         bad):
+    bag = bad_bags / f"{bad}.mcap"
+    status, _, err = aerostate(capsys, *COMMANDS[command](bag, tmp_path))
+    assert status == 2
+    assert len(err) == 1, err
+    assert str(bag) in err[0] and BAD[bad].lower() in err[0].lower(), err[0]
+    assert not list(tmp_path.iterdir())                       # no output, not even a partial
+
+
+def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path, capsys):
+    status, out, _ = aerostate(capsys, "replay", SOURCE, "--direct", "--csv",
+                               tmp_path / "full.csv")
+    assert status == 0 and "salvaged" not in out
+    full = (tmp_path / "full.csv").read_text().splitlines()
+    for bad in ("truncated", "corrupt"):
+        csv_path = tmp_path / f"{bad}.csv"
+        status, out, _ = aerostate(capsys, "replay", bad_bags / f"{bad}.mcap", "--direct",
+                                   "--csv", csv_path, "--salvage")
+        assert status == 0
+        assert "salvaged: read up to the damage" in out
+        lines = csv_path.read_text().splitlines()
+        assert lines[0].startswith("# salvaged: ") and "was read up to the damage" in lines[0]
+        assert lines[1] == full[0]                           # the header row follows
+        rows = lines[2:]
+        assert 0.4 * (len(full) - 1) < len(rows) < len(full) - 1
+        # what was read is replayed as from the intact bag (the smoother's columns aside,
+        # and the last reorder-window's worth, which the intact run saw later data for)
+        head = full[0].split(",")
+        keep = [i for i, name in enumerate(head) if "smoothed" not in name]
+        for got, want in zip(rows[:-10], full[1:len(rows) - 9]):
+            g, w = got.split(","), want.split(",")
+            assert [g[i] for i in keep] == [w[i] for i in keep]
+
+
+def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, capsys):
+    out_bag = tmp_path / "node.mcap"
+    status, out, _ = aerostate(capsys, "replay", bad_bags / "corrupt.mcap", "--csv",
+                               tmp_path / "node.csv", "--out", out_bag, "--salvage")
+    assert status == 0
+    assert "salvaged: read up to the damage" in out
+    record = BagReader(out_bag).metadata_records()["aerostate_salvage"]
+    assert "crc validation failed" in record["damage"].lower()
+    assert record["source_bag"] == str(bad_bags / "corrupt.mcap")
+    assert (tmp_path / "node.csv").read_text().startswith("# salvaged: ")
+
+
+def test_salvage_plot(bad_bags, tmp_path, capsys):
+    status, out, _ = aerostate(capsys, "plot", bad_bags / "truncated.mcap", "--out",
+                               tmp_path / "p.png", "--salvage")
+    assert status == 0 and "salvaged: read up to the damage" in out
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_an_input_file_is_never_overwritten(tmp_path, capsys):
+    bag = tmp_path / "in.mcap"
+    bag.write_bytes(SOURCE.read_bytes())
+    link = tmp_path / "link.mcap"
+    link.symlink_to(bag)
+    before = bag.read_bytes()
+    for out in (bag, link):
+        status, _, err = aerostate(capsys, "replay", bag, "--csv", tmp_path / "o.csv",
+                                   "--out", out)
+        assert status == 2 and len(err) == 1
+        assert "refusing to write" in err[0] and "it is the input file" in err[0], err[0]
+    assert bag.read_bytes() == before
+    assert not (tmp_path / "o.csv").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.mcap", "link.mcap"]
+
+
+def _wait_for(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def _aerostate_process(tmp_path, *args):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.Popen([sys.executable, "-m", "aerostate_ros.cli", *map(str, args)],
+                            cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
+    """Ctrl-C while the node's output bag is being written (real time: 15 s of bag)."""
+    out_bag, csv_path = tmp_path / "o.mcap", tmp_path / "o.csv"
+    proc = _aerostate_process(tmp_path, "replay", SOURCE, "--csv", csv_path, "--out", out_bag,
+                              "--rate", "1")
+    try:
+        _wait_for(lambda: (tmp_path / "o.mcap.partial").exists(), 60, "the partial output")
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert "interrupted" in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())          # neither o.mcap, o.csv nor their partials
+
+
+def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_yaml):
+    bad = write_yaml("aerostate_estimator:\n  ros__parameters:\n    gate: -3.0\n"
+                     "    imu_timeout_s: fast\n    margin_error: 0.9\n    no_such_key: 1\n",
+                     name="bad.yaml")
+    status, _, err = aerostate(capsys, "replay", SOURCE, "--direct", "--csv",
+                               tmp_path / "o.csv", "--config", bad)
+    assert status == 2 and len(err) == 1
+    for key in ("gate:", "imu_timeout_s:", "margin_error:", "no_such_key:"):
+        assert key in err[0], err[0]
+    # the node executable, with the same file as its --params-file (rclpy's own checks name
+    # the type and range problems, the settings the rest)
+    proc = subprocess.run([sys.executable, "-c", "import sys; from aerostate_ros.ros."
+                           "estimator_node import main; sys.exit(main())", "--ros-args",
+                           "--params-file", str(bad)], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    for key in ("gate", "imu_timeout_s", "margin_error"):
+        assert f"parameter {key}" in lines[0] or f"{key}:" in lines[0], lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, capsys, write_yaml):
+    model = write_yaml({"model": "aircraft", "reference": {"chord_m": -1.0, "span_m": 0.0}},
+                       name="model.yaml")
+    settings = write_yaml({"model_config": str(model)}, name="settings.yaml")
+    status, _, err = aerostate(capsys, "replay", SOURCE, "--direct", "--csv",
+                               tmp_path / "o.csv", "--config", settings)
+    assert status == 2 and len(err) == 1
+    for key in ("reference.chord_m: must be positive", "reference.span_m", "flow_state.tau1",
+                "mass.mass_kg", "tables.C_Z1"):
+        assert key in err[0], err[0]
