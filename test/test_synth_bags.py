@@ -9,10 +9,10 @@ within what the sensor noise explains; the wind-tunnel bags run the
 motions their presets specify.
 """
 
+import array
 import functools
 import hashlib
 import math
-import struct
 from collections import defaultdict
 from pathlib import Path
 
@@ -148,11 +148,32 @@ def test_bag_regenerates_from_its_metadata(name):
     for topic, items in bag.raw.items():
         cls = message_class(bag.topics[topic])
         recorded = [(stamp, canonical(deserialize_message(raw, cls))) for stamp, raw in items]
-        assert regenerated[topic] == recorded, f"{name}: {topic} differs"
+        assert len(regenerated[topic]) == len(recorded), f"{name}: {topic} message count differs"
+        for (stamp_new, new), (stamp_old, old) in zip(regenerated[topic], recorded):
+            assert stamp_new == stamp_old, f"{name}: {topic} stamps differ"
+            assert same_message(new, old), f"{name}: {topic} differs at {stamp_old} ns"
+
+
+# Regeneration must give the same messages: same topics, counts, stamps, names
+# and integers exactly, floats to REGENERATION_RTOL. Bit-identity is too strict
+# a criterion: a refactoring that reorders floating-point operations in the
+# model (e.g. a scalar fast path) moves values by a few ulps (measured ≤ 1e-13
+# relative after the JSBSim closed loop), while a changed seed, preset or
+# configuration moves them by orders of magnitude more than this tolerance.
+REGENERATION_RTOL = 1e-9
+
+
+def same_message(a, b) -> bool:
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(same_message(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
+        return a.shape == b.shape and bool(np.all(
+            np.isclose(a, b, rtol=REGENERATION_RTOL, atol=REGENERATION_RTOL, equal_nan=True)))
+    return a == b
 
 
 def canonical(msg):
-    """Every field of a message, floats as their IEEE-754 bytes (NaN-safe, bit-exact).
+    """Every field of a message as a comparable tree; floats as float64 arrays (NaN-safe).
 
     Not the CDR bytes themselves: rclpy leaves the alignment padding after a
     string uninitialized, so two serializations of one message can differ there.
@@ -160,11 +181,15 @@ def canonical(msg):
     if hasattr(msg, "get_fields_and_field_types"):
         return tuple(canonical(getattr(msg, name)) for name in msg.get_fields_and_field_types())
     if isinstance(msg, np.ndarray):
-        return msg.tobytes()
+        return np.asarray(msg, dtype=float) if msg.dtype.kind == "f" else msg.tobytes()
     if isinstance(msg, float):
-        return struct.pack("<d", msg)
+        return np.array([msg])
     if isinstance(msg, (list, tuple)):
+        if msg and all(isinstance(v, float) for v in msg):
+            return np.array(msg, dtype=float)
         return tuple(canonical(v) for v in msg)
+    if isinstance(msg, array.array) and msg.typecode in "fd":
+        return np.array(msg, dtype=float)
     return msg
 
 
