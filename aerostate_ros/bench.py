@@ -56,25 +56,28 @@ class Benchmark:
     target: float | None
     description: str
     lower_is_better: bool = False
+    long: bool = False
 
 
 BENCHMARKS: dict[str, Benchmark] = {}
 # Modules of other parts that register benchmarks here; imported by main() only,
 # so that importing this module stays free of rclpy.
-BENCHMARK_MODULES = ("aerostate_ros.estimation.bench", "aerostate_ros.ros.benchmarks")
+BENCHMARK_MODULES = ("aerostate_ros.estimation.bench", "aerostate_ros.ros.benchmarks",
+                     "aerostate_ros.soak")
 
 
 def benchmark(name: str, unit: str = "steps/s", target: float | None = None,
-              lower_is_better: bool = False):
+              lower_is_better: bool = False, long: bool = False):
     """Register ``function(runner) -> figure`` under ``name``; a higher figure is better
-    unless ``lower_is_better`` (a latency)."""
+    unless ``lower_is_better`` (a latency). ``long`` ones (the soaks: an hour and more) run
+    only with ``--long``."""
 
     def register(function):
         if name in BENCHMARKS:
             raise ValueError(f"benchmark {name!r} registered twice")
         doc = (function.__doc__ or "").strip().splitlines()
         BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else "",
-                                     lower_is_better)
+                                     lower_is_better, long)
         return function
 
     return register
@@ -206,8 +209,13 @@ def format_results(results) -> str:
     lines = [header, "-" * len(header)]
     for bench, figure in results:
         target = "-" if bench.target is None else _format_figure(bench.target)
-        ratio = "-" if bench.target is None else \
-            f"{(bench.target / figure if bench.lower_is_better else figure / bench.target):.2f}"
+        if bench.target is None:
+            ratio = "-"
+        elif bench.lower_is_better and figure <= 0.0:      # e.g. no memory growth at all
+            ratio = "inf"
+        else:
+            better = bench.target / figure if bench.lower_is_better else figure / bench.target
+            ratio = f"{better:.2f}"
         lines.append(f"{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} "
                      f"{target:>10} {ratio:>6}  {bench.description}")
     return "\n".join(lines)
@@ -222,6 +230,8 @@ def build_parser():
     parser.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     parser.add_argument("--quick", action="store_true",
                         help="tiny batches: checks that the benchmarks run, figures are rough")
+    parser.add_argument("--long", action="store_true",
+                        help="also the long benchmarks (soaks: more than an hour)")
     parser.add_argument("--repeats", type=int, default=5, metavar="N",
                         help="timed batches per benchmark; the median is reported (default 5)")
     return parser
@@ -234,11 +244,13 @@ def main(argv=None) -> int:
     try:
         if args.list:
             for bench in BENCHMARKS.values():
-                print(f"{bench.name:<18} {bench.unit:<9} {bench.description}")
+                print(f"{bench.name:<18} {bench.unit:<9} {bench.description}"
+                      + (" (--long)" if bench.long else ""))
             return 0
         if args.repeats < 1:
             raise AerostateError(f"--repeats: must be at least 1, got {args.repeats}")
-        names = args.only or list(BENCHMARKS)
+        names = args.only or [name for name, bench in BENCHMARKS.items()
+                              if args.long or not bench.long]
         unknown = [name for name in names if name not in BENCHMARKS]
         if unknown:
             raise AerostateError(f"--only: no benchmark named {', '.join(unknown)} "

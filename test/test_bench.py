@@ -20,8 +20,9 @@ def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
 def test_every_registered_benchmark_runs_quickly(capsys):
     assert bench.main(["--quick", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
-    for name in bench.BENCHMARKS:
-        assert re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE), name
+    for name, registered in bench.BENCHMARKS.items():
+        found = re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE)
+        assert bool(found) != registered.long, name       # the soaks only with --long
 
 
 def test_unknown_benchmark_is_an_error(capsys):
