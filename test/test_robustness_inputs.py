@@ -137,24 +137,41 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     assert sum(est.health["invalid_records"].values()) == 7
 
 
-@pytest.mark.parametrize("shift_s", [0.0, 100.0], ids=["clock reset", "clock jump"])
-def test_a_source_whose_clock_restarts_or_jumps_gets_a_new_time_line(shift_s):
+def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
     first = bag_records(BAG, until=3.0)
-    second = bag_records(BAG, until=3.0)
-    for record in second:
-        record.t += shift_s
+    second = bag_records(BAG, until=3.0)        # the same stamps again: the clock was reset
     p = pipeline()
     out = run_records(p, first + second)
     assert p.validator.new_timelines == 1
-    reason = "stamp_future" if shift_s else "stamp_backwards"
     rejected = p.validator.counts()
-    assert sum(r.get(reason, 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
+    assert sum(r.get("stamp_backwards", 0) for r in rejected.values()) == \
+        NEW_TIMELINE_RECORDS - 1
     # the first pass as it was, then the estimator restarted on the new time line
     before = run_records(pipeline(), first)
     after = run_records(pipeline(), second[NEW_TIMELINE_RECORDS - 1:])
     assert [e.t for e in out] == [e.t for e in before + after]
     np.testing.assert_array_equal(_states(out), _states(before + after))
     assert p.estimator.health["resets"] == 1
+
+
+def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
+    inputs = bag_records(BAG, until=8.0)
+    gap = (3.0, 13.0)                # 10 s without any input, then the rest shifted on
+    for record in inputs:
+        if record.t > gap[0]:
+            record.t += gap[1] - gap[0]
+    p = pipeline()
+    out = run_records(p, inputs)
+    assert p.validator.new_timelines == 1
+    rejected = p.validator.counts()
+    assert sum(r.get("stamp_future", 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
+    assert p.estimator.health["resets"] == 0 and p.estimator.health["divergences"] == 0
+    after = [e for e in out if e.t > gap[1]]
+    assert after and all(all_finite(e) for e in after)
+    t = np.array([e.t for e in after])
+    x_true = truth(BAG).at(t - (gap[1] - gap[0]))["x"]
+    error = np.abs(np.array([e.state[0] for e in after]) - x_true)
+    assert error[t > gap[1] + 2.0].max() <= X_TARGET
 
 
 def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():

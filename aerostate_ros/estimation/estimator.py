@@ -395,7 +395,10 @@ class FlowStateEstimator:
         flags = ()
         tracker = self._tracker
         if tracker.initialized:
-            tracker.add_imu(t, w, f)
+            if t - tracker.t > self._timeouts["imu"]:
+                tracker.bridge_gap(t, w, f)     # every input was silent: nothing to integrate
+            else:
+                tracker.add_imu(t, w, f)
             problem = tracker.divergence()
             if problem is not None:
                 self._diverged(t, f"air-data tracker: {problem}")

@@ -164,6 +164,14 @@ class AirDataTracker:
         P[:3, :3] = jac @ self.R @ jac.T
         kf.P = P
 
+    def bridge_gap(self, t: float, rates, specific_force) -> None:
+        """Take up the IMU again at ``t`` after a gap in which nothing measured the motion
+        (a prediction across it would integrate the last sample over all of it): start
+        again as :meth:`initialize` does, from the velocity held and this IMU sample; the
+        next air data set the velocity (the estimator resets it after an air-data gap)."""
+        V, alpha, beta = angles(self._boom_velocity(self._kf.x, self._sample[:3]))
+        self.initialize(t, V, alpha, beta, rates, specific_force)
+
     def divergence(self) -> str | None:
         """Why the tracker has diverged, or None: a non-finite mean or covariance, or a speed
         below 1 m/s (it only runs on air data with enough dynamic pressure)."""
