@@ -64,8 +64,9 @@ def test_fit_from_40_percent_off_meets_the_issue_targets(run_aerostate, repo_roo
         assert fitted[name]["start"] != pytest.approx(TRUTH[name], rel=0.25)
     # interval coverage is the calibration benchmark's job (python -m ...identification.calibration)
     assert all(fitted[name]["standard_error"] > 0.0 for name in TRUTH)
-    assert model.flow.tau1 == pytest.approx(fitted["tau1"]["estimate"])
-    assert model.K_beta == pytest.approx(fitted["K_beta"]["estimate"])
+    # the identification block records estimates to 6 significant digits
+    assert model.flow.tau1 == pytest.approx(fitted["tau1"]["estimate"], rel=1e-5)
+    assert model.K_beta == pytest.approx(fitted["K_beta"]["estimate"], rel=1e-5)
     assert math.isclose(math.degrees(model.flow.x0.alpha_star), fitted["alpha_star"]["estimate"],
                         rel_tol=1e-5)
     corr = np.array(block["correlation"]["matrix"])
