@@ -26,16 +26,22 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def check_not_input(path, inputs) -> None:
+    """AerostateError if the output ``path`` is one of ``inputs`` (also through a link)."""
+    path = Path(path)
+    for given in inputs:
+        if _same_file(path, Path(given)) or path.resolve() == Path(given).resolve():
+            raise AerostateError(f"refusing to write {path}: it is the input file {given}")
+
+
 @contextlib.contextmanager
 def atomic_path(path, protect=()):
     """Yield a temporary path beside ``path``; on success it replaces ``path``.
 
-    ``protect``: input files ``path`` must not be (the same file, also through a link).
+    ``protect``: input files ``path`` must not be (:func:`check_not_input`).
     """
     path = Path(path)
-    for protected in protect:
-        if _same_file(path, Path(protected)) or path.resolve() == Path(protected).resolve():
-            raise AerostateError(f"refusing to write {path}: it is the input file {protected}")
+    check_not_input(path, protect)
     if not path.parent.is_dir():
         raise AerostateError(f"{path}: directory {path.parent} does not exist")
     try:
@@ -67,4 +73,4 @@ def write_csv(path, columns: dict, comment: str | None = None):
                        fmt="%.12g")
 
 
-__all__ = ["atomic_path", "write_csv"]
+__all__ = ["atomic_path", "check_not_input", "write_csv"]

@@ -152,6 +152,13 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
     assert bag.read_bytes() == before
     assert not (tmp_path / "o.csv").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.mcap", "link.mcap"]
+    # identify: the fitted configuration onto its start configuration, refused before the fit
+    start = tmp_path / "start.yaml"
+    start.write_text((REPO / "config" / "generic_fighter.yaml").read_text())
+    text = start.read_text()
+    status, _, err = aerostate(capsys, "identify", bag, "--config", start, "--out", start)
+    assert status == 2 and len(err) == 1 and "it is the input file" in err[0], err
+    assert start.read_text() == text
 
 
 def _wait_for(predicate, timeout_s, what):

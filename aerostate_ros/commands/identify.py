@@ -26,7 +26,7 @@ from aerostate_ros.identification.output_error import (DEFAULT_FREE, PARAMETERS,
                                                        parse_free, read_maneuver)
 from aerostate_ros.model.aircraft import Aircraft
 from aerostate_ros.model.config import build_model, read_yaml
-from aerostate_ros.output_files import atomic_path
+from aerostate_ros.output_files import atomic_path, check_not_input
 from aerostate_ros.sim.presets import resolve_config
 
 NAME = "identify"
@@ -82,6 +82,7 @@ def _plot(path, fit):
 def run(args) -> int:
     free = parse_free(args.free)
     start_path = _start_config(args)
+    check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
@@ -98,7 +99,7 @@ def run(args) -> int:
     header = ("# Configuration fitted by `aerostate identify` (output error) to "
               + ", ".join(args.bags) + f"\n# start: {start_path}; see identification: below for "
               "standard errors, correlations and warnings\n")
-    with atomic_path(args.out) as temporary:
+    with atomic_path(args.out, protect=[start_path, *args.bags]) as temporary:
         temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
     build_model(read_yaml(args.out), source=args.out)     # what was written loads as it is
 
