@@ -32,11 +32,10 @@ Records only a little late (a link that reorders more than the window)
 are dropped, and never move the time line. A time line ahead (the end of an
 outage) is simply taken: the estimator bridges gaps itself (staleness,
 predict only, the air-data tracker taking the air data again). A time line
-behind (a clock reset) restarts the estimator, whose time is ahead of it.
-For one behind, the pipeline then releases what the reorder window holds
-and restarts the estimator, which re-initialises from the new data. A
-single input with a bad clock never gets there: the other inputs' accepted
-records break the run.
+behind (a clock reset): the pipeline releases what the reorder window holds
+and restarts the estimator, whose time is ahead of the new one; it
+re-initialises from the new data. A single input with a bad clock never
+gets there: the other inputs' accepted records break the run.
 
 What is *not* rejected here, because it is valid data the estimator must
 handle (README, "Robustness"): a low airspeed (predict only), α or β beyond
