@@ -92,13 +92,13 @@ def test_moment_equations_against_numpy(fighter):
     assert np.isnan(extractor.measure(qbar, np.zeros(3), w, None)[3:]).all()
 
 
-def test_step_with_jacobian_is_step_and_step_jacobian(fighter):
+def test_step_with_decay_is_step_and_step_jacobian(fighter):
     u0 = Inputs(alpha=0.5, airspeed=90.0, alpha_dot=0.4, beta=0.05, beta_dot=0.1)
     u1 = Inputs(alpha=0.52, airspeed=89.0, alpha_dot=0.5, beta=0.06, beta_dot=0.1)
     x = np.array([0.6, 0.01])
-    x1, F = fighter.step_with_jacobian(x, u0, u1, 0.005)
+    x1, decay = fighter.step_with_decay(x, u0, u1, 0.005)
     assert np.array_equal(x1, fighter.step(x, u0, u1, 0.005))
-    assert np.array_equal(F, fighter.step_jacobian(u0, u1, 0.005))
+    assert np.array_equal(np.diag(decay), fighter.step_jacobian(u0, u1, 0.005))
 
 
 def _record(t):

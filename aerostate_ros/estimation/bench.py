@@ -2,10 +2,11 @@
 
 Throughput, registered in :mod:`aerostate_ros.bench` (single thread):
 
-* ``filter_step`` -- one predict + update of the flow-state EKF
-  (:class:`~aerostate_ros.estimation.filter.FlowStateFilter`: the model's
-  exact step and its Jacobian, filterpy's predict, the coefficients and
-  their Jacobian, gating, filterpy's Joseph-form update) on a 200 Hz pitch
+* ``filter_step`` -- one step of the flow-state EKF as the estimator runs
+  it per IMU sample (:class:`~aerostate_ros.estimation.filter.FlowStateFilter`:
+  ``predict`` -- process noise, the model's exact step and its Jacobian,
+  filterpy's predict; ``update`` -- the coefficients and their Jacobian,
+  gating, filterpy's Joseph-form update; ``divergence``) on a 200 Hz pitch
   oscillation 10°..50° with noisy C_Z and C_l; target 20,000 per second.
 * ``estimator_imu`` -- :meth:`FlowStateEstimator.process` over every record
   of the bundled ``pitch_up_90`` bag (air data, dynamic pressure, controls,
@@ -44,7 +45,7 @@ TAU_SCALES = (0.7, 1.3)
 
 
 def _filter_workload(samples: int):
-    """(filter, inputs, measurements, R) for ``samples`` steps at 200 Hz."""
+    """(estimator, inputs, measurements, their variances, dt) for ``samples`` steps at 200 Hz."""
     from aerostate_ros.estimation.estimator import FlowStateEstimator
     from aerostate_ros.estimation.settings import EstimatorSettings
 
@@ -56,27 +57,24 @@ def _filter_workload(samples: int):
     states, outputs = model.simulate(np.arange(samples + 1) * dt, inputs)
     rng = np.random.default_rng(0)
     z = np.column_stack([outputs["C_Z"] + rng.normal(0.0, 0.01, samples + 1),
-                         outputs["C_l"] + rng.normal(0.0, 0.001, samples + 1)])
-    R = np.diag([0.02 ** 2, 0.001 ** 2])
-    return estimator.flow_filter, estimator, inputs, z, R, dt
+                         outputs["C_l"] + rng.normal(0.0, 0.001, samples + 1)]).tolist()
+    return estimator, inputs, z, [0.02 ** 2, 0.001 ** 2], dt
 
 
 @benchmark("filter_step", unit="steps/s", target=20_000)
 def filter_step(runner) -> float:
     """Flow-state EKF predict + update (model's exact step, filterpy), 2 coefficients fused."""
     steps = runner.count(20_000, quick=500)
-    filt, estimator, inputs, z, R, dt = _filter_workload(steps)
-    gate2 = estimator.settings.gate ** 2
+    estimator, inputs, z, variances, dt = _filter_workload(steps)
+    filt = estimator.flow_filter
     start = estimator.model.steady_state(inputs[0])
 
     def batch():
         filt.initialize(start, [0.05, 0.01], [0.01, 0.001])
-        for k in range(1, steps + 1):
+        for k in range(1, steps + 1):       # FlowStateEstimator's calls per IMU sample
             filt.predict(inputs[k - 1], inputs[k], dt)
-            hx, H = filt.predicted_measurement(inputs[k])
-            y = z[k] - hx
-            keep = y * y <= gate2 * filt.innovation_variance(H, R)
-            filt.update(z[k], R, keep, hx, H)
+            filt.update(inputs[k], z[k], variances)
+            filt.divergence()
 
     return runner.rate(batch, steps)
 

@@ -201,6 +201,7 @@ class FlowStateEstimator:
         self._tracker.configure(new)
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
+        self._filter.gate = new.gate
 
     def _new_health(self) -> dict:
         gated = self._fused + AIR_DATA_NAMES + (DENSITY,)
@@ -228,7 +229,7 @@ class FlowStateEstimator:
         self._tracker = AirDataTracker(s)
         self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
         self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
-                                       self._bias_noise, keep_history=self.keep_history)
+                                       self._bias_noise, s.gate, keep_history=self.keep_history)
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
@@ -441,15 +442,15 @@ class FlowStateEstimator:
         else:
             angular_accel = None if fit is None else fit[0]
             measured = self._extractor.measure(qbar, f, w, angular_accel)
-        z = measured[self._fused_rows]
+        z = measured[self._fused_rows].tolist()
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
-        available = [v == v for v in z.tolist()]          # not NaN
+        available = [v == v for v in z]          # not NaN
         since = self._rejected_since
         reason = ("stale_air_data" if "air_data" in stale else
                   "low_dynamic_pressure" if low_qbar else
                   None if any(available) else "no_measurement")
         if reason is not None:
-            filt.update(z, None, np.zeros(len(z), dtype=bool), None, None)
+            filt.update(u)
             self._health["predict_only"] += 1
             self._health["predict_only_reasons"][reason] += 1
             flags += ("predict_only",)
@@ -457,18 +458,14 @@ class FlowStateEstimator:
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
             sensor_var = self._extractor.variances(qbar, s.accel_noise_mps2, gyro)
-            R = np.diag(sensor_var[self._fused_rows] + self._model_var)
-            hx, H = filt.predicted_measurement(u)
-            y = z - hx
-            test = (y * y / (self._gate2 * filt.innovation_variance(H, R))).tolist()
-            keep = [a and r <= 1.0 for a, r in zip(available, test)]
-            filt.update(z, R, np.array(keep), hx, H)
+            variances = (sensor_var[self._fused_rows] + self._model_var).tolist()
+            y, test, keep = filt.update(u, z, variances)
             counts = self._health
-            for i, (name, innovation) in enumerate(zip(self._fused, y.tolist())):
+            for i, name in enumerate(self._fused):
                 if not available[i]:
                     since[i] = math.inf
                     continue
-                innovations[name] = innovation
+                innovations[name] = y[i]
                 ratios[name] = test[i]
                 rejected[name] = not keep[i]
                 if keep[i]:

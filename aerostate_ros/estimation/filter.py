@@ -7,13 +7,15 @@ linearly (first-order hold) from u0 to u1: the model's own
 τ1·ẋ + x = x0(α − τ2·α̇) (Goman & Khrabrov 1994, Eq. 3) and of Eq. 10 with
 τ1 in seconds from the current airspeed. Its Jacobian is
 :meth:`~aerostate_ros.model.base.RelaxationModel.step_jacobian`,
-diag(exp(−h/τ)). Process noise: white noise on each ẋ_i, Q = diag(q_i·h), with the
+diag(exp(−h/τ)) (both from one call, ``step_with_decay``). Process noise: white noise on each ẋ_i, Q = diag(q_i·h), with the
 intensities q_i of :class:`ProcessNoise` (state- and input-dependent for x).
 
 Measurement model: the model's coefficients C(x, u)
 (:meth:`~aerostate_ros.model.aircraft.Aircraft.outputs`, Eqs. 10–14) at the
 fused names, Jacobian
-:meth:`~aerostate_ros.model.aircraft.Aircraft.output_jacobian`.
+:meth:`~aerostate_ros.model.aircraft.Aircraft.output_jacobian`. The fused
+coefficients of one sample are gated one by one (PX4 EKF2's test ratio)
+and the kept ones fused together, in one vector update.
 
 Kalman equations are filterpy's ``ExtendedKalmanFilter``, whose update is
 the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0, EKF.update), which
@@ -24,6 +26,11 @@ mean after the update.
 filterpy's UnscentedKalmanFilter was tried in this place and is not used:
 on the bundled flight bags its x RMSE was the same within 2 % on the
 manoeuvres, 5× higher at x ≈ 1 (doublets), and it ran 2.5× slower.
+
+Speed: with 4 states and 2 measurements every numpy call costs more than
+its arithmetic, so the glue around filterpy works in Python floats and
+writes into fixed arrays (F, Q, H, R); filterpy's own predict and update,
+about 20 µs of a step, run as they are.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import math
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg import lapack
 
 from aerostate_ros.model.aircraft import COEFFICIENTS
 
@@ -46,15 +54,17 @@ class _ModelEKF(ExtendedKalmanFilter):
     """
 
     def __init__(self, model, n_biases: int):
-        super().__init__(dim_x=model.n_states + n_biases, dim_z=1)
+        super().__init__(dim_x=model.n_states + n_biases, dim_z=n_biases)
         self.model = model
         self.F = np.eye(self.dim_x)
+        # The model's block of F is diagonal (each state relaxes on its own): a view on it.
+        self._decay = self.F.reshape(-1)[::self.dim_x + 1][:model.n_states]
 
     def predict_x(self, u=0):
         """x ← model.step(x, u0, u1, dt); F ← its Jacobian, used next by predict()."""
         u0, u1, dt = u
         n = self.model.n_states
-        self.x[:n], self.F[:n, :n] = self.model.step_with_jacobian(self.x[:n], u0, u1, dt)
+        self.x[:n], self._decay[:] = self.model.step_with_decay(self.x[:n], u0, u1, dt)
 
 
 class ProcessNoise:
@@ -77,17 +87,18 @@ class ProcessNoise:
 
     def __init__(self, model, floor, target_noise_rad: float, rate_noise: float):
         self.flow = model.flow
-        self.floor = np.asarray(floor, dtype=float)
+        self.floor = [float(q) for q in floor]
         self.target_var = target_noise_rad ** 2
         self.rate_var = rate_noise ** 2
 
-    def intensities(self, x, u) -> np.ndarray:
+    def intensities(self, x, u) -> list:
+        """q_i of each flow state (Python floats) at flow state x and inputs u."""
         flow = self.flow
         argument = flow.delayed_alpha(u)
         tau = flow.tau1_s(u.airspeed)
         slope = flow.x0.derivative(argument) / tau
-        gap = (flow.x0(argument) - x[0]) / tau
-        q = self.floor.copy()
+        gap = (flow.x0(argument) - float(x[0])) / tau
+        q = list(self.floor)
         q[0] += slope * slope * self.target_var + gap * gap * self.rate_var
         return q
 
@@ -96,29 +107,39 @@ class FlowStateFilter:
     """Kalman filter of ``model.state_names`` (and one bias per fused coefficient).
 
     ``outputs`` names the model's coefficients that are fused, in the order
-    of the measurement vectors passed to :meth:`update`. Each has a bias
-    state b (random walk of density ``bias_noise``, 1/√s): the measurement
-    model is C_meas = C(x, u) + b. The biases take up what is correlated in
-    time in the measurement errors (vane and accelerometer biases, which
-    would otherwise pull x where C hardly depends on it); they are
-    learned where x is known (settled flow) and held through a manoeuvre.
-    ``process_noise`` is a :class:`ProcessNoise`.
+    of the measurements passed to :meth:`update`. Each has a bias state b
+    (random walk of density ``bias_noise``, 1/√s): the measurement model is
+    C_meas = C(x, u) + b. The biases take up what is correlated in time in
+    the measurement errors (vane and accelerometer biases, which would
+    otherwise pull x where C hardly depends on it); they are learned where
+    x is known (settled flow) and held through a manoeuvre.
+    ``process_noise`` is a :class:`ProcessNoise`, ``gate`` the innovation
+    gate in sigmas.
+
+    A step is :meth:`predict`, then :meth:`update` (``z=None`` when nothing
+    is measured), then :meth:`divergence`.
     """
 
-    def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise,
+    def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise, gate: float,
                  keep_history: bool = False):
         self.model = model
         self.outputs = tuple(outputs)
-        self.rows = np.array([COEFFICIENTS.index(name) for name in self.outputs])
+        self._rows = [COEFFICIENTS.index(name) for name in self.outputs]
         self.process_noise = process_noise
+        self.gate = gate
         self.n = n = model.n_states
         m = len(self.outputs)
         self.dim = n + m
         self.bias_noise = bias_noise
-        self._Q = np.zeros((self.dim, self.dim))
         self._kf = _ModelEKF(model, m)
+        self._Q = np.zeros((self.dim, self.dim))
+        self._Q_diagonal = self._Q.reshape(-1)[::self.dim + 1]
+        self._R = np.zeros((m, m))
+        self._R_diagonal = self._R.reshape(-1)[::m + 1]
         self._H = np.zeros((m, self.dim))
         self._H[:, n:] = np.eye(m)
+        lower, upper = model.state_bounds
+        self._bounds = list(zip(range(n), lower.tolist(), upper.tolist()))
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
 
@@ -129,7 +150,7 @@ class FlowStateFilter:
 
     @bias_noise.setter
     def bias_noise(self, density) -> None:
-        self._bias_variance = np.asarray(density, dtype=float) ** 2
+        self._bias_variance = [float(d) ** 2 for d in density]
 
     # -- state ----------------------------------------------------------------
     @property
@@ -169,9 +190,8 @@ class FlowStateFilter:
         # A sum is finite only if every term is (NaN and ±inf propagate): one reduction.
         if not math.isfinite(P.sum() + self._kf.x.sum()):
             return "non-finite mean or covariance"
-        try:
-            np.linalg.cholesky(P)
-        except np.linalg.LinAlgError:
+        # LAPACK's Cholesky directly: numpy's wrapper costs 10x the factorisation of a 4x4.
+        if lapack.dpotrf(P)[1] != 0:
             return "covariance not positive definite"
         if P[0, 0] > 1.0:
             return f"x 1-sigma {P[0, 0] ** 0.5:.3g} above 1"
@@ -181,49 +201,74 @@ class FlowStateFilter:
     def predict(self, u0, u1, dt: float) -> None:
         """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
         kf = self._kf
-        n = self.n
-        Q = np.zeros((self.dim, self.dim)) if self.keep_history else self._Q
-        diagonal = Q.reshape(-1)[::self.dim + 1]
-        diagonal[:n] = self.process_noise.intensities(kf.x, u1) * dt
-        diagonal[n:] = self._bias_variance * dt
+        q = [q * dt for q in self.process_noise.intensities(kf.x, u1) + self._bias_variance]
+        if self.keep_history:          # the smoother keeps every step's Q
+            Q = np.diag(q)
+        else:
+            Q = self._Q
+            self._Q_diagonal[:] = q
         kf.Q = Q
         kf.predict(u=(u0, u1, dt))
         if self.keep_history:
             self.history.predicted(kf.x, kf.F.copy(), Q)
 
     # -- update ---------------------------------------------------------------------
-    def predicted_measurement(self, u):
-        """(h(x), H): the fused coefficients (model + bias) at the mean and their Jacobian."""
-        x = self._kf.x
-        n = self.n
-        flow = x[:n]
-        out = self.model.outputs(flow, u)
-        hx = np.array([out[name] for name in self.outputs]) + x[n:]
-        H = self._H.copy()
-        H[:, :n] = self.model.output_jacobian(flow, u)[self.rows]
-        return hx, H
+    def update(self, u, z=None, variances=None):
+        """Gate and fuse one sample of the fused coefficients, at inputs ``u``.
 
-    def innovation_variance(self, H, R) -> np.ndarray:
-        """diag(H·P·Hᵀ + R), for gating."""
-        return np.einsum("ij,ij->i", H @ self._kf.P, H) + R.diagonal()
-
-    def update(self, z, R, keep, hx, H) -> None:
-        """Fuse the measurements where ``keep`` is true (a boolean mask over ``outputs``);
-        ``hx``, ``H`` from :meth:`predicted_measurement`."""
+        ``z``: the measured coefficients (in ``outputs`` order, NaN where not
+        measured), ``variances`` their measurement-noise variances; ``z=None``
+        when nothing is measured (the prediction stands). Each coefficient's
+        innovation y = z − (C(x, u) + b) has the variance S = H·P·Hᵀ + r and
+        the test ratio y²/(gate²·S); those with a test ratio ≤ 1 are fused, in
+        one filterpy update. Returns (innovations, test ratios, fused flags),
+        lists in ``outputs`` order (NaN, NaN, False where not measured).
+        """
         kf = self._kf
-        kept = keep.tolist()
-        if any(kept):
-            if all(kept):
-                Rk, Hk, hk, zk = R, H, hx, z
-            else:
-                rows = np.flatnonzero(keep)
-                Rk, Hk, hk, zk = R[np.ix_(rows, rows)], H[rows], hx[rows], z[rows]
-            kf.update(zk, lambda _x: Hk, lambda _x: hk, R=Rk)
+        m = len(self.outputs)
+        if z is None:
+            if self.keep_history:
+                self.history.updated(kf.x, kf.P)
+            return [math.nan] * m, [math.nan] * m, [False] * m
+        x = kf.x
+        n = self.n
+        states = x[:n].tolist()           # Python floats: numpy scalars are 5x slower
+        out = self.model.outputs(states, u)
+        H = self._H
+        jacobian = self.model.output_jacobian(states, u)
+        for i, row in enumerate(self._rows):
+            H[i, :n] = jacobian[row]
+        S = ((H @ kf.P) * H).sum(axis=1).tolist()
+        gate2 = self.gate * self.gate
+        predicted, innovations, ratios, fused = [], [], [], []
+        for name, zi, ri, bi, si in zip(self.outputs, z, variances, x[n:].tolist(), S):
+            hi = out[name] + bi
+            y = zi - hi
+            ratio = y * y / (gate2 * (si + ri))
+            predicted.append(hi)
+            innovations.append(y)
+            ratios.append(ratio)
+            fused.append(ratio <= 1.0)            # False for NaN (not measured)
+        if all(fused):
+            self._R_diagonal[:] = variances
+            kf.R, zk, hk, Hk = self._R, np.array(z), np.array(predicted), H
+        elif any(fused):
+            rows = [i for i in range(m) if fused[i]]
+            kf.R = np.diag([variances[i] for i in rows])
+            zk = np.array([z[i] for i in rows])
+            hk = np.array([predicted[i] for i in rows])
+            Hk = H[rows]
+        if any(fused):
+            kf.update(zk, lambda _x: Hk, lambda _x: hk)
             P = kf.P
             kf.P = 0.5 * (P + P.T)         # rounding leaves the Joseph form slightly asymmetric
-            kf.x[:self.n] = self.model.clamp(kf.x[:self.n])
+            x = kf.x                       # filterpy's update made a new array
+            for i, low, high in self._bounds:       # the mean projected into the bounds
+                if not low <= x[i] <= high:
+                    x[i] = min(max(x[i], low), high)
         if self.keep_history:
             self.history.updated(kf.x, kf.P)
+        return innovations, ratios, fused
 
 
 class FilterHistory:

@@ -129,8 +129,16 @@ class Aircraft(RelaxationModel):
         return np.array([self.flow.target(u), self.vortex_roll_target(u)])
 
     def time_constants(self, u: Inputs):
-        tau = self.flow.tau1_s(u.airspeed)
-        return np.array([tau, tau])
+        return np.array(self._time_constants(u.airspeed))
+
+    def step_time_constants(self, u0: Inputs, u1: Inputs) -> list:
+        # τ depends on the airspeed alone: the mean input's is the mean airspeed's (no
+        # interpolated Inputs to build, the filter steps ~10^4 times a second).
+        return self._time_constants(0.5 * (u0.airspeed + u1.airspeed))
+
+    def _time_constants(self, airspeed: float) -> list:
+        tau = self.flow.tau1_s(airspeed)
+        return [tau, tau]
 
     def outputs(self, x, u: Inputs) -> dict:
         d = self.d

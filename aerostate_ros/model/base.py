@@ -153,6 +153,10 @@ class RelaxationModel(StateSpaceModel):
     def time_constants(self, u: Inputs):
         raise NotImplementedError
 
+    def step_time_constants(self, u0: Inputs, u1: Inputs) -> list:
+        """T_i held over a step from u0 to u1: at the step's mean input (a list)."""
+        return self.time_constants(u0.interpolate(u1, 0.5)).tolist()
+
     def derivatives(self, x, u: Inputs):
         return (self.targets(u) - np.asarray(x, dtype=float)) / self.time_constants(u)
 
@@ -165,16 +169,16 @@ class RelaxationModel(StateSpaceModel):
             return x.copy()
         return self._step(x, u0, u1, dt)[0]
 
-    def step_with_jacobian(self, x, u0: Inputs, u1: Inputs, dt: float):
-        """(:meth:`step`, :meth:`step_jacobian`) from one evaluation of targets and τ.
+    def step_with_decay(self, x, u0: Inputs, u1: Inputs, dt: float):
+        """(:meth:`step`, the diagonal of :meth:`step_jacobian` as a list), from one
+        evaluation of targets and τ.
 
         The Kalman filter's prediction needs both every sample.
         """
         x = np.asarray(x, dtype=float)
         if dt <= 0.0:
-            return x.copy(), np.eye(x.shape[0])
-        x_next, decay = self._step(x, u0, u1, dt)
-        return x_next, np.diag(decay)
+            return x.copy(), [1.0] * x.shape[0]
+        return self._step(x, u0, u1, dt)
 
     def _step(self, x, u0: Inputs, u1: Inputs, dt: float):
         """(x(t+h), decay per state). Python floats: with 1–3 states numpy's per-call
@@ -184,7 +188,7 @@ class RelaxationModel(StateSpaceModel):
         y0 = last_y if u0 is last_u else self.targets(u0).tolist()
         y1 = self.targets(u1).tolist()
         self._last_targets = (u1, y1)
-        taus = self.time_constants(u0.interpolate(u1, 0.5)).tolist()
+        taus = self.step_time_constants(u0, u1)
         if self._bound_lists is None:
             self._bound_lists = tuple(b.tolist() for b in self.state_bounds)
         x_next, decay = [], []
@@ -201,7 +205,7 @@ class RelaxationModel(StateSpaceModel):
 
     def step_jacobian(self, u0: Inputs, u1: Inputs, dt: float):
         """∂x(t+h)/∂x(t): diagonal exp(−h/T), for the Kalman filter."""
-        tau = self.time_constants(u0.interpolate(u1, 0.5))
+        tau = self.step_time_constants(u0, u1)
         return np.diag(np.exp(-dt / np.asarray(tau, dtype=float)))
 
 
