@@ -5,15 +5,15 @@ imu, control_surfaces; truth topics are ignored), reduces them to measured
 C_Z, C_m and C_l with the configuration's mass and geometry, drives the
 model (Goman & Khrabrov 1994, Eqs. 3, 9–14) along the measured motion and
 fits the --free parameters (default tau1, tau2, a1, alpha_star, blend_a,
-K_beta, tau3) plus one air-data angle bias per bag and angle by least
-squares. Writes the start configuration with the fitted values, loadable as
-it is; an `identification:` block (ignored by the loader) holds the start
-values, estimates, standard errors, correlations, warnings and the bags.
+K_beta, tau3) plus, per bag, the vane biases of alpha and beta and the
+accelerometer's z bias by least squares. Writes the start configuration
+with the fitted values, loadable as it is; an `identification:` block
+(ignored by the loader) holds the start values, estimates, standard errors,
+correlations, sensor biases, warnings and the bags.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 
 import yaml
@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.output_error import (DEFAULT_FREE, PARAMETERS,
+from aerostate_ros.identification.output_error import (DEFAULT_FREE, NUISANCE, PARAMETERS,
                                                        fit_output_error, identification_block,
                                                        parse_free, read_maneuver)
 from aerostate_ros.model.aircraft import Aircraft
@@ -107,11 +107,15 @@ def run(args) -> int:
     scale = {name: (PARAMETERS[name].file_scale,
                     f"{name} [{PARAMETERS[name].unit}]" if PARAMETERS[name].unit else name)
              for name in free}
-    scale.update({name: (180.0 / math.pi, f"{name} [deg]") for name in estimate.names[len(free):]})
+    for nuisance in NUISANCE:
+        scale.update({f"{nuisance.name}[{b}]": (nuisance.file_scale,
+                                                  f"{nuisance.name}[{b}] [{nuisance.unit}]")
+                      for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
-    print(f"residual std per bag (C_Z, C_m, C_l): "
-          + "; ".join(", ".join(f"{v:.3g}" for v in row) for row in fit.residual_std)
-          + f"; variance inflation for correlated residuals {estimate.variance_inflation:.3g}")
+    print("residual std per bag (C_Z, C_m, C_l): "
+          + "; ".join(", ".join(f"{v:.3g}" for v in row) for row in fit.residual_std))
+    print("variance inflation for correlated residuals: "
+          + ", ".join(f"{name} {v:.3g}" for name, v in zip(free, estimate.variance_inflation)))
     for warning in estimate.warnings:
         print(f"warning: {warning}")
     if args.plot:

@@ -8,19 +8,29 @@ geometry, :func:`aerostate_ros.sim.consistency.measured_coefficients`). The
 truth topics of a synthesized bag are never read. The free parameters θ
 (a subset of τ1, τ2, a1, α*, blend_a, K_β, τ3) minimize
 
-    Σ_bags Σ_c Σ_k ((C_c^meas(t_k) − C_c^model(t_k; θ)) / σ_c)²
+    Σ_bags Σ_c Σ_k (w_ck·(C_c^meas(t_k) − C_c^model(t_k; θ, b)))²
 
-with ``scipy.optimize.least_squares``. Each bag also gets two nuisance
-parameters, constant air-data angle biases δα and δβ (the model is driven
-with α_meas − δα, β_meas − δβ): a vane bias of 0.1° moves C_Z by ~0.006
-and α* by as much, which would otherwise be charged to the flow
-parameters. σ_c is each bag's and coefficient's
-residual standard deviation, estimated by a first fit and held for the
-second. Standard errors come from the Jacobian at the optimum, inflated by
-the residuals' autocorrelation (:mod:`aerostate_ros.identification.statistics`):
-the sensor noise is white at the IMU rate, but the Savitzky–Golay reduction
-(0.1 s window) and any model error make neighbouring residuals correlated,
-and ignoring that would make the intervals too narrow.
+with ``scipy.optimize.least_squares``, together with nuisance parameters b
+per bag (:data:`NUISANCE`): constant vane biases δα, δβ (the model is driven
+with α_meas − δα, β_meas − δβ) and the accelerometer's z bias, which adds
+m·b_z/(q̄S) to the reduced C_Z. Each would otherwise be charged to the flow
+parameters.
+
+α̇ and β̇ are the vane angles differentiated (Savitzky–Golay) over
+``ANGLE_RATE_WINDOW_S`` = 0.2 s, twice the reduction's window: the vane
+noise, differentiated over 0.1 s (0.04 rad/s), enters the model through
+x0(α − τ2·α̇) and the roll forcing β − τ3·β̇, and output error with noisy
+inputs is biased (errors in variables: τ3 −4%, blend_a +6% in the
+calibration); over 0.2 s the noise is halved and the pitch-ups' α̇ is
+distorted by < 0.001 rad/s RMS, while wider windows bias the other way.
+
+Weights: first each channel's spread about the start, then the first fit's
+residual RMS over a moving ``VARIANCE_WINDOW_S`` (the dynamic-pressure noise
+makes the C_Z noise grow as 1/q̄ along a maneuver). Standard errors come from
+the Jacobian at the optimum with the Newey–West covariance of each bag's
+residuals (:mod:`aerostate_ros.identification.statistics`): the sensor noise
+is white at the IMU rate, but the reduction's smoothing and the noisy model
+inputs make neighbouring residuals correlated and their variance uneven.
 
 Simulation: the model's own exact first-order-hold step
 (:meth:`RelaxationModel.step`) sample by sample, outputs evaluated
@@ -39,21 +49,23 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.statistics import (ParameterEstimate, estimate_from_jacobian,
-                                                     residual_correlation_factor)
+from aerostate_ros.identification.statistics import ParameterEstimate, estimate_from_jacobian
 from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
 from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.model.config import build_model
-from aerostate_ros.sim.consistency import DEFAULT_WINDOW_S, measured_coefficients, smooth
+from aerostate_ros.sim.consistency import measured_coefficients, smooth
 from aerostate_ros.sim.sensors import SensorSpec
 
 FITTED_COEFFICIENTS = ("C_Z", "C_m", "C_l")
 FIT_RATE_HZ = 50.0
+ANGLE_RATE_WINDOW_S = 0.2
+VARIANCE_WINDOW_S = 1.0
 SENSOR_TOPICS = {
     records.TOPIC_AIR_DATA: records.TOPIC_TYPES[records.TOPIC_AIR_DATA],
     records.TOPIC_DYNAMIC_PRESSURE: records.TOPIC_TYPES[records.TOPIC_DYNAMIC_PRESSURE],
@@ -87,7 +99,32 @@ PARAMETERS = {p.name: p for p in (
 DEFAULT_FREE = tuple(PARAMETERS)
 
 
-def _get(data: dict, key: str):
+@dataclass(frozen=True)
+class Nuisance:
+    """A constant sensor bias fitted for each bag alongside the flow parameters."""
+
+    name: str
+    file_scale: float        # reported value = internal value · file_scale
+    unit: str
+    bound: float             # |value| ≤ bound, internal units
+    channels: tuple          # indices into FITTED_COEFFICIENTS of what it moves
+
+
+# A vane bias of 0.1° moves C_Z by ~0.006 and α* by as much; an accelerometer
+# bias of 0.02 m/s² moves the reduced C_Z by m·b/(q̄S) ≈ 0.002 at q̄ = 3 kPa,
+# 2–5 times the standard error of a bag's mean C_Z. Left to the flow
+# parameters, either biases them. (A gyro bias of 0.05°/s moves C_m by ~1e-4;
+# fitted, it came out at ±0.05–0.2°/s and changed no flow parameter by more
+# than a tenth of its standard error, so it is not fitted.)
+NUISANCE = (
+    Nuisance("alpha_bias", 1.0 / DEG, "deg", 5.0 * DEG, (0, 1, 2)),
+    Nuisance("beta_bias", 1.0 / DEG, "deg", 5.0 * DEG, (0, 1, 2)),
+    Nuisance("accel_bias_z", 1.0, "m/s^2", 1.0, (0,)),
+)
+
+
+def config_value(data: dict, key: str):
+    """The value at a dotted ``key`` of a configuration mapping."""
     node = data
     for part in key.split("."):
         if not isinstance(node, dict) or part not in node:
@@ -96,7 +133,8 @@ def _get(data: dict, key: str):
     return node
 
 
-def _set(data: dict, key: str, value: float):
+def set_config_value(data: dict, key: str, value: float):
+    """Set the value at a dotted ``key`` (its parents exist) of a configuration mapping."""
     *parents, last = key.split(".")
     node = data
     for part in parents:
@@ -126,6 +164,7 @@ class Maneuver:
     t: np.ndarray
     inputs: dict               # input name → (N,) array (the fields of Inputs)
     measured: np.ndarray       # (N, 3): C_Z, C_m, C_l
+    dynamic_pressure: np.ndarray   # (N,) q̄ at the CG, Pa
 
     @property
     def duration_s(self) -> float:
@@ -174,14 +213,14 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     qbar = np.interp(t_air, t_q, [s.pascal for s in pressure])
     reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
                                     model.mass, spec.boom_position)
-    alpha_dot = smooth(t_imu, reduced.alpha, DEFAULT_WINDOW_S, deriv=1)
-    beta_dot = smooth(t_imu, reduced.beta, DEFAULT_WINDOW_S, deriv=1)
+    alpha_dot = smooth(t_imu, reduced.alpha, ANGLE_RATE_WINDOW_S, deriv=1)
+    beta_dot = smooth(t_imu, reduced.beta, ANGLE_RATE_WINDOW_S, deriv=1)
     t_c = np.array([c.t for c in controls])
     surfaces = {name: np.interp(t_imu, t_c, [getattr(c, name) for c in controls])
                 for name in records.CONTROL_NAMES}
 
     # Both ends lose half a smoothing window to the filter's edge fit.
-    start, stop = t_imu[0] + DEFAULT_WINDOW_S, t_imu[-1] - DEFAULT_WINDOW_S
+    start, stop = t_imu[0] + ANGLE_RATE_WINDOW_S, t_imu[-1] - ANGLE_RATE_WINDOW_S
     stride = max(1, int(round(spec.imu_rate_hz / fit_rate_hz)))
     keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
     fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
@@ -191,18 +230,22 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     columns = [COEFFICIENTS.index(name) for name in FITTED_COEFFICIENTS]
     description = ", ".join(f"{k} {metadata[k]}" for k in ("preset", "seed") if k in metadata)
     return Maneuver(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), description,
-                    t_imu[keep], arrays, reduced.coefficients[keep][:, columns])
+                    t_imu[keep], arrays, reduced.coefficients[keep][:, columns],
+                    reduced.dynamic_pressure[keep])
 
 
-def predict(model: Aircraft, maneuver: Maneuver, alpha_bias: float = 0.0,
-            beta_bias: float = 0.0) -> np.ndarray:
-    """(N, 3) model C_Z, C_m, C_l along the maneuver, from the steady state at its start.
+def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
+    """(N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
 
-    The model is driven with α − ``alpha_bias`` and β − ``beta_bias`` (rad).
+    ``biases`` maps :data:`NUISANCE` names to values (internal units; absent
+    ones are 0): the model is driven with the measured α − b_α and β − b_β,
+    and an accelerometer bias adds m·b_z/(q̄·S) to the C_Z of the reduction
+    (C_Z = m·f_z/(q̄·S)).
     """
+    biases = biases or {}
     arrays = dict(maneuver.inputs)
-    arrays["alpha"] = arrays["alpha"] - alpha_bias
-    arrays["beta"] = arrays["beta"] - beta_bias
+    arrays["alpha"] = arrays["alpha"] - biases.get("alpha_bias", 0.0)
+    arrays["beta"] = arrays["beta"] - biases.get("beta_bias", 0.0)
     inputs = [Inputs(*row) for row in zip(*(arrays[name].tolist() for name in INPUT_NAMES))]
     states = np.empty((len(maneuver.t), model.n_states))
     x = model.steady_state(inputs[0])
@@ -211,7 +254,10 @@ def predict(model: Aircraft, maneuver: Maneuver, alpha_bias: float = 0.0,
         x = model.step(x, inputs[k - 1], inputs[k], maneuver.t[k] - maneuver.t[k - 1])
         states[k] = x
     outputs = model.outputs(states.T, Inputs(**arrays))
-    return np.column_stack([outputs[name] for name in FITTED_COEFFICIENTS])
+    predicted = np.column_stack([outputs[name] for name in FITTED_COEFFICIENTS])
+    predicted[:, 0] += (model.mass.mass_kg * biases.get("accel_bias_z", 0.0)
+                        / (maneuver.dynamic_pressure * model.geometry.area_m2))
+    return predicted
 
 
 @dataclass
@@ -228,7 +274,7 @@ class OutputErrorFit:
 
 
 class OutputErrorProblem:
-    """Weighted residuals for θ = (free parameters…, δα per bag…, δβ per bag…)."""
+    """Weighted residuals for θ = (free parameters…, each :data:`NUISANCE` bias for every bag…)."""
 
     def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = "start"):
         self.start_config = start_config
@@ -236,34 +282,36 @@ class OutputErrorProblem:
         self.free = free
         self.source = source
         self.parameters = [PARAMETERS[name] for name in free]
-        self.weights = np.ones((len(maneuvers), len(FITTED_COEFFICIENTS)))
+        # per bag, the weight of each residual: (3,) per coefficient or (N, 3) per sample
+        self.weights = [np.ones(len(FITTED_COEFFICIENTS)) for _ in maneuvers]
         self.on_evaluation = None
 
     @property
     def names(self) -> tuple:
         bags = range(1, len(self.maneuvers) + 1)
-        return (self.free + tuple(f"alpha_bias[{b}]" for b in bags)
-                + tuple(f"beta_bias[{b}]" for b in bags))
+        return self.free + tuple(f"{n.name}[{b}]" for n in NUISANCE for b in bags)
 
     def start_vector(self) -> np.ndarray:
-        flow = [float(_get(self.start_config, p.key)) / p.file_scale for p in self.parameters]
-        return np.concatenate((flow, np.zeros(2 * len(self.maneuvers))))
+        flow = [float(config_value(self.start_config, p.key)) / p.file_scale
+                for p in self.parameters]
+        return np.concatenate((flow, np.zeros(len(NUISANCE) * len(self.maneuvers))))
 
     def config_for(self, theta) -> dict:
         data = copy.deepcopy(self.start_config)
         for p, value in zip(self.parameters, theta):
-            _set(data, p.key, float(value) * p.file_scale)
+            set_config_value(data, p.key, float(value) * p.file_scale)
         return data
 
-    def biases(self, theta):
-        n, b = len(self.free), len(self.maneuvers)
-        return theta[n:n + b], theta[n + b:n + 2 * b]
+    def biases(self, theta) -> np.ndarray:
+        """(bags, len(NUISANCE)): each bag's biases in :data:`NUISANCE` order."""
+        b = len(self.maneuvers)
+        return np.reshape(theta[len(self.free):], (len(NUISANCE), b)).T
 
     def predictions(self, theta) -> list:
         model = build_model(self.config_for(theta), source=self.source)
-        alpha_bias, beta_bias = self.biases(theta)
-        return [predict(model, m, da, db)
-                for m, da, db in zip(self.maneuvers, alpha_bias, beta_bias)]
+        names = [n.name for n in NUISANCE]
+        return [predict(model, m, dict(zip(names, biases)))
+                for m, biases in zip(self.maneuvers, self.biases(theta))]
 
     def residual_blocks(self, theta) -> list:
         """Per bag, (N, 3) unweighted measured − predicted."""
@@ -275,25 +323,42 @@ class OutputErrorProblem:
         blocks = self.residual_blocks(theta)
         return np.concatenate([(b * w).ravel(order="F") for b, w in zip(blocks, self.weights)])
 
+    def series(self) -> list:
+        """Per bag, the (N, 3) rows of :meth:`residuals` at each time step and coefficient."""
+        out, offset = [], 0
+        channels = np.arange(len(FITTED_COEFFICIENTS))
+        for m in self.maneuvers:
+            n = len(m.t)
+            out.append(offset + np.arange(n)[:, None] + n * channels[None, :])
+            offset += n * len(channels)
+        return out
+
     def sparsity(self) -> np.ndarray:
-        """Which residuals each parameter can move: a bag's biases only its own rows.
+        """Which residuals each parameter can move: a bag's biases only their channels of it.
 
         Lets ``least_squares`` perturb all bags' biases in one evaluation.
         """
-        rows = [3 * len(m.t) for m in self.maneuvers]
-        pattern = np.zeros((sum(rows), len(self.names)))
+        series = self.series()
+        pattern = np.zeros((sum(rows.size for rows in series), len(self.names)))
         pattern[:, :len(self.free)] = 1.0
-        offset = 0
-        for b, n in enumerate(rows):
-            pattern[offset:offset + n, len(self.free) + b] = 1.0
-            pattern[offset:offset + n, len(self.free) + len(self.maneuvers) + b] = 1.0
-            offset += n
+        column = len(self.free)
+        for nuisance in NUISANCE:
+            for rows in series:
+                pattern[rows[:, list(nuisance.channels)].ravel(), column] = 1.0
+                column += 1
         return pattern
 
     def bounds(self):
-        bias = np.full(2 * len(self.maneuvers), 5.0 * DEG)
+        bias = np.repeat([n.bound for n in NUISANCE], len(self.maneuvers))
         return (np.concatenate(([p.lower for p in self.parameters], -bias)),
                 np.concatenate(([p.upper for p in self.parameters], bias)))
+
+
+def local_residual_sigma(t, block) -> np.ndarray:
+    """(N, 3) RMS of each residual channel over a moving window of ``VARIANCE_WINDOW_S``."""
+    samples = max(1, int(round(VARIANCE_WINDOW_S / float(np.median(np.diff(t))))))
+    mean_square = uniform_filter1d(np.square(block), samples, axis=0, mode="nearest")
+    return np.sqrt(np.maximum(mean_square, 1e-18))
 
 
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
@@ -309,9 +374,13 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
         raise AerostateError(f"{source}: a start value lies outside its parameter's bounds")
     start_blocks = problem.residual_blocks(start)
     theta, blocks = start, start_blocks
-    for _ in range(2):     # weights: first each channel's spread, then the fit's residual σ
-        sigma = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
-        problem.weights = 1.0 / np.maximum(sigma, 1e-9)
+    # Weights: first each channel's spread about the start, then the first
+    # fit's local residual σ (the C_Z noise goes as 1/q̄ along a maneuver).
+    problem.weights = [1.0 / np.maximum(np.std(b, axis=0), 1e-9) for b in blocks]
+    for round_ in range(2):
+        if round_:
+            problem.weights = [1.0 / local_residual_sigma(m.t, b)
+                               for m, b in zip(maneuvers, blocks)]
         solution = least_squares(problem.residuals, theta, bounds=(lower, upper),
                                  x_scale="jac", method="trf", diff_step=1e-4,
                                  jac_sparsity=problem.sparsity(), tr_solver="lsmr",
@@ -319,12 +388,10 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
         theta = solution.x
         blocks = problem.residual_blocks(theta)
     residual_std = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
-    # Correlated residuals: inflate the covariance by their long-run variance ratio.
-    series = [(b * w)[:, c] for b, w in zip(blocks, problem.weights) for c in range(b.shape[1])]
-    inflation = residual_correlation_factor(series)
     jacobian = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac
     estimate = estimate_from_jacobian(problem.names, start, theta, jacobian, solution.fun,
-                                      variance_inflation=inflation, checked=problem.free)
+                                      series=problem.series(), checked=problem.free,
+                                      correlated=problem.free)
     start_prediction = [m.measured - b for m, b in zip(maneuvers, start_blocks)]
     fitted_prediction = [m.measured - b for m, b in zip(maneuvers, blocks)]
     return OutputErrorFit(problem.config_for(theta), estimate, problem.free, maneuvers,
@@ -342,21 +409,28 @@ def identification_block(fit: OutputErrorFit) -> dict:
             "start": float(f"{est.start[i] * p.file_scale:.6g}"),
             "estimate": float(f"{est.values[i] * p.file_scale:.6g}"),
             "standard_error": float(f"{est.standard_errors[i] * p.file_scale:.4g}"),
+            "variance_inflation": float(f"{est.variance_inflation[i]:.4g}"),
         }
     n = len(fit.free)
-    nuisance = {name: float(f"{est.values[n + i] / DEG:.4g}")
-                for i, name in enumerate(est.names[n:])}
+    scales = {f"{nuisance.name}[{b}]": nuisance
+              for nuisance in NUISANCE for b in range(1, len(fit.maneuvers) + 1)}
+    biases = {name: {"unit": scales[name].unit,
+                     "estimate": float(f"{est.values[n + i] * scales[name].file_scale:.4g}"),
+                     "standard_error": float(
+                         f"{est.standard_errors[n + i] * scales[name].file_scale:.3g}")}
+              for i, name in enumerate(est.names[n:])}
     return {
         "method": ("output-error least squares (scipy.optimize.least_squares) of C_Z, C_m, C_l "
-                   "reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces; "
-                   "standard errors from the Jacobian, scaled by the residual variance and "
-                   "inflated for residual autocorrelation"),
+                   "reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces, "
+                   "with a vane bias (alpha, beta) and an accelerometer bias (z) per bag; "
+                   "standard errors from the Jacobian with the Newey-West (HAC) covariance of "
+                   "the residuals of each bag (variance_inflation: over the white-residual "
+                   "value)"),
         "parameters": parameters,
-        "air_data_bias_deg": nuisance,
+        "sensor_biases": biases,
         "correlation": {"order": list(fit.free),
                         "matrix": [[float(f"{v:.4f}") for v in row]
                                    for row in est.correlation[:n, :n]]},
-        "residual_variance_inflation": float(f"{est.variance_inflation:.4g}"),
         "bags": [{"path": m.source, "sha256": m.sha256, "recorded": m.description,
                   "duration_s": float(f"{m.duration_s:.4g}"), "samples": int(len(m.t)),
                   "residual_std": dict(zip(FITTED_COEFFICIENTS,
@@ -366,6 +440,7 @@ def identification_block(fit: OutputErrorFit) -> dict:
     }
 
 
-__all__ = ["DEFAULT_FREE", "FITTED_COEFFICIENTS", "FIT_RATE_HZ", "Maneuver", "OutputErrorFit",
-           "OutputErrorProblem", "PARAMETERS", "Parameter", "fit_output_error",
-           "identification_block", "parse_free", "predict", "read_maneuver"]
+__all__ = ["ANGLE_RATE_WINDOW_S", "DEFAULT_FREE", "FITTED_COEFFICIENTS",
+           "FIT_RATE_HZ", "Maneuver", "NUISANCE", "VARIANCE_WINDOW_S", "Nuisance", "OutputErrorFit",
+           "OutputErrorProblem", "PARAMETERS", "Parameter", "config_value", "fit_output_error",
+           "identification_block", "local_residual_sigma", "parse_free", "predict", "read_maneuver", "set_config_value"]

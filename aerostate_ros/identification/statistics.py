@@ -1,16 +1,23 @@
 """Standard errors, correlations and identifiability from a least-squares Jacobian.
 
 At the optimum of min ½‖r(θ)‖² with m residuals and n parameters, the
-Gauss–Newton covariance is
+Gauss–Newton covariance for white residuals is
 
-    Cov(θ) ≈ s²·(JᵀJ)⁻¹,    s² = ‖r‖²/(m − n)
+    Cov(θ) ≈ s²·(JᵀJ)⁻¹,    s² = ‖r‖²/(m − n).
 
-which assumes white residuals. When neighbouring residuals are correlated
-(model error, filtered sensors) the effective number of independent samples
-is smaller; :func:`residual_correlation_factor` estimates the inflation of
-the variance from the residuals' autocorrelation (the long-run variance of
-a stationary series over its variance, Bartlett window) and the covariance
-is multiplied by it.
+Residuals that are correlated in time (filtered sensors, noisy model
+inputs) or whose variance changes along a record make that too narrow or
+too wide. Given the records the residuals come from (``series``: per record,
+the residual rows of each time step), the covariance is the
+heteroscedasticity- and autocorrelation-consistent sandwich of Newey & West
+(1987, Econometrica 55:703), with the score g_t = Σ_c J_tcᵀ·r_tc of time
+step t summed over the record's channels (so that errors shared by the
+channels at one instant count once), Bartlett weights over L lags (the
+Newey–West 1994 rule of thumb, :func:`newey_west_lags`), and the records
+independent:
+
+    Cov(θ) = m/(m − n) · (JᵀJ)⁻¹ · M · (JᵀJ)⁻¹,
+    M = Σ_records [Γ_0 + Σ_{l=1..L} (1 − l/(L+1))·(Γ_l + Γ_lᵀ)],   Γ_l = Σ_t g_(t+l)·g_tᵀ.
 
 (JᵀJ)⁻¹ is formed from the SVD of J, J = U·S·Vᵀ: (JᵀJ)⁻¹ = V·S⁻²·Vᵀ. A
 singular value that is tiny relative to the largest one is a direction of
@@ -42,7 +49,7 @@ class ParameterEstimate:
     covariance: np.ndarray
     residual_rms: float
     n_residuals: int
-    variance_inflation: float = 1.0
+    variance_inflation: np.ndarray = None   # per parameter, sandwich over white-noise variance
     warnings: list = field(default_factory=list)
 
     @property
@@ -65,47 +72,57 @@ class ParameterEstimate:
     def table(self, scale=None) -> str:
         """Plain-text table: parameter, start, estimate, standard error."""
         scale = scale or {}
-        lines = [f"{'parameter':<16} {'start':>12} {'estimate':>12} {'std error':>12}"]
-        for i, name in enumerate(self.names):
-            unit_scale, label = scale.get(name, (1.0, name))
-            lines.append(f"{label:<16} {self.start[i] * unit_scale:12.5g} "
+        rows = [(scale.get(name, (1.0, name)), i) for i, name in enumerate(self.names)]
+        width = max([16] + [len(label) for (_, label), _ in rows])
+        lines = [f"{'parameter':<{width}} {'start':>12} {'estimate':>12} {'std error':>12}"]
+        for (unit_scale, label), i in rows:
+            lines.append(f"{label:<{width}} {self.start[i] * unit_scale:12.5g} "
                          f"{self.values[i] * unit_scale:12.5g} "
                          f"{self.standard_errors[i] * unit_scale:12.4g}")
         return "\n".join(lines)
 
 
-def residual_correlation_factor(residual_series) -> float:
-    """Variance inflation 1 + 2·Σ_k (1 − k/L)·ρ_k for correlated residuals (≥ 1).
+def newey_west_lags(samples: int) -> int:
+    """Bartlett truncation lag L = ⌊4·(T/100)^(2/9)⌋ for a record of T samples.
 
-    ``residual_series`` is a list of 1-D arrays, each a time series of one
-    residual channel. ρ_k is the autocorrelation at lag k, summed with a
-    Bartlett window up to L = ⌈√N⌉·4 lags; the factor of the channels is
-    averaged with their lengths as weights. 1 for white residuals.
+    The rule of thumb of Newey & West (1994, Rev. Econ. Stud. 61:631) for
+    the Bartlett kernel: long enough for short-range correlation, short
+    enough that the estimated covariances stay stable.
     """
-    total, weight = 0.0, 0
-    for series in residual_series:
-        r = np.asarray(series, dtype=float)
-        r = r - r.mean()
-        n = len(r)
-        if n < 8 or not np.any(r):
-            continue
-        lags = min(n - 1, 4 * int(math.ceil(math.sqrt(n))))
-        spectrum = np.fft.rfft(r, 2 * n)
-        acov = np.fft.irfft(spectrum * np.conj(spectrum))[:lags + 1]
-        rho = acov[1:] / acov[0]
-        bartlett = 1.0 - np.arange(1, lags + 1) / (lags + 1)
-        total += n * (1.0 + 2.0 * float(np.sum(bartlett * rho)))
-        weight += n
-    return max(1.0, total / weight) if weight else 1.0
+    return int(math.floor(4.0 * (samples / 100.0) ** (2.0 / 9.0)))
 
 
-def estimate_from_jacobian(names, start, values, jacobian, residuals,
-                           variance_inflation: float = 1.0, checked=None) -> ParameterEstimate:
-    """:class:`ParameterEstimate` with Cov = inflation·s²·(JᵀJ)⁻¹ and identifiability warnings.
+def newey_west_meat(scores, series) -> np.ndarray:
+    """M = Σ_records [Γ_0 + Σ_{l=1..L} (1 − l/(L+1))·(Γ_l + Γ_lᵀ)] of the module docstring.
 
-    ``checked`` names the parameters whose relative standard error is checked
-    (those with a nonzero physical value; default all); singular directions
-    and high correlations are reported for all.
+    ``scores`` (m, n) are the rows' contributions to the gradient, Σ rows = Jᵀr;
+    ``series`` is a list of integer arrays, one per independent record, of
+    shape (T, C): the rows of time step t and channel c. L is
+    :func:`newey_west_lags` of each record's T.
+    """
+    n = scores.shape[1]
+    meat = np.zeros((n, n))
+    for rows in series:
+        g = scores[np.asarray(rows)].sum(axis=1)           # (T, n)
+        lags = newey_west_lags(len(g))
+        meat += g.T @ g
+        for lag in range(1, min(lags, len(g) - 1) + 1):
+            gamma = g[lag:].T @ g[:-lag]
+            meat += (1.0 - lag / (lags + 1.0)) * (gamma + gamma.T)
+    return meat
+
+
+def estimate_from_jacobian(names, start, values, jacobian, residuals, series=None, scores=None,
+                           checked=None, correlated=None) -> ParameterEstimate:
+    """:class:`ParameterEstimate` with its covariance (module docstring) and warnings.
+
+    Without ``series`` the residuals are taken as white, Cov = s²·(JᵀJ)⁻¹;
+    with it, the Newey–West sandwich (:func:`newey_west_meat`) of ``scores``,
+    by default the rows of J·r (g_tc = J_tcᵀ·r_tc). ``checked`` names
+    the parameters whose relative standard error is checked (those with a
+    nonzero physical value; default all), ``correlated`` those of which a
+    pair that is nearly collinear is reported (default all); singular
+    directions are reported for all.
     """
     jacobian = np.asarray(jacobian, dtype=float)
     residuals = np.asarray(residuals, dtype=float)
@@ -119,7 +136,16 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals,
     with np.errstate(divide="ignore"):
         inverse_sq = np.where(tiny, np.inf, 1.0 / np.square(singular))
     finite = np.where(np.isfinite(inverse_sq), inverse_sq, 0.0)
-    covariance = variance_inflation * s2 * (vt.T * finite) @ vt
+    bread = (vt.T * finite) @ vt
+    white = s2 * bread
+    if series is None:
+        covariance = white
+    else:
+        meat = newey_west_meat(jacobian * residuals[:, None] if scores is None else scores,
+                               series)
+        covariance = (m / dof) * bread @ meat @ bread
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inflation = np.where(np.diag(white) > 0.0, np.diag(covariance) / np.diag(white), 1.0)
     for j in np.flatnonzero(tiny):
         involved = [names[i] for i in np.flatnonzero(np.abs(vt[j]) > 0.3)]
         warnings.append("not identifiable from these data: the Jacobian is singular along "
@@ -128,7 +154,7 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals,
             covariance[i, i] = np.inf
     estimate = ParameterEstimate(tuple(names), np.asarray(start, float), np.asarray(values, float),
                                  covariance, math.sqrt(float(residuals @ residuals) / m), m,
-                                 variance_inflation, warnings)
+                                 inflation, warnings)
     se = estimate.standard_errors
     corr = estimate.correlation
     for i, name in enumerate(names):
@@ -139,11 +165,12 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals,
             warnings.append(f"{name}: poorly identifiable from these data (standard error "
                             f"{se[i]:.3g} is {se[i] / value:.0%} of the estimate)")
         for k in range(i + 1, len(names)):
-            if abs(corr[i, k]) > MAX_ABS_CORRELATION:
+            pair_checked = correlated is None or name in correlated or names[k] in correlated
+            if pair_checked and abs(corr[i, k]) > MAX_ABS_CORRELATION:
                 warnings.append(f"{name} and {names[k]}: correlated {corr[i, k]:+.3f}, the data "
                                 "determine a combination of them, not each")
     return estimate
 
 
 __all__ = ["MAX_ABS_CORRELATION", "MAX_CONDITION", "MAX_RELATIVE_STANDARD_ERROR",
-           "ParameterEstimate", "estimate_from_jacobian", "residual_correlation_factor"]
+           "ParameterEstimate", "estimate_from_jacobian", "newey_west_lags", "newey_west_meat"]
