@@ -38,6 +38,9 @@ aerostate_estimator:
     density_kgpm3: 1.225
     density_time_constant_s: 0.1
     # gating, ordering, staleness, alerts
+    angular_accel_std_radps2: 50.0
+    jerk_std_mps3: 500.0
+    surface_rate_std_deg_s: 60.0
     gate: 5.0
     rejection_timeout_s: 0.5
     reorder_window_s: 0.02

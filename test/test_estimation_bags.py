@@ -84,7 +84,7 @@ def test_robust_to_time_constants_30_percent_off(repo_root, scale):
 
 def _broken_jacobian(model, factor):
     jacobian = model.output_jacobian
-    model.output_jacobian = lambda x, u: factor * jacobian(x, u)
+    model.output_jacobian = lambda *args: factor * jacobian(*args)
     return model
 
 

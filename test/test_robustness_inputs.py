@@ -250,12 +250,18 @@ SPIKES = {   # channel: (time, alteration of the record, gated measurement that 
     "accelerometer z": (4.5, lambda r: setattr(r, "linear_acceleration",
                                                r.linear_acceleration * [1.0, 1.0, 1.5]), "C_Z"),
     "gyro p": (5.0, lambda r: setattr(r, "angular_velocity",
-                                      r.angular_velocity + [2.0, 0.0, 0.0]), "C_l"),
-    "elevator": (5.5, lambda r: setattr(r, "elevator", r.elevator + 0.4), "C_Z"),
+                                      r.angular_velocity + [2.0, 0.0, 0.0]), "gyro"),
+    "gyro q": (5.2, lambda r: setattr(r, "angular_velocity",
+                                      r.angular_velocity + [0.0, 30.0, 0.0]), "gyro"),
+    "accelerometer x": (5.4, lambda r: setattr(r, "linear_acceleration",
+                                               r.linear_acceleration + [60.0, 0.0, 0.0]),
+                        "accelerometer"),
+    "elevator": (5.5, lambda r: setattr(r, "elevator", r.elevator + 0.4), "controls"),
 }
 _KIND = {"airspeed": records.AirData, "alpha vane": records.AirData,
          "beta vane": records.AirData, "dynamic pressure": records.DynamicPressure,
          "accelerometer z": records.ImuSample, "gyro p": records.ImuSample,
+         "gyro q": records.ImuSample, "accelerometer x": records.ImuSample,
          "elevator": records.Controls}
 
 

@@ -34,8 +34,11 @@ fusing it made the x RMSE 2.4–6× worse.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
 with test ratio > 1 is rejected and counted. This holds for the fused
-coefficients, the air-data airspeed, α and β, and the density 2q̄/V²
-implied by the dynamic pressure. A single-sample spike is rejected; a
+coefficients, the air-data airspeed, α and β, the density 2q̄/V² implied
+by the dynamic pressure, and each gyro, accelerometer and control-surface
+component against its previous value
+(:class:`~aerostate_ros.estimation.rate_gate.ChangeGate`; a rejected one is
+held at its last accepted value). A single-sample spike is rejected; a
 measurement rejected for ``rejection_timeout_s`` is a sustained shift and
 is accepted (counted in ``shifts_accepted``): for a coefficient the filter
 restarts with the bias's 1σ widened to the shift, for the air data the
@@ -69,8 +72,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.filter import FlowStateFilter, ProcessNoise
+from aerostate_ros.estimation.rate_gate import (CONTROLS, IMU_SENSORS, ChangeGate,
+                                                control_components, imu_components)
 from aerostate_ros.estimation.kinematics import (AIR_DATA_NAMES, AirDataTracker,
                                                  AngularAccelerationFit)
 from aerostate_ros.estimation.measurements import CoefficientExtractor
@@ -199,12 +205,15 @@ class FlowStateEstimator:
         self.settings = new
         self._configure(new)
         self._tracker.configure(new)
+        self._imu_gate.configure(imu_components(new), new.gate, new.rejection_timeout_s)
+        self._controls_gate.configure(control_components(new), new.gate,
+                                      new.rejection_timeout_s)
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
         self._filter.gate = new.gate
 
     def _new_health(self) -> dict:
-        gated = self._fused + AIR_DATA_NAMES + (DENSITY,)
+        gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
         return {
             "records": {name: 0 for name in INPUT_NAMES},
             "invalid_records": {name: 0 for name in INPUT_NAMES},
@@ -227,6 +236,8 @@ class FlowStateEstimator:
     def _start(self) -> None:
         s = self.settings
         self._tracker = AirDataTracker(s)
+        self._imu_gate = ChangeGate(imu_components(s), s.gate, s.rejection_timeout_s)
+        self._controls_gate = ChangeGate(control_components(s), s.gate, s.rejection_timeout_s)
         self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
         self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
                                        self._bias_noise, s.gate, keep_history=self.keep_history)
@@ -296,6 +307,7 @@ class FlowStateEstimator:
         elif name == "dynamic_pressure":
             self._dynamic_pressure(record)
         else:
+            record = self._controls(record)
             self._controls_before = self._last.get("controls")
         self._last[name] = record
         return []
@@ -312,7 +324,9 @@ class FlowStateEstimator:
         tracker = self._tracker
         previous = self._air_usable
         self._air_usable = record
-        if tracker.initialized:
+        if tracker.initialized and t - tracker.imu_t <= self._timeouts["imu"]:
+            # (with the IMU stale there are no rates for the boom correction and nothing to
+            # predict with: the air data are taken up again when the IMU returns)
             tracker.predict(t)
             if previous is None or t - previous.t > s.air_data_timeout_s:
                 # back after a gap: the IMU-only velocity has drifted, take the measurement
@@ -385,19 +399,26 @@ class FlowStateEstimator:
 
     def _imu(self, record) -> list:
         t = record.t
-        w = record.angular_velocity
-        f = record.linear_acceleration
         s = self.settings
         if self._imu_t is not None and t - self._imu_t > self._timeouts["imu"]:
             self._fit.reset()          # after an IMU gap: the fit's window would span it
+            self._imu_gate.reset()
         self._imu_t = t
+        w, f = record.angular_velocity, record.linear_acceleration
+        used, events = self._imu_gate.check(t, (w[0], w[1], w[2], f[0], f[1], f[2]))
+        if events:
+            w, f = used[:3], used[3:]
+        self._count_gated(IMU_SENSORS, events)
+        flags = ()
         fit = self._fit.push(t, w)
         self._last["imu"] = record
-        flags = ()
         tracker = self._tracker
         if tracker.initialized:
             if t - tracker.t > self._timeouts["imu"]:
-                tracker.bridge_gap(t, w, f)     # every input was silent: nothing to integrate
+                tracker.bridge_gap(t, w, f)     # no IMU: nothing to integrate the gap with
+                air = self._air_usable
+                if air is not None and t - air.t <= s.air_data_timeout_s:
+                    tracker.reset_velocity(air.airspeed, air.alpha, air.beta)
             else:
                 tracker.add_imu(t, w, f)
             problem = tracker.divergence()
@@ -493,6 +514,28 @@ class FlowStateEstimator:
         self._health["estimates"] += 1
         return [self._estimate(t, u, alpha, beta, qbar, measured, innovations, ratios, rejected,
                                stale, flags)]
+
+    def _count_gated(self, names, events) -> None:
+        counts = self._health
+        for name in names:
+            event = events.get(name)
+            if event is None:
+                counts["fused"][name] += 1
+            elif event == "rejected":
+                counts["rejected"][name] += 1
+            else:
+                counts["shifts_accepted"][name] += 1
+                self._shift_accepted = True
+
+    def _controls(self, record):
+        """The record with its spiked surfaces held at their last accepted positions."""
+        last = self._last.get("controls")
+        if last is not None and record.t - last.t > self._timeouts["controls"]:
+            self._controls_gate.reset()        # after a gap: no reference to hold to
+        used, events = self._controls_gate.check(
+            record.t, (record.elevator, record.aileron, record.rudder))
+        self._count_gated((CONTROLS,), events)
+        return records.Controls(record.t, *used) if events else record
 
     def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
         """The model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""

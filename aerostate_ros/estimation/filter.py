@@ -41,8 +41,6 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import lapack
 
-from aerostate_ros.model.aircraft import COEFFICIENTS
-
 
 class _ModelEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the state prediction replaced by the model's step.
@@ -124,7 +122,6 @@ class FlowStateFilter:
                  keep_history: bool = False):
         self.model = model
         self.outputs = tuple(outputs)
-        self._rows = [COEFFICIENTS.index(name) for name in self.outputs]
         self.process_noise = process_noise
         self.gate = gate
         self.n = n = model.n_states
@@ -233,11 +230,9 @@ class FlowStateFilter:
         x = kf.x
         n = self.n
         states = x[:n].tolist()           # Python floats: numpy scalars are 5x slower
-        out = self.model.outputs(states, u)
+        out = self.model.outputs(states, u, self.outputs)
         H = self._H
-        jacobian = self.model.output_jacobian(states, u)
-        for i, row in enumerate(self._rows):
-            H[i, :n] = jacobian[row]
+        H[:, :n] = self.model.output_jacobian(states, u, self.outputs)
         S = ((H @ kf.P) * H).sum(axis=1).tolist()
         gate2 = self.gate * self.gate
         predicted, innovations, ratios, fused = [], [], [], []

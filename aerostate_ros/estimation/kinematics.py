@@ -130,6 +130,11 @@ class AirDataTracker:
     def initialized(self) -> bool:
         return self.t is not None
 
+    @property
+    def imu_t(self) -> float:
+        """Stamp of the last IMU sample taken."""
+        return self._sample_t
+
     def initialize(self, t: float, airspeed: float, alpha: float, beta: float,
                    rates, specific_force) -> None:
         """Start at the measured air data and an IMU sample at ``t``; gravity from level,
@@ -167,10 +172,16 @@ class AirDataTracker:
     def bridge_gap(self, t: float, rates, specific_force) -> None:
         """Take up the IMU again at ``t`` after a gap in which nothing measured the motion
         (a prediction across it would integrate the last sample over all of it): start
-        again as :meth:`initialize` does, from the velocity held and this IMU sample; the
-        next air data set the velocity (the estimator resets it after an air-data gap)."""
+        again as :meth:`initialize` does from the velocity held and this IMU sample, but keep
+        the gravity estimate, its uncertainty widened by ±0.3 g (the attitude may have
+        changed): initialize's g = −f assumes unaccelerated flight, wrong by g's in a
+        manoeuvre. The next air data set the velocity (the estimator resets it after an
+        air-data gap)."""
         V, alpha, beta = angles(self._boom_velocity(self._kf.x, self._sample[:3]))
+        gravity, gravity_cov = self._kf.x[3:].copy(), self._kf.P[3:, 3:].copy()
         self.initialize(t, V, alpha, beta, rates, specific_force)
+        self._kf.x[3:] = gravity
+        self._kf.P[3:, 3:] = gravity_cov + np.eye(3) * 3.0 ** 2
 
     def divergence(self) -> str | None:
         """Why the tracker has diverged, or None: a non-finite mean or covariance, or a speed

@@ -124,6 +124,15 @@ class EstimatorSettings:
         "low-pass time constant of the density implied by dynamic pressure and airspeed", "s",
         0.0, 100.0, runtime=True)
 
+    angular_accel_std_radps2: float = _setting(
+        "IMU spike gate: 1-sigma of the angular acceleration between two IMU samples (a gyro "
+        "axis changing faster is a spike)", "rad/s^2", 0.1, 100000.0, runtime=True)
+    jerk_std_mps3: float = _setting(
+        "IMU spike gate: 1-sigma of the rate of change of the specific force between two IMU "
+        "samples", "m/s^3", 1.0, 1000000.0, runtime=True)
+    surface_rate_std_deg_s: float = _setting(
+        "control-surface spike gate: 1-sigma of a surface's rate between two samples", "deg/s",
+        0.1, 100000.0, runtime=True)
     gate: float = _setting(
         "innovation gate in sigmas: a measurement whose test ratio innovation^2/(gate^2 S) "
         "exceeds 1 is rejected", "sigma", 1.0, 100.0, runtime=True)

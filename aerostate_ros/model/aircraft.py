@@ -140,7 +140,9 @@ class Aircraft(RelaxationModel):
         tau = self.flow.tau1_s(airspeed)
         return [tau, tau]
 
-    def outputs(self, x, u: Inputs) -> dict:
+    def outputs(self, x, u: Inputs, names=COEFFICIENTS) -> dict:
+        """The coefficients (Eqs. 10–14) named in ``names``, all by default (the Kalman
+        filter asks for the ones it fuses only, every sample)."""
         d = self.d
         a = u.alpha
         V = (max(u.airspeed, MIN_AIRSPEED_MPS) if type(u.airspeed) is float
@@ -151,31 +153,42 @@ class Aircraft(RelaxationModel):
         rn = u.r * self.geometry.span_m / V
         bdn = u.beta_dot * self.geometry.span_m / V
         g = blend(x[0], self.blend_a)
-        return {
-            "C_X": self._X0(a) + d["C_Xq"] * qn + d["C_Xde"] * u.elevator,
-            "C_Y": (d["C_Ybeta"] * u.beta + d["C_Yp"] * pn + d["C_Yr"] * rn
-                    + d["C_Yda"] * u.aileron + d["C_Ydr"] * u.rudder),
-            "C_Z": (self._Z1(a) * g + self._Z2(a) * (1.0 - g)
-                    + d["C_Zq"] * qn + d["C_Zalpha_dot"] * adn + d["C_Zde"] * u.elevator),
-            "C_l": (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * pn + d["C_lr"] * rn
-                    + d["C_lbeta_dot"] * bdn + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder),
-            "C_m": (self._m1(a) * g + self._m2(a) * (1.0 - g)
-                    + d["C_mq"] * qn + d["C_malpha_dot"] * adn + d["C_mde"] * u.elevator),
-            "C_n": (self._nbeta(a) * u.beta + d["C_np"] * pn + d["C_nr"] * rn
-                    + d["C_nda"] * u.aileron + d["C_ndr"] * u.rudder),
-        }
+        out = {}
+        if "C_X" in names:
+            out["C_X"] = self._X0(a) + d["C_Xq"] * qn + d["C_Xde"] * u.elevator
+        if "C_Y" in names:
+            out["C_Y"] = (d["C_Ybeta"] * u.beta + d["C_Yp"] * pn + d["C_Yr"] * rn
+                          + d["C_Yda"] * u.aileron + d["C_Ydr"] * u.rudder)
+        if "C_Z" in names:
+            out["C_Z"] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g) + d["C_Zq"] * qn
+                          + d["C_Zalpha_dot"] * adn + d["C_Zde"] * u.elevator)
+        if "C_l" in names:
+            out["C_l"] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * pn + d["C_lr"] * rn
+                          + d["C_lbeta_dot"] * bdn + d["C_lda"] * u.aileron
+                          + d["C_ldr"] * u.rudder)
+        if "C_m" in names:
+            out["C_m"] = (self._m1(a) * g + self._m2(a) * (1.0 - g) + d["C_mq"] * qn
+                          + d["C_malpha_dot"] * adn + d["C_mde"] * u.elevator)
+        if "C_n" in names:
+            out["C_n"] = (self._nbeta(a) * u.beta + d["C_np"] * pn + d["C_nr"] * rn
+                          + d["C_nda"] * u.aileron + d["C_ndr"] * u.rudder)
+        return out
 
-    def output_jacobian(self, x, u: Inputs):
-        """∂C/∂x, a (6, 2) array in COEFFICIENTS order; for the Kalman filter.
+    def output_jacobian(self, x, u: Inputs, names=COEFFICIENTS):
+        """∂C/∂x of the coefficients named in ``names``, a (len(names), 2) array; for the
+        Kalman filter.
 
         Only C_Z and C_m depend on x (through g), and only C_l on C_l^vor.
         """
         a = u.alpha
-        slope = blend_slope(x[0], self.blend_a)
-        jac = np.zeros((6, 2))
-        jac[2, 0] = (self._Z1(a) - self._Z2(a)) * slope
-        jac[4, 0] = (self._m1(a) - self._m2(a)) * slope
-        jac[3, 1] = 1.0
+        jac = np.zeros((len(names), 2))
+        for i, name in enumerate(names):
+            if name == "C_Z":
+                jac[i, 0] = (self._Z1(a) - self._Z2(a)) * blend_slope(x[0], self.blend_a)
+            elif name == "C_m":
+                jac[i, 0] = (self._m1(a) - self._m2(a)) * blend_slope(x[0], self.blend_a)
+            elif name == "C_l":
+                jac[i, 1] = 1.0
         return jac
 
     def static_outputs(self, alpha) -> dict:
