@@ -4,6 +4,8 @@ The bags are synthesized here with a seed that is not bundled in bags/, with
 the default sensor noise; the fit starts 40% off every parameter.
 """
 
+import contextlib
+import io
 import math
 
 import numpy as np
@@ -45,14 +47,25 @@ def fresh_bags(tmp_path_factory):
     return bags
 
 
-def test_fit_from_40_percent_off_meets_the_issue_targets(run_aerostate, repo_root, tmp_path,
-                                                        fresh_bags):
-    start = _start_40_percent_off(repo_root, tmp_path / "start.yaml")
-    out, plot = tmp_path / "fit.yaml", tmp_path / "fit.png"
-    done = run_aerostate("identify", fresh_bags["pitch_up_60"], fresh_bags["roll_oscillation_35"],
-                         "--config", start, "--out", out, "--plot", plot)
-    assert done.returncode == 0, done.stderr
-    assert "parameter" in done.stdout and "std error" in done.stdout
+@pytest.fixture(scope="module")
+def identified(repo_root, tmp_path_factory, fresh_bags):
+    """`aerostate identify` of both bags from 40% off: (exit status, stdout, FIT.yaml, plot)."""
+    from aerostate_ros.cli import main
+    directory = tmp_path_factory.mktemp("fit")
+    start = _start_40_percent_off(repo_root, directory / "start.yaml")
+    out, plot = directory / "fit.yaml", directory / "fit.png"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        status = main(["identify", str(fresh_bags["pitch_up_60"]),
+                       str(fresh_bags["roll_oscillation_35"]), "--config", str(start),
+                       "--out", str(out), "--plot", str(plot)])
+    return status, stdout.getvalue(), out, plot
+
+
+def test_fit_from_40_percent_off_meets_the_issue_targets(identified, fresh_bags):
+    status, stdout, out, plot = identified
+    assert status == 0
+    assert "parameter" in stdout and "std error" in stdout
     assert plot.stat().st_size > 10_000
 
     model = load_model(out)                      # loads as it is, identification: ignored
@@ -73,6 +86,43 @@ def test_fit_from_40_percent_off_meets_the_issue_targets(run_aerostate, repo_roo
     assert corr.shape == (7, 7) and np.allclose(np.diag(corr), 1.0)
     assert [b["path"] for b in block["bags"]] == [str(fresh_bags["pitch_up_60"]),
                                                   str(fresh_bags["roll_oscillation_35"])]
+    # the C_Z residuals are correlated (0.1 s smoothing, noisy α): the sandwich widens a1, α*
+    assert fitted["a1"]["variance_inflation"] > 1.2
+    assert fitted["alpha_star"]["variance_inflation"] > 1.2
+    assert not block["warnings"], block["warnings"]
+
+
+def test_sensor_biases_are_recovered(identified, fresh_bags):
+    """Vane and accelerometer biases per bag against those the synthesis drew (its metadata)."""
+    from aerostate_ros.bag import BagReader
+    biases = yaml.safe_load(identified[2].read_text())["identification"]["sensor_biases"]
+    for b, preset in enumerate(("pitch_up_60", "roll_oscillation_35"), start=1):
+        with BagReader(fresh_bags[preset]) as reader:
+            drawn = yaml.safe_load(reader.metadata()["sensor_errors"])
+        for name, true in (("alpha_bias", drawn["vane_bias_deg"][0]),
+                           ("beta_bias", drawn["vane_bias_deg"][1]),
+                           ("accel_bias_z", drawn["accel_bias_mps2"][2])):
+            fitted = biases[f"{name}[{b}]"]
+            assert abs(fitted["estimate"] - true) < 4.0 * fitted["standard_error"], (name, b, true)
+
+
+def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identified, tmp_path,
+                                                                        repo_root):
+    """x RMSE of the estimator on this seed's pitch_up_90, fitted against true configuration.
+
+    Issue 6 asks for within 10%; over 20 seeds the calibration
+    (``python -m aerostate_ros.identification.calibration --prediction``) meets
+    that for most seeds, not all (README, Identification): blend_a's ±5%
+    moves the x the estimator reads from C_Z. This test holds the fit to
+    25% on its seed, so that a broken fit or configuration fails it.
+    """
+    from aerostate_ros.cli import main
+    from aerostate_ros.identification.calibration import x_rmse
+    held_out = tmp_path / f"pitch_up_90_{SEED}.mcap"
+    assert main(["synth", "pitch_up_90", "--seed", str(SEED), "--out", str(held_out)]) == 0
+    true = x_rmse(held_out, load_model(repo_root / "config" / "generic_fighter.yaml"))
+    fitted = x_rmse(held_out, load_model(identified[2]))
+    assert fitted < 1.25 * true, (fitted, true)
 
 
 def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root):

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# A parameter is reported as not identifiable when its relative standard error
-# exceeds this, or when it is this correlated with another one.
+# A parameter is reported as not identifiable when its standard error exceeds
+# this fraction of its start or estimate, or when it is this correlated with another.
 MAX_RELATIVE_STANDARD_ERROR = 0.5
 MAX_ABS_CORRELATION = 0.98
 # Condition number of J beyond which (JᵀJ)⁻¹ is numerically meaningless.
@@ -157,13 +157,16 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals, series=Non
                                  inflation, warnings)
     se = estimate.standard_errors
     corr = estimate.correlation
+    start = np.asarray(start, dtype=float)
     for i, name in enumerate(names):
-        value = abs(values[i])
-        relative = checked is None or name in checked
-        if (relative and np.isfinite(se[i]) and value > 0.0
-                and se[i] > MAX_RELATIVE_STANDARD_ERROR * value):
+        # against the smaller of start and estimate: an estimate that ran off
+        # to several times its start on noise has a small relative error
+        magnitudes = [m for m in (abs(values[i]), abs(start[i])) if m > 0.0]
+        relative = (checked is None or name in checked) and magnitudes
+        limit = MAX_RELATIVE_STANDARD_ERROR * min(magnitudes) if relative else np.inf
+        if np.isfinite(se[i]) and se[i] > limit:
             warnings.append(f"{name}: poorly identifiable from these data (standard error "
-                            f"{se[i]:.3g} is {se[i] / value:.0%} of the estimate)")
+                            f"{se[i]:.3g}, start {start[i]:.4g}, estimate {values[i]:.4g})")
         for k in range(i + 1, len(names)):
             pair_checked = correlated is None or name in correlated or names[k] in correlated
             if pair_checked and abs(corr[i, k]) > MAX_ABS_CORRELATION:
