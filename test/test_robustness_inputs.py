@@ -328,6 +328,31 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
 
 
+def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recover():
+    """Found by the property test: garbage air data arriving early with later stamps made
+    the reorder window drop the good IMU and air data of 0.2 s; the tracker, back from the
+    IMU gap, took the garbage (velocity reversed, α ≈ 172°) and rejected the good air data
+    until their sustained shift was accepted 0.5 s later; meanwhile a C_Z "shift" had put
+    the garbage into the C_Z bias, which then held x near 0 through the pitch-up (x RMSE
+    0.19 two seconds after the garbage ended)."""
+    start, end = 1.0, 1.25
+    inputs = []
+    for record in bag_records(BAG, until=5.0):
+        if start < record.t <= end and isinstance(record, (records.ImuSample,
+                                                           records.AirData)):
+            if isinstance(record, records.ImuSample) and record.t <= end - 0.03:
+                continue                                   # the IMU's good samples lost
+            if isinstance(record, records.AirData):
+                record.velocity = -1.25 * record.velocity + [0.0, -90.0, 0.0]
+        inputs.append(record)
+    p = pipeline()
+    out = run_records(p, inputs)
+    assert p.estimator.health["shifts_accepted"]["alpha"] >= 1
+    t, error = x_error([e for e in out if end + 2.0 <= e.t <= end + 2.25], BAG)
+    assert len(t) >= 40 and np.sqrt(np.mean(error ** 2)) <= X_TARGET
+    assert all(all_finite(e) for e in out)
+
+
 def test_a_sustained_density_shift_is_accepted():
     inputs = bag_records(BAG, until=5.0)
     _shift_from(inputs, 3.0, records.DynamicPressure, lambda r: setattr(r, "pascal",

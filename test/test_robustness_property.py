@@ -30,6 +30,7 @@ state no estimator should bridge) both are reset, the node through its
 """
 
 import math
+import os
 import random
 
 import numpy as np
@@ -51,7 +52,11 @@ BAG = "pitch_up_60"
 BAG_LENGTH_S = 15.0                # stamps of the loop k are shifted by k x this
 BURST_S = 0.25
 RECOVERY_WINDOW_S = (2.0, 2.25)    # after the burst
-EXAMPLES = 19
+# CI runs the same 28 examples every time (derandomized). AEROSTATE_PROPERTY_EXPLORE=N runs
+# N fresh random examples instead (pick them with pytest's --hypothesis-seed): how the defect
+# behind test_air_data_reversed_during_an_imu_gap_... was found.
+EXPLORE = int(os.environ.get("AEROSTATE_PROPERTY_EXPLORE", "0"))
+EXAMPLES = EXPLORE or 28
 MIN_GENERATED = 10_000
 NAN, INF = math.nan, math.inf
 
@@ -369,18 +374,12 @@ def _drain(rig) -> None:
         assert spins < 400, f"outputs not received: {dict(published)} vs {outputs.received}"
 
 
-# Known intermittent defect (open in issue 7): under heavy load (load average 7) one
-# run of a burst recovered to x RMSE 0.88 instead of <= 0.05 and passed on replay
-# (hypothesis FlakyFailure), so recovery depends on message timing through the node.
-# Not strict so CI is not gated on it; it still runs and reports XPASS/XFAIL every time.
-@pytest.mark.xfail(strict=False, reason="intermittent timing-dependent recovery after a burst "
-                   "through the node (issue 7, see the comment above)")
 def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_recovers(rig):
     stream = rig["stream"]
     x_truth = truth(BAG)
     _advance(rig, 3.0)                                    # start from a running filter
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
+    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=not EXPLORE,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(burst_strategy)
     def one_burst(drawn):
@@ -420,7 +419,7 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
           f"{rig['node'].dropped_counts()}; health {rig['node'].estimator.health['divergences']}"
           f" divergences, {sum(rig['node'].estimator.health['shifts_accepted'].values())} "
           f"shifts accepted, {rig['core'].validator.new_timelines} new time lines")
-    assert rig["generated"] >= MIN_GENERATED
+    assert rig["generated"] >= (MIN_GENERATED if not EXPLORE else 1)
     assert all(all_finite(e) and np.isfinite(measured_for_publication(e)).all() for e in core)
     assert len(node_estimates) == len(core)
     assert [e.t for e in node_estimates] == [e.t for e in core]

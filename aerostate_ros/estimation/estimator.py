@@ -42,8 +42,12 @@ held at its last accepted value). A single-sample spike is rejected; a
 measurement rejected for ``rejection_timeout_s`` is a sustained shift and
 is accepted (counted in ``shifts_accepted``): for a coefficient the filter
 restarts with the bias's 1σ widened to the shift, for the air data the
-tracker's velocity is reset to the measurement, for the density it is set
-to the sample.
+tracker's velocity is reset to the measurement and the flow-state filter
+restarted (its x and biases were estimated with the tracker's wrong α, β,
+V), for the density it is set to the sample. No coefficient shift is
+taken while the air data are being rejected: the coefficient innovations
+are then those of doubtful α, β, V, and a bias that took them up would
+hold x off for seconds after the air data are right again.
 
 Predict only (no coefficient update, counted by reason): stale air data
 (older than ``air_data_timeout_s`` at an IMU stamp), dynamic pressure below
@@ -249,6 +253,7 @@ class FlowStateEstimator:
         self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
         self._density_rejected_since = math.inf
         self._shift_accepted = False
+        self._air_data_shifted = False  # the tracker was reset to the air data: restart the filter
         self._imu_t = None
         self._controls_before = None
         self._pressure_pending = None
@@ -353,10 +358,12 @@ class FlowStateEstimator:
             if record.t - since[key] >= self.settings.rejection_timeout_s:
                 shifted.append(key)
         if shifted:      # a sustained shift: the measurement is right, not the tracker
-            tracker.reset_velocity(record.airspeed, record.alpha, record.beta)
+            tracker.reset_velocity(record.airspeed, record.alpha, record.beta,
+                                   gravity_in_doubt=True)
             for key in shifted:
                 counts["shifts_accepted"][key] += 1
             self._shift_accepted = True
+            self._air_data_shifted = True
             self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
 
     def _dynamic_pressure(self, record) -> None:
@@ -496,14 +503,23 @@ class FlowStateEstimator:
                     since[i] = min(since[i], t)
                     counts["rejected"][name] += 1
         problem = filt.divergence()
-        shifted = [i for i, v in enumerate(since) if t - v >= s.rejection_timeout_s]
+        # While the air data are rejected the tracked α, β, V are in doubt, and with them
+        # every coefficient innovation: no coefficient shift is taken as real then.
+        air_in_doubt = any(v < math.inf for v in self._air_rejected_since.values())
+        shifted = [] if air_in_doubt else [
+            i for i, v in enumerate(since) if t - v >= s.rejection_timeout_s]
         if problem is not None or "diverged" in flags:
             if problem is not None:
                 self._diverged(t, problem)
                 flags += ("diverged",)
             self._restart_filter(u)
+        elif self._air_data_shifted:
+            # the tracker was wrong until now: so were the α, β, V the flow states and the
+            # coefficient biases were estimated with
+            self._restart_filter(u)
         elif shifted:
             self._accept_shift(u, z, shifted)
+        self._air_data_shifted = False
         if self._shift_accepted:
             flags += ("shift_accepted",)
             self._shift_accepted = False

@@ -154,9 +154,13 @@ class AirDataTracker:
         self._slope = np.zeros(6)
         self._interval = 0.0
 
-    def reset_velocity(self, airspeed: float, alpha: float, beta: float) -> None:
+    def reset_velocity(self, airspeed: float, alpha: float, beta: float,
+                       gravity_in_doubt: bool = False) -> None:
         """Take the velocity from an air-data sample now (after a gap, or a sustained shift
-        the gate would otherwise reject for good); gravity and its uncertainty are kept."""
+        the gate would otherwise reject for good); gravity and its uncertainty are kept,
+        the uncertainty widened by ±0.3 g when ``gravity_in_doubt`` (after a sustained
+        shift: the tracker was wrong, and the gravity it estimated with the wrong velocity
+        may be too)."""
         ca, cb = math.cos(alpha), math.cos(beta)
         v_boom = (airspeed * ca * cb, airspeed * math.sin(beta), airspeed * math.sin(alpha) * cb)
         v = np.subtract(v_boom, cross(self._imu_line(self.t)[:3], self.boom))
@@ -167,6 +171,8 @@ class AirDataTracker:
         P[:3, :] = 0.0
         P[:, :3] = 0.0
         P[:3, :3] = jac @ self.R @ jac.T
+        if gravity_in_doubt:
+            P[3:, 3:] += np.eye(3) * 3.0 ** 2
         kf.P = P
 
     def bridge_gap(self, t: float, rates, specific_force) -> None:
