@@ -24,6 +24,9 @@ aerostate_estimator:
     C_m_bias_random_walk: 0.0005
     C_l_bias_std: 0.001
     C_l_bias_random_walk: 0.0001
+    # online identification of tau1, tau2 (0: off)
+    tau_online_std: 0.0
+    tau_online_random_walk: 0.0
     # instrumentation (the aircraft's data sheet)
     accel_noise_mps2: 0.014
     gyro_noise_deg_s: 0.07

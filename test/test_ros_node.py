@@ -328,6 +328,19 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
     assert "imu_link" in imu_status.message
 
 
+def test_online_time_constants_are_published_on_flow_state(harness):
+    h = harness(Parameter("tau_online_std", value=0.3))
+    h.send_all(stream(0.0, 0.2))
+    h.spin_until(lambda: h.flow_states and len(h.flow_states) == len(h.estimates),
+                 "flow states received")
+    msg, estimate = h.flow_states[-1], h.estimates[-1]
+    assert list(msg.name) == list(estimate.state_names) + ["tau1", "tau2"]
+    n = len(estimate.state_names)
+    assert list(msg.position[n:]) == list(estimate.time_constants.values())
+    assert list(msg.effort[n:]) == list(estimate.time_constant_std.values())
+    assert all(e > 0.0 for e in msg.effort[n:])
+
+
 # -- time: sim time, staleness, reorder window ------------------------------------
 
 def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):

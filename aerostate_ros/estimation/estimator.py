@@ -90,6 +90,8 @@ INPUT_NAMES = ("air_data", "dynamic_pressure", "imu", "controls")
 # The gated measurement of the dynamic pressure: the density it implies with the airspeed.
 DENSITY = "density"
 PREDICT_ONLY_REASONS = ("stale_air_data", "low_dynamic_pressure", "no_measurement")
+# Estimated online with tau_online_std > 0 (Goman & Khrabrov 1994, Eq. 3), in c/V.
+TIME_CONSTANTS = ("tau1", "tau2")
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
 _SAME_INSTANT_S = 1e-4
 
@@ -115,7 +117,9 @@ class Estimate:
     ``alpha_clamped``, ``beta_clamped`` (the model took α or β clamped to its
     range; ``alpha``/``beta`` are the measured values), ``low_dynamic_pressure``,
     ``predict_only``, ``shift_accepted``, ``diverged`` (the filter restarted
-    in this step).
+    in this step). ``time_constants`` (and ``time_constant_std``): the online
+    estimates of ``tau1`` and ``tau2`` (c/V) with ``tau_online_std`` > 0, else
+    empty.
     """
 
     t: float
@@ -140,6 +144,8 @@ class Estimate:
     biases: dict = field(default_factory=dict)
     bias_std: dict = field(default_factory=dict)
     flags: tuple = field(default=())
+    time_constants: dict = field(default_factory=dict)
+    time_constant_std: dict = field(default_factory=dict)
 
 
 def require_aircraft(model) -> None:
@@ -181,9 +187,11 @@ class FlowStateEstimator:
     # -- configuration -------------------------------------------------------------
     def _configure(self, settings) -> None:
         names = self.model.state_names
+        # With τ1 in the state, the error of the rate 1/τ1 is estimated, not noise.
+        rate_noise = 0.0 if settings.tau_online_std > 0.0 else settings.x_rate_noise
         self._process_noise = ProcessNoise(
             self.model, [getattr(settings, f"{n}_process_noise") for n in names],
-            math.radians(settings.x_target_noise_deg), settings.x_rate_noise)
+            math.radians(settings.x_target_noise_deg), rate_noise)
         self._initial_std = np.array([getattr(settings, f"{n}_initial_std") for n in names])
         self._bias_std = np.array([getattr(settings, f"{n}_bias_std") for n in self._fused])
         self._bias_noise = np.array([getattr(settings, f"{n}_bias_random_walk")
@@ -211,6 +219,8 @@ class FlowStateEstimator:
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
         self._filter.gate = new.gate
+        if new.tau_online_std > 0.0:
+            self._filter.time_constant_noise = new.tau_online_random_walk
 
     def _new_health(self) -> dict:
         gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
@@ -239,8 +249,12 @@ class FlowStateEstimator:
         self._imu_gate = ChangeGate(imu_components(s), s.gate, s.rejection_timeout_s)
         self._controls_gate = ChangeGate(control_components(s), s.gate, s.rejection_timeout_s)
         self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
+        flow = self.model.flow
+        time_constants = None if s.tau_online_std == 0.0 else (
+            flow.tau1, flow.tau2, s.tau_online_std, s.tau_online_random_walk)
         self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
-                                       self._bias_noise, s.gate, keep_history=self.keep_history)
+                                       self._bias_noise, s.gate, keep_history=self.keep_history,
+                                       time_constants=time_constants)
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
@@ -616,6 +630,7 @@ class FlowStateEstimator:
         mean = self._filter.x
         std = self._filter.std
         x = mean[:n].copy()
+        m = len(self._fused)
         out = model.outputs(x, u)
         static = model.steady_state(Inputs(alpha=u.alpha, airspeed=u.airspeed, beta=u.beta))
         quasi = model.outputs(static, u)
@@ -630,8 +645,18 @@ class FlowStateEstimator:
             quasi_steady=np.array([quasi[name] for name in COEFFICIENTS]),
             innovations=innovations, test_ratios=ratios, rejected=rejected,
             margin=float(x[0]), stale=stale,
-            biases=dict(zip(self._fused, mean[n:].tolist())),
-            bias_std=dict(zip(self._fused, std[n:].tolist())), flags=flags)
+            biases=dict(zip(self._fused, mean[n:n + m].tolist())),
+            bias_std=dict(zip(self._fused, std[n:n + m].tolist())), flags=flags,
+            **self._time_constant_estimates())
+
+    def _time_constant_estimates(self) -> dict:
+        """Estimate's ``time_constants`` and ``time_constant_std`` ({} when not estimated)."""
+        estimated = self._filter.time_constants
+        if estimated is None:
+            return {}
+        values, std = estimated
+        return {"time_constants": dict(zip(TIME_CONSTANTS, values.tolist())),
+                "time_constant_std": dict(zip(TIME_CONSTANTS, std.tolist()))}
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
@@ -644,4 +669,4 @@ class FlowStateEstimator:
         return np.array(self._times), xs[:, :n], std[:, :n]
 
 
-__all__ = ["Estimate", "FlowStateEstimator", "INPUT_NAMES", "require_aircraft"]
+__all__ = ["Estimate", "FlowStateEstimator", "INPUT_NAMES", "TIME_CONSTANTS", "require_aircraft"]

@@ -51,8 +51,8 @@ class _ModelEKF(ExtendedKalmanFilter):
     model's (measurement biases) are random walks: identity rows of F.
     """
 
-    def __init__(self, model, n_biases: int):
-        super().__init__(dim_x=model.n_states + n_biases, dim_z=n_biases)
+    def __init__(self, model, n_biases: int, n_extra: int = 0):
+        super().__init__(dim_x=model.n_states + n_biases + n_extra, dim_z=n_biases)
         self.model = model
         self.F = np.eye(self.dim_x)
         # The model's block of F is diagonal (each state relaxes on its own): a view on it.
@@ -63,6 +63,28 @@ class _ModelEKF(ExtendedKalmanFilter):
         u0, u1, dt = u
         n = self.model.n_states
         self.x[:n], self._decay[:] = self.model.step_with_decay(self.x[:n], u0, u1, dt)
+
+
+class _TimeConstantEKF(_ModelEKF):
+    """:class:`_ModelEKF` with ln τ1 and ln τ2 (c/V) as its last two states, random walks.
+
+    The step takes τ1, τ2 from the state
+    (:meth:`~aerostate_ros.model.aircraft.Aircraft.step_with_time_constants`),
+    and its sensitivities to them fill F's last two columns in the flow-state
+    rows, so that P carries the correlation through which the measurements
+    inform τ1 and τ2. The log keeps them positive and makes their noise
+    relative.
+    """
+
+    def __init__(self, model, n_biases: int):
+        super().__init__(model, n_biases, n_extra=2)
+
+    def predict_x(self, u=0):
+        u0, u1, dt = u
+        n, i = self.model.n_states, self.dim_x - 2
+        self.x[:n], self._decay[:], self.F[:n, i], self.F[:n, i + 1] = (
+            self.model.step_with_time_constants(self.x[:n], u0, u1, dt,
+                                                math.exp(self.x[i]), math.exp(self.x[i + 1])))
 
 
 class ProcessNoise:
@@ -116,10 +138,15 @@ class FlowStateFilter:
 
     A step is :meth:`predict`, then :meth:`update` (``z=None`` when nothing
     is measured), then :meth:`divergence`.
+
+    ``time_constants`` = (τ1, τ2, relative 1σ, random-walk density in 1/√s)
+    adds ln τ1 and ln τ2 as the last two states (online identification,
+    :class:`_TimeConstantEKF`), started at τ1, τ2 (c/V) with that 1σ on their
+    logs; None (the default) leaves the filter as it is without them.
     """
 
     def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise, gate: float,
-                 keep_history: bool = False):
+                 keep_history: bool = False, time_constants=None):
         self.model = model
         self.outputs = tuple(outputs)
         self.process_noise = process_noise
@@ -128,13 +155,21 @@ class FlowStateFilter:
         m = len(self.outputs)
         self.dim = n + m
         self.bias_noise = bias_noise
-        self._kf = _ModelEKF(model, m)
+        self._tau_start = None
+        if time_constants is None:
+            self._kf = _ModelEKF(model, m)
+        else:
+            tau1, tau2, relative_std, random_walk = time_constants
+            self.dim += 2
+            self._tau_start = ([math.log(tau1), math.log(tau2)], relative_std ** 2)
+            self.time_constant_noise = random_walk
+            self._kf = _TimeConstantEKF(model, m)
         self._Q = np.zeros((self.dim, self.dim))
         self._Q_diagonal = self._Q.reshape(-1)[::self.dim + 1]
         self._R = np.zeros((m, m))
         self._R_diagonal = self._R.reshape(-1)[::m + 1]
         self._H = np.zeros((m, self.dim))
-        self._H[:, n:] = np.eye(m)
+        self._H[:, n:n + m] = np.eye(m)
         lower, upper = model.state_bounds
         self._bounds = list(zip(range(n), lower.tolist(), upper.tolist()))
         self.keep_history = keep_history
@@ -148,6 +183,15 @@ class FlowStateFilter:
     @bias_noise.setter
     def bias_noise(self, density) -> None:
         self._bias_variance = [float(d) ** 2 for d in density]
+
+    @property
+    def time_constant_noise(self) -> float:
+        """Random-walk density of ln τ1 and ln τ2, 1/√s (time-constant estimation only)."""
+        return math.sqrt(self._tau_variance[0])
+
+    @time_constant_noise.setter
+    def time_constant_noise(self, density: float) -> None:
+        self._tau_variance = [float(density) ** 2] * 2
 
     # -- state ----------------------------------------------------------------
     @property
@@ -163,19 +207,43 @@ class FlowStateFilter:
     def std(self) -> np.ndarray:
         return np.sqrt(np.maximum(self._kf.P.diagonal(), 0.0))
 
-    def _start(self, x, std, bias_std):
-        self._kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n)))
-        self._kf.P = np.diag(np.concatenate((std, bias_std)) ** 2)
+    @property
+    def time_constants(self):
+        """(τ1, τ2) estimates in c/V and their 1σ (ln τ's 1σ times τ), or None when the
+        filter does not estimate them."""
+        if self._tau_start is None:
+            return None
+        i = self.dim - 2
+        values = np.exp(self._kf.x[i:])
+        return values, values * np.sqrt(np.maximum(self._kf.P.diagonal()[i:], 0.0))
+
+    def _start(self, x, std, bias_std, keep_time_constants=False):
+        kf = self._kf
+        if self._tau_start is None:
+            kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n)))
+            kf.P = np.diag(np.concatenate((std, bias_std)) ** 2)
+            return
+        i = self.dim - 2
+        if keep_time_constants and math.isfinite(kf.x[i:].sum() + kf.P[i:, i:].sum()):
+            tau, tau_P = kf.x[i:].copy(), kf.P[i:, i:].copy()
+        else:
+            tau, tau_P = self._tau_start[0], np.eye(2) * self._tau_start[1]
+        kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n - 2), tau))
+        kf.P = np.zeros((self.dim, self.dim))
+        kf.P[:i, :i] = np.diag(np.concatenate((std, bias_std)) ** 2)
+        kf.P[i:, i:] = tau_P
 
     def initialize(self, x, std, bias_std) -> None:
-        """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``)."""
+        """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``); ln τ1, ln τ2 (when
+        estimated) at the configured values."""
         self._start(x, std, bias_std)
         if self.keep_history:
             self.history.start(self._kf.x, self._kf.P)
 
     def reinitialize(self, x, std, bias_std) -> None:
-        """Start again at this step (after a numerical failure), unrelated to the past."""
-        self._start(x, std, bias_std)
+        """Start again at this step (after a numerical failure), unrelated to the past. The
+        time constants, a property of the aircraft, keep their estimate (when finite)."""
+        self._start(x, std, bias_std, keep_time_constants=True)
         if self.keep_history:
             self.history.restart(self._kf.x, self._kf.P)
 
@@ -198,7 +266,10 @@ class FlowStateFilter:
     def predict(self, u0, u1, dt: float) -> None:
         """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
         kf = self._kf
-        q = [q * dt for q in self.process_noise.intensities(kf.x, u1) + self._bias_variance]
+        q = self.process_noise.intensities(kf.x, u1) + self._bias_variance
+        if self._tau_start is not None:
+            q += self._tau_variance
+        q = [qi * dt for qi in q]
         if self.keep_history:          # the smoother keeps every step's Q
             Q = np.diag(q)
         else:

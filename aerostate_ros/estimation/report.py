@@ -66,6 +66,9 @@ def columns(result) -> dict:
         out[f"{name}_std"] = std[:, i]
         out[f"{name}_rate"] = rate[:, i]
     out["margin"] = _column(est, "margin")
+    for name in est[0].time_constants:            # tau_online_std > 0
+        out[name] = np.array([e.time_constants[name] for e in est])
+        out[f"{name}_std"] = np.array([e.time_constant_std[name] for e in est])
     for suffix, values in (("", coeff), ("_meas", measured), ("_qs", quasi)):
         for name in REPORTED_COEFFICIENTS:
             out[f"{name}{suffix}"] = values[:, COEFFICIENTS.index(name)]

@@ -61,7 +61,8 @@ class EstimatorSettings:
         "x: white-noise density on the argument alpha - tau2*alpha_dot of x0 (Eq. 3)",
         "deg*sqrt(s)", 0.0, 100.0, runtime=True)
     x_rate_noise: float = _setting(
-        "x: relative white-noise density on the relaxation rate 1/tau1 (Eq. 3)", "sqrt(s)",
+        "x: relative white-noise density on the relaxation rate 1/tau1 (Eq. 3); not applied "
+        "with tau_online_std > 0, which estimates tau1", "sqrt(s)",
         0.0, 100.0, runtime=True)
     C_l_vor_process_noise: float = _setting(
         "vortex rolling moment C_l_vor: white-noise intensity of Eq. 10", "1/s",
@@ -94,6 +95,14 @@ class EstimatorSettings:
         "C_l measurement bias: 1-sigma at initialisation", "", 1e-6, 1.0)
     C_l_bias_random_walk: float = _setting(
         "C_l measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
+
+    tau_online_std: float = _setting(
+        "online identification of the flow-state time constants: tau1 and tau2 are added to "
+        "the filter's state (as ln tau) and start at the model configuration's values with "
+        "this relative 1-sigma; 0 turns it off", "", 0.0, 2.0)
+    tau_online_random_walk: float = _setting(
+        "online identification: random-walk density of ln tau1 and ln tau2", "1/sqrt(s)",
+        0.0, 1.0, runtime=True)
 
     accel_noise_mps2: float = _setting(
         "accelerometer white noise per sample, 1-sigma", "m/s^2", 0.0, 10.0, runtime=True)

@@ -140,6 +140,46 @@ class Aircraft(RelaxationModel):
         tau = self.flow.tau1_s(airspeed)
         return [tau, tau]
 
+    def step_with_time_constants(self, x, u0: Inputs, u1: Inputs, dt: float, tau1: float,
+                                 tau2: float):
+        """The exact step of :meth:`step` with τ1, τ2 (c/V) given instead of the
+        configuration's, and its sensitivities, for a filter that estimates them.
+
+        Both states relax with T = τ1·c/V̄ (V̄ the step's mean airspeed) towards
+        the targets y0 → y1 (Eqs. 3, 10); with a = exp(−h/T) and
+        r = (T/h)(1 − a) the step is x' = y1(1 − r) + y0(r − a) + x·a, so, using
+        ∂a/∂ln T = a·h/T and ∂r/∂ln T = r − a,
+
+            ∂x'/∂ln τ1 = (x − y0)·a·h/T − (y1 − y0)(r − a)
+            ∂x'/∂ln τ2 = (1 − r)·∂y1/∂ln τ2 + (r − a)·∂y0/∂ln τ2,
+
+        with ∂y/∂ln τ2 = −x0'(α − τ2_s·α̇)·τ2_s·α̇ for x (τ2_s = τ2·c/V) and 0
+        for C_l^vor, whose target (Eq. 10) holds no τ2.
+
+        Returns (x' as an array, ∂x'/∂x = a per state, ∂x'/∂ln τ1 and
+        ∂x'/∂ln τ2 per state), the last three lists.
+        """
+        if dt <= 0.0:
+            return np.array(x, dtype=float), [1.0, 1.0], [0.0, 0.0], [0.0, 0.0]
+        flow, length = self.flow, self.flow.length_m
+        targets, sensitivities = [], []
+        for u in (u0, u1):
+            tau2_s = seconds(tau2, length, u.airspeed)
+            argument = u.alpha - tau2_s * u.alpha_dot
+            targets.append((flow.x0(argument), self.vortex_roll_target(u)))
+            sensitivities.append(-flow.x0.derivative(argument) * tau2_s * u.alpha_dot)
+        T = seconds(tau1, length, 0.5 * (u0.airspeed + u1.airspeed))
+        rate = -dt / T
+        a = math.exp(rate)
+        r = math.expm1(rate) / rate
+        x_next, d_tau1 = [], []
+        for xi, y0, y1, low, high in zip(np.asarray(x, dtype=float).tolist(), *targets,
+                                         *(b.tolist() for b in self.state_bounds)):
+            x_next.append(min(max(y1 * (1.0 - r) + y0 * (r - a) + xi * a, low), high))
+            d_tau1.append((xi - y0) * a * dt / T - (y1 - y0) * (r - a))
+        d_tau2 = [(1.0 - r) * sensitivities[1] + (r - a) * sensitivities[0], 0.0]
+        return np.array(x_next), [a, a], d_tau1, d_tau2
+
     def outputs(self, x, u: Inputs, names=COEFFICIENTS) -> dict:
         """The coefficients (Eqs. 10–14) named in ``names``, all by default (the Kalman
         filter asks for the ones it fuses only, every sample)."""

@@ -14,7 +14,8 @@ window by header stamp, the
 estimate on ``aero/coefficients``, ``aero/coefficients_measured``
 (``geometry_msgs/msg/WrenchStamped``, ``base_link_frd``) and
 ``aero/flow_state`` (``sensor_msgs/msg/JointState``: position = estimate,
-velocity = rate, effort = 1σ), and ``/diagnostics`` once a second.
+velocity = rate, effort = 1σ; with ``tau_online_std`` > 0 also ``tau1`` and
+``tau2`` in c/V, velocity 0), and ``/diagnostics`` once a second.
 Service ``~/reset`` (``std_srvs/srv/Trigger``). Parameters: the fields of
 :class:`~aerostate_ros.estimation.EstimatorSettings` (``estimator --help``
 lists them).
@@ -197,9 +198,17 @@ class EstimatorNode(Node):
             records.Coefficients(t, estimate.coefficients), out[TOPIC_COEFFICIENTS]))
         self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_msg(
             records.Coefficients(t, measured), out[TOPIC_COEFFICIENTS_MEASURED]))
+        names, state = estimate.state_names, estimate.state
+        rate, std = estimate.state_rate, estimate.state_std
+        if estimate.time_constants:        # tau_online_std > 0: tau1, tau2 after the states
+            tau = estimate.time_constants
+            names += tuple(tau)
+            state = np.concatenate((state, list(tau.values())))
+            rate = np.concatenate((rate, np.zeros(len(tau))))
+            std = np.concatenate((std, list(estimate.time_constant_std.values())))
         self._send(TOPIC_FLOW_STATE, records.flow_state_to_msg(
-            records.FlowStateTruth(t, estimate.state_names, estimate.state, estimate.state_rate),
-            stddev=estimate.state_std, msg=out[TOPIC_FLOW_STATE]))
+            records.FlowStateTruth(t, names, state, rate), stddev=std,
+            msg=out[TOPIC_FLOW_STATE]))
         self._last_estimate = estimate
         self._last_estimate_s = self.clock_ns() * 1e-9
         if self._on_estimate is not None:
