@@ -16,13 +16,18 @@ with α_meas − δα, β_meas − δβ) and the accelerometer's z bias, which a
 m·b_z/(q̄S) to the reduced C_Z. Each would otherwise be charged to the flow
 parameters.
 
-α̇ and β̇ are the vane angles differentiated (Savitzky–Golay) over
-``ANGLE_RATE_WINDOW_S`` = 0.2 s, twice the reduction's window: the vane
-noise, differentiated over 0.1 s (0.04 rad/s), enters the model through
-x0(α − τ2·α̇) and the roll forcing β − τ3·β̇, and output error with noisy
-inputs is biased (errors in variables: τ3 −4%, blend_a +6% in the
-calibration); over 0.2 s the noise is halved and the pitch-ups' α̇ is
-distorted by < 0.001 rad/s RMS, while wider windows bias the other way.
+α̇ and β̇ are the vane angles differentiated (Savitzky–Golay). The vane
+noise, differentiated, enters the model through x0(α − τ2·α̇) and the roll
+forcing β − τ3·β̇, and output error with noisy inputs is biased (errors in
+variables). α̇: a cubic fit over ``ANGLE_RATE_WINDOW_S`` = 0.2 s, twice the
+reduction's window (over 0.1 s: τ3 −4%, blend_a +6% in the calibration);
+the pitch-ups' α̇ is then distorted by < 0.001 rad/s RMS, while wider
+windows bias the other way. β̇: the local slope (a linear fit) over
+``BETA_RATE_WINDOW_S`` = 0.4 s. β changes slowly (the roll oscillation's
+β̇ is 0.055 rad/s RMS): on it the cubic fit over 0.2 s leaves 0.022 rad/s
+of noise, the slope over 0.4 s 0.0034 rad/s with 0.0007 rad/s distortion
+(against the truth of a synthesized bag); τ3 moved from −1.6% to +0.9% on
+the calibration's first seeds, as with the true β̇ (+1.2%).
 
 Weights: first each channel's spread about the start, then the first fit's
 residual RMS over a moving ``VARIANCE_WINDOW_S`` (the dynamic-pressure noise
@@ -65,6 +70,7 @@ from aerostate_ros.sim.sensors import SensorSpec
 FITTED_COEFFICIENTS = ("C_Z", "C_m", "C_l")
 FIT_RATE_HZ = 50.0
 ANGLE_RATE_WINDOW_S = 0.2
+BETA_RATE_WINDOW_S = 0.4
 VARIANCE_WINDOW_S = 1.0
 SENSOR_TOPICS = {
     records.TOPIC_AIR_DATA: records.TOPIC_TYPES[records.TOPIC_AIR_DATA],
@@ -214,13 +220,14 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
                                     model.mass, spec.boom_position)
     alpha_dot = smooth(t_imu, reduced.alpha, ANGLE_RATE_WINDOW_S, deriv=1)
-    beta_dot = smooth(t_imu, reduced.beta, ANGLE_RATE_WINDOW_S, deriv=1)
+    beta_dot = smooth(t_imu, reduced.beta, BETA_RATE_WINDOW_S, deriv=1, polyorder=1)
     t_c = np.array([c.t for c in controls])
     surfaces = {name: np.interp(t_imu, t_c, [getattr(c, name) for c in controls])
                 for name in records.CONTROL_NAMES}
 
-    # Both ends lose half a smoothing window to the filter's edge fit.
-    start, stop = t_imu[0] + ANGLE_RATE_WINDOW_S, t_imu[-1] - ANGLE_RATE_WINDOW_S
+    # Both ends lose the filters' edge fits (at least half of each window).
+    edge = max(ANGLE_RATE_WINDOW_S, 0.5 * BETA_RATE_WINDOW_S)
+    start, stop = t_imu[0] + edge, t_imu[-1] - edge
     stride = max(1, int(round(spec.imu_rate_hz / fit_rate_hz)))
     keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
     fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
@@ -440,7 +447,7 @@ def identification_block(fit: OutputErrorFit) -> dict:
     }
 
 
-__all__ = ["ANGLE_RATE_WINDOW_S", "DEFAULT_FREE", "FITTED_COEFFICIENTS",
+__all__ = ["ANGLE_RATE_WINDOW_S", "BETA_RATE_WINDOW_S", "DEFAULT_FREE", "FITTED_COEFFICIENTS",
            "FIT_RATE_HZ", "Maneuver", "NUISANCE", "VARIANCE_WINDOW_S", "Nuisance", "OutputErrorFit",
            "OutputErrorProblem", "PARAMETERS", "Parameter", "config_value", "fit_output_error",
            "identification_block", "local_residual_sigma", "parse_free", "predict", "read_maneuver", "set_config_value"]

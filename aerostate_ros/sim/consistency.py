@@ -43,12 +43,13 @@ def _window_length(window_s: float, interval: float) -> int:
     return n
 
 
-def smooth(t, values, window_s: float = DEFAULT_WINDOW_S, deriv: int = 0):
+def smooth(t, values, window_s: float = DEFAULT_WINDOW_S, deriv: int = 0,
+           polyorder: int = POLYORDER):
     """Savitzky–Golay smoothing (deriv 0) or differentiation (deriv 1) along axis 0."""
     t = np.asarray(t, dtype=float)
     interval = float(np.median(np.diff(t)))
     n = _window_length(window_s, interval)
-    return savgol_filter(values, n, POLYORDER, deriv=deriv, delta=interval, axis=0,
+    return savgol_filter(values, n, polyorder, deriv=deriv, delta=interval, axis=0,
                          mode="interp")
 
 
