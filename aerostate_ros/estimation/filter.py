@@ -36,6 +36,7 @@ about 20 µs of a step, run as they are.
 from __future__ import annotations
 
 import math
+from operator import mul
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -54,6 +55,7 @@ class _ModelEKF(ExtendedKalmanFilter):
     def __init__(self, model, n_biases: int):
         super().__init__(dim_x=model.n_states + n_biases, dim_z=n_biases)
         self.model = model
+        self.n_states = model.n_states
         self.F = np.eye(self.dim_x)
         # The model's block of F is diagonal (each state relaxes on its own): a view on it.
         self._decay = self.F.reshape(-1)[::self.dim_x + 1][:model.n_states]
@@ -61,7 +63,7 @@ class _ModelEKF(ExtendedKalmanFilter):
     def predict_x(self, u=0):
         """x ← model.step(x, u0, u1, dt); F ← its Jacobian, used next by predict()."""
         u0, u1, dt = u
-        n = self.model.n_states
+        n = self.n_states
         self.x[:n], self._decay[:] = self.model.step_with_decay(self.x[:n], u0, u1, dt)
 
 
@@ -136,7 +138,9 @@ class FlowStateFilter:
         self._H = np.zeros((m, self.dim))
         self._H[:, n:] = np.eye(m)
         lower, upper = model.state_bounds
-        self._bounds = list(zip(range(n), lower.tolist(), upper.tolist()))
+        self._bounds = [(i, low, high) for i, low, high in zip(range(n), lower.tolist(),
+                                                               upper.tolist())
+                        if math.isfinite(low) or math.isfinite(high)]
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
 
@@ -184,8 +188,9 @@ class FlowStateFilter:
         that is not positive definite (its Cholesky factorisation fails), or a 1σ of x above 1,
         its whole range (no information left)."""
         P = self._kf.P
-        # A sum is finite only if every term is (NaN and ±inf propagate): one reduction.
-        if not math.isfinite(P.sum() + self._kf.x.sum()):
+        # A sum is finite only if every term is (NaN and ±inf propagate); on 20 numbers
+        # Python's sum of the floats costs half of numpy's reductions.
+        if not math.isfinite(sum(map(sum, P.tolist())) + sum(self._kf.x.tolist())):
             return "non-finite mean or covariance"
         # LAPACK's Cholesky directly: numpy's wrapper costs 10x the factorisation of a 4x4.
         if lapack.dpotrf(P)[1] != 0:
@@ -227,17 +232,27 @@ class FlowStateFilter:
             if self.keep_history:
                 self.history.updated(kf.x, kf.P)
             return [math.nan] * m, [math.nan] * m, [False] * m
-        x = kf.x
         n = self.n
-        states = x[:n].tolist()           # Python floats: numpy scalars are 5x slower
+        mean = kf.x.tolist()              # Python floats: numpy scalars are 5x slower
+        states = mean[:n]
         out = self.model.outputs(states, u, self.outputs)
+        jacobian = self.model.output_jacobian(states, u, self.outputs)
         H = self._H
-        H[:, :n] = self.model.output_jacobian(states, u, self.outputs)
-        S = ((H @ kf.P) * H).sum(axis=1).tolist()
+        H[:, :n] = jacobian
+        # S_i = H_i·P·H_iᵀ with H_i = [∂C_i/∂states, e_i]: the states' block, the
+        # cross terms with bias i and its own variance, in floats (a 4x4 P).
+        prior = kf.P.tolist()
         gate2 = self.gate * self.gate
         predicted, innovations, ratios, fused = [], [], [], []
-        for name, zi, ri, bi, si in zip(self.outputs, z, variances, x[n:].tolist(), S):
-            hi = out[name] + bi
+        for i, (name, row, zi, ri) in enumerate(zip(self.outputs, jacobian.tolist(), z,
+                                                    variances)):
+            b = n + i
+            bias_row = prior[b]
+            si = bias_row[b]
+            for j, hj in enumerate(row):
+                if hj:
+                    si += hj * (2.0 * bias_row[j] + sum(map(mul, row, prior[j])))
+            hi = out[name] + mean[b]
             y = zi - hi
             ratio = y * y / (gate2 * (si + ri))
             predicted.append(hi)
@@ -255,8 +270,9 @@ class FlowStateFilter:
             Hk = H[rows]
         if any(fused):
             kf.update(zk, lambda _x: Hk, lambda _x: hk)
-            P = kf.P
-            kf.P = 0.5 * (P + P.T)         # rounding leaves the Joseph form slightly asymmetric
+            P = kf.P + kf.P.T              # rounding leaves the Joseph form slightly asymmetric
+            P *= 0.5
+            kf.P = P
             x = kf.x                       # filterpy's update made a new array
             for i, low, high in self._bounds:       # the mean projected into the bounds
                 if not low <= x[i] <= high:

@@ -126,7 +126,10 @@ class Aircraft(RelaxationModel):
         return 2.0 * self._Dvor(u.alpha) * self.K_beta * (u.beta - tau3_s * u.beta_dot)
 
     def targets(self, u: Inputs):
-        return np.array([self.flow.target(u), self.vortex_roll_target(u)])
+        return np.array(self.target_list(u))
+
+    def target_list(self, u: Inputs) -> list:
+        return [self.flow.target(u), self.vortex_roll_target(u)]
 
     def time_constants(self, u: Inputs):
         return np.array(self._time_constants(u.airspeed))
@@ -147,31 +150,37 @@ class Aircraft(RelaxationModel):
         a = u.alpha
         V = (max(u.airspeed, MIN_AIRSPEED_MPS) if type(u.airspeed) is float
              else np.maximum(u.airspeed, MIN_AIRSPEED_MPS))
-        qn = u.q * self.geometry.chord_m / V
-        adn = u.alpha_dot * self.geometry.chord_m / V
-        pn = u.p * self.geometry.span_m / V
-        rn = u.r * self.geometry.span_m / V
-        bdn = u.beta_dot * self.geometry.span_m / V
         g = blend(x[0], self.blend_a)
         out = {}
-        if "C_X" in names:
-            out["C_X"] = self._X0(a) + d["C_Xq"] * qn + d["C_Xde"] * u.elevator
-        if "C_Y" in names:
-            out["C_Y"] = (d["C_Ybeta"] * u.beta + d["C_Yp"] * pn + d["C_Yr"] * rn
-                          + d["C_Yda"] * u.aileron + d["C_Ydr"] * u.rudder)
-        if "C_Z" in names:
-            out["C_Z"] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g) + d["C_Zq"] * qn
-                          + d["C_Zalpha_dot"] * adn + d["C_Zde"] * u.elevator)
-        if "C_l" in names:
-            out["C_l"] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * pn + d["C_lr"] * rn
-                          + d["C_lbeta_dot"] * bdn + d["C_lda"] * u.aileron
-                          + d["C_ldr"] * u.rudder)
-        if "C_m" in names:
-            out["C_m"] = (self._m1(a) * g + self._m2(a) * (1.0 - g) + d["C_mq"] * qn
-                          + d["C_malpha_dot"] * adn + d["C_mde"] * u.elevator)
-        if "C_n" in names:
-            out["C_n"] = (self._nbeta(a) * u.beta + d["C_np"] * pn + d["C_nr"] * rn
-                          + d["C_nda"] * u.aileron + d["C_ndr"] * u.rudder)
+        for name in names:
+            if name == "C_Z":
+                chord = self.geometry.chord_m
+                out[name] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g) + d["C_Zq"] * (u.q * chord / V)
+                             + d["C_Zalpha_dot"] * (u.alpha_dot * chord / V) + d["C_Zde"] * u.elevator)
+            elif name == "C_l":
+                span = self.geometry.span_m
+                out[name] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * (u.p * span / V)
+                             + d["C_lr"] * (u.r * span / V) + d["C_lbeta_dot"] * (u.beta_dot * span / V)
+                             + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder)
+            elif name == "C_m":
+                chord = self.geometry.chord_m
+                out[name] = (self._m1(a) * g + self._m2(a) * (1.0 - g) + d["C_mq"] * (u.q * chord / V)
+                             + d["C_malpha_dot"] * (u.alpha_dot * chord / V) + d["C_mde"] * u.elevator)
+            elif name == "C_X":
+                out[name] = (self._X0(a) + d["C_Xq"] * (u.q * self.geometry.chord_m / V)
+                             + d["C_Xde"] * u.elevator)
+            elif name == "C_Y":
+                span = self.geometry.span_m
+                out[name] = (d["C_Ybeta"] * u.beta + d["C_Yp"] * (u.p * span / V)
+                             + d["C_Yr"] * (u.r * span / V) + d["C_Yda"] * u.aileron
+                             + d["C_Ydr"] * u.rudder)
+            elif name == "C_n":
+                span = self.geometry.span_m
+                out[name] = (self._nbeta(a) * u.beta + d["C_np"] * (u.p * span / V)
+                             + d["C_nr"] * (u.r * span / V) + d["C_nda"] * u.aileron
+                             + d["C_ndr"] * u.rudder)
+            else:
+                raise AerostateError(f"aircraft: no output named {name!r}")
         return out
 
     def output_jacobian(self, x, u: Inputs, names=COEFFICIENTS):
@@ -181,15 +190,17 @@ class Aircraft(RelaxationModel):
         Only C_Z and C_m depend on x (through g), and only C_l on C_l^vor.
         """
         a = u.alpha
-        jac = np.zeros((len(names), 2))
-        for i, name in enumerate(names):
+        rows = []
+        for name in names:
             if name == "C_Z":
-                jac[i, 0] = (self._Z1(a) - self._Z2(a)) * blend_slope(x[0], self.blend_a)
+                rows.append(((self._Z1(a) - self._Z2(a)) * blend_slope(x[0], self.blend_a), 0.0))
             elif name == "C_m":
-                jac[i, 0] = (self._m1(a) - self._m2(a)) * blend_slope(x[0], self.blend_a)
+                rows.append(((self._m1(a) - self._m2(a)) * blend_slope(x[0], self.blend_a), 0.0))
             elif name == "C_l":
-                jac[i, 1] = 1.0
-        return jac
+                rows.append((0.0, 1.0))
+            else:
+                rows.append((0.0, 0.0))
+        return np.array(rows)
 
     def static_outputs(self, alpha) -> dict:
         """C^st(α): steady flow at β = 0, no rates, controls neutral."""

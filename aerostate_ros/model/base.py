@@ -150,6 +150,10 @@ class RelaxationModel(StateSpaceModel):
     def targets(self, u: Inputs):
         raise NotImplementedError
 
+    def target_list(self, u: Inputs) -> list:
+        """:meth:`targets` at scalar inputs, as Python floats (the step's fast path)."""
+        return self.targets(u).tolist()
+
     def time_constants(self, u: Inputs):
         raise NotImplementedError
 
@@ -167,38 +171,41 @@ class RelaxationModel(StateSpaceModel):
         x = np.asarray(x, dtype=float)
         if dt <= 0.0:
             return x.copy()
-        return self._step(x, u0, u1, dt)[0]
+        return np.array(self._step(x.tolist(), u0, u1, dt)[0])
 
     def step_with_decay(self, x, u0: Inputs, u1: Inputs, dt: float):
-        """(:meth:`step`, the diagonal of :meth:`step_jacobian` as a list), from one
-        evaluation of targets and τ.
+        """(:meth:`step`, the diagonal of :meth:`step_jacobian`), as lists of Python floats,
+        from one evaluation of targets and τ.
 
         The Kalman filter's prediction needs both every sample.
         """
-        x = np.asarray(x, dtype=float)
+        x = x.tolist() if isinstance(x, np.ndarray) else [float(xi) for xi in x]
         if dt <= 0.0:
-            return x.copy(), [1.0] * x.shape[0]
+            return x, [1.0] * len(x)
         return self._step(x, u0, u1, dt)
 
-    def _step(self, x, u0: Inputs, u1: Inputs, dt: float):
-        """(x(t+h), decay per state). Python floats: with 1–3 states numpy's per-call
+    def _step(self, x: list, u0: Inputs, u1: Inputs, dt: float):
+        """(x(t+h), decay per state), lists. Python floats: with 1–3 states numpy's per-call
         overhead would be most of the cost, and the Kalman filter steps ~10^4 times a second."""
         # A filter steps u0 → u1, then u1 → u2: the targets at u1 are reused (Inputs is frozen).
         last_u, last_y = self._last_targets
-        y0 = last_y if u0 is last_u else self.targets(u0).tolist()
-        y1 = self.targets(u1).tolist()
+        y0 = last_y if u0 is last_u else self.target_list(u0)
+        y1 = self.target_list(u1)
         self._last_targets = (u1, y1)
         taus = self.step_time_constants(u0, u1)
         if self._bound_lists is None:
             self._bound_lists = tuple(b.tolist() for b in self.state_bounds)
         x_next, decay = [], []
-        for xi, a0, a1, tau, low, high in zip(x.tolist(), y0, y1, taus, *self._bound_lists):
-            rate = -dt / tau
-            a = math.exp(rate)
-            ramp = math.expm1(rate) / rate        # (T/h)·(1 − exp(−h/T))
+        tau_before = None
+        for xi, a0, a1, tau, low, high in zip(x, y0, y1, taus, *self._bound_lists):
+            if tau != tau_before:        # states that share a τ share its exponentials
+                rate = -dt / tau
+                a = math.exp(rate)
+                ramp = math.expm1(rate) / rate        # (T/h)·(1 − exp(−h/T))
+                tau_before = tau
             x_next.append(min(max(a1 + (xi - a0) * a - (a1 - a0) * ramp, low), high))
             decay.append(a)
-        return np.array(x_next), decay
+        return x_next, decay
 
     _last_targets = (None, None)
     _bound_lists = None

@@ -47,37 +47,36 @@ class Table1D:
         self._spline = PchipInterpolator(alpha, values, extrapolate=False)
         self._dspline = self._spline.derivative()
         self._breaks = alpha.tolist()
-        self._coeffs = self._spline.c.T.tolist()          # per interval, highest power first
+        # PCHIP is cubic: per interval (c3, c2, c1, c0), highest power first; its derivative's
+        # three. Horner's rule on them, unrolled below.
+        self._coeffs = self._spline.c.T.tolist()
         self._dcoeffs = self._dspline.c.T.tolist()
-        # The last scalar (α, value): the estimator evaluates each table ~3 times per sample
-        # at the same α (innovation, estimate, quasi-steady baseline).
-        self._last = (None, None)
+        self._ends = (float(values[0]), float(values[-1]))
+        # The last scalar α and value: the estimator evaluates each table 2–3 times per sample
+        # at the same α (innovation, Jacobian, estimate, quasi-steady baseline).
+        self._last_alpha = self._last_value = None
 
     @property
     def alpha_range(self):
         return self.alpha[0], self.alpha[-1]
 
-    def _eval_scalar(self, a: float, coeffs) -> float | None:
-        if a <= self._breaks[0] or a >= self._breaks[-1]:
-            return None
-        i = bisect.bisect_right(self._breaks, a) - 1
-        s = a - self._breaks[i]
-        y = 0.0
-        for c in coeffs[i]:
-            y = y * s + c
-        return y
-
     def __call__(self, alpha):
         # type() first: np.ndim costs ~0.5 µs, and the filter calls this ~10^5 times a second.
         if type(alpha) is float or np.ndim(alpha) == 0:
             a = float(alpha)
-            last = self._last
-            if last[0] == a:
-                return last[1]
-            y = self._eval_scalar(a, self._coeffs)
-            if y is None:
-                y = float(self.values[0] if a <= self._breaks[0] else self.values[-1])
-            self._last = (a, y)
+            if a == self._last_alpha:
+                return self._last_value
+            breaks = self._breaks
+            if a <= breaks[0]:
+                y = self._ends[0]
+            elif a >= breaks[-1]:
+                y = self._ends[1]
+            else:
+                i = bisect.bisect_right(breaks, a) - 1
+                s = a - breaks[i]
+                c3, c2, c1, c0 = self._coeffs[i]
+                y = ((c3 * s + c2) * s + c1) * s + c0
+            self._last_alpha, self._last_value = a, y
             return y
         a = np.asarray(alpha, dtype=float)
         y = self._spline(np.clip(a, self.alpha[0], self.alpha[-1]))
@@ -86,8 +85,14 @@ class Table1D:
     def derivative(self, alpha):
         """dy/dα, zero beyond the table ends (where the value is held)."""
         if type(alpha) is float or np.ndim(alpha) == 0:
-            d = self._eval_scalar(float(alpha), self._dcoeffs)
-            return 0.0 if d is None else d
+            a = float(alpha)
+            breaks = self._breaks
+            if a <= breaks[0] or a >= breaks[-1]:
+                return 0.0
+            i = bisect.bisect_right(breaks, a) - 1
+            s = a - breaks[i]
+            c2, c1, c0 = self._dcoeffs[i]
+            return (c2 * s + c1) * s + c0
         a = np.asarray(alpha, dtype=float)
         inside = (a > self.alpha[0]) & (a < self.alpha[-1])
         return np.where(inside, self._dspline(np.clip(a, self.alpha[0], self.alpha[-1])), 0.0)
