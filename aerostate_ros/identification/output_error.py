@@ -21,8 +21,9 @@ noise, differentiated, enters the model through x0(α − τ2·α̇) and the rol
 forcing β − τ3·β̇, and output error with noisy inputs is biased (errors in
 variables). α̇: a cubic fit over ``ANGLE_RATE_WINDOW_S`` = 0.2 s, twice the
 reduction's window (over 0.1 s: τ3 −4%, blend_a +6% in the calibration);
-the pitch-ups' α̇ is then distorted by < 0.001 rad/s RMS, while wider
-windows bias the other way. β̇: the local slope (a linear fit) over
+the pitch-ups' α̇ is then distorted by < 0.001 rad/s RMS (a cubic over
+0.3 s, tried over 20 seeds, took a1's mean z from +0.50 to +0.33 but τ2's
+and blend_a's coverage down to 85% and 90%: not adopted). β̇: the local slope (a linear fit) over
 ``BETA_RATE_WINDOW_S`` = 0.4 s. β changes slowly (the roll oscillation's
 β̇ is 0.055 rad/s RMS): on it the cubic fit over 0.2 s leaves 0.022 rad/s
 of noise, the slope over 0.4 s 0.0034 rad/s with 0.0007 rad/s distortion
