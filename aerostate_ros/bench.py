@@ -18,7 +18,11 @@ a node process of their own and describe their method in their module).
 Everything else runs in this one Python thread (single core). Each figure is the
 median over ``--repeats`` timed batches (time.perf_counter) after one
 untimed warm-up batch, with the garbage collector paused as in ``timeit``.
-The machine is shared with other work, so the load average is printed too.
+The machine is shared with other work, so the load average is printed too,
+and, for the figures measured with :meth:`Runner.rate`, the same rate per
+second of this process's CPU time (time.process_time, median over the same
+batches) in the column ``on CPU``: the cost on one core, without the time
+the process waited for a CPU while other work ran.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import platform
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable
@@ -83,12 +87,14 @@ def benchmark(name: str, unit: str = "steps/s", target: float | None = None,
     return register
 
 
-@dataclass(frozen=True)
+@dataclass
 class Runner:
-    """What a benchmark gets: the run settings and the timing loop."""
+    """What a benchmark gets: the run settings and the timing loop (which keeps, in
+    ``cpu_rates``, the rate per CPU second of each :meth:`rate` call)."""
 
     quick: bool = False
     repeats: int = 5
+    cpu_rates: list = field(default_factory=list)
 
     def count(self, full: int, quick: int) -> int:
         """Batch size: ``quick`` with --quick (a smoke run), else ``full``."""
@@ -97,17 +103,19 @@ class Runner:
     def rate(self, batch: Callable[[], object], calls: int) -> float:
         """Median calls per second of ``batch()``, which makes ``calls`` calls."""
         batch()                                           # warm-up: caches, first-call paths
-        elapsed = []
+        elapsed, cpu = [], []
         gc_was_enabled = gc.isenabled()
         gc.disable()
         try:
             for _ in range(self.repeats):
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.process_time()
                 batch()
                 elapsed.append(time.perf_counter() - start)
+                cpu.append(time.process_time() - start_cpu)
         finally:
             if gc_was_enabled:
                 gc.enable()
+        self.cpu_rates.append(calls / statistics.median(cpu))
         return calls / statistics.median(elapsed)
 
 
@@ -204,10 +212,13 @@ def _format_figure(value: float) -> str:
 
 
 def format_results(results) -> str:
-    """Table of (Benchmark, figure) pairs: name, figure, unit, target, ratio, description."""
-    header = f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6}  what"
+    """Table of (Benchmark, figure[, figure per CPU second or None]): name, figure, unit,
+    target, ratio, the CPU-time figure, description."""
+    header = (f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6} "
+              f"{'on CPU':>10}  what")
     lines = [header, "-" * len(header)]
-    for bench, figure in results:
+    for bench, figure, *cpu in results:
+        on_cpu = "-" if not cpu or cpu[0] is None else _format_figure(cpu[0])
         target = "-" if bench.target is None else _format_figure(bench.target)
         if bench.target is None:
             ratio = "-"
@@ -217,7 +228,7 @@ def format_results(results) -> str:
             better = bench.target / figure if bench.lower_is_better else figure / bench.target
             ratio = f"{better:.2f}"
         lines.append(f"{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} "
-                     f"{target:>10} {ratio:>6}  {bench.description}")
+                     f"{target:>10} {ratio:>6} {on_cpu:>10}  {bench.description}")
     return "\n".join(lines)
 
 
@@ -263,7 +274,10 @@ def main(argv=None) -> int:
         results = []
         for name in names:
             bench = BENCHMARKS[name]
-            results.append((bench, bench.function(runner)))
+            measured_before = len(runner.cpu_rates)
+            figure = bench.function(runner)
+            cpu = runner.cpu_rates[-1] if len(runner.cpu_rates) > measured_before else None
+            results.append((bench, figure, cpu))
         print(format_results(results))
         return 0
     except AerostateError as exc:

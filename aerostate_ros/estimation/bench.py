@@ -8,6 +8,10 @@ Throughput, registered in :mod:`aerostate_ros.bench` (single thread):
   filterpy's predict; ``update`` -- the coefficients and their Jacobian,
   gating, filterpy's Joseph-form update; ``divergence``) on a 200 Hz pitch
   oscillation 10°..50° with noisy C_Z and C_l; target 20,000 per second.
+* ``filterpy_step`` -- the reference for ``filter_step``: filterpy's
+  ``ExtendedKalmanFilter`` predict + update alone, same sizes, constant
+  matrices, nothing else; ``filter_step`` minus it is the estimator's own
+  per-sample work (model step, process noise, coefficients, gating, health).
 * ``estimator_imu`` -- :meth:`FlowStateEstimator.process` over every record
   of the bundled ``pitch_up_90`` bag (air data, dynamic pressure, controls,
   IMU: tracker, angular-acceleration fit, coefficient extraction, EKF,
@@ -75,6 +79,29 @@ def filter_step(runner) -> float:
             filt.predict(inputs[k - 1], inputs[k], dt)
             filt.update(inputs[k], z[k], variances)
             filt.divergence()
+
+    return runner.rate(batch, steps)
+
+
+@benchmark("filterpy_step", unit="steps/s", target=None)
+def filterpy_step(runner) -> float:
+    """Reference: bare filterpy EKF predict + update, same sizes (4 states, 2 measurements)."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    steps = runner.count(20_000, quick=500)
+    kf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
+    kf.F = np.diag([0.99, 0.99, 1.0, 1.0])
+    kf.Q = np.diag([1e-7, 1e-7, 1e-9, 1e-11])
+    kf.R = np.diag([0.02 ** 2, 0.001 ** 2])
+    H = np.array([[-1.6, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    z = np.array([-1.0, 0.01])
+
+    def batch():
+        kf.x = np.array([0.5, 0.01, 0.0, 0.0])
+        kf.P = np.diag([0.05, 0.01, 0.01, 0.001]) ** 2
+        for _ in range(steps):                  # constant F, Q, H, R: filterpy's cost alone
+            kf.predict()
+            kf.update(z, lambda _x: H, lambda _x: z)
 
     return runner.rate(batch, steps)
 
