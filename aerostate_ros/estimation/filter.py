@@ -239,20 +239,17 @@ class FlowStateFilter:
         jacobian = self.model.output_jacobian(states, u, self.outputs)
         H = self._H
         H[:, :n] = jacobian
-        # S_i = H_i·P·H_iᵀ with H_i = [∂C_i/∂states, e_i]: the states' block, the
-        # cross terms with bias i and its own variance, in floats (a 4x4 P).
+        # S_i = H_i·P·H_iᵀ in floats over the nonzero entries of H's row (a 4x4 P: numpy's
+        # per-call cost would exceed the arithmetic).
         prior = kf.P.tolist()
         gate2 = self.gate * self.gate
         predicted, innovations, ratios, fused = [], [], [], []
-        for i, (name, row, zi, ri) in enumerate(zip(self.outputs, jacobian.tolist(), z,
-                                                    variances)):
-            b = n + i
-            bias_row = prior[b]
-            si = bias_row[b]
-            for j, hj in enumerate(row):
+        for name, row, zi, ri, bi in zip(self.outputs, H.tolist(), z, variances, mean[n:]):
+            si = 0.0
+            for hj, covariance_row in zip(row, prior):
                 if hj:
-                    si += hj * (2.0 * bias_row[j] + sum(map(mul, row, prior[j])))
-            hi = out[name] + mean[b]
+                    si += hj * sum(map(mul, row, covariance_row))
+            hi = out[name] + bi
             y = zi - hi
             ratio = y * y / (gate2 * (si + ri))
             predicted.append(hi)
