@@ -155,17 +155,22 @@ class Aircraft(RelaxationModel):
         for name in names:
             if name == "C_Z":
                 chord = self.geometry.chord_m
-                out[name] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g) + d["C_Zq"] * (u.q * chord / V)
-                             + d["C_Zalpha_dot"] * (u.alpha_dot * chord / V) + d["C_Zde"] * u.elevator)
+                out[name] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g)
+                             + d["C_Zq"] * (u.q * chord / V)
+                             + d["C_Zalpha_dot"] * (u.alpha_dot * chord / V)
+                             + d["C_Zde"] * u.elevator)
             elif name == "C_l":
                 span = self.geometry.span_m
                 out[name] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * (u.p * span / V)
-                             + d["C_lr"] * (u.r * span / V) + d["C_lbeta_dot"] * (u.beta_dot * span / V)
+                             + d["C_lr"] * (u.r * span / V)
+                             + d["C_lbeta_dot"] * (u.beta_dot * span / V)
                              + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder)
             elif name == "C_m":
                 chord = self.geometry.chord_m
-                out[name] = (self._m1(a) * g + self._m2(a) * (1.0 - g) + d["C_mq"] * (u.q * chord / V)
-                             + d["C_malpha_dot"] * (u.alpha_dot * chord / V) + d["C_mde"] * u.elevator)
+                out[name] = (self._m1(a) * g + self._m2(a) * (1.0 - g)
+                             + d["C_mq"] * (u.q * chord / V)
+                             + d["C_malpha_dot"] * (u.alpha_dot * chord / V)
+                             + d["C_mde"] * u.elevator)
             elif name == "C_X":
                 out[name] = (self._X0(a) + d["C_Xq"] * (u.q * self.geometry.chord_m / V)
                              + d["C_Xde"] * u.elevator)
