@@ -8,7 +8,16 @@ extended RTS smoother uses the filter's own prediction x_k⁻ = f(x_{k−1}),
 i.e. b_k = x_k⁻ − F_k·x_{k−1}. Shifting every state by the deterministic
 sequence m_k = F_k·m_{k−1} + b_k (m_0 = 0) removes the offsets exactly:
 z_k = x_k − m_k obeys z_k = F_k·z_{k−1} + w_k, filterpy smooths z, and
-x̂_k = ẑ_k + m_k.
+x̂_k = ẑ_k + m_k. (The method ``KalmanFilter.rts_smoother`` predicts step
+k + 1 from k with Fs[k + 1], Qs[k + 1], the history's indexing; filterpy's
+module-level ``rts_smoother`` function would need them shifted.)
+
+The smoothing is exact for the filter's model, not for what the model
+leaves out: a vane bias moves x0(α) for filter and smoother alike, and in
+attached flow (x ≈ 1, where C_Z hardly depends on x) every measurement moves
+x by noise, the smoother's two-sided use of the data more than the
+filter's; there its x RMSE is not below the filter's (README, "Estimation
+and replay").
 """
 
 from __future__ import annotations
