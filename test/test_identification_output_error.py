@@ -108,13 +108,15 @@ def test_sensor_biases_are_recovered(identified, fresh_bags):
 
 def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identified, tmp_path,
                                                                         repo_root):
-    """x RMSE of the estimator on this seed's pitch_up_90, fitted against true configuration.
+    """Issue 6's prediction check on a held-out maneuver: the x RMSE of the estimator on
+    this seed's pitch_up_90 with the fitted configuration within 10% of the one with the true
+    configuration (measured 1.073 on this seed).
 
-    Issue 6 asks for within 10%; over 20 seeds the calibration
-    (``python -m aerostate_ros.identification.calibration --prediction``) meets
-    that for most seeds, not all (README, Identification): blend_a's ±5%
-    moves the x the estimator reads from C_Z. This test holds the fit to
-    25% on its seed, so that a broken fit or configuration fails it.
+    Over 20 seeds the calibration
+    (``python -m aerostate_ros.identification.calibration --prediction``) has
+    17 within 10%, the worst 1.31 (README, Identification): blend_a, which
+    the two training bags fix only to about 5%, moves the x the estimator
+    reads from C_Z.
     """
     from aerostate_ros.cli import main
     from aerostate_ros.identification.calibration import x_rmse
@@ -122,7 +124,7 @@ def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identifi
     assert main(["synth", "pitch_up_90", "--seed", str(SEED), "--out", str(held_out)]) == 0
     true = x_rmse(held_out, load_model(repo_root / "config" / "generic_fighter.yaml"))
     fitted = x_rmse(held_out, load_model(identified[2]))
-    assert fitted < 1.25 * true, (fitted, true)
+    assert fitted <= 1.10 * true, (fitted, true)
 
 
 def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root):
