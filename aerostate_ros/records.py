@@ -13,7 +13,9 @@ converts between them by negating y and z.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -181,12 +183,15 @@ def air_data_to_msg(record: AirData, frame_id: str = FRAME_FRD):
 
 
 def air_data_from_msg(msg) -> AirData:
-    frame = msg.header.frame_id
     lin = msg.twist.twist.linear
-    cov = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    return _air_data(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
+                     [lin.x, lin.y, lin.z], msg.twist.covariance)
+
+
+def _air_data(t, frame, linear, covariance6x6) -> AirData:
+    cov = np.asarray(covariance6x6, dtype=float).reshape(6, 6)[:3, :3]
     _check_covariance(cov.ravel(), "air_data linear velocity")
-    return AirData(stamp_to_seconds(msg.header.stamp), to_frd([lin.x, lin.y, lin.z], frame),
-                   _covariance_to_frd(cov, frame))
+    return AirData(t, to_frd(linear, frame), _covariance_to_frd(cov, frame))
 
 
 def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
@@ -199,10 +204,14 @@ def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
 
 
 def dynamic_pressure_from_msg(msg) -> DynamicPressure:
-    if not msg.variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
-        raise InvalidInput("bad_covariance", f"dynamic pressure variance {msg.variance!r}")
-    return DynamicPressure(stamp_to_seconds(msg.header.stamp), float(msg.fluid_pressure),
-                           float(msg.variance))
+    return _dynamic_pressure(stamp_to_seconds(msg.header.stamp), msg.fluid_pressure,
+                             msg.variance)
+
+
+def _dynamic_pressure(t, pascal, variance) -> DynamicPressure:
+    if not variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
+        raise InvalidInput("bad_covariance", f"dynamic pressure variance {variance!r}")
+    return DynamicPressure(t, float(pascal), float(variance))
 
 
 def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
@@ -223,12 +232,17 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
 def imu_from_msg(msg) -> ImuSample:
     """Rates and specific force; the orientation (and its covariance) is not used, so a
     zero or non-finite quaternion does not matter."""
-    frame = msg.header.frame_id
-    _check_covariance(msg.angular_velocity_covariance, "imu angular_velocity", True)
-    _check_covariance(msg.linear_acceleration_covariance, "imu linear_acceleration", True)
     w, a = msg.angular_velocity, msg.linear_acceleration
-    return ImuSample(stamp_to_seconds(msg.header.stamp), to_frd([w.x, w.y, w.z], frame),
-                     to_frd([a.x, a.y, a.z], frame))
+    return _imu(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
+                [w.x, w.y, w.z], msg.angular_velocity_covariance,
+                [a.x, a.y, a.z], msg.linear_acceleration_covariance)
+
+
+def _imu(t, frame, angular_velocity, angular_velocity_covariance, linear_acceleration,
+         linear_acceleration_covariance) -> ImuSample:
+    _check_covariance(angular_velocity_covariance, "imu angular_velocity", True)
+    _check_covariance(linear_acceleration_covariance, "imu linear_acceleration", True)
+    return ImuSample(t, to_frd(angular_velocity, frame), to_frd(linear_acceleration, frame))
 
 
 def controls_to_msg(record: Controls):
@@ -241,16 +255,19 @@ def controls_to_msg(record: Controls):
 
 
 def controls_from_msg(msg) -> Controls:
-    names = list(msg.name)
-    if len(msg.position) != len(names):
+    return _controls(stamp_to_seconds(msg.header.stamp), list(msg.name), msg.position)
+
+
+def _controls(t, names, positions) -> Controls:
+    if len(positions) != len(names):
         raise InvalidInput("wrong_length",
-                           f"control_surfaces: {len(names)} names but {len(msg.position)} "
+                           f"control_surfaces: {len(names)} names but {len(positions)} "
                            f"positions")
     missing = [n for n in CONTROL_NAMES if n not in names]
     if missing:
         raise InvalidInput("missing_name", f"control_surfaces: missing {', '.join(missing)}")
-    pos = dict(zip(names, msg.position))
-    return Controls(stamp_to_seconds(msg.header.stamp), *(float(pos[n]) for n in CONTROL_NAMES))
+    pos = dict(zip(names, positions))
+    return Controls(t, *(float(pos[n]) for n in CONTROL_NAMES))
 
 
 def flow_state_to_msg(record: FlowStateTruth, stddev=None, msg=None):
@@ -295,3 +312,164 @@ def coefficients_from_msg(msg) -> Coefficients:
     f, m = msg.wrench.force, msg.wrench.torque
     return Coefficients(stamp_to_seconds(msg.header.stamp),
                         np.array([f.x, f.y, f.z, m.x, m.y, m.z], dtype=float))
+
+
+# --- CDR: the serialized messages, for raw subscriptions and pre-serialized publishing ------
+#
+# The node takes its inputs as CDR bytes (``raw=True`` subscriptions) and publishes its
+# estimates as CDR bytes: in rclpy, deserializing a sensor_msgs/Imu into a Python message
+# object costs several times what the values are worth to the estimator, and so does
+# serializing a filled WrenchStamped. The functions below read and write the plain CDR
+# (XCDR1) rmw_fastrtps exchanges: a 4-byte encapsulation header (byte 1: 1 little, 0 big
+# endian), then each primitive aligned to its size (8 at most) counted from the end of that
+# header; strings and sequences a uint32 length first (a string's includes its NUL).
+# They give the records of the ``*_from_msg`` functions (same checks, same floats) and the
+# bytes ``serialize_message`` gives, padding zeroed (tested against rclpy's own).
+
+class NotCdr(ValueError):
+    """Bytes that are not plain CDR of the expected type (decode them with rclpy instead)."""
+
+
+_CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
+_CDR_HEADER = 4
+_STAMP = struct.Struct("<iI")
+
+
+def _cdr_header(data: bytes) -> tuple:
+    """(byte order for struct, stamp in s, frame_id, position after the Header)."""
+    if len(data) < 16 or data[0] != 0 or data[1] > 1:
+        raise NotCdr("not plain CDR")
+    order = "<" if data[1] else ">"
+    sec, nanosec, length = struct.unpack_from(order + "iII", data, _CDR_HEADER)
+    end = 16 + length
+    if length == 0 or end > len(data):
+        raise NotCdr("frame_id runs past the data")
+    return order, sec + nanosec * 1e-9, data[16:end - 1].decode(), end
+
+
+def _align(pos: int, size: int) -> int:
+    return pos + (-(pos - _CDR_HEADER) % size)
+
+
+def _doubles(data: bytes, order: str, pos: int, count: int) -> tuple:
+    try:
+        return struct.unpack_from(f"{order}{count}d", data, _align(pos, 8))
+    except struct.error as exc:
+        raise NotCdr(str(exc)) from None
+
+
+def air_data_from_cdr(data: bytes) -> AirData:
+    """:func:`air_data_from_msg` of a TwistWithCovarianceStamped's CDR."""
+    order, t, frame, pos = _cdr_header(data)
+    values = _doubles(data, order, pos, 42)        # twist (linear, angular), covariance 6x6
+    return _air_data(t, frame, values[0:3], values[6:42])
+
+
+def dynamic_pressure_from_cdr(data: bytes) -> DynamicPressure:
+    """:func:`dynamic_pressure_from_msg` of a FluidPressure's CDR."""
+    order, t, _, pos = _cdr_header(data)
+    pascal, variance = _doubles(data, order, pos, 2)
+    return _dynamic_pressure(t, pascal, variance)
+
+
+def imu_from_cdr(data: bytes) -> ImuSample:
+    """:func:`imu_from_msg` of an Imu's CDR."""
+    order, t, frame, pos = _cdr_header(data)
+    # orientation 4, its covariance 9, angular_velocity 3, covariance 9, linear_acceleration
+    # 3, covariance 9
+    v = _doubles(data, order, pos, 37)
+    return _imu(t, frame, v[13:16], v[16:25], v[25:28], v[28:37])
+
+
+def _sequence_count(data: bytes, order: str, pos: int) -> tuple:
+    pos = _align(pos, 4)
+    if pos + 4 > len(data):
+        raise NotCdr("sequence length runs past the data")
+    return struct.unpack_from(order + "I", data, pos)[0], pos + 4
+
+
+def controls_from_cdr(data: bytes) -> Controls:
+    """:func:`controls_from_msg` of a JointState's CDR (names and positions)."""
+    order, t, _, pos = _cdr_header(data)
+    count, pos = _sequence_count(data, order, pos)
+    names = []
+    for _ in range(count):
+        length, pos = _sequence_count(data, order, pos)
+        if length == 0 or pos + length > len(data):
+            raise NotCdr("name runs past the data")
+        names.append(data[pos:pos + length - 1].decode())
+        pos += length
+    count, pos = _sequence_count(data, order, pos)
+    return _controls(t, names, _doubles(data, order, pos, count) if count else ())
+
+
+def _cdr_string(s: str, pos: int) -> tuple:
+    """(bytes, position after) of a string written at ``pos``: padding to 4, length, text, NUL."""
+    text = s.encode() + b"\0"
+    pad = -(pos - _CDR_HEADER) % 4
+    return bytes(pad) + struct.pack("<I", len(text)) + text, pos + pad + 4 + len(text)
+
+
+def _double_sequences(pos: int, counts) -> str:
+    """struct format (after '<') of double sequences of ``counts`` written at ``pos``."""
+    fmt = ""
+    for count in counts:
+        pad = -(pos - _CDR_HEADER) % 4
+        fmt += "x" * pad + "I"
+        pos += pad + 4
+        if count:
+            pad = -(pos - _CDR_HEADER) % 8
+            fmt += "x" * pad + f"{count}d"
+            pos += pad + 8 * count
+    return fmt
+
+
+def _stamp_bytes(t: float) -> bytes:
+    ns = int(round(t * 1e9))
+    return _STAMP.pack(*divmod(ns, 1_000_000_000))
+
+
+@lru_cache(maxsize=None)
+def _wrench_layout(frame_id: str) -> tuple:
+    """(bytes from frame_id to the force, struct of the six values)."""
+    frame, pos = _cdr_string(frame_id, _CDR_HEADER + 8)
+    pad = -(pos - _CDR_HEADER) % 8
+    return frame + bytes(pad), struct.Struct("<6d")
+
+
+def coefficients_to_cdr(record: Coefficients) -> bytes:
+    """The CDR of :func:`coefficients_to_msg` ``(record)``."""
+    middle, values = _wrench_layout(FRAME_FRD)
+    return _CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle + values.pack(*record.values)
+
+
+@lru_cache(maxsize=None)
+def _joint_state_layout(names: tuple, counts: tuple) -> tuple:
+    """(bytes from frame_id to the end of the names, struct of position, velocity, effort)."""
+    middle, pos = _cdr_string("", _CDR_HEADER + 8)
+    count = struct.pack("<I", len(names))
+    pad = -(pos - _CDR_HEADER) % 4
+    middle += bytes(pad) + count
+    pos += pad + 4
+    for name in names:
+        text, pos = _cdr_string(name, pos)
+        middle += text
+    return middle, struct.Struct("<" + _double_sequences(pos, counts))
+
+
+def flow_state_to_cdr(record: FlowStateTruth, stddev=None) -> bytes:
+    """The CDR of :func:`flow_state_to_msg` ``(record, stddev)``."""
+    effort = () if stddev is None else tuple(stddev)
+    values, rates = tuple(record.values), tuple(record.rates)
+    middle, sequences = _joint_state_layout(tuple(record.names),
+                                            (len(values), len(rates), len(effort)))
+    return (_CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle
+            + sequences.pack(len(values), *values, len(rates), *rates, len(effort), *effort))
+
+
+FROM_CDR = {
+    TOPIC_AIR_DATA: air_data_from_cdr,
+    TOPIC_DYNAMIC_PRESSURE: dynamic_pressure_from_cdr,
+    TOPIC_IMU: imu_from_cdr,
+    TOPIC_CONTROLS: controls_from_cdr,
+}

@@ -6,6 +6,8 @@ builds its types from the ros2msg schemas stored in the file) and with the
 mcap_ros2 decoder (which parses the schema text too).
 """
 
+import copy
+import itertools
 import json
 import math
 import os
@@ -14,6 +16,7 @@ import re
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from builtin_interfaces.msg import Time
@@ -29,10 +32,11 @@ from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, full_definition
 from aerostate_ros.bag import mcap_io, msgdefs
 from aerostate_ros.bag.cdr import canonical_cdr
-from aerostate_ros.errors import AerostateError
+from aerostate_ros.errors import AerostateError, InvalidInput
 
 T0 = 1_700_000_000 * 10**9
 DT = 10_000_000  # 100 Hz
@@ -566,3 +570,85 @@ def test_writer_rejects_bad_use(tmp_path):
     with BagReader(tmp_path / "y.mcap") as bag:
         assert bag.metadata() == {} and bag.topics() == {"/imu": "sensor_msgs/msg/Imu"}
         assert [(t, ns) for t, ns, _ in bag.messages()] == [("/imu", 5)]
+
+
+def _record_or_reason(convert, arg):
+    try:
+        return repr(convert(arg))
+    except InvalidInput as exc:
+        return exc.reason
+
+
+def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
+    """The node's raw-subscription path (records.*_from_cdr) gives the records, or the
+    rejection reasons, of the message path: bundled-bag messages, FLU frames, bad values,
+    an odd frame_id length, little- and big-endian CDR (rosbags writes the latter)."""
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    from_msg = {records.TOPIC_AIR_DATA: records.air_data_from_msg,
+                records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
+                records.TOPIC_IMU: records.imu_from_msg,
+                records.TOPIC_CONTROLS: records.controls_from_msg}
+    bag = Path(__file__).resolve().parent.parent / "bags" / "tunnel_free_pitch.mcap"
+    cases = [(topic, msg) for topic, _, msg in
+             itertools.islice(BagReader(bag).messages(list(from_msg)), 200)]
+    imu = records.imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
+                                               np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)
+    cases.append((records.TOPIC_IMU, imu))
+    for frame in ("imu", "base_link_frd", ""):                # unknown, FRD, empty
+        odd = copy.deepcopy(imu)
+        odd.header.frame_id = frame
+        cases.append((records.TOPIC_IMU, odd))
+    no_data = copy.deepcopy(imu)
+    no_data.angular_velocity_covariance[0] = -1.0
+    cases.append((records.TOPIC_IMU, no_data))
+    air = records.air_data_to_msg(records.AirData.from_angles(
+        2.5, 80.0, 0.4, -0.1, np.eye(3) * 0.04), records.FRAME_FLU)
+    cases.append((records.TOPIC_AIR_DATA, air))
+    bad_air = copy.deepcopy(air)
+    bad_air.twist.covariance[7] = math.nan
+    cases.append((records.TOPIC_AIR_DATA, bad_air))
+    cases.append((records.TOPIC_DYNAMIC_PRESSURE, records.dynamic_pressure_to_msg(
+        records.DynamicPressure(3.0, 5000.0, -1.0))))
+    controls = records.controls_to_msg(records.Controls(4.0, 0.1, -0.2, 0.3))
+    controls.name = ["rudder", "elevator", "flap", "aileron"]
+    controls.position = [0.3, 0.1, 0.5, -0.2]
+    cases.append((records.TOPIC_CONTROLS, controls))
+    short = copy.deepcopy(controls)
+    short.position = [0.3]
+    cases.append((records.TOPIC_CONTROLS, short))
+    reasons = set()
+    for topic, msg in cases:
+        expected = _record_or_reason(from_msg[topic], msg)
+        reasons.add(expected if not expected.startswith(("AirData", "Imu", "Dyn", "Con")) else "ok")
+        little = serialize_message(msg)
+        type_name = records.TOPIC_TYPES[topic]
+        big = bytes(typestore.serialize_cdr(typestore.deserialize_cdr(canonical_cdr(little, type(msg)),
+                                                                type_name),
+                                      type_name, little_endian=False))
+        assert big[1] == 0
+        for data in (little, big):
+            assert _record_or_reason(records.FROM_CDR[topic], data) == expected, (topic, msg)
+    assert reasons == {"ok", "unknown_frame", "no_data", "bad_covariance", "wrong_length"}
+    for data in (b"", b"\x00\x07\x00\x00" + bytes(40), serialize_message(imu)[:30]):
+        with pytest.raises(records.NotCdr):
+            records.imu_from_cdr(data)
+
+
+def test_estimates_to_cdr_are_the_bytes_rclpy_serializes():
+    """The node's published bytes (records.*_to_cdr) are rclpy's serialization of the filled
+    message, cut to length with zero padding; rclpy reads them back to the same message."""
+    values = np.array([0.1, -0.2, 3.0, math.nan, 1e-300, -7.0])
+    for t in (0.0, 12.345678901, 1_700_000_000.5):
+        record = records.Coefficients(t, values)
+        msg = records.coefficients_to_msg(record)
+        data = records.coefficients_to_cdr(record)
+        assert data == canonical_cdr(serialize_message(msg), WrenchStamped)
+        assert repr(deserialize_message(data, WrenchStamped)) == repr(msg)
+    for names, stddev in ((("x", "C_l_vor"), [0.01, 0.02]), (("x",), None),
+                          (("abc", "de", "f"), [1.0, 2.0, 3.0]), ((), None)):
+        record = records.FlowStateTruth(3.25, names, np.arange(len(names)) * 0.5,
+                                        np.arange(len(names)) * -0.25)
+        msg = records.flow_state_to_msg(record, stddev)
+        data = records.flow_state_to_cdr(record, stddev)
+        assert data == canonical_cdr(serialize_message(msg), JointState)
+        assert deserialize_message(data, JointState) == msg

@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
 
 from aerostate_ros import records
 from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
@@ -47,9 +48,10 @@ class Rig:
         raise AssertionError(f"timed out: {what}")
 
     def feed(self, messages):
-        """Through the node's callbacks, taking its outputs every few messages (depth 10)."""
+        """Through the node's callbacks (raw subscriptions: the CDR bytes), taking its outputs
+        every few messages (depth 10)."""
         for i, (topic, msg) in enumerate(messages):
-            self.callbacks[topic](msg)
+            self.callbacks[topic](serialize_message(msg))
             if i % 8 == 7:
                 self.drain()
         self.drain()

@@ -39,12 +39,13 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_srvs.srv import Trigger
 
 from aerostate_ros import records
-from aerostate_ros.errors import AerostateError
+from aerostate_ros.errors import AerostateError, InvalidInput
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
 from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
 from aerostate_ros.model import load_model
@@ -144,17 +145,16 @@ class EstimatorNode(Node):
                                             required, rejections[INPUT_OF_TOPIC[topic]])
             for topic, (_, required) in INPUTS.items()
         }
+        self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
+        # Inputs taken as their CDR bytes and read straight into records, estimates published
+        # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
+        # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
+        # per message than the estimator's own work on it.
         for topic, (msg_class, _) in INPUTS.items():
             self.create_subscription(msg_class, topic, self._receiver(topic),
-                                     qos_profile_sensor_data)
+                                     qos_profile_sensor_data, raw=True)
         self._pubs = {topic: self.create_publisher(cls, topic, 10)
                       for topic, cls in OUTPUT_TOPICS.items()}
-        # One message per estimate topic, filled anew for each estimate: publish()
-        # serializes before it returns, and constructing a message (its nested
-        # Header, Vector3s, ...) costs several times more than filling it.
-        self._out_msgs = {topic: OUTPUT_TOPICS[topic]()
-                          for topic in (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
-                                        TOPIC_FLOW_STATE)}
         self.create_service(Trigger, "~/reset", self._reset)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -164,15 +164,25 @@ class EstimatorNode(Node):
 
     # -- inputs ---------------------------------------------------------
     def clock_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        return self._node_clock.now().nanoseconds
 
     def _receiver(self, topic):
         monitor = self.inputs[topic]
-        push = self.pipeline.push_message
+        from_cdr = records.FROM_CDR[topic]
+        msg_class = INPUTS[topic][0]
+        rejections = self.pipeline.validator.rejections[INPUT_OF_TOPIC[topic]]
+        pipeline = self.pipeline
 
-        def receive(msg):
+        def receive(data: bytes):
             monitor.arrived(self.clock_ns() * 1e-9)
-            for estimate in push(topic, msg):
+            try:
+                estimates = pipeline.push(from_cdr(data))
+            except InvalidInput as exc:      # counted as InputValidator.convert counts it
+                rejections.add(exc.reason, str(exc))
+                return
+            except records.NotCdr:           # another encoding: rclpy reads it
+                estimates = pipeline.push_message(topic, deserialize_message(data, msg_class))
+            for estimate in estimates:
                 self._publish(estimate)
         return receive
 
@@ -192,14 +202,14 @@ class EstimatorNode(Node):
             return
         if estimate.flags or self._previous_flags:
             self._log_flags(estimate.flags)
-        t, out = estimate.t, self._out_msgs
-        self._send(TOPIC_COEFFICIENTS, records.coefficients_to_msg(
-            records.Coefficients(t, estimate.coefficients), out[TOPIC_COEFFICIENTS]))
-        self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_msg(
-            records.Coefficients(t, measured), out[TOPIC_COEFFICIENTS_MEASURED]))
-        self._send(TOPIC_FLOW_STATE, records.flow_state_to_msg(
+        t = estimate.t
+        self._send(TOPIC_COEFFICIENTS, records.coefficients_to_cdr(
+            records.Coefficients(t, estimate.coefficients)))
+        self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_cdr(
+            records.Coefficients(t, measured)))
+        self._send(TOPIC_FLOW_STATE, records.flow_state_to_cdr(
             records.FlowStateTruth(t, estimate.state_names, estimate.state, estimate.state_rate),
-            stddev=estimate.state_std, msg=out[TOPIC_FLOW_STATE]))
+            stddev=estimate.state_std))
         self._last_estimate = estimate
         self._last_estimate_s = self.clock_ns() * 1e-9
         if self._on_estimate is not None:
