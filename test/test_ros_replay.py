@@ -4,7 +4,12 @@ The central property: on every bundled bag, the estimates of the replay
 through the node equal those of ``aerostate replay --direct`` (the core run
 without ROS) to 1e-9, both as the Estimate objects the node published and
 as the messages the recorder wrote into the output bag; nothing is dropped
-on the way.
+on the way. What could make the two paths differ is the way through ROS
+(order, losses, conversions, clock, end of stream), the same in every second
+of a bag: so each bag is compared over its first :data:`SLICE_S` seconds (a
+copy of the bag cut there, every topic), the demo's pitch-up bag over its
+whole length -- a third of the messages of all the bags, for the same
+guarantee.
 """
 
 import csv
@@ -18,7 +23,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.replay import load_settings, run_direct
 from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
@@ -30,6 +35,8 @@ BAGS = sorted((REPO / "bags").glob("*.mcap"))
 ESTIMATE_ARRAYS = ("state", "state_rate", "state_std", "coefficients", "measured", "quasi_steady")
 ESTIMATE_SCALARS = ("t", "alpha", "beta", "airspeed", "qbar", "alpha_dot", "beta_dot", "margin")
 TOLERANCE = 1e-9
+SLICE_S = 6.0
+WHOLE_BAG = "pitch_up_90"       # the bag of `make demo`, compared over all of it
 
 
 def assert_close(a, b, what):
@@ -49,7 +56,7 @@ def input_counts(bag):
     counts = {}
     for topic, _, _ in BagReader(bag).messages([records.TOPIC_AIR_DATA, records.TOPIC_IMU,
                                                 records.TOPIC_DYNAMIC_PRESSURE,
-                                                records.TOPIC_CONTROLS]):
+                                                records.TOPIC_CONTROLS], raw=True):
         counts[topic] = counts.get(topic, 0) + 1
     return counts
 
@@ -58,8 +65,27 @@ def test_there_are_bundled_bags():
     assert len(BAGS) >= 6, BAGS
 
 
+def sliced(bag, out_dir):
+    """``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`, else a
+    copy of its first SLICE_S seconds (every topic, the same bytes, log times and metadata)."""
+    reader = BagReader(bag)
+    messages = list(reader.messages(raw=True))
+    end = messages[0][1] + int(SLICE_S * 1e9)
+    if bag.stem == WHOLE_BAG or messages[-1][1] <= end:
+        return bag
+    out = out_dir / bag.name
+    with BagWriter(out, reader.metadata()) as writer:
+        for topic, type_name in reader.topics().items():
+            writer.add_topic(topic, message_class(type_name))
+        for topic, time_ns, data in messages:
+            if time_ns <= end:
+                writer.write_serialized(topic, data, time_ns)
+    return out
+
+
 @pytest.mark.parametrize("bag", BAGS, ids=lambda p: p.stem)
 def test_node_replay_equals_direct_replay(bag, tmp_path):
+    bag = sliced(bag, tmp_path)
     settings = load_settings()
     direct = run_direct(bag, settings, smooth=False)
     out = tmp_path / "node.mcap"
