@@ -429,6 +429,15 @@ def _stamp_bytes(t: float) -> bytes:
     return _STAMP.pack(*divmod(ns, 1_000_000_000))
 
 
+def _floats(values) -> list:
+    return np.asarray(values, dtype=float).tolist()   # struct packs Python floats fastest
+
+
+def clock_to_cdr(time_ns: int) -> bytes:
+    """The CDR of a ``rosgraph_msgs/msg/Clock`` at ``time_ns`` (int32 sec, uint32 nanosec)."""
+    return _CDR_LITTLE_ENDIAN + _STAMP.pack(*divmod(time_ns, 1_000_000_000))
+
+
 @lru_cache(maxsize=None)
 def _wrench_layout(frame_id: str) -> tuple:
     """(bytes from frame_id to the force, struct of the six values)."""
@@ -440,7 +449,8 @@ def _wrench_layout(frame_id: str) -> tuple:
 def coefficients_to_cdr(record: Coefficients) -> bytes:
     """The CDR of :func:`coefficients_to_msg` ``(record)``."""
     middle, values = _wrench_layout(FRAME_FRD)
-    return _CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle + values.pack(*record.values)
+    return (_CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle
+            + values.pack(*_floats(record.values)))
 
 
 @lru_cache(maxsize=None)
@@ -459,8 +469,8 @@ def _joint_state_layout(names: tuple, counts: tuple) -> tuple:
 
 def flow_state_to_cdr(record: FlowStateTruth, stddev=None) -> bytes:
     """The CDR of :func:`flow_state_to_msg` ``(record, stddev)``."""
-    effort = () if stddev is None else tuple(stddev)
-    values, rates = tuple(record.values), tuple(record.rates)
+    effort = [] if stddev is None else _floats(stddev)
+    values, rates = _floats(record.values), _floats(record.rates)
     middle, sequences = _joint_state_layout(tuple(record.names),
                                             (len(values), len(rates), len(effort)))
     return (_CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle

@@ -92,9 +92,7 @@ class BagPlayer(Node):
         return all(p.get_subscription_count() > 0 for p in pubs)
 
     def publish_clock(self, time_ns: int) -> None:
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(time_ns, 1_000_000_000)
-        self._clock_pub.publish(msg)
+        self._clock_pub.publish(records.clock_to_cdr(time_ns))
         self.clock_ns = time_ns
 
     def publish(self, topic: str, msg) -> None:
@@ -116,6 +114,7 @@ class BagRecorder(Node):
         super().__init__("aerostate_replay_recorder", context=context)
         self._writer = writer
         self.received = Counter()
+        self.total = 0          # = received.total(), kept for the player's checks
         for topic, cls in topic_classes.items():
             writer.add_topic(topic, cls)
         self._subs = [self.create_subscription(cls, topic, self._recorder_for(topic), RECORDER_QOS,
@@ -128,6 +127,7 @@ class BagRecorder(Node):
         def record(data: bytes):
             write(topic, data)
             self.received[topic] += 1
+            self.total += 1
         return record
 
     def matched(self) -> bool:
@@ -220,16 +220,22 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
                         "discovery of the player, node and recorder")
-            published, recorded = node.published, recorder.received
+            published = node.published
 
-            def delivered(monitor=None, sent: int = 0, clock_ns: int | None = None):
-                """The recorder has every output; the node has taken its ``sent``-th
-                message on ``monitor``'s topic and the /clock sent with it. (The
-                recorder gets only what the node publishes: equal totals are equal
-                counts per topic.)"""
-                return lambda: (recorded.total() == published.total()
-                                and (monitor is None or monitor.received == sent)
-                                and (clock_ns is None or node.clock_ns() >= clock_ns))
+            def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
+                """Spin until the node has taken the message just sent on ``topic`` and the
+                /clock sent with it, then until the recorder holds every output published
+                so far. (The recorder gets only what the node publishes: as many in total
+                is as many per topic.)"""
+                monitor, sent = node.inputs[topic], player.sent[topic]
+                what = f"{topic} message at {time_ns} ns"
+                spin_until(executor, lambda: monitor.received == sent, what)
+                if clock_ns is not None:
+                    spin_until(executor, lambda: node.clock_ns() >= clock_ns,
+                               f"/clock at {clock_ns} ns")
+                outputs = published.total()
+                spin_until(executor, lambda: recorder.total >= outputs,
+                           f"the outputs of the {what}")
 
             first_ns = last_ns = None
             start, start_cpu = time.perf_counter(), time.process_time()
@@ -247,12 +253,10 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                     if player.clock_ns is None or time_ns >= player.clock_ns + CLOCK_PERIOD_NS:
                         player.publish_clock(clock_ns := time_ns)
                     player.publish(topic, data)
-                    spin_until(executor,
-                               delivered(node.inputs[topic], player.sent[topic], clock_ns),
-                               f"{topic} message at {time_ns} ns")
+                    deliver(topic, time_ns, clock_ns)
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
-            spin_until(executor, delivered(), "the last outputs")
+            spin_until(executor, lambda: recorder.total == published.total(), "the last outputs")
             elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
             if reader.damage:
                 writer.add_metadata("aerostate_salvage", {"source_bag": os.fspath(bag_path),
