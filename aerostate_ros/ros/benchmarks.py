@@ -13,12 +13,15 @@
   does) the same way: one at a time, each only once the previous one has
   been taken and every output it caused has reached a counting subscriber;
   same executor (the EventsExecutor), same QoS (sensor data in, reliable
-  keep last 10 out). The relay takes each message as a message object, as
-  the node does, and republishes it on ``relay/<topic>``; the node publishes
-  its three outputs per IMU message. Printed beside it: the estimator core
-  alone on the same records (no ROS: the part of the node's time a relay
-  cannot have), and the relay in rclpy's SingleThreadedExecutor (why the
-  node runs in the EventsExecutor).
+  keep last 10 out). The relay is the plain one: it takes each message as
+  a message object and republishes it on ``relay/<topic>``; the node takes
+  the CDR bytes (``raw`` subscriptions, read into records) and publishes
+  its three outputs per IMU message as CDR bytes. Printed beside it: a raw
+  relay (bytes in, bytes out: the least any rclpy node can cost), the
+  estimator core alone on the same records (no ROS: the part of the node's
+  time a relay cannot have) and the node's CPU time without it against the
+  relay's, and the relay in rclpy's SingleThreadedExecutor (why the node
+  runs in the EventsExecutor).
 * ``node_latency_p99`` -- the node in its own process (the installed
   ``main()``), fed a flight bag at real time (200 Hz IMU) from this one:
   from an IMU message's publication here to the node's publication of the
@@ -29,9 +32,12 @@
   publishes, from a SCHED_FIFO thread where allowed (a sensor driver's
   timing is the hardware's); how late it published against the bag's
   schedule is printed, since a late publisher sends bursts that queue (and,
-  past the sensor-data depth of 5, drop) in the node. With
-  ``reorder_window_s`` 0: the packaged 20 ms window holds every input for
-  20 ms by design; that run is printed too.
+  past the sensor-data depth of 5, drop) in the node -- and since it is what
+  the machine's scheduling alone costs a real-time thread. The figure: the
+  node at normal priority, as ``ros2 run`` starts it, with
+  ``reorder_window_s`` 0 (the packaged 20 ms window holds every input for
+  20 ms by design). Printed too: the node at SCHED_FIFO (as ``chrt -f``
+  deploys a latency-critical node) and with the packaged window.
 """
 
 from __future__ import annotations
@@ -89,16 +95,18 @@ def node_replay(runner) -> float:
             _, _, core_cpu = _core_time(bag)
             cpu = result.extra["cpu_s"]
             print(f"  node_replay {bag.stem}: {speeds[-1]:.1f}x real time "
-                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.1f} s; CPU "
-                  f"{cpu:.1f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator "
-                  f"core alone {core_cpu:.1f} s of CPU)")
+                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.2f} s; CPU "
+                  f"{cpu:.2f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator "
+                  f"core alone {core_cpu:.2f} s of CPU, {result.duration_s / core_cpu:.1f}x; "
+                  f"load average {os.getloadavg()[0]:.1f})")
     return min(speeds)
 
 
 class _Relay:
-    """A bare rclpy relay: each input message republished on relay/<topic>."""
+    """A bare rclpy relay: each input message republished on relay/<topic>; ``raw``: as
+    the CDR bytes it arrives as, else as a message object."""
 
-    def __init__(self, context, topics):
+    def __init__(self, context, topics, raw=False):
         import rclpy
         from rclpy.qos import qos_profile_sensor_data
         from aerostate_ros.ros.estimator_node import INPUTS
@@ -112,7 +120,7 @@ class _Relay:
             pub = self.node.create_publisher(cls, f"relay/{topic}", 10)
             self.output_topics[f"relay/{topic}"] = cls
             self.node.create_subscription(cls, topic, self._relay(topic, pub),
-                                          qos_profile_sensor_data)
+                                          qos_profile_sensor_data, raw=raw)
 
     def _relay(self, topic, pub):
         def relay(msg):
@@ -157,8 +165,8 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
     try:
         player = BagPlayer(topics, context=context)
         nodes.append(player)
-        if target == "relay":
-            relay = _Relay(context, topics)
+        if target in ("relay", "raw relay"):
+            relay = _Relay(context, topics, raw=target == "raw relay")
             node, published, outputs = relay.node, relay.published, relay.output_topics
             taken = relay.received.__getitem__
         else:
@@ -193,23 +201,22 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
 
 
 def _core_time(bag, count=None) -> tuple:
-    """(records, wall s, CPU s) of the estimator core alone (reorder window and
-    FlowStateEstimator, no ROS) over the first ``count`` (default all) inputs of ``bag``."""
-    from aerostate_ros.estimation import (EstimatorSettings, FlowStateEstimator, ReorderBuffer,
-                                          resolve_config)
+    """(records, wall s, CPU s) of the estimator core alone -- the InputPipeline the node
+    pushes each record into (validation, reorder window, FlowStateEstimator), no ROS -- over
+    the first ``count`` (default all) inputs of ``bag``."""
+    from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator, resolve_config
     from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.estimation.validation import InputPipeline
     from aerostate_ros.model import load_model
 
     inputs = read_bag(bag)[0][:count]
     settings = EstimatorSettings.default()
     estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
-    reorder = ReorderBuffer(settings.reorder_window_s)
+    pipeline = InputPipeline(estimator, settings)
     start, start_cpu = time.perf_counter(), time.process_time()
     for record in inputs:
-        for ready in reorder.push(record):
-            estimator.process(ready)
-    for ready in reorder.flush():
-        estimator.process(ready)
+        pipeline.push(record)
+    pipeline.finish()
     return len(inputs), time.perf_counter() - start, time.process_time() - start_cpu
 
 
@@ -218,22 +225,28 @@ def node_vs_relay(runner) -> float:
     """Estimator node / bare rclpy relay: input messages per second, same messages, alternating."""
     bag = flight_bags()[0]
     messages = _input_messages(bag, limit=runner.count(4000, quick=400), raw=True)
-    relay, node, core = [], [], []
+    runs = {"relay": [], "raw relay": [], "estimator": []}
+    core = []
     for _ in range(runner.repeats):
-        relay.append(_lockstep_rate(messages, "relay"))
-        node.append(_lockstep_rate(messages, "estimator"))
+        for target, rates in runs.items():
+            rates.append(_lockstep_rate(messages, target))
         count, _, core_cpu = _core_time(bag, len(messages))
         core.append(core_cpu / count)
-    relay_rate, relay_cpu = (statistics.median(r[k] for r in relay) for k in (0, 1))
-    node_rate, node_cpu = (statistics.median(r[k] for r in node) for k in (0, 1))
+    (relay, relay_cpu), (raw, raw_cpu), (node, node_cpu) = (
+        (statistics.median(r[0] for r in rates), statistics.median(r[1] for r in rates))
+        for rates in runs.values())
+    core_us = 1e6 * statistics.median(core)
+    node_us, relay_us = 1e6 / node_cpu, 1e6 / relay_cpu
     single, _ = _lockstep_rate(messages, "relay", single_threaded=True)
-    print(f"  node_vs_relay: relay {relay_rate:,.0f} msg/s, estimator node {node_rate:,.0f} msg/s "
-          f"(medians of {runner.repeats}, EventsExecutor, {len(messages)} messages of "
-          f"{bag.stem}); CPU per message: relay {1e6 / relay_cpu:.0f} us, node "
-          f"{1e6 / node_cpu:.0f} us, of which the estimator core alone (no ROS) "
-          f"{1e6 * statistics.median(core):.0f} us; CPU-time ratio {node_cpu / relay_cpu:.3f}; "
-          f"relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s")
-    return node_rate / relay_rate
+    print(f"  node_vs_relay: relay {relay:,.0f} msg/s, estimator node {node:,.0f} msg/s, raw "
+          f"relay {raw:,.0f} msg/s (medians of {runner.repeats}, alternating, EventsExecutor, "
+          f"{len(messages)} messages of {bag.stem}); CPU per message: relay {relay_us:.0f} us, "
+          f"raw relay {1e6 / raw_cpu:.0f} us, node {node_us:.0f} us, of which the estimator "
+          f"core alone (no ROS) {core_us:.0f} us: the node without the core "
+          f"{node_us - core_us:.0f} us, {relay_us / (node_us - core_us):.2f}x the relay's "
+          f"rate; relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s; load average "
+          f"{os.getloadavg()[0]:.1f}")
+    return node / relay
 
 
 LATENCY_WARMUP_S = 1.0
@@ -274,6 +287,8 @@ def latency_probe() -> None:
 # The input publisher stands in for a sensor driver, whose timing is the hardware's, not the
 # scheduler's: it publishes from a SCHED_FIFO thread (this priority) where the system allows.
 INPUT_PRIORITY = 20
+# The node's SCHED_FIFO priority in the real-time run: below the input publisher's.
+NODE_PRIORITY = 10
 
 
 def _set_realtime(priority: int | None) -> bool:
@@ -288,12 +303,29 @@ def _set_realtime(priority: int | None) -> bool:
     return True
 
 
-def _latency_run(messages, reorder_window_s: float, warmup_s: float):
+def _node_preexec(priority: int | None):
+    """For Popen: the node process at SCHED_FIFO ``priority`` (its threads, DDS's included,
+    inherit it); None or a refusal leave it at normal priority (see _is_realtime)."""
+    if priority is None:
+        return None
+    return lambda: _set_realtime(priority)
+
+
+def _is_realtime(pid: int) -> bool:
+    try:
+        return os.sched_getscheduler(pid) == os.SCHED_FIFO
+    except (AttributeError, OSError):
+        return False
+
+
+def _latency_run(messages, reorder_window_s: float, warmup_s: float,
+                 node_priority: int | None = None):
     """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
-    (s) of this process's publications against the bag's schedule, input publisher real-time):
-    the node and the probe in subprocesses, inputs published here at real time and nothing
-    else done here (no executor to spin between publications), from a SCHED_FIFO thread when
-    the system allows it; the first ``warmup_s`` of them not measured."""
+    (s) of this process's publications against the bag's schedule, input publisher real-time,
+    node real-time): the node and the probe in subprocesses, inputs published here at real
+    time and nothing else done here (no executor to spin between publications), from a
+    SCHED_FIFO thread when the system allows it; the first ``warmup_s`` of them not measured.
+    ``node_priority``: run the node at that SCHED_FIFO priority (as ``chrt -f`` would)."""
     import json
 
     import rclpy
@@ -313,7 +345,9 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float):
                                "sys.exit(main())",
          "--ros-args", "-p", f"reorder_window_s:={float(reorder_window_s)}",
          "--log-level", "warn"],
-        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        preexec_fn=_node_preexec(node_priority))
+    realtime_node = _is_realtime(node_proc.pid)
     probe_proc = subprocess.Popen(
         [sys.executable, "-c", "from aerostate_ros.ros.benchmarks import latency_probe; "
                                "latency_probe()"],
@@ -356,7 +390,7 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float):
         output_ns = json.loads(probe_proc.communicate(timeout=30)[0])
         matched = [stamp for stamp in published_ns if stamp in output_ns]
         return (np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched]),
-                len(published_ns), np.array(lateness), realtime_input)
+                len(published_ns), np.array(lateness), realtime_input, realtime_node)
     finally:
         for proc in (probe_proc, node_proc):
             if proc.poll() is None:
@@ -372,7 +406,8 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float):
 
 @benchmark("node_latency_p99", unit="ms", target=2.0, lower_is_better=True)
 def node_latency_p99(runner) -> float:
-    """IMU in -> aero/coefficients out, node in its own process, 200 Hz real time, p99."""
+    """IMU in -> aero/coefficients out, node in its own process at normal priority, 200 Hz
+    real time, reorder window 0, p99."""
     from aerostate_ros.estimation import EstimatorSettings
 
     seconds = 2.0 if runner.quick else 12.0
@@ -382,18 +417,27 @@ def node_latency_p99(runner) -> float:
     messages = [(t, m) for t, m in messages
                 if records.stamp_to_seconds(m.header.stamp) - t0 < seconds]
     p99 = None
-    windows = [0.0] + ([] if runner.quick else [EstimatorSettings.default().reorder_window_s])
-    for window in windows:
-        latency, sent, lateness, realtime_input = _latency_run(messages, window,
-                                                               warmup_s=LATENCY_WARMUP_S)
+    # (reorder window, node priority): the figure is the first, the node as `ros2 run`
+    # starts it; then the same at SCHED_FIFO (as `chrt -f` deploys a latency-critical node)
+    # and with the packaged 20 ms window, which holds every input 20 ms by design.
+    runs = [(0.0, None)] + ([] if runner.quick else [
+        (0.0, NODE_PRIORITY), (EstimatorSettings.default().reorder_window_s, None)])
+    for window, priority in runs:
+        latency, sent, lateness, realtime_input, realtime_node = _latency_run(
+            messages, window, warmup_s=LATENCY_WARMUP_S, node_priority=priority)
+        if priority is not None and not realtime_node:
+            print(f"  node_latency: SCHED_FIFO refused here; that run is skipped")
+            continue
         latency_ms = latency * 1e3
         publisher = "SCHED_FIFO" if realtime_input else "normal priority"
-        print(f"  node_latency reorder_window_s {window:g}: {latency_ms.size}/{sent} IMU "
-              f"outputs, median {np.median(latency_ms):.2f} ms, p99 "
+        node = f"SCHED_FIFO {priority}" if realtime_node else "normal priority"
+        print(f"  node_latency reorder_window_s {window:g}, node at {node}: "
+              f"{latency_ms.size}/{sent} IMU outputs, median {np.median(latency_ms):.2f} ms, p99 "
               f"{np.percentile(latency_ms, 99):.2f} ms, max {latency_ms.max():.2f} ms "
               f"({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s at real time after "
               f"{LATENCY_WARMUP_S:g} s warm-up); input publisher ({publisher}) late by median "
-              f"{np.median(lateness) * 1e3:.2f} ms, p99 {np.percentile(lateness, 99) * 1e3:.2f} ms")
+              f"{np.median(lateness) * 1e3:.2f} ms, p99 {np.percentile(lateness, 99) * 1e3:.2f} "
+              f"ms; load average {os.getloadavg()[0]:.1f}")
         if p99 is None:
             p99 = float(np.percentile(latency_ms, 99))
     return p99
