@@ -244,8 +244,8 @@ def node_vs_relay(runner) -> float:
           f"raw relay {1e6 / raw_cpu:.0f} us, node {node_us:.0f} us, of which the estimator "
           f"core alone (no ROS) {core_us:.0f} us: the node without the core "
           f"{node_us - core_us:.0f} us, {relay_us / (node_us - core_us):.2f}x the relay's "
-          f"rate; relay in rclpy's SingleThreadedExecutor {single:,.0f} msg/s; load average "
-          f"{os.getloadavg()[0]:.1f}")
+          f"rate; CPU-time ratio node/relay {relay_us / node_us:.3f}; relay in rclpy's "
+          f"SingleThreadedExecutor {single:,.0f} msg/s; load average {os.getloadavg()[0]:.1f}")
     return node / relay
 
 
