@@ -7,7 +7,9 @@ receives, for real, its /diagnostics and coefficient topics.
 
 import copy
 import math
+import struct
 
+import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -19,7 +21,7 @@ from rclpy.serialization import serialize_message
 from aerostate_ros import records
 from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
                                               EstimatorNode, make_executor)
-from robustness_helpers import bag_messages
+from robustness_helpers import bag_messages, pipeline
 
 BAG = "pitch_up_60"
 
@@ -215,3 +217,42 @@ def test_alpha_beyond_the_tables_is_a_warning(rig):
     assert any(s.level == DiagnosticStatus.WARN
                and "alpha outside the model's range: clamped" in s.message
                for s in r.reports("filter", since))
+
+
+def _xcdr2_imu(msg) -> bytes:
+    """An Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8): an
+    encoding rclpy reads and records.imu_from_cdr leaves to it."""
+    frame = msg.header.frame_id.encode() + b"\0"
+    body = struct.pack("<iII", msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
+    body += bytes(-len(body) % 4)
+    q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+    body += struct.pack("<37d", q.x, q.y, q.z, q.w, *msg.orientation_covariance, w.x, w.y, w.z,
+                        *msg.angular_velocity_covariance, a.x, a.y, a.z,
+                        *msg.linear_acceleration_covariance)
+    return b"\x00\x07\x00\x00" + body
+
+
+def test_inputs_in_another_cdr_encoding_give_the_same_estimates(rig):
+    """The raw subscriptions read plain CDR themselves and hand anything else to rclpy."""
+    r = rig()
+    messages = bag_messages(BAG, until=1.0)
+    imu = next(msg for topic, msg in messages if topic == records.TOPIC_IMU)
+    with pytest.raises(records.NotCdr):
+        records.imu_from_cdr(_xcdr2_imu(imu))
+    for i, (topic, msg) in enumerate(messages):
+        r.callbacks[topic](_xcdr2_imu(msg) if topic == records.TOPIC_IMU
+                           else serialize_message(msg))
+        if i % 8 == 7:
+            r.drain()
+    r.node.finish()
+    r.drain()
+    reference = pipeline()
+    expected = [e for topic, msg in messages for e in reference.push_message(topic, msg)]
+    expected += reference.finish()
+    published = r.received[TOPIC_COEFFICIENTS]
+    assert len(published) == len(expected) > 150
+    assert all(v == 0 for d in r.node.dropped_counts().values() for v in d.values())
+    assert [records.stamp_to_seconds(m.header.stamp) for m in published] == \
+        [records.stamp_to_seconds(records.seconds_to_stamp(e.t)) for e in expected]
+    assert all(np.array_equal(records.coefficients_from_msg(m).values, e.coefficients)
+               for m, e in zip(published, expected))
