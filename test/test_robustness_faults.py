@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.serialization import serialize_message
 from std_srvs.srv import Trigger
 
 from aerostate_ros import records
@@ -141,7 +142,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
         messages = bag_messages(BAG, until=10.0)
         before = [m for m in messages if records.stamp_to_seconds(m[1].header.stamp) <= RESET_AT_S]
         for topic, msg in before:
-            callbacks[topic](msg)
+            callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)
         assert node.estimator.health["initialized"]
         future = client.call_async(Trigger.Request())
@@ -152,7 +153,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
         assert future.result().success
         assert node.estimator.health["resets"] == 1 and not node.estimator.health["initialized"]
         for topic, msg in messages[len(before):]:
-            callbacks[topic](msg)
+            callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
     finally:
         for n in (node, caller):
             executor.remove_node(n)

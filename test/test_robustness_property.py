@@ -38,6 +38,7 @@ import rclpy
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from std_srvs.srv import Trigger
 
 from aerostate_ros import records
@@ -353,7 +354,7 @@ def _feed(rig, messages) -> None:
     callbacks = rig["callbacks"]
     published, received = rig["node"].published, rig["outputs"].received
     for topic, msg in messages:
-        callbacks[topic](msg)                              # the node's subscription callback
+        callbacks[topic](serialize_message(msg))     # the node's (raw) subscription callback
         rig["core_estimates"].extend(core.push_message(topic, msg))
         if published[TOPIC_FLOW_STATE] - received[TOPIC_FLOW_STATE] >= DRAIN_EVERY:
             _drain(rig)
