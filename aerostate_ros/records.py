@@ -152,7 +152,7 @@ def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
     "no estimate of this field", which for the rates or specific force means no data."""
     if absent_marker and cov[0] == -1.0:
         raise InvalidInput("no_data", f"{what}: covariance[0] = -1 (the sensor marks it absent)")
-    if not (np.isfinite(cov).all() and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
+    if not (all(map(math.isfinite, cov)) and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
         raise InvalidInput("bad_covariance",
                            f"{what}: covariance has a negative or non-finite value")
 
@@ -188,10 +188,14 @@ def air_data_from_msg(msg) -> AirData:
                      [lin.x, lin.y, lin.z], msg.twist.covariance)
 
 
+_LINEAR_BLOCK = (0, 1, 2, 6, 7, 8, 12, 13, 14)   # rows and columns 0-2 of a row-major 6x6
+
+
 def _air_data(t, frame, linear, covariance6x6) -> AirData:
-    cov = np.asarray(covariance6x6, dtype=float).reshape(6, 6)[:3, :3]
-    _check_covariance(cov.ravel(), "air_data linear velocity")
-    return AirData(t, to_frd(linear, frame), _covariance_to_frd(cov, frame))
+    block = [covariance6x6[i] for i in _LINEAR_BLOCK]
+    _check_covariance(block, "air_data linear velocity")
+    return AirData(t, to_frd(linear, frame),
+                   _covariance_to_frd(np.array(block, dtype=float).reshape(3, 3), frame))
 
 
 def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):

@@ -195,6 +195,13 @@ def canonical_cdr(data: bytes, cls) -> bytes:
     return bytes(out)
 
 
+@lru_cache(maxsize=None)
+def _starts_with_header(cls) -> bool:
+    first = cls.SLOT_TYPES[0] if cls.SLOT_TYPES else None
+    return (isinstance(first, NamespacedType) and first.name == "Header"
+            and tuple(first.namespaces) == ("std_msgs", "msg"))
+
+
 def header_stamp_ns(data: bytes, cls) -> int | None:
     """``header.stamp`` in ns of a ``cls`` message's CDR whose first field is a
     ``std_msgs/Header``; None for other types.
@@ -202,9 +209,7 @@ def header_stamp_ns(data: bytes, cls) -> int | None:
     The stamp is the first thing in the data: int32 sec, uint32 nanosec, both
     aligned at the start of the payload (after the 4-byte encapsulation header).
     """
-    first = cls.SLOT_TYPES[0] if cls.SLOT_TYPES else None
-    if not (isinstance(first, NamespacedType) and first.name == "Header"
-            and tuple(first.namespaces) == ("std_msgs", "msg")):
+    if not _starts_with_header(cls):
         return None
     sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, _HEADER)
     return sec * 1_000_000_000 + nanosec

@@ -137,6 +137,7 @@ class EstimatorNode(Node):
         self._previous_flags = ()
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
+        self._arrival_s = None         # node clock at the input being handled
         self._reporter = diagnostics.EstimatorReporter(self.get_name())
 
         rejections = self.pipeline.validator.rejections
@@ -174,7 +175,8 @@ class EstimatorNode(Node):
         pipeline = self.pipeline
 
         def receive(data: bytes):
-            monitor.arrived(self.clock_ns() * 1e-9)
+            self._arrival_s = self.clock_ns() * 1e-9
+            monitor.arrived(self._arrival_s)
             try:
                 estimates = pipeline.push(from_cdr(data))
             except InvalidInput as exc:      # counted as InputValidator.convert counts it
@@ -188,6 +190,7 @@ class EstimatorNode(Node):
 
     def finish(self) -> None:
         """End of the input stream: process what the reorder window still holds."""
+        self._arrival_s = self.clock_ns() * 1e-9
         for estimate in self.pipeline.finish():
             self._publish(estimate)
 
@@ -211,7 +214,7 @@ class EstimatorNode(Node):
             records.FlowStateTruth(t, estimate.state_names, estimate.state, estimate.state_rate),
             stddev=estimate.state_std))
         self._last_estimate = estimate
-        self._last_estimate_s = self.clock_ns() * 1e-9
+        self._last_estimate_s = self._arrival_s   # published in the callback of that arrival
         if self._on_estimate is not None:
             self._on_estimate(estimate)
 
