@@ -152,13 +152,17 @@ def private_context() -> Context:
     return context
 
 
+def not_delivered(what: str) -> AerostateError:
+    return AerostateError(f"replay through the node: {what} not delivered within "
+                          f"{DELIVERY_TIMEOUT_S:g} s")
+
+
 def spin_until(executor, done, what: str) -> None:
     """Spin until ``done()``; AerostateError naming ``what`` after DELIVERY_TIMEOUT_S."""
     deadline = time.monotonic() + DELIVERY_TIMEOUT_S
     while not done():
         if time.monotonic() > deadline:
-            raise AerostateError(f"replay through the node: {what} not delivered within "
-                                 f"{DELIVERY_TIMEOUT_S:g} s")
+            raise not_delivered(what)
         executor.spin_once(timeout_sec=0.1)
 
 
@@ -220,22 +224,26 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
                         "discovery of the player, node and recorder")
-            published = node.published
+            published, spin_once = node.published, executor.spin_once
 
             def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
                 """Spin until the node has taken the message just sent on ``topic`` and the
                 /clock sent with it, then until the recorder holds every output published
                 so far. (The recorder gets only what the node publishes: as many in total
-                is as many per topic.)"""
+                is as many per topic.) Loops of their own rather than spin_until: this
+                runs for every message."""
                 monitor, sent = node.inputs[topic], player.sent[topic]
-                what = f"{topic} message at {time_ns} ns"
-                spin_until(executor, lambda: monitor.received == sent, what)
-                if clock_ns is not None:
-                    spin_until(executor, lambda: node.clock_ns() >= clock_ns,
-                               f"/clock at {clock_ns} ns")
+                deadline = time.monotonic() + DELIVERY_TIMEOUT_S
+                while monitor.received != sent or (clock_ns is not None
+                                                   and node.clock_ns() < clock_ns):
+                    if time.monotonic() > deadline:
+                        raise not_delivered(f"{topic} message at {time_ns} ns")
+                    spin_once(timeout_sec=0.1)
                 outputs = published.total()
-                spin_until(executor, lambda: recorder.total >= outputs,
-                           f"the outputs of the {what}")
+                while recorder.total < outputs:
+                    if time.monotonic() > deadline:
+                        raise not_delivered(f"the outputs of the {topic} message at {time_ns} ns")
+                    spin_once(timeout_sec=0.1)
 
             first_ns = last_ns = None
             start, start_cpu = time.perf_counter(), time.process_time()
