@@ -168,9 +168,17 @@ def _wait_for(predicate, timeout_s, what):
         time.sleep(0.05)
 
 
+# The CLI with Ctrl-C's default action even when this test runs as a background job (whose
+# children inherit SIGINT ignored, as POSIX shells start them): as a user's terminal runs it.
+_CLI_WITH_SIGINT = ("import runpy, signal, sys; "
+                    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                    "sys.argv[0] = 'aerostate'; runpy.run_module('aerostate_ros.cli', "
+                    "run_name='__main__')")
+
+
 def _aerostate_process(tmp_path, *args):
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen([sys.executable, "-m", "aerostate_ros.cli", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-c", _CLI_WITH_SIGINT, *map(str, args)],
                             cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
