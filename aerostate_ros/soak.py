@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -164,48 +163,16 @@ def soak_core_drift(runner) -> float:
 def node_soak(quick: bool) -> dict:
     """NODE_SECONDS of looped bag data at real time through the node in its own process."""
     import json
-    import subprocess
-
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.qos import qos_profile_sensor_data
-    from std_srvs.srv import Trigger
 
     from aerostate_ros import records
-    from aerostate_ros.ros.benchmarks import _input_messages
-    from aerostate_ros.ros.estimator_node import INPUTS
+    from aerostate_ros.ros.benchmarks import _input_messages, node_with_probe
 
     messages = _input_messages(BAG)
     stamps = [records.stamp_to_seconds(m.header.stamp) for _, m in messages]
     loop_s = _loop_length(stamps)
     total_s = NODE_SECONDS["quick" if quick else "full"]
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
-    saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
-    os.environ.update({k: env[k] for k in saved})
-    node_proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
-                               "sys.exit(main())", "--ros-args", "--log-level", "error"],
-        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    probe_proc = subprocess.Popen(
-        [sys.executable, "-c", "from aerostate_ros.ros.benchmarks import latency_probe; "
-                               "latency_probe()"],
-        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    context = Context()
-    rclpy.init(args=[], context=context)
-    try:
-        bench = rclpy.create_node("aerostate_soak_bench", context=context)
-        pubs = {topic: bench.create_publisher(INPUTS[topic][0], topic, qos_profile_sensor_data)
-                for topic in dict(messages)}
-        client = bench.create_client(Trigger, "/aerostate_estimator/reset")
-        if not client.wait_for_service(timeout_sec=60.0):
-            raise RuntimeError("the estimator node did not come up: "
-                               + node_proc.stderr.read().decode(errors="replace")[-500:])
-        if probe_proc.stdout.readline().strip() != "ready":
-            raise RuntimeError("the latency probe did not come up")
-        while not all(p.get_subscription_count() > 0 for p in pubs.values()):
-            time.sleep(0.05)
+    with node_with_probe(dict(messages), ["--log-level", "error"],
+                         "aerostate_soak_bench") as (node_proc, probe_proc, pubs):
         published = []                      # (minute, stamp repr, publication ns)
         minutes = int(total_s // 60.0)
         rss = []                            # the node's, at the end of each minute
@@ -234,17 +201,6 @@ def node_soak(quick: bool) -> dict:
             shift += loop_s
         time.sleep(1.0)
         output_ns = json.loads(probe_proc.communicate(timeout=60)[0])
-    finally:
-        for proc in (probe_proc, node_proc):
-            if proc.poll() is None:
-                proc.terminate()
-            proc.wait(timeout=30)
-        rclpy.try_shutdown(context=context)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     latency = [[] for _ in range(minutes)]
     for m, stamp, ns in published:
         if stamp in output_ns:

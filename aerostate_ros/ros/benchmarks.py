@@ -48,6 +48,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -318,16 +319,14 @@ def _is_realtime(pid: int) -> bool:
         return False
 
 
-def _latency_run(messages, reorder_window_s: float, warmup_s: float,
-                 node_priority: int | None = None):
-    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
-    (s) of this process's publications against the bag's schedule, input publisher real-time,
-    node real-time): the node and the probe in subprocesses, inputs published here at real
-    time and nothing else done here (no executor to spin between publications), from a
-    SCHED_FIFO thread when the system allows it; the first ``warmup_s`` of them not measured.
-    ``node_priority``: run the node at that SCHED_FIFO priority (as ``chrt -f`` would)."""
-    import json
-
+@contextmanager
+def node_with_probe(topics, node_args, bench_name: str, preexec=None):
+    """The estimator node and the :func:`latency_probe` in subprocesses, and a node here with
+    a sensor-data publisher per input topic, on this machine only; yields (node process,
+    probe process, {topic: publisher}) once the node serves ``~/reset``, the probe is ready
+    and every publisher is matched. ``node_args``: the node's ``--ros-args`` after that
+    flag; ``preexec``: run in the node's child process before it starts. Stops both
+    processes and restores the environment on the way out."""
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import qos_profile_sensor_data
@@ -342,12 +341,9 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
     os.environ.update({k: env[k] for k in previous})
     node_proc = subprocess.Popen(
         [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
-                               "sys.exit(main())",
-         "--ros-args", "-p", f"reorder_window_s:={float(reorder_window_s)}",
-         "--log-level", "warn"],
+                               "sys.exit(main())", "--ros-args", *node_args],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        preexec_fn=_node_preexec(node_priority))
-    realtime_node = _is_realtime(node_proc.pid)
+        preexec_fn=preexec)
     probe_proc = subprocess.Popen(
         [sys.executable, "-c", "from aerostate_ros.ros.benchmarks import latency_probe; "
                                "latency_probe()"],
@@ -355,9 +351,9 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
     context = Context()
     rclpy.init(args=[], context=context)
     try:
-        bench = rclpy.create_node("aerostate_latency_bench", context=context)
+        bench = rclpy.create_node(bench_name, context=context)
         pubs = {topic: bench.create_publisher(INPUTS[topic][0], topic, qos_profile_sensor_data)
-                for topic in dict(messages)}
+                for topic in topics}
         client = bench.create_client(Trigger, "/aerostate_estimator/reset")
         if not client.wait_for_service(timeout_sec=60.0):
             raise RuntimeError("the estimator node did not come up: "
@@ -369,6 +365,34 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
             if time.monotonic() > deadline:
                 raise RuntimeError("the estimator node's subscriptions did not match")
             time.sleep(0.05)
+        yield node_proc, probe_proc, pubs
+    finally:
+        for proc in (probe_proc, node_proc):
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait(timeout=30)
+        rclpy.try_shutdown(context=context)
+        for k, v in previous.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _latency_run(messages, reorder_window_s: float, warmup_s: float,
+                 node_priority: int | None = None):
+    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
+    (s) of this process's publications against the bag's schedule, input publisher real-time,
+    node real-time): the node and the probe in subprocesses, inputs published here at real
+    time and nothing else done here (no executor to spin between publications), from a
+    SCHED_FIFO thread when the system allows it; the first ``warmup_s`` of them not measured.
+    ``node_priority``: run the node at that SCHED_FIFO priority (as ``chrt -f`` would)."""
+    import json
+
+    node_args = ["-p", f"reorder_window_s:={float(reorder_window_s)}", "--log-level", "warn"]
+    with node_with_probe(dict(messages), node_args, "aerostate_latency_bench",
+                         preexec=_node_preexec(node_priority)) as (node_proc, probe_proc, pubs):
+        realtime_node = _is_realtime(node_proc.pid)
         published_ns, lateness = {}, []
         t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
         realtime_input = _set_realtime(INPUT_PRIORITY)
@@ -388,20 +412,9 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
                 _set_realtime(None)
         time.sleep(1.0)                          # the last outputs
         output_ns = json.loads(probe_proc.communicate(timeout=30)[0])
-        matched = [stamp for stamp in published_ns if stamp in output_ns]
-        return (np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched]),
-                len(published_ns), np.array(lateness), realtime_input, realtime_node)
-    finally:
-        for proc in (probe_proc, node_proc):
-            if proc.poll() is None:
-                proc.terminate()
-            proc.wait(timeout=30)
-        rclpy.try_shutdown(context=context)
-        for k, v in previous.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    matched = [stamp for stamp in published_ns if stamp in output_ns]
+    return (np.array([(output_ns[s] - published_ns[s]) * 1e-9 for s in matched]),
+            len(published_ns), np.array(lateness), realtime_input, realtime_node)
 
 
 @benchmark("node_latency_p99", unit="ms", target=2.0, lower_is_better=True)
@@ -426,7 +439,7 @@ def node_latency_p99(runner) -> float:
         latency, sent, lateness, realtime_input, realtime_node = _latency_run(
             messages, window, warmup_s=LATENCY_WARMUP_S, node_priority=priority)
         if priority is not None and not realtime_node:
-            print(f"  node_latency: SCHED_FIFO refused here; that run is skipped")
+            print("  node_latency: SCHED_FIFO refused here; that run is skipped")
             continue
         latency_ms = latency * 1e3
         publisher = "SCHED_FIFO" if realtime_input else "normal priority"
