@@ -20,19 +20,12 @@ from dataclasses import fields
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 
-from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
+from aerostate_ros.estimation.validation import INPUT_OF_TOPIC
 
 SETTINGS_KEYS = EstimatorSettings.keys()
 
-# Input topic -> the name EstimatorSettings.timeout_s() knows it by.
-TIMEOUT_NAMES = {
-    records.TOPIC_AIR_DATA: "air_data",
-    records.TOPIC_DYNAMIC_PRESSURE: "dynamic_pressure",
-    records.TOPIC_IMU: "imu",
-    records.TOPIC_CONTROLS: "controls",
-}
 
 _TYPE_NAMES = {
     ParameterType.PARAMETER_STRING: "string",
@@ -120,7 +113,7 @@ def declare_settings(node) -> EstimatorSettings:
 
 
 def timeout_s(settings: EstimatorSettings, topic: str) -> float:
-    return settings.timeout_s(TIMEOUT_NAMES[topic])
+    return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
 
 
 def parameters_help() -> str:
