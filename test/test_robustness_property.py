@@ -43,7 +43,6 @@ from rclpy.serialization import serialize_message
 from std_srvs.srv import Trigger
 
 from aerostate_ros import records
-from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.ros.estimator_node import (OUTPUT_TOPICS, TOPIC_DIAGNOSTICS, TOPIC_FLOW_STATE,
                                               EstimatorNode, make_executor,
                                               measured_for_publication)
