@@ -196,6 +196,18 @@ class InputValidator:
             self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
             return None
 
+    def convert_cdr(self, topic: str, data: bytes, deserialize):
+        """:meth:`convert` of a message's CDR bytes, read straight into the record
+        (``records.*_from_cdr``); bytes in another encoding are first made a message by
+        ``deserialize(data)``."""
+        try:
+            return records.FROM_CDR[topic](data)
+        except InvalidInput as exc:
+            self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
+            return None
+        except records.NotCdr:
+            return self.convert(topic, deserialize(data))
+
     def admit(self, record) -> bool:
         """Whether ``record`` may go on to the estimator; a rejection is counted."""
         name = INPUT_OF_RECORD[type(record)]

@@ -46,7 +46,7 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_srvs.srv import Trigger
 
 from aerostate_ros import records
-from aerostate_ros.errors import AerostateError, InvalidInput
+from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
 from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
 from aerostate_ros.model import load_model
@@ -170,23 +170,19 @@ class EstimatorNode(Node):
 
     def _receiver(self, topic):
         monitor = self.inputs[topic]
-        from_cdr = records.FROM_CDR[topic]
         msg_class = INPUTS[topic][0]
-        rejections = self.pipeline.validator.rejections[INPUT_OF_TOPIC[topic]]
-        pipeline = self.pipeline
+        convert, push = self.pipeline.validator.convert_cdr, self.pipeline.push
+
+        def deserialize(data: bytes):        # another encoding: rclpy reads it
+            return deserialize_message(data, msg_class)
 
         def receive(data: bytes):
             self._arrival_s = self.clock_ns() * 1e-9
             monitor.arrived(self._arrival_s)
-            try:
-                estimates = pipeline.push(from_cdr(data))
-            except InvalidInput as exc:      # counted as InputValidator.convert counts it
-                rejections.add(exc.reason, str(exc))
-                return
-            except records.NotCdr:           # another encoding: rclpy reads it
-                estimates = pipeline.push_message(topic, deserialize_message(data, msg_class))
-            for estimate in estimates:
-                self._publish(estimate)
+            record = convert(topic, data, deserialize)
+            if record is not None:
+                for estimate in push(record):
+                    self._publish(estimate)
         return receive
 
     def finish(self) -> None:
