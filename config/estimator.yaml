@@ -27,6 +27,8 @@ aerostate_estimator:
     # online identification of tau1, tau2 (0: off)
     tau_online_std: 0.0
     tau_online_random_walk: 0.0
+    # post-flight RTS smoother: its filter pass's x process noise, times the above
+    smoother_process_noise_scale: 0.1
     # instrumentation (the aircraft's data sheet)
     accel_noise_mps2: 0.014
     gyro_noise_deg_s: 0.07

@@ -60,17 +60,55 @@ def test_flow_state_accuracy_and_consistency(figures, name):
     assert f["coverage_2sigma"] >= COVERAGE_BOUND
     assert f["x_nees"] <= NEES_BOUND                    # not overconfident
     assert f["x_std_min"] > 1e-4                         # no collapse
-    assert f["x_rmse_smoother"] <= f["x_rmse_filter"] * 1.25 + 1e-4
+    assert f["x_rmse_smoother"] < f["x_rmse_filter"]     # the issue's target, every flight bag
+    assert f["coverage_2sigma_smoother"] >= COVERAGE_BOUND
     assert f["rejected"]["C_Z"] <= 0.01 * f["estimates"]
 
 
 @pytest.mark.parametrize("name", PITCH_UP)
-def test_dynamic_segments_beat_quasi_steady_and_smoother_beats_filter(figures, name):
+def test_dynamic_segments_beat_quasi_steady(figures, name):
     f = figures(name)
     assert f["dynamic_fraction"] > 0.1
     assert f["C_Z_ratio_dynamic"] >= RATIO_BOUND
     assert f["C_m_ratio_dynamic"] >= RATIO_BOUND
-    assert f["x_rmse_smoother"] < f["x_rmse_filter"]
+
+
+def test_the_smoother_pass_at_scale_1_repeats_the_online_run_across_a_reset(repo_root):
+    """FlowStateFilter.rerun replays the recorded starts, predictions, updates and restarts:
+    at scale 1 it gives the online posteriors bit for bit, through an estimator reset too; at
+    the packaged scale (0.1) it is another run, and the smoother over the online run itself
+    (scale 1) is worse than the filter on this doublet, where the packaged one is better."""
+    from aerostate_ros.estimation import FlowStateEstimator
+    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.estimation.smoother import rts_smooth
+    from aerostate_ros.estimation.validation import InputPipeline
+
+    settings = load_settings()
+    model = load_estimator_model(settings)
+    inputs, truth = read_bag(bag_path(repo_root, "aileron_doublet"))
+    estimator = FlowStateEstimator(model, settings, keep_history=True)
+    pipeline = InputPipeline(estimator, settings)
+    estimates = []
+    for i, record in enumerate(inputs):
+        if i == len(inputs) // 2:
+            estimates += pipeline.finish()
+            estimator.reset()
+        estimates += pipeline.push(record)
+    estimates += pipeline.finish()
+    assert estimator.health["resets"] == 1
+    online = np.array([e.state for e in estimates])
+    again = estimator.flow_filter.rerun(1.0)
+    assert len(again) == len(estimates)
+    assert np.array_equal(np.array(again.x)[:, :model.n_states], online)
+    assert not np.array_equal(np.array(estimator.flow_filter.rerun(0.1).x)[:, 0], online[:, 0])
+
+    x_true = truth.at(np.array([e.t for e in estimates]))["x"]
+
+    def rmse(x):
+        return float(np.sqrt(np.mean((x - x_true) ** 2)))
+    _, smoothed, _ = estimator.smoothed()
+    over_online_run = rts_smooth(again, model)[0][:, 0]
+    assert rmse(smoothed[:, 0]) < rmse(online[:, 0]) < rmse(over_online_run)
 
 
 @pytest.mark.parametrize("scale", [0.7, 1.3])

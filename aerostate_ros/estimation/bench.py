@@ -183,7 +183,8 @@ def _marks(name: str, row: dict) -> list:
 
 
 def _format(rows) -> str:
-    head = (f"{'bag':<29} {'x filt':>8} {'smooth':>8} {'qs':>6} {'cov2s':>6} {'NEES':>5} "
+    head = (f"{'bag':<29} {'x filt':>8} {'smooth':>8} {'s cov':>6} {'qs':>6} {'cov2s':>6} "
+            f"{'NEES':>5} "
             f"{'std min':>7} {'C_Z r':>6} {'C_m r':>6} "
             + " ".join(f"{'tau x' + format(s, 'g'):>8}" for s in TAU_SCALES) + "  misses")
     lines = [head, "-" * len(head)]
@@ -192,6 +193,7 @@ def _format(rows) -> str:
         misses = _marks(name, row)
         lines.append(
             f"{name:<29} {row['x_rmse_filter']:8.5f} {row['x_rmse_smoother']:8.5f} "
+            f"{row['coverage_2sigma_smoother']:6.3f} "
             f"{row['x_rmse_quasi_steady']:6.3f} {row['coverage_2sigma']:6.3f} "
             f"{row['x_nees']:5.2f} {row['x_std_min']:7.4f} "
             f"{row['C_Z_ratio_dynamic']:6.1f} {row['C_m_ratio_dynamic']:6.1f} {taus}  "
@@ -220,7 +222,8 @@ def main(argv=None) -> int:
         perturbed = {s: perturbed_model(resolve_config(settings.model_config), s)
                      for s in TAU_SCALES}
         print("\n".join(machine_description()))
-        print("x: flow state vs truth/flow_state; qs: x0(alpha) quasi-steady; cov2s: share of "
+        print("x: flow state vs truth/flow_state; s cov: the smoother's 2-sigma coverage; qs: "
+              "x0(alpha) quasi-steady; cov2s: share of "
               "|x - x_true| <= 2 x_std; C_Z r, C_m r: quasi-steady/filter RMSE where "
               "|alpha_dot| > 10 deg/s; tau xS: filter x RMSE with tau1, tau2 scaled by S\n")
         rows = []

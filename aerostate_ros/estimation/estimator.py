@@ -172,7 +172,7 @@ class FlowStateEstimator:
     record is dropped and counted) and returns the estimates it produced:
     one for an IMU sample once the filter is initialised (it needs one air-
     data sample first), none otherwise. ``keep_history=True`` records the
-    filter run for :meth:`smoothed`.
+    flow-state filter's inputs for :meth:`smoothed`.
     """
 
     def __init__(self, model, settings: EstimatorSettings, keep_history: bool = False):
@@ -257,8 +257,8 @@ class FlowStateEstimator:
         time_constants = None if s.tau_online_std == 0.0 else (
             flow.tau1, flow.tau2, s.tau_online_std, s.tau_online_random_walk)
         self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
-                                       self._bias_noise, s.gate, keep_history=self.keep_history,
-                                       time_constants=time_constants)
+                                       self._bias_noise, s.gate, time_constants=time_constants,
+                                       record_inputs=self.keep_history)
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
@@ -282,10 +282,10 @@ class FlowStateEstimator:
     def reset(self) -> None:
         """Forget everything; re-initialise from the next valid data. With ``keep_history``
         the run recorded so far is kept: the smoother covers it all, not across the reset."""
-        history, times = self._filter.history, self._times
+        inputs, times = self._filter.inputs, self._times
         self._start()
         if self.keep_history:
-            self._filter.history, self._times = history, times
+            self._filter.inputs, self._times = inputs, times
         self._health["resets"] += 1
 
     @property
@@ -676,10 +676,22 @@ class FlowStateEstimator:
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
-        """(times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far (RTS)."""
+        """(times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far.
+
+        The flow-state filter runs again over the same steps with its x process
+        noise scaled by ``smoother_process_noise_scale``
+        (:meth:`~aerostate_ros.estimation.filter.FlowStateFilter.rerun`), and
+        the Rauch–Tung–Striebel smoother goes back over that run
+        (:func:`~aerostate_ros.estimation.smoother.rts_smooth`). Run online,
+        the filter needs its process noise to keep up with model error as it
+        happens; in attached flow, where the measurements hardly depend on x,
+        the same noise lets their errors into x, and a smoother, which takes
+        the data on both sides of each step, would let in twice as many.
+        """
         if not self.keep_history:
             raise AerostateError("smoother: the estimator was made without keep_history=True")
-        xs, Ps = rts_smooth(self._filter.history, self.model)
+        history = self._filter.rerun(self.settings.smoother_process_noise_scale)
+        xs, Ps = rts_smooth(history, self.model)
         n = self.model.n_states
         std = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2), 0.0))
         return np.array(self._times), xs[:, :n], std[:, :n]

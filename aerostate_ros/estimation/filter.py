@@ -35,12 +35,15 @@ about 20 µs of a step, run as they are.
 
 from __future__ import annotations
 
+import copy
 import math
 from operator import mul
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import lapack
+
+from aerostate_ros.errors import AerostateError
 
 
 class _ModelEKF(ExtendedKalmanFilter):
@@ -113,6 +116,15 @@ class ProcessNoise:
         self.target_var = target_noise_rad ** 2
         self.rate_var = rate_noise ** 2
 
+    def scaled(self, factor: float) -> "ProcessNoise":
+        """A copy with q_x (all three of its terms) multiplied by ``factor``; the other
+        states' q_i unchanged (the smoother's pass, :meth:`FlowStateFilter.rerun`)."""
+        out = copy.copy(self)
+        out.floor = [self.floor[0] * factor] + self.floor[1:]
+        out.target_var = self.target_var * factor
+        out.rate_var = self.rate_var * factor
+        return out
+
     def intensities(self, x, u) -> list:
         """q_i of each flow state (Python floats) at flow state x and inputs u."""
         flow = self.flow
@@ -145,11 +157,16 @@ class FlowStateFilter:
     adds ln τ1 and ln τ2 as the last two states (online identification,
     :class:`_TimeConstantEKF`), started at τ1, τ2 (c/V) with that 1σ on their
     logs; None (the default) leaves the filter as it is without them.
+
+    ``record_inputs`` keeps what every call was given (:attr:`inputs`), so
+    that :meth:`rerun` can run the same steps again for the smoother;
+    ``keep_history`` keeps the run itself (:class:`FilterHistory`).
     """
 
     def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise, gate: float,
-                 keep_history: bool = False, time_constants=None):
+                 keep_history: bool = False, time_constants=None, record_inputs: bool = False):
         self.model = model
+        self._time_constants = time_constants
         self.outputs = tuple(outputs)
         self.process_noise = process_noise
         self.gate = gate
@@ -158,6 +175,7 @@ class FlowStateFilter:
         self.dim = n + m
         self.bias_noise = bias_noise
         self._tau_start = None
+        self._tau_variance = None
         if time_constants is None:
             self._kf = _ModelEKF(model, m)
         else:
@@ -178,6 +196,7 @@ class FlowStateFilter:
                         if math.isfinite(low) or math.isfinite(high)]
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
+        self.inputs = [] if record_inputs else None
 
     @property
     def bias_noise(self) -> np.ndarray:
@@ -240,6 +259,8 @@ class FlowStateFilter:
     def initialize(self, x, std, bias_std) -> None:
         """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``); ln τ1, ln τ2 (when
         estimated) at the configured values."""
+        if self.inputs is not None:
+            self.inputs.append((_START, (x, std, bias_std)))
         self._start(x, std, bias_std)
         if self.keep_history:
             self.history.start(self._kf.x, self._kf.P)
@@ -247,6 +268,8 @@ class FlowStateFilter:
     def reinitialize(self, x, std, bias_std) -> None:
         """Start again at this step (after a numerical failure), unrelated to the past. The
         time constants, a property of the aircraft, keep their estimate (when finite)."""
+        if self.inputs is not None:
+            self.inputs.append((_RESTART, (x, std, bias_std)))
         self._start(x, std, bias_std, keep_time_constants=True)
         if self.keep_history:
             self.history.restart(self._kf.x, self._kf.P)
@@ -271,6 +294,9 @@ class FlowStateFilter:
     def predict(self, u0, u1, dt: float) -> None:
         """Advance by ``dt`` seconds with inputs varying linearly from u0 to u1."""
         kf = self._kf
+        if self.inputs is not None:
+            self.inputs.append((_PREDICT, (u0, u1, dt, self.process_noise, self._bias_variance,
+                                           self._tau_variance)))
         q = self.process_noise.intensities(kf.x, u1) + self._bias_variance
         if self._tau_start is not None:
             q += self._tau_variance
@@ -299,6 +325,8 @@ class FlowStateFilter:
         """
         kf = self._kf
         m = len(self.outputs)
+        if self.inputs is not None:
+            self.inputs.append((_UPDATE, (u, z, variances, self.gate)))
         if z is None:
             if self.keep_history:
                 self.history.updated(kf.x, kf.P)
@@ -348,6 +376,38 @@ class FlowStateFilter:
         if self.keep_history:
             self.history.updated(kf.x, kf.P)
         return innovations, ratios, fused
+
+    # -- the smoother's pass ---------------------------------------------------------------
+    def rerun(self, process_noise_scale: float) -> "FilterHistory":
+        """The history of a filter like this one run again over :attr:`inputs` (the same
+        starts, restarts, predictions and measurements, each with the settings it had), with
+        q_x multiplied by ``process_noise_scale`` (:meth:`ProcessNoise.scaled`); 1 repeats
+        this run. Needs ``record_inputs=True``."""
+        if self.inputs is None:
+            raise AerostateError("smoother: the filter was made without record_inputs=True")
+        twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
+                               self.gate, keep_history=True, time_constants=self._time_constants)
+        scaled = {}                 # id -> scaled copy; the inputs keep the originals alive
+        for kind, args in self.inputs:
+            if kind is _PREDICT:
+                u0, u1, dt, noise, bias_variance, tau_variance = args
+                if id(noise) not in scaled:
+                    scaled[id(noise)] = noise.scaled(process_noise_scale)
+                twin.process_noise = scaled[id(noise)]
+                twin._bias_variance, twin._tau_variance = bias_variance, tau_variance
+                twin.predict(u0, u1, dt)
+            elif kind is _UPDATE:
+                u, z, variances, twin.gate = args
+                twin.update(u, z, variances)
+            elif kind is _START:
+                twin.initialize(*args)
+            else:
+                twin.reinitialize(*args)
+        return twin.history
+
+
+# What FlowStateFilter.inputs records, per call.
+_START, _RESTART, _PREDICT, _UPDATE = "start", "restart", "predict", "update"
 
 
 class FilterHistory:

@@ -5,7 +5,8 @@ Figures against truth (when the bag has it; estimates and truth are
 compared at the estimate stamps, truth linearly interpolated):
 
 * x RMSE of the filter, the RTS smoother and the quasi-steady x0(α̂);
-* 2σ coverage: the fraction of samples with |x − x_true| ≤ 2·x_std, and
+* 2σ coverage: the fraction of samples with |x − x_true| ≤ 2·x_std (of the
+  filter, and of the smoother with its own σ), and
   the normalized estimation error squared NEES = mean((x − x_true)²/x_std²)
   (≈ 1 when the filter's σ is honest, ≫ 1 when it is overconfident);
 * dynamic segments, |α̇_true| > 10°/s: RMSE of the predicted C_Z and C_m
@@ -147,6 +148,8 @@ def summary(result) -> dict:
     out["x_rmse_quasi_steady"] = _rmse(x_static, x_true)
     if result.smoothed_state is not None:
         out["x_rmse_smoother"] = _rmse(result.smoothed_state[:, 0], x_true)
+        out["coverage_2sigma_smoother"] = float(np.mean(
+            np.abs(result.smoothed_state[:, 0] - x_true) <= 2.0 * result.smoothed_std[:, 0]))
     out["coverage_2sigma"] = float(np.mean(np.abs(error) <= 2.0 * x_std))
     out["x_nees"] = float(np.mean((error / x_std) ** 2))
     dynamic = np.abs(true["alpha_dot"]) > DYNAMIC_ALPHA_RATE
@@ -192,6 +195,8 @@ def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> st
             ("x RMSE, filter", figures["x_rmse_filter"], f"<= {x_target:g}"),
             ("x RMSE, RTS smoother", figures.get("x_rmse_smoother", math.nan),
              "< filter"),
+            ("2-sigma coverage of x, smoother", figures.get("coverage_2sigma_smoother", math.nan),
+             ""),
             ("x RMSE, quasi-steady x0(alpha)", figures["x_rmse_quasi_steady"], ""),
             ("2-sigma coverage of x", figures["coverage_2sigma"], f">= {TARGET_COVERAGE:g}"),
             ("x NEES (1 = honest sigma)", figures["x_nees"], ""),

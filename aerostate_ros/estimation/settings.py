@@ -103,6 +103,11 @@ class EstimatorSettings:
     tau_online_random_walk: float = _setting(
         "online identification: random-walk density of ln tau1 and ln tau2", "1/sqrt(s)",
         0.0, 1.0, runtime=True)
+    smoother_process_noise_scale: float = _setting(
+        "post-flight smoother: the flow-state filter runs again with the x process noise "
+        "(x_process_noise and the variances of x_target_noise_deg and x_rate_noise) times "
+        "this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the "
+        "online filter's own run", "", 1e-3, 10.0, runtime=True)
 
     accel_noise_mps2: float = _setting(
         "accelerometer white noise per sample, 1-sigma", "m/s^2", 0.0, 10.0, runtime=True)

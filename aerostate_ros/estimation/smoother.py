@@ -16,8 +16,10 @@ The smoothing is exact for the filter's model, not for what the model
 leaves out: a vane bias moves x0(α) for filter and smoother alike, and in
 attached flow (x ≈ 1, where C_Z hardly depends on x) every measurement moves
 x by noise, the smoother's two-sided use of the data more than the
-filter's; there its x RMSE is not below the filter's (README, "Estimation
-and replay").
+filter's. The estimator therefore smooths a second run of the filter with
+less x process noise, not the online run
+(:meth:`~aerostate_ros.estimation.estimator.FlowStateEstimator.smoothed`;
+README, "The smoother's pass").
 """
 
 from __future__ import annotations

@@ -118,8 +118,8 @@ class EstimatorNode(Node):
     """rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
 
     ``on_estimate``, if given, is called with each published
-    :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` keeps
-    the filter run for the RTS smoother: the in-process replay uses both for
+    :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` records
+    the filter's inputs for the smoother: the in-process replay uses both for
     its CSV (a node in flight needs neither).
     """
 

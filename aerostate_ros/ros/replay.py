@@ -183,8 +183,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
 
     The node runs with ``settings`` as its parameters. ``rate``: None for as
     fast as the node keeps up, else the speed-up over the bag's time.
-    ``smooth`` keeps the filter run for the RTS smoother, as the direct
-    replay does. Returns the :class:`ReplayResult` of the direct replay
+    ``smooth`` records the filter's inputs and smooths after the run, as
+    the direct replay does. Returns the :class:`ReplayResult` of the direct replay
     (``elapsed_s`` is the wall time of the whole replay through ROS), with
     ``extra``: messages published per input topic (``messages_in``), recorded
     per output topic (``messages_out``) and dropped by the node
