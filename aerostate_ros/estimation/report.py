@@ -195,10 +195,10 @@ def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> st
             ("x RMSE, filter", figures["x_rmse_filter"], f"<= {x_target:g}"),
             ("x RMSE, RTS smoother", figures.get("x_rmse_smoother", math.nan),
              "< filter"),
-            ("2-sigma coverage of x, smoother", figures.get("coverage_2sigma_smoother", math.nan),
-             ""),
             ("x RMSE, quasi-steady x0(alpha)", figures["x_rmse_quasi_steady"], ""),
             ("2-sigma coverage of x", figures["coverage_2sigma"], f">= {TARGET_COVERAGE:g}"),
+            ("2-sigma coverage of x, smoother", figures.get("coverage_2sigma_smoother", math.nan),
+             ""),
             ("x NEES (1 = honest sigma)", figures["x_nees"], ""),
         ]
         share = figures["dynamic_fraction"]
