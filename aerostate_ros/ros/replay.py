@@ -4,8 +4,8 @@
 :class:`~rclpy.context.Context` and one executor:
 
 * :class:`BagPlayer` publishes the bag's input topics (sensor-data QoS, as
-  the sensor drivers do) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 100 Hz
-  of bag time, like ``ros2 bag play --clock 100``);
+  the sensor drivers do) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 40 Hz
+  of bag time, as ``ros2 bag play --clock`` publishes it by default);
 * the :class:`~aerostate_ros.ros.estimator_node.EstimatorNode`, the node
   that runs on the aircraft, here with ``use_sim_time`` on;
 * :class:`BagRecorder` subscribes to every output topic and writes what it
@@ -60,7 +60,7 @@ from aerostate_ros.estimation.replay import ReplayResult, read_bag
 from aerostate_ros.ros.estimator_node import (INPUT_TOPICS, NODE_NAME, OUTPUT_TOPICS,
                                               EstimatorNode, make_executor)
 
-CLOCK_PERIOD_NS = 10_000_000
+CLOCK_PERIOD_NS = 25_000_000
 # rclpy's TimeSource subscribes /clock best effort, depth 1.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 # Deep enough that the recorder never loses an output between two spins.
