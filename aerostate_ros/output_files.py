@@ -34,6 +34,12 @@ def check_not_input(path, inputs) -> None:
             raise AerostateError(f"refusing to write {path}: it is the input file {given}")
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)      # the only way to read it is to set it
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path, protect=()):
     """Yield a temporary path beside ``path``; on success it replaces ``path``.
@@ -52,6 +58,8 @@ def atomic_path(path, protect=()):
     os.close(handle)
     try:
         yield Path(temporary)
+        # mkstemp makes the file private (0600); the output gets the mode open() would give it
+        os.chmod(temporary, 0o666 & ~_umask())
         os.replace(temporary, path)
     except OSError as exc:
         raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None

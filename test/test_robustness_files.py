@@ -161,6 +161,20 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
     assert start.read_text() == text
 
 
+def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, capsys):
+    """The CSV and plot are written through a private temporary file (mkstemp, 0600); the
+    outputs must end up as readable as any file the user's umask allows, as the bag is."""
+    old = os.umask(0o022)
+    try:
+        status, _, err = aerostate(capsys, "replay", SOURCE, "--direct", "--csv",
+                                   tmp_path / "o.csv", "--plot", tmp_path / "o.png")
+    finally:
+        os.umask(old)
+    assert status == 0, err
+    for name in ("o.csv", "o.png"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+
+
 def _wait_for(predicate, timeout_s, what):
     deadline = time.monotonic() + timeout_s
     while not predicate():
