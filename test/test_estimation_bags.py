@@ -173,6 +173,18 @@ def test_cli_replay_direct_writes_csv_plot_and_summary(repo_root, run_aerostate,
     assert out_png.stat().st_size > 10_000 and out_png.read_bytes()[:4] == b"\x89PNG"
     assert "x RMSE, filter" in proc.stdout and "2-sigma coverage" in proc.stdout
     assert not list(tmp_path.glob("*.partial*"))
+    assert "note:" not in proc.stderr
+
+
+def test_cli_replay_of_a_tunnel_bag_says_that_its_estimates_mean_nothing(repo_root,
+                                                                          run_aerostate, tmp_path):
+    """A sting-mounted model's IMU measures no aerodynamic load: the replay still runs (the
+    node/direct comparison uses such bags) but says so in one line."""
+    proc = run_aerostate("replay", bag_path(repo_root, "tunnel_free_pitch"), "--direct",
+                         "--csv", tmp_path / "out.csv")
+    assert proc.returncode == 0, proc.stderr
+    notes = [line for line in proc.stderr.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and "wind-tunnel run" in notes[0] and "tunnel/balance" in notes[0]
 
 
 @pytest.mark.parametrize("args, message", [
