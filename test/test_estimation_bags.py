@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import report
 from aerostate_ros.estimation.replay import (load_estimator_model, load_settings,
                                              perturbed_model, run_direct)
@@ -73,42 +74,102 @@ def test_dynamic_segments_beat_quasi_steady(figures, name):
     assert f["C_m_ratio_dynamic"] >= RATIO_BOUND
 
 
-def test_the_smoother_pass_at_scale_1_repeats_the_online_run_across_a_reset(repo_root):
-    """FlowStateFilter.rerun replays the recorded starts, predictions, updates and restarts:
-    at scale 1 it gives the online posteriors bit for bit, through an estimator reset too; at
-    the packaged scale (0.1) it is another run, and the smoother over the online run itself
-    (scale 1) is worse than the filter on this doublet, where the packaged one is better."""
+def _run_with_events(repo_root, name, settings, shift=False, air_data_gap=False):
+    """The estimator (keep_history) over a bundled bag with run-time settings changed at a
+    quarter and three quarters, a reset halfway and, with ``shift``, the accelerometer's z
+    off by 3 m/s² for a tenth of the run (a sustained C_Z shift, so restarts) and, with
+    ``air_data_gap``, no air data for 2 % of it (predict-only steps); (estimator, estimates,
+    truth)."""
+    import dataclasses
+
+    from aerostate_ros import records
     from aerostate_ros.estimation import FlowStateEstimator
     from aerostate_ros.estimation.replay import read_bag
-    from aerostate_ros.estimation.smoother import rts_smooth
     from aerostate_ros.estimation.validation import InputPipeline
 
-    settings = load_settings()
-    model = load_estimator_model(settings)
-    inputs, truth = read_bag(bag_path(repo_root, "aileron_doublet"))
-    estimator = FlowStateEstimator(model, settings, keep_history=True)
+    inputs, truth = read_bag(bag_path(repo_root, name))
+    estimator = FlowStateEstimator(load_estimator_model(settings), settings, keep_history=True)
     pipeline = InputPipeline(estimator, settings)
-    estimates = []
+    tau = settings.tau_online_std > 0.0
+    estimates, n = [], len(inputs)
     for i, record in enumerate(inputs):
-        if i == len(inputs) // 2:
+        if i == n // 4:
+            estimator.update_settings(x_process_noise=3e-5, x_target_noise_deg=2.0, gate=3.0,
+                                      C_Z_bias_random_walk=0.005,
+                                      **({"tau_online_random_walk": 0.05} if tau else {}))
+        elif i == n // 2:
             estimates += pipeline.finish()
             estimator.reset()
+        elif i == 3 * n // 4:
+            estimator.update_settings(x_rate_noise=0.25, gate=5.0)
+        if shift and isinstance(record, records.ImuSample) and 0.3 * n < i < 0.4 * n:
+            record = dataclasses.replace(record, linear_acceleration=record.linear_acceleration
+                                         + np.array([0.0, 0.0, 3.0]))
+        if air_data_gap and isinstance(record, records.AirData) and 0.6 * n < i < 0.62 * n:
+            continue
         estimates += pipeline.push(record)
     estimates += pipeline.finish()
-    assert estimator.health["resets"] == 1
-    online = np.array([e.state for e in estimates])
+    return estimator, estimates, truth
+
+
+@pytest.mark.parametrize("name, tau, shift", [("aileron_doublet", False, False),
+                                              ("aileron_doublet", False, True),
+                                              ("pitch_up_90", True, True)])
+def test_the_smoother_pass_at_scale_1_repeats_the_online_run(repo_root, name, tau, shift):
+    """FlowStateFilter.rerun replays the recorded starts, predictions, updates and restarts,
+    each with the settings it had: at scale 1 it gives the online means and 1-sigmas (and
+    online tau1, tau2) bit for bit, through run-time settings changes, a reset and accepted
+    shifts; at the packaged scale (0.1) it is another run."""
+    settings = load_settings()
+    if tau:
+        settings = settings.with_changes(tau_online_std=0.3, tau_online_random_walk=0.01)
+    estimator, estimates, _ = _run_with_events(repo_root, name, settings, shift)
+    health = estimator.health
+    assert health["resets"] == 1
+    assert not shift or sum(health["shifts_accepted"].values()) >= 1
+    n = estimator.model.n_states
     again = estimator.flow_filter.rerun(1.0)
     assert len(again) == len(estimates)
-    assert np.array_equal(np.array(again.x)[:, :model.n_states], online)
-    assert not np.array_equal(np.array(estimator.flow_filter.rerun(0.1).x)[:, 0], online[:, 0])
+    means, covariances = np.array(again.x), np.array(again.P)
+    assert np.array_equal(means[:, :n], np.array([e.state for e in estimates]))
+    std = np.sqrt(np.maximum(np.diagonal(covariances, axis1=1, axis2=2)[:, :n], 0.0))
+    assert np.array_equal(std, np.array([e.state_std for e in estimates]))
+    if tau:
+        online_tau = np.array([list(e.time_constants.values()) for e in estimates])
+        assert np.array_equal(np.exp(means[:, -2:]), online_tau)
+    assert not np.array_equal(np.array(estimator.flow_filter.rerun(0.1).x)[:, 0],
+                              means[:, 0])
 
+
+def test_the_packaged_smoother_pass_beats_the_rts_over_the_online_run(repo_root):
+    """On the aileron doublet (with a reset and settings changes) the RTS over the online
+    run itself (scale 1) is worse than the filter, the packaged pass (0.1) better; a second
+    run that diverges on its own (a millionfold process noise: x's 1-sigma above 1 in the
+    predict-only steps of an air-data gap) starts again as the estimator would, or, without
+    a restart, says so."""
+    from aerostate_ros.estimation.smoother import rts_smooth
+
+    estimator, estimates, truth = _run_with_events(repo_root, "aileron_doublet",
+                                                   load_settings(), air_data_gap=True)
+    assert estimator.health["predict_only"] > 0 and estimator.health["divergences"] == 0
     x_true = truth.at(np.array([e.t for e in estimates]))["x"]
 
     def rmse(x):
         return float(np.sqrt(np.mean((x - x_true) ** 2)))
+    online = np.array([e.state[0] for e in estimates])
     _, smoothed, _ = estimator.smoothed()
-    over_online_run = rts_smooth(again, model)[0][:, 0]
-    assert rmse(smoothed[:, 0]) < rmse(online[:, 0]) < rmse(over_online_run)
+    over_online_run = rts_smooth(estimator.flow_filter.rerun(1.0), estimator.model)[0][:, 0]
+    assert rmse(smoothed[:, 0]) < rmse(online) < rmse(over_online_run)
+
+    restarts = []
+
+    def restart(u):
+        restarts.append(u)
+        return estimator._restart_state(u)
+    wild = estimator.flow_filter.rerun(1e6, restart=restart)
+    assert restarts and len(wild) == len(estimates) and np.isfinite(np.array(wild.x)).all()
+    with pytest.raises(AerostateError, match="smoother: its filter pass diverged"):
+        estimator.flow_filter.rerun(1e6)
 
 
 @pytest.mark.parametrize("scale", [0.7, 1.3])

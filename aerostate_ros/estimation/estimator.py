@@ -587,10 +587,15 @@ class FlowStateEstimator:
         self._health["divergences"] += 1
         self._health["last_divergence"] = f"at {t:.3f} s: {problem}"
 
+    def _restart_state(self, u):
+        """(x, 1σ, bias 1σ) the flow-state filter starts again from: the steady state of
+        ``u``."""
+        return self.model.steady_state(u), self._start_std(u), self._bias_std
+
     def _restart_filter(self, u) -> None:
         """Start the flow-state filter again at the steady state of ``u``."""
         self._health["reinitialisations"] += 1
-        self._filter.reinitialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
+        self._filter.reinitialize(*self._restart_state(u))
         self._rejected_since = [math.inf] * len(self._fused)
 
     def _accept_shift(self, u, z, shifted) -> None:
@@ -690,7 +695,8 @@ class FlowStateEstimator:
         """
         if not self.keep_history:
             raise AerostateError("smoother: the estimator was made without keep_history=True")
-        history = self._filter.rerun(self.settings.smoother_process_noise_scale)
+        history = self._filter.rerun(self.settings.smoother_process_noise_scale,
+                                     restart=self._restart_state)
         xs, Ps = rts_smooth(history, self.model)
         n = self.model.n_states
         std = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2), 0.0))

@@ -378,11 +378,17 @@ class FlowStateFilter:
         return innovations, ratios, fused
 
     # -- the smoother's pass ---------------------------------------------------------------
-    def rerun(self, process_noise_scale: float) -> "FilterHistory":
+    def rerun(self, process_noise_scale: float, restart=None) -> "FilterHistory":
         """The history of a filter like this one run again over :attr:`inputs` (the same
         starts, restarts, predictions and measurements, each with the settings it had), with
         q_x multiplied by ``process_noise_scale`` (:meth:`ProcessNoise.scaled`); 1 repeats
-        this run. Needs ``record_inputs=True``."""
+        this run. Needs ``record_inputs=True``.
+
+        The second run is checked as the first (:meth:`divergence` after each update):
+        where it diverges on its own, ``restart(u)`` gives the (x, std, bias_std) it starts
+        again from (as the estimator restarts its filter); without ``restart``,
+        AerostateError.
+        """
         if self.inputs is None:
             raise AerostateError("smoother: the filter was made without record_inputs=True")
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
@@ -399,6 +405,11 @@ class FlowStateFilter:
             elif kind is _UPDATE:
                 u, z, variances, twin.gate = args
                 twin.update(u, z, variances)
+                problem = twin.divergence()
+                if problem is not None:
+                    if restart is None:
+                        raise AerostateError(f"smoother: its filter pass diverged ({problem})")
+                    twin.reinitialize(*restart(u))
             elif kind is _START:
                 twin.initialize(*args)
             else:

@@ -107,7 +107,7 @@ class EstimatorSettings:
         "post-flight smoother: the flow-state filter runs again with the x process noise "
         "(x_process_noise and the variances of x_target_noise_deg and x_rate_noise) times "
         "this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the "
-        "online filter's own run", "", 1e-3, 10.0, runtime=True)
+        "online filter's own run (never more noise than online)", "", 1e-3, 1.0, runtime=True)
 
     accel_noise_mps2: float = _setting(
         "accelerometer white noise per sample, 1-sigma", "m/s^2", 0.0, 10.0, runtime=True)
