@@ -76,7 +76,7 @@ setup(
     entry_points={
         'console_scripts': [
             'aerostate = aerostate_ros.cli:main',
-            'estimator = aerostate_ros.ros.estimator_node:main',
+            'estimator = aerostate_ros.ros:estimator_main',
         ],
     },
 )

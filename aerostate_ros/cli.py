@@ -41,8 +41,11 @@ def build_parser():
 
 
 def main(argv=None):
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:                 # the commands' modules load here: Ctrl-C may come meanwhile
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("aerostate: interrupted", file=sys.stderr)
+        return 130
     try:
         return int(args.run(args) or 0)
     except AerostateError as exc:

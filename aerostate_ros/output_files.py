@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -35,9 +36,26 @@ def check_not_input(path, inputs) -> None:
 
 
 def _umask() -> int:
-    mask = os.umask(0o022)      # the only way to read it is to set it
+    """The process's umask, read without changing it where Linux shows it."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)      # elsewhere the only way to read it is to set it
     os.umask(mask)
     return mask
+
+
+def _mode_for(path: Path) -> int:
+    """The mode a plain open() would leave ``path`` with: its own if it exists, else 0666
+    less the umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
@@ -59,7 +77,7 @@ def atomic_path(path, protect=()):
     try:
         yield Path(temporary)
         # mkstemp makes the file private (0600); the output gets the mode open() would give it
-        os.chmod(temporary, 0o666 & ~_umask())
+        os.chmod(temporary, _mode_for(path))
         os.replace(temporary, path)
     except OSError as exc:
         raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None

@@ -220,26 +220,46 @@ def test_installed_estimator_help(prefix, sourced_env, tmp_path):
 
 def test_installed_estimator_starts_and_stops_on_ctrl_c(prefix, sourced_env, tmp_path,
                                                         ros_context):
-    import signal
-
     import rclpy
     from std_srvs.srv import Trigger
 
-    proc = subprocess.Popen(
-        [str(prefix / "lib" / PKG / "estimator")],
-        cwd=str(tmp_path), env=sourced_env, stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    # A namespace of its own: another estimator on this domain (an earlier test's, still
+    # shutting down) must not answer for this one.
+    namespace = f"/build_test_{os.getpid()}"
+    probe = rclpy.create_node("aerostate_build_probe", context=ros_context)
+    client = probe.create_client(Trigger, f"{namespace}/aerostate_estimator/reset")
+    status, up, out, err = _installed_estimator_interrupted(
+        prefix, sourced_env, tmp_path, lambda: client.wait_for_service(timeout_sec=60.0),
+        "--ros-args", "-r", f"__ns:={namespace}")
+    assert up, f"the installed estimator did not come up; stderr:\n{err}"
+    assert status == 0, err
+    assert "Traceback" not in out + err, err
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.6, 0.9])
+def test_installed_estimator_stopped_while_it_starts_exits_quietly(prefix, sourced_env,
+                                                                   tmp_path, delay_s):
+    """Ctrl-C while rclpy, numpy and scipy load (the first second or so): exit status 0 and
+    no traceback, as when it comes while the node runs."""
+    status, _, out, err = _installed_estimator_interrupted(prefix, sourced_env, tmp_path,
+                                                           lambda: time.sleep(delay_s))
+    assert status == 0 and "Traceback" not in out + err, err
+
+
+def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
+    """Start the installed ``estimator ARGS``, send it Ctrl-C once ``wait()`` has returned;
+    (exit status, what wait() returned, stdout, stderr)."""
+    import signal
+
+    proc = subprocess.Popen([str(prefix / "lib" / PKG / "estimator"), *args], cwd=str(cwd),
+                            env=sourced_env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        probe = rclpy.create_node("aerostate_build_probe", context=ros_context)
-        client = probe.create_client(Trigger, "/aerostate_estimator/reset")
-        up = client.wait_for_service(timeout_sec=60.0)
+        waited = wait()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert up, f"the installed estimator did not come up; stderr:\n{err}"
-    assert proc.returncode == 0, err
-    assert "Traceback" not in out + err, err
+    return proc.returncode, waited, out, err

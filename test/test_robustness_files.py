@@ -162,17 +162,21 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
 
 
 def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, capsys):
-    """The CSV and plot are written through a private temporary file (mkstemp, 0600); the
-    outputs must end up as readable as any file the user's umask allows, as the bag is."""
-    old = os.umask(0o022)
+    """The CSV and plot are written through a private temporary file (mkstemp, 0600); a new
+    output gets 0666 less the user's umask, and one written over keeps its mode, as with
+    open()."""
+    kept = tmp_path / "o.png"
+    kept.write_bytes(b"old")
+    kept.chmod(0o604)
+    old = os.umask(0o027)
     try:
         status, _, err = aerostate(capsys, "replay", SOURCE, "--direct", "--csv",
-                                   tmp_path / "o.csv", "--plot", tmp_path / "o.png")
+                                   tmp_path / "o.csv", "--plot", kept)
     finally:
         os.umask(old)
     assert status == 0, err
-    for name in ("o.csv", "o.png"):
-        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+    assert (tmp_path / "o.csv").stat().st_mode & 0o777 == 0o640
+    assert kept.stat().st_mode & 0o777 == 0o604 and kept.read_bytes()[:4] == b"\x89PNG"
 
 
 def _wait_for(predicate, timeout_s, what):
@@ -197,6 +201,29 @@ def _aerostate_process(tmp_path, *args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def test_ctrl_c_while_a_bag_is_read_is_an_interruption_not_a_bad_message():
+    """rclpy's deserialization is C++ (pybind11): a Ctrl-C that lands in it comes back as a
+    TypeError caused by the KeyboardInterrupt, which the reader must not report as a message
+    that does not deserialize. Reads the bag over and over until a timer sends SIGINT."""
+    script = ("import os, signal, sys, threading\n"
+              "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+              "from aerostate_ros.bag import BagReader\n"
+              "from aerostate_ros.errors import AerostateError\n"
+              f"reader = BagReader({str(SOURCE)!r})\n"
+              "threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+              "try:\n"
+              "    while True:\n"
+              "        for _ in reader.messages(['imu', 'air_data']):\n"
+              "            pass\n"
+              "except KeyboardInterrupt:\n"
+              "    print('interrupted')\n"
+              "except AerostateError as exc:\n"
+              "    print(f'error: {exc}')\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert proc.stdout.strip() == "interrupted", proc.stdout + proc.stderr
+
+
 def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
     """Ctrl-C while the node's output bag is being written (real time: 15 s of bag)."""
     out_bag, csv_path = tmp_path / "o.mcap", tmp_path / "o.csv"
@@ -212,6 +239,23 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
     assert proc.returncode == 130
     assert "interrupted" in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())          # neither o.mcap, o.csv nor their partials
+
+
+@pytest.mark.parametrize("delay_s", [0.2, 0.5, 0.8])
+def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
+    """Ctrl-C while the command's modules (numpy, scipy, rclpy, ...) load: one line and
+    exit status 130, as later in the run."""
+    proc = _aerostate_process(tmp_path, "replay", SOURCE, "--csv", tmp_path / "o.csv",
+                              "--out", tmp_path / "o.mcap", "--rate", "1")
+    try:
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    lines = [line for line in err.splitlines() if line.strip() and "msg/s" not in line]
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert len(lines) == 1 and "interrupted" in lines[0], err
 
 
 def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_yaml):

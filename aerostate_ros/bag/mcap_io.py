@@ -704,6 +704,10 @@ class BagReader:
                 try:
                     msg = deserialize_message(message.data, cls)
                 except Exception as exc:  # the C type support raises various types
+                    if isinstance(exc.__cause__, KeyboardInterrupt):
+                        # Ctrl-C while rclpy's C code built the message: pybind11 reports
+                        # it as a TypeError caused by the KeyboardInterrupt
+                        raise KeyboardInterrupt from None
                     problem = (
                         f"message at {message.log_time} ns on {channel.topic} does not "
                         f"deserialize as {schema.name} ({_one_line(exc)})"

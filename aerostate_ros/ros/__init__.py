@@ -1,7 +1,7 @@
 """The ROS 2 side: the ``estimator`` node and replay of bags through it.
 
 * :mod:`aerostate_ros.ros.estimator_node` -- :class:`EstimatorNode` and the
-  ``estimator`` executable's ``main()``;
+  ``estimator`` executable's ``main()`` (entered through :func:`estimator_main`);
 * :mod:`aerostate_ros.ros.parameters` -- its ROS parameters, declared from
   :class:`~aerostate_ros.estimation.EstimatorSettings`;
 * :mod:`aerostate_ros.ros.diagnostics` -- its ``/diagnostics`` statuses;
@@ -11,3 +11,14 @@
 Everything else in the package is ROS-free; message conversion is in
 :mod:`aerostate_ros.records`.
 """
+
+
+def estimator_main(args=None) -> int:
+    """The ``estimator`` executable: :func:`aerostate_ros.ros.estimator_node.main`, imported
+    here, so that a Ctrl-C while rclpy, numpy and scipy load (about a second) ends it as
+    quietly as a Ctrl-C while the node runs: exit status 0, no traceback."""
+    try:
+        from aerostate_ros.ros.estimator_node import main
+        return main(args)
+    except KeyboardInterrupt:
+        return 0
