@@ -18,7 +18,7 @@ import numpy as np
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
-from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D, common_alpha_range
+from aerostate_ros.model.flow_state import FlowStateDynamics, common_alpha_range
 
 COEFFICIENTS = ("C_X", "C_Y", "C_Z", "C_l", "C_m", "C_n")
 

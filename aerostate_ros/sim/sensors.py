@@ -219,7 +219,6 @@ class SensorStreams:
         """(stamp_ns, topic, ROS message) of every record, sorted by stamp (then topic)."""
         s = self.spec
         gyro_var, accel_var = s.gyro_noise ** 2, s.accel_noise ** 2
-        q_var = s.dynamic_pressure_noise ** 2
         streams = (
             (records.TOPIC_AIR_DATA, self.air_data,
              lambda r: records.air_data_to_msg(r, frame_id)),
