@@ -109,6 +109,10 @@ class Aircraft(RelaxationModel):
          self._lbeta, self._nbeta, self._Dvor) = (
             tables[name] for name in ("C_Z1", "C_Z2", "C_m1", "C_m2", "C_X0",
                                       "C_l_beta", "C_n_beta", "dCl_vor_dx"))
+        # The coefficients that depend on x (Eq. 14): their x = 1 and x = 0 envelopes and the
+        # names of their q, alpha_dot and elevator derivatives.
+        self._pitch_plane = {"C_Z": (self._Z1, self._Z2, "C_Zq", "C_Zalpha_dot", "C_Zde"),
+                             "C_m": (self._m1, self._m2, "C_mq", "C_malpha_dot", "C_mde")}
 
     @property
     def state_bounds(self):
@@ -191,26 +195,22 @@ class Aircraft(RelaxationModel):
         V = (max(u.airspeed, MIN_AIRSPEED_MPS) if type(u.airspeed) is float
              else np.maximum(u.airspeed, MIN_AIRSPEED_MPS))
         g = blend(x[0], self.blend_a)
+        pitch_plane = self._pitch_plane
         out = {}
         for name in names:
-            if name == "C_Z":
+            if name in pitch_plane:
+                upper, lower, rate, alpha_rate, control = pitch_plane[name]
                 chord = self.geometry.chord_m
-                out[name] = (self._Z1(a) * g + self._Z2(a) * (1.0 - g)
-                             + d["C_Zq"] * (u.q * chord / V)
-                             + d["C_Zalpha_dot"] * (u.alpha_dot * chord / V)
-                             + d["C_Zde"] * u.elevator)
+                out[name] = (upper(a) * g + lower(a) * (1.0 - g)
+                             + d[rate] * (u.q * chord / V)
+                             + d[alpha_rate] * (u.alpha_dot * chord / V)
+                             + d[control] * u.elevator)
             elif name == "C_l":
                 span = self.geometry.span_m
                 out[name] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * (u.p * span / V)
                              + d["C_lr"] * (u.r * span / V)
                              + d["C_lbeta_dot"] * (u.beta_dot * span / V)
                              + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder)
-            elif name == "C_m":
-                chord = self.geometry.chord_m
-                out[name] = (self._m1(a) * g + self._m2(a) * (1.0 - g)
-                             + d["C_mq"] * (u.q * chord / V)
-                             + d["C_malpha_dot"] * (u.alpha_dot * chord / V)
-                             + d["C_mde"] * u.elevator)
             elif name == "C_X":
                 out[name] = (self._X0(a) + d["C_Xq"] * (u.q * self.geometry.chord_m / V)
                              + d["C_Xde"] * u.elevator)
@@ -237,10 +237,9 @@ class Aircraft(RelaxationModel):
         a = u.alpha
         rows = []
         for name in names:
-            if name == "C_Z":
-                rows.append(((self._Z1(a) - self._Z2(a)) * blend_slope(x[0], self.blend_a), 0.0))
-            elif name == "C_m":
-                rows.append(((self._m1(a) - self._m2(a)) * blend_slope(x[0], self.blend_a), 0.0))
+            if name in self._pitch_plane:
+                upper, lower = self._pitch_plane[name][:2]
+                rows.append(((upper(a) - lower(a)) * blend_slope(x[0], self.blend_a), 0.0))
             elif name == "C_l":
                 rows.append((0.0, 1.0))
             else:
@@ -251,11 +250,10 @@ class Aircraft(RelaxationModel):
         """C^st(α): steady flow at β = 0, no rates, controls neutral."""
         x0 = self.flow.x0(alpha)
         g = blend(x0, self.blend_a)
-        return {
-            "C_X": self._X0(alpha),
-            "C_Z": self._Z1(alpha) * g + self._Z2(alpha) * (1.0 - g),
-            "C_m": self._m1(alpha) * g + self._m2(alpha) * (1.0 - g),
-        }
+        out = {"C_X": self._X0(alpha)}
+        for name, (upper, lower, *_) in self._pitch_plane.items():
+            out[name] = upper(alpha) * g + lower(alpha) * (1.0 - g)
+        return out
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
                                        output: str = "C_Z"):
@@ -266,11 +264,9 @@ class Aircraft(RelaxationModel):
             C_α^fo          = dC^st/dα + K·k²τ1/(1 + k²τ1²)
             (C_q + C_α̇)^fo  = C_q^att + C_α̇^att + K/(1 + k²τ1²)
         """
-        pairs = {"C_Z": (self._Z1, self._Z2, "C_Zq", "C_Zalpha_dot"),
-                 "C_m": (self._m1, self._m2, "C_mq", "C_malpha_dot")}
-        if output not in pairs:
+        if output not in self._pitch_plane:
             raise AerostateError(f"derivatives: the aircraft model linearizes C_Z or C_m, not {output}")
-        upper, lower, rate, alpha_rate = pairs[output]
+        upper, lower, rate, alpha_rate, _ = self._pitch_plane[output]
         x0 = self.flow.x0(alpha)
         slope_x0 = self.flow.x0.derivative(alpha)
         g = blend(x0, self.blend_a)
