@@ -5,9 +5,9 @@ development venv (see Makefile). Executables land in lib/aerostate_ros/
 (setup.cfg) so that `ros2 run aerostate_ros <name>` finds them.
 """
 
+from glob import glob
 import os
 import re
-from glob import glob
 
 from setuptools import find_packages, setup
 

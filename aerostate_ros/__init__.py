@@ -5,4 +5,4 @@ bag I/O) with a thin rclpy layer on top. The aerodynamic model is the
 state-space representation of Goman & Khrabrov (1994).
 """
 
-__version__ = "0.1.0"
+__version__ = '0.1.0'

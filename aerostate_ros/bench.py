@@ -28,34 +28,33 @@ the process waited for a CPU while other work ran.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import datetime
+from functools import lru_cache
 import gc
 import importlib
 import math
 import os
+from pathlib import Path
 import platform
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 from typing import Callable
 
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model import Inputs, load_model, SeparationModel
+from aerostate_ros.model.generalized import BistableSeparation, GeneralizedFlowState
 import numpy as np
 import scipy
 
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.model import Inputs, SeparationModel, load_model
-from aerostate_ros.model.generalized import BistableSeparation, GeneralizedFlowState
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
 
 
 @dataclass(frozen=True)
 class Benchmark:
     name: str
-    function: Callable[["Runner"], float]
+    function: Callable[['Runner'], float]
     unit: str
     target: float | None
     description: str
@@ -66,11 +65,11 @@ class Benchmark:
 BENCHMARKS: dict[str, Benchmark] = {}
 # Modules of other parts that register benchmarks here; imported by main() only,
 # so that importing this module stays free of rclpy.
-BENCHMARK_MODULES = ("aerostate_ros.estimation.bench", "aerostate_ros.ros.benchmarks",
-                     "aerostate_ros.soak")
+BENCHMARK_MODULES = ('aerostate_ros.estimation.bench', 'aerostate_ros.ros.benchmarks',
+                     'aerostate_ros.soak')
 
 
-def benchmark(name: str, unit: str = "steps/s", target: float | None = None,
+def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
               lower_is_better: bool = False, long: bool = False):
     """Register ``function(runner) -> figure`` under ``name``; a higher figure is better
     unless ``lower_is_better`` (a latency). ``long`` ones (the soaks: an hour and more) run
@@ -78,9 +77,9 @@ def benchmark(name: str, unit: str = "steps/s", target: float | None = None,
 
     def register(function):
         if name in BENCHMARKS:
-            raise ValueError(f"benchmark {name!r} registered twice")
-        doc = (function.__doc__ or "").strip().splitlines()
-        BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else "",
+            raise ValueError(f'benchmark {name!r} registered twice')
+        doc = (function.__doc__ or '').strip().splitlines()
+        BENCHMARKS[name] = Benchmark(name, function, unit, target, doc[0] if doc else '',
                                      lower_is_better, long)
         return function
 
@@ -122,7 +121,7 @@ class Runner:
 @lru_cache(maxsize=None)
 def config_model(name: str):
     """A model from the repository's config/ (e.g. ``generic_fighter``), loaded once."""
-    return load_model(CONFIG_DIR / f"{name}.yaml")
+    return load_model(CONFIG_DIR / f'{name}.yaml')
 
 
 def manoeuvre_inputs(airspeed: float, samples: int, dt: float):
@@ -149,23 +148,23 @@ def _step_rate(runner: Runner, model, calls: int) -> float:
     return runner.rate(batch, calls)
 
 
-@benchmark("separation_step")
+@benchmark('separation_step')
 def separation_step(runner: Runner) -> float:
     """Eq. 3 flow-state step (SeparationModel.step, exact FOH), generic fighter flow."""
-    model = SeparationModel(config_model("generic_fighter").flow)
+    model = SeparationModel(config_model('generic_fighter').flow)
     return _step_rate(runner, model, runner.count(20_000, quick=500))
 
 
-@benchmark("aircraft_step")
+@benchmark('aircraft_step')
 def aircraft_step(runner: Runner) -> float:
     """Aircraft.step: x and C_l^vor (Eqs. 3, 10), exact FOH."""
-    return _step_rate(runner, config_model("generic_fighter"), runner.count(20_000, quick=500))
+    return _step_rate(runner, config_model('generic_fighter'), runner.count(20_000, quick=500))
 
 
-@benchmark("aircraft_outputs", unit="evals/s")
+@benchmark('aircraft_outputs', unit='evals/s')
 def aircraft_outputs(runner: Runner) -> float:
     """Aircraft.outputs: all six coefficients (Eqs. 11, 13, 14)."""
-    model = config_model("generic_fighter")
+    model = config_model('generic_fighter')
     calls = runner.count(20_000, quick=500)
     inputs = manoeuvre_inputs(100.0, calls - 1, dt=0.01)
     states = [np.array([model.flow.target(u), 0.01]) for u in inputs]
@@ -177,10 +176,10 @@ def aircraft_outputs(runner: Runner) -> float:
     return runner.rate(batch, calls)
 
 
-@benchmark("bistable_step")
+@benchmark('bistable_step')
 def bistable_step(runner: Runner) -> float:
     """BistableSeparation.step (nonlinear F, solve_ivp per step): the cost of no closed form."""
-    fighter = config_model("generic_fighter")
+    fighter = config_model('generic_fighter')
     model = BistableSeparation(GeneralizedFlowState(fighter.flow), feedback_angle=0.6)
     return _step_rate(runner, model, runner.count(400, quick=20))
 
@@ -189,26 +188,26 @@ def machine_description() -> list:
     """Lines naming the machine, the interpreter and the date, for the table header."""
     cpu = platform.processor() or platform.machine()
     try:
-        with open("/proc/cpuinfo") as f:
+        with open('/proc/cpuinfo') as f:
             for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
+                if line.startswith('model name'):
+                    cpu = line.split(':', 1)[1].strip()
                     break
     except OSError:
         pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load = ", load average %.2f %.2f %.2f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
-    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count()
+    load = ', load average %.2f %.2f %.2f' % os.getloadavg() if hasattr(os, 'getloadavg') else ''
+    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
     return [
-        f"date:    {now}",
-        f"machine: {platform.platform()}; {cpu}; {usable} usable CPUs{load}",
-        f"python:  {platform.python_implementation()} {platform.python_version()}, "
-        f"numpy {np.__version__}, scipy {scipy.__version__}",
+        f'date:    {now}',
+        f'machine: {platform.platform()}; {cpu}; {usable} usable CPUs{load}',
+        f'python:  {platform.python_implementation()} {platform.python_version()}, '
+        f'numpy {np.__version__}, scipy {scipy.__version__}',
     ]
 
 
 def _format_figure(value: float) -> str:
-    return f"{value:,.0f}" if value >= 100 else f"{value:.3g}"
+    return f'{value:,.0f}' if value >= 100 else f'{value:.3g}'
 
 
 def format_results(results) -> str:
@@ -216,35 +215,35 @@ def format_results(results) -> str:
     target, ratio, the CPU-time figure, description."""
     header = (f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6} "
               f"{'on CPU':>10}  what")
-    lines = [header, "-" * len(header)]
+    lines = [header, '-' * len(header)]
     for bench, figure, *cpu in results:
-        on_cpu = "-" if not cpu or cpu[0] is None else _format_figure(cpu[0])
-        target = "-" if bench.target is None else _format_figure(bench.target)
+        on_cpu = '-' if not cpu or cpu[0] is None else _format_figure(cpu[0])
+        target = '-' if bench.target is None else _format_figure(bench.target)
         if bench.target is None:
-            ratio = "-"
+            ratio = '-'
         elif bench.lower_is_better and figure <= 0.0:      # e.g. no memory growth at all
-            ratio = "inf"
+            ratio = 'inf'
         else:
             better = bench.target / figure if bench.lower_is_better else figure / bench.target
-            ratio = f"{better:.2f}"
-        lines.append(f"{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} "
-                     f"{target:>10} {ratio:>6} {on_cpu:>10}  {bench.description}")
-    return "\n".join(lines)
+            ratio = f'{better:.2f}'
+        lines.append(f'{bench.name:<18} {_format_figure(figure):>12} {bench.unit:<9} '
+                     f'{target:>10} {ratio:>6} {on_cpu:>10}  {bench.description}')
+    return '\n'.join(lines)
 
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="python -m aerostate_ros.bench",
-        description="Single-thread throughput of the aerostate_ros core (higher is better).")
-    parser.add_argument("--only", action="append", metavar="NAME",
-                        help="run only this benchmark (repeatable); see --list")
-    parser.add_argument("--list", action="store_true", help="list the benchmarks and exit")
-    parser.add_argument("--quick", action="store_true",
-                        help="tiny batches: checks that the benchmarks run, figures are rough")
-    parser.add_argument("--long", action="store_true",
-                        help="also the long benchmarks (soaks: more than an hour)")
-    parser.add_argument("--repeats", type=int, default=5, metavar="N",
-                        help="timed batches per benchmark; the median is reported (default 5)")
+        prog='python -m aerostate_ros.bench',
+        description='Single-thread throughput of the aerostate_ros core (higher is better).')
+    parser.add_argument('--only', action='append', metavar='NAME',
+                        help='run only this benchmark (repeatable); see --list')
+    parser.add_argument('--list', action='store_true', help='list the benchmarks and exit')
+    parser.add_argument('--quick', action='store_true',
+                        help='tiny batches: checks that the benchmarks run, figures are rough')
+    parser.add_argument('--long', action='store_true',
+                        help='also the long benchmarks (soaks: more than an hour)')
+    parser.add_argument('--repeats', type=int, default=5, metavar='N',
+                        help='timed batches per benchmark; the median is reported (default 5)')
     return parser
 
 
@@ -255,11 +254,11 @@ def main(argv=None) -> int:
     try:
         if args.list:
             for bench in BENCHMARKS.values():
-                print(f"{bench.name:<18} {bench.unit:<9} {bench.description}"
-                      + (" (--long)" if bench.long else ""))
+                print(f'{bench.name:<18} {bench.unit:<9} {bench.description}'
+                      + (' (--long)' if bench.long else ''))
             return 0
         if args.repeats < 1:
-            raise AerostateError(f"--repeats: must be at least 1, got {args.repeats}")
+            raise AerostateError(f'--repeats: must be at least 1, got {args.repeats}')
         names = args.only or [name for name, bench in BENCHMARKS.items()
                               if args.long or not bench.long]
         unknown = [name for name in names if name not in BENCHMARKS]
@@ -267,9 +266,9 @@ def main(argv=None) -> int:
             raise AerostateError(f"--only: no benchmark named {', '.join(unknown)} "
                                  f"(have {', '.join(BENCHMARKS)})")
         runner = Runner(quick=args.quick, repeats=args.repeats)
-        print("\n".join(machine_description()))
-        print(f"single thread; median of {runner.repeats} timed batches after a warm-up"
-              + ("; QUICK run: figures are rough" if runner.quick else ""))
+        print('\n'.join(machine_description()))
+        print(f'single thread; median of {runner.repeats} timed batches after a warm-up'
+              + ('; QUICK run: figures are rough' if runner.quick else ''))
         print()
         results = []
         for name in names:
@@ -281,10 +280,10 @@ def main(argv=None) -> int:
         print(format_results(results))
         return 0
     except AerostateError as exc:
-        print(f"bench: error: {exc}", file=sys.stderr)
+        print(f'bench: error: {exc}', file=sys.stderr)
         return 2
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     # Run the registry of the imported module, where BENCHMARK_MODULES register.
-    sys.exit(importlib.import_module("aerostate_ros.bench").main())
+    sys.exit(importlib.import_module('aerostate_ros.bench').main())

@@ -13,27 +13,27 @@ from aerostate_ros.errors import AerostateError
 
 # Subcommand modules, in the order `aerostate --help` lists them.
 COMMAND_MODULES = (
-    "simulate",
-    "derivatives",
-    "stability",
-    "synth",
-    "plot",
-    "identify_fo",
-    "identify",
-    "replay",
+    'simulate',
+    'derivatives',
+    'stability',
+    'synth',
+    'plot',
+    'identify_fo',
+    'identify',
+    'replay',
 )
 
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="aerostate",
-        description="Goman-Khrabrov unsteady aerodynamics: model, synthesis, estimation, replay.",
+        prog='aerostate',
+        description='Goman-Khrabrov unsteady aerodynamics: model, synthesis, estimation, replay.',
     )
-    parser.add_argument("--version", action="version", version=f"aerostate_ros {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.add_argument('--version', action='version', version=f'aerostate_ros {__version__}')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     sub.required = True
     for name in COMMAND_MODULES:
-        module = importlib.import_module(f"aerostate_ros.commands.{name}")
+        module = importlib.import_module(f'aerostate_ros.commands.{name}')
         cmd = sub.add_parser(module.NAME, help=module.HELP, description=module.__doc__)
         module.add_arguments(cmd)
         cmd.set_defaults(run=module.run)
@@ -44,17 +44,17 @@ def main(argv=None):
     try:                 # the commands' modules load here: Ctrl-C may come meanwhile
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:
-        print("aerostate: interrupted", file=sys.stderr)
+        print('aerostate: interrupted', file=sys.stderr)
         return 130
     try:
         return int(args.run(args) or 0)
     except AerostateError as exc:
-        print(f"aerostate {args.command}: error: {exc}", file=sys.stderr)
+        print(f'aerostate {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"aerostate {args.command}: interrupted", file=sys.stderr)
+        print(f'aerostate {args.command}: interrupted', file=sys.stderr)
         return 130
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

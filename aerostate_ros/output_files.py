@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+from pathlib import Path
 import stat
 import tempfile
-from pathlib import Path
-
-import numpy as np
 
 from aerostate_ros.errors import AerostateError
+import numpy as np
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -32,15 +31,15 @@ def check_not_input(path, inputs) -> None:
     path = Path(path)
     for given in inputs:
         if _same_file(path, Path(given)) or path.resolve() == Path(given).resolve():
-            raise AerostateError(f"refusing to write {path}: it is the input file {given}")
+            raise AerostateError(f'refusing to write {path}: it is the input file {given}')
 
 
 def _umask() -> int:
     """The process's umask, read without changing it where Linux shows it."""
     try:
-        with open("/proc/self/status", encoding="ascii") as status:
+        with open('/proc/self/status', encoding='ascii') as status:
             for line in status:
-                if line.startswith("Umask:"):
+                if line.startswith('Umask:'):
                     return int(line.split()[1], 8)
     except (OSError, ValueError):
         pass
@@ -67,12 +66,12 @@ def atomic_path(path, protect=()):
     path = Path(path)
     check_not_input(path, protect)
     if not path.parent.is_dir():
-        raise AerostateError(f"{path}: directory {path.parent} does not exist")
+        raise AerostateError(f'{path}: directory {path.parent} does not exist')
     try:
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                                             suffix=".partial" + path.suffix)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.',
+                                             suffix='.partial' + path.suffix)
     except OSError as exc:
-        raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None
+        raise AerostateError(f'{path}: cannot write: {exc.strerror}') from None
     os.close(handle)
     try:
         yield Path(temporary)
@@ -80,7 +79,7 @@ def atomic_path(path, protect=()):
         os.chmod(temporary, _mode_for(path))
         os.replace(temporary, path)
     except OSError as exc:
-        raise AerostateError(f"{path}: cannot write: {exc.strerror}") from None
+        raise AerostateError(f'{path}: cannot write: {exc.strerror}') from None
     finally:
         if os.path.exists(temporary):
             os.unlink(temporary)
@@ -92,11 +91,11 @@ def write_csv(path, columns: dict, comment: str | None = None):
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_path(path) as temporary:
-        with open(temporary, "w", encoding="utf-8") as handle:
+        with open(temporary, 'w', encoding='utf-8') as handle:
             if comment:
-                handle.writelines(f"# {line}\n" for line in comment.splitlines())
-            np.savetxt(handle, data, delimiter=",", header=",".join(names), comments="",
-                       fmt="%.12g")
+                handle.writelines(f'# {line}\n' for line in comment.splitlines())
+            np.savetxt(handle, data, delimiter=',', header=','.join(names), comments='',
+                       fmt='%.12g')
 
 
-__all__ = ["atomic_path", "check_not_input", "write_csv"]
+__all__ = ['atomic_path', 'check_not_input', 'write_csv']

@@ -12,42 +12,41 @@ converts between them by negating y and z.
 
 from __future__ import annotations
 
-import math
-import struct
 from dataclasses import dataclass
 from functools import lru_cache
-
-import numpy as np
+import math
+import struct
 
 from aerostate_ros.errors import InvalidInput
+import numpy as np
 
-FRAME_FRD = "base_link_frd"
-FRAME_FLU = "base_link"
+FRAME_FRD = 'base_link_frd'
+FRAME_FLU = 'base_link'
 FRAMES = (FRAME_FRD, FRAME_FLU)
-CONTROL_NAMES = ("elevator", "aileron", "rudder")
+CONTROL_NAMES = ('elevator', 'aileron', 'rudder')
 
-TOPIC_AIR_DATA = "air_data"
-TOPIC_DYNAMIC_PRESSURE = "air_data/dynamic_pressure"
-TOPIC_IMU = "imu"
-TOPIC_CONTROLS = "control_surfaces"
-TOPIC_TRUTH_AIR_DATA = "truth/air_data"
-TOPIC_TRUTH_FLOW_STATE = "truth/flow_state"
-TOPIC_TRUTH_COEFFICIENTS = "truth/coefficients"
+TOPIC_AIR_DATA = 'air_data'
+TOPIC_DYNAMIC_PRESSURE = 'air_data/dynamic_pressure'
+TOPIC_IMU = 'imu'
+TOPIC_CONTROLS = 'control_surfaces'
+TOPIC_TRUTH_AIR_DATA = 'truth/air_data'
+TOPIC_TRUTH_FLOW_STATE = 'truth/flow_state'
+TOPIC_TRUTH_COEFFICIENTS = 'truth/coefficients'
 
 TOPIC_TYPES = {
-    TOPIC_AIR_DATA: "geometry_msgs/msg/TwistWithCovarianceStamped",
-    TOPIC_DYNAMIC_PRESSURE: "sensor_msgs/msg/FluidPressure",
-    TOPIC_IMU: "sensor_msgs/msg/Imu",
-    TOPIC_CONTROLS: "sensor_msgs/msg/JointState",
-    TOPIC_TRUTH_AIR_DATA: "geometry_msgs/msg/TwistWithCovarianceStamped",
-    TOPIC_TRUTH_FLOW_STATE: "sensor_msgs/msg/JointState",
-    TOPIC_TRUTH_COEFFICIENTS: "geometry_msgs/msg/WrenchStamped",
+    TOPIC_AIR_DATA: 'geometry_msgs/msg/TwistWithCovarianceStamped',
+    TOPIC_DYNAMIC_PRESSURE: 'sensor_msgs/msg/FluidPressure',
+    TOPIC_IMU: 'sensor_msgs/msg/Imu',
+    TOPIC_CONTROLS: 'sensor_msgs/msg/JointState',
+    TOPIC_TRUTH_AIR_DATA: 'geometry_msgs/msg/TwistWithCovarianceStamped',
+    TOPIC_TRUTH_FLOW_STATE: 'sensor_msgs/msg/JointState',
+    TOPIC_TRUTH_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
 }
 
 # Wind-tunnel bags only, not part of the flight/node contract: the balance's
 # measured coefficients (same message and meaning as truth/coefficients).
-TOPIC_TUNNEL_BALANCE = "tunnel/balance"
-TUNNEL_TOPIC_TYPES = {TOPIC_TUNNEL_BALANCE: "geometry_msgs/msg/WrenchStamped"}
+TOPIC_TUNNEL_BALANCE = 'tunnel/balance'
+TUNNEL_TOPIC_TYPES = {TOPIC_TUNNEL_BALANCE: 'geometry_msgs/msg/WrenchStamped'}
 
 _FLU_FROM_FRD = np.array([1.0, -1.0, -1.0])
 
@@ -76,7 +75,7 @@ class AirData:
         return math.asin(max(-1.0, min(1.0, self.velocity[1] / V))) if V > 0.0 else 0.0
 
     @staticmethod
-    def from_angles(t, airspeed, alpha, beta, covariance=None) -> "AirData":
+    def from_angles(t, airspeed, alpha, beta, covariance=None) -> 'AirData':
         velocity = airspeed * np.array([math.cos(alpha) * math.cos(beta), math.sin(beta),
                                         math.sin(alpha) * math.cos(beta)])
         cov = np.zeros((3, 3)) if covariance is None else np.asarray(covariance, float)
@@ -142,8 +141,8 @@ def to_frd(vector, frame_id: str) -> np.ndarray:
         return np.asarray(vector, dtype=float)
     if frame_id == FRAME_FLU:
         return np.asarray(vector, dtype=float) * _FLU_FROM_FRD
-    raise InvalidInput("unknown_frame",
-                       f"frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}")
+    raise InvalidInput('unknown_frame',
+                       f'frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}')
 
 
 def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
@@ -151,10 +150,10 @@ def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
     as sensor_msgs documents). ``absent_marker``: sensor_msgs/Imu's covariance[0] = -1,
     "no estimate of this field", which for the rates or specific force means no data."""
     if absent_marker and cov[0] == -1.0:
-        raise InvalidInput("no_data", f"{what}: covariance[0] = -1 (the sensor marks it absent)")
+        raise InvalidInput('no_data', f'{what}: covariance[0] = -1 (the sensor marks it absent)')
     if not (all(map(math.isfinite, cov)) and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
-        raise InvalidInput("bad_covariance",
-                           f"{what}: covariance has a negative or non-finite value")
+        raise InvalidInput('bad_covariance',
+                           f'{what}: covariance has a negative or non-finite value')
 
 
 def _covariance_to_frd(cov3, frame_id):
@@ -193,7 +192,7 @@ _LINEAR_BLOCK = (0, 1, 2, 6, 7, 8, 12, 13, 14)   # rows and columns 0-2 of a row
 
 def _air_data(t, frame, linear, covariance6x6) -> AirData:
     block = [covariance6x6[i] for i in _LINEAR_BLOCK]
-    _check_covariance(block, "air_data linear velocity")
+    _check_covariance(block, 'air_data linear velocity')
     return AirData(t, to_frd(linear, frame),
                    _covariance_to_frd(np.array(block, dtype=float).reshape(3, 3), frame))
 
@@ -214,7 +213,7 @@ def dynamic_pressure_from_msg(msg) -> DynamicPressure:
 
 def _dynamic_pressure(t, pascal, variance) -> DynamicPressure:
     if not variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
-        raise InvalidInput("bad_covariance", f"dynamic pressure variance {variance!r}")
+        raise InvalidInput('bad_covariance', f'dynamic pressure variance {variance!r}')
     return DynamicPressure(t, float(pascal), float(variance))
 
 
@@ -244,15 +243,15 @@ def imu_from_msg(msg) -> ImuSample:
 
 def _imu(t, frame, angular_velocity, angular_velocity_covariance, linear_acceleration,
          linear_acceleration_covariance) -> ImuSample:
-    _check_covariance(angular_velocity_covariance, "imu angular_velocity", True)
-    _check_covariance(linear_acceleration_covariance, "imu linear_acceleration", True)
+    _check_covariance(angular_velocity_covariance, 'imu angular_velocity', True)
+    _check_covariance(linear_acceleration_covariance, 'imu linear_acceleration', True)
     return ImuSample(t, to_frd(angular_velocity, frame), to_frd(linear_acceleration, frame))
 
 
 def controls_to_msg(record: Controls):
     from sensor_msgs.msg import JointState
     msg = JointState()
-    _header(msg.header, record.t, "")
+    _header(msg.header, record.t, '')
     msg.name = list(CONTROL_NAMES)
     msg.position = [float(record.elevator), float(record.aileron), float(record.rudder)]
     return msg
@@ -264,12 +263,12 @@ def controls_from_msg(msg) -> Controls:
 
 def _controls(t, names, positions) -> Controls:
     if len(positions) != len(names):
-        raise InvalidInput("wrong_length",
-                           f"control_surfaces: {len(names)} names but {len(positions)} "
-                           f"positions")
+        raise InvalidInput('wrong_length',
+                           f'control_surfaces: {len(names)} names but {len(positions)} '
+                           f'positions')
     missing = [n for n in CONTROL_NAMES if n not in names]
     if missing:
-        raise InvalidInput("missing_name", f"control_surfaces: missing {', '.join(missing)}")
+        raise InvalidInput('missing_name', f"control_surfaces: missing {', '.join(missing)}")
     pos = dict(zip(names, positions))
     return Controls(t, *(float(pos[n]) for n in CONTROL_NAMES))
 
@@ -283,7 +282,7 @@ def flow_state_to_msg(record: FlowStateTruth, stddev=None, msg=None):
     if msg is None:
         from sensor_msgs.msg import JointState
         msg = JointState()
-    _header(msg.header, record.t, "")
+    _header(msg.header, record.t, '')
     msg.name = list(record.names)
     msg.position = [float(v) for v in record.values]
     msg.velocity = [float(v) for v in record.rates]
@@ -334,20 +333,20 @@ class NotCdr(ValueError):
     """Bytes that are not plain CDR of the expected type (decode them with rclpy instead)."""
 
 
-_CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
+_CDR_LITTLE_ENDIAN = b'\x00\x01\x00\x00'
 _CDR_HEADER = 4
-_STAMP = struct.Struct("<iI")
+_STAMP = struct.Struct('<iI')
 
 
 def _cdr_header(data: bytes) -> tuple:
     """(byte order for struct, stamp in s, frame_id, position after the Header)."""
     if len(data) < 16 or data[0] != 0 or data[1] > 1:
-        raise NotCdr("not plain CDR")
-    order = "<" if data[1] else ">"
-    sec, nanosec, length = struct.unpack_from(order + "iII", data, _CDR_HEADER)
+        raise NotCdr('not plain CDR')
+    order = '<' if data[1] else '>'
+    sec, nanosec, length = struct.unpack_from(order + 'iII', data, _CDR_HEADER)
     end = 16 + length
     if length == 0 or end > len(data):
-        raise NotCdr("frame_id runs past the data")
+        raise NotCdr('frame_id runs past the data')
     return order, sec + nanosec * 1e-9, data[16:end - 1].decode(), end
 
 
@@ -357,7 +356,7 @@ def _align(pos: int, size: int) -> int:
 
 def _doubles(data: bytes, order: str, pos: int, count: int) -> tuple:
     try:
-        return struct.unpack_from(f"{order}{count}d", data, _align(pos, 8))
+        return struct.unpack_from(f'{order}{count}d', data, _align(pos, 8))
     except struct.error as exc:
         raise NotCdr(str(exc)) from None
 
@@ -388,8 +387,8 @@ def imu_from_cdr(data: bytes) -> ImuSample:
 def _sequence_count(data: bytes, order: str, pos: int) -> tuple:
     pos = _align(pos, 4)
     if pos + 4 > len(data):
-        raise NotCdr("sequence length runs past the data")
-    return struct.unpack_from(order + "I", data, pos)[0], pos + 4
+        raise NotCdr('sequence length runs past the data')
+    return struct.unpack_from(order + 'I', data, pos)[0], pos + 4
 
 
 def controls_from_cdr(data: bytes) -> Controls:
@@ -400,7 +399,7 @@ def controls_from_cdr(data: bytes) -> Controls:
     for _ in range(count):
         length, pos = _sequence_count(data, order, pos)
         if length == 0 or pos + length > len(data):
-            raise NotCdr("name runs past the data")
+            raise NotCdr('name runs past the data')
         names.append(data[pos:pos + length - 1].decode())
         pos += length
     count, pos = _sequence_count(data, order, pos)
@@ -409,21 +408,21 @@ def controls_from_cdr(data: bytes) -> Controls:
 
 def _cdr_string(s: str, pos: int) -> tuple:
     """(bytes, position after) of a string written at ``pos``: padding to 4, length, text, NUL."""
-    text = s.encode() + b"\0"
+    text = s.encode() + b'\0'
     pad = -(pos - _CDR_HEADER) % 4
-    return bytes(pad) + struct.pack("<I", len(text)) + text, pos + pad + 4 + len(text)
+    return bytes(pad) + struct.pack('<I', len(text)) + text, pos + pad + 4 + len(text)
 
 
 def _double_sequences(pos: int, counts) -> str:
     """struct format (after '<') of double sequences of ``counts`` written at ``pos``."""
-    fmt = ""
+    fmt = ''
     for count in counts:
         pad = -(pos - _CDR_HEADER) % 4
-        fmt += "x" * pad + "I"
+        fmt += 'x' * pad + 'I'
         pos += pad + 4
         if count:
             pad = -(pos - _CDR_HEADER) % 8
-            fmt += "x" * pad + f"{count}d"
+            fmt += 'x' * pad + f'{count}d'
             pos += pad + 8 * count
     return fmt
 
@@ -447,7 +446,7 @@ def _wrench_layout(frame_id: str) -> tuple:
     """(bytes from frame_id to the force, struct of the six values)."""
     frame, pos = _cdr_string(frame_id, _CDR_HEADER + 8)
     pad = -(pos - _CDR_HEADER) % 8
-    return frame + bytes(pad), struct.Struct("<6d")
+    return frame + bytes(pad), struct.Struct('<6d')
 
 
 def coefficients_to_cdr(record: Coefficients) -> bytes:
@@ -460,15 +459,15 @@ def coefficients_to_cdr(record: Coefficients) -> bytes:
 @lru_cache(maxsize=None)
 def _joint_state_layout(names: tuple, counts: tuple) -> tuple:
     """(bytes from frame_id to the end of the names, struct of position, velocity, effort)."""
-    middle, pos = _cdr_string("", _CDR_HEADER + 8)
-    count = struct.pack("<I", len(names))
+    middle, pos = _cdr_string('', _CDR_HEADER + 8)
+    count = struct.pack('<I', len(names))
     pad = -(pos - _CDR_HEADER) % 4
     middle += bytes(pad) + count
     pos += pad + 4
     for name in names:
         text, pos = _cdr_string(name, pos)
         middle += text
-    return middle, struct.Struct("<" + _double_sequences(pos, counts))
+    return middle, struct.Struct('<' + _double_sequences(pos, counts))
 
 
 def flow_state_to_cdr(record: FlowStateTruth, stddev=None) -> bytes:

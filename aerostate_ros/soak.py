@@ -38,37 +38,36 @@ moves much less than the wall-clock latency.
 from __future__ import annotations
 
 import dataclasses
-import os
-import time
 from functools import lru_cache
+import os
 from pathlib import Path
-
-import numpy as np
+import time
 
 from aerostate_ros.bench import benchmark
+import numpy as np
 
-BAG = Path(__file__).resolve().parent.parent / "bags" / "roll_oscillation_35.mcap"
+BAG = Path(__file__).resolve().parent.parent / 'bags' / 'roll_oscillation_35.mcap'
 LOOP_GAP_S = 1.0
-CORE_SECONDS = {"full": 3600.0, "quick": 180.0}
-NODE_SECONDS = {"full": 600.0, "quick": 120.0}
+CORE_SECONDS = {'full': 3600.0, 'quick': 180.0}
+NODE_SECONDS = {'full': 600.0, 'quick': 120.0}
 MEMORY_TARGET_MB = 20.0
 DRIFT_TARGET = 1.2
 
 
-def resident_mb(pid: int | str = "self") -> float:
+def resident_mb(pid: int | str = 'self') -> float:
     """VmRSS of a process (Linux /proc), MB."""
-    with open(f"/proc/{pid}/status") as f:
+    with open(f'/proc/{pid}/status') as f:
         for line in f:
-            if line.startswith("VmRSS:"):
+            if line.startswith('VmRSS:'):
                 return int(line.split()[1]) / 1024.0
-    raise OSError(f"no VmRSS for process {pid}")
+    raise OSError(f'no VmRSS for process {pid}')
 
 
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process (Linux /proc/<pid>/stat), s."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _loop_length(stamps) -> float:
@@ -76,20 +75,20 @@ def _loop_length(stamps) -> float:
 
 
 def _minutes_report(name: str, columns: dict) -> str:
-    rows = [f"  {name}: minute, " + ", ".join(columns)]
-    rows += [f"    {i + 1:3d} " + " ".join(f"{column[i]:9.3f}" for column in columns.values())
+    rows = [f'  {name}: minute, ' + ', '.join(columns)]
+    rows += [f'    {i + 1:3d} ' + ' '.join(f'{column[i]:9.3f}' for column in columns.values())
              for i in range(len(next(iter(columns.values()))))]
-    return "\n".join(rows)
+    return '\n'.join(rows)
 
 
 def _figures(name: str, rss_mb: list, p99_ms: list, extra: dict) -> dict:
     """Memory growth (end − end of the first minute) and p99 drift (last / first minute)."""
-    figures = {"memory_mb": rss_mb[-1] - rss_mb[0], "drift": p99_ms[-1] / p99_ms[0]}
-    print(_minutes_report(name, {"RSS MB": rss_mb, "p99 ms": p99_ms, **extra}))
-    print(f"  {name}: RSS {rss_mb[0]:.1f} MB after the first minute, {rss_mb[-1]:.1f} MB at the "
+    figures = {'memory_mb': rss_mb[-1] - rss_mb[0], 'drift': p99_ms[-1] / p99_ms[0]}
+    print(_minutes_report(name, {'RSS MB': rss_mb, 'p99 ms': p99_ms, **extra}))
+    print(f'  {name}: RSS {rss_mb[0]:.1f} MB after the first minute, {rss_mb[-1]:.1f} MB at the '
           f"end ({figures['memory_mb']:+.1f} MB); p99 first minute {p99_ms[0]:.3f} ms, last "
           f"{p99_ms[-1]:.3f} ms (x{figures['drift']:.2f}); median over all minutes "
-          f"{np.median(p99_ms):.3f} ms")
+          f'{np.median(p99_ms):.3f} ms')
     return figures
 
 
@@ -107,7 +106,7 @@ def core_soak(quick: bool) -> dict:
     base, _ = read_bag(BAG)
     t0 = base[0].t
     loop_s = _loop_length([r.t for r in base])
-    total_s = CORE_SECONDS["quick" if quick else "full"]
+    total_s = CORE_SECONDS['quick' if quick else 'full']
     push, clock, cpu_clock = pipeline.push, time.perf_counter, time.thread_time
     minutes = int(total_s // 60.0)
     rss, p99, wall_p99, minute_latency, minute_wall = [], [], [], [], []
@@ -134,29 +133,29 @@ def core_soak(quick: bool) -> dict:
                 push(record)
         shift += loop_s
     elapsed = clock() - start
-    print(f"  soak core: {len(rss)} minutes of {BAG.stem} looped ({loop_s:.1f} s a loop), "
-          f"{estimates} estimates in {elapsed:.0f} s wall ({60.0 * len(rss) / elapsed:.1f}x "
-          f"real time); rejected {pipeline.validator.counts()}; new time lines "
-          f"{pipeline.validator.new_timelines}; divergences "
+    print(f'  soak core: {len(rss)} minutes of {BAG.stem} looped ({loop_s:.1f} s a loop), '
+          f'{estimates} estimates in {elapsed:.0f} s wall ({60.0 * len(rss) / elapsed:.1f}x '
+          f'real time); rejected {pipeline.validator.counts()}; new time lines '
+          f'{pipeline.validator.new_timelines}; divergences '
           f"{pipeline.estimator.health['divergences']}")
-    print(f"  soak core: wall-clock p99 first minute {wall_p99[0]:.3f} ms, last "
-          f"{wall_p99[-1]:.3f} ms (x{wall_p99[-1] / wall_p99[0]:.2f}); the figures below are "
-          f"CPU time")
-    return _figures("soak core", rss, p99, {"wall p99 ms": wall_p99})
+    print(f'  soak core: wall-clock p99 first minute {wall_p99[0]:.3f} ms, last '
+          f'{wall_p99[-1]:.3f} ms (x{wall_p99[-1] / wall_p99[0]:.2f}); the figures below are '
+          f'CPU time')
+    return _figures('soak core', rss, p99, {'wall p99 ms': wall_p99})
 
 
-@benchmark("soak_core_memory", unit="MB", target=MEMORY_TARGET_MB, lower_is_better=True,
+@benchmark('soak_core_memory', unit='MB', target=MEMORY_TARGET_MB, lower_is_better=True,
            long=True)
 def soak_core_memory(runner) -> float:
     """Core pipeline, 1 h of 200 Hz data (bag looped): resident memory growth."""
-    return core_soak(runner.quick)["memory_mb"]
+    return core_soak(runner.quick)['memory_mb']
 
 
-@benchmark("soak_core_drift", unit="ratio", target=DRIFT_TARGET, lower_is_better=True,
+@benchmark('soak_core_drift', unit='ratio', target=DRIFT_TARGET, lower_is_better=True,
            long=True)
 def soak_core_drift(runner) -> float:
     """Core pipeline, 1 h of 200 Hz data: p99 IMU-step latency, last minute / first minute."""
-    return core_soak(runner.quick)["drift"]
+    return core_soak(runner.quick)['drift']
 
 
 @lru_cache(maxsize=None)
@@ -170,9 +169,9 @@ def node_soak(quick: bool) -> dict:
     messages = _input_messages(BAG)
     stamps = [records.stamp_to_seconds(m.header.stamp) for _, m in messages]
     loop_s = _loop_length(stamps)
-    total_s = NODE_SECONDS["quick" if quick else "full"]
-    with node_with_probe(dict(messages), ["--log-level", "error"],
-                         "aerostate_soak_bench") as (node_proc, probe_proc, pubs):
+    total_s = NODE_SECONDS['quick' if quick else 'full']
+    with node_with_probe(dict(messages), ['--log-level', 'error'],
+                         'aerostate_soak_bench') as (node_proc, probe_proc, pubs):
         published = []                      # (minute, stamp repr, publication ns)
         minutes = int(total_s // 60.0)
         rss = []                            # the node's, at the end of each minute
@@ -209,22 +208,22 @@ def node_soak(quick: bool) -> dict:
     p99 = [float(np.percentile(v, 99)) * 1e3 for v in latency]
     imu_per_minute = np.bincount([m for m, _, _ in published], minlength=minutes)[:minutes]
     cpu_per_imu_ms = list(np.diff(cpu) / imu_per_minute * 1e3)
-    print(f"  soak node: {minutes} minutes of {BAG.stem} looped at real time; {matched} of "
-          f"{len(published)} IMU messages with their aero/coefficients; node CPU per IMU "
-          f"message (all its inputs and outputs) first minute {cpu_per_imu_ms[0]:.3f} ms, "
-          f"last {cpu_per_imu_ms[-1]:.3f} ms")
-    return _figures("soak node", rss, p99, {"node CPU ms/IMU": cpu_per_imu_ms})
+    print(f'  soak node: {minutes} minutes of {BAG.stem} looped at real time; {matched} of '
+          f'{len(published)} IMU messages with their aero/coefficients; node CPU per IMU '
+          f'message (all its inputs and outputs) first minute {cpu_per_imu_ms[0]:.3f} ms, '
+          f'last {cpu_per_imu_ms[-1]:.3f} ms')
+    return _figures('soak node', rss, p99, {'node CPU ms/IMU': cpu_per_imu_ms})
 
 
-@benchmark("soak_node_memory", unit="MB", target=MEMORY_TARGET_MB, lower_is_better=True,
+@benchmark('soak_node_memory', unit='MB', target=MEMORY_TARGET_MB, lower_is_better=True,
            long=True)
 def soak_node_memory(runner) -> float:
     """Estimator node (own process), 10 min of 200 Hz data at real time: RSS growth."""
-    return node_soak(runner.quick)["memory_mb"]
+    return node_soak(runner.quick)['memory_mb']
 
 
-@benchmark("soak_node_drift", unit="ratio", target=DRIFT_TARGET, lower_is_better=True,
+@benchmark('soak_node_drift', unit='ratio', target=DRIFT_TARGET, lower_is_better=True,
            long=True)
 def soak_node_drift(runner) -> float:
     """Estimator node, 10 min at real time: p99 IMU-in to coefficients-out, last / first min."""
-    return node_soak(runner.quick)["drift"]
+    return node_soak(runner.quick)['drift']

@@ -15,23 +15,23 @@ Fixtures: ``repo_root``, ``out_dir``, ``write_yaml``, ``run_aerostate`` and
 
 import atexit
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 import pytest
 
 ROS_DOMAIN_ID = 1 + os.getpid() % 100
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN_ID)
-os.environ["MPLBACKEND"] = "Agg"
-if "ROS_LOG_DIR" not in os.environ:
-    _ros_log_dir = tempfile.mkdtemp(prefix="aerostate_ros-test-roslog-")
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
+os.environ['MPLBACKEND'] = 'Agg'
+if 'ROS_LOG_DIR' not in os.environ:
+    _ros_log_dir = tempfile.mkdtemp(prefix='aerostate_ros-test-roslog-')
     atexit.register(shutil.rmtree, _ros_log_dir, ignore_errors=True)
-    os.environ["ROS_LOG_DIR"] = _ros_log_dir
+    os.environ['ROS_LOG_DIR'] = _ros_log_dir
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -43,7 +43,7 @@ def pytest_report_header(config):
     )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def repo_root():
     """The repository root (the directory holding package.xml)."""
     return REPO_ROOT
@@ -52,7 +52,7 @@ def repo_root():
 @pytest.fixture
 def out_dir(tmp_path):
     """An empty per-test output directory (tmp_path/out)."""
-    path = tmp_path / "out"
+    path = tmp_path / 'out'
     path.mkdir()
     return path
 
@@ -66,13 +66,13 @@ def write_yaml(tmp_path):
     """
     import yaml
 
-    def write(content, name="config.yaml"):
+    def write(content, name='config.yaml'):
         path = tmp_path / name
         path.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(content, str):
-            path.write_text(content, encoding="utf-8")
+            path.write_text(content, encoding='utf-8')
         else:
-            path.write_text(yaml.safe_dump(content, sort_keys=False), encoding="utf-8")
+            path.write_text(yaml.safe_dump(content, sort_keys=False), encoding='utf-8')
         return path
 
     return write
@@ -90,13 +90,13 @@ def run_aerostate(tmp_path):
 
     def run(*args, cwd=None, timeout=300, env=None):
         full_env = dict(os.environ)
-        full_env["PYTHONPATH"] = os.pathsep.join(
-            [str(REPO_ROOT)] + [p for p in full_env.get("PYTHONPATH", "").split(os.pathsep) if p]
+        full_env['PYTHONPATH'] = os.pathsep.join(
+            [str(REPO_ROOT)] + [p for p in full_env.get('PYTHONPATH', '').split(os.pathsep) if p]
         )
         if env:
             full_env.update(env)
         return subprocess.run(
-            [sys.executable, "-m", "aerostate_ros.cli", *map(str, args)],
+            [sys.executable, '-m', 'aerostate_ros.cli', *map(str, args)],
             cwd=str(cwd or tmp_path),
             env=full_env,
             stdin=subprocess.DEVNULL,

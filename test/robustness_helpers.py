@@ -4,16 +4,15 @@ import copy
 from functools import lru_cache
 from pathlib import Path
 
-import numpy as np
-
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.replay import load_estimator_model, read_bag
 from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline
+import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-BAGS = REPO / "bags"
+BAGS = REPO / 'bags'
 INPUT_TOPICS = tuple(CONVERTERS)
 # issue 4's accuracy target on every flight bag: |x - x_true| RMSE <= 0.05
 X_TARGET = 0.05
@@ -27,7 +26,7 @@ def model():
 @lru_cache(maxsize=None)
 def bag_data(name: str):
     """(input records in bag order, Truth) of a bundled bag."""
-    return read_bag(BAGS / f"{name}.mcap")
+    return read_bag(BAGS / f'{name}.mcap')
 
 
 def bag_records(name: str, until=None) -> list:
@@ -44,7 +43,7 @@ def truth(name: str):
 def _messages(name: str):
     topics = list(INPUT_TOPICS)
     return tuple((topic, msg) for topic, _, msg in
-                 BagReader(BAGS / f"{name}.mcap").messages(topics))
+                 BagReader(BAGS / f'{name}.mcap').messages(topics))
 
 
 def bag_messages(name: str, until=None) -> list:
@@ -70,7 +69,7 @@ def x_error(estimates, name: str) -> tuple:
     """(estimate times, |x - x_true|) against the bag's truth."""
     t = np.array([e.t for e in estimates])
     x = np.array([e.state[0] for e in estimates])
-    return t, np.abs(x - truth(name).at(t)["x"])
+    return t, np.abs(x - truth(name).at(t)['x'])
 
 
 def all_finite(estimate) -> bool:

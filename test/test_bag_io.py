@@ -11,47 +11,45 @@ import itertools
 import json
 import math
 import os
+from pathlib import Path
 import random
 import re
 import struct
-from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
+from aerostate_ros import records
+from aerostate_ros.bag import BagReader, BagWriter, full_definition, mcap_io, msgdefs
+from aerostate_ros.bag.cdr import canonical_cdr
+from aerostate_ros.errors import AerostateError, InvalidInput
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
-from std_msgs.msg import Empty, String
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory
-from rosbags.highlevel import AnyReader
+import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from rosbags.typesys import Stores, get_typestore
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
-
-from aerostate_ros import records
-from aerostate_ros.bag import BagReader, BagWriter, full_definition
-from aerostate_ros.bag import mcap_io, msgdefs
-from aerostate_ros.bag.cdr import canonical_cdr
-from aerostate_ros.errors import AerostateError, InvalidInput
+from std_msgs.msg import Empty, String
+import yaml
 
 T0 = 1_700_000_000 * 10**9
 DT = 10_000_000  # 100 Hz
 N = 25
 
 TOPICS = {
-    "/aero/twist": "geometry_msgs/msg/TwistWithCovarianceStamped",
-    "/air/pressure": "sensor_msgs/msg/FluidPressure",
-    "/imu": "sensor_msgs/msg/Imu",
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/wrench": "geometry_msgs/msg/WrenchStamped",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    '/aero/twist': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+    '/air/pressure': 'sensor_msgs/msg/FluidPressure',
+    '/imu': 'sensor_msgs/msg/Imu',
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/wrench': 'geometry_msgs/msg/WrenchStamped',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
-METADATA = {"preset": "f16_pitch_ramp", "seed": "42", "configuration": "a: 1\nb: [2, 3]\n", "version": "0.1.0"}
+METADATA = {'preset': 'f16_pitch_ramp', 'seed': '42', 'configuration': 'a: 1\nb: [2, 3]\n', 'version': '0.1.0'}
 
 
 def stamp(ns):
@@ -63,15 +61,15 @@ def make_messages(i):
     t = T0 + i * DT
     x = 0.1 * i
     tw = TwistWithCovarianceStamped()
-    tw.header.stamp, tw.header.frame_id = stamp(t), "body"
+    tw.header.stamp, tw.header.frame_id = stamp(t), 'body'
     tw.twist.twist.linear.x, tw.twist.twist.linear.z = 30.0 + x, -1.5 * x
     tw.twist.twist.angular.y = math.sin(x)
     tw.twist.covariance = [float(k) * (1 + x) for k in range(36)]
     fp = FluidPressure()
-    fp.header.stamp, fp.header.frame_id = stamp(t + 1000), "pitot"
+    fp.header.stamp, fp.header.frame_id = stamp(t + 1000), 'pitot'
     fp.fluid_pressure, fp.variance = 101325.0 - 3.0 * i, 0.25
     imu = Imu()
-    imu.header.stamp, imu.header.frame_id = stamp(t + 2000), "imu"
+    imu.header.stamp, imu.header.frame_id = stamp(t + 2000), 'imu'
     imu.orientation.w, imu.orientation.x = math.cos(x / 2), math.sin(x / 2)
     imu.orientation_covariance = [0.01 * k for k in range(9)]
     imu.angular_velocity.y = 0.3 * x
@@ -79,20 +77,20 @@ def make_messages(i):
     imu.linear_acceleration_covariance = [1e-3] * 9
     js = JointState()
     js.header.stamp = stamp(t + 3000)
-    js.name = ["elevator", "aileron"]
+    js.name = ['elevator', 'aileron']
     js.position = [0.05 * x, -0.01 * i]
     js.velocity = [0.5, 0.0]
     ws = WrenchStamped()
-    ws.header.stamp, ws.header.frame_id = stamp(t + 4000), "body"
+    ws.header.stamp, ws.header.frame_id = stamp(t + 4000), 'body'
     ws.wrench.force.x, ws.wrench.torque.y = 12.5 * x, -0.75 * x
     clk = Clock(clock=stamp(t))
     out = [
-        ("/aero/twist", tw, None),
-        ("/air/pressure", fp, None),
-        ("/imu", imu, None),
-        ("/joint_states", js, None),
-        ("/wrench", ws, None),
-        ("/clock", clk, t),
+        ('/aero/twist', tw, None),
+        ('/air/pressure', fp, None),
+        ('/imu', imu, None),
+        ('/joint_states', js, None),
+        ('/wrench', ws, None),
+        ('/clock', clk, t),
     ]
     if i % 5 == 0:
         da = DiagnosticArray()
@@ -100,13 +98,13 @@ def make_messages(i):
         da.status = [
             DiagnosticStatus(
                 level=DiagnosticStatus.WARN if i else DiagnosticStatus.OK,
-                name="aerostate/estimator",
-                message=f"sample {i}",
-                hardware_id="sim",
-                values=[KeyValue(key="x_sep", value=f"{0.5 + 0.01 * i:.3f}")],
+                name='aerostate/estimator',
+                message=f'sample {i}',
+                hardware_id='sim',
+                values=[KeyValue(key='x_sep', value=f'{0.5 + 0.01 * i:.3f}')],
             )
         ]
-        out.append(("/diagnostics", da, None))
+        out.append(('/diagnostics', da, None))
     return out
 
 
@@ -120,7 +118,7 @@ def write_sample_bag(path, chunk_size=mcap_io.DEFAULT_CHUNK_SIZE, n=N):
     """Write the sample bag; return the expected (topic, time, msg) in log-time order."""
     expected = []
     with BagWriter(path, METADATA, chunk_size=chunk_size) as bag:
-        bag.add_topic("/imu", Imu, qos="sensor_data")
+        bag.add_topic('/imu', Imu, qos='sensor_data')
         for i in range(n):
             for topic, msg, time_ns in make_messages(i):
                 bag.write(topic, msg, time_ns)
@@ -129,9 +127,9 @@ def write_sample_bag(path, chunk_size=mcap_io.DEFAULT_CHUNK_SIZE, n=N):
     return expected
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def sample(tmp_path_factory):
-    path = tmp_path_factory.mktemp("bag") / "sample.mcap"
+    path = tmp_path_factory.mktemp('bag') / 'sample.mcap'
     expected = write_sample_bag(str(path))
     return str(path), expected
 
@@ -141,12 +139,12 @@ def _byte(value):
     return value[0] if isinstance(value, bytes) and len(value) == 1 else value
 
 
-def assert_same(ours, other, where="msg"):
+def assert_same(ours, other, where='msg'):
     """Field-by-field comparison of a generated rclpy message with another reader's object."""
     for field in ours.get_fields_and_field_types():
         a, b = getattr(ours, field), getattr(other, field)
-        here = f"{where}.{field}"
-        if hasattr(a, "get_fields_and_field_types"):
+        here = f'{where}.{field}'
+        if hasattr(a, 'get_fields_and_field_types'):
             assert_same(a, b, here)
         elif isinstance(a, (str, bytes, int, float, bool)):
             assert _byte(a) == _byte(b), here
@@ -154,15 +152,15 @@ def assert_same(ours, other, where="msg"):
             a, b = list(a), list(b)
             assert len(a) == len(b), here
             for k, (x, y) in enumerate(zip(a, b)):
-                if hasattr(x, "get_fields_and_field_types"):
-                    assert_same(x, y, f"{here}[{k}]")
+                if hasattr(x, 'get_fields_and_field_types'):
+                    assert_same(x, y, f'{here}[{k}]')
                 else:
-                    assert x == y, f"{here}[{k}]"
+                    assert x == y, f'{here}[{k}]'
 
 
 def assert_one_line_error(excinfo, path, *words):
     text = str(excinfo.value)
-    assert "\n" not in text
+    assert '\n' not in text
     assert str(path) in text
     for word in words:
         assert word in text, text
@@ -173,43 +171,43 @@ def assert_one_line_error(excinfo, path, *words):
 
 def test_layout_matches_rosbag2(sample):
     path, expected = sample
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         reader = make_reader(f)
         header = reader.get_header()
         summary = reader.get_summary()
-        assert header.profile == "ros2"
-        assert header.library.startswith("aerostate_ros ")
+        assert header.profile == 'ros2'
+        assert header.library.startswith('aerostate_ros ')
         schemas = {s.name: s for s in summary.schemas.values()}
         assert set(schemas) == set(TOPICS.values())
         for name, schema in schemas.items():
-            assert schema.encoding == "ros2msg"
+            assert schema.encoding == 'ros2msg'
             assert schema.data.decode() == full_definition(name)
         channels = {c.topic: c for c in summary.channels.values()}
         assert set(channels) == set(TOPICS)
         for topic, channel in channels.items():
-            assert channel.message_encoding == "cdr"
+            assert channel.message_encoding == 'cdr'
             assert summary.schemas[channel.schema_id].name == TOPICS[topic]
-            assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
-            profiles = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+            assert set(channel.metadata) == {'offered_qos_profiles', 'topic_type_hash'}
+            profiles = yaml.safe_load(channel.metadata['offered_qos_profiles'])
             assert isinstance(profiles, list) and len(profiles) == 1
             assert list(profiles[0]) == [
-                "history", "depth", "reliability", "durability", "deadline", "lifespan",
-                "liveliness", "liveliness_lease_duration", "avoid_ros_namespace_conventions",
+                'history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+                'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions',
             ]
-            assert profiles[0]["history"] == "keep_last"
-            assert profiles[0]["durability"] == "volatile"
-            assert profiles[0]["deadline"] == {"sec": 0, "nsec": 0}
-            want = ("best_effort", 5) if topic == "/imu" else ("reliable", 10)
-            assert (profiles[0]["reliability"], profiles[0]["depth"]) == want
-            pkg, _, name = TOPICS[topic].split("/")
-            with open(msgdefs._interface_file(pkg, name, ".json")) as jf:
-                assert channel.metadata["topic_type_hash"] == json.load(jf)["type_hashes"][0]["hash_string"]
+            assert profiles[0]['history'] == 'keep_last'
+            assert profiles[0]['durability'] == 'volatile'
+            assert profiles[0]['deadline'] == {'sec': 0, 'nsec': 0}
+            want = ('best_effort', 5) if topic == '/imu' else ('reliable', 10)
+            assert (profiles[0]['reliability'], profiles[0]['depth']) == want
+            pkg, _, name = TOPICS[topic].split('/')
+            with open(msgdefs._interface_file(pkg, name, '.json')) as jf:
+                assert channel.metadata['topic_type_hash'] == json.load(jf)['type_hashes'][0]['hash_string']
         stats = summary.statistics
         assert stats.message_count == len(expected)
-        assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
+        assert summary.chunk_indexes and all(c.compression == 'zstd' for c in summary.chunk_indexes)
         # the project metadata record
         records = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert records == {"aerostate": METADATA}
+        assert records == {'aerostate': METADATA}
         # log/publish time = header stamp (or the explicit time); sequence per channel
         f.seek(0)
         by_topic = {}
@@ -223,27 +221,27 @@ def test_layout_matches_rosbag2(sample):
 
 
 def test_schema_text_is_rosbag2_concatenation():
-    text = full_definition("geometry_msgs/msg/TwistWithCovarianceStamped")
-    delimiter = "\n" + "=" * 80 + "\n"
+    text = full_definition('geometry_msgs/msg/TwistWithCovarianceStamped')
+    delimiter = '\n' + '=' * 80 + '\n'
     root, *sections = text.split(delimiter)
-    with open(msgdefs._interface_file("geometry_msgs", "TwistWithCovarianceStamped", ".msg")) as f:
+    with open(msgdefs._interface_file('geometry_msgs', 'TwistWithCovarianceStamped', '.msg')) as f:
         assert root == f.read()
-    names = [s.split("\n", 1)[0] for s in sections]
+    names = [s.split('\n', 1)[0] for s in sections]
     assert names == [
-        "MSG: geometry_msgs/TwistWithCovariance",
-        "MSG: geometry_msgs/Twist",
-        "MSG: geometry_msgs/Vector3",
-        "MSG: std_msgs/Header",
-        "MSG: builtin_interfaces/Time",
+        'MSG: geometry_msgs/TwistWithCovariance',
+        'MSG: geometry_msgs/Twist',
+        'MSG: geometry_msgs/Vector3',
+        'MSG: std_msgs/Header',
+        'MSG: builtin_interfaces/Time',
     ]
 
 
 def test_dependency_parse_agrees_with_rosbag2_regex():
     """Our line parser vs the regex rosbag2_cpp uses, over every installed .msg file."""
-    rosbag2_regex = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-    primitives = msgdefs.PRIMITIVE_TYPES - {"wstring"}
-    share = msgdefs._interface_file("std_msgs", "Header", ".msg").parents[2]
-    files = sorted(share.glob("*/msg/*.msg"))
+    rosbag2_regex = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+    primitives = msgdefs.PRIMITIVE_TYPES - {'wstring'}
+    share = msgdefs._interface_file('std_msgs', 'Header', '.msg').parents[2]
+    files = sorted(share.glob('*/msg/*.msg'))
     assert len(files) > 50
     for path in files:
         pkg = path.parts[-3]
@@ -252,7 +250,7 @@ def test_dependency_parse_agrees_with_rosbag2_regex():
         for match in rosbag2_regex.finditer(text):
             typ = match.group(1)
             if typ not in primitives:
-                oracle.add(typ if "/" in typ else f"{pkg}/{typ}")
+                oracle.add(typ if '/' in typ else f'{pkg}/{typ}')
         assert msgdefs.msg_dependencies(text, pkg) == oracle, path
 
 
@@ -260,7 +258,7 @@ def test_canonical_cdr_is_what_rosbags_serializes():
     """rclpy's bytes, cut to length with zero padding, equal an independent CDR encoder's."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
     samples = [m for i in (0, 7) for _, m, _ in make_messages(i)]
-    samples += [JointState(), Empty(), String(data="abc"), JointState(name=["a"], effort=[1.0])]
+    samples += [JointState(), Empty(), String(data='abc'), JointState(name=['a'], effort=[1.0])]
     for msg in samples:
         type_name = msgdefs.type_name_of(msg)
         raw = serialize_message(msg)
@@ -271,9 +269,9 @@ def test_canonical_cdr_is_what_rosbags_serializes():
 
 
 def test_same_messages_give_the_same_file(tmp_path):
-    write_sample_bag(tmp_path / "a.mcap", n=6)
-    write_sample_bag(tmp_path / "b.mcap", n=6)
-    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    write_sample_bag(tmp_path / 'a.mcap', n=6)
+    write_sample_bag(tmp_path / 'b.mcap', n=6)
+    assert (tmp_path / 'a.mcap').read_bytes() == (tmp_path / 'b.mcap').read_bytes()
 
 
 # -- reading back ----------------------------------------------------------
@@ -289,10 +287,10 @@ def test_own_reader_round_trip(sample):
         got = list(bag.messages())
         assert [(t, ns) for t, ns, _ in got] == [(t, ns) for t, ns, _ in expected]
         assert all(m == e for (_, _, m), (_, _, e) in zip(got, expected))
-        only = list(bag.messages(topics=["/clock", "/diagnostics"]))
-        assert {t for t, _, _ in only} == {"/clock", "/diagnostics"}
+        only = list(bag.messages(topics=['/clock', '/diagnostics']))
+        assert {t for t, _, _ in only} == {'/clock', '/diagnostics'}
         assert len(only) == N + len(range(0, N, 5))
-        bag.require({"/imu": "sensor_msgs/msg/Imu", "/clock": Clock, "/wrench": "geometry_msgs/WrenchStamped"})
+        bag.require({'/imu': 'sensor_msgs/msg/Imu', '/clock': Clock, '/wrench': 'geometry_msgs/WrenchStamped'})
 
 
 def test_raw_read_and_serialized_write_give_the_same_file(sample, tmp_path):
@@ -304,39 +302,39 @@ def test_raw_read_and_serialized_write_give_the_same_file(sample, tmp_path):
     assert [(t, ns) for t, ns, _ in raw] == [(t, ns) for t, ns, _ in expected]
     assert all(deserialize_message(data, type(msg)) == msg
                for (_, _, data), (_, _, msg) in zip(raw, expected))
-    copy = tmp_path / "copy.mcap"
+    copy = tmp_path / 'copy.mcap'
     with BagWriter(copy, METADATA) as bag:
-        bag.add_topic("/imu", Imu, qos="sensor_data")
+        bag.add_topic('/imu', Imu, qos='sensor_data')
         for topic, type_name in TOPICS.items():
             bag.add_topic(topic, type_name)
         for topic, time_ns, msg in expected:
             bag.write_serialized(topic, serialize_message(msg), time_ns)
     with BagReader(copy) as bag:
         assert list(bag.messages(raw=True)) == raw
-    with pytest.raises(ValueError, match="not registered"):
-        with BagWriter(tmp_path / "bad.mcap") as bag:
-            bag.write_serialized("/unknown", raw[0][2])
+    with pytest.raises(ValueError, match='not registered'):
+        with BagWriter(tmp_path / 'bad.mcap') as bag:
+            bag.write_serialized('/unknown', raw[0][2])
 
 
-@pytest.mark.parametrize("order, chunk_size", [
-    ("in_time_order", 2000), ("ties", 2000), ("jittered", 2000), ("random", 2000),
-    ("random", mcap_io.DEFAULT_CHUNK_SIZE),     # one chunk: its messages sorted
+@pytest.mark.parametrize('order, chunk_size', [
+    ('in_time_order', 2000), ('ties', 2000), ('jittered', 2000), ('random', 2000),
+    ('random', mcap_io.DEFAULT_CHUNK_SIZE),     # one chunk: its messages sorted
 ])
 def test_read_order_is_mcaps_log_time_order(tmp_path, order, chunk_size):
     """Chunks in time order are sorted one by one; the result equals mcap's heap merge,
     as does the merge used when chunks overlap in time."""
     rng = random.Random(7)
-    path = tmp_path / f"{order}.mcap"
+    path = tmp_path / f'{order}.mcap'
     with BagWriter(path, chunk_size=chunk_size) as bag:
         for i in range(600):
-            t = {"in_time_order": T0 + i * DT, "ties": T0 + (i // 7) * DT,
-                 "jittered": T0 + i * DT + rng.randrange(-3 * DT, 3 * DT),
-                 "random": T0 + rng.randrange(600 * DT)}[order]
+            t = {'in_time_order': T0 + i * DT, 'ties': T0 + (i // 7) * DT,
+                 'jittered': T0 + i * DT + rng.randrange(-3 * DT, 3 * DT),
+                 'random': T0 + rng.randrange(600 * DT)}[order]
             msg = WrenchStamped()
             msg.wrench.force.x = float(i)
-            bag.write(rng.choice(["/a", "/b", "/c"]), msg, t)
-    for topics in (None, ["/a"], ["/b", "/c"]):
-        with open(path, "rb") as f:
+            bag.write(rng.choice(['/a', '/b', '/c']), msg, t)
+    for topics in (None, ['/a'], ['/b', '/c']):
+        with open(path, 'rb') as f:
             mcap_order = [(c.topic, m.log_time, m.data) for _, c, m in
                           make_reader(f).iter_messages(topics=topics, log_time_order=True)]
         assert len(mcap_order) > 100
@@ -360,7 +358,7 @@ def test_rosbags_reader_reads_schemas_from_file(sample):
 
 def test_mcap_ros2_decoder_parses_schema_text(sample):
     path, expected = sample
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         got = [
             (channel.topic, message.log_time, decoded)
@@ -375,59 +373,59 @@ def test_require_names_missing_topic_and_wrong_type(sample):
     path, _ = sample
     bag = BagReader(path)
     with pytest.raises(AerostateError) as excinfo:
-        bag.require({"/imu": Imu, "/airdata": "sensor_msgs/msg/FluidPressure"})
-    assert_one_line_error(excinfo, path, "missing topic /airdata", "sensor_msgs/msg/FluidPressure")
+        bag.require({'/imu': Imu, '/airdata': 'sensor_msgs/msg/FluidPressure'})
+    assert_one_line_error(excinfo, path, 'missing topic /airdata', 'sensor_msgs/msg/FluidPressure')
     with pytest.raises(AerostateError) as excinfo:
-        bag.require({"/imu": "sensor_msgs/msg/MagneticField"})
-    assert_one_line_error(excinfo, path, "/imu", "sensor_msgs/msg/Imu", "sensor_msgs/msg/MagneticField")
+        bag.require({'/imu': 'sensor_msgs/msg/MagneticField'})
+    assert_one_line_error(excinfo, path, '/imu', 'sensor_msgs/msg/Imu', 'sensor_msgs/msg/MagneticField')
 
 
 # -- bad input files ---------------------------------------------------------
 
 
 def test_missing_empty_and_garbage_files(tmp_path):
-    missing = tmp_path / "nope.mcap"
+    missing = tmp_path / 'nope.mcap'
     with pytest.raises(AerostateError) as excinfo:
         BagReader(missing)
-    assert_one_line_error(excinfo, missing, "no such file")
+    assert_one_line_error(excinfo, missing, 'no such file')
 
-    empty = tmp_path / "empty.mcap"
-    empty.write_bytes(b"")
+    empty = tmp_path / 'empty.mcap'
+    empty.write_bytes(b'')
     with pytest.raises(AerostateError) as excinfo:
         BagReader(empty)
-    assert_one_line_error(excinfo, empty, "empty")
+    assert_one_line_error(excinfo, empty, 'empty')
 
-    garbage = tmp_path / "garbage.mcap"
+    garbage = tmp_path / 'garbage.mcap'
     garbage.write_bytes(bytes(range(256)) * 8)
     with pytest.raises(AerostateError) as excinfo:
         BagReader(garbage)
-    assert_one_line_error(excinfo, garbage, "not an MCAP file")
+    assert_one_line_error(excinfo, garbage, 'not an MCAP file')
 
-    stub = tmp_path / "stub.mcap"
+    stub = tmp_path / 'stub.mcap'
     stub.write_bytes(mcap_io.MAGIC[:5])
     with pytest.raises(AerostateError) as excinfo:
         BagReader(stub)
-    assert_one_line_error(excinfo, stub, "truncated")
+    assert_one_line_error(excinfo, stub, 'truncated')
 
 
 def test_unsupported_message_encoding(tmp_path):
-    path = tmp_path / "json.mcap"
-    with open(path, "wb") as f:
+    path = tmp_path / 'json.mcap'
+    with open(path, 'wb') as f:
         writer = Writer(f)
-        writer.start(profile="", library="test")
-        schema = writer.register_schema("Point", "jsonschema", b"{}")
-        channel = writer.register_channel("/points", "json", schema)
+        writer.start(profile='', library='test')
+        schema = writer.register_schema('Point', 'jsonschema', b'{}')
+        channel = writer.register_channel('/points', 'json', schema)
         writer.add_message(channel, log_time=1, data=b'{"x": 1}', publish_time=1)
         writer.finish()
     with pytest.raises(AerostateError) as excinfo:
         BagReader(path)
-    assert_one_line_error(excinfo, path, "/points", "'json'", "cdr")
+    assert_one_line_error(excinfo, path, '/points', "'json'", 'cdr')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def chunked(tmp_path_factory):
     """A bag with many small chunks (so a cut leaves whole chunks before it)."""
-    path = tmp_path_factory.mktemp("chunked") / "chunked.mcap"
+    path = tmp_path_factory.mktemp('chunked') / 'chunked.mcap'
     expected = write_sample_bag(str(path), chunk_size=4096, n=60)
     return str(path), expected
 
@@ -435,23 +433,23 @@ def chunked(tmp_path_factory):
 def test_truncated_file_is_an_error(chunked, tmp_path):
     path, _ = chunked
     data = Path(path).read_bytes()
-    cut = tmp_path / "cut.mcap"
+    cut = tmp_path / 'cut.mcap'
     cut.write_bytes(data[: len(data) * 6 // 10])
     with pytest.raises(AerostateError) as excinfo:
         BagReader(cut)
-    assert_one_line_error(excinfo, cut, "truncated or corrupt", "salvage")
+    assert_one_line_error(excinfo, cut, 'truncated or corrupt', 'salvage')
 
 
 def test_salvage_reads_up_to_the_damage(chunked, tmp_path):
     path, expected = chunked
     data = Path(path).read_bytes()
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         chunk_starts = sorted(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
     assert len(chunk_starts) > 10
     # cut in the middle of the 9th chunk: the first eight survive whole (the
     # first few hold the schema and channel records)
     cut_at = (chunk_starts[8] + chunk_starts[9]) // 2
-    cut = tmp_path / "cut.mcap"
+    cut = tmp_path / 'cut.mcap'
     cut.write_bytes(data[:cut_at])
 
     bag = BagReader(cut, salvage=True)
@@ -464,7 +462,7 @@ def test_salvage_reads_up_to_the_damage(chunked, tmp_path):
     # what came back is exactly the first messages of the recording, in order
     assert [(t, ns) for t, ns, _ in got] == [(t, ns) for t, ns, _ in expected[: len(got)]]
     assert all(m == e for (_, _, m), (_, _, e) in zip(got, expected))
-    assert "stopped at byte" in bag.truncated and "\n" not in bag.truncated
+    assert 'stopped at byte' in bag.truncated and '\n' not in bag.truncated
 
     # an intact file read in salvage mode: everything, nothing flagged
     whole = BagReader(path, salvage=True)
@@ -474,37 +472,37 @@ def test_salvage_reads_up_to_the_damage(chunked, tmp_path):
 
 def test_salvage_with_only_the_summary_lost(chunked, tmp_path):
     path, expected = chunked
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         f.seek(-(8 + 29), os.SEEK_END)
-        summary_start = struct.unpack("<Q", f.read(29)[9:17])[0]
-    cut = tmp_path / "nosummary.mcap"
+        summary_start = struct.unpack('<Q', f.read(29)[9:17])[0]
+    cut = tmp_path / 'nosummary.mcap'
     cut.write_bytes(Path(path).read_bytes()[:summary_start])  # data section ends with DataEnd
     with pytest.raises(AerostateError) as excinfo:
         BagReader(cut)
-    assert_one_line_error(excinfo, cut, "truncated or corrupt")
+    assert_one_line_error(excinfo, cut, 'truncated or corrupt')
     bag = BagReader(cut, salvage=True)
     got = list(bag.messages())
     assert bag.damaged and bag.truncated is None
     assert [(t, ns) for t, ns, _ in got] == [(t, ns) for t, ns, _ in expected]
     assert all(m == e for (_, _, m), (_, _, e) in zip(got, expected))
-    assert [t for t, _, _ in bag.messages(topics="/clock")] == ["/clock"] * 60
+    assert [t for t, _, _ in bag.messages(topics='/clock')] == ['/clock'] * 60
 
 
 def test_corrupt_chunk_with_intact_summary(chunked, tmp_path):
     path, expected = chunked
     data = bytearray(Path(path).read_bytes())
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     bad = chunks[2]
     middle = bad.chunk_start_offset + bad.chunk_length // 2
     data[middle : middle + 16] = bytes(16)
-    broken = tmp_path / "broken.mcap"
+    broken = tmp_path / 'broken.mcap'
     broken.write_bytes(bytes(data))
 
     bag = BagReader(broken)  # summary and footer are fine: opens
     with pytest.raises(AerostateError) as excinfo:
         list(bag.messages())
-    assert_one_line_error(excinfo, broken, "corrupt")
+    assert_one_line_error(excinfo, broken, 'corrupt')
 
     bag = BagReader(broken, salvage=True)
     got = list(bag.messages())
@@ -518,29 +516,29 @@ def test_corrupt_chunk_with_intact_summary(chunked, tmp_path):
 
 
 def test_exception_leaves_no_file(tmp_path):
-    path = tmp_path / "out.mcap"
-    with pytest.raises(RuntimeError, match="boom"):
+    path = tmp_path / 'out.mcap'
+    with pytest.raises(RuntimeError, match='boom'):
         with BagWriter(path, METADATA) as bag:
             for topic, msg, time_ns in make_messages(0):
                 bag.write(topic, msg, time_ns)
             assert not path.exists()
             assert Path(bag.partial_path).exists()
             assert Path(bag.partial_path).parent == path.parent
-            raise RuntimeError("boom")
+            raise RuntimeError('boom')
     assert not path.exists()
-    assert not Path(str(path) + ".partial").exists()
+    assert not Path(str(path) + '.partial').exists()
     assert list(tmp_path.iterdir()) == []
 
 
 def test_exception_keeps_previous_output(tmp_path):
-    path = tmp_path / "out.mcap"
+    path = tmp_path / 'out.mcap'
     write_sample_bag(path, n=2)
     before = path.read_bytes()
     with pytest.raises(ValueError):
-        with BagWriter(path, {"run": "second"}) as bag:
-            bag.write("/clock", Clock(clock=stamp(T0)))  # no header and no time_ns
+        with BagWriter(path, {'run': 'second'}) as bag:
+            bag.write('/clock', Clock(clock=stamp(T0)))  # no header and no time_ns
     assert path.read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['out.mcap']
 
 
 def test_protect_refuses_to_overwrite_input(sample, tmp_path):
@@ -548,28 +546,28 @@ def test_protect_refuses_to_overwrite_input(sample, tmp_path):
     before = os.stat(path)
     with pytest.raises(AerostateError) as excinfo:
         BagWriter(path, METADATA, protect=[path])
-    assert_one_line_error(excinfo, path, "input")
+    assert_one_line_error(excinfo, path, 'input')
     # also through a different spelling of the same path
-    other = os.path.join(os.path.dirname(path), ".", os.path.basename(path))
+    other = os.path.join(os.path.dirname(path), '.', os.path.basename(path))
     with pytest.raises(AerostateError):
         BagWriter(other, None, protect=[path])
-    assert not os.path.exists(path + ".partial")
+    assert not os.path.exists(path + '.partial')
     assert os.stat(path).st_mtime_ns == before.st_mtime_ns
 
 
 def test_writer_rejects_bad_use(tmp_path):
     with pytest.raises(AerostateError) as excinfo:
-        BagWriter(tmp_path / "no" / "such" / "dir.mcap")
-    assert_one_line_error(excinfo, tmp_path / "no" / "such" / "dir.mcap", "cannot create")
+        BagWriter(tmp_path / 'no' / 'such' / 'dir.mcap')
+    assert_one_line_error(excinfo, tmp_path / 'no' / 'such' / 'dir.mcap', 'cannot create')
     with pytest.raises(TypeError):
-        BagWriter(tmp_path / "x.mcap", {"seed": 42})
-    with BagWriter(tmp_path / "y.mcap") as bag:
-        bag.write("/imu", Imu(), 5)
-        with pytest.raises(ValueError, match="/imu"):
-            bag.write("/imu", FluidPressure(), 6)
-    with BagReader(tmp_path / "y.mcap") as bag:
-        assert bag.metadata() == {} and bag.topics() == {"/imu": "sensor_msgs/msg/Imu"}
-        assert [(t, ns) for t, ns, _ in bag.messages()] == [("/imu", 5)]
+        BagWriter(tmp_path / 'x.mcap', {'seed': 42})
+    with BagWriter(tmp_path / 'y.mcap') as bag:
+        bag.write('/imu', Imu(), 5)
+        with pytest.raises(ValueError, match='/imu'):
+            bag.write('/imu', FluidPressure(), 6)
+    with BagReader(tmp_path / 'y.mcap') as bag:
+        assert bag.metadata() == {} and bag.topics() == {'/imu': 'sensor_msgs/msg/Imu'}
+        assert [(t, ns) for t, ns, _ in bag.messages()] == [('/imu', 5)]
 
 
 def _record_or_reason(convert, arg):
@@ -588,13 +586,13 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
                 records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
                 records.TOPIC_IMU: records.imu_from_msg,
                 records.TOPIC_CONTROLS: records.controls_from_msg}
-    bag = Path(__file__).resolve().parent.parent / "bags" / "tunnel_free_pitch.mcap"
+    bag = Path(__file__).resolve().parent.parent / 'bags' / 'tunnel_free_pitch.mcap'
     cases = [(topic, msg) for topic, _, msg in
              itertools.islice(BagReader(bag).messages(list(from_msg)), 200)]
     imu = records.imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
                                                np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)
     cases.append((records.TOPIC_IMU, imu))
-    for frame in ("imu", "base_link_frd", ""):                # unknown, FRD, empty
+    for frame in ('imu', 'base_link_frd', ''):                # unknown, FRD, empty
         odd = copy.deepcopy(imu)
         odd.header.frame_id = frame
         cases.append((records.TOPIC_IMU, odd))
@@ -610,7 +608,7 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     cases.append((records.TOPIC_DYNAMIC_PRESSURE, records.dynamic_pressure_to_msg(
         records.DynamicPressure(3.0, 5000.0, -1.0))))
     controls = records.controls_to_msg(records.Controls(4.0, 0.1, -0.2, 0.3))
-    controls.name = ["rudder", "elevator", "flap", "aileron"]
+    controls.name = ['rudder', 'elevator', 'flap', 'aileron']
     controls.position = [0.3, 0.1, 0.5, -0.2]
     cases.append((records.TOPIC_CONTROLS, controls))
     short = copy.deepcopy(controls)
@@ -619,7 +617,7 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     reasons = set()
     for topic, msg in cases:
         expected = _record_or_reason(from_msg[topic], msg)
-        reasons.add(expected if not expected.startswith(("AirData", "Imu", "Dyn", "Con")) else "ok")
+        reasons.add(expected if not expected.startswith(('AirData', 'Imu', 'Dyn', 'Con')) else 'ok')
         little = serialize_message(msg)
         type_name = records.TOPIC_TYPES[topic]
         big = bytes(typestore.serialize_cdr(typestore.deserialize_cdr(canonical_cdr(little, type(msg)),
@@ -628,8 +626,8 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
         assert big[1] == 0
         for data in (little, big):
             assert _record_or_reason(records.FROM_CDR[topic], data) == expected, (topic, msg)
-    assert reasons == {"ok", "unknown_frame", "no_data", "bad_covariance", "wrong_length"}
-    for data in (b"", b"\x00\x07\x00\x00" + bytes(40), serialize_message(imu)[:30]):
+    assert reasons == {'ok', 'unknown_frame', 'no_data', 'bad_covariance', 'wrong_length'}
+    for data in (b'', b'\x00\x07\x00\x00' + bytes(40), serialize_message(imu)[:30]):
         with pytest.raises(records.NotCdr):
             records.imu_from_cdr(data)
 
@@ -644,8 +642,8 @@ def test_estimates_to_cdr_are_the_bytes_rclpy_serializes():
         data = records.coefficients_to_cdr(record)
         assert data == canonical_cdr(serialize_message(msg), WrenchStamped)
         assert repr(deserialize_message(data, WrenchStamped)) == repr(msg)
-    for names, stddev in ((("x", "C_l_vor"), [0.01, 0.02]), (("x",), None),
-                          (("abc", "de", "f"), [1.0, 2.0, 3.0]), ((), None)):
+    for names, stddev in ((('x', 'C_l_vor'), [0.01, 0.02]), (('x',), None),
+                          (('abc', 'de', 'f'), [1.0, 2.0, 3.0]), ((), None)):
         record = records.FlowStateTruth(3.25, names, np.arange(len(names)) * 0.5,
                                         np.arange(len(names)) * -0.25)
         msg = records.flow_state_to_msg(record, stddev)

@@ -6,19 +6,19 @@ from aerostate_ros import bench
 
 
 def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
-    assert bench.main(["--only", "separation_step", "--only", "aircraft_outputs",
-                       "--quick", "--repeats", "1"]) == 0
+    assert bench.main(['--only', 'separation_step', '--only', 'aircraft_outputs',
+                       '--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
-    assert "machine:" in out and "python:" in out and "date:" in out
-    for name, unit in (("separation_step", "steps/s"), ("aircraft_outputs", "evals/s")):
+    assert 'machine:' in out and 'python:' in out and 'date:' in out
+    for name, unit in (('separation_step', 'steps/s'), ('aircraft_outputs', 'evals/s')):
         row = re.search(rf"^{name}\s+([\d,.]+)\s+{re.escape(unit)}", out, re.MULTILINE)
         assert row, out
-        assert float(row.group(1).replace(",", "")) > 0.0
-    assert "aircraft_step" not in out
+        assert float(row.group(1).replace(',', '')) > 0.0
+    assert 'aircraft_step' not in out
 
 
 def test_every_registered_benchmark_runs_quickly(capsys):
-    assert bench.main(["--quick", "--repeats", "1"]) == 0
+    assert bench.main(['--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
     for name, registered in bench.BENCHMARKS.items():
         found = re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE)
@@ -26,12 +26,12 @@ def test_every_registered_benchmark_runs_quickly(capsys):
 
 
 def test_unknown_benchmark_is_an_error(capsys):
-    assert bench.main(["--only", "no_such_bench"]) == 2
+    assert bench.main(['--only', 'no_such_bench']) == 2
     err = capsys.readouterr().err
-    assert "no_such_bench" in err and len(err.strip().splitlines()) == 1
+    assert 'no_such_bench' in err and len(err.strip().splitlines()) == 1
 
 
 def test_targets_give_a_ratio():
-    fake = bench.Benchmark("demo", lambda runner: 0.0, "steps/s", 20_000, "a demo row")
+    fake = bench.Benchmark('demo', lambda runner: 0.0, 'steps/s', 20_000, 'a demo row')
     table = bench.format_results([(fake, 30_000.0)])
-    assert re.search(r"demo\s+30,000 steps/s\s+20,000\s+1\.50", table)
+    assert re.search(r'demo\s+30,000 steps/s\s+20,000\s+1\.50', table)

@@ -2,26 +2,30 @@
 
 import math
 
+from aerostate_ros import records
+from aerostate_ros.estimation import EstimatorSettings, ReorderBuffer
+from aerostate_ros.estimation.filter import FilterHistory, FlowStateFilter, ProcessNoise
+from aerostate_ros.estimation.kinematics import (
+    angles,
+    angles_jacobian,
+    AngularAccelerationFit,
+    rotation_and_integral,
+    skew,
+)
+from aerostate_ros.estimation.measurements import CoefficientExtractor
+from aerostate_ros.estimation.smoother import rts_smooth
+from aerostate_ros.model import Inputs, load_model, SeparationModel
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from aerostate_ros import records
-from aerostate_ros.estimation import EstimatorSettings, ReorderBuffer
-from aerostate_ros.estimation.filter import FilterHistory, FlowStateFilter, ProcessNoise
-from aerostate_ros.estimation.kinematics import (AngularAccelerationFit, angles, angles_jacobian,
-                                                 rotation_and_integral, skew)
-from aerostate_ros.estimation.measurements import CoefficientExtractor
-from aerostate_ros.estimation.smoother import rts_smooth
-from aerostate_ros.model import Inputs, SeparationModel, load_model
 
-
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(repo_root):
-    return load_model(repo_root / "config" / "generic_fighter.yaml")
+    return load_model(repo_root / 'config' / 'generic_fighter.yaml')
 
 
-@pytest.mark.parametrize("w", [(0.0, 0.0, 0.0), (0.3, -1.2, 0.5), (2.0, 0.1, -3.0)])
+@pytest.mark.parametrize('w', [(0.0, 0.0, 0.0), (0.3, -1.2, 0.5), (2.0, 0.1, -3.0)])
 def test_tracker_transition_is_the_matrix_exponential(w):
     """[v; g]' = [[-W, I], [0, -W]]·[v; g] + [I; 0]·f over h: F and Γ against scipy's expm."""
     h = 0.005
@@ -163,22 +167,22 @@ def test_divergence_names_non_finite_and_indefinite_states(fighter):
     """The health check after every step: a NaN or ±inf anywhere in the mean or the
     covariance, a covariance that is not positive definite, or x's 1σ above 1."""
     noise = ProcessNoise(fighter, [1e-5, 1e-4], 0.01, 0.5)
-    filt = FlowStateFilter(fighter, ("C_Z", "C_l"), noise, [1e-3, 1e-4], gate=5.0)
+    filt = FlowStateFilter(fighter, ('C_Z', 'C_l'), noise, [1e-3, 1e-4], gate=5.0)
     filt.initialize([0.9, 0.0], [0.01, 0.01], [0.01, 0.001])
     assert filt.divergence() is None
     healthy_x, healthy_P = filt.x.copy(), filt.P.copy()
     for where, value in [((3, 3), math.inf), ((1, 2), math.nan), ((0, 3), -math.inf)]:
         filt._kf.P = healthy_P.copy()
         filt._kf.P[where] = filt._kf.P[where[::-1]] = value
-        assert filt.divergence() == "non-finite mean or covariance", where
+        assert filt.divergence() == 'non-finite mean or covariance', where
     filt._kf.P = healthy_P.copy()
     filt._kf.x = healthy_x.copy()
     filt._kf.x[2] = math.nan
-    assert filt.divergence() == "non-finite mean or covariance"
+    assert filt.divergence() == 'non-finite mean or covariance'
     filt._kf.x = healthy_x.copy()
     filt._kf.P = healthy_P.copy()
     filt._kf.P[0, 1] = filt._kf.P[1, 0] = 1.0            # |correlation| > 1
-    assert filt.divergence() == "covariance not positive definite"
+    assert filt.divergence() == 'covariance not positive definite'
     filt._kf.P = healthy_P.copy()
     filt._kf.P[0, 0] = 1.5
-    assert filt.divergence().startswith("x 1-sigma")
+    assert filt.divergence().startswith('x 1-sigma')

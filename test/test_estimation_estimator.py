@@ -3,25 +3,24 @@
 import copy
 import math
 
-import numpy as np
-import pytest
-
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.replay import read_bag
 from aerostate_ros.model import COEFFICIENTS, load_model
+import numpy as np
+import pytest
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(repo_root):
-    return load_model(repo_root / "config" / "generic_fighter.yaml")
+    return load_model(repo_root / 'config' / 'generic_fighter.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def doublet_records(repo_root):
     """The first 3 s of the elevator doublet's sensor records, in bag order."""
-    inputs, _ = read_bag(repo_root / "bags" / "elevator_doublet.mcap")
+    inputs, _ = read_bag(repo_root / 'bags' / 'elevator_doublet.mcap')
     return [r for r in inputs if r.t <= 3.0]
 
 
@@ -40,18 +39,18 @@ def test_one_estimate_per_imu_sample_after_the_first_air_data(fighter, doublet_r
                  if isinstance(r, records.ImuSample) and r.t >= first_air]
     assert [e.t for e in out] == imu_after
     e = out[-1]
-    assert e.state_names == ("x", "C_l_vor") and e.state.shape == e.state_std.shape == (2,)
+    assert e.state_names == ('x', 'C_l_vor') and e.state.shape == e.state_std.shape == (2,)
     assert e.coefficients.shape == e.measured.shape == e.quasi_steady.shape == (6,)
-    assert math.isnan(e.measured[COEFFICIENTS.index("C_X")])     # thrust is in f_x
+    assert math.isnan(e.measured[COEFFICIENTS.index('C_X')])     # thrust is in f_x
     assert np.isfinite(e.measured[1:]).all()
     assert e.margin == e.state[0]
-    assert set(e.innovations) == {"C_Z", "C_l", "airspeed", "alpha", "beta"}
+    assert set(e.innovations) == {'C_Z', 'C_l', 'airspeed', 'alpha', 'beta'}
     assert set(e.test_ratios) == set(e.rejected) == set(e.innovations)
     assert not any(e.rejected.values()) and e.stale == ()
-    assert set(e.biases) == {"C_Z", "C_l"}
+    assert set(e.biases) == {'C_Z', 'C_l'}
     health = est.health
-    assert health["estimates"] == len(out) and health["initialized"]
-    assert health["rejected"]["C_Z"] == 0 and health["fused"]["C_Z"] == len(out)
+    assert health['estimates'] == len(out) and health['initialized']
+    assert health['rejected']['C_Z'] == 0 and health['fused']['C_Z'] == len(out)
 
 
 def test_older_records_are_dropped_and_counted(fighter, doublet_records):
@@ -59,7 +58,7 @@ def test_older_records_are_dropped_and_counted(fighter, doublet_records):
     run(est, doublet_records)
     late = copy.copy(next(r for r in doublet_records if isinstance(r, records.ImuSample)))
     assert est.process(late) == []
-    assert est.health["dropped_out_of_order"] == 1
+    assert est.health['dropped_out_of_order'] == 1
 
 
 def test_invalid_records_are_counted_not_used(fighter, doublet_records):
@@ -67,9 +66,9 @@ def test_invalid_records_are_counted_not_used(fighter, doublet_records):
     run(est, doublet_records)
     bad = records.ImuSample(10.0, np.array([0.0, math.nan, 0.0]), np.zeros(3))
     assert est.process(bad) == []
-    assert est.health["invalid_records"]["imu"] == 1
-    with pytest.raises(AerostateError, match="FlowStateTruth"):
-        est.process(records.FlowStateTruth(10.0, ("x",), np.ones(1), np.zeros(1)))
+    assert est.health['invalid_records']['imu'] == 1
+    with pytest.raises(AerostateError, match='FlowStateTruth'):
+        est.process(records.FlowStateTruth(10.0, ('x',), np.ones(1), np.zeros(1)))
 
 
 def test_stale_air_data_means_predict_only(fighter, doublet_records):
@@ -78,14 +77,14 @@ def test_stale_air_data_means_predict_only(fighter, doublet_records):
     inputs = [r for r in doublet_records if not (isinstance(r, records.AirData) and r.t > cut)]
     out = run(est, inputs)
     late = [e for e in out if e.t > cut + est.settings.air_data_timeout_s + 0.01]
-    assert late and all("air_data" in e.stale for e in late)
-    assert all("C_Z" not in e.innovations for e in late)
-    stale = [e for e in out if "air_data" in e.stale]
+    assert late and all('air_data' in e.stale for e in late)
+    assert all('C_Z' not in e.innovations for e in late)
+    stale = [e for e in out if 'air_data' in e.stale]
     last_air = max(r.t for r in inputs if isinstance(r, records.AirData))
     assert all(e.t > last_air + est.settings.air_data_timeout_s for e in stale)
-    assert est.health["predict_only"] == est.health["stale"]["air_data"] == len(stale)
+    assert est.health['predict_only'] == est.health['stale']['air_data'] == len(stale)
     # unobserved, the C_Z bias random-walks (x itself relaxes towards x0(alpha) regardless)
-    assert late[-1].bias_std["C_Z"] > late[0].bias_std["C_Z"]
+    assert late[-1].bias_std['C_Z'] > late[0].bias_std['C_Z']
 
 
 def test_an_accelerometer_spike_is_gated_out(fighter, doublet_records):
@@ -98,8 +97,8 @@ def test_an_accelerometer_spike_is_gated_out(fighter, doublet_records):
                                   original.linear_acceleration * np.array([1.0, 1.0, 1.5]))
     out = run(est, spiked)
     hit = next(e for e in out if e.t == original.t)
-    assert hit.rejected["C_Z"] and hit.test_ratios["C_Z"] > 1.0
-    assert est.health["rejected"]["C_Z"] == 1
+    assert hit.rejected['C_Z'] and hit.test_ratios['C_Z'] > 1.0
+    assert est.health['rejected']['C_Z'] == 1
     assert abs(hit.state[0] - out[0].state[0]) < 0.01
 
 
@@ -107,9 +106,9 @@ def test_reset_starts_again_from_the_next_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     run(est, doublet_records)
     est.reset()
-    assert est.health["resets"] == 1 and not est.health["initialized"]
+    assert est.health['resets'] == 1 and not est.health['initialized']
     again = run(est, doublet_records)          # same stamps again: accepted after a reset
-    assert again and est.health["dropped_out_of_order"] == 0
+    assert again and est.health['dropped_out_of_order'] == 0
 
 
 def test_runtime_settings_change_and_structure_is_refused(fighter, doublet_records):
@@ -118,14 +117,14 @@ def test_runtime_settings_change_and_structure_is_refused(fighter, doublet_recor
     est.update_settings(gate=2.0, vane_noise_deg=0.3)
     assert est.settings.gate == 2.0
     run(est, doublet_records[400:])
-    with pytest.raises(AerostateError, match="angular_accel_window"):
+    with pytest.raises(AerostateError, match='angular_accel_window'):
         est.update_settings(angular_accel_window=31)
-    with pytest.raises(AerostateError, match="gate"):
+    with pytest.raises(AerostateError, match='gate'):
         est.update_settings(gate=0.1)
     assert est.settings.gate == 2.0
 
 
 def test_a_model_without_mass_and_geometry_is_refused(repo_root):
-    airfoil = load_model(repo_root / "config" / "naca0015.yaml")
-    with pytest.raises(AerostateError, match="aircraft model"):
+    airfoil = load_model(repo_root / 'config' / 'naca0015.yaml')
+    with pytest.raises(AerostateError, match='aircraft model'):
         FlowStateEstimator(airfoil, EstimatorSettings.default())

@@ -3,29 +3,28 @@ sensitivities against finite differences, and convergence on the pitch-up bags (
 
 import math
 
-import numpy as np
-import pytest
-
 from aerostate_ros.estimation import FlowStateEstimator, report
 from aerostate_ros.estimation.replay import load_settings, run_direct
 from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.model import Inputs, load_model
 from aerostate_ros.model.config import build_model, read_yaml
+import numpy as np
+import pytest
 
-START_OFF = {"tau1": 1.3, "tau2": 0.7}      # 30% off, in opposite directions
+START_OFF = {'tau1': 1.3, 'tau2': 0.7}      # 30% off, in opposite directions
 TAU1_TOLERANCE = 0.10                       # issue 6: within 10% before the end of the bag
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(repo_root):
-    return load_model(repo_root / "config" / "generic_fighter.yaml")
+    return load_model(repo_root / 'config' / 'generic_fighter.yaml')
 
 
 U0 = Inputs(alpha=0.5, airspeed=90.0, alpha_dot=0.4, beta=0.05, beta_dot=0.1)
 U1 = Inputs(alpha=0.52, airspeed=89.0, alpha_dot=0.5, beta=0.06, beta_dot=0.12)
 
 
-@pytest.mark.parametrize("dt", [0.005, 0.5])
+@pytest.mark.parametrize('dt', [0.005, 0.5])
 def test_step_with_time_constants_is_the_step_and_its_sensitivities_are_derivatives(
         fighter, dt):
     x = np.array([0.6, 0.01])
@@ -45,36 +44,36 @@ def test_step_with_time_constants_is_the_step_and_its_sensitivities_are_derivati
         np.testing.assert_allclose(analytic, numeric, rtol=1e-5, atol=1e-10)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def online_runs(repo_root):
     """run_direct on each pitch-up bag with τ1, τ2 30% off in the model and estimated online."""
-    data = read_yaml(resolve_config("generic_fighter.yaml"))
-    truth = {name: data["flow_state"][name] for name in START_OFF}
+    data = read_yaml(resolve_config('generic_fighter.yaml'))
+    truth = {name: data['flow_state'][name] for name in START_OFF}
     for name, factor in START_OFF.items():
-        data["flow_state"][name] *= factor
+        data['flow_state'][name] *= factor
     model = build_model(data)
     settings = load_settings().with_changes(tau_online_std=0.5)
-    runs = {name: run_direct(repo_root / "bags" / f"{name}.mcap", settings, model, smooth=False)
-            for name in ("pitch_up_60", "pitch_up_90")}
+    runs = {name: run_direct(repo_root / 'bags' / f'{name}.mcap', settings, model, smooth=False)
+            for name in ('pitch_up_60', 'pitch_up_90')}
     return truth, runs
 
 
-@pytest.mark.parametrize("bag", ["pitch_up_60", "pitch_up_90"])
+@pytest.mark.parametrize('bag', ['pitch_up_60', 'pitch_up_90'])
 def test_online_tau1_converges_within_10_percent_on_the_pitch_up_bags(online_runs, bag):
     truth, runs = online_runs
     estimates = runs[bag].estimates
     first, last = estimates[0], estimates[-1]
-    assert first.time_constants["tau1"] == pytest.approx(truth["tau1"] * START_OFF["tau1"])
-    assert abs(last.time_constants["tau1"] / truth["tau1"] - 1.0) < TAU1_TOLERANCE
+    assert first.time_constants['tau1'] == pytest.approx(truth['tau1'] * START_OFF['tau1'])
+    assert abs(last.time_constants['tau1'] / truth['tau1'] - 1.0) < TAU1_TOLERANCE
     # the pitch-up is what informs it: the 1σ shrinks well below the start's
-    assert last.time_constant_std["tau1"] < 0.2 * first.time_constant_std["tau1"]
-    assert abs(last.time_constants["tau2"] / truth["tau2"] - 1.0) < 0.25
-    assert runs[bag].health["divergences"] == 0
+    assert last.time_constant_std['tau1'] < 0.2 * first.time_constant_std['tau1']
+    assert abs(last.time_constants['tau2'] / truth['tau2'] - 1.0) < 0.25
+    assert runs[bag].health['divergences'] == 0
 
 
 def test_online_time_constants_are_csv_columns(online_runs):
-    columns = report.columns(online_runs[1]["pitch_up_60"])
-    for name in ("tau1", "tau1_std", "tau2", "tau2_std"):
+    columns = report.columns(online_runs[1]['pitch_up_60'])
+    for name in ('tau1', 'tau1_std', 'tau2', 'tau2_std'):
         assert np.all(np.isfinite(columns[name])) and np.all(columns[name] > 0), name
 
 

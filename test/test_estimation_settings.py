@@ -2,17 +2,16 @@
 
 import math
 
-import pytest
-import yaml
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.settings import NODE_NAME
+import pytest
+import yaml
 
 
 def test_packaged_file_holds_exactly_the_settings(repo_root):
-    data = yaml.safe_load((repo_root / "config" / "estimator.yaml").read_text())
-    params = data[NODE_NAME]["ros__parameters"]
+    data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
+    params = data[NODE_NAME]['ros__parameters']
     assert list(params) == list(EstimatorSettings.keys())
     default = EstimatorSettings.default()
     assert default.to_dict() == {k: (list(v) if isinstance(v, list) else v)
@@ -21,30 +20,30 @@ def test_packaged_file_holds_exactly_the_settings(repo_root):
 
 def test_every_setting_has_description_and_a_range_or_choices():
     for name, meta in EstimatorSettings.parameters():
-        assert meta["description"], name
-        low, high = meta["range"]
-        if name != "model_config":     # a path
-            assert meta["choices"] or (low is not None and high is not None), name
-        assert isinstance(meta["runtime"], bool)
+        assert meta['description'], name
+        low, high = meta['range']
+        if name != 'model_config':     # a path
+            assert meta['choices'] or (low is not None and high is not None), name
+        assert isinstance(meta['runtime'], bool)
 
 
 def test_all_problems_are_reported_at_once_by_key():
     with pytest.raises(AerostateError) as err:
-        EstimatorSettings.from_dict({"gate": -1.0, "no_such_key": 1, "filter": "particle",
-                                     "angular_accel_window": 2.5,
-                                     "boom_position_m": [1.0, 2.0],
-                                     "fused_coefficients": ["C_X"]})
+        EstimatorSettings.from_dict({'gate': -1.0, 'no_such_key': 1, 'filter': 'particle',
+                                     'angular_accel_window': 2.5,
+                                     'boom_position_m': [1.0, 2.0],
+                                     'fused_coefficients': ['C_X']})
     message = str(err.value)
-    assert "\n" not in message
-    for key in ("gate", "no_such_key", "filter", "angular_accel_window", "boom_position_m",
-                "fused_coefficients"):
+    assert '\n' not in message
+    for key in ('gate', 'no_such_key', 'filter', 'angular_accel_window', 'boom_position_m',
+                'fused_coefficients'):
         assert key in message, key
 
 
 def test_cross_field_checks():
-    with pytest.raises(AerostateError, match="margin_error"):
+    with pytest.raises(AerostateError, match='margin_error'):
         EstimatorSettings.default().with_changes(margin_error=0.9, margin_warn=0.5)
-    with pytest.raises(AerostateError, match="angular_accel_order"):
+    with pytest.raises(AerostateError, match='angular_accel_order'):
         EstimatorSettings.default().with_changes(angular_accel_window=3, angular_accel_order=3)
 
 
@@ -54,23 +53,23 @@ def test_with_changes_keeps_the_rest_and_units_convert():
     assert s.x_process_noise == EstimatorSettings.default().x_process_noise
     assert s.changed_structure(EstimatorSettings.default()) == []
     other = s.with_changes(angular_accel_window=31)
-    assert s.changed_structure(other) == ["angular_accel_window"]
+    assert s.changed_structure(other) == ['angular_accel_window']
 
 
 def test_parameter_file_and_flat_yaml(write_yaml):
-    flat = write_yaml({"gate": 4.0}, name="flat.yaml")
+    flat = write_yaml({'gate': 4.0}, name='flat.yaml')
     assert EstimatorSettings.from_yaml(flat).gate == 4.0
-    ros = write_yaml({NODE_NAME: {"ros__parameters": {"gate": 6.0}}}, name="ros.yaml")
+    ros = write_yaml({NODE_NAME: {'ros__parameters': {'gate': 6.0}}}, name='ros.yaml')
     assert EstimatorSettings.from_yaml(ros).gate == 6.0
-    bad = write_yaml({NODE_NAME: {"gate": 6.0}}, name="bad.yaml")
-    with pytest.raises(AerostateError, match="ros__parameters"):
+    bad = write_yaml({NODE_NAME: {'gate': 6.0}}, name='bad.yaml')
+    with pytest.raises(AerostateError, match='ros__parameters'):
         EstimatorSettings.from_yaml(bad)
 
 
 def test_config_resolution(tmp_path):
-    assert resolve_config("generic_fighter.yaml").is_file()
-    with pytest.raises(AerostateError, match="not found"):
-        resolve_config("no_such_model.yaml")
-    path = tmp_path / "x.yaml"
-    path.write_text("a: 1\n")
+    assert resolve_config('generic_fighter.yaml').is_file()
+    with pytest.raises(AerostateError, match='not found'):
+        resolve_config('no_such_model.yaml')
+    path = tmp_path / 'x.yaml'
+    path.write_text('a: 1\n')
     assert resolve_config(str(path)) == path

@@ -7,11 +7,13 @@ narrow, the Newey–West one covers the truth about as often as a 2σ
 interval should.
 """
 
+from aerostate_ros.identification.statistics import (
+    estimate_from_jacobian,
+    newey_west_lags,
+    newey_west_meat,
+)
 import numpy as np
 import pytest
-
-from aerostate_ros.identification.statistics import (estimate_from_jacobian, newey_west_lags,
-                                                     newey_west_meat)
 
 RECORDS = 300
 SAMPLES = 400
@@ -19,7 +21,7 @@ WIDTH = 5
 
 
 def _smoothed_noise(rng, n):
-    return np.convolve(rng.normal(size=n + WIDTH - 1), np.ones(WIDTH) / WIDTH, mode="valid")
+    return np.convolve(rng.normal(size=n + WIDTH - 1), np.ones(WIDTH) / WIDTH, mode='valid')
 
 
 def _coverage(series_of):
@@ -27,13 +29,13 @@ def _coverage(series_of):
     t = np.linspace(0.0, 1.0, SAMPLES)
     jacobian = np.column_stack((np.ones(SAMPLES), np.sin(2.0 * np.pi * t)))
     truth = np.array([0.3, -1.2])
-    covered = {"white": [], "newey_west": []}
+    covered = {'white': [], 'newey_west': []}
     for _ in range(RECORDS):
         y = jacobian @ truth + 0.05 * _smoothed_noise(rng, SAMPLES)
         values, *_ = np.linalg.lstsq(jacobian, y, rcond=None)
         residuals = y - jacobian @ values
-        for kind, series in (("white", None), ("newey_west", series_of(SAMPLES))):
-            est = estimate_from_jacobian(("a", "b"), truth, values, jacobian, residuals,
+        for kind, series in (('white', None), ('newey_west', series_of(SAMPLES))):
+            est = estimate_from_jacobian(('a', 'b'), truth, values, jacobian, residuals,
                                          series=series)
             covered[kind].append(np.abs(values - truth) <= 2.0 * est.standard_errors)
     return {kind: np.mean(c, axis=0) for kind, c in covered.items()}
@@ -42,9 +44,9 @@ def _coverage(series_of):
 def test_newey_west_covers_where_white_noise_standard_errors_do_not():
     coverage = _coverage(lambda n: [np.arange(n)[:, None]])
     # a 5-sample mean has a long-run variance 5 times its variance: 2 white σ are 0.9 true σ
-    assert np.all(coverage["white"] < 0.75), coverage
-    assert np.all(coverage["newey_west"] > 0.85), coverage
-    assert np.all(coverage["newey_west"] < 0.99), coverage
+    assert np.all(coverage['white'] < 0.75), coverage
+    assert np.all(coverage['newey_west'] > 0.85), coverage
+    assert np.all(coverage['newey_west'] < 0.99), coverage
 
 
 def test_channels_at_one_instant_are_one_score():

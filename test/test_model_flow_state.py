@@ -7,17 +7,21 @@ one-step discretization against scipy's solve_ivp.
 
 import math
 
-import numpy as np
-import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicSpline
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import Inputs, load_model
-from aerostate_ros.model.flow_state import (FlowStateDynamics, SeparationModel, SmoothSeparation,
-                                            Table1D, TabulatedSeparation)
+from aerostate_ros.model.flow_state import (
+    FlowStateDynamics,
+    SeparationModel,
+    SmoothSeparation,
+    Table1D,
+    TabulatedSeparation,
+)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
 
 DEG = math.pi / 180.0
 # A step-like x0: attached to 20°, burst by 30°. A natural cubic spline
@@ -27,7 +31,7 @@ STEP_X0 = np.array([1.0, 1.0, 1.0, 0.9, 0.1, 0.0, 0.0, 0.0])
 
 
 def config_path(repo_root, name):
-    return repo_root / "config" / f"{name}.yaml"
+    return repo_root / 'config' / f'{name}.yaml'
 
 
 # --- tables -----------------------------------------------------------------
@@ -69,8 +73,8 @@ def test_table_holds_end_values_and_reports_range():
 
 def test_table_derivative_matches_finite_differences(repo_root):
     # A non-uniform, non-monotonic table (the aircraft's C_Z1) and a monotone one.
-    fighter = load_model(config_path(repo_root, "generic_fighter"))
-    tables = [fighter.tables["C_Z1"], fighter.tables["C_m2"], Table1D(STEP_ALPHA, STEP_X0)]
+    fighter = load_model(config_path(repo_root, 'generic_fighter'))
+    tables = [fighter.tables['C_Z1'], fighter.tables['C_m2'], Table1D(STEP_ALPHA, STEP_X0)]
     # PCHIP is only C¹: at a knot a central difference is off by ~h·jump(y''), hence h small.
     h = 1e-7
     for table in tables:
@@ -94,18 +98,18 @@ def test_smooth_separation_form_value_and_derivative():
     assert x0.derivative(30.0 * DEG) == pytest.approx(-7.0 / 2.0)
 
 
-@pytest.mark.parametrize("alpha, values, message", [
-    ([0.0, 0.2, 0.1], [1.0, 0.5, 0.0], "not strictly increasing"),
-    ([0.0, 0.1], [1.0, 0.5, 0.0], "equally long"),
-    ([0.0, float("nan")], [1.0, 0.5], "non-finite"),
+@pytest.mark.parametrize('alpha, values, message', [
+    ([0.0, 0.2, 0.1], [1.0, 0.5, 0.0], 'not strictly increasing'),
+    ([0.0, 0.1], [1.0, 0.5, 0.0], 'equally long'),
+    ([0.0, float('nan')], [1.0, 0.5], 'non-finite'),
 ])
 def test_bad_tables_are_refused(alpha, values, message):
     with pytest.raises(AerostateError, match=message):
-        Table1D(alpha, values, name="x0")
+        Table1D(alpha, values, name='x0')
 
 
 def test_tabulated_x0_outside_unit_interval_is_refused():
-    with pytest.raises(AerostateError, match=r"x0: values must lie in \[0, 1\]"):
+    with pytest.raises(AerostateError, match=r'x0: values must lie in \[0, 1\]'):
         TabulatedSeparation([0.0, 0.1, 0.2], [1.0, 1.2, 0.0])
 
 
@@ -121,9 +125,9 @@ def test_time_constants_convert_from_chord_over_airspeed():
     assert flow.target(u) == pytest.approx(flow.x0(flow.delayed_alpha(u)))
 
 
-@pytest.mark.parametrize("tau1, tau2, length, key", [
-    (-1.0, 0.5, 0.3, "tau1"), (0.0, 0.5, 0.3, "tau1"), (1.0, -0.5, 0.3, "tau2"),
-    (1.0, 0.5, 0.0, "reference length"), (float("nan"), 0.5, 0.3, "tau1"),
+@pytest.mark.parametrize('tau1, tau2, length, key', [
+    (-1.0, 0.5, 0.3, 'tau1'), (0.0, 0.5, 0.3, 'tau1'), (1.0, -0.5, 0.3, 'tau2'),
+    (1.0, 0.5, 0.0, 'reference length'), (float('nan'), 0.5, 0.3, 'tau1'),
 ])
 def test_bad_time_constants_are_refused(tau1, tau2, length, key):
     with pytest.raises(AerostateError, match=key):
@@ -150,12 +154,12 @@ def test_held_step_is_the_closed_form_relaxation():
 def test_flow_states_stay_in_unit_interval(repo_root, samples, dt, x_start):
     """Wild α, α̇ (rad, rad/s) and β: x (and x_l, x_r) never leave [0, 1]."""
     times = dt * np.arange(len(samples))
-    for name in ("naca0015", "delta_wing_a15_water", "generic_fighter"):
+    for name in ('naca0015', 'delta_wing_a15_water', 'generic_fighter'):
         model = load_model(config_path(repo_root, name))
         inputs = [Inputs(alpha=a, airspeed=10.0, alpha_dot=ad, q=ad, beta=b, beta_dot=10 * b)
                   for a, ad, b in samples]
         # The aircraft's second state, C_l^vor, is a moment, not bounded.
-        flow_states = [i for i, s in enumerate(model.state_names) if s.startswith("x")]
+        flow_states = [i for i, s in enumerate(model.state_names) if s.startswith('x')]
         x_initial = model.steady_state(inputs[0])
         x_initial[flow_states] = x_start
         states, _ = model.simulate(times, inputs, x_initial=x_initial)
@@ -189,10 +193,10 @@ def motion_inputs(times, alpha, alpha_dot, airspeed, beta=None):
             for t in times]
 
 
-@pytest.mark.parametrize("name, airspeed, mean_deg, span_deg", [
-    ("naca0015", 14.0, 14.0, 9.0),               # through the separation range 5–23°
-    ("delta_wing_a15_water", 0.1, 34.0, 14.0),   # x_l, x_r with sideslip, breakdown range
-    ("generic_fighter", 100.0, 30.0, 20.0),      # x and C_l_vor
+@pytest.mark.parametrize('name, airspeed, mean_deg, span_deg', [
+    ('naca0015', 14.0, 14.0, 9.0),               # through the separation range 5–23°
+    ('delta_wing_a15_water', 0.1, 34.0, 14.0),   # x_l, x_r with sideslip, breakdown range
+    ('generic_fighter', 100.0, 30.0, 20.0),      # x and C_l_vor
 ])
 def test_step_is_exact_under_first_order_hold_of_the_target(repo_root, name, airspeed,
                                                             mean_deg, span_deg):
@@ -225,7 +229,7 @@ def continuous_reference(model, times, alpha, alpha_dot, airspeed):
         return model.derivatives(x, Inputs(alpha=float(alpha(t)), airspeed=airspeed,
                                            alpha_dot=float(alpha_dot(t)), q=float(alpha_dot(t))))
     u0 = Inputs(alpha=float(alpha(0.0)), airspeed=airspeed, alpha_dot=float(alpha_dot(0.0)))
-    return solve_ivp(rhs, (times[0], times[-1]), model.steady_state(u0), method="DOP853",
+    return solve_ivp(rhs, (times[0], times[-1]), model.steady_state(u0), method='DOP853',
                      rtol=1e-11, atol=1e-13, dense_output=True)
 
 
@@ -235,7 +239,7 @@ def test_step_converges_with_order_two_to_the_continuous_ode(repo_root):
     The NACA 0015 in its tunnel (V = 14 m/s, c/V = 39 ms) through a smooth α(t)
     across the separation range; sample rates 1–8 kHz.
     """
-    model = load_model(config_path(repo_root, "naca0015"))
+    model = load_model(config_path(repo_root, 'naca0015'))
     airspeed = 14.0
     alpha, alpha_dot, _, _ = smooth_random_motion(3, 14.0 * DEG, 8.0 * DEG, 2.0)
     reference = continuous_reference(model, np.array([0.0, 1.5]), alpha, alpha_dot, airspeed)
@@ -259,7 +263,7 @@ def test_step_at_the_filter_rate_against_the_continuous_ode(repo_root):
     * a fast high-α manoeuvre (≤ 0.5 Hz, 10–50°, up to ~40°/s): 1e-6 is not
       physical at 200 Hz; the error is ~1e-5 and must respect the h²/8 bound.
     """
-    model = load_model(config_path(repo_root, "generic_fighter"))
+    model = load_model(config_path(repo_root, 'generic_fighter'))
     airspeed, h = 100.0, 1.0 / 200.0
     tau2 = model.flow.tau2_s(airspeed)
     for top_hz, span_deg, tolerance in ((0.1, 15.0, 1e-6), (0.5, 20.0, None)):
@@ -284,7 +288,7 @@ def test_step_at_the_filter_rate_against_the_continuous_ode(repo_root):
 
 
 def test_step_jacobian_matches_finite_differences(repo_root):
-    for name in ("naca0015", "delta_wing_a15_wind", "generic_fighter"):
+    for name in ('naca0015', 'delta_wing_a15_wind', 'generic_fighter'):
         model = load_model(config_path(repo_root, name))
         u0 = Inputs(alpha=0.5, airspeed=30.0, alpha_dot=0.3, beta=0.02, beta_dot=0.05)
         u1 = Inputs(alpha=0.52, airspeed=30.0, alpha_dot=0.2, beta=0.03, beta_dot=0.04)

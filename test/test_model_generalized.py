@@ -10,33 +10,36 @@ in the coefficients of existing coefficient maps (aircraft, airfoil).
 import dataclasses
 import math
 
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model import Airfoil, Inputs, load_model, SeparationModel, SmoothSeparation
+from aerostate_ros.model.generalized import (
+    BistableSeparation,
+    GeneralizedFlowState,
+    GeneralizedSeparation,
+    ModelCoefficients,
+)
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.model import Airfoil, Inputs, SeparationModel, SmoothSeparation, load_model
-from aerostate_ros.model.generalized import (BistableSeparation, GeneralizedFlowState,
-                                             GeneralizedSeparation, ModelCoefficients)
 
 AIRSPEED = 100.0
 FEEDBACK = 0.6                      # κ, rad: K = a1·κ/2 = 2.1 for the fighter's a1 = 7/rad
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(repo_root):
-    return load_model(repo_root / "config" / "generic_fighter.yaml")
+    return load_model(repo_root / 'config' / 'generic_fighter.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def naca(repo_root):
-    return load_model(repo_root / "config" / "naca0015.yaml")
+    return load_model(repo_root / 'config' / 'naca0015.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def bistable(fighter):
     return BistableSeparation(GeneralizedFlowState(fighter.flow), FEEDBACK,
-                              ModelCoefficients(fighter, ("C_X", "C_Z", "C_m")))
+                              ModelCoefficients(fighter, ('C_X', 'C_Z', 'C_m')))
 
 
 def random_inputs(rng, n):
@@ -76,9 +79,9 @@ def test_generalized_with_airfoil_coefficients_reproduces_the_airfoil(naca):
                      q=math.radians(6.0) * omega * math.cos(omega * t)) for t in times]
     states, outputs = general.simulate(times, inputs)
     ref_states, ref_outputs = naca.simulate(times, inputs)
-    assert general.output_names == ("C_L", "C_m")
+    assert general.output_names == ('C_L', 'C_m')
     np.testing.assert_array_equal(states, ref_states)
-    for name in ("C_L", "C_m"):
+    for name in ('C_L', 'C_m'):
         np.testing.assert_array_equal(outputs[name], ref_outputs[name])
     assert np.ptp(states[:, 0]) > 0.1          # the motion really crosses the separation range
 
@@ -123,7 +126,7 @@ def _rate_history(general, dt, duration=6.0):
 
 
 def _integrate(rhs, times, x_initial, rtol=1e-9):
-    return solve_ivp(rhs, (0.0, times[-1]), [x_initial], t_eval=times, method="DOP853",
+    return solve_ivp(rhs, (0.0, times[-1]), [x_initial], t_eval=times, method='DOP853',
                      rtol=rtol, atol=1e-2 * rtol, max_step=times[1] - times[0]).y[0]
 
 
@@ -160,26 +163,26 @@ def test_generalized_step_matches_solve_ivp_of_the_continuous_model(fighter):
 
 
 def test_generalized_refuses_a_non_finite_tau_q(fighter):
-    with pytest.raises(AerostateError, match="tau_q"):
-        GeneralizedFlowState(fighter.flow, tau_q=float("nan"))
+    with pytest.raises(AerostateError, match='tau_q'):
+        GeneralizedFlowState(fighter.flow, tau_q=float('nan'))
 
 
 # --- ModelCoefficients ------------------------------------------------------
 
 def test_coefficient_map_refuses_outputs_that_depend_on_other_states(fighter):
-    with pytest.raises(AerostateError, match="C_l .*C_l_vor"):
-        ModelCoefficients(fighter, ("C_Z", "C_l"))
-    with pytest.raises(AerostateError, match="C_L"):
-        ModelCoefficients(fighter, ("C_L",))
-    with pytest.raises(AerostateError, match="depend on states other than x"):
+    with pytest.raises(AerostateError, match='C_l .*C_l_vor'):
+        ModelCoefficients(fighter, ('C_Z', 'C_l'))
+    with pytest.raises(AerostateError, match='C_L'):
+        ModelCoefficients(fighter, ('C_L',))
+    with pytest.raises(AerostateError, match='depend on states other than x'):
         ModelCoefficients(fighter)
 
 
 def test_coefficient_map_is_the_models_own_output(fighter):
-    coefficients = ModelCoefficients(fighter, ("C_X", "C_Z", "C_m"))
+    coefficients = ModelCoefficients(fighter, ('C_X', 'C_Z', 'C_m'))
     u = Inputs(alpha=0.5, airspeed=80.0, alpha_dot=0.2, q=0.3, elevator=-0.1)
     direct = fighter.outputs(np.array([0.37, 0.0]), u)
-    assert coefficients(0.37, u) == {name: direct[name] for name in ("C_X", "C_Z", "C_m")}
+    assert coefficients(0.37, u) == {name: direct[name] for name in ('C_X', 'C_Z', 'C_m')}
 
 
 # --- BistableSeparation ----------------------------------------------------
@@ -237,13 +240,13 @@ def test_three_equilibria_inside_the_band_one_outside(bistable):
 
 def test_equilibria_are_independent_of_the_starting_branch_outside_the_band(bistable):
     u = Inputs(math.radians(50.0), AIRSPEED)
-    assert bistable.steady_state(u, "attached")[0] == bistable.steady_state(u, "separated")[0]
+    assert bistable.steady_state(u, 'attached')[0] == bistable.steady_state(u, 'separated')[0]
     low, high = bistable.fold_angles()
     inside = Inputs(0.5 * (low + high), AIRSPEED)
-    assert bistable.steady_state(inside, "attached")[0] > 0.9
-    assert bistable.steady_state(inside, "separated")[0] < 0.1
-    with pytest.raises(AerostateError, match="branch"):
-        bistable.steady_state(inside, "middle")
+    assert bistable.steady_state(inside, 'attached')[0] > 0.9
+    assert bistable.steady_state(inside, 'separated')[0] < 0.1
+    with pytest.raises(AerostateError, match='branch'):
+        bistable.steady_state(inside, 'middle')
 
 
 def sweep(model, start, end, rate, dt=0.05):
@@ -307,10 +310,10 @@ def test_slow_sweeps_trace_the_two_stable_branches(bistable):
         assert up - down > 0.5
     # Through the aircraft's C_Z/C_m blending (Eq. 14) the loop shows in the coefficients.
     mid = 0.5 * (reattach + stall)
-    cz_up = np.interp(mid, alpha_up, out_up["C_Z"])
-    cz_down = np.interp(mid, alpha_down[::-1], out_down["C_Z"][::-1])
+    cz_up = np.interp(mid, alpha_up, out_up['C_Z'])
+    cz_down = np.interp(mid, alpha_down[::-1], out_down['C_Z'][::-1])
     assert cz_up < cz_down - 0.5                          # more (negative-Z) lift while attached
-    loop_area = (np.trapezoid(out_up["C_Z"], alpha_up) - np.trapezoid(out_down["C_Z"][::-1],
+    loop_area = (np.trapezoid(out_up['C_Z'], alpha_up) - np.trapezoid(out_down['C_Z'][::-1],
                                                                      alpha_down[::-1]))
     assert abs(loop_area) > 0.05
 
@@ -333,15 +336,15 @@ def test_airfoil_lift_hysteresis_with_a_tabulated_separation(naca):
     up = [Inputs(span[0] + rate * t, 30.0, alpha_dot=rate) for t in times]
     down = [Inputs(span[1] - rate * t, 30.0, alpha_dot=-rate) for t in times]
     x_up, out_up = model.simulate(times, up)
-    lift_down = model.simulate(times, down)[1]["C_L"][::-1]
+    lift_down = model.simulate(times, down)[1]['C_L'][::-1]
     mid = np.argmin(np.abs(np.array([u.alpha for u in up]) - 0.5 * (reattach + stall)))
-    assert out_up["C_L"][mid] - lift_down[mid] > 0.1
+    assert out_up['C_L'][mid] - lift_down[mid] > 0.1
     # The lift comes from the airfoil's own Kirchhoff map at the bistable x.
-    assert out_up["C_L"][mid] == airfoil.outputs(x_up[mid], up[mid])["C_L"]
+    assert out_up['C_L'][mid] == airfoil.outputs(x_up[mid], up[mid])['C_L']
 
 
 def test_bistable_refuses_negative_feedback(fighter):
-    with pytest.raises(AerostateError, match="feedback_angle"):
+    with pytest.raises(AerostateError, match='feedback_angle'):
         BistableSeparation(GeneralizedFlowState(fighter.flow), -0.1)
 
 

@@ -12,22 +12,29 @@ mid-cells of the x0 tables.
 
 import math
 
-import numpy as np
-import pytest
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import load_model
-from aerostate_ros.model.linearization import (fourier_projection, pitch_oscillation_derivatives,
-                                               roll_oscillation_derivatives)
-from aerostate_ros.model.motions import (alpha_rate, angular_frequency, harmonic_pitch,
-                                         harmonic_roll, pitch_ramp)
+from aerostate_ros.model.linearization import (
+    fourier_projection,
+    pitch_oscillation_derivatives,
+    roll_oscillation_derivatives,
+)
+from aerostate_ros.model.motions import (
+    alpha_rate,
+    angular_frequency,
+    harmonic_pitch,
+    harmonic_roll,
+    pitch_ramp,
+)
+import numpy as np
+import pytest
 
 DEG = math.pi / 180.0
 TOLERANCE = 0.02
 
 
 def config(repo_root, name):
-    return load_model(repo_root / "config" / f"{name}.yaml")
+    return load_model(repo_root / 'config' / f'{name}.yaml')
 
 
 def worst_relative_error(measured, analytic):
@@ -40,7 +47,7 @@ def pitch_grid(model, angles_deg, frequencies, airspeed, output=None, amplitude=
     analytic, measured = [], []
     for angle in angles_deg:
         for k in frequencies:
-            kwargs = {} if output is None else {"output": output}
+            kwargs = {} if output is None else {'output': output}
             analytic.append(model.forced_oscillation_derivatives(angle * DEG, k, **kwargs))
             measured.append(pitch_oscillation_derivatives(model, angle * DEG, k, airspeed,
                                                           output=output, amplitude=amplitude))
@@ -77,7 +84,7 @@ def test_ramp_holds_ramps_and_holds():
     np.testing.assert_allclose(alpha[moving], rate * (times[moving] - 0.1), atol=1e-12)
     assert np.all(alpha_dot[moving] == rate) and np.all(alpha_dot[times < 0.1] == 0.0)
     assert all(u.q == u.alpha_dot for u in inputs)
-    with pytest.raises(AerostateError, match="sign of end"):
+    with pytest.raises(AerostateError, match='sign of end'):
         pitch_ramp(0.5, 0.0, rate, 14.0, 1e-3)
 
 
@@ -88,7 +95,7 @@ def test_fourier_projection_recovers_a_known_harmonic():
               + 0.3 * np.sin(2 * omega * times) + 0.2 * np.cos(5 * omega * times))
     a, b = fourier_projection(times, signal, omega)
     assert a == pytest.approx(1.5, abs=1e-12) and b == pytest.approx(-0.4, abs=1e-12)
-    with pytest.raises(AerostateError, match="whole periods"):
+    with pytest.raises(AerostateError, match='whole periods'):
         fourier_projection(times[:300], signal[:300], omega)
 
 
@@ -98,7 +105,7 @@ def test_airfoil_eq4(repo_root):
     Reduced frequencies up to 0.4: the paper's model neglects the spilled
     vortex, i.e. slow motions; see the next test for higher k.
     """
-    model = config(repo_root, "naca0015")
+    model = config(repo_root, 'naca0015')
     error = pitch_grid(model, [9, 11, 13, 15, 17, 19], [0.02, 0.05, 0.1, 0.2, 0.4], 14.0)
     assert np.all(error < TOLERANCE), error
 
@@ -109,16 +116,16 @@ def test_airfoil_eq4_at_high_frequency_is_the_small_amplitude_limit(repo_root):
     PCHIP second derivative jumps at the knots, and the fundamental picks up a
     few per cent of genuine nonlinearity; at 0.05° the linearization holds.
     """
-    model = config(repo_root, "naca0015")
+    model = config(repo_root, 'naca0015')
     error = pitch_grid(model, [11, 15, 17], [0.7, 1.0], 14.0, amplitude=0.05 * DEG)
     assert np.all(error < TOLERANCE / 4), error
 
 
-@pytest.mark.parametrize("name, airspeed, frequencies", [
+@pytest.mark.parametrize('name, airspeed, frequencies', [
     # The paper's wind-tunnel frequencies ω = 0.015, 0.144, 0.306 V/c (Fig. 4), and two more.
-    ("delta_wing_a15_wind", 30.0, [0.015, 0.05, 0.144, 0.306, 0.6]),
+    ('delta_wing_a15_wind', 30.0, [0.015, 0.05, 0.144, 0.306, 0.6]),
     # Water tunnel at V = 0.1 m/s, up to the paper's visualization ω = 2.01 V/c (Fig. 3).
-    ("delta_wing_a15_water", 0.1, [0.05, 0.2, 0.5, 1.0, 2.01]),
+    ('delta_wing_a15_water', 0.1, [0.05, 0.2, 0.5, 1.0, 2.01]),
 ])
 def test_delta_wing_pitch_eq8(repo_root, name, airspeed, frequencies):
     """A = 1.5 delta wing, breakdown range 24–44° (x0 from 0.85 to 0.07)."""
@@ -132,7 +139,7 @@ def test_delta_wing_roll_eq12(repo_root):
 
     The roll amplitude keeps x0 ± K_β·β inside (0, 1), where the model is smooth.
     """
-    model = config(repo_root, "delta_wing_a15_wind")
+    model = config(repo_root, 'delta_wing_a15_wind')
     analytic, measured = [], []
     for angle in [24, 28, 32, 36, 40, 44]:
         for k in [0.01, 0.03, 0.061, 0.122, 0.25]:
@@ -142,10 +149,10 @@ def test_delta_wing_roll_eq12(repo_root):
     assert np.all(error < TOLERANCE), error
 
 
-@pytest.mark.parametrize("output", ["C_Z", "C_m"])
+@pytest.mark.parametrize('output', ['C_Z', 'C_m'])
 def test_aircraft_pitch_derivatives(repo_root, output):
     """Generic fighter, smooth x0 (α* = 30°), 20–40°, k = ω·c̄/V from 0.01 to 0.6, V = 100 m/s."""
-    model = config(repo_root, "generic_fighter")
+    model = config(repo_root, 'generic_fighter')
     error = pitch_grid(model, [20, 25, 30, 35, 40], [0.01, 0.03, 0.1, 0.3, 0.6], 100.0,
                        output=output)
     assert np.all(error < TOLERANCE), error

@@ -10,24 +10,29 @@ import csv
 import dataclasses
 import math
 
-import numpy as np
-import pytest
-import scipy.linalg
-from scipy.integrate import solve_ivp
-from scipy.optimize import curve_fit
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import Aircraft, Inputs, load_model
-from aerostate_ros.model.stability import (STABILITY_COLUMNS, ShortPeriod, format_stability_table,
-                                           stability_table, trim_for_alpha, trim_for_elevator)
+from aerostate_ros.model.stability import (
+    format_stability_table,
+    ShortPeriod,
+    STABILITY_COLUMNS,
+    stability_table,
+    trim_for_alpha,
+    trim_for_elevator,
+)
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+import scipy.linalg
+from scipy.optimize import curve_fit
 
 AIRSPEED = 100.0
 TRIM_ALPHAS_DEG = (5.0, 15.0, 25.0, 30.0, 35.0, 45.0, 60.0)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(repo_root):
-    return load_model(repo_root / "config" / "generic_fighter.yaml")
+    return load_model(repo_root / 'config' / 'generic_fighter.yaml')
 
 
 def short_period(aircraft, alpha_deg, airspeed=AIRSPEED):
@@ -43,7 +48,7 @@ def finite_difference_jacobian(system, z, step=1e-6):
     return jac
 
 
-@pytest.mark.parametrize("alpha_deg", TRIM_ALPHAS_DEG)
+@pytest.mark.parametrize('alpha_deg', TRIM_ALPHAS_DEG)
 def test_trim_is_an_equilibrium_of_the_nonlinear_model(fighter, alpha_deg):
     system = short_period(fighter, alpha_deg)
     trim = system.trim
@@ -51,7 +56,7 @@ def test_trim_is_an_equilibrium_of_the_nonlinear_model(fighter, alpha_deg):
     np.testing.assert_allclose(system.rates(system.trim_state), 0.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("alpha_deg", TRIM_ALPHAS_DEG)
+@pytest.mark.parametrize('alpha_deg', TRIM_ALPHAS_DEG)
 def test_analytic_jacobian_matches_finite_differences(fighter, alpha_deg):
     system = short_period(fighter, alpha_deg)
     E, A = system.linearization()
@@ -77,11 +82,11 @@ def simulate_perturbation(system, delta_alpha, duration=8.0):
     z0 = system.trim_state
     start = z0 + np.array([delta_alpha, 0.0, 0.0])
     sol = solve_ivp(lambda t, z: system.rates(z), (0.0, duration), start, t_eval=times,
-                    method="DOP853", rtol=1e-10, atol=1e-13)
+                    method='DOP853', rtol=1e-10, atol=1e-13)
     return times, sol.y - z0[:, None]
 
 
-@pytest.mark.parametrize("alpha_deg", (10.0, 30.0, 45.0))
+@pytest.mark.parametrize('alpha_deg', (10.0, 30.0, 45.0))
 def test_linear_modes_predict_the_nonlinear_small_perturbation_response(fighter, alpha_deg):
     system = short_period(fighter, alpha_deg)
     delta = math.radians(0.05)
@@ -94,7 +99,7 @@ def test_linear_modes_predict_the_nonlinear_small_perturbation_response(fighter,
         assert np.abs(response[row] - predicted[row]).max() < 0.01 * scale
 
 
-@pytest.mark.parametrize("alpha_deg", (10.0, 30.0, 45.0))
+@pytest.mark.parametrize('alpha_deg', (10.0, 30.0, 45.0))
 def test_fitted_decay_rate_and_frequency_equal_the_short_period_eigenvalue(fighter, alpha_deg):
     """Fit α(t) with a damped oscillation + an exponential, from a fixed generic guess."""
     system = short_period(fighter, alpha_deg)
@@ -143,22 +148,22 @@ def test_trim_for_elevator_inverts_trim_for_alpha(fighter):
 def test_trim_load_factor_is_lift_over_weight(fighter):
     trim = trim_for_alpha(fighter, math.radians(12.0), AIRSPEED)
     c = fighter.outputs((trim.x, 0.0), Inputs(trim.alpha, trim.airspeed, elevator=trim.elevator))
-    lift = -(c["C_Z"] * math.cos(trim.alpha) - c["C_X"] * math.sin(trim.alpha))
+    lift = -(c['C_Z'] * math.cos(trim.alpha) - c['C_X'] * math.sin(trim.alpha))
     qbar = 0.5 * 1.225 * AIRSPEED ** 2
     assert trim.load_factor == pytest.approx(
         lift * qbar * fighter.geometry.area_m2 / (fighter.mass.mass_kg * 9.80665), rel=1e-12)
-    assert abs(c["C_m"]) < 1e-12
+    assert abs(c['C_m']) < 1e-12
 
 
 def test_bad_stability_requests_are_refused(fighter, repo_root):
-    naca = load_model(repo_root / "config" / "naca0015.yaml")
-    with pytest.raises(AerostateError, match="needs an aircraft"):
+    naca = load_model(repo_root / 'config' / 'naca0015.yaml')
+    with pytest.raises(AerostateError, match='needs an aircraft'):
         trim_for_alpha(naca, 0.2, AIRSPEED)
-    with pytest.raises(AerostateError, match="airspeed"):
+    with pytest.raises(AerostateError, match='airspeed'):
         trim_for_alpha(fighter, 0.2, -5.0)
     with pytest.raises(AerostateError, match="outside the aircraft's tables"):
         trim_for_alpha(fighter, math.radians(95.0), AIRSPEED)
-    with pytest.raises(AerostateError, match="no angle of attack"):
+    with pytest.raises(AerostateError, match='no angle of attack'):
         trim_for_elevator(fighter, math.radians(80.0), AIRSPEED)
 
 
@@ -168,37 +173,37 @@ def test_stability_table_rows(fighter):
     assert all(tuple(row) == STABILITY_COLUMNS for row in rows)
     for alpha in alphas:
         system = short_period(fighter, math.degrees(alpha))
-        for model, flag in (("flow_state", True), ("quasi_steady", False)):
+        for model, flag in (('flow_state', True), ('quasi_steady', False)):
             expected = [m.eigenvalue for m in system.modes(flag)]
-            got = [complex(r["eigenvalue_re"], r["eigenvalue_im"]) for r in rows
-                   if r["model"] == model and r["alpha_deg"] == pytest.approx(math.degrees(alpha))]
+            got = [complex(r['eigenvalue_re'], r['eigenvalue_im']) for r in rows
+                   if r['model'] == model and r['alpha_deg'] == pytest.approx(math.degrees(alpha))]
             assert got == expected
     text = format_stability_table(rows)
-    assert text.count("flow_state") == sum(r["model"] == "flow_state" for r in rows)
+    assert text.count('flow_state') == sum(r['model'] == 'flow_state' for r in rows)
 
 
 def test_stability_command_prints_and_writes_csv(run_aerostate, repo_root, out_dir):
-    csv_path = out_dir / "stability.csv"
-    result = run_aerostate("stability", str(repo_root / "config" / "generic_fighter.yaml"),
-                           "--alpha-deg", "10,30", "--airspeed", "100", "--csv", str(csv_path))
+    csv_path = out_dir / 'stability.csv'
+    result = run_aerostate('stability', str(repo_root / 'config' / 'generic_fighter.yaml'),
+                           '--alpha-deg', '10,30', '--airspeed', '100', '--csv', str(csv_path))
     assert result.returncode == 0, result.stderr
-    assert "flow_state" in result.stdout and "quasi_steady" in result.stdout
+    assert 'flow_state' in result.stdout and 'quasi_steady' in result.stdout
     with csv_path.open() as f:
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == STABILITY_COLUMNS
-    fighter = load_model(repo_root / "config" / "generic_fighter.yaml")
+    fighter = load_model(repo_root / 'config' / 'generic_fighter.yaml')
     expected = stability_table(fighter, np.radians([10.0, 30.0]), 100.0)
     assert len(rows) == len(expected)
     for row, ref in zip(rows, expected):
-        assert float(row["eigenvalue_re"]) == pytest.approx(ref["eigenvalue_re"], rel=1e-9)
-        assert float(row["eigenvalue_im"]) == pytest.approx(ref["eigenvalue_im"], abs=1e-9)
+        assert float(row['eigenvalue_re']) == pytest.approx(ref['eigenvalue_re'], rel=1e-9)
+        assert float(row['eigenvalue_im']) == pytest.approx(ref['eigenvalue_im'], abs=1e-9)
 
 
 def test_stability_command_refuses_bad_input(run_aerostate, repo_root):
-    naca = run_aerostate("stability", str(repo_root / "config" / "naca0015.yaml"),
-                         "--alpha-deg", "10")
+    naca = run_aerostate('stability', str(repo_root / 'config' / 'naca0015.yaml'),
+                         '--alpha-deg', '10')
     assert naca.returncode == 2
-    assert "needs an aircraft" in naca.stderr and "Traceback" not in naca.stderr
-    bad_list = run_aerostate("stability", str(repo_root / "config" / "generic_fighter.yaml"),
-                             "--alpha-deg", "10,abc")
-    assert bad_list.returncode == 2 and "alpha-deg" in bad_list.stderr
+    assert 'needs an aircraft' in naca.stderr and 'Traceback' not in naca.stderr
+    bad_list = run_aerostate('stability', str(repo_root / 'config' / 'generic_fighter.yaml'),
+                             '--alpha-deg', '10,abc')
+    assert bad_list.returncode == 2 and 'alpha-deg' in bad_list.stderr

@@ -9,28 +9,27 @@ through the node (real rclpy/Fast DDS, use_sim_time on the bag's /clock, its
 
 import math
 
-import numpy as np
-import pytest
-import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.serialization import serialize_message
-from std_srvs.srv import Trigger
-
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.estimation.replay import load_settings, run_direct
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 from aerostate_ros.ros.replay import replay_through_node
-from robustness_helpers import BAGS, X_TARGET, bag_messages, truth
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
+import pytest
+import rclpy
+from rclpy.serialization import serialize_message
+from robustness_helpers import bag_messages, BAGS, truth, X_TARGET
+from std_srvs.srv import Trigger
 
-BAG = "pitch_up_60"
+BAG = 'pitch_up_60'
 GAP = (2.0, 5.0)                    # 3 s, over the manoeuvre
-NAME = "aerostate_estimator"
+NAME = 'aerostate_estimator'
 
 
 def derived_bag(path, drop) -> None:
     """The bundled bag without the messages ``drop(topic, t_s)`` selects."""
-    reader = BagReader(BAGS / f"{BAG}.mcap")
+    reader = BagReader(BAGS / f'{BAG}.mcap')
     with BagWriter(path, reader.metadata()) as writer:
         for topic, time_ns, msg in reader.messages():
             if not drop(topic, time_ns * 1e-9):
@@ -44,9 +43,9 @@ def in_gap(t_s: float) -> bool:
 def diagnostics(out_bag) -> list:
     """(stamp s, {status name without the node prefix: status}) of the recorded /diagnostics."""
     out = []
-    for _, _, msg in BagReader(out_bag).messages("/diagnostics"):
+    for _, _, msg in BagReader(out_bag).messages('/diagnostics'):
         out.append((records.stamp_to_seconds(msg.header.stamp),
-                    {s.name.split(": ", 1)[1]: s for s in msg.status}))
+                    {s.name.split(': ', 1)[1]: s for s in msg.status}))
     return out
 
 
@@ -54,20 +53,20 @@ def x_rmse(estimates, start, stop) -> float:
     window = [e for e in estimates if start <= e.t <= stop]
     assert len(window) >= 50
     t = np.array([e.t for e in window])
-    error = np.array([e.state[0] for e in window]) - truth(BAG).at(t)["x"]
+    error = np.array([e.state[0] for e in window]) - truth(BAG).at(t)['x']
     return float(np.sqrt(np.mean(error ** 2)))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def settings():
     return load_settings()
 
 
 def test_air_data_stop_means_stale_and_predict_only_then_recovery(tmp_path, settings):
-    bag = tmp_path / "air_gap.mcap"
+    bag = tmp_path / 'air_gap.mcap'
     derived_bag(bag, lambda topic, t: topic in (records.TOPIC_AIR_DATA,
                                                 records.TOPIC_DYNAMIC_PRESSURE) and in_gap(t))
-    out = tmp_path / "out.mcap"
+    out = tmp_path / 'out.mcap'
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
     direct = run_direct(bag, settings, smooth=False)
     assert [e.t for e in node.estimates] == [e.t for e in direct.estimates]
@@ -75,33 +74,33 @@ def test_air_data_stop_means_stale_and_predict_only_then_recovery(tmp_path, sett
     timeout = settings.air_data_timeout_s
     during = [e for e in node.estimates if GAP[0] + timeout + 0.02 < e.t < GAP[1]]
     assert len(during) > 500                                  # the IMU drives the output on
-    assert all("air_data" in e.stale and "predict_only" in e.flags for e in during)
+    assert all('air_data' in e.stale and 'predict_only' in e.flags for e in during)
     assert all(not any(n in e.innovations for n in settings.fused_coefficients) or
                e.innovations == during[0].innovations for e in during)
     after = [e for e in node.estimates if e.t > GAP[1] + 0.05]
-    assert after and not any("predict_only" in e.flags for e in after)
-    assert node.health["predict_only_reasons"]["stale_air_data"] >= len(during)
+    assert after and not any('predict_only' in e.flags for e in after)
+    assert node.health['predict_only_reasons']['stale_air_data'] >= len(during)
 
     statuses = diagnostics(out)
     in_gap_reports = [(t, s) for t, s in statuses if GAP[0] + 0.5 < t < GAP[1]]
     assert len(in_gap_reports) >= 2
     for _, s in in_gap_reports:
-        assert s["input air_data"].level == DiagnosticStatus.STALE
-        assert s["input air_data"].message.startswith("no data for")
-        assert s["filter"].level == DiagnosticStatus.WARN
-        assert "predicting only: air data stale" in s["filter"].message
-        assert s["input imu"].level == DiagnosticStatus.OK
+        assert s['input air_data'].level == DiagnosticStatus.STALE
+        assert s['input air_data'].message.startswith('no data for')
+        assert s['filter'].level == DiagnosticStatus.WARN
+        assert 'predicting only: air data stale' in s['filter'].message
+        assert s['input imu'].level == DiagnosticStatus.OK
     later = [s for t, s in statuses if t > GAP[1] + 1.5]
-    assert later and all(s["input air_data"].level == DiagnosticStatus.OK for s in later)
-    assert all(s["filter"].level == DiagnosticStatus.OK for s in later)
+    assert later and all(s['input air_data'].level == DiagnosticStatus.OK for s in later)
+    assert all(s['filter'].level == DiagnosticStatus.OK for s in later)
     # back within the accuracy target within 2 s of data
     assert x_rmse(node.estimates, GAP[1] + 2.0, GAP[1] + 4.0) <= X_TARGET
 
 
 def test_imu_stop_means_stale_and_no_output_then_recovery(tmp_path, settings):
-    bag = tmp_path / "imu_gap.mcap"
+    bag = tmp_path / 'imu_gap.mcap'
     derived_bag(bag, lambda topic, t: topic == records.TOPIC_IMU and in_gap(t))
-    out = tmp_path / "out.mcap"
+    out = tmp_path / 'out.mcap'
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
     direct = run_direct(bag, settings, smooth=False)
     assert [e.t for e in node.estimates] == [e.t for e in direct.estimates]
@@ -113,12 +112,12 @@ def test_imu_stop_means_stale_and_no_output_then_recovery(tmp_path, settings):
     in_gap_reports = [s for t, s in statuses if GAP[0] + 0.5 < t < GAP[1]]
     assert len(in_gap_reports) >= 2
     for s in in_gap_reports:
-        assert s["input imu"].level == DiagnosticStatus.STALE
-        assert s["filter"].level == DiagnosticStatus.STALE
-        assert s["filter"].message.startswith("no estimate for")
-        assert s["input air_data"].level == DiagnosticStatus.OK
+        assert s['input imu'].level == DiagnosticStatus.STALE
+        assert s['filter'].level == DiagnosticStatus.STALE
+        assert s['filter'].message.startswith('no estimate for')
+        assert s['input air_data'].level == DiagnosticStatus.OK
     later = [s for t, s in statuses if t > GAP[1] + 1.5]
-    assert later and all(s["input imu"].level == DiagnosticStatus.OK for s in later)
+    assert later and all(s['input imu'].level == DiagnosticStatus.OK for s in later)
     assert x_rmse(node.estimates, GAP[1] + 2.0, GAP[1] + 4.0) <= X_TARGET
 
 
@@ -128,30 +127,30 @@ RESET_AT_S = 2.25       # α ≈ 57° and rising, x ≈ 0.46 and falling fast
 def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
     estimates = []
     node = EstimatorNode(context=ros_context, on_estimate=estimates.append)
-    caller = rclpy.create_node("reset_caller", context=ros_context)
+    caller = rclpy.create_node('reset_caller', context=ros_context)
     executor = make_executor(ros_context)
     for n in (node, caller):
         executor.add_node(n)
     try:
-        client = caller.create_client(Trigger, f"/{NAME}/reset")
+        client = caller.create_client(Trigger, f'/{NAME}/reset')
         for _ in range(200):
             if client.service_is_ready():
                 break
             executor.spin_once(timeout_sec=0.05)
-        callbacks = {sub.topic_name.lstrip("/"): sub.callback for sub in node.subscriptions}
+        callbacks = {sub.topic_name.lstrip('/'): sub.callback for sub in node.subscriptions}
         messages = bag_messages(BAG, until=10.0)
         before = [m for m in messages if records.stamp_to_seconds(m[1].header.stamp) <= RESET_AT_S]
         for topic, msg in before:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)
-        assert node.estimator.health["initialized"]
+        assert node.estimator.health['initialized']
         future = client.call_async(Trigger.Request())
         for _ in range(200):
             if future.done():
                 break
             executor.spin_once(timeout_sec=0.05)
         assert future.result().success
-        assert node.estimator.health["resets"] == 1 and not node.estimator.health["initialized"]
+        assert node.estimator.health['resets'] == 1 and not node.estimator.health['initialized']
         for topic, msg in messages[len(before):]:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
     finally:
@@ -162,7 +161,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
     after = estimates[count:]
     first = after[0]
     assert first.t - RESET_AT_S < 0.02                   # from the next valid data
-    errors = {f"{a:g}-{b:g} s": x_rmse(after, RESET_AT_S + a, RESET_AT_S + b)
+    errors = {f'{a:g}-{b:g} s': x_rmse(after, RESET_AT_S + a, RESET_AT_S + b)
               for a, b in ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 3.0))}
-    print(f"\nx RMSE after a reset at {RESET_AT_S} s: {errors}")
-    assert errors["2-3 s"] <= X_TARGET
+    print(f'\nx RMSE after a reset at {RESET_AT_S} s: {errors}')
+    assert errors['2-3 s'] <= X_TARGET

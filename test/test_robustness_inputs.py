@@ -8,20 +8,31 @@ unaltered run or the truth.
 
 import math
 
-import numpy as np
-import pytest
-
 from aerostate_ros import records
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.estimation.validation import (NEW_TIMELINE_RECORDS, REASONS, InputValidator,
-                                                 record_problem)
-from robustness_helpers import (X_TARGET, all_finite, bag_records, model, pipeline, run_records,
-                                truth, x_error)
+from aerostate_ros.estimation.validation import (
+    InputValidator,
+    NEW_TIMELINE_RECORDS,
+    REASONS,
+    record_problem,
+)
+import numpy as np
+import pytest
+from robustness_helpers import (
+    all_finite,
+    bag_records,
+    model,
+    pipeline,
+    run_records,
+    truth,
+    x_error,
+    X_TARGET,
+)
 
-BAG = "pitch_up_60"
+BAG = 'pitch_up_60'
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def clean():
     """Estimates of the unaltered first 6 s of the bag."""
     return run_records(pipeline(), bag_records(BAG, until=6.0))
@@ -47,37 +58,37 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
 
     bad = []
     msg = air_msg()
-    msg.header.frame_id = "map"
-    bad.append((records.TOPIC_AIR_DATA, msg, "unknown_frame"))
-    bad.append((records.TOPIC_AIR_DATA, air_msg(c0=-1.0), "bad_covariance"))
-    bad.append((records.TOPIC_AIR_DATA, air_msg(c7=math.nan), "bad_covariance"))
+    msg.header.frame_id = 'map'
+    bad.append((records.TOPIC_AIR_DATA, msg, 'unknown_frame'))
+    bad.append((records.TOPIC_AIR_DATA, air_msg(c0=-1.0), 'bad_covariance'))
+    bad.append((records.TOPIC_AIR_DATA, air_msg(c7=math.nan), 'bad_covariance'))
     msg = records.imu_to_msg(imu)
     msg.angular_velocity_covariance[0] = -1.0          # sensor_msgs: "no estimate"
-    bad.append((records.TOPIC_IMU, msg, "no_data"))
+    bad.append((records.TOPIC_IMU, msg, 'no_data'))
     msg = records.imu_to_msg(imu)
     msg.linear_acceleration_covariance[4] = math.inf
-    bad.append((records.TOPIC_IMU, msg, "bad_covariance"))
+    bad.append((records.TOPIC_IMU, msg, 'bad_covariance'))
     msg = records.imu_to_msg(imu, records.FRAME_FLU)
-    msg.header.frame_id = "imu_link"
-    bad.append((records.TOPIC_IMU, msg, "unknown_frame"))
+    msg.header.frame_id = 'imu_link'
+    bad.append((records.TOPIC_IMU, msg, 'unknown_frame'))
     msg = records.dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
     msg.variance = math.nan
-    bad.append((records.TOPIC_DYNAMIC_PRESSURE, msg, "bad_covariance"))
+    bad.append((records.TOPIC_DYNAMIC_PRESSURE, msg, 'bad_covariance'))
     msg = records.controls_to_msg(controls)
     msg.position = [0.0, 0.0]
-    bad.append((records.TOPIC_CONTROLS, msg, "wrong_length"))
+    bad.append((records.TOPIC_CONTROLS, msg, 'wrong_length'))
     msg = records.controls_to_msg(controls)
-    msg.name = ["elevator", "aileron", "rudr"]
-    bad.append((records.TOPIC_CONTROLS, msg, "missing_name"))
+    msg.name = ['elevator', 'aileron', 'rudr']
+    bad.append((records.TOPIC_CONTROLS, msg, 'missing_name'))
     for topic, msg, reason in bad:
         assert v.convert(topic, msg) is None, reason
     assert v.counts() == {
-        "air_data": {"unknown_frame": 1, "bad_covariance": 2},
-        "imu": {"no_data": 1, "bad_covariance": 1, "unknown_frame": 1},
-        "dynamic_pressure": {"bad_covariance": 1},
-        "controls": {"wrong_length": 1, "missing_name": 1},
+        'air_data': {'unknown_frame': 1, 'bad_covariance': 2},
+        'imu': {'no_data': 1, 'bad_covariance': 1, 'unknown_frame': 1},
+        'dynamic_pressure': {'bad_covariance': 1},
+        'controls': {'wrong_length': 1, 'missing_name': 1},
     }
-    assert "rudder" in v.rejections["controls"].last
+    assert 'rudder' in v.rejections['controls'].last
     assert set().union(*(r.by_reason for r in v.rejections.values())) <= set(REASONS)
 
     # accepted: all-zero covariances mean "unknown" (sensor_msgs), the orientation is unused
@@ -100,29 +111,29 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     air = next(r for r in inputs if isinstance(r, records.AirData) and r.t > 3.0)
     bad = [
         (records.ImuSample(imu.t + 0.001, np.array([0.0, math.nan, 0.0]),
-                           imu.linear_acceleration), "imu", "non_finite"),
+                           imu.linear_acceleration), 'imu', 'non_finite'),
         (records.ImuSample(math.inf, imu.angular_velocity, imu.linear_acceleration),
-         "imu", "non_finite"),
+         'imu', 'non_finite'),
         (records.ImuSample(imu.t + 0.002, np.array([0.0, 40.0, 0.0]),     # 2300 deg/s
-                           imu.linear_acceleration), "imu", "out_of_range"),
+                           imu.linear_acceleration), 'imu', 'out_of_range'),
         (records.AirData(air.t + 0.001, np.array([math.inf, 0.0, 0.0]), np.zeros((3, 3))),
-         "air_data", "non_finite"),
+         'air_data', 'non_finite'),
         (records.AirData(air.t + 0.002, np.array([900.0, 0.0, 0.0]), np.zeros((3, 3))),
-         "air_data", "out_of_range"),
-        (records.DynamicPressure(air.t + 0.001, -5.0), "dynamic_pressure", "out_of_range"),
-        (records.Controls(air.t + 0.001, 2.0, 0.0, 0.0), "controls", "out_of_range"),
+         'air_data', 'out_of_range'),
+        (records.DynamicPressure(air.t + 0.001, -5.0), 'dynamic_pressure', 'out_of_range'),
+        (records.Controls(air.t + 0.001, 2.0, 0.0, 0.0), 'controls', 'out_of_range'),
         (records.ImuSample(imu.t, imu.angular_velocity, imu.linear_acceleration),
-         "imu", "stamp_repeated"),
+         'imu', 'stamp_repeated'),
         (records.ImuSample(imu.t + 5.0, imu.angular_velocity, imu.linear_acceleration),
-         "imu", "stamp_future"),
-        (records.AirData(air.t - 1.0, air.velocity, air.covariance), "air_data",
-         "stamp_backwards"),
+         'imu', 'stamp_future'),
+        (records.AirData(air.t - 1.0, air.velocity, air.covariance), 'air_data',
+         'stamp_backwards'),
     ]
     k = inputs.index(imu) + 1
     altered = inputs[:k] + [record for record, _, _ in bad] + inputs[k:]
     p = pipeline()
     out = run_records(p, altered)
-    expected = {"imu": {}, "air_data": {}, "dynamic_pressure": {}, "controls": {}}
+    expected = {'imu': {}, 'air_data': {}, 'dynamic_pressure': {}, 'controls': {}}
     for _, name, reason in bad:
         expected[name][reason] = expected[name].get(reason, 0) + 1
     assert p.validator.counts() == expected
@@ -134,7 +145,7 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     for record, name, reason in bad[:7]:
         assert record_problem(record, est._limits)[0] == reason
         assert est.process(record) == []
-    assert sum(est.health["invalid_records"].values()) == 7
+    assert sum(est.health['invalid_records'].values()) == 7
 
 
 def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
@@ -144,14 +155,14 @@ def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
     out = run_records(p, first + second)
     assert p.validator.new_timelines == 1
     rejected = p.validator.counts()
-    assert sum(r.get("stamp_backwards", 0) for r in rejected.values()) == \
+    assert sum(r.get('stamp_backwards', 0) for r in rejected.values()) == \
         NEW_TIMELINE_RECORDS - 1
     # the first pass as it was, then the estimator restarted on the new time line
     before = run_records(pipeline(), first)
     after = run_records(pipeline(), second[NEW_TIMELINE_RECORDS - 1:])
     assert [e.t for e in out] == [e.t for e in before + after]
     np.testing.assert_array_equal(_states(out), _states(before + after))
-    assert p.estimator.health["resets"] == 1
+    assert p.estimator.health['resets'] == 1
 
 
 def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
@@ -164,12 +175,12 @@ def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     out = run_records(p, inputs)
     assert p.validator.new_timelines == 1
     rejected = p.validator.counts()
-    assert sum(r.get("stamp_future", 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
-    assert p.estimator.health["resets"] == 0 and p.estimator.health["divergences"] == 0
+    assert sum(r.get('stamp_future', 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
+    assert p.estimator.health['resets'] == 0 and p.estimator.health['divergences'] == 0
     after = [e for e in out if e.t > gap[1]]
     assert after and all(all_finite(e) for e in after)
     t = np.array([e.t for e in after])
-    x_true = truth(BAG).at(t - (gap[1] - gap[0]))["x"]
+    x_true = truth(BAG).at(t - (gap[1] - gap[0]))['x']
     error = np.abs(np.array([e.state[0] for e in after]) - x_true)
     assert error[t > gap[1] + 2.0].max() <= X_TARGET
 
@@ -182,8 +193,8 @@ def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():
     p = pipeline()
     out = run_records(p, inputs)
     assert p.validator.new_timelines == 0
-    assert p.validator.counts()["controls"]["stamp_future"] > 50
-    assert out[-1].t == pytest.approx(4.0, abs=0.01) and "controls" in out[-1].stale
+    assert p.validator.counts()['controls']['stamp_future'] > 50
+    assert out[-1].t == pytest.approx(4.0, abs=0.01) and 'controls' in out[-1].stale
 
 
 # -- valid data the estimator must cope with ---------------------------------------
@@ -202,16 +213,16 @@ def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health["low_dynamic_pressure"] == changed
+    assert health['low_dynamic_pressure'] == changed
     during = [e for e in out if low[0] + 0.01 < e.t <= low[1]]
-    assert during and all("low_dynamic_pressure" in e.flags and "predict_only" in e.flags
+    assert during and all('low_dynamic_pressure' in e.flags and 'predict_only' in e.flags
                           for e in during)
     assert all(np.isnan(e.measured).all() for e in during)
-    assert health["predict_only_reasons"]["low_dynamic_pressure"] >= len(during)
+    assert health['predict_only_reasons']['low_dynamic_pressure'] >= len(during)
     assert all(all_finite(e) for e in out)
     t, error = x_error(out, BAG)
     assert error[t > low[1] + 0.5].max() <= X_TARGET
-    assert not any("low_dynamic_pressure" in e.flags for e in out if e.t > low[1] + 0.02)
+    assert not any('low_dynamic_pressure' in e.flags for e in out if e.t > low[1] + 0.02)
 
 
 def _steady_stream(alpha, beta, seconds=1.0, airspeed=60.0):
@@ -229,9 +240,9 @@ def test_alpha_and_beta_beyond_the_model_are_clamped_and_flagged():
     low, high = model().alpha_range
     p = pipeline()
     out = run_records(p, _steady_stream(high + math.radians(5.0), math.radians(40.0)))
-    assert out and all({"alpha_clamped", "beta_clamped"} <= set(e.flags) for e in out)
+    assert out and all({'alpha_clamped', 'beta_clamped'} <= set(e.flags) for e in out)
     assert all(e.alpha > high and e.beta > math.radians(30.0) for e in out)   # as measured
-    assert p.estimator.health["clamped"] == {"alpha": len(out), "beta": len(out)}
+    assert p.estimator.health['clamped'] == {'alpha': len(out), 'beta': len(out)}
     # the model saw the clamped values: the same coefficients as at the limits
     at_limit = run_records(pipeline(), _steady_stream(high, math.radians(30.0)))
     np.testing.assert_allclose(out[-1].quasi_steady, at_limit[-1].quasi_steady, atol=1e-6)
@@ -241,28 +252,28 @@ def test_alpha_and_beta_beyond_the_model_are_clamped_and_flagged():
 # -- outliers ------------------------------------------------------------------------
 
 SPIKES = {   # channel: (time, alteration of the record, gated measurement that rejects it)
-    "airspeed": (2.5, lambda r: setattr(r, "velocity", r.velocity * 2.0), "airspeed"),
-    "alpha vane": (3.0, lambda r: setattr(r, "velocity", records.AirData.from_angles(
-        r.t, r.airspeed, r.alpha + math.radians(20.0), r.beta).velocity), "alpha"),
-    "beta vane": (3.5, lambda r: setattr(r, "velocity", records.AirData.from_angles(
-        r.t, r.airspeed, r.alpha, r.beta + math.radians(20.0)).velocity), "beta"),
-    "dynamic pressure": (4.0, lambda r: setattr(r, "pascal", r.pascal * 5.0), "density"),
-    "accelerometer z": (4.5, lambda r: setattr(r, "linear_acceleration",
-                                               r.linear_acceleration * [1.0, 1.0, 1.5]), "C_Z"),
-    "gyro p": (5.0, lambda r: setattr(r, "angular_velocity",
-                                      r.angular_velocity + [2.0, 0.0, 0.0]), "gyro"),
-    "gyro q": (5.2, lambda r: setattr(r, "angular_velocity",
-                                      r.angular_velocity + [0.0, 30.0, 0.0]), "gyro"),
-    "accelerometer x": (5.4, lambda r: setattr(r, "linear_acceleration",
+    'airspeed': (2.5, lambda r: setattr(r, 'velocity', r.velocity * 2.0), 'airspeed'),
+    'alpha vane': (3.0, lambda r: setattr(r, 'velocity', records.AirData.from_angles(
+        r.t, r.airspeed, r.alpha + math.radians(20.0), r.beta).velocity), 'alpha'),
+    'beta vane': (3.5, lambda r: setattr(r, 'velocity', records.AirData.from_angles(
+        r.t, r.airspeed, r.alpha, r.beta + math.radians(20.0)).velocity), 'beta'),
+    'dynamic pressure': (4.0, lambda r: setattr(r, 'pascal', r.pascal * 5.0), 'density'),
+    'accelerometer z': (4.5, lambda r: setattr(r, 'linear_acceleration',
+                                               r.linear_acceleration * [1.0, 1.0, 1.5]), 'C_Z'),
+    'gyro p': (5.0, lambda r: setattr(r, 'angular_velocity',
+                                      r.angular_velocity + [2.0, 0.0, 0.0]), 'gyro'),
+    'gyro q': (5.2, lambda r: setattr(r, 'angular_velocity',
+                                      r.angular_velocity + [0.0, 30.0, 0.0]), 'gyro'),
+    'accelerometer x': (5.4, lambda r: setattr(r, 'linear_acceleration',
                                                r.linear_acceleration + [60.0, 0.0, 0.0]),
-                        "accelerometer"),
-    "elevator": (5.5, lambda r: setattr(r, "elevator", r.elevator + 0.4), "controls"),
+                        'accelerometer'),
+    'elevator': (5.5, lambda r: setattr(r, 'elevator', r.elevator + 0.4), 'controls'),
 }
-_KIND = {"airspeed": records.AirData, "alpha vane": records.AirData,
-         "beta vane": records.AirData, "dynamic pressure": records.DynamicPressure,
-         "accelerometer z": records.ImuSample, "gyro p": records.ImuSample,
-         "gyro q": records.ImuSample, "accelerometer x": records.ImuSample,
-         "elevator": records.Controls}
+_KIND = {'airspeed': records.AirData, 'alpha vane': records.AirData,
+         'beta vane': records.AirData, 'dynamic pressure': records.DynamicPressure,
+         'accelerometer z': records.ImuSample, 'gyro p': records.ImuSample,
+         'gyro q': records.ImuSample, 'accelerometer x': records.ImuSample,
+         'elevator': records.Controls}
 
 
 def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
@@ -273,8 +284,8 @@ def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
     out = run_records(p, inputs)
     health = p.estimator.health
     for channel, (_, _, gate) in SPIKES.items():
-        assert health["rejected"][gate] >= 1, channel
-    assert sum(health["shifts_accepted"].values()) == 0 and health["divergences"] == 0
+        assert health['rejected'][gate] >= 1, channel
+    assert sum(health['shifts_accepted'].values()) == 0 and health['divergences'] == 0
     # the estimate hardly moves: within 0.01 of the unaltered run, and within the target
     assert [e.t for e in out] == [e.t for e in clean]
     assert np.abs(_states(out)[:, 0] - _states(clean)[:, 0]).max() < 0.01
@@ -287,44 +298,44 @@ def _shift_from(inputs, start, kind, alter):
             alter(record)
 
 
-@pytest.mark.parametrize("timeout_s", [0.2, 0.5])
+@pytest.mark.parametrize('timeout_s', [0.2, 0.5])
 def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s):
     start = 3.0
     inputs = bag_records(BAG, until=6.0)
     offset = math.radians(4.0)
     _shift_from(inputs, start, records.AirData, lambda r: setattr(
-        r, "velocity", records.AirData.from_angles(r.t, r.airspeed, r.alpha + offset,
+        r, 'velocity', records.AirData.from_angles(r.t, r.airspeed, r.alpha + offset,
                                                    r.beta).velocity))
     settings = EstimatorSettings.default().with_changes(rejection_timeout_s=timeout_s)
     p = pipeline(settings)
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health["shifts_accepted"]["alpha"] == 1 and health["rejected"]["alpha"] > 5
-    accepted = next(e for e in out if "shift_accepted" in e.flags)
+    assert health['shifts_accepted']['alpha'] == 1 and health['rejected']['alpha'] > 5
+    accepted = next(e for e in out if 'shift_accepted' in e.flags)
     assert start + timeout_s <= accepted.t <= start + timeout_s + 0.02
     # from then on the vane is fused again: the estimate follows it (truth + 4 deg)
     later = [e for e in out if e.t > accepted.t + 0.5]
-    alpha_true = truth(BAG).at([e.t for e in later])["alpha"]
+    alpha_true = truth(BAG).at([e.t for e in later])['alpha']
     shift = np.array([e.alpha for e in later]) - alpha_true
     assert abs(np.median(shift) - offset) < math.radians(0.5)
-    assert not any(e.rejected.get("alpha") for e in later[-100:])
+    assert not any(e.rejected.get('alpha') for e in later[-100:])
 
 
 def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     start = 3.0
     inputs = bag_records(BAG, until=6.0)
     _shift_from(inputs, start, records.ImuSample, lambda r: setattr(
-        r, "linear_acceleration", r.linear_acceleration * [1.0, 1.0, 1.25]))
+        r, 'linear_acceleration', r.linear_acceleration * [1.0, 1.0, 1.25]))
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health["shifts_accepted"]["C_Z"] >= 1 and health["divergences"] == 0
-    accepted = next(e for e in out if "shift_accepted" in e.flags)
+    assert health['shifts_accepted']['C_Z'] >= 1 and health['divergences'] == 0
+    accepted = next(e for e in out if 'shift_accepted' in e.flags)
     assert accepted.t >= start + p.estimator.settings.rejection_timeout_s
     later = [e for e in out if e.t > accepted.t + 0.1]
-    fused = sum(not e.rejected["C_Z"] for e in later)
+    fused = sum(not e.rejected['C_Z'] for e in later)
     assert fused >= 0.95 * len(later)         # fused again, not gated out for good
-    assert abs(later[-1].biases["C_Z"]) > 0.05  # the bias took the shift up
+    assert abs(later[-1].biases['C_Z']) > 0.05  # the bias took the shift up
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
 
 
@@ -347,7 +358,7 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
         inputs.append(record)
     p = pipeline()
     out = run_records(p, inputs)
-    assert p.estimator.health["shifts_accepted"]["alpha"] >= 1
+    assert p.estimator.health['shifts_accepted']['alpha'] >= 1
     t, error = x_error([e for e in out if end + 2.0 <= e.t <= end + 2.25], BAG)
     assert len(t) >= 40 and np.sqrt(np.mean(error ** 2)) <= X_TARGET
     assert all(all_finite(e) for e in out)
@@ -355,13 +366,13 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
 
 def test_a_sustained_density_shift_is_accepted():
     inputs = bag_records(BAG, until=5.0)
-    _shift_from(inputs, 3.0, records.DynamicPressure, lambda r: setattr(r, "pascal",
+    _shift_from(inputs, 3.0, records.DynamicPressure, lambda r: setattr(r, 'pascal',
                                                                         r.pascal * 1.3))
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health["shifts_accepted"]["density"] == 1
-    assert health["rejected"]["density"] >= 40          # 0.5 s of 100 Hz samples
+    assert health['shifts_accepted']['density'] == 1
+    assert health['rejected']['density'] >= 40          # 0.5 s of 100 Hz samples
     late = [e for e in out if e.t > 4.0]
     assert np.median([e.qbar for e in late]) > 1.25 * np.median([e.qbar for e in out
                                                                  if 2.0 < e.t < 3.0]) / 1.1
@@ -387,7 +398,7 @@ def test_covariance_stays_symmetric_positive_definite_and_x_in_bounds_under_bad_
             np.linalg.cholesky(P)
             assert 0.0 <= estimate.state[0] <= 1.0 and all_finite(estimate)
             checked += 1
-    assert checked > 2900 and p.estimator.health["divergences"] == 0
+    assert checked > 2900 and p.estimator.health['divergences'] == 0
 
 
 def test_divergence_restarts_the_filter_and_is_reported():
@@ -399,8 +410,8 @@ def test_divergence_restarts_the_filter_and_is_reported():
     p = pipeline(settings)
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health["divergences"] >= 5
-    assert "x 1-sigma" in health["last_divergence"] and "above 1" in health["last_divergence"]
-    diverged = [e for e in out if "diverged" in e.flags]
-    assert len(diverged) == health["divergences"]
+    assert health['divergences'] >= 5
+    assert 'x 1-sigma' in health['last_divergence'] and 'above 1' in health['last_divergence']
+    diverged = [e for e in out if 'diverged' in e.flags]
+    assert len(diverged) == health['divergences']
     assert all(e.state_std[0] <= 1.0 and all_finite(e) for e in out)

@@ -9,45 +9,48 @@ import copy
 import math
 import struct
 
+from aerostate_ros import records
+from aerostate_ros.ros.estimator_node import (
+    EstimatorNode,
+    make_executor,
+    TOPIC_COEFFICIENTS,
+    TOPIC_COEFFICIENTS_MEASURED,
+)
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
-
-from aerostate_ros import records
-from aerostate_ros.ros.estimator_node import (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED,
-                                              EstimatorNode, make_executor)
 from robustness_helpers import bag_messages, pipeline
 
-BAG = "pitch_up_60"
+BAG = 'pitch_up_60'
 
 
 class Rig:
     def __init__(self, context, *parameters):
         self.executor = make_executor(context)
         self.node = EstimatorNode(context=context, parameter_overrides=list(parameters))
-        self.listener = rclpy.create_node("robustness_listener", context=context)
-        self.received = {"/diagnostics": [], TOPIC_COEFFICIENTS: [],
+        self.listener = rclpy.create_node('robustness_listener', context=context)
+        self.received = {'/diagnostics': [], TOPIC_COEFFICIENTS: [],
                          TOPIC_COEFFICIENTS_MEASURED: []}
         deep = QoSProfile(depth=10_000)
         self.subs = [self.listener.create_subscription(
-            DiagnosticArray if topic == "/diagnostics" else WrenchStamped, topic,
+            DiagnosticArray if topic == '/diagnostics' else WrenchStamped, topic,
             self.received[topic].append, deep) for topic in self.received]
         for n in (self.node, self.listener):
             self.executor.add_node(n)
-        self.spin_until(lambda: all(s.get_publisher_count() for s in self.subs), "matching")
-        self.callbacks = {s.topic_name.lstrip("/"): s.callback for s in self.node.subscriptions}
+        self.spin_until(lambda: all(s.get_publisher_count() for s in self.subs), 'matching')
+        self.callbacks = {s.topic_name.lstrip('/'): s.callback for s in self.node.subscriptions}
 
     def spin_until(self, done, what):
         for _ in range(400):
             if done():
                 return
             self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError(f"timed out: {what}")
+        raise AssertionError(f'timed out: {what}')
 
     def feed(self, messages):
         """Through the node's callbacks (raw subscriptions: the CDR bytes), taking its outputs
@@ -62,20 +65,20 @@ class Rig:
         published = self.node.published
         self.spin_until(lambda: all(len(self.received[t]) == published[t]
                                     for t in (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED)),
-                        "outputs")
+                        'outputs')
 
     def statuses(self) -> dict:
         """The node's /diagnostics now: name (without the node prefix) -> status."""
-        count = len(self.received["/diagnostics"])
+        count = len(self.received['/diagnostics'])
         self.node.publish_diagnostics()
-        self.spin_until(lambda: len(self.received["/diagnostics"]) > count, "/diagnostics")
-        return {s.name.split(": ", 1)[1]: s for s in self.received["/diagnostics"][-1].status}
+        self.spin_until(lambda: len(self.received['/diagnostics']) > count, '/diagnostics')
+        return {s.name.split(': ', 1)[1]: s for s in self.received['/diagnostics'][-1].status}
 
     def reports(self, name: str, since: int) -> list:
         """The status ``name`` of every /diagnostics received from index ``since`` on (the
         node's own 1 Hz timer reports too, and each report starts a new period)."""
-        return [s for msg in self.received["/diagnostics"][since:] for s in msg.status
-                if s.name.split(": ", 1)[1] == name]
+        return [s for msg in self.received['/diagnostics'][since:] for s in msg.status
+                if s.name.split(': ', 1)[1] == name]
 
     def close(self):
         for n in (self.node, self.listener):
@@ -116,18 +119,18 @@ def test_rejections_are_on_diagnostics_per_input_and_reason(rig):
         m.linear_acceleration.z = value
         bad.append((records.TOPIC_IMU, m))
     frame = copy.deepcopy(air)
-    frame.header.frame_id = "odom"
+    frame.header.frame_id = 'odom'
     bad.append((records.TOPIC_AIR_DATA, frame))
-    since = len(r.received["/diagnostics"])
+    since = len(r.received['/diagnostics'])
     r.feed(bad + messages[400:])
     statuses = r.statuses()
-    imu_values = values(statuses["input imu"])
-    assert imu_values["dropped_non_finite"] == "2" and imu_values["dropped"] == "2"
-    assert values(statuses["input air_data"])["dropped_unknown_frame"] == "1"
-    assert "odom" in values(statuses["input air_data"])["last_problem"]
-    warned = [s for s in r.reports("input imu", since) if s.level == DiagnosticStatus.WARN]
-    assert len(warned) == 1 and "2 dropped" in warned[0].message
-    assert r.node.dropped_counts()[records.TOPIC_IMU] == {"non_finite": 2}
+    imu_values = values(statuses['input imu'])
+    assert imu_values['dropped_non_finite'] == '2' and imu_values['dropped'] == '2'
+    assert values(statuses['input air_data'])['dropped_unknown_frame'] == '1'
+    assert 'odom' in values(statuses['input air_data'])['last_problem']
+    warned = [s for s in r.reports('input imu', since) if s.level == DiagnosticStatus.WARN]
+    assert len(warned) == 1 and '2 dropped' in warned[0].message
+    assert r.node.dropped_counts()[records.TOPIC_IMU] == {'non_finite': 2}
 
 
 def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(rig):
@@ -139,7 +142,7 @@ def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_ar
     assert len(measured) == len(model) > 150
     assert all(math.isfinite(v) for row in measured for v in row)
     assert all(m[0] == c[0] for m, c in zip(measured, model))     # C_X: the model's value
-    assert values(r.statuses()["filter"])["measured"] == "C_Y C_Z C_l C_m C_n"
+    assert values(r.statuses()['filter'])['measured'] == 'C_Y C_Z C_l C_m C_n'
 
 
 def test_low_dynamic_pressure_is_a_warning_and_a_log_line(rig, capfd):
@@ -153,15 +156,15 @@ def test_low_dynamic_pressure_is_a_warning_and_a_log_line(rig, capfd):
             elif topic == records.TOPIC_DYNAMIC_PRESSURE:
                 msg.fluid_pressure *= 0.0025
     r.feed(messages)
-    status = r.statuses()["filter"]
+    status = r.statuses()['filter']
     assert status.level == DiagnosticStatus.WARN
-    assert "predicting only: dynamic pressure below 100 Pa" in status.message
-    assert int(values(status)["predict_only_low_dynamic_pressure"]) > 100
-    assert "dynamic pressure below 100 Pa: predicting only" in capfd.readouterr().err
+    assert 'predicting only: dynamic pressure below 100 Pa' in status.message
+    assert int(values(status)['predict_only_low_dynamic_pressure']) > 100
+    assert 'dynamic pressure below 100 Pa: predicting only' in capfd.readouterr().err
 
 
 def test_a_sustained_shift_is_a_warning_and_a_log_line(rig, capfd):
-    r = rig(Parameter("rejection_timeout_s", value=0.2))
+    r = rig(Parameter('rejection_timeout_s', value=0.2))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if topic == records.TOPIC_AIR_DATA and _stamp(msg) > 0.8:
@@ -169,34 +172,34 @@ def test_a_sustained_shift_is_a_warning_and_a_log_line(rig, capfd):
             angle = math.atan2(lin.z, lin.x) + math.radians(5.0)
             speed = math.hypot(lin.x, lin.z)
             lin.x, lin.z = speed * math.cos(angle), speed * math.sin(angle)
-    since = len(r.received["/diagnostics"])
+    since = len(r.received['/diagnostics'])
     r.feed(messages)
-    assert values(r.statuses()["measurement alpha"])["shifts_accepted"] == "1"
-    warned = [s for s in r.reports("measurement alpha", since)
-              if s.level == DiagnosticStatus.WARN and "sustained shift accepted" in s.message]
+    assert values(r.statuses()['measurement alpha'])['shifts_accepted'] == '1'
+    warned = [s for s in r.reports('measurement alpha', since)
+              if s.level == DiagnosticStatus.WARN and 'sustained shift accepted' in s.message]
     assert len(warned) == 1
-    assert "was accepted as a sustained shift" in capfd.readouterr().err
+    assert 'was accepted as a sustained shift' in capfd.readouterr().err
 
 
 def test_a_divergence_is_an_error_with_a_log_line(rig, capfd):
     """x's variance grows without bound with an absurd process noise and no air data."""
-    r = rig(Parameter("x_process_noise", value=10.0))
+    r = rig(Parameter('x_process_noise', value=10.0))
     messages = [(t, m) for t, m in bag_messages(BAG, until=1.5)
                 if not (t == records.TOPIC_AIR_DATA and _stamp(m) > 1.0)]
-    since = len(r.received["/diagnostics"])
+    since = len(r.received['/diagnostics'])
     r.feed(messages)
-    assert int(values(r.statuses()["filter"])["divergences"]) >= 1
-    errors = [s for s in r.reports("filter", since) if s.level == DiagnosticStatus.ERROR]
-    assert errors and all(s.message.startswith("diverged") and "x 1-sigma" in s.message
+    assert int(values(r.statuses()['filter'])['divergences']) >= 1
+    errors = [s for s in r.reports('filter', since) if s.level == DiagnosticStatus.ERROR]
+    assert errors and all(s.message.startswith('diverged') and 'x 1-sigma' in s.message
                           for s in errors)
     err = capfd.readouterr().err
-    assert "[ERROR]" in err and "filter diverged" in err
+    assert '[ERROR]' in err and 'filter diverged' in err
     assert r.node.withheld == 0
 
 
 def test_alpha_beyond_the_tables_is_a_warning(rig):
     # C_l alone: the steady 1 g of this made-up flight at 95 deg does not fit the model's C_Z
-    r = rig(Parameter("fused_coefficients", value=["C_l"]))
+    r = rig(Parameter('fused_coefficients', value=['C_l']))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if topic == records.TOPIC_AIR_DATA:
@@ -210,26 +213,26 @@ def test_alpha_beyond_the_tables_is_a_warning(rig):
             msg.linear_acceleration.z = -9.81
     r.feed(messages[:300])          # the angular-acceleration fit fills: nothing measured yet
     r.statuses()
-    since = len(r.received["/diagnostics"])
+    since = len(r.received['/diagnostics'])
     r.feed(messages[300:])
-    status = r.statuses()["filter"]
-    assert int(values(status)["clamped_alpha_steps"]) == r.node.estimator.health["estimates"]
+    status = r.statuses()['filter']
+    assert int(values(status)['clamped_alpha_steps']) == r.node.estimator.health['estimates']
     assert any(s.level == DiagnosticStatus.WARN
                and "alpha outside the model's range: clamped" in s.message
-               for s in r.reports("filter", since))
+               for s in r.reports('filter', since))
 
 
 def _xcdr2_imu(msg) -> bytes:
     """An Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8): an
     encoding rclpy reads and records.imu_from_cdr leaves to it."""
-    frame = msg.header.frame_id.encode() + b"\0"
-    body = struct.pack("<iII", msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
+    frame = msg.header.frame_id.encode() + b'\0'
+    body = struct.pack('<iII', msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
     body += bytes(-len(body) % 4)
     q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-    body += struct.pack("<37d", q.x, q.y, q.z, q.w, *msg.orientation_covariance, w.x, w.y, w.z,
+    body += struct.pack('<37d', q.x, q.y, q.z, q.w, *msg.orientation_covariance, w.x, w.y, w.z,
                         *msg.angular_velocity_covariance, a.x, a.y, a.z,
                         *msg.linear_acceleration_covariance)
-    return b"\x00\x07\x00\x00" + body
+    return b'\x00\x07\x00\x00' + body
 
 
 def test_inputs_in_another_cdr_encoding_give_the_same_estimates(rig):

@@ -33,29 +33,33 @@ import math
 import os
 import random
 
+from aerostate_ros import records
+from aerostate_ros.ros.estimator_node import (
+    EstimatorNode,
+    make_executor,
+    measured_for_publication,
+    OUTPUT_TOPICS,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_FLOW_STATE,
+)
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 import rclpy
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
+from robustness_helpers import all_finite, bag_messages, pipeline, truth, X_TARGET
 from std_srvs.srv import Trigger
 
-from aerostate_ros import records
-from aerostate_ros.ros.estimator_node import (OUTPUT_TOPICS, TOPIC_DIAGNOSTICS, TOPIC_FLOW_STATE,
-                                              EstimatorNode, make_executor,
-                                              measured_for_publication)
-from robustness_helpers import X_TARGET, all_finite, bag_messages, pipeline, truth
-
-BAG = "pitch_up_60"
+BAG = 'pitch_up_60'
 BAG_LENGTH_S = 15.0                # stamps of the loop k are shifted by k x this
 BURST_S = 0.25
 RECOVERY_WINDOW_S = (2.0, 2.25)    # after the burst
 # CI runs the same 28 examples every time (derandomized). AEROSTATE_PROPERTY_EXPLORE=N runs
 # N fresh random examples instead (pick them with pytest's --hypothesis-seed): how the defect
 # behind test_air_data_reversed_during_an_imu_gap_... was found.
-EXPLORE = int(os.environ.get("AEROSTATE_PROPERTY_EXPLORE", "0"))
+EXPLORE = int(os.environ.get('AEROSTATE_PROPERTY_EXPLORE', '0'))
 EXAMPLES = EXPLORE or 28
 MIN_GENERATED = 10_000
 NAN, INF = math.nan, math.inf
@@ -65,20 +69,20 @@ KINDS = (records.TOPIC_AIR_DATA, records.TOPIC_DYNAMIC_PRESSURE, records.TOPIC_I
 odd_float = st.sampled_from([NAN, INF, -INF, 0.0, 1e300, -1e300, 1e-300, 5e5, -7e4])
 value = st.one_of(st.floats(-300.0, 300.0), odd_float)
 template = st.fixed_dictionaries({
-    "topic": st.sampled_from(KINDS),
+    'topic': st.sampled_from(KINDS),
     # where the stamp lies: mostly inside the burst, else NaN, inf, negative, a repeat of the
     # previous message's, a little / far ahead, behind
-    "stamp": st.sampled_from(["burst"] * 8 + ["nan", "inf", "negative", "repeat", "ahead",
-                                              "far_future", "behind"]),
-    "frame": st.sampled_from([records.FRAME_FRD] * 3 + [records.FRAME_FLU, "", "map"]),
+    'stamp': st.sampled_from(['burst'] * 8 + ['nan', 'inf', 'negative', 'repeat', 'ahead',
+                                              'far_future', 'behind']),
+    'frame': st.sampled_from([records.FRAME_FRD] * 3 + [records.FRAME_FLU, '', 'map']),
     # "spike": the nearest good message of its kind with its values scaled/offset;
     # "raw": the drawn values as they are
-    "values": st.tuples(st.sampled_from(["spike", "raw"]), st.lists(value, min_size=6,
+    'values': st.tuples(st.sampled_from(['spike', 'raw']), st.lists(value, min_size=6,
                                                                     max_size=6)),
-    "covariance": st.sampled_from(["keep", "zero", "negative", "nan", "absent"]),
-    "names": st.sampled_from(["keep", "missing", "short", "shuffled", "extra"]),
-    "quaternion": st.sampled_from(["keep", "zero", "nan"]),
-    "copies": st.integers(1, 40),
+    'covariance': st.sampled_from(['keep', 'zero', 'negative', 'nan', 'absent']),
+    'names': st.sampled_from(['keep', 'missing', 'short', 'shuffled', 'extra']),
+    'quaternion': st.sampled_from(['keep', 'zero', 'nan']),
+    'copies': st.integers(1, 40),
 })
 # the seed of the burst's stamps and arrival order (a random.Random, so that what it draws,
 # which depends on the bag data around the burst, is not part of hypothesis's choices)
@@ -136,7 +140,7 @@ def _copy(msg):
 
 
 def _field_copy(value):
-    if hasattr(value, "get_fields_and_field_types"):
+    if hasattr(value, 'get_fields_and_field_types'):
         return _copy(value)
     if isinstance(value, np.ndarray):
         return value.copy()
@@ -159,16 +163,16 @@ def _generated(templates, rng, good: list, t0: float) -> list:
     out = []
     previous_stamp = t0
     for spec in templates:
-        topic = spec["topic"]
-        for _ in range(spec["copies"]):
+        topic = spec['topic']
+        for _ in range(spec['copies']):
             base = nearest[topic][rng.randrange(len(nearest[topic]))] if nearest[topic] \
                 else None
             msg = _message(topic, spec, base, rng)
-            kind = spec["stamp"]
-            t = {"burst": t0 + rng.uniform(0.0, BURST_S), "nan": NAN, "inf": INF,
-                 "negative": -5.0, "repeat": previous_stamp, "ahead": t0 + rng.uniform(0.3, 2.0),
-                 "far_future": t0 + rng.uniform(1e3, 1e8),
-                 "behind": t0 - rng.uniform(0.05, 10.0)}[kind]
+            kind = spec['stamp']
+            t = {'burst': t0 + rng.uniform(0.0, BURST_S), 'nan': NAN, 'inf': INF,
+                 'negative': -5.0, 'repeat': previous_stamp, 'ahead': t0 + rng.uniform(0.3, 2.0),
+                 'far_future': t0 + rng.uniform(1e3, 1e8),
+                 'behind': t0 - rng.uniform(0.05, 10.0)}[kind]
             _set_stamp(msg, t)
             previous_stamp = t if math.isfinite(t) else previous_stamp
             out.append((topic, msg))
@@ -176,9 +180,9 @@ def _generated(templates, rng, good: list, t0: float) -> list:
 
 
 def _message(topic, spec, base, rng):
-    mode, values = spec["values"]
+    mode, values = spec['values']
     v = list(values)
-    if mode == "spike" and base is not None:
+    if mode == 'spike' and base is not None:
         msg = _copy(base)
         factor = rng.choice([0.0, -1.0, 2.0, 5.0, 30.0])
         if topic == records.TOPIC_AIR_DATA:
@@ -203,44 +207,44 @@ def _message(topic, spec, base, rng):
         else:
             msg = records.controls_to_msg(records.Controls(0.0, *v[:3]))
     if topic in (records.TOPIC_AIR_DATA, records.TOPIC_IMU):
-        msg.header.frame_id = spec["frame"]
-    _covariance(msg, topic, spec["covariance"])
+        msg.header.frame_id = spec['frame']
+    _covariance(msg, topic, spec['covariance'])
     if topic == records.TOPIC_CONTROLS:
-        _names(msg, spec["names"], rng)
-    if topic == records.TOPIC_IMU and spec["quaternion"] != "keep":
+        _names(msg, spec['names'], rng)
+    if topic == records.TOPIC_IMU and spec['quaternion'] != 'keep':
         q = msg.orientation
-        q.x = q.y = q.z = q.w = 0.0 if spec["quaternion"] == "zero" else NAN
+        q.x = q.y = q.z = q.w = 0.0 if spec['quaternion'] == 'zero' else NAN
     return msg
 
 
 def _covariance(msg, topic, kind):
-    if kind == "keep":
+    if kind == 'keep':
         return
-    fill = {"zero": 0.0, "negative": -0.5, "nan": NAN, "absent": -1.0}[kind]
+    fill = {'zero': 0.0, 'negative': -0.5, 'nan': NAN, 'absent': -1.0}[kind]
     if topic == records.TOPIC_AIR_DATA:
-        msg.twist.covariance[0 if kind == "absent" else 14] = fill
+        msg.twist.covariance[0 if kind == 'absent' else 14] = fill
     elif topic == records.TOPIC_DYNAMIC_PRESSURE:
         msg.variance = fill
     elif topic == records.TOPIC_IMU:
-        msg.linear_acceleration_covariance[0 if kind == "absent" else 8] = fill
-        if kind == "zero":
+        msg.linear_acceleration_covariance[0 if kind == 'absent' else 8] = fill
+        if kind == 'zero':
             msg.angular_velocity_covariance[:] = 0.0
 
 
 def _names(msg, kind, rng):
     names = list(msg.name)
-    if kind == "missing":
+    if kind == 'missing':
         msg.name = [n for n in names if n != rng.choice(names)]
         msg.position = list(msg.position)[:len(msg.name)]
-    elif kind == "short":
+    elif kind == 'short':
         msg.position = list(msg.position)[:-1]
-    elif kind == "shuffled":
+    elif kind == 'shuffled':
         order = list(range(len(names)))
         rng.shuffle(order)
         msg.name = [names[i] for i in order]
         msg.position = [list(msg.position)[i] for i in order]
-    elif kind == "extra":
-        msg.name = names + ["flaps"]
+    elif kind == 'extra':
+        msg.name = names + ['flaps']
         msg.position = list(msg.position) + [0.2]
 
 
@@ -250,7 +254,7 @@ def _floats(msg):
     """Every float in a message (recursively)."""
     for name in msg.get_fields_and_field_types():
         value = getattr(msg, name)
-        if hasattr(value, "get_fields_and_field_types"):
+        if hasattr(value, 'get_fields_and_field_types'):
             yield from _floats(value)
         elif isinstance(value, float):
             yield value
@@ -258,7 +262,7 @@ def _floats(msg):
             for item in value:
                 if isinstance(item, (float, np.floating)):
                     yield float(item)
-                elif hasattr(item, "get_fields_and_field_types"):
+                elif hasattr(item, 'get_fields_and_field_types'):
                     yield from _floats(item)
 
 
@@ -268,7 +272,7 @@ def _diagnostic_numbers(msg):
             try:
                 yield float(kv.value)
             except ValueError:
-                if kv.value.lower() in ("nan", "inf", "-inf", "infinity"):
+                if kv.value.lower() in ('nan', 'inf', '-inf', 'infinity'):
                     yield math.nan
 
 
@@ -276,7 +280,7 @@ class Outputs:
     """Subscribes, for real, to everything the node publishes; checks every message."""
 
     def __init__(self, context, executor):
-        self.node = rclpy.create_node("robustness_outputs", context=context)
+        self.node = rclpy.create_node('robustness_outputs', context=context)
         self.received = {topic: 0 for topic in OUTPUT_TOPICS}
         self.non_finite = []
         qos = QoSProfile(depth=50_000, reliability=ReliabilityPolicy.RELIABLE)
@@ -293,7 +297,7 @@ class Outputs:
         return check
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rig():
     from rclpy.context import Context
     context = Context()
@@ -307,16 +311,16 @@ def rig():
     while not all(s.get_publisher_count() > 0 for s in outputs.subs) and deadline:
         executor.spin_once(timeout_sec=0.1)
         deadline -= 1
-    callbacks = {sub.topic_name.lstrip("/"): sub.callback for sub in node.subscriptions
-                 if sub.topic_name.lstrip("/") in KINDS}
+    callbacks = {sub.topic_name.lstrip('/'): sub.callback for sub in node.subscriptions
+                 if sub.topic_name.lstrip('/') in KINDS}
     assert set(callbacks) == set(KINDS)
-    reset_client = outputs.node.create_client(Trigger, f"/{node.get_name()}/reset")
+    reset_client = outputs.node.create_client(Trigger, f'/{node.get_name()}/reset')
     while not reset_client.service_is_ready() and deadline:
         executor.spin_once(timeout_sec=0.1)
         deadline -= 1
-    state = {"stream": Stream(), "core": pipeline(), "core_estimates": [], "generated": 0,
-             "examples": 0, "worst_recovery": 0.0, "reset_loop": 0,
-             "reset_client": reset_client}
+    state = {'stream': Stream(), 'core': pipeline(), 'core_estimates': [], 'generated': 0,
+             'examples': 0, 'worst_recovery': 0.0, 'reset_loop': 0,
+             'reset_client': reset_client}
     yield dict(context=context, executor=executor, node=node, outputs=outputs,
                callbacks=callbacks, node_estimates=node_estimates, **state)
     executor.remove_node(node)
@@ -334,48 +338,48 @@ DRAIN_EVERY = 5
 
 def _advance(rig, t_s: float) -> None:
     """Feed the good stream up to ``t_s``; reset node and core where the bag loops."""
-    stream = rig["stream"]
+    stream = rig['stream']
     while stream.peek_time() <= t_s:
-        if stream.index == 0 and stream.loop > rig["reset_loop"]:
-            rig["reset_loop"] = stream.loop
+        if stream.index == 0 and stream.loop > rig['reset_loop']:
+            rig['reset_loop'] = stream.loop
             _reset(rig)
         _feed(rig, [stream.take()])
 
 
 def _reset(rig) -> None:
-    client = rig["reset_client"]
+    client = rig['reset_client']
     future = client.call_async(Trigger.Request())
     for _ in range(200):
         if future.done():
             break
-        rig["executor"].spin_once(timeout_sec=0.05)
+        rig['executor'].spin_once(timeout_sec=0.05)
     assert future.done() and future.result().success
-    rig["core"].estimator.reset()
+    rig['core'].estimator.reset()
 
 
 def _feed(rig, messages) -> None:
-    core = rig["core"]
-    callbacks = rig["callbacks"]
-    published, received = rig["node"].published, rig["outputs"].received
+    core = rig['core']
+    callbacks = rig['callbacks']
+    published, received = rig['node'].published, rig['outputs'].received
     for topic, msg in messages:
         callbacks[topic](serialize_message(msg))     # the node's (raw) subscription callback
-        rig["core_estimates"].extend(core.push_message(topic, msg))
+        rig['core_estimates'].extend(core.push_message(topic, msg))
         if published[TOPIC_FLOW_STATE] - received[TOPIC_FLOW_STATE] >= DRAIN_EVERY:
             _drain(rig)
 
 
 def _drain(rig) -> None:
     """Spin until every message the node published has been received (reliable, in-process)."""
-    published, outputs = rig["node"].published, rig["outputs"]
+    published, outputs = rig['node'].published, rig['outputs']
     spins = 0
     while not all(outputs.received[t] == published[t] for t in OUTPUT_TOPICS):
-        rig["executor"].spin_once(timeout_sec=0.0 if spins < 100 else 0.05)
+        rig['executor'].spin_once(timeout_sec=0.0 if spins < 100 else 0.05)
         spins += 1
-        assert spins < 400, f"outputs not received: {dict(published)} vs {outputs.received}"
+        assert spins < 400, f'outputs not received: {dict(published)} vs {outputs.received}'
 
 
 def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_recovers(rig):
-    stream = rig["stream"]
+    stream = rig['stream']
     x_truth = truth(BAG)
     _advance(rig, 3.0)                                    # start from a running filter
 
@@ -394,36 +398,36 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
         rng.shuffle(slots)
         bad_iter, good_iter = iter(bad), iter(good)
         mixed = [next(bad_iter) if is_bad else next(good_iter) for is_bad in slots]
-        rig["generated"] += len(bad)
+        rig['generated'] += len(bad)
         _feed(rig, mixed)
         resumed = t0 + BURST_S
-        count = len(rig["core_estimates"])
+        count = len(rig['core_estimates'])
         _advance(rig, resumed + RECOVERY_WINDOW_S[1])
-        rig["node"].publish_diagnostics()
+        rig['node'].publish_diagnostics()
         _drain(rig)
-        assert not rig["outputs"].non_finite, rig["outputs"].non_finite[:1]
-        window = [e for e in rig["core_estimates"][count:]
+        assert not rig['outputs'].non_finite, rig['outputs'].non_finite[:1]
+        window = [e for e in rig['core_estimates'][count:]
                   if resumed + RECOVERY_WINDOW_S[0] <= e.t <= resumed + RECOVERY_WINDOW_S[1]]
         assert len(window) >= 40
         t = np.array([e.t for e in window]) - stream.offset_s
-        error = np.array([e.state[0] for e in window]) - x_truth.at(t)["x"]
+        error = np.array([e.state[0] for e in window]) - x_truth.at(t)['x']
         rmse = float(np.sqrt(np.mean(error ** 2)))
-        rig["worst_recovery"] = max(rig["worst_recovery"], rmse)
+        rig['worst_recovery'] = max(rig['worst_recovery'], rmse)
         assert rmse <= X_TARGET, (t0, rmse)
-        rig["examples"] += 1
+        rig['examples'] += 1
 
     one_burst()
-    core, node_estimates = rig["core_estimates"], rig["node_estimates"]
+    core, node_estimates = rig['core_estimates'], rig['node_estimates']
     print(f"\n{rig['examples']} bursts, {rig['generated']} generated messages to each of node "
           f"and core; worst recovery x RMSE {rig['worst_recovery']:.4f}; rejected by reason "
           f"{rig['node'].dropped_counts()}; health {rig['node'].estimator.health['divergences']}"
           f" divergences, {sum(rig['node'].estimator.health['shifts_accepted'].values())} "
           f"shifts accepted, {rig['core'].validator.new_timelines} new time lines")
-    assert rig["generated"] >= (MIN_GENERATED if not EXPLORE else 1)
+    assert rig['generated'] >= (MIN_GENERATED if not EXPLORE else 1)
     assert all(all_finite(e) and np.isfinite(measured_for_publication(e)).all() for e in core)
     assert len(node_estimates) == len(core)
     assert [e.t for e in node_estimates] == [e.t for e in core]
     np.testing.assert_array_equal([e.state for e in node_estimates], [e.state for e in core])
-    assert rig["node"].withheld == 0
-    assert sum(sum(r.values()) for r in rig["node"].dropped_counts().values()) > 0.5 * \
-        rig["generated"]
+    assert rig['node'].withheld == 0
+    assert sum(sum(r.values()) for r in rig['node'].dropped_counts().values()) > 0.5 * \
+        rig['generated']

@@ -14,24 +14,27 @@ import subprocess
 import sys
 import time
 
+from aerostate_ros import records
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import (
+    EstimatorSettings,
+    FlowStateEstimator,
+    ReorderBuffer,
+    resolve_config,
+)
+from aerostate_ros.model import load_model
+from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
-
-from aerostate_ros import records
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import (EstimatorSettings, FlowStateEstimator, ReorderBuffer,
-                                      resolve_config)
-from aerostate_ros.model import load_model
-from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 
 TIMEOUT_S = 10.0
 
@@ -56,7 +59,7 @@ def stream(t0, seconds, frame=records.FRAME_FRD):
 class Harness:
     """An EstimatorNode and a test node sharing one context and executor."""
 
-    def __init__(self, context, parameters=(), namespace=None, name="aerostate_test"):
+    def __init__(self, context, parameters=(), namespace=None, name='aerostate_test'):
         self.context = context
         self.executor = make_executor(context)
         self.estimates = []
@@ -71,28 +74,28 @@ class Harness:
                 Imu, records.TOPIC_IMU, qos_profile_sensor_data),
         }
         self.clock_pub = self.tester.create_publisher(
-            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.coefficients = []
         self.flow_states = []
         self.diagnostics = []
         subs = [
-            self.tester.create_subscription(WrenchStamped, "aero/coefficients",
+            self.tester.create_subscription(WrenchStamped, 'aero/coefficients',
                                             self.coefficients.append, 100),
-            self.tester.create_subscription(JointState, "aero/flow_state",
+            self.tester.create_subscription(JointState, 'aero/flow_state',
                                             self.flow_states.append, 100),
-            self.tester.create_subscription(DiagnosticArray, "/diagnostics",
+            self.tester.create_subscription(DiagnosticArray, '/diagnostics',
                                             self.diagnostics.append, 10),
         ]
         for node in (self.node, self.tester):
             self.executor.add_node(node)
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
                         and all(s.get_publisher_count() > 0 for s in subs),
-                        "inputs and outputs matched")
+                        'inputs and outputs matched')
 
     def spin_until(self, done, what):
         deadline = time.monotonic() + TIMEOUT_S
         while not done():
-            assert time.monotonic() < deadline, f"timed out waiting for: {what}"
+            assert time.monotonic() < deadline, f'timed out waiting for: {what}'
             self.executor.spin_once(timeout_sec=0.05)
 
     def send(self, topic, msg):
@@ -100,7 +103,7 @@ class Harness:
         monitor = self.node.inputs[topic]
         before = monitor.received
         self.pubs[topic].publish(msg)
-        self.spin_until(lambda: monitor.received > before, f"{topic} delivered")
+        self.spin_until(lambda: monitor.received > before, f'{topic} delivered')
 
     def send_all(self, messages):
         for topic, msg in messages:
@@ -111,14 +114,14 @@ class Harness:
         msg.clock = records.seconds_to_stamp(t)
         self.clock_pub.publish(msg)
         self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= int(round(t * 1e9)),
-                        f"/clock at {t} s")
+                        f'/clock at {t} s')
 
     def wait_for_diagnostics(self, after_stamp_s):
         def latest_is_late_enough():
             return self.diagnostics and records.stamp_to_seconds(
                 self.diagnostics[-1].header.stamp) >= after_stamp_s
-        self.spin_until(latest_is_late_enough, f"/diagnostics stamped at {after_stamp_s} s")
-        return {s.name.split(": ", 1)[1]: s for s in self.diagnostics[-1].status}
+        self.spin_until(latest_is_late_enough, f'/diagnostics stamped at {after_stamp_s} s')
+        return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}
 
     def close(self):
         for node in (self.node, self.tester):
@@ -149,12 +152,12 @@ def values(diagnostic_status):
 
 def _client(h):
     client = AsyncParameterClient(h.tester, h.node.get_fully_qualified_name())
-    h.spin_until(lambda: client.services_are_ready(), "parameter services")
+    h.spin_until(lambda: client.services_are_ready(), 'parameter services')
     return client
 
 
 def _call(h, future):
-    h.spin_until(future.done, "parameter service reply")
+    h.spin_until(future.done, 'parameter service reply')
     return future.result()
 
 
@@ -169,9 +172,9 @@ def test_parameters_are_declared_from_the_settings_metadata(harness):
     got_values = _call(h, client.get_parameters(list(keys))).values
     for (name, meta), value in zip(EstimatorSettings.parameters(), got_values):
         d = descriptors[name]
-        assert d.description.startswith(meta["description"]), name
-        assert d.read_only == (not meta["runtime"]), name
-        low, high = meta["range"]
+        assert d.description.startswith(meta['description']), name
+        assert d.read_only == (not meta['runtime']), name
+        low, high = meta['range']
         if isinstance(defaults[name], float):
             assert value.double_value == defaults[name], name
             ranges = [(r.from_value, r.to_value) for r in d.floating_point_range]
@@ -179,12 +182,12 @@ def test_parameters_are_declared_from_the_settings_metadata(harness):
         elif isinstance(defaults[name], int):
             assert value.integer_value == defaults[name], name
             assert [(r.from_value, r.to_value) for r in d.integer_range] == [(low, high)], name
-        elif meta["choices"]:
-            assert "one of: " + ", ".join(meta["choices"]) in d.additional_constraints, name
+        elif meta['choices']:
+            assert 'one of: ' + ', '.join(meta['choices']) in d.additional_constraints, name
     # spot checks against the packaged file, independent of the metadata walk above
-    assert descriptors["gate"].floating_point_range[0].from_value == 1.0
-    assert descriptors["model_config"].read_only
-    assert not descriptors["x_process_noise"].read_only
+    assert descriptors['gate'].floating_point_range[0].from_value == 1.0
+    assert descriptors['model_config'].read_only
+    assert not descriptors['x_process_noise'].read_only
 
 
 def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(harness):
@@ -194,16 +197,16 @@ def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(har
     def set_one(name, value):
         return _call(h, client.set_parameters([Parameter(name, value=value)])).results[0]
 
-    assert set_one("gate", 3.0).successful
+    assert set_one('gate', 3.0).successful
     assert h.node.estimator.settings.gate == 3.0
-    assert h.node.get_parameter("gate").value == 3.0
-    assert set_one("boom_position_m", [7.0, 0.0, 0.1]).successful       # a double array
+    assert h.node.get_parameter('gate').value == 3.0
+    assert set_one('boom_position_m', [7.0, 0.0, 0.1]).successful       # a double array
     assert h.node.estimator.settings.boom_position_m == (7.0, 0.0, 0.1)
 
     refused = {
-        "gate": -1.0,                       # outside the declared range (rclpy checks)
-        "margin_error": 0.9,                # in range, but above margin_warn (EstimatorSettings)
-        "model_config": "naca0015.yaml",    # structure: start-up only (read-only)
+        'gate': -1.0,                       # outside the declared range (rclpy checks)
+        'margin_error': 0.9,                # in range, but above margin_warn (EstimatorSettings)
+        'model_config': 'naca0015.yaml',    # structure: start-up only (read-only)
     }
     for name, value in refused.items():
         result = set_one(name, value)
@@ -211,47 +214,47 @@ def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(har
         assert name in result.reason, (name, result.reason)
     # ROS parameters are statically typed: rclpy refuses an integer for a double
     # before the node sees it (its reason names the types; the result is per parameter)
-    result = set_one("x_process_noise", 1)
-    assert not result.successful and "type" in result.reason
+    result = set_one('x_process_noise', 1)
+    assert not result.successful and 'type' in result.reason
     assert h.node.estimator.settings.gate == 3.0
     assert h.node.estimator.settings.margin_error == EstimatorSettings.default().margin_error
 
 
 def test_a_params_file_in_the_format_of_config_estimator_yaml_sets_the_parameters(
         repo_root, write_yaml):
-    import yaml
     from rclpy.context import Context
+    import yaml
 
-    data = yaml.safe_load((repo_root / "config" / "estimator.yaml").read_text())
-    data["aerostate_estimator"]["ros__parameters"].update(gate=4.5, reorder_window_s=0.05)
-    path = write_yaml(data, name="estimator.yaml")
+    data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
+    data['aerostate_estimator']['ros__parameters'].update(gate=4.5, reorder_window_s=0.05)
+    path = write_yaml(data, name='estimator.yaml')
     context = Context()
-    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context)
     try:
         node = EstimatorNode(context=context)
         assert node.settings.gate == 4.5 and node.estimator.settings.gate == 4.5
         assert node.reorder.window_s == 0.05
-        assert node.get_parameter("gate").value == 4.5
+        assert node.get_parameter('gate').value == 4.5
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
 
 
 def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
-    with pytest.raises(AerostateError, match=r"^parameter gate: .*out of range"):
-        EstimatorNode(context=ros_context, parameter_overrides=[Parameter("gate", value=500.0)])
-    with pytest.raises(AerostateError, match=r"margin_error"):
+    with pytest.raises(AerostateError, match=r'^parameter gate: .*out of range'):
+        EstimatorNode(context=ros_context, parameter_overrides=[Parameter('gate', value=500.0)])
+    with pytest.raises(AerostateError, match=r'margin_error'):
         EstimatorNode(context=ros_context, parameter_overrides=[
-            Parameter("margin_error", value=0.6), Parameter("margin_warn", value=0.4)])
+            Parameter('margin_error', value=0.6), Parameter('margin_warn', value=0.4)])
     # every problem at once
     with pytest.raises(AerostateError) as raised:
         EstimatorNode(context=ros_context, parameter_overrides=[
-            Parameter("gate", value=0.1), Parameter("imu_timeout_s", value="fast"),
-            Parameter("margin_error", value=0.9)])
+            Parameter('gate', value=0.1), Parameter('imu_timeout_s', value='fast'),
+            Parameter('margin_error', value=0.9)])
     message = str(raised.value)
-    assert "\n" not in message
-    for name in ("gate", "imu_timeout_s", "margin_error"):
-        assert f"{name}:" in message, message
+    assert '\n' not in message
+    for name in ('gate', 'imu_timeout_s', 'margin_error'):
+        assert f'{name}:' in message, message
 
 
 # -- service --------------------------------------------------------------------
@@ -276,15 +279,15 @@ def test_reset_service_reinitialises_the_filter(harness):
     h = harness()
     before, after = stream(0.0, 0.5), stream(0.5, 0.3)
     h.send_all(before)
-    assert h.node.estimator.health["initialized"]
-    client = h.tester.create_client(Trigger, "/aerostate_estimator/reset")
-    h.spin_until(client.service_is_ready, "~/reset service")
+    assert h.node.estimator.health['initialized']
+    client = h.tester.create_client(Trigger, '/aerostate_estimator/reset')
+    h.spin_until(client.service_is_ready, '~/reset service')
     response = _call(h, client.call_async(Trigger.Request()))
     assert response.success, response.message
     health = h.node.estimator.health
-    assert health["resets"] == 1 and not health["initialized"]
+    assert health['resets'] == 1 and not health['initialized']
     h.send_all(after)
-    assert h.node.estimator.health["initialized"]
+    assert h.node.estimator.health['initialized']
     # the same as the core reset at that point of the stream, and not as no reset
     expected = core_pipeline(before + after, reset_before=len(before))
     without_reset = core_pipeline(before + after)
@@ -297,8 +300,8 @@ def test_reset_service_reinitialises_the_filter(harness):
 # -- frames ---------------------------------------------------------------------
 
 def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped(harness):
-    frd = harness(namespace="frd", name="tester_frd")
-    flu = harness(namespace="flu", name="tester_flu")
+    frd = harness(namespace='frd', name='tester_frd')
+    flu = harness(namespace='flu', name='tester_flu')
     frd.send_all(stream(0.0, 0.4, records.FRAME_FRD))
     flu.send_all(stream(0.0, 0.4, records.FRAME_FLU))
     assert len(frd.estimates) > 50
@@ -309,7 +312,7 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
         np.testing.assert_array_equal(a.coefficients, b.coefficients)
         np.testing.assert_array_equal(a.measured, b.measured)
     # the published messages are the estimates
-    frd.spin_until(lambda: len(frd.coefficients) == len(frd.estimates), "coefficients received")
+    frd.spin_until(lambda: len(frd.coefficients) == len(frd.estimates), 'coefficients received')
     last = frd.coefficients[-1]
     assert last.header.frame_id == records.FRAME_FRD
     assert records.coefficients_from_msg(last).values.tolist() == \
@@ -317,24 +320,24 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
 
     count = len(frd.estimates)
     topic, msg = stream(0.4, 0.005)[-1]          # an IMU message
-    msg.header.frame_id = "imu_link"
+    msg.header.frame_id = 'imu_link'
     frd.send(topic, msg)
     assert len(frd.estimates) == count
     frd.node.publish_diagnostics()
-    frd.spin_until(lambda: frd.diagnostics, "/diagnostics")
-    imu_status = {s.name: s for s in frd.diagnostics[-1].status}["aerostate_estimator: input imu"]
+    frd.spin_until(lambda: frd.diagnostics, '/diagnostics')
+    imu_status = {s.name: s for s in frd.diagnostics[-1].status}['aerostate_estimator: input imu']
     assert imu_status.level == DiagnosticStatus.WARN
-    assert values(imu_status)["dropped_unknown_frame"] == "1"
-    assert "imu_link" in imu_status.message
+    assert values(imu_status)['dropped_unknown_frame'] == '1'
+    assert 'imu_link' in imu_status.message
 
 
 def test_online_time_constants_are_published_on_flow_state(harness):
-    h = harness(Parameter("tau_online_std", value=0.3))
+    h = harness(Parameter('tau_online_std', value=0.3))
     h.send_all(stream(0.0, 0.2))
     h.spin_until(lambda: h.flow_states and len(h.flow_states) == len(h.estimates),
-                 "flow states received")
+                 'flow states received')
     msg, estimate = h.flow_states[-1], h.estimates[-1]
-    assert list(msg.name) == list(estimate.state_names) + ["tau1", "tau2"]
+    assert list(msg.name) == list(estimate.state_names) + ['tau1', 'tau2']
     n = len(estimate.state_names)
     assert list(msg.position[n:]) == list(estimate.time_constants.values())
     assert list(msg.effort[n:]) == list(estimate.time_constant_std.values())
@@ -344,7 +347,7 @@ def test_online_time_constants_are_published_on_flow_state(harness):
 # -- time: sim time, staleness, reorder window ------------------------------------
 
 def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
-    h = harness(Parameter("use_sim_time", value=True))
+    h = harness(Parameter('use_sim_time', value=True))
     messages = stream(0.5, 0.4)
     for topic, msg in messages:               # /clock follows the data, 100 Hz
         t = records.stamp_to_seconds(msg.header.stamp)
@@ -354,23 +357,23 @@ def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
     assert not h.estimates[-1].stale
     # air data stops; the IMU goes on past air_data_timeout_s (0.1 s)
     imu_only = [(topic, msg) for topic, msg in stream(0.9, 0.3) if topic == records.TOPIC_IMU]
-    predict_only_before = h.node.estimator.health["predict_only"]
+    predict_only_before = h.node.estimator.health['predict_only']
     for topic, msg in imu_only:
         h.set_clock(records.stamp_to_seconds(msg.header.stamp))
         h.send(topic, msg)
-    assert h.estimates[-1].stale == ("air_data",)
-    assert h.node.estimator.health["predict_only"] > predict_only_before
+    assert h.estimates[-1].stale == ('air_data',)
+    assert h.node.estimator.health['predict_only'] > predict_only_before
     # the diagnostics timer runs on /clock: it fired at 1 s of sim time
     statuses = h.wait_for_diagnostics(1.0)
     stamp = records.stamp_to_seconds(h.diagnostics[-1].header.stamp)
     assert 1.0 <= stamp < 1.2
     h.set_clock(2.0)
     statuses = h.wait_for_diagnostics(2.0)
-    assert statuses["input air_data"].level == DiagnosticStatus.STALE
-    assert "no data for" in statuses["input air_data"].message
-    assert statuses["input imu"].level == DiagnosticStatus.STALE   # 0.8 s without IMU by now
-    assert statuses["filter"].level == DiagnosticStatus.STALE
-    assert statuses["input air_data/dynamic_pressure"].level == DiagnosticStatus.OK  # optional
+    assert statuses['input air_data'].level == DiagnosticStatus.STALE
+    assert 'no data for' in statuses['input air_data'].message
+    assert statuses['input imu'].level == DiagnosticStatus.STALE   # 0.8 s without IMU by now
+    assert statuses['filter'].level == DiagnosticStatus.STALE
+    assert statuses['input air_data/dynamic_pressure'].level == DiagnosticStatus.OK  # optional
 
 
 def test_reorder_window_sorts_late_inputs_and_drops_older_ones(harness):
@@ -393,17 +396,17 @@ def test_reorder_window_sorts_late_inputs_and_drops_older_ones(harness):
     assert [e.t for e in h.estimates] == sorted(e.t for e in h.estimates)
     assert len(h.estimates) == len(imu)
     h.node.publish_diagnostics()
-    h.spin_until(lambda: h.diagnostics, "/diagnostics")
-    filter_status = {s.name: s for s in h.diagnostics[-1].status}["aerostate_estimator: filter"]
-    assert values(filter_status)["dropped_reorder_window"] == "1"
+    h.spin_until(lambda: h.diagnostics, '/diagnostics')
+    filter_status = {s.name: s for s in h.diagnostics[-1].status}['aerostate_estimator: filter']
+    assert values(filter_status)['dropped_reorder_window'] == '1'
 
 
 # -- the executable -----------------------------------------------------------------
 
 def _run_module(*args, **kwargs):
     return subprocess.Popen(
-        [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
-                               "sys.exit(main())", *args],
+        [sys.executable, '-c', 'import sys; from aerostate_ros.ros.estimator_node import main; '
+                               'sys.exit(main())', *args],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         **kwargs)
 
@@ -411,9 +414,9 @@ def _run_module(*args, **kwargs):
 def test_main_stops_cleanly_on_ctrl_c(ros_context):
     proc = _run_module()
     try:
-        probe = rclpy.create_node("aerostate_probe", context=ros_context)
-        client = probe.create_client(Trigger, "/aerostate_estimator/reset")
-        assert client.wait_for_service(timeout_sec=30.0), "the node did not come up"
+        probe = rclpy.create_node('aerostate_probe', context=ros_context)
+        client = probe.create_client(Trigger, '/aerostate_estimator/reset')
+        assert client.wait_for_service(timeout_sec=30.0), 'the node did not come up'
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -421,29 +424,29 @@ def test_main_stops_cleanly_on_ctrl_c(ros_context):
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err
-    assert "Traceback" not in err and "Traceback" not in out, err
+    assert 'Traceback' not in err and 'Traceback' not in out, err
 
 
 def test_main_reports_a_bad_parameter_in_one_line(repo_root, write_yaml):
     import yaml
 
-    data = yaml.safe_load((repo_root / "config" / "estimator.yaml").read_text())
-    data["aerostate_estimator"]["ros__parameters"]["imu_timeout_s"] = -1.0
-    path = write_yaml(data, name="estimator.yaml")
-    for args in (("-p", "gate:=500.0"), ("--params-file", str(path))):
-        proc = _run_module("--ros-args", *args)
+    data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
+    data['aerostate_estimator']['ros__parameters']['imu_timeout_s'] = -1.0
+    path = write_yaml(data, name='estimator.yaml')
+    for args in (('-p', 'gate:=500.0'), ('--params-file', str(path))):
+        proc = _run_module('--ros-args', *args)
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 2, err
         lines = err.strip().splitlines()
-        name = "gate" if args[0] == "-p" else "imu_timeout_s"
-        assert len(lines) == 1 and lines[0].startswith(f"estimator: error: parameter {name}"), err
-        assert "Traceback" not in err
+        name = 'gate' if args[0] == '-p' else 'imu_timeout_s'
+        assert len(lines) == 1 and lines[0].startswith(f'estimator: error: parameter {name}'), err
+        assert 'Traceback' not in err
 
 
 def test_main_help_lists_the_parameters():
-    proc = _run_module("--help")
+    proc = _run_module('--help')
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    assert out.startswith("usage: estimator")
+    assert out.startswith('usage: estimator')
     for name, meta in EstimatorSettings.parameters():
-        assert name in out and meta["description"] in out.replace("\n      ", " ")
+        assert name in out and meta['description'] in out.replace('\n      ', ' ')

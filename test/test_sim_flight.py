@@ -6,49 +6,58 @@ that read them; the whole file takes about ten seconds.
 
 import math
 
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model import COEFFICIENTS, load_model
+from aerostate_ros.model.base import INPUT_NAMES, Inputs
+from aerostate_ros.sim.flight import (
+    FLIGHT_PRESETS,
+    FlightHistory,
+    get_flight_preset,
+    simulate_flight,
+)
+from aerostate_ros.sim.flight_jsbsim import (
+    ControlCommand,
+    ELEVATOR,
+    FlightSimulation,
+    fly,
+    FT,
+    SLUG,
+)
 import numpy as np
 import pytest
 import yaml
 
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.model import COEFFICIENTS, load_model
-from aerostate_ros.model.base import INPUT_NAMES, Inputs
-from aerostate_ros.sim.flight import (FLIGHT_PRESETS, FlightHistory, get_flight_preset,
-                                      simulate_flight)
-from aerostate_ros.sim.flight_jsbsim import (ELEVATOR, FT, SLUG, ControlCommand,
-                                             FlightSimulation, fly)
-
 DEG = math.pi / 180.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def config_path(repo_root):
-    return repo_root / "config" / "generic_fighter.yaml"
+    return repo_root / 'config' / 'generic_fighter.yaml'
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def fighter(config_path):
     return load_model(config_path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def pitch_up_90(config_path):
-    return simulate_flight("pitch_up_90", config_path=config_path)
+    return simulate_flight('pitch_up_90', config_path=config_path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def pitch_up_60(config_path):
-    return simulate_flight("pitch_up_60", config_path=config_path)
+    return simulate_flight('pitch_up_60', config_path=config_path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def aileron_doublet(config_path):
-    return simulate_flight("aileron_doublet", duration=6.0, config_path=config_path)
+    return simulate_flight('aileron_doublet', duration=6.0, config_path=config_path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def roll_oscillation(config_path):
-    return simulate_flight("roll_oscillation_35", config_path=config_path)
+    return simulate_flight('roll_oscillation_35', config_path=config_path)
 
 
 # --- the aircraft definition ----------------------------------------------------
@@ -56,10 +65,10 @@ def roll_oscillation(config_path):
 def test_definition_matches_the_configuration(fighter):
     sim = FlightSimulation(fighter)
     fdm = sim.fdm
-    assert fdm["metrics/Sw-sqft"] * FT ** 2 == pytest.approx(fighter.geometry.area_m2, rel=1e-6)
-    assert fdm["metrics/cbarw-ft"] * FT == pytest.approx(fighter.geometry.chord_m, rel=1e-6)
-    assert fdm["metrics/bw-ft"] * FT == pytest.approx(fighter.geometry.span_m, rel=1e-6)
-    assert fdm["inertia/mass-slugs"] * SLUG == pytest.approx(fighter.mass.mass_kg, rel=1e-6)
+    assert fdm['metrics/Sw-sqft'] * FT ** 2 == pytest.approx(fighter.geometry.area_m2, rel=1e-6)
+    assert fdm['metrics/cbarw-ft'] * FT == pytest.approx(fighter.geometry.chord_m, rel=1e-6)
+    assert fdm['metrics/bw-ft'] * FT == pytest.approx(fighter.geometry.span_m, rel=1e-6)
+    assert fdm['inertia/mass-slugs'] * SLUG == pytest.approx(fighter.mass.mass_kg, rel=1e-6)
     J = sim.inertia_tensor()
     np.testing.assert_allclose(J, fighter.mass.inertia, rtol=1e-6, atol=1e-6 * fighter.mass.Ixx)
     assert J[0, 2] < 0.0            # tensor element −Ixz with Ixz = ∫xz dm > 0 in the config
@@ -67,27 +76,27 @@ def test_definition_matches_the_configuration(fighter):
 
 def test_a_mismatching_configuration_is_refused(config_path, write_yaml):
     data = yaml.safe_load(config_path.read_text())
-    data["mass"]["mass_kg"] *= 1.01
-    with pytest.raises(AerostateError, match=r"does not match the configuration: mass\.mass_kg"):
+    data['mass']['mass_kg'] *= 1.01
+    with pytest.raises(AerostateError, match=r'does not match the configuration: mass\.mass_kg'):
         FlightSimulation(load_model(write_yaml(data)))
     data = yaml.safe_load(config_path.read_text())
-    data["name"] = "no_such_aircraft"
-    with pytest.raises(AerostateError, match="no JSBSim aircraft definition"):
-        FlightSimulation(load_model(write_yaml(data, name="other.yaml")))
+    data['name'] = 'no_such_aircraft'
+    with pytest.raises(AerostateError, match='no JSBSim aircraft definition'):
+        FlightSimulation(load_model(write_yaml(data, name='other.yaml')))
 
 
 def test_bad_requests_are_refused(repo_root, fighter):
-    with pytest.raises(AerostateError, match="needs an aircraft"):
-        FlightSimulation(load_model(repo_root / "config" / "naca0015.yaml"))
-    with pytest.raises(AerostateError, match="rate_hz"):
+    with pytest.raises(AerostateError, match='needs an aircraft'):
+        FlightSimulation(load_model(repo_root / 'config' / 'naca0015.yaml'))
+    with pytest.raises(AerostateError, match='rate_hz'):
         FlightSimulation(fighter, rate_hz=10.0)
     with pytest.raises(AerostateError, match="unknown flight preset 'loop'"):
-        simulate_flight("loop")
-    with pytest.raises(AerostateError, match="duration"):
-        simulate_flight("pitch_up_60", duration=-1.0)
-    with pytest.raises(AerostateError, match="seed"):
-        simulate_flight("pitch_up_60", seed=-3)
-    with pytest.raises(AerostateError, match="trim"):
+        simulate_flight('loop')
+    with pytest.raises(AerostateError, match='duration'):
+        simulate_flight('pitch_up_60', duration=-1.0)
+    with pytest.raises(AerostateError, match='seed'):
+        simulate_flight('pitch_up_60', seed=-3)
+    with pytest.raises(AerostateError, match='trim'):
         FlightSimulation(fighter).trim(3000.0, 89.0 * DEG)
 
 
@@ -100,7 +109,7 @@ def _jsbsim_coefficients(h: FlightHistory) -> np.ndarray:
     return np.column_stack([h.aero_force / qS[:, None], h.aero_moment / (qS[:, None] * lengths)])
 
 
-@pytest.mark.parametrize("which", ["pitch_up_90", "aileron_doublet"])
+@pytest.mark.parametrize('which', ['pitch_up_90', 'aileron_doublet'])
 def test_jsbsim_coefficients_are_the_library_outputs(which, request, fighter):
     """JSBSim's loads and the library, driven by the same α(t), V(t), … agree to 1e-6."""
     h = request.getfixturevalue(which)
@@ -112,7 +121,7 @@ def test_jsbsim_coefficients_are_the_library_outputs(which, request, fighter):
     np.testing.assert_allclose(_jsbsim_coefficients(h), library, rtol=0, atol=1e-6)
     np.testing.assert_allclose(h.coefficients, library, rtol=0, atol=1e-9)
     np.testing.assert_allclose(h.flow_states, states, rtol=0, atol=1e-9)
-    excited = [0, 2, 4] if which == "pitch_up_90" else [1, 3, 5]     # C_X, C_Z, C_m or C_Y, C_l, C_n
+    excited = [0, 2, 4] if which == 'pitch_up_90' else [1, 3, 5]     # C_X, C_Z, C_m or C_Y, C_l, C_n
     assert np.ptp(library[:, excited], axis=0).min() > 0.005
 
 
@@ -171,10 +180,10 @@ def test_trim_holds_without_input(fighter):
     assert abs(trim.elevator) < ELEVATOR.limit and 0.0 < trim.throttle < 1.0
     hold = ControlCommand(trim.elevator, throttle=trim.throttle)
     arrays = fly(sim, trim, lambda state: hold, 4 * 400 + 1)
-    assert np.abs(arrays["alpha"] - trim.alpha).max() < 1e-3 * DEG
-    assert np.abs(arrays["q"]).max() < 1e-4
-    assert np.abs(arrays["airspeed"] - trim.airspeed).max() < 0.05
-    assert np.abs(arrays["x"] - arrays["x"][0]).max() < 1e-6
+    assert np.abs(arrays['alpha'] - trim.alpha).max() < 1e-3 * DEG
+    assert np.abs(arrays['q']).max() < 1e-4
+    assert np.abs(arrays['airspeed'] - trim.airspeed).max() < 0.05
+    assert np.abs(arrays['x'] - arrays['x'][0]).max() < 1e-6
 
 
 def test_pitch_ups_reach_their_alpha_max_and_recover(pitch_up_60, pitch_up_90, fighter):
@@ -190,7 +199,7 @@ def test_pitch_ups_reach_their_alpha_max_and_recover(pitch_up_60, pitch_up_90, f
 
 
 def test_stall_approach_reaches_35_deg_quasi_steadily(config_path):
-    h = simulate_flight("stall_approach_35", config_path=config_path)
+    h = simulate_flight('stall_approach_35', config_path=config_path)
     assert 33.0 * DEG < h.alpha.max() < 38.0 * DEG
     near = h.alpha > 33.0 * DEG
     assert near.sum() / h.rate_hz > 3.0
@@ -199,13 +208,13 @@ def test_stall_approach_reaches_35_deg_quasi_steadily(config_path):
     assert h.alpha[-1] < 12.0 * DEG
 
 
-@pytest.mark.parametrize("name", ["elevator_doublet", "aileron_doublet"])
+@pytest.mark.parametrize('name', ['elevator_doublet', 'aileron_doublet'])
 def test_doublets_stay_in_attached_flow(name, config_path, aileron_doublet):
-    h = (aileron_doublet if name == "aileron_doublet"
+    h = (aileron_doublet if name == 'aileron_doublet'
          else simulate_flight(name, duration=6.0, config_path=config_path))
     assert np.all(np.abs(h.alpha - 5.0 * DEG) < 4.0 * DEG)
     assert h.x.min() > 0.99
-    response = h.q if name == "elevator_doublet" else h.p
+    response = h.q if name == 'elevator_doublet' else h.p
     assert response.max() > 0.05 and response.min() < -0.05
 
 
@@ -222,7 +231,7 @@ def test_roll_oscillation_alternates_roll_rate_at_35_deg(roll_oscillation):
 # --- the history ----------------------------------------------------------------
 
 def test_same_seed_same_flight_other_seed_other_flight(config_path):
-    runs = [simulate_flight("pitch_up_60", duration=2.0, seed=seed, config_path=config_path)
+    runs = [simulate_flight('pitch_up_60', duration=2.0, seed=seed, config_path=config_path)
             for seed in (7, 7, 8)]
     for name in FlightHistory.__dataclass_fields__:
         a, b = getattr(runs[0], name), getattr(runs[1], name)
@@ -232,7 +241,7 @@ def test_same_seed_same_flight_other_seed_other_flight(config_path):
 
 def test_history_layout_and_progress(config_path):
     fractions = []
-    h = simulate_flight("elevator_doublet", duration=0.5, rate_hz=200.0,
+    h = simulate_flight('elevator_doublet', duration=0.5, rate_hz=200.0,
                         config_path=config_path, progress=fractions.append)
     assert len(h) == 101
     np.testing.assert_array_equal(h.t, np.arange(101) / 200.0)

@@ -1,16 +1,19 @@
 """Sensor models (aerostate_ros.sim.sensors): statistics, boom, stamps, covariance, spec."""
 
-import math
 from dataclasses import replace
-
-import numpy as np
-import pytest
+import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.sim.sensors import (FLIGHT_SENSORS, SensorSpec, air_data_jacobian,
-                                       synthesize_sensors)
+from aerostate_ros.sim.sensors import (
+    air_data_jacobian,
+    FLIGHT_SENSORS,
+    SensorSpec,
+    synthesize_sensors,
+)
 from aerostate_ros.sim.truth import TruthHistory
+import numpy as np
+import pytest
 
 DEG = math.pi / 180.0
 DURATION = 20.0
@@ -33,15 +36,15 @@ def steady_truth(duration=DURATION, rate_hz=400.0):
         dynamic_pressure=0.5 * RHO * V ** 2 * ones, density=RHO * ones,
         flow_state=0.9 * ones[:, None], flow_state_rate=0 * ones[:, None],
         coefficients=np.array([0.01, 0.0, -0.6, 0.0, -0.02, 0.0]) * ones[:, None],
-        thrust=np.zeros((n, 3)), flow_state_names=("x",))
+        thrust=np.zeros((n, 3)), flow_state_names=('x',))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def truth():
     return steady_truth()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def streams(truth):
     return synthesize_sensors(truth, FLIGHT_SENSORS, seed=7)
 
@@ -64,8 +67,8 @@ def test_same_seed_same_samples_other_seed_other_samples(truth, streams):
     assert streams.errors == again.errors != other.errors
 
 
-@pytest.mark.parametrize("name, rate", [("air_data", "air_data_rate_hz"), ("imu", "imu_rate_hz"),
-                                        ("controls", "controls_rate_hz")])
+@pytest.mark.parametrize('name, rate', [('air_data', 'air_data_rate_hz'), ('imu', 'imu_rate_hz'),
+                                        ('controls', 'controls_rate_hz')])
 def test_stamps_strictly_increasing_with_bounded_jitter(streams, name, rate):
     f = getattr(FLIGHT_SENSORS, rate)
     t = times(getattr(streams, name))
@@ -159,7 +162,7 @@ def test_controls_and_truth_topics(truth, streams):
     assert t[-1] == pytest.approx(DURATION)
     assert all(np.array_equal(r.values, truth.coefficients[0]) for r in streams.truth_coefficients)
     assert all(np.allclose(r.velocity, truth.velocity[0]) for r in streams.truth_air_data)
-    assert streams.truth_flow_state[0].names == ("x",)
+    assert streams.truth_flow_state[0].names == ('x',)
     assert streams.balance == []
 
 
@@ -172,7 +175,7 @@ def test_balance_keeps_undescribed_components_nan(truth):
     assert np.std(values[:, 2]) == pytest.approx(FLIGHT_SENSORS.balance_force_noise, rel=0.15)
     partial = steady_truth(duration=2.0)
     partial.coefficients[:10, 1] = np.nan
-    with pytest.raises(AerostateError, match="NaN only in part"):
+    with pytest.raises(AerostateError, match='NaN only in part'):
         synthesize_sensors(partial, FLIGHT_SENSORS, seed=1)
 
 
@@ -182,7 +185,7 @@ def test_messages_are_in_stamp_order_with_the_contract_types(streams):
     assert stamps == sorted(stamps)
     types = {}
     for stamp, topic, msg in messages:
-        types.setdefault(topic, type(msg).__module__.split(".")[0] + "/msg/" + type(msg).__name__)
+        types.setdefault(topic, type(msg).__module__.split('.')[0] + '/msg/' + type(msg).__name__)
         assert stamp == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
     assert types == records.TOPIC_TYPES
     first_air = next(msg for _, topic, msg in messages if topic == records.TOPIC_AIR_DATA)
@@ -191,8 +194,8 @@ def test_messages_are_in_stamp_order_with_the_contract_types(streams):
 
 
 def test_spec_yaml_round_trip_and_units():
-    spec = FLIGHT_SENSORS.with_mapping({"vane_noise_deg": 0.3, "boom_position_m": [5, 0, -0.5],
-                                        "gyro_noise_density_deg_s_rthz": 0.01})
+    spec = FLIGHT_SENSORS.with_mapping({'vane_noise_deg': 0.3, 'boom_position_m': [5, 0, -0.5],
+                                        'gyro_noise_density_deg_s_rthz': 0.01})
     assert spec.vane_noise == pytest.approx(0.3 * DEG)
     assert spec.boom_position == (5.0, 0.0, -0.5)
     assert spec.gyro_noise_density == pytest.approx(0.01 * DEG)
@@ -200,19 +203,19 @@ def test_spec_yaml_round_trip_and_units():
     assert FLIGHT_SENSORS.with_mapping(None) is FLIGHT_SENSORS
 
 
-@pytest.mark.parametrize("mapping, message", [
-    ({"vane_noise": 0.1}, "unknown key vane_noise"),
-    ({"vane_noise_deg": "small"}, "sensors.vane_noise_deg: must be a number"),
-    ({"vane_noise_deg": -1.0}, "sensors.vane_noise_deg: must be a non-negative number"),
-    ({"imu_rate_hz": 0.0}, "sensors.imu_rate_hz: must be positive"),
-    ({"boom_position_m": [1, 2]}, "sensors.boom_position_m: must be a list of 3 numbers"),
-    ({"stamp_jitter_s": 0.01}, "sensors.stamp_jitter_s: must be below half"),
-    ([1, 2], "sensors: expected a mapping"),
+@pytest.mark.parametrize('mapping, message', [
+    ({'vane_noise': 0.1}, 'unknown key vane_noise'),
+    ({'vane_noise_deg': 'small'}, 'sensors.vane_noise_deg: must be a number'),
+    ({'vane_noise_deg': -1.0}, 'sensors.vane_noise_deg: must be a non-negative number'),
+    ({'imu_rate_hz': 0.0}, 'sensors.imu_rate_hz: must be positive'),
+    ({'boom_position_m': [1, 2]}, 'sensors.boom_position_m: must be a list of 3 numbers'),
+    ({'stamp_jitter_s': 0.01}, 'sensors.stamp_jitter_s: must be below half'),
+    ([1, 2], 'sensors: expected a mapping'),
 ])
 def test_spec_errors_name_the_key(mapping, message):
     with pytest.raises(AerostateError, match=message) as info:
-        FLIGHT_SENSORS.with_mapping(mapping, source="cfg.yaml")
-    assert str(info.value).startswith("cfg.yaml: ") and "\n" not in str(info.value)
+        FLIGHT_SENSORS.with_mapping(mapping, source='cfg.yaml')
+    assert str(info.value).startswith('cfg.yaml: ') and '\n' not in str(info.value)
 
 
 def test_spec_defaults_are_valid():

@@ -2,32 +2,31 @@
 
 import math
 
-import numpy as np
-import pytest
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import load_model
 from aerostate_ros.model.config import read_yaml
 from aerostate_ros.sim import tunnel
 from aerostate_ros.sim.presets import AIRFOIL_RAMPS, FREE_PITCH_RIG
+import numpy as np
+import pytest
 
 DEG = math.pi / 180.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def delta_wing(repo_root):
-    return load_model(repo_root / "config" / "delta_wing_a15_wind.yaml")
+    return load_model(repo_root / 'config' / 'delta_wing_a15_wind.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def airfoil(repo_root):
-    return load_model(repo_root / "config" / "naca0015.yaml")
+    return load_model(repo_root / 'config' / 'naca0015.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def free_pitch(repo_root):
-    config = read_yaml(repo_root / "config" / "generic_fighter.yaml")
-    model = FREE_PITCH_RIG.scaled_model(config, "generic_fighter.yaml")
+    config = read_yaml(repo_root / 'config' / 'generic_fighter.yaml')
+    model = FREE_PITCH_RIG.scaled_model(config, 'generic_fighter.yaml')
     return model, tunnel.free_pitch_release(model, FREE_PITCH_RIG, 5.0)
 
 
@@ -42,7 +41,7 @@ def harmonic_fit(t, signal, omega):
 def test_lift_and_body_coefficients_round_trip(airfoil):
     alpha = np.radians([0.0, 10.0, 25.0])
     lift = np.array([0.0, 1.0, 0.8])
-    body = tunnel.body_coefficients(airfoil, alpha, {"C_L": lift, "C_m": -0.25 * lift})
+    body = tunnel.body_coefficients(airfoil, alpha, {'C_L': lift, 'C_m': -0.25 * lift})
     assert np.allclose(body[:, 0], 0.0)                       # chord-normal force
     assert np.allclose(body[:, 2], -lift / np.cos(alpha))
     assert np.allclose(body[:, 4], -0.25 * lift)
@@ -59,7 +58,7 @@ def test_gravity_reaction_is_one_g_upward():
     assert np.allclose(np.linalg.norm(f, axis=1), g)
 
 
-@pytest.mark.parametrize("k", [0.015, 0.144, 0.306])
+@pytest.mark.parametrize('k', [0.015, 0.144, 0.306])
 def test_small_pitch_oscillation_reproduces_eq8(delta_wing, k):
     """The rig's C_L at αs = 0.5° has the in- and out-of-phase derivatives of Eq. 8."""
     V, mean, amplitude = delta_wing.tunnel_airspeed_mps, 30.0 * DEG, 0.5 * DEG
@@ -93,7 +92,7 @@ def test_roll_oscillation_kinematics_and_eq12(delta_wing):
     small = 0.5 * DEG
     h = tunnel.forced_roll_oscillation(delta_wing, sigma, small, k, 2 * 2 * math.pi / omega, V,
                                        delta_wing.span_m)
-    _, a, b = harmonic_fit(h.t, h.coefficient("C_l"), omega)
+    _, a, b = harmonic_fit(h.t, h.coefficient('C_l'), omega)
     in_phase, out_of_phase = delta_wing.roll_forced_oscillation_derivatives(sigma, k)
     assert a / small == pytest.approx(in_phase, rel=0.02)
     assert b / (small * k) == pytest.approx(out_of_phase, rel=0.02)
@@ -119,7 +118,7 @@ def test_airfoil_ramps_run_at_four_rates(airfoil):
                                                                         + h.alpha_dot[:-1]))))
     assert np.allclose(h.alpha, h.alpha[0] + integral, atol=1e-4)   # trapezoid error at corners
     # the flow separates on the way up and reattaches on the way down, at every rate
-    assert h.state("x").min() < 0.01 and h.state("x")[-1] > 0.99
+    assert h.state('x').min() < 0.01 and h.state('x')[-1] > 0.99
 
 
 def test_free_pitch_release_obeys_the_rig_equation(free_pitch):
@@ -132,10 +131,10 @@ def test_free_pitch_release_obeys_the_rig_equation(free_pitch):
     q = h.rates[:, 1]
     assert np.allclose(np.gradient(h.alpha, h.t)[free], q[free], atol=1e-3 * np.ptp(q))
     moment = (h.dynamic_pressure * model.geometry.area_m2 * model.geometry.chord_m
-              * h.coefficient("C_m") / rig.pitch_inertia)
+              * h.coefficient('C_m') / rig.pitch_inertia)
     assert np.allclose(np.gradient(q, h.t)[free], moment[free], atol=2e-3 * np.ptp(moment))
     # ẋ recorded is the model's Eq. 3 rate
-    assert np.allclose(np.gradient(h.state("x"), h.t)[free], h.flow_state_rate[free, 0],
+    assert np.allclose(np.gradient(h.state('x'), h.t)[free], h.flow_state_rate[free, 0],
                        atol=2e-3 * np.ptp(h.flow_state_rate[:, 0]))
 
 
@@ -147,14 +146,14 @@ def test_free_pitch_release_overshoots_to_high_alpha_and_trims(free_pitch):
     assert alpha_max > FREE_PITCH_RIG.trim_alpha + 10.0 * DEG
     assert abs(h.alpha[-1] - FREE_PITCH_RIG.trim_alpha) < 0.1 * DEG
     static = model.static_outputs(alpha_max)
-    assert abs(h.coefficient("C_Z")[peak]) > abs(static["C_Z"]) + 0.3
-    assert h.state("x")[peak] > model.flow.x0(alpha_max) + 0.05
+    assert abs(h.coefficient('C_Z')[peak]) > abs(static['C_Z']) + 0.3
+    assert h.state('x')[peak] > model.flow.x0(alpha_max) + 0.05
     assert np.allclose(h.controls[:, 0], FREE_PITCH_RIG.trim_elevator(model))
 
 
 def test_free_pitch_rig_needs_an_aircraft(repo_root):
-    with pytest.raises(AerostateError, match="aircraft model"):
-        FREE_PITCH_RIG.scaled_model(read_yaml(repo_root / "config" / "naca0015.yaml"), "naca")
+    with pytest.raises(AerostateError, match='aircraft model'):
+        FREE_PITCH_RIG.scaled_model(read_yaml(repo_root / 'config' / 'naca0015.yaml'), 'naca')
 
 
 def test_smoothed_piecewise_linear_is_exact_away_from_corners():

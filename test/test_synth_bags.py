@@ -10,35 +10,40 @@ motions their presets specify.
 """
 
 import array
+from collections import defaultdict
 import functools
 import hashlib
 import math
-from collections import defaultdict
 from pathlib import Path
-
-import numpy as np
-import pytest
-import yaml
-from rclpy.serialization import deserialize_message
-from rosbags.highlevel import AnyReader
-from scipy.optimize import curve_fit
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, message_class
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim import consistency
-from aerostate_ros.sim.presets import (DELTA_PITCH_OSCILLATIONS, DELTA_ROLL_OSCILLATIONS,
-                                       FREE_PITCH_RIG, AIRFOIL_RAMPS, PRESETS, resolve_config,
-                                       synthesize)
+from aerostate_ros.sim.presets import (
+    AIRFOIL_RAMPS,
+    DELTA_PITCH_OSCILLATIONS,
+    DELTA_ROLL_OSCILLATIONS,
+    FREE_PITCH_RIG,
+    PRESETS,
+    resolve_config,
+    synthesize,
+)
 from aerostate_ros.sim.sensors import FLIGHT_SENSORS
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from rosbags.highlevel import AnyReader
+from scipy.optimize import curve_fit
+import yaml
 
-BAG_DIR = Path(__file__).resolve().parent.parent / "bags"
-BAGS = sorted(BAG_DIR.glob("*.mcap"))
+BAG_DIR = Path(__file__).resolve().parent.parent / 'bags'
+BAGS = sorted(BAG_DIR.glob('*.mcap'))
 MAX_TOTAL_BYTES = 30e6
 DEG = math.pi / 180.0
 # The issue's pitch-up maneuvers: α_max ≈ 60° and ≈ 90° (Fig. 7).
-PITCH_UP_ALPHA_MAX = {"pitch_up_60": 60.0 * DEG, "pitch_up_90": 90.0 * DEG}
+PITCH_UP_ALPHA_MAX = {'pitch_up_60': 60.0 * DEG, 'pitch_up_90': 90.0 * DEG}
 # Samples this close to either end are left out of filtered comparisons (the
 # Savitzky-Golay window's edges).
 EDGE_S = 0.1
@@ -84,17 +89,17 @@ class Bag:
 
     @property
     def preset(self):
-        return PRESETS[self.metadata["preset"]]
+        return PRESETS[self.metadata['preset']]
 
     @functools.cached_property
     def model(self):
-        return build_model(yaml.safe_load(self.metadata["config_yaml"]), source=str(self.path))
+        return build_model(yaml.safe_load(self.metadata['config_yaml']), source=str(self.path))
 
     @functools.cached_property
     def regenerated(self):
         m = self.metadata
-        return synthesize(m["preset"], seed=int(m["seed"]), duration=float(m["duration_s"]),
-                          config=m["config"])
+        return synthesize(m['preset'], seed=int(m['seed']), duration=float(m['duration_s']),
+                          config=m['config'])
 
     def times(self, topic):
         return np.array([r.t for r in self.records[topic]])
@@ -105,7 +110,7 @@ class Bag:
 
 @functools.lru_cache(maxsize=None)
 def load(name: str) -> Bag:
-    return Bag(BAG_DIR / f"{name}.mcap")
+    return Bag(BAG_DIR / f'{name}.mcap')
 
 
 def names(kind=None):
@@ -118,11 +123,11 @@ def test_bundled_bags_cover_every_preset_within_the_size_budget():
     assert sum(p.stat().st_size for p in BAGS) <= MAX_TOTAL_BYTES
 
 
-@pytest.mark.parametrize("name", names())
+@pytest.mark.parametrize('name', names())
 def test_bag_reads_back_with_rosbags_and_rclpy(name):
     bag = load(name)
     expected = dict(records.TOPIC_TYPES)
-    if bag.preset.kind == "tunnel":
+    if bag.preset.kind == 'tunnel':
         expected.update(records.TUNNEL_TOPIC_TYPES)
     assert bag.topics == expected
     assert sum(len(v) for v in bag.raw.values()) == bag.message_count
@@ -130,16 +135,16 @@ def test_bag_reads_back_with_rosbags_and_rclpy(name):
     for topic, items in bag.raw.items():
         stamps = [t for t, _ in items]
         assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
-    assert bag.metadata["preset"] == name
-    assert bag.metadata["package_version"]
+    assert bag.metadata['preset'] == name
+    assert bag.metadata['package_version']
 
 
-@pytest.mark.parametrize("name", names())
+@pytest.mark.parametrize('name', names())
 def test_bag_regenerates_from_its_metadata(name):
     bag = load(name)
-    config = resolve_config(bag.metadata["config"])
-    assert hashlib.sha256(config.read_bytes()).hexdigest() == bag.metadata["config_sha256"], (
-        f"{config} changed since {name}.mcap was made; regenerate it (bags/README.md)")
+    config = resolve_config(bag.metadata['config'])
+    assert hashlib.sha256(config.read_bytes()).hexdigest() == bag.metadata['config_sha256'], (
+        f'{config} changed since {name}.mcap was made; regenerate it (bags/README.md)')
     assert bag.regenerated.metadata == bag.metadata
     regenerated = defaultdict(list)
     for stamp, topic, msg in bag.regenerated.messages():
@@ -148,10 +153,10 @@ def test_bag_regenerates_from_its_metadata(name):
     for topic, items in bag.raw.items():
         cls = message_class(bag.topics[topic])
         recorded = [(stamp, canonical(deserialize_message(raw, cls))) for stamp, raw in items]
-        assert len(regenerated[topic]) == len(recorded), f"{name}: {topic} message count differs"
+        assert len(regenerated[topic]) == len(recorded), f'{name}: {topic} message count differs'
         for (stamp_new, new), (stamp_old, old) in zip(regenerated[topic], recorded):
-            assert stamp_new == stamp_old, f"{name}: {topic} stamps differ"
-            assert same_message(new, old), f"{name}: {topic} differs at {stamp_old} ns"
+            assert stamp_new == stamp_old, f'{name}: {topic} stamps differ'
+            assert same_message(new, old), f'{name}: {topic} differs at {stamp_old} ns'
 
 
 # Regeneration must give the same messages: same topics, counts, stamps, names
@@ -178,23 +183,23 @@ def canonical(msg):
     Not the CDR bytes themselves: rclpy leaves the alignment padding after a
     string uninitialized, so two serializations of one message can differ there.
     """
-    if hasattr(msg, "get_fields_and_field_types"):
+    if hasattr(msg, 'get_fields_and_field_types'):
         return tuple(canonical(getattr(msg, name)) for name in msg.get_fields_and_field_types())
     if isinstance(msg, np.ndarray):
-        return np.asarray(msg, dtype=float) if msg.dtype.kind == "f" else msg.tobytes()
+        return np.asarray(msg, dtype=float) if msg.dtype.kind == 'f' else msg.tobytes()
     if isinstance(msg, float):
         return np.array([msg])
     if isinstance(msg, (list, tuple)):
         if msg and all(isinstance(v, float) for v in msg):
             return np.array(msg, dtype=float)
         return tuple(canonical(v) for v in msg)
-    if isinstance(msg, array.array) and msg.typecode in "fd":
+    if isinstance(msg, array.array) and msg.typecode in 'fd':
         return np.array(msg, dtype=float)
     return msg
 
 
 def sensor_spec(bag):
-    return FLIGHT_SENSORS.with_mapping(yaml.safe_load(bag.metadata["sensor_spec"]))
+    return FLIGHT_SENSORS.with_mapping(yaml.safe_load(bag.metadata['sensor_spec']))
 
 
 def measured(bag):
@@ -204,19 +209,19 @@ def measured(bag):
     truth = bag.regenerated.truth             # for the thrust, which the bag does not carry
     thrust = np.column_stack([np.interp(t_imu, truth.t, truth.thrust[:, i]) for i in range(3)])
     result = consistency.measured_coefficients(
-        t_imu, bag.values(records.TOPIC_IMU, "angular_velocity"),
-        bag.values(records.TOPIC_IMU, "linear_acceleration"),
-        bag.times(records.TOPIC_AIR_DATA), bag.values(records.TOPIC_AIR_DATA, "velocity"),
-        bag.values(records.TOPIC_DYNAMIC_PRESSURE, "pascal"), bag.model.geometry,
+        t_imu, bag.values(records.TOPIC_IMU, 'angular_velocity'),
+        bag.values(records.TOPIC_IMU, 'linear_acceleration'),
+        bag.times(records.TOPIC_AIR_DATA), bag.values(records.TOPIC_AIR_DATA, 'velocity'),
+        bag.values(records.TOPIC_DYNAMIC_PRESSURE, 'pascal'), bag.model.geometry,
         bag.model.mass, spec.boom_position, thrust)
     t_truth = bag.times(records.TOPIC_TRUTH_COEFFICIENTS)
-    c_truth = bag.values(records.TOPIC_TRUTH_COEFFICIENTS, "values")
+    c_truth = bag.values(records.TOPIC_TRUTH_COEFFICIENTS, 'values')
     truth_at_imu = np.column_stack([np.interp(t_imu, t_truth, c_truth[:, i]) for i in range(6)])
     inside = (t_imu > t_imu[0] + EDGE_S) & (t_imu < t_imu[-1] - EDGE_S)
     return spec, result, truth_at_imu, inside
 
 
-@pytest.mark.parametrize("name", names("flight"))
+@pytest.mark.parametrize('name', names('flight'))
 def test_flight_coefficients_from_sensors_match_truth_within_the_noise(name):
     """C from (m·f − T)/(q̄S) and the Euler equations match truth/coefficients.
 
@@ -231,7 +236,7 @@ def test_flight_coefficients_from_sensors_match_truth_within_the_noise(name):
     rms = np.sqrt(np.mean(residual ** 2, axis=0))
     predicted = np.sqrt(np.mean(sigma[inside] ** 2, axis=0))
     assert np.all(rms <= 3.0 * predicted), dict(zip(COEFFICIENTS, rms / predicted))
-    accel_bias = np.array(yaml.safe_load(bag.metadata["sensor_errors"])["accel_bias_mps2"])
+    accel_bias = np.array(yaml.safe_load(bag.metadata['sensor_errors'])['accel_bias_mps2'])
     bias = np.zeros_like(residual)
     bias[:, :3] = (bag.model.mass.mass_kg * accel_bias
                    / (result.dynamic_pressure[inside] * bag.model.geometry.area_m2)[:, None])
@@ -239,14 +244,14 @@ def test_flight_coefficients_from_sensors_match_truth_within_the_noise(name):
     assert np.all(unexplained <= 0.2 * predicted), dict(zip(COEFFICIENTS, unexplained / predicted))
 
 
-@pytest.mark.parametrize("name", names("flight"))
+@pytest.mark.parametrize('name', names('flight'))
 def test_flight_alpha_beta_from_air_data_match_truth(name):
     """α, β at the CG (boom-corrected) match truth/air_data; uncorrected α is worse with q."""
     bag = load(name)
     spec, result, _, inside = measured(bag)
     t_truth = bag.times(records.TOPIC_TRUTH_AIR_DATA)
     alpha_truth, beta_truth, _ = consistency.flow_angles(
-        bag.values(records.TOPIC_TRUTH_AIR_DATA, "velocity"))
+        bag.values(records.TOPIC_TRUTH_AIR_DATA, 'velocity'))
     predicted = consistency.predicted_angle_error(spec)
     corrected = []
     for angle, truth in ((result.alpha, alpha_truth), (result.beta, beta_truth)):
@@ -263,12 +268,12 @@ def test_flight_alpha_beta_from_air_data_match_truth(name):
         assert np.sqrt(np.mean(uncorrected ** 2)) > 2.0 * corrected[0]
 
 
-@pytest.mark.parametrize("name", sorted(PITCH_UP_ALPHA_MAX))
+@pytest.mark.parametrize('name', sorted(PITCH_UP_ALPHA_MAX))
 def test_pitch_up_bags_reach_their_alpha_max(name):
     bag = load(name)
-    alpha, _, _ = consistency.flow_angles(bag.values(records.TOPIC_TRUTH_AIR_DATA, "velocity"))
+    alpha, _, _ = consistency.flow_angles(bag.values(records.TOPIC_TRUTH_AIR_DATA, 'velocity'))
     assert np.max(alpha) == pytest.approx(PITCH_UP_ALPHA_MAX[name], abs=5.0 * DEG)
-    x = bag.values(records.TOPIC_TRUTH_FLOW_STATE, "values")[:, 0]
+    x = bag.values(records.TOPIC_TRUTH_FLOW_STATE, 'values')[:, 0]
     assert x.min() < 0.2 < 0.95 < x[0]          # the flow separates and was attached
 
 
@@ -285,7 +290,7 @@ def mean_airspeed(bag):
     return float(np.mean([r.airspeed for r in bag.records[records.TOPIC_AIR_DATA]]))
 
 
-@pytest.mark.parametrize("name", sorted(DELTA_PITCH_OSCILLATIONS))
+@pytest.mark.parametrize('name', sorted(DELTA_PITCH_OSCILLATIONS))
 def test_tunnel_pitch_oscillations_run_at_their_frequency_and_amplitude(name):
     bag = load(name)
     motion, _ = DELTA_PITCH_OSCILLATIONS[name]
@@ -298,7 +303,7 @@ def test_tunnel_pitch_oscillations_run_at_their_frequency_and_amplitude(name):
     assert mean == pytest.approx(motion.mean_alpha, abs=0.1 * DEG)
 
 
-@pytest.mark.parametrize("name", sorted(DELTA_ROLL_OSCILLATIONS))
+@pytest.mark.parametrize('name', sorted(DELTA_ROLL_OSCILLATIONS))
 def test_tunnel_roll_oscillations_run_at_their_frequency_with_beta_phi_sin_alpha(name):
     bag = load(name)
     motion, _ = DELTA_ROLL_OSCILLATIONS[name]
@@ -310,14 +315,14 @@ def test_tunnel_roll_oscillations_run_at_their_frequency_with_beta_phi_sin_alpha
     assert omega == pytest.approx(expected, rel=2e-3)
     assert amplitude == pytest.approx(math.sin(motion.incidence) * motion.roll_amplitude, rel=0.01)
     # roll angle from the IMU's gravity reaction, f = −g_body: φ = atan2(−f_y, −f_z)
-    f = bag.values(records.TOPIC_IMU, "linear_acceleration")
+    f = bag.values(records.TOPIC_IMU, 'linear_acceleration')
     phi = np.interp(t, bag.times(records.TOPIC_IMU), np.arctan2(-f[:, 1], -f[:, 2]))
     slope = np.sum(beta * phi) / np.sum(phi * phi)
     assert slope == pytest.approx(math.sin(np.mean(alpha)), rel=0.02)        # β = φ·sin α
 
 
 def test_tunnel_airfoil_ramps_run_at_four_distinct_rates():
-    bag = load("tunnel_airfoil_ramps")
+    bag = load('tunnel_airfoil_ramps')
     t = bag.times(records.TOPIC_AIR_DATA)
     alpha = np.array([r.alpha for r in bag.records[records.TOPIC_AIR_DATA]])
     length_over_speed = bag.model.reference_length_m / mean_airspeed(bag)
@@ -330,7 +335,7 @@ def test_tunnel_airfoil_ramps_run_at_four_distinct_rates():
 
 
 def test_tunnel_free_pitch_release_reaches_its_trim_after_an_overshoot():
-    bag = load("tunnel_free_pitch")
+    bag = load('tunnel_free_pitch')
     t = bag.times(records.TOPIC_AIR_DATA)
     alpha = np.array([r.alpha for r in bag.records[records.TOPIC_AIR_DATA]])
     held = t < FREE_PITCH_RIG.release_s
@@ -340,14 +345,14 @@ def test_tunnel_free_pitch_release_reaches_its_trim_after_an_overshoot():
     assert np.max(alpha) > FREE_PITCH_RIG.trim_alpha + 10.0 * DEG
 
 
-@pytest.mark.parametrize("name", names("tunnel"))
+@pytest.mark.parametrize('name', names('tunnel'))
 def test_tunnel_balance_is_truth_plus_its_noise(name):
     bag = load(name)
     spec = sensor_spec(bag)
     t = bag.times(records.TOPIC_TUNNEL_BALANCE)
-    balance = bag.values(records.TOPIC_TUNNEL_BALANCE, "values")
+    balance = bag.values(records.TOPIC_TUNNEL_BALANCE, 'values')
     t_truth = bag.times(records.TOPIC_TRUTH_COEFFICIENTS)
-    c_truth = bag.values(records.TOPIC_TRUTH_COEFFICIENTS, "values")
+    c_truth = bag.values(records.TOPIC_TRUTH_COEFFICIENTS, 'values')
     noise = [spec.balance_force_noise] * 3 + [spec.balance_moment_noise] * 3
     for i in range(6):
         if np.all(np.isnan(c_truth[:, i])):
@@ -359,42 +364,42 @@ def test_tunnel_balance_is_truth_plus_its_noise(name):
 
 
 def test_synth_list_names_every_preset(run_aerostate):
-    result = run_aerostate("synth", "--list")
+    result = run_aerostate('synth', '--list')
     assert result.returncode == 0, result.stderr
     listed = [line.split()[0] for line in result.stdout.splitlines()[1:]]
     assert listed == list(PRESETS)
 
 
-@pytest.mark.parametrize("args, message", [
-    (("synth", "no_such_preset", "--out", "x.mcap"), "unknown preset 'no_such_preset'"),
-    (("synth", "pitch_up_60"), "--out: required"),
-    (("synth", "pitch_up_60", "--out", "x.mcap", "--duration", "-1"), "--duration: must be"),
-    (("plot", "missing.mcap", "--out", "x.png"), "missing.mcap: no such file"),
+@pytest.mark.parametrize('args, message', [
+    (('synth', 'no_such_preset', '--out', 'x.mcap'), "unknown preset 'no_such_preset'"),
+    (('synth', 'pitch_up_60'), '--out: required'),
+    (('synth', 'pitch_up_60', '--out', 'x.mcap', '--duration', '-1'), '--duration: must be'),
+    (('plot', 'missing.mcap', '--out', 'x.png'), 'missing.mcap: no such file'),
 ])
 def test_cli_errors_are_one_line(run_aerostate, args, message):
     result = run_aerostate(*args)
     assert result.returncode == 2
     last = result.stderr.strip().splitlines()[-1]
-    assert message in last and "Traceback" not in result.stderr
+    assert message in last and 'Traceback' not in result.stderr
 
 
 def test_synth_then_plot(run_aerostate, tmp_path):
-    bag = tmp_path / "roll.mcap"
-    result = run_aerostate("synth", "tunnel_delta_roll_k122", "--seed", "3", "--duration", "1",
-                           "--out", bag)
+    bag = tmp_path / 'roll.mcap'
+    result = run_aerostate('synth', 'tunnel_delta_roll_k122', '--seed', '3', '--duration', '1',
+                           '--out', bag)
     assert result.returncode == 0, result.stderr
-    assert BagReader(bag).metadata()["seed"] == "3"
-    png = tmp_path / "roll.png"
-    result = run_aerostate("plot", bag, "--out", png)
+    assert BagReader(bag).metadata()['seed'] == '3'
+    png = tmp_path / 'roll.png'
+    result = run_aerostate('plot', bag, '--out', png)
     assert result.returncode == 0, result.stderr
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     # a bag without the truth topics is refused with a one-line error
-    sensor_only = tmp_path / "sensors.mcap"
+    sensor_only = tmp_path / 'sensors.mcap'
     from aerostate_ros.bag import BagWriter
     reader = BagReader(bag)
     with BagWriter(sensor_only, {}) as writer:
         for topic, _, msg in reader.messages([records.TOPIC_IMU]):
             writer.write(topic, msg)
-    result = run_aerostate("plot", sensor_only, "--out", png)
+    result = run_aerostate('plot', sensor_only, '--out', png)
     assert result.returncode == 2
-    assert "missing topics truth/air_data" in result.stderr.strip().splitlines()[-1]
+    assert 'missing topics truth/air_data' in result.stderr.strip().splitlines()[-1]

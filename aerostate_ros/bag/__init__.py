@@ -13,19 +13,19 @@ rosbag2 and what differs.
 """
 
 from aerostate_ros.bag.cdr import canonical_cdr
-from aerostate_ros.bag.mcap_io import METADATA_NAME, BagReader, BagWriter
+from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME
 from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
-from aerostate_ros.bag.qos import RELIABLE, SENSOR_DATA, offered_qos_profiles_yaml
+from aerostate_ros.bag.qos import offered_qos_profiles_yaml, RELIABLE, SENSOR_DATA
 
 __all__ = [
-    "BagReader",
-    "BagWriter",
-    "METADATA_NAME",
-    "RELIABLE",
-    "SENSOR_DATA",
-    "canonical_cdr",
-    "full_definition",
-    "message_class",
-    "offered_qos_profiles_yaml",
-    "type_name_of",
+    'BagReader',
+    'BagWriter',
+    'METADATA_NAME',
+    'RELIABLE',
+    'SENSOR_DATA',
+    'canonical_cdr',
+    'full_definition',
+    'message_class',
+    'offered_qos_profiles_yaml',
+    'type_name_of',
 ]

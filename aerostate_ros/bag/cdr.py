@@ -20,9 +20,9 @@ length; nested messages add no alignment of their own.
 
 from __future__ import annotations
 
+from functools import lru_cache
 import importlib
 import struct
-from functools import lru_cache
 
 from rosidl_parser.definition import (
     AbstractSequence,
@@ -34,13 +34,13 @@ from rosidl_parser.definition import (
 )
 
 _SIZES = {
-    "boolean": 1, "octet": 1, "char": 1, "int8": 1, "uint8": 1,
-    "int16": 2, "uint16": 2,
-    "int32": 4, "uint32": 4, "float": 4,
-    "int64": 8, "uint64": 8, "double": 8,
+    'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1,
+    'int16': 2, 'uint16': 2,
+    'int32': 4, 'uint32': 4, 'float': 4,
+    'int64': 8, 'uint64': 8, 'double': 8,
 }
 _HEADER = 4
-_U32 = {0: struct.Struct(">I"), 1: struct.Struct("<I")}  # by the endianness byte
+_U32 = {0: struct.Struct('>I'), 1: struct.Struct('<I')}  # by the endianness byte
 
 
 class _Unsupported(Exception):
@@ -49,7 +49,7 @@ class _Unsupported(Exception):
 
 @lru_cache(maxsize=None)
 def _nested_class(namespaces: tuple[str, ...], name: str):
-    return getattr(importlib.import_module(".".join(namespaces)), name)
+    return getattr(importlib.import_module('.'.join(namespaces)), name)
 
 
 # A message type compiles once into a flat plan of steps (nested messages
@@ -109,7 +109,7 @@ def _add_value(typ, steps: list) -> None:
     elif isinstance(typ, AbstractString):
         steps.append((_STRING,))
     elif isinstance(typ, AbstractWString):
-        steps.append((_UNSUPPORTED, "wstring"))
+        steps.append((_UNSUPPORTED, 'wstring'))
     elif isinstance(typ, NamespacedType):
         _add_message(_nested_class(tuple(typ.namespaces), typ.name), steps)
     elif isinstance(typ, Array):
@@ -153,7 +153,7 @@ def _walk(plan: tuple, data: bytes, pos: int, pads: list, u32: struct.Struct) ->
                 pads.append((pos, pos + pad))
                 pos += pad
             if pos + 4 > end:
-                raise ValueError("CDR data ends early")
+                raise ValueError('CDR data ends early')
             (count,) = u32.unpack_from(data, pos)
             pos += 4
             if kind == _STRING:
@@ -171,7 +171,7 @@ def _walk(plan: tuple, data: bytes, pos: int, pads: list, u32: struct.Struct) ->
                 for _ in range(count):
                     pos = _walk(element, data, pos, pads, u32)
         if pos > end:
-            raise ValueError("CDR data ends early")
+            raise ValueError('CDR data ends early')
     return pos
 
 
@@ -189,7 +189,7 @@ def canonical_cdr(data: bytes, cls) -> bytes:
     except (_Unsupported, ValueError, struct.error):
         return data
     out = bytearray(data[:end])
-    out[2:4] = b"\x00\x00"  # encapsulation options: no padding declared
+    out[2:4] = b'\x00\x00'  # encapsulation options: no padding declared
     for start, stop in pads:
         out[start:stop] = bytes(stop - start)
     return bytes(out)
@@ -198,8 +198,8 @@ def canonical_cdr(data: bytes, cls) -> bytes:
 @lru_cache(maxsize=None)
 def _starts_with_header(cls) -> bool:
     first = cls.SLOT_TYPES[0] if cls.SLOT_TYPES else None
-    return (isinstance(first, NamespacedType) and first.name == "Header"
-            and tuple(first.namespaces) == ("std_msgs", "msg"))
+    return (isinstance(first, NamespacedType) and first.name == 'Header'
+            and tuple(first.namespaces) == ('std_msgs', 'msg'))
 
 
 def header_stamp_ns(data: bytes, cls) -> int | None:
@@ -211,5 +211,5 @@ def header_stamp_ns(data: bytes, cls) -> int | None:
     """
     if not _starts_with_header(cls):
         return None
-    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, _HEADER)
+    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, _HEADER)
     return sec * 1_000_000_000 + nanosec

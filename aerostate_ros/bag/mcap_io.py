@@ -48,10 +48,14 @@ import heapq
 import io
 import os
 import struct
-import zlib
 from typing import Any, Iterable, Iterator, Mapping
+import zlib
 
-import zstandard
+from aerostate_ros import __version__
+from aerostate_ros.bag import msgdefs
+from aerostate_ros.bag import qos as _qos
+from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
+from aerostate_ros.errors import AerostateError
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -61,26 +65,21 @@ from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
+import zstandard
 
-from aerostate_ros import __version__
-from aerostate_ros.bag import msgdefs
-from aerostate_ros.bag import qos as _qos
-from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
-from aerostate_ros.errors import AerostateError
-
-PROFILE = "ros2"
-SCHEMA_ENCODING = "ros2msg"
-MESSAGE_ENCODING = "cdr"
-METADATA_NAME = "aerostate"
-LIBRARY = f"aerostate_ros {__version__} (mcap-python {_mcap_version})"
+PROFILE = 'ros2'
+SCHEMA_ENCODING = 'ros2msg'
+MESSAGE_ENCODING = 'cdr'
+METADATA_NAME = 'aerostate'
+LIBRARY = f'aerostate_ros {__version__} (mcap-python {_mcap_version})'
 # libmcap's DefaultChunkSize, which rosbag2 uses.
 DEFAULT_CHUNK_SIZE = 768 * 1024
-PARTIAL_SUFFIX = ".partial"
+PARTIAL_SUFFIX = '.partial'
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
-_SCHEMA_ENCODINGS = ("ros2msg", "ros2idl")
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
+_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 
 # What damaged MCAP data raises inside the mcap library, zstandard and lz4.
 _DAMAGE = (
@@ -91,16 +90,16 @@ _DAMAGE = (
 
 def _one_line(exc: BaseException) -> str:
     """An exception as one line; the mcap library's own messages need no type name."""
-    text = " ".join(str(exc).split())
+    text = ' '.join(str(exc).split())
     if not text:
         return type(exc).__name__
-    return text if isinstance(exc, McapError) else f"{type(exc).__name__}: {text}"
+    return text if isinstance(exc, McapError) else f'{type(exc).__name__}: {text}'
 
 
 def _stamp_ns(msg) -> int | None:
-    header = getattr(msg, "header", None)
-    stamp = getattr(header, "stamp", None)
-    if stamp is None or not hasattr(stamp, "nanosec"):
+    header = getattr(msg, 'header', None)
+    stamp = getattr(header, 'stamp', None)
+    if stamp is None or not hasattr(stamp, 'nanosec'):
         return None
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -108,7 +107,7 @@ def _stamp_ns(msg) -> int | None:
 def _normalize_type(type_or_class) -> str:
     if isinstance(type_or_class, str):
         pkg, name = msgdefs.split_type_name(type_or_class)
-        return f"{pkg}/msg/{name}"
+        return f'{pkg}/msg/{name}'
     return msgdefs.type_name_of(type_or_class)
 
 
@@ -158,29 +157,29 @@ class BagWriter:
         *,
         name: str = METADATA_NAME,
         protect: Iterable[str | os.PathLike] = (),
-        compression: str = "zstd",
+        compression: str = 'zstd',
         chunk_size: int = DEFAULT_CHUNK_SIZE,
     ) -> None:
         self.path = os.fspath(path)
         self.partial_path = self.path + PARTIAL_SUFFIX
         if compression not in _COMPRESSION:
-            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, not {compression!r}")
+            raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}, not {compression!r}')
         if metadata is not None:
             for key, value in metadata.items():
                 if not isinstance(key, str) or not isinstance(value, str):
                     raise TypeError(
-                        f"bag metadata must map str to str; {key!r}: {type(value).__name__}"
+                        f'bag metadata must map str to str; {key!r}: {type(value).__name__}'
                     )
         for protected in protect:
             protected = os.fspath(protected)
             if _same_file(self.path, protected) or _same_file(self.partial_path, protected):
                 raise AerostateError(
-                    f"refusing to write {self.path}: it is the input file {protected}"
+                    f'refusing to write {self.path}: it is the input file {protected}'
                 )
         try:
-            self._file = open(self.partial_path, "wb")
+            self._file = open(self.partial_path, 'wb')
         except OSError as exc:
-            raise AerostateError(f"cannot create {self.path}: {exc.strerror or exc}") from None
+            raise AerostateError(f'cannot create {self.path}: {exc.strerror or exc}') from None
         self._writer = Writer(
             self._file,
             chunk_size=chunk_size,
@@ -200,7 +199,7 @@ class BagWriter:
             raise
 
     # -- context manager -------------------------------------------------
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> 'BagWriter':
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -224,14 +223,14 @@ class BagWriter:
         known = self._channels.get(topic)
         if known is not None:
             if known[1] != type_name:
-                raise ValueError(f"topic {topic} already has type {known[1]}, not {type_name}")
+                raise ValueError(f'topic {topic} already has type {known[1]}, not {type_name}')
             return
         profile = _qos.resolve(qos)
         schema_id = self._schemas.get(type_name)
         if schema_id is None:
             text = msgdefs.full_definition(type_name)
             schema_id = self._writer.register_schema(
-                name=type_name, encoding=SCHEMA_ENCODING, data=text.encode("utf-8")
+                name=type_name, encoding=SCHEMA_ENCODING, data=text.encode('utf-8')
             )
             self._schemas[type_name] = schema_id
         channel_id = self._writer.register_channel(
@@ -239,8 +238,8 @@ class BagWriter:
             message_encoding=MESSAGE_ENCODING,
             schema_id=schema_id,
             metadata={
-                "offered_qos_profiles": _qos.offered_qos_profiles_yaml([profile]),
-                "topic_type_hash": msgdefs.type_hash(type_name),
+                'offered_qos_profiles': _qos.offered_qos_profiles_yaml([profile]),
+                'topic_type_hash': msgdefs.type_hash(type_name),
             },
         )
         self._channels[topic] = (channel_id, type_name)
@@ -260,7 +259,7 @@ class BagWriter:
         type_name = self._channels[topic][1]
         msg_type = msgdefs.type_name_of(msg)
         if msg_type != type_name:
-            raise ValueError(f"topic {topic} has type {type_name}, got a {msg_type}")
+            raise ValueError(f'topic {topic} has type {type_name}, got a {msg_type}')
         self._append(topic, canonical_cdr(serialize_message(msg), type(msg)), _stamp_ns(msg),
                      time_ns)
 
@@ -274,7 +273,7 @@ class BagWriter:
         """
         self._check_open()
         if topic not in self._channels:
-            raise ValueError(f"topic {topic} is not registered; add_topic() it first")
+            raise ValueError(f'topic {topic} is not registered; add_topic() it first')
         cls = self._classes.get(topic)
         if cls is None:
             cls = self._classes[topic] = msgdefs.message_class(self._channels[topic][1])
@@ -285,10 +284,10 @@ class BagWriter:
         channel_id, type_name = self._channels[topic]
         log_time = int(time_ns) if time_ns is not None else stamp
         if log_time is None:
-            raise ValueError(f"{type_name} on {topic} has no header stamp; pass time_ns")
+            raise ValueError(f'{type_name} on {topic} has no header stamp; pass time_ns')
         publish_time = stamp if stamp is not None else log_time
         if log_time < 0 or publish_time < 0:
-            raise ValueError(f"negative time for {topic}: log {log_time} ns, publish {publish_time} ns")
+            raise ValueError(f'negative time for {topic}: log {log_time} ns, publish {publish_time} ns')
         sequence = self._sequence[channel_id]
         self._sequence[channel_id] = sequence + 1
         self._writer.add_message(
@@ -319,7 +318,7 @@ class BagWriter:
         except BaseException as exc:
             self.abort()
             if isinstance(exc, OSError):
-                raise AerostateError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+                raise AerostateError(f'cannot write {self.path}: {exc.strerror or exc}') from None
             raise
         self._closed = True
 
@@ -341,7 +340,7 @@ class BagWriter:
 
     def _check_open(self) -> None:
         if self._closed:
-            raise RuntimeError(f"BagWriter for {self.path} is closed")
+            raise RuntimeError(f'BagWriter for {self.path} is closed')
 
 
 class BagReader:
@@ -368,8 +367,8 @@ class BagReader:
         self.name = name
         self.damaged: str | None = None
         self.truncated: str | None = None
-        self.profile = ""
-        self.library = ""
+        self.profile = ''
+        self.library = ''
         self.message_count: int | None = None
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -378,7 +377,7 @@ class BagReader:
         self._classes: dict[str, Any] = {}
         self._open()
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> 'BagReader':
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -389,33 +388,33 @@ class BagReader:
 
     # -- opening -----------------------------------------------------------
     def _fail(self, problem: str) -> AerostateError:
-        return AerostateError(f"{self.path}: {problem}")
+        return AerostateError(f'{self.path}: {problem}')
 
     def _open(self) -> None:
         if not os.path.exists(self.path):
-            raise self._fail("no such file")
+            raise self._fail('no such file')
         if os.path.isdir(self.path):
-            raise self._fail("is a directory; give the .mcap file inside it")
+            raise self._fail('is a directory; give the .mcap file inside it')
         try:
             size = os.path.getsize(self.path)
-            f = open(self.path, "rb")
+            f = open(self.path, 'rb')
         except OSError as exc:
-            raise self._fail(f"cannot open: {exc.strerror or exc}") from None
+            raise self._fail(f'cannot open: {exc.strerror or exc}') from None
         with f:
             if size == 0:
-                raise self._fail("file is empty")
+                raise self._fail('file is empty')
             magic = f.read(len(MAGIC))
             if magic != MAGIC:
                 if len(magic) < len(MAGIC) and MAGIC.startswith(magic):
-                    raise self._fail(f"truncated MCAP file (only {size} bytes)")
-                raise self._fail("not an MCAP file (bad magic bytes)")
+                    raise self._fail(f'truncated MCAP file (only {size} bytes)')
+                raise self._fail('not an MCAP file (bad magic bytes)')
             try:
                 self._read_summary(f, size)
             except _DAMAGE as exc:
-                problem = f"truncated or corrupt MCAP file ({_one_line(exc)})"
+                problem = f'truncated or corrupt MCAP file ({_one_line(exc)})'
                 if not self.salvage:
                     raise self._fail(
-                        problem + "; a salvage read can recover the messages before the damage"
+                        problem + '; a salvage read can recover the messages before the damage'
                     ) from None
                 self.damaged = problem
                 self._linear = True
@@ -430,23 +429,23 @@ class BagReader:
         header = reader.get_header()
         self.profile, self.library = header.profile, header.library
         if size < len(MAGIC) * 2 + _FOOTER_LEN:
-            raise McapError(f"file too short for an MCAP footer ({size} bytes)")
+            raise McapError(f'file too short for an MCAP footer ({size} bytes)')
         f.seek(-len(MAGIC), io.SEEK_END)
         if f.read(len(MAGIC)) != MAGIC:
-            raise McapError("file does not end with the MCAP magic bytes")
+            raise McapError('file does not end with the MCAP magic bytes')
         f.seek(-(len(MAGIC) + _FOOTER_LEN), io.SEEK_END)
         footer_bytes = f.read(_FOOTER_LEN)
         if footer_bytes[0] != Opcode.FOOTER:
-            raise McapError("no footer record at the end of the file")
-        summary_start, _, summary_crc = struct.unpack("<QQI", footer_bytes[9:])
+            raise McapError('no footer record at the end of the file')
+        summary_start, _, summary_crc = struct.unpack('<QQI', footer_bytes[9:])
         footer_start = size - len(MAGIC) - _FOOTER_LEN
         if summary_start and not len(MAGIC) <= summary_start <= footer_start:
-            raise McapError(f"footer points at summary offset {summary_start} outside the file")
+            raise McapError(f'footer points at summary offset {summary_start} outside the file')
         if summary_start and summary_crc:
             f.seek(summary_start)
             covered = f.read(footer_start - summary_start) + footer_bytes[:-4]
             if zlib.crc32(covered) != summary_crc:
-                raise McapError("summary section CRC mismatch")
+                raise McapError('summary section CRC mismatch')
         summary = reader.get_summary()
         if summary is None:
             self._linear = True  # valid MCAP without a summary section
@@ -472,9 +471,9 @@ class BagReader:
         offset = len(MAGIC)
 
         def stop(problem: str) -> None:
-            problem = f"stopped at byte {offset} of {size}: {problem}"
+            problem = f'stopped at byte {offset} of {size}: {problem}'
             if not self.salvage:
-                raise self._fail(f"truncated or corrupt MCAP file ({problem})")
+                raise self._fail(f'truncated or corrupt MCAP file ({problem})')
             self.truncated = problem
             if self.damaged is None:
                 self.damaged = problem
@@ -483,21 +482,21 @@ class BagReader:
             while True:
                 head = f.read(9)
                 if not head:
-                    return stop("file ends before the data-end record")
+                    return stop('file ends before the data-end record')
                 if len(head) < 9:
-                    return stop("record header cut short")
-                opcode, length = struct.unpack("<BQ", head)
+                    return stop('record header cut short')
+                opcode, length = struct.unpack('<BQ', head)
                 if length > size - offset - 9:
                     return stop(
-                        f"record (opcode 0x{opcode:02x}) of {length} bytes runs past the end of the file"
+                        f'record (opcode 0x{opcode:02x}) of {length} bytes runs past the end of the file'
                     )
                 body = f.read(length)
                 if len(body) != length:
-                    return stop("record cut short")
+                    return stop('record cut short')
                 try:
                     records = self._parse_record(opcode, body)
                 except _DAMAGE as exc:
-                    return stop(f"unreadable record (opcode 0x{opcode:02x}): {_one_line(exc)}")
+                    return stop(f'unreadable record (opcode 0x{opcode:02x}): {_one_line(exc)}')
                 if records is None:  # data end: the rest is the summary
                     return None
                 times = []
@@ -536,8 +535,8 @@ class BagReader:
             f.seek(offset)
             raw = f.read(item)
             if len(raw) != item:
-                raise McapError(f"record at byte {offset} changed since the file was opened")
-            opcode, length = struct.unpack("<BQ", raw[:9])
+                raise McapError(f'record at byte {offset} changed since the file was opened')
+            opcode, length = struct.unpack('<BQ', raw[:9])
             records = self._parse_record(opcode, raw[9:]) or []
             messages = [r for r in records if isinstance(r, Message)]
             for position, message in enumerate(messages):
@@ -599,17 +598,17 @@ class BagReader:
         for channel in self._channels.values():
             if channel.message_encoding != MESSAGE_ENCODING:
                 raise self._fail(
-                    f"topic {channel.topic} has message encoding {channel.message_encoding!r}; "
-                    f"only {MESSAGE_ENCODING!r} (ROS 2) is supported"
+                    f'topic {channel.topic} has message encoding {channel.message_encoding!r}; '
+                    f'only {MESSAGE_ENCODING!r} (ROS 2) is supported'
                 )
             schema = self._schemas.get(channel.schema_id)
             if schema is None:
                 if self._linear and self.truncated:
                     continue  # schema lost with the damaged part; its messages are skipped
-                raise self._fail(f"topic {channel.topic} has no schema (message type unknown)")
+                raise self._fail(f'topic {channel.topic} has no schema (message type unknown)')
             if schema.encoding not in _SCHEMA_ENCODINGS:
                 raise self._fail(
-                    f"topic {channel.topic} has schema encoding {schema.encoding!r}; "
+                    f'topic {channel.topic} has schema encoding {schema.encoding!r}; '
                     f"expected one of {', '.join(_SCHEMA_ENCODINGS)}"
                 )
 
@@ -619,7 +618,7 @@ class BagReader:
         """What a salvage read met, in one line: the damage found and, if it came to it,
         where reading stopped; None for an intact file."""
         parts = [p for p in (self.damaged, self.truncated) if p]
-        return "; ".join(dict.fromkeys(parts)) or None
+        return '; '.join(dict.fromkeys(parts)) or None
 
     def topics(self) -> dict[str, str]:
         """Topic -> type name ``pkg/msg/Type``."""
@@ -645,9 +644,9 @@ class BagReader:
         for topic, expected in topic_types.items():
             expected = _normalize_type(expected)
             if topic not in have:
-                missing.append(f"{topic} ({expected})")
+                missing.append(f'{topic} ({expected})')
             elif _normalize_type(have[topic]) != expected:
-                raise self._fail(f"topic {topic} has type {have[topic]}, expected {expected}")
+                raise self._fail(f'topic {topic} has type {have[topic]}, expected {expected}')
         if missing:
             raise self._fail(f"missing topic{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
 
@@ -657,7 +656,7 @@ class BagReader:
             try:
                 cls = msgdefs.message_class(type_name)
             except (LookupError, ValueError) as exc:
-                raise self._fail(f"cannot read topic {topic}: {exc}") from None
+                raise self._fail(f'cannot read topic {topic}: {exc}') from None
             self._classes[type_name] = cls
         return cls
 
@@ -673,7 +672,7 @@ class BagReader:
         if isinstance(topics, str):
             topics = [topics]
         topics = None if topics is None else list(topics)
-        with open(self.path, "rb") as f:
+        with open(self.path, 'rb') as f:
             if self._linear:
                 source = self._scanned_messages(f, topics)
             else:
@@ -685,7 +684,7 @@ class BagReader:
                 except StopIteration:
                     return
                 except _DAMAGE as exc:
-                    problem = f"corrupt MCAP data ({_one_line(exc)})"
+                    problem = f'corrupt MCAP data ({_one_line(exc)})'
                     if not self.salvage:
                         raise self._fail(problem) from None
                     self.truncated = self.damaged = problem
@@ -693,7 +692,7 @@ class BagReader:
                 channel = channels.get(message.channel_id)
                 schema = None if channel is None else self._schemas.get(channel.schema_id)
                 if channel is None or schema is None:
-                    problem = f"message on unknown channel {message.channel_id}"
+                    problem = f'message on unknown channel {message.channel_id}'
                     if not self.salvage:
                         raise self._fail(problem)
                     continue
@@ -709,8 +708,8 @@ class BagReader:
                         # it as a TypeError caused by the KeyboardInterrupt
                         raise KeyboardInterrupt from None
                     problem = (
-                        f"message at {message.log_time} ns on {channel.topic} does not "
-                        f"deserialize as {schema.name} ({_one_line(exc)})"
+                        f'message at {message.log_time} ns on {channel.topic} does not '
+                        f'deserialize as {schema.name} ({_one_line(exc)})'
                     )
                     if not self.salvage:
                         raise self._fail(problem) from None

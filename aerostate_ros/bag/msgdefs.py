@@ -30,26 +30,26 @@ of the message package's Python module or ``sys.prefix``.
 
 from __future__ import annotations
 
+from functools import lru_cache
 import importlib
 import importlib.util
 import json
 import os
-import sys
-from functools import lru_cache
 from pathlib import Path
+import sys
 
 from aerostate_ros.errors import AerostateError
 
-DELIMITER = "=" * 80 + "\n"
+DELIMITER = '=' * 80 + '\n'
 
 # Builtin field types of the .msg format (rosidl_adapter); anything else names a
 # message type.
 PRIMITIVE_TYPES = frozenset(
     {
-        "bool", "byte", "char",
-        "float32", "float64",
-        "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
-        "string", "wstring",
+        'bool', 'byte', 'char',
+        'float32', 'float64',
+        'int8', 'uint8', 'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64',
+        'string', 'wstring',
     }
 )
 
@@ -57,21 +57,21 @@ PRIMITIVE_TYPES = frozenset(
 def type_name_of(msg_or_class) -> str:
     """The ROS 2 type name ``pkg/msg/Type`` of a generated message instance or class."""
     cls = msg_or_class if isinstance(msg_or_class, type) else type(msg_or_class)
-    module = getattr(cls, "__module__", "") or ""
-    parts = module.split(".")
-    if len(parts) < 2 or parts[1] != "msg" or not hasattr(cls, "_TYPE_SUPPORT"):
-        raise TypeError(f"{cls.__qualname__} is not a generated ROS 2 message class")
-    return f"{parts[0]}/msg/{cls.__name__}"
+    module = getattr(cls, '__module__', '') or ''
+    parts = module.split('.')
+    if len(parts) < 2 or parts[1] != 'msg' or not hasattr(cls, '_TYPE_SUPPORT'):
+        raise TypeError(f'{cls.__qualname__} is not a generated ROS 2 message class')
+    return f'{parts[0]}/msg/{cls.__name__}'
 
 
 def split_type_name(type_name: str) -> tuple[str, str]:
     """``pkg/msg/Type`` or ``pkg/Type`` -> ``(pkg, Type)``; ValueError otherwise."""
-    parts = type_name.split("/")
-    if len(parts) == 3 and parts[1] == "msg" and all(parts):
+    parts = type_name.split('/')
+    if len(parts) == 3 and parts[1] == 'msg' and all(parts):
         return parts[0], parts[2]
     if len(parts) == 2 and all(parts):
         return parts[0], parts[1]
-    raise ValueError(f"not a ROS 2 message type name: {type_name!r}")
+    raise ValueError(f'not a ROS 2 message type name: {type_name!r}')
 
 
 def message_class(type_name: str):
@@ -83,19 +83,19 @@ def message_class(type_name: str):
     """
     pkg, name = split_type_name(type_name)
     try:
-        module = importlib.import_module(f"{pkg}.msg")
+        module = importlib.import_module(f'{pkg}.msg')
     except ImportError as exc:
-        raise LookupError(f"message package {pkg!r} is not installed") from exc
+        raise LookupError(f'message package {pkg!r} is not installed') from exc
     cls = getattr(module, name, None)
     if not isinstance(cls, type):
-        raise LookupError(f"message type {pkg}/msg/{name} is not installed")
+        raise LookupError(f'message type {pkg}/msg/{name} is not installed')
     return cls
 
 
 def _prefixes(pkg: str) -> list[Path]:
     """Installation prefixes that may hold ``share/<pkg>``, most specific first."""
     prefixes: list[Path] = []
-    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    for entry in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
         if entry:
             prefixes.append(Path(entry))
     spec = importlib.util.find_spec(pkg)
@@ -115,7 +115,7 @@ def _prefixes(pkg: str) -> list[Path]:
 @lru_cache(maxsize=None)
 def _interface_file(pkg: str, name: str, ext: str) -> Path | None:
     for prefix in _prefixes(pkg):
-        candidate = prefix / "share" / pkg / "msg" / f"{name}{ext}"
+        candidate = prefix / 'share' / pkg / 'msg' / f'{name}{ext}'
         if candidate.is_file():
             return candidate
     return None
@@ -125,13 +125,13 @@ def _interface_file(pkg: str, name: str, ext: str) -> Path | None:
 def msg_text(type_name: str) -> str:
     """The installed .msg file of a type, verbatim."""
     pkg, name = split_type_name(type_name)
-    path = _interface_file(pkg, name, ".msg")
+    path = _interface_file(pkg, name, '.msg')
     if path is None:
         raise AerostateError(
-            f"no .msg definition for {pkg}/msg/{name} under share/{pkg}/msg "
+            f'no .msg definition for {pkg}/msg/{name} under share/{pkg}/msg '
             f"(searched {', '.join(str(p) for p in _prefixes(pkg))})"
         )
-    with open(path, encoding="utf-8", newline="") as f:
+    with open(path, encoding='utf-8', newline='') as f:
         return f.read()
 
 
@@ -145,13 +145,13 @@ def msg_dependencies(text: str, package: str) -> set[str]:
     deps: set[str] = set()
     for line in text.splitlines():
         stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
+        if not stripped or stripped.startswith('#'):
             continue
         token = stripped.split(None, 1)[0]
-        base = token.split("[", 1)[0].split("<=", 1)[0]
+        base = token.split('[', 1)[0].split('<=', 1)[0]
         if not base or base in PRIMITIVE_TYPES:
             continue
-        deps.add(base if "/" in base else f"{package}/{base}")
+        deps.add(base if '/' in base else f'{package}/{base}')
     return deps
 
 
@@ -163,14 +163,14 @@ def full_definition(type_name: str) -> str:
 
     def append(name: str, depth: int) -> str:
         if depth <= 0:
-            raise AerostateError(f"message definition of {type_name} nests too deeply")
+            raise AerostateError(f'message definition of {type_name} nests too deeply')
         pkg, _ = split_type_name(name)
         text = msg_text(name)
         out = text
         for dep in sorted(msg_dependencies(text, pkg)):
             if dep not in seen:
                 seen.add(dep)
-                out += "\n" + DELIMITER + "MSG: " + dep + "\n" + append(dep, depth - 1)
+                out += '\n' + DELIMITER + 'MSG: ' + dep + '\n' + append(dep, depth - 1)
         return out
 
     return append(type_name, max_depth)
@@ -183,16 +183,16 @@ def type_hash(type_name: str) -> str:
     rosbag2 Jazzy stores it in the channel metadata as ``topic_type_hash``.
     """
     pkg, name = split_type_name(type_name)
-    path = _interface_file(pkg, name, ".json")
+    path = _interface_file(pkg, name, '.json')
     if path is None:
-        return ""
+        return ''
     try:
-        with open(path, encoding="utf-8") as f:
-            hashes = json.load(f).get("type_hashes", [])
+        with open(path, encoding='utf-8') as f:
+            hashes = json.load(f).get('type_hashes', [])
     except (OSError, ValueError):
-        return ""
-    wanted = f"{pkg}/msg/{name}"
+        return ''
+    wanted = f'{pkg}/msg/{name}'
     for entry in hashes:
-        if isinstance(entry, dict) and entry.get("type_name") == wanted:
-            return str(entry.get("hash_string", ""))
-    return ""
+        if isinstance(entry, dict) and entry.get('type_name') == wanted:
+            return str(entry.get('hash_string', ''))
+    return ''

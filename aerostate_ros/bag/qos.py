@@ -26,7 +26,7 @@ as rclpy's ``Policy.short_key``); durations are ``{sec, nsec}``, 0/0 meaning
 
 from __future__ import annotations
 
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
 
 # rclpy's default publisher profile (rmw_qos_profile_default with depth 10):
 # keep_last 10, reliable, volatile.
@@ -34,7 +34,7 @@ RELIABLE = QoSProfile(depth=10)
 # rmw_qos_profile_sensor_data: keep_last 5, best_effort, volatile.
 SENSOR_DATA = qos_profile_sensor_data
 
-PRESETS = {"reliable": RELIABLE, "sensor_data": SENSOR_DATA}
+PRESETS = {'reliable': RELIABLE, 'sensor_data': SENSOR_DATA}
 
 
 def resolve(qos) -> QoSProfile:
@@ -45,27 +45,27 @@ def resolve(qos) -> QoSProfile:
         return qos
     if isinstance(qos, str) and qos in PRESETS:
         return PRESETS[qos]
-    raise ValueError(f"unknown QoS {qos!r}: use a rclpy QoSProfile or one of {sorted(PRESETS)}")
+    raise ValueError(f'unknown QoS {qos!r}: use a rclpy QoSProfile or one of {sorted(PRESETS)}')
 
 
 def _duration(ns: int, indent: str) -> list[str]:
     sec, nsec = divmod(int(ns), 1_000_000_000)
-    return [f"{indent}  sec: {sec}", f"{indent}  nsec: {nsec}"]
+    return [f'{indent}  sec: {sec}', f'{indent}  nsec: {nsec}']
 
 
 def _profile_lines(p: QoSProfile) -> list[str]:
     lines = [
-        f"history: {p.history.short_key}",
-        f"depth: {int(p.depth)}",
-        f"reliability: {p.reliability.short_key}",
-        f"durability: {p.durability.short_key}",
-        "deadline:",
-        *_duration(p.deadline.nanoseconds, ""),
-        "lifespan:",
-        *_duration(p.lifespan.nanoseconds, ""),
-        f"liveliness: {p.liveliness.short_key}",
-        "liveliness_lease_duration:",
-        *_duration(p.liveliness_lease_duration.nanoseconds, ""),
+        f'history: {p.history.short_key}',
+        f'depth: {int(p.depth)}',
+        f'reliability: {p.reliability.short_key}',
+        f'durability: {p.durability.short_key}',
+        'deadline:',
+        *_duration(p.deadline.nanoseconds, ''),
+        'lifespan:',
+        *_duration(p.lifespan.nanoseconds, ''),
+        f'liveliness: {p.liveliness.short_key}',
+        'liveliness_lease_duration:',
+        *_duration(p.liveliness_lease_duration.nanoseconds, ''),
         f"avoid_ros_namespace_conventions: {'true' if p.avoid_ros_namespace_conventions else 'false'}",
     ]
     return lines
@@ -76,6 +76,6 @@ def offered_qos_profiles_yaml(profiles) -> str:
     out: list[str] = []
     for profile in profiles:
         lines = _profile_lines(resolve(profile))
-        out.append("- " + lines[0])
-        out.extend("  " + line for line in lines[1:])
-    return "\n".join(out) if out else "[]"
+        out.append('- ' + lines[0])
+        out.extend('  ' + line for line in lines[1:])
+    return '\n'.join(out) if out else '[]'

@@ -19,59 +19,59 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import load_model
 from aerostate_ros.output_files import write_csv
 
-NAME = "derivatives"
-HELP = "linearized in-phase/out-of-phase derivatives (Eqs. 4, 8, 12) per angle and frequency"
-COLUMNS = ("alpha_deg", "reduced_frequency", "in_phase", "out_of_phase")
+NAME = 'derivatives'
+HELP = 'linearized in-phase/out-of-phase derivatives (Eqs. 4, 8, 12) per angle and frequency'
+COLUMNS = ('alpha_deg', 'reduced_frequency', 'in_phase', 'out_of_phase')
 
 
 def add_arguments(parser):
-    parser.add_argument("config", help="model configuration YAML (e.g. config/delta_wing_a15_wind.yaml)")
-    parser.add_argument("--alpha-deg", required=True, metavar="LIST",
-                        help="mean angles of attack [deg], comma-separated (e.g. 20,25,30)")
-    parser.add_argument("--reduced-frequency", required=True, metavar="LIST",
-                        help="reduced frequencies, comma-separated: k = ω·c/V with c = "
-                             "reference.chord_m (for --coefficient C_l on the roll model, "
-                             "k = ω·b/V with b = reference.span_m)")
-    parser.add_argument("--coefficient", metavar="NAME",
+    parser.add_argument('config', help='model configuration YAML (e.g. config/delta_wing_a15_wind.yaml)')
+    parser.add_argument('--alpha-deg', required=True, metavar='LIST',
+                        help='mean angles of attack [deg], comma-separated (e.g. 20,25,30)')
+    parser.add_argument('--reduced-frequency', required=True, metavar='LIST',
+                        help='reduced frequencies, comma-separated: k = ω·c/V with c = '
+                             'reference.chord_m (for --coefficient C_l on the roll model, '
+                             'k = ω·b/V with b = reference.span_m)')
+    parser.add_argument('--coefficient', metavar='NAME',
                         help="coefficient to linearize (default: the model's primary output, "
-                             "C_L for the airfoil and delta wing, C_Z for the aircraft; also C_m "
-                             "for the aircraft and C_l for the delta-wing roll model)")
-    parser.add_argument("--csv", required=True, metavar="OUT",
-                        help="output CSV with columns " + ", ".join(COLUMNS) + " (written atomically)")
+                             'C_L for the airfoil and delta wing, C_Z for the aircraft; also C_m '
+                             'for the aircraft and C_l for the delta-wing roll model)')
+    parser.add_argument('--csv', required=True, metavar='OUT',
+                        help='output CSV with columns ' + ', '.join(COLUMNS) + ' (written atomically)')
 
 
 def parse_list(text: str, flag: str) -> list[float]:
     """Comma-separated finite numbers."""
     values = []
-    for item in text.split(","):
+    for item in text.split(','):
         try:
             value = float(item)
         except ValueError:
-            raise AerostateError(f"{flag}: {item.strip()!r} is not a number") from None
+            raise AerostateError(f'{flag}: {item.strip()!r} is not a number') from None
         if not math.isfinite(value):
-            raise AerostateError(f"{flag}: {item.strip()!r} is not a finite number")
+            raise AerostateError(f'{flag}: {item.strip()!r} is not a finite number')
         values.append(value)
     return values
 
 
 def run(args) -> int:
     model = load_model(args.config)
-    angles = parse_list(args.alpha_deg, "--alpha-deg")
-    frequencies = parse_list(args.reduced_frequency, "--reduced-frequency")
+    angles = parse_list(args.alpha_deg, '--alpha-deg')
+    frequencies = parse_list(args.reduced_frequency, '--reduced-frequency')
     coefficient = args.coefficient or model.primary_output
     if coefficient not in model.output_names:
         raise AerostateError(f"--coefficient: {model.name} outputs {', '.join(model.output_names)}, "
-                             f"not {coefficient}")
+                             f'not {coefficient}')
     low, high = model.alpha_range
     for angle in angles:
         if not low - 1e-12 <= math.radians(angle) <= high + 1e-12:
             raise AerostateError(f"--alpha-deg: {angle:g} deg is outside the configuration's tables "
-                                 f"[{math.degrees(low):g}, {math.degrees(high):g}] deg")
+                                 f'[{math.degrees(low):g}, {math.degrees(high):g}] deg')
     for k in frequencies:
         if k < 0.0:
-            raise AerostateError(f"--reduced-frequency: must not be negative, got {k:g}")
-    roll = (coefficient == getattr(model, "lateral_output", None)
-            and hasattr(model, "roll_forced_oscillation_derivatives"))
+            raise AerostateError(f'--reduced-frequency: must not be negative, got {k:g}')
+    roll = (coefficient == getattr(model, 'lateral_output', None)
+            and hasattr(model, 'roll_forced_oscillation_derivatives'))
     rows = []
     for angle in angles:
         for k in frequencies:
@@ -81,10 +81,10 @@ def run(args) -> int:
                 pair = model.forced_oscillation_derivatives(math.radians(angle), k, output=coefficient)
             rows.append((angle, k, float(pair[0]), float(pair[1])))
     write_csv(args.csv, {name: [row[i] for row in rows] for i, name in enumerate(COLUMNS)})
-    print(f"{model.name}: {coefficient} forced-oscillation derivatives "
+    print(f'{model.name}: {coefficient} forced-oscillation derivatives '
           f"({'per rad of φ, per unit pb/V' if roll else 'per rad, per unit α̇c/V'})")
     print(f"{'alpha_deg':>10} {'k':>8} {'in_phase':>12} {'out_of_phase':>13}")
     for angle, k, in_phase, out_of_phase in rows:
-        print(f"{angle:10.3g} {k:8.4g} {in_phase:12.5g} {out_of_phase:13.5g}")
-    print(f"wrote {args.csv}")
+        print(f'{angle:10.3g} {k:8.4g} {in_phase:12.5g} {out_of_phase:13.5g}')
+    print(f'wrote {args.csv}')
     return 0

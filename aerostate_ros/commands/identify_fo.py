@@ -15,56 +15,57 @@ from __future__ import annotations
 
 import math
 
-import yaml
-
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.forced_oscillation import (ForcedOscillationTable,
-                                                             fit_forced_oscillation,
-                                                             fit_to_mapping)
+from aerostate_ros.identification.forced_oscillation import (
+    fit_forced_oscillation,
+    fit_to_mapping,
+    ForcedOscillationTable,
+)
 from aerostate_ros.model.config import read_yaml
 from aerostate_ros.output_files import atomic_path
+import yaml
 
-NAME = "identify-fo"
-HELP = "fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)"
-ROLL_COEFFICIENT = "C_l"
+NAME = 'identify-fo'
+HELP = 'fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)'
+ROLL_COEFFICIENT = 'C_l'
 
 
 def add_arguments(parser):
-    parser.add_argument("table", metavar="TABLE.csv",
-                        help="CSV with columns alpha_deg, reduced_frequency, in_phase, out_of_phase")
-    parser.add_argument("--out", required=True, metavar="FIT.yaml", help="output YAML (atomic)")
-    parser.add_argument("--coefficient", default="C_L", metavar="NAME",
-                        help="the tabulated coefficient: C_L, C_Z or C_m (pitch, Eq. 8) or "
-                             "C_l (roll, Eq. 12); default C_L")
-    parser.add_argument("--attached", default="fitted", metavar="VALUE|fitted",
-                        help="attached-flow damping C_q+C_alpha_dot (pitch) or C_lp (roll) "
+    parser.add_argument('table', metavar='TABLE.csv',
+                        help='CSV with columns alpha_deg, reduced_frequency, in_phase, out_of_phase')
+    parser.add_argument('--out', required=True, metavar='FIT.yaml', help='output YAML (atomic)')
+    parser.add_argument('--coefficient', default='C_L', metavar='NAME',
+                        help='the tabulated coefficient: C_L, C_Z or C_m (pitch, Eq. 8) or '
+                             'C_l (roll, Eq. 12); default C_L')
+    parser.add_argument('--attached', default='fitted', metavar='VALUE|fitted',
+                        help='attached-flow damping C_q+C_alpha_dot (pitch) or C_lp (roll) '
                              "per unit rate; 'fitted' (default) estimates it")
-    parser.add_argument("--config", metavar="CONFIG.yaml",
-                        help="model configuration whose reference.chord_m / reference.span_m "
-                             "convert roll frequencies (V/b) to tau1 in c/V; needed for C_l")
+    parser.add_argument('--config', metavar='CONFIG.yaml',
+                        help='model configuration whose reference.chord_m / reference.span_m '
+                             'convert roll frequencies (V/b) to tau1 in c/V; needed for C_l')
 
 
 def _attached(text: str):
-    if text == "fitted":
+    if text == 'fitted':
         return None
     try:
         value = float(text)
     except ValueError:
         raise AerostateError(f"--attached: must be a number or 'fitted', got {text!r}") from None
     if not math.isfinite(value):
-        raise AerostateError(f"--attached: must be finite, got {text!r}")
+        raise AerostateError(f'--attached: must be finite, got {text!r}')
     return value
 
 
 def _roll_time_scale(config_path) -> float:
     if config_path is None:
-        raise AerostateError("--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)")
+        raise AerostateError('--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)')
     data = read_yaml(config_path)
-    reference = data.get("reference") if isinstance(data.get("reference"), dict) else {}
-    chord, span = reference.get("chord_m"), reference.get("span_m")
-    for key, value in (("reference.chord_m", chord), ("reference.span_m", span)):
+    reference = data.get('reference') if isinstance(data.get('reference'), dict) else {}
+    chord, span = reference.get('chord_m'), reference.get('span_m')
+    for key, value in (('reference.chord_m', chord), ('reference.span_m', span)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0.0:
-            raise AerostateError(f"{config_path}: {key}: must be a positive number, got {value!r}")
+            raise AerostateError(f'{config_path}: {key}: must be a positive number, got {value!r}')
     return float(chord) / float(span)
 
 
@@ -73,24 +74,24 @@ def run(args) -> int:
     table = ForcedOscillationTable.read_csv(args.table)
     roll = args.coefficient == ROLL_COEFFICIENT
     time_scale = _roll_time_scale(args.config) if roll else 1.0
-    fit = fit_forced_oscillation(table, "roll" if roll else "pitch", attached, time_scale)
-    document = fit_to_mapping(fit, args.coefficient, table, "c/V")
+    fit = fit_forced_oscillation(table, 'roll' if roll else 'pitch', attached, time_scale)
+    document = fit_to_mapping(fit, args.coefficient, table, 'c/V')
     if args.config:
-        document["identification"]["config"] = str(args.config)
+        document['identification']['config'] = str(args.config)
     header = (f"# Forced-oscillation fit (Goman & Khrabrov 1994, Eq. {'12' if roll else '8'}) "
-              f"of {args.coefficient} from {args.table}\n"
-              f"# tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V (1 standard error)\n")
+              f'of {args.coefficient} from {args.table}\n'
+              f'# tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V (1 standard error)\n')
     with atomic_path(args.out) as temporary:
-        temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
-    print(f"{args.coefficient}: {len(table.alpha)} rows, {len(fit.alpha)} angles, "
-          f"{len(set(table.reduced_frequency.tolist()))} frequencies")
-    print(f"tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V")
+        temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
+    print(f'{args.coefficient}: {len(table.alpha)} rows, {len(fit.alpha)} angles, '
+          f'{len(set(table.reduced_frequency.tolist()))} frequencies')
+    print(f'tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V')
     for name, (value, se) in fit.attached.items():
-        print(f"{name} = {value:.5g}" + (" (given)" if se is None else f" +/- {se:.3g}"))
+        print(f'{name} = {value:.5g}' + (' (given)' if se is None else f' +/- {se:.3g}'))
     print(f"{'alpha_deg':>10} {'K':>12} {'std error':>12}")
     for alpha, gain, se in zip(fit.alpha, fit.gain, fit.gain_standard_error):
-        print(f"{math.degrees(alpha):10.4g} {gain:12.5g} {se:12.4g}")
+        print(f'{math.degrees(alpha):10.4g} {gain:12.5g} {se:12.4g}')
     for warning in fit.estimate.warnings:
-        print(f"warning: {warning}")
-    print(f"wrote {args.out}")
+        print(f'warning: {warning}')
+    print(f'wrote {args.out}')
     return 0

@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import yaml
-
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
@@ -28,9 +25,11 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.output_files import atomic_path
 from aerostate_ros.sim.tunnel import lift_coefficient
+import numpy as np
+import yaml
 
-NAME = "plot"
-HELP = "plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve"
+NAME = 'plot'
+HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
 
 TRUTH_TOPICS = {name: records.TOPIC_TYPES[name] for name in (
     records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
@@ -40,15 +39,15 @@ LATERAL_PANEL_MIN_BETA = math.radians(1.0)
 
 
 def add_arguments(parser):
-    parser.add_argument("bag", metavar="BAG.mcap", help="bag written by `aerostate synth`")
-    parser.add_argument("--out", required=True, metavar="PNG", help="output image (.png)")
-    parser.add_argument("--salvage", action="store_true",
-                        help="read a truncated or corrupt bag up to the damage")
+    parser.add_argument('bag', metavar='BAG.mcap', help='bag written by `aerostate synth`')
+    parser.add_argument('--out', required=True, metavar='PNG', help='output image (.png)')
+    parser.add_argument('--salvage', action='store_true',
+                        help='read a truncated or corrupt bag up to the damage')
 
 
 def run(args) -> int:
-    if not args.out.lower().endswith(".png"):
-        raise AerostateError(f"--out: must name a .png file, got {args.out}")
+    if not args.out.lower().endswith('.png'):
+        raise AerostateError(f'--out: must name a .png file, got {args.out}')
     reader = BagReader(args.bag, salvage=args.salvage)
     expected = dict(TRUTH_TOPICS)
     if records.TOPIC_AIR_DATA in reader.topics():       # optional, but of the contract's type
@@ -58,139 +57,139 @@ def run(args) -> int:
     metadata = reader.metadata()
     model = _model(metadata, args.bag)
     _draw(args, data, model, metadata, reader.damage)
-    salvaged = f"; salvaged: read up to the damage ({reader.damage})" if reader.damage else ""
+    salvaged = f'; salvaged: read up to the damage ({reader.damage})' if reader.damage else ''
     print(f"{args.out}: {metadata.get('preset', args.bag)}, {len(data['t'])} truth samples"
           + salvaged)
     return 0
 
 
 def _read(reader: BagReader) -> dict:
-    columns = {"truth_t": [], "velocity": [], "flow_t": [], "flow": [], "coeff_t": [],
-               "coefficients": [], "vane_t": [], "vane": []}
+    columns = {'truth_t': [], 'velocity': [], 'flow_t': [], 'flow': [], 'coeff_t': [],
+               'coefficients': [], 'vane_t': [], 'vane': []}
     names = None
     for topic, _, msg in reader.messages(list(TRUTH_TOPICS) + [records.TOPIC_AIR_DATA]):
         if topic == records.TOPIC_TRUTH_AIR_DATA:
             record = records.air_data_from_msg(msg)
-            columns["truth_t"].append(record.t)
-            columns["velocity"].append(record.velocity)
+            columns['truth_t'].append(record.t)
+            columns['velocity'].append(record.velocity)
         elif topic == records.TOPIC_TRUTH_FLOW_STATE:
             record = records.flow_state_from_msg(msg)
             names = record.names if names is None else names
-            columns["flow_t"].append(record.t)
-            columns["flow"].append(record.values)
+            columns['flow_t'].append(record.t)
+            columns['flow'].append(record.values)
         elif topic == records.TOPIC_TRUTH_COEFFICIENTS:
             record = records.coefficients_from_msg(msg)
-            columns["coeff_t"].append(record.t)
-            columns["coefficients"].append(record.values)
+            columns['coeff_t'].append(record.t)
+            columns['coefficients'].append(record.values)
         else:
             record = records.air_data_from_msg(msg)
-            columns["vane_t"].append(record.t)
-            columns["vane"].append(record.alpha)
-    if not columns["truth_t"] or not columns["coeff_t"] or not columns["flow_t"]:
-        raise AerostateError(f"{reader.path}: the truth topics hold no messages")
-    velocity = np.array(columns["velocity"])
-    t = np.array(columns["truth_t"])
-    coeff_t = np.array(columns["coeff_t"])
-    coefficients = np.array(columns["coefficients"])
+            columns['vane_t'].append(record.t)
+            columns['vane'].append(record.alpha)
+    if not columns['truth_t'] or not columns['coeff_t'] or not columns['flow_t']:
+        raise AerostateError(f'{reader.path}: the truth topics hold no messages')
+    velocity = np.array(columns['velocity'])
+    t = np.array(columns['truth_t'])
+    coeff_t = np.array(columns['coeff_t'])
+    coefficients = np.array(columns['coefficients'])
     return {
-        "t": t,
-        "alpha": np.arctan2(velocity[:, 2], velocity[:, 0]),
-        "beta": np.arcsin(np.clip(velocity[:, 1] / np.linalg.norm(velocity, axis=1), -1, 1)),
-        "airspeed": np.linalg.norm(velocity, axis=1),
-        "flow_t": np.array(columns["flow_t"]),
-        "flow": np.array(columns["flow"]),
-        "flow_names": names,
+        't': t,
+        'alpha': np.arctan2(velocity[:, 2], velocity[:, 0]),
+        'beta': np.arcsin(np.clip(velocity[:, 1] / np.linalg.norm(velocity, axis=1), -1, 1)),
+        'airspeed': np.linalg.norm(velocity, axis=1),
+        'flow_t': np.array(columns['flow_t']),
+        'flow': np.array(columns['flow']),
+        'flow_names': names,
         # on the truth air-data times (both topics share the truth grid)
-        "coefficients": np.column_stack([np.interp(t, coeff_t, coefficients[:, i])
+        'coefficients': np.column_stack([np.interp(t, coeff_t, coefficients[:, i])
                                          for i in range(6)]),
-        "vane_t": np.array(columns["vane_t"]),
-        "vane": np.array(columns["vane"]),
+        'vane_t': np.array(columns['vane_t']),
+        'vane': np.array(columns['vane']),
     }
 
 
 def _model(metadata: dict, source: str):
     """The model of the configuration in the metadata, or None when the bag has none."""
-    text = metadata.get("config_yaml")
+    text = metadata.get('config_yaml')
     if text is None:
         return None
     try:
         config = yaml.safe_load(text)
     except yaml.YAMLError:
-        raise AerostateError(f"{source}: metadata config_yaml is not valid YAML") from None
+        raise AerostateError(f'{source}: metadata config_yaml is not valid YAML') from None
     if not isinstance(config, dict):
-        raise AerostateError(f"{source}: metadata config_yaml is not a mapping")
-    return build_model(config, source=f"{source} (metadata config_yaml)")
+        raise AerostateError(f'{source}: metadata config_yaml is not a mapping')
+    return build_model(config, source=f'{source} (metadata config_yaml)')
 
 
 def _draw(args, data, model, metadata, damage=None):
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    lateral = np.ptp(data["beta"]) > LATERAL_PANEL_MIN_BETA
+    lateral = np.ptp(data['beta']) > LATERAL_PANEL_MIN_BETA
     panels = 4 if lateral else 3
     figure, axes = plt.subplots(panels, 1, figsize=(7.5, 2.9 * panels))
-    alpha_deg = np.degrees(data["alpha"])
+    alpha_deg = np.degrees(data['alpha'])
 
     ax = axes[0]
-    if len(data["vane_t"]):
-        ax.plot(data["vane_t"], np.degrees(data["vane"]), color="0.6", lw=0.7,
-                label="α vane (air_data, at the boom)")
-    ax.plot(data["t"], alpha_deg, color="C0", label="α truth (CG)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("α [deg]")
-    ax.legend(loc="best", fontsize=8)
+    if len(data['vane_t']):
+        ax.plot(data['vane_t'], np.degrees(data['vane']), color='0.6', lw=0.7,
+                label='α vane (air_data, at the boom)')
+    ax.plot(data['t'], alpha_deg, color='C0', label='α truth (CG)')
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('α [deg]')
+    ax.legend(loc='best', fontsize=8)
 
     ax = axes[1]
-    for i, name in enumerate(data["flow_names"]):
-        ax.plot(data["flow_t"], data["flow"][:, i], label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("flow state (truth)")
-    ax.legend(loc="best", fontsize=8)
+    for i, name in enumerate(data['flow_names']):
+        ax.plot(data['flow_t'], data['flow'][:, i], label=name)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('flow state (truth)')
+    ax.legend(loc='best', fontsize=8)
 
     ax = axes[2]
-    primary = getattr(model, "primary_output", "C_Z")
-    if primary == "C_L":
-        measured = lift_coefficient(data["coefficients"], data["alpha"])
+    primary = getattr(model, 'primary_output', 'C_Z')
+    if primary == 'C_L':
+        measured = lift_coefficient(data['coefficients'], data['alpha'])
     else:
-        measured = data["coefficients"][:, 2]
-    ax.plot(alpha_deg, measured, color="C0", label=f"{primary} truth")
-    grid = np.linspace(data["alpha"].min(), data["alpha"].max(), 300)
+        measured = data['coefficients'][:, 2]
+    ax.plot(alpha_deg, measured, color='C0', label=f'{primary} truth')
+    grid = np.linspace(data['alpha'].min(), data['alpha'].max(), 300)
     if model is not None:
         static = np.broadcast_to(model.static_outputs(grid)[primary], grid.shape)
-        ax.plot(np.degrees(grid), static, "k--", label=f"{primary} static")
-    ax.set_xlabel("α [deg]")
+        ax.plot(np.degrees(grid), static, 'k--', label=f'{primary} static')
+    ax.set_xlabel('α [deg]')
     ax.set_ylabel(primary)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc='best', fontsize=8)
 
     if lateral:
         ax = axes[3]
-        ax.plot(np.degrees(data["beta"]), data["coefficients"][:, 3], color="C1",
-                label="C_l truth")
-        if model is not None and "C_l" in model.output_names:
-            beta = np.linspace(data["beta"].min(), data["beta"].max(), 200)
+        ax.plot(np.degrees(data['beta']), data['coefficients'][:, 3], color='C1',
+                label='C_l truth')
+        if model is not None and 'C_l' in model.output_names:
+            beta = np.linspace(data['beta'].min(), data['beta'].max(), 200)
             # the α where the sideslip happens
-            mean_alpha = float(np.average(data["alpha"], weights=np.abs(data["beta"])))
+            mean_alpha = float(np.average(data['alpha'], weights=np.abs(data['beta'])))
             u = Inputs(alpha=np.full_like(beta, mean_alpha),
-                       airspeed=float(np.mean(data["airspeed"])), beta=beta)
-            static = model.outputs(model.steady_state(u), u)["C_l"]
-            ax.plot(np.degrees(beta), np.broadcast_to(static, beta.shape), "k--",
-                    label=f"C_l static at α = {math.degrees(mean_alpha):.1f} deg")
-        ax.set_xlabel("β [deg]")
-        ax.set_ylabel("C_l")
-        ax.legend(loc="best", fontsize=8)
+                       airspeed=float(np.mean(data['airspeed'])), beta=beta)
+            static = model.outputs(model.steady_state(u), u)['C_l']
+            ax.plot(np.degrees(beta), np.broadcast_to(static, beta.shape), 'k--',
+                    label=f'C_l static at α = {math.degrees(mean_alpha):.1f} deg')
+        ax.set_xlabel('β [deg]')
+        ax.set_ylabel('C_l')
+        ax.legend(loc='best', fontsize=8)
 
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    title = metadata.get("preset", args.bag)
-    if "seed" in metadata:
+    title = metadata.get('preset', args.bag)
+    if 'seed' in metadata:
         title += f" (seed {metadata['seed']})"
     if model is None:
-        title += ": no configuration in the bag, static curve omitted"
+        title += ': no configuration in the bag, static curve omitted'
     if damage:
-        title += "\n(salvaged: the bag is damaged, only what precedes the damage)"
+        title += '\n(salvaged: the bag is damaged, only what precedes the damage)'
     axes[0].set_title(title)
     figure.tight_layout()
     with atomic_path(args.out) as temporary:
-        figure.savefig(temporary, dpi=100, format="png")
+        figure.savefig(temporary, dpi=100, format='png')
     plt.close(figure)

@@ -29,48 +29,47 @@ from __future__ import annotations
 
 import sys
 
-from tqdm import tqdm
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import report
 from aerostate_ros.estimation.replay import load_settings, run_direct
+from tqdm import tqdm
 
-NAME = "replay"
-HELP = ("run the flow-state estimator over a bag, through the ROS node (--direct: without "
-        "ROS); CSV, plot, summary")
+NAME = 'replay'
+HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
+        'ROS); CSV, plot, summary')
 
 
 def add_arguments(parser):
-    parser.add_argument("bag", metavar="BAG", help="input bag (.mcap) with the sensor topics")
-    parser.add_argument("--direct", action="store_true",
-                        help="run the estimator core directly, without ROS")
-    parser.add_argument("--csv", metavar="OUT.csv", required=True,
-                        help="estimates, one row per IMU sample (written atomically)")
-    parser.add_argument("--config", metavar="FILE",
-                        help="estimator parameter file (default: the packaged "
-                             "config/estimator.yaml)")
-    parser.add_argument("--plot", metavar="OUT.png",
-                        help="x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha")
-    parser.add_argument("--out", metavar="OUT.mcap",
-                        help="through the node: record its output topics to this bag "
-                             "(required without --direct)")
-    parser.add_argument("--salvage", action="store_true",
-                        help="read a truncated or corrupt bag up to the damage (the output "
-                             "says so)")
-    parser.add_argument("--rate", type=float, metavar="R",
+    parser.add_argument('bag', metavar='BAG', help='input bag (.mcap) with the sensor topics')
+    parser.add_argument('--direct', action='store_true',
+                        help='run the estimator core directly, without ROS')
+    parser.add_argument('--csv', metavar='OUT.csv', required=True,
+                        help='estimates, one row per IMU sample (written atomically)')
+    parser.add_argument('--config', metavar='FILE',
+                        help='estimator parameter file (default: the packaged '
+                             'config/estimator.yaml)')
+    parser.add_argument('--plot', metavar='OUT.png',
+                        help='x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha')
+    parser.add_argument('--out', metavar='OUT.mcap',
+                        help='through the node: record its output topics to this bag '
+                             '(required without --direct)')
+    parser.add_argument('--salvage', action='store_true',
+                        help='read a truncated or corrupt bag up to the damage (the output '
+                             'says so)')
+    parser.add_argument('--rate', type=float, metavar='R',
                         help="through the node: publish at R times the bag's speed (1: real "
-                             "time; default: as fast as the node keeps up without a drop)")
+                             'time; default: as fast as the node keeps up without a drop)')
 
 
 def _check_outputs(args) -> None:
-    if not args.csv.endswith(".csv"):
-        raise AerostateError(f"--csv: must name a .csv file, got {args.csv}")
-    if args.plot is not None and not args.plot.endswith(".png"):
-        raise AerostateError(f"--plot: must name a .png file, got {args.plot}")
+    if not args.csv.endswith('.csv'):
+        raise AerostateError(f'--csv: must name a .csv file, got {args.csv}')
+    if args.plot is not None and not args.plot.endswith('.png'):
+        raise AerostateError(f'--plot: must name a .png file, got {args.plot}')
 
 
 def _progress(bag):
-    return lambda records: tqdm(records, desc=f"{bag}: estimate", unit="msg", file=sys.stderr,
+    return lambda records: tqdm(records, desc=f'{bag}: estimate', unit='msg', file=sys.stderr,
                                 mininterval=0.5)
 
 
@@ -79,12 +78,12 @@ def run(args) -> int:
     settings = load_settings(args.config)
     if args.direct:
         if args.out is not None or args.rate is not None:
-            raise AerostateError("--out and --rate are for the replay through the node, "
-                                 "not --direct")
+            raise AerostateError('--out and --rate are for the replay through the node, '
+                                 'not --direct')
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
                             salvage=args.salvage)
     else:
-        from aerostate_ros.ros.replay import run_command   # rclpy only for this mode
+        from aerostate_ros.ros.replay import run_command  # rclpy only for this mode
         result = run_command(args, settings)
     return finish(result, args)
 
@@ -94,13 +93,13 @@ def finish(result, args) -> int:
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)
-    pitch_up = result.metadata.get("preset", "").startswith("pitch_up")
-    print(report.format_summary(report.summary(result), title=f"{args.bag}: {result.model.name}, "
-                                f"{result.settings.filter}", pitch_up=pitch_up))
-    if result.metadata.get("kind") == "tunnel":
+    pitch_up = result.metadata.get('preset', '').startswith('pitch_up')
+    print(report.format_summary(report.summary(result), title=f'{args.bag}: {result.model.name}, '
+                                f'{result.settings.filter}', pitch_up=pitch_up))
+    if result.metadata.get('kind') == 'tunnel':
         print(f"note: {args.bag} is a wind-tunnel run ({result.metadata.get('config', '?')}); "
-              f"the estimator measures the coefficients of a flying aircraft from its IMU, and "
-              f"this IMU sits on the rig, which takes the loads (tunnel/balance): the estimates "
-              f"({result.model.name}) say nothing about this run; `aerostate plot` shows it",
+              f'the estimator measures the coefficients of a flying aircraft from its IMU, and '
+              f'this IMU sits on the rig, which takes the loads (tunnel/balance): the estimates '
+              f'({result.model.name}) say nothing about this run; `aerostate plot` shows it',
               file=sys.stderr)
     return 0

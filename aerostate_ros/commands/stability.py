@@ -14,38 +14,42 @@ import math
 
 from aerostate_ros.commands.derivatives import parse_list
 from aerostate_ros.model import load_model
-from aerostate_ros.model.stability import (SEA_LEVEL_DENSITY, STABILITY_COLUMNS,
-                                           format_stability_table, stability_table)
+from aerostate_ros.model.stability import (
+    format_stability_table,
+    SEA_LEVEL_DENSITY,
+    STABILITY_COLUMNS,
+    stability_table,
+)
 from aerostate_ros.output_files import atomic_path
 
-NAME = "stability"
-HELP = "short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)"
+NAME = 'stability'
+HELP = 'short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)'
 
 
 def add_arguments(parser):
-    parser.add_argument("config", help="aircraft configuration file, e.g. config/generic_fighter.yaml")
-    parser.add_argument("--alpha-deg", required=True, metavar="LIST",
-                        help="trim angles of attack, deg, comma-separated (e.g. 5,10,20,30)")
-    parser.add_argument("--airspeed", type=float, default=100.0, metavar="V",
-                        help="true airspeed, m/s (default 100)")
-    parser.add_argument("--air-density", type=float, default=SEA_LEVEL_DENSITY, metavar="RHO",
-                        help=f"air density, kg/m^3 (default {SEA_LEVEL_DENSITY}, ISA sea level)")
-    parser.add_argument("--csv", metavar="OUT",
-                        help="also write the table to this CSV file (written atomically)")
+    parser.add_argument('config', help='aircraft configuration file, e.g. config/generic_fighter.yaml')
+    parser.add_argument('--alpha-deg', required=True, metavar='LIST',
+                        help='trim angles of attack, deg, comma-separated (e.g. 5,10,20,30)')
+    parser.add_argument('--airspeed', type=float, default=100.0, metavar='V',
+                        help='true airspeed, m/s (default 100)')
+    parser.add_argument('--air-density', type=float, default=SEA_LEVEL_DENSITY, metavar='RHO',
+                        help=f'air density, kg/m^3 (default {SEA_LEVEL_DENSITY}, ISA sea level)')
+    parser.add_argument('--csv', metavar='OUT',
+                        help='also write the table to this CSV file (written atomically)')
 
 
 def run(args) -> int:
-    alphas = [math.radians(a) for a in parse_list(args.alpha_deg, "--alpha-deg")]
+    alphas = [math.radians(a) for a in parse_list(args.alpha_deg, '--alpha-deg')]
     model = load_model(args.config)
     rows = stability_table(model, alphas, args.airspeed, args.air_density)
-    print(f"{model.name}: short period at V = {args.airspeed:g} m/s, "
-          f"rho = {args.air_density:g} kg/m^3; flow_state = (alpha, q, x), "
-          f"quasi_steady = (alpha, q) with x = x0(alpha)")
+    print(f'{model.name}: short period at V = {args.airspeed:g} m/s, '
+          f'rho = {args.air_density:g} kg/m^3; flow_state = (alpha, q, x), '
+          f'quasi_steady = (alpha, q) with x = x0(alpha)')
     print(format_stability_table(rows))
     if args.csv:
-        with atomic_path(args.csv) as temporary, temporary.open("w", newline="") as f:
+        with atomic_path(args.csv) as temporary, temporary.open('w', newline='') as f:
             writer = csv.DictWriter(f, fieldnames=STABILITY_COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
-        print(f"wrote {args.csv}")
+        print(f'wrote {args.csv}')
     return 0

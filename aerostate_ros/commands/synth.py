@@ -18,26 +18,25 @@ import math
 import os
 import sys
 
-from tqdm import tqdm
-
 from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.sim.presets import PRESETS, get_preset, synthesize
+from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
+from tqdm import tqdm
 
-NAME = "synth"
-HELP = "synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)"
+NAME = 'synth'
+HELP = 'synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)'
 
 
 def add_arguments(parser):
-    parser.add_argument("preset", nargs="?", help="preset name (see --list)")
-    parser.add_argument("--list", action="store_true",
-                        help="list the presets (name, kind, default duration, description)")
-    parser.add_argument("--out", metavar="BAG.mcap", help="output bag (written atomically)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the sensor noise and biases (default 0)")
-    parser.add_argument("--duration", type=float, metavar="S",
+    parser.add_argument('preset', nargs='?', help='preset name (see --list)')
+    parser.add_argument('--list', action='store_true',
+                        help='list the presets (name, kind, default duration, description)')
+    parser.add_argument('--out', metavar='BAG.mcap', help='output bag (written atomically)')
+    parser.add_argument('--seed', type=int, default=0,
+                        help='seed of the sensor noise and biases (default 0)')
+    parser.add_argument('--duration', type=float, metavar='S',
                         help="duration [s] (default: the preset's)")
-    parser.add_argument("--config", metavar="FILE",
+    parser.add_argument('--config', metavar='FILE',
                         help="configuration YAML (default: the preset's); an optional "
                              "'sensors:' section overrides the instrumentation")
 
@@ -45,24 +44,24 @@ def add_arguments(parser):
 def run(args) -> int:
     if args.list:
         if args.preset is not None or args.out is not None:
-            raise AerostateError("--list: takes no preset and no --out")
+            raise AerostateError('--list: takes no preset and no --out')
         _print_list()
         return 0
     if args.preset is None:
-        raise AerostateError("a preset name is needed (see `aerostate synth --list`)")
+        raise AerostateError('a preset name is needed (see `aerostate synth --list`)')
     get_preset(args.preset)
     if args.out is None:
-        raise AerostateError("--out: required (the bag to write, BAG.mcap)")
-    if not args.out.endswith(".mcap"):
-        raise AerostateError(f"--out: must name a .mcap file, got {args.out}")
+        raise AerostateError('--out: required (the bag to write, BAG.mcap)')
+    if not args.out.endswith('.mcap'):
+        raise AerostateError(f'--out: must name a .mcap file, got {args.out}')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
-        raise AerostateError(f"--duration: must be a positive number of seconds, "
-                             f"got {args.duration:g}")
+        raise AerostateError(f'--duration: must be a positive number of seconds, '
+                             f'got {args.duration:g}')
     if args.seed < 0:
-        raise AerostateError(f"--seed: must be a non-negative integer, got {args.seed}")
+        raise AerostateError(f'--seed: must be a non-negative integer, got {args.seed}')
 
-    with tqdm(total=100, desc=f"{args.preset}: simulate", unit="%", file=sys.stderr,
-              bar_format="{desc} {bar} {n:.0f}% [{elapsed}]") as bar:
+    with tqdm(total=100, desc=f'{args.preset}: simulate', unit='%', file=sys.stderr,
+              bar_format='{desc} {bar} {n:.0f}% [{elapsed}]') as bar:
         def progress(fraction):
             bar.update(100.0 * fraction - bar.n)
         synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
@@ -70,20 +69,20 @@ def run(args) -> int:
         bar.update(100 - bar.n)
     messages = synthesis.messages()
     with BagWriter(args.out, synthesis.metadata, protect=(synthesis.config_path,)) as writer:
-        for _, topic, msg in tqdm(messages, desc=f"{args.preset}: write", unit="msg",
+        for _, topic, msg in tqdm(messages, desc=f'{args.preset}: write', unit='msg',
                                   file=sys.stderr):
             writer.write(topic, msg)
     size = os.path.getsize(args.out)
-    print(f"{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, "
-          f"{len(messages)} messages, {size / 1e6:.2f} MB")
+    print(f'{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, '
+          f'{len(messages)} messages, {size / 1e6:.2f} MB')
     return 0
 
 
 def _print_list():
-    rows = [(p.name, p.kind, f"{p.default_duration_s:g} s", p.description)
+    rows = [(p.name, p.kind, f'{p.default_duration_s:g} s', p.description)
             for p in PRESETS.values()]
-    widths = [max(len(row[i]) for row in rows + [("preset", "kind", "duration", "")])
+    widths = [max(len(row[i]) for row in rows + [('preset', 'kind', 'duration', '')])
               for i in range(3)]
     print(f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
     for name, kind, duration, description in rows:
-        print(f"{name:<{widths[0]}}  {kind:<{widths[1]}}  {duration:>{widths[2]}}  {description}")
+        print(f'{name:<{widths[0]}}  {kind:<{widths[1]}}  {duration:>{widths[2]}}  {description}')

@@ -12,5 +12,5 @@ from aerostate_ros.estimation.estimator import Estimate, FlowStateEstimator
 from aerostate_ros.estimation.reorder import ReorderBuffer
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 
-__all__ = ["Estimate", "EstimatorSettings", "FlowStateEstimator", "ReorderBuffer",
-           "resolve_config"]
+__all__ = ['Estimate', 'EstimatorSettings', 'FlowStateEstimator', 'ReorderBuffer',
+           'resolve_config']

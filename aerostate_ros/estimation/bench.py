@@ -27,23 +27,22 @@ presets, synthesized with ``aerostate synth`` into a temporary directory.
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import astuple
+from functools import lru_cache
+import math
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
-from functools import lru_cache
-from pathlib import Path
-
-import numpy as np
 
 from aerostate_ros.bench import benchmark, config_model, manoeuvre_inputs
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import Inputs
+import numpy as np
 
-BAGS_DIR = Path(__file__).resolve().parent.parent.parent / "bags"
-FLIGHT_PRESETS = ("pitch_up_60", "pitch_up_90", "stall_approach_35", "roll_oscillation_35",
-                  "elevator_doublet", "aileron_doublet")
+BAGS_DIR = Path(__file__).resolve().parent.parent.parent / 'bags'
+FLIGHT_PRESETS = ('pitch_up_60', 'pitch_up_90', 'stall_approach_35', 'roll_oscillation_35',
+                  'elevator_doublet', 'aileron_doublet')
 DEFAULT_FRESH_SEEDS = (101, 202)
 TAU_SCALES = (0.7, 1.3)
 
@@ -53,19 +52,19 @@ def _filter_workload(samples: int):
     from aerostate_ros.estimation.estimator import FlowStateEstimator
     from aerostate_ros.estimation.settings import EstimatorSettings
 
-    model = config_model("generic_fighter")
+    model = config_model('generic_fighter')
     estimator = FlowStateEstimator(model, EstimatorSettings.default())
     dt = 0.005
     # Python floats, as the estimator's air-data tracker produces them.
     inputs = [Inputs(*(float(v) for v in astuple(u))) for u in manoeuvre_inputs(100.0, samples, dt)]
     states, outputs = model.simulate(np.arange(samples + 1) * dt, inputs)
     rng = np.random.default_rng(0)
-    z = np.column_stack([outputs["C_Z"] + rng.normal(0.0, 0.01, samples + 1),
-                         outputs["C_l"] + rng.normal(0.0, 0.001, samples + 1)]).tolist()
+    z = np.column_stack([outputs['C_Z'] + rng.normal(0.0, 0.01, samples + 1),
+                         outputs['C_l'] + rng.normal(0.0, 0.001, samples + 1)]).tolist()
     return estimator, inputs, z, [0.02 ** 2, 0.001 ** 2], dt
 
 
-@benchmark("filter_step", unit="steps/s", target=20_000)
+@benchmark('filter_step', unit='steps/s', target=20_000)
 def filter_step(runner) -> float:
     """Flow-state EKF predict + update (model's exact step, filterpy), 2 coefficients fused."""
     steps = runner.count(20_000, quick=500)
@@ -83,7 +82,7 @@ def filter_step(runner) -> float:
     return runner.rate(batch, steps)
 
 
-@benchmark("filterpy_step", unit="steps/s", target=None)
+@benchmark('filterpy_step', unit='steps/s', target=None)
 def filterpy_step(runner) -> float:
     """Reference: bare filterpy EKF predict + update, same sizes (4 states, 2 measurements)."""
     from filterpy.kalman import ExtendedKalmanFilter
@@ -109,25 +108,25 @@ def filterpy_step(runner) -> float:
 @lru_cache(maxsize=1)
 def _bag_records(name: str):
     from aerostate_ros.estimation.replay import read_bag
-    path = BAGS_DIR / f"{name}.mcap"
+    path = BAGS_DIR / f'{name}.mcap'
     if not path.is_file():
-        raise AerostateError(f"{path}: bundled bag missing")
+        raise AerostateError(f'{path}: bundled bag missing')
     inputs, _ = read_bag(path)
     return inputs
 
 
-@benchmark("estimator_imu", unit="IMU/s", target=None)
+@benchmark('estimator_imu', unit='IMU/s', target=None)
 def estimator_imu(runner) -> float:
     """FlowStateEstimator.process end to end on pitch_up_90 (all topics), per IMU sample."""
     from aerostate_ros import records
     from aerostate_ros.estimation.estimator import FlowStateEstimator
     from aerostate_ros.estimation.settings import EstimatorSettings
 
-    inputs = _bag_records("pitch_up_90")
+    inputs = _bag_records('pitch_up_90')
     if runner.quick:
         inputs = [r for r in inputs if r.t < 1.0]
     imu = sum(1 for r in inputs if isinstance(r, records.ImuSample))
-    model = config_model("generic_fighter")
+    model = config_model('generic_fighter')
     settings = EstimatorSettings.default()
 
     def batch():
@@ -141,12 +140,12 @@ def estimator_imu(runner) -> float:
 # -- accuracy report -------------------------------------------------------------------
 
 def _synthesize(preset: str, seed: int, directory: Path) -> Path:
-    out = directory / f"{preset}_seed{seed}.mcap"
-    proc = subprocess.run([sys.executable, "-m", "aerostate_ros.cli", "synth", preset,
-                           "--out", str(out), "--seed", str(seed)],
+    out = directory / f'{preset}_seed{seed}.mcap'
+    proc = subprocess.run([sys.executable, '-m', 'aerostate_ros.cli', 'synth', preset,
+                           '--out', str(out), '--seed', str(seed)],
                           capture_output=True, text=True)
     if proc.returncode != 0:
-        raise AerostateError(f"synth {preset} --seed {seed}: {proc.stderr.strip()}")
+        raise AerostateError(f'synth {preset} --seed {seed}: {proc.stderr.strip()}')
     return out
 
 
@@ -156,8 +155,8 @@ def accuracy_row(bag: Path, settings, model, perturbed: dict) -> dict:
 
     row = report.summary(run_direct(bag, settings, model))
     for scale, wrong in perturbed.items():
-        row[f"x_rmse_tau_x{scale:g}"] = report.summary(
-            run_direct(bag, settings, wrong, smooth=False))["x_rmse_filter"]
+        row[f'x_rmse_tau_x{scale:g}'] = report.summary(
+            run_direct(bag, settings, wrong, smooth=False))['x_rmse_filter']
     return row
 
 
@@ -165,20 +164,20 @@ def _marks(name: str, row: dict) -> list:
     """The issue's targets this row misses."""
     from aerostate_ros.estimation import report
     misses = []
-    limit = report.TARGET_X_RMSE_PITCH_UP if name.startswith("pitch_up") else report.TARGET_X_RMSE
-    if not row["x_rmse_filter"] <= limit:
-        misses.append(f"x RMSE > {limit:g}")
-    if not row["x_rmse_smoother"] < row["x_rmse_filter"]:
-        misses.append("smoother not below filter")
-    if not row["coverage_2sigma"] >= report.TARGET_COVERAGE:
-        misses.append("2-sigma coverage")
-    for c in ("C_Z", "C_m"):
-        ratio = row[f"{c}_ratio_dynamic"]
+    limit = report.TARGET_X_RMSE_PITCH_UP if name.startswith('pitch_up') else report.TARGET_X_RMSE
+    if not row['x_rmse_filter'] <= limit:
+        misses.append(f'x RMSE > {limit:g}')
+    if not row['x_rmse_smoother'] < row['x_rmse_filter']:
+        misses.append('smoother not below filter')
+    if not row['coverage_2sigma'] >= report.TARGET_COVERAGE:
+        misses.append('2-sigma coverage')
+    for c in ('C_Z', 'C_m'):
+        ratio = row[f'{c}_ratio_dynamic']
         if not math.isnan(ratio) and not ratio >= report.TARGET_RATIO:
-            misses.append(f"{c} ratio < {report.TARGET_RATIO:g}")
-    for key in (k for k in row if k.startswith("x_rmse_tau_x")):
+            misses.append(f'{c} ratio < {report.TARGET_RATIO:g}')
+    for key in (k for k in row if k.startswith('x_rmse_tau_x')):
         if not row[key] <= 0.06:
-            misses.append(f"{key} > 0.06")
+            misses.append(f'{key} > 0.06')
     return misses
 
 
@@ -186,10 +185,10 @@ def _format(rows) -> str:
     head = (f"{'bag':<29} {'x filt':>8} {'smooth':>8} {'s cov':>6} {'qs':>6} {'cov2s':>6} "
             f"{'NEES':>5} "
             f"{'std min':>7} {'C_Z r':>6} {'C_m r':>6} "
-            + " ".join(f"{'tau x' + format(s, 'g'):>8}" for s in TAU_SCALES) + "  misses")
-    lines = [head, "-" * len(head)]
+            + ' '.join(f"{'tau x' + format(s, 'g'):>8}" for s in TAU_SCALES) + '  misses')
+    lines = [head, '-' * len(head)]
     for name, row in rows:
-        taus = " ".join(f"{row[f'x_rmse_tau_x{s:g}']:8.5f}" for s in TAU_SCALES)
+        taus = ' '.join(f"{row[f'x_rmse_tau_x{s:g}']:8.5f}" for s in TAU_SCALES)
         misses = _marks(name, row)
         lines.append(
             f"{name:<29} {row['x_rmse_filter']:8.5f} {row['x_rmse_smoother']:8.5f} "
@@ -197,23 +196,27 @@ def _format(rows) -> str:
             f"{row['x_rmse_quasi_steady']:6.3f} {row['coverage_2sigma']:6.3f} "
             f"{row['x_nees']:5.2f} {row['x_std_min']:7.4f} "
             f"{row['C_Z_ratio_dynamic']:6.1f} {row['C_m_ratio_dynamic']:6.1f} {taus}  "
-            + ("; ".join(misses) if misses else "all met"))
-    return "\n".join(lines)
+            + ('; '.join(misses) if misses else 'all met'))
+    return '\n'.join(lines)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m aerostate_ros.estimation.bench",
-        description="Estimator accuracy (issue 4 targets) on the bundled flight bags and on "
-                    "fresh seeds synthesized with `aerostate synth`.")
-    parser.add_argument("--seeds", type=int, nargs="*", default=list(DEFAULT_FRESH_SEEDS),
+        prog='python -m aerostate_ros.estimation.bench',
+        description='Estimator accuracy (issue 4 targets) on the bundled flight bags and on '
+                    'fresh seeds synthesized with `aerostate synth`.')
+    parser.add_argument('--seeds', type=int, nargs='*', default=list(DEFAULT_FRESH_SEEDS),
                         help=f"fresh sensor seeds (default {' '.join(map(str, DEFAULT_FRESH_SEEDS))};"
-                             " none: bundled bags only)")
-    parser.add_argument("--presets", nargs="*", default=list(FLIGHT_PRESETS),
-                        help="flight presets (default: all six)")
+                             ' none: bundled bags only)')
+    parser.add_argument('--presets', nargs='*', default=list(FLIGHT_PRESETS),
+                        help='flight presets (default: all six)')
     args = parser.parse_args(argv)
     from aerostate_ros.bench import machine_description
-    from aerostate_ros.estimation.replay import load_estimator_model, load_settings, perturbed_model
+    from aerostate_ros.estimation.replay import (
+        load_estimator_model,
+        load_settings,
+        perturbed_model,
+    )
     from aerostate_ros.estimation.settings import resolve_config
 
     try:
@@ -221,31 +224,31 @@ def main(argv=None) -> int:
         model = load_estimator_model(settings)
         perturbed = {s: perturbed_model(resolve_config(settings.model_config), s)
                      for s in TAU_SCALES}
-        print("\n".join(machine_description()))
+        print('\n'.join(machine_description()))
         print("x: flow state vs truth/flow_state; s cov: the smoother's 2-sigma coverage; qs: "
-              "x0(alpha) quasi-steady; cov2s: share of "
-              "|x - x_true| <= 2 x_std; C_Z r, C_m r: quasi-steady/filter RMSE where "
-              "|alpha_dot| > 10 deg/s; tau xS: filter x RMSE with tau1, tau2 scaled by S\n")
+              'x0(alpha) quasi-steady; cov2s: share of '
+              '|x - x_true| <= 2 x_std; C_Z r, C_m r: quasi-steady/filter RMSE where '
+              '|alpha_dot| > 10 deg/s; tau xS: filter x RMSE with tau1, tau2 scaled by S\n')
         rows = []
         for preset in args.presets:
-            bag = BAGS_DIR / f"{preset}.mcap"
+            bag = BAGS_DIR / f'{preset}.mcap'
             if not bag.is_file():
-                raise AerostateError(f"{bag}: bundled bag missing")
-            rows.append((f"{preset} (bundled)", accuracy_row(bag, settings, model, perturbed)))
-        with tempfile.TemporaryDirectory(prefix="aerostate-bench-") as tmp:
+                raise AerostateError(f'{bag}: bundled bag missing')
+            rows.append((f'{preset} (bundled)', accuracy_row(bag, settings, model, perturbed)))
+        with tempfile.TemporaryDirectory(prefix='aerostate-bench-') as tmp:
             for seed in args.seeds:
                 for preset in args.presets:
                     bag = _synthesize(preset, seed, Path(tmp))
-                    rows.append((f"{preset} seed {seed}",
+                    rows.append((f'{preset} seed {seed}',
                                  accuracy_row(bag, settings, model, perturbed)))
         print(_format(rows))
         missed = [(name, _marks(name, row)) for name, row in rows if _marks(name, row)]
-        print(f"\n{len(rows) - len(missed)} of {len(rows)} runs meet every target")
+        print(f'\n{len(rows) - len(missed)} of {len(rows)} runs meet every target')
         return 0
     except AerostateError as exc:
-        print(f"estimation bench: error: {exc}", file=sys.stderr)
+        print(f'estimation bench: error: {exc}', file=sys.stderr)
         return 2
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

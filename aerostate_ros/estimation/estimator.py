@@ -71,31 +71,38 @@ ranges, stamps) is :mod:`aerostate_ros.estimation.validation`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-
-import numpy as np
+import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.filter import FlowStateFilter, ProcessNoise
-from aerostate_ros.estimation.rate_gate import (CONTROLS, IMU_SENSORS, ChangeGate,
-                                                control_components, imu_components)
-from aerostate_ros.estimation.kinematics import (AIR_DATA_NAMES, AirDataTracker,
-                                                 AngularAccelerationFit)
+from aerostate_ros.estimation.kinematics import (
+    AIR_DATA_NAMES,
+    AirDataTracker,
+    AngularAccelerationFit,
+)
 from aerostate_ros.estimation.measurements import CoefficientExtractor
+from aerostate_ros.estimation.rate_gate import (
+    ChangeGate,
+    control_components,
+    CONTROLS,
+    imu_components,
+    IMU_SENSORS,
+)
 from aerostate_ros.estimation.settings import EstimatorSettings
 from aerostate_ros.estimation.smoother import rts_smooth
 from aerostate_ros.estimation.validation import INPUT_OF_RECORD, Limits, record_problem
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.base import Inputs
+import numpy as np
 
-INPUT_NAMES = ("air_data", "dynamic_pressure", "imu", "controls")
+INPUT_NAMES = ('air_data', 'dynamic_pressure', 'imu', 'controls')
 # The gated measurement of the dynamic pressure: the density it implies with the airspeed.
-DENSITY = "density"
-PREDICT_ONLY_REASONS = ("stale_air_data", "low_dynamic_pressure", "no_measurement")
+DENSITY = 'density'
+PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measurement')
 # Estimated online with tau_online_std > 0 (Goman & Khrabrov 1994, Eq. 3), in c/V.
-TIME_CONSTANTS = ("tau1", "tau2")
+TIME_CONSTANTS = ('tau1', 'tau2')
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
 _SAME_INSTANT_S = 1e-4
 
@@ -154,12 +161,12 @@ class Estimate:
 
 def require_aircraft(model) -> None:
     """The estimator measures coefficients with mass, inertia and reference geometry."""
-    if not all(hasattr(model, a) for a in ("geometry", "mass", "output_jacobian")) or tuple(
+    if not all(hasattr(model, a) for a in ('geometry', 'mass', 'output_jacobian')) or tuple(
             model.output_names) != COEFFICIENTS:
-        name = getattr(model, "name", type(model).__name__)
-        raise AerostateError(f"{name}: the estimator needs an aircraft model (mass, inertia, "
-                             f"reference geometry, six body coefficients), "
-                             f"not a {type(model).__name__}")
+        name = getattr(model, 'name', type(model).__name__)
+        raise AerostateError(f'{name}: the estimator needs an aircraft model (mass, inertia, '
+                             f'reference geometry, six body coefficients), '
+                             f'not a {type(model).__name__}')
 
 
 class FlowStateEstimator:
@@ -194,13 +201,13 @@ class FlowStateEstimator:
         # With τ1 in the state, the error of the rate 1/τ1 is estimated, not noise.
         rate_noise = 0.0 if settings.tau_online_std > 0.0 else settings.x_rate_noise
         self._process_noise = ProcessNoise(
-            self.model, [getattr(settings, f"{n}_process_noise") for n in names],
+            self.model, [getattr(settings, f'{n}_process_noise') for n in names],
             math.radians(settings.x_target_noise_deg), rate_noise)
-        self._initial_std = np.array([getattr(settings, f"{n}_initial_std") for n in names])
-        self._bias_std = np.array([getattr(settings, f"{n}_bias_std") for n in self._fused])
-        self._bias_noise = np.array([getattr(settings, f"{n}_bias_random_walk")
+        self._initial_std = np.array([getattr(settings, f'{n}_initial_std') for n in names])
+        self._bias_std = np.array([getattr(settings, f'{n}_bias_std') for n in self._fused])
+        self._bias_noise = np.array([getattr(settings, f'{n}_bias_random_walk')
                                      for n in self._fused])
-        self._model_var = np.array([getattr(settings, f"{n}_model_std") ** 2 for n in self._fused])
+        self._model_var = np.array([getattr(settings, f'{n}_model_std') ** 2 for n in self._fused])
         self._gate2 = settings.gate ** 2
         self._timeouts = {name: settings.timeout_s(name) for name in INPUT_NAMES}
         self._limits = Limits(settings)
@@ -212,8 +219,8 @@ class FlowStateEstimator:
         new = self.settings.with_changes(**changes)
         fixed = new.changed_structure(self.settings)
         if fixed:
-            raise AerostateError(f"{fixed[0]}: cannot change while the estimator runs "
-                                 f"(restart it with the new value)")
+            raise AerostateError(f'{fixed[0]}: cannot change while the estimator runs '
+                                 f'(restart it with the new value)')
         self.settings = new
         self._configure(new)
         self._tracker.configure(new)
@@ -229,22 +236,22 @@ class FlowStateEstimator:
     def _new_health(self) -> dict:
         gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
         return {
-            "records": {name: 0 for name in INPUT_NAMES},
-            "invalid_records": {name: 0 for name in INPUT_NAMES},
-            "dropped_out_of_order": 0,
-            "estimates": 0,
-            "fused": {name: 0 for name in gated},
-            "rejected": {name: 0 for name in gated},
-            "shifts_accepted": {name: 0 for name in gated},
-            "stale": {name: 0 for name in INPUT_NAMES},
-            "predict_only": 0,
-            "predict_only_reasons": {name: 0 for name in PREDICT_ONLY_REASONS},
-            "low_dynamic_pressure": 0,
-            "clamped": {"alpha": 0, "beta": 0},
-            "divergences": 0,
-            "last_divergence": "",
-            "resets": 0,
-            "reinitialisations": 0,
+            'records': {name: 0 for name in INPUT_NAMES},
+            'invalid_records': {name: 0 for name in INPUT_NAMES},
+            'dropped_out_of_order': 0,
+            'estimates': 0,
+            'fused': {name: 0 for name in gated},
+            'rejected': {name: 0 for name in gated},
+            'shifts_accepted': {name: 0 for name in gated},
+            'stale': {name: 0 for name in INPUT_NAMES},
+            'predict_only': 0,
+            'predict_only_reasons': {name: 0 for name in PREDICT_ONLY_REASONS},
+            'low_dynamic_pressure': 0,
+            'clamped': {'alpha': 0, 'beta': 0},
+            'divergences': 0,
+            'last_divergence': '',
+            'resets': 0,
+            'reinitialisations': 0,
         }
 
     def _start(self) -> None:
@@ -286,7 +293,7 @@ class FlowStateEstimator:
         self._start()
         if self.keep_history:
             self._filter.inputs, self._times = inputs, times
-        self._health["resets"] += 1
+        self._health['resets'] += 1
 
     @property
     def flow_filter(self):
@@ -302,7 +309,7 @@ class FlowStateEstimator:
         one's reason), resets, re-initialisations of the filter (divergence or a coefficient's
         sustained shift); and ``initialized``."""
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
-        out["initialized"] = self._filter_ready
+        out['initialized'] = self._filter_ready
         return out
 
     # -- records ---------------------------------------------------------------------------
@@ -310,24 +317,24 @@ class FlowStateEstimator:
         """Advance to ``record.t`` and use the record; returns 0 or 1 :class:`Estimate`."""
         name = INPUT_OF_RECORD.get(type(record))
         if name is None:
-            raise AerostateError(f"estimator: cannot use a {type(record).__name__} record")
+            raise AerostateError(f'estimator: cannot use a {type(record).__name__} record')
         if record_problem(record, self._limits) is not None:
-            self._health["invalid_records"][name] += 1
+            self._health['invalid_records'][name] += 1
             return []
         if self._t is not None and record.t < self._t:
-            self._health["dropped_out_of_order"] += 1
+            self._health['dropped_out_of_order'] += 1
             return []
         self._t = record.t
-        self._health["records"][name] += 1
-        if name == "imu":
+        self._health['records'][name] += 1
+        if name == 'imu':
             return self._imu(record)
-        if name == "air_data":
+        if name == 'air_data':
             self._air_data(record)
-        elif name == "dynamic_pressure":
+        elif name == 'dynamic_pressure':
             self._dynamic_pressure(record)
         else:
             record = self._controls(record)
-            self._controls_before = self._last.get("controls")
+            self._controls_before = self._last.get('controls')
         self._last[name] = record
         return []
 
@@ -337,13 +344,13 @@ class FlowStateEstimator:
         density = s.density_kgpm3 if self._density is None else self._density
         self._air_low = 0.5 * density * record.airspeed ** 2 < s.min_dynamic_pressure_pa
         if self._air_low:
-            self._health["low_dynamic_pressure"] += 1
+            self._health['low_dynamic_pressure'] += 1
             self._pressure_pending = None
             return
         tracker = self._tracker
         previous = self._air_usable
         self._air_usable = record
-        if tracker.initialized and t - tracker.imu_t <= self._timeouts["imu"]:
+        if tracker.initialized and t - tracker.imu_t <= self._timeouts['imu']:
             # (with the IMU stale there are no rates for the boom correction and nothing to
             # predict with: the air data are taken up again when the IMU returns)
             tracker.predict(t)
@@ -364,7 +371,7 @@ class FlowStateEstimator:
         counts = self._health
         shifted = []
         for key, rejected in report[2].items():
-            counts["rejected" if rejected else "fused"][key] += 1
+            counts['rejected' if rejected else 'fused'][key] += 1
             if not rejected:
                 since[key] = math.inf
                 continue
@@ -375,7 +382,7 @@ class FlowStateEstimator:
             tracker.reset_velocity(record.airspeed, record.alpha, record.beta,
                                    gravity_in_doubt=True)
             for key in shifted:
-                counts["shifts_accepted"][key] += 1
+                counts['shifts_accepted'][key] += 1
             self._shift_accepted = True
             self._air_data_shifted = True
             self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
@@ -401,15 +408,15 @@ class FlowStateEstimator:
         if self._density is not None:
             spread = 2.0 * s.airspeed_noise_mps / air.airspeed * self._density
             if (sample - self._density) ** 2 > self._gate2 * spread * spread:
-                counts["rejected"][DENSITY] += 1
+                counts['rejected'][DENSITY] += 1
                 self._density_rejected_since = min(self._density_rejected_since, t)
                 if t - self._density_rejected_since < s.rejection_timeout_s:
                     return
-                counts["shifts_accepted"][DENSITY] += 1
+                counts['shifts_accepted'][DENSITY] += 1
                 self._shift_accepted = True
                 self._density = None           # a sustained shift: start from this sample
             else:
-                counts["fused"][DENSITY] += 1
+                counts['fused'][DENSITY] += 1
             self._density_rejected_since = math.inf
         if self._density is None or tau <= 0.0:
             self._density = sample
@@ -421,7 +428,7 @@ class FlowStateEstimator:
     def _imu(self, record) -> list:
         t = record.t
         s = self.settings
-        if self._imu_t is not None and t - self._imu_t > self._timeouts["imu"]:
+        if self._imu_t is not None and t - self._imu_t > self._timeouts['imu']:
             self._fit.reset()          # after an IMU gap: the fit's window would span it
             self._imu_gate.reset()
         self._imu_t = t
@@ -432,10 +439,10 @@ class FlowStateEstimator:
         self._count_gated(IMU_SENSORS, events)
         flags = ()
         fit = self._fit.push(t, w)
-        self._last["imu"] = record
+        self._last['imu'] = record
         tracker = self._tracker
         if tracker.initialized:
-            if t - tracker.t > self._timeouts["imu"]:
+            if t - tracker.t > self._timeouts['imu']:
                 tracker.bridge_gap(t, w, f)     # no IMU: nothing to integrate the gap with
                 air = self._air_usable
                 if air is not None and t - air.t <= s.air_data_timeout_s:
@@ -444,8 +451,8 @@ class FlowStateEstimator:
                 tracker.add_imu(t, w, f)
             problem = tracker.divergence()
             if problem is not None:
-                self._diverged(t, f"air-data tracker: {problem}")
-                flags += ("diverged",)
+                self._diverged(t, f'air-data tracker: {problem}')
+                flags += ('diverged',)
                 self._tracker = tracker = AirDataTracker(s)
         if not tracker.initialized:
             air = self._air_usable
@@ -455,18 +462,18 @@ class FlowStateEstimator:
         V, alpha, beta, alpha_dot, beta_dot = tracker.motion(w, f)
         u = self._model_inputs(V, alpha, beta, alpha_dot, beta_dot, w, t)
         if u.alpha != alpha:
-            flags += ("alpha_clamped",)
+            flags += ('alpha_clamped',)
         if u.beta != beta:
-            flags += ("beta_clamped",)
+            flags += ('beta_clamped',)
 
         stale = ()
         last, timeouts = self._last, self._timeouts
-        for name in ("air_data", "dynamic_pressure", "controls"):
+        for name in ('air_data', 'dynamic_pressure', 'controls'):
             latest = last.get(name)
-            if latest is None and name == "air_data" or (
+            if latest is None and name == 'air_data' or (
                     latest is not None and t - latest.t > timeouts[name]):
                 stale += (name,)
-                self._health["stale"][name] += 1
+                self._health['stale'][name] += 1
 
         filt = self._filter
         if not self._filter_ready:
@@ -479,7 +486,7 @@ class FlowStateEstimator:
         qbar = 0.5 * density * V * V
         low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
         if low_qbar:             # force/(q̄S) means nothing: nothing is measured
-            flags += ("low_dynamic_pressure",)
+            flags += ('low_dynamic_pressure',)
             measured = np.full(len(COEFFICIENTS), math.nan)
         else:
             angular_accel = None if fit is None else fit[0]
@@ -488,14 +495,14 @@ class FlowStateEstimator:
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
         available = [v == v for v in z]          # not NaN
         since = self._rejected_since
-        reason = ("stale_air_data" if "air_data" in stale else
-                  "low_dynamic_pressure" if low_qbar else
-                  None if any(available) else "no_measurement")
+        reason = ('stale_air_data' if 'air_data' in stale else
+                  'low_dynamic_pressure' if low_qbar else
+                  None if any(available) else 'no_measurement')
         if reason is not None:
             filt.update(u)
-            self._health["predict_only"] += 1
-            self._health["predict_only_reasons"][reason] += 1
-            flags += ("predict_only",)
+            self._health['predict_only'] += 1
+            self._health['predict_only_reasons'][reason] += 1
+            flags += ('predict_only',)
             since[:] = [math.inf] * len(since)
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
@@ -512,20 +519,20 @@ class FlowStateEstimator:
                 rejected[name] = not keep[i]
                 if keep[i]:
                     since[i] = math.inf
-                    counts["fused"][name] += 1
+                    counts['fused'][name] += 1
                 else:
                     since[i] = min(since[i], t)
-                    counts["rejected"][name] += 1
+                    counts['rejected'][name] += 1
         problem = filt.divergence()
         # While the air data are rejected the tracked α, β, V are in doubt, and with them
         # every coefficient innovation: no coefficient shift is taken as real then.
         air_in_doubt = any(v < math.inf for v in self._air_rejected_since.values())
         shifted = [] if air_in_doubt else [
             i for i, v in enumerate(since) if t - v >= s.rejection_timeout_s]
-        if problem is not None or "diverged" in flags:
+        if problem is not None or 'diverged' in flags:
             if problem is not None:
                 self._diverged(t, problem)
-                flags += ("diverged",)
+                flags += ('diverged',)
             self._restart_filter(u)
         elif self._air_data_shifted:
             # the tracker was wrong until now: so were the α, β, V the flow states and the
@@ -535,13 +542,13 @@ class FlowStateEstimator:
             self._accept_shift(u, z, shifted)
         self._air_data_shifted = False
         if self._shift_accepted:
-            flags += ("shift_accepted",)
+            flags += ('shift_accepted',)
             self._shift_accepted = False
         self._u_prev = u
         self._t_filter = t
         if self.keep_history:
             self._times.append(t)
-        self._health["estimates"] += 1
+        self._health['estimates'] += 1
         return [self._estimate(t, u, alpha, beta, qbar, measured, innovations, ratios, rejected,
                                stale, flags)]
 
@@ -550,17 +557,17 @@ class FlowStateEstimator:
         for name in names:
             event = events.get(name)
             if event is None:
-                counts["fused"][name] += 1
-            elif event == "rejected":
-                counts["rejected"][name] += 1
+                counts['fused'][name] += 1
+            elif event == 'rejected':
+                counts['rejected'][name] += 1
             else:
-                counts["shifts_accepted"][name] += 1
+                counts['shifts_accepted'][name] += 1
                 self._shift_accepted = True
 
     def _controls(self, record):
         """The record with its spiked surfaces held at their last accepted positions."""
-        last = self._last.get("controls")
-        if last is not None and record.t - last.t > self._timeouts["controls"]:
+        last = self._last.get('controls')
+        if last is not None and record.t - last.t > self._timeouts['controls']:
             self._controls_gate.reset()        # after a gap: no reference to hold to
         used, events = self._controls_gate.check(
             record.t, (record.elevator, record.aileron, record.rudder))
@@ -570,13 +577,13 @@ class FlowStateEstimator:
     def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
         """The model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
         low, high = self._alpha_range
-        clamped = self._health["clamped"]
+        clamped = self._health['clamped']
         if not low <= alpha <= high:
-            clamped["alpha"] += 1
+            clamped['alpha'] += 1
             alpha = min(max(alpha, low), high)
         limit = self._beta_limit
         if not -limit <= beta <= limit:
-            clamped["beta"] += 1
+            clamped['beta'] += 1
             beta = min(max(beta, -limit), limit)
         elevator, aileron, rudder = self._controls_at(t)
         return Inputs(alpha=alpha, airspeed=V, alpha_dot=alpha_dot, beta=beta,
@@ -584,8 +591,8 @@ class FlowStateEstimator:
                       elevator=elevator, aileron=aileron, rudder=rudder)
 
     def _diverged(self, t: float, problem: str) -> None:
-        self._health["divergences"] += 1
-        self._health["last_divergence"] = f"at {t:.3f} s: {problem}"
+        self._health['divergences'] += 1
+        self._health['last_divergence'] = f'at {t:.3f} s: {problem}'
 
     def _restart_state(self, u):
         """(x, 1σ, bias 1σ) the flow-state filter starts again from: the steady state of
@@ -594,7 +601,7 @@ class FlowStateEstimator:
 
     def _restart_filter(self, u) -> None:
         """Start the flow-state filter again at the steady state of ``u``."""
-        self._health["reinitialisations"] += 1
+        self._health['reinitialisations'] += 1
         self._filter.reinitialize(*self._restart_state(u))
         self._rejected_since = [math.inf] * len(self._fused)
 
@@ -602,14 +609,14 @@ class FlowStateEstimator:
         """A fused coefficient rejected for ``rejection_timeout_s``: restart at the steady
         state with the 1σ of its bias widened to the residual there, so that the next update
         fuses it (instead of locking it out) and splits it between x and the bias."""
-        self._health["reinitialisations"] += 1
+        self._health['reinitialisations'] += 1
         start = self.model.steady_state(u)
         outputs = self.model.outputs(start, u)
         bias_std = self._bias_std.copy()
         for i in shifted:
             name = self._fused[i]
             bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[name])
-            self._health["shifts_accepted"][name] += 1
+            self._health['shifts_accepted'][name] += 1
         self._filter.reinitialize(start, self._start_std(u), bias_std)
         self._rejected_since = [math.inf] * len(self._fused)
         self._shift_accepted = True
@@ -617,12 +624,12 @@ class FlowStateEstimator:
     def _controls_at(self, t: float):
         """Control positions at ``t``: the line through the last two samples, extrapolated at
         most one sample interval; held when stale; zero before any sample."""
-        latest = self._last.get("controls")
+        latest = self._last.get('controls')
         if latest is None:
             return 0.0, 0.0, 0.0
         before = self._controls_before
         now = (latest.elevator, latest.aileron, latest.rudder)
-        if before is None or latest.t <= before.t or t - latest.t > self._timeouts["controls"]:
+        if before is None or latest.t <= before.t or t - latest.t > self._timeouts['controls']:
             return now
         span = latest.t - before.t
         ahead = min(t - latest.t, span) / span
@@ -676,8 +683,8 @@ class FlowStateEstimator:
         if estimated is None:
             return {}
         values, std = estimated
-        return {"time_constants": dict(zip(TIME_CONSTANTS, values.tolist())),
-                "time_constant_std": dict(zip(TIME_CONSTANTS, std.tolist()))}
+        return {'time_constants': dict(zip(TIME_CONSTANTS, values.tolist())),
+                'time_constant_std': dict(zip(TIME_CONSTANTS, std.tolist()))}
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
@@ -694,7 +701,7 @@ class FlowStateEstimator:
         the data on both sides of each step, would let in twice as many.
         """
         if not self.keep_history:
-            raise AerostateError("smoother: the estimator was made without keep_history=True")
+            raise AerostateError('smoother: the estimator was made without keep_history=True')
         history = self._filter.rerun(self.settings.smoother_process_noise_scale,
                                      restart=self._restart_state)
         xs, Ps = rts_smooth(history, self.model)
@@ -703,4 +710,4 @@ class FlowStateEstimator:
         return np.array(self._times), xs[:, :n], std[:, :n]
 
 
-__all__ = ["Estimate", "FlowStateEstimator", "INPUT_NAMES", "TIME_CONSTANTS", "require_aircraft"]
+__all__ = ['Estimate', 'FlowStateEstimator', 'INPUT_NAMES', 'TIME_CONSTANTS', 'require_aircraft']

@@ -39,11 +39,10 @@ import copy
 import math
 from operator import mul
 
-import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
-from scipy.linalg import lapack
-
 from aerostate_ros.errors import AerostateError
+from filterpy.kalman import ExtendedKalmanFilter
+import numpy as np
+from scipy.linalg import lapack
 
 
 class _ModelEKF(ExtendedKalmanFilter):
@@ -116,7 +115,7 @@ class ProcessNoise:
         self.target_var = target_noise_rad ** 2
         self.rate_var = rate_noise ** 2
 
-    def scaled(self, factor: float) -> "ProcessNoise":
+    def scaled(self, factor: float) -> 'ProcessNoise':
         """A copy with q_x (all three of its terms) multiplied by ``factor``; the other
         states' q_i unchanged (the smoother's pass, :meth:`FlowStateFilter.rerun`)."""
         out = copy.copy(self)
@@ -282,12 +281,12 @@ class FlowStateFilter:
         # A sum is finite only if every term is (NaN and ±inf propagate); on 20 numbers
         # Python's sum of the floats costs half of numpy's reductions.
         if not math.isfinite(sum(map(sum, P.tolist())) + sum(self._kf.x.tolist())):
-            return "non-finite mean or covariance"
+            return 'non-finite mean or covariance'
         # LAPACK's Cholesky directly: numpy's wrapper costs 10x the factorisation of a 4x4.
         if lapack.dpotrf(P)[1] != 0:
-            return "covariance not positive definite"
+            return 'covariance not positive definite'
         if P[0, 0] > 1.0:
-            return f"x 1-sigma {P[0, 0] ** 0.5:.3g} above 1"
+            return f'x 1-sigma {P[0, 0] ** 0.5:.3g} above 1'
         return None
 
     # -- predict -----------------------------------------------------------------
@@ -378,7 +377,7 @@ class FlowStateFilter:
         return innovations, ratios, fused
 
     # -- the smoother's pass ---------------------------------------------------------------
-    def rerun(self, process_noise_scale: float, restart=None) -> "FilterHistory":
+    def rerun(self, process_noise_scale: float, restart=None) -> 'FilterHistory':
         """The history of a filter like this one run again over :attr:`inputs` (the same
         starts, restarts, predictions and measurements, each with the settings it had), with
         q_x multiplied by ``process_noise_scale`` (:meth:`ProcessNoise.scaled`); 1 repeats
@@ -390,7 +389,7 @@ class FlowStateFilter:
         AerostateError.
         """
         if self.inputs is None:
-            raise AerostateError("smoother: the filter was made without record_inputs=True")
+            raise AerostateError('smoother: the filter was made without record_inputs=True')
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
                                self.gate, keep_history=True, time_constants=self._time_constants)
         scaled = {}                 # id -> scaled copy; the inputs keep the originals alive
@@ -408,7 +407,7 @@ class FlowStateFilter:
                 problem = twin.divergence()
                 if problem is not None:
                     if restart is None:
-                        raise AerostateError(f"smoother: its filter pass diverged ({problem})")
+                        raise AerostateError(f'smoother: its filter pass diverged ({problem})')
                     twin.reinitialize(*restart(u))
             elif kind is _START:
                 twin.initialize(*args)
@@ -418,7 +417,7 @@ class FlowStateFilter:
 
 
 # What FlowStateFilter.inputs records, per call.
-_START, _RESTART, _PREDICT, _UPDATE = "start", "restart", "predict", "update"
+_START, _RESTART, _PREDICT, _UPDATE = 'start', 'restart', 'predict', 'update'
 
 
 class FilterHistory:
@@ -464,4 +463,4 @@ class FilterHistory:
         return len(self.x)
 
 
-__all__ = ["FilterHistory", "FlowStateFilter", "ProcessNoise"]
+__all__ = ['FilterHistory', 'FlowStateFilter', 'ProcessNoise']

@@ -32,13 +32,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
+from aerostate_ros.model.base import MIN_AIRSPEED_MPS
 from filterpy.kalman import ExtendedKalmanFilter
+import numpy as np
 from scipy.signal import savgol_coeffs
 
-from aerostate_ros.model.base import MIN_AIRSPEED_MPS
-
-AIR_DATA_NAMES = ("airspeed", "alpha", "beta")
+AIR_DATA_NAMES = ('airspeed', 'alpha', 'beta')
 
 
 def skew(w) -> np.ndarray:
@@ -194,10 +193,10 @@ class AirDataTracker:
         below 1 m/s (it only runs on air data with enough dynamic pressure)."""
         x, P = self._kf.x, self._kf.P
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
-            return "non-finite velocity, gravity or covariance"
+            return 'non-finite velocity, gravity or covariance'
         speed = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
         if speed < 1.0:
-            return f"speed {speed:.3g} m/s"
+            return f'speed {speed:.3g} m/s'
         return None
 
     def _imu_line(self, t: float) -> np.ndarray:
@@ -306,7 +305,7 @@ class AngularAccelerationFit:
 
     def __init__(self, window: int, order: int):
         self.window = window
-        unit = savgol_coeffs(window, order, deriv=1, delta=1.0, pos=window - 1, use="dot")
+        unit = savgol_coeffs(window, order, deriv=1, delta=1.0, pos=window - 1, use='dot')
         # Row k: the coefficients for a ring buffer whose oldest sample is at index k.
         self._coeffs = np.stack([np.roll(unit, k) for k in range(window)])
         self._unit_gain = float(np.sqrt(np.sum(unit ** 2)))
@@ -336,5 +335,5 @@ class AngularAccelerationFit:
         return self._coeffs[oldest] @ self._rates / interval, interval
 
 
-__all__ = ["AIR_DATA_NAMES", "AirDataTracker", "AngularAccelerationFit", "angles",
-           "angles_jacobian", "cross", "rotation_and_integral", "skew"]
+__all__ = ['AIR_DATA_NAMES', 'AirDataTracker', 'AngularAccelerationFit', 'angles',
+           'angles_jacobian', 'cross', 'rotation_and_integral', 'skew']

@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.model.aircraft import COEFFICIENTS
+import numpy as np
 
 INDEX = {name: i for i, name in enumerate(COEFFICIENTS)}
 
@@ -73,4 +72,4 @@ class CoefficientExtractor:
         return np.array([math.nan, force, force, roll, pitch, yaw])
 
 
-__all__ = ["CoefficientExtractor", "INDEX"]
+__all__ = ['CoefficientExtractor', 'INDEX']

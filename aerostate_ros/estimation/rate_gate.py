@@ -32,8 +32,8 @@ from __future__ import annotations
 
 import math
 
-IMU_SENSORS = ("gyro", "accelerometer")
-CONTROLS = "controls"
+IMU_SENSORS = ('gyro', 'accelerometer')
+CONTROLS = 'controls'
 
 
 class ChangeGate:
@@ -85,16 +85,16 @@ class ChangeGate:
             if agrees or t - since[i] >= self.timeout_s:   # a new level: take it
                 reference[i] = sample[i]
                 since[i], candidates[i] = math.inf, None
-                events[group] = "shift_accepted"
+                events[group] = 'shift_accepted'
             else:
                 candidates[i] = (t, sample[i])
-                events.setdefault(group, "rejected")
+                events.setdefault(group, 'rejected')
         return (values, {}) if not events else (list(reference), events)
 
 
 def imu_components(settings) -> list:
-    gyro = ("gyro", settings.angular_accel_std_radps2, settings.gyro_noise_radps ** 2)
-    accel = ("accelerometer", settings.jerk_std_mps3, settings.accel_noise_mps2 ** 2)
+    gyro = ('gyro', settings.angular_accel_std_radps2, settings.gyro_noise_radps ** 2)
+    accel = ('accelerometer', settings.jerk_std_mps3, settings.accel_noise_mps2 ** 2)
     return [gyro] * 3 + [accel] * 3
 
 
@@ -107,4 +107,4 @@ def control_components(settings) -> list:
              SURFACE_NOISE_RAD ** 2)] * 3
 
 
-__all__ = ["CONTROLS", "ChangeGate", "IMU_SENSORS", "control_components", "imu_components"]
+__all__ = ['CONTROLS', 'ChangeGate', 'IMU_SENSORS', 'control_components', 'imu_components']

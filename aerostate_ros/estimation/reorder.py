@@ -24,8 +24,8 @@ class ReorderBuffer:
         self.window_s = float(window_s)
         self._heap = []
         self._arrival = itertools.count()
-        self._newest = -float("inf")
-        self._released = -float("inf")
+        self._newest = -float('inf')
+        self._released = -float('inf')
         self.dropped = 0
 
     def __len__(self) -> int:
@@ -41,11 +41,11 @@ class ReorderBuffer:
 
     def flush(self) -> list:
         """Everything still held, in order (end of the input stream)."""
-        return self._release(float("inf"))
+        return self._release(float('inf'))
 
     def clear(self) -> None:
         self._heap.clear()
-        self._newest = self._released = -float("inf")
+        self._newest = self._released = -float('inf')
 
     def _release(self, until: float) -> list:
         out = []
@@ -57,4 +57,4 @@ class ReorderBuffer:
         return out
 
 
-__all__ = ["ReorderBuffer"]
+__all__ = ['ReorderBuffer']

@@ -16,11 +16,9 @@ node.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import time
-from dataclasses import dataclass, field
-
-import numpy as np
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
@@ -29,6 +27,7 @@ from aerostate_ros.estimation.estimator import FlowStateEstimator
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline, InputValidator
 from aerostate_ros.model import load_model
+import numpy as np
 
 INPUT_CONVERTERS = CONVERTERS
 REQUIRED_INPUTS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
@@ -55,11 +54,11 @@ class Truth:
         one entry per flow state name, and ``coefficients`` (len(t), 6)."""
         t = np.asarray(t, dtype=float)
         out = {
-            "alpha": np.interp(t, self.air_t, self.alpha),
-            "alpha_dot": np.interp(t, self.air_t, np.gradient(self.alpha, self.air_t)),
-            "beta": np.interp(t, self.air_t, self.beta),
-            "airspeed": np.interp(t, self.air_t, self.airspeed),
-            "coefficients": np.column_stack([np.interp(t, self.coefficients_t, c)
+            'alpha': np.interp(t, self.air_t, self.alpha),
+            'alpha_dot': np.interp(t, self.air_t, np.gradient(self.alpha, self.air_t)),
+            'beta': np.interp(t, self.air_t, self.beta),
+            'airspeed': np.interp(t, self.air_t, self.airspeed),
+            'coefficients': np.column_stack([np.interp(t, self.coefficients_t, c)
                                              for c in self.coefficients.T]),
         }
         for i, name in enumerate(self.flow_names):
@@ -110,7 +109,7 @@ def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = 
         missing = [t for t in REQUIRED_INPUTS if t not in topics]
         if missing:
             raise AerostateError(f"{path}: no {' and no '.join(missing)} topic; the estimator "
-                                 f"needs air data and IMU")
+                                 f'needs air data and IMU')
         has_truth = all(t in topics for t in TRUTH_TOPICS)
         wanted = [t for t in ((list(INPUT_CONVERTERS) if with_inputs else [])
                               + (list(TRUTH_TOPICS) if has_truth else [])) if t in topics]
@@ -173,9 +172,9 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     reader = BagReader(bag_path, salvage=salvage)
     inputs, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader)
     if not inputs:
-        raise AerostateError(f"{bag_path}: no usable sensor messages"
-                             + (f" before the damage ({reader.damage})" if reader.damage
-                                else ""))
+        raise AerostateError(f'{bag_path}: no usable sensor messages'
+                             + (f' before the damage ({reader.damage})' if reader.damage
+                                else ''))
     estimates = []
     sequence = inputs if progress is None else progress(inputs)
     start = time.perf_counter()
@@ -184,8 +183,8 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     estimates.extend(pipeline.finish())
     elapsed = time.perf_counter() - start
     if not estimates:
-        raise AerostateError(f"{bag_path}: the estimator produced no estimate "
-                             f"(no IMU sample after the first air data)")
+        raise AerostateError(f'{bag_path}: the estimator produced no estimate '
+                             f'(no IMU sample after the first air data)')
     result = ReplayResult(
         bag=str(bag_path), model=model, settings=settings, estimates=estimates,
         health=estimator.health, elapsed_s=elapsed, records=len(inputs),
@@ -203,12 +202,12 @@ def perturbed_model(path, tau_scale: float):
     (robustness to model error)."""
     from aerostate_ros.model.config import build_model, read_yaml
     if not (math.isfinite(tau_scale) and tau_scale > 0.0):
-        raise AerostateError(f"tau scale: must be positive, got {tau_scale!r}")
+        raise AerostateError(f'tau scale: must be positive, got {tau_scale!r}')
     data = read_yaml(path)
-    data["flow_state"]["tau1"] *= tau_scale
-    data["flow_state"]["tau2"] *= tau_scale
-    return build_model(data, source=f"{path} (tau x {tau_scale:g})")
+    data['flow_state']['tau1'] *= tau_scale
+    data['flow_state']['tau2'] *= tau_scale
+    return build_model(data, source=f'{path} (tau x {tau_scale:g})')
 
 
-__all__ = ["INPUT_CONVERTERS", "ReplayResult", "Truth", "bag_metadata", "load_estimator_model",
-           "load_settings", "perturbed_model", "read_bag", "run_direct"]
+__all__ = ['INPUT_CONVERTERS', 'ReplayResult', 'Truth', 'bag_metadata', 'load_estimator_model',
+           'load_settings', 'perturbed_model', 'read_bag', 'run_direct']

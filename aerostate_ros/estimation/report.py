@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import COEFFICIENTS
-from aerostate_ros.output_files import atomic_path, write_csv as _write_columns
+from aerostate_ros.output_files import atomic_path
+from aerostate_ros.output_files import write_csv as _write_columns
+import numpy as np
 
 DYNAMIC_ALPHA_RATE = math.radians(10.0)
-REPORTED_COEFFICIENTS = ("C_Y", "C_Z", "C_l", "C_m", "C_n")
+REPORTED_COEFFICIENTS = ('C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
 # Issue 4 targets, printed beside the figures.
 TARGET_X_RMSE = 0.05
 TARGET_X_RMSE_PITCH_UP = 0.03
@@ -46,7 +46,7 @@ def columns(result) -> dict:
     """CSV columns, name → array, one row per estimate (degrees only in *_deg columns)."""
     est = result.estimates
     names = est[0].state_names
-    t = _column(est, "t")
+    t = _column(est, 't')
     state = np.array([e.state for e in est])
     std = np.array([e.state_std for e in est])
     rate = np.array([e.state_rate for e in est])
@@ -54,41 +54,41 @@ def columns(result) -> dict:
     measured = np.array([e.measured for e in est])
     quasi = np.array([e.quasi_steady for e in est])
     out = {
-        "t_s": t,
-        "alpha_deg": np.degrees(_column(est, "alpha")),
-        "beta_deg": np.degrees(_column(est, "beta")),
-        "airspeed_mps": _column(est, "airspeed"),
-        "qbar_pa": _column(est, "qbar"),
-        "alpha_dot_deg_s": np.degrees(_column(est, "alpha_dot")),
-        "beta_dot_deg_s": np.degrees(_column(est, "beta_dot")),
+        't_s': t,
+        'alpha_deg': np.degrees(_column(est, 'alpha')),
+        'beta_deg': np.degrees(_column(est, 'beta')),
+        'airspeed_mps': _column(est, 'airspeed'),
+        'qbar_pa': _column(est, 'qbar'),
+        'alpha_dot_deg_s': np.degrees(_column(est, 'alpha_dot')),
+        'beta_dot_deg_s': np.degrees(_column(est, 'beta_dot')),
     }
     for i, name in enumerate(names):
         out[name] = state[:, i]
-        out[f"{name}_std"] = std[:, i]
-        out[f"{name}_rate"] = rate[:, i]
-    out["margin"] = _column(est, "margin")
+        out[f'{name}_std'] = std[:, i]
+        out[f'{name}_rate'] = rate[:, i]
+    out['margin'] = _column(est, 'margin')
     for name in est[0].time_constants:            # tau_online_std > 0
         out[name] = np.array([e.time_constants[name] for e in est])
-        out[f"{name}_std"] = np.array([e.time_constant_std[name] for e in est])
-    for suffix, values in (("", coeff), ("_meas", measured), ("_qs", quasi)):
+        out[f'{name}_std'] = np.array([e.time_constant_std[name] for e in est])
+    for suffix, values in (('', coeff), ('_meas', measured), ('_qs', quasi)):
         for name in REPORTED_COEFFICIENTS:
-            out[f"{name}{suffix}"] = values[:, COEFFICIENTS.index(name)]
+            out[f'{name}{suffix}'] = values[:, COEFFICIENTS.index(name)]
     for name in result.settings.fused_coefficients:
-        out[f"{name}_innovation"] = np.array([e.innovations.get(name, math.nan) for e in est])
-        out[f"{name}_test_ratio"] = np.array([e.test_ratios.get(name, math.nan) for e in est])
+        out[f'{name}_innovation'] = np.array([e.innovations.get(name, math.nan) for e in est])
+        out[f'{name}_test_ratio'] = np.array([e.test_ratios.get(name, math.nan) for e in est])
     if result.smoothed_state is not None:
         for i, name in enumerate(names):
-            out[f"{name}_smoothed"] = result.smoothed_state[:, i]
-            out[f"{name}_smoothed_std"] = result.smoothed_std[:, i]
+            out[f'{name}_smoothed'] = result.smoothed_state[:, i]
+            out[f'{name}_smoothed_std'] = result.smoothed_std[:, i]
     if result.truth is not None:
         truth = result.truth.at(t)
-        out["alpha_true_deg"] = np.degrees(truth["alpha"])
-        out["alpha_dot_true_deg_s"] = np.degrees(truth["alpha_dot"])
+        out['alpha_true_deg'] = np.degrees(truth['alpha'])
+        out['alpha_dot_true_deg_s'] = np.degrees(truth['alpha_dot'])
         for name in names:
             if name in truth:
-                out[f"{name}_true"] = truth[name]
+                out[f'{name}_true'] = truth[name]
         for name in REPORTED_COEFFICIENTS:
-            out[f"{name}_true"] = truth["coefficients"][:, COEFFICIENTS.index(name)]
+            out[f'{name}_true'] = truth['coefficients'][:, COEFFICIENTS.index(name)]
     return out
 
 
@@ -96,7 +96,7 @@ def write_csv(path, result) -> None:
     """The CSV of :func:`columns`, header row first, written atomically; a salvaged bag's
     damage in a ``#`` comment line before it."""
     comment = None if result.damage is None else (
-        f"salvaged: {result.bag} was read up to the damage ({result.damage})")
+        f'salvaged: {result.bag} was read up to the damage ({result.damage})')
     _write_columns(path, columns(result), comment=comment)
 
 
@@ -113,143 +113,143 @@ def summary(result) -> dict:
     est = result.estimates
     steps = len(est)
     out = {
-        "estimates": steps,
-        "duration_s": result.duration_s,
-        "imu_steps_per_s": steps / result.elapsed_s if result.elapsed_s > 0 else math.inf,
-        "real_time_factor": (result.duration_s / result.elapsed_s
+        'estimates': steps,
+        'duration_s': result.duration_s,
+        'imu_steps_per_s': steps / result.elapsed_s if result.elapsed_s > 0 else math.inf,
+        'real_time_factor': (result.duration_s / result.elapsed_s
                              if result.elapsed_s > 0 else math.inf),
-        "rejected": dict(result.health["rejected"]),
-        "predict_only": result.health["predict_only"],
-        "predict_only_reasons": dict(result.health["predict_only_reasons"]),
-        "rejected_inputs": {name: dict(reasons) for name, reasons in result.rejected.items()
+        'rejected': dict(result.health['rejected']),
+        'predict_only': result.health['predict_only'],
+        'predict_only_reasons': dict(result.health['predict_only_reasons']),
+        'rejected_inputs': {name: dict(reasons) for name, reasons in result.rejected.items()
                             if reasons},
-        "shifts_accepted": {k: v for k, v in result.health["shifts_accepted"].items() if v},
-        "divergences": result.health["divergences"],
-        "last_divergence": result.health["last_divergence"],
-        "clamped": dict(result.health["clamped"]),
-        "new_timelines": result.new_timelines,
-        "damage": result.damage,
+        'shifts_accepted': {k: v for k, v in result.health['shifts_accepted'].items() if v},
+        'divergences': result.health['divergences'],
+        'last_divergence': result.health['last_divergence'],
+        'clamped': dict(result.health['clamped']),
+        'new_timelines': result.new_timelines,
+        'damage': result.damage,
     }
-    t = _column(est, "t")
+    t = _column(est, 't')
     x = np.array([e.state[0] for e in est])
     x_std = np.array([e.state_std[0] for e in est])
-    out["x_std_min"] = float(x_std.min())
-    out["x_std_median"] = float(np.median(x_std))
+    out['x_std_min'] = float(x_std.min())
+    out['x_std_median'] = float(np.median(x_std))
     truth = result.truth
     state_name = est[0].state_names[0]
     if truth is None or state_name not in truth.flow_names:
         return out
     true = truth.at(t)
     x_true = true[state_name]
-    alpha = _column(est, "alpha")
+    alpha = _column(est, 'alpha')
     x_static = np.asarray(result.model.flow.x0(alpha), dtype=float)
     error = x - x_true
-    out["x_rmse_filter"] = _rmse(x, x_true)
-    out["x_rmse_quasi_steady"] = _rmse(x_static, x_true)
+    out['x_rmse_filter'] = _rmse(x, x_true)
+    out['x_rmse_quasi_steady'] = _rmse(x_static, x_true)
     if result.smoothed_state is not None:
-        out["x_rmse_smoother"] = _rmse(result.smoothed_state[:, 0], x_true)
-        out["coverage_2sigma_smoother"] = float(np.mean(
+        out['x_rmse_smoother'] = _rmse(result.smoothed_state[:, 0], x_true)
+        out['coverage_2sigma_smoother'] = float(np.mean(
             np.abs(result.smoothed_state[:, 0] - x_true) <= 2.0 * result.smoothed_std[:, 0]))
-    out["coverage_2sigma"] = float(np.mean(np.abs(error) <= 2.0 * x_std))
-    out["x_nees"] = float(np.mean((error / x_std) ** 2))
-    dynamic = np.abs(true["alpha_dot"]) > DYNAMIC_ALPHA_RATE
-    out["dynamic_fraction"] = float(np.mean(dynamic))
+    out['coverage_2sigma'] = float(np.mean(np.abs(error) <= 2.0 * x_std))
+    out['x_nees'] = float(np.mean((error / x_std) ** 2))
+    dynamic = np.abs(true['alpha_dot']) > DYNAMIC_ALPHA_RATE
+    out['dynamic_fraction'] = float(np.mean(dynamic))
     coeff = np.array([e.coefficients for e in est])
     quasi = np.array([e.quasi_steady for e in est])
-    for name in ("C_Z", "C_m"):
+    for name in ('C_Z', 'C_m'):
         i = COEFFICIENTS.index(name)
-        c_true = true["coefficients"][:, i]
+        c_true = true['coefficients'][:, i]
         filt = _rmse(coeff[:, i], c_true, dynamic) if dynamic.any() else math.nan
         qs = _rmse(quasi[:, i], c_true, dynamic) if dynamic.any() else math.nan
-        out[f"{name}_rmse_dynamic"] = filt
-        out[f"{name}_rmse_dynamic_quasi_steady"] = qs
-        out[f"{name}_ratio_dynamic"] = qs / filt if filt > 0 else math.nan
+        out[f'{name}_rmse_dynamic'] = filt
+        out[f'{name}_rmse_dynamic_quasi_steady'] = qs
+        out[f'{name}_ratio_dynamic'] = qs / filt if filt > 0 else math.nan
     return out
 
 
 def _fmt(value, digits=4):
     if isinstance(value, float):
         if math.isnan(value):
-            return "n/a"
-        return f"{value:.{digits}g}"
+            return 'n/a'
+        return f'{value:.{digits}g}'
     return str(value)
 
 
 def _counts(counts: dict, total=None) -> str:
     """'name n, ...' of the non-zero counts ('none' without), after ``total`` if given."""
-    text = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+    text = ', '.join(f'{k} {v}' for k, v in counts.items() if v)
     if total is None:
-        return text or "none"
-    return f"{total} ({text})" if text else str(total)
+        return text or 'none'
+    return f'{total} ({text})' if text else str(total)
 
 
-def format_summary(figures: dict, title: str = "", pitch_up: bool = False) -> str:
+def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> str:
     """A plain-text table of :func:`summary`, with the issue's targets beside the figures."""
     x_target = TARGET_X_RMSE_PITCH_UP if pitch_up else TARGET_X_RMSE
-    rows = [("salvaged: read up to the damage", figures["damage"], "")] if figures.get(
-        "damage") else []
-    rows += [("estimates (IMU steps)", figures["estimates"], ""),
-             ("bag time [s]", figures["duration_s"], "")]
-    if "x_rmse_filter" in figures:
+    rows = [('salvaged: read up to the damage', figures['damage'], '')] if figures.get(
+        'damage') else []
+    rows += [('estimates (IMU steps)', figures['estimates'], ''),
+             ('bag time [s]', figures['duration_s'], '')]
+    if 'x_rmse_filter' in figures:
         rows += [
-            ("x RMSE, filter", figures["x_rmse_filter"], f"<= {x_target:g}"),
-            ("x RMSE, RTS smoother", figures.get("x_rmse_smoother", math.nan),
-             "< filter"),
-            ("x RMSE, quasi-steady x0(alpha)", figures["x_rmse_quasi_steady"], ""),
-            ("2-sigma coverage of x", figures["coverage_2sigma"], f">= {TARGET_COVERAGE:g}"),
-            ("2-sigma coverage of x, smoother", figures.get("coverage_2sigma_smoother", math.nan),
-             ""),
-            ("x NEES (1 = honest sigma)", figures["x_nees"], ""),
+            ('x RMSE, filter', figures['x_rmse_filter'], f'<= {x_target:g}'),
+            ('x RMSE, RTS smoother', figures.get('x_rmse_smoother', math.nan),
+             '< filter'),
+            ('x RMSE, quasi-steady x0(alpha)', figures['x_rmse_quasi_steady'], ''),
+            ('2-sigma coverage of x', figures['coverage_2sigma'], f'>= {TARGET_COVERAGE:g}'),
+            ('2-sigma coverage of x, smoother', figures.get('coverage_2sigma_smoother', math.nan),
+             ''),
+            ('x NEES (1 = honest sigma)', figures['x_nees'], ''),
         ]
-        share = figures["dynamic_fraction"]
-        for name in ("C_Z", "C_m"):
+        share = figures['dynamic_fraction']
+        for name in ('C_Z', 'C_m'):
             rows += [
-                (f"{name} RMSE |alpha_dot|>10 deg/s, filter", figures[f"{name}_rmse_dynamic"], ""),
-                (f"{name} RMSE |alpha_dot|>10 deg/s, quasi-steady",
-                 figures[f"{name}_rmse_dynamic_quasi_steady"], ""),
-                (f"{name} quasi-steady/filter ratio ({share:.0%} dynamic)",
-                 figures[f"{name}_ratio_dynamic"], f">= {TARGET_RATIO:g}"),
+                (f'{name} RMSE |alpha_dot|>10 deg/s, filter', figures[f'{name}_rmse_dynamic'], ''),
+                (f'{name} RMSE |alpha_dot|>10 deg/s, quasi-steady',
+                 figures[f'{name}_rmse_dynamic_quasi_steady'], ''),
+                (f'{name} quasi-steady/filter ratio ({share:.0%} dynamic)',
+                 figures[f'{name}_ratio_dynamic'], f'>= {TARGET_RATIO:g}'),
             ]
     rows += [
-        ("x std min / median", f"{_fmt(figures['x_std_min'])} / {_fmt(figures['x_std_median'])}",
-         ""),
-        ("rejected measurements", ", ".join(f"{k} {v}" for k, v in figures["rejected"].items()),
-         ""),
-        ("predict-only steps", _counts(figures["predict_only_reasons"], figures["predict_only"]),
-         ""),
-        ("rejected inputs", ", ".join(f"{name} {reason} {n}" for name, reasons in
-                                      figures["rejected_inputs"].items()
-                                      for reason, n in reasons.items()) or "none", ""),
-        ("sustained shifts accepted", _counts(figures["shifts_accepted"]), ""),
-        ("divergences (filter restarted)", f"{figures['divergences']}" + (
-            f" (last {figures['last_divergence']})" if figures["divergences"] else ""), ""),
-        ("steps with alpha / beta clamped",
-         f"{figures['clamped']['alpha']} / {figures['clamped']['beta']}", ""),
-        ("new input time lines", figures["new_timelines"], ""),
-        ("throughput [IMU steps/s]", figures["imu_steps_per_s"], ""),
-        ("real-time factor", figures["real_time_factor"], ""),
+        ('x std min / median', f"{_fmt(figures['x_std_min'])} / {_fmt(figures['x_std_median'])}",
+         ''),
+        ('rejected measurements', ', '.join(f'{k} {v}' for k, v in figures['rejected'].items()),
+         ''),
+        ('predict-only steps', _counts(figures['predict_only_reasons'], figures['predict_only']),
+         ''),
+        ('rejected inputs', ', '.join(f'{name} {reason} {n}' for name, reasons in
+                                      figures['rejected_inputs'].items()
+                                      for reason, n in reasons.items()) or 'none', ''),
+        ('sustained shifts accepted', _counts(figures['shifts_accepted']), ''),
+        ('divergences (filter restarted)', f"{figures['divergences']}" + (
+            f" (last {figures['last_divergence']})" if figures['divergences'] else ''), ''),
+        ('steps with alpha / beta clamped',
+         f"{figures['clamped']['alpha']} / {figures['clamped']['beta']}", ''),
+        ('new input time lines', figures['new_timelines'], ''),
+        ('throughput [IMU steps/s]', figures['imu_steps_per_s'], ''),
+        ('real-time factor', figures['real_time_factor'], ''),
     ]
     width = max(len(r[0]) for r in rows)
     vwidth = max(len(_fmt(r[1])) for r in rows if not isinstance(r[1], str))
     lines = [title] if title else []
     for name, value, target in rows:
-        text = value if isinstance(value, str) else f"{_fmt(value):>{vwidth}}"
-        lines.append(f"  {name:<{width}}  {text}  {target}".rstrip())
-    return "\n".join(lines)
+        text = value if isinstance(value, str) else f'{_fmt(value):>{vwidth}}'
+        lines.append(f'  {name:<{width}}  {text}  {target}'.rstrip())
+    return '\n'.join(lines)
 
 
 def plot(path, result) -> None:
     """x(t) with its ±2σ band against truth; C_Z and C_m against α (estimate, quasi-steady,
     measured, truth). Written atomically as PNG."""
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    if not str(path).endswith(".png"):
-        raise AerostateError(f"--plot: must name a .png file, got {path}")
+    if not str(path).endswith('.png'):
+        raise AerostateError(f'--plot: must name a .png file, got {path}')
     est = result.estimates
-    t = _column(est, "t")
-    alpha_deg = np.degrees(_column(est, "alpha"))
+    t = _column(est, 't')
+    alpha_deg = np.degrees(_column(est, 'alpha'))
     x = np.array([e.state[0] for e in est])
     x_std = np.array([e.state_std[0] for e in est])
     coeff = np.array([e.coefficients for e in est])
@@ -260,32 +260,32 @@ def plot(path, result) -> None:
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 10), constrained_layout=True)
     ax = axes[0]
-    ax.fill_between(t, x - 2 * x_std, x + 2 * x_std, color="C0", alpha=0.25, label="filter ±2σ")
-    ax.plot(t, x, color="C0", lw=1.2, label="filter")
+    ax.fill_between(t, x - 2 * x_std, x + 2 * x_std, color='C0', alpha=0.25, label='filter ±2σ')
+    ax.plot(t, x, color='C0', lw=1.2, label='filter')
     if result.smoothed_state is not None:
-        ax.plot(t, result.smoothed_state[:, 0], color="C2", lw=1.0, ls="--", label="RTS smoother")
-    ax.plot(t, np.asarray(result.model.flow.x0(np.radians(alpha_deg))), color="C1", lw=0.8,
-            ls=":", label="quasi-steady x0(α)")
+        ax.plot(t, result.smoothed_state[:, 0], color='C2', lw=1.0, ls='--', label='RTS smoother')
+    ax.plot(t, np.asarray(result.model.flow.x0(np.radians(alpha_deg))), color='C1', lw=0.8,
+            ls=':', label='quasi-steady x0(α)')
     if true is not None and name in true:
-        ax.plot(t, true[name], color="k", lw=1.0, label="truth")
-    ax.set_xlabel("t [s]")
+        ax.plot(t, true[name], color='k', lw=1.0, label='truth')
+    ax.set_xlabel('t [s]')
     ax.set_ylabel(name)
-    ax.set_title(result.bag.rsplit("/", 1)[-1])
-    ax.legend(loc="best", fontsize=8)
-    for ax, cname in zip(axes[1:], ("C_Z", "C_m")):
+    ax.set_title(result.bag.rsplit('/', 1)[-1])
+    ax.legend(loc='best', fontsize=8)
+    for ax, cname in zip(axes[1:], ('C_Z', 'C_m')):
         i = COEFFICIENTS.index(cname)
-        ax.plot(alpha_deg, measured[:, i], ".", color="0.75", ms=1.5, label="measured")
-        ax.plot(alpha_deg, quasi[:, i], color="C1", lw=1.0, label="quasi-steady")
-        ax.plot(alpha_deg, coeff[:, i], color="C0", lw=1.2, label="estimate (GK model)")
+        ax.plot(alpha_deg, measured[:, i], '.', color='0.75', ms=1.5, label='measured')
+        ax.plot(alpha_deg, quasi[:, i], color='C1', lw=1.0, label='quasi-steady')
+        ax.plot(alpha_deg, coeff[:, i], color='C0', lw=1.2, label='estimate (GK model)')
         if true is not None:
-            ax.plot(np.degrees(true["alpha"]), true["coefficients"][:, i], color="k", lw=0.8,
-                    label="truth")
-        ax.set_xlabel("α [deg]")
+            ax.plot(np.degrees(true['alpha']), true['coefficients'][:, i], color='k', lw=0.8,
+                    label='truth')
+        ax.set_xlabel('α [deg]')
         ax.set_ylabel(cname)
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(loc='best', fontsize=8)
     with atomic_path(path) as temporary:
-        fig.savefig(temporary, format="png", dpi=110)
+        fig.savefig(temporary, format='png', dpi=110)
     plt.close(fig)
 
 
-__all__ = ["columns", "format_summary", "plot", "summary", "write_csv"]
+__all__ = ['columns', 'format_summary', 'plot', 'summary', 'write_csv']

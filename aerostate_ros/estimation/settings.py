@@ -14,28 +14,28 @@ sheet, not with a simulator.
 
 from __future__ import annotations
 
-import math
-import os
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
+import math
+import os
 from pathlib import Path
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import read_yaml
 
-NODE_NAME = "aerostate_estimator"
-SETTINGS_FILE = "estimator.yaml"
+NODE_NAME = 'aerostate_estimator'
+SETTINGS_FILE = 'estimator.yaml'
 # filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
-FILTER_KINDS = ("ekf",)
+FILTER_KINDS = ('ekf',)
 # The coefficients that depend on the aircraft model's flow states.
-FUSIBLE_COEFFICIENTS = ("C_Z", "C_m", "C_l")
+FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 
 
-def _setting(description: str, unit: str = "", low=None, high=None, choices=None,
+def _setting(description: str, unit: str = '', low=None, high=None, choices=None,
              runtime: bool = False):
     """Field metadata: what the node declares (description, range) and validation uses."""
-    return field(metadata={"description": description, "unit": unit, "range": (low, high),
-                           "choices": choices, "runtime": runtime})
+    return field(metadata={'description': description, 'unit': unit, 'range': (low, high),
+                           'choices': choices, 'runtime': runtime})
 
 
 @dataclass(frozen=True)
@@ -52,147 +52,147 @@ class EstimatorSettings:
     filter: str = _setting("flow-state filter: filterpy's ExtendedKalmanFilter (ekf)",
                            choices=FILTER_KINDS)
     fused_coefficients: tuple = _setting(
-        "measured coefficients fused by the flow-state filter", choices=FUSIBLE_COEFFICIENTS)
+        'measured coefficients fused by the flow-state filter', choices=FUSIBLE_COEFFICIENTS)
 
     x_process_noise: float = _setting(
-        "flow state x: white-noise intensity on dx/dt, the floor (variance growth rate)", "1/s",
+        'flow state x: white-noise intensity on dx/dt, the floor (variance growth rate)', '1/s',
         0.0, 10.0, runtime=True)
     x_target_noise_deg: float = _setting(
-        "x: white-noise density on the argument alpha - tau2*alpha_dot of x0 (Eq. 3)",
-        "deg*sqrt(s)", 0.0, 100.0, runtime=True)
+        'x: white-noise density on the argument alpha - tau2*alpha_dot of x0 (Eq. 3)',
+        'deg*sqrt(s)', 0.0, 100.0, runtime=True)
     x_rate_noise: float = _setting(
-        "x: relative white-noise density on the relaxation rate 1/tau1 (Eq. 3); not applied "
-        "with tau_online_std > 0, which estimates tau1", "sqrt(s)",
+        'x: relative white-noise density on the relaxation rate 1/tau1 (Eq. 3); not applied '
+        'with tau_online_std > 0, which estimates tau1', 'sqrt(s)',
         0.0, 100.0, runtime=True)
     C_l_vor_process_noise: float = _setting(
-        "vortex rolling moment C_l_vor: white-noise intensity of Eq. 10", "1/s",
+        'vortex rolling moment C_l_vor: white-noise intensity of Eq. 10', '1/s',
         0.0, 1.0, runtime=True)
     x_initial_std: float = _setting(
-        "x: 1-sigma at (re)initialisation in steady flow (more is added in a manoeuvre)", "",
+        'x: 1-sigma at (re)initialisation in steady flow (more is added in a manoeuvre)', '',
         1e-6, 1.0)
-    C_l_vor_initial_std: float = _setting("C_l_vor: 1-sigma at (re)initialisation", "",
+    C_l_vor_initial_std: float = _setting('C_l_vor: 1-sigma at (re)initialisation', '',
                                           1e-6, 1.0)
     C_Z_model_std: float = _setting(
-        "C_Z measurement: model and input error added to the sensor noise, 1-sigma", "",
+        'C_Z measurement: model and input error added to the sensor noise, 1-sigma', '',
         0.0, 1.0, runtime=True)
     C_m_model_std: float = _setting(
-        "C_m measurement: model and input error added to the sensor noise, 1-sigma", "",
+        'C_m measurement: model and input error added to the sensor noise, 1-sigma', '',
         0.0, 1.0, runtime=True)
     C_l_model_std: float = _setting(
-        "C_l measurement: model and input error added to the sensor noise, 1-sigma", "",
+        'C_l measurement: model and input error added to the sensor noise, 1-sigma', '',
         0.0, 1.0, runtime=True)
 
     C_Z_bias_std: float = _setting(
-        "C_Z measurement bias (vane and accelerometer biases): 1-sigma at initialisation", "",
+        'C_Z measurement bias (vane and accelerometer biases): 1-sigma at initialisation', '',
         1e-6, 1.0)
     C_Z_bias_random_walk: float = _setting(
-        "C_Z measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
+        'C_Z measurement bias: random-walk density', '1/sqrt(s)', 0.0, 1.0, runtime=True)
     C_m_bias_std: float = _setting(
-        "C_m measurement bias: 1-sigma at initialisation", "", 1e-6, 1.0)
+        'C_m measurement bias: 1-sigma at initialisation', '', 1e-6, 1.0)
     C_m_bias_random_walk: float = _setting(
-        "C_m measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
+        'C_m measurement bias: random-walk density', '1/sqrt(s)', 0.0, 1.0, runtime=True)
     C_l_bias_std: float = _setting(
-        "C_l measurement bias: 1-sigma at initialisation", "", 1e-6, 1.0)
+        'C_l measurement bias: 1-sigma at initialisation', '', 1e-6, 1.0)
     C_l_bias_random_walk: float = _setting(
-        "C_l measurement bias: random-walk density", "1/sqrt(s)", 0.0, 1.0, runtime=True)
+        'C_l measurement bias: random-walk density', '1/sqrt(s)', 0.0, 1.0, runtime=True)
 
     tau_online_std: float = _setting(
-        "online identification of the flow-state time constants: tau1 and tau2 are added to "
+        'online identification of the flow-state time constants: tau1 and tau2 are added to '
         "the filter's state (as ln tau) and start at the model configuration's values with "
-        "this relative 1-sigma; 0 turns it off", "", 0.0, 2.0)
+        'this relative 1-sigma; 0 turns it off', '', 0.0, 2.0)
     tau_online_random_walk: float = _setting(
-        "online identification: random-walk density of ln tau1 and ln tau2", "1/sqrt(s)",
+        'online identification: random-walk density of ln tau1 and ln tau2', '1/sqrt(s)',
         0.0, 1.0, runtime=True)
     smoother_process_noise_scale: float = _setting(
-        "post-flight smoother: the flow-state filter runs again with the x process noise "
-        "(x_process_noise and the variances of x_target_noise_deg and x_rate_noise) times "
-        "this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the "
-        "online filter's own run (never more noise than online)", "", 1e-3, 1.0, runtime=True)
+        'post-flight smoother: the flow-state filter runs again with the x process noise '
+        '(x_process_noise and the variances of x_target_noise_deg and x_rate_noise) times '
+        'this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the '
+        "online filter's own run (never more noise than online)", '', 1e-3, 1.0, runtime=True)
 
     accel_noise_mps2: float = _setting(
-        "accelerometer white noise per sample, 1-sigma", "m/s^2", 0.0, 10.0, runtime=True)
+        'accelerometer white noise per sample, 1-sigma', 'm/s^2', 0.0, 10.0, runtime=True)
     gyro_noise_deg_s: float = _setting(
-        "gyro white noise per sample, 1-sigma", "deg/s", 0.0, 10.0, runtime=True)
+        'gyro white noise per sample, 1-sigma', 'deg/s', 0.0, 10.0, runtime=True)
     vane_noise_deg: float = _setting(
-        "alpha and beta vane white noise, 1-sigma", "deg", 0.001, 10.0, runtime=True)
+        'alpha and beta vane white noise, 1-sigma', 'deg', 0.001, 10.0, runtime=True)
     airspeed_noise_mps: float = _setting(
-        "pitot airspeed white noise, 1-sigma", "m/s", 0.001, 20.0, runtime=True)
+        'pitot airspeed white noise, 1-sigma', 'm/s', 0.001, 20.0, runtime=True)
     boom_position_m: tuple = _setting(
-        "air-data head (vanes, pitot) from the CG, body FRD (x, y, z)", "m", -50.0, 50.0,
+        'air-data head (vanes, pitot) from the CG, body FRD (x, y, z)', 'm', -50.0, 50.0,
         runtime=True)
     specific_force_process_noise_mps2: float = _setting(
-        "air-data tracker: specific-force error (accelerometer noise, turbulence), 1-sigma "
-        "per IMU interval", "m/s^2", 0.0, 50.0, runtime=True)
+        'air-data tracker: specific-force error (accelerometer noise, turbulence), 1-sigma '
+        'per IMU interval', 'm/s^2', 0.0, 50.0, runtime=True)
     gravity_random_walk_mps2: float = _setting(
-        "air-data tracker: random walk of the body-axis gravity (and accelerometer-bias) "
-        "estimate", "m/s^2/sqrt(s)", 0.0, 50.0, runtime=True)
+        'air-data tracker: random walk of the body-axis gravity (and accelerometer-bias) '
+        'estimate', 'm/s^2/sqrt(s)', 0.0, 50.0, runtime=True)
     angular_accel_window: int = _setting(
-        "gyro samples in the causal Savitzky-Golay fit that gives the angular acceleration",
-        "samples", 3, 201)
+        'gyro samples in the causal Savitzky-Golay fit that gives the angular acceleration',
+        'samples', 3, 201)
     angular_accel_order: int = _setting(
-        "polynomial order of that fit (2: no lag on locally quadratic rates)", "", 1, 4)
+        'polynomial order of that fit (2: no lag on locally quadratic rates)', '', 1, 4)
     density_kgpm3: float = _setting(
-        "air density when no dynamic-pressure topic is received", "kg/m^3", 0.01, 2.0,
+        'air density when no dynamic-pressure topic is received', 'kg/m^3', 0.01, 2.0,
         runtime=True)
     density_time_constant_s: float = _setting(
-        "low-pass time constant of the density implied by dynamic pressure and airspeed", "s",
+        'low-pass time constant of the density implied by dynamic pressure and airspeed', 's',
         0.0, 100.0, runtime=True)
 
     angular_accel_std_radps2: float = _setting(
-        "IMU spike gate: 1-sigma of the angular acceleration between two IMU samples (a gyro "
-        "axis changing faster is a spike)", "rad/s^2", 0.1, 100000.0, runtime=True)
+        'IMU spike gate: 1-sigma of the angular acceleration between two IMU samples (a gyro '
+        'axis changing faster is a spike)', 'rad/s^2', 0.1, 100000.0, runtime=True)
     jerk_std_mps3: float = _setting(
-        "IMU spike gate: 1-sigma of the rate of change of the specific force between two IMU "
-        "samples", "m/s^3", 1.0, 1000000.0, runtime=True)
+        'IMU spike gate: 1-sigma of the rate of change of the specific force between two IMU '
+        'samples', 'm/s^3', 1.0, 1000000.0, runtime=True)
     surface_rate_std_deg_s: float = _setting(
-        "control-surface spike gate: 1-sigma of a surface's rate between two samples", "deg/s",
+        "control-surface spike gate: 1-sigma of a surface's rate between two samples", 'deg/s',
         0.1, 100000.0, runtime=True)
     gate: float = _setting(
-        "innovation gate in sigmas: a measurement whose test ratio innovation^2/(gate^2 S) "
-        "exceeds 1 is rejected", "sigma", 1.0, 100.0, runtime=True)
+        'innovation gate in sigmas: a measurement whose test ratio innovation^2/(gate^2 S) '
+        'exceeds 1 is rejected', 'sigma', 1.0, 100.0, runtime=True)
     rejection_timeout_s: float = _setting(
-        "a gated measurement rejected this long is a sustained shift and is accepted (WARN): "
-        "the filter restarts with the bias widened, the air-data velocity or the density is "
-        "reset to it", "s",
+        'a gated measurement rejected this long is a sustained shift and is accepted (WARN): '
+        'the filter restarts with the bias widened, the air-data velocity or the density is '
+        'reset to it', 's',
         0.01, 60.0, runtime=True)
     reorder_window_s: float = _setting(
-        "records are held this long to be put in stamp order; older ones are dropped", "s",
+        'records are held this long to be put in stamp order; older ones are dropped', 's',
         0.0, 1.0)
     air_data_timeout_s: float = _setting(
-        "air_data older than this is stale: the filter predicts only", "s", 0.001, 60.0,
+        'air_data older than this is stale: the filter predicts only', 's', 0.001, 60.0,
         runtime=True)
     dynamic_pressure_timeout_s: float = _setting(
-        "air_data/dynamic_pressure older than this is stale: density_kgpm3 is used", "s",
+        'air_data/dynamic_pressure older than this is stale: density_kgpm3 is used', 's',
         0.001, 60.0, runtime=True)
     imu_timeout_s: float = _setting(
-        "imu older than this is stale", "s", 0.001, 60.0, runtime=True)
+        'imu older than this is stale', 's', 0.001, 60.0, runtime=True)
     controls_timeout_s: float = _setting(
-        "control_surfaces older than this is stale: the last positions are held", "s",
+        'control_surfaces older than this is stale: the last positions are held', 's',
         0.001, 60.0, runtime=True)
     max_stamp_jump_s: float = _setting(
-        "an input stamp further than this after the newest accepted one is rejected (far in "
-        "the future); 20 such records that agree with each other start a new time line", "s",
+        'an input stamp further than this after the newest accepted one is rejected (far in '
+        'the future); 20 such records that agree with each other start a new time line', 's',
         0.01, 3600.0, runtime=True)
     min_dynamic_pressure_pa: float = _setting(
-        "below this dynamic pressure the coefficients are not measured (the filter predicts "
-        "only) and the air-data angles are not fused", "Pa", 0.0, 100000.0, runtime=True)
+        'below this dynamic pressure the coefficients are not measured (the filter predicts '
+        'only) and the air-data angles are not fused', 'Pa', 0.0, 100000.0, runtime=True)
     beta_limit_deg: float = _setting(
         "sideslip beyond which the model's (linear) beta terms are not trusted: the model "
-        "takes beta clamped to +-this, flagged", "deg", 0.1, 90.0, runtime=True)
+        'takes beta clamped to +-this, flagged', 'deg', 0.1, 90.0, runtime=True)
     gyro_range_deg_s: float = _setting(
-        "gyro measuring range: a rate beyond it is rejected", "deg/s", 1.0, 100000.0,
+        'gyro measuring range: a rate beyond it is rejected', 'deg/s', 1.0, 100000.0,
         runtime=True)
     accel_range_mps2: float = _setting(
-        "accelerometer measuring range: a specific force beyond it is rejected", "m/s^2",
+        'accelerometer measuring range: a specific force beyond it is rejected', 'm/s^2',
         1.0, 10000.0, runtime=True)
     airspeed_range_mps: float = _setting(
-        "air-data measuring range: a velocity component beyond it is rejected", "m/s",
+        'air-data measuring range: a velocity component beyond it is rejected', 'm/s',
         1.0, 2000.0, runtime=True)
     margin_warn: float = _setting(
-        "stall/breakdown margin (x, 1 attached, 0 separated) below which to warn", "",
+        'stall/breakdown margin (x, 1 attached, 0 separated) below which to warn', '',
         0.0, 1.0, runtime=True)
     margin_error: float = _setting(
-        "stall/breakdown margin below which to report an error", "", 0.0, 1.0, runtime=True)
+        'stall/breakdown margin below which to report an error', '', 0.0, 1.0, runtime=True)
 
     # -- construction ---------------------------------------------------------
     @classmethod
@@ -205,34 +205,34 @@ class EstimatorSettings:
         return tuple((f.name, dict(f.metadata)) for f in fields(cls))
 
     @classmethod
-    def default(cls) -> "EstimatorSettings":
+    def default(cls) -> 'EstimatorSettings':
         """The settings of the packaged ``config/estimator.yaml``."""
         return _packaged_default()
 
     @classmethod
-    def from_yaml(cls, path) -> "EstimatorSettings":
+    def from_yaml(cls, path) -> 'EstimatorSettings':
         """Settings from a ROS parameter file (``<node>: ros__parameters:``) or a flat mapping."""
         data = read_yaml(path)
         if NODE_NAME in data:
             data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get("ros__parameters"), dict):
-                raise AerostateError(f"{path}: {NODE_NAME}: expected a ros__parameters mapping")
-            data = data["ros__parameters"]
+            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
+                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
+            data = data['ros__parameters']
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "estimator settings", base=...):
+    def from_dict(cls, data: dict, source: str = 'estimator settings', base=...):
         """Settings from a flat mapping; keys it lacks come from ``base`` (the packaged defaults).
 
         Every invalid or unknown key is reported, all at once, in one
         AerostateError.
         """
         if not isinstance(data, dict):
-            raise AerostateError(f"{source}: expected a mapping of settings")
+            raise AerostateError(f'{source}: expected a mapping of settings')
         if base is ...:
             base = cls.default()
         known = {f.name: f for f in fields(cls)}
-        problems = [f"{key}: unknown setting" for key in data if key not in known]
+        problems = [f'{key}: unknown setting' for key in data if key not in known]
         values = {}
         for name, f in known.items():
             if name in data:
@@ -247,24 +247,24 @@ class EstimatorSettings:
             elif base is not None:
                 values[name] = getattr(base, name)
             else:
-                problems.append(f"{name}: missing")
+                problems.append(f'{name}: missing')
         if problems:     # with the checks between keys whose values could be read
             problems += _cross_problems(values)
-            raise AerostateError(f"{source}: invalid settings: " + "; ".join(problems))
+            raise AerostateError(f'{source}: invalid settings: ' + '; '.join(problems))
         settings = cls(**values)
         settings.validate(source)
         return settings
 
-    def with_changes(self, **changes) -> "EstimatorSettings":
+    def with_changes(self, **changes) -> 'EstimatorSettings':
         """A validated copy with ``changes`` (same names and units as the YAML)."""
-        return EstimatorSettings.from_dict(changes, source="settings update", base=self)
+        return EstimatorSettings.from_dict(changes, source='settings update', base=self)
 
     def to_dict(self) -> dict:
         return {f.name: (list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple)
                          else getattr(self, f.name)) for f in fields(self)}
 
     # -- validation --------------------------------------------------------------
-    def validate(self, source: str = "estimator settings") -> None:
+    def validate(self, source: str = 'estimator settings') -> None:
         """Raise AerostateError naming every key whose value is out of range."""
         problems = []
         for f in fields(self):
@@ -273,7 +273,7 @@ class EstimatorSettings:
                 problems.append(problem)
         problems += _cross_problems(self.to_dict())
         if problems:
-            raise AerostateError(f"{source}: invalid settings: " + "; ".join(problems))
+            raise AerostateError(f'{source}: invalid settings: ' + '; '.join(problems))
 
     # -- derived values in SI units --------------------------------------------
     @property
@@ -286,25 +286,25 @@ class EstimatorSettings:
 
     def timeout_s(self, input_name: str) -> float:
         """Timeout of an input: ``air_data``, ``dynamic_pressure``, ``imu`` or ``controls``."""
-        return getattr(self, f"{input_name}_timeout_s")
+        return getattr(self, f'{input_name}_timeout_s')
 
-    def changed_structure(self, other: "EstimatorSettings") -> list:
+    def changed_structure(self, other: 'EstimatorSettings') -> list:
         """Names of non-runtime settings that differ between self and other."""
         return [f.name for f in fields(self)
-                if not f.metadata["runtime"] and getattr(self, f.name) != getattr(other, f.name)]
+                if not f.metadata['runtime'] and getattr(self, f.name) != getattr(other, f.name)]
 
 
 def _cross_problems(values: dict) -> list:
     """Problems between settings (each key checked alone elsewhere); keys not in ``values``
     (unreadable ones) are skipped."""
     problems = []
-    error, warn = values.get("margin_error"), values.get("margin_warn")
+    error, warn = values.get('margin_error'), values.get('margin_warn')
     if error is not None and warn is not None and error > warn:
-        problems.append(f"margin_error: must not exceed margin_warn ({warn:g}), got {error:g}")
-    order, window = values.get("angular_accel_order"), values.get("angular_accel_window")
+        problems.append(f'margin_error: must not exceed margin_warn ({warn:g}), got {error:g}')
+    order, window = values.get('angular_accel_order'), values.get('angular_accel_window')
     if order is not None and window is not None and order >= window:
-        problems.append(f"angular_accel_order: must be below angular_accel_window "
-                        f"({window}), got {order}")
+        problems.append(f'angular_accel_order: must be below angular_accel_window '
+                        f'({window}), got {order}')
     return problems
 
 
@@ -312,58 +312,58 @@ def _coerce(f, value):
     """A YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
-    if kind == "str":
+    if kind == 'str':
         if not isinstance(value, str):
-            raise AerostateError(f"{name}: must be a string, got {value!r}")
+            raise AerostateError(f'{name}: must be a string, got {value!r}')
         return value
-    if kind == "tuple":
+    if kind == 'tuple':
         if not isinstance(value, (list, tuple)):
-            raise AerostateError(f"{name}: must be a list, got {value!r}")
-        if f.metadata["choices"]:
+            raise AerostateError(f'{name}: must be a list, got {value!r}')
+        if f.metadata['choices']:
             if not all(isinstance(v, str) for v in value):
-                raise AerostateError(f"{name}: must be a list of names, got {value!r}")
+                raise AerostateError(f'{name}: must be a list of names, got {value!r}')
             return tuple(value)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise AerostateError(f"{name}: must be a list of numbers, got {value!r}")
+            raise AerostateError(f'{name}: must be a list of numbers, got {value!r}')
         return tuple(float(v) for v in value)
-    if kind == "int":
+    if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
-            raise AerostateError(f"{name}: must be an integer, got {value!r}")
+            raise AerostateError(f'{name}: must be an integer, got {value!r}')
         return int(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise AerostateError(f"{name}: must be a number, got {value!r}")
+        raise AerostateError(f'{name}: must be a number, got {value!r}')
     return float(value)
 
 
 def _check(f, value):
     """The problem with one value, or None."""
     name, meta = f.name, f.metadata
-    choices = meta["choices"]
-    if f.type == "str":
+    choices = meta['choices']
+    if f.type == 'str':
         if choices and value not in choices:
             return f"{name}: must be one of {', '.join(choices)}, got {value!r}"
         if not choices and not value:
-            return f"{name}: must not be empty"
+            return f'{name}: must not be empty'
         return None
-    if f.type == "tuple" and choices:
+    if f.type == 'tuple' and choices:
         bad = [v for v in value if v not in choices]
         if bad or not value:
             return f"{name}: must be a non-empty list of {', '.join(choices)}, got {list(value)!r}"
         if len(set(value)) != len(value):
-            return f"{name}: lists a coefficient twice"
+            return f'{name}: lists a coefficient twice'
         return None
-    numbers = value if f.type == "tuple" else (value,)
-    if f.type == "tuple" and len(numbers) != 3:
-        return f"{name}: must be 3 numbers (x, y, z), got {len(numbers)}"
-    low, high = meta["range"]
+    numbers = value if f.type == 'tuple' else (value,)
+    if f.type == 'tuple' and len(numbers) != 3:
+        return f'{name}: must be 3 numbers (x, y, z), got {len(numbers)}'
+    low, high = meta['range']
     for v in numbers:
         if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
-            return f"{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}"
+            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
     return None
 
 
 def _unit(meta) -> str:
-    return f" {meta['unit']}" if meta["unit"] else ""
+    return f" {meta['unit']}" if meta['unit'] else ''
 
 
 # -- the package's config directory -------------------------------------------------
@@ -371,13 +371,13 @@ def _unit(meta) -> str:
 def config_directories() -> list:
     """Where the package's ``config/`` files are: the source tree, then the install share."""
     package_dir = Path(__file__).resolve().parent.parent
-    candidates = [package_dir.parent / "config"]
+    candidates = [package_dir.parent / 'config']
     # colcon/pip install: <prefix>/lib/pythonX.Y/site-packages/aerostate_ros
-    candidates += [prefix / "share" / "aerostate_ros" / "config"
+    candidates += [prefix / 'share' / 'aerostate_ros' / 'config'
                    for prefix in package_dir.parents]
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
         if prefix:
-            candidates.append(Path(prefix) / "share" / "aerostate_ros" / "config")
+            candidates.append(Path(prefix) / 'share' / 'aerostate_ros' / 'config')
     return [c for c in candidates if c.is_dir()]
 
 
@@ -390,7 +390,7 @@ def resolve_config(name) -> Path:
         for directory in config_directories():
             if (directory / path).is_file():
                 return directory / path
-    raise AerostateError(f"{name}: configuration file not found (looked in "
+    raise AerostateError(f'{name}: configuration file not found (looked in '
                          f"{', '.join(map(str, config_directories())) or 'no config directory'})")
 
 
@@ -406,5 +406,5 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ["EstimatorSettings", "FILTER_KINDS", "FUSIBLE_COEFFICIENTS", "NODE_NAME",
-           "config_directories", "resolve_config"]
+__all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
+           'config_directories', 'resolve_config']

@@ -24,10 +24,9 @@ README, "The smoother's pass").
 
 from __future__ import annotations
 
-import numpy as np
-from filterpy.kalman import KalmanFilter
-
 from aerostate_ros.errors import AerostateError
+from filterpy.kalman import KalmanFilter
+import numpy as np
 
 
 def rts_smooth(history, model):
@@ -37,13 +36,13 @@ def rts_smooth(history, model):
     the model's bounds.
     """
     if len(history) < 2:
-        raise AerostateError("smoother: the filter ran for fewer than 2 steps")
+        raise AerostateError('smoother: the filter ran for fewer than 2 steps')
     Xs = np.array(history.x)
     Ps = np.array(history.P)
     Fs = np.array(history.F)
     Qs = np.array(history.Q)
     prior = np.array(history.x_prior)
-    offsets = prior[1:] - np.einsum("kij,kj->ki", Fs[1:], Xs[:-1])
+    offsets = prior[1:] - np.einsum('kij,kj->ki', Fs[1:], Xs[:-1])
     shift = np.zeros_like(Xs)
     for k in range(1, len(Xs)):
         shift[k] = Fs[k] @ shift[k - 1] + offsets[k - 1]
@@ -56,4 +55,4 @@ def rts_smooth(history, model):
     return xs, Ps_smooth
 
 
-__all__ = ["rts_smooth"]
+__all__ = ['rts_smooth']

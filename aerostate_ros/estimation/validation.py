@@ -45,8 +45,8 @@ gaps (staleness).
 
 from __future__ import annotations
 
-import math
 from collections import Counter
+import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import InvalidInput
@@ -54,27 +54,27 @@ from aerostate_ros.estimation.reorder import ReorderBuffer
 
 # reason -> what it means (README "Robustness", /diagnostics, the replay summary)
 REASONS = {
-    "unknown_frame": "frame_id neither base_link (FLU) nor base_link_frd (FRD)",
-    "wrong_length": "control_surfaces: name and position arrays of different lengths",
-    "missing_name": "control_surfaces: elevator, aileron or rudder missing",
-    "bad_covariance": "a negative or non-finite variance in the message",
-    "no_data": "sensor_msgs/Imu: covariance[0] = -1 on the rates or the specific force",
-    "non_finite": "a NaN or infinite stamp or value",
-    "out_of_range": "beyond the instrument's range (gyro_range_deg_s, accel_range_mps2, "
-                    "airspeed_range_mps), a negative dynamic pressure, a surface beyond 90 deg",
-    "stamp_repeated": "the same stamp as the input's previous record",
-    "stamp_backwards": "a stamp older than what the reorder window has already released",
-    "stamp_future": "a stamp more than max_stamp_jump_s after the newest accepted one",
+    'unknown_frame': 'frame_id neither base_link (FLU) nor base_link_frd (FRD)',
+    'wrong_length': 'control_surfaces: name and position arrays of different lengths',
+    'missing_name': 'control_surfaces: elevator, aileron or rudder missing',
+    'bad_covariance': 'a negative or non-finite variance in the message',
+    'no_data': 'sensor_msgs/Imu: covariance[0] = -1 on the rates or the specific force',
+    'non_finite': 'a NaN or infinite stamp or value',
+    'out_of_range': "beyond the instrument's range (gyro_range_deg_s, accel_range_mps2, "
+                    'airspeed_range_mps), a negative dynamic pressure, a surface beyond 90 deg',
+    'stamp_repeated': "the same stamp as the input's previous record",
+    'stamp_backwards': 'a stamp older than what the reorder window has already released',
+    'stamp_future': 'a stamp more than max_stamp_jump_s after the newest accepted one',
 }
 # Consecutive stamp-rejected but mutually consistent records that start a new time line.
 NEW_TIMELINE_RECORDS = 20
 CONTROL_LIMIT_RAD = math.pi / 2.0
 
 INPUT_OF_TOPIC = {
-    records.TOPIC_AIR_DATA: "air_data",
-    records.TOPIC_DYNAMIC_PRESSURE: "dynamic_pressure",
-    records.TOPIC_IMU: "imu",
-    records.TOPIC_CONTROLS: "controls",
+    records.TOPIC_AIR_DATA: 'air_data',
+    records.TOPIC_DYNAMIC_PRESSURE: 'dynamic_pressure',
+    records.TOPIC_IMU: 'imu',
+    records.TOPIC_CONTROLS: 'controls',
 }
 CONVERTERS = {
     records.TOPIC_AIR_DATA: records.air_data_from_msg,
@@ -82,8 +82,8 @@ CONVERTERS = {
     records.TOPIC_IMU: records.imu_from_msg,
     records.TOPIC_CONTROLS: records.controls_from_msg,
 }
-INPUT_OF_RECORD = {records.AirData: "air_data", records.DynamicPressure: "dynamic_pressure",
-                   records.ImuSample: "imu", records.Controls: "controls"}
+INPUT_OF_RECORD = {records.AirData: 'air_data', records.DynamicPressure: 'dynamic_pressure',
+                   records.ImuSample: 'imu', records.Controls: 'controls'}
 
 
 class Limits:
@@ -109,32 +109,32 @@ def record_problem(record, limits: Limits):
     """
     name = INPUT_OF_RECORD[type(record)]
     if not math.isfinite(record.t):
-        return "non_finite", f"{name}: stamp {record.t!r}"
+        return 'non_finite', f'{name}: stamp {record.t!r}'
     isfinite = math.isfinite
-    if name == "imu":
+    if name == 'imu':
         w, f = record.angular_velocity, record.linear_acceleration
         if not all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2])):
-            return "non_finite", f"imu at {record.t:.6f} s: non-finite rate or specific force"
+            return 'non_finite', f'imu at {record.t:.6f} s: non-finite rate or specific force'
         if _beyond(w, limits.gyro) or _beyond(f, limits.accel):
-            return "out_of_range", (f"imu at {record.t:.6f} s: beyond the gyro or "
-                                    f"accelerometer range")
-    elif name == "air_data":
+            return 'out_of_range', (f'imu at {record.t:.6f} s: beyond the gyro or '
+                                    f'accelerometer range')
+    elif name == 'air_data':
         v = record.velocity
         if not all(isfinite(c) for c in (v[0], v[1], v[2])):
-            return "non_finite", f"air_data at {record.t:.6f} s: non-finite velocity"
+            return 'non_finite', f'air_data at {record.t:.6f} s: non-finite velocity'
         if _beyond(v, limits.airspeed):
-            return "out_of_range", f"air_data at {record.t:.6f} s: beyond the airspeed range"
-    elif name == "dynamic_pressure":
+            return 'out_of_range', f'air_data at {record.t:.6f} s: beyond the airspeed range'
+    elif name == 'dynamic_pressure':
         if not isfinite(record.pascal):
-            return "non_finite", f"dynamic_pressure at {record.t:.6f} s: {record.pascal!r} Pa"
+            return 'non_finite', f'dynamic_pressure at {record.t:.6f} s: {record.pascal!r} Pa'
         if not 0.0 <= record.pascal <= limits.pressure:
-            return "out_of_range", f"dynamic_pressure at {record.t:.6f} s: {record.pascal:g} Pa"
+            return 'out_of_range', f'dynamic_pressure at {record.t:.6f} s: {record.pascal:g} Pa'
     else:
         positions = (record.elevator, record.aileron, record.rudder)
         if not all(isfinite(v) for v in positions):
-            return "non_finite", f"control_surfaces at {record.t:.6f} s: non-finite position"
+            return 'non_finite', f'control_surfaces at {record.t:.6f} s: non-finite position'
         if _beyond(positions, CONTROL_LIMIT_RAD):
-            return "out_of_range", f"control_surfaces at {record.t:.6f} s: beyond 90 deg"
+            return 'out_of_range', f'control_surfaces at {record.t:.6f} s: beyond 90 deg'
     return None
 
 
@@ -143,7 +143,7 @@ class Rejections:
 
     def __init__(self):
         self.by_reason = Counter()
-        self.last = ""
+        self.last = ''
 
     @property
     def total(self) -> int:
@@ -218,12 +218,12 @@ class InputValidator:
         t = record.t
         last = self._last.get(name)
         if t == last:
-            return self._stamp_rejected(name, t, "stamp_repeated",
-                                        f"{name}: stamp {t:.6f} s repeated")
+            return self._stamp_rejected(name, t, 'stamp_repeated',
+                                        f'{name}: stamp {t:.6f} s repeated')
         if t > self._newest + self.max_jump_s and self._newest > -math.inf:
             return self._stamp_rejected(
-                name, t, "stamp_future", f"{name}: stamp {t:.6f} s more than "
-                f"{self.max_jump_s:g} s after the newest {self._newest:.6f} s")
+                name, t, 'stamp_future', f'{name}: stamp {t:.6f} s more than '
+                f'{self.max_jump_s:g} s after the newest {self._newest:.6f} s')
         # kept until late() has had its say on this record
         self._before, self._run_before = last, self._run
         self._last[name] = t
@@ -240,13 +240,13 @@ class InputValidator:
         else:
             self._last[name] = self._before
         self._run = self._run_before
-        text = (f"{name}: stamp {record.t:.6f} s older than what the reorder window has "
-                f"released")
+        text = (f'{name}: stamp {record.t:.6f} s older than what the reorder window has '
+                f'released')
         if self._newest - record.t <= self.max_jump_s:
             # merely late (a link that reorders more than the window): no clock reset
-            self.rejections[name].add("stamp_backwards", text)
+            self.rejections[name].add('stamp_backwards', text)
             return False
-        return self._stamp_rejected(name, record.t, "stamp_backwards", text)
+        return self._stamp_rejected(name, record.t, 'stamp_backwards', text)
 
     def _stamp_rejected(self, name: str, t: float, reason: str, text: str) -> bool:
         """Count a stamp rejection, unless it completes a new time line (True)."""
@@ -321,5 +321,5 @@ class InputPipeline:
         return out
 
 
-__all__ = ["CONVERTERS", "INPUT_OF_TOPIC", "InputPipeline", "InputValidator", "Limits",
-           "NEW_TIMELINE_RECORDS", "REASONS", "Rejections", "record_problem"]
+__all__ = ['CONVERTERS', 'INPUT_OF_TOPIC', 'InputPipeline', 'InputValidator', 'Limits',
+           'NEW_TIMELINE_RECORDS', 'REASONS', 'Rejections', 'record_problem']

@@ -26,19 +26,18 @@ fit), and the standard errors follow from the Jacobian at the optimum
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import hashlib
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.identification.statistics import estimate_from_jacobian, ParameterEstimate
 import numpy as np
 from scipy.optimize import least_squares
 
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.statistics import ParameterEstimate, estimate_from_jacobian
-
-COLUMNS = ("alpha_deg", "reduced_frequency", "in_phase", "out_of_phase")
-MOTIONS = ("pitch", "roll")
+COLUMNS = ('alpha_deg', 'reduced_frequency', 'in_phase', 'out_of_phase')
+MOTIONS = ('pitch', 'roll')
 # τ1 scan for the start value, in the table's time unit (c/V).
 _TAU_SCAN = np.geomspace(1e-2, 1e3, 121)
 
@@ -51,19 +50,19 @@ class ForcedOscillationTable:
     reduced_frequency: np.ndarray
     in_phase: np.ndarray
     out_of_phase: np.ndarray
-    source: str = "table"
-    sha256: str = ""
+    source: str = 'table'
+    sha256: str = ''
 
     @classmethod
-    def read_csv(cls, path) -> "ForcedOscillationTable":
+    def read_csv(cls, path) -> 'ForcedOscillationTable':
         path = Path(path)
         if not path.is_file():
-            raise AerostateError(f"{path}: table file not found")
+            raise AerostateError(f'{path}: table file not found')
         text = path.read_bytes()
-        lines = text.decode("utf-8", errors="replace").splitlines()
+        lines = text.decode('utf-8', errors='replace').splitlines()
         if not lines:
-            raise AerostateError(f"{path}: empty file")
-        header = [name.strip() for name in lines[0].split(",")]
+            raise AerostateError(f'{path}: empty file')
+        header = [name.strip() for name in lines[0].split(',')]
         missing = [name for name in COLUMNS if name not in header]
         if missing:
             raise AerostateError(f"{path}: missing column(s) {', '.join(missing)} "
@@ -72,16 +71,16 @@ class ForcedOscillationTable:
         for number, line in enumerate(lines[1:], start=2):
             if not line.strip():
                 continue
-            cells = line.split(",")
+            cells = line.split(',')
             try:
                 values = [float(cells[header.index(name)]) for name in COLUMNS]
             except (ValueError, IndexError):
-                raise AerostateError(f"{path}: line {number}: not {len(header)} numbers") from None
+                raise AerostateError(f'{path}: line {number}: not {len(header)} numbers') from None
             if not all(math.isfinite(v) for v in values):
-                raise AerostateError(f"{path}: line {number}: non-finite value")
+                raise AerostateError(f'{path}: line {number}: non-finite value')
             rows.append(values)
         if not rows:
-            raise AerostateError(f"{path}: no data rows")
+            raise AerostateError(f'{path}: no data rows')
         data = np.array(rows)
         return cls(np.radians(data[:, 0]), data[:, 1], data[:, 2], data[:, 3],
                    source=str(path), sha256=hashlib.sha256(text).hexdigest())
@@ -109,11 +108,11 @@ def _check_table(table: ForcedOscillationTable, motion: str):
         raise AerostateError(f"motion: must be one of {', '.join(MOTIONS)}, got {motion!r}")
     frequencies = np.unique(table.reduced_frequency)
     if np.any(frequencies < 0.0):
-        raise AerostateError(f"{table.source}: reduced_frequency must not be negative")
+        raise AerostateError(f'{table.source}: reduced_frequency must not be negative')
     if np.count_nonzero(frequencies > 0.0) < 2:
-        raise AerostateError(f"{table.source}: needs at least two distinct positive reduced "
-                             f"frequencies to separate τ1 from K(α), has "
-                             f"{np.count_nonzero(frequencies > 0.0)}")
+        raise AerostateError(f'{table.source}: needs at least two distinct positive reduced '
+                             f'frequencies to separate τ1 from K(α), has '
+                             f'{np.count_nonzero(frequencies > 0.0)}')
 
 
 class _Problem:
@@ -126,25 +125,25 @@ class _Problem:
         self.angles, self.index = np.unique(np.round(table.alpha, 12), return_inverse=True)
         self.n_alpha = len(self.angles)
         self.given_attached = attached
-        if motion == "pitch":
-            self.attached_names = ("C_att",)
+        if motion == 'pitch':
+            self.attached_names = ('C_att',)
         else:
-            self.attached_names = ("C_lp_att", "C_lbeta_dot_att")
+            self.attached_names = ('C_lp_att', 'C_lbeta_dot_att')
         self.fit_attached = attached is None
-        self.weights = np.ones(2 if motion == "pitch" else 1)
+        self.weights = np.ones(2 if motion == 'pitch' else 1)
 
     @property
     def names(self):
-        names = ["tau1"] + [f"K[{math.degrees(a):g} deg]" for a in self.angles]
-        if self.motion == "pitch":
-            names += [f"S[{math.degrees(a):g} deg]" for a in self.angles]
+        names = ['tau1'] + [f'K[{math.degrees(a):g} deg]' for a in self.angles]
+        if self.motion == 'pitch':
+            names += [f'S[{math.degrees(a):g} deg]' for a in self.angles]
         if self.fit_attached:
             names += list(self.attached_names)
         return tuple(names)
 
     def _attached_design(self):
         """Columns multiplying the attached constants in the out-of-phase rows."""
-        if self.motion == "pitch":
+        if self.motion == 'pitch':
             return np.ones((len(self.table.alpha), 1))
         return np.column_stack((np.ones_like(self.table.alpha), np.sin(self.table.alpha)))
 
@@ -164,13 +163,13 @@ class _Problem:
         out_rows = k_cols * lag[:, None]
         blocks_out = [out_rows]
         targets_out = t.out_of_phase - self._given_attached_value()
-        if self.motion == "pitch":
+        if self.motion == 'pitch':
             blocks_out.append(np.zeros((n, self.n_alpha)))
         if self.fit_attached:
             blocks_out.append(self._attached_design())
         rows = [np.hstack(blocks_out) * self.weights[-1]]
         targets = [targets_out * self.weights[-1]]
-        if self.motion == "pitch":
+        if self.motion == 'pitch':
             in_rows = [k_cols * (omega_tau * omega_tau / tau1 * lag)[:, None], k_cols]
             if self.fit_attached:
                 in_rows.append(np.zeros((n, 1)))
@@ -192,11 +191,11 @@ class _Problem:
         r = self.residuals(theta)
         n = len(self.table.alpha)
         columns = [r[i * n:(i + 1) * n] / w for i, w in enumerate(self.weights)]
-        return dict(zip(("in_phase", "out_of_phase") if self.motion == "pitch"
-                        else ("out_of_phase",), columns))
+        return dict(zip(('in_phase', 'out_of_phase') if self.motion == 'pitch'
+                        else ('out_of_phase',), columns))
 
 
-def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = "pitch",
+def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = 'pitch',
                            attached: float | None = None,
                            time_scale: float = 1.0) -> ForcedOscillationFit:
     """Fit τ1 and K(α) (pitch, Eq. 8) or K_p(α) (roll, Eq. 12) to ``table``.
@@ -208,7 +207,7 @@ def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = "pitch",
     """
     _check_table(table, motion)
     if not (math.isfinite(time_scale) and time_scale > 0.0):
-        raise AerostateError(f"time scale: must be positive, got {time_scale!r}")
+        raise AerostateError(f'time scale: must be positive, got {time_scale!r}')
     problem = _Problem(table, motion, attached, time_scale)
     theta = None
     for _ in range(2):                       # unweighted, then weighted by column noise
@@ -219,22 +218,22 @@ def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = "pitch",
         lower = np.full(start.shape, -np.inf)
         lower[0] = 0.0
         solution = least_squares(problem.residuals, start, bounds=(lower, np.inf),
-                                 x_scale="jac", method="trf")
+                                 x_scale='jac', method='trf')
         theta = solution.x
         spread = [float(np.std(r)) for r in problem.column_residuals(theta).values()]
         floor = 1e-12 * max(float(np.max(np.abs(table.out_of_phase))), 1.0)
         problem.weights = 1.0 / np.maximum(np.array(spread), floor)
     solution = least_squares(problem.residuals, theta, bounds=(lower, np.inf),
-                             x_scale="jac", method="trf")
+                             x_scale='jac', method='trf')
     theta = solution.x
     estimate = estimate_from_jacobian(problem.names, start, theta, solution.jac, solution.fun,
-                                      checked=("tau1",))
+                                      checked=('tau1',))
     se = estimate.standard_errors
     n = problem.n_alpha
     gains = slice(1, 1 + n)
-    slopes = slice(1 + n, 1 + 2 * n) if motion == "pitch" else None
+    slopes = slice(1 + n, 1 + 2 * n) if motion == 'pitch' else None
     if problem.fit_attached:
-        offset = 1 + (2 * n if motion == "pitch" else n)
+        offset = 1 + (2 * n if motion == 'pitch' else n)
         attached_values = {name: (float(theta[offset + i]), float(se[offset + i]))
                            for i, name in enumerate(problem.attached_names)}
     else:
@@ -252,41 +251,41 @@ def fit_to_mapping(fit: ForcedOscillationFit, coefficient: str, table: ForcedOsc
                    time_unit: str) -> dict:
     """The YAML document ``aerostate identify-fo`` writes."""
     def floats(values):
-        return [float(f"{v:.6g}") for v in values]
+        return [float(f'{v:.6g}') for v in values]
 
     result = {
-        "motion": fit.motion,
-        "coefficient": coefficient,
-        "tau1": float(f"{fit.tau1:.6g}"),
-        "tau1_standard_error": float(f"{fit.tau1_standard_error:.4g}"),
-        "tau1_unit": time_unit,
-        "alpha_deg": floats(np.degrees(fit.alpha)),
-        "K": floats(fit.gain),
-        "K_standard_error": floats(fit.gain_standard_error),
+        'motion': fit.motion,
+        'coefficient': coefficient,
+        'tau1': float(f'{fit.tau1:.6g}'),
+        'tau1_standard_error': float(f'{fit.tau1_standard_error:.4g}'),
+        'tau1_unit': time_unit,
+        'alpha_deg': floats(np.degrees(fit.alpha)),
+        'K': floats(fit.gain),
+        'K_standard_error': floats(fit.gain_standard_error),
     }
     if fit.static_slope is not None:
-        result["static_slope"] = floats(fit.static_slope)
-        result["static_slope_standard_error"] = floats(fit.static_slope_standard_error)
-    result["attached"] = {
-        name: {"value": float(f"{value:.6g}"),
-               "standard_error": None if se is None else float(f"{se:.4g}"),
-               "fitted": se is not None}
+        result['static_slope'] = floats(fit.static_slope)
+        result['static_slope_standard_error'] = floats(fit.static_slope_standard_error)
+    result['attached'] = {
+        name: {'value': float(f'{value:.6g}'),
+               'standard_error': None if se is None else float(f'{se:.4g}'),
+               'fitted': se is not None}
         for name, (value, se) in fit.attached.items()}
-    result["residual_std"] = {k: float(f"{v:.4g}") for k, v in fit.residual_std.items()}
-    result["warnings"] = list(fit.estimate.warnings)
+    result['residual_std'] = {k: float(f'{v:.4g}') for k, v in fit.residual_std.items()}
+    result['warnings'] = list(fit.estimate.warnings)
     return {
-        "forced_oscillation_fit": result,
-        "identification": {
-            "method": ("forced-oscillation fit of Goman & Khrabrov (1994) Eq. "
-                       + ("8" if fit.motion == "pitch" else "12")
-                       + ", scipy.optimize.least_squares, standard errors from the Jacobian"),
-            "source": table.source,
-            "source_sha256": table.sha256,
-            "rows": int(len(table.alpha)),
-            "reduced_frequencies": floats(np.unique(table.reduced_frequency)),
+        'forced_oscillation_fit': result,
+        'identification': {
+            'method': ('forced-oscillation fit of Goman & Khrabrov (1994) Eq. '
+                       + ('8' if fit.motion == 'pitch' else '12')
+                       + ', scipy.optimize.least_squares, standard errors from the Jacobian'),
+            'source': table.source,
+            'source_sha256': table.sha256,
+            'rows': int(len(table.alpha)),
+            'reduced_frequencies': floats(np.unique(table.reduced_frequency)),
         },
     }
 
 
-__all__ = ["COLUMNS", "MOTIONS", "ForcedOscillationFit", "ForcedOscillationTable",
-           "fit_forced_oscillation", "fit_to_mapping"]
+__all__ = ['COLUMNS', 'MOTIONS', 'ForcedOscillationFit', 'ForcedOscillationTable',
+           'fit_forced_oscillation', 'fit_to_mapping']

@@ -48,27 +48,26 @@ the cost down and the residual correlation short).
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 import hashlib
 import math
-from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
-import yaml
-from scipy.ndimage import uniform_filter1d
-from scipy.optimize import least_squares
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.statistics import ParameterEstimate, estimate_from_jacobian
-from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
+from aerostate_ros.identification.statistics import estimate_from_jacobian, ParameterEstimate
+from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim.consistency import measured_coefficients, smooth
 from aerostate_ros.sim.sensors import SensorSpec
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+from scipy.optimize import least_squares
+import yaml
 
-FITTED_COEFFICIENTS = ("C_Z", "C_m", "C_l")
+FITTED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 FIT_RATE_HZ = 50.0
 ANGLE_RATE_WINDOW_S = 0.2
 BETA_RATE_WINDOW_S = 0.4
@@ -95,13 +94,13 @@ class Parameter:
 
 DEG = math.pi / 180.0
 PARAMETERS = {p.name: p for p in (
-    Parameter("tau1", "flow_state.tau1", 1.0, "c/V", 1e-3, math.inf),
-    Parameter("tau2", "flow_state.tau2", 1.0, "c/V", 0.0, math.inf),
-    Parameter("a1", "flow_state.x0.a1_per_rad", 1.0, "1/rad", 1e-3, math.inf),
-    Parameter("alpha_star", "flow_state.x0.alpha_star_deg", 1.0 / DEG, "deg", -math.pi, math.pi),
-    Parameter("blend_a", "blend_a", 1.0, "", -1.0, 1.0),
-    Parameter("K_beta", "roll_vortex.K_beta", 1.0, "1/rad", -math.inf, math.inf),
-    Parameter("tau3", "roll_vortex.tau3", 1.0, "c/V", 0.0, math.inf),
+    Parameter('tau1', 'flow_state.tau1', 1.0, 'c/V', 1e-3, math.inf),
+    Parameter('tau2', 'flow_state.tau2', 1.0, 'c/V', 0.0, math.inf),
+    Parameter('a1', 'flow_state.x0.a1_per_rad', 1.0, '1/rad', 1e-3, math.inf),
+    Parameter('alpha_star', 'flow_state.x0.alpha_star_deg', 1.0 / DEG, 'deg', -math.pi, math.pi),
+    Parameter('blend_a', 'blend_a', 1.0, '', -1.0, 1.0),
+    Parameter('K_beta', 'roll_vortex.K_beta', 1.0, '1/rad', -math.inf, math.inf),
+    Parameter('tau3', 'roll_vortex.tau3', 1.0, 'c/V', 0.0, math.inf),
 )}
 DEFAULT_FREE = tuple(PARAMETERS)
 
@@ -124,25 +123,25 @@ class Nuisance:
 # fitted, it came out at ±0.05–0.2°/s and changed no flow parameter by more
 # than a tenth of its standard error, so it is not fitted.)
 NUISANCE = (
-    Nuisance("alpha_bias", 1.0 / DEG, "deg", 5.0 * DEG, (0, 1, 2)),
-    Nuisance("beta_bias", 1.0 / DEG, "deg", 5.0 * DEG, (0, 1, 2)),
-    Nuisance("accel_bias_z", 1.0, "m/s^2", 1.0, (0,)),
+    Nuisance('alpha_bias', 1.0 / DEG, 'deg', 5.0 * DEG, (0, 1, 2)),
+    Nuisance('beta_bias', 1.0 / DEG, 'deg', 5.0 * DEG, (0, 1, 2)),
+    Nuisance('accel_bias_z', 1.0, 'm/s^2', 1.0, (0,)),
 )
 
 
 def config_value(data: dict, key: str):
     """The value at a dotted ``key`` of a configuration mapping."""
     node = data
-    for part in key.split("."):
+    for part in key.split('.'):
         if not isinstance(node, dict) or part not in node:
-            raise AerostateError(f"{key}: missing from the start configuration")
+            raise AerostateError(f'{key}: missing from the start configuration')
         node = node[part]
     return node
 
 
 def set_config_value(data: dict, key: str, value: float):
     """Set the value at a dotted ``key`` (its parents exist) of a configuration mapping."""
-    *parents, last = key.split(".")
+    *parents, last = key.split('.')
     node = data
     for part in parents:
         node = node[part]
@@ -151,13 +150,13 @@ def set_config_value(data: dict, key: str, value: float):
 
 def parse_free(text: str) -> tuple:
     """Comma-separated parameter names, checked against :data:`PARAMETERS`."""
-    names = tuple(name.strip() for name in text.split(",") if name.strip())
+    names = tuple(name.strip() for name in text.split(',') if name.strip())
     unknown = [name for name in names if name not in PARAMETERS]
     if unknown or not names:
         raise AerostateError(f"--free: unknown parameter(s) {', '.join(unknown) or '(none)'}; "
                              f"choose from {', '.join(PARAMETERS)}")
     if len(set(names)) != len(names):
-        raise AerostateError("--free: a parameter is listed twice")
+        raise AerostateError('--free: a parameter is listed twice')
     return names
 
 
@@ -189,10 +188,10 @@ def _sensor_arrays(reader: BagReader, source: str):
             imu.append(records.imu_from_msg(msg))
         else:
             controls.append(records.controls_from_msg(msg))
-    for name, stream in (("air_data", air), ("air_data/dynamic_pressure", pressure),
-                         ("imu", imu), ("control_surfaces", controls)):
+    for name, stream in (('air_data', air), ('air_data/dynamic_pressure', pressure),
+                         ('imu', imu), ('control_surfaces', controls)):
         if len(stream) < 20:
-            raise AerostateError(f"{source}: topic {name} has {len(stream)} messages, too few to fit")
+            raise AerostateError(f'{source}: topic {name} has {len(stream)} messages, too few to fit')
     return air, pressure, imu, controls
 
 
@@ -200,16 +199,16 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     """Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients."""
     path = Path(path)
     if not path.is_file():
-        raise AerostateError(f"{path}: bag not found")
+        raise AerostateError(f'{path}: bag not found')
     with BagReader(path) as reader:
         reader.require(SENSOR_TOPICS)
         metadata = reader.metadata()
         air, pressure, imu, controls = _sensor_arrays(reader, str(path))
-    spec_text = metadata.get("sensor_spec")
+    spec_text = metadata.get('sensor_spec')
     if spec_text is None:
-        raise AerostateError(f"{path}: no sensor_spec in the bag metadata (needed for the "
-                             "air-data boom position)")
-    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f"{path} metadata")
+        raise AerostateError(f'{path}: no sensor_spec in the bag metadata (needed for the '
+                             'air-data boom position)')
+    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f'{path} metadata')
 
     t_imu = np.array([s.t for s in imu])
     gyro = np.array([s.angular_velocity for s in imu])
@@ -236,7 +235,7 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
                   q=reduced.rates[:, 1], r=reduced.rates[:, 2], **surfaces)
     arrays = {name: np.asarray(fields[name], dtype=float)[keep] for name in INPUT_NAMES}
     columns = [COEFFICIENTS.index(name) for name in FITTED_COEFFICIENTS]
-    description = ", ".join(f"{k} {metadata[k]}" for k in ("preset", "seed") if k in metadata)
+    description = ', '.join(f'{k} {metadata[k]}' for k in ('preset', 'seed') if k in metadata)
     return Maneuver(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), description,
                     t_imu[keep], arrays, reduced.coefficients[keep][:, columns],
                     reduced.dynamic_pressure[keep])
@@ -252,8 +251,8 @@ def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
     """
     biases = biases or {}
     arrays = dict(maneuver.inputs)
-    arrays["alpha"] = arrays["alpha"] - biases.get("alpha_bias", 0.0)
-    arrays["beta"] = arrays["beta"] - biases.get("beta_bias", 0.0)
+    arrays['alpha'] = arrays['alpha'] - biases.get('alpha_bias', 0.0)
+    arrays['beta'] = arrays['beta'] - biases.get('beta_bias', 0.0)
     inputs = [Inputs(*row) for row in zip(*(arrays[name].tolist() for name in INPUT_NAMES))]
     states = np.empty((len(maneuver.t), model.n_states))
     x = model.steady_state(inputs[0])
@@ -263,7 +262,7 @@ def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
         states[k] = x
     outputs = model.outputs(states.T, Inputs(**arrays))
     predicted = np.column_stack([outputs[name] for name in FITTED_COEFFICIENTS])
-    predicted[:, 0] += (model.mass.mass_kg * biases.get("accel_bias_z", 0.0)
+    predicted[:, 0] += (model.mass.mass_kg * biases.get('accel_bias_z', 0.0)
                         / (maneuver.dynamic_pressure * model.geometry.area_m2))
     return predicted
 
@@ -284,7 +283,7 @@ class OutputErrorFit:
 class OutputErrorProblem:
     """Weighted residuals for θ = (free parameters…, each :data:`NUISANCE` bias for every bag…)."""
 
-    def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = "start"):
+    def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = 'start'):
         self.start_config = start_config
         self.maneuvers = maneuvers
         self.free = free
@@ -297,7 +296,7 @@ class OutputErrorProblem:
     @property
     def names(self) -> tuple:
         bags = range(1, len(self.maneuvers) + 1)
-        return self.free + tuple(f"{n.name}[{b}]" for n in NUISANCE for b in bags)
+        return self.free + tuple(f'{n.name}[{b}]' for n in NUISANCE for b in bags)
 
     def start_vector(self) -> np.ndarray:
         flow = [float(config_value(self.start_config, p.key)) / p.file_scale
@@ -329,7 +328,7 @@ class OutputErrorProblem:
         if self.on_evaluation is not None:
             self.on_evaluation()
         blocks = self.residual_blocks(theta)
-        return np.concatenate([(b * w).ravel(order="F") for b, w in zip(blocks, self.weights)])
+        return np.concatenate([(b * w).ravel(order='F') for b, w in zip(blocks, self.weights)])
 
     def series(self) -> list:
         """Per bag, the (N, 3) rows of :meth:`residuals` at each time step and coefficient."""
@@ -365,15 +364,15 @@ class OutputErrorProblem:
 def local_residual_sigma(t, block) -> np.ndarray:
     """(N, 3) RMS of each residual channel over a moving window of ``VARIANCE_WINDOW_S``."""
     samples = max(1, int(round(VARIANCE_WINDOW_S / float(np.median(np.diff(t))))))
-    mean_square = uniform_filter1d(np.square(block), samples, axis=0, mode="nearest")
+    mean_square = uniform_filter1d(np.square(block), samples, axis=0, mode='nearest')
     return np.sqrt(np.maximum(mean_square, 1e-18))
 
 
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
-                     source: str = "start", on_evaluation=None) -> OutputErrorFit:
+                     source: str = 'start', on_evaluation=None) -> OutputErrorFit:
     """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring)."""
     if not maneuvers:
-        raise AerostateError("identify: no maneuvers to fit")
+        raise AerostateError('identify: no maneuvers to fit')
     problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source)
     problem.on_evaluation = on_evaluation
     start = problem.start_vector()
@@ -390,13 +389,13 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
             problem.weights = [1.0 / local_residual_sigma(m.t, b)
                                for m, b in zip(maneuvers, blocks)]
         solution = least_squares(problem.residuals, theta, bounds=(lower, upper),
-                                 x_scale="jac", method="trf", diff_step=1e-4,
-                                 jac_sparsity=problem.sparsity(), tr_solver="lsmr",
+                                 x_scale='jac', method='trf', diff_step=1e-4,
+                                 jac_sparsity=problem.sparsity(), tr_solver='lsmr',
                                  xtol=1e-10, ftol=1e-10, max_nfev=200)
         theta = solution.x
         blocks = problem.residual_blocks(theta)
     residual_std = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
-    jacobian = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac
+    jacobian = solution.jac.toarray() if hasattr(solution.jac, 'toarray') else solution.jac
     estimate = estimate_from_jacobian(problem.names, start, theta, jacobian, solution.fun,
                                       series=problem.series(), checked=problem.free,
                                       correlated=problem.free)
@@ -413,42 +412,42 @@ def identification_block(fit: OutputErrorFit) -> dict:
     for i, name in enumerate(fit.free):
         p = PARAMETERS[name]
         parameters[name] = {
-            "key": p.key, "unit": p.unit,
-            "start": float(f"{est.start[i] * p.file_scale:.6g}"),
-            "estimate": float(f"{est.values[i] * p.file_scale:.6g}"),
-            "standard_error": float(f"{est.standard_errors[i] * p.file_scale:.4g}"),
-            "variance_inflation": float(f"{est.variance_inflation[i]:.4g}"),
+            'key': p.key, 'unit': p.unit,
+            'start': float(f'{est.start[i] * p.file_scale:.6g}'),
+            'estimate': float(f'{est.values[i] * p.file_scale:.6g}'),
+            'standard_error': float(f'{est.standard_errors[i] * p.file_scale:.4g}'),
+            'variance_inflation': float(f'{est.variance_inflation[i]:.4g}'),
         }
     n = len(fit.free)
-    scales = {f"{nuisance.name}[{b}]": nuisance
+    scales = {f'{nuisance.name}[{b}]': nuisance
               for nuisance in NUISANCE for b in range(1, len(fit.maneuvers) + 1)}
-    biases = {name: {"unit": scales[name].unit,
-                     "estimate": float(f"{est.values[n + i] * scales[name].file_scale:.4g}"),
-                     "standard_error": float(
-                         f"{est.standard_errors[n + i] * scales[name].file_scale:.3g}")}
+    biases = {name: {'unit': scales[name].unit,
+                     'estimate': float(f'{est.values[n + i] * scales[name].file_scale:.4g}'),
+                     'standard_error': float(
+                         f'{est.standard_errors[n + i] * scales[name].file_scale:.3g}')}
               for i, name in enumerate(est.names[n:])}
     return {
-        "method": ("output-error least squares (scipy.optimize.least_squares) of C_Z, C_m, C_l "
-                   "reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces, "
-                   "with a vane bias (alpha, beta) and an accelerometer bias (z) per bag; "
-                   "standard errors from the Jacobian with the Newey-West (HAC) covariance of "
-                   "the residuals of each bag (variance_inflation: over the white-residual "
-                   "value)"),
-        "parameters": parameters,
-        "sensor_biases": biases,
-        "correlation": {"order": list(fit.free),
-                        "matrix": [[float(f"{v:.4f}") for v in row]
+        'method': ('output-error least squares (scipy.optimize.least_squares) of C_Z, C_m, C_l '
+                   'reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces, '
+                   'with a vane bias (alpha, beta) and an accelerometer bias (z) per bag; '
+                   'standard errors from the Jacobian with the Newey-West (HAC) covariance of '
+                   'the residuals of each bag (variance_inflation: over the white-residual '
+                   'value)'),
+        'parameters': parameters,
+        'sensor_biases': biases,
+        'correlation': {'order': list(fit.free),
+                        'matrix': [[float(f'{v:.4f}') for v in row]
                                    for row in est.correlation[:n, :n]]},
-        "bags": [{"path": m.source, "sha256": m.sha256, "recorded": m.description,
-                  "duration_s": float(f"{m.duration_s:.4g}"), "samples": int(len(m.t)),
-                  "residual_std": dict(zip(FITTED_COEFFICIENTS,
-                                           (float(f"{v:.4g}") for v in fit.residual_std[i])))}
+        'bags': [{'path': m.source, 'sha256': m.sha256, 'recorded': m.description,
+                  'duration_s': float(f'{m.duration_s:.4g}'), 'samples': int(len(m.t)),
+                  'residual_std': dict(zip(FITTED_COEFFICIENTS,
+                                           (float(f'{v:.4g}') for v in fit.residual_std[i])))}
                  for i, m in enumerate(fit.maneuvers)],
-        "warnings": list(est.warnings),
+        'warnings': list(est.warnings),
     }
 
 
-__all__ = ["ANGLE_RATE_WINDOW_S", "BETA_RATE_WINDOW_S", "DEFAULT_FREE", "FITTED_COEFFICIENTS",
-           "FIT_RATE_HZ", "Maneuver", "NUISANCE", "VARIANCE_WINDOW_S", "Nuisance", "OutputErrorFit",
-           "OutputErrorProblem", "PARAMETERS", "Parameter", "config_value", "fit_output_error",
-           "identification_block", "local_residual_sigma", "parse_free", "predict", "read_maneuver", "set_config_value"]
+__all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'DEFAULT_FREE', 'FITTED_COEFFICIENTS',
+           'FIT_RATE_HZ', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance', 'OutputErrorFit',
+           'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'config_value', 'fit_output_error',
+           'identification_block', 'local_residual_sigma', 'parse_free', 'predict', 'read_maneuver', 'set_config_value']

@@ -26,8 +26,8 @@ parameter space the data do not determine.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
 
@@ -59,7 +59,7 @@ class ParameterEstimate:
     @property
     def correlation(self) -> np.ndarray:
         se = self.standard_errors
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid='ignore', divide='ignore'):
             corr = self.covariance / np.outer(se, se)
         return np.where(np.isfinite(corr), corr, 0.0)
 
@@ -76,10 +76,10 @@ class ParameterEstimate:
         width = max([16] + [len(label) for (_, label), _ in rows])
         lines = [f"{'parameter':<{width}} {'start':>12} {'estimate':>12} {'std error':>12}"]
         for (unit_scale, label), i in rows:
-            lines.append(f"{label:<{width}} {self.start[i] * unit_scale:12.5g} "
-                         f"{self.values[i] * unit_scale:12.5g} "
-                         f"{self.standard_errors[i] * unit_scale:12.4g}")
-        return "\n".join(lines)
+            lines.append(f'{label:<{width}} {self.start[i] * unit_scale:12.5g} '
+                         f'{self.values[i] * unit_scale:12.5g} '
+                         f'{self.standard_errors[i] * unit_scale:12.4g}')
+        return '\n'.join(lines)
 
 
 def newey_west_lags(samples: int) -> int:
@@ -133,7 +133,7 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals, series=Non
     warnings = []
     largest = singular[0] if singular.size else 0.0
     tiny = singular <= largest / MAX_CONDITION
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide='ignore'):
         inverse_sq = np.where(tiny, np.inf, 1.0 / np.square(singular))
     finite = np.where(np.isfinite(inverse_sq), inverse_sq, 0.0)
     bread = (vt.T * finite) @ vt
@@ -144,12 +144,12 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals, series=Non
         meat = newey_west_meat(jacobian * residuals[:, None] if scores is None else scores,
                                series)
         covariance = (m / dof) * bread @ meat @ bread
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid='ignore', divide='ignore'):
         inflation = np.where(np.diag(white) > 0.0, np.diag(covariance) / np.diag(white), 1.0)
     for j in np.flatnonzero(tiny):
         involved = [names[i] for i in np.flatnonzero(np.abs(vt[j]) > 0.3)]
-        warnings.append("not identifiable from these data: the Jacobian is singular along "
-                        + " + ".join(involved))
+        warnings.append('not identifiable from these data: the Jacobian is singular along '
+                        + ' + '.join(involved))
         for i in np.flatnonzero(np.abs(vt[j]) > 0.3):
             covariance[i, i] = np.inf
     estimate = ParameterEstimate(tuple(names), np.asarray(start, float), np.asarray(values, float),
@@ -165,15 +165,15 @@ def estimate_from_jacobian(names, start, values, jacobian, residuals, series=Non
         relative = (checked is None or name in checked) and magnitudes
         limit = MAX_RELATIVE_STANDARD_ERROR * min(magnitudes) if relative else np.inf
         if np.isfinite(se[i]) and se[i] > limit:
-            warnings.append(f"{name}: poorly identifiable from these data (standard error "
-                            f"{se[i]:.3g}, start {start[i]:.4g}, estimate {values[i]:.4g})")
+            warnings.append(f'{name}: poorly identifiable from these data (standard error '
+                            f'{se[i]:.3g}, start {start[i]:.4g}, estimate {values[i]:.4g})')
         for k in range(i + 1, len(names)):
             pair_checked = correlated is None or name in correlated or names[k] in correlated
             if pair_checked and abs(corr[i, k]) > MAX_ABS_CORRELATION:
-                warnings.append(f"{name} and {names[k]}: correlated {corr[i, k]:+.3f}, the data "
-                                "determine a combination of them, not each")
+                warnings.append(f'{name} and {names[k]}: correlated {corr[i, k]:+.3f}, the data '
+                                'determine a combination of them, not each')
     return estimate
 
 
-__all__ = ["MAX_ABS_CORRELATION", "MAX_CONDITION", "MAX_RELATIVE_STANDARD_ERROR",
-           "ParameterEstimate", "estimate_from_jacobian", "newey_west_lags", "newey_west_meat"]
+__all__ = ['MAX_ABS_CORRELATION', 'MAX_CONDITION', 'MAX_RELATIVE_STANDARD_ERROR',
+           'ParameterEstimate', 'estimate_from_jacobian', 'newey_west_lags', 'newey_west_meat']

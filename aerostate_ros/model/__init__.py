@@ -6,15 +6,19 @@ One abstraction (:class:`StateSpaceModel`, Eq. 1) and its instances:
 from a configuration file in ``config/``.
 """
 
-from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
+from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.airfoil import Airfoil
 from aerostate_ros.model.base import Inputs, RelaxationModel, StateSpaceModel
 from aerostate_ros.model.config import build_model, load_model
 from aerostate_ros.model.delta_wing import DeltaWing, DeltaWingRoll
-from aerostate_ros.model.flow_state import (FlowStateDynamics, SeparationModel,
-                                            SmoothSeparation, TabulatedSeparation)
+from aerostate_ros.model.flow_state import (
+    FlowStateDynamics,
+    SeparationModel,
+    SmoothSeparation,
+    TabulatedSeparation,
+)
 
-__all__ = ["Aircraft", "Airfoil", "COEFFICIENTS", "DeltaWing", "DeltaWingRoll",
-           "FlowStateDynamics", "Inputs", "RelaxationModel", "SeparationModel",
-           "SmoothSeparation", "StateSpaceModel", "TabulatedSeparation", "build_model",
-           "load_model"]
+__all__ = ['Aircraft', 'Airfoil', 'COEFFICIENTS', 'DeltaWing', 'DeltaWingRoll',
+           'FlowStateDynamics', 'Inputs', 'RelaxationModel', 'SeparationModel',
+           'SmoothSeparation', 'StateSpaceModel', 'TabulatedSeparation', 'build_model',
+           'load_model']

@@ -11,16 +11,15 @@ moment C_l^vor (Eq. 10).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
+import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
-from aerostate_ros.model.flow_state import FlowStateDynamics, common_alpha_range
+from aerostate_ros.model.base import Inputs, MIN_AIRSPEED_MPS, RelaxationModel, seconds
+from aerostate_ros.model.flow_state import common_alpha_range, FlowStateDynamics
+import numpy as np
 
-COEFFICIENTS = ("C_X", "C_Y", "C_Z", "C_l", "C_m", "C_n")
+COEFFICIENTS = ('C_X', 'C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
 
 
 @dataclass(frozen=True)
@@ -30,10 +29,10 @@ class Geometry:
     span_m: float           # b
 
     def __post_init__(self):
-        for key in ("area_m2", "chord_m", "span_m"):
+        for key in ('area_m2', 'chord_m', 'span_m'):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
-                raise AerostateError(f"reference.{key}: must be positive, got {value!r}")
+                raise AerostateError(f'reference.{key}: must be positive, got {value!r}')
 
 
 @dataclass(frozen=True)
@@ -47,12 +46,12 @@ class MassProperties:
     Ixz: float = 0.0
 
     def __post_init__(self):
-        for key in ("mass_kg", "Ixx", "Iyy", "Izz"):
+        for key in ('mass_kg', 'Ixx', 'Iyy', 'Izz'):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
-                raise AerostateError(f"mass.{key}: must be positive, got {value!r}")
+                raise AerostateError(f'mass.{key}: must be positive, got {value!r}')
         if not math.isfinite(self.Ixz):
-            raise AerostateError(f"mass.Ixz: must be finite, got {self.Ixz!r}")
+            raise AerostateError(f'mass.Ixz: must be finite, got {self.Ixz!r}')
 
     @property
     def inertia(self):
@@ -86,17 +85,17 @@ class Aircraft(RelaxationModel):
     constant derivatives.
     """
 
-    state_names = ("x", "C_l_vor")
+    state_names = ('x', 'C_l_vor')
     output_names = COEFFICIENTS
-    primary_output = "C_Z"
-    lateral_output = "C_l"
+    primary_output = 'C_Z'
+    lateral_output = 'C_l'
 
     def __init__(self, flow: FlowStateDynamics, geometry: Geometry, mass: MassProperties,
                  tables: dict, derivatives: dict, blend_a: float, K_beta: float, tau3: float):
         if not (-1.0 <= blend_a <= 1.0):
-            raise AerostateError(f"blend_a: must lie in [-1, 1], got {blend_a!r}")
+            raise AerostateError(f'blend_a: must lie in [-1, 1], got {blend_a!r}')
         if not (math.isfinite(tau3) and tau3 >= 0.0):
-            raise AerostateError(f"roll_vortex.tau3: must be a non-negative number, got {tau3!r}")
+            raise AerostateError(f'roll_vortex.tau3: must be a non-negative number, got {tau3!r}')
         self.flow = flow
         self.geometry = geometry
         self.mass = mass
@@ -107,12 +106,12 @@ class Aircraft(RelaxationModel):
         self.d = derivatives
         (self._Z1, self._Z2, self._m1, self._m2, self._X0,
          self._lbeta, self._nbeta, self._Dvor) = (
-            tables[name] for name in ("C_Z1", "C_Z2", "C_m1", "C_m2", "C_X0",
-                                      "C_l_beta", "C_n_beta", "dCl_vor_dx"))
+            tables[name] for name in ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0',
+                                      'C_l_beta', 'C_n_beta', 'dCl_vor_dx'))
         # The coefficients that depend on x (Eq. 14): their x = 1 and x = 0 envelopes and the
         # names of their q, alpha_dot and elevator derivatives.
-        self._pitch_plane = {"C_Z": (self._Z1, self._Z2, "C_Zq", "C_Zalpha_dot", "C_Zde"),
-                             "C_m": (self._m1, self._m2, "C_mq", "C_malpha_dot", "C_mde")}
+        self._pitch_plane = {'C_Z': (self._Z1, self._Z2, 'C_Zq', 'C_Zalpha_dot', 'C_Zde'),
+                             'C_m': (self._m1, self._m2, 'C_mq', 'C_malpha_dot', 'C_mde')}
 
     @property
     def state_bounds(self):
@@ -205,27 +204,27 @@ class Aircraft(RelaxationModel):
                              + d[rate] * (u.q * chord / V)
                              + d[alpha_rate] * (u.alpha_dot * chord / V)
                              + d[control] * u.elevator)
-            elif name == "C_l":
+            elif name == 'C_l':
                 span = self.geometry.span_m
-                out[name] = (x[1] + self._lbeta(a) * u.beta + d["C_lp"] * (u.p * span / V)
-                             + d["C_lr"] * (u.r * span / V)
-                             + d["C_lbeta_dot"] * (u.beta_dot * span / V)
-                             + d["C_lda"] * u.aileron + d["C_ldr"] * u.rudder)
-            elif name == "C_X":
-                out[name] = (self._X0(a) + d["C_Xq"] * (u.q * self.geometry.chord_m / V)
-                             + d["C_Xde"] * u.elevator)
-            elif name == "C_Y":
+                out[name] = (x[1] + self._lbeta(a) * u.beta + d['C_lp'] * (u.p * span / V)
+                             + d['C_lr'] * (u.r * span / V)
+                             + d['C_lbeta_dot'] * (u.beta_dot * span / V)
+                             + d['C_lda'] * u.aileron + d['C_ldr'] * u.rudder)
+            elif name == 'C_X':
+                out[name] = (self._X0(a) + d['C_Xq'] * (u.q * self.geometry.chord_m / V)
+                             + d['C_Xde'] * u.elevator)
+            elif name == 'C_Y':
                 span = self.geometry.span_m
-                out[name] = (d["C_Ybeta"] * u.beta + d["C_Yp"] * (u.p * span / V)
-                             + d["C_Yr"] * (u.r * span / V) + d["C_Yda"] * u.aileron
-                             + d["C_Ydr"] * u.rudder)
-            elif name == "C_n":
+                out[name] = (d['C_Ybeta'] * u.beta + d['C_Yp'] * (u.p * span / V)
+                             + d['C_Yr'] * (u.r * span / V) + d['C_Yda'] * u.aileron
+                             + d['C_Ydr'] * u.rudder)
+            elif name == 'C_n':
                 span = self.geometry.span_m
-                out[name] = (self._nbeta(a) * u.beta + d["C_np"] * (u.p * span / V)
-                             + d["C_nr"] * (u.r * span / V) + d["C_nda"] * u.aileron
-                             + d["C_ndr"] * u.rudder)
+                out[name] = (self._nbeta(a) * u.beta + d['C_np'] * (u.p * span / V)
+                             + d['C_nr'] * (u.r * span / V) + d['C_nda'] * u.aileron
+                             + d['C_ndr'] * u.rudder)
             else:
-                raise AerostateError(f"aircraft: no output named {name!r}")
+                raise AerostateError(f'aircraft: no output named {name!r}')
         return out
 
     def output_jacobian(self, x, u: Inputs, names=COEFFICIENTS):
@@ -240,7 +239,7 @@ class Aircraft(RelaxationModel):
             if name in self._pitch_plane:
                 upper, lower = self._pitch_plane[name][:2]
                 rows.append(((upper(a) - lower(a)) * blend_slope(x[0], self.blend_a), 0.0))
-            elif name == "C_l":
+            elif name == 'C_l':
                 rows.append((0.0, 1.0))
             else:
                 rows.append((0.0, 0.0))
@@ -250,13 +249,13 @@ class Aircraft(RelaxationModel):
         """C^st(α): steady flow at β = 0, no rates, controls neutral."""
         x0 = self.flow.x0(alpha)
         g = blend(x0, self.blend_a)
-        out = {"C_X": self._X0(alpha)}
+        out = {'C_X': self._X0(alpha)}
         for name, (upper, lower, *_) in self._pitch_plane.items():
             out[name] = upper(alpha) * g + lower(alpha) * (1.0 - g)
         return out
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
-                                       output: str = "C_Z"):
+                                       output: str = 'C_Z'):
         """Pitch forced-oscillation derivatives of C_Z or C_m (Eq. 8 applied to Eq. 13).
 
         With ∂C/∂x = (C_1 − C_2)·g'(x0) and K = −(τ1 + τ2)·∂C/∂x·x0', k = ω·c̄/V:
@@ -265,7 +264,7 @@ class Aircraft(RelaxationModel):
             (C_q + C_α̇)^fo  = C_q^att + C_α̇^att + K/(1 + k²τ1²)
         """
         if output not in self._pitch_plane:
-            raise AerostateError(f"derivatives: the aircraft model linearizes C_Z or C_m, not {output}")
+            raise AerostateError(f'derivatives: the aircraft model linearizes C_Z or C_m, not {output}')
         upper, lower, rate, alpha_rate, _ = self._pitch_plane[output]
         x0 = self.flow.x0(alpha)
         slope_x0 = self.flow.x0.derivative(alpha)

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs, RelaxationModel
 from aerostate_ros.model.flow_state import FlowStateDynamics, TabulatedSeparation
+import numpy as np
 
 
 def kirchhoff_lift(alpha, x):
@@ -35,12 +34,12 @@ def separation_from_static_lift(alpha, lift) -> TabulatedSeparation:
     alpha = np.asarray(alpha, dtype=float)
     lift = np.asarray(lift, dtype=float)
     if alpha.shape != lift.shape:
-        raise AerostateError("static_lift: alpha_deg and C_L must have the same length")
+        raise AerostateError('static_lift: alpha_deg and C_L must have the same length')
     x0 = np.ones_like(alpha)
     loaded = np.abs(np.sin(alpha)) >= 1e-3
     ratio = np.clip(2.0 * lift[loaded] / (np.pi * np.sin(alpha[loaded])), 0.0, None)
     x0[loaded] = np.clip(np.sqrt(ratio) - 1.0, 0.0, 1.0) ** 2
-    return TabulatedSeparation(alpha, x0, name="static_lift (inverted to x0)")
+    return TabulatedSeparation(alpha, x0, name='static_lift (inverted to x0)')
 
 
 class Airfoil(RelaxationModel):
@@ -51,9 +50,9 @@ class Airfoil(RelaxationModel):
     C_m = −C_L·x_cp(x): the paper's Eq. 2 quotes the magnitude C_L·x_cp.
     """
 
-    state_names = ("x",)
-    output_names = ("C_L", "C_m")
-    primary_output = "C_L"
+    state_names = ('x',)
+    output_names = ('C_L', 'C_m')
+    primary_output = 'C_L'
 
     def __init__(self, flow: FlowStateDynamics):
         self.flow = flow
@@ -75,16 +74,16 @@ class Airfoil(RelaxationModel):
 
     def outputs(self, x, u: Inputs) -> dict:
         lift = kirchhoff_lift(u.alpha, x[0])
-        return {"C_L": lift, "C_m": -lift * kirchhoff_center_of_pressure(x[0])}
+        return {'C_L': lift, 'C_m': -lift * kirchhoff_center_of_pressure(x[0])}
 
     def static_outputs(self, alpha) -> dict:
         """C^st(α) = C(α, x0(α))."""
         x0 = self.flow.x0(alpha)
         lift = kirchhoff_lift(alpha, x0)
-        return {"C_L": lift, "C_m": -lift * kirchhoff_center_of_pressure(x0)}
+        return {'C_L': lift, 'C_m': -lift * kirchhoff_center_of_pressure(x0)}
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
-                                       output: str = "C_L"):
+                                       output: str = 'C_L'):
         """In-phase and out-of-phase C_L derivatives (Goman & Khrabrov 1994, Eq. 4).
 
         For α = α1 + αs·sin ωt with k = ω·c/V and τ in c/V:
@@ -94,13 +93,13 @@ class Airfoil(RelaxationModel):
 
         with ∂C_L/∂x = (π/2)·sin α·(1 + √x0)/√x0. Returns (in_phase, out_of_phase).
         """
-        if output != "C_L":
+        if output != 'C_L':
             raise AerostateError(f"derivatives: the airfoil's Eq. 4 covers C_L, not {output}")
         x0 = self.flow.x0(alpha)
         if x0 <= 0.0:
             raise AerostateError(
-                f"derivatives: x0 = 0 at alpha = {math.degrees(alpha):.1f} deg, "
-                "where ∂C_L/∂x of Eq. 4 is unbounded")
+                f'derivatives: x0 = 0 at alpha = {math.degrees(alpha):.1f} deg, '
+                'where ∂C_L/∂x of Eq. 4 is unbounded')
         s = math.sqrt(x0)
         dlift_dalpha = 0.5 * math.pi * math.cos(alpha) * (1.0 + s) ** 2
         dlift_dx = 0.5 * math.pi * math.sin(alpha) * (1.0 + s) / s

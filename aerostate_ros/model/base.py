@@ -14,8 +14,8 @@ gives those a closed-form one-step discretization.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
+import math
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -42,10 +42,10 @@ class Inputs:
     aileron: float = 0.0
     rudder: float = 0.0
 
-    def with_(self, **changes) -> "Inputs":
+    def with_(self, **changes) -> 'Inputs':
         return replace(self, **changes)
 
-    def interpolate(self, other: "Inputs", weight: float) -> "Inputs":
+    def interpolate(self, other: 'Inputs', weight: float) -> 'Inputs':
         """Linear blend (1 − weight)·self + weight·other, field by field."""
         keep = 1.0 - weight
         return Inputs(*[keep * getattr(self, name) + weight * getattr(other, name)
@@ -106,7 +106,7 @@ class StateSpaceModel:
         def rhs(t, state):
             return self.derivatives(state, u0.interpolate(u1, t / dt))
 
-        sol = solve_ivp(rhs, (0.0, dt), np.asarray(x, dtype=float), method="LSODA",
+        sol = solve_ivp(rhs, (0.0, dt), np.asarray(x, dtype=float), method='LSODA',
                         rtol=1e-9, atol=1e-12)
         return self.clamp(sol.y[:, -1])
 
@@ -225,5 +225,5 @@ def seconds(tau_reduced: float, length_m: float, airspeed_mps: float) -> float:
 # configuration (the water tunnel, 0.1 m/s), which must not be clipped.
 MIN_AIRSPEED_MPS = 0.01
 
-__all__ = ["Inputs", "INPUT_NAMES", "StateSpaceModel", "RelaxationModel", "seconds",
-           "MIN_AIRSPEED_MPS"]
+__all__ = ['Inputs', 'INPUT_NAMES', 'StateSpaceModel', 'RelaxationModel', 'seconds',
+           'MIN_AIRSPEED_MPS']

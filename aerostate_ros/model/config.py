@@ -11,34 +11,37 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-import yaml
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, Geometry, MassProperties
 from aerostate_ros.model.airfoil import Airfoil, separation_from_static_lift
 from aerostate_ros.model.delta_wing import DeltaWing, DeltaWingRoll
-from aerostate_ros.model.flow_state import (FlowStateDynamics, SmoothSeparation, Table1D,
-                                            TabulatedSeparation)
+from aerostate_ros.model.flow_state import (
+    FlowStateDynamics,
+    SmoothSeparation,
+    Table1D,
+    TabulatedSeparation,
+)
+import numpy as np
+import yaml
 
-MODEL_KINDS = ("airfoil", "delta_wing", "aircraft")
+MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
 
-AIRCRAFT_TABLES = ("C_Z1", "C_Z2", "C_m1", "C_m2", "C_X0", "C_l_beta", "C_n_beta", "dCl_vor_dx")
+AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
 AIRCRAFT_DERIVATIVES = (
-    "C_Xq", "C_Xde",
-    "C_Ybeta", "C_Yp", "C_Yr", "C_Yda", "C_Ydr",
-    "C_Zq", "C_Zalpha_dot", "C_Zde",
-    "C_lp", "C_lr", "C_lbeta_dot", "C_lda", "C_ldr",
-    "C_mq", "C_malpha_dot", "C_mde",
-    "C_np", "C_nr", "C_nda", "C_ndr",
+    'C_Xq', 'C_Xde',
+    'C_Ybeta', 'C_Yp', 'C_Yr', 'C_Yda', 'C_Ydr',
+    'C_Zq', 'C_Zalpha_dot', 'C_Zde',
+    'C_lp', 'C_lr', 'C_lbeta_dot', 'C_lda', 'C_ldr',
+    'C_mq', 'C_malpha_dot', 'C_mde',
+    'C_np', 'C_nr', 'C_nda', 'C_ndr',
 )
 
 
 # Checks on a number: (predicate, what the message says it must be).
-POSITIVE = (lambda v: v > 0.0, "positive")
-NON_NEGATIVE = (lambda v: v >= 0.0, "non-negative")
-UNIT_INTERVAL = (lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
-SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, "in [-1, 1]")
+POSITIVE = (lambda v: v > 0.0, 'positive')
+NON_NEGATIVE = (lambda v: v >= 0.0, 'non-negative')
+UNIT_INTERVAL = (lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
+SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, 'in [-1, 1]')
 
 
 class _Reader:
@@ -59,38 +62,38 @@ class _Reader:
 
     def get(self, key: str, kind=float, default=None, required=True, check=None):
         node = self.data
-        parts = key.split(".")
+        parts = key.split('.')
         for depth, part in enumerate(parts):
             if not isinstance(node, dict):
                 self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, got {node!r}")
                 return None
             if part not in node:
                 if required and default is None:
-                    self.problem(f"{key}: missing")
+                    self.problem(f'{key}: missing')
                 return default
             node = node[part]
         if kind is float:
             if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
-                self.problem(f"{key}: must be a finite number, got {node!r}")
+                self.problem(f'{key}: must be a finite number, got {node!r}')
                 return None
             if check is not None and not check[0](float(node)):
-                self.problem(f"{key}: must be {check[1]}, got {node!r}")
+                self.problem(f'{key}: must be {check[1]}, got {node!r}')
                 return None
             return float(node)
         if kind is list:
             if (not isinstance(node, list) or len(node) < 2
                     or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                and math.isfinite(v) for v in node)):
-                self.problem(f"{key}: must be a list of at least 2 finite numbers")
+                self.problem(f'{key}: must be a list of at least 2 finite numbers')
                 return None
             values = [float(v) for v in node]
             if check is not None and not all(check[0](v) for v in values):
-                self.problem(f"{key}: every value must be {check[1]}")
+                self.problem(f'{key}: every value must be {check[1]}')
                 return None
             return values
         if kind is str:
             if not isinstance(node, str):
-                self.problem(f"{key}: must be a string, got {node!r}")
+                self.problem(f'{key}: must be a string, got {node!r}')
                 return None
             return node
         return node
@@ -101,7 +104,7 @@ class _Reader:
         if alpha is None:
             return None
         if any(b <= a for a, b in zip(alpha, alpha[1:])):
-            self.problem(f"{key}: must be strictly increasing")
+            self.problem(f'{key}: must be strictly increasing')
             return None
         return np.radians(alpha)
 
@@ -109,7 +112,7 @@ class _Reader:
         """A list of values, one per point of the grid at ``grid_key``."""
         values = self.get(key, kind=list, check=check)
         if values is not None and grid is not None and len(values) != len(grid):
-            self.problem(f"{key}: has {len(values)} values, {grid_key} has {len(grid)}")
+            self.problem(f'{key}: has {len(values)} values, {grid_key} has {len(grid)}')
             return None
         return values
 
@@ -119,28 +122,28 @@ class _Reader:
             return build()
         except AerostateError as exc:
             message = str(exc)
-            self.problem(message if message.startswith(key) else f"{key}: {message}")
+            self.problem(message if message.startswith(key) else f'{key}: {message}')
             return None
 
     def finish(self):
         if self.problems:
-            raise AerostateError(f"{self.source}: invalid configuration: " + "; ".join(self.problems))
+            raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
 
 
 def read_yaml(path) -> dict:
     path = Path(path)
     if not path.is_file():
-        raise AerostateError(f"{path}: configuration file not found")
+        raise AerostateError(f'{path}: configuration file not found')
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
     except (OSError, UnicodeDecodeError) as exc:
-        raise AerostateError(f"{path}: cannot read: {exc}") from None
+        raise AerostateError(f'{path}: cannot read: {exc}') from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark else ""
-        raise AerostateError(f"{path}: not valid YAML{where}") from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark else ''
+        raise AerostateError(f'{path}: not valid YAML{where}') from None
     if not isinstance(data, dict):
-        raise AerostateError(f"{path}: expected a mapping at the top level")
+        raise AerostateError(f'{path}: expected a mapping at the top level')
     return data
 
 
@@ -150,37 +153,37 @@ def load_model(path):
 
 
 def _separation(r: _Reader, key: str):
-    form = r.get(f"{key}.form", kind=str)
-    if form == "smooth":
-        a1 = r.get(f"{key}.a1_per_rad", check=POSITIVE)
-        alpha_star = r.get(f"{key}.alpha_star_deg")
+    form = r.get(f'{key}.form', kind=str)
+    if form == 'smooth':
+        a1 = r.get(f'{key}.a1_per_rad', check=POSITIVE)
+        alpha_star = r.get(f'{key}.alpha_star_deg')
         if a1 is None or alpha_star is None:
             return None
         return r.guard(key, lambda: SmoothSeparation(a1, math.radians(alpha_star)))
-    if form == "table":
-        alpha = r.grid(f"{key}.alpha_deg")
-        values = r.column(f"{key}.values", f"{key}.alpha_deg", alpha, check=UNIT_INTERVAL)
+    if form == 'table':
+        alpha = r.grid(f'{key}.alpha_deg')
+        values = r.column(f'{key}.values', f'{key}.alpha_deg', alpha, check=UNIT_INTERVAL)
         if alpha is None or values is None:
             return None
         return r.guard(key, lambda: TabulatedSeparation(alpha, values, name=key))
-    if form == "static_lift":
-        alpha = r.grid(f"{key}.alpha_deg")
-        lift = r.column(f"{key}.C_L", f"{key}.alpha_deg", alpha)
+    if form == 'static_lift':
+        alpha = r.grid(f'{key}.alpha_deg')
+        lift = r.column(f'{key}.C_L', f'{key}.alpha_deg', alpha)
         if alpha is None or lift is None:
             return None
         return r.guard(key, lambda: separation_from_static_lift(alpha, lift))
     if form is not None:
-        r.problem(f"{key}.form: must be smooth, table or static_lift, got {form!r}")
+        r.problem(f'{key}.form: must be smooth, table or static_lift, got {form!r}')
     return None
 
 
 def _flow(r: _Reader, length_m):
-    x0 = _separation(r, "flow_state.x0")
-    tau1 = r.get("flow_state.tau1", check=POSITIVE)
-    tau2 = r.get("flow_state.tau2", check=NON_NEGATIVE)
+    x0 = _separation(r, 'flow_state.x0')
+    tau1 = r.get('flow_state.tau1', check=POSITIVE)
+    tau2 = r.get('flow_state.tau2', check=NON_NEGATIVE)
     if None in (x0, tau1, tau2, length_m):
         return None
-    return r.guard("flow_state", lambda: FlowStateDynamics(x0, tau1, tau2, length_m))
+    return r.guard('flow_state', lambda: FlowStateDynamics(x0, tau1, tau2, length_m))
 
 
 def _table(r: _Reader, key: str, grid_key: str, alpha_rad):
@@ -190,22 +193,22 @@ def _table(r: _Reader, key: str, grid_key: str, alpha_rad):
     return r.guard(key, lambda: Table1D(alpha_rad, values, name=key))
 
 
-def build_model(data: dict, source: str = "configuration"):
+def build_model(data: dict, source: str = 'configuration'):
     r = _Reader(data, source)
-    kind = r.get("model", kind=str)
+    kind = r.get('model', kind=str)
     if kind not in MODEL_KINDS:
         if kind is not None:
             r.problem(f"model: must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
         r.finish()
-    chord = r.get("reference.chord_m", check=POSITIVE)
-    name = r.get("name", kind=str, default=Path(source).stem, required=False)
-    airspeed = r.get("tunnel.airspeed_mps", check=POSITIVE, required=False)
+    chord = r.get('reference.chord_m', check=POSITIVE)
+    name = r.get('name', kind=str, default=Path(source).stem, required=False)
+    airspeed = r.get('tunnel.airspeed_mps', check=POSITIVE, required=False)
     flow = _flow(r, chord)
     model = None
-    if kind == "airfoil":
+    if kind == 'airfoil':
         if flow is not None:
             model = Airfoil(flow)
-    elif kind == "delta_wing":
+    elif kind == 'delta_wing':
         model = _delta_wing(r, flow, chord)
     else:
         model = _aircraft(r, flow, chord)
@@ -217,46 +220,46 @@ def build_model(data: dict, source: str = "configuration"):
 
 
 def _delta_wing(r: _Reader, flow, chord):
-    aspect = r.get("geometry.aspect_ratio", check=POSITIVE)
-    pitch = dict(C_Lq=r.get("attached.C_Lq", default=0.0, required=False),
-                 C_Lalpha_dot=r.get("attached.C_Lalpha_dot", default=0.0, required=False),
-                 k_p=r.get("geometry.k_p", required=False),
-                 k_v=r.get("geometry.k_v", default=math.pi, required=False))
-    if "roll" not in r.data:
+    aspect = r.get('geometry.aspect_ratio', check=POSITIVE)
+    pitch = dict(C_Lq=r.get('attached.C_Lq', default=0.0, required=False),
+                 C_Lalpha_dot=r.get('attached.C_Lalpha_dot', default=0.0, required=False),
+                 k_p=r.get('geometry.k_p', required=False),
+                 k_v=r.get('geometry.k_v', default=math.pi, required=False))
+    if 'roll' not in r.data:
         if flow is None or r.problems:
             return None
-        return r.guard("geometry", lambda: DeltaWing(flow, aspect, chord, **pitch))
-    span = r.get("reference.span_m", check=POSITIVE)
-    alpha = r.grid("roll.alpha_deg")
-    dcl = _table(r, "roll.dCl_vor_dx", "roll.alpha_deg", alpha)
-    clb = _table(r, "roll.C_l_beta", "roll.alpha_deg", alpha)
-    K_beta = r.get("roll.K_beta")
-    tau3 = r.get("roll.tau3", check=NON_NEGATIVE)
-    C_lp = r.get("roll.C_lp", default=0.0, required=False)
-    C_lbd = r.get("roll.C_lbeta_dot", default=0.0, required=False)
+        return r.guard('geometry', lambda: DeltaWing(flow, aspect, chord, **pitch))
+    span = r.get('reference.span_m', check=POSITIVE)
+    alpha = r.grid('roll.alpha_deg')
+    dcl = _table(r, 'roll.dCl_vor_dx', 'roll.alpha_deg', alpha)
+    clb = _table(r, 'roll.C_l_beta', 'roll.alpha_deg', alpha)
+    K_beta = r.get('roll.K_beta')
+    tau3 = r.get('roll.tau3', check=NON_NEGATIVE)
+    C_lp = r.get('roll.C_lp', default=0.0, required=False)
+    C_lbd = r.get('roll.C_lbeta_dot', default=0.0, required=False)
     if flow is None or r.problems:
         return None
-    return r.guard("roll", lambda: DeltaWingRoll(
+    return r.guard('roll', lambda: DeltaWingRoll(
         flow, aspect, chord, span, K_beta, tau3, dcl, clb, C_lp=C_lp, C_lbeta_dot=C_lbd, **pitch))
 
 
 def _aircraft(r: _Reader, flow, chord):
-    area = r.get("reference.area_m2", check=POSITIVE)
-    span = r.get("reference.span_m", check=POSITIVE)
-    mass_values = {k: r.get(f"mass.{k}", check=POSITIVE) for k in ("mass_kg", "Ixx", "Iyy", "Izz")}
-    mass_values["Ixz"] = r.get("mass.Ixz", default=0.0, required=False)
-    alpha = r.grid("tables.alpha_deg")
-    tables = {name: _table(r, f"tables.{name}", "tables.alpha_deg", alpha)
+    area = r.get('reference.area_m2', check=POSITIVE)
+    span = r.get('reference.span_m', check=POSITIVE)
+    mass_values = {k: r.get(f'mass.{k}', check=POSITIVE) for k in ('mass_kg', 'Ixx', 'Iyy', 'Izz')}
+    mass_values['Ixz'] = r.get('mass.Ixz', default=0.0, required=False)
+    alpha = r.grid('tables.alpha_deg')
+    tables = {name: _table(r, f'tables.{name}', 'tables.alpha_deg', alpha)
               for name in AIRCRAFT_TABLES}
-    derivatives = {name: r.get(f"derivatives.{name}") for name in AIRCRAFT_DERIVATIVES}
-    blend_a = r.get("blend_a", check=SYMMETRIC_UNIT_INTERVAL)
-    K_beta = r.get("roll_vortex.K_beta")
-    tau3 = r.get("roll_vortex.tau3", check=NON_NEGATIVE)
+    derivatives = {name: r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
+    blend_a = r.get('blend_a', check=SYMMETRIC_UNIT_INTERVAL)
+    K_beta = r.get('roll_vortex.K_beta')
+    tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE)
     if flow is None or r.problems:
         return None
-    geometry = r.guard("reference", lambda: Geometry(area, chord, span))
-    mass = r.guard("mass", lambda: MassProperties(**mass_values))
+    geometry = r.guard('reference', lambda: Geometry(area, chord, span))
+    mass = r.guard('mass', lambda: MassProperties(**mass_values))
     if geometry is None or mass is None:
         return None
-    return r.guard("aircraft", lambda: Aircraft(flow, geometry, mass, tables, derivatives,
+    return r.guard('aircraft', lambda: Aircraft(flow, geometry, mass, tables, derivatives,
                                                 blend_a, K_beta, tau3))

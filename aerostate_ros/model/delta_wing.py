@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import MIN_AIRSPEED_MPS, Inputs, RelaxationModel, seconds
-from aerostate_ros.model.flow_state import FlowStateDynamics, Table1D, common_alpha_range
+from aerostate_ros.model.base import Inputs, MIN_AIRSPEED_MPS, RelaxationModel, seconds
+from aerostate_ros.model.flow_state import common_alpha_range, FlowStateDynamics, Table1D
+import numpy as np
 
 
 def polhamus_lift(alpha, x, k_p, k_v):
@@ -32,15 +31,15 @@ class DeltaWing(RelaxationModel):
     chord. k_p defaults to πA/2 and k_v to π.
     """
 
-    state_names = ("x",)
-    output_names = ("C_L",)
-    primary_output = "C_L"
+    state_names = ('x',)
+    output_names = ('C_L',)
+    primary_output = 'C_L'
 
     def __init__(self, flow: FlowStateDynamics, aspect_ratio: float, chord_m: float,
                  C_Lq: float = 0.0, C_Lalpha_dot: float = 0.0,
                  k_p: float | None = None, k_v: float = math.pi):
         if not aspect_ratio > 0.0:
-            raise AerostateError(f"aspect_ratio: must be positive, got {aspect_ratio!r}")
+            raise AerostateError(f'aspect_ratio: must be positive, got {aspect_ratio!r}')
         self.flow = flow
         self.aspect_ratio = float(aspect_ratio)
         self.chord_m = float(chord_m)
@@ -69,11 +68,11 @@ class DeltaWing(RelaxationModel):
         return self.C_Lq * u.q * scale + self.C_Lalpha_dot * u.alpha_dot * scale
 
     def outputs(self, x, u: Inputs) -> dict:
-        return {"C_L": polhamus_lift(u.alpha, x[0], self.k_p, self.k_v)
+        return {'C_L': polhamus_lift(u.alpha, x[0], self.k_p, self.k_v)
                 + self._attached_rate_lift(u)}
 
     def static_outputs(self, alpha) -> dict:
-        return {"C_L": polhamus_lift(alpha, self.flow.x0(alpha), self.k_p, self.k_v)}
+        return {'C_L': polhamus_lift(alpha, self.flow.x0(alpha), self.k_p, self.k_v)}
 
     def lift_partials(self, alpha: float, x: float):
         """(∂C_L^nl/∂α at fixed x, ∂C_L^nl/∂x) of Eq. 5."""
@@ -89,7 +88,7 @@ class DeltaWing(RelaxationModel):
         return -(self.flow.tau1 + self.flow.tau2) * d_x * self.flow.x0.derivative(alpha)
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
-                                       output: str = "C_L"):
+                                       output: str = 'C_L'):
         """Pitch forced-oscillation derivatives (Goman & Khrabrov 1994, Eq. 8).
 
         For α = α1 + αs·sin ωt, q = α̇, k = ω·c/V, τ in c/V:
@@ -99,8 +98,8 @@ class DeltaWing(RelaxationModel):
 
         Returns (in_phase, out_of_phase).
         """
-        if output != "C_L":
-            raise AerostateError(f"derivatives: Eq. 8 covers C_L, not {output}")
+        if output != 'C_L':
+            raise AerostateError(f'derivatives: Eq. 8 covers C_L, not {output}')
         x0 = self.flow.x0(alpha)
         d_alpha, d_x = self.lift_partials(alpha, x0)
         static_slope = d_alpha + d_x * self.flow.x0.derivative(alpha)
@@ -126,18 +125,18 @@ class DeltaWingRoll(DeltaWing):
     semispan). The lift uses the mean of x_l² and x_r².
     """
 
-    state_names = ("x_l", "x_r")
-    output_names = ("C_L", "C_l")
-    lateral_output = "C_l"
+    state_names = ('x_l', 'x_r')
+    output_names = ('C_L', 'C_l')
+    lateral_output = 'C_l'
 
     def __init__(self, flow: FlowStateDynamics, aspect_ratio: float, chord_m: float,
                  span_m: float, K_beta: float, tau3: float, dCl_vor_dx: Table1D,
                  C_l_beta: Table1D, C_lp: float = 0.0, C_lbeta_dot: float = 0.0, **pitch):
         super().__init__(flow, aspect_ratio, chord_m, **pitch)
         if not span_m > 0.0:
-            raise AerostateError(f"reference.span_m: must be positive, got {span_m!r}")
+            raise AerostateError(f'reference.span_m: must be positive, got {span_m!r}')
         if not (math.isfinite(tau3) and tau3 >= 0.0):
-            raise AerostateError(f"roll.tau3: must be a non-negative number, got {tau3!r}")
+            raise AerostateError(f'roll.tau3: must be a non-negative number, got {tau3!r}')
         self.span_m = float(span_m)
         self.K_beta = float(K_beta)
         self.tau3 = float(tau3)
@@ -168,7 +167,7 @@ class DeltaWingRoll(DeltaWing):
         scale = self.span_m / np.maximum(u.airspeed, MIN_AIRSPEED_MPS)
         roll = (self.dCl_vor_dx(u.alpha) * (x_l - x_r) + self.C_l_beta(u.alpha) * u.beta
                 + self.C_lp * u.p * scale + self.C_lbeta_dot * u.beta_dot * scale)
-        return {"C_L": lift + self._attached_rate_lift(u), "C_l": roll}
+        return {'C_L': lift + self._attached_rate_lift(u), 'C_l': roll}
 
     def roll_gain(self, alpha: float) -> float:
         """K_p(α) = −2·(dC_l^vor/dx)·K_β·sin α·(τ1 + τ3)·c/b (Eq. 12, derived from Eqs. 9–11).

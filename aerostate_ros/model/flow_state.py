@@ -11,14 +11,13 @@ Eq. 3 (Goman & Khrabrov 1994):  τ1·dx/dt + x = x0(α − τ2·α̇)
 from __future__ import annotations
 
 import bisect
-import math
 from dataclasses import dataclass
-
-import numpy as np
-from scipy.interpolate import PchipInterpolator
+import math
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs, RelaxationModel, seconds
+import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 
 class Table1D:
@@ -32,15 +31,15 @@ class Table1D:
     (~10 µs) would dominate.
     """
 
-    def __init__(self, alpha, values, name: str = "table"):
+    def __init__(self, alpha, values, name: str = 'table'):
         alpha = np.asarray(alpha, dtype=float)
         values = np.asarray(values, dtype=float)
         if alpha.ndim != 1 or alpha.shape != values.shape or len(alpha) < 2:
-            raise AerostateError(f"{name}: needs two equally long lists of at least 2 points")
+            raise AerostateError(f'{name}: needs two equally long lists of at least 2 points')
         if not np.all(np.isfinite(alpha)) or not np.all(np.isfinite(values)):
-            raise AerostateError(f"{name}: contains a non-finite value")
+            raise AerostateError(f'{name}: contains a non-finite value')
         if np.any(np.diff(alpha) <= 0.0):
-            raise AerostateError(f"{name}: alpha grid is not strictly increasing")
+            raise AerostateError(f'{name}: alpha grid is not strictly increasing')
         self.name = name
         self.alpha = alpha
         self.values = values
@@ -108,9 +107,9 @@ class SmoothSeparation:
 
     def __init__(self, a1: float, alpha_star: float):
         if not (a1 > 0.0 and math.isfinite(a1)):
-            raise AerostateError(f"x0.a1: must be a positive number, got {a1!r}")
+            raise AerostateError(f'x0.a1: must be a positive number, got {a1!r}')
         if not math.isfinite(alpha_star):
-            raise AerostateError(f"x0.alpha_star_deg: must be finite, got {alpha_star!r}")
+            raise AerostateError(f'x0.alpha_star_deg: must be finite, got {alpha_star!r}')
         self.a1 = float(a1)
         self.alpha_star = float(alpha_star)
 
@@ -135,10 +134,10 @@ def common_alpha_range(*ranges):
 class TabulatedSeparation(Table1D):
     """x0(α) from a table with values in [0, 1] (PCHIP, no overshoot)."""
 
-    def __init__(self, alpha, values, name: str = "x0"):
+    def __init__(self, alpha, values, name: str = 'x0'):
         super().__init__(alpha, values, name=name)
         if np.any(self.values < 0.0) or np.any(self.values > 1.0):
-            raise AerostateError(f"{name}: values must lie in [0, 1]")
+            raise AerostateError(f'{name}: values must lie in [0, 1]')
 
 
 @dataclass(frozen=True)
@@ -156,19 +155,19 @@ class FlowStateDynamics:
     length_m: float           # the c of c/V
 
     def __post_init__(self):
-        for key in ("tau1", "tau2"):
+        for key in ('tau1', 'tau2'):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0.0):
-                raise AerostateError(f"{key}: must be a non-negative number, got {value!r}")
+                raise AerostateError(f'{key}: must be a non-negative number, got {value!r}')
         if not self.tau1 > 0.0:
-            raise AerostateError(f"tau1: must be positive, got {self.tau1!r}")
+            raise AerostateError(f'tau1: must be positive, got {self.tau1!r}')
         if not (self.length_m > 0.0 and math.isfinite(self.length_m)):
-            raise AerostateError(f"reference length: must be positive, got {self.length_m!r}")
+            raise AerostateError(f'reference length: must be positive, got {self.length_m!r}')
 
     @property
     def alpha_range(self):
         """(lowest, highest) α in rad that x0 is tabulated for; unbounded for the smooth form."""
-        return getattr(self.x0, "alpha_range", (-math.inf, math.inf))
+        return getattr(self.x0, 'alpha_range', (-math.inf, math.inf))
 
     def tau1_s(self, airspeed: float) -> float:
         return seconds(self.tau1, self.length_m, airspeed)
@@ -187,8 +186,8 @@ class FlowStateDynamics:
 class SeparationModel(RelaxationModel):
     """The bare flow-state ODE of Eq. 3 as a model whose only output is x."""
 
-    state_names = ("x",)
-    output_names = ("x",)
+    state_names = ('x',)
+    output_names = ('x',)
 
     def __init__(self, flow: FlowStateDynamics):
         self.flow = flow
@@ -204,4 +203,4 @@ class SeparationModel(RelaxationModel):
         return np.array([self.flow.tau1_s(u.airspeed)])
 
     def outputs(self, x, u: Inputs) -> dict:
-        return {"x": float(x[0])}
+        return {'x': float(x[0])}

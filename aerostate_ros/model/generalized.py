@@ -18,15 +18,14 @@ blending (Eq. 14) or the Kirchhoff airfoil's C_L (Eq. 2).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
-from scipy.optimize import brentq
+import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import Inputs, RelaxationModel, StateSpaceModel, seconds
+from aerostate_ros.model.base import Inputs, RelaxationModel, seconds, StateSpaceModel
 from aerostate_ros.model.flow_state import FlowStateDynamics
+import numpy as np
+from scipy.optimize import brentq
 
 
 class ModelCoefficients:
@@ -44,7 +43,7 @@ class ModelCoefficients:
             outputs = tuple(model.output_names)
         unknown = [name for name in outputs if name not in model.output_names]
         if unknown:
-            raise AerostateError(f"coefficients: {type(model).__name__} has no output "
+            raise AerostateError(f'coefficients: {type(model).__name__} has no output '
                                  f"{', '.join(unknown)}")
         self.model = model
         self.output_names = tuple(outputs)
@@ -89,7 +88,7 @@ class GeneralizedFlowState:
 
     def __post_init__(self):
         if not math.isfinite(self.tau_q):
-            raise AerostateError(f"tau_q: must be a finite number, got {self.tau_q!r}")
+            raise AerostateError(f'tau_q: must be a finite number, got {self.tau_q!r}')
 
     @property
     def x0(self):
@@ -110,7 +109,7 @@ class GeneralizedFlowState:
 class _FlowStateOnly:
     """State x ∈ [0, 1] and outputs from an optional coefficient map (x alone if none)."""
 
-    state_names = ("x",)
+    state_names = ('x',)
 
     def __init__(self, flow: GeneralizedFlowState, coefficients: ModelCoefficients | None = None):
         self.flow = flow
@@ -118,7 +117,7 @@ class _FlowStateOnly:
 
     @property
     def output_names(self):
-        return ("x",) if self.coefficients is None else self.coefficients.output_names
+        return ('x',) if self.coefficients is None else self.coefficients.output_names
 
     @property
     def state_bounds(self):
@@ -126,7 +125,7 @@ class _FlowStateOnly:
 
     def outputs(self, x, u: Inputs) -> dict:
         if self.coefficients is None:
-            return {"x": float(x[0])}
+            return {'x': float(x[0])}
         return self.coefficients(float(x[0]), u)
 
 
@@ -188,7 +187,7 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
                  coefficients: ModelCoefficients | None = None):
         if not (math.isfinite(feedback_angle) and feedback_angle >= 0.0):
             raise AerostateError(
-                f"feedback_angle: must be a non-negative number, got {feedback_angle!r}")
+                f'feedback_angle: must be a non-negative number, got {feedback_angle!r}')
         super().__init__(flow, coefficients)
         self.feedback_angle = float(feedback_angle)
 
@@ -234,12 +233,12 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
         roots = sorted(set(roots))
         return tuple(Equilibrium(x, self.state_derivative(x, u)) for x in roots)
 
-    def steady_state(self, u: Inputs, branch: str = "attached"):
+    def steady_state(self, u: Inputs, branch: str = 'attached'):
         """The stable root reached from attached (x = 1) or separated (x = 0) flow."""
-        if branch not in ("attached", "separated"):
-            raise AerostateError(f"branch: must be attached or separated, got {branch!r}")
+        if branch not in ('attached', 'separated'):
+            raise AerostateError(f'branch: must be attached or separated, got {branch!r}')
         stable = [e.x for e in self.equilibria(u) if e.stable]
-        return np.array([stable[-1] if branch == "attached" else stable[0]])
+        return np.array([stable[-1] if branch == 'attached' else stable[0]])
 
     def fold_angles(self) -> tuple:
         """Angles of attack (rad, at α̇ = q = 0) where a branch appears or vanishes.
@@ -266,5 +265,5 @@ def _sign_change_roots(function, grid) -> list:
     return sorted(float(r) for r in roots)
 
 
-__all__ = ["BistableSeparation", "Equilibrium", "GeneralizedFlowState",
-           "GeneralizedSeparation", "ModelCoefficients"]
+__all__ = ['BistableSeparation', 'Equilibrium', 'GeneralizedFlowState',
+           'GeneralizedSeparation', 'ModelCoefficients']

@@ -24,11 +24,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.motions import angular_frequency, harmonic_pitch, harmonic_roll
+import numpy as np
 
 # 0.25°, the issue's test amplitude: the fundamental's nonlinear part stays below
 # 1% of the largest derivative for the shipped configurations (k ≤ 0.4 for the airfoil).
@@ -50,7 +49,7 @@ def fourier_projection(times, signal, omega: float):
     span = times[-1] - times[0]
     periods = span * omega / (2.0 * math.pi)
     if len(times) < 3 or abs(periods - round(periods)) > 1e-6 or round(periods) < 1:
-        raise AerostateError("fourier_projection: the samples must span whole periods")
+        raise AerostateError('fourier_projection: the samples must span whole periods')
     a = 2.0 / span * np.trapezoid(signal * np.sin(omega * times), times)
     b = 2.0 / span * np.trapezoid(signal * np.cos(omega * times), times)
     return a, b
@@ -89,7 +88,7 @@ def pitch_oscillation_derivatives(model, alpha_mean: float, reduced_frequency: f
 
 
 def roll_oscillation_derivatives(model, alpha: float, reduced_frequency: float,
-                                 airspeed: float, output: str = "C_l",
+                                 airspeed: float, output: str = 'C_l',
                                  amplitude: float = DEFAULT_AMPLITUDE,
                                  samples_per_cycle: int = 200, measured_cycles: int = 1):
     """Rolling-sting derivatives of ``output`` from a simulation (Eq. 12's experiment).
@@ -103,5 +102,5 @@ def roll_oscillation_derivatives(model, alpha: float, reduced_frequency: float,
     return a / amplitude, b / (amplitude * reduced_frequency)
 
 
-__all__ = ["DEFAULT_AMPLITUDE", "fourier_projection", "pitch_oscillation_derivatives",
-           "roll_oscillation_derivatives"]
+__all__ = ['DEFAULT_AMPLITUDE', 'fourier_projection', 'pitch_oscillation_derivatives',
+           'roll_oscillation_derivatives']

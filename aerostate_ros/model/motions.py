@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs
+import numpy as np
 
 
 def angular_frequency(reduced_frequency: float, airspeed: float, length_m: float) -> float:
@@ -48,17 +47,17 @@ MAX_SAMPLES = 5_000_000
 
 def _sample_count(intervals: int) -> int:
     if intervals + 1 > MAX_SAMPLES:
-        raise AerostateError(f"motion: {intervals + 1} samples is more than {MAX_SAMPLES}; "
-                             "use a lower sample rate or a shorter motion")
+        raise AerostateError(f'motion: {intervals + 1} samples is more than {MAX_SAMPLES}; '
+                             'use a lower sample rate or a shorter motion')
     return intervals
 
 
 def _periodic_times(omega: float, cycles: float, sample_interval: float):
     """Uniform times over ``cycles`` periods, the interval shortened to fit them exactly."""
     if not (omega > 0.0 and math.isfinite(omega)):
-        raise AerostateError(f"frequency: must be positive, got {omega!r} rad/s")
+        raise AerostateError(f'frequency: must be positive, got {omega!r} rad/s')
     if not (cycles > 0.0 and math.isfinite(cycles)):
-        raise AerostateError(f"cycles: must be positive, got {cycles!r}")
+        raise AerostateError(f'cycles: must be positive, got {cycles!r}')
     _check_interval(sample_interval)
     duration = cycles * 2.0 * math.pi / omega
     intervals = _sample_count(max(1, math.ceil(duration / sample_interval - 1e-9)))
@@ -67,7 +66,7 @@ def _periodic_times(omega: float, cycles: float, sample_interval: float):
 
 def _check_interval(sample_interval: float):
     if not (sample_interval > 0.0 and math.isfinite(sample_interval)):
-        raise AerostateError(f"sample interval: must be positive, got {sample_interval!r} s")
+        raise AerostateError(f'sample interval: must be positive, got {sample_interval!r} s')
 
 
 def harmonic_pitch(alpha_mean: float, amplitude: float, omega: float, airspeed: float,
@@ -110,13 +109,13 @@ def pitch_ramp(alpha_start: float, alpha_end: float, rate: float, airspeed: floa
     """
     _check_interval(sample_interval)
     if alpha_end == alpha_start:
-        raise AerostateError("ramp: start and end angles are equal")
+        raise AerostateError('ramp: start and end angles are equal')
     if not (math.isfinite(rate) and rate != 0.0 and (rate > 0.0) == (alpha_end > alpha_start)):
         raise AerostateError(
-            f"ramp rate: must be non-zero with the sign of end − start "
-            f"(positive for an up-ramp), got {rate!r}")
+            f'ramp rate: must be non-zero with the sign of end − start '
+            f'(positive for an up-ramp), got {rate!r}')
     if hold_before < 0.0 or hold_after < 0.0:
-        raise AerostateError("ramp: hold times must not be negative")
+        raise AerostateError('ramp: hold times must not be negative')
     ramp_start = hold_before
     ramp_end = hold_before + (alpha_end - alpha_start) / rate
     intervals = _sample_count(math.ceil((ramp_end + hold_after) / sample_interval - 1e-9))
@@ -128,5 +127,5 @@ def pitch_ramp(alpha_start: float, alpha_end: float, rate: float, airspeed: floa
                    for a, ad in zip(alpha, alpha_dot)]
 
 
-__all__ = ["alpha_rate", "angular_frequency", "harmonic_pitch", "harmonic_roll",
-           "harmonic_signal", "pitch_ramp"]
+__all__ = ['alpha_rate', 'angular_frequency', 'harmonic_pitch', 'harmonic_roll',
+           'harmonic_signal', 'pitch_ramp']

@@ -52,16 +52,15 @@ x = x0(α): the 2×2 block with C_α → C_α + C_x·x0' and no τ2 term.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
-import scipy.linalg
-from scipy.optimize import brentq
+import math
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, blend, blend_slope
 from aerostate_ros.model.base import Inputs
+import numpy as np
+import scipy.linalg
+from scipy.optimize import brentq
 
 STANDARD_GRAVITY = 9.80665            # m/s²
 SEA_LEVEL_DENSITY = 1.225             # kg/m³, ISA
@@ -70,15 +69,15 @@ SEA_LEVEL_DENSITY = 1.225             # kg/m³, ISA
 def _require_aircraft(model):
     if not isinstance(model, Aircraft):
         raise AerostateError(
-            f"stability: needs an aircraft configuration (model: aircraft), got "
-            f"{type(model).__name__}")
+            f'stability: needs an aircraft configuration (model: aircraft), got '
+            f'{type(model).__name__}')
 
 
 def _check_flight_condition(airspeed: float, air_density: float):
     if not (math.isfinite(airspeed) and airspeed > 0.0):
-        raise AerostateError(f"airspeed: must be a positive number of m/s, got {airspeed!r}")
+        raise AerostateError(f'airspeed: must be a positive number of m/s, got {airspeed!r}')
     if not (math.isfinite(air_density) and air_density > 0.0):
-        raise AerostateError(f"air density: must be a positive number of kg/m³, got {air_density!r}")
+        raise AerostateError(f'air density: must be a positive number of kg/m³, got {air_density!r}')
 
 
 @dataclass(frozen=True)
@@ -97,7 +96,7 @@ def _trim_point(aircraft: Aircraft, alpha: float, elevator: float, airspeed: flo
                 air_density: float) -> TrimPoint:
     x = aircraft.flow.x0(alpha)
     coefficients = aircraft.outputs((x, 0.0), Inputs(alpha, airspeed, elevator=elevator))
-    normal = coefficients["C_Z"] * math.cos(alpha) - coefficients["C_X"] * math.sin(alpha)
+    normal = coefficients['C_Z'] * math.cos(alpha) - coefficients['C_X'] * math.sin(alpha)
     qbar_s = 0.5 * air_density * airspeed ** 2 * aircraft.geometry.area_m2
     load_factor = -normal * qbar_s / (aircraft.mass.mass_kg * STANDARD_GRAVITY)
     return TrimPoint(alpha, airspeed, elevator, x, air_density, load_factor)
@@ -116,10 +115,10 @@ def trim_for_alpha(aircraft: Aircraft, alpha: float, airspeed: float,
     if not low <= alpha <= high:
         raise AerostateError(
             f"trim: alpha {math.degrees(alpha):g} deg is outside the aircraft's tables "
-            f"[{math.degrees(low):g}, {math.degrees(high):g}] deg")
+            f'[{math.degrees(low):g}, {math.degrees(high):g}] deg')
     x = aircraft.flow.x0(alpha)
-    pitching = aircraft.outputs((x, 0.0), Inputs(alpha, airspeed))["C_m"]
-    elevator = -pitching / aircraft.d["C_mde"]
+    pitching = aircraft.outputs((x, 0.0), Inputs(alpha, airspeed))['C_m']
+    elevator = -pitching / aircraft.d['C_mde']
     return _trim_point(aircraft, alpha, elevator, airspeed, air_density)
 
 
@@ -135,7 +134,7 @@ def trim_for_elevator(aircraft: Aircraft, elevator: float, airspeed: float,
 
     def pitching(alpha):
         x = aircraft.flow.x0(alpha)
-        return aircraft.outputs((x, 0.0), Inputs(alpha, airspeed, elevator=elevator))["C_m"]
+        return aircraft.outputs((x, 0.0), Inputs(alpha, airspeed, elevator=elevator))['C_m']
 
     low, high = aircraft.alpha_range
     grid = np.linspace(low, high, int(round(math.degrees(high - low) / 0.25)) + 1)
@@ -145,8 +144,8 @@ def trim_for_elevator(aircraft: Aircraft, elevator: float, airspeed: float,
     roots += list(grid[values == 0.0])
     if not roots:
         raise AerostateError(
-            f"trim: no angle of attack in {math.degrees(low):.0f}..{math.degrees(high):.0f} deg "
-            f"trims C_m with elevator {math.degrees(elevator):.2f} deg")
+            f'trim: no angle of attack in {math.degrees(low):.0f}..{math.degrees(high):.0f} deg '
+            f'trims C_m with elevator {math.degrees(elevator):.2f} deg')
     return tuple(_trim_point(aircraft, a, elevator, airspeed, air_density) for a in sorted(roots))
 
 
@@ -166,7 +165,7 @@ class Mode:
     @property
     def damping_ratio(self) -> float:
         magnitude = abs(self.eigenvalue)
-        return -self.eigenvalue.real / magnitude if magnitude > 0.0 else float("nan")
+        return -self.eigenvalue.real / magnitude if magnitude > 0.0 else float('nan')
 
     @property
     def oscillatory(self) -> bool:
@@ -180,7 +179,7 @@ class ShortPeriod:
     the derivation of :meth:`linearization`.
     """
 
-    state_names = ("alpha", "q", "x")
+    state_names = ('alpha', 'q', 'x')
 
     def __init__(self, aircraft: Aircraft, trim: TrimPoint):
         _require_aircraft(aircraft)
@@ -206,7 +205,7 @@ class ShortPeriod:
 
     @staticmethod
     def _normal(alpha, coefficients):
-        return coefficients["C_Z"] * math.cos(alpha) - coefficients["C_X"] * math.sin(alpha)
+        return coefficients['C_Z'] * math.cos(alpha) - coefficients['C_X'] * math.sin(alpha)
 
     def rates(self, z):
         """ż = (α̇, q̇, ẋ) of the nonlinear model, with the implicit α̇ solved exactly.
@@ -217,10 +216,10 @@ class ShortPeriod:
         alpha, q, x = (float(v) for v in z)
         k_n = self.normal_gain
         normal_at_rest = self._normal(alpha, self._coefficients(alpha, q, x, 0.0))
-        normal_per_alpha_dot = self.aircraft.d["C_Zalpha_dot"] * self.chord_time * math.cos(alpha)
+        normal_per_alpha_dot = self.aircraft.d['C_Zalpha_dot'] * self.chord_time * math.cos(alpha)
         alpha_dot = (q + k_n * (normal_at_rest - self.trim_normal)) / (1.0 - k_n * normal_per_alpha_dot)
         u = self._inputs(alpha, q, alpha_dot)
-        pitch_acceleration = self.pitch_gain * self.aircraft.outputs((x, 0.0), u)["C_m"]
+        pitch_acceleration = self.pitch_gain * self.aircraft.outputs((x, 0.0), u)['C_m']
         flow_rate = self.aircraft.derivatives((x, 0.0), u)[0]
         return np.array([alpha_dot, pitch_acceleration, flow_rate])
 
@@ -232,45 +231,45 @@ class ShortPeriod:
         g, g_slope = blend(x, ac.blend_a), blend_slope(x, ac.blend_a)
         c = self._coefficients(a, 0.0, x, 0.0)
         cos_a, sin_a = math.cos(a), math.sin(a)
-        Z_alpha = t["C_Z1"].derivative(a) * g + t["C_Z2"].derivative(a) * (1.0 - g)
-        Z_x = (t["C_Z1"](a) - t["C_Z2"](a)) * g_slope
-        X_alpha = t["C_X0"].derivative(a)
+        Z_alpha = t['C_Z1'].derivative(a) * g + t['C_Z2'].derivative(a) * (1.0 - g)
+        Z_x = (t['C_Z1'](a) - t['C_Z2'](a)) * g_slope
+        X_alpha = t['C_X0'].derivative(a)
         return {
-            "N_alpha": Z_alpha * cos_a - c["C_Z"] * sin_a - X_alpha * sin_a - c["C_X"] * cos_a,
-            "N_q": d["C_Zq"] * T * cos_a - d["C_Xq"] * T * sin_a,
-            "N_x": Z_x * cos_a,
-            "N_alpha_dot": d["C_Zalpha_dot"] * T * cos_a,
-            "m_alpha": t["C_m1"].derivative(a) * g + t["C_m2"].derivative(a) * (1.0 - g),
-            "m_q": d["C_mq"] * T,
-            "m_x": (t["C_m1"](a) - t["C_m2"](a)) * g_slope,
-            "m_alpha_dot": d["C_malpha_dot"] * T,
-            "x0_slope": ac.flow.x0.derivative(a),
-            "tau1": ac.flow.tau1_s(self.trim.airspeed),
-            "tau2": ac.flow.tau2_s(self.trim.airspeed),
+            'N_alpha': Z_alpha * cos_a - c['C_Z'] * sin_a - X_alpha * sin_a - c['C_X'] * cos_a,
+            'N_q': d['C_Zq'] * T * cos_a - d['C_Xq'] * T * sin_a,
+            'N_x': Z_x * cos_a,
+            'N_alpha_dot': d['C_Zalpha_dot'] * T * cos_a,
+            'm_alpha': t['C_m1'].derivative(a) * g + t['C_m2'].derivative(a) * (1.0 - g),
+            'm_q': d['C_mq'] * T,
+            'm_x': (t['C_m1'](a) - t['C_m2'](a)) * g_slope,
+            'm_alpha_dot': d['C_malpha_dot'] * T,
+            'x0_slope': ac.flow.x0.derivative(a),
+            'tau1': ac.flow.tau1_s(self.trim.airspeed),
+            'tau2': ac.flow.tau2_s(self.trim.airspeed),
         }
 
     def linearization(self):
         """(E, A) of the descriptor form E·δż = A·δz for z = (α, q, x)."""
         p, k_n, k_m = self._partials(), self.normal_gain, self.pitch_gain
         A = np.array([
-            [k_n * p["N_alpha"], 1.0 + k_n * p["N_q"], k_n * p["N_x"]],
-            [k_m * p["m_alpha"], k_m * p["m_q"], k_m * p["m_x"]],
-            [p["x0_slope"] / p["tau1"], 0.0, -1.0 / p["tau1"]],
+            [k_n * p['N_alpha'], 1.0 + k_n * p['N_q'], k_n * p['N_x']],
+            [k_m * p['m_alpha'], k_m * p['m_q'], k_m * p['m_x']],
+            [p['x0_slope'] / p['tau1'], 0.0, -1.0 / p['tau1']],
         ])
-        rate_column = np.array([k_n * p["N_alpha_dot"], k_m * p["m_alpha_dot"],
-                                -p["tau2"] * p["x0_slope"] / p["tau1"]])
+        rate_column = np.array([k_n * p['N_alpha_dot'], k_m * p['m_alpha_dot'],
+                                -p['tau2'] * p['x0_slope'] / p['tau1']])
         E = np.eye(3) - np.outer(rate_column, [1.0, 0.0, 0.0])
         return E, A
 
     def quasi_steady_linearization(self):
         """(E, A) for z = (α, q) with x = x0(α) at once (no flow state)."""
         p, k_n, k_m = self._partials(), self.normal_gain, self.pitch_gain
-        slope = p["x0_slope"]
+        slope = p['x0_slope']
         A = np.array([
-            [k_n * (p["N_alpha"] + p["N_x"] * slope), 1.0 + k_n * p["N_q"]],
-            [k_m * (p["m_alpha"] + p["m_x"] * slope), k_m * p["m_q"]],
+            [k_n * (p['N_alpha'] + p['N_x'] * slope), 1.0 + k_n * p['N_q']],
+            [k_m * (p['m_alpha'] + p['m_x'] * slope), k_m * p['m_q']],
         ])
-        E = np.eye(2) - np.outer([k_n * p["N_alpha_dot"], k_m * p["m_alpha_dot"]], [1.0, 0.0])
+        E = np.eye(2) - np.outer([k_n * p['N_alpha_dot'], k_m * p['m_alpha_dot']], [1.0, 0.0])
         return E, A
 
     def modes(self, flow_state: bool = True) -> tuple:
@@ -281,8 +280,8 @@ class ShortPeriod:
         return tuple(Mode(v) for v in sorted(kept, key=lambda v: (abs(v), v.imag)))
 
 
-STABILITY_COLUMNS = ("alpha_deg", "elevator_deg", "load_factor", "x", "model", "eigenvalue_re",
-                     "eigenvalue_im", "natural_frequency_rad_s", "damping_ratio")
+STABILITY_COLUMNS = ('alpha_deg', 'elevator_deg', 'load_factor', 'x', 'model', 'eigenvalue_re',
+                     'eigenvalue_im', 'natural_frequency_rad_s', 'damping_ratio')
 
 
 def stability_table(aircraft: Aircraft, alphas, airspeed: float,
@@ -296,14 +295,14 @@ def stability_table(aircraft: Aircraft, alphas, airspeed: float,
     for alpha in alphas:
         trim = trim_for_alpha(aircraft, alpha, airspeed, air_density)
         system = ShortPeriod(aircraft, trim)
-        for model, flow_state in (("flow_state", True), ("quasi_steady", False)):
+        for model, flow_state in (('flow_state', True), ('quasi_steady', False)):
             for mode in system.modes(flow_state):
                 rows.append({
-                    "alpha_deg": math.degrees(alpha), "elevator_deg": math.degrees(trim.elevator),
-                    "load_factor": trim.load_factor, "x": trim.x, "model": model,
-                    "eigenvalue_re": mode.eigenvalue.real, "eigenvalue_im": mode.eigenvalue.imag,
-                    "natural_frequency_rad_s": mode.natural_frequency,
-                    "damping_ratio": mode.damping_ratio,
+                    'alpha_deg': math.degrees(alpha), 'elevator_deg': math.degrees(trim.elevator),
+                    'load_factor': trim.load_factor, 'x': trim.x, 'model': model,
+                    'eigenvalue_re': mode.eigenvalue.real, 'eigenvalue_im': mode.eigenvalue.imag,
+                    'natural_frequency_rad_s': mode.natural_frequency,
+                    'damping_ratio': mode.damping_ratio,
                 })
     return rows
 
@@ -317,17 +316,17 @@ def format_stability_table(rows) -> str:
     lines = [header, units]
     previous = None
     for row in rows:
-        if previous is not None and row["alpha_deg"] != previous:
-            lines.append("")
-        previous = row["alpha_deg"]
+        if previous is not None and row['alpha_deg'] != previous:
+            lines.append('')
+        previous = row['alpha_deg']
         lines.append(
             f"{row['alpha_deg']:6.1f} {row['elevator_deg']:7.2f} {row['load_factor']:6.2f} "
             f"{row['x']:6.3f}  {row['model']:<12} {row['eigenvalue_re']:11.4f} "
             f"{row['eigenvalue_im']:11.4f} {row['natural_frequency_rad_s']:8.4f} "
             f"{row['damping_ratio']:7.3f}")
-    return "\n".join(lines)
+    return '\n'.join(lines)
 
 
-__all__ = ["Mode", "SEA_LEVEL_DENSITY", "STABILITY_COLUMNS", "STANDARD_GRAVITY", "ShortPeriod",
-           "TrimPoint", "format_stability_table", "stability_table", "trim_for_alpha",
-           "trim_for_elevator"]
+__all__ = ['Mode', 'SEA_LEVEL_DENSITY', 'STABILITY_COLUMNS', 'STANDARD_GRAVITY', 'ShortPeriod',
+           'TrimPoint', 'format_stability_table', 'stability_table', 'trim_for_alpha',
+           'trim_for_elevator']

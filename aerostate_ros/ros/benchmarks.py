@@ -42,27 +42,26 @@
 
 from __future__ import annotations
 
+from collections import Counter
+from contextlib import contextmanager
 import os
+from pathlib import Path
 import statistics
 import subprocess
 import sys
 import time
-from collections import Counter
-from contextlib import contextmanager
-from pathlib import Path
-
-import numpy as np
 
 from aerostate_ros import records
 from aerostate_ros.bench import benchmark
+import numpy as np
 
-BAGS_DIR = Path(__file__).resolve().parent.parent.parent / "bags"
+BAGS_DIR = Path(__file__).resolve().parent.parent.parent / 'bags'
 
 
 def flight_bags() -> list:
     from aerostate_ros.bag import BagReader
-    return [p for p in sorted(BAGS_DIR.glob("*.mcap"))
-            if BagReader(p).metadata().get("kind") == "flight"]
+    return [p for p in sorted(BAGS_DIR.glob('*.mcap'))
+            if BagReader(p).metadata().get('kind') == 'flight']
 
 
 def _input_messages(bag, limit=None, raw=False) -> list:
@@ -77,12 +76,13 @@ def _input_messages(bag, limit=None, raw=False) -> list:
     return out
 
 
-@benchmark("node_replay", unit="x realtime", target=10)
+@benchmark('node_replay', unit='x realtime', target=10)
 def node_replay(runner) -> float:
     """Replay through the node (player, node, recorder; nothing dropped), slowest flight bag."""
+    import tempfile
+
     from aerostate_ros.estimation import EstimatorSettings
     from aerostate_ros.ros.replay import replay_through_node
-    import tempfile
 
     bags = flight_bags()
     if runner.quick:
@@ -90,16 +90,16 @@ def node_replay(runner) -> float:
     speeds = []
     with tempfile.TemporaryDirectory() as tmp:
         for bag in bags:
-            result = replay_through_node(bag, Path(tmp) / "out.mcap", EstimatorSettings.default(),
+            result = replay_through_node(bag, Path(tmp) / 'out.mcap', EstimatorSettings.default(),
                                          smooth=False, progress=False)
             speeds.append(result.duration_s / result.elapsed_s)
             _, _, core_cpu = _core_time(bag)
-            cpu = result.extra["cpu_s"]
-            print(f"  node_replay {bag.stem}: {speeds[-1]:.1f}x real time "
-                  f"({result.duration_s:.0f} s of bag in {result.elapsed_s:.2f} s; CPU "
-                  f"{cpu:.2f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator "
-                  f"core alone {core_cpu:.2f} s of CPU, {result.duration_s / core_cpu:.1f}x; "
-                  f"load average {os.getloadavg()[0]:.1f})")
+            cpu = result.extra['cpu_s']
+            print(f'  node_replay {bag.stem}: {speeds[-1]:.1f}x real time '
+                  f'({result.duration_s:.0f} s of bag in {result.elapsed_s:.2f} s; CPU '
+                  f'{cpu:.2f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator '
+                  f'core alone {core_cpu:.2f} s of CPU, {result.duration_s / core_cpu:.1f}x; '
+                  f'load average {os.getloadavg()[0]:.1f})')
     return min(speeds)
 
 
@@ -108,18 +108,18 @@ class _Relay:
     the CDR bytes it arrives as, else as a message object."""
 
     def __init__(self, context, topics, raw=False):
+        from aerostate_ros.ros.estimator_node import INPUTS
         import rclpy
         from rclpy.qos import qos_profile_sensor_data
-        from aerostate_ros.ros.estimator_node import INPUTS
 
-        self.node = rclpy.create_node("aerostate_relay", context=context)
+        self.node = rclpy.create_node('aerostate_relay', context=context)
         self.received = Counter()
         self.published = Counter()
         self.output_topics = {}
         for topic in topics:
             cls = INPUTS[topic][0]
-            pub = self.node.create_publisher(cls, f"relay/{topic}", 10)
-            self.output_topics[f"relay/{topic}"] = cls
+            pub = self.node.create_publisher(cls, f'relay/{topic}', 10)
+            self.output_topics[f'relay/{topic}'] = cls
             self.node.create_subscription(cls, topic, self._relay(topic, pub),
                                           qos_profile_sensor_data, raw=raw)
 
@@ -127,7 +127,7 @@ class _Relay:
         def relay(msg):
             self.received[topic] += 1
             pub.publish(msg)
-            self.published[f"relay/{topic}"] += 1
+            self.published[f'relay/{topic}'] += 1
         return relay
 
 
@@ -137,7 +137,7 @@ class _Sink:
 
     def __init__(self, context, topic_classes):
         import rclpy
-        self.node = rclpy.create_node("aerostate_sink", context=context)
+        self.node = rclpy.create_node('aerostate_sink', context=context)
         self.received = Counter()
         self.subs = [self.node.create_subscription(cls, topic, self._count(topic), 1000, raw=True)
                      for topic, cls in topic_classes.items()]
@@ -153,10 +153,10 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
     (CDR bytes, as the replay's player sends them), in the node's executor (or rclpy's
     SingleThreadedExecutor): the next message goes out when the previous one has been taken
     and every output it caused has reached the sink."""
+    from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor, OUTPUT_TOPICS
+    from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from aerostate_ros.ros.estimator_node import OUTPUT_TOPICS, EstimatorNode, make_executor
-    from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
 
     topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
     context = private_context()
@@ -166,8 +166,8 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
     try:
         player = BagPlayer(topics, context=context)
         nodes.append(player)
-        if target in ("relay", "raw relay"):
-            relay = _Relay(context, topics, raw=target == "raw relay")
+        if target in ('relay', 'raw relay'):
+            relay = _Relay(context, topics, raw=target == 'raw relay')
             node, published, outputs = relay.node, relay.published, relay.output_topics
             taken = relay.received.__getitem__
         else:
@@ -181,7 +181,7 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
         for n in nodes:
             executor.add_node(n)
         spin_until(executor, lambda: player.matched(clock=False) and all(
-            s.get_publisher_count() > 0 for s in sink.subs), "matching")
+            s.get_publisher_count() > 0 for s in sink.subs), 'matching')
 
         received = sink.received
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -190,7 +190,7 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
             sent = player.sent[topic]
             # the sink gets only what was published: equal totals are equal counts
             spin_until(executor, lambda: taken(topic) == sent
-                       and received.total() == published.total(), f"{topic} through {target}")
+                       and received.total() == published.total(), f'{topic} through {target}')
         return (len(messages) / (time.perf_counter() - start),
                 len(messages) / (time.process_time() - start_cpu))
     finally:
@@ -221,12 +221,12 @@ def _core_time(bag, count=None) -> tuple:
     return len(inputs), time.perf_counter() - start, time.process_time() - start_cpu
 
 
-@benchmark("node_vs_relay", unit="ratio", target=0.8)
+@benchmark('node_vs_relay', unit='ratio', target=0.8)
 def node_vs_relay(runner) -> float:
     """Estimator node / bare rclpy relay: input messages per second, same messages, alternating."""
     bag = flight_bags()[0]
     messages = _input_messages(bag, limit=runner.count(4000, quick=400), raw=True)
-    runs = {"relay": [], "raw relay": [], "estimator": []}
+    runs = {'relay': [], 'raw relay': [], 'estimator': []}
     core = []
     for _ in range(runner.repeats):
         for target, rates in runs.items():
@@ -238,15 +238,15 @@ def node_vs_relay(runner) -> float:
         for rates in runs.values())
     core_us = 1e6 * statistics.median(core)
     node_us, relay_us = 1e6 / node_cpu, 1e6 / relay_cpu
-    single, _ = _lockstep_rate(messages, "relay", single_threaded=True)
-    print(f"  node_vs_relay: relay {relay:,.0f} msg/s, estimator node {node:,.0f} msg/s, raw "
-          f"relay {raw:,.0f} msg/s (medians of {runner.repeats}, alternating, EventsExecutor, "
-          f"{len(messages)} messages of {bag.stem}); CPU per message: relay {relay_us:.0f} us, "
-          f"raw relay {1e6 / raw_cpu:.0f} us, node {node_us:.0f} us, of which the estimator "
-          f"core alone (no ROS) {core_us:.0f} us: the node without the core "
+    single, _ = _lockstep_rate(messages, 'relay', single_threaded=True)
+    print(f'  node_vs_relay: relay {relay:,.0f} msg/s, estimator node {node:,.0f} msg/s, raw '
+          f'relay {raw:,.0f} msg/s (medians of {runner.repeats}, alternating, EventsExecutor, '
+          f'{len(messages)} messages of {bag.stem}); CPU per message: relay {relay_us:.0f} us, '
+          f'raw relay {1e6 / raw_cpu:.0f} us, node {node_us:.0f} us, of which the estimator '
+          f'core alone (no ROS) {core_us:.0f} us: the node without the core '
           f"{node_us - core_us:.0f} us, {relay_us / (node_us - core_us):.2f}x the relay's "
           f"rate; CPU-time ratio node/relay {relay_us / node_us:.3f}; relay in rclpy's "
-          f"SingleThreadedExecutor {single:,.0f} msg/s; load average {os.getloadavg()[0]:.1f}")
+          f'SingleThreadedExecutor {single:,.0f} msg/s; load average {os.getloadavg()[0]:.1f}')
     return node / relay
 
 
@@ -260,25 +260,25 @@ def latency_probe() -> None:
     import json
     import threading
 
-    import rclpy
     from geometry_msgs.msg import WrenchStamped
+    import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     rclpy.init(args=[])
-    node = rclpy.create_node("aerostate_latency_probe")
+    node = rclpy.create_node('aerostate_latency_probe')
     source_ns = {}
 
     def on_coefficients(msg, info):
-        source_ns[repr(records.stamp_to_seconds(msg.header.stamp))] = info["source_timestamp"]
+        source_ns[repr(records.stamp_to_seconds(msg.header.stamp))] = info['source_timestamp']
 
-    sub = node.create_subscription(WrenchStamped, "aero/coefficients", on_coefficients, 100)
+    sub = node.create_subscription(WrenchStamped, 'aero/coefficients', on_coefficients, 100)
     executor = SingleThreadedExecutor()   # message info: rclpy 7.1's EventsExecutor fails on it
     executor.add_node(node)
     done = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
     while sub.get_publisher_count() == 0 and not done.is_set():
         executor.spin_once(timeout_sec=0.05)
-    print("ready", flush=True)
+    print('ready', flush=True)
     while not done.is_set():
         executor.spin_once(timeout_sec=0.05)
     json.dump(source_ns, sys.stdout)
@@ -327,26 +327,25 @@ def node_with_probe(topics, node_args, bench_name: str, preexec=None):
     and every publisher is matched. ``node_args``: the node's ``--ros-args`` after that
     flag; ``preexec``: run in the node's child process before it starts. Stops both
     processes and restores the environment on the way out."""
+    from aerostate_ros.ros.estimator_node import INPUTS
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import qos_profile_sensor_data
     from std_srvs.srv import Trigger
 
-    from aerostate_ros.ros.estimator_node import INPUTS
-
     env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
-    previous = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
+    previous = {k: os.environ.get(k) for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')}
     os.environ.update({k: env[k] for k in previous})
     node_proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from aerostate_ros.ros.estimator_node import main; "
-                               "sys.exit(main())", "--ros-args", *node_args],
+        [sys.executable, '-c', 'import sys; from aerostate_ros.ros.estimator_node import main; '
+                               'sys.exit(main())', '--ros-args', *node_args],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         preexec_fn=preexec)
     probe_proc = subprocess.Popen(
-        [sys.executable, "-c", "from aerostate_ros.ros.benchmarks import latency_probe; "
-                               "latency_probe()"],
+        [sys.executable, '-c', 'from aerostate_ros.ros.benchmarks import latency_probe; '
+                               'latency_probe()'],
         env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     context = Context()
     rclpy.init(args=[], context=context)
@@ -354,12 +353,12 @@ def node_with_probe(topics, node_args, bench_name: str, preexec=None):
         bench = rclpy.create_node(bench_name, context=context)
         pubs = {topic: bench.create_publisher(INPUTS[topic][0], topic, qos_profile_sensor_data)
                 for topic in topics}
-        client = bench.create_client(Trigger, "/aerostate_estimator/reset")
+        client = bench.create_client(Trigger, '/aerostate_estimator/reset')
         if not client.wait_for_service(timeout_sec=60.0):
-            raise RuntimeError("the estimator node did not come up: "
-                               + node_proc.stderr.read().decode(errors="replace")[-500:])
-        if probe_proc.stdout.readline().strip() != "ready":
-            raise RuntimeError("the latency probe did not come up")
+            raise RuntimeError('the estimator node did not come up: '
+                               + node_proc.stderr.read().decode(errors='replace')[-500:])
+        if probe_proc.stdout.readline().strip() != 'ready':
+            raise RuntimeError('the latency probe did not come up')
         deadline = time.monotonic() + 30.0
         while not all(p.get_subscription_count() > 0 for p in pubs.values()):
             if time.monotonic() > deadline:
@@ -389,8 +388,8 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
     ``node_priority``: run the node at that SCHED_FIFO priority (as ``chrt -f`` would)."""
     import json
 
-    node_args = ["-p", f"reorder_window_s:={float(reorder_window_s)}", "--log-level", "warn"]
-    with node_with_probe(dict(messages), node_args, "aerostate_latency_bench",
+    node_args = ['-p', f'reorder_window_s:={float(reorder_window_s)}', '--log-level', 'warn']
+    with node_with_probe(dict(messages), node_args, 'aerostate_latency_bench',
                          preexec=_node_preexec(node_priority)) as (node_proc, probe_proc, pubs):
         realtime_node = _is_realtime(node_proc.pid)
         published_ns, lateness = {}, []
@@ -417,7 +416,7 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
             len(published_ns), np.array(lateness), realtime_input, realtime_node)
 
 
-@benchmark("node_latency_p99", unit="ms", target=2.0, lower_is_better=True)
+@benchmark('node_latency_p99', unit='ms', target=2.0, lower_is_better=True)
 def node_latency_p99(runner) -> float:
     """IMU in -> aero/coefficients out, node in its own process at normal priority, 200 Hz
     real time, reorder window 0, p99."""
@@ -439,18 +438,18 @@ def node_latency_p99(runner) -> float:
         latency, sent, lateness, realtime_input, realtime_node = _latency_run(
             messages, window, warmup_s=LATENCY_WARMUP_S, node_priority=priority)
         if priority is not None and not realtime_node:
-            print("  node_latency: SCHED_FIFO refused here; that run is skipped")
+            print('  node_latency: SCHED_FIFO refused here; that run is skipped')
             continue
         latency_ms = latency * 1e3
-        publisher = "SCHED_FIFO" if realtime_input else "normal priority"
-        node = f"SCHED_FIFO {priority}" if realtime_node else "normal priority"
-        print(f"  node_latency reorder_window_s {window:g}, node at {node}: "
-              f"{latency_ms.size}/{sent} IMU outputs, median {np.median(latency_ms):.2f} ms, p99 "
-              f"{np.percentile(latency_ms, 99):.2f} ms, max {latency_ms.max():.2f} ms "
-              f"({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s at real time after "
-              f"{LATENCY_WARMUP_S:g} s warm-up); input publisher ({publisher}) late by median "
-              f"{np.median(lateness) * 1e3:.2f} ms, p99 {np.percentile(lateness, 99) * 1e3:.2f} "
-              f"ms; load average {os.getloadavg()[0]:.1f}")
+        publisher = 'SCHED_FIFO' if realtime_input else 'normal priority'
+        node = f'SCHED_FIFO {priority}' if realtime_node else 'normal priority'
+        print(f'  node_latency reorder_window_s {window:g}, node at {node}: '
+              f'{latency_ms.size}/{sent} IMU outputs, median {np.median(latency_ms):.2f} ms, p99 '
+              f'{np.percentile(latency_ms, 99):.2f} ms, max {latency_ms.max():.2f} ms '
+              f'({bag.stem}, {seconds - LATENCY_WARMUP_S:g} s at real time after '
+              f'{LATENCY_WARMUP_S:g} s warm-up); input publisher ({publisher}) late by median '
+              f'{np.median(lateness) * 1e3:.2f} ms, p99 {np.percentile(lateness, 99) * 1e3:.2f} '
+              f'ms; load average {os.getloadavg()[0]:.1f}')
         if p99 is None:
             p99 = float(np.percentile(latency_ms, 99))
     return p99

@@ -28,10 +28,9 @@ from __future__ import annotations
 
 import math
 
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-
 from aerostate_ros.estimation.validation import REASONS
 from aerostate_ros.model.aircraft import COEFFICIENTS
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -43,13 +42,13 @@ def _text(value) -> str:
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, float):
-        return f"{value:.6g}" if math.isfinite(value) else "none"   # nothing non-finite out
+        return f'{value:.6g}' if math.isfinite(value) else 'none'   # nothing non-finite out
     return str(value)
 
 
 def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:
     pairs = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="", values=pairs)
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id='', values=pairs)
 
 
 class InputMonitor:
@@ -99,20 +98,20 @@ class InputMonitor:
             self._period_start = (now_s, self.received, self.dropped)
         age = self.age_s(now_s)
         by_reason = self.rejections.by_reason
-        values = {"rate_hz": rate, "age_s": age, "timeout_s": self.timeout_s,
-                  "received": self.received, "dropped": self.dropped,
-                  **{f"dropped_{reason}": by_reason[reason] for reason in REASONS},
-                  "last_problem": self.rejections.last}
+        values = {'rate_hz': rate, 'age_s': age, 'timeout_s': self.timeout_s,
+                  'received': self.received, 'dropped': self.dropped,
+                  **{f'dropped_{reason}': by_reason[reason] for reason in REASONS},
+                  'last_problem': self.rejections.last}
         if self.last_arrival_s is None:
             level = STALE if self.required else OK
-            message = "no data" if self.required else "not received (optional)"
+            message = 'no data' if self.required else 'not received (optional)'
         elif age > self.timeout_s:
-            level, message = STALE, f"no data for {age:.3g} s (timeout {self.timeout_s:g} s)"
+            level, message = STALE, f'no data for {age:.3g} s (timeout {self.timeout_s:g} s)'
         elif dropped_now:
-            level, message = WARN, f"{rate:.1f} Hz, {dropped_now} dropped: {self.rejections.last}"
+            level, message = WARN, f'{rate:.1f} Hz, {dropped_now} dropped: {self.rejections.last}'
         else:
-            level, message = OK, f"{rate:.1f} Hz"
-        return status(f"{node_name}: input {self.topic}", level, message, values)
+            level, message = OK, f'{rate:.1f} Hz'
+        return status(f'{node_name}: input {self.topic}', level, message, values)
 
 
 class EstimatorReporter:
@@ -137,7 +136,7 @@ class EstimatorReporter:
         previous = self._previous or _zeroed(counts)
         self._previous = counts
         statuses = [self._filter(counts, previous, estimate_age_s, settings, last_estimate)]
-        for name in health["fused"]:
+        for name in health['fused']:
             statuses.append(self._measurement(name, health, previous, last_estimate))
         statuses.append(self._margin(last_estimate, settings))
         return statuses
@@ -148,107 +147,107 @@ class EstimatorReporter:
                 return health[key] - previous[key]
             return health[key][name] - previous[key][name]
 
-        reasons = health["predict_only_reasons"]
+        reasons = health['predict_only_reasons']
         values = {
-            "initialized": health["initialized"],
-            "estimates": health["estimates"],
-            "estimate_age_s": estimate_age_s,
-            "predict_only_steps": health["predict_only"],
-            **{f"predict_only_{k}": v for k, v in reasons.items()},
-            "low_dynamic_pressure_samples": health["low_dynamic_pressure"],
-            "clamped_alpha_steps": health["clamped"]["alpha"],
-            "clamped_beta_steps": health["clamped"]["beta"],
-            "divergences": health["divergences"],
-            "last_divergence": health["last_divergence"],
-            "reinitialisations": health["reinitialisations"],
-            "resets": health["resets"],
-            "new_timelines": health["new_timelines"],
-            "withheld_non_finite": health["withheld_non_finite"],
-            "dropped_reorder_window": health["dropped_reorder_window"],
-            "dropped_out_of_order": health["dropped_out_of_order"],
-            **{f"records_{k}": v for k, v in health["records"].items()},
-            **{f"invalid_{k}": v for k, v in health["invalid_records"].items()},
-            **{f"stale_steps_{k}": v for k, v in health["stale"].items()},
+            'initialized': health['initialized'],
+            'estimates': health['estimates'],
+            'estimate_age_s': estimate_age_s,
+            'predict_only_steps': health['predict_only'],
+            **{f'predict_only_{k}': v for k, v in reasons.items()},
+            'low_dynamic_pressure_samples': health['low_dynamic_pressure'],
+            'clamped_alpha_steps': health['clamped']['alpha'],
+            'clamped_beta_steps': health['clamped']['beta'],
+            'divergences': health['divergences'],
+            'last_divergence': health['last_divergence'],
+            'reinitialisations': health['reinitialisations'],
+            'resets': health['resets'],
+            'new_timelines': health['new_timelines'],
+            'withheld_non_finite': health['withheld_non_finite'],
+            'dropped_reorder_window': health['dropped_reorder_window'],
+            'dropped_out_of_order': health['dropped_out_of_order'],
+            **{f'records_{k}': v for k, v in health['records'].items()},
+            **{f'invalid_{k}': v for k, v in health['invalid_records'].items()},
+            **{f'stale_steps_{k}': v for k, v in health['stale'].items()},
             # the components of aero/coefficients_measured that are measured (the others
             # carry the model's value)
-            "measured": "" if last_estimate is None else " ".join(
+            'measured': '' if last_estimate is None else ' '.join(
                 name for name, v in zip(COEFFICIENTS, last_estimate.measured) if v == v),
         }
-        predict_only = {k: new("predict_only_reasons", k) for k in reasons}
-        shifted = [k for k in health["shifts_accepted"] if new("shifts_accepted", k)]
-        clamped = [k for k in ("alpha", "beta") if new("clamped", k)]
-        if new("divergences"):
+        predict_only = {k: new('predict_only_reasons', k) for k in reasons}
+        shifted = [k for k in health['shifts_accepted'] if new('shifts_accepted', k)]
+        clamped = [k for k in ('alpha', 'beta') if new('clamped', k)]
+        if new('divergences'):
             level = ERROR
             message = (f"diverged {new('divergences')}x and restarted: "
                        f"{health['last_divergence']}")
-        elif new("withheld_non_finite"):
+        elif new('withheld_non_finite'):
             level = ERROR
             message = f"{new('withheld_non_finite')} estimates with a non-finite value withheld"
         elif estimate_age_s > settings.imu_timeout_s:
             level = STALE
-            message = ("no estimate yet" if math.isinf(estimate_age_s)
-                       else f"no estimate for {estimate_age_s:.3g} s")
-        elif not health["initialized"]:
-            level, message = WARN, "not initialised"
+            message = ('no estimate yet' if math.isinf(estimate_age_s)
+                       else f'no estimate for {estimate_age_s:.3g} s')
+        elif not health['initialized']:
+            level, message = WARN, 'not initialised'
         elif any(predict_only.values()):
-            why = {"stale_air_data": "air data stale",
-                   "low_dynamic_pressure": f"dynamic pressure below "
-                                           f"{settings.min_dynamic_pressure_pa:g} Pa",
-                   "no_measurement": "nothing measured"}
+            why = {'stale_air_data': 'air data stale',
+                   'low_dynamic_pressure': f'dynamic pressure below '
+                                           f'{settings.min_dynamic_pressure_pa:g} Pa',
+                   'no_measurement': 'nothing measured'}
             level = WARN
-            message = "predicting only: " + ", ".join(
-                f"{why[k]} ({n} steps)" for k, n in predict_only.items() if n)
+            message = 'predicting only: ' + ', '.join(
+                f'{why[k]} ({n} steps)' for k, n in predict_only.items() if n)
         elif shifted:
             level = WARN
-            message = (f"sustained shift accepted after {settings.rejection_timeout_s:g} s: "
-                       + ", ".join(shifted))
+            message = (f'sustained shift accepted after {settings.rejection_timeout_s:g} s: '
+                       + ', '.join(shifted))
         elif clamped:
             level = WARN
-            message = (", ".join(clamped) + " outside the model's range: clamped "
+            message = (', '.join(clamped) + " outside the model's range: clamped "
                        f"({', '.join(str(new('clamped', k)) for k in clamped)} steps)")
-        elif new("new_timelines"):
-            level, message = WARN, "input stamps jumped: new time line taken, filter restarted"
-        elif new("reinitialisations"):
+        elif new('new_timelines'):
+            level, message = WARN, 'input stamps jumped: new time line taken, filter restarted'
+        elif new('reinitialisations'):
             level, message = WARN, f"re-initialised {new('reinitialisations')}x"
         else:
-            level, message = OK, f"{settings.filter} running"
-        return status(f"{self.node_name}: filter", level, message, values)
+            level, message = OK, f'{settings.filter} running'
+        return status(f'{self.node_name}: filter', level, message, values)
 
     def _measurement(self, name, health, previous, last_estimate):
-        fused = health["fused"][name] - previous["fused"][name]
-        rejected = health["rejected"][name] - previous["rejected"][name]
-        shifted = health["shifts_accepted"][name] - previous["shifts_accepted"][name]
-        values = {"fused": health["fused"][name], "rejected": health["rejected"][name],
-                  "shifts_accepted": health["shifts_accepted"][name]}
+        fused = health['fused'][name] - previous['fused'][name]
+        rejected = health['rejected'][name] - previous['rejected'][name]
+        shifted = health['shifts_accepted'][name] - previous['shifts_accepted'][name]
+        values = {'fused': health['fused'][name], 'rejected': health['rejected'][name],
+                  'shifts_accepted': health['shifts_accepted'][name]}
         if last_estimate is not None and name in last_estimate.test_ratios:
-            values["test_ratio"] = last_estimate.test_ratios[name]
-            values["innovation"] = last_estimate.innovations[name]
-            values["last_rejected"] = last_estimate.rejected[name]
-        ratio = values.get("test_ratio")
-        ratio_text = "no test yet" if ratio is None else f"test ratio {ratio:.3g}"
+            values['test_ratio'] = last_estimate.test_ratios[name]
+            values['innovation'] = last_estimate.innovations[name]
+            values['last_rejected'] = last_estimate.rejected[name]
+        ratio = values.get('test_ratio')
+        ratio_text = 'no test yet' if ratio is None else f'test ratio {ratio:.3g}'
         if shifted:
-            level, message = WARN, f"{ratio_text}; sustained shift accepted"
+            level, message = WARN, f'{ratio_text}; sustained shift accepted'
         elif rejected:
-            level, message = WARN, f"{ratio_text}; {rejected} of {fused + rejected} rejected"
+            level, message = WARN, f'{ratio_text}; {rejected} of {fused + rejected} rejected'
         else:
-            level, message = OK, f"{ratio_text}; {fused} fused"
-        return status(f"{self.node_name}: measurement {name}", level, message, values)
+            level, message = OK, f'{ratio_text}; {fused} fused'
+        return status(f'{self.node_name}: measurement {name}', level, message, values)
 
     def _margin(self, last_estimate, settings):
-        values = {"warn_below": settings.margin_warn, "error_below": settings.margin_error}
+        values = {'warn_below': settings.margin_warn, 'error_below': settings.margin_error}
         if last_estimate is None:
-            return status(f"{self.node_name}: stall margin", STALE, "no estimate", values)
+            return status(f'{self.node_name}: stall margin', STALE, 'no estimate', values)
         margin = last_estimate.margin
-        values["margin"] = margin
-        values["alpha_deg"] = math.degrees(last_estimate.alpha)
+        values['margin'] = margin
+        values['alpha_deg'] = math.degrees(last_estimate.alpha)
         if margin < settings.margin_error:
             level = ERROR
-            message = f"margin {margin:.2f} below {settings.margin_error:g}: separated"
+            message = f'margin {margin:.2f} below {settings.margin_error:g}: separated'
         elif margin < settings.margin_warn:
-            level, message = WARN, f"margin {margin:.2f} below {settings.margin_warn:g}"
+            level, message = WARN, f'margin {margin:.2f} below {settings.margin_warn:g}'
         else:
-            level, message = OK, f"margin {margin:.2f}"
-        return status(f"{self.node_name}: stall margin", level, message, values)
+            level, message = OK, f'margin {margin:.2f}'
+        return status(f'{self.node_name}: stall margin', level, message, values)
 
 
 def _zeroed(health: dict) -> dict:

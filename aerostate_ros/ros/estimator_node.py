@@ -27,16 +27,22 @@ replays.
 
 from __future__ import annotations
 
+from collections import Counter
 import gc
 import math
 import sys
-from collections import Counter
 
-import numpy as np
-import rclpy
+from aerostate_ros import records
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
+from aerostate_ros.model import load_model
+from aerostate_ros.ros import diagnostics, parameters
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -45,19 +51,12 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_srvs.srv import Trigger
 
-from aerostate_ros import records
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import FlowStateEstimator, resolve_config
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
-from aerostate_ros.model import load_model
-from aerostate_ros.ros import diagnostics, parameters
+NODE_NAME = 'aerostate_estimator'
 
-NODE_NAME = "aerostate_estimator"
-
-TOPIC_COEFFICIENTS = "aero/coefficients"
-TOPIC_COEFFICIENTS_MEASURED = "aero/coefficients_measured"
-TOPIC_FLOW_STATE = "aero/flow_state"
-TOPIC_DIAGNOSTICS = "/diagnostics"
+TOPIC_COEFFICIENTS = 'aero/coefficients'
+TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
+TOPIC_FLOW_STATE = 'aero/flow_state'
+TOPIC_DIAGNOSTICS = '/diagnostics'
 
 # topic -> (message class, required)
 INPUTS = {
@@ -75,11 +74,11 @@ OUTPUT_TOPICS = {
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
 USAGE = (
-    f"ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu "
-    "(and, if published, air_data/dynamic_pressure and control_surfaces); publishes "
-    "aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; "
-    "service ~/reset. ROS arguments go after --ros-args, e.g. "
-    "estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true")
+    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
+    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
+    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
+    'service ~/reset. ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
 
 
 def measured_for_publication(estimate) -> np.ndarray:
@@ -101,6 +100,7 @@ def make_executor(context=None):
     ``node_vs_relay`` benchmark prints both executors' relay rates).
     """
     from rclpy.experimental import EventsExecutor
+
     # EventsExecutor() calls faulthandler.enable(), which needs a stderr with a
     # file descriptor; a captured one (Jupyter, pytest's capsys) has none.
     stderr = sys.stderr
@@ -157,7 +157,7 @@ class EstimatorNode(Node):
                                      qos_profile_sensor_data, raw=True)
         self._pubs = {topic: self.create_publisher(cls, topic, 10)
                       for topic, cls in OUTPUT_TOPICS.items()}
-        self.create_service(Trigger, "~/reset", self._reset)
+        self.create_service(Trigger, '~/reset', self._reset)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
@@ -197,8 +197,8 @@ class EstimatorNode(Node):
         if not np.isfinite(np.concatenate((estimate.coefficients, measured, estimate.state,
                                            estimate.state_rate, estimate.state_std))).all():
             self.withheld += 1          # the core's guarantees failed: never publish it
-            self.get_logger().error(f"estimate at {estimate.t:.6f} s has a non-finite value; "
-                                    f"not published", throttle_duration_sec=1.0)
+            self.get_logger().error(f'estimate at {estimate.t:.6f} s has a non-finite value; '
+                                    f'not published', throttle_duration_sec=1.0)
             return
         if estimate.flags or self._previous_flags:
             self._log_flags(estimate.flags)
@@ -226,16 +226,16 @@ class EstimatorNode(Node):
         """A log line for a divergence and an accepted shift, and when a low dynamic pressure
         or α or β beyond the model's range begins."""
         log = self.get_logger()
-        if "diverged" in flags:
+        if 'diverged' in flags:
             log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
-        if "shift_accepted" in flags:
-            log.warning(f"a measurement rejected for {self.settings.rejection_timeout_s:g} s "
-                        f"was accepted as a sustained shift")
-        onsets = {"low_dynamic_pressure": f"dynamic pressure below "
-                                          f"{self.settings.min_dynamic_pressure_pa:g} Pa: "
-                                          f"predicting only",
-                  "alpha_clamped": "alpha outside the model's tables: clamped",
-                  "beta_clamped": f"beta beyond {self.settings.beta_limit_deg:g} deg: clamped"}
+        if 'shift_accepted' in flags:
+            log.warning(f'a measurement rejected for {self.settings.rejection_timeout_s:g} s '
+                        f'was accepted as a sustained shift')
+        onsets = {'low_dynamic_pressure': f'dynamic pressure below '
+                                          f'{self.settings.min_dynamic_pressure_pa:g} Pa: '
+                                          f'predicting only',
+                  'alpha_clamped': "alpha outside the model's tables: clamped",
+                  'beta_clamped': f'beta beyond {self.settings.beta_limit_deg:g} deg: clamped'}
         for flag, text in onsets.items():
             if flag in flags and flag not in self._previous_flags:
                 log.warning(text)
@@ -252,9 +252,9 @@ class EstimatorNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
         msg.status = [monitor.report(self.get_name(), now_s) for monitor in self.inputs.values()]
-        node_counts = {"dropped_reorder_window": self.reorder.dropped,
-                       "new_timelines": self.pipeline.validator.new_timelines,
-                       "withheld_non_finite": self.withheld}
+        node_counts = {'dropped_reorder_window': self.reorder.dropped,
+                       'new_timelines': self.pipeline.validator.new_timelines,
+                       'withheld_non_finite': self.withheld}
         msg.status += self._reporter.report(self.estimator.health, self._last_estimate, age,
                                             self.settings, node_counts)
         self._send(TOPIC_DIAGNOSTICS, msg)
@@ -270,7 +270,7 @@ class EstimatorNode(Node):
         self._last_estimate = self._last_estimate_s = None
         self._reporter.reset()
         response.success = True
-        response.message = "estimator reset; it re-initialises from the next valid data"
+        response.message = 'estimator reset; it re-initialises from the next valid data'
         self.get_logger().info(response.message)
         return response
 
@@ -293,7 +293,7 @@ class EstimatorNode(Node):
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
     argv = sys.argv if args is None else args
-    parser = parameters.argument_parser("estimator", USAGE)
+    parser = parameters.argument_parser('estimator', USAGE)
     parser.parse_args(remove_ros_args(argv)[1:])   # --help, and nothing else, outside --ros-args
     try:
         rclpy.init(args=argv)
@@ -315,12 +315,12 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except AerostateError as exc:
-        print(f"estimator: error: {exc}", file=sys.stderr)
+        print(f'estimator: error: {exc}', file=sys.stderr)
         return 2
     finally:
         rclpy.try_shutdown()
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

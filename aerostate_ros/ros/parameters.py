@@ -14,35 +14,34 @@ from __future__ import annotations
 
 import argparse
 import array
-import textwrap
 from dataclasses import fields
-
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException
+import textwrap
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.validation import INPUT_OF_TOPIC
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
 
 SETTINGS_KEYS = EstimatorSettings.keys()
 
 
 _TYPE_NAMES = {
-    ParameterType.PARAMETER_STRING: "string",
-    ParameterType.PARAMETER_DOUBLE: "double",
-    ParameterType.PARAMETER_INTEGER: "integer",
-    ParameterType.PARAMETER_STRING_ARRAY: "string array",
-    ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+    ParameterType.PARAMETER_STRING: 'string',
+    ParameterType.PARAMETER_DOUBLE: 'double',
+    ParameterType.PARAMETER_INTEGER: 'integer',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string array',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double array',
 }
 
 
 def _parameter_type(field_type: str, meta: dict) -> int:
-    if field_type == "str":
+    if field_type == 'str':
         return ParameterType.PARAMETER_STRING
-    if field_type == "int":
+    if field_type == 'int':
         return ParameterType.PARAMETER_INTEGER
-    if field_type == "tuple":
-        return (ParameterType.PARAMETER_STRING_ARRAY if meta["choices"]
+    if field_type == 'tuple':
+        return (ParameterType.PARAMETER_STRING_ARRAY if meta['choices']
                 else ParameterType.PARAMETER_DOUBLE_ARRAY)
     return ParameterType.PARAMETER_DOUBLE
 
@@ -57,14 +56,14 @@ def descriptors() -> dict:
     out = {}
     for name, meta in EstimatorSettings.parameters():
         kind = _parameter_type(types[name], meta)
-        unit = f" [{meta['unit']}]" if meta["unit"] else ""
+        unit = f" [{meta['unit']}]" if meta['unit'] else ''
         descriptor = ParameterDescriptor(
-            name=name, type=kind, description=meta["description"] + unit,
-            read_only=not meta["runtime"])
-        low, high = meta["range"]
+            name=name, type=kind, description=meta['description'] + unit,
+            read_only=not meta['runtime'])
+        low, high = meta['range']
         constraints = []
-        if meta["choices"]:
-            constraints.append("one of: " + ", ".join(meta["choices"]))
+        if meta['choices']:
+            constraints.append('one of: ' + ', '.join(meta['choices']))
         if low is not None and high is not None:
             if kind == ParameterType.PARAMETER_DOUBLE:
                 descriptor.floating_point_range = [
@@ -73,10 +72,10 @@ def descriptors() -> dict:
                 descriptor.integer_range = [
                     IntegerRange(from_value=int(low), to_value=int(high), step=1)]
             else:
-                constraints.append(f"each element in [{low:g}, {high:g}]")
-        if not meta["runtime"]:
-            constraints.append("set at start-up only")
-        descriptor.additional_constraints = "; ".join(constraints)
+                constraints.append(f'each element in [{low:g}, {high:g}]')
+        if not meta['runtime']:
+            constraints.append('set at start-up only')
+        descriptor.additional_constraints = '; '.join(constraints)
         out[name] = descriptor
     return out
 
@@ -99,16 +98,16 @@ def declare_settings(node) -> EstimatorSettings:
         try:
             node.declare_parameter(name, defaults[name], descriptor)
         except ParameterException as exc:   # wrong type, out of range: rclpy's reason
-            problems.append(f"parameter {name}: "
-                            + " ".join(str(exc).split()).removesuffix(f": {name}"))
+            problems.append(f'parameter {name}: '
+                            + ' '.join(str(exc).split()).removesuffix(f': {name}'))
             node.declare_parameter(name, defaults[name], descriptor, ignore_override=True)
     values = {name: plain(node.get_parameter(name).value) for name in SETTINGS_KEYS}
     try:
-        settings = EstimatorSettings.from_dict(values, source=f"{node.get_name()} parameters")
+        settings = EstimatorSettings.from_dict(values, source=f'{node.get_name()} parameters')
     except AerostateError as exc:
         problems.append(str(exc))
     if problems:
-        raise AerostateError("; ".join(problems))
+        raise AerostateError('; '.join(problems))
     return settings
 
 
@@ -119,23 +118,23 @@ def timeout_s(settings: EstimatorSettings, topic: str) -> float:
 def parameters_help() -> str:
     """The parameter list for ``estimator --help``."""
     defaults = EstimatorSettings.default().to_dict()
-    lines = ["parameters (--ros-args -p NAME:=VALUE or --params-file FILE; "
-             "* = changeable at run time):"]
+    lines = ['parameters (--ros-args -p NAME:=VALUE or --params-file FILE; '
+             '* = changeable at run time):']
     for name, d in descriptors().items():
-        marker = " " if d.read_only else "*"
-        lines.append(f"  {marker} {name} ({_TYPE_NAMES[d.type]}, default {defaults[name]!r})")
-        lines.append(f"      {d.description}")
+        marker = ' ' if d.read_only else '*'
+        lines.append(f'  {marker} {name} ({_TYPE_NAMES[d.type]}, default {defaults[name]!r})')
+        lines.append(f'      {d.description}')
         if d.floating_point_range:
             r = d.floating_point_range[0]
-            lines.append(f"      range [{r.from_value:g}, {r.to_value:g}]")
+            lines.append(f'      range [{r.from_value:g}, {r.to_value:g}]')
         if d.integer_range:
             r = d.integer_range[0]
-            lines.append(f"      range [{r.from_value}, {r.to_value}]")
-        extra = d.additional_constraints.replace("; set at start-up only", "").replace(
-            "set at start-up only", "")
+            lines.append(f'      range [{r.from_value}, {r.to_value}]')
+        extra = d.additional_constraints.replace('; set at start-up only', '').replace(
+            'set at start-up only', '')
         if extra:
-            lines.append(f"      {extra}")
-    return "\n".join(lines)
+            lines.append(f'      {extra}')
+    return '\n'.join(lines)
 
 
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:

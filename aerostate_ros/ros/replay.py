@@ -38,27 +38,31 @@ message can reach, or be disturbed by, a live ROS system on the same domain.
 
 from __future__ import annotations
 
+from collections import Counter
 import math
 import os
 import time
-from collections import Counter
-
-import rclpy
-from mcap.reader import make_reader
-from rclpy.context import Context
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rosgraph_msgs.msg import Clock
-from tqdm import tqdm
 
 from aerostate_ros import __version__, records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.replay import ReplayResult, read_bag
-from aerostate_ros.ros.estimator_node import (INPUT_TOPICS, NODE_NAME, OUTPUT_TOPICS,
-                                              EstimatorNode, make_executor)
+from aerostate_ros.estimation.replay import read_bag, ReplayResult
+from aerostate_ros.ros.estimator_node import (
+    EstimatorNode,
+    INPUT_TOPICS,
+    make_executor,
+    NODE_NAME,
+    OUTPUT_TOPICS,
+)
+from mcap.reader import make_reader
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from tqdm import tqdm
 
 CLOCK_PERIOD_NS = 25_000_000
 # rclpy's TimeSource subscribes /clock best effort, depth 1.
@@ -78,11 +82,11 @@ class BagPlayer(Node):
     """
 
     def __init__(self, topic_types: dict, *, context: Context):
-        super().__init__("aerostate_replay_player", context=context)
+        super().__init__('aerostate_replay_player', context=context)
         self._pubs = {topic: self.create_publisher(message_class(type_name), topic,
                                                    qos_profile_sensor_data)
                       for topic, type_name in topic_types.items()}
-        self._clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self._clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
         self.sent = Counter()
         self.clock_ns: int | None = None
 
@@ -111,7 +115,7 @@ class BagRecorder(Node):
     """
 
     def __init__(self, writer: BagWriter, topic_classes: dict, *, context: Context):
-        super().__init__("aerostate_replay_recorder", context=context)
+        super().__init__('aerostate_replay_recorder', context=context)
         self._writer = writer
         self.received = Counter()
         self.total = 0          # = received.total(), kept for the player's checks
@@ -137,24 +141,24 @@ class BagRecorder(Node):
 def private_context() -> Context:
     """An initialised rclpy Context whose nodes see only each other (discovery off)."""
     context = Context()
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    previous = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     # rcl reads the discovery range from the environment when a context is
     # initialised; rclpy offers no other way to set it per context.
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
     try:
         # the node's start-up line would interleave with the progress bar and summary
-        rclpy.init(args=["--ros-args", "--log-level", f"{NODE_NAME}:=warn"], context=context)
+        rclpy.init(args=['--ros-args', '--log-level', f'{NODE_NAME}:=warn'], context=context)
     finally:
         if previous is None:
-            del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+            del os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']
         else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = previous
     return context
 
 
 def not_delivered(what: str) -> AerostateError:
-    return AerostateError(f"replay through the node: {what} not delivered within "
-                          f"{DELIVERY_TIMEOUT_S:g} s")
+    return AerostateError(f'replay through the node: {what} not delivered within '
+                          f'{DELIVERY_TIMEOUT_S:g} s')
 
 
 def spin_until(executor, done, what: str) -> None:
@@ -168,7 +172,7 @@ def spin_until(executor, done, what: str) -> None:
 
 def _input_counts(path, topics) -> dict:
     """Messages per topic from the MCAP summary statistics (no pass over the data)."""
-    with open(path, "rb") as f:
+    with open(path, 'rb') as f:
         summary = make_reader(f).get_summary()
     if summary is None or summary.statistics is None:
         return {}
@@ -195,7 +199,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     output bag say what it was.
     """
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
-        raise AerostateError(f"--rate: must be a positive number, got {rate}")
+        raise AerostateError(f'--rate: must be a positive number, got {rate}')
     reader = BagReader(bag_path, salvage=salvage)
     bag_topics = reader.topics()
     inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
@@ -205,7 +209,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     _, truth = read_bag(bag_path, with_inputs=False, reader=BagReader(bag_path, salvage=salvage))
     estimates = []
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
-    overrides.append(Parameter("use_sim_time", value=True))
+    overrides.append(Parameter('use_sim_time', value=True))
 
     context = private_context()
     executor = make_executor(context)
@@ -214,8 +218,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
         node = EstimatorNode(context=context, parameter_overrides=overrides,
                              on_estimate=estimates.append, keep_history=smooth)
         nodes.append(node)
-        metadata = {"source_bag": os.fspath(bag_path), "replay": "node",
-                    "package_version": __version__}
+        metadata = {'source_bag': os.fspath(bag_path), 'replay': 'node',
+                    'package_version': __version__}
         with BagWriter(out_path, metadata, protect=[bag_path]) as writer:
             player = BagPlayer(inputs, context=context)
             recorder = BagRecorder(writer, OUTPUT_TOPICS, context=context)
@@ -223,7 +227,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             for n in nodes:
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
-                        "discovery of the player, node and recorder")
+                        'discovery of the player, node and recorder')
             published, spin_once = node.published, executor.spin_once
 
             def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
@@ -237,17 +241,17 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                 while monitor.received != sent or (clock_ns is not None
                                                    and node.clock_ns() < clock_ns):
                     if time.monotonic() > deadline:
-                        raise not_delivered(f"{topic} message at {time_ns} ns")
+                        raise not_delivered(f'{topic} message at {time_ns} ns')
                     spin_once(timeout_sec=0.1)
                 outputs = published.total()
                 while recorder.total < outputs:
                     if time.monotonic() > deadline:
-                        raise not_delivered(f"the outputs of the {topic} message at {time_ns} ns")
+                        raise not_delivered(f'the outputs of the {topic} message at {time_ns} ns')
                     spin_once(timeout_sec=0.1)
 
             first_ns = last_ns = None
             start, start_cpu = time.perf_counter(), time.process_time()
-            with tqdm(total=total, unit="msg", desc=f"{bag_path}: through the node",
+            with tqdm(total=total, unit='msg', desc=f'{bag_path}: through the node',
                       disable=not progress, leave=False, mininterval=0.5) as bar:
                 for topic, time_ns, data in reader.messages(list(inputs), raw=True):
                     if first_ns is None:
@@ -264,14 +268,14 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                     deliver(topic, time_ns, clock_ns)
                     bar.update()
             node.finish()   # end of the stream: release what the reorder window holds
-            spin_until(executor, lambda: recorder.total == published.total(), "the last outputs")
+            spin_until(executor, lambda: recorder.total == published.total(), 'the last outputs')
             elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
             if reader.damage:
-                writer.add_metadata("aerostate_salvage", {"source_bag": os.fspath(bag_path),
-                                                          "damage": reader.damage})
+                writer.add_metadata('aerostate_salvage', {'source_bag': os.fspath(bag_path),
+                                                          'damage': reader.damage})
         if not estimates:
-            raise AerostateError(f"{bag_path}: the estimator produced no estimate "
-                                 f"(no IMU sample after the first air data)")
+            raise AerostateError(f'{bag_path}: the estimator produced no estimate '
+                                 f'(no IMU sample after the first air data)')
         estimator = node.estimator
         result = ReplayResult(
             bag=str(bag_path), model=estimator.model, settings=node.settings,
@@ -281,9 +285,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             dropped_by_reorder=node.reorder.dropped,
             rejected=node.pipeline.validator.counts(),
             new_timelines=node.pipeline.validator.new_timelines, damage=reader.damage,
-            extra={"messages_in": dict(player.sent), "messages_out": dict(recorder.received),
-                   "cpu_s": cpu,
-                   "dropped": node.dropped_counts()},
+            extra={'messages_in': dict(player.sent), 'messages_out': dict(recorder.received),
+                   'cpu_s': cpu,
+                   'dropped': node.dropped_counts()},
             metadata=reader.metadata())
         if smooth and len(estimates) >= 2:
             _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
@@ -301,14 +305,14 @@ def run_command(args, settings: EstimatorSettings) -> ReplayResult:
     on what went through."""
     if args.out is None:
         raise AerostateError("--out: required without --direct (the bag of the node's outputs)")
-    if not args.out.endswith(".mcap"):
-        raise AerostateError(f"--out: must name a .mcap file, got {args.out}")
+    if not args.out.endswith('.mcap'):
+        raise AerostateError(f'--out: must name a .mcap file, got {args.out}')
     result = replay_through_node(args.bag, args.out, settings, rate=args.rate,
                                  salvage=args.salvage)
-    dropped = {f"{topic} {reason}": n for topic, reasons in result.extra["dropped"].items()
+    dropped = {f'{topic} {reason}': n for topic, reasons in result.extra['dropped'].items()
                for reason, n in reasons.items() if n}
-    print(f"through the node: {result.records} messages published and taken, "
+    print(f'through the node: {result.records} messages published and taken, '
           f"{sum(result.extra['messages_out'].values())} outputs recorded to {args.out}; "
           f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}"
-          + (f"; salvaged: read up to the damage ({result.damage})" if result.damage else ""))
+          + (f'; salvaged: read up to the damage ({result.damage})' if result.damage else ''))
     return result

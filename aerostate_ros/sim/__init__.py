@@ -7,13 +7,13 @@ the library and returns a :class:`FlightHistory` (:mod:`.flight`).
 
 from aerostate_ros.sim.flight import FLIGHT_PRESETS, FlightHistory, FlightPreset, simulate_flight
 
-__all__ = ["FLIGHT_PRESETS", "FlightHistory", "FlightPreset", "simulate_flight"]
+__all__ = ['FLIGHT_PRESETS', 'FlightHistory', 'FlightPreset', 'simulate_flight']
 
 # Synthesis: wind-tunnel rigs (.tunnel), sensor models (.sensors), the preset
 # registry of flight and tunnel runs (.presets), consistency reduction (.consistency).
-from aerostate_ros.sim.presets import PRESETS, Preset, Synthesis, get_preset, synthesize
-from aerostate_ros.sim.sensors import FLIGHT_SENSORS, TUNNEL_SENSORS, SensorSpec
+from aerostate_ros.sim.presets import get_preset, Preset, PRESETS, Synthesis, synthesize
+from aerostate_ros.sim.sensors import FLIGHT_SENSORS, SensorSpec, TUNNEL_SENSORS
 from aerostate_ros.sim.truth import TruthHistory
 
-__all__ += ["FLIGHT_SENSORS", "PRESETS", "Preset", "SensorSpec", "Synthesis", "TUNNEL_SENSORS",
-            "TruthHistory", "get_preset", "synthesize"]
+__all__ += ['FLIGHT_SENSORS', 'PRESETS', 'Preset', 'SensorSpec', 'Synthesis', 'TUNNEL_SENSORS',
+            'TruthHistory', 'get_preset', 'synthesize']

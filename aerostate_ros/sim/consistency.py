@@ -24,13 +24,12 @@ norm, the per-run constant biases at their 1σ.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
-from scipy.signal import savgol_coeffs, savgol_filter
+import math
 
 from aerostate_ros.errors import AerostateError
+import numpy as np
+from scipy.signal import savgol_coeffs, savgol_filter
 
 POLYORDER = 3
 DEFAULT_WINDOW_S = 0.1
@@ -39,7 +38,7 @@ DEFAULT_WINDOW_S = 0.1
 def _window_length(window_s: float, interval: float) -> int:
     n = int(round(window_s / interval)) | 1
     if n <= POLYORDER:
-        raise AerostateError(f"window_s: {window_s:g} s spans fewer than {POLYORDER + 1} samples")
+        raise AerostateError(f'window_s: {window_s:g} s spans fewer than {POLYORDER + 1} samples')
     return n
 
 
@@ -50,14 +49,14 @@ def smooth(t, values, window_s: float = DEFAULT_WINDOW_S, deriv: int = 0,
     interval = float(np.median(np.diff(t)))
     n = _window_length(window_s, interval)
     return savgol_filter(values, n, polyorder, deriv=deriv, delta=interval, axis=0,
-                         mode="interp")
+                         mode='interp')
 
 
 def filter_gain(rate_hz: float, window_s: float = DEFAULT_WINDOW_S, deriv: int = 0) -> float:
     """‖h‖₂ of the filter: white noise of σ per sample leaves with σ·‖h‖ (in unit/s^deriv)."""
     interval = 1.0 / rate_hz
     h = savgol_coeffs(_window_length(window_s, interval), POLYORDER, deriv=deriv, delta=interval,
-                      use="dot")
+                      use='dot')
     return float(np.linalg.norm(h))
 
 
@@ -173,6 +172,6 @@ def _cross_matrix(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-__all__ = ["DEFAULT_WINDOW_S", "MeasuredCoefficients", "air_data_at_cg", "filter_gain",
-           "flow_angles", "measured_coefficients", "predicted_angle_error", "predicted_error",
-           "smooth"]
+__all__ = ['DEFAULT_WINDOW_S', 'MeasuredCoefficients', 'air_data_at_cg', 'filter_gain',
+           'flow_angles', 'measured_coefficients', 'predicted_angle_error', 'predicted_error',
+           'smooth']

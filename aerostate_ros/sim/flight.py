@@ -10,11 +10,9 @@ JSBSim and the Goman–Khrabrov model is described in
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from pathlib import Path
-
-import numpy as np
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import COEFFICIENTS
@@ -22,8 +20,9 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import load_model
 from aerostate_ros.sim.flight_jsbsim import FlightSimulation, fly
 from aerostate_ros.sim.flight_maneuvers import FLIGHT_PRESETS, FlightPreset, PilotVariation
+import numpy as np
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "generic_fighter.yaml"
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'generic_fighter.yaml'
 
 
 @dataclass
@@ -156,8 +155,8 @@ class FlightHistory:
 
 def get_flight_preset(name: str) -> FlightPreset:
     if name not in FLIGHT_PRESETS:
-        raise AerostateError(f"unknown flight preset {name!r}; known: "
-                             + ", ".join(sorted(FLIGHT_PRESETS)))
+        raise AerostateError(f'unknown flight preset {name!r}; known: '
+                             + ', '.join(sorted(FLIGHT_PRESETS)))
     return FLIGHT_PRESETS[name]
 
 
@@ -176,10 +175,10 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
     """
     preset = get_flight_preset(preset_name)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise AerostateError(f"seed: must be a non-negative integer, got {seed!r}")
+        raise AerostateError(f'seed: must be a non-negative integer, got {seed!r}')
     duration = preset.default_duration_s if duration is None else float(duration)
     if not (math.isfinite(duration) and duration > 0.0):
-        raise AerostateError(f"duration: must be a positive number of seconds, got {duration!r}")
+        raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
     model = load_model(config_path)
     simulation = FlightSimulation(model, rate_hz)
     trim = simulation.trim(preset.altitude_m, math.radians(preset.trim_alpha_deg))
@@ -192,5 +191,5 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
                          span_m=model.geometry.span_m, **arrays)
 
 
-__all__ = ["DEFAULT_CONFIG", "FLIGHT_PRESETS", "FlightHistory", "FlightPreset",
-           "get_flight_preset", "simulate_flight"]
+__all__ = ['DEFAULT_CONFIG', 'FLIGHT_PRESETS', 'FlightHistory', 'FlightPreset',
+           'get_flight_preset', 'simulate_flight']

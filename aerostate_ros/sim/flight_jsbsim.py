@@ -37,20 +37,19 @@ Units: JSBSim works in ft, lbf, slug; everything leaving this module is SI.
 
 from __future__ import annotations
 
-import math
-import warnings
 from dataclasses import dataclass
+import math
 from pathlib import Path
+import warnings
 
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
+from aerostate_ros.model.base import Inputs
 import jsbsim
 import numpy as np
 from scipy.optimize import fsolve
 
-from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
-from aerostate_ros.model.base import Inputs
-
-AIRCRAFT_DIR = Path(__file__).resolve().parent / "aircraft"
+AIRCRAFT_DIR = Path(__file__).resolve().parent / 'aircraft'
 
 # Exact unit definitions (JSBSim's own conversion constants agree to ~1e-9).
 FT = 0.3048                      # m
@@ -70,8 +69,8 @@ TRIM_TOLERANCE = 1e-8
 # JSBSim's default rectangular Euler for the rotational states costs ~0.5 deg
 # of alpha_max in the pitch-up at 400 Hz; 3rd-order Adams-Bashforth
 # (FGPropagate::eAdamsBashforth3) for all four integrations removes it.
-INTEGRATORS = ("rate/rotational", "position/rotational", "rate/translational",
-               "position/translational")
+INTEGRATORS = ('rate/rotational', 'position/rotational', 'rate/translational',
+               'position/translational')
 ADAMS_BASHFORTH_3 = 4
 
 MIN_RATE_HZ = 100.0
@@ -176,12 +175,12 @@ class Trim:
     thrust: float              # N
 
 
-_SAMPLE_SCALARS = ("t", "alpha", "beta", "airspeed", "alpha_dot", "beta_dot", "u", "v", "w",
-                   "p", "q", "r", "phi", "theta", "psi", "altitude", "elevator", "aileron",
-                   "rudder", "throttle", "thrust", "qbar", "density", "x", "C_l_vor", "x_dot",
-                   "C_l_vor_dot") + COEFFICIENTS
-_SAMPLE_VECTORS = ("earth_rate", "specific_force", "angular_acceleration", "aero_force",
-                   "aero_moment")
+_SAMPLE_SCALARS = ('t', 'alpha', 'beta', 'airspeed', 'alpha_dot', 'beta_dot', 'u', 'v', 'w',
+                   'p', 'q', 'r', 'phi', 'theta', 'psi', 'altitude', 'elevator', 'aileron',
+                   'rudder', 'throttle', 'thrust', 'qbar', 'density', 'x', 'C_l_vor', 'x_dot',
+                   'C_l_vor_dot') + COEFFICIENTS
+_SAMPLE_VECTORS = ('earth_rate', 'specific_force', 'angular_acceleration', 'aero_force',
+                   'aero_moment')
 
 
 class FlightSimulation:
@@ -197,11 +196,11 @@ class FlightSimulation:
     def __init__(self, model: Aircraft, rate_hz: float = 400.0, aircraft_dir=AIRCRAFT_DIR,
                  engine: Engine = ENGINE):
         if not isinstance(model, Aircraft):
-            raise AerostateError(f"flight simulation: needs an aircraft configuration, "
-                                 f"got a {type(model).__name__} model")
+            raise AerostateError(f'flight simulation: needs an aircraft configuration, '
+                                 f'got a {type(model).__name__} model')
         if not (MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
-            raise AerostateError(f"rate_hz: must lie in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], "
-                                 f"got {rate_hz!r}")
+            raise AerostateError(f'rate_hz: must lie in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], '
+                                 f'got {rate_hz!r}')
         self.model = model
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -209,7 +208,7 @@ class FlightSimulation:
         self.fdm = self._load(Path(aircraft_dir), model.name)
         self.fdm.set_dt(self.dt)
         for integrator in INTEGRATORS:
-            self.fdm[f"simulation/integrator/{integrator}"] = ADAMS_BASHFORTH_3
+            self.fdm[f'simulation/integrator/{integrator}'] = ADAMS_BASHFORTH_3
         self._check_definition()
         self.controls = (0.0, 0.0, 0.0)
         self.throttle = 0.0
@@ -222,16 +221,16 @@ class FlightSimulation:
 
     @staticmethod
     def _load(aircraft_dir: Path, name: str):
-        definition = aircraft_dir / name / f"{name}.xml"
+        definition = aircraft_dir / name / f'{name}.xml'
         if not definition.is_file():
-            raise AerostateError(f"{definition}: no JSBSim aircraft definition for "
-                                 f"configuration {name!r}")
+            raise AerostateError(f'{definition}: no JSBSim aircraft definition for '
+                                 f'configuration {name!r}')
         jsbsim.FGJSBBase().debug_lvl = 0        # no banner or load report on stdout
         fdm = jsbsim.FGFDMExec(None)
         fdm.set_debug_level(0)
         fdm.set_aircraft_path(str(aircraft_dir))
         if not fdm.load_model(name):
-            raise AerostateError(f"{definition}: JSBSim could not load the aircraft definition")
+            raise AerostateError(f'{definition}: JSBSim could not load the aircraft definition')
         return fdm
 
     def _check_definition(self):
@@ -241,41 +240,41 @@ class FlightSimulation:
         fdm.run_ic()                # JSBSim computes the inertia tensor in its first pass
         J = self.inertia_tensor()
         pairs = {
-            "reference.area_m2": (fdm["metrics/Sw-sqft"] * FT ** 2, g.area_m2),
-            "reference.chord_m": (fdm["metrics/cbarw-ft"] * FT, g.chord_m),
-            "reference.span_m": (fdm["metrics/bw-ft"] * FT, g.span_m),
-            "mass.mass_kg": (fdm["inertia/mass-slugs"] * SLUG, m.mass_kg),
-            "mass.Ixx": (J[0, 0], m.Ixx), "mass.Iyy": (J[1, 1], m.Iyy),
-            "mass.Izz": (J[2, 2], m.Izz), "mass.Ixz": (-J[0, 2], m.Ixz),
+            'reference.area_m2': (fdm['metrics/Sw-sqft'] * FT ** 2, g.area_m2),
+            'reference.chord_m': (fdm['metrics/cbarw-ft'] * FT, g.chord_m),
+            'reference.span_m': (fdm['metrics/bw-ft'] * FT, g.span_m),
+            'mass.mass_kg': (fdm['inertia/mass-slugs'] * SLUG, m.mass_kg),
+            'mass.Ixx': (J[0, 0], m.Ixx), 'mass.Iyy': (J[1, 1], m.Iyy),
+            'mass.Izz': (J[2, 2], m.Izz), 'mass.Ixz': (-J[0, 2], m.Ixz),
         }
-        scale = {"mass.Ixz": m.Ixx}     # Ixz may be 0: compare it relative to Ixx
-        wrong = [f"{key} {have:.6g} (configuration {want:.6g})"
+        scale = {'mass.Ixz': m.Ixx}     # Ixz may be 0: compare it relative to Ixx
+        wrong = [f'{key} {have:.6g} (configuration {want:.6g})'
                  for key, (have, want) in pairs.items()
                  if abs(have - want) > DEFINITION_TOLERANCE * abs(scale.get(key, want))]
         if wrong:
-            raise AerostateError(f"JSBSim aircraft {self.model.name!r} does not match the "
-                                 f"configuration: " + "; ".join(wrong))
+            raise AerostateError(f'JSBSim aircraft {self.model.name!r} does not match the '
+                                 f'configuration: ' + '; '.join(wrong))
 
     def inertia_tensor(self) -> np.ndarray:
         """JSBSim's inertia tensor about the CG, body axes, kg·m²."""
         with warnings.catch_warnings():
             # jsbsim 1.3.3 returns an np.matrix, which numpy flags as pending deprecation
-            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            warnings.simplefilter('ignore', PendingDeprecationWarning)
             return np.array(self.fdm.get_mass_balance().get_J(), dtype=float) * SLUG_FT2
 
     def _set_initial(self, altitude, airspeed, alpha):
         fdm = self.fdm
-        fdm["ic/h-sl-ft"] = altitude / FT
-        fdm["ic/vt-fps"] = airspeed / FT
-        fdm["ic/alpha-rad"] = alpha
-        fdm["ic/beta-rad"] = 0.0
-        fdm["ic/theta-rad"] = alpha            # level: γ = θ − α = 0
-        fdm["ic/phi-rad"] = 0.0
-        fdm["ic/psi-true-rad"] = 0.0
-        for rate in ("p", "q", "r"):
-            fdm[f"ic/{rate}-rad_sec"] = 0.0
-        fdm["ic/lat-geod-rad"] = 0.0
-        fdm["ic/long-gc-rad"] = 0.0
+        fdm['ic/h-sl-ft'] = altitude / FT
+        fdm['ic/vt-fps'] = airspeed / FT
+        fdm['ic/alpha-rad'] = alpha
+        fdm['ic/beta-rad'] = 0.0
+        fdm['ic/theta-rad'] = alpha            # level: γ = θ − α = 0
+        fdm['ic/phi-rad'] = 0.0
+        fdm['ic/psi-true-rad'] = 0.0
+        for rate in ('p', 'q', 'r'):
+            fdm[f'ic/{rate}-rad_sec'] = 0.0
+        fdm['ic/lat-geod-rad'] = 0.0
+        fdm['ic/long-gc-rad'] = 0.0
 
     def trim(self, altitude: float, alpha: float) -> Trim:
         """Straight and level flight at ``alpha``: solve for airspeed, elevator, thrust.
@@ -294,36 +293,36 @@ class FlightSimulation:
 
         self._set_initial(altitude, 100.0, alpha)
         fdm.run_ic()
-        density = fdm["atmosphere/rho-slugs_ft3"] * SLUG_FT3
-        gravity = fdm["accelerations/gravity-ft_sec2"] * FT
-        elevator0 = -coefficients(100.0, 0.0)["C_m"] / model.d["C_mde"]
+        density = fdm['atmosphere/rho-slugs_ft3'] * SLUG_FT3
+        gravity = fdm['accelerations/gravity-ft_sec2'] * FT
+        elevator0 = -coefficients(100.0, 0.0)['C_m'] / model.d['C_mde']
         C = coefficients(100.0, elevator0)
-        if C["C_Z"] >= 0.0:
-            raise AerostateError(f"trim: no lift at alpha {math.degrees(alpha):.1f} deg")
-        qbar0 = -mass * gravity * math.cos(alpha) / (S * C["C_Z"])
-        thrust0 = mass * gravity * math.sin(alpha) - qbar0 * S * C["C_X"]
+        if C['C_Z'] >= 0.0:
+            raise AerostateError(f'trim: no lift at alpha {math.degrees(alpha):.1f} deg')
+        qbar0 = -mass * gravity * math.cos(alpha) / (S * C['C_Z'])
+        thrust0 = mass * gravity * math.sin(alpha) - qbar0 * S * C['C_X']
 
         def residuals(unknowns):
             airspeed, elevator, thrust = unknowns
             self._set_initial(altitude, airspeed, alpha)
             self._write_coefficients(coefficients(airspeed, elevator))
-            fdm["external_reactions/thrust/magnitude"] = thrust / LBF
+            fdm['external_reactions/thrust/magnitude'] = thrust / LBF
             fdm.run_ic()
-            return [fdm["accelerations/udot-ft_sec2"] * FT, fdm["accelerations/wdot-ft_sec2"] * FT,
-                    fdm["accelerations/qdot-rad_sec2"] * model.geometry.chord_m]
+            return [fdm['accelerations/udot-ft_sec2'] * FT, fdm['accelerations/wdot-ft_sec2'] * FT,
+                    fdm['accelerations/qdot-rad_sec2'] * model.geometry.chord_m]
 
         guess = [math.sqrt(2.0 * qbar0 / density), elevator0, thrust0]
         solution, _, _, message = fsolve(residuals, guess, full_output=True)
         airspeed, elevator, thrust = map(float, solution)
         if max(abs(r) for r in residuals(solution)) > TRIM_TOLERANCE:
-            raise AerostateError(f"trim: no level flight at alpha {math.degrees(alpha):.1f} deg "
-                                 f"and altitude {altitude:.0f} m ({message.strip()})")
+            raise AerostateError(f'trim: no level flight at alpha {math.degrees(alpha):.1f} deg '
+                                 f'and altitude {altitude:.0f} m ({message.strip()})')
         max_thrust = self.engine.max_thrust(density)
         if not (0.0 <= thrust <= max_thrust) or abs(elevator) > ELEVATOR.limit:
             raise AerostateError(
-                f"trim: level flight at alpha {math.degrees(alpha):.1f} deg needs thrust "
-                f"{thrust / 1e3:.1f} kN (0..{max_thrust / 1e3:.1f}) and elevator "
-                f"{math.degrees(elevator):.1f} deg (limit {math.degrees(ELEVATOR.limit):.0f})")
+                f'trim: level flight at alpha {math.degrees(alpha):.1f} deg needs thrust '
+                f'{thrust / 1e3:.1f} kN (0..{max_thrust / 1e3:.1f}) and elevator '
+                f'{math.degrees(elevator):.1f} deg (limit {math.degrees(ELEVATOR.limit):.0f})')
         return Trim(altitude=altitude, airspeed=airspeed, alpha=alpha, elevator=elevator,
                     throttle=thrust / max_thrust, thrust=thrust)
 
@@ -336,9 +335,9 @@ class FlightSimulation:
         u = Inputs(alpha=trim.alpha, airspeed=trim.airspeed, elevator=trim.elevator)
         self.flow = self.model.steady_state(u)
         self._write_coefficients(self.model.outputs(self.flow, u))
-        self.fdm["external_reactions/thrust/magnitude"] = trim.thrust / LBF
+        self.fdm['external_reactions/thrust/magnitude'] = trim.thrust / LBF
         if not self.fdm.run_ic():
-            raise AerostateError("JSBSim: could not initialize the flight")
+            raise AerostateError('JSBSim: could not initialize the flight')
         self.fdm.set_sim_time(0.0)
         self.steps = 0              # the clock is steps/rate_hz (JSBSim's adds up dt)
         self._inputs = None
@@ -348,18 +347,18 @@ class FlightSimulation:
     def state(self) -> FlightState:
         fdm = self.fdm
         return FlightState(
-            t=self.steps / self.rate_hz, alpha=fdm["aero/alpha-rad"], beta=fdm["aero/beta-rad"],
-            airspeed=fdm["velocities/vt-fps"] * FT, p=fdm["velocities/p-aero-rad_sec"],
-            q=fdm["velocities/q-aero-rad_sec"], r=fdm["velocities/r-aero-rad_sec"],
-            phi=fdm["attitude/phi-rad"], theta=fdm["attitude/theta-rad"],
-            psi=fdm["attitude/psi-rad"], altitude=fdm["position/h-sl-ft"] * FT,
-            climb_rate=fdm["velocities/h-dot-fps"] * FT, qbar=fdm["aero/qbar-psf"] * PSF)
+            t=self.steps / self.rate_hz, alpha=fdm['aero/alpha-rad'], beta=fdm['aero/beta-rad'],
+            airspeed=fdm['velocities/vt-fps'] * FT, p=fdm['velocities/p-aero-rad_sec'],
+            q=fdm['velocities/q-aero-rad_sec'], r=fdm['velocities/r-aero-rad_sec'],
+            phi=fdm['attitude/phi-rad'], theta=fdm['attitude/theta-rad'],
+            psi=fdm['attitude/psi-rad'], altitude=fdm['position/h-sl-ft'] * FT,
+            climb_rate=fdm['velocities/h-dot-fps'] * FT, qbar=fdm['aero/qbar-psf'] * PSF)
 
     def _air_rates(self):
         """(α̇, β̇) from JSBSim's body velocities and accelerations (FGAuxiliary's formulas)."""
         fdm = self.fdm
-        u, v, w = (fdm[f"velocities/{c}-aero-fps"] for c in "uvw")
-        du, dv, dw = (fdm[f"accelerations/{c}dot-ft_sec2"] for c in "uvw")
+        u, v, w = (fdm[f'velocities/{c}-aero-fps'] for c in 'uvw')
+        du, dv, dw = (fdm[f'accelerations/{c}dot-ft_sec2'] for c in 'uvw')
         uw2 = u * u + w * w
         speed = math.sqrt(uw2 + v * v)
         speed_dot = (u * du + v * dv + w * dw) / speed
@@ -369,7 +368,7 @@ class FlightSimulation:
 
     def _write_coefficients(self, coefficients: dict):
         for name in COEFFICIENTS:
-            self.fdm[f"aerostate/{name}"] = float(coefficients[name])
+            self.fdm[f'aerostate/{name}'] = float(coefficients[name])
 
     def apply(self, command: ControlCommand) -> dict:
         """Move the actuators and engine, advance the flow states, apply the loads.
@@ -380,7 +379,7 @@ class FlightSimulation:
         """
         fdm, model, dt = self.fdm, self.model, self.dt
         s = self.state()
-        density = fdm["atmosphere/rho-slugs_ft3"] * SLUG_FT3
+        density = fdm['atmosphere/rho-slugs_ft3'] * SLUG_FT3
         self.throttle = min(max(command.throttle, 0.0), 1.0)
         if self._inputs is not None:
             self.controls = tuple(servo.advance(position, target, dt) for servo, position, target
@@ -396,29 +395,29 @@ class FlightSimulation:
         self._inputs = u
         C = model.outputs(self.flow, u)
         self._write_coefficients(C)
-        fdm["external_reactions/thrust/magnitude"] = self.thrust / LBF
+        fdm['external_reactions/thrust/magnitude'] = self.thrust / LBF
         fdm.suspend_integration()
         fdm.run()
         fdm.resume_integration()
-        mass = fdm["inertia/mass-slugs"]
+        mass = fdm['inertia/mass-slugs']
         rates = model.derivatives(self.flow, u)
         sample = {
-            "t": s.t, "alpha": s.alpha, "beta": s.beta, "airspeed": s.airspeed,
-            "alpha_dot": alpha_dot, "beta_dot": beta_dot,
-            "u": fdm["velocities/u-aero-fps"] * FT, "v": fdm["velocities/v-aero-fps"] * FT,
-            "w": fdm["velocities/w-aero-fps"] * FT, "p": s.p, "q": s.q, "r": s.r,
-            "earth_rate": [fdm[f"velocities/{c}i-rad_sec"] - fdm[f"velocities/{c}-rad_sec"]
-                           for c in "pqr"],
-            "phi": s.phi, "theta": s.theta, "psi": s.psi, "altitude": s.altitude,
-            "specific_force": [fdm[f"forces/fb{c}-total-lbs"] / mass * FT for c in "xyz"],
-            "angular_acceleration": [fdm[f"accelerations/{c}dot-rad_sec2"] for c in "pqr"],
-            "elevator": self.controls[0], "aileron": self.controls[1],
-            "rudder": self.controls[2], "throttle": self.throttle, "thrust": self.thrust,
-            "qbar": s.qbar, "density": density,
-            "x": self.flow[0], "C_l_vor": self.flow[1],
-            "x_dot": rates[0], "C_l_vor_dot": rates[1],
-            "aero_force": [fdm[f"forces/fb{c}-aero-lbs"] * LBF for c in "xyz"],
-            "aero_moment": [fdm[f"moments/{c}-aero-lbsft"] * LBF * FT for c in "lmn"],
+            't': s.t, 'alpha': s.alpha, 'beta': s.beta, 'airspeed': s.airspeed,
+            'alpha_dot': alpha_dot, 'beta_dot': beta_dot,
+            'u': fdm['velocities/u-aero-fps'] * FT, 'v': fdm['velocities/v-aero-fps'] * FT,
+            'w': fdm['velocities/w-aero-fps'] * FT, 'p': s.p, 'q': s.q, 'r': s.r,
+            'earth_rate': [fdm[f'velocities/{c}i-rad_sec'] - fdm[f'velocities/{c}-rad_sec']
+                           for c in 'pqr'],
+            'phi': s.phi, 'theta': s.theta, 'psi': s.psi, 'altitude': s.altitude,
+            'specific_force': [fdm[f'forces/fb{c}-total-lbs'] / mass * FT for c in 'xyz'],
+            'angular_acceleration': [fdm[f'accelerations/{c}dot-rad_sec2'] for c in 'pqr'],
+            'elevator': self.controls[0], 'aileron': self.controls[1],
+            'rudder': self.controls[2], 'throttle': self.throttle, 'thrust': self.thrust,
+            'qbar': s.qbar, 'density': density,
+            'x': self.flow[0], 'C_l_vor': self.flow[1],
+            'x_dot': rates[0], 'C_l_vor_dot': rates[1],
+            'aero_force': [fdm[f'forces/fb{c}-aero-lbs'] * LBF for c in 'xyz'],
+            'aero_moment': [fdm[f'moments/{c}-aero-lbsft'] * LBF * FT for c in 'lmn'],
         }
         sample.update({name: float(C[name]) for name in COEFFICIENTS})
         return sample
@@ -426,7 +425,7 @@ class FlightSimulation:
     def advance(self):
         """Integrate one step with the loads of the last :meth:`apply`."""
         if not self.fdm.run():
-            raise AerostateError("JSBSim: the simulation stopped")
+            raise AerostateError('JSBSim: the simulation stopped')
         self.steps += 1
 
 
@@ -455,7 +454,7 @@ def fly(simulation: FlightSimulation, trim: Trim, pilot, n_samples: int, progres
     for k in range(n_samples):
         sample = simulation.apply(pilot(simulation.state()))
         recorder.record(k, sample)
-        if not (np.isfinite(sample["alpha"]) and sample["airspeed"] > 1.0):
+        if not (np.isfinite(sample['alpha']) and sample['airspeed'] > 1.0):
             raise AerostateError(f"flight: the aircraft departed at t = {sample['t']:.2f} s")
         if k + 1 < n_samples:
             simulation.advance()

@@ -15,14 +15,13 @@ same seed gives the same flight.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Callable
 
-import numpy as np
-
 from aerostate_ros.model.aircraft import Aircraft
-from aerostate_ros.sim.flight_jsbsim import ELEVATOR, ControlCommand, FlightState, Trim
+from aerostate_ros.sim.flight_jsbsim import ControlCommand, ELEVATOR, FlightState, Trim
+import numpy as np
 
 DEG = math.pi / 180.0
 
@@ -73,7 +72,7 @@ class AlphaHold:
         self._last_t = None
 
     def static_elevator(self, alpha: float) -> float:
-        return -self.model.static_outputs(alpha)["C_m"] / self.model.d["C_mde"]
+        return -self.model.static_outputs(alpha)['C_m'] / self.model.d['C_mde']
 
     def __call__(self, alpha_command: float, state: FlightState) -> float:
         dt = 0.0 if self._last_t is None else state.t - self._last_t
@@ -132,18 +131,18 @@ class PitchUpPilot:
         self.pull_s = pull_s
         self.push_alpha = push_alpha
         self.recovery_alpha = recovery_alpha
-        self.phase = "trim"
+        self.phase = 'trim'
 
     def __call__(self, state: FlightState) -> ControlCommand:
-        if self.phase == "trim" and state.t >= self.pull_s:
-            self.phase = "pull"
-        if self.phase == "pull" and (state.alpha >= self.push_alpha
+        if self.phase == 'trim' and state.t >= self.pull_s:
+            self.phase = 'pull'
+        if self.phase == 'pull' and (state.alpha >= self.push_alpha
                                      or (state.q <= 0.0
                                          and state.alpha > self.trim.alpha + self.APEX_MARGIN)):
-            self.phase = "recover"
-        if self.phase == "trim":
+            self.phase = 'recover'
+        if self.phase == 'trim':
             return ControlCommand(self.trim.elevator, throttle=self.trim.throttle)
-        if self.phase == "pull":
+        if self.phase == 'pull':
             return ControlCommand(-ELEVATOR.limit, throttle=1.0)
         return ControlCommand(self.alpha_hold(self.recovery_alpha, state), throttle=1.0)
 
@@ -211,7 +210,7 @@ class DoubletPilot:
     def __call__(self, state: FlightState) -> ControlCommand:
         pulse = sum(doublet(state.t, start, self.half_period, self.amplitude)
                     for start in self.starts)
-        if self.surface == "elevator":
+        if self.surface == 'elevator':
             return ControlCommand(self.trim.elevator + pulse, throttle=self.trim.throttle)
         return ControlCommand(self.trim.elevator, aileron=pulse, throttle=self.trim.throttle)
 
@@ -284,35 +283,35 @@ def _doublets(surface: str, amplitude_deg: float, half_period_s: float):
 
 FLIGHT_PRESETS = {p.name: p for p in (
     FlightPreset(
-        "pitch_up_60",
-        "Fig. 7: Cobra-like pitch-up from level flight at alpha 8 deg, 3000 m: full aft stick "
-        "at 1 s, push at alpha 30 deg, peak alpha ~60 deg, recovery to 8 deg",
+        'pitch_up_60',
+        'Fig. 7: Cobra-like pitch-up from level flight at alpha 8 deg, 3000 m: full aft stick '
+        'at 1 s, push at alpha 30 deg, peak alpha ~60 deg, recovery to 8 deg',
         15.0, 3000.0, 8.0, _pitch_up(30.0)),
     FlightPreset(
-        "pitch_up_90",
-        "Fig. 7: Cobra-like pitch-up from level flight at alpha 8 deg, 3000 m: full aft stick "
-        "at 1 s, push at alpha 55 deg, peak alpha ~90 deg, recovery to 8 deg",
+        'pitch_up_90',
+        'Fig. 7: Cobra-like pitch-up from level flight at alpha 8 deg, 3000 m: full aft stick '
+        'at 1 s, push at alpha 55 deg, peak alpha ~90 deg, recovery to 8 deg',
         15.0, 3000.0, 8.0, _pitch_up(55.0)),
     FlightPreset(
-        "stall_approach_35",
-        "Quasi-steady stall approach from level flight at alpha 12 deg, 4000 m, throttle "
-        "holding altitude: alpha-hold ramps alpha to 35 deg at 1 deg/s, holds 4 s, "
-        "recovers to 8 deg at 3 deg/s",
+        'stall_approach_35',
+        'Quasi-steady stall approach from level flight at alpha 12 deg, 4000 m, throttle '
+        'holding altitude: alpha-hold ramps alpha to 35 deg at 1 deg/s, holds 4 s, '
+        'recovers to 8 deg at 3 deg/s',
         42.0, 4000.0, 12.0, _stall_approach),
     FlightPreset(
-        "roll_oscillation_35",
-        "Roll oscillations at alpha 35 deg: from level flight at alpha 12 deg, 4000 m, "
-        "alpha-hold to 35 deg, 3 cycles of +/-12 deg aileron at 0.25 Hz on a wings-level "
-        "hold, back to 8 deg",
+        'roll_oscillation_35',
+        'Roll oscillations at alpha 35 deg: from level flight at alpha 12 deg, 4000 m, '
+        'alpha-hold to 35 deg, 3 cycles of +/-12 deg aileron at 0.25 Hz on a wings-level '
+        'hold, back to 8 deg',
         44.0, 4000.0, 12.0, _roll_oscillation),
     FlightPreset(
-        "elevator_doublet",
-        "Stick-fixed elevator doublets +/-2 deg (0.6 s each way) at 2 s and 9 s from level "
-        "flight at alpha 5 deg, 3000 m: attached flow, x ~ 1",
-        15.0, 3000.0, 5.0, _doublets("elevator", 2.0, 0.6)),
+        'elevator_doublet',
+        'Stick-fixed elevator doublets +/-2 deg (0.6 s each way) at 2 s and 9 s from level '
+        'flight at alpha 5 deg, 3000 m: attached flow, x ~ 1',
+        15.0, 3000.0, 5.0, _doublets('elevator', 2.0, 0.6)),
     FlightPreset(
-        "aileron_doublet",
-        "Aileron doublets +/-5 deg (0.8 s each way) at 2 s and 9 s from level flight at "
-        "alpha 5 deg, 3000 m: attached flow, x ~ 1",
-        15.0, 3000.0, 5.0, _doublets("aileron", 5.0, 0.8)),
+        'aileron_doublet',
+        'Aileron doublets +/-5 deg (0.8 s each way) at 2 s and 9 s from level flight at '
+        'alpha 5 deg, 3000 m: attached flow, x ~ 1',
+        15.0, 3000.0, 5.0, _doublets('aileron', 5.0, 0.8)),
 )}

@@ -13,33 +13,37 @@ here with the rigs of :mod:`aerostate_ros.sim.tunnel`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
 import hashlib
 import math
-from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Callable
-
-import yaml
 
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim import tunnel
 from aerostate_ros.sim.flight import FLIGHT_PRESETS, simulate_flight
-from aerostate_ros.sim.sensors import (FLIGHT_SENSORS, TUNNEL_SENSORS, SensorSpec,
-                                       SensorStreams, synthesize_sensors)
+from aerostate_ros.sim.sensors import (
+    FLIGHT_SENSORS,
+    SensorSpec,
+    SensorStreams,
+    synthesize_sensors,
+    TUNNEL_SENSORS,
+)
 from aerostate_ros.sim.truth import TruthHistory
+import yaml
 
-KINDS = ("flight", "tunnel")
+KINDS = ('flight', 'tunnel')
 
 
 def config_directory() -> Path:
     """The configuration files: ``config/`` of a source tree, else share/aerostate_ros/config."""
-    source = Path(__file__).resolve().parents[2] / "config"
+    source = Path(__file__).resolve().parents[2] / 'config'
     if source.is_dir():
         return source
     from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory("aerostate_ros")) / "config"
+    return Path(get_package_share_directory('aerostate_ros')) / 'config'
 
 
 def resolve_config(path) -> Path:
@@ -50,7 +54,7 @@ def resolve_config(path) -> Path:
     bundled = config_directory() / given
     if not given.is_absolute() and bundled.is_file():
         return bundled
-    raise AerostateError(f"{path}: configuration file not found")
+    raise AerostateError(f'{path}: configuration file not found')
 
 
 def _display_path(path: Path) -> str:
@@ -108,10 +112,10 @@ class RollOscillation:
 
     def truth(self, config, source, duration, seed, progress):
         model, airspeed = _tunnel_model(config, source)
-        span = getattr(model, "span_m", None)
+        span = getattr(model, 'span_m', None)
         if span is None:
-            raise AerostateError(f"{source}: a roll oscillation needs a delta wing with a "
-                                 "roll block (reference.span_m, roll:)")
+            raise AerostateError(f'{source}: a roll oscillation needs a delta wing with a '
+                                 'roll block (reference.span_m, roll:)')
         return tunnel.forced_roll_oscillation(model, self.incidence, self.roll_amplitude,
                                               self.reduced_frequency, duration, airspeed, span)
 
@@ -120,7 +124,7 @@ def _tunnel_model(config: dict, source: str):
     """The model and its ``tunnel.airspeed_mps``."""
     model = build_model(config, source=source)
     if model.tunnel_airspeed_mps is None:
-        raise AerostateError(f"{source}: tunnel.airspeed_mps: needed for a wind-tunnel run")
+        raise AerostateError(f'{source}: tunnel.airspeed_mps: needed for a wind-tunnel run')
     return model, model.tunnel_airspeed_mps
 
 
@@ -143,44 +147,44 @@ AIRFOIL_RAMPS = tunnel.RampProgram(
 # Mean α in the breakdown range of x0(α) (Fig. 3); durations give 3 cycles at the
 # lowest frequency and 10 or more at the others (default configuration).
 DELTA_PITCH_OSCILLATIONS = {
-    f"tunnel_delta_pitch_k{round(k * 1000):03d}": (PitchOscillation(30.0 * _DEG, 5.0 * _DEG, k),
+    f'tunnel_delta_pitch_k{round(k * 1000):03d}': (PitchOscillation(30.0 * _DEG, 5.0 * _DEG, k),
                                                    duration)
     for k, duration in ((0.015, 25.0), (0.144, 9.0), (0.306, 8.0))}
 DELTA_ROLL_OSCILLATIONS = {
-    f"tunnel_delta_roll_k{round(k * 1000):03d}": (RollOscillation(30.0 * _DEG, 10.0 * _DEG, k),
+    f'tunnel_delta_roll_k{round(k * 1000):03d}': (RollOscillation(30.0 * _DEG, 10.0 * _DEG, k),
                                                   duration)
     for k, duration in ((0.030, 8.0), (0.061, 6.0), (0.122, 4.0))}
 
 
 def _tunnel_presets():
     presets = [
-        Preset("tunnel_free_pitch", "tunnel",
-               "Fig. 6: 1:15 generic fighter on a cardan joint at 40 m/s, held at alpha 5 deg, "
-               "released at 0.5 s to the 35 deg trim of its fixed elevator",
-               5.0, "generic_fighter.yaml", TUNNEL_SENSORS, _free_pitch, FREE_PITCH_RIG),
-        Preset("tunnel_airfoil_ramps", "tunnel",
-               "Fig. 2: NACA 0015 ramps 0 -> 30 -> 0 deg at alpha_dot c/V = 0.005, 0.01, "
-               "0.02, 0.04",
-               20.0, "naca0015.yaml", TUNNEL_SENSORS, _airfoil_ramps, AIRFOIL_RAMPS),
+        Preset('tunnel_free_pitch', 'tunnel',
+               'Fig. 6: 1:15 generic fighter on a cardan joint at 40 m/s, held at alpha 5 deg, '
+               'released at 0.5 s to the 35 deg trim of its fixed elevator',
+               5.0, 'generic_fighter.yaml', TUNNEL_SENSORS, _free_pitch, FREE_PITCH_RIG),
+        Preset('tunnel_airfoil_ramps', 'tunnel',
+               'Fig. 2: NACA 0015 ramps 0 -> 30 -> 0 deg at alpha_dot c/V = 0.005, 0.01, '
+               '0.02, 0.04',
+               20.0, 'naca0015.yaml', TUNNEL_SENSORS, _airfoil_ramps, AIRFOIL_RAMPS),
     ]
     for name, (motion, duration) in DELTA_PITCH_OSCILLATIONS.items():
         presets.append(Preset(
-            name, "tunnel",
-            f"Fig. 4: A = 1.5 delta wing, forced pitch oscillation alpha = 30 +/- 5 deg at "
-            f"omega = {motion.reduced_frequency} V/c", duration, "delta_wing_a15_wind.yaml",
+            name, 'tunnel',
+            f'Fig. 4: A = 1.5 delta wing, forced pitch oscillation alpha = 30 +/- 5 deg at '
+            f'omega = {motion.reduced_frequency} V/c', duration, 'delta_wing_a15_wind.yaml',
             TUNNEL_SENSORS, motion.truth, motion))
     for name, (motion, duration) in DELTA_ROLL_OSCILLATIONS.items():
         presets.append(Preset(
-            name, "tunnel",
-            f"Fig. 5: A = 1.5 delta wing on a rolling sting at 30 deg, phi = +/- 10 deg "
-            f"at omega = {motion.reduced_frequency} V/b", duration, "delta_wing_a15_wind.yaml",
+            name, 'tunnel',
+            f'Fig. 5: A = 1.5 delta wing on a rolling sting at 30 deg, phi = +/- 10 deg '
+            f'at omega = {motion.reduced_frequency} V/b', duration, 'delta_wing_a15_wind.yaml',
             TUNNEL_SENSORS, motion.truth, motion))
     return presets
 
 
 # --- flight presets ------------------------------------------------------------
 
-FLIGHT_CONFIG = "generic_fighter.yaml"
+FLIGHT_CONFIG = 'generic_fighter.yaml'
 
 
 def _flight(name: str):
@@ -191,7 +195,7 @@ def _flight(name: str):
 
 
 def _flight_presets():
-    return [Preset(p.name, "flight", p.description, p.default_duration_s, FLIGHT_CONFIG,
+    return [Preset(p.name, 'flight', p.description, p.default_duration_s, FLIGHT_CONFIG,
                    FLIGHT_SENSORS, _flight(p.name), p)
             for p in FLIGHT_PRESETS.values()]
 
@@ -205,8 +209,8 @@ PRESETS = _registry()
 
 def get_preset(name: str) -> Preset:
     if name not in PRESETS:
-        raise AerostateError(f"unknown preset {name!r}; `aerostate synth --list` lists "
-                             f"{len(PRESETS)} presets")
+        raise AerostateError(f'unknown preset {name!r}; `aerostate synth --list` lists '
+                             f'{len(PRESETS)} presets')
     return PRESETS[name]
 
 
@@ -240,30 +244,30 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     """
     preset = get_preset(name)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise AerostateError(f"seed: must be a non-negative integer, got {seed!r}")
+        raise AerostateError(f'seed: must be a non-negative integer, got {seed!r}')
     duration = preset.default_duration_s if duration is None else float(duration)
     if not (math.isfinite(duration) and duration > 0.0):
-        raise AerostateError(f"duration: must be a positive number of seconds, got {duration!r}")
+        raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
     path = resolve_config(preset.default_config if config is None else config)
     text = path.read_bytes()
     data = read_yaml(path)
-    spec = preset.sensors.with_mapping(data.get("sensors"), source=str(path))
+    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
     truth = preset.truth(data, str(path), duration, seed, progress)
-    streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == "tunnel")
+    streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == 'tunnel')
     metadata = {
-        "preset": preset.name,
-        "kind": preset.kind,
-        "description": preset.description,
-        "seed": str(seed),
-        "duration_s": repr(duration),
-        "config": _display_path(path),
-        "config_sha256": hashlib.sha256(text).hexdigest(),
-        "config_yaml": text.decode("utf-8"),
-        "package_version": __version__,
-        "sensor_spec": spec.to_yaml(),
-        "sensor_errors": yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
-        "parameters": _parameters_yaml(preset.parameters),
-        "frame_id": "base_link_frd",
+        'preset': preset.name,
+        'kind': preset.kind,
+        'description': preset.description,
+        'seed': str(seed),
+        'duration_s': repr(duration),
+        'config': _display_path(path),
+        'config_sha256': hashlib.sha256(text).hexdigest(),
+        'config_yaml': text.decode('utf-8'),
+        'package_version': __version__,
+        'sensor_spec': spec.to_yaml(),
+        'sensor_errors': yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
+        'parameters': _parameters_yaml(preset.parameters),
+        'frame_id': 'base_link_frd',
     }
     return Synthesis(preset, seed, duration, path, truth, streams, metadata)
 
@@ -280,5 +284,5 @@ def _parameters_yaml(parameters) -> str:
     return yaml.safe_dump(values, sort_keys=False)
 
 
-__all__ = ["KINDS", "PRESETS", "Preset", "Synthesis", "config_directory", "get_preset",
-           "resolve_config", "synthesize"]
+__all__ = ['KINDS', 'PRESETS', 'Preset', 'Synthesis', 'config_directory', 'get_preset',
+           'resolve_config', 'synthesize']

@@ -38,16 +38,15 @@ not describe a component.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
-
-import numpy as np
-import yaml
-from scipy.interpolate import PchipInterpolator
+import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.sim.truth import TruthHistory
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+import yaml
 
 _DEG = math.pi / 180.0
 # Sample counts are rounded with this slack (in samples): a simulator's clock
@@ -55,9 +54,9 @@ _DEG = math.pi / 180.0
 CLOCK_TOLERANCE = 1e-6
 
 
-def _spec(default, key: str, scale: float = 1.0, doc: str = ""):
+def _spec(default, key: str, scale: float = 1.0, doc: str = ''):
     """A SensorSpec field: SI value inside, ``key`` in YAML, YAML value × scale = SI value."""
-    return field(default=default, metadata={"key": key, "scale": scale, "doc": doc})
+    return field(default=default, metadata={'key': key, 'scale': scale, 'doc': doc})
 
 
 @dataclass(frozen=True)
@@ -69,63 +68,63 @@ class SensorSpec:
     variant (rig encoder for α/β, tunnel pitot, balance).
     """
 
-    air_data_rate_hz: float = _spec(100.0, "air_data_rate_hz", doc="vanes and pitot")
-    boom_position: tuple = _spec((7.5, 0.0, 0.0), "boom_position_m",
-                                 doc="air-data head from the CG, body FRD")
-    vane_noise: float = _spec(0.15 * _DEG, "vane_noise_deg", _DEG,
-                              doc="white noise of each vane, 1 sigma")
-    vane_bias_sigma: float = _spec(0.1 * _DEG, "vane_bias_sigma_deg", _DEG,
-                                   doc="constant vane bias drawn per run, 1 sigma")
-    dynamic_pressure_noise: float = _spec(50.0, "dynamic_pressure_noise_pa",
-                                          doc="pitot-static white noise, 1 sigma")
-    imu_rate_hz: float = _spec(200.0, "imu_rate_hz")
-    gyro_noise_density: float = _spec(0.005 * _DEG, "gyro_noise_density_deg_s_rthz", _DEG,
-                                      doc="angle random walk")
-    gyro_bias_sigma: float = _spec(0.05 * _DEG, "gyro_bias_sigma_deg_s", _DEG,
-                                   doc="turn-on bias, 1 sigma, per axis")
-    gyro_bias_random_walk: float = _spec(0.001 * _DEG, "gyro_bias_random_walk_deg_s_rts", _DEG,
-                                         doc="bias instability as a random walk")
-    accel_noise_density: float = _spec(1.0e-3, "accel_noise_density_mps2_rthz",
-                                       doc="velocity random walk")
-    accel_bias_sigma: float = _spec(0.02, "accel_bias_sigma_mps2",
-                                    doc="turn-on bias, 1 sigma, per axis")
-    controls_rate_hz: float = _spec(50.0, "controls_rate_hz")
-    control_noise: float = _spec(0.05 * _DEG, "control_noise_deg", _DEG,
-                                 doc="position transducer white noise, 1 sigma")
-    balance_rate_hz: float = _spec(200.0, "balance_rate_hz", doc="tunnel runs only")
-    balance_force_noise: float = _spec(0.004, "balance_force_noise",
-                                       doc="C_X, C_Y, C_Z white noise, 1 sigma")
-    balance_moment_noise: float = _spec(0.001, "balance_moment_noise",
-                                        doc="C_l, C_m, C_n white noise, 1 sigma")
-    stamp_jitter_s: float = _spec(2.0e-4, "stamp_jitter_s",
-                                  doc="uniform timestamp jitter, +/- this")
-    truth_rate_hz: float = _spec(100.0, "truth_rate_hz", doc="truth topics")
+    air_data_rate_hz: float = _spec(100.0, 'air_data_rate_hz', doc='vanes and pitot')
+    boom_position: tuple = _spec((7.5, 0.0, 0.0), 'boom_position_m',
+                                 doc='air-data head from the CG, body FRD')
+    vane_noise: float = _spec(0.15 * _DEG, 'vane_noise_deg', _DEG,
+                              doc='white noise of each vane, 1 sigma')
+    vane_bias_sigma: float = _spec(0.1 * _DEG, 'vane_bias_sigma_deg', _DEG,
+                                   doc='constant vane bias drawn per run, 1 sigma')
+    dynamic_pressure_noise: float = _spec(50.0, 'dynamic_pressure_noise_pa',
+                                          doc='pitot-static white noise, 1 sigma')
+    imu_rate_hz: float = _spec(200.0, 'imu_rate_hz')
+    gyro_noise_density: float = _spec(0.005 * _DEG, 'gyro_noise_density_deg_s_rthz', _DEG,
+                                      doc='angle random walk')
+    gyro_bias_sigma: float = _spec(0.05 * _DEG, 'gyro_bias_sigma_deg_s', _DEG,
+                                   doc='turn-on bias, 1 sigma, per axis')
+    gyro_bias_random_walk: float = _spec(0.001 * _DEG, 'gyro_bias_random_walk_deg_s_rts', _DEG,
+                                         doc='bias instability as a random walk')
+    accel_noise_density: float = _spec(1.0e-3, 'accel_noise_density_mps2_rthz',
+                                       doc='velocity random walk')
+    accel_bias_sigma: float = _spec(0.02, 'accel_bias_sigma_mps2',
+                                    doc='turn-on bias, 1 sigma, per axis')
+    controls_rate_hz: float = _spec(50.0, 'controls_rate_hz')
+    control_noise: float = _spec(0.05 * _DEG, 'control_noise_deg', _DEG,
+                                 doc='position transducer white noise, 1 sigma')
+    balance_rate_hz: float = _spec(200.0, 'balance_rate_hz', doc='tunnel runs only')
+    balance_force_noise: float = _spec(0.004, 'balance_force_noise',
+                                       doc='C_X, C_Y, C_Z white noise, 1 sigma')
+    balance_moment_noise: float = _spec(0.001, 'balance_moment_noise',
+                                        doc='C_l, C_m, C_n white noise, 1 sigma')
+    stamp_jitter_s: float = _spec(2.0e-4, 'stamp_jitter_s',
+                                  doc='uniform timestamp jitter, +/- this')
+    truth_rate_hz: float = _spec(100.0, 'truth_rate_hz', doc='truth topics')
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            key = f.metadata["key"]
-            if f.name == "boom_position":
+            key = f.metadata['key']
+            if f.name == 'boom_position':
                 if len(value) != 3 or not all(math.isfinite(v) for v in value):
-                    raise AerostateError(f"sensors.{key}: must be 3 finite numbers (x, y, z)")
+                    raise AerostateError(f'sensors.{key}: must be 3 finite numbers (x, y, z)')
                 continue
             if not (math.isfinite(value) and value >= 0.0):
-                raise AerostateError(f"sensors.{key}: must be a non-negative number, got {value!r}")
-            if f.name.endswith("_rate_hz") and not value > 0.0:
-                raise AerostateError(f"sensors.{key}: must be positive, got {value!r}")
+                raise AerostateError(f'sensors.{key}: must be a non-negative number, got {value!r}')
+            if f.name.endswith('_rate_hz') and not value > 0.0:
+                raise AerostateError(f'sensors.{key}: must be positive, got {value!r}')
         fastest = max(self.air_data_rate_hz, self.imu_rate_hz, self.controls_rate_hz,
                       self.balance_rate_hz)
         if not self.stamp_jitter_s < 0.5 / fastest:
-            raise AerostateError(f"sensors.stamp_jitter_s: must be below half the shortest "
-                                 f"sample interval ({0.5 / fastest:g} s)")
+            raise AerostateError(f'sensors.stamp_jitter_s: must be below half the shortest '
+                                 f'sample interval ({0.5 / fastest:g} s)')
 
-    def with_mapping(self, data, source: str = "sensors") -> "SensorSpec":
+    def with_mapping(self, data, source: str = 'sensors') -> 'SensorSpec':
         """A copy with the values of a YAML ``sensors:`` mapping (YAML keys and units)."""
         if data is None:
             return self
         if not isinstance(data, dict):
-            raise AerostateError(f"{source}: sensors: expected a mapping")
-        by_key = {f.metadata["key"]: f for f in fields(self)}
+            raise AerostateError(f'{source}: sensors: expected a mapping')
+        by_key = {f.metadata['key']: f for f in fields(self)}
         unknown = sorted(set(data) - set(by_key))
         if unknown:
             raise AerostateError(f"{source}: sensors: unknown key {', '.join(map(str, unknown))} "
@@ -133,29 +132,29 @@ class SensorSpec:
         changes = {}
         for key, value in data.items():
             f = by_key[key]
-            if f.name == "boom_position":
+            if f.name == 'boom_position':
                 if (not isinstance(value, (list, tuple)) or len(value) != 3 or not all(
                         isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-                    raise AerostateError(f"{source}: sensors.{key}: must be a list of 3 numbers")
+                    raise AerostateError(f'{source}: sensors.{key}: must be a list of 3 numbers')
                 changes[f.name] = tuple(float(v) for v in value)
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise AerostateError(f"{source}: sensors.{key}: must be a number, got {value!r}")
-            changes[f.name] = float(value) * f.metadata["scale"]
+                raise AerostateError(f'{source}: sensors.{key}: must be a number, got {value!r}')
+            changes[f.name] = float(value) * f.metadata['scale']
         try:
             return replace(self, **changes)
         except AerostateError as exc:
-            raise AerostateError(f"{source}: {exc}") from None
+            raise AerostateError(f'{source}: {exc}') from None
 
     def to_mapping(self) -> dict:
         """The YAML form (YAML keys and units); :meth:`with_mapping` reads it back."""
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "boom_position":
-                out[f.metadata["key"]] = [float(v) for v in value]
+            if f.name == 'boom_position':
+                out[f.metadata['key']] = [float(v) for v in value]
             else:
-                out[f.metadata["key"]] = float(value) / f.metadata["scale"]
+                out[f.metadata['key']] = float(value) / f.metadata['scale']
         return out
 
     def to_yaml(self) -> str:
@@ -195,9 +194,9 @@ class SensorErrors:
     accel_bias: tuple       # m/s²
 
     def to_mapping(self) -> dict:
-        return {"vane_bias_deg": [math.degrees(v) for v in self.vane_bias],
-                "gyro_bias_deg_s": [math.degrees(v) for v in self.gyro_bias],
-                "accel_bias_mps2": [float(v) for v in self.accel_bias]}
+        return {'vane_bias_deg': [math.degrees(v) for v in self.vane_bias],
+                'gyro_bias_deg_s': [math.degrees(v) for v in self.gyro_bias],
+                'accel_bias_mps2': [float(v) for v in self.accel_bias]}
 
 
 @dataclass
@@ -253,12 +252,12 @@ class _Resampler:
     """PCHIP resampling of the truth channels the sensors need."""
 
     def __init__(self, truth: TruthHistory):
-        named = (("velocity", truth.velocity), ("rates", truth.rates),
-                 ("inertial_rates", truth.rates + truth.earth_rate),
-                 ("specific_force", truth.specific_force), ("controls", truth.controls),
-                 ("density", truth.density), ("flow_state", truth.flow_state),
-                 ("flow_state_rate", truth.flow_state_rate),
-                 ("coefficients", truth.coefficients))
+        named = (('velocity', truth.velocity), ('rates', truth.rates),
+                 ('inertial_rates', truth.rates + truth.earth_rate),
+                 ('specific_force', truth.specific_force), ('controls', truth.controls),
+                 ('density', truth.density), ('flow_state', truth.flow_state),
+                 ('flow_state_rate', truth.flow_state_rate),
+                 ('coefficients', truth.coefficients))
         columns = [np.asarray(values, dtype=float).reshape(len(truth.t), -1)
                    for _, values in named]
         self._slices, start = {}, 0
@@ -269,7 +268,7 @@ class _Resampler:
         # Components a model does not describe are NaN throughout; PCHIP takes the rest.
         self._finite = np.all(np.isfinite(channels), axis=0)
         if np.any(~self._finite & np.any(np.isfinite(channels), axis=0)):
-            raise AerostateError("truth history: a channel is NaN only in part of the run")
+            raise AerostateError('truth history: a channel is NaN only in part of the run')
         self._pchip = PchipInterpolator(truth.t, channels[:, self._finite], axis=0,
                                         extrapolate=False)
         self._start, self._end = float(truth.t[0]), float(truth.t[-1])
@@ -311,9 +310,9 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
     t_air = sample_times(spec.air_data_rate_hz, t_end, jitter, stamp_rng)
     at = resample(t_air)
     boom = np.asarray(spec.boom_position, dtype=float)
-    v_boom = at["velocity"] + np.cross(at["rates"], boom)
+    v_boom = at['velocity'] + np.cross(at['rates'], boom)
     speed_boom = np.linalg.norm(v_boom, axis=1)
-    density = at["density"][:, 0]
+    density = at['density'][:, 0]
     n = len(t_air)
     alpha_m = (np.arctan2(v_boom[:, 2], v_boom[:, 0]) + errors.vane_bias[0]
                + air_rng.normal(0.0, spec.vane_noise, n))
@@ -340,16 +339,16 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
     dt = np.diff(np.concatenate(([0.0], t_imu)))
     walk = np.cumsum(imu_rng.normal(0.0, 1.0, (m, 3)) * spec.gyro_bias_random_walk
                      * np.sqrt(dt)[:, None], axis=0)
-    gyro = (it["inertial_rates"] + np.asarray(errors.gyro_bias) + walk
+    gyro = (it['inertial_rates'] + np.asarray(errors.gyro_bias) + walk
             + imu_rng.normal(0.0, spec.gyro_noise, (m, 3)))
-    accel = (it["specific_force"] + np.asarray(errors.accel_bias)
+    accel = (it['specific_force'] + np.asarray(errors.accel_bias)
              + imu_rng.normal(0.0, spec.accel_noise, (m, 3)))
     imu = [records.ImuSample(float(t), w, a) for t, w, a in zip(t_imu, gyro, accel)]
 
     # control-surface positions
     t_ctrl = sample_times(spec.controls_rate_hz, t_end, jitter, stamp_rng)
     ct = resample(t_ctrl)
-    surfaces = ct["controls"] + ctrl_rng.normal(0.0, spec.control_noise, (len(t_ctrl), 3))
+    surfaces = ct['controls'] + ctrl_rng.normal(0.0, spec.control_noise, (len(t_ctrl), 3))
     controls = [records.Controls(float(t), *map(float, c)) for t, c in zip(t_ctrl, surfaces)]
 
     # tunnel balance
@@ -358,7 +357,7 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
         t_bal = sample_times(spec.balance_rate_hz, t_end, jitter, stamp_rng)
         bt = resample(t_bal)
         sigma = np.array([spec.balance_force_noise] * 3 + [spec.balance_moment_noise] * 3)
-        measured = bt["coefficients"] + bal_rng.normal(0.0, 1.0, (len(t_bal), 6)) * sigma
+        measured = bt['coefficients'] + bal_rng.normal(0.0, 1.0, (len(t_bal), 6)) * sigma
         balance_records = [records.Coefficients(float(t), c) for t, c in zip(t_bal, measured)]
 
     # truth at exact times
@@ -367,13 +366,13 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
     tt = resample(t_truth)
     names = truth.flow_state_names
     truth_air = [records.AirData(float(t), v, np.zeros((3, 3)))
-                 for t, v in zip(t_truth, tt["velocity"])]
+                 for t, v in zip(t_truth, tt['velocity'])]
     truth_flow = [records.FlowStateTruth(float(t), names, x, xd)
-                  for t, x, xd in zip(t_truth, tt["flow_state"], tt["flow_state_rate"])]
-    truth_coeff = [records.Coefficients(float(t), c) for t, c in zip(t_truth, tt["coefficients"])]
+                  for t, x, xd in zip(t_truth, tt['flow_state'], tt['flow_state_rate'])]
+    truth_coeff = [records.Coefficients(float(t), c) for t, c in zip(t_truth, tt['coefficients'])]
     return SensorStreams(air_data, dynamic_pressure, imu, controls, balance_records,
                          truth_air, truth_flow, truth_coeff, errors, spec)
 
 
-__all__ = ["FLIGHT_SENSORS", "SensorErrors", "SensorSpec", "SensorStreams", "TUNNEL_SENSORS",
-           "air_data_jacobian", "sample_times", "synthesize_sensors"]
+__all__ = ['FLIGHT_SENSORS', 'SensorErrors', 'SensorSpec', 'SensorStreams', 'TUNNEL_SENSORS',
+           'air_data_jacobian', 'sample_times', 'synthesize_sensors']

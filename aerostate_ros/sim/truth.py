@@ -14,10 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-import numpy as np
-
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import COEFFICIENTS
+import numpy as np
 
 
 @dataclass
@@ -70,23 +69,23 @@ class TruthHistory:
     def __post_init__(self):
         n = len(self.t)
         if n < 2 or np.any(np.diff(self.t) <= 0.0):
-            raise AerostateError("truth history: needs at least 2 strictly increasing times")
+            raise AerostateError('truth history: needs at least 2 strictly increasing times')
         for f in fields(self):
-            if f.name in ("t", "flow_state_names"):
+            if f.name in ('t', 'flow_state_names'):
                 continue
             value = np.asarray(getattr(self, f.name), dtype=float)
             if value.shape[0] != n:
-                raise AerostateError(f"truth history: {f.name} has {value.shape[0]} rows, "
-                                     f"expected {n}")
+                raise AerostateError(f'truth history: {f.name} has {value.shape[0]} rows, '
+                                     f'expected {n}')
             setattr(self, f.name, value)
         if self.coefficients.shape != (n, len(COEFFICIENTS)):
-            raise AerostateError("truth history: coefficients must be (N, 6)")
+            raise AerostateError('truth history: coefficients must be (N, 6)')
         if self.flow_state.shape != (n, len(self.flow_state_names)):
-            raise AerostateError("truth history: flow_state columns must match flow_state_names")
+            raise AerostateError('truth history: flow_state columns must match flow_state_names')
         self.flow_state_rate = self.flow_state_rate.reshape(self.flow_state.shape)
 
     @classmethod
-    def from_flight(cls, history) -> "TruthHistory":
+    def from_flight(cls, history) -> 'TruthHistory':
         """The truth of a JSBSim :class:`~aerostate_ros.sim.flight.FlightHistory`.
 
         Thrust acts along +x through the CG: thrust = (T, 0, 0).
@@ -106,7 +105,7 @@ class TruthHistory:
             flow_state_rate=np.column_stack((history.x_dot, history.C_l_vor_dot)),
             coefficients=history.coefficients,
             thrust=np.column_stack((history.thrust, zeros, zeros)),
-            flow_state_names=("x", "C_l_vor"))
+            flow_state_names=('x', 'C_l_vor'))
 
     @property
     def duration(self) -> float:
@@ -119,9 +118,9 @@ class TruthHistory:
     def state(self, name: str) -> np.ndarray:
         """One flow state by name (e.g. ``x``)."""
         if name not in self.flow_state_names:
-            raise AerostateError(f"truth history: no flow state {name!r} "
+            raise AerostateError(f'truth history: no flow state {name!r} '
                                  f"(have {', '.join(self.flow_state_names)})")
         return self.flow_state[:, self.flow_state_names.index(name)]
 
 
-__all__ = ["TruthHistory"]
+__all__ = ['TruthHistory']

@@ -37,18 +37,17 @@ specific force is the reaction to gravity only, f = −g_body (REP-145).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
-from scipy.integrate import solve_ivp
+import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.aircraft import COEFFICIENTS, Aircraft
+from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.model.motions import alpha_rate, angular_frequency
 from aerostate_ros.sim.truth import TruthHistory
+import numpy as np
+from scipy.integrate import solve_ivp
 
 TRUTH_RATE_HZ = 400.0
 STANDARD_GRAVITY = 9.80665          # m/s²
@@ -72,8 +71,8 @@ def body_coefficients(model, alpha, outputs: dict) -> np.ndarray:
             result[..., i] = outputs[name]
         return result
     result[..., 0] = 0.0
-    result[..., 2] = -np.asarray(outputs["C_L"]) / np.cos(alpha)
-    for name in ("C_l", "C_m"):
+    result[..., 2] = -np.asarray(outputs['C_L']) / np.cos(alpha)
+    for name in ('C_l', 'C_m'):
         if name in outputs:
             result[..., COEFFICIENTS.index(name)] = outputs[name]
     return result
@@ -96,7 +95,7 @@ def gravity_reaction(euler) -> np.ndarray:
 def _time_grid(duration: float, rate_hz: float, warm_up_samples: int = 0) -> np.ndarray:
     """Uniform times from −warm_up_samples/rate to ``duration``, with a sample at 0."""
     if not (duration > 0.0 and math.isfinite(duration)):
-        raise AerostateError(f"duration: must be a positive number of seconds, got {duration!r}")
+        raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
     n = int(round(duration * rate_hz))
     return np.arange(-warm_up_samples, n + 1) / rate_hz
 
@@ -244,7 +243,7 @@ def smoothed_piecewise_linear(knot_times, knot_values, width: float, t):
 
     def integral(s):
         s = np.asarray(s, dtype=float)
-        i = np.clip(np.searchsorted(kt, s, side="right") - 1, 0, len(kt) - 2)
+        i = np.clip(np.searchsorted(kt, s, side='right') - 1, 0, len(kt) - 2)
         ds = s - kt[i]
         inside = cumulative[i] + ds * kv[i] + 0.5 * slopes[i] * ds * ds
         before = (s - kt[0]) * kv[0]
@@ -252,7 +251,7 @@ def smoothed_piecewise_linear(knot_times, knot_values, width: float, t):
         return np.where(s < kt[0], before, np.where(s > kt[-1], after, inside))
 
     def slope(s):
-        i = np.searchsorted(kt, s, side="right") - 1
+        i = np.searchsorted(kt, s, side='right') - 1
         inside = (i >= 0) & (i < len(slopes))
         return np.where(inside, slopes[np.clip(i, 0, len(slopes) - 1)], 0.0)
 
@@ -309,20 +308,20 @@ class FreePitchRig:
 
     def scaled_model(self, config: dict, source: str) -> Aircraft:
         scaled = dict(config)
-        reference = dict(config.get("reference", {}))
-        for key, power in (("area_m2", 2), ("chord_m", 1), ("span_m", 1)):
+        reference = dict(config.get('reference', {}))
+        for key, power in (('area_m2', 2), ('chord_m', 1), ('span_m', 1)):
             if isinstance(reference.get(key), (int, float)):
                 reference[key] = reference[key] * self.scale ** power
-        scaled["reference"] = reference
+        scaled['reference'] = reference
         model = build_model(scaled, source=source)
         if not isinstance(model, Aircraft):
-            raise AerostateError(f"{source}: the free-pitch rig needs an aircraft model, "
-                                 f"got {type(model).__name__}")
+            raise AerostateError(f'{source}: the free-pitch rig needs an aircraft model, '
+                                 f'got {type(model).__name__}')
         return model
 
     def trim_elevator(self, model: Aircraft) -> float:
         """δe with C_m^st(α_trim) + C_mδe·δe = 0."""
-        return -float(model.static_outputs(self.trim_alpha)["C_m"]) / model.d["C_mde"]
+        return -float(model.static_outputs(self.trim_alpha)['C_m']) / model.d['C_mde']
 
 
 def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
@@ -345,7 +344,7 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
     def rhs(_, y):
         u = inputs(y[0], y[1])
         flow = y[2:]
-        return np.concatenate(([y[1], moment_scale * model.outputs(flow, u)["C_m"]],
+        return np.concatenate(([y[1], moment_scale * model.outputs(flow, u)['C_m']],
                                model.derivatives(flow, u)))
 
     held = inputs(rig.hold_alpha, 0.0)
@@ -353,10 +352,10 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
     free = t >= rig.release_s
     states = np.tile(y0, (len(t), 1))
     if np.any(free):
-        solution = solve_ivp(rhs, (rig.release_s, t[-1]), y0, method="DOP853",
+        solution = solve_ivp(rhs, (rig.release_s, t[-1]), y0, method='DOP853',
                              t_eval=t[free], rtol=1e-10, atol=1e-12)
         if not solution.success:
-            raise AerostateError(f"free-pitch rig: integration failed ({solution.message})")
+            raise AerostateError(f'free-pitch rig: integration failed ({solution.message})')
         states[free] = solution.y.T
     alpha, q = states[:, 0], states[:, 1]
     n = len(t)
@@ -365,7 +364,7 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
     flow_rate = np.array([model.derivatives(flow[k], all_inputs[k]) for k in range(n)])
     outputs = [model.outputs(flow[k], all_inputs[k]) for k in range(n)]
     coefficients = np.array([[o[name] for name in COEFFICIENTS] for o in outputs])
-    q_dot = np.where(free, moment_scale * coefficients[:, COEFFICIENTS.index("C_m")], 0.0)
+    q_dot = np.where(free, moment_scale * coefficients[:, COEFFICIENTS.index('C_m')], 0.0)
     zeros = np.zeros(n)
     euler = np.column_stack((zeros, alpha, zeros))
     return TruthHistory(
@@ -380,7 +379,7 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
         thrust=np.zeros((n, 3)), flow_state_names=tuple(model.state_names))
 
 
-__all__ = ["FreePitchRig", "RampProgram", "STANDARD_GRAVITY", "TRUTH_RATE_HZ", "airfoil_ramps",
-           "body_coefficients", "forced_pitch_oscillation", "forced_roll_oscillation",
-           "free_pitch_release", "gravity_reaction", "lift_coefficient",
-           "smoothed_piecewise_linear"]
+__all__ = ['FreePitchRig', 'RampProgram', 'STANDARD_GRAVITY', 'TRUTH_RATE_HZ', 'airfoil_ramps',
+           'body_coefficients', 'forced_pitch_oscillation', 'forced_roll_oscillation',
+           'free_pitch_release', 'gravity_reaction', 'lift_coefficient',
+           'smoothed_piecewise_linear']
