@@ -1,4 +1,5 @@
-"""ament_python build of aerostate_ros (same layout as ros2/demos demo_nodes_py).
+"""
+ament_python build of aerostate_ros (same layout as ros2/demos demo_nodes_py).
 
 colcon runs this for `colcon build`; `pip install -e .` uses it for the
 development venv (see Makefile). Executables land in lib/aerostate_ros/
@@ -16,7 +17,7 @@ here = os.path.dirname(os.path.abspath(__file__))
 
 
 def read_version():
-    """The version, read (not imported) from aerostate_ros/__init__.py."""
+    """Return the version, read (not imported) from aerostate_ros/__init__.py."""
     with open(os.path.join(here, package_name, '__init__.py'), encoding='utf-8') as f:
         match = re.search(r'^__version__\s*=\s*[\'"]([^\'"]+)[\'"]', f.read(), re.M)
     if not match:
@@ -31,7 +32,8 @@ def files(pattern):
 
 
 def aircraft_package_data():
-    """JSBSim aircraft definitions under aerostate_ros/sim/aircraft/, as package data.
+    """
+    List the JSBSim aircraft definitions under aerostate_ros/sim/aircraft/, as package data.
 
     Listed explicitly (relative to the aerostate_ros package) so that it works
     whether or not the setuptools in use understands '**' in package_data.

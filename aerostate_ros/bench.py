@@ -1,4 +1,5 @@
-"""Throughput benchmarks: ``python -m aerostate_ros.bench`` (``make bench``).
+"""
+Throughput benchmarks: ``python -m aerostate_ros.bench`` (``make bench``).
 
 A benchmark is a function registered with :func:`benchmark` that takes the
 :class:`Runner` and returns one figure (e.g. model steps per second). Later
@@ -71,9 +72,12 @@ BENCHMARK_MODULES = ('aerostate_ros.estimation.bench', 'aerostate_ros.ros.benchm
 
 def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
               lower_is_better: bool = False, long: bool = False):
-    """Register ``function(runner) -> figure`` under ``name``; a higher figure is better
-    unless ``lower_is_better`` (a latency). ``long`` ones (the soaks: an hour and more) run
-    only with ``--long``."""
+    """
+    Register ``function(runner) -> figure`` under ``name``.
+
+    A higher figure is better unless ``lower_is_better`` (a latency). ``long`` ones (the
+    soaks: an hour and more) run only with ``--long``.
+    """
 
     def register(function):
         if name in BENCHMARKS:
@@ -88,8 +92,11 @@ def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
 
 @dataclass
 class Runner:
-    """What a benchmark gets: the run settings and the timing loop (which keeps, in
-    ``cpu_rates``, the rate per CPU second of each :meth:`rate` call)."""
+    """
+    What a benchmark gets: the run settings and the timing loop.
+
+    The loop keeps, in ``cpu_rates``, the rate per CPU second of each :meth:`rate` call.
+    """
 
     quick: bool = False
     repeats: int = 5
@@ -120,12 +127,12 @@ class Runner:
 
 @lru_cache(maxsize=None)
 def config_model(name: str):
-    """A model from the repository's config/ (e.g. ``generic_fighter``), loaded once."""
+    """Return a model from the repository's config/ (e.g. ``generic_fighter``), loaded once."""
     return load_model(CONFIG_DIR / f'{name}.yaml')
 
 
 def manoeuvre_inputs(airspeed: float, samples: int, dt: float):
-    """A pitch oscillation 10°..50° at 0.5 Hz with sideslip and rates: realistic, varied inputs."""
+    """Return a pitch oscillation 10°..50° at 0.5 Hz with sideslip and rates (varied inputs)."""
     t = np.arange(samples + 1) * dt
     omega = 2.0 * math.pi * 0.5
     alpha = np.radians(30.0 + 20.0 * np.sin(omega * t))
@@ -211,8 +218,11 @@ def _format_figure(value: float) -> str:
 
 
 def format_results(results) -> str:
-    """Table of (Benchmark, figure[, figure per CPU second or None]): name, figure, unit,
-    target, ratio, the CPU-time figure, description."""
+    """
+    Format a table of (Benchmark, figure[, figure per CPU second or None]).
+
+    Columns: name, figure, unit, target, ratio, the CPU-time figure, description.
+    """
     header = (f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6} "
               f"{'on CPU':>10}  what")
     lines = [header, '-' * len(header)]

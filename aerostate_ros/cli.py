@@ -1,4 +1,5 @@
-"""The ``aerostate`` command line: one entry point, one module per subcommand.
+"""
+The ``aerostate`` command line: one entry point, one module per subcommand.
 
 Each module in :mod:`aerostate_ros.commands` exposes ``NAME``, ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``.

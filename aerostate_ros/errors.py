@@ -1,4 +1,5 @@
-"""The one exception type for expected failures.
+"""
+The one exception type for expected failures.
 
 Anything a user can cause (a bad file, a bad configuration value, a bad flag)
 raises :class:`AerostateError` with a one-line message naming what was wrong.
@@ -12,7 +13,8 @@ class AerostateError(Exception):
 
 
 class InvalidInput(AerostateError):
-    """A sensor message or record that cannot be used, with the reason it is counted under.
+    """
+    A sensor message or record that cannot be used, with the reason it is counted under.
 
     ``reason`` is one of :data:`aerostate_ros.estimation.validation.REASONS`
     (e.g. ``"non_finite"``, ``"unknown_frame"``); the message says what was

@@ -1,4 +1,5 @@
-"""Atomic output files: written to a temporary file beside the target, then renamed.
+"""
+Atomic output files: written to a temporary file beside the target, then renamed.
 
 A reader never sees a half-written file, and a failed (or interrupted: the
 removal is in a ``finally``) run leaves no partial output: the temporary
@@ -27,7 +28,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def check_not_input(path, inputs) -> None:
-    """AerostateError if the output ``path`` is one of ``inputs`` (also through a link)."""
+    """Raise AerostateError if the output ``path`` is one of ``inputs`` (also through a link)."""
     path = Path(path)
     for given in inputs:
         if _same_file(path, Path(given)) or path.resolve() == Path(given).resolve():
@@ -35,7 +36,7 @@ def check_not_input(path, inputs) -> None:
 
 
 def _umask() -> int:
-    """The process's umask, read without changing it where Linux shows it."""
+    """Return the process's umask, read without changing it where Linux shows it."""
     try:
         with open('/proc/self/status', encoding='ascii') as status:
             for line in status:
@@ -49,8 +50,11 @@ def _umask() -> int:
 
 
 def _mode_for(path: Path) -> int:
-    """The mode a plain open() would leave ``path`` with: its own if it exists, else 0666
-    less the umask."""
+    """
+    Return the mode a plain open() would leave ``path`` with.
+
+    Its own if it exists, else 0666 less the umask.
+    """
     try:
         return stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
@@ -59,7 +63,8 @@ def _mode_for(path: Path) -> int:
 
 @contextlib.contextmanager
 def atomic_path(path, protect=()):
-    """Yield a temporary path beside ``path``; on success it replaces ``path``.
+    """
+    Yield a temporary path beside ``path``; on success it replaces ``path``.
 
     ``protect``: input files ``path`` must not be (:func:`check_not_input`).
     """
@@ -86,8 +91,11 @@ def atomic_path(path, protect=()):
 
 
 def write_csv(path, columns: dict, comment: str | None = None):
-    """Write equally long columns (name → sequence of numbers) as CSV with a header row;
-    ``comment``, if given, goes before it as ``#`` lines."""
+    """
+    Write equally long columns (name → sequence of numbers) as CSV with a header row.
+
+    ``comment``, if given, goes before it as ``#`` lines.
+    """
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_path(path) as temporary:

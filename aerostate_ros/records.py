@@ -1,4 +1,5 @@
-"""Sensor and truth records of the topic contract, and their ROS messages.
+"""
+Sensor and truth records of the topic contract, and their ROS messages.
 
 The core (estimator, synthesis, identification) works on these plain
 records, in SI units, radians and the body frame FRD (REP-147
@@ -146,9 +147,13 @@ def to_frd(vector, frame_id: str) -> np.ndarray:
 
 
 def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
-    """A message's 3x3 covariance block: finite, no negative variance (all zeros: unknown,
-    as sensor_msgs documents). ``absent_marker``: sensor_msgs/Imu's covariance[0] = -1,
-    "no estimate of this field", which for the rates or specific force means no data."""
+    """
+    Check a message's 3x3 covariance block: finite, no negative variance.
+
+    All zeros means unknown, as sensor_msgs documents. ``absent_marker``: sensor_msgs/Imu's
+    covariance[0] = -1, "no estimate of this field", which for the rates or specific force means no
+    data.
+    """
     if absent_marker and cov[0] == -1.0:
         raise InvalidInput('no_data', f'{what}: covariance[0] = -1 (the sensor marks it absent)')
     if not (all(map(math.isfinite, cov)) and cov[0] >= 0.0 and cov[4] >= 0.0 and cov[8] >= 0.0):
@@ -233,8 +238,12 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
 
 
 def imu_from_msg(msg) -> ImuSample:
-    """Rates and specific force; the orientation (and its covariance) is not used, so a
-    zero or non-finite quaternion does not matter."""
+    """
+    Rates and specific force.
+
+    The orientation (and its covariance) is not used, so a zero or non-finite quaternion
+    does not matter.
+    """
     w, a = msg.angular_velocity, msg.linear_acceleration
     return _imu(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
                 [w.x, w.y, w.z], msg.angular_velocity_covariance,
@@ -274,7 +283,8 @@ def _controls(t, names, positions) -> Controls:
 
 
 def flow_state_to_msg(record: FlowStateTruth, stddev=None, msg=None):
-    """JointState: name per flow state, position = value, velocity = rate, effort = 1σ.
+    """
+    JointState: name per flow state, position = value, velocity = rate, effort = 1σ.
 
     ``msg``: a JointState to fill in place and return (a publisher that sends
     one per estimate reuses it); a new one if None.
@@ -296,7 +306,8 @@ def flow_state_from_msg(msg) -> FlowStateTruth:
 
 
 def coefficients_to_msg(record: Coefficients, msg=None):
-    """WrenchStamped in base_link_frd: force = (C_X, C_Y, C_Z), torque = (C_l, C_m, C_n).
+    """
+    Fill a WrenchStamped in base_link_frd: force = (C_X, C_Y, C_Z), torque = (C_l, C_m, C_n).
 
     ``msg``: a WrenchStamped to fill in place and return; a new one if None.
     """
@@ -414,7 +425,7 @@ def _cdr_string(s: str, pos: int) -> tuple:
 
 
 def _double_sequences(pos: int, counts) -> str:
-    """struct format (after '<') of double sequences of ``counts`` written at ``pos``."""
+    """Return the struct format (after '<') of double sequences of ``counts`` at ``pos``."""
     fmt = ''
     for count in counts:
         pad = -(pos - _CDR_HEADER) % 4
@@ -437,7 +448,7 @@ def _floats(values) -> list:
 
 
 def clock_to_cdr(time_ns: int) -> bytes:
-    """The CDR of a ``rosgraph_msgs/msg/Clock`` at ``time_ns`` (int32 sec, uint32 nanosec)."""
+    """Return the CDR of a ``rosgraph_msgs/msg/Clock`` at ``time_ns`` (int32 sec, uint32 ns)."""
     return _CDR_LITTLE_ENDIAN + _STAMP.pack(*divmod(time_ns, 1_000_000_000))
 
 
@@ -450,7 +461,7 @@ def _wrench_layout(frame_id: str) -> tuple:
 
 
 def coefficients_to_cdr(record: Coefficients) -> bytes:
-    """The CDR of :func:`coefficients_to_msg` ``(record)``."""
+    """Return the CDR of :func:`coefficients_to_msg` ``(record)``."""
     middle, values = _wrench_layout(FRAME_FRD)
     return (_CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle
             + values.pack(*_floats(record.values)))
@@ -471,7 +482,7 @@ def _joint_state_layout(names: tuple, counts: tuple) -> tuple:
 
 
 def flow_state_to_cdr(record: FlowStateTruth, stddev=None) -> bytes:
-    """The CDR of :func:`flow_state_to_msg` ``(record, stddev)``."""
+    """Return the CDR of :func:`flow_state_to_msg` ``(record, stddev)``."""
     effort = [] if stddev is None else _floats(stddev)
     values, rates = _floats(record.values), _floats(record.rates)
     middle, sequences = _joint_state_layout(tuple(record.names),

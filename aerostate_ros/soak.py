@@ -1,4 +1,5 @@
-"""Soak benchmarks: hours of data through the core, minutes through the node (``--long``).
+"""
+Soak benchmarks: hours of data through the core, minutes through the node (``--long``).
 
 ``python -m aerostate_ros.bench --long --only soak_core_memory --only soak_core_drift``
 (and ``soak_node_memory``, ``soak_node_drift``); they are left out of a plain
@@ -55,7 +56,7 @@ DRIFT_TARGET = 1.2
 
 
 def resident_mb(pid: int | str = 'self') -> float:
-    """VmRSS of a process (Linux /proc), MB."""
+    """Return the VmRSS of a process (Linux /proc), MB."""
     with open(f'/proc/{pid}/status') as f:
         for line in f:
             if line.startswith('VmRSS:'):

@@ -1,4 +1,5 @@
-"""Shared test set-up for aerostate_ros.
+"""
+Shared test set-up for aerostate_ros.
 
 Runs before any test module is imported, so the ROS environment below is in
 place before anything imports rclpy:
@@ -45,13 +46,13 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope='session')
 def repo_root():
-    """The repository root (the directory holding package.xml)."""
+    """Return the repository root (the directory holding package.xml)."""
     return REPO_ROOT
 
 
 @pytest.fixture
 def out_dir(tmp_path):
-    """An empty per-test output directory (tmp_path/out)."""
+    """Return an empty per-test output directory (tmp_path/out)."""
     path = tmp_path / 'out'
     path.mkdir()
     return path
@@ -59,7 +60,8 @@ def out_dir(tmp_path):
 
 @pytest.fixture
 def write_yaml(tmp_path):
-    """Write a mapping (or YAML text) to a file under tmp_path; return its Path.
+    """
+    Write a mapping (or YAML text) to a file under tmp_path; return its Path.
 
     ``write_yaml({"a": 1})`` writes tmp_path/config.yaml;
     ``write_yaml(text, name="bad.yaml")`` writes the text verbatim.
@@ -80,7 +82,8 @@ def write_yaml(tmp_path):
 
 @pytest.fixture
 def run_aerostate(tmp_path):
-    """Run the ``aerostate`` CLI in a subprocess of this venv's Python.
+    """
+    Run the ``aerostate`` CLI in a subprocess of this venv's Python.
 
     ``run_aerostate("simulate", "cfg.yaml", cwd=...)`` returns the
     CompletedProcess (text output captured, no exception on non-zero exit).
@@ -110,7 +113,8 @@ def run_aerostate(tmp_path):
 
 @pytest.fixture
 def ros_context():
-    """A fresh, initialised rclpy Context for one test; shut down afterwards.
+    """
+    Yield a fresh, initialised rclpy Context for one test; shut down afterwards.
 
     Destroy any node created on it before the test ends (or let the node
     fixture that uses it do so).

@@ -30,7 +30,7 @@ def bag_data(name: str):
 
 
 def bag_records(name: str, until=None) -> list:
-    """Copies of a bundled bag's input records (up to ``until`` s), safe to mutate."""
+    """Return copies of a bundled bag's input records (up to ``until`` s), safe to mutate."""
     inputs, _ = bag_data(name)
     return [copy.deepcopy(r) for r in inputs if until is None or r.t <= until]
 

@@ -1,4 +1,5 @@
-"""Bag I/O: MCAP files as rosbag2 (Jazzy) writes them, read back three ways.
+"""
+Bag I/O: MCAP files as rosbag2 (Jazzy) writes them, read back three ways.
 
 Real files only. A bag with every message type the project records is written
 once per module and read with our BagReader, with rosbags' AnyReader (which
@@ -49,7 +50,8 @@ TOPICS = {
     '/clock': 'rosgraph_msgs/msg/Clock',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
-METADATA = {'preset': 'f16_pitch_ramp', 'seed': '42', 'configuration': 'a: 1\nb: [2, 3]\n', 'version': '0.1.0'}
+METADATA = {'preset': 'f16_pitch_ramp', 'seed': '42',
+            'configuration': 'a: 1\nb: [2, 3]\n', 'version': '0.1.0'}
 
 
 def stamp(ns):
@@ -201,10 +203,12 @@ def test_layout_matches_rosbag2(sample):
             assert (profiles[0]['reliability'], profiles[0]['depth']) == want
             pkg, _, name = TOPICS[topic].split('/')
             with open(msgdefs._interface_file(pkg, name, '.json')) as jf:
-                assert channel.metadata['topic_type_hash'] == json.load(jf)['type_hashes'][0]['hash_string']
+                expected_hash = json.load(jf)['type_hashes'][0]['hash_string']
+                assert channel.metadata['topic_type_hash'] == expected_hash
         stats = summary.statistics
         assert stats.message_count == len(expected)
-        assert summary.chunk_indexes and all(c.compression == 'zstd' for c in summary.chunk_indexes)
+        assert summary.chunk_indexes and all(
+            c.compression == 'zstd' for c in summary.chunk_indexes)
         # the project metadata record
         records = {m.name: m.metadata for m in reader.iter_metadata()}
         assert records == {'aerostate': METADATA}
@@ -255,7 +259,7 @@ def test_dependency_parse_agrees_with_rosbag2_regex():
 
 
 def test_canonical_cdr_is_what_rosbags_serializes():
-    """rclpy's bytes, cut to length with zero padding, equal an independent CDR encoder's."""
+    """Check rclpy's bytes, cut to length, zero-padded, against an independent CDR encoder."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
     samples = [m for i in (0, 7) for _, m, _ in make_messages(i)]
     samples += [JointState(), Empty(), String(data='abc'), JointState(name=['a'], effort=[1.0])]
@@ -265,7 +269,8 @@ def test_canonical_cdr_is_what_rosbags_serializes():
         data = canonical_cdr(raw, type(msg))
         assert len(data) <= len(raw)
         assert deserialize_message(data, type(msg)) == msg
-        assert typestore.serialize_cdr(typestore.deserialize_cdr(data, type_name), type_name) == data
+        assert typestore.serialize_cdr(
+            typestore.deserialize_cdr(data, type_name), type_name) == data
 
 
 def test_same_messages_give_the_same_file(tmp_path):
@@ -290,12 +295,17 @@ def test_own_reader_round_trip(sample):
         only = list(bag.messages(topics=['/clock', '/diagnostics']))
         assert {t for t, _, _ in only} == {'/clock', '/diagnostics'}
         assert len(only) == N + len(range(0, N, 5))
-        bag.require({'/imu': 'sensor_msgs/msg/Imu', '/clock': Clock, '/wrench': 'geometry_msgs/WrenchStamped'})
+        bag.require({'/imu': 'sensor_msgs/msg/Imu', '/clock': Clock,
+                    '/wrench': 'geometry_msgs/WrenchStamped'})
 
 
 def test_raw_read_and_serialized_write_give_the_same_file(sample, tmp_path):
-    """messages(raw=True) gives the stored CDR; write_serialized() of rclpy's (padded,
-    garbage-carrying) bytes stores what write() of the message stores."""
+    """
+    messages(raw=True) gives the stored CDR.
+
+    Write_serialized() of rclpy's (padded, garbage-carrying) bytes stores what write() of
+    the message stores.
+    """
     path, expected = sample
     with BagReader(path) as bag:
         raw = list(bag.messages(raw=True))
@@ -321,8 +331,12 @@ def test_raw_read_and_serialized_write_give_the_same_file(sample, tmp_path):
     ('random', mcap_io.DEFAULT_CHUNK_SIZE),     # one chunk: its messages sorted
 ])
 def test_read_order_is_mcaps_log_time_order(tmp_path, order, chunk_size):
-    """Chunks in time order are sorted one by one; the result equals mcap's heap merge,
-    as does the merge used when chunks overlap in time."""
+    """
+    Chunks in time order are sorted one by one.
+
+    The result equals mcap's heap merge, as does the merge used when chunks overlap in
+    time.
+    """
     rng = random.Random(7)
     path = tmp_path / f'{order}.mcap'
     with BagWriter(path, chunk_size=chunk_size) as bag:
@@ -377,7 +391,8 @@ def test_require_names_missing_topic_and_wrong_type(sample):
     assert_one_line_error(excinfo, path, 'missing topic /airdata', 'sensor_msgs/msg/FluidPressure')
     with pytest.raises(AerostateError) as excinfo:
         bag.require({'/imu': 'sensor_msgs/msg/MagneticField'})
-    assert_one_line_error(excinfo, path, '/imu', 'sensor_msgs/msg/Imu', 'sensor_msgs/msg/MagneticField')
+    assert_one_line_error(excinfo, path, '/imu', 'sensor_msgs/msg/Imu',
+                          'sensor_msgs/msg/MagneticField')
 
 
 # -- bad input files ---------------------------------------------------------
@@ -424,7 +439,7 @@ def test_unsupported_message_encoding(tmp_path):
 
 @pytest.fixture(scope='module')
 def chunked(tmp_path_factory):
-    """A bag with many small chunks (so a cut leaves whole chunks before it)."""
+    """Return a bag with many small chunks (so a cut leaves whole chunks before it)."""
     path = tmp_path_factory.mktemp('chunked') / 'chunked.mcap'
     expected = write_sample_bag(str(path), chunk_size=4096, n=60)
     return str(path), expected
@@ -444,7 +459,8 @@ def test_salvage_reads_up_to_the_damage(chunked, tmp_path):
     path, expected = chunked
     data = Path(path).read_bytes()
     with open(path, 'rb') as f:
-        chunk_starts = sorted(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
+        chunk_starts = sorted(c.chunk_start_offset
+                              for c in make_reader(f).get_summary().chunk_indexes)
     assert len(chunk_starts) > 10
     # cut in the middle of the 9th chunk: the first eight survive whole (the
     # first few hold the schema and channel records)
@@ -492,10 +508,11 @@ def test_corrupt_chunk_with_intact_summary(chunked, tmp_path):
     path, expected = chunked
     data = bytearray(Path(path).read_bytes())
     with open(path, 'rb') as f:
-        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
     bad = chunks[2]
     middle = bad.chunk_start_offset + bad.chunk_length // 2
-    data[middle : middle + 16] = bytes(16)
+    data[middle: middle + 16] = bytes(16)
     broken = tmp_path / 'broken.mcap'
     broken.write_bytes(bytes(data))
 
@@ -578,9 +595,12 @@ def _record_or_reason(convert, arg):
 
 
 def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
-    """The node's raw-subscription path (records.*_from_cdr) gives the records, or the
-    rejection reasons, of the message path: bundled-bag messages, FLU frames, bad values,
-    an odd frame_id length, little- and big-endian CDR (rosbags writes the latter)."""
+    """
+    The node's raw-subscription path gives the records, or rejections, of the message path.
+
+    The raw path is records.*_from_cdr. Cases: bundled-bag messages, FLU frames, bad values, an odd
+    frame_id length, little- and big-endian CDR (rosbags writes the latter).
+    """
     typestore = get_typestore(Stores.ROS2_JAZZY)
     from_msg = {records.TOPIC_AIR_DATA: records.air_data_from_msg,
                 records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
@@ -617,12 +637,12 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     reasons = set()
     for topic, msg in cases:
         expected = _record_or_reason(from_msg[topic], msg)
-        reasons.add(expected if not expected.startswith(('AirData', 'Imu', 'Dyn', 'Con')) else 'ok')
+        is_record = expected.startswith(('AirData', 'Imu', 'Dyn', 'Con'))
+        reasons.add('ok' if is_record else expected)
         little = serialize_message(msg)
         type_name = records.TOPIC_TYPES[topic]
-        big = bytes(typestore.serialize_cdr(typestore.deserialize_cdr(canonical_cdr(little, type(msg)),
-                                                                type_name),
-                                      type_name, little_endian=False))
+        decoded = typestore.deserialize_cdr(canonical_cdr(little, type(msg)), type_name)
+        big = bytes(typestore.serialize_cdr(decoded, type_name, little_endian=False))
         assert big[1] == 0
         for data in (little, big):
             assert _record_or_reason(records.FROM_CDR[topic], data) == expected, (topic, msg)
@@ -633,8 +653,12 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
 
 
 def test_estimates_to_cdr_are_the_bytes_rclpy_serializes():
-    """The node's published bytes (records.*_to_cdr) are rclpy's serialization of the filled
-    message, cut to length with zero padding; rclpy reads them back to the same message."""
+    """
+    The node's published bytes (records.*_to_cdr) are rclpy's serialization of the message.
+
+    They are the filled message cut to length with zero padding; rclpy reads them back to the same
+    message.
+    """
     values = np.array([0.1, -0.2, 3.0, math.nan, 1e-300, -7.0])
     for t in (0.0, 12.345678901, 1_700_000_000.5):
         record = records.Coefficients(t, values)

@@ -11,7 +11,7 @@ def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
     out = capsys.readouterr().out
     assert 'machine:' in out and 'python:' in out and 'date:' in out
     for name, unit in (('separation_step', 'steps/s'), ('aircraft_outputs', 'evals/s')):
-        row = re.search(rf"^{name}\s+([\d,.]+)\s+{re.escape(unit)}", out, re.MULTILINE)
+        row = re.search(rf'^{name}\s+([\d,.]+)\s+{re.escape(unit)}', out, re.MULTILINE)
         assert row, out
         assert float(row.group(1).replace(',', '')) > 0.0
     assert 'aircraft_step' not in out
@@ -21,7 +21,7 @@ def test_every_registered_benchmark_runs_quickly(capsys):
     assert bench.main(['--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
     for name, registered in bench.BENCHMARKS.items():
-        found = re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE)
+        found = re.search(rf'^{name}\s+[\d,.]+\s', out, re.MULTILINE)
         assert bool(found) != registered.long, name       # the soaks only with --long
 
 

@@ -32,8 +32,9 @@ def run(argv, capsys):
 
 def test_simulate_harmonic_writes_the_model_response(configs, out_dir, capsys):
     out = out_dir / 'harmonic.csv'
-    code, _, err = run(['simulate', configs['naca0015'], '--motion', 'harmonic', '--alpha0-deg', 14,
-                        '--amplitude-deg', 4, '--reduced-frequency', 0.1, '--cycles', 2,
+    code, _, err = run(['simulate', configs['naca0015'], '--motion', 'harmonic',
+                        '--alpha0-deg', 14, '--amplitude-deg', 4, '--reduced-frequency', 0.1,
+                        '--cycles', 2,
                         '--csv', out], capsys)
     assert code == 0, err
     header, columns = read_csv(out)
@@ -43,7 +44,8 @@ def test_simulate_harmonic_writes_the_model_response(configs, out_dir, capsys):
     t = columns['t_s']
     assert t[-1] == pytest.approx(2 * 2 * math.pi / omega)
     np.testing.assert_allclose(columns['alpha_deg'], 14 + 4 * np.sin(omega * t), atol=1e-8)
-    np.testing.assert_allclose(columns['alpha_dot_deg_s'], 4 * omega * np.cos(omega * t), atol=1e-7)
+    np.testing.assert_allclose(columns['alpha_dot_deg_s'], 4 * omega * np.cos(omega * t),
+                               atol=1e-7)
     # Default sampling: at least 50 samples per c/V.
     assert np.diff(t).max() <= 0.55 / 14.0 / 50 * (1 + 1e-9)
     assert 0.0 <= columns['x'].min() and columns['x'].max() <= 1.0
@@ -60,7 +62,11 @@ def test_simulate_harmonic_writes_the_model_response(configs, out_dir, capsys):
 
 
 def test_simulate_default_ramp_with_plot(configs, out_dir, capsys):
-    """The `make demo` command: `simulate config/naca0015.yaml --motion ramp`, defaults 0 → 30° at 0.02."""
+    """
+    The `make demo` command: `simulate config/naca0015.yaml --motion ramp`.
+
+    Defaults: 0 → 30° at 0.02.
+    """
     csv_path, png_path = out_dir / 'ramp.csv', out_dir / 'ramp.png'
     code, out, err = run(['simulate', configs['naca0015'], '--motion', 'ramp', '--csv', csv_path,
                           '--plot', png_path], capsys)
@@ -95,7 +101,8 @@ def test_simulate_roll_harmonic(configs, out_dir, capsys):
                         '--csv', out, '--plot', png], capsys)
     assert code == 0, err
     header, columns = read_csv(out)
-    assert header == ['t_s', 'alpha_deg', 'phi_deg', 'beta_deg', 'p_deg_s', 'x_l', 'x_r', 'C_L', 'C_l']
+    assert header == ['t_s', 'alpha_deg', 'phi_deg',
+                      'beta_deg', 'p_deg_s', 'x_l', 'x_r', 'C_L', 'C_l']
     omega = 0.061 * 30.0 / 0.225                   # k = ω·b/V
     t = columns['t_s']
     np.testing.assert_allclose(columns['phi_deg'], 5 * np.sin(omega * t), atol=1e-7)
@@ -129,7 +136,8 @@ def test_derivatives_csv_equals_the_analytic_method(configs, out_dir, capsys, na
     expected = []
     for angle in angles:
         for k in frequencies:
-            kwargs = {} if method.startswith('roll') or coefficient is None else {'output': coefficient}
+            plain = method.startswith('roll') or coefficient is None
+            kwargs = {} if plain else {'output': coefficient}
             expected.append((angle, k, *getattr(model, method)(angle * DEG, k, **kwargs)))
     np.testing.assert_allclose(np.column_stack([columns[h] for h in header]), expected,
                                rtol=1e-9, atol=1e-12)
@@ -140,7 +148,8 @@ def test_derivatives_csv_equals_the_analytic_method(configs, out_dir, capsys, na
     (['simulate', 'missing.yaml', '--motion', 'ramp', '--csv', '{out}/a.csv'],
      'missing.yaml: configuration file not found'),
     (['derivatives', '{naca0015}', '--alpha-deg', '40', '--reduced-frequency', '0.1',
-      '--csv', '{out}/d.csv'], "--alpha-deg: 40 deg is outside the configuration's tables [0, 30] deg"),
+      '--csv', '{out}/d.csv'],
+     "--alpha-deg: 40 deg is outside the configuration's tables [0, 30] deg"),
     (['derivatives', '{zero_x0}', '--alpha-deg', '25', '--reduced-frequency', '0.1',
       '--csv', '{out}/d.csv'], 'x0 = 0 at alpha = 25.0 deg, where ∂C_L/∂x of Eq. 4 is unbounded'),
     (['derivatives', '{naca0015}', '--alpha-deg', '10,x', '--reduced-frequency', '0.1',
@@ -148,26 +157,31 @@ def test_derivatives_csv_equals_the_analytic_method(configs, out_dir, capsys, na
     (['derivatives', '{naca0015}', '--alpha-deg', '10', '--reduced-frequency', '-0.1',
       '--csv', '{out}/d.csv'], '--reduced-frequency: must not be negative'),
     (['derivatives', '{naca0015}', '--alpha-deg', '10', '--reduced-frequency', '0.1',
-      '--coefficient', 'C_Z', '--csv', '{out}/d.csv'], '--coefficient: naca0015 outputs C_L, C_m, not C_Z'),
+      '--coefficient', 'C_Z', '--csv', '{out}/d.csv'],
+     '--coefficient: naca0015 outputs C_L, C_m, not C_Z'),
     (['derivatives', '{generic_fighter}', '--alpha-deg', '10', '--reduced-frequency', '0.1',
       '--coefficient', 'C_l', '--csv', '{out}/d.csv'], 'linearizes C_Z or C_m, not C_l'),
-    (['simulate', '{naca0015}', '--motion', 'harmonic', '--alpha0-deg', '28', '--amplitude-deg', '5',
-      '--reduced-frequency', '0.1', '--csv', '{out}/a.csv'], "outside the configuration's tables"),
+    (['simulate', '{naca0015}', '--motion', 'harmonic', '--alpha0-deg', '28',
+      '--amplitude-deg', '5', '--reduced-frequency', '0.1', '--csv', '{out}/a.csv'],
+     "outside the configuration's tables"),
     (['simulate', '{naca0015}', '--motion', 'harmonic', '--alpha0-deg', '10',
       '--csv', '{out}/a.csv'], '--amplitude-deg: required with --motion harmonic'),
     (['simulate', '{naca0015}', '--motion', 'ramp', '--rate', '-0.02', '--csv', '{out}/a.csv'],
      '--rate: must be non-zero with the sign of the ramp'),
     (['simulate', '{naca0015}', '--motion', 'ramp', '--cycles', '3', '--csv', '{out}/a.csv'],
      '--cycles: does not apply to --motion ramp'),
-    (['simulate', '{naca0015}', '--motion', 'roll-harmonic', '--alpha0-deg', '10', '--amplitude-deg',
-      '3', '--reduced-frequency', '0.1', '--csv', '{out}/a.csv'], 'needs a delta-wing configuration'),
+    (['simulate', '{naca0015}', '--motion', 'roll-harmonic', '--alpha0-deg', '10',
+      '--amplitude-deg', '3', '--reduced-frequency', '0.1', '--csv', '{out}/a.csv'],
+     'needs a delta-wing configuration'),
     (['simulate', '{naca0015}', '--motion', 'ramp', '--airspeed', '0', '--csv', '{out}/a.csv'],
      '--airspeed: must be positive'),
     (['simulate', '{naca0015}', '--motion', 'ramp', '--csv', '{out}/no/such/dir/a.csv'],
      'does not exist'),
-    (['simulate', '{naca0015}', '--motion', 'ramp', '--csv', '{out}/a.csv', '--plot', '{out}/a.svg'],
+    (['simulate', '{naca0015}', '--motion', 'ramp', '--csv', '{out}/a.csv',
+      '--plot', '{out}/a.svg'],
      '--plot: must name a .png file'),
-    (['simulate', '{naca0015}', '--motion', 'ramp', '--sample-rate', '1e9', '--csv', '{out}/a.csv'],
+    (['simulate', '{naca0015}', '--motion', 'ramp', '--sample-rate', '1e9',
+      '--csv', '{out}/a.csv'],
      'use a lower sample rate'),
     (['simulate', '{bad}', '--motion', 'ramp', '--csv', '{out}/a.csv'],
      'flow_state.tau1: must be positive, got -1'),

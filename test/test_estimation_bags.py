@@ -1,4 +1,5 @@
-"""Accuracy of the estimator on the bundled flight bags, and that the bounds catch a broken filter.
+"""
+Accuracy of the estimator on the bundled flight bags, and that the bounds catch a broken filter.
 
 The bounds are looser than the issue's targets (which the benchmark
 reports: x RMSE ≤ 0.03 pitch-up / 0.05 every bag, dynamic C_Z and C_m
@@ -78,11 +79,13 @@ def test_dynamic_segments_beat_quasi_steady(figures, name):
 
 
 def _run_with_events(repo_root, name, settings, shift=False, air_data_gap=False):
-    """The estimator (keep_history) over a bundled bag with run-time settings changed at a
-    quarter and three quarters, a reset halfway and, with ``shift``, the accelerometer's z
-    off by 3 m/s² for a tenth of the run (a sustained C_Z shift, so restarts) and, with
-    ``air_data_gap``, no air data for 2 % of it (predict-only steps); (estimator, estimates,
-    truth)."""
+    """
+    Return (estimator, estimates, truth) of the estimator (keep_history) over a bundled bag.
+
+    Run-time settings are changed at a quarter and three quarters, a reset halfway and, with
+    ``shift``, the accelerometer's z off by 3 m/s² for a tenth of the run (a sustained C_Z shift,
+    so restarts) and, with ``air_data_gap``, no air data for 2 % of it (predict-only steps).
+    """
     import dataclasses
 
     from aerostate_ros import records
@@ -119,10 +122,13 @@ def _run_with_events(repo_root, name, settings, shift=False, air_data_gap=False)
                                               ('aileron_doublet', False, True),
                                               ('pitch_up_90', True, True)])
 def test_the_smoother_pass_at_scale_1_repeats_the_online_run(repo_root, name, tau, shift):
-    """FlowStateFilter.rerun replays the recorded starts, predictions, updates and restarts,
-    each with the settings it had: at scale 1 it gives the online means and 1-sigmas (and
-    online tau1, tau2) bit for bit, through run-time settings changes, a reset and accepted
-    shifts; at the packaged scale (0.1) it is another run."""
+    """
+    FlowStateFilter.rerun replays the recorded steps, each with the settings it had.
+
+    The steps are the recorded starts, predictions, updates and restarts. At scale 1 it gives the
+    online means and 1-sigmas (and online tau1, tau2) bit for bit, through run-time settings
+    changes, a reset and accepted shifts; at the packaged scale (0.1) it is another run.
+    """
     settings = load_settings()
     if tau:
         settings = settings.with_changes(tau_online_std=0.3, tau_online_random_walk=0.01)
@@ -145,11 +151,14 @@ def test_the_smoother_pass_at_scale_1_repeats_the_online_run(repo_root, name, ta
 
 
 def test_the_packaged_smoother_pass_beats_the_rts_over_the_online_run(repo_root):
-    """On the aileron doublet (with a reset and settings changes) the RTS over the online
-    run itself (scale 1) is worse than the filter, the packaged pass (0.1) better; a second
-    run that diverges on its own (a millionfold process noise: x's 1-sigma above 1 in the
-    predict-only steps of an air-data gap) starts again as the estimator would, or, without
-    a restart, says so."""
+    """
+    On the aileron doublet the packaged smoother pass beats the RTS over the online run.
+
+    With a reset and settings changes, the RTS over the online run itself (scale 1) is worse than
+    the filter, the packaged pass (0.1) better; a second run that diverges on its own (a
+    millionfold process noise: x's 1-sigma above 1 in the predict-only steps of an air-data gap)
+    starts again as the estimator would, or, without a restart, says so.
+    """
     from aerostate_ros.estimation.smoother import rts_smooth
 
     estimator, estimates, truth = _run_with_events(repo_root, 'aileron_doublet',
@@ -241,9 +250,12 @@ def test_cli_replay_direct_writes_csv_plot_and_summary(repo_root, run_aerostate,
 
 
 def test_cli_replay_of_a_tunnel_bag_says_that_its_estimates_mean_nothing(repo_root,
-                                                                          run_aerostate, tmp_path):
-    """A sting-mounted model's IMU measures no aerodynamic load: the replay still runs (the
-    node/direct comparison uses such bags) but says so in one line."""
+                                                                         run_aerostate, tmp_path):
+    """
+    A sting-mounted model's IMU measures no aerodynamic load: the replay says so.
+
+    The replay still runs (the node/direct comparison uses such bags) but says so in one line.
+    """
     proc = run_aerostate('replay', bag_path(repo_root, 'tunnel_free_pitch'), '--direct',
                          '--csv', tmp_path / 'out.csv')
     assert proc.returncode == 0, proc.stderr

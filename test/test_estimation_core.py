@@ -81,10 +81,10 @@ def test_angular_acceleration_fit_has_no_lag_on_quadratics_and_its_stated_noise(
 
 def test_moment_equations_against_numpy(fighter):
     extractor = CoefficientExtractor(fighter)
-    I = fighter.mass.inertia
+    inertia = fighter.mass.inertia
     w = np.array([0.4, -0.7, 0.2])
     wdot = np.array([1.5, 0.3, -0.8])
-    expected = I @ wdot + np.cross(w, I @ w)
+    expected = inertia @ wdot + np.cross(w, inertia @ w)
     assert np.allclose(extractor.moments(w, wdot), expected, rtol=1e-12)
     qbar = 5000.0
     c = extractor.measure(qbar, np.array([1.0, 2.0, -30.0]), w, wdot)
@@ -164,8 +164,12 @@ def test_settings_noise_reaches_the_tracker():
 
 
 def test_divergence_names_non_finite_and_indefinite_states(fighter):
-    """The health check after every step: a NaN or ±inf anywhere in the mean or the
-    covariance, a covariance that is not positive definite, or x's 1σ above 1."""
+    """
+    The health check after every step names non-finite and indefinite states.
+
+    A NaN or ±inf anywhere in the mean or the covariance, a covariance that is not positive
+    definite, or x's 1σ above 1.
+    """
     noise = ProcessNoise(fighter, [1e-5, 1e-4], 0.01, 0.5)
     filt = FlowStateFilter(fighter, ('C_Z', 'C_l'), noise, [1e-3, 1e-4], gate=5.0)
     filt.initialize([0.9, 0.0], [0.01, 0.01], [0.01, 0.001])

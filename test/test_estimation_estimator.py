@@ -1,4 +1,4 @@
-"""FlowStateEstimator's behaviour on real bag records: ordering, staleness, gating, reset, settings."""
+"""FlowStateEstimator on real bag records: ordering, staleness, gating, reset, settings."""
 
 import copy
 import math
@@ -19,7 +19,7 @@ def fighter(repo_root):
 
 @pytest.fixture(scope='module')
 def doublet_records(repo_root):
-    """The first 3 s of the elevator doublet's sensor records, in bag order."""
+    """Return the first 3 s of the elevator doublet's sensor records, in bag order."""
     inputs, _ = read_bag(repo_root / 'bags' / 'elevator_doublet.mcap')
     return [r for r in inputs if r.t <= 3.0]
 

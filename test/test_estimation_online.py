@@ -1,5 +1,9 @@
-"""Online identification of τ1 and τ2 (``tau_online_std`` > 0): the augmented step's
-sensitivities against finite differences, and convergence on the pitch-up bags (issue 6)."""
+"""
+Online identification of τ1 and τ2 (``tau_online_std`` > 0).
+
+The augmented step's sensitivities against finite differences, and convergence on the pitch-up
+bags.
+"""
 
 import math
 

@@ -1,4 +1,4 @@
-"""EstimatorSettings: the packaged file is complete, every bad value is named, metadata drives the node."""
+"""EstimatorSettings: the packaged file complete, bad values named, metadata drives the node."""
 
 import math
 

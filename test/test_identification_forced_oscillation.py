@@ -103,7 +103,8 @@ def test_roll_fit_recovers_tau1_and_roll_gain_with_eq12(wind_wing, repo_root, ru
     rows[:, 3] = _noisy(rows[:, 3], rng)
     csv = tmp_path / 'roll.csv'
     rows[:, 0] = np.degrees(rows[:, 0])
-    np.savetxt(csv, rows, delimiter=',', header='alpha_deg,reduced_frequency,in_phase,out_of_phase',
+    np.savetxt(csv, rows, delimiter=',',
+               header='alpha_deg,reduced_frequency,in_phase,out_of_phase',
                comments='', fmt='%.10g')
     out = tmp_path / 'roll_fit.yaml'
     done = run_aerostate('identify-fo', csv, '--out', out, '--coefficient', 'C_l',

@@ -1,4 +1,5 @@
-"""Output-error identification (`aerostate identify`) on freshly synthesized bags.
+"""
+Output-error identification (`aerostate identify`) on freshly synthesized bags.
 
 The bags are synthesized here with a seed that is not bundled in bags/, with
 the default sensor noise; the fit starts 40% off every parameter.
@@ -74,7 +75,8 @@ def test_fit_from_40_percent_off_meets_the_issue_targets(identified, fresh_bags)
     for name, tolerance in TOLERANCE.items():
         assert abs(fitted[name]['estimate'] / TRUTH[name] - 1.0) < tolerance, (name, fitted[name])
         assert fitted[name]['start'] != pytest.approx(TRUTH[name], rel=0.25)
-    # interval coverage is the calibration benchmark's job (python -m ...identification.calibration)
+    # interval coverage is the calibration benchmark's job
+    # (python -m aerostate_ros.identification.calibration)
     assert all(fitted[name]['standard_error'] > 0.0 for name in TRUTH)
     # the identification block records estimates to 6 significant digits
     assert model.flow.tau1 == pytest.approx(fitted['tau1']['estimate'], rel=1e-5)
@@ -107,9 +109,11 @@ def test_sensor_biases_are_recovered(identified, fresh_bags):
 
 def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identified, tmp_path,
                                                                         repo_root):
-    """Issue 6's prediction check on a held-out maneuver: the x RMSE of the estimator on
-    this seed's pitch_up_90 with the fitted configuration within 10% of the one with the true
-    configuration (measured 1.073 on this seed).
+    """
+    The estimator with the fitted configuration predicts a held-out maneuver.
+
+    The x RMSE of the estimator on this seed's pitch_up_90 with the fitted configuration is within
+    10% of the one with the true configuration (measured 1.073 on this seed).
 
     Over 20 seeds the calibration
     (``python -m aerostate_ros.identification.calibration --prediction``) has
@@ -143,7 +147,8 @@ def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root
 def test_bad_input_is_one_line_error(run_aerostate, repo_root, tmp_path, fresh_bags, args,
                                      message):
     args = tuple(str(repo_root / 'config' / a) if a.endswith('.yaml') else a for a in args)
-    done = run_aerostate('identify', fresh_bags['pitch_up_60'], '--out', tmp_path / 'f.yaml', *args)
+    done = run_aerostate('identify', fresh_bags['pitch_up_60'],
+                         '--out', tmp_path / 'f.yaml', *args)
     assert done.returncode == 2
     assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1
 

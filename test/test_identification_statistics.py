@@ -1,4 +1,5 @@
-"""Standard errors from the Jacobian: white residuals and the Newey–West sandwich.
+"""
+Standard errors from the Jacobian: white residuals and the Newey–West sandwich.
 
 A fit y = a + b·sin(2πt) through correlated noise (white noise averaged
 over 5 samples, like the reduction's 0.1 s smoothing at the 50 Hz fit rate)

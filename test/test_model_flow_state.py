@@ -1,4 +1,5 @@
-"""The flow-state variable x and its ODE (Goman & Khrabrov 1994, Eq. 3).
+"""
+The flow-state variable x and its ODE (Goman & Khrabrov 1994, Eq. 3).
 
 Tables (PCHIP, no overshoot, derivatives), the smooth x0 form, the
 conversion of τ from c/V to seconds, x staying in [0, 1], and the exact
@@ -169,7 +170,11 @@ def test_flow_states_stay_in_unit_interval(repo_root, samples, dt, x_start):
 # --- the exact discretization ------------------------------------------------
 
 def smooth_random_motion(seed, mean, span, top_frequency_hz, components=4):
-    """α(t) = mean + Σ a_i·sin(2π f_i t + φ_i), Σ a_i = span, f_i ≤ top; returns (α, α̇, α̈, α⃛)."""
+    """
+    Return (α, α̇, α̈, α⃛) of a sum of sines.
+
+    α(t) = mean + Σ a_i·sin(2π f_i t + φ_i), Σ a_i = span, f_i ≤ top.
+    """
     rng = np.random.default_rng(seed)
     f = 2 * np.pi * rng.uniform(0.2, 1.0, components) * top_frequency_hz
     phase = rng.uniform(0.0, 2 * np.pi, components)
@@ -200,7 +205,8 @@ def motion_inputs(times, alpha, alpha_dot, airspeed, beta=None):
 ])
 def test_step_is_exact_under_first_order_hold_of_the_target(repo_root, name, airspeed,
                                                             mean_deg, span_deg):
-    """Against solve_ivp (rtol 1e-9) of τ·ẋ + x = y(t), y linear between the samples' targets.
+    """
+    Against solve_ivp (rtol 1e-9) of τ·ẋ + x = y(t), y linear between the samples' targets.
 
     The step is exact for that forcing, so the sample interval is deliberately
     coarse (half a relaxation time) and the agreement is still ≤ 1e-6.
@@ -234,7 +240,8 @@ def continuous_reference(model, times, alpha, alpha_dot, airspeed):
 
 
 def test_step_converges_with_order_two_to_the_continuous_ode(repo_root):
-    """With the target only sampled, the hold's interpolation error makes the step O(h²).
+    """
+    With the target only sampled, the hold's interpolation error makes the step O(h²).
 
     The NACA 0015 in its tunnel (V = 14 m/s, c/V = 39 ms) through a smooth α(t)
     across the separation range; sample rates 1–8 kHz.
@@ -254,7 +261,8 @@ def test_step_converges_with_order_two_to_the_continuous_ode(repo_root):
 
 
 def test_step_at_the_filter_rate_against_the_continuous_ode(repo_root):
-    """The aircraft at the estimator's 200 Hz IMU rate (V = 100 m/s, c̄/V = 34.5 ms, h = 0.145 c̄/V).
+    """
+    The aircraft at the estimator's 200 Hz IMU rate (V = 100 m/s, c̄/V = 34.5 ms, h = 0.145 c̄/V).
 
     The state error is bounded by the hold's interpolation error of the
     target y(t) = x0(α − τ2·α̇): the relaxation has unit DC gain and a

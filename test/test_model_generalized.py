@@ -1,4 +1,5 @@
-"""The generalized flow-state models (Goman & Khrabrov 1994, Conclusion).
+"""
+The generalized flow-state models (Goman & Khrabrov 1994, Conclusion).
 
 GeneralizedSeparation: x0(α − τ2·α̇ − τq·q) reduces to Eq. 3 at τq = 0 and
 its exact step agrees with solve_ivp. BistableSeparation: equilibria,
@@ -117,7 +118,7 @@ def test_in_pitch_oscillation_tau_q_adds_to_tau2_and_in_plunge_it_is_inert(fight
 
 
 def _rate_history(general, dt, duration=6.0):
-    """Inputs sampled from an arbitrary α(t), q(t); α̇ from the samples, as a sensor gives it."""
+    """Return inputs sampled from an arbitrary α(t), q(t); α̇ from the samples, as sensed."""
     times = np.arange(0.0, duration + dt / 2, dt)
     alpha = np.radians(28.0 + 10.0 * np.sin(1.3 * times) + 4.0 * np.sin(3.7 * times + 0.4))
     q = 0.5 * np.sin(2.1 * times) + 0.2 * np.cos(5.3 * times)
@@ -267,7 +268,8 @@ def jump_angle(alpha, x):
 
 
 def test_static_hysteresis_loop_jumps_at_the_fold_angles(bistable, fighter):
-    """Slow sweeps follow each branch to its fold; the jump delay → 0 as rate^(2/3).
+    """
+    Slow sweeps follow each branch to its fold; the jump delay → 0 as rate^(2/3).
 
     Passing a saddle-node at a slow rate μ delays the jump by Δα ∝ μ^(2/3);
     two rates give the extrapolated fold, compared with the closed form.
@@ -314,7 +316,7 @@ def test_slow_sweeps_trace_the_two_stable_branches(bistable):
     cz_down = np.interp(mid, alpha_down[::-1], out_down['C_Z'][::-1])
     assert cz_up < cz_down - 0.5                          # more (negative-Z) lift while attached
     loop_area = (np.trapezoid(out_up['C_Z'], alpha_up) - np.trapezoid(out_down['C_Z'][::-1],
-                                                                     alpha_down[::-1]))
+                                                                      alpha_down[::-1]))
     assert abs(loop_area) > 0.05
 
 

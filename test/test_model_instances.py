@@ -1,4 +1,5 @@
-"""The model instances: airfoil (Eqs. 2–3), delta wing (Eqs. 5–6, 9–11), aircraft (Eqs. 13–14).
+"""
+The model instances: airfoil (Eqs. 2–3), delta wing (Eqs. 5–6, 9–11), aircraft (Eqs. 13–14).
 
 Steady states, ramp overshoot/undershoot (Fig. 1), output partials against
 finite differences, and the equivalence of the delta wing's x_l, x_r roll
@@ -123,7 +124,11 @@ def test_delta_wing_ramps_overshoot_up_and_undershoot_down_growing_with_rate(rep
 # --- airfoil (Eq. 2) ---------------------------------------------------------
 
 def test_kirchhoff_limits():
-    """x = 1: thin-airfoil 2π·sin α, centre of pressure at c/4; x = 0: (π/2)·sin α at 5c/16."""
+    """
+    Kirchhoff limits of lift and centre of pressure at x = 1 and x = 0.
+
+    x = 1: thin-airfoil 2π·sin α, centre of pressure at c/4; x = 0: (π/2)·sin α at 5c/16.
+    """
     assert kirchhoff_lift(0.2, 1.0) == pytest.approx(2 * math.pi * math.sin(0.2))
     assert kirchhoff_lift(0.2, 0.0) == pytest.approx(0.5 * math.pi * math.sin(0.2))
     assert kirchhoff_center_of_pressure(1.0) == pytest.approx(0.25)
@@ -146,7 +151,8 @@ def test_airfoil_static_lift_reproduces_the_polar_it_was_inverted_from(repo_root
 
 
 def test_airfoil_refuses_linearization_where_x0_vanishes():
-    flow = FlowStateDynamics(TabulatedSeparation(np.radians([0, 10, 20, 30]), [1.0, 0.6, 0.0, 0.0]),
+    flow = FlowStateDynamics(TabulatedSeparation(np.radians([0, 10, 20, 30]),
+                                                 [1.0, 0.6, 0.0, 0.0]),
                              tau1=0.5, tau2=4.5, length_m=0.5)
     from aerostate_ros.model import Airfoil
     model = Airfoil(flow)
@@ -164,7 +170,10 @@ def test_polhamus_partials_and_breakdown_gain_match_finite_differences(repo_root
     for alpha in np.radians([5, 20, 30, 45, 70]):
         for x in (0.0, 0.3, 1.0):
             d_alpha, d_x = model.lift_partials(alpha, x)
-            lift = lambda a, xx: model.outputs([xx, xx], Inputs(alpha=a, airspeed=30.0))['C_L']
+
+            def lift(a, xx):
+                return model.outputs([xx, xx], Inputs(alpha=a, airspeed=30.0))['C_L']
+
             assert d_alpha == pytest.approx((lift(alpha + h, x) - lift(alpha - h, x)) / (2 * h),
                                             rel=1e-6, abs=1e-8)
             assert d_x == pytest.approx((lift(alpha, x + h) - lift(alpha, x - h)) / (2 * h),
@@ -191,7 +200,11 @@ def test_attached_rate_terms_use_chord_over_airspeed(repo_root):
 # --- roll (Eqs. 9–11) --------------------------------------------------------
 
 def test_roll_vortex_moment_obeys_eq10(repo_root):
-    """At constant α: τ1·d(C_l^vor)/dt + C_l^vor = 2·D·K_β·(β − τ3·β̇) with C_l^vor = D·(x_l − x_r)."""
+    """
+    At constant α the vortex roll moment relaxes as the delta wing's flow states do.
+
+    τ1·d(C_l^vor)/dt + C_l^vor = 2·D·K_β·(β − τ3·β̇) with C_l^vor = D·(x_l − x_r).
+    """
     model = config(repo_root, 'delta_wing_a15_wind')
     rng = np.random.default_rng(5)
     airspeed = 30.0
@@ -210,12 +223,12 @@ def test_roll_vortex_moment_obeys_eq10(repo_root):
 
 
 def aircraft_with_roll_block_of(wing):
-    """An Aircraft whose Eq. 10–11 roll block is the wing's: same D, K_β, τ1, τ3, C_lβ, C_lp."""
+    """Return an Aircraft whose Eq. 10–11 roll block is the wing's: D, K_β, τ1, τ3, C_lβ, C_lp."""
     zero = Table1D(wing.dCl_vor_dx.alpha, np.zeros_like(wing.dCl_vor_dx.alpha))
     tables = {name: zero for name in AIRCRAFT_TABLES}
     tables['dCl_vor_dx'] = wing.dCl_vor_dx
     tables['C_l_beta'] = wing.C_l_beta
-    derivatives = {name: 0.0 for name in AIRCRAFT_DERIVATIVES}
+    derivatives = dict.fromkeys(AIRCRAFT_DERIVATIVES, 0.0)
     derivatives['C_lp'] = wing.C_lp
     derivatives['C_lbeta_dot'] = wing.C_lbeta_dot
     return Aircraft(wing.flow, Geometry(area_m2=1.0, chord_m=wing.chord_m, span_m=wing.span_m),

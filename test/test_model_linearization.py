@@ -1,4 +1,5 @@
-"""Analytic forced-oscillation derivatives (Eqs. 4, 8, 12) against the nonlinear model.
+"""
+Analytic forced-oscillation derivatives (Eqs. 4, 8, 12) against the nonlinear model.
 
 Each check is a virtual forced-oscillation experiment: the nonlinear
 time-domain model is driven by a 0.25° oscillation at its configuration's
@@ -38,7 +39,7 @@ def config(repo_root, name):
 
 
 def worst_relative_error(measured, analytic):
-    """max |measured − analytic| / max |analytic|, for in-phase and out-of-phase separately."""
+    """Return max |measured − analytic| / max |analytic|, in-phase and out-of-phase apart."""
     measured, analytic = np.asarray(measured), np.asarray(analytic)
     return np.abs(measured - analytic).max(axis=0) / np.abs(analytic).max(axis=0)
 
@@ -100,7 +101,8 @@ def test_fourier_projection_recovers_a_known_harmonic():
 
 
 def test_airfoil_eq4(repo_root):
-    """NACA 0015 (τ1 = 0.52, τ2 = 4.5 c/V), separation range 9–19° (x0 from 0.93 to 0.16).
+    """
+    NACA 0015 (τ1 = 0.52, τ2 = 4.5 c/V), separation range 9–19° (x0 from 0.93 to 0.16).
 
     Reduced frequencies up to 0.4: the paper's model neglects the spilled
     vortex, i.e. slow motions; see the next test for higher k.
@@ -111,10 +113,13 @@ def test_airfoil_eq4(repo_root):
 
 
 def test_airfoil_eq4_at_high_frequency_is_the_small_amplitude_limit(repo_root):
-    """At k = 1 the delay term τ2·α̇ swings the argument of x0 by √(1 + k²τ2²) ≈ 4.6 times
-    the pitch amplitude. At 0.25° that spans the 2° cells of the x0 table, whose
-    PCHIP second derivative jumps at the knots, and the fundamental picks up a
-    few per cent of genuine nonlinearity; at 0.05° the linearization holds.
+    """
+    At k = 1 Eq. 4's linearization holds at 0.05° but not at 0.25° pitch amplitude.
+
+    The delay term τ2·α̇ swings the argument of x0 by √(1 + k²τ2²) ≈ 4.6 times the pitch amplitude.
+    At 0.25° that spans the 2° cells of the x0 table, whose PCHIP second derivative jumps at the
+    knots, and the fundamental picks up a few per cent of genuine nonlinearity; at 0.05° the
+    linearization holds.
     """
     model = config(repo_root, 'naca0015')
     error = pitch_grid(model, [11, 15, 17], [0.7, 1.0], 14.0, amplitude=0.05 * DEG)
@@ -135,7 +140,8 @@ def test_delta_wing_pitch_eq8(repo_root, name, airspeed, frequencies):
 
 
 def test_delta_wing_roll_eq12(repo_root):
-    """Rolling sting (β = φ·sin α, p = φ̇), k = ω·b/V, the paper's 0.030, 0.061, 0.122 V/b and two more.
+    """
+    Rolling sting (β = φ·sin α, p = φ̇), k = ω·b/V: the paper's 0.030, 0.061, 0.122 V/b and more.
 
     The roll amplitude keeps x0 ± K_β·β inside (0, 1), where the model is smooth.
     """

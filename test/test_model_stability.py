@@ -1,4 +1,5 @@
-"""Short-period + flow-state stability of the generic fighter.
+"""
+Short-period + flow-state stability of the generic fighter.
 
 The analytic descriptor-form Jacobian against finite differences of the
 nonlinear right-hand side (which runs through Aircraft.outputs and
@@ -111,7 +112,8 @@ def test_fitted_decay_rate_and_frequency_equal_the_short_period_eigenvalue(fight
                 + b * np.exp(rate * t))
 
     params, _ = curve_fit(model, times, response[0] / delta, p0=[1.0, -0.5, 1.0, 0.0, 0.1, -3.0],
-                          bounds=([-10, -5, 0, -2 * np.pi, -10, -20], [10, 5, 10, 2 * np.pi, 10, 0]))
+                          bounds=([-10, -5, 0, -2 * np.pi, -10, -20],
+                                  [10, 5, 10, 2 * np.pi, 10, 0]))
     oscillatory = [m.eigenvalue for m in system.modes() if m.oscillatory]
     assert len(oscillatory) == 1
     sp = oscillatory[0]

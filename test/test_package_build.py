@@ -1,4 +1,5 @@
-"""The package builds with colcon into the layout `ros2 run` expects.
+"""
+The package builds with colcon into the layout `ros2 run` expects.
 
 One colcon build (module-scoped fixture) of a copy of this source tree in a
 temporary workspace, then checks of the install tree:
@@ -49,7 +50,7 @@ def _source_version(repo_root):
 
 @pytest.fixture(scope='module')
 def workspace(repo_root, tmp_path_factory):
-    """A colcon workspace with this package built (isolated install layout)."""
+    """Return a colcon workspace with this package built (isolated install layout)."""
     ws = tmp_path_factory.mktemp('colcon_ws')
     shutil.copytree(repo_root, ws / 'src' / PKG, ignore=IGNORED, symlinks=True)
     env = dict(os.environ)
@@ -94,7 +95,7 @@ def site_packages(prefix):
 
 @pytest.fixture(scope='module')
 def sourced_env(workspace, prefix, site_packages):
-    """The environment after `source install/setup.bash` (run in bash, for real)."""
+    """Return the environment after `source install/setup.bash` (run in bash, for real)."""
     proc = subprocess.run(
         ['bash', '-c', 'source "$1" && env -0', 'bash', str(workspace / 'install' / 'setup.bash')],
         cwd=str(workspace), stdin=subprocess.DEVNULL, capture_output=True, timeout=60,
@@ -109,18 +110,21 @@ def sourced_env(workspace, prefix, site_packages):
 @pytest.mark.parametrize('exe', ['aerostate', 'estimator'])
 def test_executables_installed_where_ros2_run_looks(prefix, exe):
     path = prefix / 'lib' / PKG / exe
-    assert path.is_file(), f"{path} missing; installed: {sorted(p.name for p in path.parent.glob('*'))}"
+    installed = sorted(p.name for p in path.parent.glob('*'))
+    assert path.is_file(), f'{path} missing; installed: {installed}'
     assert os.access(path, os.X_OK), f'{path} is not executable'
     # ros2 run executes the file itself, so its shebang must name a real
     # interpreter (colcon writes the one it built with).
     first_line = path.read_text(encoding='utf-8').splitlines()[0]
     assert first_line.startswith('#!/'), first_line
     interpreter = first_line[2:].split()[0]
-    assert os.access(interpreter, os.X_OK), f'{exe}: shebang interpreter {interpreter} not executable'
+    assert os.access(
+        interpreter, os.X_OK), f'{exe}: shebang interpreter {interpreter} not executable'
 
 
 def test_ros2_run_resolution_through_ament_index(prefix, sourced_env, tmp_path):
-    """What `ros2 run aerostate_ros aerostate` does to find the file.
+    """
+    What `ros2 run aerostate_ros aerostate` does to find the file.
 
     ros2run: prefix = ament_index_python.get_package_prefix(pkg), then the
     executable files under <prefix>/lib/<pkg>/.
@@ -239,16 +243,22 @@ def test_installed_estimator_starts_and_stops_on_ctrl_c(prefix, sourced_env, tmp
 @pytest.mark.parametrize('delay_s', [0.3, 0.6, 0.9])
 def test_installed_estimator_stopped_while_it_starts_exits_quietly(prefix, sourced_env,
                                                                    tmp_path, delay_s):
-    """Ctrl-C while rclpy, numpy and scipy load (the first second or so): exit status 0 and
-    no traceback, as when it comes while the node runs."""
+    """
+    A Ctrl-C while rclpy, numpy and scipy load: exit status 0 and no traceback.
+
+    It comes in the first second or so; the result is as when it comes while the node runs.
+    """
     status, _, out, err = _installed_estimator_interrupted(prefix, sourced_env, tmp_path,
                                                            lambda: time.sleep(delay_s))
     assert status == 0 and 'Traceback' not in out + err, err
 
 
 def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
-    """Start the installed ``estimator ARGS``, send it Ctrl-C once ``wait()`` has returned;
-    (exit status, what wait() returned, stdout, stderr)."""
+    """
+    Start the installed ``estimator ARGS``, send it Ctrl-C once ``wait()`` has returned.
+
+    (exit status, what wait() returned, stdout, stderr).
+    """
     import signal
 
     proc = subprocess.Popen([str(prefix / 'lib' / PKG / 'estimator'), *args], cwd=str(cwd),

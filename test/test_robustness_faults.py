@@ -1,4 +1,5 @@
-"""Faults: an input topic stops and comes back; the node is reset mid-manoeuvre.
+"""
+Faults: an input topic stops and comes back; the node is reset mid-manoeuvre.
 
 The bags are derived from the bundled pitch-up (``pitch_up_60``: α from 8°
 to 63° and back between 1.5 and 3.5 s, x from 1 down to 0.07 and up again) by
@@ -28,7 +29,7 @@ NAME = 'aerostate_estimator'
 
 
 def derived_bag(path, drop) -> None:
-    """The bundled bag without the messages ``drop(topic, t_s)`` selects."""
+    """Write the bundled bag without the messages ``drop(topic, t_s)`` selects."""
     reader = BagReader(BAGS / f'{BAG}.mcap')
     with BagWriter(path, reader.metadata()) as writer:
         for topic, time_ns, msg in reader.messages():

@@ -1,4 +1,5 @@
-"""Bad files and configurations at the command line: one line, no traceback, nothing half-written.
+"""
+Bad files and configurations at the command line: one line, no traceback, nothing half-written.
 
 The bad bags are made from the bundled elevator doublet: empty, not MCAP,
 truncated (the first 60 % of its bytes), corrupt (64 flipped bytes inside a
@@ -84,7 +85,7 @@ COMMANDS = {
 @pytest.mark.parametrize('command', COMMANDS)
 @pytest.mark.parametrize('bad', BAD)
 def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsys, command,
-                                                         bad):
+                                                       bad):
     bag = bad_bags / f'{bad}.mcap'
     status, _, err = aerostate(capsys, *COMMANDS[command](bag, tmp_path))
     assert status == 2
@@ -161,9 +162,12 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
 
 
 def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, capsys):
-    """The CSV and plot are written through a private temporary file (mkstemp, 0600); a new
-    output gets 0666 less the user's umask, and one written over keeps its mode, as with
-    open()."""
+    """
+    The CSV and plot are written through a private temporary file (mkstemp, 0600).
+
+    A new output gets 0666 less the user's umask, and one written over keeps its mode, as
+    with open().
+    """
     kept = tmp_path / 'o.png'
     kept.write_bytes(b'old')
     kept.chmod(0o604)
@@ -201,9 +205,13 @@ def _aerostate_process(tmp_path, *args):
 
 
 def test_ctrl_c_while_a_bag_is_read_is_an_interruption_not_a_bad_message():
-    """rclpy's deserialization is C++ (pybind11): a Ctrl-C that lands in it comes back as a
-    TypeError caused by the KeyboardInterrupt, which the reader must not report as a message
-    that does not deserialize. Reads the bag over and over until a timer sends SIGINT."""
+    """
+    A Ctrl-C during rclpy's deserialization is an interruption, not a bad message.
+
+    rclpy's deserialization is C++ (pybind11): a Ctrl-C that lands in it comes back as a TypeError
+    caused by the KeyboardInterrupt, which the reader must not report as a message that does not
+    deserialize. Reads the bag over and over until a timer sends SIGINT.
+    """
     script = ('import os, signal, sys, threading\n'
               'signal.signal(signal.SIGINT, signal.default_int_handler)\n'
               'from aerostate_ros.bag import BagReader\n'
@@ -242,8 +250,11 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
 
 @pytest.mark.parametrize('delay_s', [0.2, 0.5, 0.8])
 def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
-    """Ctrl-C while the command's modules (numpy, scipy, rclpy, ...) load: one line and
-    exit status 130, as later in the run."""
+    """
+    A Ctrl-C while the command's modules load: one line and exit status 130.
+
+    The modules are numpy, scipy, rclpy, ...; the result is as later in the run.
+    """
     proc = _aerostate_process(tmp_path, 'replay', SOURCE, '--csv', tmp_path / 'o.csv',
                               '--out', tmp_path / 'o.mcap', '--rate', '1')
     try:

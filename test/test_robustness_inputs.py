@@ -1,4 +1,5 @@
-"""Bad sensor input through the core's InputPipeline (the path of the node and of replay --direct).
+"""
+Bad sensor input through the core's InputPipeline (the path of the node and of replay --direct).
 
 Data: the bundled pitch-up bag (pitch_up_60, truth included), altered in
 place; every expected rejection is counted under its reason, nothing
@@ -340,12 +341,15 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
 
 
 def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recover():
-    """Found by the property test: garbage air data arriving early with later stamps made
-    the reorder window drop the good IMU and air data of 0.2 s; the tracker, back from the
-    IMU gap, took the garbage (velocity reversed, α ≈ 172°) and rejected the good air data
-    until their sustained shift was accepted 0.5 s later; meanwhile a C_Z "shift" had put
-    the garbage into the C_Z bias, which then held x near 0 through the pitch-up (x RMSE
-    0.19 two seconds after the garbage ended)."""
+    """
+    Garbage air data early with later stamps during an IMU gap do not hold x off afterwards.
+
+    Found by the property test: the garbage made the reorder window drop the good IMU and air data
+    of 0.2 s; the tracker, back from the IMU gap, took the garbage (velocity reversed, α ≈ 172°)
+    and rejected the good air data until their sustained shift was accepted 0.5 s later; meanwhile
+    a C_Z "shift" had put the garbage into the C_Z bias, which then held x near 0 through the
+    pitch-up (x RMSE 0.19 two seconds after the garbage ended).
+    """
     start, end = 1.0, 1.25
     inputs = []
     for record in bag_records(BAG, until=5.0):
@@ -402,8 +406,12 @@ def test_covariance_stays_symmetric_positive_definite_and_x_in_bounds_under_bad_
 
 
 def test_divergence_restarts_the_filter_and_is_reported():
-    """x's 1σ beyond its whole range is a divergence: made here with an absurd process
-    noise and no air data (predict only), so that the variance grows without bound."""
+    """
+    A 1σ of x beyond its whole range is a divergence, which restarts the filter.
+
+    Made here with an absurd process noise and no air data (predict only), so that the variance
+    grows without bound.
+    """
     inputs = [r for r in bag_records(BAG, until=4.0)
               if not (isinstance(r, records.AirData) and r.t > 2.0)]
     settings = EstimatorSettings.default().with_changes(x_process_noise=10.0)

@@ -1,4 +1,5 @@
-"""What the node says about bad input: /diagnostics per reason and state, log lines, outputs.
+"""
+What the node says about bad input: /diagnostics per reason and state, log lines, outputs.
 
 A real EstimatorNode in a real Context; its subscription callbacks are fed
 the bundled pitch-up bag's messages (some altered), and a subscriber node
@@ -30,6 +31,7 @@ BAG = 'pitch_up_60'
 
 
 class Rig:
+
     def __init__(self, context, *parameters):
         self.executor = make_executor(context)
         self.node = EstimatorNode(context=context, parameter_overrides=list(parameters))
@@ -53,8 +55,11 @@ class Rig:
         raise AssertionError(f'timed out: {what}')
 
     def feed(self, messages):
-        """Through the node's callbacks (raw subscriptions: the CDR bytes), taking its outputs
-        every few messages (depth 10)."""
+        """
+        Feed the messages through the node's callbacks, taking its outputs every few messages.
+
+        Raw subscriptions: the CDR bytes; outputs taken every 8 messages (depth 10).
+        """
         for i, (topic, msg) in enumerate(messages):
             self.callbacks[topic](serialize_message(msg))
             if i % 8 == 7:
@@ -68,15 +73,18 @@ class Rig:
                         'outputs')
 
     def statuses(self) -> dict:
-        """The node's /diagnostics now: name (without the node prefix) -> status."""
+        """Return the node's /diagnostics now: name (without the node prefix) -> status."""
         count = len(self.received['/diagnostics'])
         self.node.publish_diagnostics()
         self.spin_until(lambda: len(self.received['/diagnostics']) > count, '/diagnostics')
         return {s.name.split(': ', 1)[1]: s for s in self.received['/diagnostics'][-1].status}
 
     def reports(self, name: str, since: int) -> list:
-        """The status ``name`` of every /diagnostics received from index ``since`` on (the
-        node's own 1 Hz timer reports too, and each report starts a new period)."""
+        """
+        Return the status ``name`` of every /diagnostics received from index ``since`` on.
+
+        The node's own 1 Hz timer reports too, and each report starts a new period.
+        """
         return [s for msg in self.received['/diagnostics'][since:] for s in msg.status
                 if s.name.split(': ', 1)[1] == name]
 
@@ -182,7 +190,7 @@ def test_a_sustained_shift_is_a_warning_and_a_log_line(rig, capfd):
 
 
 def test_a_divergence_is_an_error_with_a_log_line(rig, capfd):
-    """x's variance grows without bound with an absurd process noise and no air data."""
+    """The variance of x grows without bound with an absurd process noise and no air data."""
     r = rig(Parameter('x_process_noise', value=10.0))
     messages = [(t, m) for t, m in bag_messages(BAG, until=1.5)
                 if not (t == records.TOPIC_AIR_DATA and _stamp(m) > 1.0)]
@@ -223,8 +231,11 @@ def test_alpha_beyond_the_tables_is_a_warning(rig):
 
 
 def _xcdr2_imu(msg) -> bytes:
-    """An Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8): an
-    encoding rclpy reads and records.imu_from_cdr leaves to it."""
+    """
+    Return an Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8).
+
+    An encoding rclpy reads and records.imu_from_cdr leaves to it.
+    """
     frame = msg.header.frame_id.encode() + b'\0'
     body = struct.pack('<iII', msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
     body += bytes(-len(body) % 4)

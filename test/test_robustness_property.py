@@ -1,4 +1,5 @@
-"""Property test (hypothesis): bursts of generated bad and good messages, node and core alike.
+"""
+Property test (hypothesis): bursts of generated bad and good messages, node and core alike.
 
 One real :class:`EstimatorNode` in a real rclpy Context and one core
 :class:`InputPipeline` (the path of ``aerostate replay --direct``) are fed
@@ -124,7 +125,7 @@ class Stream:
         return out
 
     def start_of_next_window(self) -> float:
-        """A burst start such that burst and recovery window stay inside one loop."""
+        """Return a burst start such that burst and recovery window stay inside one loop."""
         t = self.peek_time()
         local = t - self.offset_s
         if local + BURST_S + RECOVERY_WINDOW_S[1] > BAG_LENGTH_S - 0.05:
@@ -281,7 +282,7 @@ class Outputs:
 
     def __init__(self, context, executor):
         self.node = rclpy.create_node('robustness_outputs', context=context)
-        self.received = {topic: 0 for topic in OUTPUT_TOPICS}
+        self.received = dict.fromkeys(OUTPUT_TOPICS, 0)
         self.non_finite = []
         qos = QoSProfile(depth=50_000, reliability=ReliabilityPolicy.RELIABLE)
         self.subs = [self.node.create_subscription(cls, topic, self._checker(topic), qos)

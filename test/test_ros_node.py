@@ -1,4 +1,5 @@
-"""The estimator node on real rclpy / Fast DDS, in-process, launch-free.
+"""
+The estimator node on real rclpy / Fast DDS, in-process, launch-free.
 
 Each test gets a fresh rclpy Context (``ros_context``, conftest.py), runs the
 node and a test node in one executor and talks to the node over topics,
@@ -260,7 +261,7 @@ def test_invalid_start_up_parameter_is_an_error_naming_it(ros_context):
 # -- service --------------------------------------------------------------------
 
 def core_pipeline(messages, reset_before=None):
-    """What the node should compute, without ROS: records -> ReorderBuffer -> estimator."""
+    """Return what the node should compute, without ROS: records -> ReorderBuffer -> estimator."""
     settings = EstimatorSettings.default()
     estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
     reorder = ReorderBuffer(settings.reorder_window_s)

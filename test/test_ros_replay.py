@@ -1,4 +1,5 @@
-"""Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
+"""
+Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
 
 The central property: on every bundled bag, the estimates of the replay
 through the node equal those of ``aerostate replay --direct`` (the core run
@@ -69,8 +70,12 @@ def test_there_are_bundled_bags():
 
 
 def sliced(bag, out_dir):
-    """``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`, else a
-    copy of its first SLICE_S seconds (every topic, the same bytes, log times and metadata)."""
+    """
+    Return ``bag`` itself, or a copy of its first SLICE_S seconds.
+
+    ``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`; the copy has every
+    topic, the same bytes, log times and metadata.
+    """
     reader = BagReader(bag)
     messages = list(reader.messages(raw=True))
     end = messages[0][1] + int(SLICE_S * 1e9)

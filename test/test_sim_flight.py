@@ -1,4 +1,5 @@
-"""The JSBSim flight truth simulation (aerostate_ros.sim.flight*), with real JSBSim.
+"""
+The JSBSim flight truth simulation (aerostate_ros.sim.flight*), with real JSBSim.
 
 Histories are simulated once per module (fixtures) and shared by the tests
 that read them; the whole file takes about ten seconds.
@@ -103,7 +104,7 @@ def test_bad_requests_are_refused(repo_root, fighter):
 # --- the coupling ---------------------------------------------------------------
 
 def _jsbsim_coefficients(h: FlightHistory) -> np.ndarray:
-    """JSBSim's applied loads made nondimensional with its q̄ and the reference geometry."""
+    """Return JSBSim's applied loads made nondimensional with its q̄ and the reference geometry."""
     qS = h.qbar * h.area_m2
     lengths = np.array([h.span_m, h.chord_m, h.span_m])
     return np.column_stack([h.aero_force / qS[:, None], h.aero_moment / (qS[:, None] * lengths)])
@@ -111,7 +112,7 @@ def _jsbsim_coefficients(h: FlightHistory) -> np.ndarray:
 
 @pytest.mark.parametrize('which', ['pitch_up_90', 'aileron_doublet'])
 def test_jsbsim_coefficients_are_the_library_outputs(which, request, fighter):
-    """JSBSim's loads and the library, driven by the same α(t), V(t), … agree to 1e-6."""
+    """The loads of JSBSim and the library, driven by the same α(t), V(t), …, agree to 1e-6."""
     h = request.getfixturevalue(which)
     arrays = h.model_inputs()
     samples = [Inputs(**{name: float(getattr(arrays, name)[k]) for name in INPUT_NAMES})
@@ -121,7 +122,8 @@ def test_jsbsim_coefficients_are_the_library_outputs(which, request, fighter):
     np.testing.assert_allclose(_jsbsim_coefficients(h), library, rtol=0, atol=1e-6)
     np.testing.assert_allclose(h.coefficients, library, rtol=0, atol=1e-9)
     np.testing.assert_allclose(h.flow_states, states, rtol=0, atol=1e-9)
-    excited = [0, 2, 4] if which == 'pitch_up_90' else [1, 3, 5]     # C_X, C_Z, C_m or C_Y, C_l, C_n
+    # C_X, C_Z, C_m or C_Y, C_l, C_n
+    excited = [0, 2, 4] if which == 'pitch_up_90' else [1, 3, 5]
     assert np.ptp(library[:, excited], axis=0).min() > 0.005
 
 
@@ -136,7 +138,8 @@ def test_specific_force_is_the_aerodynamic_force_plus_thrust(pitch_up_90, roll_o
 
 def test_jsbsim_moves_the_aircraft_by_the_recorded_force_and_moment(pitch_up_90, roll_oscillation,
                                                                     fighter):
-    """Finite differences of the recorded motion obey the recorded f and ω̇.
+    """
+    Finite differences of the recorded motion obey the recorded f and ω̇.
 
     du/dt = f + g_b − ω×v up to Earth-rate terms (Coriolis, centripetal) and
     the difference between JSBSim's gravity and g0, both below 0.1 m/s²;

@@ -56,6 +56,7 @@ def times(items):
 def test_same_seed_same_samples_other_seed_other_samples(truth, streams):
     again = synthesize_sensors(truth, FLIGHT_SENSORS, seed=7)
     other = synthesize_sensors(truth, FLIGHT_SENSORS, seed=8)
+
     def samples(s):
         return (np.column_stack((times(s.imu), [r.angular_velocity for r in s.imu],
                                  [r.linear_acceleration for r in s.imu])),
@@ -125,6 +126,7 @@ def test_air_data_covariance_describes_the_white_noise(truth):
 
 def test_air_data_jacobian_is_the_derivative():
     x = np.array([80.0, 0.5, -0.2])
+
     def velocity(V_, a, b):
         return V_ * np.array([math.cos(a) * math.cos(b), math.sin(b), math.sin(a) * math.cos(b)])
     J = air_data_jacobian(*x)
@@ -146,7 +148,8 @@ def test_imu_noise_bias_and_earth_rate(streams):
     assert np.allclose(gyro.mean(axis=0), expected_gyro,
                        atol=4 * spec.gyro_noise / math.sqrt(n) + walk)
     expected_accel = np.array([1.0, 0.0, -9.8]) + np.array(streams.errors.accel_bias)
-    assert np.allclose(accel.mean(axis=0), expected_accel, atol=4 * spec.accel_noise / math.sqrt(n))
+    assert np.allclose(accel.mean(axis=0), expected_accel,
+                       atol=4 * spec.accel_noise / math.sqrt(n))
     assert np.allclose(np.diff(gyro, axis=0).std(axis=0) / math.sqrt(2), spec.gyro_noise, rtol=0.1)
     assert np.allclose(accel.std(axis=0), spec.accel_noise, rtol=0.1)
     assert spec.gyro_noise == pytest.approx(spec.gyro_noise_density * math.sqrt(spec.imu_rate_hz))

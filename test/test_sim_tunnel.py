@@ -115,7 +115,7 @@ def test_airfoil_ramps_run_at_four_rates(airfoil):
     steepest = np.max(h.alpha_dot) * dt / AIRFOIL_RAMPS.corner_s
     assert np.max(np.abs(np.diff(h.alpha_dot))) <= (1 + 1e-9) * steepest
     integral = np.concatenate(([0.0], np.cumsum(np.diff(h.t) * 0.5 * (h.alpha_dot[1:]
-                                                                        + h.alpha_dot[:-1]))))
+                                                                      + h.alpha_dot[:-1]))))
     assert np.allclose(h.alpha, h.alpha[0] + integral, atol=1e-4)   # trapezoid error at corners
     # the flow separates on the way up and reattaches on the way down, at every rate
     assert h.state('x').min() < 0.01 and h.state('x')[-1] > 0.99

@@ -1,4 +1,5 @@
-"""The bundled bags (bags/*.mcap): independent read-back, regeneration, physical consistency.
+"""
+The bundled bags (bags/*.mcap): independent read-back, regeneration, physical consistency.
 
 Every bag is read with the independent ``rosbags`` reader (schemas from the
 file itself) and every message is deserialized with rclpy; regenerating a
@@ -178,7 +179,8 @@ def same_message(a, b) -> bool:
 
 
 def canonical(msg):
-    """Every field of a message as a comparable tree; floats as float64 arrays (NaN-safe).
+    """
+    Every field of a message as a comparable tree; floats as float64 arrays (NaN-safe).
 
     Not the CDR bytes themselves: rclpy leaves the alignment padding after a
     string uninitialized, so two serializations of one message can differ there.
@@ -203,7 +205,7 @@ def sensor_spec(bag):
 
 
 def measured(bag):
-    """The coefficients reduced from the bag's sensors, and the truth at the same times."""
+    """Return the coefficients reduced from the bag's sensors, and the truth at the same times."""
     spec = sensor_spec(bag)
     t_imu = bag.times(records.TOPIC_IMU)
     truth = bag.regenerated.truth             # for the thrust, which the bag does not carry
@@ -223,7 +225,8 @@ def measured(bag):
 
 @pytest.mark.parametrize('name', names('flight'))
 def test_flight_coefficients_from_sensors_match_truth_within_the_noise(name):
-    """C from (m·f − T)/(q̄S) and the Euler equations match truth/coefficients.
+    """
+    C from (m·f − T)/(q̄S) and the Euler equations match truth/coefficients.
 
     The RMS error is at most 3× the one the sensor specification predicts;
     the mean error is the run's accelerometer bias (recorded in the
@@ -282,7 +285,7 @@ def fit_sinusoid(t, signal, omega_guess):
     def model(t, m, a, b, omega):
         return m + a * np.sin(omega * t) + b * np.cos(omega * t)
     (m, a, b, omega), _ = curve_fit(model, t, signal, p0=[np.mean(signal), np.ptp(signal) / 2,
-                                                           0.0, omega_guess])
+                                                          0.0, omega_guess])
     return omega, math.hypot(a, b), m
 
 
@@ -329,7 +332,8 @@ def test_tunnel_airfoil_ramps_run_at_four_distinct_rates():
     middle = (alpha > 5.0 * DEG) & (alpha < 25.0 * DEG)
     starts = np.flatnonzero(np.diff(middle.astype(int)) == 1) + 1
     ends = np.flatnonzero(np.diff(middle.astype(int)) == -1) + 1
-    rates = [np.polyfit(t[a:b], alpha[a:b], 1)[0] * length_over_speed for a, b in zip(starts, ends)]
+    rates = [np.polyfit(t[a:b], alpha[a:b], 1)[0] * length_over_speed
+             for a, b in zip(starts, ends)]
     expected = [sign * r for r in AIRFOIL_RAMPS.reduced_rates for sign in (1, -1)]
     assert rates == pytest.approx(expected, rel=0.02)
 
@@ -341,7 +345,7 @@ def test_tunnel_free_pitch_release_reaches_its_trim_after_an_overshoot():
     held = t < FREE_PITCH_RIG.release_s
     assert np.mean(alpha[held]) == pytest.approx(FREE_PITCH_RIG.hold_alpha, abs=0.1 * DEG)
     assert np.mean(alpha[t > t[-1] - 0.5]) == pytest.approx(FREE_PITCH_RIG.trim_alpha,
-                                                           abs=0.2 * DEG)
+                                                            abs=0.2 * DEG)
     assert np.max(alpha) > FREE_PITCH_RIG.trim_alpha + 10.0 * DEG
 
 

@@ -1,4 +1,5 @@
-"""Bag I/O: MCAP files laid out as rosbag2 (Jazzy) writes them.
+"""
+Bag I/O: MCAP files laid out as rosbag2 (Jazzy) writes them.
 
 ROS-free core: rclpy.serialization and the generated message classes, no
 rclpy.init and no DDS. See :mod:`aerostate_ros.bag.mcap_io` for what matches

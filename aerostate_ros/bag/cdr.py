@@ -1,4 +1,5 @@
-"""Trim and zero-pad the CDR that ``rclpy.serialization.serialize_message`` returns.
+"""
+Trim and zero-pad the CDR that ``rclpy.serialization.serialize_message`` returns.
 
 With the Jazzy wheels (rmw_fastrtps), ``serialize_message`` returns the
 buffer sized by the type support's *estimated* serialized size, not the bytes
@@ -131,7 +132,7 @@ def _add_value(typ, steps: list) -> None:
 
 
 def _walk(plan: tuple, data: bytes, pos: int, pads: list, u32: struct.Struct) -> int:
-    """The position after ``plan`` walked from ``pos``; padding ranges go to ``pads``."""
+    """Return the position after ``plan`` walked from ``pos``; padding ranges go to ``pads``."""
     end = len(data)
     for step in plan:
         kind = step[0]
@@ -176,7 +177,8 @@ def _walk(plan: tuple, data: bytes, pos: int, pads: list, u32: struct.Struct) ->
 
 
 def canonical_cdr(data: bytes, cls) -> bytes:
-    """``data`` (CDR of a ``cls`` message) cut to its true length, padding zeroed.
+    """
+    Cut ``data`` (CDR of a ``cls`` message) to its true length, padding zeroed.
 
     Returns ``data`` unchanged for types the walk does not cover (wide
     strings and characters) or that do not look like CDR.
@@ -203,8 +205,10 @@ def _starts_with_header(cls) -> bool:
 
 
 def header_stamp_ns(data: bytes, cls) -> int | None:
-    """``header.stamp`` in ns of a ``cls`` message's CDR whose first field is a
-    ``std_msgs/Header``; None for other types.
+    """
+    ``header.stamp`` in ns of a ``cls`` message's CDR whose first field is a ``std_msgs/Header``.
+
+    None for other types.
 
     The stamp is the first thing in the data: int32 sec, uint32 nanosec, both
     aligned at the start of the payload (after the 4-byte encapsulation header).

@@ -1,4 +1,5 @@
-"""MCAP bag writer and reader, laid out as rosbag2 (Jazzy) lays out its .mcap files.
+"""
+MCAP bag writer and reader, laid out as rosbag2 (Jazzy) lays out its .mcap files.
 
 ROS-free: messages are (de)serialized with ``rclpy.serialization``, which needs
 the message type support libraries but no ``rclpy.init`` and no DDS.
@@ -79,7 +80,8 @@ PARTIAL_SUFFIX = '.partial'
 MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 _SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
-_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+_COMPRESSION = {'zstd': CompressionType.ZSTD,
+                'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 
 # What damaged MCAP data raises inside the mcap library, zstandard and lz4.
 _DAMAGE = (
@@ -89,7 +91,7 @@ _DAMAGE = (
 
 
 def _one_line(exc: BaseException) -> str:
-    """An exception as one line; the mcap library's own messages need no type name."""
+    """Return an exception as one line; the mcap library's own messages need no type name."""
     text = ' '.join(str(exc).split())
     if not text:
         return type(exc).__name__
@@ -135,7 +137,8 @@ def _fsync_directory(directory: str) -> None:
 
 
 class BagWriter:
-    """Write ROS 2 messages to an MCAP bag that ``ros2 bag play`` and Foxglove read.
+    """
+    Write ROS 2 messages to an MCAP bag that ``ros2 bag play`` and Foxglove read.
 
     ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens
     ``path + '.partial'``; :meth:`close` (or leaving the ``with`` block
@@ -163,7 +166,8 @@ class BagWriter:
         self.path = os.fspath(path)
         self.partial_path = self.path + PARTIAL_SUFFIX
         if compression not in _COMPRESSION:
-            raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}, not {compression!r}')
+            raise ValueError(
+                f'compression must be one of {sorted(_COMPRESSION)}, not {compression!r}')
         if metadata is not None:
             for key, value in metadata.items():
                 if not isinstance(key, str) or not isinstance(value, str):
@@ -211,7 +215,8 @@ class BagWriter:
 
     # -- writing -----------------------------------------------------------
     def add_topic(self, topic: str, msg_type, *, qos=None) -> None:
-        """Register ``topic`` with a type (``'pkg/msg/Type'`` or a message class).
+        """
+        Register ``topic`` with a type (``'pkg/msg/Type'`` or a message class).
 
         :meth:`write` does this on a topic's first message; call it directly to
         give a topic a QoS profile or to list a topic that gets no messages.
@@ -246,7 +251,8 @@ class BagWriter:
         self._sequence[channel_id] = 0
 
     def write(self, topic: str, msg, time_ns: int | None = None, *, qos=None) -> None:
-        """Append one message.
+        """
+        Append one message.
 
         ``log_time`` is ``time_ns`` if given, else the message's
         ``header.stamp``; messages without a header need ``time_ns``.
@@ -264,8 +270,10 @@ class BagWriter:
                      time_ns)
 
     def write_serialized(self, topic: str, data: bytes, time_ns: int | None = None) -> None:
-        """Append one message given as its CDR bytes (e.g. from a ``raw=True``
-        subscription) on a topic registered with :meth:`add_topic`.
+        """
+        Append one message given as its CDR bytes on a topic registered with :meth:`add_topic`.
+
+        The bytes come, e.g., from a ``raw=True`` subscription.
 
         The bytes are cut to length with zeroed padding (:func:`canonical_cdr`)
         and the times taken as :meth:`write` takes them, so a message gives the
@@ -287,7 +295,8 @@ class BagWriter:
             raise ValueError(f'{type_name} on {topic} has no header stamp; pass time_ns')
         publish_time = stamp if stamp is not None else log_time
         if log_time < 0 or publish_time < 0:
-            raise ValueError(f'negative time for {topic}: log {log_time} ns, publish {publish_time} ns')
+            raise ValueError(
+                f'negative time for {topic}: log {log_time} ns, publish {publish_time} ns')
         sequence = self._sequence[channel_id]
         self._sequence[channel_id] = sequence + 1
         self._writer.add_message(
@@ -344,7 +353,8 @@ class BagWriter:
 
 
 class BagReader:
-    """Read a ROS 2 MCAP bag (ours or rosbag2's), validating it on open.
+    """
+    Read a ROS 2 MCAP bag (ours or rosbag2's), validating it on open.
 
     Problems a user can cause raise a one-line :class:`AerostateError` naming
     the file: missing or empty file, not an MCAP file, truncated or corrupt
@@ -361,7 +371,8 @@ class BagReader:
     into log-time order as the indexed read does).
     """
 
-    def __init__(self, path: str | os.PathLike, *, salvage: bool = False, name: str = METADATA_NAME) -> None:
+    def __init__(self, path: str | os.PathLike, *, salvage: bool = False,
+                 name: str = METADATA_NAME) -> None:
         self.path = os.fspath(path)
         self.salvage = salvage
         self.name = name
@@ -458,7 +469,8 @@ class BagReader:
             self._metadata[record.name] = dict(record.metadata)
 
     def _scan(self, f, size: int) -> None:
-        """Read the data section front to back (no usable summary).
+        """
+        Read the data section front to back (no usable summary).
 
         Collects schemas, channels, metadata and, for each record holding
         messages, (earliest log time, offset, length) in ``_index``. Stops at
@@ -487,9 +499,8 @@ class BagReader:
                     return stop('record header cut short')
                 opcode, length = struct.unpack('<BQ', head)
                 if length > size - offset - 9:
-                    return stop(
-                        f'record (opcode 0x{opcode:02x}) of {length} bytes runs past the end of the file'
-                    )
+                    return stop(f'record (opcode 0x{opcode:02x}) of {length} bytes runs past '
+                                'the end of the file')
                 body = f.read(length)
                 if len(body) != length:
                     return stop('record cut short')
@@ -519,7 +530,8 @@ class BagReader:
             self.message_count = count
 
     def _scanned_messages(self, f, topics) -> Iterator[Message]:
-        """The messages found by _scan, merged into log-time order.
+        """
+        Yield the messages found by _scan, merged into log-time order.
 
         Same order as mcap's indexed reader: by log time, then file position.
         Only the records whose time range has been reached are decoded.
@@ -545,8 +557,10 @@ class BagReader:
                     heapq.heappush(heap, (message.log_time, offset, position, message))
 
     def _indexed_messages(self, f, topics) -> Iterator[Message]:
-        """The messages of a file with a summary, in mcap's log-time order (by log time, then
-        file position).
+        """
+        Yield the messages of a file with a summary, in mcap's log-time order.
+
+        The order is by log time, then file position.
 
         When the chunks, in file order, cover times one after the other (as BagWriter and
         rosbag2 write them from messages in time order), sorting each chunk on its own by
@@ -615,8 +629,11 @@ class BagReader:
     # -- queries -----------------------------------------------------------
     @property
     def damage(self) -> str | None:
-        """What a salvage read met, in one line: the damage found and, if it came to it,
-        where reading stopped; None for an intact file."""
+        """
+        Describe what a salvage read met, in one line; None for an intact file.
+
+        The line names the damage found and, if it came to it, where reading stopped.
+        """
         parts = [p for p in (self.damaged, self.truncated) if p]
         return '; '.join(dict.fromkeys(parts)) or None
 
@@ -630,7 +647,7 @@ class BagReader:
         return out
 
     def metadata(self) -> dict[str, str]:
-        """The key/values of the metadata record called ``name`` ('aerostate'); {} if absent."""
+        """Return the key/values of the metadata record ``name`` ('aerostate'); {} if absent."""
         return dict(self._metadata.get(self.name, {}))
 
     def metadata_records(self) -> dict[str, dict[str, str]]:
@@ -648,7 +665,8 @@ class BagReader:
             elif _normalize_type(have[topic]) != expected:
                 raise self._fail(f'topic {topic} has type {have[topic]}, expected {expected}')
         if missing:
-            raise self._fail(f"missing topic{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+            raise self._fail(
+                f"missing topic{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
 
     def _class_for(self, type_name: str, topic: str):
         cls = self._classes.get(type_name)
@@ -662,7 +680,8 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | str | None = None, *,
                  raw: bool = False) -> Iterator[tuple[str, int, Any]]:
-        """Yield ``(topic, log_time_ns, message)`` in log-time order.
+        """
+        Yield ``(topic, log_time_ns, message)`` in log-time order.
 
         ``topics`` restricts the output to those topics (unknown names yield
         nothing). With ``raw=True`` the message is its CDR ``bytes``, not

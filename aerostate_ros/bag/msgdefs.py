@@ -1,4 +1,5 @@
-"""Message type names and the ``ros2msg`` schema text rosbag2 stores in MCAP.
+r"""
+Message type names and the ``ros2msg`` schema text rosbag2 stores in MCAP.
 
 rosbag2 (Jazzy, ``rosbag2_cpp::LocalMessageDefinitionSource::get_full_text``)
 stores, for each topic type, the installed ``share/<pkg>/msg/<Type>.msg`` file
@@ -6,8 +7,8 @@ verbatim followed by every message type it depends on, depth first, each
 dependency once::
 
     <root .msg text>
-    \\n================================================================================\\n
-    MSG: <pkg>/<Type>\\n
+    \n================================================================================\n
+    MSG: <pkg>/<Type>\n
     <dependency .msg text>
     ...
 
@@ -55,7 +56,7 @@ PRIMITIVE_TYPES = frozenset(
 
 
 def type_name_of(msg_or_class) -> str:
-    """The ROS 2 type name ``pkg/msg/Type`` of a generated message instance or class."""
+    """Return the ROS 2 type name ``pkg/msg/Type`` of a generated message instance or class."""
     cls = msg_or_class if isinstance(msg_or_class, type) else type(msg_or_class)
     module = getattr(cls, '__module__', '') or ''
     parts = module.split('.')
@@ -75,7 +76,8 @@ def split_type_name(type_name: str) -> tuple[str, str]:
 
 
 def message_class(type_name: str):
-    """The generated Python class for ``pkg/msg/Type``.
+    """
+    Return the generated Python class for ``pkg/msg/Type``.
 
     rosidl_runtime_py.utilities.get_message does the same; that package is not
     part of the pip ROS wheels, so the class is imported from ``pkg.msg``.
@@ -123,7 +125,7 @@ def _interface_file(pkg: str, name: str, ext: str) -> Path | None:
 
 @lru_cache(maxsize=None)
 def msg_text(type_name: str) -> str:
-    """The installed .msg file of a type, verbatim."""
+    """Return the installed .msg file of a type, verbatim."""
     pkg, name = split_type_name(type_name)
     path = _interface_file(pkg, name, '.msg')
     if path is None:
@@ -136,7 +138,8 @@ def msg_text(type_name: str) -> str:
 
 
 def msg_dependencies(text: str, package: str) -> set[str]:
-    """Message types that the fields of one .msg text refer to.
+    """
+    Message types that the fields of one .msg text refer to.
 
     A type without a package is in ``package``. Names are kept as written
     (``std_msgs/Header``), as rosbag2 does. Constant lines (``uint8 A=1``)
@@ -157,7 +160,7 @@ def msg_dependencies(text: str, package: str) -> set[str]:
 
 @lru_cache(maxsize=None)
 def full_definition(type_name: str) -> str:
-    """The concatenated definition rosbag2 writes as the MCAP schema data."""
+    """Return the concatenated definition rosbag2 writes as the MCAP schema data."""
     seen: set[str] = set()
     max_depth = 50  # rosbag2 uses a recursion limit as well
 
@@ -178,7 +181,8 @@ def full_definition(type_name: str) -> str:
 
 @lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The REP-2011 type hash (``RIHS01_...``) from the installed .json, or ''.
+    """
+    Return the REP-2011 type hash (``RIHS01_...``) from the installed .json, or ''.
 
     rosbag2 Jazzy stores it in the channel metadata as ``topic_type_hash``.
     """

@@ -1,4 +1,5 @@
-"""The ``offered_qos_profiles`` channel metadata, as rosbag2 Jazzy writes it.
+"""
+The ``offered_qos_profiles`` channel metadata, as rosbag2 Jazzy writes it.
 
 rosbag2 (``rosbag2_storage::serialize_rclcpp_qos_vector``, metadata version 9)
 stores a YAML list with one entry per offering publisher, dumped by yaml-cpp::
@@ -38,7 +39,7 @@ PRESETS = {'reliable': RELIABLE, 'sensor_data': SENSOR_DATA}
 
 
 def resolve(qos) -> QoSProfile:
-    """A QoSProfile from a profile, a preset name ('reliable', 'sensor_data') or None."""
+    """Return a QoSProfile from a profile, a preset name ('reliable', 'sensor_data') or None."""
     if qos is None:
         return RELIABLE
     if isinstance(qos, QoSProfile):
@@ -66,13 +67,14 @@ def _profile_lines(p: QoSProfile) -> list[str]:
         f'liveliness: {p.liveliness.short_key}',
         'liveliness_lease_duration:',
         *_duration(p.liveliness_lease_duration.nanoseconds, ''),
-        f"avoid_ros_namespace_conventions: {'true' if p.avoid_ros_namespace_conventions else 'false'}",
+        'avoid_ros_namespace_conventions: '
+        f"{'true' if p.avoid_ros_namespace_conventions else 'false'}",
     ]
     return lines
 
 
 def offered_qos_profiles_yaml(profiles) -> str:
-    """The YAML text rosbag2 stores for a list of offered QoS profiles."""
+    """Return the YAML text rosbag2 stores for a list of offered QoS profiles."""
     out: list[str] = []
     for profile in profiles:
         lines = _profile_lines(resolve(profile))

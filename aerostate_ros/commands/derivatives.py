@@ -1,4 +1,5 @@
-"""Tabulate the linearized forced-oscillation derivatives of a model configuration.
+"""
+Tabulate the linearized forced-oscillation derivatives of a model configuration.
 
 For each mean angle α and reduced frequency k, the in-phase and out-of-phase
 derivatives of a small oscillation about α (Goman & Khrabrov 1994: Eq. 4 for
@@ -25,7 +26,8 @@ COLUMNS = ('alpha_deg', 'reduced_frequency', 'in_phase', 'out_of_phase')
 
 
 def add_arguments(parser):
-    parser.add_argument('config', help='model configuration YAML (e.g. config/delta_wing_a15_wind.yaml)')
+    parser.add_argument(
+        'config', help='model configuration YAML (e.g. config/delta_wing_a15_wind.yaml)')
     parser.add_argument('--alpha-deg', required=True, metavar='LIST',
                         help='mean angles of attack [deg], comma-separated (e.g. 20,25,30)')
     parser.add_argument('--reduced-frequency', required=True, metavar='LIST',
@@ -37,7 +39,8 @@ def add_arguments(parser):
                              'C_L for the airfoil and delta wing, C_Z for the aircraft; also C_m '
                              'for the aircraft and C_l for the delta-wing roll model)')
     parser.add_argument('--csv', required=True, metavar='OUT',
-                        help='output CSV with columns ' + ', '.join(COLUMNS) + ' (written atomically)')
+                        help='output CSV with columns ' + ', '.join(COLUMNS)
+                        + ' (written atomically)')
 
 
 def parse_list(text: str, flag: str) -> list[float]:
@@ -60,12 +63,13 @@ def run(args) -> int:
     frequencies = parse_list(args.reduced_frequency, '--reduced-frequency')
     coefficient = args.coefficient or model.primary_output
     if coefficient not in model.output_names:
-        raise AerostateError(f"--coefficient: {model.name} outputs {', '.join(model.output_names)}, "
-                             f'not {coefficient}')
+        outputs = ', '.join(model.output_names)
+        raise AerostateError(f'--coefficient: {model.name} outputs {outputs}, not {coefficient}')
     low, high = model.alpha_range
     for angle in angles:
         if not low - 1e-12 <= math.radians(angle) <= high + 1e-12:
-            raise AerostateError(f"--alpha-deg: {angle:g} deg is outside the configuration's tables "
+            raise AerostateError(f'--alpha-deg: {angle:g} deg is outside the '
+                                 f"configuration's tables "
                                  f'[{math.degrees(low):g}, {math.degrees(high):g}] deg')
     for k in frequencies:
         if k < 0.0:
@@ -78,7 +82,8 @@ def run(args) -> int:
             if roll:
                 pair = model.roll_forced_oscillation_derivatives(math.radians(angle), k)
             else:
-                pair = model.forced_oscillation_derivatives(math.radians(angle), k, output=coefficient)
+                pair = model.forced_oscillation_derivatives(
+                    math.radians(angle), k, output=coefficient)
             rows.append((angle, k, float(pair[0]), float(pair[1])))
     write_csv(args.csv, {name: [row[i] for row in rows] for i, name in enumerate(COLUMNS)})
     print(f'{model.name}: {coefficient} forced-oscillation derivatives '

@@ -1,4 +1,5 @@
-"""Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
+"""
+Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
 
 Reads the sensor topics of each bag (air_data, air_data/dynamic_pressure,
 imu, control_surfaces; truth topics are ignored), reduces them to measured
@@ -114,7 +115,7 @@ def run(args) -> int:
              for name in free}
     for nuisance in NUISANCE:
         scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
-                                                  f'{nuisance.name}[{b}] [{nuisance.unit}]')
+                                                f'{nuisance.name}[{b}] [{nuisance.unit}]')
                       for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
     print('residual std per bag (C_Z, C_m, C_l): '

@@ -1,4 +1,5 @@
-"""Fit τ1 and K(α) to a forced-oscillation derivative table (Goman & Khrabrov 1994, Eqs. 8, 12).
+"""
+Fit τ1 and K(α) to a forced-oscillation derivative table (Goman & Khrabrov 1994, Eqs. 8, 12).
 
 The table has the columns alpha_deg, reduced_frequency, in_phase,
 out_of_phase (what `aerostate derivatives` writes, or tunnel data in the
@@ -32,7 +33,8 @@ ROLL_COEFFICIENT = 'C_l'
 
 def add_arguments(parser):
     parser.add_argument('table', metavar='TABLE.csv',
-                        help='CSV with columns alpha_deg, reduced_frequency, in_phase, out_of_phase')
+                        help='CSV with columns alpha_deg, reduced_frequency, in_phase, '
+                             'out_of_phase')
     parser.add_argument('--out', required=True, metavar='FIT.yaml', help='output YAML (atomic)')
     parser.add_argument('--coefficient', default='C_L', metavar='NAME',
                         help='the tabulated coefficient: C_L, C_Z or C_m (pitch, Eq. 8) or '
@@ -59,7 +61,8 @@ def _attached(text: str):
 
 def _roll_time_scale(config_path) -> float:
     if config_path is None:
-        raise AerostateError('--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)')
+        raise AerostateError(
+            '--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)')
     data = read_yaml(config_path)
     reference = data.get('reference') if isinstance(data.get('reference'), dict) else {}
     chord, span = reference.get('chord_m'), reference.get('span_m')
@@ -80,7 +83,8 @@ def run(args) -> int:
         document['identification']['config'] = str(args.config)
     header = (f"# Forced-oscillation fit (Goman & Khrabrov 1994, Eq. {'12' if roll else '8'}) "
               f'of {args.coefficient} from {args.table}\n'
-              f'# tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V (1 standard error)\n')
+              f'# tau1 = {fit.tau1:.5g} +/- {fit.tau1_standard_error:.3g} c/V '
+              '(1 standard error)\n')
     with atomic_path(args.out) as temporary:
         temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
     print(f'{args.coefficient}: {len(table.alpha)} rows, {len(fit.alpha)} angles, '

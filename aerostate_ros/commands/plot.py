@@ -1,4 +1,5 @@
-"""Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
+"""
+Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
 
 Reads the truth topics (truth/air_data, truth/flow_state,
 truth/coefficients) of a bag written by `aerostate synth` and draws, in
@@ -108,7 +109,7 @@ def _read(reader: BagReader) -> dict:
 
 
 def _model(metadata: dict, source: str):
-    """The model of the configuration in the metadata, or None when the bag has none."""
+    """Return the model of the configuration in the metadata, or None when the bag has none."""
     text = metadata.get('config_yaml')
     if text is None:
         return None

@@ -1,4 +1,5 @@
-"""Replay a bag through the flow-state estimator and write its estimates as CSV.
+"""
+Replay a bag through the flow-state estimator and write its estimates as CSV.
 
 With --direct the estimator core runs on the bag's sensor topics without
 ROS (aerostate_ros.estimation.replay.run_direct), in the bag's order
@@ -89,7 +90,7 @@ def run(args) -> int:
 
 
 def finish(result, args) -> int:
-    """Outputs shared by every replay mode: CSV, plot, summary table."""
+    """Write the outputs shared by every replay mode: CSV, plot, summary table."""
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)

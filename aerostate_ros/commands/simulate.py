@@ -1,4 +1,5 @@
-"""Run a model configuration through a prescribed motion and write its response as CSV.
+"""
+Run a model configuration through a prescribed motion and write its response as CSV.
 
 Motions: 'harmonic' pitch oscillation α = α0 + D·sin ωt with q = α̇ (reduced
 frequency k = ω·c/V, c = the configuration's reference.chord_m); 'ramp' from
@@ -75,18 +76,21 @@ def add_arguments(parser):
                         help=f'harmonic motions: number of periods (default '
                              f"{HARMONIC_DEFAULTS['cycles']:g})")
     parser.add_argument('--alpha-start-deg', type=float, metavar='A',
-                        help=f"ramp: initial angle [deg] (default {RAMP_DEFAULTS['alpha_start_deg']:g})")
+                        help='ramp: initial angle [deg] (default '
+                             f"{RAMP_DEFAULTS['alpha_start_deg']:g})")
     parser.add_argument('--alpha-end-deg', type=float, metavar='B',
-                        help=f"ramp: final angle [deg] (default {RAMP_DEFAULTS['alpha_end_deg']:g})")
+                        help='ramp: final angle [deg] (default '
+                             f"{RAMP_DEFAULTS['alpha_end_deg']:g})")
     parser.add_argument('--rate', type=float, metavar='R',
                         help='ramp: R = α̇·c/V, nondimensional, negative for a down-ramp '
-                             f"(default ±{RAMP_DEFAULTS['rate']:g}, signed by the ramp's direction)")
+                             f"(default ±{RAMP_DEFAULTS['rate']:g}, signed by the ramp's "
+                             'direction)')
     parser.add_argument('--airspeed', type=float, metavar='MPS',
                         help="airspeed V [m/s] (default: the configuration's tunnel.airspeed_mps, "
                              f'or {DEFAULT_FLIGHT_AIRSPEED_MPS:g} m/s without one)')
     parser.add_argument('--sample-rate', type=float, metavar='HZ',
-                        help=f'sample rate [Hz] (default: {SAMPLES_PER_REFERENCE_TIME} samples per '
-                             f'c/V, and at least {SAMPLES_PER_CYCLE} per cycle)')
+                        help=f'sample rate [Hz] (default: {SAMPLES_PER_REFERENCE_TIME} '
+                             f'samples per c/V, and at least {SAMPLES_PER_CYCLE} per cycle)')
     parser.add_argument('--csv', required=True, metavar='OUT',
                         help='output CSV (written atomically)')
     parser.add_argument('--plot', metavar='OUT.png',
@@ -160,7 +164,8 @@ def _sample_interval(args, model, airspeed: float, period: float | None = None) 
 def _require(args, *dests):
     for dest in dests:
         if getattr(args, dest) is None:
-            raise AerostateError(f"--{dest.replace('_', '-')}: required with --motion {args.motion}")
+            raise AerostateError(
+                f"--{dest.replace('_', '-')}: required with --motion {args.motion}")
 
 
 def _harmonic_setup(args, model, airspeed, length_m):
@@ -182,7 +187,7 @@ def _harmonic_pitch(args, model, airspeed):
 
 
 def _harmonic_roll(args, model, airspeed):
-    """The rolling-sting motion and its roll angle φ(t)."""
+    """Return the rolling-sting motion and its roll angle φ(t)."""
     if not isinstance(model, DeltaWingRoll):
         raise AerostateError('--motion roll-harmonic: needs a delta-wing configuration '
                              'with a roll block')
@@ -195,12 +200,15 @@ def _harmonic_roll(args, model, airspeed):
 
 
 def _ramp(args, model, airspeed):
-    start = RAMP_DEFAULTS['alpha_start_deg'] if args.alpha_start_deg is None else args.alpha_start_deg
+    start = (RAMP_DEFAULTS['alpha_start_deg'] if args.alpha_start_deg is None
+             else args.alpha_start_deg)
     end = RAMP_DEFAULTS['alpha_end_deg'] if args.alpha_end_deg is None else args.alpha_end_deg
     _check_alpha(model, '--alpha-start-deg/--alpha-end-deg', start, end)
     if start == end:
-        raise AerostateError('--alpha-start-deg/--alpha-end-deg: the ramp needs two different angles')
-    rate = args.rate if args.rate is not None else math.copysign(RAMP_DEFAULTS['rate'], end - start)
+        raise AerostateError(
+            '--alpha-start-deg/--alpha-end-deg: the ramp needs two different angles')
+    rate = args.rate if args.rate is not None else math.copysign(
+        RAMP_DEFAULTS['rate'], end - start)
     if not math.isfinite(rate) or rate == 0.0 or (rate > 0.0) != (end > start):
         raise AerostateError(f'--rate: must be non-zero with the sign of the ramp '
                              f'(end − start), got {rate:g}')

@@ -1,4 +1,5 @@
-"""Short-period eigenvalues with and without the flow state, at trims over angle of attack.
+"""
+Short-period eigenvalues with and without the flow state, at trims over angle of attack.
 
 For each angle of attack the aircraft is trimmed at the given airspeed (q = 0,
 x = x0(alpha), elevator for C_m = 0) and the coupled short-period + flow-state
@@ -27,7 +28,8 @@ HELP = 'short-period + flow-state eigenvalues at trims over alpha (aircraft conf
 
 
 def add_arguments(parser):
-    parser.add_argument('config', help='aircraft configuration file, e.g. config/generic_fighter.yaml')
+    parser.add_argument(
+        'config', help='aircraft configuration file, e.g. config/generic_fighter.yaml')
     parser.add_argument('--alpha-deg', required=True, metavar='LIST',
                         help='trim angles of attack, deg, comma-separated (e.g. 5,10,20,30)')
     parser.add_argument('--airspeed', type=float, default=100.0, metavar='V',

@@ -1,4 +1,5 @@
-"""Synthesize a flight-test or wind-tunnel run and record it as a rosbag2-compatible MCAP bag.
+"""
+Synthesize a flight-test or wind-tunnel run and record it as a rosbag2-compatible MCAP bag.
 
 A preset names the truth simulation (JSBSim flight maneuver flown by a
 scripted pilot, or a wind-tunnel rig) and its instrumentation; --seed
@@ -83,6 +84,7 @@ def _print_list():
             for p in PRESETS.values()]
     widths = [max(len(row[i]) for row in rows + [('preset', 'kind', 'duration', '')])
               for i in range(3)]
-    print(f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
+    print(
+        f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
     for name, kind, duration, description in rows:
         print(f'{name:<{widths[0]}}  {kind:<{widths[1]}}  {duration:>{widths[2]}}  {description}')

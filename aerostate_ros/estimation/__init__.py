@@ -1,4 +1,5 @@
-"""Online estimation of the Goman–Khrabrov flow states (ROS-free).
+"""
+Online estimation of the Goman–Khrabrov flow states (ROS-free).
 
 :class:`FlowStateEstimator` turns air-data, dynamic-pressure, IMU and
 control-surface records into :class:`Estimate` s; :class:`EstimatorSettings`

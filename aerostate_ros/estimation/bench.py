@@ -1,4 +1,5 @@
-"""Estimator benchmarks: throughput (``make bench``) and the accuracy report of issue 4.
+"""
+Estimator benchmarks: throughput (``make bench``) and the accuracy report of issue 4.
 
 Throughput, registered in :mod:`aerostate_ros.bench` (single thread):
 
@@ -56,7 +57,8 @@ def _filter_workload(samples: int):
     estimator = FlowStateEstimator(model, EstimatorSettings.default())
     dt = 0.005
     # Python floats, as the estimator's air-data tracker produces them.
-    inputs = [Inputs(*(float(v) for v in astuple(u))) for u in manoeuvre_inputs(100.0, samples, dt)]
+    inputs = [Inputs(*(float(v) for v in astuple(u)))
+              for u in manoeuvre_inputs(100.0, samples, dt)]
     states, outputs = model.simulate(np.arange(samples + 1) * dt, inputs)
     rng = np.random.default_rng(0)
     z = np.column_stack([outputs['C_Z'] + rng.normal(0.0, 0.01, samples + 1),
@@ -84,7 +86,7 @@ def filter_step(runner) -> float:
 
 @benchmark('filterpy_step', unit='steps/s', target=None)
 def filterpy_step(runner) -> float:
-    """Reference: bare filterpy EKF predict + update, same sizes (4 states, 2 measurements)."""
+    """Time bare filterpy EKF predict + update (4 states, 2 measurements)."""
     from filterpy.kalman import ExtendedKalmanFilter
 
     steps = runner.count(20_000, quick=500)
@@ -161,7 +163,7 @@ def accuracy_row(bag: Path, settings, model, perturbed: dict) -> dict:
 
 
 def _marks(name: str, row: dict) -> list:
-    """The issue's targets this row misses."""
+    """Return the issue's targets this row misses."""
     from aerostate_ros.estimation import report
     misses = []
     limit = report.TARGET_X_RMSE_PITCH_UP if name.startswith('pitch_up') else report.TARGET_X_RMSE
@@ -206,8 +208,9 @@ def main(argv=None) -> int:
         description='Estimator accuracy (issue 4 targets) on the bundled flight bags and on '
                     'fresh seeds synthesized with `aerostate synth`.')
     parser.add_argument('--seeds', type=int, nargs='*', default=list(DEFAULT_FRESH_SEEDS),
-                        help=f"fresh sensor seeds (default {' '.join(map(str, DEFAULT_FRESH_SEEDS))};"
-                             ' none: bundled bags only)')
+                        help='fresh sensor seeds (default '
+                             f"{' '.join(map(str, DEFAULT_FRESH_SEEDS))}; "
+                             'none: bundled bags only)')
     parser.add_argument('--presets', nargs='*', default=list(FLIGHT_PRESETS),
                         help='flight presets (default: all six)')
     args = parser.parse_args(argv)

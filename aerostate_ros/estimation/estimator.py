@@ -1,4 +1,5 @@
-"""The online flow-state estimator: sensor records in, :class:`Estimate` out.
+"""
+The online flow-state estimator: sensor records in, :class:`Estimate` out.
 
 Pipeline, per record, in stamp order (each input is used at its own stamp):
 
@@ -109,7 +110,8 @@ _SAME_INSTANT_S = 1e-4
 
 @dataclass
 class Estimate:
-    """One filter output, SI units, radians, body FRD.
+    """
+    One filter output, SI units, radians, body FRD.
 
     ``coefficients`` are the model's C_X … C_n (COEFFICIENTS order) at the
     estimated state; ``measured`` those extracted from the sensors (NaN
@@ -160,7 +162,7 @@ class Estimate:
 
 
 def require_aircraft(model) -> None:
-    """The estimator measures coefficients with mass, inertia and reference geometry."""
+    """Check that the model is an aircraft (mass, inertia, reference geometry)."""
     if not all(hasattr(model, a) for a in ('geometry', 'mass', 'output_jacobian')) or tuple(
             model.output_names) != COEFFICIENTS:
         name = getattr(model, 'name', type(model).__name__)
@@ -170,7 +172,8 @@ def require_aircraft(model) -> None:
 
 
 class FlowStateEstimator:
-    """Estimates the Goman–Khrabrov flow states of an aircraft from its sensor records.
+    """
+    Estimates the Goman–Khrabrov flow states of an aircraft from its sensor records.
 
     ``process(record)`` takes one :class:`~aerostate_ros.records.AirData`,
     :class:`~aerostate_ros.records.DynamicPressure`,
@@ -236,16 +239,16 @@ class FlowStateEstimator:
     def _new_health(self) -> dict:
         gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
         return {
-            'records': {name: 0 for name in INPUT_NAMES},
-            'invalid_records': {name: 0 for name in INPUT_NAMES},
+            'records': dict.fromkeys(INPUT_NAMES, 0),
+            'invalid_records': dict.fromkeys(INPUT_NAMES, 0),
             'dropped_out_of_order': 0,
             'estimates': 0,
-            'fused': {name: 0 for name in gated},
-            'rejected': {name: 0 for name in gated},
-            'shifts_accepted': {name: 0 for name in gated},
-            'stale': {name: 0 for name in INPUT_NAMES},
+            'fused': dict.fromkeys(gated, 0),
+            'rejected': dict.fromkeys(gated, 0),
+            'shifts_accepted': dict.fromkeys(gated, 0),
+            'stale': dict.fromkeys(INPUT_NAMES, 0),
             'predict_only': 0,
-            'predict_only_reasons': {name: 0 for name in PREDICT_ONLY_REASONS},
+            'predict_only_reasons': dict.fromkeys(PREDICT_ONLY_REASONS, 0),
             'low_dynamic_pressure': 0,
             'clamped': {'alpha': 0, 'beta': 0},
             'divergences': 0,
@@ -287,8 +290,12 @@ class FlowStateEstimator:
         self._times = []
 
     def reset(self) -> None:
-        """Forget everything; re-initialise from the next valid data. With ``keep_history``
-        the run recorded so far is kept: the smoother covers it all, not across the reset."""
+        """
+        Forget everything; re-initialise from the next valid data.
+
+        With ``keep_history``
+        the run recorded so far is kept: the smoother covers it all, not across the reset.
+        """
         inputs, times = self._filter.inputs, self._times
         self._start()
         if self.keep_history:
@@ -297,17 +304,24 @@ class FlowStateEstimator:
 
     @property
     def flow_filter(self):
-        """The :class:`~aerostate_ros.estimation.filter.FlowStateFilter` (benchmarks, analysis)."""
+        """
+        Return the :class:`~aerostate_ros.estimation.filter.FlowStateFilter`.
+
+        For benchmarks and analysis.
+        """
         return self._filter
 
     @property
     def health(self) -> dict:
-        """Counters: records per input, invalid and out-of-order ones dropped, fusions,
-        rejections and accepted sustained shifts per gated measurement, IMU steps with a stale
-        input, predict-only steps (and per reason), air-data samples below
-        ``min_dynamic_pressure_pa``, steps with α or β clamped, divergences (and the last
-        one's reason), resets, re-initialisations of the filter (divergence or a coefficient's
-        sustained shift); and ``initialized``."""
+        """
+        Return the counters of the run and ``initialized``.
+
+        Counters: records per input, invalid and out-of-order ones dropped, fusions, rejections and
+        accepted sustained shifts per gated measurement, IMU steps with a stale input, predict-only
+        steps (and per reason), air-data samples below ``min_dynamic_pressure_pa``, steps with α or
+        β clamped, divergences (and the last one's reason), resets, re-initialisations of the
+        filter (divergence or a coefficient's sustained shift).
+        """
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
         out['initialized'] = self._filter_ready
         return out
@@ -395,7 +409,8 @@ class FlowStateEstimator:
             self._pressure_pending = record
 
     def _update_density(self, pressure, air) -> None:
-        """ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
+        """
+        ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
 
         Gate: the sample's relative 1σ is taken as 2σ_V/V (q̄ and V from one
         pitot, ``airspeed_noise_mps``): test ratio (ρ_s − ρ̂)²/(gate²·(2σ_V/V·ρ̂)²).
@@ -565,7 +580,7 @@ class FlowStateEstimator:
                 self._shift_accepted = True
 
     def _controls(self, record):
-        """The record with its spiked surfaces held at their last accepted positions."""
+        """Return the record with its spiked surfaces held at their last accepted positions."""
         last = self._last.get('controls')
         if last is not None and record.t - last.t > self._timeouts['controls']:
             self._controls_gate.reset()        # after a gap: no reference to hold to
@@ -575,7 +590,7 @@ class FlowStateEstimator:
         return records.Controls(record.t, *used) if events else record
 
     def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
-        """The model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
+        """Return the model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
         low, high = self._alpha_range
         clamped = self._health['clamped']
         if not low <= alpha <= high:
@@ -595,8 +610,11 @@ class FlowStateEstimator:
         self._health['last_divergence'] = f'at {t:.3f} s: {problem}'
 
     def _restart_state(self, u):
-        """(x, 1σ, bias 1σ) the flow-state filter starts again from: the steady state of
-        ``u``."""
+        """
+        Return the (x, 1σ, bias 1σ) the flow-state filter starts again from at ``u``.
+
+        x is the steady state of ``u``.
+        """
         return self.model.steady_state(u), self._start_std(u), self._bias_std
 
     def _restart_filter(self, u) -> None:
@@ -606,9 +624,12 @@ class FlowStateEstimator:
         self._rejected_since = [math.inf] * len(self._fused)
 
     def _accept_shift(self, u, z, shifted) -> None:
-        """A fused coefficient rejected for ``rejection_timeout_s``: restart at the steady
-        state with the 1σ of its bias widened to the residual there, so that the next update
-        fuses it (instead of locking it out) and splits it between x and the bias."""
+        """
+        Restart at the steady state after a coefficient's rejection for ``rejection_timeout_s``.
+
+        The 1σ of its bias is widened to the residual there, so that the next update fuses it
+        (instead of locking it out) and splits it between x and the bias.
+        """
         self._health['reinitialisations'] += 1
         start = self.model.steady_state(u)
         outputs = self.model.outputs(start, u)
@@ -622,8 +643,12 @@ class FlowStateEstimator:
         self._shift_accepted = True
 
     def _controls_at(self, t: float):
-        """Control positions at ``t``: the line through the last two samples, extrapolated at
-        most one sample interval; held when stale; zero before any sample."""
+        """
+        Return the control positions at ``t``.
+
+        They follow the line through the last two samples, extrapolated at most one sample
+        interval; held when stale; zero before any sample.
+        """
         latest = self._last.get('controls')
         if latest is None:
             return 0.0, 0.0, 0.0
@@ -637,7 +662,8 @@ class FlowStateEstimator:
             now, (before.elevator, before.aileron, before.rudder)))
 
     def _start_std(self, u) -> np.ndarray:
-        """1σ of the flow states when the filter starts at the steady state of ``u``.
+        """
+        1σ of the flow states when the filter starts at the steady state of ``u``.
 
         x lies between its static value now and the one a relaxation time
         ago (Eq. 3), so its 1σ is ``x_initial_std`` plus
@@ -688,7 +714,8 @@ class FlowStateEstimator:
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
-        """(times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far.
+        """
+        Return (times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far.
 
         The flow-state filter runs again over the same steps with its x process
         noise scaled by ``smoother_process_noise_scale``

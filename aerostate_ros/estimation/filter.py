@@ -1,4 +1,5 @@
-"""The Kalman filter of the flow states, its process model the model's exact step.
+"""
+The Kalman filter of the flow states, its process model the model's exact step.
 
 State: the flow states of the model (for the aircraft x and C_l^vor).
 Process model, over each sample interval h with the inputs u varying
@@ -7,7 +8,8 @@ linearly (first-order hold) from u0 to u1: the model's own
 τ1·ẋ + x = x0(α − τ2·α̇) (Goman & Khrabrov 1994, Eq. 3) and of Eq. 10 with
 τ1 in seconds from the current airspeed. Its Jacobian is
 :meth:`~aerostate_ros.model.base.RelaxationModel.step_jacobian`,
-diag(exp(−h/τ)) (both from one call, ``step_with_decay``). Process noise: white noise on each ẋ_i, Q = diag(q_i·h), with the
+diag(exp(−h/τ)) (both from one call, ``step_with_decay``). Process noise:
+white noise on each ẋ_i, Q = diag(q_i·h), with the
 intensities q_i of :class:`ProcessNoise` (state- and input-dependent for x).
 
 Measurement model: the model's coefficients C(x, u)
@@ -46,7 +48,8 @@ from scipy.linalg import lapack
 
 
 class _ModelEKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the state prediction replaced by the model's step.
+    """
+    filterpy's EKF with the state prediction replaced by the model's step.
 
     filterpy documents :meth:`predict_x` as the override point when x = F·x
     does not describe the process; the covariance prediction stays its own
@@ -63,14 +66,15 @@ class _ModelEKF(ExtendedKalmanFilter):
         self._decay = self.F.reshape(-1)[::self.dim_x + 1][:model.n_states]
 
     def predict_x(self, u=0):
-        """x ← model.step(x, u0, u1, dt); F ← its Jacobian, used next by predict()."""
+        """Set x ← model.step(x, u0, u1, dt) and F ← its Jacobian, used next by predict()."""
         u0, u1, dt = u
         n = self.n_states
         self.x[:n], self._decay[:] = self.model.step_with_decay(self.x[:n], u0, u1, dt)
 
 
 class _TimeConstantEKF(_ModelEKF):
-    """:class:`_ModelEKF` with ln τ1 and ln τ2 (c/V) as its last two states, random walks.
+    """
+    :class:`_ModelEKF` with ln τ1 and ln τ2 (c/V) as its last two states, random walks.
 
     The step takes τ1, τ2 from the state
     (:meth:`~aerostate_ros.model.aircraft.Aircraft.step_with_time_constants`),
@@ -92,7 +96,8 @@ class _TimeConstantEKF(_ModelEKF):
 
 
 class ProcessNoise:
-    """Intensities q_i (1/s) of the white noise on each flow-state rate; Q = diag(q_i·h).
+    """
+    Intensities q_i (1/s) of the white noise on each flow-state rate; Q = diag(q_i·h).
 
     For x, Eq. 3 is uncertain in two ways, and the noise follows them:
 
@@ -116,8 +121,12 @@ class ProcessNoise:
         self.rate_var = rate_noise ** 2
 
     def scaled(self, factor: float) -> 'ProcessNoise':
-        """A copy with q_x (all three of its terms) multiplied by ``factor``; the other
-        states' q_i unchanged (the smoother's pass, :meth:`FlowStateFilter.rerun`)."""
+        """
+        Return a copy with q_x (all three of its terms) multiplied by ``factor``.
+
+        The other states' q_i unchanged (the smoother's pass,
+        :meth:`FlowStateFilter.rerun`).
+        """
         out = copy.copy(self)
         out.floor = [self.floor[0] * factor] + self.floor[1:]
         out.target_var = self.target_var * factor
@@ -137,7 +146,8 @@ class ProcessNoise:
 
 
 class FlowStateFilter:
-    """Kalman filter of ``model.state_names`` (and one bias per fused coefficient).
+    """
+    Kalman filter of ``model.state_names`` (and one bias per fused coefficient).
 
     ``outputs`` names the model's coefficients that are fused, in the order
     of the measurements passed to :meth:`update`. Each has a bias state b
@@ -218,7 +228,7 @@ class FlowStateFilter:
     # -- state ----------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
-        """The mean: flow states, then biases."""
+        """Return the mean: flow states, then biases."""
         return self._kf.x
 
     @property
@@ -231,8 +241,11 @@ class FlowStateFilter:
 
     @property
     def time_constants(self):
-        """(τ1, τ2) estimates in c/V and their 1σ (ln τ's 1σ times τ), or None when the
-        filter does not estimate them."""
+        """
+        Return the (τ1, τ2) estimates in c/V and their 1σ, or None when not estimated.
+
+        The 1σ is ln τ's 1σ times τ.
+        """
         if self._tau_start is None:
             return None
         i = self.dim - 2
@@ -256,8 +269,11 @@ class FlowStateFilter:
         kf.P[i:, i:] = tau_P
 
     def initialize(self, x, std, bias_std) -> None:
-        """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``); ln τ1, ln τ2 (when
-        estimated) at the configured values."""
+        """
+        Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``).
+
+        Ln τ1, ln τ2 (when estimated) at the configured values.
+        """
         if self.inputs is not None:
             self.inputs.append((_START, (x, std, bias_std)))
         self._start(x, std, bias_std)
@@ -265,8 +281,12 @@ class FlowStateFilter:
             self.history.start(self._kf.x, self._kf.P)
 
     def reinitialize(self, x, std, bias_std) -> None:
-        """Start again at this step (after a numerical failure), unrelated to the past. The
-        time constants, a property of the aircraft, keep their estimate (when finite)."""
+        """
+        Start again at this step (after a numerical failure), unrelated to the past.
+
+        The
+        time constants, a property of the aircraft, keep their estimate (when finite).
+        """
         if self.inputs is not None:
             self.inputs.append((_RESTART, (x, std, bias_std)))
         self._start(x, std, bias_std, keep_time_constants=True)
@@ -274,9 +294,13 @@ class FlowStateFilter:
             self.history.restart(self._kf.x, self._kf.P)
 
     def divergence(self) -> str | None:
-        """Why the filter has diverged, or None: a non-finite mean or covariance, a covariance
-        that is not positive definite (its Cholesky factorisation fails), or a 1σ of x above 1,
-        its whole range (no information left)."""
+        """
+        Return why the filter has diverged, or None.
+
+        Divergence: a non-finite mean or covariance, a covariance that is not positive definite
+        (its Cholesky factorisation fails), or a 1σ of x above 1, its whole range (no information
+        left).
+        """
         P = self._kf.P
         # A sum is finite only if every term is (NaN and ±inf propagate); on 20 numbers
         # Python's sum of the floats costs half of numpy's reductions.
@@ -312,7 +336,8 @@ class FlowStateFilter:
 
     # -- update ---------------------------------------------------------------------
     def update(self, u, z=None, variances=None):
-        """Gate and fuse one sample of the fused coefficients, at inputs ``u``.
+        """
+        Gate and fuse one sample of the fused coefficients, at inputs ``u``.
 
         ``z``: the measured coefficients (in ``outputs`` order, NaN where not
         measured), ``variances`` their measurement-noise variances; ``z=None``
@@ -378,10 +403,12 @@ class FlowStateFilter:
 
     # -- the smoother's pass ---------------------------------------------------------------
     def rerun(self, process_noise_scale: float, restart=None) -> 'FilterHistory':
-        """The history of a filter like this one run again over :attr:`inputs` (the same
-        starts, restarts, predictions and measurements, each with the settings it had), with
-        q_x multiplied by ``process_noise_scale`` (:meth:`ProcessNoise.scaled`); 1 repeats
-        this run. Needs ``record_inputs=True``.
+        """
+        Return the history of a filter like this one run again over :attr:`inputs`.
+
+        The run repeats the same starts, restarts, predictions and measurements, each with the
+        settings it had, with q_x multiplied by ``process_noise_scale``
+        (:meth:`ProcessNoise.scaled`); 1 repeats this run. Needs ``record_inputs=True``.
 
         The second run is checked as the first (:meth:`divergence` after each update):
         where it diverges on its own, ``restart(u)`` gives the (x, std, bias_std) it starts
@@ -421,7 +448,8 @@ _START, _RESTART, _PREDICT, _UPDATE = 'start', 'restart', 'predict', 'update'
 
 
 class FilterHistory:
-    """Per-step means, covariances and transition data, for the RTS smoother.
+    """
+    Per-step means, covariances and transition data, for the RTS smoother.
 
     Step k holds the posterior (x_k, P_k), the prior mean x_k⁻ and the F_k,
     Q_k that predicted it from step k − 1 (identity and zero at k = 0).
@@ -432,8 +460,12 @@ class FilterHistory:
         self.x, self.P, self.x_prior, self.F, self.Q = [], [], [], [], []
 
     def start(self, x, P=None) -> None:
-        """A (re)start's prior x (covariance P); its posterior follows with :meth:`updated`.
-        After earlier steps (the estimator was reset) it is unrelated to them: F = 0, Q = P."""
+        """
+        Record a (re)start's prior x (covariance P).
+
+        Its posterior follows with :meth:`updated`. After earlier steps (the estimator
+        was reset) it is unrelated to them: F = 0, Q = P.
+        """
         self.x_prior.append(np.array(x))
         if self.x:
             self.F.append(np.zeros((self.n, self.n)))

@@ -1,4 +1,5 @@
-"""The motion inputs of the flow-state model from air data and IMU: α, β, V and their rates.
+"""
+The motion inputs of the flow-state model from air data and IMU: α, β, V and their rates.
 
 Eq. 3 needs α̇ (x0 is evaluated at α − τ2·α̇) and Eq. 9–10 need β̇; the
 vanes are too noisy to differentiate (0.15° at 100 Hz gives ~30°/s of
@@ -41,17 +42,18 @@ AIR_DATA_NAMES = ('airspeed', 'alpha', 'beta')
 
 
 def skew(w) -> np.ndarray:
-    """[w×]: skew(w) @ v = w × v."""
+    """Return the cross-product matrix [w×] of w: [w×] @ v = w × v."""
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 def cross(a, b):
-    """a × b for 3-sequences, as a tuple (numpy's cross costs ~10 µs per call)."""
+    """Return a × b for 3-sequences, as a tuple (numpy's cross costs ~10 µs per call)."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def rotation_and_integral(w, h: float):
-    """R = exp(−[ω×]h) and Γ = ∫₀ʰ exp(−[ω×]s) ds, ω held (Rodrigues' formula).
+    """
+    R = exp(−[ω×]h) and Γ = ∫₀ʰ exp(−[ω×]s) ds, ω held (Rodrigues' formula).
 
     With θ = |ω|h and K = [ω×]/|ω|:
         R = I − sin θ·K + (1 − cos θ)·K²
@@ -91,7 +93,8 @@ def angles_jacobian(v) -> np.ndarray:
 
 
 class AirDataTracker:
-    """Kalman filter of the air-relative velocity v and body-axis gravity g (6 states).
+    """
+    Kalman filter of the air-relative velocity v and body-axis gravity g (6 states).
 
     Prediction over an interval h with the mean ω̄ and f̄ of the IMU over it:
 
@@ -136,8 +139,11 @@ class AirDataTracker:
 
     def initialize(self, t: float, airspeed: float, alpha: float, beta: float,
                    rates, specific_force) -> None:
-        """Start at the measured air data and an IMU sample at ``t``; gravity from level,
-        unaccelerated flight (g = −f)."""
+        """
+        Start at the measured air data and an IMU sample at ``t``.
+
+        Gravity from level, unaccelerated flight (g = −f).
+        """
         ca, cb = math.cos(alpha), math.cos(beta)
         v_boom = (airspeed * ca * cb, airspeed * math.sin(beta), airspeed * math.sin(alpha) * cb)
         v = np.subtract(v_boom, cross(rates, self.boom))
@@ -155,11 +161,14 @@ class AirDataTracker:
 
     def reset_velocity(self, airspeed: float, alpha: float, beta: float,
                        gravity_in_doubt: bool = False) -> None:
-        """Take the velocity from an air-data sample now (after a gap, or a sustained shift
-        the gate would otherwise reject for good); gravity and its uncertainty are kept,
-        the uncertainty widened by ±0.3 g when ``gravity_in_doubt`` (after a sustained
-        shift: the tracker was wrong, and the gravity it estimated with the wrong velocity
-        may be too)."""
+        """
+        Take the velocity from an air-data sample now.
+
+        This happens after a gap, or a sustained shift the gate would otherwise reject for good;
+        gravity and its uncertainty are kept, the uncertainty widened by ±0.3 g when
+        ``gravity_in_doubt`` (after a sustained shift: the tracker was wrong, and the gravity it
+        estimated with the wrong velocity may be too).
+        """
         ca, cb = math.cos(alpha), math.cos(beta)
         v_boom = (airspeed * ca * cb, airspeed * math.sin(beta), airspeed * math.sin(alpha) * cb)
         v = np.subtract(v_boom, cross(self._imu_line(self.t)[:3], self.boom))
@@ -175,13 +184,15 @@ class AirDataTracker:
         kf.P = P
 
     def bridge_gap(self, t: float, rates, specific_force) -> None:
-        """Take up the IMU again at ``t`` after a gap in which nothing measured the motion
-        (a prediction across it would integrate the last sample over all of it): start
-        again as :meth:`initialize` does from the velocity held and this IMU sample, but keep
-        the gravity estimate, its uncertainty widened by ±0.3 g (the attitude may have
-        changed): initialize's g = −f assumes unaccelerated flight, wrong by g's in a
-        manoeuvre. The next air data set the velocity (the estimator resets it after an
-        air-data gap)."""
+        """
+        Take up the IMU again at ``t`` after a gap in which nothing measured the motion.
+
+        A prediction across the gap would integrate the last sample over all of it. Start again as
+        :meth:`initialize` does from the velocity held and this IMU sample, but keep the gravity
+        estimate, its uncertainty widened by ±0.3 g (the attitude may have changed): initialize's g
+        = −f assumes unaccelerated flight, wrong by g's in a manoeuvre. The next air data set the
+        velocity (the estimator resets it after an air-data gap).
+        """
         V, alpha, beta = angles(self._boom_velocity(self._kf.x, self._sample[:3]))
         gravity, gravity_cov = self._kf.x[3:].copy(), self._kf.P[3:, 3:].copy()
         self.initialize(t, V, alpha, beta, rates, specific_force)
@@ -189,8 +200,12 @@ class AirDataTracker:
         self._kf.P[3:, 3:] = gravity_cov + np.eye(3) * 3.0 ** 2
 
     def divergence(self) -> str | None:
-        """Why the tracker has diverged, or None: a non-finite mean or covariance, or a speed
-        below 1 m/s (it only runs on air data with enough dynamic pressure)."""
+        """
+        Return why the tracker has diverged, or None.
+
+        Divergence: a non-finite mean or covariance, or a speed below 1 m/s (it only runs on air
+        data with enough dynamic pressure).
+        """
         x, P = self._kf.x, self._kf.P
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             return 'non-finite velocity, gravity or covariance'
@@ -200,8 +215,11 @@ class AirDataTracker:
         return None
 
     def _imu_line(self, t: float) -> np.ndarray:
-        """(ω, f) at t on the line through the last two IMU samples (at most one interval
-        beyond the last, then held)."""
+        """
+        Return (ω, f) at t on the line through the last two IMU samples.
+
+        At most one interval beyond the last, then held.
+        """
         return self._sample + min(t - self._sample_t, self._interval) * self._slope
 
     def add_imu(self, t: float, rates, specific_force) -> None:
@@ -281,7 +299,8 @@ class AirDataTracker:
 
 
 class AngularAccelerationFit:
-    """dω/dt from the last N gyro samples: a causal Savitzky–Golay fit (scipy's savgol_coeffs).
+    """
+    dω/dt from the last N gyro samples: a causal Savitzky–Golay fit (scipy's savgol_coeffs).
 
     A polynomial of order ``order`` is fitted by least squares to the N
     newest samples and differentiated at the newest one, so it uses no

@@ -1,4 +1,5 @@
-"""Aerodynamic coefficients measured by the IMU, and their noise.
+"""
+Aerodynamic coefficients measured by the IMU, and their noise.
 
 Forces. The accelerometer at the CG senses the specific force f (gravity is
 not in it, REP-145), so the aerodynamic force is m·f (plus thrust) and
@@ -49,7 +50,7 @@ class CoefficientExtractor:
                 Izz * wdot[2] - Ixz * wdot[0] + p * Iw[1] - q * Iw[0])
 
     def measure(self, qbar: float, specific_force, rates, angular_accel) -> np.ndarray:
-        """The six coefficients, NaN where not measured (C_X; moments until ω̇ exists)."""
+        """Return the six coefficients, NaN where not measured (C_X; moments until ω̇ exists)."""
         force = self.mass / (qbar * self.area)
         out = np.full(6, math.nan)
         out[1] = force * specific_force[1]

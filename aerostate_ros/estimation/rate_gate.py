@@ -1,4 +1,5 @@
-"""Innovation gates of the signals that drive the prediction: IMU axes and control surfaces.
+"""
+Innovation gates of the signals that drive the prediction: IMU axes and control surfaces.
 
 The IMU drives every prediction (the air-data tracker integrates it, the
 angular-acceleration fit differentiates it) and the control surfaces enter
@@ -21,7 +22,8 @@ other are a new level and the second is accepted (a step of the signal, or
 a reference that was itself the spike: after a gap the first sample is
 taken as it is), so a glitch of k samples costs at most k + 1. Rejected
 values that never agree with each other are taken after
-``rejection_timeout_s`` (a sensor that went noisy stays in use). On the bundled flight bags the largest
+``rejection_timeout_s`` (a sensor that went noisy stays in use). On the
+bundled flight bags the largest
 changes between two samples are 4.2 rad/s², 86 m/s³ (the pitch-ups) and
 82°/s (the aileron doublet), well inside the packaged 5σ of 250 rad/s²,
 2,500 m/s³ and 300°/s; the wind-tunnel model's release
@@ -37,7 +39,8 @@ CONTROLS = 'controls'
 
 
 class ChangeGate:
-    """Per-component gate of a sampled vector against its last accepted value.
+    """
+    Per-component gate of a sampled vector against its last accepted value.
 
     ``components``: one (group name, σ_d, σ_n²) per component; events are
     reported per group.
@@ -60,8 +63,11 @@ class ChangeGate:
         self._candidate = [None] * len(self._components)     # (t, last rejected value)
 
     def check(self, t: float, values):
-        """(the values to use, {group: "rejected" | "shift_accepted"}) for one sample;
-        ``values`` itself when nothing was rejected."""
+        """
+        Return (the values to use, {group: "rejected" | "shift_accepted"}) for one sample.
+
+        ``values`` itself when nothing was rejected.
+        """
         sample = [float(v) for v in values]
         reference = self._reference
         if reference is None or t <= self._t:

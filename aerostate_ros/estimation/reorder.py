@@ -1,4 +1,5 @@
-"""Stamp ordering of records that arrive slightly out of order.
+"""
+Stamp ordering of records that arrive slightly out of order.
 
 Used identically by ``aerostate replay --direct`` and by the node, so both
 feed the estimator the same sequence.
@@ -11,7 +12,8 @@ import itertools
 
 
 class ReorderBuffer:
-    """Holds records for ``window_s`` of stamp time and releases them in stamp order.
+    """
+    Holds records for ``window_s`` of stamp time and releases them in stamp order.
 
     :meth:`push` returns the records whose stamp is at least ``window_s``
     older than the newest stamp seen, oldest first (ties in arrival order).

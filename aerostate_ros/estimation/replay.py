@@ -1,4 +1,5 @@
-"""Replay a bag through the estimator core, without ROS (``aerostate replay --direct``).
+"""
+Replay a bag through the estimator core, without ROS (``aerostate replay --direct``).
 
 :func:`run_direct` reads the sensor topics of a bag, passes them in the
 bag's order through the same
@@ -50,8 +51,12 @@ class Truth:
     coefficients: np.ndarray    # (N, 6), COEFFICIENTS order
 
     def at(self, t) -> dict:
-        """Truth linearly interpolated to times ``t``: alpha, alpha_dot, beta, airspeed,
-        one entry per flow state name, and ``coefficients`` (len(t), 6)."""
+        """
+        Return the truth linearly interpolated to times ``t``.
+
+        Keys: alpha, alpha_dot, beta, airspeed, one entry per flow state name, and ``coefficients``
+        (len(t), 6).
+        """
         t = np.asarray(t, dtype=float)
         out = {
             'alpha': np.interp(t, self.air_t, self.alpha),
@@ -91,7 +96,8 @@ class ReplayResult:
 
 def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
              reader: BagReader | None = None):
-    """(input records in bag order, Truth or None) of a bag with the topic contract.
+    """
+    (input records in bag order, Truth or None) of a bag with the topic contract.
 
     ``with_inputs=False`` reads only the truth topics and returns no input
     records (the replay through the node publishes the inputs itself).
@@ -143,13 +149,13 @@ def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = 
 
 
 def bag_metadata(path) -> dict:
-    """The key/values of the bag's ``aerostate`` metadata record ({} if it has none)."""
+    """Return the key/values of the bag's ``aerostate`` metadata record ({} if it has none)."""
     with BagReader(path) as reader:
         return reader.metadata()
 
 
 def load_settings(config=None) -> EstimatorSettings:
-    """The settings of ``config`` (a parameter file) or the packaged defaults."""
+    """Return the settings of ``config`` (a parameter file) or the packaged defaults."""
     return EstimatorSettings.default() if config is None else EstimatorSettings.from_yaml(config)
 
 
@@ -159,7 +165,8 @@ def load_estimator_model(settings: EstimatorSettings):
 
 def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool = True,
                progress=None, salvage: bool = False) -> ReplayResult:
-    """Run the estimator over a bag's sensor topics in the bag's order.
+    """
+    Run the estimator over a bag's sensor topics in the bag's order.
 
     ``model`` defaults to the one ``settings.model_config`` names;
     ``progress``, if given, wraps the record sequence (e.g. tqdm);
@@ -198,8 +205,11 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
 
 
 def perturbed_model(path, tau_scale: float):
-    """The model of ``path`` with its flow-state τ1 and τ2 multiplied by ``tau_scale``
-    (robustness to model error)."""
+    """
+    Return the model of ``path`` with its flow-state τ1 and τ2 multiplied by ``tau_scale``.
+
+    For robustness to model error.
+    """
     from aerostate_ros.model.config import build_model, read_yaml
     if not (math.isfinite(tau_scale) and tau_scale > 0.0):
         raise AerostateError(f'tau scale: must be positive, got {tau_scale!r}')

@@ -1,4 +1,5 @@
-"""CSV, summary table and plot of a replay (direct or through the node).
+"""
+CSV, summary table and plot of a replay (direct or through the node).
 
 All three take a :class:`~aerostate_ros.estimation.replay.ReplayResult`.
 Figures against truth (when the bag has it; estimates and truth are
@@ -93,8 +94,11 @@ def columns(result) -> dict:
 
 
 def write_csv(path, result) -> None:
-    """The CSV of :func:`columns`, header row first, written atomically; a salvaged bag's
-    damage in a ``#`` comment line before it."""
+    """
+    Write the CSV of :func:`columns`, header row first, atomically.
+
+    A salvaged bag's damage in a ``#`` comment line before it.
+    """
     comment = None if result.damage is None else (
         f'salvaged: {result.bag} was read up to the damage ({result.damage})')
     _write_columns(path, columns(result), comment=comment)
@@ -109,7 +113,7 @@ def _rmse(a, b, mask=None):
 
 
 def summary(result) -> dict:
-    """The figures of the module docstring (NaN where the bag has no truth)."""
+    """Return the figures of the module docstring (NaN where the bag has no truth)."""
     est = result.estimates
     steps = len(est)
     out = {
@@ -184,7 +188,7 @@ def _counts(counts: dict, total=None) -> str:
 
 
 def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> str:
-    """A plain-text table of :func:`summary`, with the issue's targets beside the figures."""
+    """Return a plain-text table of :func:`summary`, with the targets beside the figures."""
     x_target = TARGET_X_RMSE_PITCH_UP if pitch_up else TARGET_X_RMSE
     rows = [('salvaged: read up to the damage', figures['damage'], '')] if figures.get(
         'damage') else []
@@ -239,8 +243,12 @@ def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> st
 
 
 def plot(path, result) -> None:
-    """x(t) with its ±2σ band against truth; C_Z and C_m against α (estimate, quasi-steady,
-    measured, truth). Written atomically as PNG."""
+    """
+    x(t) with its ±2σ band against truth.
+
+    C_Z and C_m against α (estimate, quasi-steady, measured, truth). Written atomically
+    as PNG.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -1,4 +1,5 @@
-"""Estimator settings: one flat record, the node's ROS parameters, one source of truth.
+"""
+Estimator settings: one flat record, the node's ROS parameters, one source of truth.
 
 The values live in ``config/estimator.yaml`` (under
 ``aerostate_estimator: ros__parameters:``, so the same file is the node's
@@ -40,7 +41,8 @@ def _setting(description: str, unit: str = '', low=None, high=None, choices=None
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """All estimator parameters (flat names = ROS parameter names).
+    """
+    All estimator parameters (flat names = ROS parameter names).
 
     ``runtime`` settings (noise, gate, thresholds, timeouts) may change while
     the filter runs (:meth:`FlowStateEstimator.update_settings`); the others
@@ -49,8 +51,8 @@ class EstimatorSettings:
 
     model_config: str = _setting(
         "aircraft model configuration: absolute path, or a file name in the package's config/")
-    filter: str = _setting("flow-state filter: filterpy's ExtendedKalmanFilter (ekf)",
-                           choices=FILTER_KINDS)
+    filter: str = _setting(  # noqa: A003 (the ROS parameter name; shadows only in the class body)
+        "flow-state filter: filterpy's ExtendedKalmanFilter (ekf)", choices=FILTER_KINDS)
     fused_coefficients: tuple = _setting(
         'measured coefficients fused by the flow-state filter', choices=FUSIBLE_COEFFICIENTS)
 
@@ -206,12 +208,12 @@ class EstimatorSettings:
 
     @classmethod
     def default(cls) -> 'EstimatorSettings':
-        """The settings of the packaged ``config/estimator.yaml``."""
+        """Return the settings of the packaged ``config/estimator.yaml``."""
         return _packaged_default()
 
     @classmethod
     def from_yaml(cls, path) -> 'EstimatorSettings':
-        """Settings from a ROS parameter file (``<node>: ros__parameters:``) or a flat mapping."""
+        """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
         if NODE_NAME in data:
             data = data[NODE_NAME]
@@ -222,7 +224,10 @@ class EstimatorSettings:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = 'estimator settings', base=...):
-        """Settings from a flat mapping; keys it lacks come from ``base`` (the packaged defaults).
+        """
+        Build settings from a flat mapping; keys it lacks come from ``base``.
+
+        ``base`` is by default the packaged defaults.
 
         Every invalid or unknown key is reported, all at once, in one
         AerostateError.
@@ -256,7 +261,7 @@ class EstimatorSettings:
         return settings
 
     def with_changes(self, **changes) -> 'EstimatorSettings':
-        """A validated copy with ``changes`` (same names and units as the YAML)."""
+        """Return a validated copy with ``changes`` (same names and units as the YAML)."""
         return EstimatorSettings.from_dict(changes, source='settings update', base=self)
 
     def to_dict(self) -> dict:
@@ -295,8 +300,11 @@ class EstimatorSettings:
 
 
 def _cross_problems(values: dict) -> list:
-    """Problems between settings (each key checked alone elsewhere); keys not in ``values``
-    (unreadable ones) are skipped."""
+    """
+    Problems between settings (each key checked alone elsewhere).
+
+    Keys not in ``values`` (unreadable ones) are skipped.
+    """
     problems = []
     error, warn = values.get('margin_error'), values.get('margin_warn')
     if error is not None and warn is not None and error > warn:
@@ -309,7 +317,7 @@ def _cross_problems(values: dict) -> list:
 
 
 def _coerce(f, value):
-    """A YAML/ROS value to the field's type; AerostateError naming the key."""
+    """Return a YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
@@ -336,7 +344,7 @@ def _coerce(f, value):
 
 
 def _check(f, value):
-    """The problem with one value, or None."""
+    """Return the problem with one value, or None."""
     name, meta = f.name, f.metadata
     choices = meta['choices']
     if f.type == 'str':
@@ -357,7 +365,8 @@ def _check(f, value):
         return f'{name}: must be 3 numbers (x, y, z), got {len(numbers)}'
     low, high = meta['range']
     for v in numbers:
-        if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
+        below = low is not None and v < low
+        if not math.isfinite(v) or below or (high is not None and v > high):
             return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
     return None
 
@@ -382,7 +391,7 @@ def config_directories() -> list:
 
 
 def resolve_config(name) -> Path:
-    """A configuration file: an existing path as given, else a file of the package's config/."""
+    """Return a configuration file: an existing path as given, else the package's config/ one."""
     path = Path(name)
     if path.is_file():
         return path

@@ -1,4 +1,5 @@
-"""Offline Rauch–Tung–Striebel smoothing of a recorded filter run (post-flight analysis).
+"""
+Offline Rauch–Tung–Striebel smoothing of a recorded filter run (post-flight analysis).
 
 filterpy's ``KalmanFilter.rts_smoother(Xs, Ps, Fs, Qs)`` takes per-step
 transition matrices and process noise (Fs[k], Qs[k] predict step k from
@@ -30,7 +31,8 @@ import numpy as np
 
 
 def rts_smooth(history, model):
-    """(smoothed means (N, d), covariances (N, d, d)) of a :class:`FilterHistory`.
+    """
+    (smoothed means (N, d), covariances (N, d, d)) of a :class:`FilterHistory`.
 
     The first ``model.n_states`` components (the flow states) are kept in
     the model's bounds.

@@ -1,4 +1,5 @@
-"""Sensor input validation: the one place where an input is accepted or rejected, and why.
+"""
+Sensor input validation: the one place where an input is accepted or rejected, and why.
 
 The node and ``aerostate replay --direct`` feed the estimator through the
 same :class:`InputPipeline` (validation, then the
@@ -102,7 +103,8 @@ def _beyond(values, limit: float) -> bool:
 
 
 def record_problem(record, limits: Limits):
-    """(reason, one-line text) of what makes ``record`` unusable, or None.
+    """
+    (reason, one-line text) of what makes ``record`` unusable, or None.
 
     Finite stamp and values, each within its instrument range (a NaN fails
     every comparison, so ``not (|v| <= limit)`` catches it too).
@@ -155,7 +157,8 @@ class Rejections:
 
 
 class InputValidator:
-    """Accepts or rejects each input message/record, counting rejections per input and reason.
+    """
+    Accepts or rejects each input message/record, counting rejections per input and reason.
 
     ``rejections[input]`` is a :class:`Rejections` (inputs: ``air_data``,
     ``dynamic_pressure``, ``imu``, ``controls``); ``new_timelines`` counts
@@ -185,11 +188,11 @@ class InputValidator:
         return sum(r.total for r in self.rejections.values())
 
     def counts(self) -> dict:
-        """input -> {reason: count} (only reasons that occurred)."""
+        """Return input -> {reason: count} (only reasons that occurred)."""
         return {name: dict(r.by_reason) for name, r in self.rejections.items()}
 
     def convert(self, topic: str, msg):
-        """The record of a message on an input topic, or None (rejected and counted)."""
+        """Return the record of a message on an input topic, or None (rejected and counted)."""
         try:
             return CONVERTERS[topic](msg)
         except InvalidInput as exc:
@@ -197,9 +200,12 @@ class InputValidator:
             return None
 
     def convert_cdr(self, topic: str, data: bytes, deserialize):
-        """:meth:`convert` of a message's CDR bytes, read straight into the record
-        (``records.*_from_cdr``); bytes in another encoding are first made a message by
-        ``deserialize(data)``."""
+        """
+        Apply :meth:`convert` to a message's CDR bytes, read straight into the record.
+
+        The reading is ``records.*_from_cdr``; bytes in another encoding are first made a message
+        by ``deserialize(data)``.
+        """
         try:
             return records.FROM_CDR[topic](data)
         except InvalidInput as exc:
@@ -232,8 +238,12 @@ class InputValidator:
         return True
 
     def late(self, record) -> bool:
-        """``record``, admitted, was older than what the reorder window had released: count
-        it (``stamp_backwards``); True if it starts a new time line (then push it again)."""
+        """
+        Count ``record``, admitted but older than what the reorder window had released.
+
+        It is counted as ``stamp_backwards``; True if it starts a new time line (then push it
+        again).
+        """
         name = INPUT_OF_RECORD[type(record)]
         if self._before is None:
             del self._last[name]
@@ -270,7 +280,8 @@ class InputValidator:
 
 
 class InputPipeline:
-    """Validation, reorder window and estimator, as the node and the direct replay run them.
+    """
+    Validation, reorder window and estimator, as the node and the direct replay run them.
 
     :meth:`push_message` (a ROS message on an input topic) and :meth:`push`
     (a record) return the estimates produced; :meth:`finish` releases what
@@ -307,8 +318,7 @@ class InputPipeline:
         return out
 
     def _new_timeline(self) -> list:
-        """A time line behind: release the old one's records, then start the estimator
-        again."""
+        """Handle a time line behind: release the old one's records, restart the estimator."""
         out = self.finish()
         self.reorder.clear()
         self.estimator.reset()

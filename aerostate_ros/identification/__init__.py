@@ -1,4 +1,5 @@
-"""Identification of the flow-state model's parameters from data.
+"""
+Identification of the flow-state model's parameters from data.
 
 * :mod:`.forced_oscillation`: τ1 and K(α) from forced-oscillation derivative
   tables (Goman & Khrabrov 1994, Eqs. 8 and 12), as the paper does for Figs. 4–5.

@@ -1,4 +1,5 @@
-"""Calibration of the output-error fit over seeds (benchmark-sized; not in the tests).
+"""
+Calibration of the output-error fit over seeds (benchmark-sized; not in the tests).
 
 For each seed: synthesize pitch_up_60 and roll_oscillation_35 with the
 default sensor noise, fit all parameters from 40% off, and record the
@@ -66,7 +67,7 @@ def bag(directory: Path, preset: str, seed: int) -> Path:
 
 
 def start_config() -> dict:
-    """The true configuration with every parameter of :data:`START_FACTORS` 40% off."""
+    """Return the true configuration with every parameter of :data:`START_FACTORS` 40% off."""
     start = read_yaml(resolve_config(CONFIG))
     for name, factor in START_FACTORS.items():
         key = PARAMETERS[name].key
@@ -75,7 +76,7 @@ def start_config() -> dict:
 
 
 def x_rmse(path: Path, model) -> float:
-    """x RMSE of the estimator's filter on the bag, with ``model``."""
+    """Return the x RMSE of the estimator's filter on the bag, with ``model``."""
     from aerostate_ros.estimation import replay, report
     result = replay.run_direct(path, replay.load_settings(), model=model, smooth=False)
     return float(report.summary(result)['x_rmse_filter'])
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
                 errors[name].append(value / true_values[name] - 1.0)
                 z[name].append((value - true_values[name]) / se)
             line = f'seed {seed}: ' + ', '.join(f'{n} {100 * errors[n][-1]:+.2f}%'
-                                                  for n in PARAMETERS)
+                                                for n in PARAMETERS)
             if args.prediction:
                 ratios.append(result['x_rmse_fitted'] / result['x_rmse_true'])
                 line += (f"; x RMSE on {HELD_OUT_PRESET}: true {result['x_rmse_true']:.5f}, "

@@ -1,4 +1,5 @@
-"""τ1 and K(α) from forced-oscillation derivative tables (Goman & Khrabrov 1994, Eqs. 8, 12).
+"""
+τ1 and K(α) from forced-oscillation derivative tables (Goman & Khrabrov 1994, Eqs. 8, 12).
 
 Pitch (Eq. 8), α = α1 + αs·sin ωt, q = α̇, k = ω·c/V, τ1 in c/V:
 
@@ -198,7 +199,8 @@ class _Problem:
 def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = 'pitch',
                            attached: float | None = None,
                            time_scale: float = 1.0) -> ForcedOscillationFit:
-    """Fit τ1 and K(α) (pitch, Eq. 8) or K_p(α) (roll, Eq. 12) to ``table``.
+    """
+    Fit τ1 and K(α) (pitch, Eq. 8) or K_p(α) (roll, Eq. 12) to ``table``.
 
     ``attached`` fixes the attached-flow damping C_q^att + C_α̇^att (pitch) or
     C_lp^att (roll, with C_lβ̇^att = 0); None fits it. ``time_scale`` is the
@@ -249,7 +251,7 @@ def fit_forced_oscillation(table: ForcedOscillationTable, motion: str = 'pitch',
 
 def fit_to_mapping(fit: ForcedOscillationFit, coefficient: str, table: ForcedOscillationTable,
                    time_unit: str) -> dict:
-    """The YAML document ``aerostate identify-fo`` writes."""
+    """Return the YAML document ``aerostate identify-fo`` writes."""
     def floats(values):
         return [float(f'{v:.6g}') for v in values]
 

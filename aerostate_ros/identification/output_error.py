@@ -1,4 +1,5 @@
-"""Output-error identification of the flow-state parameters from recorded maneuvers.
+"""
+Output-error identification of the flow-state parameters from recorded maneuvers.
 
 The model (Goman & Khrabrov 1994, Eqs. 3, 9–14, :class:`~aerostate_ros.model.aircraft.Aircraft`)
 is driven along the *measured* α(t), V(t), β(t), rates and controls of each
@@ -130,7 +131,7 @@ NUISANCE = (
 
 
 def config_value(data: dict, key: str):
-    """The value at a dotted ``key`` of a configuration mapping."""
+    """Return the value at a dotted ``key`` of a configuration mapping."""
     node = data
     for part in key.split('.'):
         if not isinstance(node, dict) or part not in node:
@@ -191,7 +192,8 @@ def _sensor_arrays(reader: BagReader, source: str):
     for name, stream in (('air_data', air), ('air_data/dynamic_pressure', pressure),
                          ('imu', imu), ('control_surfaces', controls)):
         if len(stream) < 20:
-            raise AerostateError(f'{source}: topic {name} has {len(stream)} messages, too few to fit')
+            raise AerostateError(
+                f'{source}: topic {name} has {len(stream)} messages, too few to fit')
     return air, pressure, imu, controls
 
 
@@ -242,7 +244,8 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
 
 
 def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
-    """(N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
+    """
+    (N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
 
     ``biases`` maps :data:`NUISANCE` names to values (internal units; absent
     ones are 0): the model is driven with the measured α − b_α and β − b_β,
@@ -341,7 +344,8 @@ class OutputErrorProblem:
         return out
 
     def sparsity(self) -> np.ndarray:
-        """Which residuals each parameter can move: a bag's biases only their channels of it.
+        """
+        Which residuals each parameter can move: a bag's biases only their channels of it.
 
         Lets ``least_squares`` perturb all bags' biases in one evaluation.
         """
@@ -370,7 +374,7 @@ def local_residual_sigma(t, block) -> np.ndarray:
 
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
                      source: str = 'start', on_evaluation=None) -> OutputErrorFit:
-    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring)."""
+    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module doc)."""
     if not maneuvers:
         raise AerostateError('identify: no maneuvers to fit')
     problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source)
@@ -406,7 +410,7 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
 
 
 def identification_block(fit: OutputErrorFit) -> dict:
-    """The ``identification:`` metadata the fitted configuration carries (the loader ignores it)."""
+    """Return the ``identification:`` metadata of the fitted configuration (not loaded)."""
     est = fit.estimate
     parameters = {}
     for i, name in enumerate(fit.free):
@@ -448,6 +452,7 @@ def identification_block(fit: OutputErrorFit) -> dict:
 
 
 __all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'DEFAULT_FREE', 'FITTED_COEFFICIENTS',
-           'FIT_RATE_HZ', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance', 'OutputErrorFit',
-           'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'config_value', 'fit_output_error',
-           'identification_block', 'local_residual_sigma', 'parse_free', 'predict', 'read_maneuver', 'set_config_value']
+           'FIT_RATE_HZ', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance',
+           'OutputErrorFit', 'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'config_value',
+           'fit_output_error', 'identification_block', 'local_residual_sigma', 'parse_free',
+           'predict', 'read_maneuver', 'set_config_value']

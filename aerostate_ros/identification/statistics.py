@@ -1,4 +1,5 @@
-"""Standard errors, correlations and identifiability from a least-squares Jacobian.
+"""
+Standard errors, correlations and identifiability from a least-squares Jacobian.
 
 At the optimum of min ½‖r(θ)‖² with m residuals and n parameters, the
 Gauss–Newton covariance for white residuals is
@@ -22,7 +23,7 @@ independent:
 (JᵀJ)⁻¹ is formed from the SVD of J, J = U·S·Vᵀ: (JᵀJ)⁻¹ = V·S⁻²·Vᵀ. A
 singular value that is tiny relative to the largest one is a direction of
 parameter space the data do not determine.
-"""
+"""  # noqa: A005 (identification.statistics; only reachable as a submodule)
 
 from __future__ import annotations
 
@@ -83,7 +84,8 @@ class ParameterEstimate:
 
 
 def newey_west_lags(samples: int) -> int:
-    """Bartlett truncation lag L = ⌊4·(T/100)^(2/9)⌋ for a record of T samples.
+    """
+    Bartlett truncation lag L = ⌊4·(T/100)^(2/9)⌋ for a record of T samples.
 
     The rule of thumb of Newey & West (1994, Rev. Econ. Stud. 61:631) for
     the Bartlett kernel: long enough for short-range correlation, short
@@ -93,7 +95,8 @@ def newey_west_lags(samples: int) -> int:
 
 
 def newey_west_meat(scores, series) -> np.ndarray:
-    """M = Σ_records [Γ_0 + Σ_{l=1..L} (1 − l/(L+1))·(Γ_l + Γ_lᵀ)] of the module docstring.
+    """
+    M = Σ_records [Γ_0 + Σ_{l=1..L} (1 − l/(L+1))·(Γ_l + Γ_lᵀ)] of the module docstring.
 
     ``scores`` (m, n) are the rows' contributions to the gradient, Σ rows = Jᵀr;
     ``series`` is a list of integer arrays, one per independent record, of
@@ -114,7 +117,8 @@ def newey_west_meat(scores, series) -> np.ndarray:
 
 def estimate_from_jacobian(names, start, values, jacobian, residuals, series=None, scores=None,
                            checked=None, correlated=None) -> ParameterEstimate:
-    """:class:`ParameterEstimate` with its covariance (module docstring) and warnings.
+    """
+    :class:`ParameterEstimate` with its covariance (module docstring) and warnings.
 
     Without ``series`` the residuals are taken as white, Cov = s²·(JᵀJ)⁻¹;
     with it, the Newey–West sandwich (:func:`newey_west_meat`) of ``scores``,

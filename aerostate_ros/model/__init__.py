@@ -1,4 +1,5 @@
-"""The Goman–Khrabrov state-space models (ROS-free).
+"""
+The Goman–Khrabrov state-space models (ROS-free).
 
 One abstraction (:class:`StateSpaceModel`, Eq. 1) and its instances:
 :class:`Airfoil` (Eqs. 2–4), :class:`DeltaWing` and :class:`DeltaWingRoll`

@@ -1,4 +1,5 @@
-"""Full-aircraft unsteady aerodynamics (Goman & Khrabrov 1994, Eqs. 9–14).
+"""
+Full-aircraft unsteady aerodynamics (Goman & Khrabrov 1994, Eqs. 9–14).
 
 Six body-axis coefficients in the aerospace convention (FRD): C_X forward,
 C_Y right, C_Z down; C_l roll (right wing down), C_m pitch (nose up), C_n
@@ -71,7 +72,8 @@ def blend_slope(x, a):
 
 
 class Aircraft(RelaxationModel):
-    """Aircraft with separated/vortex flow state (Goman & Khrabrov 1994, Eqs. 13–14).
+    """
+    Aircraft with separated/vortex flow state (Goman & Khrabrov 1994, Eqs. 13–14).
 
         τ1·ẋ + x = x0(α − τ2·α̇),  x ∈ [0, 1]                      (Eq. 13)
         C_Z = C_Z1(α)·g(x) + C_Z2(α)·[1 − g(x)]
@@ -148,8 +150,10 @@ class Aircraft(RelaxationModel):
 
     def step_with_time_constants(self, x, u0: Inputs, u1: Inputs, dt: float, tau1: float,
                                  tau2: float):
-        """The exact step of :meth:`step` with τ1, τ2 (c/V) given instead of the
-        configuration's, and its sensitivities, for a filter that estimates them.
+        """
+        Return the exact step of :meth:`step` with τ1, τ2 (c/V) given, and its sensitivities.
+
+        τ1, τ2 replace the configuration's, for a filter that estimates them.
 
         Both states relax with T = τ1·c/V̄ (V̄ the step's mean airspeed) towards
         the targets y0 → y1 (Eqs. 3, 10); with a = exp(−h/T) and
@@ -187,8 +191,11 @@ class Aircraft(RelaxationModel):
         return np.array(x_next), [a, a], d_tau1, d_tau2
 
     def outputs(self, x, u: Inputs, names=COEFFICIENTS) -> dict:
-        """The coefficients (Eqs. 10–14) named in ``names``, all by default (the Kalman
-        filter asks for the ones it fuses only, every sample)."""
+        """
+        Return the coefficients (Eqs. 10–14) named in ``names``, all by default.
+
+        The Kalman filter asks for the ones it fuses only, every sample.
+        """
         d = self.d
         a = u.alpha
         V = (max(u.airspeed, MIN_AIRSPEED_MPS) if type(u.airspeed) is float
@@ -228,8 +235,10 @@ class Aircraft(RelaxationModel):
         return out
 
     def output_jacobian(self, x, u: Inputs, names=COEFFICIENTS):
-        """∂C/∂x of the coefficients named in ``names``, a (len(names), 2) array; for the
-        Kalman filter.
+        """
+        ∂C/∂x of the coefficients named in ``names``, a (len(names), 2) array.
+
+        For the Kalman filter.
 
         Only C_Z and C_m depend on x (through g), and only C_l on C_l^vor.
         """
@@ -256,7 +265,8 @@ class Aircraft(RelaxationModel):
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
                                        output: str = 'C_Z'):
-        """Pitch forced-oscillation derivatives of C_Z or C_m (Eq. 8 applied to Eq. 13).
+        """
+        Pitch forced-oscillation derivatives of C_Z or C_m (Eq. 8 applied to Eq. 13).
 
         With ∂C/∂x = (C_1 − C_2)·g'(x0) and K = −(τ1 + τ2)·∂C/∂x·x0', k = ω·c̄/V:
 
@@ -264,7 +274,8 @@ class Aircraft(RelaxationModel):
             (C_q + C_α̇)^fo  = C_q^att + C_α̇^att + K/(1 + k²τ1²)
         """
         if output not in self._pitch_plane:
-            raise AerostateError(f'derivatives: the aircraft model linearizes C_Z or C_m, not {output}')
+            raise AerostateError(
+                f'derivatives: the aircraft model linearizes C_Z or C_m, not {output}')
         upper, lower, rate, alpha_rate, _ = self._pitch_plane[output]
         x0 = self.flow.x0(alpha)
         slope_x0 = self.flow.x0.derivative(alpha)

@@ -1,4 +1,5 @@
-"""Airfoil with trailing-edge separation (Goman & Khrabrov 1994, Eqs. 2–4).
+"""
+Airfoil with trailing-edge separation (Goman & Khrabrov 1994, Eqs. 2–4).
 
 x is the separation-point position on the upper surface, chord fractions
 from the leading edge: 1 attached, 0 separated at the leading edge.
@@ -26,7 +27,8 @@ def kirchhoff_center_of_pressure(x):
 
 
 def separation_from_static_lift(alpha, lift) -> TabulatedSeparation:
-    """x0(α) by inverting C_L^st(α) = (π/2)·sin α·(1 + √x0)² (Eq. 2).
+    """
+    x0(α) by inverting C_L^st(α) = (π/2)·sin α·(1 + √x0)² (Eq. 2).
 
     √x0 = √(2·C_L/(π·sin α)) − 1, clipped to [0, 1]. Near α = 0 both sides
     vanish; the flow is attached there, so x0 = 1 where sin α < 1e-3.
@@ -43,7 +45,8 @@ def separation_from_static_lift(alpha, lift) -> TabulatedSeparation:
 
 
 class Airfoil(RelaxationModel):
-    """Kirchhoff airfoil with the separation ODE (Goman & Khrabrov 1994, Eqs. 2–3).
+    """
+    Kirchhoff airfoil with the separation ODE (Goman & Khrabrov 1994, Eqs. 2–3).
 
     State x (separation point). Outputs C_L and C_m. C_m is about the
     leading edge in the aerospace convention (nose-up positive), so it is
@@ -84,7 +87,8 @@ class Airfoil(RelaxationModel):
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
                                        output: str = 'C_L'):
-        """In-phase and out-of-phase C_L derivatives (Goman & Khrabrov 1994, Eq. 4).
+        """
+        In-phase and out-of-phase C_L derivatives (Goman & Khrabrov 1994, Eq. 4).
 
         For α = α1 + αs·sin ωt with k = ω·c/V and τ in c/V:
 

@@ -1,4 +1,5 @@
-"""The state-space abstraction of Goman & Khrabrov (1994), Eq. 1.
+"""
+The state-space abstraction of Goman & Khrabrov (1994), Eq. 1.
 
     dx/dt = f(x, u; p)        C = g(x, u; p)
 
@@ -23,7 +24,8 @@ from scipy.integrate import solve_ivp
 
 @dataclass(frozen=True)
 class Inputs:
-    """Kinematic and control inputs h of the paper, SI units and radians.
+    """
+    Kinematic and control inputs h of the paper, SI units and radians.
 
     Rates are body rates (FRD): p roll, q pitch, r yaw, rad/s. ``alpha_dot``
     and ``beta_dot`` are rad/s. Control deflections in rad. Fields accept
@@ -56,7 +58,8 @@ INPUT_NAMES = tuple(f.name for f in fields(Inputs))
 
 
 class StateSpaceModel:
-    """dx/dt = f(x, u), C = g(x, u) (Goman & Khrabrov 1994, Eq. 1).
+    """
+    dx/dt = f(x, u), C = g(x, u) (Goman & Khrabrov 1994, Eq. 1).
 
     Subclasses define ``state_names``, ``output_names``, ``state_bounds``
     and implement :meth:`derivatives`, :meth:`outputs` and
@@ -78,13 +81,14 @@ class StateSpaceModel:
         return (np.full(self.n_states, -np.inf), np.full(self.n_states, np.inf))
 
     def clamp(self, x):
-        """x clipped to the state bounds; x is (n_states,) or (n_states, ...) (vectorized)."""
+        """Clip x to the state bounds; x is (n_states,) or (n_states, ...) (vectorized)."""
         x = np.asarray(x, dtype=float)
         lower, upper = self.state_bounds
         if x.ndim == 1:     # the filter's hot path; np.clip costs 3x more
             return np.minimum(np.maximum(x, lower), upper)
         trailing = (1,) * max(x.ndim - 1, 0)
-        return np.clip(x, lower.reshape(lower.shape + trailing), upper.reshape(upper.shape + trailing))
+        return np.clip(x, lower.reshape(lower.shape + trailing),
+                       upper.reshape(upper.shape + trailing))
 
     def derivatives(self, x, u: Inputs):
         """f(x, u): time derivative of the state, 1/s."""
@@ -95,7 +99,7 @@ class StateSpaceModel:
         raise NotImplementedError
 
     def steady_state(self, u: Inputs):
-        """The state the model settles to with u held constant."""
+        """Return the state the model settles to with u held constant."""
         raise NotImplementedError
 
     def step(self, x, u0: Inputs, u1: Inputs, dt: float):
@@ -111,7 +115,8 @@ class StateSpaceModel:
         return self.clamp(sol.y[:, -1])
 
     def simulate(self, times, inputs, x_initial=None):
-        """Step the model through sampled inputs; return states and outputs.
+        """
+        Step the model through sampled inputs; return states and outputs.
 
         ``inputs`` is a sequence of :class:`Inputs`, one per time. The state
         starts at ``x_initial`` or at the steady state of the first input.
@@ -132,7 +137,8 @@ class StateSpaceModel:
 
 
 class RelaxationModel(StateSpaceModel):
-    """States with first-order relaxation, T_i(u)·dx_i/dt + x_i = target_i(u).
+    """
+    States with first-order relaxation, T_i(u)·dx_i/dt + x_i = target_i(u).
 
     This is Eq. 3 of Goman & Khrabrov (1994) (and Eqs. 9, 10 for the
     lateral states). Subclasses implement :meth:`targets` and
@@ -174,8 +180,10 @@ class RelaxationModel(StateSpaceModel):
         return np.array(self._step(x.tolist(), u0, u1, dt)[0])
 
     def step_with_decay(self, x, u0: Inputs, u1: Inputs, dt: float):
-        """(:meth:`step`, the diagonal of :meth:`step_jacobian`), as lists of Python floats,
-        from one evaluation of targets and τ.
+        """
+        Return (:meth:`step`, the diagonal of :meth:`step_jacobian`) as lists of Python floats.
+
+        Both come from one evaluation of targets and τ.
 
         The Kalman filter's prediction needs both every sample.
         """
@@ -185,8 +193,12 @@ class RelaxationModel(StateSpaceModel):
         return self._step(x, u0, u1, dt)
 
     def _step(self, x: list, u0: Inputs, u1: Inputs, dt: float):
-        """(x(t+h), decay per state), lists. Python floats: with 1–3 states numpy's per-call
-        overhead would be most of the cost, and the Kalman filter steps ~10^4 times a second."""
+        """
+        (x(t+h), decay per state), lists.
+
+        Python floats: with 1–3 states numpy's per-call
+        overhead would be most of the cost, and the Kalman filter steps ~10^4 times a second.
+        """
         # A filter steps u0 → u1, then u1 → u2: the targets at u1 are reused (Inputs is frozen).
         last_u, last_y = self._last_targets
         y0 = last_y if u0 is last_u else self.target_list(u0)

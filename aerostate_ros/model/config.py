@@ -1,4 +1,5 @@
-"""Model configurations: YAML files in ``config/`` to model instances.
+"""
+Model configurations: YAML files in ``config/`` to model instances.
 
 Angles in the files are degrees (keys end in ``_deg``); everything is
 converted to radians here, at the edge. Times τ are in the paper's units,
@@ -45,7 +46,8 @@ SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, 'in [-1, 1]')
 
 
 class _Reader:
-    """Walks a nested dict, collecting every problem with its dotted key.
+    """
+    Walks a nested dict, collecting every problem with its dotted key.
 
     A getter that finds a problem records it and returns None; the model is
     only built when no problem was found, so every problem is listed at once.
@@ -73,7 +75,8 @@ class _Reader:
                 return default
             node = node[part]
         if kind is float:
-            if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
+            number = isinstance(node, (int, float)) and not isinstance(node, bool)
+            if not number or not math.isfinite(node):
                 self.problem(f'{key}: must be a finite number, got {node!r}')
                 return None
             if check is not None and not check[0](float(node)):
@@ -99,7 +102,7 @@ class _Reader:
         return node
 
     def grid(self, key: str):
-        """A strictly increasing α grid in degrees, returned in rad."""
+        """Return a strictly increasing α grid in degrees, returned in rad."""
         alpha = self.get(key, kind=list)
         if alpha is None:
             return None
@@ -109,7 +112,7 @@ class _Reader:
         return np.radians(alpha)
 
     def column(self, key: str, grid_key: str, grid, check=None):
-        """A list of values, one per point of the grid at ``grid_key``."""
+        """Return a list of values, one per point of the grid at ``grid_key``."""
         values = self.get(key, kind=list, check=check)
         if values is not None and grid is not None and len(values) != len(grid):
             self.problem(f'{key}: has {len(values)} values, {grid_key} has {len(grid)}')
@@ -127,7 +130,8 @@ class _Reader:
 
     def finish(self):
         if self.problems:
-            raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
+            raise AerostateError(
+                f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
 
 
 def read_yaml(path) -> dict:
@@ -221,10 +225,10 @@ def build_model(data: dict, source: str = 'configuration'):
 
 def _delta_wing(r: _Reader, flow, chord):
     aspect = r.get('geometry.aspect_ratio', check=POSITIVE)
-    pitch = dict(C_Lq=r.get('attached.C_Lq', default=0.0, required=False),
-                 C_Lalpha_dot=r.get('attached.C_Lalpha_dot', default=0.0, required=False),
-                 k_p=r.get('geometry.k_p', required=False),
-                 k_v=r.get('geometry.k_v', default=math.pi, required=False))
+    pitch = {'C_Lq': r.get('attached.C_Lq', default=0.0, required=False),
+             'C_Lalpha_dot': r.get('attached.C_Lalpha_dot', default=0.0, required=False),
+             'k_p': r.get('geometry.k_p', required=False),
+             'k_v': r.get('geometry.k_v', default=math.pi, required=False)}
     if 'roll' not in r.data:
         if flow is None or r.problems:
             return None

@@ -1,4 +1,5 @@
-"""Slender delta wing with vortex breakdown (Goman & Khrabrov 1994, Eqs. 5–12).
+"""
+Slender delta wing with vortex breakdown (Goman & Khrabrov 1994, Eqs. 5–12).
 
 x is the vortex-breakdown position along the root chord, from the apex:
 1 unburst over the whole wing, 0 burst at the apex.
@@ -15,7 +16,8 @@ import numpy as np
 
 
 def polhamus_lift(alpha, x, k_p, k_v):
-    """C_L = k_p·sin α·cos²α + x²·k_v·sin²α·cos α (Goman & Khrabrov 1994, Eq. 5).
+    """
+    C_L = k_p·sin α·cos²α + x²·k_v·sin²α·cos α (Goman & Khrabrov 1994, Eq. 5).
 
     Potential lift plus Polhamus vortex-suction lift on the unburst part of
     the wing (the x² factor).
@@ -25,7 +27,8 @@ def polhamus_lift(alpha, x, k_p, k_v):
 
 
 class DeltaWing(RelaxationModel):
-    """Delta wing in pitch (Goman & Khrabrov 1994, Eqs. 3, 5, 6).
+    """
+    Delta wing in pitch (Goman & Khrabrov 1994, Eqs. 3, 5, 6).
 
     C_L = C_L^nl(α, x) + C_Lq^att·qc/V + C_Lα̇^att·α̇c/V, with c the root
     chord. k_p defaults to πA/2 and k_v to π.
@@ -89,7 +92,8 @@ class DeltaWing(RelaxationModel):
 
     def forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float,
                                        output: str = 'C_L'):
-        """Pitch forced-oscillation derivatives (Goman & Khrabrov 1994, Eq. 8).
+        """
+        Pitch forced-oscillation derivatives (Goman & Khrabrov 1994, Eq. 8).
 
         For α = α1 + αs·sin ωt, q = α̇, k = ω·c/V, τ in c/V:
 
@@ -112,7 +116,8 @@ class DeltaWing(RelaxationModel):
 
 
 class DeltaWingRoll(DeltaWing):
-    """Delta wing with asymmetric breakdown in sideslip (Goman & Khrabrov 1994, Eqs. 9–11).
+    """
+    Delta wing with asymmetric breakdown in sideslip (Goman & Khrabrov 1994, Eqs. 9–11).
 
     States x_l, x_r:  τ1·ẋ_l,r + x_l,r = x0(α − τ2·α̇) ± K_β·(β − τ3·β̇)  (Eq. 9,
     targets clipped to [0, 1]). The vortex rolling moment is
@@ -170,7 +175,8 @@ class DeltaWingRoll(DeltaWing):
         return {'C_L': lift + self._attached_rate_lift(u), 'C_l': roll}
 
     def roll_gain(self, alpha: float) -> float:
-        """K_p(α) = −2·(dC_l^vor/dx)·K_β·sin α·(τ1 + τ3)·c/b (Eq. 12, derived from Eqs. 9–11).
+        """
+        K_p(α) = −2·(dC_l^vor/dx)·K_β·sin α·(τ1 + τ3)·c/b (Eq. 12, derived from Eqs. 9–11).
 
         The paper fits K_p(α) freely; this is its value implied by the model.
         """
@@ -178,7 +184,8 @@ class DeltaWingRoll(DeltaWing):
                 * (self.flow.tau1 + self.tau3) * self.chord_m / self.span_m)
 
     def roll_forced_oscillation_derivatives(self, alpha: float, reduced_frequency: float):
-        """Rolling-sting derivatives (Goman & Khrabrov 1994, Eq. 12).
+        """
+        Rolling-sting derivatives (Goman & Khrabrov 1994, Eq. 12).
 
         Roll φ = φs·sin ωt about the body axis at incidence α, β = φ·sin α,
         p = φ̇, reduced frequency k = ω·b/V (the paper's V/b). With

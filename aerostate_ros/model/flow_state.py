@@ -1,4 +1,5 @@
-"""The internal flow-state variable x and its governing ODE.
+"""
+The internal flow-state variable x and its governing ODE.
 
 x ∈ [0, 1] is the nondimensional separation-point position on an airfoil or
 the vortex-breakdown position on a delta wing; for a whole aircraft it is a
@@ -21,7 +22,8 @@ from scipy.interpolate import PchipInterpolator
 
 
 class Table1D:
-    """y(α) from a table, shape-preserving cubic (PCHIP), constant beyond the ends.
+    """
+    y(α) from a table, shape-preserving cubic (PCHIP), constant beyond the ends.
 
     PCHIP (Fritsch–Carlson, scipy's ``PchipInterpolator``) is monotone
     between monotone data, so a table in [0, 1] never overshoots out of it.
@@ -98,7 +100,8 @@ class Table1D:
 
 
 class SmoothSeparation:
-    """x0(α) = ½·(1 − tanh(a1·(α − α*))), a1 in 1/rad, α* in rad.
+    """
+    x0(α) = ½·(1 − tanh(a1·(α − α*))), a1 in 1/rad, α* in rad.
 
     The smooth static separation (breakdown) curve used for the aircraft and
     for identification: α* is where the flow is half separated, a1 the
@@ -127,7 +130,7 @@ class SmoothSeparation:
 
 
 def common_alpha_range(*ranges):
-    """The intersection of (low, high) α intervals."""
+    """Return the intersection of (low, high) α intervals."""
     return max(low for low, _ in ranges), min(high for _, high in ranges)
 
 
@@ -142,7 +145,8 @@ class TabulatedSeparation(Table1D):
 
 @dataclass(frozen=True)
 class FlowStateDynamics:
-    """Eq. 3 of Goman & Khrabrov (1994): τ1·dx/dt + x = x0(α − τ2·α̇).
+    """
+    Eq. 3 of Goman & Khrabrov (1994): τ1·dx/dt + x = x0(α − τ2·α̇).
 
     τ1 (relaxation) and τ2 (quasi-steady delay: circulation and boundary-
     layer convection lags) are in units of ``length_m``/V, the paper's c/V;

@@ -1,4 +1,5 @@
-"""Generalized flow-state dynamics, beyond Eq. 3 (Goman & Khrabrov 1994, Conclusion).
+"""
+Generalized flow-state dynamics, beyond Eq. 3 (Goman & Khrabrov 1994, Conclusion).
 
 The paper's conclusion proposes two generalizations of Eq. 3,
 τ1·ẋ + x = x0(α − τ2·α̇):
@@ -29,7 +30,8 @@ from scipy.optimize import brentq
 
 
 class ModelCoefficients:
-    """The coefficient map g(x, u) of an existing model (Eq. 1), for a new flow state.
+    """
+    The coefficient map g(x, u) of an existing model (Eq. 1), for a new flow state.
 
     ``model.outputs`` is evaluated with the flow state x in the model's
     first state slot and its other states (e.g. the aircraft's vortex
@@ -71,7 +73,8 @@ class ModelCoefficients:
 
 @dataclass(frozen=True)
 class GeneralizedFlowState:
-    """x0(α, α̇, q) as an effective angle: x0(α − τ2·α̇ − τq·q).
+    """
+    x0(α, α̇, q) as an effective angle: x0(α − τ2·α̇ − τq·q).
 
     Extends Eq. 3's right-hand side (Goman & Khrabrov 1994, Eq. 3 and
     Conclusion) with a pitch-rate term: τq (in units of c/V, like τ2; any
@@ -130,7 +133,8 @@ class _FlowStateOnly:
 
 
 class GeneralizedSeparation(_FlowStateOnly, RelaxationModel):
-    """τ1·ẋ + x = x0(α − τ2·α̇ − τq·q), x ∈ [0, 1] (Goman & Khrabrov 1994, Eq. 3 generalized).
+    """
+    τ1·ẋ + x = x0(α − τ2·α̇ − τq·q), x ∈ [0, 1] (Goman & Khrabrov 1994, Eq. 3 generalized).
 
     A relaxation model, so it has the exact first-order-hold step of
     :class:`RelaxationModel`. With τq = 0 it is Eq. 3 exactly (same target,
@@ -157,7 +161,8 @@ class Equilibrium:
 
 
 class BistableSeparation(_FlowStateOnly, StateSpaceModel):
-    """Nonlinear flow state with static hysteresis (Goman & Khrabrov 1994, Conclusion).
+    """
+    Nonlinear flow state with static hysteresis (Goman & Khrabrov 1994, Conclusion).
 
         ẋ = F(x, u) = [x0(θ) − x]/τ1,   θ = α − τ2·α̇ − τq·q − κ·(x − ½)
 
@@ -206,7 +211,8 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
         return -(1.0 + self.feedback_angle * slope) / self.flow.tau1_s(u.airspeed)
 
     def equilibria(self, u: Inputs) -> tuple:
-        """All roots of F(x, u) = 0 in [0, 1], ascending, as :class:`Equilibrium`.
+        """
+        All roots of F(x, u) = 0 in [0, 1], ascending, as :class:`Equilibrium`.
 
         Between consecutive zeros of ∂F/∂x, F is monotone in x and has at
         most one root; those zeros are found first, so roots a hair apart
@@ -216,7 +222,8 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
             return self.flow.x0(self.separation_angle(x, u)) - x
 
         def slope(x):
-            return -1.0 - self.feedback_angle * self.flow.x0.derivative(self.separation_angle(x, u))
+            angle = self.separation_angle(x, u)
+            return -1.0 - self.feedback_angle * self.flow.x0.derivative(angle)
 
         grid = np.linspace(0.0, 1.0, 401)
         turning = _sign_change_roots(slope, grid)
@@ -234,14 +241,15 @@ class BistableSeparation(_FlowStateOnly, StateSpaceModel):
         return tuple(Equilibrium(x, self.state_derivative(x, u)) for x in roots)
 
     def steady_state(self, u: Inputs, branch: str = 'attached'):
-        """The stable root reached from attached (x = 1) or separated (x = 0) flow."""
+        """Return the stable root reached from attached (x = 1) or separated (x = 0) flow."""
         if branch not in ('attached', 'separated'):
             raise AerostateError(f'branch: must be attached or separated, got {branch!r}')
         stable = [e.x for e in self.equilibria(u) if e.stable]
         return np.array([stable[-1] if branch == 'attached' else stable[0]])
 
     def fold_angles(self) -> tuple:
-        """Angles of attack (rad, at α̇ = q = 0) where a branch appears or vanishes.
+        """
+        Angles of attack (rad, at α̇ = q = 0) where a branch appears or vanishes.
 
         At a fold F = 0 and ∂F/∂x = 0: x0'(θ) = −1/κ, x = x0(θ), and
         α = θ + κ·(x − ½). Returned ascending: (reattachment, stall) for a

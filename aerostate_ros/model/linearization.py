@@ -1,4 +1,5 @@
-"""Forced-oscillation derivatives measured on the nonlinear model, by Fourier projection.
+"""
+Forced-oscillation derivatives measured on the nonlinear model, by Fourier projection.
 
 A virtual forced-oscillation experiment: the model is driven by a small
 harmonic motion, its transient is discarded, and the periodic response of a
@@ -38,7 +39,8 @@ SETTLE_FRACTION = 1e-5
 
 
 def fourier_projection(times, signal, omega: float):
-    """(a, b) with signal ≈ mean + a·sin ωt + b·cos ωt, over whole periods.
+    """
+    Return (a, b) with signal ≈ mean + a·sin ωt + b·cos ωt, over whole periods.
 
     ``times`` must be uniform and span an integer number of periods
     (endpoints included): the trapezoid rule is then exact for every
@@ -59,7 +61,8 @@ def _oscillate(model, motion, angle, amplitude, omega, airspeed, output,
                samples_per_cycle, measured_cycles):
     """Drive the model until settled; project the last ``measured_cycles`` periods."""
     if output not in model.output_names:
-        raise AerostateError(f"output: the model has {', '.join(model.output_names)}, not {output}")
+        raise AerostateError(
+            f"output: the model has {', '.join(model.output_names)}, not {output}")
     tau_max = float(np.max(model.time_constants(Inputs(alpha=angle, airspeed=airspeed))))
     settling = math.ceil(-math.log(SETTLE_FRACTION) * tau_max * omega / (2.0 * math.pi))
     period = 2.0 * math.pi / omega
@@ -74,7 +77,8 @@ def pitch_oscillation_derivatives(model, alpha_mean: float, reduced_frequency: f
                                   airspeed: float, output: str | None = None,
                                   amplitude: float = DEFAULT_AMPLITUDE,
                                   samples_per_cycle: int = 200, measured_cycles: int = 1):
-    """In-phase and out-of-phase pitch derivatives of ``output`` from a simulation.
+    """
+    In-phase and out-of-phase pitch derivatives of ``output`` from a simulation.
 
     α = α1 + αs·sin ωt, q = α̇, k = ω·l/V with l = ``model.flow.length_m``
     (the c of the model's τ in c/V and of its q·c/V terms). Returns
@@ -91,7 +95,8 @@ def roll_oscillation_derivatives(model, alpha: float, reduced_frequency: float,
                                  airspeed: float, output: str = 'C_l',
                                  amplitude: float = DEFAULT_AMPLITUDE,
                                  samples_per_cycle: int = 200, measured_cycles: int = 1):
-    """Rolling-sting derivatives of ``output`` from a simulation (Eq. 12's experiment).
+    """
+    Rolling-sting derivatives of ``output`` from a simulation (Eq. 12's experiment).
 
     φ = φs·sin ωt at incidence α (β = φ·sin α, p = φ̇), k = ω·b/V with
     b = ``model.span_m``. Returns (per unit φ, per unit p·b/V).

@@ -1,4 +1,5 @@
-"""Prescribed motions: sampled α(t), φ(t) histories as model inputs.
+"""
+Prescribed motions: sampled α(t), φ(t) histories as model inputs.
 
 Each builder returns ``(times, inputs)``: sample times in seconds from 0 and
 one :class:`~aerostate_ros.model.base.Inputs` per time, with the rates
@@ -71,7 +72,8 @@ def _check_interval(sample_interval: float):
 
 def harmonic_pitch(alpha_mean: float, amplitude: float, omega: float, airspeed: float,
                    cycles: float, sample_interval: float):
-    """Pitch oscillation α = α1 + αs·sin ωt, q = α̇ (Goman & Khrabrov 1994, Eq. 8).
+    """
+    Pitch oscillation α = α1 + αs·sin ωt, q = α̇ (Goman & Khrabrov 1994, Eq. 8).
 
     ``cycles`` whole periods, sampled at most ``sample_interval`` s apart
     (shortened so that the last sample ends the last period).
@@ -84,7 +86,8 @@ def harmonic_pitch(alpha_mean: float, amplitude: float, omega: float, airspeed: 
 
 def harmonic_roll(alpha: float, roll_amplitude: float, omega: float, airspeed: float,
                   cycles: float, sample_interval: float):
-    """Rolling-sting oscillation φ = φs·sin ωt at fixed incidence α (Eq. 12).
+    """
+    Rolling-sting oscillation φ = φs·sin ωt at fixed incidence α (Eq. 12).
 
     Rolling about the body axis tilts the incidence plane: β = φ·sin α,
     β̇ = φ̇·sin α, and the roll rate p = φ̇ (small φ; α stays α).
@@ -99,7 +102,8 @@ def harmonic_roll(alpha: float, roll_amplitude: float, omega: float, airspeed: f
 
 def pitch_ramp(alpha_start: float, alpha_end: float, rate: float, airspeed: float,
                sample_interval: float, hold_before: float = 0.0, hold_after: float = 0.0):
-    """Constant-rate pitch ramp between two held angles (Goman & Khrabrov 1994, Fig. 1).
+    """
+    Constant-rate pitch ramp between two held angles (Goman & Khrabrov 1994, Fig. 1).
 
     α holds at ``alpha_start`` for ``hold_before`` s, moves at α̇ = ``rate``
     (rad/s; negative for a down-ramp) to ``alpha_end``, then holds for

@@ -1,4 +1,5 @@
-"""Short-period stability with the flow state (beyond Goman & Khrabrov 1994).
+"""
+Short-period stability with the flow state (beyond Goman & Khrabrov 1994).
 
 The aircraft's flow state x (Eq. 13) adds a lagged degree of freedom to
 the pitch dynamics. This module linearizes the coupled short-period +
@@ -77,7 +78,8 @@ def _check_flight_condition(airspeed: float, air_density: float):
     if not (math.isfinite(airspeed) and airspeed > 0.0):
         raise AerostateError(f'airspeed: must be a positive number of m/s, got {airspeed!r}')
     if not (math.isfinite(air_density) and air_density > 0.0):
-        raise AerostateError(f'air density: must be a positive number of kg/m³, got {air_density!r}')
+        raise AerostateError(
+            f'air density: must be a positive number of kg/m³, got {air_density!r}')
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,8 @@ def _trim_point(aircraft: Aircraft, alpha: float, elevator: float, airspeed: flo
 
 def trim_for_alpha(aircraft: Aircraft, alpha: float, airspeed: float,
                    air_density: float = SEA_LEVEL_DENSITY) -> TrimPoint:
-    """The trim at angle of attack ``alpha`` (rad): the elevator that zeroes C_m.
+    """
+    Return the trim at angle of attack ``alpha`` (rad): the elevator that zeroes C_m.
 
     C_m is affine in δe (Eq. 13), so δe = −C_m(α, x0(α), δe = 0)/C_mδe.
     The static C_m does not depend on V, so neither does δe.
@@ -124,7 +127,8 @@ def trim_for_alpha(aircraft: Aircraft, alpha: float, airspeed: float,
 
 def trim_for_elevator(aircraft: Aircraft, elevator: float, airspeed: float,
                       air_density: float = SEA_LEVEL_DENSITY) -> tuple:
-    """All trims with elevator ``elevator`` (rad) in the aircraft's table range, ascending α.
+    """
+    All trims with elevator ``elevator`` (rad) in the aircraft's table range, ascending α.
 
     Roots of C_m(α, x0(α), δe) = 0 bracketed on a 0.25° grid and refined
     with brentq. Raises :class:`AerostateError` when there is none.
@@ -151,7 +155,8 @@ def trim_for_elevator(aircraft: Aircraft, elevator: float, airspeed: float,
 
 @dataclass(frozen=True)
 class Mode:
-    """One eigenvalue λ (1/s) with its natural frequency |λ| (rad/s) and damping ratio −Re λ/|λ|.
+    """
+    One eigenvalue λ (1/s) with its natural frequency |λ| (rad/s) and damping ratio −Re λ/|λ|.
 
     A real λ has damping ratio +1 (decaying) or −1 (diverging).
     """
@@ -173,7 +178,8 @@ class Mode:
 
 
 class ShortPeriod:
-    """Coupled short-period + flow-state dynamics of an :class:`Aircraft` about a trim.
+    """
+    Coupled short-period + flow-state dynamics of an :class:`Aircraft` about a trim.
 
     States z = (α, q, x); see the module docstring for the equations and
     the derivation of :meth:`linearization`.
@@ -190,7 +196,8 @@ class ShortPeriod:
         self.normal_gain = qbar_s / (aircraft.mass.mass_kg * V)                      # k_N, 1/s
         self.pitch_gain = qbar_s * aircraft.geometry.chord_m / aircraft.mass.Iyy    # k_M, 1/s²
         self.chord_time = aircraft.geometry.chord_m / V                              # T = c̄/V, s
-        self.trim_normal = self._normal(trim.alpha, self._coefficients(trim.alpha, 0.0, trim.x, 0.0))
+        self.trim_normal = self._normal(
+            trim.alpha, self._coefficients(trim.alpha, 0.0, trim.x, 0.0))
 
     @property
     def trim_state(self):
@@ -208,7 +215,8 @@ class ShortPeriod:
         return coefficients['C_Z'] * math.cos(alpha) - coefficients['C_X'] * math.sin(alpha)
 
     def rates(self, z):
-        """ż = (α̇, q̇, ẋ) of the nonlinear model, with the implicit α̇ solved exactly.
+        """
+        ż = (α̇, q̇, ẋ) of the nonlinear model, with the implicit α̇ solved exactly.
 
         N is affine in α̇ (only C_Z carries α̇, as C_Zα̇·α̇·c̄/V), so
         α̇ = [q + k_N·(N(α̇ = 0) − N_e)] / (1 − k_N·C_Zα̇·(c̄/V)·cos α).
@@ -217,7 +225,8 @@ class ShortPeriod:
         k_n = self.normal_gain
         normal_at_rest = self._normal(alpha, self._coefficients(alpha, q, x, 0.0))
         normal_per_alpha_dot = self.aircraft.d['C_Zalpha_dot'] * self.chord_time * math.cos(alpha)
-        alpha_dot = (q + k_n * (normal_at_rest - self.trim_normal)) / (1.0 - k_n * normal_per_alpha_dot)
+        alpha_dot = ((q + k_n * (normal_at_rest - self.trim_normal))
+                     / (1.0 - k_n * normal_per_alpha_dot))
         u = self._inputs(alpha, q, alpha_dot)
         pitch_acceleration = self.pitch_gain * self.aircraft.outputs((x, 0.0), u)['C_m']
         flow_rate = self.aircraft.derivatives((x, 0.0), u)[0]
@@ -286,7 +295,8 @@ STABILITY_COLUMNS = ('alpha_deg', 'elevator_deg', 'load_factor', 'x', 'model', '
 
 def stability_table(aircraft: Aircraft, alphas, airspeed: float,
                     air_density: float = SEA_LEVEL_DENSITY) -> list:
-    """Eigenvalues with and without the flow state at trims α_e ∈ ``alphas`` (rad).
+    """
+    Eigenvalues with and without the flow state at trims α_e ∈ ``alphas`` (rad).
 
     One row (a dict keyed by :data:`STABILITY_COLUMNS`) per eigenvalue with
     Im λ ≥ 0; ``model`` is ``flow_state`` (α, q, x) or ``quasi_steady`` (α, q).
@@ -308,7 +318,7 @@ def stability_table(aircraft: Aircraft, alphas, airspeed: float,
 
 
 def format_stability_table(rows) -> str:
-    """The rows of :func:`stability_table` as an aligned text table."""
+    """Return the rows of :func:`stability_table` as an aligned text table."""
     header = (f"{'alpha':>6} {'elev':>7} {'n':>6} {'x_e':>6}  {'model':<12} "
               f"{'Re(lambda)':>11} {'Im(lambda)':>11} {'w_n':>8} {'zeta':>7}")
     units = (f"{'deg':>6} {'deg':>7} {'':>6} {'':>6}  {'':<12} "

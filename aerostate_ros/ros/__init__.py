@@ -1,4 +1,5 @@
-"""The ROS 2 side: the ``estimator`` node and replay of bags through it.
+"""
+The ROS 2 side: the ``estimator`` node and replay of bags through it.
 
 * :mod:`aerostate_ros.ros.estimator_node` -- :class:`EstimatorNode` and the
   ``estimator`` executable's ``main()`` (entered through :func:`estimator_main`);
@@ -14,9 +15,12 @@ Everything else in the package is ROS-free; message conversion is in
 
 
 def estimator_main(args=None) -> int:
-    """The ``estimator`` executable: :func:`aerostate_ros.ros.estimator_node.main`, imported
-    here, so that a Ctrl-C while rclpy, numpy and scipy load (about a second) ends it as
-    quietly as a Ctrl-C while the node runs: exit status 0, no traceback."""
+    """
+    Run the ``estimator`` executable: :func:`aerostate_ros.ros.estimator_node.main`.
+
+    It is imported here, so that a Ctrl-C while rclpy, numpy and scipy load (about a second) ends
+    it as quietly as a Ctrl-C while the node runs: exit status 0, no traceback.
+    """
     try:
         from aerostate_ros.ros.estimator_node import main
         return main(args)

@@ -1,4 +1,5 @@
-"""Benchmarks of the ROS node (``make bench``; registered in :mod:`aerostate_ros.bench`).
+"""
+Benchmarks of the ROS node (``make bench``; registered in :mod:`aerostate_ros.bench`).
 
 * ``node_replay`` -- ``aerostate replay`` through the node (player -> node
   -> recorder, one process, flow-controlled so that nothing is dropped):
@@ -104,8 +105,11 @@ def node_replay(runner) -> float:
 
 
 class _Relay:
-    """A bare rclpy relay: each input message republished on relay/<topic>; ``raw``: as
-    the CDR bytes it arrives as, else as a message object."""
+    """
+    A bare rclpy relay: each input message republished on relay/<topic>.
+
+    ``raw``: as the CDR bytes it arrives as, else as a message object.
+    """
 
     def __init__(self, context, topics, raw=False):
         from aerostate_ros.ros.estimator_node import INPUTS
@@ -132,8 +136,11 @@ class _Relay:
 
 
 class _Sink:
-    """Counts what arrives on the given topics (raw: no deserialization, the same cost for
-    the relay's outputs and the node's)."""
+    """
+    Count what arrives on the given topics.
+
+    Raw: no deserialization, the same cost for the relay's outputs and the node's.
+    """
 
     def __init__(self, context, topic_classes):
         import rclpy
@@ -149,10 +156,13 @@ class _Sink:
 
 
 def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tuple:
-    """Input messages per second (wall, CPU) through the relay or the estimator node, fed one at a time
-    (CDR bytes, as the replay's player sends them), in the node's executor (or rclpy's
-    SingleThreadedExecutor): the next message goes out when the previous one has been taken
-    and every output it caused has reached the sink."""
+    """
+    Measure input messages per second (wall, CPU) through the relay or the estimator node.
+
+    Messages are fed one at a time (CDR bytes, as the replay's player sends them), in the node's
+    executor (or rclpy's SingleThreadedExecutor): the next message goes out when the previous one
+    has been taken and every output it caused has reached the sink.
+    """
     from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor, OUTPUT_TOPICS
     from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
     import rclpy
@@ -202,9 +212,12 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
 
 
 def _core_time(bag, count=None) -> tuple:
-    """(records, wall s, CPU s) of the estimator core alone -- the InputPipeline the node
-    pushes each record into (validation, reorder window, FlowStateEstimator), no ROS -- over
-    the first ``count`` (default all) inputs of ``bag``."""
+    """
+    Return (records, wall s, CPU s) of the estimator core alone over the first inputs of ``bag``.
+
+    The core is the InputPipeline the node pushes each record into (validation, reorder window,
+    FlowStateEstimator), no ROS; the first ``count`` (default all) inputs.
+    """
     from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator, resolve_config
     from aerostate_ros.estimation.replay import read_bag
     from aerostate_ros.estimation.validation import InputPipeline
@@ -254,9 +267,12 @@ LATENCY_WARMUP_S = 1.0
 
 
 def latency_probe() -> None:
-    """The latency benchmark's probe, run in a process of its own: records the DDS source
-    timestamp of every ``aero/coefficients`` message by its stamp; prints ``ready`` once
-    matched with the node, and the record as JSON when its stdin closes."""
+    """
+    Run the latency benchmark's probe, in a process of its own.
+
+    It records the DDS source timestamp of every ``aero/coefficients`` message by its stamp; prints
+    ``ready`` once matched with the node, and the record as JSON when its stdin closes.
+    """
     import json
     import threading
 
@@ -293,7 +309,7 @@ NODE_PRIORITY = 10
 
 
 def _set_realtime(priority: int | None) -> bool:
-    """This thread to SCHED_FIFO ``priority`` (None: back to SCHED_OTHER); False if refused."""
+    """Move this thread to SCHED_FIFO ``priority`` (None: SCHED_OTHER); False if refused."""
     try:
         if priority is None:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -305,8 +321,12 @@ def _set_realtime(priority: int | None) -> bool:
 
 
 def _node_preexec(priority: int | None):
-    """For Popen: the node process at SCHED_FIFO ``priority`` (its threads, DDS's included,
-    inherit it); None or a refusal leave it at normal priority (see _is_realtime)."""
+    """
+    Return, for Popen, a preexec that puts the node process at SCHED_FIFO ``priority``.
+
+    Its threads, DDS's included, inherit it; None or a refusal leave it at normal priority (see
+    _is_realtime).
+    """
     if priority is None:
         return None
     return lambda: _set_realtime(priority)
@@ -321,12 +341,15 @@ def _is_realtime(pid: int) -> bool:
 
 @contextmanager
 def node_with_probe(topics, node_args, bench_name: str, preexec=None):
-    """The estimator node and the :func:`latency_probe` in subprocesses, and a node here with
-    a sensor-data publisher per input topic, on this machine only; yields (node process,
-    probe process, {topic: publisher}) once the node serves ``~/reset``, the probe is ready
-    and every publisher is matched. ``node_args``: the node's ``--ros-args`` after that
-    flag; ``preexec``: run in the node's child process before it starts. Stops both
-    processes and restores the environment on the way out."""
+    """
+    Yield the estimator node and the :func:`latency_probe` in subprocesses, with publishers here.
+
+    The node here has a sensor-data publisher per input topic, on this machine only; yields (node
+    process, probe process, {topic: publisher}) once the node serves ``~/reset``, the probe is
+    ready and every publisher is matched. ``node_args``: the node's ``--ros-args`` after that flag;
+    ``preexec``: run in the node's child process before it starts. Stops both processes and
+    restores the environment on the way out.
+    """
     from aerostate_ros.ros.estimator_node import INPUTS
     import rclpy
     from rclpy.context import Context
@@ -380,12 +403,16 @@ def node_with_probe(topics, node_args, bench_name: str, preexec=None):
 
 def _latency_run(messages, reorder_window_s: float, warmup_s: float,
                  node_priority: int | None = None):
-    """(latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
-    (s) of this process's publications against the bag's schedule, input publisher real-time,
-    node real-time): the node and the probe in subprocesses, inputs published here at real
-    time and nothing else done here (no executor to spin between publications), from a
-    SCHED_FIFO thread when the system allows it; the first ``warmup_s`` of them not measured.
-    ``node_priority``: run the node at that SCHED_FIFO priority (as ``chrt -f`` would)."""
+    """
+    Measure the latency of aero/coefficients after each IMU input, at real time.
+
+    Returns (latencies (s) of aero/coefficients after each IMU input, IMU inputs measured, lateness
+    (s) of this process's publications against the bag's schedule, input publisher real-time, node
+    real-time): the node and the probe in subprocesses, inputs published here at real time and
+    nothing else done here (no executor to spin between publications), from a SCHED_FIFO thread
+    when the system allows it; the first ``warmup_s`` of them not measured. ``node_priority``: run
+    the node at that SCHED_FIFO priority (as ``chrt -f`` would).
+    """
     import json
 
     node_args = ['-p', f'reorder_window_s:={float(reorder_window_s)}', '--log-level', 'warn']
@@ -418,8 +445,11 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
 
 @benchmark('node_latency_p99', unit='ms', target=2.0, lower_is_better=True)
 def node_latency_p99(runner) -> float:
-    """IMU in -> aero/coefficients out, node in its own process at normal priority, 200 Hz
-    real time, reorder window 0, p99."""
+    """
+    Measure IMU in -> aero/coefficients out, p99.
+
+    The node runs in its own process at normal priority, 200 Hz real time, reorder window 0.
+    """
     from aerostate_ros.estimation import EstimatorSettings
 
     seconds = 2.0 if runner.quick else 12.0

@@ -1,4 +1,5 @@
-"""``/diagnostics`` of the estimator node (diagnostic_msgs, laid out as diagnostic_updater does).
+"""
+``/diagnostics`` of the estimator node (diagnostic_msgs, laid out as diagnostic_updater does).
 
 One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
 ``"<node>: <concern>"``, each covering the period since the previous report:
@@ -52,7 +53,8 @@ def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticSta
 
 
 class InputMonitor:
-    """Arrival bookkeeping of one input topic, on the node's clock (seconds).
+    """
+    Arrival bookkeeping of one input topic, on the node's clock (seconds).
 
     ``required`` topics are STALE until their first message; optional ones
     report OK ("not received") until then, and STALE once they have started
@@ -115,7 +117,8 @@ class InputMonitor:
 
 
 class EstimatorReporter:
-    """Statuses of the filter, its measurements and the stall margin, per period.
+    """
+    Statuses of the filter, its measurements and the stall margin, per period.
 
     Compares the core's health counters (:attr:`FlowStateEstimator.health`)
     with those of the previous report to say what happened in the period.
@@ -130,8 +133,12 @@ class EstimatorReporter:
 
     def report(self, health: dict, last_estimate, estimate_age_s: float, settings,
                node_counts: dict) -> list:
-        """``node_counts``: the node's own counters (``dropped_reorder_window``,
-        ``new_timelines``, ``withheld_non_finite``), totals."""
+        """
+        Publish the statuses of ``health`` and ``node_counts``.
+
+        ``node_counts``: the node's own counters (``dropped_reorder_window``, ``new_timelines``,
+        ``withheld_non_finite``), totals.
+        """
         counts = {**health, **node_counts}
         previous = self._previous or _zeroed(counts)
         self._previous = counts
@@ -251,5 +258,5 @@ class EstimatorReporter:
 
 
 def _zeroed(health: dict) -> dict:
-    return {k: ({n: 0 for n in v} if isinstance(v, dict) else 0 if isinstance(v, int) else v)
+    return {k: (dict.fromkeys(v, 0) if isinstance(v, dict) else 0 if isinstance(v, int) else v)
             for k, v in health.items()}

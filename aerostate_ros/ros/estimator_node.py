@@ -1,4 +1,5 @@
-"""The ``estimator`` node: the flow-state estimator on live topics.
+"""
+The ``estimator`` node: the flow-state estimator on live topics.
 
 ``ros2 run aerostate_ros estimator [--ros-args --params-file config/estimator.yaml]``
 
@@ -82,17 +83,21 @@ USAGE = (
 
 
 def measured_for_publication(estimate) -> np.ndarray:
-    """What ``aero/coefficients_measured`` carries: the measured coefficients, and where one
-    is not measured (C_X, which needs thrust; the moments until the angular-acceleration fit
-    has filled; all six while predicting only) the model's value from ``aero/coefficients``.
-    Every field stays finite and measured − model is 0 where nothing was measured; which
-    ones were measured is on /diagnostics (``filter``: ``measured``)."""
+    """
+    Return what ``aero/coefficients_measured`` carries: the measured coefficients.
+
+    Where one is not measured (C_X, which needs thrust; the moments until the angular-acceleration
+    fit has filled; all six while predicting only) it carries the model's value from
+    ``aero/coefficients``. Every field stays finite and measured − model is 0 where nothing was
+    measured; which ones were measured is on /diagnostics (``filter``: ``measured``).
+    """
     measured = estimate.measured
     return np.where(np.isnan(measured), estimate.coefficients, measured)
 
 
 def make_executor(context=None):
-    """The executor the node runs in (also for in-process replays).
+    """
+    Return the executor the node runs in (also for in-process replays).
 
     rclpy's experimental EventsExecutor (C++, shipped with Jazzy's rclpy)
     rather than the SingleThreadedExecutor: it relays messages several times
@@ -115,7 +120,8 @@ def make_executor(context=None):
 
 
 class EstimatorNode(Node):
-    """rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
+    """
+    rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
 
     ``on_estimate``, if given, is called with each published
     :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` records
@@ -223,8 +229,11 @@ class EstimatorNode(Node):
             self._on_estimate(estimate)
 
     def _log_flags(self, flags) -> None:
-        """A log line for a divergence and an accepted shift, and when a low dynamic pressure
-        or α or β beyond the model's range begins."""
+        """
+        Log a divergence, an accepted shift, and the start of a low q̄ or of α, β out of range.
+
+        A log line for each, when a low dynamic pressure or α or β beyond the model's range begins.
+        """
         log = self.get_logger()
         if 'diverged' in flags:
             log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
@@ -260,8 +269,11 @@ class EstimatorNode(Node):
         self._send(TOPIC_DIAGNOSTICS, msg)
 
     def dropped_counts(self) -> dict:
-        """topic -> {reason: count} of the inputs the node did not use (the reasons of
-        :data:`aerostate_ros.estimation.validation.REASONS` that occurred)."""
+        """
+        Return topic -> {reason: count} of the inputs the node did not use.
+
+        The reasons are those of :data:`aerostate_ros.estimation.validation.REASONS` that occurred.
+        """
         return {topic: dict(m.rejections.by_reason) for topic, m in self.inputs.items()}
 
     # -- service and parameters ----------------------------------------------

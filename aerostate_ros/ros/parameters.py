@@ -1,4 +1,5 @@
-"""The node's ROS parameters, declared from :class:`EstimatorSettings`' field metadata.
+"""
+The node's ROS parameters, declared from :class:`EstimatorSettings`' field metadata.
 
 Every setting is one parameter of the same name. Its descriptor comes from
 the field's metadata (the single source of truth): the description with
@@ -51,7 +52,7 @@ def _field_types() -> dict:
 
 
 def descriptors() -> dict:
-    """name -> ParameterDescriptor, in the order EstimatorSettings declares them."""
+    """Return name -> ParameterDescriptor, in the order EstimatorSettings declares them."""
     types = _field_types()
     out = {}
     for name, meta in EstimatorSettings.parameters():
@@ -81,12 +82,13 @@ def descriptors() -> dict:
 
 
 def plain(value):
-    """A ROS parameter value as EstimatorSettings takes it (lists, not array.array)."""
+    """Return a ROS parameter value as EstimatorSettings takes it (lists, not array.array)."""
     return list(value) if isinstance(value, (array.array, list, tuple)) else value
 
 
 def declare_settings(node) -> EstimatorSettings:
-    """Declare every setting on ``node`` (packaged defaults); return the validated settings.
+    """
+    Declare every setting on ``node`` (packaged defaults); return the validated settings.
 
     Raises one AerostateError listing every parameter whose override has
     the wrong type or is out of range, and every value that fails the
@@ -116,7 +118,7 @@ def timeout_s(settings: EstimatorSettings, topic: str) -> float:
 
 
 def parameters_help() -> str:
-    """The parameter list for ``estimator --help``."""
+    """Return the parameter list for ``estimator --help``."""
     defaults = EstimatorSettings.default().to_dict()
     lines = ['parameters (--ros-args -p NAME:=VALUE or --params-file FILE; '
              '* = changeable at run time):']

@@ -1,4 +1,5 @@
-"""Replay a bag through the estimator node: player -> node -> recorder, in one process.
+"""
+Replay a bag through the estimator node: player -> node -> recorder, in one process.
 
 :func:`replay_through_node` starts three nodes on a private rclpy
 :class:`~rclpy.context.Context` and one executor:
@@ -74,7 +75,8 @@ REQUIRED_TOPICS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 
 
 class BagPlayer(Node):
-    """Publishes recorded input messages and the bag's time on ``/clock``.
+    """
+    Publishes recorded input messages and the bag's time on ``/clock``.
 
     :meth:`publish` takes a message or, as :meth:`BagReader.messages` gives it
     with ``raw=True``, its CDR bytes, which go out as they are (rclpy's
@@ -106,7 +108,8 @@ class BagPlayer(Node):
 
 
 class BagRecorder(Node):
-    """Writes every message of the given topics into a :class:`BagWriter`.
+    """
+    Writes every message of the given topics into a :class:`BagWriter`.
 
     Each topic is in the bag, with the QoS its publisher offers (rclpy's
     default, reliable keep last 10), even if no message comes. The
@@ -139,7 +142,7 @@ class BagRecorder(Node):
 
 
 def private_context() -> Context:
-    """An initialised rclpy Context whose nodes see only each other (discovery off)."""
+    """Return an initialised rclpy Context whose nodes see only each other (discovery off)."""
     context = Context()
     previous = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     # rcl reads the discovery range from the environment when a context is
@@ -183,7 +186,8 @@ def _input_counts(path, topics) -> dict:
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                         rate: float | None = None, smooth: bool = True,
                         progress: bool = True, salvage: bool = False) -> ReplayResult:
-    """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
+    """
+    Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
 
     The node runs with ``settings`` as its parameters. ``rate``: None for as
     fast as the node keeps up, else the speed-up over the bag's time.
@@ -227,15 +231,18 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             for n in nodes:
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
-                        'discovery of the player, node and recorder')
+                       'discovery of the player, node and recorder')
             published, spin_once = node.published, executor.spin_once
 
             def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
-                """Spin until the node has taken the message just sent on ``topic`` and the
-                /clock sent with it, then until the recorder holds every output published
-                so far. (The recorder gets only what the node publishes: as many in total
-                is as many per topic.) Loops of their own rather than spin_until: this
-                runs for every message."""
+                """
+                Spin until the node has taken the message just sent on ``topic``, then the outputs.
+
+                Spin until the node has taken the message and the /clock sent with it, then until
+                the recorder holds every output published so far. (The recorder gets only what the
+                node publishes: as many in total is as many per topic.) Loops of their own rather
+                than spin_until: this runs for every message.
+                """
                 monitor, sent = node.inputs[topic], player.sent[topic]
                 deadline = time.monotonic() + DELIVERY_TIMEOUT_S
                 while monitor.received != sent or (clock_ns is not None
@@ -301,8 +308,11 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
 
 
 def run_command(args, settings: EstimatorSettings) -> ReplayResult:
-    """``aerostate replay BAG --out OUT.mcap ...`` (without --direct): replay, then one line
-    on what went through."""
+    """
+    Run ``aerostate replay BAG --out OUT.mcap ...`` (without --direct).
+
+    Replay, then print one line on what went through.
+    """
     if args.out is None:
         raise AerostateError("--out: required without --direct (the bag of the node's outputs)")
     if not args.out.endswith('.mcap'):

@@ -1,4 +1,5 @@
-"""Truth simulations for synthesized flight and wind-tunnel data (ROS-free).
+"""
+Truth simulations for synthesized flight and wind-tunnel data (ROS-free).
 
 Flight: :func:`simulate_flight` flies a named maneuver of
 :data:`FLIGHT_PRESETS` in JSBSim with the Goman–Khrabrov aerodynamics of

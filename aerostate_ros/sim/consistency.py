@@ -1,4 +1,5 @@
-"""Coefficients measured from the instrumentation alone, and the noise that explains their error.
+"""
+Coefficients measured from the instrumentation alone, and the noise that explains their error.
 
 The check that a synthesized bag is physically consistent: the loads a
 flight-test engineer would reduce from the accelerometers, gyros and air
@@ -91,7 +92,8 @@ class MeasuredCoefficients:
 def measured_coefficients(t_imu, gyro, accel, t_air, velocity_boom, dynamic_pressure_boom,
                           geometry, mass, boom_position, thrust=None,
                           window_s: float = DEFAULT_WINDOW_S) -> MeasuredCoefficients:
-    """The six coefficients from IMU and air data (module docstring).
+    """
+    Return the six coefficients from IMU and air data (module docstring).
 
     ``geometry`` and ``mass`` are the model's :class:`Geometry` and
     :class:`MassProperties`; ``thrust`` is the (N, 3) thrust at the IMU
@@ -124,7 +126,8 @@ def measured_coefficients(t_imu, gyro, accel, t_air, velocity_boom, dynamic_pres
 
 def predicted_error(measured: MeasuredCoefficients, spec, geometry, mass,
                     window_s: float = DEFAULT_WINDOW_S) -> np.ndarray:
-    """1σ error of each measured coefficient at each sample, (N, 6), from ``spec``.
+    """
+    1σ error of each measured coefficient at each sample, (N, 6), from ``spec``.
 
     Linear propagation through the reduction of :func:`measured_coefficients`:
 

@@ -1,4 +1,5 @@
-"""Simulated flight tests: the truth history of a named maneuver.
+"""
+Simulated flight tests: the truth history of a named maneuver.
 
 :func:`simulate_flight` trims the generic fighter (``config/``) in JSBSim,
 lets a preset's pilot fly the maneuver (:data:`FLIGHT_PRESETS`,
@@ -27,7 +28,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'generic_fight
 
 @dataclass
 class FlightHistory:
-    """Truth of one simulated flight, sampled at every simulation step.
+    """
+    Truth of one simulated flight, sampled at every simulation step.
 
     Every array has one entry per sample ``t`` = k/``rate_hz`` (s); vectors
     are (N, 3) arrays. ``mass_kg`` and the reference geometry (``area_m2``,
@@ -147,7 +149,7 @@ class FlightHistory:
         return np.column_stack([self.u, self.v, self.w])
 
     def model_inputs(self) -> Inputs:
-        """The aerodynamic model's inputs of every sample, as an Inputs of arrays."""
+        """Return the aerodynamic model's inputs of every sample, as an Inputs of arrays."""
         return Inputs(alpha=self.alpha, airspeed=self.airspeed, alpha_dot=self.alpha_dot,
                       beta=self.beta, beta_dot=self.beta_dot, p=self.p, q=self.q, r=self.r,
                       elevator=self.elevator, aileron=self.aileron, rudder=self.rudder)
@@ -163,7 +165,8 @@ def get_flight_preset(name: str) -> FlightPreset:
 def simulate_flight(preset_name: str, duration: float | None = None, seed: int | None = None,
                     config_path=DEFAULT_CONFIG, rate_hz: float = 400.0,
                     progress=None) -> FlightHistory:
-    """Fly preset ``preset_name`` and return its truth history.
+    """
+    Fly preset ``preset_name`` and return its truth history.
 
     ``duration`` (s) defaults to the preset's; ``seed`` (None or a
     non-negative integer) varies the pilot slightly

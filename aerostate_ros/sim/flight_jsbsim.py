@@ -1,4 +1,5 @@
-"""Flight truth simulation: JSBSim 6-DOF with the Goman–Khrabrov aerodynamics.
+"""
+Flight truth simulation: JSBSim 6-DOF with the Goman–Khrabrov aerodynamics.
 
 JSBSim integrates the rigid-body equations of motion over a rotating WGS84
 Earth with its standard atmosphere and gravity, using the mass properties
@@ -79,7 +80,8 @@ MAX_RATE_HZ = 2000.0
 
 @dataclass(frozen=True)
 class Actuator:
-    """Control-surface servo: first-order lag with rate and position limits.
+    """
+    Control-surface servo: first-order lag with rate and position limits.
 
         δ̇ = clip((δ_cmd − δ)/τ, −rate_limit, rate_limit),  |δ| ≤ limit
 
@@ -108,7 +110,8 @@ SERVOS = (ELEVATOR, AILERON, RUDDER)
 
 @dataclass(frozen=True)
 class Engine:
-    """Thrust along the body x axis through the CG, following the throttle with a lag.
+    """
+    Thrust along the body x axis through the CG, following the throttle with a lag.
 
         T_cmd = throttle·T_max·(ρ/ρ0)^0.7,   τ·Ṫ + T = T_cmd
 
@@ -184,7 +187,8 @@ _SAMPLE_VECTORS = ('earth_rate', 'specific_force', 'angular_acceleration', 'aero
 
 
 class FlightSimulation:
-    """One aircraft flying in JSBSim with the library's aerodynamics.
+    """
+    One aircraft flying in JSBSim with the library's aerodynamics.
 
     ``model`` is the :class:`Aircraft` of a configuration; the JSBSim
     definition ``aircraft_dir/<model.name>/<model.name>.xml`` must carry the
@@ -234,7 +238,7 @@ class FlightSimulation:
         return fdm
 
     def _check_definition(self):
-        """The XML's mass properties and geometry must be the configuration's."""
+        """Check that the XML's mass properties and geometry are the configuration's."""
         fdm, g, m = self.fdm, self.model.geometry, self.model.mass
         self._set_initial(1000.0, 100.0, 0.0)
         fdm.run_ic()                # JSBSim computes the inertia tensor in its first pass
@@ -256,7 +260,7 @@ class FlightSimulation:
                                  f'configuration: ' + '; '.join(wrong))
 
     def inertia_tensor(self) -> np.ndarray:
-        """JSBSim's inertia tensor about the CG, body axes, kg·m²."""
+        """Return JSBSim's inertia tensor about the CG, body axes, kg·m²."""
         with warnings.catch_warnings():
             # jsbsim 1.3.3 returns an np.matrix, which numpy flags as pending deprecation
             warnings.simplefilter('ignore', PendingDeprecationWarning)
@@ -277,7 +281,8 @@ class FlightSimulation:
         fdm['ic/long-gc-rad'] = 0.0
 
     def trim(self, altitude: float, alpha: float) -> Trim:
-        """Straight and level flight at ``alpha``: solve for airspeed, elevator, thrust.
+        """
+        Straight and level flight at ``alpha``: solve for airspeed, elevator, thrust.
 
         The residuals are JSBSim's own accelerations u̇, ẇ, q̇ (rotating
         Earth, its gravity and atmosphere) with the model's steady flow
@@ -371,7 +376,8 @@ class FlightSimulation:
             self.fdm[f'aerostate/{name}'] = float(coefficients[name])
 
     def apply(self, command: ControlCommand) -> dict:
-        """Move the actuators and engine, advance the flow states, apply the loads.
+        """
+        Move the actuators and engine, advance the flow states, apply the loads.
 
         ``command`` acts over the step that ends at the current state (its
         first call, at t = 0, only records the trim). Returns sample k of the
@@ -442,7 +448,8 @@ class _Recorder:
 
 
 def fly(simulation: FlightSimulation, trim: Trim, pilot, n_samples: int, progress=None) -> dict:
-    """Start at ``trim`` and fly ``n_samples`` steps; ``pilot(state) -> ControlCommand``.
+    """
+    Start at ``trim`` and fly ``n_samples`` steps; ``pilot(state) -> ControlCommand``.
 
     Returns the sample arrays keyed by
     :class:`~aerostate_ros.sim.flight.FlightHistory` field name.
@@ -461,5 +468,3 @@ def fly(simulation: FlightSimulation, trim: Trim, pilot, n_samples: int, progres
         if progress is not None and ((k + 1) % every == 0 or k + 1 == n_samples):
             progress((k + 1) / n_samples)
     return recorder.arrays
-
-

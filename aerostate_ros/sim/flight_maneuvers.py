@@ -1,4 +1,5 @@
-"""Flight maneuvers: the pilots that fly them and the named presets.
+"""
+Flight maneuvers: the pilots that fly them and the named presets.
 
 A pilot is a callable ``pilot(state: FlightState) -> ControlCommand`` called
 once per simulation step; the maneuvers are flown, not prescribed: the
@@ -49,7 +50,8 @@ class PilotVariation:
 
 
 class AlphaHold:
-    """α-command law on the elevator (an autopilot, or a pilot holding an α).
+    """
+    α-command law on the elevator (an autopilot, or a pilot holding an α).
 
         δe_cmd = δe_st(α_c) + s·[k_α·(α − α_c) + k_i·∫(α − α_c)dt + k_q·q]
 
@@ -113,7 +115,8 @@ class AltitudeHold:
 
 
 class PitchUpPilot:
-    """Rapid pitch-up and recovery, the Cobra-like maneuver of Fig. 7.
+    """
+    Rapid pitch-up and recovery, the Cobra-like maneuver of Fig. 7.
 
     Trimmed flight until ``pull_s``; then full aft stick with full throttle
     until α reaches ``push_alpha`` (or the pitch rate reverses more than
@@ -159,8 +162,11 @@ class AlphaProgram:
 
 
 class AlphaProgramPilot:
-    """Follows an α program with :class:`AlphaHold`, wings level (:class:`BankHold`),
-    at the trim altitude (:class:`AltitudeHold` on the throttle).
+    """
+    Follow an α program with :class:`AlphaHold`, wings level, at the trim altitude.
+
+    Wings are held level by :class:`BankHold`, the altitude by :class:`AltitudeHold` on the
+    throttle.
 
     ``roll_input(t)`` (rad, optional) adds an aileron command on top of the
     bank hold, e.g. the roll oscillation.
@@ -193,7 +199,8 @@ def doublet(t: float, start: float, half_period: float, amplitude: float) -> flo
 
 
 class DoubletPilot:
-    """Open-loop doublets on one surface about the trim controls (stick-fixed response).
+    """
+    Open-loop doublets on one surface about the trim controls (stick-fixed response).
 
     ``surface`` is ``"elevator"`` or ``"aileron"``; one doublet starts at
     each time in ``starts``.
@@ -219,7 +226,8 @@ class DoubletPilot:
 
 @dataclass(frozen=True)
 class FlightPreset:
-    """A named maneuver: trimmed start (altitude, α) and the pilot that flies it.
+    """
+    A named maneuver: trimmed start (altitude, α) and the pilot that flies it.
 
     ``make_pilot(trim, model, variation)`` returns the pilot callable.
     """

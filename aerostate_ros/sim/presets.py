@@ -1,4 +1,5 @@
-"""The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
+"""
+The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
 
 A preset names a truth simulation with fixed parameters, its default
 configuration file and duration, and its instrumentation. A run is
@@ -38,7 +39,7 @@ KINDS = ('flight', 'tunnel')
 
 
 def config_directory() -> Path:
-    """The configuration files: ``config/`` of a source tree, else share/aerostate_ros/config."""
+    """Return the configuration directory: a source tree's ``config/``, else the installed one."""
     source = Path(__file__).resolve().parents[2] / 'config'
     if source.is_dir():
         return source
@@ -58,7 +59,7 @@ def resolve_config(path) -> Path:
 
 
 def _display_path(path: Path) -> str:
-    """The path relative to the config directory when it is a bundled file."""
+    """Return the path relative to the config directory when it is a bundled file."""
     try:
         return str(path.resolve().relative_to(config_directory().resolve()))
     except ValueError:
@@ -67,7 +68,8 @@ def _display_path(path: Path) -> str:
 
 @dataclass(frozen=True)
 class Preset:
-    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
+    """
+    One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
 
     ``parameters`` is the dataclass the run is built from (a rig, a motion or
     the flight maneuver); its fields are recorded in the bag's metadata.
@@ -121,7 +123,7 @@ class RollOscillation:
 
 
 def _tunnel_model(config: dict, source: str):
-    """The model and its ``tunnel.airspeed_mps``."""
+    """Return the model and its ``tunnel.airspeed_mps``."""
     model = build_model(config, source=source)
     if model.tunnel_airspeed_mps is None:
         raise AerostateError(f'{source}: tunnel.airspeed_mps: needed for a wind-tunnel run')
@@ -235,7 +237,8 @@ class Synthesis:
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
                progress=None) -> Synthesis:
-    """Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
+    """
+    Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
@@ -273,7 +276,7 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
 
 
 def _parameters_yaml(parameters) -> str:
-    """The numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
+    """Return the numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
     values = {}
     for f in fields(parameters):
         value = getattr(parameters, f.name)

@@ -1,4 +1,5 @@
-"""Instrumentation models: a truth history sampled as noisy, biased, jittered sensors.
+"""
+Instrumentation models: a truth history sampled as noisy, biased, jittered sensors.
 
 Seeded and reproducible: every sensor draws from its own stream of
 ``numpy.random.SeedSequence(seed).spawn(...)``, so a run is a function of
@@ -55,13 +56,14 @@ CLOCK_TOLERANCE = 1e-6
 
 
 def _spec(default, key: str, scale: float = 1.0, doc: str = ''):
-    """A SensorSpec field: SI value inside, ``key`` in YAML, YAML value × scale = SI value."""
+    """Return a SensorSpec field: SI inside, ``key`` in YAML, YAML value × scale = SI value."""
     return field(default=default, metadata={'key': key, 'scale': scale, 'doc': doc})
 
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Sensor characteristics, SI units and radians (YAML keys carry their units).
+    """
+    Sensor characteristics, SI units and radians (YAML keys carry their units).
 
     The defaults describe flight-test instrumentation: a nose-boom air-data
     head and a tactical-grade IMU. :data:`TUNNEL_SENSORS` is the wind-tunnel
@@ -109,7 +111,8 @@ class SensorSpec:
                     raise AerostateError(f'sensors.{key}: must be 3 finite numbers (x, y, z)')
                 continue
             if not (math.isfinite(value) and value >= 0.0):
-                raise AerostateError(f'sensors.{key}: must be a non-negative number, got {value!r}')
+                raise AerostateError(
+                    f'sensors.{key}: must be a non-negative number, got {value!r}')
             if f.name.endswith('_rate_hz') and not value > 0.0:
                 raise AerostateError(f'sensors.{key}: must be positive, got {value!r}')
         fastest = max(self.air_data_rate_hz, self.imu_rate_hz, self.controls_rate_hz,
@@ -119,7 +122,7 @@ class SensorSpec:
                                  f'sample interval ({0.5 / fastest:g} s)')
 
     def with_mapping(self, data, source: str = 'sensors') -> 'SensorSpec':
-        """A copy with the values of a YAML ``sensors:`` mapping (YAML keys and units)."""
+        """Return a copy with the values of a YAML ``sensors:`` mapping (YAML keys and units)."""
         if data is None:
             return self
         if not isinstance(data, dict):
@@ -147,7 +150,7 @@ class SensorSpec:
             raise AerostateError(f'{source}: {exc}') from None
 
     def to_mapping(self) -> dict:
-        """The YAML form (YAML keys and units); :meth:`with_mapping` reads it back."""
+        """Return the YAML form (YAML keys and units); :meth:`with_mapping` reads it back."""
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)

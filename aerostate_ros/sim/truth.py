@@ -1,4 +1,5 @@
-"""The truth history of a synthesized run: what the sensors sample.
+"""
+The truth history of a synthesized run: what the sensors sample.
 
 Wind-tunnel rigs return a :class:`TruthHistory`; the JSBSim flight
 simulation returns its own, aircraft-specific record
@@ -21,7 +22,8 @@ import numpy as np
 
 @dataclass
 class TruthHistory:
-    """Sampled truth of one run, every field an array over ``t``.
+    """
+    Sampled truth of one run, every field an array over ``t``.
 
     Kinematics of the air-relative motion at the CG:
 
@@ -86,7 +88,8 @@ class TruthHistory:
 
     @classmethod
     def from_flight(cls, history) -> 'TruthHistory':
-        """The truth of a JSBSim :class:`~aerostate_ros.sim.flight.FlightHistory`.
+        """
+        Return the truth of a JSBSim :class:`~aerostate_ros.sim.flight.FlightHistory`.
 
         Thrust acts along +x through the CG: thrust = (T, 0, 0).
         """

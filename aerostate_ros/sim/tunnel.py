@@ -1,4 +1,5 @@
-"""Wind-tunnel truth: the rigs of Goman & Khrabrov (1994), Figs. 2, 4, 5 and 6.
+"""
+Wind-tunnel truth: the rigs of Goman & Khrabrov (1994), Figs. 2, 4, 5 and 6.
 
 No JSBSim: each rig is a prescribed motion (or a 1-DOF free motion) of a
 model of :mod:`aerostate_ros.model` in a uniform horizontal stream of speed
@@ -58,7 +59,8 @@ WARM_UP_TIME_CONSTANTS = 10.0
 
 
 def body_coefficients(model, alpha, outputs: dict) -> np.ndarray:
-    """The model's outputs as (C_X, C_Y, C_Z, C_l, C_m, C_n), body FRD, (N, 6).
+    """
+    Return the model's outputs as (C_X, C_Y, C_Z, C_l, C_m, C_n), body FRD, (N, 6).
 
     An aircraft model already outputs body coefficients. For the lift
     models, the force is normal to the chord plane: C_X = 0,
@@ -85,7 +87,7 @@ def lift_coefficient(coefficients, alpha) -> np.ndarray:
 
 
 def gravity_reaction(euler) -> np.ndarray:
-    """Specific force of a point at rest, −g in body axes: g·(sin θ, −sin φ·cos θ, −cos φ·cos θ)."""
+    """Return the specific force at rest, −g in body axes: g(sin θ, −sin φ cos θ, −cos φ cos θ)."""
     euler = np.atleast_2d(euler)
     phi, theta = euler[:, 0], euler[:, 1]
     return STANDARD_GRAVITY * np.column_stack(
@@ -143,7 +145,8 @@ def forced_pitch_oscillation(model, mean_alpha: float, amplitude: float,
                              reduced_frequency: float, duration: float, airspeed: float,
                              density: float = SEA_LEVEL_DENSITY,
                              rate_hz: float = TRUTH_RATE_HZ) -> TruthHistory:
-    """α = α1 + αs·sin ωt, q = α̇, ω = k·V/c (Goman & Khrabrov 1994, Eq. 8, Fig. 4).
+    """
+    α = α1 + αs·sin ωt, q = α̇, ω = k·V/c (Goman & Khrabrov 1994, Eq. 8, Fig. 4).
 
     The motion starts 10 τ1 before the record, which begins at t = 0, an
     upward zero crossing of sin ωt: the record is the periodic response.
@@ -169,7 +172,8 @@ def forced_roll_oscillation(model, incidence: float, roll_amplitude: float,
                             reduced_frequency: float, duration: float, airspeed: float,
                             span_m: float, density: float = SEA_LEVEL_DENSITY,
                             rate_hz: float = TRUTH_RATE_HZ) -> TruthHistory:
-    """Rolling sting: φ = φs·sin ωt about the body x axis at incidence σ (Eq. 12, Fig. 5).
+    """
+    Return the rolling sting: φ = φs·sin ωt about the body x axis at incidence σ (Eq. 12, Fig. 5).
 
     ω = k·V/b with b = ``span_m``; u = V·cos σ, v = V·sin σ·sin φ, w = V·sin σ·cos φ, so
     α = atan(tan σ·cos φ) and β = asin(sin σ·sin φ) ≈ φ·sin α; p = φ̇, q = r = 0;
@@ -201,7 +205,8 @@ def forced_roll_oscillation(model, incidence: float, roll_amplitude: float,
 
 @dataclass(frozen=True)
 class RampProgram:
-    """Up and down ramps between ``alpha_low`` and ``alpha_high`` at each reduced rate α̇c/V.
+    """
+    Up and down ramps between ``alpha_low`` and ``alpha_high`` at each reduced rate α̇c/V.
 
     Each rate gives: hold at α_low, ramp up, hold at α_high, ramp down. The
     corners are rounded by a moving average over ``corner_s`` seconds, so α̇
@@ -230,7 +235,8 @@ class RampProgram:
 
 
 def smoothed_piecewise_linear(knot_times, knot_values, width: float, t):
-    """(y, ẏ, ÿ) of a piecewise-linear y(t) averaged over a window of ``width`` s.
+    """
+    (y, ẏ, ÿ) of a piecewise-linear y(t) averaged over a window of ``width`` s.
 
     y_w(t) = (1/w)·∫ y over [t − w/2, t + w/2], computed exactly from the
     integral of the piecewise-linear function: y_w is C¹ and piecewise
@@ -266,7 +272,8 @@ def smoothed_piecewise_linear(knot_times, knot_values, width: float, t):
 def airfoil_ramps(model, program: RampProgram, duration: float | None, airspeed: float,
                   density: float = SEA_LEVEL_DENSITY,
                   rate_hz: float = TRUTH_RATE_HZ) -> TruthHistory:
-    """Pitch ramps at several rates (Goman & Khrabrov 1994, Figs. 1–2), q = α̇.
+    """
+    Pitch ramps at several rates (Goman & Khrabrov 1994, Figs. 1–2), q = α̇.
 
     ``duration`` None runs the whole program; a shorter one cuts it, a
     longer one extends the final hold.
@@ -287,7 +294,8 @@ def airfoil_ramps(model, program: RampProgram, duration: float | None, airspeed:
 
 @dataclass(frozen=True)
 class FreePitchRig:
-    """A dynamically scaled aircraft model on a cardan joint, free in pitch (Fig. 6).
+    """
+    A dynamically scaled aircraft model on a cardan joint, free in pitch (Fig. 6).
 
     The joint is at the model's moment reference point (its CG). ``scale``
     multiplies the full-scale lengths (area by scale²); the nondimensional
@@ -326,7 +334,8 @@ class FreePitchRig:
 
 def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
                        rate_hz: float = TRUTH_RATE_HZ) -> TruthHistory:
-    """Release of the free-pitch model (Goman & Khrabrov 1994, Fig. 6).
+    """
+    Release of the free-pitch model (Goman & Khrabrov 1994, Fig. 6).
 
     After release, (α, q, x, C_l^vor) obey one ODE, integrated with
     ``solve_ivp`` (DOP853, rtol 1e-10) and sampled at the truth grid:
