@@ -42,7 +42,7 @@ demo: venv
 	$(DEMO_CMD)
 
 bench: venv
-	$(VPY) -m aerostate_ros.bench
+	$(VPY) -m benchmarks
 
 clean:
 	rm -rf $(OUT) build install log .pytest_cache .hypothesis *.egg-info

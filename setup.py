@@ -46,7 +46,7 @@ def aircraft_package_data():
 setup(
     name=package_name,
     version=read_version(),
-    packages=find_packages(exclude=['test', 'test.*']),
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks', 'benchmarks.*']),
     package_data={package_name: aircraft_package_data()},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),

@@ -9,12 +9,12 @@ table also gives z = (estimate − truth)/standard error: for honest standard
 errors its mean is near 0 and its RMS near 1.
 
 With ``--prediction`` each seed also gets a held-out pitch_up_90 bag, and
-the estimator (:func:`aerostate_ros.estimation.replay.run_direct`, default
+the estimator (:func:`aerostate_ros.replay.direct.run_direct`, default
 settings) runs on it once with the true configuration and once with the
 fitted one; issue 6 asks for an x RMSE of the fitted run within 10% of the
 true run's.
 
-    python -m aerostate_ros.identification.calibration --seeds 20 [--first 1000]
+    python -m benchmarks.calibration --seeds 20 [--first 1000]
         [--bags DIR] [--prediction]
 
 ``--bags`` keeps the synthesized bags (named preset_seed.mcap) and reuses
@@ -76,8 +76,8 @@ def start_config() -> dict:
 
 def x_rmse(path: Path, model) -> float:
     """x RMSE of the estimator's filter on the bag, with ``model``."""
-    from aerostate_ros.estimation import replay, report
-    result = replay.run_direct(path, replay.load_settings(), model=model, smooth=False)
+    from aerostate_ros.replay import direct, report
+    result = direct.run_direct(path, direct.load_settings(), model=model, smooth=False)
     return float(report.summary(result)['x_rmse_filter'])
 
 

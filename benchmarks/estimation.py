@@ -1,6 +1,6 @@
 """Estimator benchmarks: throughput (``make bench``) and the accuracy report of issue 4.
 
-Throughput, registered in :mod:`aerostate_ros.bench` (single thread):
+Throughput, registered in :mod:`benchmarks.registry` (single thread):
 
 * ``filter_step`` -- one step of the flow-state EKF as the estimator runs
   it per IMU sample (:class:`~aerostate_ros.estimation.filter.FlowStateFilter`:
@@ -17,7 +17,7 @@ Throughput, registered in :mod:`aerostate_ros.bench` (single thread):
   IMU: tracker, angular-acceleration fit, coefficient extraction, EKF,
   estimate with quasi-steady baseline), per IMU sample: the end-to-end cost.
 
-Accuracy, ``python -m aerostate_ros.estimation.bench``: the issue's figures
+Accuracy, ``python -m benchmarks.estimation``: the issue's figures
 (x RMSE of filter, smoother and quasi-steady baseline, 2σ coverage, NEES,
 smallest x_std, dynamic-segment C_Z and C_m ratios, x RMSE with τ1 and τ2
 30 % off) on every bundled flight bag and on fresh seeds of the same
@@ -35,12 +35,13 @@ import subprocess
 import sys
 import tempfile
 
-from aerostate_ros.bench import benchmark, config_model, manoeuvre_inputs
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import Inputs
+from benchmarks.model import config_model, manoeuvre_inputs
+from benchmarks.registry import benchmark
 import numpy as np
 
-BAGS_DIR = Path(__file__).resolve().parent.parent.parent / 'bags'
+BAGS_DIR = Path(__file__).resolve().parent.parent / 'bags'
 FLIGHT_PRESETS = ('pitch_up_60', 'pitch_up_90', 'stall_approach_35', 'roll_oscillation_35',
                   'elevator_doublet', 'aileron_doublet')
 DEFAULT_FRESH_SEEDS = (101, 202)
@@ -107,7 +108,7 @@ def filterpy_step(runner) -> float:
 
 @lru_cache(maxsize=1)
 def _bag_records(name: str):
-    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.replay.direct import read_bag
     path = BAGS_DIR / f'{name}.mcap'
     if not path.is_file():
         raise AerostateError(f'{path}: bundled bag missing')
@@ -150,8 +151,8 @@ def _synthesize(preset: str, seed: int, directory: Path) -> Path:
 
 
 def accuracy_row(bag: Path, settings, model, perturbed: dict) -> dict:
-    from aerostate_ros.estimation import report
-    from aerostate_ros.estimation.replay import run_direct
+    from aerostate_ros.replay import report
+    from aerostate_ros.replay.direct import run_direct
 
     row = report.summary(run_direct(bag, settings, model))
     for scale, wrong in perturbed.items():
@@ -162,7 +163,7 @@ def accuracy_row(bag: Path, settings, model, perturbed: dict) -> dict:
 
 def _marks(name: str, row: dict) -> list:
     """The issue's targets this row misses."""
-    from aerostate_ros.estimation import report
+    from aerostate_ros.replay import report
     misses = []
     limit = report.TARGET_X_RMSE_PITCH_UP if name.startswith('pitch_up') else report.TARGET_X_RMSE
     if not row['x_rmse_filter'] <= limit:
@@ -202,7 +203,7 @@ def _format(rows) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
-        prog='python -m aerostate_ros.estimation.bench',
+        prog='python -m benchmarks.estimation',
         description='Estimator accuracy (issue 4 targets) on the bundled flight bags and on '
                     'fresh seeds synthesized with `aerostate synth`.')
     parser.add_argument('--seeds', type=int, nargs='*', default=list(DEFAULT_FRESH_SEEDS),
@@ -211,8 +212,8 @@ def main(argv=None) -> int:
     parser.add_argument('--presets', nargs='*', default=list(FLIGHT_PRESETS),
                         help='flight presets (default: all six)')
     args = parser.parse_args(argv)
-    from aerostate_ros.bench import machine_description
-    from aerostate_ros.estimation.replay import (
+    from benchmarks.registry import machine_description
+    from aerostate_ros.replay.direct import (
         load_estimator_model,
         load_settings,
         perturbed_model,

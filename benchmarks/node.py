@@ -1,4 +1,4 @@
-"""Benchmarks of the ROS node (``make bench``; registered in :mod:`aerostate_ros.bench`).
+"""Benchmarks of the ROS node (``make bench``; registered in :mod:`benchmarks.registry`).
 
 * ``node_replay`` -- ``aerostate replay`` through the node (player -> node
   -> recorder, one process, flow-controlled so that nothing is dropped):
@@ -52,10 +52,11 @@ import sys
 import time
 
 from aerostate_ros import records
-from aerostate_ros.bench import benchmark
+from benchmarks.registry import benchmark
 import numpy as np
 
-BAGS_DIR = Path(__file__).resolve().parent.parent.parent / 'bags'
+REPOSITORY = Path(__file__).resolve().parent.parent
+BAGS_DIR = REPOSITORY / 'bags'
 
 
 def flight_bags() -> list:
@@ -82,7 +83,7 @@ def node_replay(runner) -> float:
     import tempfile
 
     from aerostate_ros.estimation import EstimatorSettings
-    from aerostate_ros.ros.replay import replay_through_node
+    from aerostate_ros.replay.through_node import replay_through_node
 
     bags = flight_bags()
     if runner.quick:
@@ -154,7 +155,7 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
     SingleThreadedExecutor): the next message goes out when the previous one has been taken
     and every output it caused has reached the sink."""
     from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor, OUTPUT_TOPICS
-    from aerostate_ros.ros.replay import BagPlayer, private_context, spin_until
+    from aerostate_ros.replay.through_node import BagPlayer, private_context, spin_until
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -206,7 +207,7 @@ def _core_time(bag, count=None) -> tuple:
     pushes each record into (validation, reorder window, FlowStateEstimator), no ROS -- over
     the first ``count`` (default all) inputs of ``bag``."""
     from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator, resolve_config
-    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.replay.direct import read_bag
     from aerostate_ros.estimation.validation import InputPipeline
     from aerostate_ros.model import load_model
 
@@ -344,9 +345,10 @@ def node_with_probe(topics, node_args, bench_name: str, preexec=None):
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         preexec_fn=preexec)
     probe_proc = subprocess.Popen(
-        [sys.executable, '-c', 'from aerostate_ros.ros.benchmarks import latency_probe; '
+        [sys.executable, '-c', 'from benchmarks.node import latency_probe; '
                                'latency_probe()'],
-        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        cwd=REPOSITORY)     # benchmarks/ is imported from the repository, not installed
     context = Context()
     rclpy.init(args=[], context=context)
     try:

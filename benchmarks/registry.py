@@ -1,4 +1,4 @@
-"""Throughput benchmarks: ``python -m aerostate_ros.bench`` (``make bench``).
+"""The benchmark registry and runner behind ``python -m benchmarks`` (``make bench``).
 
 A benchmark is a function registered with :func:`benchmark` that takes the
 :class:`Runner` and returns one figure (e.g. model steps per second). Later
@@ -12,12 +12,14 @@ replay)::
 
 :func:`main` runs all or ``--only`` the named ones and prints a table with
 the figure, its target and the ratio (figure/target, target/figure for a
-latency: >= 1 meets the target), headed by the machine and the date. Modules
-in :data:`BENCHMARK_MODULES` register more (the ROS node's, which run DDS and
-a node process of their own and describe their method in their module).
-Everything else runs in this one Python thread (single core). Each figure is the
-median over ``--repeats`` timed batches (time.perf_counter) after one
-untimed warm-up batch, with the garbage collector paused as in ``timeit``.
+latency: >= 1 meets the target), headed by the machine and the date. The
+suites (:mod:`benchmarks.model`, :mod:`benchmarks.estimation`,
+:mod:`benchmarks.node`, :mod:`benchmarks.soak`) register into it and
+:mod:`benchmarks.run` imports them; this module imports none of them. The
+node's benchmarks run DDS and a node process of their own and describe their
+method in their module; everything else runs in this one Python thread
+(single core). Each figure is the median over ``--repeats`` timed batches
+(time.perf_counter) after one untimed warm-up batch, with the garbage collector paused as in ``timeit``.
 The machine is shared with other work, so the load average is printed too,
 and, for the figures measured with :meth:`Runner.rate`, the same rate per
 second of this process's CPU time (time.process_time, median over the same
@@ -30,12 +32,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 import datetime
-from functools import lru_cache
 import gc
-import importlib
-import math
 import os
-from pathlib import Path
 import platform
 import statistics
 import sys
@@ -43,12 +41,8 @@ import time
 from typing import Callable
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model import Inputs, load_model, SeparationModel
-from aerostate_ros.model.generalized import BistableSeparation, GeneralizedFlowState
 import numpy as np
 import scipy
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
 
 
 @dataclass(frozen=True)
@@ -63,10 +57,6 @@ class Benchmark:
 
 
 BENCHMARKS: dict[str, Benchmark] = {}
-# Modules of other parts that register benchmarks here; imported by main() only,
-# so that importing this module stays free of rclpy.
-BENCHMARK_MODULES = ('aerostate_ros.estimation.bench', 'aerostate_ros.ros.benchmarks',
-                     'aerostate_ros.soak')
 
 
 def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
@@ -118,72 +108,6 @@ class Runner:
         return calls / statistics.median(elapsed)
 
 
-@lru_cache(maxsize=None)
-def config_model(name: str):
-    """A model from the repository's config/ (e.g. ``generic_fighter``), loaded once."""
-    return load_model(CONFIG_DIR / f'{name}.yaml')
-
-
-def manoeuvre_inputs(airspeed: float, samples: int, dt: float):
-    """A pitch oscillation 10°..50° at 0.5 Hz with sideslip and rates: realistic, varied inputs."""
-    t = np.arange(samples + 1) * dt
-    omega = 2.0 * math.pi * 0.5
-    alpha = np.radians(30.0 + 20.0 * np.sin(omega * t))
-    alpha_dot = np.radians(20.0) * omega * np.cos(omega * t)
-    beta = np.radians(3.0) * np.sin(0.7 * omega * t)
-    return [Inputs(alpha=a, airspeed=airspeed, alpha_dot=ad, beta=b, q=ad, p=0.1 * b,
-                   elevator=-0.1) for a, ad, b in zip(alpha, alpha_dot, beta)]
-
-
-def _step_rate(runner: Runner, model, calls: int) -> float:
-    inputs = manoeuvre_inputs(100.0, calls, dt=0.01)
-    x_start = model.steady_state(inputs[0])
-
-    def batch():
-        x = x_start
-        for u0, u1 in zip(inputs[:-1], inputs[1:]):
-            x = model.step(x, u0, u1, 0.01)
-        return x
-
-    return runner.rate(batch, calls)
-
-
-@benchmark('separation_step')
-def separation_step(runner: Runner) -> float:
-    """Eq. 3 flow-state step (SeparationModel.step, exact FOH), generic fighter flow."""
-    model = SeparationModel(config_model('generic_fighter').flow)
-    return _step_rate(runner, model, runner.count(20_000, quick=500))
-
-
-@benchmark('aircraft_step')
-def aircraft_step(runner: Runner) -> float:
-    """Aircraft.step: x and C_l^vor (Eqs. 3, 10), exact FOH."""
-    return _step_rate(runner, config_model('generic_fighter'), runner.count(20_000, quick=500))
-
-
-@benchmark('aircraft_outputs', unit='evals/s')
-def aircraft_outputs(runner: Runner) -> float:
-    """Aircraft.outputs: all six coefficients (Eqs. 11, 13, 14)."""
-    model = config_model('generic_fighter')
-    calls = runner.count(20_000, quick=500)
-    inputs = manoeuvre_inputs(100.0, calls - 1, dt=0.01)
-    states = [np.array([model.flow.target(u), 0.01]) for u in inputs]
-
-    def batch():
-        for x, u in zip(states, inputs):
-            model.outputs(x, u)
-
-    return runner.rate(batch, calls)
-
-
-@benchmark('bistable_step')
-def bistable_step(runner: Runner) -> float:
-    """BistableSeparation.step (nonlinear F, solve_ivp per step): the cost of no closed form."""
-    fighter = config_model('generic_fighter')
-    model = BistableSeparation(GeneralizedFlowState(fighter.flow), feedback_angle=0.6)
-    return _step_rate(runner, model, runner.count(400, quick=20))
-
-
 def machine_description() -> list:
     """Lines naming the machine, the interpreter and the date, for the table header."""
     cpu = platform.processor() or platform.machine()
@@ -233,7 +157,7 @@ def format_results(results) -> str:
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog='python -m aerostate_ros.bench',
+        prog='python -m benchmarks',
         description='Single-thread throughput of the aerostate_ros core (higher is better).')
     parser.add_argument('--only', action='append', metavar='NAME',
                         help='run only this benchmark (repeatable); see --list')
@@ -249,8 +173,6 @@ def build_parser():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    for module in BENCHMARK_MODULES:
-        importlib.import_module(module)
     try:
         if args.list:
             for bench in BENCHMARKS.values():
@@ -282,8 +204,3 @@ def main(argv=None) -> int:
     except AerostateError as exc:
         print(f'bench: error: {exc}', file=sys.stderr)
         return 2
-
-
-if __name__ == '__main__':
-    # Run the registry of the imported module, where BENCHMARK_MODULES register.
-    sys.exit(importlib.import_module('aerostate_ros.bench').main())

@@ -1,6 +1,6 @@
 """Soak benchmarks: hours of data through the core, minutes through the node (``--long``).
 
-``python -m aerostate_ros.bench --long --only soak_core_memory --only soak_core_drift``
+``python -m benchmarks --long --only soak_core_memory --only soak_core_drift``
 (and ``soak_node_memory``, ``soak_node_drift``); they are left out of a plain
 ``make bench``, which they would stretch by more than an hour.
 
@@ -23,7 +23,7 @@ long run has to survive.
   node in its own process (``main()``), published from this one; the latency
   is from an IMU message's publication here to the node's publication of
   the matching ``aero/coefficients`` (its DDS source timestamp, recorded by
-  :func:`aerostate_ros.ros.benchmarks.latency_probe` in a third process).
+  :func:`benchmarks.node.latency_probe` in a third process).
 
 Figures, each over minutes of bag time: resident memory growth (the
 process's VmRSS at the end minus at the end of the first minute, when the
@@ -43,7 +43,7 @@ import os
 from pathlib import Path
 import time
 
-from aerostate_ros.bench import benchmark
+from benchmarks.registry import benchmark
 import numpy as np
 
 BAG = Path(__file__).resolve().parent.parent / 'bags' / 'roll_oscillation_35.mcap'
@@ -97,7 +97,7 @@ def core_soak(quick: bool) -> dict:
     """Push CORE_SECONDS of looped bag time through the core pipeline; per-minute figures."""
     from aerostate_ros import records
     from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-    from aerostate_ros.estimation.replay import load_estimator_model, read_bag
+    from aerostate_ros.replay.direct import load_estimator_model, read_bag
     from aerostate_ros.estimation.validation import InputPipeline
 
     settings = EstimatorSettings.default()
@@ -164,7 +164,7 @@ def node_soak(quick: bool) -> dict:
     import json
 
     from aerostate_ros import records
-    from aerostate_ros.ros.benchmarks import _input_messages, node_with_probe
+    from benchmarks.node import _input_messages, node_with_probe
 
     messages = _input_messages(BAG)
     stamps = [records.stamp_to_seconds(m.header.stamp) for _, m in messages]

@@ -7,7 +7,7 @@ from pathlib import Path
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.estimation.replay import load_estimator_model, read_bag
+from aerostate_ros.replay.direct import load_estimator_model, read_bag
 from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline
 import numpy as np
 

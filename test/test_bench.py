@@ -2,12 +2,13 @@
 
 import re
 
-from aerostate_ros import bench
+from benchmarks import registry as bench
+from benchmarks import run
 
 
 def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
-    assert bench.main(['--only', 'separation_step', '--only', 'aircraft_outputs',
-                       '--quick', '--repeats', '1']) == 0
+    assert run.main(['--only', 'separation_step', '--only', 'aircraft_outputs',
+                     '--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
     assert 'machine:' in out and 'python:' in out and 'date:' in out
     for name, unit in (('separation_step', 'steps/s'), ('aircraft_outputs', 'evals/s')):
@@ -18,15 +19,15 @@ def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
 
 
 def test_every_registered_benchmark_runs_quickly(capsys):
-    assert bench.main(['--quick', '--repeats', '1']) == 0
+    assert run.main(['--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
-    for name, registered in bench.BENCHMARKS.items():
+    for name, registered in run.BENCHMARKS.items():
         found = re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE)
         assert bool(found) != registered.long, name       # the soaks only with --long
 
 
 def test_unknown_benchmark_is_an_error(capsys):
-    assert bench.main(['--only', 'no_such_bench']) == 2
+    assert run.main(['--only', 'no_such_bench']) == 2
     err = capsys.readouterr().err
     assert 'no_such_bench' in err and len(err.strip().splitlines()) == 1
 

@@ -12,8 +12,8 @@ import csv
 import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import report
-from aerostate_ros.estimation.replay import (
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import (
     load_estimator_model,
     load_settings,
     perturbed_model,
@@ -87,7 +87,7 @@ def _run_with_events(repo_root, name, settings, shift=False, air_data_gap=False)
 
     from aerostate_ros import records
     from aerostate_ros.estimation import FlowStateEstimator
-    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.replay.direct import read_bag
     from aerostate_ros.estimation.validation import InputPipeline
 
     inputs, truth = read_bag(bag_path(repo_root, name))

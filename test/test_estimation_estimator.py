@@ -6,7 +6,7 @@ import math
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.estimation.replay import read_bag
+from aerostate_ros.replay.direct import read_bag
 from aerostate_ros.model import COEFFICIENTS, load_model
 import numpy as np
 import pytest

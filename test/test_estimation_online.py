@@ -3,8 +3,9 @@ sensitivities against finite differences, and convergence on the pitch-up bags (
 
 import math
 
-from aerostate_ros.estimation import FlowStateEstimator, report
-from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.estimation import FlowStateEstimator
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.model import Inputs, load_model
 from aerostate_ros.model.config import build_model, read_yaml

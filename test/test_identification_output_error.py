@@ -9,6 +9,7 @@ import io
 import math
 
 from aerostate_ros.model.config import load_model, read_yaml
+from aerostate_ros.replay import direct, report
 import numpy as np
 import pytest
 import yaml
@@ -112,13 +113,12 @@ def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identifi
     configuration (measured 1.073 on this seed).
 
     Over 20 seeds the calibration
-    (``python -m aerostate_ros.identification.calibration --prediction``) has
+    (``python -m benchmarks.calibration --prediction``) has
     17 within 10%, the worst 1.31 (README, Identification): blend_a, which
     the two training bags fix only to about 5%, moves the x the estimator
     reads from C_Z.
     """
     from aerostate_ros.cli import main
-    from aerostate_ros.identification.calibration import x_rmse
     held_out = tmp_path / f'pitch_up_90_{SEED}.mcap'
     assert main(['synth', 'pitch_up_90', '--seed', str(SEED), '--out', str(held_out)]) == 0
     true = x_rmse(held_out, load_model(repo_root / 'config' / 'generic_fighter.yaml'))
@@ -153,3 +153,9 @@ def test_missing_bag_is_one_line_error(run_aerostate, tmp_path, repo_root):
                          '--config', repo_root / 'config' / 'generic_fighter.yaml')
     assert done.returncode == 2 and 'none.mcap' in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def x_rmse(path, model) -> float:
+    """Return the x RMSE of the estimator's filter on the bag ``path``, run with ``model``."""
+    result = direct.run_direct(path, direct.load_settings(), model=model, smooth=False)
+    return float(report.summary(result)['x_rmse_filter'])

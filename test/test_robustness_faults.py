@@ -11,9 +11,9 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
-from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
-from aerostate_ros.ros.replay import replay_through_node
+from aerostate_ros.replay.through_node import replay_through_node
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest

@@ -19,14 +19,14 @@ import threading
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.ros.estimator_node import (
     measured_for_publication,
     TOPIC_COEFFICIENTS,
     TOPIC_COEFFICIENTS_MEASURED,
     TOPIC_FLOW_STATE,
 )
-from aerostate_ros.ros.replay import replay_through_node
+from aerostate_ros.replay.through_node import replay_through_node
 import numpy as np
 import pytest
 import rclpy

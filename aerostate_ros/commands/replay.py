@@ -1,7 +1,7 @@
 """Replay a bag through the flow-state estimator and write its estimates as CSV.
 
 With --direct the estimator core runs on the bag's sensor topics without
-ROS (aerostate_ros.estimation.replay.run_direct), in the bag's order
+ROS (aerostate_ros.replay.direct.run_direct), in the bag's order
 through the node's reorder window, and the offline RTS smoother runs after
 it. The CSV has one row per estimate (per IMU sample): motion (t_s,
 alpha_deg, beta_deg, airspeed_mps, ...), the flow states with 1-sigma and
@@ -13,7 +13,7 @@ run ends with a summary table (x RMSE of filter, smoother and quasi-steady
 baseline, dynamic-segment C_Z/C_m errors, 2-sigma coverage, throughput).
 
 Without --direct the bag goes through the estimator node over real ROS 2
-pub/sub, in this process (aerostate_ros.ros.replay): a player publishes the
+pub/sub, in this process (aerostate_ros.replay.through_node): a player publishes the
 sensor topics and /clock, the node runs with use_sim_time, a recorder
 writes every output topic to --out (a rosbag2 MCAP bag); messages are
 handed over one at a time, so none is dropped, and the estimates equal those
@@ -30,8 +30,8 @@ from __future__ import annotations
 import sys
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation import report
-from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, run_direct
 from tqdm import tqdm
 
 NAME = 'replay'
@@ -83,7 +83,7 @@ def run(args) -> int:
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
                             salvage=args.salvage)
     else:
-        from aerostate_ros.ros.replay import run_command  # rclpy only for this mode
+        from aerostate_ros.replay.through_node import run_command  # rclpy only for this mode
         result = run_command(args, settings)
     return finish(result, args)
 

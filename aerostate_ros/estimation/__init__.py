@@ -4,8 +4,8 @@
 control-surface records into :class:`Estimate` s; :class:`EstimatorSettings`
 holds its configuration (``config/estimator.yaml``); :class:`ReorderBuffer`
 puts records in stamp order. Bag replay without ROS, its CSV, summary and
-plot are in :mod:`aerostate_ros.estimation.replay` and
-:mod:`aerostate_ros.estimation.report`.
+plot are in :mod:`aerostate_ros.replay.direct` and
+:mod:`aerostate_ros.replay.report`.
 """
 
 from aerostate_ros.estimation.estimator import Estimate, FlowStateEstimator

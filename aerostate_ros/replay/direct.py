@@ -10,7 +10,7 @@ the smoothed flow states, the bag's truth topics when it has them, health
 and rejection counters and the estimator's wall time. With ``salvage`` a
 truncated or corrupt bag is read up to the damage, and the result says
 what the damage was. The CSV, summary and plot of a result are in
-:mod:`aerostate_ros.estimation.report`, shared with the replay through the
+:mod:`aerostate_ros.replay.report`, shared with the replay through the
 node.
 """
 

@@ -1,6 +1,6 @@
 """CSV, summary table and plot of a replay (direct or through the node).
 
-All three take a :class:`~aerostate_ros.estimation.replay.ReplayResult`.
+All three take a :class:`~aerostate_ros.replay.direct.ReplayResult`.
 Figures against truth (when the bag has it; estimates and truth are
 compared at the estimate stamps, truth linearly interpolated):
 

@@ -47,7 +47,7 @@ from aerostate_ros import __version__, records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.replay import read_bag, ReplayResult
+from aerostate_ros.replay.direct import read_bag, ReplayResult
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     INPUT_TOPICS,

@@ -1,12 +1,13 @@
-"""The ROS 2 side: the ``estimator`` node and replay of bags through it.
+"""The ROS 2 side: the ``estimator`` node.
 
 * :mod:`aerostate_ros.ros.estimator_node` -- :class:`EstimatorNode` and the
   ``estimator`` executable's ``main()`` (entered through :func:`estimator_main`);
 * :mod:`aerostate_ros.ros.parameters` -- its ROS parameters, declared from
   :class:`~aerostate_ros.estimation.EstimatorSettings`;
-* :mod:`aerostate_ros.ros.diagnostics` -- its ``/diagnostics`` statuses;
-* :mod:`aerostate_ros.ros.replay` -- player, recorder and the in-process
-  replay behind ``aerostate replay`` (without ``--direct``).
+* :mod:`aerostate_ros.ros.diagnostics` -- its ``/diagnostics`` statuses.
+
+The replay of bags through the node (``aerostate replay`` without
+``--direct``) is :mod:`aerostate_ros.replay.through_node`.
 
 Everything else in the package is ROS-free; message conversion is in
 :mod:`aerostate_ros.records`.

@@ -1,0 +1,8 @@
+"""Run the benchmarks: ``python -m benchmarks`` (``make bench``); ``--help`` for the options."""
+
+import sys
+
+from benchmarks.run import main
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,16 @@
+"""
+Every suite's benchmarks in one table: :func:`main` behind ``python -m benchmarks``.
+
+Importing a suite registers its benchmarks in :mod:`benchmarks.registry`;
+this module imports them all, the registry none (no import loop).
+"""
+
+from benchmarks import estimation, model, node, soak, startup  # noqa: F401 (they register)
+from benchmarks.registry import BENCHMARKS, main as run_registered
+
+__all__ = ['BENCHMARKS', 'main']
+
+
+def main(argv=None) -> int:
+    """Run the registered benchmarks (all, or ``--only`` some); exit status 0, 2 on bad flags."""
+    return run_registered(argv)
