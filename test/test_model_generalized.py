@@ -138,13 +138,20 @@ def test_generalized_step_is_exact_for_a_linearly_varying_target(fighter):
     targets = np.array([general.targets(u)[0] for u in inputs])
     tau = general.time_constants(inputs[0])[0]
 
-    def rhs(t, x):
-        k = min(int(t / dt), len(times) - 2)
-        weight = (t - times[k]) / dt
-        return ((1.0 - weight) * targets[k] + weight * targets[k + 1] - x) / tau
+    # One solve_ivp per step: the target's kink at every sample would otherwise sit inside
+    # an integrator step, where the error estimate does not see it.
+    reference = [0.9]
+    for k in range(len(times) - 1):
+        def rhs(t, x, k=k):
+            weight = (t - times[k]) / dt
+            return ((1.0 - weight) * targets[k] + weight * targets[k + 1] - x) / tau
+
+        segment = solve_ivp(rhs, (times[k], times[k + 1]), [reference[-1]], method='DOP853',
+                            rtol=1e-12, atol=1e-14)
+        reference.append(segment.y[0, -1])
 
     states, _ = general.simulate(times, inputs, x_initial=[0.9])
-    np.testing.assert_allclose(states[:, 0], _integrate(rhs, times, 0.9, rtol=1e-12), atol=1e-9)
+    np.testing.assert_allclose(states[:, 0], reference, atol=1e-9)
     assert np.ptp(states[:, 0]) > 0.3
 
 
