@@ -14,7 +14,7 @@ DEMO_BAG := $(if $(wildcard bags/pitch_up_60.mcap),bags/pitch_up_60.mcap,$(OUT)/
 DEMO_CMD ?= $(VENV)/bin/aerostate replay $(DEMO_BAG) --out $(OUT)/demo_replay.mcap \
             --csv $(OUT)/demo.csv --plot $(OUT)/demo.png
 
-.PHONY: all venv test demo bench clean
+.PHONY: all venv test demo bench doc clean
 
 all: test
 
@@ -47,3 +47,7 @@ bench: venv
 clean:
 	rm -rf $(OUT) build install log .pytest_cache .hypothesis *.egg-info
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+# doc/parameters.md from EstimatorSettings' field metadata (test/test_docs.py checks it).
+doc: venv
+	$(VPY) doc/generate.py

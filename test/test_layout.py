@@ -1,0 +1,132 @@
+"""The package's import graph: no cycle, no upward import, nothing from benchmarks/.
+
+The graph is read from the source (every ``import`` and ``from ... import``,
+also inside functions, and ``importlib.import_module`` of a literal name), so
+an import that runs only later -- the kind that hides a loop -- counts too.
+"""
+
+import ast
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+ROOTS = ('aerostate_ros', 'benchmarks')
+# Layers that may not import the ones above them: the ROS-free core below the
+# node, the replays, the commands and the command line.
+UPPER = ('aerostate_ros.ros', 'aerostate_ros.replay', 'aerostate_ros.commands',
+         'aerostate_ros.cli')
+CORE = ('aerostate_ros.model', 'aerostate_ros.estimation', 'aerostate_ros.identification',
+        'aerostate_ros.sim', 'aerostate_ros.bag', 'aerostate_ros.records',
+        'aerostate_ros.output_files', 'aerostate_ros.errors')
+
+
+def _modules() -> dict:
+    """Module name -> source path, for every module of the package and of benchmarks/."""
+    out = {}
+    for root in ROOTS:
+        for path in sorted((REPO / root).rglob('*.py')):
+            parts = list(path.relative_to(REPO).with_suffix('').parts)
+            if parts[-1] == '__init__':
+                parts.pop()
+            out['.'.join(parts)] = path
+    return out
+
+
+def _within(name: str, prefixes) -> bool:
+    return any(name == p or name.startswith(p + '.') for p in prefixes)
+
+
+def _imports(name: str, path: Path, modules: dict) -> set:
+    """The modules of ``modules`` that ``name`` imports, anywhere in its source."""
+    package = name if path.name == '__init__.py' else name.rpartition('.')[0]
+    found = set()
+
+    def resolve(target: str):
+        while target and target not in modules:
+            target = target.rpartition('.')[0]
+        if target:
+            found.add(target)
+
+    for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                resolve(alias.name)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ''
+            if node.level:
+                anchor = package.split('.')[:len(package.split('.')) - node.level + 1]
+                base = '.'.join(anchor + ([base] if base else []))
+            for alias in node.names:
+                full = f'{base}.{alias.name}'
+                resolve(full if full in modules else base)
+        elif (isinstance(node, ast.Call) and getattr(node.func, 'attr', None) == 'import_module'
+              and node.args and isinstance(node.args[0], ast.Constant)):
+            resolve(node.args[0].value)
+    found.discard(name)
+    return found
+
+
+def _graph() -> dict:
+    modules = _modules()
+    return {name: _imports(name, path, modules) for name, path in modules.items()}
+
+
+def _cycles(graph: dict) -> list:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on_stack, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_graph_is_read():
+    graph = _graph()
+    assert 'benchmarks.registry' in graph['benchmarks.model']
+    assert 'aerostate_ros.replay.through_node' in graph['aerostate_ros.commands.replay']
+    assert 'aerostate_ros.model' in graph['aerostate_ros.estimation.estimator'] or any(
+        m.startswith('aerostate_ros.model') for m in graph['aerostate_ros.estimation.estimator'])
+
+
+def test_no_import_cycle():
+    assert _cycles(_graph()) == []
+
+
+def test_the_package_never_imports_the_benchmarks():
+    graph = _graph()
+    offenders = {m: sorted(i for i in imported if _within(i, ('benchmarks',)))
+                 for m, imported in graph.items() if _within(m, ('aerostate_ros',))}
+    assert {m: i for m, i in offenders.items() if i} == {}
+
+
+def test_the_core_imports_no_upper_layer():
+    graph = _graph()
+    offenders = {m: sorted(i for i in imported if _within(i, UPPER))
+                 for m, imported in graph.items() if _within(m, CORE)}
+    assert {m: i for m, i in offenders.items() if i} == {}
+
+
+def test_a_cycle_is_found():
+    graph = {'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'a'}}
+    assert _cycles(graph) == [['a', 'b', 'c']]
