@@ -5,8 +5,8 @@ Online estimation of the Goman–Khrabrov flow states (ROS-free).
 control-surface records into :class:`Estimate` s; :class:`EstimatorSettings`
 holds its configuration (``config/estimator.yaml``); :class:`ReorderBuffer`
 puts records in stamp order. Bag replay without ROS, its CSV, summary and
-plot are in :mod:`aerostate_ros.estimation.replay` and
-:mod:`aerostate_ros.estimation.report`.
+plot are in :mod:`aerostate_ros.replay.direct` and
+:mod:`aerostate_ros.replay.report`.
 """
 
 from aerostate_ros.estimation.estimator import Estimate, FlowStateEstimator
