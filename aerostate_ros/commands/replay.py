@@ -23,12 +23,25 @@ plot and summary are those of --direct.
 --salvage replays what a truncated or corrupt bag holds before the damage;
 the summary's first line, a '#' comment line at the top of the CSV and
 (through the node) a metadata record of the output bag say so.
+
+Campaign: several bags, a folder of bags or a glob pattern (quoted) run the
+estimator core on every bag (--direct) as a Dask distributed campaign
+(aerostate_ros.campaign): on an in-process local cluster with one worker
+process per core (--workers N), or on a running scheduler (--scheduler
+ADDRESS). --csv is then the campaign table, one row per bag with its
+summary figures (a bag that fails has its error in its row and does not
+stop the others), --plot the x errors across bags, and --csv-dir DIR writes
+each bag's estimates as DIR/<bag>.csv. The exit status is 1 when a bag
+failed.
 """
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
 import sys
 
+from aerostate_ros.campaign import expand_bags, is_pattern_or_folder
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import report
 from aerostate_ros.estimation.replay import load_settings, run_direct
@@ -40,7 +53,9 @@ HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct
 
 
 def add_arguments(parser):
-    parser.add_argument('bag', metavar='BAG', help='input bag (.mcap) with the sensor topics')
+    parser.add_argument('bag', metavar='BAG', nargs='+',
+                        help='input bag (.mcap) with the sensor topics; several bags, a folder '
+                             'or a glob pattern make a campaign')
     parser.add_argument('--direct', action='store_true',
                         help='run the estimator core directly, without ROS')
     parser.add_argument('--csv', metavar='OUT.csv', required=True,
@@ -59,6 +74,13 @@ def add_arguments(parser):
     parser.add_argument('--rate', type=float, metavar='R',
                         help="through the node: publish at R times the bag's speed (1: real "
                              'time; default: as fast as the node keeps up without a drop)')
+    campaign = parser.add_argument_group('campaign (several bags)')
+    campaign.add_argument('--csv-dir', metavar='DIR',
+                          help="write each bag's estimates to DIR/<bag>.csv")
+    campaign.add_argument('--scheduler', metavar='ADDRESS',
+                          help='run on this Dask scheduler (default: a local cluster)')
+    campaign.add_argument('--workers', type=int, metavar='N',
+                          help='worker processes of the local cluster (default: one per core)')
 
 
 def _check_outputs(args) -> None:
@@ -75,6 +97,13 @@ def _progress(bag):
 
 def run(args) -> int:
     _check_outputs(args)
+    bags = expand_bags(args.bag)
+    if len(args.bag) > 1 or is_pattern_or_folder(args.bag[0]):
+        return run_campaign(args, bags)
+    if args.csv_dir is not None or args.scheduler is not None or args.workers is not None:
+        raise AerostateError('--csv-dir, --scheduler and --workers are for a campaign '
+                             '(several bags, a folder or a pattern)')
+    args.bag = bags[0]
     settings = load_settings(args.config)
     if args.direct:
         if args.out is not None or args.rate is not None:
@@ -86,6 +115,45 @@ def run(args) -> int:
         from aerostate_ros.ros.replay import run_command  # rclpy only for this mode
         result = run_command(args, settings)
     return finish(result, args)
+
+
+def run_campaign(args, bags) -> int:
+    """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
+    from aerostate_ros.campaign import Engine, plot_campaign, replay_figures, write_campaign_csv
+    if not args.direct or args.out is not None or args.rate is not None:
+        raise AerostateError('a campaign runs the estimator core on each bag: give --direct '
+                             '(and no --out or --rate)')
+    if args.salvage:
+        raise AerostateError('--salvage: replay a damaged bag on its own')
+    protect = list(bags) + ([args.config] if args.config else [])
+    if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
+        raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
+    load_settings(args.config)          # a bad parameter file fails here, not in every worker
+    with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
+        print(f'campaign: {len(bags)} bags on {engine.description}', file=sys.stderr)
+        with tqdm(total=len(bags), desc='campaign', unit='bag', file=sys.stderr) as bar:
+            def progress(outcome):
+                bar.update(1)
+                if outcome.error:
+                    tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
+            outcomes = engine.run_all(replay_figures, bags,
+                                  {'config': args.config, 'csv_dir': args.csv_dir},
+                                  progress=progress)
+    write_campaign_csv(args.csv, outcomes, protect=protect)
+    if args.plot is not None:
+        plot_campaign(args.plot, outcomes, protect=protect)
+    for outcome in outcomes:
+        figures = outcome.figures or {}
+        if outcome.error:
+            print(f'{outcome.bag}: failed: {outcome.error}')
+        else:
+            print(f"{outcome.bag}: x RMSE filter {figures.get('x_rmse_filter', math.nan):.4g}, "
+                  f"smoother {figures.get('x_rmse_smoother', math.nan):.4g}, "
+                  f"quasi-steady {figures.get('x_rmse_quasi_steady', math.nan):.4g}, "
+                  f'{outcome.seconds:.1f} s')
+    failed = sum(1 for o in outcomes if o.error)
+    print(f'campaign: {len(bags) - failed} of {len(bags)} bags replayed; table {args.csv}')
+    return 1 if failed else 0
 
 
 def finish(result, args) -> int:

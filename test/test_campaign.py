@@ -1,0 +1,165 @@
+"""
+Campaign replays on Dask distributed.
+
+Expansion of bag arguments, equal results for any worker count and
+scheduler, a failing bag reported in its row.
+
+The figures compared are the replay summary's, less the timing ones; the
+bags are bundled flight bags, replayed by the estimator core.
+"""
+
+import csv
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+from aerostate_ros.campaign import expand_bags, TIMING_FIGURES
+from aerostate_ros.errors import AerostateError
+import pytest
+
+pytestmark = pytest.mark.slow
+
+BAGS = ('pitch_up_60.mcap', 'elevator_doublet.mcap')
+
+
+@pytest.fixture(scope='module')
+def campaign_dir(tmp_path_factory, repo_root):
+    folder = tmp_path_factory.mktemp('campaign')
+    for name in BAGS:
+        shutil.copy(repo_root / 'bags' / name, folder / name)
+    (folder / 'broken.mcap').write_bytes(b'not a bag at all')
+    return folder
+
+
+def _table(path):
+    with open(path, newline='', encoding='utf-8') as handle:
+        rows = list(csv.DictReader(handle))
+    return {Path(row['bag']).name: row for row in rows}
+
+
+def _without_timing(row):
+    return {k: v for k, v in row.items() if k not in TIMING_FIGURES}
+
+
+def test_expand_bags_takes_files_folders_and_patterns_once_each(campaign_dir):
+    folder = sorted(str(p) for p in campaign_dir.glob('*.mcap'))
+    assert expand_bags([str(campaign_dir)]) == folder
+    assert expand_bags([str(campaign_dir / 'p*.mcap')]) == [str(campaign_dir / 'pitch_up_60.mcap')]
+    again = expand_bags([str(campaign_dir / 'pitch_up_60.mcap'), str(campaign_dir)])
+    assert again[0].endswith('pitch_up_60.mcap') and len(again) == len(folder)
+    with pytest.raises(AerostateError, match='no file matches'):
+        expand_bags([str(campaign_dir / 'q*.mcap')])
+    with pytest.raises(AerostateError, match='no such file'):
+        expand_bags([str(campaign_dir / 'missing.mcap')])
+    empty = campaign_dir / 'empty'
+    empty.mkdir()
+    with pytest.raises(AerostateError, match='holds no .mcap'):
+        expand_bags([str(empty)])
+
+
+@pytest.fixture(scope='module')
+def local_runs(campaign_dir, tmp_path_factory):
+    """Run the folder's campaign on local clusters of one and of two workers."""
+    out = tmp_path_factory.mktemp('campaign_out')
+    runs = {}
+    for workers in (1, 2):
+        per_bag = out / f'per_bag_{workers}'
+        per_bag.mkdir()
+        paths = {'csv': out / f'campaign_{workers}.csv', 'plot': out / f'campaign_{workers}.png',
+                 'per_bag': per_bag}
+        result = _aerostate('replay', str(campaign_dir), '--direct', '--csv', paths['csv'],
+                            '--csv-dir', per_bag, '--workers', workers, '--plot', paths['plot'],
+                            cwd=out)
+        runs[workers] = (result, paths)
+    return runs
+
+
+def _aerostate(*args, cwd):
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parent.parent)]
+                                        + [p for p in env.get('PYTHONPATH', '').split(os.pathsep)
+                                           if p])
+    return subprocess.run([sys.executable, '-m', 'aerostate_ros.cli', *map(str, args)],
+                          cwd=str(cwd), env=env, stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=900)
+
+
+def test_campaign_rows_equal_for_one_and_two_workers_and_a_failing_bag_is_its_row(local_runs):
+    tables = {}
+    for workers, (result, paths) in local_runs.items():
+        assert result.returncode == 1, result.stderr       # one bag failed, the others ran
+        assert 'Traceback' not in result.stderr
+        assert f'{workers} worker process' in result.stderr
+        tables[workers] = _table(paths['csv'])
+        assert sorted(p.name for p in paths['per_bag'].iterdir()) == sorted(
+            Path(b).stem + '.csv' for b in BAGS)
+        assert paths['plot'].stat().st_size > 0
+    one, two = tables[1], tables[2]
+    assert one['broken.mcap']['status'] == 'failed'
+    assert 'broken.mcap' in one['broken.mcap']['error']
+    for name in BAGS:
+        assert one[name]['status'] == 'ok'
+        assert float(one[name]['x_rmse_filter']) < 0.05
+        assert _without_timing(one[name]) == _without_timing(two[name])
+
+
+def _start(args, log):
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def test_campaign_on_a_scheduler_started_from_the_command_line_equals_the_local_one(
+        campaign_dir, out_dir, run_aerostate, tmp_path, local_runs):
+    bags = [str(campaign_dir / name) for name in BAGS]
+    dask = Path(sys.executable).with_name('dask')
+    scheduler_file = tmp_path / 'scheduler.json'
+    log = open(tmp_path / 'dask.log', 'w')
+    processes = [_start([str(dask), 'scheduler', '--scheduler-file', str(scheduler_file),
+                         '--host', '127.0.0.1', '--port', '0', '--no-dashboard'], log)]
+    try:
+        deadline = time.monotonic() + 120
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert scheduler_file.exists(), (tmp_path / 'dask.log').read_text()
+        processes.append(_start([str(dask), 'worker', '--scheduler-file', str(scheduler_file),
+                                 '--nworkers', '2', '--nthreads', '1', '--no-dashboard',
+                                 '--local-directory', str(tmp_path)], log))
+        address = json.loads(scheduler_file.read_text())['address']
+        remote_csv = out_dir / 'remote.csv'
+        remote = run_aerostate('replay', *bags, '--direct', '--csv', str(remote_csv),
+                               '--scheduler', address)
+        assert remote.returncode == 0, remote.stderr + (tmp_path / 'dask.log').read_text()
+        assert f'scheduler {address}' in remote.stderr
+    finally:
+        for process in reversed(processes):
+            os.killpg(process.pid, signal.SIGTERM)
+        for process in processes:
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+        log.close()
+    local_rows, remote_rows = _table(local_runs[1][1]['csv']), _table(remote_csv)
+    assert set(remote_rows) == set(BAGS)
+    for name in BAGS:
+        assert _without_timing(local_rows[name]) == _without_timing(remote_rows[name])
+
+
+def test_campaign_refusals_are_one_line(campaign_dir, out_dir, run_aerostate):
+    bags = [str(campaign_dir / name) for name in BAGS]
+    through_node = run_aerostate('replay', *bags, '--csv', str(out_dir / 'c.csv'))
+    assert through_node.returncode == 2 and '--direct' in through_node.stderr
+    workers = run_aerostate('replay', *bags, '--direct', '--csv', str(out_dir / 'c.csv'),
+                            '--workers', '0')
+    assert workers.returncode == 2 and '--workers' in workers.stderr
+    single = run_aerostate('replay', bags[0], '--direct', '--csv', str(out_dir / 'c.csv'),
+                           '--workers', '2')
+    assert single.returncode == 2 and 'campaign' in single.stderr
+    for result in (through_node, workers, single):
+        assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not (out_dir / 'c.csv').exists()
