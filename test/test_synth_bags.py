@@ -99,7 +99,7 @@ class Bag:
     def regenerated(self):
         m = self.metadata
         return synthesize(m['preset'], seed=int(m['seed']), duration=float(m['duration_s']),
-                          config=m['config'])
+                          config=m['config'], model_error=m.get('model_error'))
 
     def times(self, topic):
         return np.array([r.t for r in self.records[topic]])
@@ -119,7 +119,12 @@ def names(kind=None):
 
 
 def test_bundled_bags_cover_every_preset_within_the_size_budget():
-    assert sorted(p.stem for p in BAGS) == sorted(PRESETS)
+    """Every exact-model preset has a bag; of the model-error presets, the main ones."""
+    bundled = {p.stem for p in BAGS}
+    assert bundled <= set(PRESETS)
+    assert {name for name, p in PRESETS.items() if p.model_error is None} <= bundled
+    assert {'pitch_up_60_env10', 'pitch_up_90_env10', 'pitch_up_60_env20', 'stall_sweep_env20',
+            'pitch_up_60_tau_reattach', 'pitch_up_60_buffet'} <= bundled
     assert sum(p.stat().st_size for p in BAGS) <= MAX_TOTAL_BYTES
 
 

@@ -10,6 +10,11 @@ truth/flow_state, truth/coefficients), each message logged at its header
 stamp, and a metadata record 'aerostate' with the preset, seed, duration,
 configuration (path, SHA-256 and text), package version and sensor
 specification. `aerostate synth --list` lists the presets.
+
+--model-error SPEC flies a truth that differs from the configuration
+written into the bag (envelope errors, time constants, reattachment, x0
+shape, buffet; doc/model-error.md); the metadata records 'model_error'
+(the specification) and 'model_error_truth' (exactly what differs).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import sys
 
 from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.sim.model_error import ModelError
 from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
 from tqdm import tqdm
 
@@ -39,6 +45,11 @@ def add_arguments(parser):
     parser.add_argument('--config', metavar='FILE',
                         help="configuration YAML (default: the preset's); an optional "
                              "'sensors:' section overrides the instrumentation")
+    parser.add_argument('--model-error', metavar='SPEC',
+                        help='fly a truth that differs from the configuration: key=value '
+                             'pairs, e.g. envelopes=10%%,tau1=+30%%,reattach=2,x0_skew=3,'
+                             "buffet=0.05 (replaces a preset's own; 'none': exact model; "
+                             'doc/model-error.md)')
 
 
 def run(args) -> int:
@@ -50,6 +61,8 @@ def run(args) -> int:
     if args.preset is None:
         raise AerostateError('a preset name is needed (see `aerostate synth --list`)')
     get_preset(args.preset)
+    if args.model_error is not None and args.model_error.strip() != 'none':
+        ModelError.parse(args.model_error)
     if args.out is None:
         raise AerostateError('--out: required (the bag to write, BAG.mcap)')
     if not args.out.endswith('.mcap'):
@@ -65,7 +78,8 @@ def run(args) -> int:
         def progress(fraction):
             bar.update(100.0 * fraction - bar.n)
         synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
-                               config=args.config, progress=progress)
+                               config=args.config, progress=progress,
+                               model_error=args.model_error)
         bar.update(100 - bar.n)
     messages = synthesis.messages()
     with BagWriter(args.out, synthesis.metadata, protect=(synthesis.config_path,)) as writer:

@@ -20,6 +20,7 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import load_model
 from aerostate_ros.sim.flight_jsbsim import FlightSimulation, fly
 from aerostate_ros.sim.flight_maneuvers import FLIGHT_PRESETS, FlightPreset, PilotVariation
+from aerostate_ros.sim.model_error import truth_model
 import numpy as np
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'generic_fighter.yaml'
@@ -162,7 +163,7 @@ def get_flight_preset(name: str) -> FlightPreset:
 
 def simulate_flight(preset_name: str, duration: float | None = None, seed: int | None = None,
                     config_path=DEFAULT_CONFIG, rate_hz: float = 400.0,
-                    progress=None) -> FlightHistory:
+                    progress=None, model_error=None) -> FlightHistory:
     """Fly preset ``preset_name`` and return its truth history.
 
     ``duration`` (s) defaults to the preset's; ``seed`` (None or a
@@ -171,7 +172,11 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
     seed giving the same history; ``config_path`` is an aircraft
     configuration with a JSBSim definition in ``aerostate_ros/sim/aircraft``;
     ``rate_hz`` is the simulation and sample rate; ``progress(fraction)`` is
-    called as the flight proceeds.
+    called as the flight proceeds. ``model_error``
+    (:class:`~aerostate_ros.sim.model_error.ModelError`, its seed resolved)
+    makes the truth differ from the configuration: the aircraft flown, its
+    pilot's feedforward and the recorded coefficients are the truth's
+    (:func:`~aerostate_ros.sim.model_error.truth_model`).
     """
     preset = get_flight_preset(preset_name)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -180,7 +185,11 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
     if not (math.isfinite(duration) and duration > 0.0):
         raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
     model = load_model(config_path)
-    simulation = FlightSimulation(model, rate_hz)
+    loads = None
+    if model_error is not None:
+        truth = truth_model(model, model_error, rate_hz)
+        model, loads = truth.aircraft, truth.buffet
+    simulation = FlightSimulation(model, rate_hz, unsteady_loads=loads)
     trim = simulation.trim(preset.altitude_m, math.radians(preset.trim_alpha_deg))
     pilot = preset.make_pilot(trim, model, PilotVariation(seed))
     n_samples = int(round(duration * simulation.rate_hz)) + 1

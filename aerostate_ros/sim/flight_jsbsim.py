@@ -191,10 +191,15 @@ class FlightSimulation:
     same mass properties and reference geometry (checked here). Use
     :meth:`trim`, then :meth:`start`, then alternate :meth:`apply` (with the
     pilot's command for the current state) and :meth:`advance`.
+
+    ``unsteady_loads(step, x) -> {coefficient: increment}`` (optional, e.g.
+    :class:`~aerostate_ros.sim.model_error.Buffet`) adds loads to the
+    model's coefficients of each step after the trim; they act on the
+    aircraft and are recorded, but do not enter the flow states.
     """
 
     def __init__(self, model: Aircraft, rate_hz: float = 400.0, aircraft_dir=AIRCRAFT_DIR,
-                 engine: Engine = ENGINE):
+                 engine: Engine = ENGINE, unsteady_loads=None):
         if not isinstance(model, Aircraft):
             raise AerostateError(f'flight simulation: needs an aircraft configuration, '
                                  f'got a {type(model).__name__} model')
@@ -205,6 +210,7 @@ class FlightSimulation:
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         self.engine = engine
+        self.unsteady_loads = unsteady_loads
         self.fdm = self._load(Path(aircraft_dir), model.name)
         self.fdm.set_dt(self.dt)
         for integrator in INTEGRATORS:
@@ -394,6 +400,9 @@ class FlightSimulation:
             self.flow = model.step(self.flow, self._inputs, u, dt)
         self._inputs = u
         C = model.outputs(self.flow, u)
+        if self.unsteady_loads is not None:
+            for name, increment in self.unsteady_loads(self.steps, float(self.flow[0])).items():
+                C[name] += increment
         self._write_coefficients(C)
         fdm['external_reactions/thrust/magnitude'] = self.thrust / LBF
         fdm.suspend_integration()

@@ -253,6 +253,18 @@ def _stall_approach(trim, model, variation):
     return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program)
 
 
+def _stall_sweep(trim, model, variation):
+    """α from trim to 50 deg at 1.5 deg/s, held 3 s, back to 10 deg at 1.5 deg/s."""
+    start = variation.shift(2.0, 0.3)
+    rate = variation.scale(1.5, 0.1) * DEG
+    peak, recovery = variation.shift(50.0, 1.0) * DEG, 10.0 * DEG
+    top = start + (peak - trim.alpha) / rate
+    hold = top + variation.scale(3.0, 0.1)
+    program = AlphaProgram((start, top, hold, hold + (peak - recovery) / rate),
+                           (trim.alpha, peak, peak, recovery))
+    return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program)
+
+
 def _roll_oscillation(trim, model, variation):
     """α to 35 deg at 1.5 deg/s; there, three cycles of sinusoidal aileron; back to 8 deg."""
     peak, recovery = 35.0 * DEG, 8.0 * DEG
@@ -314,4 +326,10 @@ FLIGHT_PRESETS = {p.name: p for p in (
         'Aileron doublets +/-5 deg (0.8 s each way) at 2 s and 9 s from level flight at '
         'alpha 5 deg, 3000 m: attached flow, x ~ 1',
         15.0, 3000.0, 5.0, _doublets('aileron', 5.0, 0.8)),
+    FlightPreset(
+        'stall_sweep',
+        'Quasi-steady stall sweep, the static identification maneuver: from level flight at '
+        'alpha 12 deg, 4000 m, throttle holding altitude, alpha-hold ramps alpha to 50 deg '
+        'at 1.5 deg/s, holds 3 s, ramps back to 10 deg at 1.5 deg/s',
+        56.0, 4000.0, 12.0, _stall_sweep),
 )}

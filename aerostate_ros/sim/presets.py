@@ -24,6 +24,7 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim import tunnel
 from aerostate_ros.sim.flight import FLIGHT_PRESETS, simulate_flight
+from aerostate_ros.sim.model_error import ModelError, truth_model, truth_tables
 from aerostate_ros.sim.sensors import (
     FLIGHT_SENSORS,
     SensorSpec,
@@ -71,6 +72,9 @@ class Preset:
 
     ``parameters`` is the dataclass the run is built from (a rig, a motion or
     the flight maneuver); its fields are recorded in the bag's metadata.
+    ``model_error`` (flight presets only) is the
+    :class:`~aerostate_ros.sim.model_error.ModelError` its truth flies with,
+    None for a truth that is the configuration's model.
     """
 
     name: str
@@ -81,6 +85,7 @@ class Preset:
     sensors: SensorSpec
     truth: Callable
     parameters: object
+    model_error: ModelError | None = None
 
 
 # --- wind-tunnel presets ------------------------------------------------------
@@ -188,10 +193,31 @@ FLIGHT_CONFIG = 'generic_fighter.yaml'
 
 
 def _flight(name: str):
-    def truth(config, source, duration, seed, progress):
+    def truth(config, source, duration, seed, progress, model_error=None):
         return TruthHistory.from_flight(simulate_flight(
-            name, duration=duration, seed=seed, config_path=source, progress=progress))
+            name, duration=duration, seed=seed, config_path=source, progress=progress,
+            model_error=model_error))
     return truth
+
+
+# The model-error presets: (suffix, what differs, specification), flown on the maneuvers named.
+MODEL_ERRORS = {
+    'env10': ('static envelopes C_Z1, C_Z2, C_m1, C_m2 off by a smooth alpha-dependent +/-10 %',
+              'envelopes=0.1'),
+    'env20': ('static envelopes C_Z1, C_Z2, C_m1, C_m2 off by a smooth alpha-dependent +/-20 %',
+              'envelopes=0.2'),
+    'tau_reattach': ('tau1 +30 %, tau2 -30 %, reattachment twice as slow as separation',
+                     'tau1=1.3,tau2=0.7,reattach=2'),
+    'x0_skew': ('static separation x0 of another shape: a Richards curve (nu = 3) through '
+                'the same alpha*', 'x0_skew=3'),
+    'buffet': ('buffet: band-limited C_Z, C_m, C_l loads growing with separation, C_Z '
+               'standard deviation 0.05 at x = 0', 'buffet=0.05'),
+}
+MODEL_ERROR_MANEUVERS = {
+    'pitch_up_60': ('env10', 'env20', 'tau_reattach', 'x0_skew', 'buffet'),
+    'pitch_up_90': ('env10', 'env20', 'tau_reattach', 'x0_skew', 'buffet'),
+    'stall_sweep': ('env10', 'env20', 'tau_reattach', 'buffet'),
+}
 
 
 def _flight_presets():
@@ -200,8 +226,21 @@ def _flight_presets():
             for p in FLIGHT_PRESETS.values()]
 
 
+def _model_error_presets():
+    presets = []
+    for maneuver, suffixes in MODEL_ERROR_MANEUVERS.items():
+        p = FLIGHT_PRESETS[maneuver]
+        for suffix in suffixes:
+            what, spec = MODEL_ERRORS[suffix]
+            presets.append(Preset(
+                f'{maneuver}_{suffix}', 'flight', f'{maneuver} with a model error: {what}',
+                p.default_duration_s, FLIGHT_CONFIG, FLIGHT_SENSORS, _flight(p.name), p,
+                ModelError.parse(spec)))
+    return presets
+
+
 def _registry() -> dict:
-    return {p.name: p for p in _flight_presets() + _tunnel_presets()}
+    return {p.name: p for p in _flight_presets() + _tunnel_presets() + _model_error_presets()}
 
 
 PRESETS = _registry()
@@ -234,13 +273,19 @@ class Synthesis:
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
-               progress=None) -> Synthesis:
-    """Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
+               progress=None, model_error: str | None = None) -> Synthesis:
+    """
+    Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
     (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
-    truth simulation.
+    truth simulation. ``model_error`` is a
+    :meth:`~aerostate_ros.sim.model_error.ModelError.parse` specification
+    that replaces the preset's model error (``'none'``: the exact model);
+    the bag's metadata then holds the configuration the estimator is given
+    (``config_yaml``) and what the truth does differently (``model_error``,
+    ``model_error_truth``, :func:`model_error_metadata`).
     """
     preset = get_preset(name)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -252,7 +297,17 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     text = path.read_bytes()
     data = read_yaml(path)
     spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
-    truth = preset.truth(data, str(path), duration, seed, progress)
+    error = preset.model_error
+    if model_error is not None:
+        error = None if model_error.strip() == 'none' else ModelError.parse(model_error)
+    if error is not None and preset.kind != 'flight':
+        raise AerostateError(f'--model-error: {preset.name} is a wind-tunnel preset; model '
+                             'errors apply to flight presets')
+    if error is None:
+        truth = preset.truth(data, str(path), duration, seed, progress)
+    else:
+        error = error.with_seed(seed)
+        truth = preset.truth(data, str(path), duration, seed, progress, model_error=error)
     streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == 'tunnel')
     metadata = {
         'preset': preset.name,
@@ -269,7 +324,25 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         'parameters': _parameters_yaml(preset.parameters),
         'frame_id': 'base_link_frd',
     }
+    if error is not None:
+        metadata.update(model_error_metadata(build_model(data, source=str(path)), error))
     return Synthesis(preset, seed, duration, path, truth, streams, metadata)
+
+
+def model_error_metadata(nominal, error: ModelError) -> dict:
+    """
+    Return the metadata records of a run whose truth has ``error`` (its seed resolved).
+
+    ``model_error``: the canonical specification (what regenerates the run);
+    ``model_error_truth``: YAML of exactly what differs (the envelope error
+    terms, the truth's τ1 for separation and reattachment and τ2, the x0
+    form, the buffet) and the truth's envelopes sampled every degree.
+    """
+    truth = truth_model(nominal, error, rate_hz=400.0)
+    described = dict(truth.description)
+    described['truth_tables'] = truth_tables(truth.aircraft)
+    return {'model_error': error.to_spec(),
+            'model_error_truth': yaml.safe_dump(described, sort_keys=False)}
 
 
 def _parameters_yaml(parameters) -> str:
@@ -284,5 +357,5 @@ def _parameters_yaml(parameters) -> str:
     return yaml.safe_dump(values, sort_keys=False)
 
 
-__all__ = ['KINDS', 'PRESETS', 'Preset', 'Synthesis', 'config_directory', 'get_preset',
-           'resolve_config', 'synthesize']
+__all__ = ['KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis', 'config_directory',
+           'get_preset', 'model_error_metadata', 'resolve_config', 'synthesize']
