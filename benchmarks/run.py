@@ -5,7 +5,7 @@ Importing a suite registers its benchmarks in :mod:`benchmarks.registry`;
 this module imports them all, the registry none (no import loop).
 """
 
-from benchmarks import estimation, model, node, soak, startup  # noqa: F401 (they register)
+from benchmarks import campaign, estimation, model, node, soak, startup  # noqa: F401 (they register)
 from benchmarks.registry import BENCHMARKS, main as run_registered
 
 __all__ = ['BENCHMARKS', 'main']

@@ -18,8 +18,8 @@ import subprocess
 import sys
 import time
 
-from aerostate_ros.campaign import expand_bags, TIMING_FIGURES
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.replay.campaign import expand_bags, TIMING_FIGURES
 import pytest
 
 pytestmark = pytest.mark.slow

@@ -26,7 +26,7 @@ the summary's first line, a '#' comment line at the top of the CSV and
 
 Campaign: several bags, a folder of bags or a glob pattern (quoted) run the
 estimator core on every bag (--direct) as a Dask distributed campaign
-(aerostate_ros.campaign): on an in-process local cluster with one worker
+(aerostate_ros.replay.campaign): on an in-process local cluster with one worker
 process per core (--workers N), or on a running scheduler (--scheduler
 ADDRESS). --csv is then the campaign table, one row per bag with its
 summary figures (a bag that fails has its error in its row and does not
@@ -41,7 +41,7 @@ import math
 from pathlib import Path
 import sys
 
-from aerostate_ros.campaign import expand_bags, is_pattern_or_folder
+from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.replay import report
 from aerostate_ros.replay.direct import load_settings, run_direct
@@ -119,7 +119,7 @@ def run(args) -> int:
 
 def run_campaign(args, bags) -> int:
     """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
-    from aerostate_ros.campaign import Engine, plot_campaign, replay_figures, write_campaign_csv
+    from aerostate_ros.replay.campaign import Engine, plot_campaign, replay_figures, write_campaign_csv
     if not args.direct or args.out is not None or args.rate is not None:
         raise AerostateError('a campaign runs the estimator core on each bag: give --direct '
                              '(and no --out or --rate)')
