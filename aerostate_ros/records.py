@@ -126,14 +126,62 @@ class Coefficients:
 
 # --- ROS message conversion -------------------------------------------------
 
+# builtin_interfaces/Time: int32 sec, uint32 nanosec < 10^9.
+STAMP_SEC_MIN, STAMP_SEC_MAX = -2 ** 31, 2 ** 31 - 1
+_NS_PER_S = 1_000_000_000
+
+
 def stamp_to_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def input_stamp_seconds(sec: int, nanosec: int) -> float:
+    """
+    Return an input's header stamp in seconds.
+
+    Raises InvalidInput (``invalid_stamp``) for a nanosec of 10^9 or more,
+    which builtin_interfaces/Time does not allow.
+    """
+    if nanosec >= _NS_PER_S:
+        raise InvalidInput('invalid_stamp', f'header stamp nanosec {nanosec} not below 10^9')
+    return sec + nanosec * 1e-9
+
+
+def stamp_parts(t: float) -> tuple:
+    """
+    Return (sec, nanosec) of the builtin_interfaces/Time nearest ``t`` seconds.
+
+    Saturated at the ends of the type (sec int32): a float near 2^31 s
+    cannot tell 2147483647.999999999 from 2147483648, and the stamp must
+    stay a valid Time either way.
+    """
+    if t != t:
+        raise ValueError('a NaN time has no stamp')
+    if t >= STAMP_SEC_MAX + 1.0:
+        return STAMP_SEC_MAX, _NS_PER_S - 1
+    if t < STAMP_SEC_MIN:
+        return STAMP_SEC_MIN, 0
+    return stamp_parts_ns(int(round(t * 1e9)))
+
+
+def stamp_parts_ns(time_ns: int) -> tuple:
+    """Return :func:`stamp_parts` of an integer time in nanoseconds."""
+    sec, nanosec = divmod(time_ns, _NS_PER_S)
+    if sec > STAMP_SEC_MAX:
+        return STAMP_SEC_MAX, _NS_PER_S - 1
+    if sec < STAMP_SEC_MIN:
+        return STAMP_SEC_MIN, 0
+    return sec, nanosec
+
+
 def seconds_to_stamp(t: float):
     from builtin_interfaces.msg import Time
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = stamp_parts(t)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _input_stamp(stamp) -> float:
+    return input_stamp_seconds(stamp.sec, stamp.nanosec)
 
 
 def to_frd(vector, frame_id: str) -> np.ndarray:
@@ -164,8 +212,7 @@ def _covariance_to_frd(cov3, frame_id):
 
 
 def _header(msg_header, t, frame_id):
-    ns = int(round(t * 1e9))
-    msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    msg_header.stamp.sec, msg_header.stamp.nanosec = stamp_parts(t)
     msg_header.frame_id = frame_id
 
 
@@ -183,7 +230,7 @@ def air_data_to_msg(record: AirData, frame_id: str = FRAME_FRD):
 
 def air_data_from_msg(msg) -> AirData:
     lin = msg.twist.twist.linear
-    return _air_data(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
+    return _air_data(_input_stamp(msg.header.stamp), msg.header.frame_id,
                      [lin.x, lin.y, lin.z], msg.twist.covariance)
 
 
@@ -207,7 +254,7 @@ def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
 
 
 def dynamic_pressure_from_msg(msg) -> DynamicPressure:
-    return _dynamic_pressure(stamp_to_seconds(msg.header.stamp), msg.fluid_pressure,
+    return _dynamic_pressure(_input_stamp(msg.header.stamp), msg.fluid_pressure,
                              msg.variance)
 
 
@@ -236,7 +283,7 @@ def imu_from_msg(msg) -> ImuSample:
     """Rates and specific force; the orientation (and its covariance) is not used, so a
     zero or non-finite quaternion does not matter."""
     w, a = msg.angular_velocity, msg.linear_acceleration
-    return _imu(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
+    return _imu(_input_stamp(msg.header.stamp), msg.header.frame_id,
                 [w.x, w.y, w.z], msg.angular_velocity_covariance,
                 [a.x, a.y, a.z], msg.linear_acceleration_covariance)
 
@@ -258,7 +305,7 @@ def controls_to_msg(record: Controls):
 
 
 def controls_from_msg(msg) -> Controls:
-    return _controls(stamp_to_seconds(msg.header.stamp), list(msg.name), msg.position)
+    return _controls(_input_stamp(msg.header.stamp), list(msg.name), msg.position)
 
 
 def _controls(t, names, positions) -> Controls:
@@ -347,7 +394,14 @@ def _cdr_header(data: bytes) -> tuple:
     end = 16 + length
     if length == 0 or end > len(data):
         raise NotCdr('frame_id runs past the data')
-    return order, sec + nanosec * 1e-9, data[16:end - 1].decode(), end
+    return order, input_stamp_seconds(sec, nanosec), _text(data[16:end - 1]), end
+
+
+def _text(data: bytes) -> str:
+    try:
+        return data.decode()
+    except UnicodeDecodeError:
+        raise InvalidInput('undecodable', 'a string that is not valid UTF-8') from None
 
 
 def _align(pos: int, size: int) -> int:
@@ -400,7 +454,7 @@ def controls_from_cdr(data: bytes) -> Controls:
         length, pos = _sequence_count(data, order, pos)
         if length == 0 or pos + length > len(data):
             raise NotCdr('name runs past the data')
-        names.append(data[pos:pos + length - 1].decode())
+        names.append(_text(data[pos:pos + length - 1]))
         pos += length
     count, pos = _sequence_count(data, order, pos)
     return _controls(t, names, _doubles(data, order, pos, count) if count else ())
@@ -428,8 +482,7 @@ def _double_sequences(pos: int, counts) -> str:
 
 
 def _stamp_bytes(t: float) -> bytes:
-    ns = int(round(t * 1e9))
-    return _STAMP.pack(*divmod(ns, 1_000_000_000))
+    return _STAMP.pack(*stamp_parts(t))
 
 
 def _floats(values) -> list:
@@ -438,7 +491,7 @@ def _floats(values) -> list:
 
 def clock_to_cdr(time_ns: int) -> bytes:
     """The CDR of a ``rosgraph_msgs/msg/Clock`` at ``time_ns`` (int32 sec, uint32 nanosec)."""
-    return _CDR_LITTLE_ENDIAN + _STAMP.pack(*divmod(time_ns, 1_000_000_000))
+    return _CDR_LITTLE_ENDIAN + _STAMP.pack(*stamp_parts_ns(time_ns))
 
 
 @lru_cache(maxsize=None)

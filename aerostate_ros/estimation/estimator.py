@@ -479,6 +479,11 @@ class FlowStateEstimator:
         if not self._filter_ready:
             filt.initialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
             self._filter_ready = True
+        elif t - self._t_filter > s.max_stamp_jump_s:
+            # a jump of the time line (or an IMU outage as long): nothing to predict across
+            # with; the filter starts over, online tau1 and tau2 from the configuration too
+            self._health['reinitialisations'] += 1
+            filt.initialize(*self._restart_state(u))
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
 

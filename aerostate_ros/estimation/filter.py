@@ -69,6 +69,13 @@ class _ModelEKF(ExtendedKalmanFilter):
         self.x[:n], self._decay[:] = self.model.step_with_decay(self.x[:n], u0, u1, dt)
 
 
+# The interval τ1 and τ2 (c/V) are held to when estimated online: a relaxation or a delay of
+# less than a twentieth of a chord transit is no longer distinguishable from a quasi-steady
+# flow, and one of more than a hundred transits is no longer an unsteady effect of the
+# manoeuvre; widened to take in the configuration's values.
+TIME_CONSTANT_RANGE_CV = (0.05, 100.0)
+
+
 class _TimeConstantEKF(_ModelEKF):
     """:class:`_ModelEKF` with ln τ1 and ln τ2 (c/V) as its last two states, random walks.
 
@@ -181,6 +188,9 @@ class FlowStateFilter:
             tau1, tau2, relative_std, random_walk = time_constants
             self.dim += 2
             self._tau_start = ([math.log(tau1), math.log(tau2)], relative_std ** 2)
+            low, high = TIME_CONSTANT_RANGE_CV
+            self._tau_bounds = [(self.dim - 2 + k, math.log(min(low, tau)),
+                                 math.log(max(high, tau))) for k, tau in enumerate((tau1, tau2))]
             self.time_constant_noise = random_walk
             self._kf = _TimeConstantEKF(model, m)
         self._Q = np.zeros((self.dim, self.dim))
@@ -193,6 +203,8 @@ class FlowStateFilter:
         self._bounds = [(i, low, high) for i, low, high in zip(range(n), lower.tolist(),
                                                                upper.tolist())
                         if math.isfinite(low) or math.isfinite(high)]
+        if self._tau_start is not None:
+            self._bounds += self._tau_bounds
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
         self.inputs = [] if record_inputs else None
@@ -247,7 +259,9 @@ class FlowStateFilter:
             return
         i = self.dim - 2
         if keep_time_constants and math.isfinite(kf.x[i:].sum() + kf.P[i:, i:].sum()):
-            tau, tau_P = kf.x[i:].copy(), kf.P[i:, i:].copy()
+            tau = np.array([min(max(v, low), high) for v, (_, low, high)
+                            in zip(kf.x[i:].tolist(), self._tau_bounds)])
+            tau_P = kf.P[i:, i:].copy()
         else:
             tau, tau_P = self._tau_start[0], np.eye(2) * self._tau_start[1]
         kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n - 2), tau))
@@ -266,7 +280,8 @@ class FlowStateFilter:
 
     def reinitialize(self, x, std, bias_std) -> None:
         """Start again at this step (after a numerical failure), unrelated to the past. The
-        time constants, a property of the aircraft, keep their estimate (when finite)."""
+        time constants, a property of the aircraft, keep their estimate when it is finite
+        (held to :data:`TIME_CONSTANT_RANGE_CV`)."""
         if self.inputs is not None:
             self.inputs.append((_RESTART, (x, std, bias_std)))
         self._start(x, std, bias_std, keep_time_constants=True)
@@ -300,6 +315,12 @@ class FlowStateFilter:
         if self._tau_start is not None:
             q += self._tau_variance
         q = [qi * dt for qi in q]
+        if self._tau_start is not None:
+            # the random walk of ln τ never makes it less known than at the start (a long gap
+            # would otherwise let the next update throw τ anywhere)
+            prior, P = self._tau_start[1], kf.P
+            for k in (-2, -1):
+                q[k] = max(0.0, min(q[k], prior - P[k, k]))
         if self.keep_history:          # the smoother keeps every step's Q
             Q = np.diag(q)
         else:

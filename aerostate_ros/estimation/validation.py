@@ -65,6 +65,11 @@ REASONS = {
     'stamp_repeated': "the same stamp as the input's previous record",
     'stamp_backwards': 'a stamp older than what the reorder window has already released',
     'stamp_future': 'a stamp more than max_stamp_jump_s after the newest accepted one',
+    'invalid_stamp': 'a header stamp whose nanosec is 10^9 or more (no builtin_interfaces/Time)',
+    'undecodable': "bytes that are not a message of the topic's type: truncated, another "
+                   'encapsulation, a string that is not valid UTF-8',
+    'callback_error': "an error of the node's own while it handled the message (logged with "
+                      'its type; the estimator restarts from the next data)',
 }
 # Consecutive stamp-rejected but mutually consistent records that start a new time line.
 NEW_TIMELINE_RECORDS = 20
@@ -206,7 +211,15 @@ class InputValidator:
             self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
             return None
         except records.NotCdr:
-            return self.convert(topic, deserialize(data))
+            pass
+        try:
+            msg = deserialize(data)
+        except Exception as exc:   # rclpy raises several types (RCLError, UnicodeDecodeError)
+            self.rejections[INPUT_OF_TOPIC[topic]].add(
+                'undecodable', f'{topic}: {len(data)} bytes that do not deserialize '
+                f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]})")
+            return None
+        return self.convert(topic, msg)
 
     def admit(self, record) -> bool:
         """Whether ``record`` may go on to the estimator; a rejection is counted."""

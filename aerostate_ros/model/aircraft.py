@@ -177,7 +177,7 @@ class Aircraft(RelaxationModel):
         T = seconds(tau1, length, 0.5 * (u0.airspeed + u1.airspeed))
         rate = -dt / T
         a = math.exp(rate)
-        r = math.expm1(rate) / rate
+        r = math.expm1(rate) / rate if rate else 1.0   # h/T below the smallest float: r → 1
         x_next, d_tau1 = [], []
         for xi, y0, y1, low, high in zip(np.asarray(x, dtype=float).tolist(), *targets,
                                          *(b.tolist() for b in self.state_bounds)):

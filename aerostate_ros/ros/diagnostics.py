@@ -14,8 +14,9 @@ One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
   rejections and accepted sustained shifts; WARN when some were rejected or
   a shift was accepted in the period.
 * ``filter``: the core's health counters. ERROR when the filter diverged
-  (and was restarted) or an estimate was withheld for a non-finite value in
-  the period; STALE when no estimate came for longer than the IMU timeout;
+  (and was restarted), an estimate was withheld for a non-finite value or
+  a callback failed (``callback_errors``: contained, logged, the estimator
+  restarted) in the period; STALE when no estimate came for longer than the IMU timeout;
   WARN when it predicted only (with the reasons), accepted a sustained
   shift, clamped α or β to the model's range, took a new input time line,
   or is not initialised yet.
@@ -131,7 +132,7 @@ class EstimatorReporter:
     def report(self, health: dict, last_estimate, estimate_age_s: float, settings,
                node_counts: dict) -> list:
         """``node_counts``: the node's own counters (``dropped_reorder_window``,
-        ``new_timelines``, ``withheld_non_finite``), totals."""
+        ``new_timelines``, ``withheld_non_finite``, ``callback_errors``), totals."""
         counts = {**health, **node_counts}
         previous = self._previous or _zeroed(counts)
         self._previous = counts
@@ -163,6 +164,7 @@ class EstimatorReporter:
             'resets': health['resets'],
             'new_timelines': health['new_timelines'],
             'withheld_non_finite': health['withheld_non_finite'],
+            'callback_errors': health['callback_errors'],
             'dropped_reorder_window': health['dropped_reorder_window'],
             'dropped_out_of_order': health['dropped_out_of_order'],
             **{f'records_{k}': v for k, v in health['records'].items()},
@@ -183,6 +185,10 @@ class EstimatorReporter:
         elif new('withheld_non_finite'):
             level = ERROR
             message = f"{new('withheld_non_finite')} estimates with a non-finite value withheld"
+        elif new('callback_errors'):
+            level = ERROR
+            message = (f"{new('callback_errors')} callback errors contained (see the log); "
+                       f'the estimator restarted')
         elif estimate_age_s > settings.imu_timeout_s:
             level = STALE
             message = ('no estimate yet' if math.isinf(estimate_age_s)

@@ -20,6 +20,11 @@ Service ``~/reset`` (``std_srvs/srv/Trigger``). Parameters: the fields of
 :class:`~aerostate_ros.estimation.EstimatorSettings` (``estimator --help``
 lists them).
 
+Every callback is made through one wrapper that contains its failures: a
+message that does not decode is dropped as ``undecodable``, any other
+exception is counted (``callback_error``), logged, and the estimator
+restarts; nothing a message holds ends the node.
+
 Time is the header stamps of the inputs; staleness (input timeouts) is
 judged on the node's clock, so ``use_sim_time`` with ``/clock`` works for
 replays.
@@ -152,17 +157,71 @@ class EstimatorNode(Node):
         # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
         # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
         # per message than the estimator's own work on it.
+        self.callback_errors = Counter()   # callback -> exceptions contained
         for topic, (msg_class, _) in INPUTS.items():
-            self.create_subscription(msg_class, topic, self._receiver(topic),
-                                     qos_profile_sensor_data, raw=True)
+            self.create_subscription(msg_class, topic, self._contained(
+                self._receiver(topic), topic, on_error=self._input_failed(topic)),
+                qos_profile_sensor_data, raw=True)
         self._pubs = {topic: self.create_publisher(cls, topic, 10)
                       for topic, cls in OUTPUT_TOPICS.items()}
-        self.create_service(Trigger, '~/reset', self._reset)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_service(Trigger, '~/reset', self._contained(
+            self._reset, 'reset', on_error=self._reset_failed))
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._contained(
+            self.publish_diagnostics, 'diagnostics'))
+        self.add_on_set_parameters_callback(self._contained(
+            self._on_set_parameters, 'parameters', on_error=self._parameters_failed))
         self.get_logger().info(
             f"estimating {', '.join(model.state_names)} of {model.name} "
             f"({self.settings.filter}); inputs {', '.join(INPUT_TOPICS)}")
+
+    # -- containment ----------------------------------------------------
+    def _contained(self, callback, name: str, on_error=None):
+        """
+        Wrap ``callback`` so that its failures are contained.
+
+        The one way every callback of the node is made: an exception (a
+        defect, or data nothing else caught) is counted in
+        :attr:`callback_errors` under ``name``, logged with its type, and
+        answered by ``on_error(exception, *args)`` (its value returned); it
+        never reaches the executor, which would end the node.
+        """
+        def run(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:
+                self.callback_errors[name] += 1
+                self.get_logger().error(
+                    f"{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}",
+                    throttle_duration_sec=1.0)
+                return None if on_error is None else on_error(exc, *args)
+        return run
+
+    def _input_failed(self, topic):
+        """
+        Make the answer to a failed callback of ``topic``.
+
+        The message is dropped (``callback_error``) and the estimator, whose
+        state the failure may have left half-updated, starts again.
+        """
+        rejections = self.inputs[topic].rejections
+
+        def failed(exc, data):
+            rejections.add('callback_error', f'{topic}: {type(exc).__name__} while handling '
+                                             f'a message of {len(data)} bytes')
+            self.pipeline.reorder.clear()
+            self.estimator.reset()
+        return failed
+
+    @staticmethod
+    def _reset_failed(exc, request, response):
+        response.success = False
+        response.message = f'reset failed: {type(exc).__name__}'
+        return response
+
+    @staticmethod
+    def _parameters_failed(exc, params):
+        return SetParametersResult(successful=False,
+                                   reason=f'refused: {type(exc).__name__} while applying them')
 
     # -- inputs ---------------------------------------------------------
     def clock_ns(self) -> int:
@@ -254,7 +313,8 @@ class EstimatorNode(Node):
         msg.status = [monitor.report(self.get_name(), now_s) for monitor in self.inputs.values()]
         node_counts = {'dropped_reorder_window': self.reorder.dropped,
                        'new_timelines': self.pipeline.validator.new_timelines,
-                       'withheld_non_finite': self.withheld}
+                       'withheld_non_finite': self.withheld,
+                       'callback_errors': sum(self.callback_errors.values())}
         msg.status += self._reporter.report(self.estimator.health, self._last_estimate, age,
                                             self.settings, node_counts)
         self._send(TOPIC_DIAGNOSTICS, msg)
