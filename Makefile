@@ -14,7 +14,7 @@ DEMO_BAG := $(if $(wildcard bags/pitch_up_60.mcap),bags/pitch_up_60.mcap,$(OUT)/
 DEMO_CMD ?= $(VENV)/bin/aerostate replay $(DEMO_BAG) --out $(OUT)/demo_replay.mcap \
             --csv $(OUT)/demo.csv --plot $(OUT)/demo.png
 
-.PHONY: all venv test demo bench doc clean
+.PHONY: all venv test test-fast demo bench doc clean
 
 all: test
 
@@ -35,6 +35,10 @@ test: venv
 	@rc=0; $(VPY) -m pytest -q test || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5)" >&2; fi; \
 	exit $$rc
+
+# The ROS-free core: every test without the markers ros, jsbsim or slow (pytest.ini).
+test-fast: venv
+	$(VPY) -m pytest -q -m 'not ros and not jsbsim and not slow' test
 
 demo: venv
 	mkdir -p $(OUT)

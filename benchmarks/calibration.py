@@ -3,7 +3,7 @@
 For each seed: synthesize pitch_up_60 and roll_oscillation_35 with the
 default sensor noise, fit all parameters from 40% off, and record the
 relative error and whether the ±2-standard-error interval covers the truth
-(issue 6: τ1, τ2 within 5%, a1, α* within 3%, K_β, τ3 within 10%; the
+(targets: τ1, τ2 within 5%, a1, α* within 3%, K_β, τ3 within 10%; the
 interval covers the truth for ≥ 85% of the seeds, per parameter). The
 table also gives z = (estimate − truth)/standard error: for honest standard
 errors its mean is near 0 and its RMS near 1.
@@ -11,7 +11,7 @@ errors its mean is near 0 and its RMS near 1.
 With ``--prediction`` each seed also gets a held-out pitch_up_90 bag, and
 the estimator (:func:`aerostate_ros.replay.direct.run_direct`, default
 settings) runs on it once with the true configuration and once with the
-fitted one; issue 6 asks for an x RMSE of the fitted run within 10% of the
+fitted one; the target is an x RMSE of the fitted run within 10% of the
 true run's.
 
     python -m benchmarks.calibration --seeds 20 [--first 1000]

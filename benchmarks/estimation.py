@@ -1,4 +1,4 @@
-"""Estimator benchmarks: throughput (``make bench``) and the accuracy report of issue 4.
+"""Estimator benchmarks: throughput (``make bench``) and the accuracy report.
 
 Throughput, registered in :mod:`benchmarks.registry` (single thread):
 
@@ -17,7 +17,7 @@ Throughput, registered in :mod:`benchmarks.registry` (single thread):
   IMU: tracker, angular-acceleration fit, coefficient extraction, EKF,
   estimate with quasi-steady baseline), per IMU sample: the end-to-end cost.
 
-Accuracy, ``python -m benchmarks.estimation``: the issue's figures
+Accuracy, ``python -m benchmarks.estimation``: the accuracy figures
 (x RMSE of filter, smoother and quasi-steady baseline, 2σ coverage, NEES,
 smallest x_std, dynamic-segment C_Z and C_m ratios, x RMSE with τ1 and τ2
 30 % off) on every bundled flight bag and on fresh seeds of the same
@@ -162,7 +162,7 @@ def accuracy_row(bag: Path, settings, model, perturbed: dict) -> dict:
 
 
 def _marks(name: str, row: dict) -> list:
-    """The issue's targets this row misses."""
+    """Return the accuracy targets this row misses."""
     from aerostate_ros.replay import report
     misses = []
     limit = report.TARGET_X_RMSE_PITCH_UP if name.startswith('pitch_up') else report.TARGET_X_RMSE
@@ -204,7 +204,7 @@ def _format(rows) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog='python -m benchmarks.estimation',
-        description='Estimator accuracy (issue 4 targets) on the bundled flight bags and on '
+        description='Estimator accuracy (against its targets) on the bundled flight bags and on '
                     'fresh seeds synthesized with `aerostate synth`.')
     parser.add_argument('--seeds', type=int, nargs='*', default=list(DEFAULT_FRESH_SEEDS),
                         help=f"fresh sensor seeds (default {' '.join(map(str, DEFAULT_FRESH_SEEDS))};"

@@ -73,7 +73,7 @@ def parameters_markdown() -> str:
     for name, meta in EstimatorSettings.parameters():
         default = _format_value(getattr(defaults, name))
         rows.append(
-            f"| `{name}` | {_type_name(types[name], meta)} | `{_cell(default)}` "
+            f'| `{name}` | {_type_name(types[name], meta)} | `{_cell(default)}` '
             f"| {_cell(meta['unit'])} | {_cell(_range(meta))} "
             f"| {'run time' if meta['runtime'] else 'read only'} | {_cell(meta['description'])} |")
     return HEADER.format(node=NODE_NAME) + '\n'.join(rows) + '\n'

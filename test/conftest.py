@@ -9,8 +9,11 @@ place before anything imports rclpy:
 * ROS_LOG_DIR points at a per-session temporary directory, not ~/.ros/log;
 * MPLBACKEND=Agg: plots render without a display.
 
-Fixtures: ``repo_root``, ``out_dir``, ``write_yaml``, ``run_aerostate`` and
-``ros_context``.
+Fixtures: ``repo_root``, ``out_dir``, ``write_yaml``, ``run_aerostate``,
+``ros_context`` and ``harness`` (:class:`NodeHarness`: the estimator node and
+a test node on one context, the one ROS test harness). Tests that use
+``ros_context`` or ``harness`` are marked ``ros`` here; the markers are
+registered in pytest.ini.
 """
 
 import atexit
@@ -34,6 +37,13 @@ if 'ROS_LOG_DIR' not in os.environ:
     os.environ['ROS_LOG_DIR'] = _ros_log_dir
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``ros`` every test that gets an rclpy context (``ros_context``, ``harness``)."""
+    for item in items:
+        if {'ros_context', 'harness'} & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.ros)
 
 
 def pytest_report_header(config):
@@ -124,3 +134,171 @@ def ros_context():
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+class NodeHarness:
+    """
+    An EstimatorNode and a test node sharing one rclpy context and executor.
+
+    Inputs go in over DDS (:meth:`send`: published on the node's topics,
+    waiting until the node has taken each) or straight into the node's raw
+    subscription callbacks (:meth:`feed`: CDR bytes, as the middleware hands
+    them over); outputs come back over DDS into :attr:`received` (per output
+    topic, also as :attr:`coefficients`, :attr:`flow_states`,
+    :attr:`diagnostics`), estimates into :attr:`estimates`. Waits are for
+    matching and delivery counters, never fixed sleeps.
+    """
+
+    TIMEOUT_S = 10.0
+
+    def __init__(self, context, parameters=(), namespace=None, name='aerostate_test'):
+        from aerostate_ros import records
+        from aerostate_ros.ros.estimator_node import (
+            EstimatorNode,
+            make_executor,
+            TOPIC_COEFFICIENTS,
+            TOPIC_COEFFICIENTS_MEASURED,
+            TOPIC_DIAGNOSTICS,
+            TOPIC_FLOW_STATE,
+        )
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+        import rclpy
+        from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Imu, JointState
+
+        self._records, self._clock_type = records, Clock
+        self._topics = (TOPIC_COEFFICIENTS, TOPIC_FLOW_STATE, TOPIC_DIAGNOSTICS)
+        self.context = context
+        self.executor = make_executor(context)
+        self.estimates = []
+        self.node = EstimatorNode(context=context, namespace=namespace,
+                                  parameter_overrides=list(parameters),
+                                  on_estimate=self.estimates.append)
+        self.tester = rclpy.create_node(name, context=context, namespace=namespace)
+        self.pubs = {
+            records.TOPIC_AIR_DATA: self.tester.create_publisher(
+                TwistWithCovarianceStamped, records.TOPIC_AIR_DATA, qos_profile_sensor_data),
+            records.TOPIC_IMU: self.tester.create_publisher(
+                Imu, records.TOPIC_IMU, qos_profile_sensor_data),
+        }
+        self.clock_pub = self.tester.create_publisher(
+            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        output_types = {TOPIC_COEFFICIENTS: WrenchStamped,
+                        TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
+                        TOPIC_FLOW_STATE: JointState, TOPIC_DIAGNOSTICS: DiagnosticArray}
+        self.received = {topic: [] for topic in output_types}
+        deep = QoSProfile(depth=10_000)    # nothing lost between two spins
+        self.subs = [self.tester.create_subscription(kind, topic, self.received[topic].append,
+                                                     deep)
+                     for topic, kind in output_types.items()]
+        for node in (self.node, self.tester):
+            self.executor.add_node(node)
+        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+                        and all(s.get_publisher_count() > 0 for s in self.subs),
+                        'inputs and outputs matched')
+        self.callbacks = {s.topic_name.lstrip('/'): s.callback for s in self.node.subscriptions}
+
+    @property
+    def coefficients(self) -> list:
+        return self.received[self._topics[0]]
+
+    @property
+    def flow_states(self) -> list:
+        return self.received[self._topics[1]]
+
+    @property
+    def diagnostics(self) -> list:
+        return self.received[self._topics[2]]
+
+    def spin_until(self, done, what):
+        """Spin the executor until ``done()``; fail naming ``what`` after TIMEOUT_S."""
+        import time
+        deadline = time.monotonic() + self.TIMEOUT_S
+        while not done():
+            assert time.monotonic() < deadline, f'timed out waiting for: {what}'
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def send(self, topic, msg):
+        """Publish one input and wait until the node has taken it."""
+        monitor = self.node.inputs[topic]
+        before = monitor.received
+        self.pubs[topic].publish(msg)
+        self.spin_until(lambda: monitor.received > before, f'{topic} delivered')
+
+    def send_all(self, messages):
+        for topic, msg in messages:
+            self.send(topic, msg)
+
+    def feed(self, messages):
+        """Call the node's raw subscription callbacks with each message's CDR bytes."""
+        from rclpy.serialization import serialize_message
+        for i, (topic, msg) in enumerate(messages):
+            self.callbacks[topic](serialize_message(msg))
+            if i % 8 == 7:
+                self.drain()
+        self.drain()
+
+    def drain(self):
+        """Spin until every coefficient message the node published has been received."""
+        from aerostate_ros.ros.estimator_node import (
+            TOPIC_COEFFICIENTS,
+            TOPIC_COEFFICIENTS_MEASURED,
+        )
+        published = self.node.published
+        self.spin_until(lambda: all(len(self.received[t]) == published[t]
+                                    for t in (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED)),
+                        'outputs')
+
+    def set_clock(self, t):
+        """Publish ``/clock`` at ``t`` seconds and wait until the node's clock has it."""
+        msg = self._clock_type()
+        msg.clock = self._records.seconds_to_stamp(t)
+        self.clock_pub.publish(msg)
+        self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= int(round(t * 1e9)),
+                        f'/clock at {t} s')
+
+    def wait_for_diagnostics(self, after_stamp_s):
+        """Return the statuses of the first /diagnostics stamped at or after ``after_stamp_s``."""
+        def latest_is_late_enough():
+            return self.diagnostics and self._records.stamp_to_seconds(
+                self.diagnostics[-1].header.stamp) >= after_stamp_s
+        self.spin_until(latest_is_late_enough, f'/diagnostics stamped at {after_stamp_s} s')
+        return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}
+
+    def statuses(self) -> dict:
+        """Make the node publish /diagnostics now; return name (without prefix) -> status."""
+        count = len(self.diagnostics)
+        self.node.publish_diagnostics()
+        self.spin_until(lambda: len(self.diagnostics) > count, '/diagnostics')
+        return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}
+
+    def reports(self, name: str, since: int) -> list:
+        """Return the status ``name`` of every /diagnostics received from index ``since`` on."""
+        return [s for msg in self.diagnostics[since:] for s in msg.status
+                if s.name.split(': ', 1)[1] == name]
+
+    def close(self):
+        """Destroy both nodes and the executor (again: nothing)."""
+        if self.executor is None:
+            return
+        for node in (self.node, self.tester):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        self.executor = None
+
+
+@pytest.fixture
+def harness(ros_context):
+    """Make :class:`NodeHarness` es on a fresh context: ``harness(*parameters, **options)``."""
+    made = []
+
+    def make(*parameters, **kwargs):
+        made.append(NodeHarness(ros_context, parameters, **kwargs))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.close()

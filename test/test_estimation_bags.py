@@ -23,6 +23,8 @@ from aerostate_ros.estimation.settings import resolve_config
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow
+
 FLIGHT_BAGS = ('pitch_up_60', 'pitch_up_90', 'stall_approach_35', 'roll_oscillation_35',
                'elevator_doublet', 'aileron_doublet')
 PITCH_UP = ('pitch_up_60', 'pitch_up_90')

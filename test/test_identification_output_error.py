@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
+
 SEED = 7321
 TRUTH = {'tau1': 12.0, 'tau2': 5.0, 'a1': 7.0, 'alpha_star': 30.0, 'blend_a': 0.3,
          'K_beta': 0.6, 'tau3': 3.0}

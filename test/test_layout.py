@@ -2,7 +2,9 @@
 
 The graph is read from the source (every ``import`` and ``from ... import``,
 also inside functions, and ``importlib.import_module`` of a literal name), so
-an import that runs only later -- the kind that hides a loop -- counts too.
+an import that runs only later -- the kind that hides a loop -- counts too, as
+does a string that names a module of the package (``importlib.import_module``
+of a name from a table).
 """
 
 import ast
@@ -20,7 +22,7 @@ CORE = ('aerostate_ros.model', 'aerostate_ros.estimation', 'aerostate_ros.identi
 
 
 def _modules() -> dict:
-    """Module name -> source path, for every module of the package and of benchmarks/."""
+    """Map every module of the package and of benchmarks/ to its source path."""
     out = {}
     for root in ROOTS:
         for path in sorted((REPO / root).rglob('*.py')):
@@ -36,7 +38,7 @@ def _within(name: str, prefixes) -> bool:
 
 
 def _imports(name: str, path: Path, modules: dict) -> set:
-    """The modules of ``modules`` that ``name`` imports, anywhere in its source."""
+    """Return the modules of ``modules`` that ``name`` imports, anywhere in its source."""
     package = name if path.name == '__init__.py' else name.rpartition('.')[0]
     found = set()
 
@@ -58,9 +60,9 @@ def _imports(name: str, path: Path, modules: dict) -> set:
             for alias in node.names:
                 full = f'{base}.{alias.name}'
                 resolve(full if full in modules else base)
-        elif (isinstance(node, ast.Call) and getattr(node.func, 'attr', None) == 'import_module'
-              and node.args and isinstance(node.args[0], ast.Constant)):
-            resolve(node.args[0].value)
+        elif (isinstance(node, ast.Constant) and isinstance(node.value, str)
+              and node.value in modules):
+            found.add(node.value)       # a module named in a string: import_module, a table
     found.discard(name)
     return found
 
@@ -105,8 +107,9 @@ def test_the_graph_is_read():
     graph = _graph()
     assert 'benchmarks.registry' in graph['benchmarks.model']
     assert 'aerostate_ros.replay.through_node' in graph['aerostate_ros.commands.replay']
-    assert 'aerostate_ros.model' in graph['aerostate_ros.estimation.estimator'] or any(
-        m.startswith('aerostate_ros.model') for m in graph['aerostate_ros.estimation.estimator'])
+    assert any(m.startswith('aerostate_ros.model')
+               for m in graph['aerostate_ros.estimation.estimator'])
+    assert 'aerostate_ros.estimation.estimator' in graph['aerostate_ros.estimation']
 
 
 def test_no_import_cycle():

@@ -25,6 +25,8 @@ import time
 
 import pytest
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 PKG = 'aerostate_ros'
 
 # Not copied into the workspace: venvs, outputs, VCS data, build products.

@@ -22,6 +22,8 @@ from rclpy.serialization import serialize_message
 from robustness_helpers import bag_messages, BAGS, truth, X_TARGET
 from std_srvs.srv import Trigger
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 BAG = 'pitch_up_60'
 GAP = (2.0, 5.0)                    # 3 s, over the manoeuvre
 NAME = 'aerostate_estimator'

@@ -10,93 +10,17 @@ import math
 import struct
 
 from aerostate_ros import records
-from aerostate_ros.ros.estimator_node import (
-    EstimatorNode,
-    make_executor,
-    TOPIC_COEFFICIENTS,
-    TOPIC_COEFFICIENTS_MEASURED,
-)
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
+from aerostate_ros.ros.estimator_node import TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED
+from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 from robustness_helpers import bag_messages, pipeline
 
+pytestmark = pytest.mark.ros
+
 BAG = 'pitch_up_60'
-
-
-class Rig:
-    def __init__(self, context, *parameters):
-        self.executor = make_executor(context)
-        self.node = EstimatorNode(context=context, parameter_overrides=list(parameters))
-        self.listener = rclpy.create_node('robustness_listener', context=context)
-        self.received = {'/diagnostics': [], TOPIC_COEFFICIENTS: [],
-                         TOPIC_COEFFICIENTS_MEASURED: []}
-        deep = QoSProfile(depth=10_000)
-        self.subs = [self.listener.create_subscription(
-            DiagnosticArray if topic == '/diagnostics' else WrenchStamped, topic,
-            self.received[topic].append, deep) for topic in self.received]
-        for n in (self.node, self.listener):
-            self.executor.add_node(n)
-        self.spin_until(lambda: all(s.get_publisher_count() for s in self.subs), 'matching')
-        self.callbacks = {s.topic_name.lstrip('/'): s.callback for s in self.node.subscriptions}
-
-    def spin_until(self, done, what):
-        for _ in range(400):
-            if done():
-                return
-            self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError(f'timed out: {what}')
-
-    def feed(self, messages):
-        """Through the node's callbacks (raw subscriptions: the CDR bytes), taking its outputs
-        every few messages (depth 10)."""
-        for i, (topic, msg) in enumerate(messages):
-            self.callbacks[topic](serialize_message(msg))
-            if i % 8 == 7:
-                self.drain()
-        self.drain()
-
-    def drain(self):
-        published = self.node.published
-        self.spin_until(lambda: all(len(self.received[t]) == published[t]
-                                    for t in (TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED)),
-                        'outputs')
-
-    def statuses(self) -> dict:
-        """The node's /diagnostics now: name (without the node prefix) -> status."""
-        count = len(self.received['/diagnostics'])
-        self.node.publish_diagnostics()
-        self.spin_until(lambda: len(self.received['/diagnostics']) > count, '/diagnostics')
-        return {s.name.split(': ', 1)[1]: s for s in self.received['/diagnostics'][-1].status}
-
-    def reports(self, name: str, since: int) -> list:
-        """The status ``name`` of every /diagnostics received from index ``since`` on (the
-        node's own 1 Hz timer reports too, and each report starts a new period)."""
-        return [s for msg in self.received['/diagnostics'][since:] for s in msg.status
-                if s.name.split(': ', 1)[1] == name]
-
-    def close(self):
-        for n in (self.node, self.listener):
-            self.executor.remove_node(n)
-            n.destroy_node()
-        self.executor.shutdown()
-
-
-@pytest.fixture
-def rig(ros_context):
-    made = []
-
-    def make(*parameters):
-        made.append(Rig(ros_context, *parameters))
-        return made[-1]
-    yield make
-    for r in made:
-        r.close()
 
 
 def values(status) -> dict:
@@ -107,8 +31,8 @@ def _stamp(msg):
     return records.stamp_to_seconds(msg.header.stamp)
 
 
-def test_rejections_are_on_diagnostics_per_input_and_reason(rig):
-    r = rig()
+def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
+    r = harness()
     messages = bag_messages(BAG, until=2.0)
     r.feed(messages[:400])
     imu = next(m for t, m in messages[400:] if t == records.TOPIC_IMU)
@@ -133,8 +57,8 @@ def test_rejections_are_on_diagnostics_per_input_and_reason(rig):
     assert r.node.dropped_counts()[records.TOPIC_IMU] == {'non_finite': 2}
 
 
-def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(rig):
-    r = rig()
+def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(harness):
+    r = harness()
     r.feed(bag_messages(BAG, until=1.0))
     model = [records.coefficients_from_msg(m).values for m in r.received[TOPIC_COEFFICIENTS]]
     measured = [records.coefficients_from_msg(m).values
@@ -145,8 +69,8 @@ def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_ar
     assert values(r.statuses()['filter'])['measured'] == 'C_Y C_Z C_l C_m C_n'
 
 
-def test_low_dynamic_pressure_is_a_warning_and_a_log_line(rig, capfd):
-    r = rig()
+def test_low_dynamic_pressure_is_a_warning_and_a_log_line(harness, capfd):
+    r = harness()
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if _stamp(msg) > 0.8:
@@ -163,8 +87,8 @@ def test_low_dynamic_pressure_is_a_warning_and_a_log_line(rig, capfd):
     assert 'dynamic pressure below 100 Pa: predicting only' in capfd.readouterr().err
 
 
-def test_a_sustained_shift_is_a_warning_and_a_log_line(rig, capfd):
-    r = rig(Parameter('rejection_timeout_s', value=0.2))
+def test_a_sustained_shift_is_a_warning_and_a_log_line(harness, capfd):
+    r = harness(Parameter('rejection_timeout_s', value=0.2))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if topic == records.TOPIC_AIR_DATA and _stamp(msg) > 0.8:
@@ -181,9 +105,9 @@ def test_a_sustained_shift_is_a_warning_and_a_log_line(rig, capfd):
     assert 'was accepted as a sustained shift' in capfd.readouterr().err
 
 
-def test_a_divergence_is_an_error_with_a_log_line(rig, capfd):
+def test_a_divergence_is_an_error_with_a_log_line(harness, capfd):
     """x's variance grows without bound with an absurd process noise and no air data."""
-    r = rig(Parameter('x_process_noise', value=10.0))
+    r = harness(Parameter('x_process_noise', value=10.0))
     messages = [(t, m) for t, m in bag_messages(BAG, until=1.5)
                 if not (t == records.TOPIC_AIR_DATA and _stamp(m) > 1.0)]
     since = len(r.received['/diagnostics'])
@@ -197,9 +121,9 @@ def test_a_divergence_is_an_error_with_a_log_line(rig, capfd):
     assert r.node.withheld == 0
 
 
-def test_alpha_beyond_the_tables_is_a_warning(rig):
+def test_alpha_beyond_the_tables_is_a_warning(harness):
     # C_l alone: the steady 1 g of this made-up flight at 95 deg does not fit the model's C_Z
-    r = rig(Parameter('fused_coefficients', value=['C_l']))
+    r = harness(Parameter('fused_coefficients', value=['C_l']))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if topic == records.TOPIC_AIR_DATA:
@@ -235,9 +159,9 @@ def _xcdr2_imu(msg) -> bytes:
     return b'\x00\x07\x00\x00' + body
 
 
-def test_inputs_in_another_cdr_encoding_give_the_same_estimates(rig):
+def test_inputs_in_another_cdr_encoding_give_the_same_estimates(harness):
     """The raw subscriptions read plain CDR themselves and hand anything else to rclpy."""
-    r = rig()
+    r = harness()
     messages = bag_messages(BAG, until=1.0)
     imu = next(msg for topic, msg in messages if topic == records.TOPIC_IMU)
     with pytest.raises(records.NotCdr):

@@ -52,6 +52,8 @@ from rclpy.serialization import serialize_message
 from robustness_helpers import all_finite, bag_messages, pipeline, truth, X_TARGET
 from std_srvs.srv import Trigger
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 BAG = 'pitch_up_60'
 BAG_LENGTH_S = 15.0                # stamps of the loop k are shifted by k x this
 BURST_S = 0.25

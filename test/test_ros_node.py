@@ -12,7 +12,6 @@ import math
 import signal
 import subprocess
 import sys
-import time
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
@@ -23,20 +22,16 @@ from aerostate_ros.estimation import (
     resolve_config,
 )
 from aerostate_ros.model import load_model
-from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+from aerostate_ros.ros.estimator_node import EstimatorNode
+from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-TIMEOUT_S = 10.0
+pytestmark = pytest.mark.ros
 
 
 def stream(t0, seconds, frame=records.FRAME_FRD):
@@ -54,94 +49,6 @@ def stream(t0, seconds, frame=records.FRAME_FRD):
                                 np.array([0.5, 0.1, -9.81 * (1.0 + 2.0 * (alpha - 0.1))]))
         out.append((records.TOPIC_IMU, records.imu_to_msg(imu, frame)))
     return out
-
-
-class Harness:
-    """An EstimatorNode and a test node sharing one context and executor."""
-
-    def __init__(self, context, parameters=(), namespace=None, name='aerostate_test'):
-        self.context = context
-        self.executor = make_executor(context)
-        self.estimates = []
-        self.node = EstimatorNode(context=context, namespace=namespace,
-                                  parameter_overrides=list(parameters),
-                                  on_estimate=self.estimates.append)
-        self.tester = rclpy.create_node(name, context=context, namespace=namespace)
-        self.pubs = {
-            records.TOPIC_AIR_DATA: self.tester.create_publisher(
-                TwistWithCovarianceStamped, records.TOPIC_AIR_DATA, qos_profile_sensor_data),
-            records.TOPIC_IMU: self.tester.create_publisher(
-                Imu, records.TOPIC_IMU, qos_profile_sensor_data),
-        }
-        self.clock_pub = self.tester.create_publisher(
-            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.coefficients = []
-        self.flow_states = []
-        self.diagnostics = []
-        subs = [
-            self.tester.create_subscription(WrenchStamped, 'aero/coefficients',
-                                            self.coefficients.append, 100),
-            self.tester.create_subscription(JointState, 'aero/flow_state',
-                                            self.flow_states.append, 100),
-            self.tester.create_subscription(DiagnosticArray, '/diagnostics',
-                                            self.diagnostics.append, 10),
-        ]
-        for node in (self.node, self.tester):
-            self.executor.add_node(node)
-        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
-                        and all(s.get_publisher_count() > 0 for s in subs),
-                        'inputs and outputs matched')
-
-    def spin_until(self, done, what):
-        deadline = time.monotonic() + TIMEOUT_S
-        while not done():
-            assert time.monotonic() < deadline, f'timed out waiting for: {what}'
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def send(self, topic, msg):
-        """Publish one input and wait until the node has taken it."""
-        monitor = self.node.inputs[topic]
-        before = monitor.received
-        self.pubs[topic].publish(msg)
-        self.spin_until(lambda: monitor.received > before, f'{topic} delivered')
-
-    def send_all(self, messages):
-        for topic, msg in messages:
-            self.send(topic, msg)
-
-    def set_clock(self, t):
-        msg = Clock()
-        msg.clock = records.seconds_to_stamp(t)
-        self.clock_pub.publish(msg)
-        self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= int(round(t * 1e9)),
-                        f'/clock at {t} s')
-
-    def wait_for_diagnostics(self, after_stamp_s):
-        def latest_is_late_enough():
-            return self.diagnostics and records.stamp_to_seconds(
-                self.diagnostics[-1].header.stamp) >= after_stamp_s
-        self.spin_until(latest_is_late_enough, f'/diagnostics stamped at {after_stamp_s} s')
-        return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}
-
-    def close(self):
-        for node in (self.node, self.tester):
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-
-
-@pytest.fixture
-def harness(ros_context):
-    made = []
-
-    def make(*parameters, **kwargs):
-        h = Harness(ros_context, parameters, **kwargs)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
 
 
 def values(diagnostic_status):
@@ -318,14 +225,13 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
     assert records.coefficients_from_msg(last).values.tolist() == \
         frd.estimates[-1].coefficients.tolist()
 
+    flu.close()       # from here on /diagnostics comes from frd's node only
     count = len(frd.estimates)
     topic, msg = stream(0.4, 0.005)[-1]          # an IMU message
     msg.header.frame_id = 'imu_link'
     frd.send(topic, msg)
     assert len(frd.estimates) == count
-    frd.node.publish_diagnostics()
-    frd.spin_until(lambda: frd.diagnostics, '/diagnostics')
-    imu_status = {s.name: s for s in frd.diagnostics[-1].status}['aerostate_estimator: input imu']
+    imu_status = frd.statuses()['input imu']
     assert imu_status.level == DiagnosticStatus.WARN
     assert values(imu_status)['dropped_unknown_frame'] == '1'
     assert 'imu_link' in imu_status.message

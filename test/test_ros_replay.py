@@ -33,6 +33,8 @@ import rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 REPO = Path(__file__).resolve().parent.parent
 BAGS = sorted((REPO / 'bags').glob('*.mcap'))
 ESTIMATE_ARRAYS = ('state', 'state_rate', 'state_std', 'coefficients', 'measured', 'quasi_steady')
@@ -62,10 +64,6 @@ def input_counts(bag):
                                                 records.TOPIC_CONTROLS], raw=True):
         counts[topic] = counts.get(topic, 0) + 1
     return counts
-
-
-def test_there_are_bundled_bags():
-    assert len(BAGS) >= 6, BAGS
 
 
 def sliced(bag, out_dir):

@@ -27,6 +27,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.jsbsim
+
 DEG = math.pi / 180.0
 
 

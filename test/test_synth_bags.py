@@ -38,6 +38,8 @@ from rosbags.highlevel import AnyReader
 from scipy.optimize import curve_fit
 import yaml
 
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
+
 BAG_DIR = Path(__file__).resolve().parent.parent / 'bags'
 BAGS = sorted(BAG_DIR.glob('*.mcap'))
 MAX_TOTAL_BYTES = 30e6

@@ -16,8 +16,6 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.config import load_model
-from aerostate_ros.output_files import write_csv
 
 NAME = 'derivatives'
 HELP = 'linearized in-phase/out-of-phase derivatives (Eqs. 4, 8, 12) per angle and frequency'
@@ -55,6 +53,8 @@ def parse_list(text: str, flag: str) -> list[float]:
 
 
 def run(args) -> int:
+    from aerostate_ros.model.config import load_model
+    from aerostate_ros.output_files import write_csv
     model = load_model(args.config)
     angles = parse_list(args.alpha_deg, '--alpha-deg')
     frequencies = parse_list(args.reduced_frequency, '--reduced-frequency')

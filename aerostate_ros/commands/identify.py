@@ -16,23 +16,7 @@ from __future__ import annotations
 
 import sys
 
-from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.output_error import (
-    DEFAULT_FREE,
-    fit_output_error,
-    identification_block,
-    NUISANCE,
-    PARAMETERS,
-    parse_free,
-    read_maneuver,
-)
-from aerostate_ros.model.aircraft import Aircraft
-from aerostate_ros.model.config import build_model, read_yaml
-from aerostate_ros.output_files import atomic_path, check_not_input
-from aerostate_ros.sim.presets import resolve_config
-from tqdm import tqdm
-import yaml
 
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
@@ -44,13 +28,15 @@ def add_arguments(parser):
                         help='fitted configuration (written atomically)')
     parser.add_argument('--config', metavar='START.yaml',
                         help='start configuration (default: the one the first bag names)')
-    parser.add_argument('--free', default=','.join(DEFAULT_FREE), metavar='LIST',
-                        help='parameters to fit, comma-separated (default: %(default)s)')
+    parser.add_argument('--free', metavar='LIST',
+                        help='parameters to fit, comma-separated (default: all of them)')
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
 
 def _start_config(args):
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.sim.presets import resolve_config
     if args.config is not None:
         return args.config
     with BagReader(args.bags[0]) as reader:
@@ -61,6 +47,7 @@ def _start_config(args):
 
 
 def _plot(path, fit):
+    from aerostate_ros.output_files import atomic_path
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -85,7 +72,21 @@ def _plot(path, fit):
 
 
 def run(args) -> int:
-    free = parse_free(args.free)
+    from aerostate_ros.identification.output_error import (
+        DEFAULT_FREE,
+        fit_output_error,
+        identification_block,
+        NUISANCE,
+        PARAMETERS,
+        parse_free,
+        read_maneuver,
+    )
+    from aerostate_ros.model.aircraft import Aircraft
+    from aerostate_ros.model.config import build_model, read_yaml
+    from aerostate_ros.output_files import atomic_path, check_not_input
+    from tqdm import tqdm
+    import yaml
+    free = DEFAULT_FREE if args.free is None else parse_free(args.free)
     start_path = _start_config(args)
     check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)

@@ -16,14 +16,6 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.forced_oscillation import (
-    fit_forced_oscillation,
-    fit_to_mapping,
-    ForcedOscillationTable,
-)
-from aerostate_ros.model.config import read_yaml
-from aerostate_ros.output_files import atomic_path
-import yaml
 
 NAME = 'identify-fo'
 HELP = 'fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)'
@@ -58,6 +50,7 @@ def _attached(text: str):
 
 
 def _roll_time_scale(config_path) -> float:
+    from aerostate_ros.model.config import read_yaml
     if config_path is None:
         raise AerostateError('--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)')
     data = read_yaml(config_path)
@@ -70,6 +63,13 @@ def _roll_time_scale(config_path) -> float:
 
 
 def run(args) -> int:
+    from aerostate_ros.identification.forced_oscillation import (
+        fit_forced_oscillation,
+        fit_to_mapping,
+        ForcedOscillationTable,
+    )
+    from aerostate_ros.output_files import atomic_path
+    import yaml
     attached = _attached(args.attached)
     table = ForcedOscillationTable.read_csv(args.table)
     roll = args.coefficient == ROLL_COEFFICIENT

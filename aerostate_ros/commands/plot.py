@@ -18,22 +18,20 @@ from __future__ import annotations
 
 import math
 
-from aerostate_ros import records
-from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import Inputs
-from aerostate_ros.model.config import build_model
-from aerostate_ros.output_files import atomic_path
-from aerostate_ros.sim.tunnel import lift_coefficient
-import numpy as np
-import yaml
 
 NAME = 'plot'
 HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
 
-TRUTH_TOPICS = {name: records.TOPIC_TYPES[name] for name in (
-    records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
-    records.TOPIC_TRUTH_COEFFICIENTS)}
+
+def _truth_topics() -> dict:
+    """Return the truth topics the plot reads, with their types."""
+    from aerostate_ros import records
+    return {name: records.TOPIC_TYPES[name] for name in (
+        records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
+        records.TOPIC_TRUTH_COEFFICIENTS)}
+
+
 # Below this β range the lateral panel is left out.
 LATERAL_PANEL_MIN_BETA = math.radians(1.0)
 
@@ -46,10 +44,12 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from aerostate_ros import records
+    from aerostate_ros.bag import BagReader
     if not args.out.lower().endswith('.png'):
         raise AerostateError(f'--out: must name a .png file, got {args.out}')
     reader = BagReader(args.bag, salvage=args.salvage)
-    expected = dict(TRUTH_TOPICS)
+    expected = _truth_topics()
     if records.TOPIC_AIR_DATA in reader.topics():       # optional, but of the contract's type
         expected[records.TOPIC_AIR_DATA] = records.TOPIC_TYPES[records.TOPIC_AIR_DATA]
     reader.require(expected)
@@ -63,11 +63,13 @@ def run(args) -> int:
     return 0
 
 
-def _read(reader: BagReader) -> dict:
+def _read(reader) -> dict:
+    from aerostate_ros import records
+    import numpy as np
     columns = {'truth_t': [], 'velocity': [], 'flow_t': [], 'flow': [], 'coeff_t': [],
                'coefficients': [], 'vane_t': [], 'vane': []}
     names = None
-    for topic, _, msg in reader.messages(list(TRUTH_TOPICS) + [records.TOPIC_AIR_DATA]):
+    for topic, _, msg in reader.messages(list(_truth_topics()) + [records.TOPIC_AIR_DATA]):
         if topic == records.TOPIC_TRUTH_AIR_DATA:
             record = records.air_data_from_msg(msg)
             columns['truth_t'].append(record.t)
@@ -109,6 +111,8 @@ def _read(reader: BagReader) -> dict:
 
 def _model(metadata: dict, source: str):
     """The model of the configuration in the metadata, or None when the bag has none."""
+    from aerostate_ros.model.config import build_model
+    import yaml
     text = metadata.get('config_yaml')
     if text is None:
         return None
@@ -122,6 +126,10 @@ def _model(metadata: dict, source: str):
 
 
 def _draw(args, data, model, metadata, damage=None):
+    from aerostate_ros.model.base import Inputs
+    from aerostate_ros.output_files import atomic_path
+    from aerostate_ros.sim.tunnel import lift_coefficient
+    import numpy as np
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -30,9 +30,6 @@ from __future__ import annotations
 import sys
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.replay import report
-from aerostate_ros.replay.direct import load_settings, run_direct
-from tqdm import tqdm
 
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
@@ -69,11 +66,13 @@ def _check_outputs(args) -> None:
 
 
 def _progress(bag):
+    from tqdm import tqdm
     return lambda records: tqdm(records, desc=f'{bag}: estimate', unit='msg', file=sys.stderr,
                                 mininterval=0.5)
 
 
 def run(args) -> int:
+    from aerostate_ros.replay.direct import load_settings, run_direct
     _check_outputs(args)
     settings = load_settings(args.config)
     if args.direct:
@@ -90,6 +89,7 @@ def run(args) -> int:
 
 def finish(result, args) -> int:
     """Outputs shared by every replay mode: CSV, plot, summary table."""
+    from aerostate_ros.replay import report
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)

@@ -16,19 +16,6 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.base import Inputs
-from aerostate_ros.model.config import load_model
-from aerostate_ros.model.delta_wing import DeltaWingRoll
-from aerostate_ros.model.motions import (
-    alpha_rate,
-    angular_frequency,
-    harmonic_pitch,
-    harmonic_roll,
-    harmonic_signal,
-    pitch_ramp,
-)
-from aerostate_ros.output_files import atomic_path, write_csv
-import numpy as np
 
 NAME = 'simulate'
 HELP = 'simulate a model through a harmonic, ramp or roll motion; write CSV and plot'
@@ -95,6 +82,9 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from aerostate_ros.model.config import load_model
+    from aerostate_ros.output_files import write_csv
+    import numpy as np
     model = load_model(args.config)
     _check_flags(args)
     airspeed = _airspeed(args, model)
@@ -165,6 +155,7 @@ def _require(args, *dests):
 
 def _harmonic_setup(args, model, airspeed, length_m):
     """(cycles, mean angle, amplitude, ω, sample interval) of a harmonic motion."""
+    from aerostate_ros.model.motions import angular_frequency
     _require(args, 'alpha0_deg', 'amplitude_deg', 'reduced_frequency')
     cycles = args.cycles if args.cycles is not None else HARMONIC_DEFAULTS['cycles']
     omega = angular_frequency(args.reduced_frequency, airspeed, length_m)
@@ -174,6 +165,7 @@ def _harmonic_setup(args, model, airspeed, length_m):
 
 
 def _harmonic_pitch(args, model, airspeed):
+    from aerostate_ros.model.motions import harmonic_pitch
     cycles, alpha0, amplitude, omega, interval = _harmonic_setup(
         args, model, airspeed, model.reference_length_m)
     _check_alpha(model, '--alpha0-deg/--amplitude-deg',
@@ -183,6 +175,8 @@ def _harmonic_pitch(args, model, airspeed):
 
 def _harmonic_roll(args, model, airspeed):
     """The rolling-sting motion and its roll angle φ(t)."""
+    from aerostate_ros.model.delta_wing import DeltaWingRoll
+    from aerostate_ros.model.motions import harmonic_roll, harmonic_signal
     if not isinstance(model, DeltaWingRoll):
         raise AerostateError('--motion roll-harmonic: needs a delta-wing configuration '
                              'with a roll block')
@@ -195,6 +189,9 @@ def _harmonic_roll(args, model, airspeed):
 
 
 def _ramp(args, model, airspeed):
+    from aerostate_ros.model.base import Inputs
+    from aerostate_ros.model.motions import alpha_rate, pitch_ramp
+    import numpy as np
     start = RAMP_DEFAULTS['alpha_start_deg'] if args.alpha_start_deg is None else args.alpha_start_deg
     end = RAMP_DEFAULTS['alpha_end_deg'] if args.alpha_end_deg is None else args.alpha_end_deg
     _check_alpha(model, '--alpha-start-deg/--alpha-end-deg', start, end)
@@ -212,6 +209,9 @@ def _ramp(args, model, airspeed):
 
 
 def _plot(args, model, columns, states, outputs, airspeed):
+    from aerostate_ros.model.base import Inputs
+    from aerostate_ros.output_files import atomic_path
+    import numpy as np
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

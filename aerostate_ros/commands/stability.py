@@ -12,15 +12,6 @@ the load factor (lift/weight) the trim implies at that airspeed.
 import csv
 import math
 
-from aerostate_ros.commands.derivatives import parse_list
-from aerostate_ros.model import load_model
-from aerostate_ros.model.stability import (
-    format_stability_table,
-    SEA_LEVEL_DENSITY,
-    STABILITY_COLUMNS,
-    stability_table,
-)
-from aerostate_ros.output_files import atomic_path
 
 NAME = 'stability'
 HELP = 'short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)'
@@ -32,18 +23,28 @@ def add_arguments(parser):
                         help='trim angles of attack, deg, comma-separated (e.g. 5,10,20,30)')
     parser.add_argument('--airspeed', type=float, default=100.0, metavar='V',
                         help='true airspeed, m/s (default 100)')
-    parser.add_argument('--air-density', type=float, default=SEA_LEVEL_DENSITY, metavar='RHO',
-                        help=f'air density, kg/m^3 (default {SEA_LEVEL_DENSITY}, ISA sea level)')
+    parser.add_argument('--air-density', type=float, metavar='RHO',
+                        help='air density, kg/m^3 (default: ISA sea level)')
     parser.add_argument('--csv', metavar='OUT',
                         help='also write the table to this CSV file (written atomically)')
 
 
 def run(args) -> int:
+    from aerostate_ros.commands.derivatives import parse_list
+    from aerostate_ros.model import load_model
+    from aerostate_ros.model.stability import (
+        format_stability_table,
+        SEA_LEVEL_DENSITY,
+        STABILITY_COLUMNS,
+        stability_table,
+    )
+    from aerostate_ros.output_files import atomic_path
+    density = SEA_LEVEL_DENSITY if args.air_density is None else args.air_density
     alphas = [math.radians(a) for a in parse_list(args.alpha_deg, '--alpha-deg')]
     model = load_model(args.config)
-    rows = stability_table(model, alphas, args.airspeed, args.air_density)
+    rows = stability_table(model, alphas, args.airspeed, density)
     print(f'{model.name}: short period at V = {args.airspeed:g} m/s, '
-          f'rho = {args.air_density:g} kg/m^3; flow_state = (alpha, q, x), '
+          f'rho = {density:g} kg/m^3; flow_state = (alpha, q, x), '
           f'quasi_steady = (alpha, q) with x = x0(alpha)')
     print(format_stability_table(rows))
     if args.csv:

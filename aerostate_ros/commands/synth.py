@@ -18,10 +18,7 @@ import math
 import os
 import sys
 
-from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
-from tqdm import tqdm
 
 NAME = 'synth'
 HELP = 'synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)'
@@ -42,6 +39,9 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from aerostate_ros.bag import BagWriter
+    from aerostate_ros.sim.presets import get_preset, synthesize
+    from tqdm import tqdm
     if args.list:
         if args.preset is not None or args.out is not None:
             raise AerostateError('--list: takes no preset and no --out')
@@ -79,6 +79,7 @@ def run(args) -> int:
 
 
 def _print_list():
+    from aerostate_ros.sim.presets import PRESETS
     rows = [(p.name, p.kind, f'{p.default_duration_s:g} s', p.description)
             for p in PRESETS.values()]
     widths = [max(len(row[i]) for row in rows + [('preset', 'kind', 'duration', '')])

@@ -17,11 +17,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 import math
-import os
 from pathlib import Path
 
+from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.config import read_yaml
 
 NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
@@ -364,34 +363,6 @@ def _check(f, value):
 
 def _unit(meta) -> str:
     return f" {meta['unit']}" if meta['unit'] else ''
-
-
-# -- the package's config directory -------------------------------------------------
-
-def config_directories() -> list:
-    """Where the package's ``config/`` files are: the source tree, then the install share."""
-    package_dir = Path(__file__).resolve().parent.parent
-    candidates = [package_dir.parent / 'config']
-    # colcon/pip install: <prefix>/lib/pythonX.Y/site-packages/aerostate_ros
-    candidates += [prefix / 'share' / 'aerostate_ros' / 'config'
-                   for prefix in package_dir.parents]
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / 'share' / 'aerostate_ros' / 'config')
-    return [c for c in candidates if c.is_dir()]
-
-
-def resolve_config(name) -> Path:
-    """A configuration file: an existing path as given, else a file of the package's config/."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    if not path.is_absolute():
-        for directory in config_directories():
-            if (directory / path).is_file():
-                return directory / path
-    raise AerostateError(f'{name}: configuration file not found (looked in '
-                         f"{', '.join(map(str, config_directories())) or 'no config directory'})")
 
 
 def _is_packaged(path) -> bool:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from aerostate_ros.config_files import read_yaml
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, Geometry, MassProperties
 from aerostate_ros.model.airfoil import Airfoil, separation_from_static_lift
@@ -22,7 +23,6 @@ from aerostate_ros.model.flow_state import (
     TabulatedSeparation,
 )
 import numpy as np
-import yaml
 
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
 
@@ -128,23 +128,6 @@ class _Reader:
     def finish(self):
         if self.problems:
             raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
-
-
-def read_yaml(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise AerostateError(f'{path}: configuration file not found')
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AerostateError(f'{path}: cannot read: {exc}') from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark else ''
-        raise AerostateError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise AerostateError(f'{path}: expected a mapping at the top level')
-    return data
 
 
 def load_model(path):

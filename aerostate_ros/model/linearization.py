@@ -29,7 +29,7 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.motions import angular_frequency, harmonic_pitch, harmonic_roll
 import numpy as np
 
-# 0.25°, the test amplitude: the fundamental's nonlinear part stays below
+# 0.25°: the fundamental's nonlinear part stays below
 # 1% of the largest derivative for the shipped configurations (k ≤ 0.4 for the airfoil).
 DEFAULT_AMPLITUDE = math.radians(0.25)
 # The transient decays as exp(−t/τ1); it is discarded until it is below this

@@ -31,7 +31,7 @@ import numpy as np
 
 DYNAMIC_ALPHA_RATE = math.radians(10.0)
 REPORTED_COEFFICIENTS = ('C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
-# Issue 4 targets, printed beside the figures.
+# The accuracy targets, printed beside the figures (doc/benchmarks.md).
 TARGET_X_RMSE = 0.05
 TARGET_X_RMSE_PITCH_UP = 0.03
 TARGET_RATIO = 3.0
@@ -184,7 +184,7 @@ def _counts(counts: dict, total=None) -> str:
 
 
 def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> str:
-    """A plain-text table of :func:`summary`, with the issue's targets beside the figures."""
+    """Return a plain-text table of :func:`summary`, with the targets beside the figures."""
     x_target = TARGET_X_RMSE_PITCH_UP if pitch_up else TARGET_X_RMSE
     rows = [('salvaged: read up to the damage', figures['damage'], '')] if figures.get(
         'damage') else []

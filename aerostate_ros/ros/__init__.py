@@ -13,12 +13,22 @@ Everything else in the package is ROS-free; message conversion is in
 :mod:`aerostate_ros.records`.
 """
 
+import sys
+
 
 def estimator_main(args=None) -> int:
-    """The ``estimator`` executable: :func:`aerostate_ros.ros.estimator_node.main`, imported
-    here, so that a Ctrl-C while rclpy, numpy and scipy load (about a second) ends it as
-    quietly as a Ctrl-C while the node runs: exit status 0, no traceback."""
+    """
+    Run the ``estimator`` executable: :func:`aerostate_ros.ros.estimator_node.main`.
+
+    ``--help`` is answered from the parameters' metadata before the node's
+    modules load; they are imported here, so that a Ctrl-C while rclpy,
+    numpy and scipy load ends it as quietly as a Ctrl-C while the node runs:
+    exit status 0, no traceback.
+    """
     try:
+        from aerostate_ros.ros import parameters
+        # --help answers before the node's modules (the filter, scipy) load.
+        parameters.parse_command_line(sys.argv if args is None else args)
         from aerostate_ros.ros.estimator_node import main
         return main(args)
     except KeyboardInterrupt:

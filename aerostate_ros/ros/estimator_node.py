@@ -35,6 +35,7 @@ import sys
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
@@ -47,11 +48,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_srvs.srv import Trigger
-
-NODE_NAME = 'aerostate_estimator'
 
 TOPIC_COEFFICIENTS = 'aero/coefficients'
 TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
@@ -73,12 +71,6 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
-USAGE = (
-    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
-    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
-    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
-    'service ~/reset. ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
 
 
 def measured_for_publication(estimate) -> np.ndarray:
@@ -293,8 +285,7 @@ class EstimatorNode(Node):
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
     argv = sys.argv if args is None else args
-    parser = parameters.argument_parser('estimator', USAGE)
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and nothing else, outside --ros-args
+    parameters.parse_command_line(argv)     # --help, and nothing else, outside --ros-args
     try:
         rclpy.init(args=argv)
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError

@@ -19,11 +19,18 @@ import textwrap
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC
+from aerostate_ros.estimation.settings import NODE_NAME
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
+from rclpy.utilities import remove_ros_args
 
 SETTINGS_KEYS = EstimatorSettings.keys()
+USAGE = (
+    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
+    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
+    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
+    'service ~/reset. ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
 
 
 _TYPE_NAMES = {
@@ -112,6 +119,7 @@ def declare_settings(node) -> EstimatorSettings:
 
 
 def timeout_s(settings: EstimatorSettings, topic: str) -> float:
+    from aerostate_ros.estimation.validation import INPUT_OF_TOPIC  # not for --help: numpy
     return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
 
 
@@ -142,3 +150,13 @@ def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def parse_command_line(argv) -> None:
+    """
+    Parse the ``estimator`` executable's arguments outside ``--ros-args``.
+
+    Only ``--help`` is accepted there: it prints the usage and every
+    parameter and exits (status 0); anything else exits with status 2.
+    """
+    argument_parser('estimator', USAGE).parse_args(remove_ros_args(argv)[1:])

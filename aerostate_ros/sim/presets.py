@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from aerostate_ros import __version__
+from aerostate_ros.config_files import display_path, resolve_config
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim import tunnel
@@ -35,34 +36,6 @@ from aerostate_ros.sim.truth import TruthHistory
 import yaml
 
 KINDS = ('flight', 'tunnel')
-
-
-def config_directory() -> Path:
-    """The configuration files: ``config/`` of a source tree, else share/aerostate_ros/config."""
-    source = Path(__file__).resolve().parents[2] / 'config'
-    if source.is_dir():
-        return source
-    from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory('aerostate_ros')) / 'config'
-
-
-def resolve_config(path) -> Path:
-    """``path`` if it is a file, else the file of that name in :func:`config_directory`."""
-    given = Path(path)
-    if given.is_file():
-        return given
-    bundled = config_directory() / given
-    if not given.is_absolute() and bundled.is_file():
-        return bundled
-    raise AerostateError(f'{path}: configuration file not found')
-
-
-def _display_path(path: Path) -> str:
-    """The path relative to the config directory when it is a bundled file."""
-    try:
-        return str(path.resolve().relative_to(config_directory().resolve()))
-    except ValueError:
-        return str(path)
 
 
 @dataclass(frozen=True)
@@ -260,7 +233,7 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         'description': preset.description,
         'seed': str(seed),
         'duration_s': repr(duration),
-        'config': _display_path(path),
+        'config': display_path(path),
         'config_sha256': hashlib.sha256(text).hexdigest(),
         'config_yaml': text.decode('utf-8'),
         'package_version': __version__,
@@ -284,5 +257,5 @@ def _parameters_yaml(parameters) -> str:
     return yaml.safe_dump(values, sort_keys=False)
 
 
-__all__ = ['KINDS', 'PRESETS', 'Preset', 'Synthesis', 'config_directory', 'get_preset',
-           'resolve_config', 'synthesize']
+__all__ = ['KINDS', 'PRESETS', 'Preset', 'Synthesis', 'get_preset', 'resolve_config',
+           'synthesize']
