@@ -95,7 +95,7 @@ def node_replay(runner) -> float:
                                          smooth=False, progress=False)
             speeds.append(result.duration_s / result.elapsed_s)
             _, _, core_cpu = _core_time(bag)
-            cpu = result.extra['cpu_s']
+            cpu = result.node.cpu_s
             print(f'  node_replay {bag.stem}: {speeds[-1]:.1f}x real time '
                   f'({result.duration_s:.0f} s of bag in {result.elapsed_s:.2f} s; CPU '
                   f'{cpu:.2f} s, {result.duration_s / cpu:.1f}x per CPU second; the estimator '

@@ -292,7 +292,7 @@ class NodeHarness:
 
 @pytest.fixture
 def harness(ros_context):
-    """Make :class:`NodeHarness` es on a fresh context: ``harness(*parameters, **options)``."""
+    """Give a maker of :class:`NodeHarness` objects on a fresh context; closes them after."""
     made = []
 
     def make(*parameters, **kwargs):

@@ -1,4 +1,5 @@
-"""Start-up: ``--help`` of every entry point loads none of the heavy libraries.
+"""
+Start-up: ``--help`` of every entry point loads none of the heavy libraries.
 
 Each case runs in a fresh interpreter and reports which of the libraries
 were imported (``sys.modules``) after the help was printed.

@@ -1,4 +1,5 @@
-"""The package's import graph: no cycle, no upward import, nothing from benchmarks/.
+"""
+The package's import graph: no cycle, no upward import, nothing from benchmarks/.
 
 The graph is read from the source (every ``import`` and ``from ... import``,
 also inside functions, and ``importlib.import_module`` of a literal name), so

@@ -118,6 +118,7 @@ def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path
             assert [g[i] for i in keep] == [w[i] for i in keep]
 
 
+@pytest.mark.ros
 def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, capsys):
     out_bag = tmp_path / 'node.mcap'
     status, out, _ = aerostate(capsys, 'replay', bad_bags / 'corrupt.mcap', '--csv',
@@ -223,6 +224,8 @@ def test_ctrl_c_while_a_bag_is_read_is_an_interruption_not_a_bad_message():
     assert proc.stdout.strip() == 'interrupted', proc.stdout + proc.stderr
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
     """Ctrl-C while the node's output bag is being written (real time: 15 s of bag)."""
     out_bag, csv_path = tmp_path / 'o.mcap', tmp_path / 'o.csv'
@@ -240,6 +243,8 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
     assert not list(tmp_path.iterdir())          # neither o.mcap, o.csv nor their partials
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.parametrize('delay_s', [0.2, 0.5, 0.8])
 def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
     """Ctrl-C while the command's modules (numpy, scipy, rclpy, ...) load: one line and

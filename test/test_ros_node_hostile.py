@@ -46,6 +46,8 @@ from robustness_helpers import (
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 BAG = 'pitch_up_60'
 OUTPUTS = {'aero/coefficients': WrenchStamped, 'aero/coefficients_measured': WrenchStamped,
            'aero/flow_state': JointState, '/diagnostics': DiagnosticArray}

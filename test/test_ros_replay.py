@@ -93,8 +93,8 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
 
     # nothing lost between player, node and recorder
-    assert node.extra['messages_in'] == input_counts(bag)
-    assert all(v == 0 for d in node.extra['dropped'].values() for v in d.values())
+    assert node.node.messages_in == input_counts(bag)
+    assert all(v == 0 for d in node.node.dropped.values() for v in d.values())
     n = len(direct.estimates)
     assert n > 500 and len(node.estimates) == n
     assert node.health == direct.health

@@ -11,10 +11,8 @@ Pipeline, per record, in stamp order (each input is used at its own stamp):
   q̄ = ½ρV̂² then uses the tracker's smooth airspeed V̂. Without this topic
   ρ is ``density_kgpm3``.
 * ``Controls`` (50 Hz): extrapolated linearly from the last two samples (at
-  most one interval ahead). Holding them instead lags the surfaces by half
-  an interval, 10 ms, and with the elevator power of the model
-  (C_mδe = −0.9, C_Zδe = −0.6) that was the largest error of the pitch-ups:
-  x RMSE 0.009 with a hold, 0.003 with the extrapolation (bundled bags).
+  most one interval ahead; a hold would lag the surfaces by half an
+  interval).
 * ``ImuSample`` (200 Hz) drives the output: the tracker predicts to the
   stamp and gives (V, α, β) and, from the kinematic relation, (α̇, β̇); the
   gyro gives (p, q, r) and, through a causal Savitzky–Golay fit, ω̇; the
@@ -26,11 +24,9 @@ Pipeline, per record, in stamp order (each input is used at its own stamp):
   model's exact step from the previous IMU stamp. One :class:`Estimate`
   per IMU sample.
 
-Fused by default: C_Z (it carries x: ∂C_Z/∂x ≈ −1.6 at 40°) and C_l (the
-only measurement of C_l^vor). C_m can be fused too (``fused_coefficients``)
-but is not by default: ∂C_m/∂x is ten times smaller and its measurement
-carries the angular-acceleration noise, and on the bundled pitch-up bags
-fusing it made the x RMSE 2.4–6× worse.
+Fused by default: C_Z (it carries x) and C_l (the only measurement of
+C_l^vor); C_m can be fused too (``fused_coefficients``). Why these, and the
+reasons behind the other choices here: ``doc/design.md``.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
 with test ratio > 1 is rejected and counted. This holds for the fused
@@ -45,9 +41,8 @@ restarts with the bias's 1σ widened to the shift, for the air data the
 tracker's velocity is reset to the measurement and the flow-state filter
 restarted (its x and biases were estimated with the tracker's wrong α, β,
 V), for the density it is set to the sample. No coefficient shift is
-taken while the air data are being rejected: the coefficient innovations
-are then those of doubtful α, β, V, and a bias that took them up would
-hold x off for seconds after the air data are right again.
+taken while the air data are being rejected (the coefficient innovations
+are then those of doubtful α, β, V).
 
 Predict only (no coefficient update, counted by reason): stale air data
 (older than ``air_data_timeout_s`` at an IMU stamp), dynamic pressure below

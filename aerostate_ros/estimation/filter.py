@@ -22,15 +22,9 @@ the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ (filterpy 2.0, EKF.update), wh
 keeps P positive definite; the update symmetrises P against rounding, and
 :meth:`FlowStateFilter.divergence` checks it after every step all the same.
 States are kept inside the model's bounds (x ∈ [0, 1]) by projecting the
-mean after the update.
-filterpy's UnscentedKalmanFilter was tried in this place and is not used:
-on the bundled flight bags its x RMSE was the same within 2 % on the
-manoeuvres, 5× higher at x ≈ 1 (doublets), and it ran 2.5× slower.
-
-Speed: with 4 states and 2 measurements every numpy call costs more than
-its arithmetic, so the glue around filterpy works in Python floats and
-writes into fixed arrays (F, Q, H, R); filterpy's own predict and update,
-about 20 µs of a step, run as they are.
+mean after the update. The glue around filterpy works in Python floats and
+writes into fixed arrays (F, Q, H, R). Why an EKF and not filterpy's UKF:
+``doc/design.md``.
 """
 
 from __future__ import annotations

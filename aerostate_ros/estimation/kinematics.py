@@ -19,9 +19,8 @@ from dv/dt without any differencing:
     β̇ = (v̇·(u² + w²) − v·(u·u̇ + w·ẇ)) / (V²·√(u² + w²))
 
 Their noise is that of the gyro and accelerometer, their lag that of the
-gravity estimate, which moves only as fast as the attitude: on the bundled
-pitch-up bags the α̇ RMSE against truth is 0.09–0.15°/s, with |α̇| up to
-90°/s (α itself is left with the vane bias, ≈ 0.1°).
+gravity estimate, which moves only as fast as the attitude (α itself keeps
+the vane bias).
 
 The angular accelerations of the moment equations have no such relation
 (they are what the moments cause): :class:`AngularAccelerationFit` takes
@@ -289,18 +288,8 @@ class AngularAccelerationFit:
     quadratic, i.e. no lag at low frequency; the price is noise: the
     derivative's σ is ``noise_gain`` × the gyro's σ (≈ 28/s for N = 21,
     order 2, 200 Hz). Samples are taken as equally spaced at the window's
-    mean interval (IMU stamp jitter is ~4% of it).
-
-    The trade-off, measured as the RMSE of the measured C_m against truth
-    on the bundled ``pitch_up_90`` (roll_oscillation_35) bag, and the lag of
-    the measured C_m behind the truth:
-
-        N = 11, order 2: 0.0135 (0.0277), 0 ms     N = 21, order 1: 0.0276 (0.0029), 50 ms
-        N = 21, order 2: 0.0064 (0.0108), 0 ms     N = 41, order 2: 0.0121 (0.0042), 5–15 ms
-        N = 31, order 2: 0.0081 (0.0061), 5 ms
-
-    A linear fit (order 1) is quiet but lags half its window; the
-    configured N = 21, order 2 is the best where the flow is unsteady.
+    mean interval. A linear fit (order 1) is quiet but lags half its
+    window. The choice of the packaged window and order: ``doc/design.md``.
     """
 
     def __init__(self, window: int, order: int):

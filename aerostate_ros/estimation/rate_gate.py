@@ -21,11 +21,9 @@ other are a new level and the second is accepted (a step of the signal, or
 a reference that was itself the spike: after a gap the first sample is
 taken as it is), so a glitch of k samples costs at most k + 1. Rejected
 values that never agree with each other are taken after
-``rejection_timeout_s`` (a sensor that went noisy stays in use). On the bundled flight bags the largest
-changes between two samples are 4.2 rad/s², 86 m/s³ (the pitch-ups) and
-82°/s (the aileron doublet), well inside the packaged 5σ of 250 rad/s²,
-2,500 m/s³ and 300°/s; the wind-tunnel model's release
-(``tunnel_free_pitch``) reaches 235 rad/s².
+``rejection_timeout_s`` (a sensor that went noisy stays in use). How the
+packaged σ_d compare with the changes in recorded flights:
+``doc/design.md``.
 """
 
 from __future__ import annotations

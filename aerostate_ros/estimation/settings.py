@@ -24,7 +24,7 @@ from aerostate_ros.errors import AerostateError
 
 NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
-# filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
+# The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')

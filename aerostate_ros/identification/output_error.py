@@ -20,15 +20,9 @@ parameters.
 noise, differentiated, enters the model through x0(α − τ2·α̇) and the roll
 forcing β − τ3·β̇, and output error with noisy inputs is biased (errors in
 variables). α̇: a cubic fit over ``ANGLE_RATE_WINDOW_S`` = 0.2 s, twice the
-reduction's window (over 0.1 s: τ3 −4%, blend_a +6% in the calibration);
-the pitch-ups' α̇ is then distorted by < 0.001 rad/s RMS (a cubic over
-0.3 s, tried over 20 seeds, took a1's mean z from +0.50 to +0.33 but τ2's
-and blend_a's coverage down to 85% and 90%: not adopted). β̇: the local slope (a linear fit) over
-``BETA_RATE_WINDOW_S`` = 0.4 s. β changes slowly (the roll oscillation's
-β̇ is 0.055 rad/s RMS): on it the cubic fit over 0.2 s leaves 0.022 rad/s
-of noise, the slope over 0.4 s 0.0034 rad/s with 0.0007 rad/s distortion
-(against the truth of a synthesized bag); τ3 moved from −1.6% to +0.9% on
-the calibration's first seeds, as with the true β̇ (+1.2%).
+reduction's window. β̇: the local slope (a linear fit) over
+``BETA_RATE_WINDOW_S`` = 0.4 s, as β changes slowly. How the windows were
+chosen: ``doc/design.md``.
 
 Weights: first each channel's spread about the start, then the first fit's
 residual RMS over a moving ``VARIANCE_WINDOW_S`` (the dynamic-pressure noise

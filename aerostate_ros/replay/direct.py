@@ -67,6 +67,16 @@ class Truth:
 
 
 @dataclass
+class NodeTraffic:
+    """What went over ROS in a replay through the node."""
+
+    messages_in: dict                   # input topic -> messages the player published
+    messages_out: dict                  # output topic -> messages the recorder wrote
+    dropped: dict                       # input topic -> {reason: count} the node did not use
+    cpu_s: float                        # this process's CPU time over the replay
+
+
+@dataclass
 class ReplayResult:
     """What a replay produced; ``smoothed_*`` and ``truth`` are None when unavailable."""
 
@@ -82,7 +92,7 @@ class ReplayResult:
     smoothed_state: np.ndarray | None = None
     smoothed_std: np.ndarray | None = None
     dropped_by_reorder: int = 0
-    extra: dict = field(default_factory=dict)
+    node: NodeTraffic | None = None     # through the node only
     metadata: dict = field(default_factory=dict)    # the bag's 'aerostate' record (preset, ...)
     rejected: dict = field(default_factory=dict)    # input -> {reason: count}
     new_timelines: int = 0

@@ -23,9 +23,8 @@ output the node has published; only then the next message goes out. The node
 therefore sees the bag's messages in the bag's order, as
 ``aerostate replay --direct`` feeds them to the core, which is what makes
 both paths give the same estimates. (In one process ``publish()`` hands a
-message to the subscriptions before it returns, so sending a window of
-messages before spinning would save no work: measured, the same CPU time
-per message.) A message that does not arrive within
+message to the subscriptions before it returns, so a window of messages in
+flight would save no work.) A message that does not arrive within
 :data:`DELIVERY_TIMEOUT_S` is an error, never a silent drop. ``rate=None``
 runs as fast as this allows; ``rate=R`` also paces the messages at R× the
 bag's time.
@@ -47,7 +46,7 @@ from aerostate_ros import __version__, records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.replay.direct import read_bag, ReplayResult
+from aerostate_ros.replay.direct import NodeTraffic, read_bag, ReplayResult
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     INPUT_TOPICS,
@@ -188,12 +187,11 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     The node runs with ``settings`` as its parameters. ``rate``: None for as
     fast as the node keeps up, else the speed-up over the bag's time.
     ``smooth`` records the filter's inputs and smooths after the run, as
-    the direct replay does. Returns the :class:`ReplayResult` of the direct replay
-    (``elapsed_s`` is the wall time of the whole replay through ROS), with
-    ``extra``: messages published per input topic (``messages_in``), recorded
-    per output topic (``messages_out``) and dropped by the node
-    (``dropped``), and the CPU time of this process over the same span
-    (``cpu_s``: what the replay costs, whatever else the machine runs).
+    the direct replay does. Returns a :class:`ReplayResult` as the direct
+    replay does (``elapsed_s`` is the wall time of the whole replay through
+    ROS), with ``node`` the :class:`NodeTraffic`: messages published per
+    input topic, recorded per output topic, dropped by the node, and the CPU
+    time of this process over the same span.
     ``salvage`` replays a truncated or corrupt bag up to the damage; the
     result's ``damage`` and a metadata record ``aerostate_salvage`` in the
     output bag say what it was.
@@ -285,9 +283,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             dropped_by_reorder=node.reorder.dropped,
             rejected=node.pipeline.validator.counts(),
             new_timelines=node.pipeline.validator.new_timelines, damage=reader.damage,
-            extra={'messages_in': dict(player.sent), 'messages_out': dict(recorder.received),
-                   'cpu_s': cpu,
-                   'dropped': node.dropped_counts()},
+            node=NodeTraffic(messages_in=dict(player.sent),
+                             messages_out=dict(recorder.received),
+                             dropped=node.dropped_counts(), cpu_s=cpu),
             metadata=reader.metadata())
         if smooth and len(estimates) >= 2:
             _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
@@ -309,10 +307,10 @@ def run_command(args, settings: EstimatorSettings) -> ReplayResult:
         raise AerostateError(f'--out: must name a .mcap file, got {args.out}')
     result = replay_through_node(args.bag, args.out, settings, rate=args.rate,
                                  salvage=args.salvage)
-    dropped = {f'{topic} {reason}': n for topic, reasons in result.extra['dropped'].items()
+    dropped = {f'{topic} {reason}': n for topic, reasons in result.node.dropped.items()
                for reason, n in reasons.items() if n}
     print(f'through the node: {result.records} messages published and taken, '
-          f"{sum(result.extra['messages_out'].values())} outputs recorded to {args.out}; "
+          f"{sum(result.node.messages_out.values())} outputs recorded to {args.out}; "
           f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}"
           + (f'; salvaged: read up to the damage ({result.damage})' if result.damage else ''))
     return result
