@@ -13,14 +13,13 @@
   <maintainer email="maintainers@aerostate.invalid">aerostate_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- ROS 2 packages imported by the code (rclpy, the interface packages of the
-       topics and parameters, rosidl_parser for the CDR walk, ament_index_python
-       to find the installed config/). -->
+  <!-- ROS 2 packages the code imports (rclpy, the interface packages of the
+       topics and parameters, rosidl_parser for the CDR walk); std_msgs also for
+       the .msg text of std_msgs/Header in the bag schemas. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosidl_parser</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -47,7 +46,10 @@
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- jsbsim (PyPI "jsbsim") has no rosdep key; it is only needed by the
        JSBSim-driven simulation and is installed from requirements.txt.
-       Install it with `pip install jsbsim` on a system built with rosdep. -->
+       Install it with `pip install jsbsim` on a system built with rosdep.
+       dask and distributed (the replay campaigns over several bags) have no
+       rosdep key either: `pip install dask distributed` (Ubuntu: python3-dask,
+       python3-distributed). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

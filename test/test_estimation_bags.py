@@ -24,6 +24,8 @@ from aerostate_ros.replay.direct import (
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow
+
 FLIGHT_BAGS = ('pitch_up_60', 'pitch_up_90', 'stall_approach_35', 'roll_oscillation_35',
                'elevator_doublet', 'aileron_doublet')
 PITCH_UP = ('pitch_up_60', 'pitch_up_90')

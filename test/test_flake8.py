@@ -25,6 +25,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent
 @pytest.mark.flake8
 @pytest.mark.linter
 @pytest.mark.lint
+@pytest.mark.slow
 def test_flake8(monkeypatch):
     # The generated test checks the working directory; colcon and make run it from the
     # package directory, a bare pytest may not.

@@ -9,7 +9,8 @@ REPO = Path(__file__).resolve().parent.parent
 
 # Top-level module -> the rosdep key (ROS package or ros/rosdistro rosdep/python.yaml key)
 # that installs it. mcap and zstandard have no key of their own: mcap-ros2-support's pip
-# package pulls in mcap, which pulls in zstandard. jsbsim has no key (package.xml says so).
+# package pulls in mcap, which pulls in zstandard. jsbsim, dask and distributed have no key
+# (package.xml says so).
 ROSDEP_KEY = {
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
@@ -24,6 +25,8 @@ ROSDEP_KEY = {
     'hypothesis': 'python3-hypothesis',
     'pytest': 'python3-pytest',
     'jsbsim': None,
+    'dask': None,
+    'distributed': None,
 }
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'rosidl_parser',
                 'ament_index_python', 'sensor_msgs', 'geometry_msgs', 'std_msgs', 'std_srvs',

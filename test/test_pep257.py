@@ -25,6 +25,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent
 @pytest.mark.linter
 @pytest.mark.pep257
 @pytest.mark.lint
+@pytest.mark.slow
 def test_pep257(monkeypatch):
     # The generated test checks the working directory; see test_flake8.py.
     monkeypatch.chdir(PACKAGE_DIR)

@@ -43,10 +43,7 @@ from pathlib import Path
 import sys
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.replay import report
 from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
-from aerostate_ros.replay.direct import load_settings, run_direct
-from tqdm import tqdm
 
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
@@ -92,11 +89,13 @@ def _check_outputs(args) -> None:
 
 
 def _progress(bag):
+    from tqdm import tqdm
     return lambda records: tqdm(records, desc=f'{bag}: estimate', unit='msg', file=sys.stderr,
                                 mininterval=0.5)
 
 
 def run(args) -> int:
+    from aerostate_ros.replay.direct import load_settings, run_direct
     _check_outputs(args)
     bags = expand_bags(args.bag)
     if len(args.bag) > 1 or is_pattern_or_folder(args.bag[0]):
@@ -122,6 +121,8 @@ def run_campaign(args, bags) -> int:
     """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
     from aerostate_ros.replay.campaign import (
         Engine, plot_campaign, replay_figures, write_campaign_csv)
+    from aerostate_ros.replay.direct import load_settings
+    from tqdm import tqdm
     if not args.direct or args.out is not None or args.rate is not None:
         raise AerostateError('a campaign runs the estimator core on each bag: give --direct '
                              '(and no --out or --rate)')
@@ -160,6 +161,7 @@ def run_campaign(args, bags) -> int:
 
 def finish(result, args) -> int:
     """Write the outputs shared by every replay mode: CSV, plot, summary table."""
+    from aerostate_ros.replay import report
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)

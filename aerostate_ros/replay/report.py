@@ -32,7 +32,7 @@ import numpy as np
 
 DYNAMIC_ALPHA_RATE = math.radians(10.0)
 REPORTED_COEFFICIENTS = ('C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
-# Issue 4 targets, printed beside the figures.
+# The accuracy targets, printed beside the figures (doc/benchmarks.md).
 TARGET_X_RMSE = 0.05
 TARGET_X_RMSE_PITCH_UP = 0.03
 TARGET_RATIO = 3.0
