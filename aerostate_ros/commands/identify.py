@@ -1,15 +1,23 @@
 """Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
 
-Reads the sensor topics of each bag (air_data, air_data/dynamic_pressure,
-imu, control_surfaces; truth topics are ignored), reduces them to measured
-C_Z, C_m and C_l with the configuration's mass and geometry, drives the
-model (Goman & Khrabrov 1994, Eqs. 3, 9–14) along the measured motion and
-fits the --free parameters (default tau1, tau2, a1, alpha_star, blend_a,
-K_beta, tau3) plus, per bag, the vane biases of alpha and beta and the
-accelerometer's z bias by least squares. Writes the start configuration
-with the fitted values, loadable as it is; an `identification:` block
-(ignored by the loader) holds the start values, estimates, standard errors,
-correlations, sensor biases, warnings and the bags.
+Reads the sensor topics of each bag (IMU, air data, control surfaces and,
+when the bag has them, dynamic pressure or static pressure and
+temperature; truth topics are ignored), reduces them to measured C_Z, C_m
+and C_l with the configuration's mass and geometry, drives the model
+(Goman & Khrabrov 1994, Eqs. 3, 9–14) along the measured motion and fits
+the --free parameters (default tau1, tau2, a1, alpha_star, blend_a,
+K_beta, tau3, those that move a --fit coefficient) plus, per bag, the vane
+biases of alpha and beta and the accelerometer's z bias by least squares,
+on the coefficients of --fit (default C_Z,C_m,C_l). The instruments
+(topics, IMU frame, rotation and lever arm, air-data head position, joint
+names, density) are those of the estimator parameter file --params-file
+(default: the packaged one); no bag metadata is needed. Rates are measured
+from the stamps; a note says when a smoothing window is widened for a low
+rate or the fit runs at a rate below the data's. Writes the start
+configuration with the fitted values, loadable as it is; an
+`identification:` block (ignored by the loader) holds the start values,
+estimates, standard errors, correlations, sensor biases, warnings and the
+bags with their rates and notes.
 """
 
 from __future__ import annotations
@@ -18,14 +26,17 @@ import sys
 
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.identification.maneuver import Instruments, read_maneuver
 from aerostate_ros.identification.output_error import (
-    DEFAULT_FREE,
+    check_free,
+    default_free,
+    FITTED_COEFFICIENTS,
     fit_output_error,
     identification_block,
     NUISANCE,
     PARAMETERS,
+    parse_fit,
     parse_free,
-    read_maneuver,
 )
 from aerostate_ros.model.aircraft import Aircraft
 from aerostate_ros.model.config import build_model, read_yaml
@@ -44,8 +55,14 @@ def add_arguments(parser):
                         help='fitted configuration (written atomically)')
     parser.add_argument('--config', metavar='START.yaml',
                         help='start configuration (default: the one the first bag names)')
-    parser.add_argument('--free', default=','.join(DEFAULT_FREE), metavar='LIST',
-                        help='parameters to fit, comma-separated (default: %(default)s)')
+    parser.add_argument('--free', metavar='LIST',
+                        help='parameters to fit, comma-separated (default: those of '
+                             f"{','.join(PARAMETERS)} that move a --fit coefficient)")
+    parser.add_argument('--fit', default=','.join(FITTED_COEFFICIENTS), metavar='LIST',
+                        help='coefficients in the cost, comma-separated (default: %(default)s)')
+    parser.add_argument('--params-file', metavar='ESTIMATOR.yaml',
+                        help='estimator parameter file describing the instruments (default: '
+                             'the packaged config/estimator.yaml)')
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
@@ -58,6 +75,15 @@ def _start_config(args):
     if named is None:
         raise AerostateError(f'{args.bags[0]}: names no configuration; give --config')
     return str(resolve_config(named))
+
+
+def _instruments(args) -> Instruments:
+    from aerostate_ros.estimation.settings import EstimatorSettings
+    if args.params_file is None:
+        return Instruments.from_settings(EstimatorSettings.default(),
+                                         source='the packaged parameter file')
+    return Instruments.from_settings(EstimatorSettings.from_yaml(args.params_file),
+                                     source=args.params_file)
 
 
 def _plot(path, fit):
@@ -74,7 +100,7 @@ def _plot(path, fit):
             ax.plot(t, maneuver.measured[:, c], color='0.6', lw=0.8, label='measured')
             ax.plot(t, fit.start_prediction[b][:, c], '--', lw=1.0, label='start')
             ax.plot(t, fit.fitted_prediction[b][:, c], lw=1.0, label='fitted')
-            ax.set_ylabel(name)
+            ax.set_ylabel(name if name in fit.fit else f'{name} (not fitted)')
         axes[0, b].set_title(maneuver.description or maneuver.source, fontsize=9)
         axes[-1, b].set_xlabel('t [s]')
     axes[0, 0].legend(fontsize=8)
@@ -85,7 +111,10 @@ def _plot(path, fit):
 
 
 def run(args) -> int:
-    free = parse_free(args.free)
+    fit_names = parse_fit(args.fit)
+    free = default_free(fit_names) if args.free is None else parse_free(args.free)
+    check_free(free, fit_names)
+    instruments = _instruments(args)
     start_path = _start_config(args)
     check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
@@ -93,10 +122,13 @@ def run(args) -> int:
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
                              f"(model: aircraft), not {start.get('model')!r}")
-    maneuvers = [read_maneuver(path, model) for path in args.bags]
+    maneuvers = [read_maneuver(path, model, instruments) for path in args.bags]
+    for maneuver in maneuvers:
+        for note in maneuver.notes:
+            print(f'note: {note}')
     with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
         fit = fit_output_error(start, maneuvers, free, source=str(start_path),
-                               on_evaluation=bar.update)
+                               on_evaluation=bar.update, fit=fit_names)
     document = dict(fit.config)
     block = identification_block(fit)
     block['start_config'] = str(start_path)
@@ -117,7 +149,7 @@ def run(args) -> int:
                                                   f'{nuisance.name}[{b}] [{nuisance.unit}]')
                       for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
-    print('residual std per bag (C_Z, C_m, C_l): '
+    print(f"fitted to {', '.join(fit.fit)}; residual std per bag (C_Z, C_m, C_l): "
           + '; '.join(', '.join(f'{v:.3g}' for v in row) for row in fit.residual_std))
     print('variance inflation for correlated residuals: '
           + ', '.join(f'{name} {v:.3g}' for name, v in zip(free, estimate.variance_inflation)))

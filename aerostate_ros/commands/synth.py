@@ -10,6 +10,14 @@ truth/flow_state, truth/coefficients), each message logged at its header
 stamp, and a metadata record 'aerostate' with the preset, seed, duration,
 configuration (path, SHA-256 and text), package version and sensor
 specification. `aerostate synth --list` lists the presets.
+
+--recorded writes the run as a flight-test recorder would instead
+(aerostate_ros.sim.recorded): absolute topic names, no metadata record,
+the IMU in imu_link with a lever arm and a rotation, the air data in
+base_link, static pressure and temperature instead of a dynamic-pressure
+topic, extra control joints, receive-time log times; truth topics only with
+--truth. --imu-rate-hz, --air-data-rate-hz and --controls-rate-hz set the
+sensor rates of either layout.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import sys
 from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
+from aerostate_ros.sim.recorded import RECORDED_LAYOUT, recorded_messages
 from tqdm import tqdm
 
 NAME = 'synth'
@@ -39,6 +48,16 @@ def add_arguments(parser):
     parser.add_argument('--config', metavar='FILE',
                         help="configuration YAML (default: the preset's); an optional "
                              "'sensors:' section overrides the instrumentation")
+    parser.add_argument('--recorded', action='store_true',
+                        help='write the bag as a flight-test recorder would (absolute names, no '
+                             'metadata, IMU in imu_link, no dynamic-pressure topic, extra joints)')
+    parser.add_argument('--truth', action='store_true',
+                        help='with --recorded: add the truth topics (always in the default '
+                             'layout)')
+    for name, what in (('imu', 'IMU'), ('air-data', 'air data (vanes, pitot)'),
+                       ('controls', 'control-surface positions')):
+        parser.add_argument(f'--{name}-rate-hz', type=float, metavar='HZ',
+                            help=f'{what} sample rate (default: the preset\'s)')
 
 
 def run(args) -> int:
@@ -59,22 +78,49 @@ def run(args) -> int:
                              f'got {args.duration:g}')
     if args.seed < 0:
         raise AerostateError(f'--seed: must be a non-negative integer, got {args.seed}')
+    if args.truth and not args.recorded:
+        raise AerostateError('--truth: only with --recorded (the default layout always has '
+                             'the truth topics)')
+    sensors = {}
+    for option in ('imu_rate_hz', 'air_data_rate_hz', 'controls_rate_hz'):
+        rate = getattr(args, option)
+        if rate is not None:
+            if not (math.isfinite(rate) and rate > 0.0):
+                raise AerostateError(f"--{option.replace('_', '-')}: must be a positive rate, "
+                                     f'got {rate:g}')
+            sensors[option] = rate
+    if args.recorded:
+        sensors['imu_position_m'] = [float(v) for v in RECORDED_LAYOUT.imu_position_frd]
 
     with tqdm(total=100, desc=f'{args.preset}: simulate', unit='%', file=sys.stderr,
               bar_format='{desc} {bar} {n:.0f}% [{elapsed}]') as bar:
         def progress(fraction):
             bar.update(100.0 * fraction - bar.n)
         synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
-                               config=args.config, progress=progress)
+                               config=args.config, progress=progress, sensors=sensors)
         bar.update(100 - bar.n)
-    messages = synthesis.messages()
-    with BagWriter(args.out, synthesis.metadata, protect=(synthesis.config_path,)) as writer:
-        for _, topic, msg in tqdm(messages, desc=f'{args.preset}: write', unit='msg',
-                                  file=sys.stderr):
-            writer.write(topic, msg)
+    if args.recorded:
+        messages = recorded_messages(synthesis, args.seed, truth=args.truth)
+        metadata = None
+    else:
+        messages = [(None, topic, msg) for _, topic, msg in synthesis.messages()]
+        metadata = synthesis.metadata
+    with BagWriter(args.out, metadata, protect=(synthesis.config_path,)) as writer:
+        for log_ns, topic, msg in tqdm(messages, desc=f'{args.preset}: write', unit='msg',
+                                       file=sys.stderr):
+            writer.write(topic, msg, log_ns)
     size = os.path.getsize(args.out)
     print(f'{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, '
           f'{len(messages)} messages, {size / 1e6:.2f} MB')
+    if args.recorded:
+        layout = RECORDED_LAYOUT
+        spec = synthesis.streams.spec
+        print(f'recorded layout: IMU in {layout.imu_frame} at {spec.imu_rate_hz:g} Hz, '
+              f'translation {list(layout.imu_translation_m)} m and rpy '
+              f'{list(layout.imu_rpy_deg)} deg in base_link; air data in '
+              f'{layout.air_data_frame} at {spec.air_data_rate_hz:g} Hz, boom '
+              f'{list(spec.boom_position)} m (body FRD); controls at '
+              f'{spec.controls_rate_hz:g} Hz')
     return 0
 
 

@@ -4,9 +4,10 @@ The model (Goman & Khrabrov 1994, Eqs. 3, 9–14, :class:`~aerostate_ros.model.a
 is driven along the *measured* α(t), V(t), β(t), rates and controls of each
 bag and its predicted C_Z, C_m, C_l are compared with the coefficients
 reduced from the sensors (IMU + air data + the configuration's mass and
-geometry, :func:`aerostate_ros.sim.consistency.measured_coefficients`). The
+geometry, :func:`aerostate_ros.identification.maneuver.read_maneuver`). The
 truth topics of a synthesized bag are never read. The free parameters θ
-(a subset of τ1, τ2, a1, α*, blend_a, K_β, τ3) minimize
+(a subset of τ1, τ2, a1, α*, blend_a, K_β, τ3) minimize, over the
+coefficients c of ``fit`` (C_Z, C_m, C_l or a subset),
 
     Σ_bags Σ_c Σ_k (w_ck·(C_c^meas(t_k) − C_c^model(t_k; θ, b)))²
 
@@ -41,43 +42,38 @@ inputs make neighbouring residuals correlated and their variance uneven.
 Simulation: the model's own exact first-order-hold step
 (:meth:`RelaxationModel.step`) sample by sample, outputs evaluated
 vectorized over the record. The fit runs on the IMU samples decimated to
-``FIT_RATE_HZ`` (the step is exact for any interval; the decimation keeps
-the cost down and the residual correlation short).
+at most ``FIT_RATE_HZ`` (the step is exact for any interval; the decimation
+keeps the cost down and the residual correlation short); each maneuver's
+notes say when the fit runs below the data's rate.
 """
 
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-import hashlib
 import math
-from pathlib import Path
 
-from aerostate_ros import records
-from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.identification.maneuver import (
+    ANGLE_RATE_WINDOW_S,
+    BETA_RATE_WINDOW_S,
+    FIT_RATE_HZ,
+    Maneuver,
+    MEASURED_COEFFICIENTS,
+    read_maneuver,
+)
 from aerostate_ros.identification.statistics import estimate_from_jacobian, ParameterEstimate
-from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
+from aerostate_ros.model.aircraft import Aircraft
 from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.model.config import build_model
-from aerostate_ros.sim.consistency import measured_coefficients, smooth
-from aerostate_ros.sim.sensors import SensorSpec
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
-import yaml
 
-FITTED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
-FIT_RATE_HZ = 50.0
-ANGLE_RATE_WINDOW_S = 0.2
-BETA_RATE_WINDOW_S = 0.4
+# The coefficients the model predicts and the sensors measure; ``fit`` chooses which enter
+# the cost (default all).
+FITTED_COEFFICIENTS = MEASURED_COEFFICIENTS
 VARIANCE_WINDOW_S = 1.0
-SENSOR_TOPICS = {
-    records.TOPIC_AIR_DATA: records.TOPIC_TYPES[records.TOPIC_AIR_DATA],
-    records.TOPIC_DYNAMIC_PRESSURE: records.TOPIC_TYPES[records.TOPIC_DYNAMIC_PRESSURE],
-    records.TOPIC_IMU: records.TOPIC_TYPES[records.TOPIC_IMU],
-    records.TOPIC_CONTROLS: records.TOPIC_TYPES[records.TOPIC_CONTROLS],
-}
 
 
 @dataclass(frozen=True)
@@ -103,6 +99,10 @@ PARAMETERS = {p.name: p for p in (
     Parameter('tau3', 'roll_vortex.tau3', 1.0, 'c/V', 0.0, math.inf),
 )}
 DEFAULT_FREE = tuple(PARAMETERS)
+# The coefficients each parameter moves: the roll vortex (Eq. 10) only C_l, the flow state x
+# (Eq. 3) and the blend of the tables only the x-dependent C_Z and C_m.
+MOVES = {name: ('C_l',) if name in ('K_beta', 'tau3') else ('C_Z', 'C_m')
+         for name in PARAMETERS}
 
 
 @dataclass(frozen=True)
@@ -148,6 +148,31 @@ def set_config_value(data: dict, key: str, value: float):
     node[last] = value
 
 
+def parse_fit(text: str) -> tuple:
+    """Comma-separated coefficients to fit, checked against :data:`FITTED_COEFFICIENTS`."""
+    names = tuple(name.strip() for name in text.split(',') if name.strip())
+    unknown = [name for name in names if name not in FITTED_COEFFICIENTS]
+    if unknown or not names:
+        raise AerostateError(f"--fit: unknown coefficient(s) {', '.join(unknown) or '(none)'}; "
+                             f"choose from {', '.join(FITTED_COEFFICIENTS)}")
+    if len(set(names)) != len(names):
+        raise AerostateError('--fit: a coefficient is listed twice')
+    return tuple(c for c in FITTED_COEFFICIENTS if c in names)
+
+
+def default_free(fit=FITTED_COEFFICIENTS) -> tuple:
+    """The parameters of :data:`DEFAULT_FREE` that move a coefficient of ``fit``."""
+    return tuple(name for name in DEFAULT_FREE if set(MOVES[name]) & set(fit))
+
+
+def check_free(free, fit) -> None:
+    """Refuse a free parameter that moves no coefficient of ``fit`` (it cannot be fitted)."""
+    for name in free:
+        if not set(MOVES[name]) & set(fit):
+            raise AerostateError(f"--free {name}: moves only {', '.join(MOVES[name])}, which "
+                                 f"--fit {','.join(fit)} leaves out")
+
+
 def parse_free(text: str) -> tuple:
     """Comma-separated parameter names, checked against :data:`PARAMETERS`."""
     names = tuple(name.strip() for name in text.split(',') if name.strip())
@@ -158,87 +183,6 @@ def parse_free(text: str) -> tuple:
     if len(set(names)) != len(names):
         raise AerostateError('--free: a parameter is listed twice')
     return names
-
-
-@dataclass
-class Maneuver:
-    """One bag reduced to the model's inputs and the measured coefficients, on the fit grid."""
-
-    source: str
-    sha256: str
-    description: str
-    t: np.ndarray
-    inputs: dict               # input name → (N,) array (the fields of Inputs)
-    measured: np.ndarray       # (N, 3): C_Z, C_m, C_l
-    dynamic_pressure: np.ndarray   # (N,) q̄ at the CG, Pa
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
-
-def _sensor_arrays(reader: BagReader, source: str):
-    air, pressure, imu, controls = [], [], [], []
-    for topic, _, msg in reader.messages(list(SENSOR_TOPICS)):
-        if topic == records.TOPIC_AIR_DATA:
-            air.append(records.air_data_from_msg(msg))
-        elif topic == records.TOPIC_DYNAMIC_PRESSURE:
-            pressure.append(records.dynamic_pressure_from_msg(msg))
-        elif topic == records.TOPIC_IMU:
-            imu.append(records.imu_from_msg(msg))
-        else:
-            controls.append(records.controls_from_msg(msg))
-    for name, stream in (('air_data', air), ('air_data/dynamic_pressure', pressure),
-                         ('imu', imu), ('control_surfaces', controls)):
-        if len(stream) < 20:
-            raise AerostateError(f'{source}: topic {name} has {len(stream)} messages, too few to fit')
-    return air, pressure, imu, controls
-
-
-def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Maneuver:
-    """Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients."""
-    path = Path(path)
-    if not path.is_file():
-        raise AerostateError(f'{path}: bag not found')
-    with BagReader(path) as reader:
-        reader.require(SENSOR_TOPICS)
-        metadata = reader.metadata()
-        air, pressure, imu, controls = _sensor_arrays(reader, str(path))
-    spec_text = metadata.get('sensor_spec')
-    if spec_text is None:
-        raise AerostateError(f'{path}: no sensor_spec in the bag metadata (needed for the '
-                             'air-data boom position)')
-    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f'{path} metadata')
-
-    t_imu = np.array([s.t for s in imu])
-    gyro = np.array([s.angular_velocity for s in imu])
-    accel = np.array([s.linear_acceleration for s in imu])
-    t_air = np.array([s.t for s in air])
-    velocity = np.array([s.velocity for s in air])
-    t_q = np.array([s.t for s in pressure])
-    qbar = np.interp(t_air, t_q, [s.pascal for s in pressure])
-    reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
-                                    model.mass, spec.boom_position)
-    alpha_dot = smooth(t_imu, reduced.alpha, ANGLE_RATE_WINDOW_S, deriv=1)
-    beta_dot = smooth(t_imu, reduced.beta, BETA_RATE_WINDOW_S, deriv=1, polyorder=1)
-    t_c = np.array([c.t for c in controls])
-    surfaces = {name: np.interp(t_imu, t_c, [getattr(c, name) for c in controls])
-                for name in records.CONTROL_NAMES}
-
-    # Both ends lose the filters' edge fits (at least half of each window).
-    edge = max(ANGLE_RATE_WINDOW_S, 0.5 * BETA_RATE_WINDOW_S)
-    start, stop = t_imu[0] + edge, t_imu[-1] - edge
-    stride = max(1, int(round(spec.imu_rate_hz / fit_rate_hz)))
-    keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
-    fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
-                  beta=reduced.beta, beta_dot=beta_dot, p=reduced.rates[:, 0],
-                  q=reduced.rates[:, 1], r=reduced.rates[:, 2], **surfaces)
-    arrays = {name: np.asarray(fields[name], dtype=float)[keep] for name in INPUT_NAMES}
-    columns = [COEFFICIENTS.index(name) for name in FITTED_COEFFICIENTS]
-    description = ', '.join(f'{k} {metadata[k]}' for k in ('preset', 'seed') if k in metadata)
-    return Maneuver(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), description,
-                    t_imu[keep], arrays, reduced.coefficients[keep][:, columns],
-                    reduced.dynamic_pressure[keep])
 
 
 def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
@@ -278,30 +222,36 @@ class OutputErrorFit:
     residual_std: np.ndarray        # (bags, 3): σ of C_Z, C_m, C_l residuals
     start_prediction: list
     fitted_prediction: list
+    fit: tuple = FITTED_COEFFICIENTS    # the coefficients in the cost
 
 
 class OutputErrorProblem:
     """Weighted residuals for θ = (free parameters…, each :data:`NUISANCE` bias for every bag…)."""
 
-    def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = 'start'):
+    def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = 'start',
+                 fit: tuple = FITTED_COEFFICIENTS):
         self.start_config = start_config
         self.maneuvers = maneuvers
         self.free = free
         self.source = source
         self.parameters = [PARAMETERS[name] for name in free]
-        # per bag, the weight of each residual: (3,) per coefficient or (N, 3) per sample
-        self.weights = [np.ones(len(FITTED_COEFFICIENTS)) for _ in maneuvers]
+        # the columns of FITTED_COEFFICIENTS in the cost, and the biases that move one of them
+        self.fit = tuple(fit)
+        self.channels = [FITTED_COEFFICIENTS.index(name) for name in self.fit]
+        self.nuisance = tuple(n for n in NUISANCE if set(n.channels) & set(self.channels))
+        # per bag, the weight of each residual: (C,) per coefficient or (N, C) per sample
+        self.weights = [np.ones(len(self.channels)) for _ in maneuvers]
         self.on_evaluation = None
 
     @property
     def names(self) -> tuple:
         bags = range(1, len(self.maneuvers) + 1)
-        return self.free + tuple(f'{n.name}[{b}]' for n in NUISANCE for b in bags)
+        return self.free + tuple(f'{n.name}[{b}]' for n in self.nuisance for b in bags)
 
     def start_vector(self) -> np.ndarray:
         flow = [float(config_value(self.start_config, p.key)) / p.file_scale
                 for p in self.parameters]
-        return np.concatenate((flow, np.zeros(len(NUISANCE) * len(self.maneuvers))))
+        return np.concatenate((flow, np.zeros(len(self.nuisance) * len(self.maneuvers))))
 
     def config_for(self, theta) -> dict:
         data = copy.deepcopy(self.start_config)
@@ -310,13 +260,13 @@ class OutputErrorProblem:
         return data
 
     def biases(self, theta) -> np.ndarray:
-        """(bags, len(NUISANCE)): each bag's biases in :data:`NUISANCE` order."""
+        """(bags, len(nuisance)): each bag's biases in :attr:`nuisance` order."""
         b = len(self.maneuvers)
-        return np.reshape(theta[len(self.free):], (len(NUISANCE), b)).T
+        return np.reshape(theta[len(self.free):], (len(self.nuisance), b)).T
 
     def predictions(self, theta) -> list:
         model = build_model(self.config_for(theta), source=self.source)
-        names = [n.name for n in NUISANCE]
+        names = [n.name for n in self.nuisance]
         return [predict(model, m, dict(zip(names, biases)))
                 for m, biases in zip(self.maneuvers, self.biases(theta))]
 
@@ -328,12 +278,14 @@ class OutputErrorProblem:
         if self.on_evaluation is not None:
             self.on_evaluation()
         blocks = self.residual_blocks(theta)
-        return np.concatenate([(b * w).ravel(order='F') for b, w in zip(blocks, self.weights)])
+        return np.concatenate([(b[:, self.channels] * w).ravel(order='F')
+                               for b, w in zip(blocks, self.weights)])
 
     def series(self) -> list:
-        """Per bag, the (N, 3) rows of :meth:`residuals` at each time step and coefficient."""
+        """Per bag, the (N, C) rows of :meth:`residuals` at each time step and fitted
+        coefficient."""
         out, offset = [], 0
-        channels = np.arange(len(FITTED_COEFFICIENTS))
+        channels = np.arange(len(self.channels))
         for m in self.maneuvers:
             n = len(m.t)
             out.append(offset + np.arange(n)[:, None] + n * channels[None, :])
@@ -349,14 +301,15 @@ class OutputErrorProblem:
         pattern = np.zeros((sum(rows.size for rows in series), len(self.names)))
         pattern[:, :len(self.free)] = 1.0
         column = len(self.free)
-        for nuisance in NUISANCE:
+        for nuisance in self.nuisance:
+            moved = [self.channels.index(c) for c in nuisance.channels if c in self.channels]
             for rows in series:
-                pattern[rows[:, list(nuisance.channels)].ravel(), column] = 1.0
+                pattern[rows[:, moved].ravel(), column] = 1.0
                 column += 1
         return pattern
 
     def bounds(self):
-        bias = np.repeat([n.bound for n in NUISANCE], len(self.maneuvers))
+        bias = np.repeat([n.bound for n in self.nuisance], len(self.maneuvers))
         return (np.concatenate(([p.lower for p in self.parameters], -bias)),
                 np.concatenate(([p.upper for p in self.parameters], bias)))
 
@@ -369,11 +322,16 @@ def local_residual_sigma(t, block) -> np.ndarray:
 
 
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
-                     source: str = 'start', on_evaluation=None) -> OutputErrorFit:
-    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring)."""
+                     source: str = 'start', on_evaluation=None,
+                     fit=FITTED_COEFFICIENTS) -> OutputErrorFit:
+    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring).
+
+    ``fit``: the coefficients of :data:`FITTED_COEFFICIENTS` in the cost.
+    """
     if not maneuvers:
         raise AerostateError('identify: no maneuvers to fit')
-    problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source)
+    check_free(free, fit)
+    problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source, fit)
     problem.on_evaluation = on_evaluation
     start = problem.start_vector()
     lower, upper = problem.bounds()
@@ -383,10 +341,11 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     theta, blocks = start, start_blocks
     # Weights: first each channel's spread about the start, then the first
     # fit's local residual σ (the C_Z noise goes as 1/q̄ along a maneuver).
-    problem.weights = [1.0 / np.maximum(np.std(b, axis=0), 1e-9) for b in blocks]
+    channels = problem.channels
+    problem.weights = [1.0 / np.maximum(np.std(b[:, channels], axis=0), 1e-9) for b in blocks]
     for round_ in range(2):
         if round_:
-            problem.weights = [1.0 / local_residual_sigma(m.t, b)
+            problem.weights = [1.0 / local_residual_sigma(m.t, b[:, channels])
                                for m, b in zip(maneuvers, blocks)]
         solution = least_squares(problem.residuals, theta, bounds=(lower, upper),
                                  x_scale='jac', method='trf', diff_step=1e-4,
@@ -402,7 +361,7 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     start_prediction = [m.measured - b for m, b in zip(maneuvers, start_blocks)]
     fitted_prediction = [m.measured - b for m, b in zip(maneuvers, blocks)]
     return OutputErrorFit(problem.config_for(theta), estimate, problem.free, maneuvers,
-                          residual_std, start_prediction, fitted_prediction)
+                          residual_std, start_prediction, fitted_prediction, problem.fit)
 
 
 def identification_block(fit: OutputErrorFit) -> dict:
@@ -427,12 +386,14 @@ def identification_block(fit: OutputErrorFit) -> dict:
                          f'{est.standard_errors[n + i] * scales[name].file_scale:.3g}')}
               for i, name in enumerate(est.names[n:])}
     return {
-        'method': ('output-error least squares (scipy.optimize.least_squares) of C_Z, C_m, C_l '
-                   'reduced from imu, air_data, air_data/dynamic_pressure and control_surfaces, '
-                   'with a vane bias (alpha, beta) and an accelerometer bias (z) per bag; '
+        'method': ('output-error least squares (scipy.optimize.least_squares) of '
+                   f"{', '.join(fit.fit)} reduced from the IMU, air data, dynamic pressure and "
+                   'control surfaces, with a vane bias (alpha, beta) and an accelerometer bias '
+                   '(z) per bag where they move a fitted coefficient; '
                    'standard errors from the Jacobian with the Newey-West (HAC) covariance of '
                    'the residuals of each bag (variance_inflation: over the white-residual '
                    'value)'),
+        'fitted_coefficients': list(fit.fit),
         'parameters': parameters,
         'sensor_biases': biases,
         'correlation': {'order': list(fit.free),
@@ -440,6 +401,8 @@ def identification_block(fit: OutputErrorFit) -> dict:
                                    for row in est.correlation[:n, :n]]},
         'bags': [{'path': m.source, 'sha256': m.sha256, 'recorded': m.description,
                   'duration_s': float(f'{m.duration_s:.4g}'), 'samples': int(len(m.t)),
+                  'rates_hz': {topic: float(f'{rate:.4g}') for topic, rate in m.rates_hz.items()},
+                  'fit_rate_hz': float(f'{m.fit_rate_hz:.4g}'), 'notes': list(m.notes),
                   'residual_std': dict(zip(FITTED_COEFFICIENTS,
                                            (float(f'{v:.4g}') for v in fit.residual_std[i])))}
                  for i, m in enumerate(fit.maneuvers)],
@@ -448,6 +411,8 @@ def identification_block(fit: OutputErrorFit) -> dict:
 
 
 __all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'DEFAULT_FREE', 'FITTED_COEFFICIENTS',
-           'FIT_RATE_HZ', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance', 'OutputErrorFit',
-           'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'config_value', 'fit_output_error',
-           'identification_block', 'local_residual_sigma', 'parse_free', 'predict', 'read_maneuver', 'set_config_value']
+           'FIT_RATE_HZ', 'MOVES', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance',
+           'OutputErrorFit', 'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'check_free',
+           'config_value', 'default_free', 'fit_output_error', 'identification_block',
+           'local_residual_sigma', 'parse_fit', 'parse_free', 'predict', 'read_maneuver',
+           'set_config_value']

@@ -234,13 +234,13 @@ class Synthesis:
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
-               progress=None) -> Synthesis:
+               progress=None, sensors: dict | None = None) -> Synthesis:
     """Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
-    (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
-    truth simulation.
+    (:meth:`SensorSpec.with_mapping`), and ``sensors`` (the same YAML keys)
+    overrides both. ``progress(fraction)`` follows the truth simulation.
     """
     preset = get_preset(name)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -251,7 +251,8 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     path = resolve_config(preset.default_config if config is None else config)
     text = path.read_bytes()
     data = read_yaml(path)
-    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
+    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path)).with_mapping(
+        sensors, source='sensor settings')
     truth = preset.truth(data, str(path), duration, seed, progress)
     streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == 'tunnel')
     metadata = {

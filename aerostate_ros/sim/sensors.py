@@ -25,8 +25,9 @@ v_cg = v_boom − ω × r (:func:`aerostate_ros.sim.consistency.air_data_at_cg`)
 Its covariance is J·diag(σ_V², σ_α², σ_β²)·Jᵀ, J = ∂v/∂(V, α, β), with
 σ_V = σ_q̄/(ρV): the white-noise part only, the constant biases excluded.
 
-IMU at the CG: gyro = ω + ω_earth + b_g + b_rw(t) + n_g, accelerometer = f + b_a + n_a,
-f the specific force with gravity not removed (REP-145). White noise of
+IMU at ``imu_position`` r_i (body FRD, from the CG; the CG by default): gyro =
+ω + ω_earth + b_g + b_rw(t) + n_g, accelerometer = f + ω̇ × r_i + ω × (ω × r_i) + b_a + n_a,
+f the specific force at the CG with gravity not removed (REP-145), body axes. White noise of
 density N (unit/√Hz) sampled at f_s has σ = N·√f_s; the constant biases are
 drawn once per run from N(0, σ_b²); the gyro bias random walk has density
 σ_rw (rad/s/√s).
@@ -52,6 +53,8 @@ _DEG = math.pi / 180.0
 # Sample counts are rounded with this slack (in samples): a simulator's clock
 # accumulates its step and ends a few ulps away from the nominal duration.
 CLOCK_TOLERANCE = 1e-6
+# SensorSpec fields that are positions (3 numbers, m, body FRD).
+_POSITIONS = ('boom_position', 'imu_position')
 
 
 def _spec(default, key: str, scale: float = 1.0, doc: str = ''):
@@ -78,6 +81,8 @@ class SensorSpec:
     dynamic_pressure_noise: float = _spec(50.0, 'dynamic_pressure_noise_pa',
                                           doc='pitot-static white noise, 1 sigma')
     imu_rate_hz: float = _spec(200.0, 'imu_rate_hz')
+    imu_position: tuple = _spec((0.0, 0.0, 0.0), 'imu_position_m',
+                                doc='IMU from the CG, body FRD')
     gyro_noise_density: float = _spec(0.005 * _DEG, 'gyro_noise_density_deg_s_rthz', _DEG,
                                       doc='angle random walk')
     gyro_bias_sigma: float = _spec(0.05 * _DEG, 'gyro_bias_sigma_deg_s', _DEG,
@@ -104,7 +109,7 @@ class SensorSpec:
         for f in fields(self):
             value = getattr(self, f.name)
             key = f.metadata['key']
-            if f.name == 'boom_position':
+            if f.name in _POSITIONS:
                 if len(value) != 3 or not all(math.isfinite(v) for v in value):
                     raise AerostateError(f'sensors.{key}: must be 3 finite numbers (x, y, z)')
                 continue
@@ -132,7 +137,7 @@ class SensorSpec:
         changes = {}
         for key, value in data.items():
             f = by_key[key]
-            if f.name == 'boom_position':
+            if f.name in _POSITIONS:
                 if (not isinstance(value, (list, tuple)) or len(value) != 3 or not all(
                         isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
                     raise AerostateError(f'{source}: sensors.{key}: must be a list of 3 numbers')
@@ -151,7 +156,7 @@ class SensorSpec:
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == 'boom_position':
+            if f.name in _POSITIONS:
                 out[f.metadata['key']] = [float(v) for v in value]
             else:
                 out[f.metadata['key']] = float(value) / f.metadata['scale']
@@ -254,6 +259,7 @@ class _Resampler:
     def __init__(self, truth: TruthHistory):
         named = (('velocity', truth.velocity), ('rates', truth.rates),
                  ('inertial_rates', truth.rates + truth.earth_rate),
+                 ('angular_acceleration', truth.angular_acceleration),
                  ('specific_force', truth.specific_force), ('controls', truth.controls),
                  ('density', truth.density), ('flow_state', truth.flow_state),
                  ('flow_state_rate', truth.flow_state_rate),
@@ -332,7 +338,7 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
     dynamic_pressure = [records.DynamicPressure(float(t), float(q), q_variance)
                         for t, q in zip(t_air, qbar_m)]
 
-    # IMU at the CG
+    # IMU at its position (the CG by default)
     t_imu = sample_times(spec.imu_rate_hz, t_end, jitter, stamp_rng)
     it = resample(t_imu)
     m = len(t_imu)
@@ -341,8 +347,11 @@ def synthesize_sensors(truth: TruthHistory, spec: SensorSpec, seed: int,
                      * np.sqrt(dt)[:, None], axis=0)
     gyro = (it['inertial_rates'] + np.asarray(errors.gyro_bias) + walk
             + imu_rng.normal(0.0, spec.gyro_noise, (m, 3)))
-    accel = (it['specific_force'] + np.asarray(errors.accel_bias)
-             + imu_rng.normal(0.0, spec.accel_noise, (m, 3)))
+    lever = np.broadcast_to(np.asarray(spec.imu_position, dtype=float), (m, 3))
+    rates = it['rates']
+    at_imu = (it['specific_force'] + np.cross(it['angular_acceleration'], lever)
+              + np.cross(rates, np.cross(rates, lever)))
+    accel = at_imu + np.asarray(errors.accel_bias) + imu_rng.normal(0.0, spec.accel_noise, (m, 3))
     imu = [records.ImuSample(float(t), w, a) for t, w, a in zip(t_imu, gyro, accel)]
 
     # control-surface positions
