@@ -22,6 +22,7 @@ bags with their rates and notes.
 
 from __future__ import annotations
 
+import math
 import sys
 
 from aerostate_ros.bag import BagReader
@@ -30,8 +31,8 @@ from aerostate_ros.identification.maneuver import Instruments, read_maneuver
 from aerostate_ros.identification.output_error import (
     check_free,
     default_free,
-    FITTED_COEFFICIENTS,
     fit_output_error,
+    FITTED_COEFFICIENTS,
     identification_block,
     NUISANCE,
     PARAMETERS,
@@ -60,6 +61,9 @@ def add_arguments(parser):
                              f"{','.join(PARAMETERS)} that move a --fit coefficient)")
     parser.add_argument('--fit', default=','.join(FITTED_COEFFICIENTS), metavar='LIST',
                         help='coefficients in the cost, comma-separated (default: %(default)s)')
+    parser.add_argument('--window-s', type=float, metavar='S',
+                        help="the reduction's smoothing window (default 0.1 s, widened with a "
+                             'note where a rate is too low for it)')
     parser.add_argument('--params-file', metavar='ESTIMATOR.yaml',
                         help='estimator parameter file describing the instruments (default: '
                              'the packaged config/estimator.yaml)')
@@ -69,7 +73,7 @@ def add_arguments(parser):
 
 def _start_config(args):
     if args.config is not None:
-        return args.config
+        return str(resolve_config(args.config))
     with BagReader(args.bags[0]) as reader:
         named = reader.metadata().get('config')
     if named is None:
@@ -122,7 +126,11 @@ def run(args) -> int:
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
                              f"(model: aircraft), not {start.get('model')!r}")
-    maneuvers = [read_maneuver(path, model, instruments) for path in args.bags]
+    if args.window_s is not None and not (math.isfinite(args.window_s) and args.window_s > 0.0):
+        raise AerostateError(f'--window-s: must be a positive number of seconds, '
+                             f'got {args.window_s:g}')
+    maneuvers = [read_maneuver(path, model, instruments, window_s=args.window_s)
+                 for path in args.bags]
     for maneuver in maneuvers:
         for note in maneuver.notes:
             print(f'note: {note}')

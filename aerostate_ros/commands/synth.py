@@ -57,7 +57,7 @@ def add_arguments(parser):
     for name, what in (('imu', 'IMU'), ('air-data', 'air data (vanes, pitot)'),
                        ('controls', 'control-surface positions')):
         parser.add_argument(f'--{name}-rate-hz', type=float, metavar='HZ',
-                            help=f'{what} sample rate (default: the preset\'s)')
+                            help=f"{what} sample rate (default: the preset's)")
 
 
 def run(args) -> int:

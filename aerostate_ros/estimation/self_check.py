@@ -1,4 +1,5 @@
-"""How well a replay fits its own data: figures that need no truth.
+"""
+How well a replay fits its own data: figures that need no truth.
 
 A real recording has no truth topics; these figures judge the estimator
 from the measurements alone, from the :class:`~aerostate_ros.estimation.estimator.Estimate`
@@ -86,9 +87,13 @@ def autocorrelation(values, lags: int) -> np.ndarray:
 
 
 def nis_figures(estimates, fused, gate: float) -> dict:
-    """Per measurement: samples, mean NIS and its 95 % χ² bounds, the share above
+    """
+    Compute the NIS and whiteness figures of each fused measurement.
+
+    Per measurement: samples, mean NIS and its 95 % χ² bounds, the share above
     χ²₀.₉₅(1), the autocorrelation of the normalized innovations at the first lags and
-    its white-noise band, and the interval of lag 1 (s)."""
+    its white-noise band, and the interval of lag 1 (s).
+    """
     out = {}
     for name, (t, y, nis) in nis_sequences(estimates, fused, gate).items():
         n = len(nis)
@@ -111,8 +116,12 @@ def _rms(values) -> float:
 
 
 def prediction_figures(estimates, fused) -> dict:
-    """Per coefficient: the one-step-ahead prediction RMS and the quasi-steady residual RMS
-    on the same samples, on the whole run and on the dynamic segments (module docstring)."""
+    """
+    Compute the prediction figures of each coefficient.
+
+    Per coefficient: the one-step-ahead prediction RMS and the quasi-steady residual RMS
+    on the same samples, on the whole run and on the dynamic segments (module docstring).
+    """
     alpha_dot = np.array([e.alpha_dot for e in estimates], dtype=float)
     dynamic = np.abs(alpha_dot) > DYNAMIC_ALPHA_RATE
     measured = np.array([e.measured for e in estimates], dtype=float)
@@ -152,8 +161,12 @@ def regime_shares(estimates) -> dict:
 
 
 def row_flags(estimates) -> dict:
-    """Per estimate, 0/1: predict_only, clamped (α or β), rejected (a fused coefficient or the
-    air-data update it carries), stale (an input older than its timeout)."""
+    """
+    Flag each estimate.
+
+    Per estimate, 0/1: predict_only, clamped (α or β), rejected (a fused coefficient or the
+    air-data update it carries), stale (an input older than its timeout).
+    """
     flags = {name: np.zeros(len(estimates), dtype=int) for name in FLAG_COLUMNS}
     for k, e in enumerate(estimates):
         flags['predict_only'][k] = 'predict_only' in e.flags

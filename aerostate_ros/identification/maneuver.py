@@ -1,4 +1,5 @@
-"""A recorded maneuver reduced to the model's inputs and the measured coefficients.
+"""
+A recorded maneuver reduced to the model's inputs and the measured coefficients.
 
 :func:`read_maneuver` reads the sensor topics of a bag (never its truth
 topics), with one :class:`Instruments` description of the aircraft's
@@ -41,7 +42,12 @@ from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES
-from aerostate_ros.sim.consistency import DEFAULT_WINDOW_S, measured_coefficients, POLYORDER, smooth
+from aerostate_ros.sim.consistency import (
+    DEFAULT_WINDOW_S,
+    measured_coefficients,
+    POLYORDER,
+    smooth,
+)
 from aerostate_ros.sim.recorded import SPECIFIC_GAS_CONSTANT
 from aerostate_ros.sim.sensors import SensorSpec
 import numpy as np
@@ -68,7 +74,8 @@ def _vector(value, what: str) -> tuple:
 
 @dataclass(frozen=True)
 class Instruments:
-    """The aircraft's sensors as identification needs them (SI, body FRD).
+    """
+    The aircraft's sensors as identification needs them (SI, body FRD).
 
     ``boom_position``: the air-data head from the CG; ``imu_frame``: a
     frame_id in which IMU messages come in the IMU's own axes (None: only
@@ -96,7 +103,7 @@ class Instruments:
 
     @classmethod
     def from_settings(cls, settings, source: str = 'parameter file') -> 'Instruments':
-        """The description in an estimator parameter file (:class:`EstimatorSettings`)."""
+        """Read the description in an estimator parameter file (:class:`EstimatorSettings`)."""
         default = cls()
         boom = getattr(settings, 'air_data_lever_arm_m', None)
         if boom is None:
@@ -134,7 +141,7 @@ class Instruments:
 
 
 def metadata_conflicts(metadata: dict, instruments: Instruments) -> list:
-    """Lines naming where this project's ``sensor_spec`` metadata disagrees with the description."""
+    """Name where this project's ``sensor_spec`` metadata disagrees with the description."""
     text = metadata.get('sensor_spec')
     if text is None:
         return []
@@ -175,7 +182,7 @@ def _same_topic(a: str, b: str) -> bool:
 
 
 def _bag_topic(have: dict, wanted: str):
-    """The bag's spelling of topic ``wanted`` (relative and absolute names are the same)."""
+    """Return the bag's spelling of topic ``wanted`` (relative and absolute names are the same)."""
     for topic in have:
         if _same_topic(topic, wanted):
             return topic
@@ -187,13 +194,14 @@ def _stamp(msg) -> float:
 
 
 def measured_rate(t) -> float:
-    """Samples per second from the median stamp interval."""
+    """Return the samples per second of the median stamp interval."""
     return 1.0 / float(np.median(np.diff(t)))
 
 
 def window_for(window_s, default_s: float, rate_hz: float, topic: str, setting: str,
                notes: list) -> float:
-    """A smoothing window in seconds that spans the 5 samples a Savitzky–Golay fit needs.
+    """
+    Choose a smoothing window in seconds that spans the 5 samples a Savitzky–Golay fit needs.
 
     ``window_s`` given (not None) and too short: one-line error naming the
     topic, its rate and the setting. The default too short: widened, with a note.
@@ -205,7 +213,8 @@ def window_for(window_s, default_s: float, rate_hz: float, topic: str, setting: 
         return chosen
     if window_s is not None:
         raise AerostateError(f'{setting}: {window_s:g} s spans fewer than {needed} samples of '
-                             f'{topic} at its {rate_hz:.4g} Hz (at least {span:.3g} s)')
+                             f'{topic} at its measured {rate_hz:.4g} Hz (needs at least '
+                             f'{span:.3g} s)')
     notes.append(f'{topic} at {rate_hz:.4g} Hz: {setting} widened from {default_s:g} s to '
                  f'{span:.3g} s ({needed} samples)')
     return span
@@ -303,7 +312,8 @@ def _dynamic_pressure(data, t_air, velocity, instruments, notes):
 
 def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
                   fit_rate_hz: float = FIT_RATE_HZ, window_s: float | None = None) -> Maneuver:
-    """Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients.
+    """
+    Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients.
 
     ``instruments`` describes the sensors (default: the packaged estimator
     parameter file's description); ``window_s`` is the reduction's
@@ -330,7 +340,7 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
     local = []
     slowest = min(rates[topics['imu']], rates[topics['air_data']])
     slow_topic = topics['imu'] if slowest == rates[topics['imu']] else topics['air_data']
-    window = window_for(window_s, DEFAULT_WINDOW_S, slowest, slow_topic, 'window_s', local)
+    window = window_for(window_s, DEFAULT_WINDOW_S, slowest, slow_topic, '--window-s', local)
     alpha_window = window_for(None, ANGLE_RATE_WINDOW_S, rates[topics['imu']], topics['imu'],
                               'ANGLE_RATE_WINDOW_S', local)
     beta_window = window_for(None, BETA_RATE_WINDOW_S, rates[topics['imu']], topics['imu'],
@@ -351,11 +361,11 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
     stride = max(1, int(round(imu_rate / fit_rate_hz)))
     keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
     if len(keep) < MIN_MESSAGES:
-        raise AerostateError(f'{source}: {len(keep)} IMU samples after the filters\' edges, '
-                             f'too few to fit')
+        raise AerostateError(f"{source}: {len(keep)} IMU samples after the filters' edges, "
+                             'too few to fit')
     fit_rate = imu_rate / stride
     if stride > 1:
-        local.append(f'fit at {fit_rate:.4g} Hz, every {stride}th sample of {topics["imu"]} at '
+        local.append(f'fit at {fit_rate:.4g} Hz: 1 in {stride} samples of {topics["imu"]} at '
                      f'{imu_rate:.4g} Hz (fit_rate_hz {fit_rate_hz:g})')
     fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
                   beta=reduced.beta, beta_dot=beta_dot, p=reduced.rates[:, 0],

@@ -1,4 +1,5 @@
-"""A synthesized run written as a flight-test recorder would write it (``synth --recorded``).
+"""
+A synthesized run written as a flight-test recorder would write it (``synth --recorded``).
 
 The same truth and sensor models as every synthesized bag
 (:mod:`aerostate_ros.sim.sensors`), laid out the way ``ros2 bag record``
@@ -79,7 +80,7 @@ class RecordedLayout:
 
     @property
     def imu_position_frd(self) -> np.ndarray:
-        """The IMU's lever arm from the CG, body FRD, m."""
+        """Return the IMU's lever arm from the CG, body FRD, m."""
         return np.asarray(self.imu_translation_m, dtype=float) * _FLU
 
     @property
@@ -92,8 +93,8 @@ class RecordedLayout:
     def imu_rotation_rpy_frd_deg(self) -> tuple:
         """Roll, pitch, yaw (z-y-x, deg) of the imu_link axes in the body frame FRD."""
         from scipy.spatial.transform import Rotation
-        yaw, pitch, roll = Rotation.from_matrix(self.imu_rotation_frd).as_euler('ZYX',
-                                                                                 degrees=True)
+        rotation = Rotation.from_matrix(self.imu_rotation_frd)
+        yaw, pitch, roll = rotation.as_euler('ZYX', degrees=True)
         return (float(roll), float(pitch), float(yaw))
 
 
@@ -121,7 +122,7 @@ def _controls_msg(record, layout):
 
 
 def _pressure_msgs(record, density, layout):
-    """(static pressure, temperature) messages of one air-data sample at density ρ."""
+    """Return the (static pressure, temperature) messages of one air-data sample at density ρ."""
     from sensor_msgs.msg import FluidPressure, Temperature
     temperature = float(isa_temperature(density))
     pressure = FluidPressure()
@@ -137,7 +138,8 @@ def _pressure_msgs(record, density, layout):
 
 def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LAYOUT,
                       truth: bool = False) -> list:
-    """(log_time_ns, topic, message) of a synthesized run in the recorded layout, in log order.
+    """
+    (log_time_ns, topic, message) of a synthesized run in the recorded layout, in log order.
 
     ``synthesis`` is a :class:`~aerostate_ros.sim.presets.Synthesis` whose
     sensors were sampled with ``imu_position`` = ``layout.imu_position_frd``;
