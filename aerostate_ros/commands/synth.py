@@ -18,6 +18,11 @@ base_link, static pressure and temperature instead of a dynamic-pressure
 topic, extra control joints, receive-time log times; truth topics only with
 --truth. --imu-rate-hz, --air-data-rate-hz and --controls-rate-hz set the
 sensor rates of either layout.
+
+--model-error SPEC flies a truth that differs from the configuration
+written into the bag (envelope errors, time constants, reattachment, x0
+shape, buffet; doc/model-error.md); the metadata records 'model_error'
+(the specification) and 'model_error_truth' (exactly what differs).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import sys
 
 from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.sim.model_error import ModelError
 from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
 from aerostate_ros.sim.recorded import RECORDED_LAYOUT, recorded_messages
 from tqdm import tqdm
@@ -58,6 +64,11 @@ def add_arguments(parser):
                        ('controls', 'control-surface positions')):
         parser.add_argument(f'--{name}-rate-hz', type=float, metavar='HZ',
                             help=f"{what} sample rate (default: the preset's)")
+    parser.add_argument('--model-error', metavar='SPEC',
+                        help='fly a truth that differs from the configuration: key=value '
+                             'pairs, e.g. envelopes=10%%,tau1=+30%%,reattach=2,x0_skew=3,'
+                             "buffet=0.05 (replaces a preset's own; 'none': exact model; "
+                             'doc/model-error.md)')
 
 
 def run(args) -> int:
@@ -69,6 +80,8 @@ def run(args) -> int:
     if args.preset is None:
         raise AerostateError('a preset name is needed (see `aerostate synth --list`)')
     get_preset(args.preset)
+    if args.model_error is not None and args.model_error.strip() != 'none':
+        ModelError.parse(args.model_error)
     if args.out is None:
         raise AerostateError('--out: required (the bag to write, BAG.mcap)')
     if not args.out.endswith('.mcap'):
@@ -97,7 +110,8 @@ def run(args) -> int:
         def progress(fraction):
             bar.update(100.0 * fraction - bar.n)
         synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
-                               config=args.config, progress=progress, sensors=sensors)
+                               config=args.config, progress=progress,
+                               model_error=args.model_error, sensors=sensors)
         bar.update(100 - bar.n)
     if args.recorded:
         messages = recorded_messages(synthesis, args.seed, truth=args.truth)
