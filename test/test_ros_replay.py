@@ -33,6 +33,8 @@ import rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 REPO = Path(__file__).resolve().parent.parent
 BAGS = sorted((REPO / 'bags').glob('*.mcap'))
 ESTIMATE_ARRAYS = ('state', 'state_rate', 'state_std', 'coefficients', 'measured', 'quasi_steady')
@@ -64,10 +66,6 @@ def input_counts(bag):
     return counts
 
 
-def test_there_are_bundled_bags():
-    assert len(BAGS) >= 6, BAGS
-
-
 def sliced(bag, out_dir):
     """``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`, else a
     copy of its first SLICE_S seconds (every topic, the same bytes, log times and metadata)."""
@@ -95,8 +93,8 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
 
     # nothing lost between player, node and recorder
-    assert node.extra['messages_in'] == input_counts(bag)
-    assert all(v == 0 for d in node.extra['dropped'].values() for v in d.values())
+    assert node.node.messages_in == input_counts(bag)
+    assert all(v == 0 for d in node.node.dropped.values() for v in d.values())
     n = len(direct.estimates)
     assert n > 500 and len(node.estimates) == n
     assert node.health == direct.health

@@ -25,26 +25,7 @@ from __future__ import annotations
 import math
 import sys
 
-from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.maneuver import Instruments, read_maneuver
-from aerostate_ros.identification.output_error import (
-    check_free,
-    default_free,
-    fit_output_error,
-    FITTED_COEFFICIENTS,
-    identification_block,
-    NUISANCE,
-    PARAMETERS,
-    parse_fit,
-    parse_free,
-)
-from aerostate_ros.model.aircraft import Aircraft
-from aerostate_ros.model.config import build_model, read_yaml
-from aerostate_ros.output_files import atomic_path, check_not_input
-from aerostate_ros.sim.presets import resolve_config
-from tqdm import tqdm
-import yaml
 
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
@@ -57,9 +38,10 @@ def add_arguments(parser):
     parser.add_argument('--config', metavar='START.yaml',
                         help='start configuration (default: the one the first bag names)')
     parser.add_argument('--free', metavar='LIST',
-                        help='parameters to fit, comma-separated (default: those of '
-                             f"{','.join(PARAMETERS)} that move a --fit coefficient)")
-    parser.add_argument('--fit', default=','.join(FITTED_COEFFICIENTS), metavar='LIST',
+                        help='parameters to fit, comma-separated (default: those of tau1, tau2, '
+                             'a1, alpha_star, blend_a, K_beta, tau3 that move a --fit '
+                             'coefficient)')
+    parser.add_argument('--fit', default='C_Z,C_m,C_l', metavar='LIST',
                         help='coefficients in the cost, comma-separated (default: %(default)s)')
     parser.add_argument('--window-s', type=float, metavar='S',
                         help="the reduction's smoothing window (default 0.1 s, widened with a "
@@ -72,6 +54,8 @@ def add_arguments(parser):
 
 
 def _start_config(args):
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.sim.presets import resolve_config
     if args.config is not None:
         return str(resolve_config(args.config))
     with BagReader(args.bags[0]) as reader:
@@ -81,8 +65,9 @@ def _start_config(args):
     return str(resolve_config(named))
 
 
-def _instruments(args) -> Instruments:
+def _instruments(args):
     from aerostate_ros.estimation.settings import EstimatorSettings
+    from aerostate_ros.identification.maneuver import Instruments
     if args.params_file is None:
         return Instruments.from_settings(EstimatorSettings.default(),
                                          source='the packaged parameter file')
@@ -91,6 +76,7 @@ def _instruments(args) -> Instruments:
 
 
 def _plot(path, fit):
+    from aerostate_ros.output_files import atomic_path
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -115,6 +101,22 @@ def _plot(path, fit):
 
 
 def run(args) -> int:
+    from aerostate_ros.identification.maneuver import read_maneuver
+    from aerostate_ros.identification.output_error import (
+        check_free,
+        default_free,
+        fit_output_error,
+        identification_block,
+        NUISANCE,
+        PARAMETERS,
+        parse_fit,
+        parse_free,
+    )
+    from aerostate_ros.model.aircraft import Aircraft
+    from aerostate_ros.model.config import build_model, read_yaml
+    from aerostate_ros.output_files import atomic_path, check_not_input
+    from tqdm import tqdm
+    import yaml
     fit_names = parse_fit(args.fit)
     free = default_free(fit_names) if args.free is None else parse_free(args.free)
     check_free(free, fit_names)

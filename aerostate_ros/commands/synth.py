@@ -31,12 +31,7 @@ import math
 import os
 import sys
 
-from aerostate_ros.bag import BagWriter
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.sim.model_error import ModelError
-from aerostate_ros.sim.presets import get_preset, PRESETS, synthesize
-from aerostate_ros.sim.recorded import RECORDED_LAYOUT, recorded_messages
-from tqdm import tqdm
 
 NAME = 'synth'
 HELP = 'synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)'
@@ -54,6 +49,11 @@ def add_arguments(parser):
     parser.add_argument('--config', metavar='FILE',
                         help="configuration YAML (default: the preset's); an optional "
                              "'sensors:' section overrides the instrumentation")
+    parser.add_argument('--model-error', metavar='SPEC',
+                        help='fly a truth that differs from the configuration: key=value '
+                             'pairs, e.g. envelopes=10%%,tau1=+30%%,reattach=2,x0_skew=3,'
+                             "buffet=0.05 (replaces a preset's own; 'none': exact model; "
+                             'doc/model-error.md)')
     parser.add_argument('--recorded', action='store_true',
                         help='write the bag as a flight-test recorder would (absolute names, no '
                              'metadata, IMU in imu_link, no dynamic-pressure topic, extra joints)')
@@ -64,14 +64,14 @@ def add_arguments(parser):
                        ('controls', 'control-surface positions')):
         parser.add_argument(f'--{name}-rate-hz', type=float, metavar='HZ',
                             help=f"{what} sample rate (default: the preset's)")
-    parser.add_argument('--model-error', metavar='SPEC',
-                        help='fly a truth that differs from the configuration: key=value '
-                             'pairs, e.g. envelopes=10%%,tau1=+30%%,reattach=2,x0_skew=3,'
-                             "buffet=0.05 (replaces a preset's own; 'none': exact model; "
-                             'doc/model-error.md)')
 
 
 def run(args) -> int:
+    from aerostate_ros.bag import BagWriter
+    from aerostate_ros.sim.model_error import ModelError
+    from aerostate_ros.sim.presets import get_preset, synthesize
+    from aerostate_ros.sim.recorded import RECORDED_LAYOUT, recorded_messages
+    from tqdm import tqdm
     if args.list:
         if args.preset is not None or args.out is not None:
             raise AerostateError('--list: takes no preset and no --out')
@@ -139,6 +139,7 @@ def run(args) -> int:
 
 
 def _print_list():
+    from aerostate_ros.sim.presets import PRESETS
     rows = [(p.name, p.kind, f'{p.default_duration_s:g} s', p.description)
             for p in PRESETS.values()]
     widths = [max(len(row[i]) for row in rows + [('preset', 'kind', 'duration', '')])
