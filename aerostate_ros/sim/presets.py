@@ -248,14 +248,16 @@ class Synthesis:
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
-               progress=None, model_error: str | None = None) -> Synthesis:
+               progress=None, model_error: str | None = None,
+               sensors: dict | None = None) -> Synthesis:
     """
     Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
-    (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
-    truth simulation. ``model_error`` is a
+    (:meth:`SensorSpec.with_mapping`), and ``sensors`` (the same YAML keys)
+    overrides both. ``progress(fraction)`` follows the truth simulation.
+    ``model_error`` is a
     :meth:`~aerostate_ros.sim.model_error.ModelError.parse` specification
     that replaces the preset's model error (``'none'``: the exact model);
     the bag's metadata then holds the configuration the estimator is given
@@ -271,7 +273,8 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     path = resolve_config(preset.default_config if config is None else config)
     text = path.read_bytes()
     data = read_yaml(path)
-    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
+    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path)).with_mapping(
+        sensors, source='sensor settings')
     error = preset.model_error
     if model_error is not None:
         error = None if model_error.strip() == 'none' else ModelError.parse(model_error)
