@@ -211,7 +211,8 @@ def test_layout_matches_rosbag2(sample):
             c.compression == 'zstd' for c in summary.chunk_indexes)
         # the project metadata record
         records = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert records == {'aerostate': METADATA}
+        assert set(records) == {'aerostate', 'rosbag2'}    # the latter: test_bag_names.py
+        assert records['aerostate'] == METADATA
         # log/publish time = header stamp (or the explicit time); sequence per channel
         f.seek(0)
         by_topic = {}
@@ -274,9 +275,12 @@ def test_canonical_cdr_is_what_rosbags_serializes():
 
 
 def test_same_messages_give_the_same_file(tmp_path):
-    write_sample_bag(tmp_path / 'a.mcap', n=6)
-    write_sample_bag(tmp_path / 'b.mcap', n=6)
-    assert (tmp_path / 'a.mcap').read_bytes() == (tmp_path / 'b.mcap').read_bytes()
+    # the file name is part of the bag (the rosbag2 record's relative_file_paths)
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'b').mkdir()
+    write_sample_bag(tmp_path / 'a' / 'bag.mcap', n=6)
+    write_sample_bag(tmp_path / 'b' / 'bag.mcap', n=6)
+    assert (tmp_path / 'a' / 'bag.mcap').read_bytes() == (tmp_path / 'b' / 'bag.mcap').read_bytes()
 
 
 # -- reading back ----------------------------------------------------------

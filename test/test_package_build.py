@@ -47,7 +47,7 @@ COLCON = [
 
 def _source_version(repo_root):
     text = (repo_root / PKG / '__init__.py').read_text(encoding='utf-8')
-    return re.search(r'^__version__\s*=\s*"([^"]+)"', text, re.M).group(1)
+    return re.search(r'^__version__\s*=\s*[\'"]([^\'"]+)[\'"]', text, re.M).group(1)
 
 
 @pytest.fixture(scope='module')

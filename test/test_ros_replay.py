@@ -230,11 +230,11 @@ def test_cli_replay_through_the_node_writes_the_direct_csv_and_a_rosbag2_bag(run
     with AnyReader([out]) as reader:                 # an independent rosbag2/MCAP reader
         types = {c.topic: c.msgtype for c in reader.connections}
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert types == {TOPIC_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
-                     TOPIC_COEFFICIENTS_MEASURED: 'geometry_msgs/msg/WrenchStamped',
-                     TOPIC_FLOW_STATE: 'sensor_msgs/msg/JointState',
+    assert types == {'/' + TOPIC_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
+                     '/' + TOPIC_COEFFICIENTS_MEASURED: 'geometry_msgs/msg/WrenchStamped',
+                     '/' + TOPIC_FLOW_STATE: 'sensor_msgs/msg/JointState',
                      '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
-    assert counts[TOPIC_COEFFICIENTS] == counts[TOPIC_FLOW_STATE] == len(values)
+    assert counts['/' + TOPIC_COEFFICIENTS] == counts['/' + TOPIC_FLOW_STATE] == len(values)
 
 
 def test_cli_replay_errors_are_one_line(run_aerostate, tmp_path):

@@ -18,7 +18,7 @@ import math
 from pathlib import Path
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader, message_class
+from aerostate_ros.bag import BagReader, message_class, qualified_topic
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim import consistency
@@ -64,7 +64,7 @@ class Bag:
         self.raw = defaultdict(list)            # topic -> [(log time ns, CDR bytes)]
         self.records = defaultdict(list)
         self.mismatches = []
-        converters = {
+        converters = {qualified_topic(topic): convert for topic, convert in {
             records.TOPIC_AIR_DATA: records.air_data_from_msg,
             records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
             records.TOPIC_IMU: records.imu_from_msg,
@@ -73,7 +73,7 @@ class Bag:
             records.TOPIC_TRUTH_AIR_DATA: records.air_data_from_msg,
             records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_msg,
             records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_msg,
-        }
+        }.items()}
         with AnyReader([path]) as rosbags_reader:
             for connection in rosbags_reader.connections:
                 self.topics[connection.topic] = connection.msgtype
@@ -89,6 +89,9 @@ class Bag:
                         == log_time and independent.header.frame_id == msg.header.frame_id):
                     self.mismatches.append((connection.topic, log_time))
                 self.records[connection.topic].append(converters[connection.topic](msg))
+        # every reader below looks topics up by the contract's (relative) names
+        self.records = defaultdict(list, {name.lstrip('/'): items
+                                          for name, items in self.records.items()})
 
     @property
     def preset(self):
@@ -137,7 +140,8 @@ def test_bag_reads_back_with_rosbags_and_rclpy(name):
     expected = dict(records.TOPIC_TYPES)
     if bag.preset.kind == 'tunnel':
         expected.update(records.TUNNEL_TOPIC_TYPES)
-    assert bag.topics == expected
+    # stored fully qualified, as ros2 bag record stores them (and ros2 bag play --topics expects)
+    assert bag.topics == {qualified_topic(t): type_name for t, type_name in expected.items()}
     assert sum(len(v) for v in bag.raw.values()) == bag.message_count
     assert bag.mismatches == []                 # type, log time = header stamp, both readers agree
     for topic, items in bag.raw.items():
@@ -156,7 +160,7 @@ def test_bag_regenerates_from_its_metadata(name):
     assert bag.regenerated.metadata == bag.metadata
     regenerated = defaultdict(list)
     for stamp, topic, msg in bag.regenerated.messages():
-        regenerated[topic].append((stamp, canonical(msg)))
+        regenerated[qualified_topic(topic)].append((stamp, canonical(msg)))
     assert sorted(regenerated) == sorted(bag.raw)
     for topic, items in bag.raw.items():
         cls = message_class(bag.topics[topic])

@@ -14,7 +14,7 @@ rosbag2 and what differs.
 """
 
 from aerostate_ros.bag.cdr import canonical_cdr
-from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME
+from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME, qualified_topic
 from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
 from aerostate_ros.bag.qos import offered_qos_profiles_yaml, RELIABLE, SENSOR_DATA
 
@@ -28,5 +28,6 @@ __all__ = [
     'full_definition',
     'message_class',
     'offered_qos_profiles_yaml',
+    'qualified_topic',
     'type_name_of',
 ]

@@ -11,12 +11,19 @@ mcap`` (rosbag2_storage_mcap, Jazzy):
 * one schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``,
   data = the .msg text with its dependencies concatenated
   (:func:`aerostate_ros.bag.msgdefs.full_definition`);
-* one channel per topic: message encoding ``cdr``, metadata
+* one channel per topic, named by its fully qualified name (``/imu``: a
+  relative name given to the writer is taken in the root namespace, as a
+  node there would resolve it): message encoding ``cdr``, metadata
   ``offered_qos_profiles`` (:mod:`aerostate_ros.bag.qos`) and
   ``topic_type_hash`` (REP-2011 hash from the installed interface .json);
 * chunked data with message indexes, a summary section with repeated schemas
   and channels, statistics (which rosbag2 needs: it takes message counts and
-  the time range from them), chunk and metadata indexes, summary offsets.
+  the time range from them), chunk and metadata indexes, summary offsets;
+* a metadata record ``rosbag2`` with key ``serialized_metadata``: the YAML of
+  rosbag2's ``BagMetadata`` (version 9: storage identifier, duration,
+  starting time, message count, topics with their message counts, QoS
+  profiles and type hashes, files, ``ros_distro``), written when the bag is
+  closed, as ``rosbag2_storage_mcap``'s ``update_metadata`` does.
 
 Where it differs, on purpose:
 
@@ -31,13 +38,13 @@ Where it differs, on purpose:
   uses receive and send time);
 * the header's library string names this package and the MCAP library it uses
   (rosbag2's is libmcap's default, ``libmcap <version>``);
-* no ``rosbag2`` metadata record (``serialized_metadata`` bag-info YAML).
-  rosbag2 writes one when it closes a bag, but reading a single .mcap needs
-  none: without it rosbag2_storage_mcap builds the bag info from the summary
-  (statistics, channels, schemas) and only ``ros_distro`` stays empty. The
-  project's own key/values go in a metadata record named ``aerostate``
+* the project's own key/values go in a metadata record named ``aerostate``
   (``name=``), written at the start so that a salvage read of a truncated file
   still finds it.
+
+Reading, a topic is looked up by either spelling: ``imu`` and ``/imu`` name
+the same topic (:func:`qualified_topic`), so bags written before the names
+were qualified read as new ones do.
 
 Output is atomic: the file is written as ``<path>.partial`` in the same
 directory and renamed onto ``<path>`` only when it is complete.
@@ -66,12 +73,20 @@ from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
+import yaml
 import zstandard
 
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
 METADATA_NAME = 'aerostate'
+# rosbag2_storage_mcap's record of the bag information (rosbag2_storage::BagMetadata).
+ROSBAG2_METADATA_NAME = 'rosbag2'
+ROSBAG2_METADATA_VERSION = 9    # BagMetadata::version in Jazzy
+STORAGE_IDENTIFIER = 'mcap'
+# The distribution whose interface definitions the schemas hold: the environment's when a
+# ROS 2 setup is sourced, else Jazzy's (the ros-jazzy-* wheels of requirements.txt).
+ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 LIBRARY = f'aerostate_ros {__version__} (mcap-python {_mcap_version})'
 # libmcap's DefaultChunkSize, which rosbag2 uses.
 DEFAULT_CHUNK_SIZE = 768 * 1024
@@ -96,6 +111,42 @@ def _one_line(exc: BaseException) -> str:
     if not text:
         return type(exc).__name__
     return text if isinstance(exc, McapError) else f'{type(exc).__name__}: {text}'
+
+
+def qualified_topic(topic: str) -> str:
+    """
+    Return the fully qualified name of a topic name: a relative one taken in the root namespace.
+
+    ``ros2 bag record`` stores fully qualified names, and ``ros2 bag play --topics``
+    compares its (expanded) arguments with them.
+    """
+    return topic if topic.startswith('/') else '/' + topic
+
+
+class TopicTypes(dict):
+    """
+    Topic -> type name, keyed by the stored names, looked up by either spelling.
+
+    ``'imu' in topics`` and ``topics['imu']`` find a topic stored as ``/imu``
+    (and ``'/imu'`` one stored as ``imu``): both name the topic ``/imu``.
+    """
+
+    def _stored(self, topic):
+        if dict.__contains__(self, topic) or not isinstance(topic, str):
+            return topic
+        for stored in self:
+            if qualified_topic(stored) == qualified_topic(topic):
+                return stored
+        return topic
+
+    def __contains__(self, topic) -> bool:
+        return dict.__contains__(self, self._stored(topic))
+
+    def __getitem__(self, topic):
+        return dict.__getitem__(self, self._stored(topic))
+
+    def get(self, topic, default=None):
+        return dict.get(self, self._stored(topic), default)
 
 
 def _stamp_ns(msg) -> int | None:
@@ -193,6 +244,8 @@ class BagWriter:
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type name)
         self._sequence: dict[int, int] = {}
         self._classes: dict[str, Any] = {}  # topic -> message class, for write_serialized
+        self._offered: dict[str, tuple] = {}  # topic -> (QoS profile, type hash)
+        self._time_range: list[int] = []      # [first, last] log time, ns
         self._closed = False
         try:
             self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -224,6 +277,7 @@ class BagWriter:
         10, reliable, volatile) or ``'sensor_data'`` (keep_last 5, best_effort).
         """
         self._check_open()
+        topic = qualified_topic(topic)
         type_name = _normalize_type(msg_type)
         known = self._channels.get(topic)
         if known is not None:
@@ -249,6 +303,7 @@ class BagWriter:
         )
         self._channels[topic] = (channel_id, type_name)
         self._sequence[channel_id] = 0
+        self._offered[topic] = (profile, msgdefs.type_hash(type_name))
 
     def write(self, topic: str, msg, time_ns: int | None = None, *, qos=None) -> None:
         """
@@ -260,6 +315,7 @@ class BagWriter:
         ``log_time``. ``qos`` applies only when this call registers the topic.
         """
         self._check_open()
+        topic = qualified_topic(topic)
         if topic not in self._channels:
             self.add_topic(topic, type(msg), qos=qos)
         type_name = self._channels[topic][1]
@@ -280,6 +336,7 @@ class BagWriter:
         same record either way.
         """
         self._check_open()
+        topic = qualified_topic(topic)
         if topic not in self._channels:
             raise ValueError(f'topic {topic} is not registered; add_topic() it first')
         cls = self._classes.get(topic)
@@ -299,6 +356,11 @@ class BagWriter:
                 f'negative time for {topic}: log {log_time} ns, publish {publish_time} ns')
         sequence = self._sequence[channel_id]
         self._sequence[channel_id] = sequence + 1
+        if self._time_range:
+            self._time_range = [min(self._time_range[0], log_time),
+                                max(self._time_range[1], log_time)]
+        else:
+            self._time_range = [log_time, log_time]
         self._writer.add_message(
             channel_id=channel_id,
             log_time=log_time,
@@ -318,6 +380,8 @@ class BagWriter:
         if self._closed:
             return
         try:
+            self._writer.add_metadata(ROSBAG2_METADATA_NAME,
+                                      {'serialized_metadata': self.bag_information_yaml()})
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
@@ -330,6 +394,51 @@ class BagWriter:
                 raise AerostateError(f'cannot write {self.path}: {exc.strerror or exc}') from None
             raise
         self._closed = True
+
+    def bag_information_yaml(self) -> str:
+        """
+        Return the YAML of rosbag2's ``BagMetadata`` for what has been written so far.
+
+        The fields and their order are those of ``YAML::convert<BagMetadata>::encode``
+        (rosbag2_storage, Jazzy, version 9), which ``rosbag2_storage_mcap`` stores in the
+        ``rosbag2`` record; ``ros2 bag info`` reads ``ros_distro`` from it. Times are the
+        first and last log time; compression is per chunk inside the MCAP file, which
+        rosbag2 does not count as bag compression (``compression_mode`` empty).
+        """
+        start, end = self._time_range or [0, 0]
+        duration = end - start
+        count = sum(self._sequence.values())
+        name = os.path.basename(self.path)
+        topics = []
+        for topic, (channel_id, type_name) in self._channels.items():
+            profile, type_hash = self._offered[topic]
+            topics.append({
+                'topic_metadata': {
+                    'name': topic,
+                    'type': type_name,
+                    'serialization_format': MESSAGE_ENCODING,
+                    'offered_qos_profiles': yaml.safe_load(
+                        _qos.offered_qos_profiles_yaml([profile])),
+                    'type_description_hash': type_hash,
+                },
+                'message_count': self._sequence[channel_id],
+            })
+        information = {
+            'version': ROSBAG2_METADATA_VERSION,
+            'storage_identifier': STORAGE_IDENTIFIER,
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': count,
+            'topics_with_message_count': topics,
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [name],
+            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': count}],
+            'custom_data': None,
+            'ros_distro': ROS_DISTRO,
+        }
+        return yaml.safe_dump(information, sort_keys=False, default_flow_style=False)
 
     def abort(self) -> None:
         """Discard the output: close and delete the partial file. Idempotent."""
@@ -637,9 +746,9 @@ class BagReader:
         parts = [p for p in (self.damaged, self.truncated) if p]
         return '; '.join(dict.fromkeys(parts)) or None
 
-    def topics(self) -> dict[str, str]:
-        """Topic -> type name ``pkg/msg/Type``."""
-        out: dict[str, str] = {}
+    def topics(self) -> TopicTypes:
+        """Return topic -> type name ``pkg/msg/Type`` (stored names; either spelling finds one)."""
+        out = TopicTypes()
         for channel in sorted(self._channels.values(), key=lambda c: c.id):
             schema = self._schemas.get(channel.schema_id)
             if schema is not None:
@@ -690,7 +799,13 @@ class BagReader:
         """
         if isinstance(topics, str):
             topics = [topics]
-        topics = None if topics is None else list(topics)
+        spelling = None
+        if topics is not None:
+            # stored name -> the caller's spelling of it (``imu`` finds ``/imu`` and back)
+            asked = {qualified_topic(t): t for t in topics}
+            spelling = {c.topic: asked[qualified_topic(c.topic)] for c in self._channels.values()
+                        if qualified_topic(c.topic) in asked}
+            topics = list(spelling)
         with open(self.path, 'rb') as f:
             if self._linear:
                 source = self._scanned_messages(f, topics)
@@ -715,8 +830,9 @@ class BagReader:
                     if not self.salvage:
                         raise self._fail(problem)
                     continue
+                topic = channel.topic if spelling is None else spelling[channel.topic]
                 if raw:
-                    yield channel.topic, message.log_time, message.data
+                    yield topic, message.log_time, message.data
                     continue
                 cls = self._class_for(schema.name, channel.topic)
                 try:
@@ -734,4 +850,4 @@ class BagReader:
                         raise self._fail(problem) from None
                     self.truncated = self.damaged = problem
                     return
-                yield channel.topic, message.log_time, msg
+                yield topic, message.log_time, msg

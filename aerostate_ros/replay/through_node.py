@@ -44,7 +44,7 @@ import os
 import time
 
 from aerostate_ros import __version__, records
-from aerostate_ros.bag import BagReader, BagWriter, message_class
+from aerostate_ros.bag import BagReader, BagWriter, message_class, qualified_topic
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.replay.direct import NodeTraffic, read_bag, ReplayResult
@@ -179,7 +179,9 @@ def _input_counts(path, topics) -> dict:
     if summary is None or summary.statistics is None:
         return {}
     counts = summary.statistics.channel_message_counts
-    return {c.topic: counts.get(c.id, 0) for c in summary.channels.values() if c.topic in topics}
+    wanted = {qualified_topic(t) for t in topics}
+    return {c.topic: counts.get(c.id, 0) for c in summary.channels.values()
+            if qualified_topic(c.topic) in wanted}
 
 
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
