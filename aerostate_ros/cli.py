@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     'identify_fo',
     'identify',
     'replay',
+    'config',
 )
 
 

@@ -15,6 +15,7 @@ import math
 from aerostate_ros.errors import AerostateError
 import pytest
 
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 SEED = 4242
 PRESETS = ('pitch_up_60', 'roll_oscillation_35')
 RATES = {25: (25, 25, 25), 200: (200, 100, 50)}     # IMU, air data, controls [Hz]
@@ -121,7 +122,7 @@ def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerost
     maneuver = read_maneuver(recorded[25][0], model, instruments())
     problem = OutputErrorProblem(start, [maneuver], ('tau1', 'tau2'), fit=fit_names)
     assert len(problem.residuals(problem.start_vector())) == 2 * len(maneuver.t)
-    assert [n.name for n in problem.nuisance] == ['alpha_bias', 'beta_bias', 'accel_bias_z']
+    assert [n.name for n in problem.nuisance] == ['alpha_bias', 'accel_bias_z']   # not beta
     fit = fit_output_error(start, [maneuver], ('tau1', 'tau2'), fit=('C_m',))
     assert fit.fit == ('C_m',)
     assert 'accel_bias_z[1]' not in fit.estimate.names      # moves only C_Z

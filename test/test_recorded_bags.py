@@ -15,6 +15,7 @@ from aerostate_ros.bag import BagReader
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 PRESET = 'pitch_up_60'
 SEED = 5151
 DURATION = 3.0

@@ -1,4 +1,5 @@
-"""Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
+"""
+Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
 
 Reads the sensor topics of each bag (IMU, air data, control surfaces and,
 when the bag has them, dynamic pressure or static pressure and

@@ -1,4 +1,5 @@
-"""Synthesize a flight-test or wind-tunnel run and record it as a rosbag2-compatible MCAP bag.
+"""
+Synthesize a flight-test or wind-tunnel run and record it as a rosbag2-compatible MCAP bag.
 
 A preset names the truth simulation (JSBSim flight maneuver flown by a
 scripted pilot, or a wind-tunnel rig) and its instrumentation; --seed

@@ -118,7 +118,7 @@ class Nuisance:
 # than a tenth of its standard error, so it is not fitted.)
 NUISANCE = (
     Nuisance('alpha_bias', 1.0 / DEG, 'deg', 5.0 * DEG, (0, 1, 2)),
-    Nuisance('beta_bias', 1.0 / DEG, 'deg', 5.0 * DEG, (0, 1, 2)),
+    Nuisance('beta_bias', 1.0 / DEG, 'deg', 5.0 * DEG, (2,)),      # beta enters only C_l
     Nuisance('accel_bias_z', 1.0, 'm/s^2', 1.0, (0,)),
 )
 

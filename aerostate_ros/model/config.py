@@ -27,6 +27,10 @@ import numpy as np
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
 
 AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
+# What a longitudinal study must give; the other tables (C_X0 and the lateral ones), the
+# lateral derivatives and the roll vortex (roll_vortex.K_beta, tau3) are zero when absent.
+REQUIRED_AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
+LATERAL_DERIVATIVE_PREFIXES = ('C_Y', 'C_l', 'C_n')
 AIRCRAFT_DERIVATIVES = (
     'C_Xq', 'C_Xde',
     'C_Ybeta', 'C_Yp', 'C_Yr', 'C_Yda', 'C_Ydr',
@@ -232,12 +236,19 @@ def _aircraft(r: _Reader, flow, chord):
     mass_values = {k: r.get(f'mass.{k}', check=POSITIVE) for k in ('mass_kg', 'Ixx', 'Iyy', 'Izz')}
     mass_values['Ixz'] = r.get('mass.Ixz', default=0.0, required=False)
     alpha = r.grid('tables.alpha_deg')
+    given = r.data.get('tables') if isinstance(r.data.get('tables'), dict) else {}
     tables = {name: _table(r, f'tables.{name}', 'tables.alpha_deg', alpha)
-              for name in AIRCRAFT_TABLES}
-    derivatives = {name: r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
+              for name in AIRCRAFT_TABLES if name in REQUIRED_AIRCRAFT_TABLES or name in given}
+    if alpha is not None:
+        for name in AIRCRAFT_TABLES:
+            if name not in tables:
+                tables[name] = Table1D(alpha, np.zeros(len(alpha)), name=f'tables.{name}')
+    derivatives = {name: r.get(f'derivatives.{name}', default=0.0, required=False)
+                   if name.startswith(LATERAL_DERIVATIVE_PREFIXES)
+                   else r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
     blend_a = r.get('blend_a', check=SYMMETRIC_UNIT_INTERVAL)
-    K_beta = r.get('roll_vortex.K_beta')
-    tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE)
+    K_beta = r.get('roll_vortex.K_beta', default=0.0, required=False)
+    tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE, default=0.0, required=False)
     if flow is None or r.problems:
         return None
     geometry = r.guard('reference', lambda: Geometry(area, chord, span))

@@ -1,6 +1,16 @@
 """CSV, summary table and plot of a replay (direct or through the node).
 
 All three take a :class:`~aerostate_ros.replay.direct.ReplayResult`.
+Figures from the data alone, for every bag
+(:mod:`aerostate_ros.estimation.self_check`): per fused measurement the
+mean normalized innovation squared against its 95 % χ² bounds, the share
+above χ²₀.₉₅(1) and the autocorrelation of the normalized innovations at
+the first lags; per coefficient the one-step-ahead prediction RMS beside
+the quasi-steady model's residual on the same samples, on the whole run and
+where the estimated |α̇| > 10°/s; the share of time attached, transitional
+and separated (estimated x); the share of rows flagged predict-only,
+clamped, rejected and stale (also per row in the CSV).
+
 Figures against truth (when the bag has it; estimates and truth are
 compared at the estimate stamps, truth linearly interpolated):
 
@@ -24,6 +34,7 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import self_check
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.output_files import atomic_path
 from aerostate_ros.output_files import write_csv as _write_columns
@@ -73,9 +84,12 @@ def columns(result) -> dict:
     for suffix, values in (('', coeff), ('_meas', measured), ('_qs', quasi)):
         for name in REPORTED_COEFFICIENTS:
             out[f'{name}{suffix}'] = values[:, COEFFICIENTS.index(name)]
+    gate2 = result.settings.gate ** 2
     for name in result.settings.fused_coefficients:
         out[f'{name}_innovation'] = np.array([e.innovations.get(name, math.nan) for e in est])
         out[f'{name}_test_ratio'] = np.array([e.test_ratios.get(name, math.nan) for e in est])
+        out[f'{name}_nis'] = out[f'{name}_test_ratio'] * gate2
+    out.update(self_check.row_flags(est))
     if result.smoothed_state is not None:
         for i, name in enumerate(names):
             out[f'{name}_smoothed'] = result.smoothed_state[:, i]
@@ -135,6 +149,8 @@ def summary(result) -> dict:
     x_std = np.array([e.state_std[0] for e in est])
     out['x_std_min'] = float(x_std.min())
     out['x_std_median'] = float(np.median(x_std))
+    out.update(self_check.figures(est, result.settings.fused_coefficients,
+                                  result.settings.gate))
     truth = result.truth
     state_name = est[0].state_names[0]
     if truth is None or state_name not in truth.flow_names:
@@ -183,6 +199,39 @@ def _counts(counts: dict, total=None) -> str:
     return f'{total} ({text})' if text else str(total)
 
 
+def _self_check_rows(figures: dict) -> list:
+    """Summary rows of the figures from the data alone (:mod:`self_check`)."""
+    if 'nis' not in figures:
+        return []
+    rows = []
+    for name, f in figures['nis'].items():
+        low, high = f['nis_bounds']
+        rows.append((f'{name}: mean NIS (95% chi2 bounds)', f"{_fmt(f['mean_nis'], 3)} "
+                     f'({low:.3g} .. {high:.3g}), {f["share_above_chi2_95"]:.1%} > 3.84',
+                     '~1, 5%'))
+        lags = ', '.join(_fmt(r, 2) for r in f['autocorrelation'])
+        rows.append((f'{name}: innovation autocorrelation, lags 1-{len(f["autocorrelation"])}',
+                     f"{lags} (white: |r| < {f['white_band']:.2g}; lag "
+                     f"{_fmt(f['lag_s'] * 1e3, 3)} ms)", ''))
+    share = figures['dynamic_fraction_estimated']
+    for name, f in figures['prediction'].items():
+        kind = 'innovation' if f['fused'] else 'unfused'
+        rows.append((f'{name} one-step RMS ({kind}) / quasi-steady',
+                     f"{_fmt(f['prediction_rms'], 3)} / {_fmt(f['quasi_steady_rms'], 3)}; "
+                     f'|alpha_dot|>10 deg/s ({share:.0%}): '
+                     f"{_fmt(f['prediction_rms_dynamic'], 3)} / "
+                     f"{_fmt(f['quasi_steady_rms_dynamic'], 3)}", ''))
+    regimes = figures['regimes']
+    rows.append((f'time attached / transitional / separated (x >= {self_check.ATTACHED_X:g}, '
+                 f'x <= {self_check.SEPARATED_X:g})',
+                 f"{regimes['attached']:.1%} / {regimes['transitional']:.1%} / "
+                 f"{regimes['separated']:.1%}", ''))
+    flagged = figures['flagged_share']
+    rows.append(('rows flagged ' + ' / '.join(flagged),
+                 ' / '.join(f'{v:.1%}' for v in flagged.values()), ''))
+    return rows
+
+
 def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> str:
     """Return a plain-text table of :func:`summary`, with the targets beside the figures."""
     x_target = TARGET_X_RMSE_PITCH_UP if pitch_up else TARGET_X_RMSE
@@ -190,6 +239,7 @@ def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> st
         'damage') else []
     rows += [('estimates (IMU steps)', figures['estimates'], ''),
              ('bag time [s]', figures['duration_s'], '')]
+    rows += _self_check_rows(figures)
     if 'x_rmse_filter' in figures:
         rows += [
             ('x RMSE, filter', figures['x_rmse_filter'], f'<= {x_target:g}'),
