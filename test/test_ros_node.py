@@ -323,9 +323,15 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
     msg.header.frame_id = 'imu_link'
     frd.send(topic, msg)
     assert len(frd.estimates) == count
+    # /diagnostics is one topic for both nodes: the hardware id (the node's fully qualified
+    # name) tells them apart
+    frd.diagnostics.clear()
     frd.node.publish_diagnostics()
-    frd.spin_until(lambda: frd.diagnostics, '/diagnostics')
-    imu_status = {s.name: s for s in frd.diagnostics[-1].status}['aerostate_estimator: input imu']
+    own = '/frd/aerostate_estimator'
+    frd.spin_until(lambda: any(m.status[0].hardware_id == own for m in frd.diagnostics),
+                   '/diagnostics')
+    report = [m for m in frd.diagnostics if m.status[0].hardware_id == own][-1]
+    imu_status = {s.name: s for s in report.status}['aerostate_estimator: input imu']
     assert imu_status.level == DiagnosticStatus.WARN
     assert values(imu_status)['dropped_unknown_frame'] == '1'
     assert 'imu_link' in imu_status.message

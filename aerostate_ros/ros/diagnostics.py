@@ -27,6 +27,7 @@ One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
 
 from __future__ import annotations
 
+from collections import deque
 import math
 
 from aerostate_ros.estimation.validation import REASONS
@@ -47,9 +48,14 @@ def _text(value) -> str:
     return str(value)
 
 
-def status(name: str, level: bytes, message: str, values: dict) -> DiagnosticStatus:
+LEVEL_OF_NAME = {'OK': OK, 'WARN': WARN, 'ERROR': ERROR}
+
+
+def status(name: str, level: bytes, message: str, values: dict,
+           hardware_id: str = '') -> DiagnosticStatus:
     pairs = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id='', values=pairs)
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=pairs)
 
 
 class InputMonitor:
@@ -62,14 +68,32 @@ class InputMonitor:
     the validator the node's messages go through.
     """
 
-    def __init__(self, topic: str, timeout_s: float, required: bool, rejections):
+    # Stamp intervals the nominal interval is learned from, and how often it is recomputed.
+    INTERVALS = 1024
+    NOMINAL_EVERY = 64
+    # The learned nominal interval is this quantile of the recent intervals: robust to the
+    # gaps of lost messages (which lengthen intervals) as long as one in twenty arrives right
+    # after its predecessor, and to the jitter of the stamps below a quarter of the interval.
+    NOMINAL_QUANTILE = 0.05
+
+    def __init__(self, topic: str, timeout_s: float, required: bool, rejections,
+                 loss_warn: float = 0.01, expected_rate_hz: float = 0.0,
+                 max_gap_s: float = 0.2):
         self.topic = topic
         self.timeout_s = timeout_s
         self.required = required
         self.rejections = rejections
+        self.loss_warn = loss_warn
+        self.expected_rate_hz = expected_rate_hz    # 0: learned from the stamps
         self.received = 0
+        self.missing = 0                    # messages the stamps say were sent, not received
         self.last_arrival_s: float | None = None
-        self._period_start = (None, 0, 0)   # (time, received, dropped) at the last report
+        self.max_gap_s = max_gap_s
+        self.nominal_interval_s: float | None = None
+        self._last_stamp = None
+        self._intervals = deque(maxlen=self.INTERVALS)
+        self._since_nominal = 0
+        self._period_start = (None, 0, 0, 0)   # (time, received, dropped, missing)
 
     @property
     def dropped(self) -> int:
@@ -79,7 +103,33 @@ class InputMonitor:
         self.received += 1
         self.last_arrival_s = now_s
         if self._period_start[0] is None:
-            self._period_start = (now_s, 0, 0)
+            self._period_start = (now_s, 0, 0, 0)
+
+    def stamped(self, t: float) -> None:
+        """
+        Take the header stamp of a message that arrived, to see what did not.
+
+        An interval of k nominal intervals between consecutive stamps means
+        k - 1 messages missing: lost on the link, or shed from the
+        subscription's queue when the node falls behind (an outage of the
+        source counts too: it is STALE meanwhile). Intervals beyond
+        ``max_gap_s`` are jumps of the time line, not counted; stamps that go
+        back are the validator's to judge.
+        """
+        previous, self._last_stamp = self._last_stamp, t
+        if previous is None or not t > previous:
+            return
+        interval = t - previous
+        self._intervals.append(interval)
+        self._since_nominal += 1
+        if self.expected_rate_hz > 0.0:
+            self.nominal_interval_s = 1.0 / self.expected_rate_hz
+        elif self.nominal_interval_s is None or self._since_nominal >= self.NOMINAL_EVERY:
+            ordered = sorted(self._intervals)
+            self.nominal_interval_s = ordered[int(self.NOMINAL_QUANTILE * (len(ordered) - 1))]
+            self._since_nominal = 0
+        if interval <= self.max_gap_s:
+            self.missing += max(0, round(interval / self.nominal_interval_s) - 1)
 
     def age_s(self, now_s: float) -> float:
         return math.inf if self.last_arrival_s is None else now_s - self.last_arrival_s
@@ -89,18 +139,25 @@ class InputMonitor:
             return self.required
         return self.age_s(now_s) > self.timeout_s
 
-    def report(self, node_name: str, now_s: float) -> DiagnosticStatus:
+    def report(self, node_name: str, now_s: float, hardware_id: str = '') -> DiagnosticStatus:
         """Status for the period since the previous report, which starts a new period."""
-        start_s, start_received, start_dropped = self._period_start
+        start_s, start_received, start_dropped, start_missing = self._period_start
         elapsed = 0.0 if start_s is None else now_s - start_s
-        rate = (self.received - start_received) / elapsed if elapsed > 0.0 else 0.0
+        received_now = self.received - start_received
+        rate = received_now / elapsed if elapsed > 0.0 else 0.0
         dropped_now = self.dropped - start_dropped
+        missing_now = self.missing - start_missing
         if start_s is not None:
-            self._period_start = (now_s, self.received, self.dropped)
+            self._period_start = (now_s, self.received, self.dropped, self.missing)
         age = self.age_s(now_s)
         by_reason = self.rejections.by_reason
-        values = {'rate_hz': rate, 'age_s': age, 'timeout_s': self.timeout_s,
-                  'received': self.received, 'dropped': self.dropped,
+        nominal = self.nominal_interval_s
+        expected_rate = math.nan if not nominal else 1.0 / nominal
+        loss = missing_now / (received_now + missing_now) if missing_now else 0.0
+        values = {'rate_hz': rate, 'expected_rate_hz': expected_rate, 'age_s': age,
+                  'timeout_s': self.timeout_s, 'received': self.received,
+                  'missing': self.missing, 'missing_in_period': missing_now,
+                  'loss_fraction': loss, 'loss_warn': self.loss_warn, 'dropped': self.dropped,
                   **{f'dropped_{reason}': by_reason[reason] for reason in REASONS},
                   'last_problem': self.rejections.last}
         if self.last_arrival_s is None:
@@ -108,11 +165,16 @@ class InputMonitor:
             message = 'no data' if self.required else 'not received (optional)'
         elif age > self.timeout_s:
             level, message = STALE, f'no data for {age:.3g} s (timeout {self.timeout_s:g} s)'
+        elif loss > self.loss_warn:
+            level = WARN
+            message = (f'{rate:.1f} Hz received, {missing_now} missing by the stamps '
+                       f'({100.0 * loss:.1f} % of {expected_rate:.0f} Hz): lost on the link '
+                       f'or shed by a node that falls behind')
         elif dropped_now:
             level, message = WARN, f'{rate:.1f} Hz, {dropped_now} dropped: {self.rejections.last}'
         else:
             level, message = OK, f'{rate:.1f} Hz'
-        return status(f'{node_name}: input {self.topic}', level, message, values)
+        return status(f'{node_name}: input {self.topic}', level, message, values, hardware_id)
 
 
 class EstimatorReporter:
@@ -122,8 +184,11 @@ class EstimatorReporter:
     with those of the previous report to say what happened in the period.
     """
 
-    def __init__(self, node_name: str):
+    def __init__(self, node_name: str, hardware_id: str = ''):
         self.node_name = node_name
+        self.hardware_id = hardware_id
+        # levels of the stall margin below margin_warn and below margin_error
+        self.margin_levels = (WARN, WARN)
         self._previous: dict | None = None
 
     def reset(self) -> None:
@@ -217,7 +282,7 @@ class EstimatorReporter:
             level, message = WARN, f"re-initialised {new('reinitialisations')}x"
         else:
             level, message = OK, f'{settings.filter} running'
-        return status(f'{self.node_name}: filter', level, message, values)
+        return status(f'{self.node_name}: filter', level, message, values, self.hardware_id)
 
     def _measurement(self, name, health, previous, last_estimate):
         fused = health['fused'][name] - previous['fused'][name]
@@ -237,23 +302,32 @@ class EstimatorReporter:
             level, message = WARN, f'{ratio_text}; {rejected} of {fused + rejected} rejected'
         else:
             level, message = OK, f'{ratio_text}; {fused} fused'
-        return status(f'{self.node_name}: measurement {name}', level, message, values)
+        return status(f'{self.node_name}: measurement {name}', level, message, values,
+                      self.hardware_id)
 
     def _margin(self, last_estimate, settings):
+        """
+        Report the stall margin: a flight condition, not a fault of the system.
+
+        Its levels below ``margin_warn`` and ``margin_error`` are
+        :attr:`margin_levels` (WARN, WARN by default).
+        """
+        name = f'{self.node_name}: stall margin'
         values = {'warn_below': settings.margin_warn, 'error_below': settings.margin_error}
         if last_estimate is None:
-            return status(f'{self.node_name}: stall margin', STALE, 'no estimate', values)
+            return status(name, STALE, 'no estimate', values, self.hardware_id)
         margin = last_estimate.margin
         values['margin'] = margin
         values['alpha_deg'] = math.degrees(last_estimate.alpha)
         if margin < settings.margin_error:
-            level = ERROR
-            message = f'margin {margin:.2f} below {settings.margin_error:g}: separated'
+            level = self.margin_levels[1]
+            message = f'margin {margin:.2f} below {settings.margin_error:g}: separated flow'
         elif margin < settings.margin_warn:
-            level, message = WARN, f'margin {margin:.2f} below {settings.margin_warn:g}'
+            level = self.margin_levels[0]
+            message = f'margin {margin:.2f} below {settings.margin_warn:g}: separating'
         else:
             level, message = OK, f'margin {margin:.2f}'
-        return status(f'{self.node_name}: stall margin', level, message, values)
+        return status(name, level, message, values, self.hardware_id)
 
 
 def _zeroed(health: dict) -> dict:

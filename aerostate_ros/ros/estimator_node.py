@@ -33,6 +33,7 @@ replays.
 from __future__ import annotations
 
 from collections import Counter
+import copy
 import gc
 import math
 import sys
@@ -50,7 +51,8 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -71,6 +73,7 @@ INPUTS = {
     records.TOPIC_CONTROLS: (JointState, False),
 }
 INPUT_TOPICS = tuple(INPUTS)
+TOPIC_OF_INPUT = {name: topic for topic, name in INPUT_OF_TOPIC.items()}
 OUTPUT_TOPICS = {
     TOPIC_COEFFICIENTS: WrenchStamped,
     TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
@@ -78,6 +81,15 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
+# REP-2003: sensor data are subscribed with the sensor-data profile (best effort, keep last
+# 5); the outputs go out with the system default (reliable, keep last 10). Both can be
+# changed at start-up with the qos_overrides.<topic>.<subscription|publisher>.<policy>
+# parameters (rclpy's QoS overriding options: history, depth, reliability).
+INPUT_QOS = qos_profile_sensor_data
+OUTPUT_QOS = QoSProfile(depth=10)
+# Requests wait in the service's queue while the node handles inputs: deep enough that a
+# storm of calls is answered, each one, rather than dropped by the middleware.
+SERVICE_QOS = QoSProfile(depth=1000)
 USAGE = (
     f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
     '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
@@ -132,7 +144,15 @@ class EstimatorNode(Node):
                  on_estimate=None, keep_history=False):
         super().__init__(NODE_NAME, context=context, namespace=namespace,
                          parameter_overrides=parameter_overrides)
-        self.settings = parameters.declare_settings(self)
+        declared, problems = [], []
+        for declare in (parameters.declare_settings, parameters.declare_node_parameters):
+            try:
+                declared.append(declare(self))
+            except AerostateError as exc:
+                problems.append(str(exc))
+        if problems:
+            raise AerostateError('; '.join(problems))
+        self.settings, options = declared
         model = load_model(resolve_config(self.settings.model_config))
         self.estimator = FlowStateEstimator(model, self.settings, keep_history=keep_history)
         self.pipeline = InputPipeline(self.estimator, self.settings)
@@ -144,28 +164,35 @@ class EstimatorNode(Node):
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
         self._arrival_s = None         # node clock at the input being handled
-        self._reporter = diagnostics.EstimatorReporter(self.get_name())
+        self.hardware_id = options['hardware_id'] or self.get_fully_qualified_name()
+        self._reporter = diagnostics.EstimatorReporter(self.get_name(), self.hardware_id)
 
         rejections = self.pipeline.validator.rejections
         self.inputs = {
             topic: diagnostics.InputMonitor(topic, parameters.timeout_s(self.settings, topic),
-                                            required, rejections[INPUT_OF_TOPIC[topic]])
+                                            required, rejections[INPUT_OF_TOPIC[topic]],
+                                            max_gap_s=self.settings.max_stamp_jump_s)
             for topic, (_, required) in INPUTS.items()
         }
+        self._apply_node_parameters(options)
         self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
         # Inputs taken as their CDR bytes and read straight into records, estimates published
         # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
         # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
         # per message than the estimator's own work on it.
         self.callback_errors = Counter()   # callback -> exceptions contained
+        overridable = QoSOverridingOptions.with_default_policies
         for topic, (msg_class, _) in INPUTS.items():
             self.create_subscription(msg_class, topic, self._contained(
                 self._receiver(topic), topic, on_error=self._input_failed(topic)),
-                qos_profile_sensor_data, raw=True)
-        self._pubs = {topic: self.create_publisher(cls, topic, 10)
+                copy.copy(INPUT_QOS), raw=True, qos_overriding_options=overridable())
+        # (copies: rclpy applies the overrides to the profile it is given)
+        self._pubs = {topic: self.create_publisher(cls, topic, copy.copy(OUTPUT_QOS),
+                                                   qos_overriding_options=overridable())
                       for topic, cls in OUTPUT_TOPICS.items()}
+        self._reset_pending = False    # reset, and no input taken since
         self.create_service(Trigger, '~/reset', self._contained(
-            self._reset, 'reset', on_error=self._reset_failed))
+            self._reset, 'reset', on_error=self._reset_failed), qos_profile=SERVICE_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._contained(
             self.publish_diagnostics, 'diagnostics'))
         self.add_on_set_parameters_callback(self._contained(
@@ -240,6 +267,8 @@ class EstimatorNode(Node):
             monitor.arrived(self._arrival_s)
             record = convert(topic, data, deserialize)
             if record is not None:
+                monitor.stamped(record.t)
+                self._reset_pending = False
                 for estimate in push(record):
                     self._publish(estimate)
         return receive
@@ -310,7 +339,8 @@ class EstimatorNode(Node):
         age = math.inf if self._last_estimate_s is None else now_s - self._last_estimate_s
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
-        msg.status = [monitor.report(self.get_name(), now_s) for monitor in self.inputs.values()]
+        msg.status = [monitor.report(self.get_name(), now_s, self.hardware_id)
+                      for monitor in self.inputs.values()]
         node_counts = {'dropped_reorder_window': self.reorder.dropped,
                        'new_timelines': self.pipeline.validator.new_timelines,
                        'withheld_non_finite': self.withheld,
@@ -326,18 +356,43 @@ class EstimatorNode(Node):
 
     # -- service and parameters ----------------------------------------------
     def _reset(self, request, response):
+        """Reset the estimator, once for any number of calls that come before the next input."""
+        response.success = True
+        if self._reset_pending:
+            response.message = 'already reset; it re-initialises from the next valid data'
+            return response
         self.estimator.reset()
+        self._reset_pending = True
         self._last_estimate = self._last_estimate_s = None
         self._reporter.reset()
-        response.success = True
         response.message = 'estimator reset; it re-initialises from the next valid data'
         self.get_logger().info(response.message)
         return response
 
+    def _apply_node_parameters(self, values: dict) -> None:
+        for name, value in values.items():
+            if name == 'input_loss_warn':
+                for monitor in self.inputs.values():
+                    monitor.loss_warn = value
+            elif name.endswith('_expected_rate_hz'):
+                self.inputs[TOPIC_OF_INPUT[name.removesuffix('_expected_rate_hz')]] \
+                    .expected_rate_hz = value
+            elif name in ('margin_warn_level', 'margin_error_level'):
+                levels = list(self._reporter.margin_levels)
+                levels[name == 'margin_error_level'] = diagnostics.LEVEL_OF_NAME[value]
+                self._reporter.margin_levels = tuple(levels)
+
     def _on_set_parameters(self, params) -> SetParametersResult:
+        node_changes = {p.name: p.value for p in params if p.name in parameters.NODE_PARAMETERS}
+        for name, value in node_changes.items():
+            problem = parameters.node_parameter_problem(name, value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
         changes = {p.name: parameters.plain(p.value) for p in params
                    if p.name in parameters.SETTINGS_KEYS}
         if not changes:
+            if node_changes:
+                self._apply_node_parameters(node_changes)
             return SetParametersResult(successful=True)
         try:
             self.estimator.update_settings(**changes)
@@ -347,6 +402,8 @@ class EstimatorNode(Node):
         self.pipeline.configure(self.settings)
         for topic, monitor in self.inputs.items():
             monitor.timeout_s = parameters.timeout_s(self.settings, topic)
+            monitor.max_gap_s = self.settings.max_stamp_jump_s
+        self._apply_node_parameters(node_changes)
         return SetParametersResult(successful=True)
 
 

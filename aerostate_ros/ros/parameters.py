@@ -111,6 +111,76 @@ def declare_settings(node) -> EstimatorSettings:
     return settings
 
 
+LEVELS = ('OK', 'WARN', 'ERROR')
+# The node's own parameters, beside the estimator's settings:
+# name -> (default, description, range or choices, changeable at run time).
+NODE_PARAMETERS = {
+    'hardware_id': (
+        '', "hardware_id of every /diagnostics status; '' for the node's fully qualified name",
+        None, False),
+    'input_loss_warn': (
+        0.01, 'an input status turns WARN when more than this fraction of its messages is '
+        'missing by their stamps in a period', (0.0, 1.0), True),
+    **{f'{name}_expected_rate_hz': (
+        0.0, f'the rate {name} messages are sent at, for the loss on /diagnostics; 0: learned '
+        'from their stamps', (0.0, 1e5), True) for name in INPUT_OF_TOPIC.values()},
+    'margin_warn_level': (
+        'WARN', 'level of the stall margin status (a flight condition) below margin_warn',
+        LEVELS, True),
+    'margin_error_level': (
+        'WARN', 'level of the stall margin status below margin_error (ERROR makes a stall an '
+        "alarm on the crew's monitor)", LEVELS, True),
+}
+
+
+def node_descriptors() -> dict:
+    """Name -> ParameterDescriptor of :data:`NODE_PARAMETERS`."""
+    out = {}
+    for name, (default, description, limits, runtime) in NODE_PARAMETERS.items():
+        descriptor = ParameterDescriptor(
+            name=name, description=description, read_only=not runtime,
+            type=(ParameterType.PARAMETER_STRING if isinstance(default, str)
+                  else ParameterType.PARAMETER_DOUBLE))
+        if isinstance(default, float):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=limits[0], to_value=limits[1], step=0.0)]
+        elif limits:
+            descriptor.additional_constraints = 'one of: ' + ', '.join(limits)
+        out[name] = descriptor
+    return out
+
+
+def node_parameter_problem(name: str, value) -> str | None:
+    """Return why ``value`` is refused for the node parameter ``name``, or None."""
+    limits = NODE_PARAMETERS[name][2]
+    if isinstance(NODE_PARAMETERS[name][0], str) and limits and value not in limits:
+        return f"parameter {name}: {value!r} is not one of {', '.join(limits)}"
+    return None
+
+
+def declare_node_parameters(node) -> dict:
+    """
+    Declare :data:`NODE_PARAMETERS` on ``node``; return name -> value.
+
+    Raises one AerostateError naming every invalid one.
+    """
+    problems, values = [], {}
+    for name, descriptor in node_descriptors().items():
+        default = NODE_PARAMETERS[name][0]
+        try:
+            values[name] = node.declare_parameter(name, default, descriptor).value
+        except ParameterException as exc:
+            problems.append(f'parameter {name}: '
+                            + ' '.join(str(exc).split()).removesuffix(f': {name}'))
+            continue
+        problem = node_parameter_problem(name, values[name])
+        if problem:
+            problems.append(problem)
+    if problems:
+        raise AerostateError('; '.join(problems))
+    return values
+
+
 def timeout_s(settings: EstimatorSettings, topic: str) -> float:
     return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
 
@@ -120,7 +190,8 @@ def parameters_help() -> str:
     defaults = EstimatorSettings.default().to_dict()
     lines = ['parameters (--ros-args -p NAME:=VALUE or --params-file FILE; '
              '* = changeable at run time):']
-    for name, d in descriptors().items():
+    defaults.update({name: p[0] for name, p in NODE_PARAMETERS.items()})
+    for name, d in {**descriptors(), **node_descriptors()}.items():
         marker = ' ' if d.read_only else '*'
         lines.append(f'  {marker} {name} ({_TYPE_NAMES[d.type]}, default {defaults[name]!r})')
         lines.append(f'      {d.description}')

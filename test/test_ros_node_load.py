@@ -1,0 +1,292 @@
+"""
+The node under load: input loss on /diagnostics, a storm of reset calls, QoS the ROS way.
+
+Real rclpy and Fast DDS throughout: an in-process EstimatorNode (its
+callbacks fed directly where the loss must be exact), or the ``estimator``
+executable with a publisher faster than it can follow.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from aerostate_ros import records
+from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    qos_profile_sensor_data,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.serialization import serialize_message
+from robustness_helpers import bag_messages
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+
+BAG = 'pitch_up_60'
+TIMEOUT_S = 30.0
+
+
+class Rig:
+    """An EstimatorNode and a tester node in one executor."""
+
+    def __init__(self, context, parameters=(), namespace=None, executor=None):
+        self.executor = make_executor(context) if executor is None else executor(context=context)
+        self.node = EstimatorNode(context=context, namespace=namespace,
+                                  parameter_overrides=list(parameters))
+        self.tester = rclpy.create_node('load_tester', context=context, namespace=namespace)
+        self.diagnostics = []
+        self.sub = self.tester.create_subscription(DiagnosticArray, '/diagnostics',
+                                                   self.diagnostics.append, 100)
+        for n in (self.node, self.tester):
+            self.executor.add_node(n)
+        self.spin_until(lambda: self.sub.get_publisher_count(), 'matching')
+        ns = self.node.get_namespace().rstrip('/')
+        self.callbacks = {s.topic_name[len(ns) + 1:]: s.callback for s in self.node.subscriptions}
+
+    def spin_until(self, done, what, timeout_s=TIMEOUT_S):
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            assert time.monotonic() < deadline, f'timed out: {what}'
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def report(self) -> dict:
+        """Return the node's statuses of a report made now (name without the node prefix)."""
+        self.diagnostics.clear()
+        self.node.publish_diagnostics()
+        own = self.node.hardware_id
+        self.spin_until(lambda: any(m.status[0].hardware_id == own for m in self.diagnostics),
+                        '/diagnostics')
+        msg = [m for m in self.diagnostics if m.status[0].hardware_id == own][-1]
+        return {s.name.split(': ', 1)[1]: s for s in msg.status}
+
+    def close(self):
+        for n in (self.node, self.tester):
+            self.executor.remove_node(n)
+            n.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def rig(ros_context):
+    made = []
+
+    def make(*parameters, **kwargs):
+        made.append(Rig(ros_context, parameters, **kwargs))
+        return made[-1]
+    yield make
+    for r in made:
+        r.close()
+
+
+def values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+# -- input loss ---------------------------------------------------------------------
+
+def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(rig):
+    r = rig()
+    messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=3.0)]
+    clean, rest = messages[:600], messages[600:]
+    for topic, data in clean:
+        r.callbacks[topic](data)
+    statuses = r.report()
+    imu = values(statuses['input imu'])
+    assert statuses['input imu'].level == DiagnosticStatus.OK, statuses['input imu'].message
+    # learned from the stamps: a low quantile of their intervals, a little above 200 Hz with
+    # the bag's stamp jitter
+    assert imu['missing'] == '0' and 200.0 <= float(imu['expected_rate_hz']) <= 230.0
+    # every third IMU message and every other control message do not arrive
+    kept, lost = [], {'imu': 0, 'control_surfaces': 0}
+    seen = {'imu': 0, 'control_surfaces': 0}
+    for topic, data in rest:
+        if topic in seen:
+            seen[topic] += 1
+            if seen[topic] % (3 if topic == 'imu' else 2) == 0:
+                lost[topic] += 1
+                continue
+        kept.append((topic, data))
+    for topic, data in kept:
+        r.callbacks[topic](data)
+    statuses = r.report()
+    for topic in lost:
+        status = statuses[f'input {topic}']
+        v = values(status)
+        assert status.level == DiagnosticStatus.WARN, (topic, status.message)
+        assert 'missing by the stamps' in status.message
+        # the last one lost (if the stream ends on one) leaves no gap to see
+        assert lost[topic] - 1 <= int(v['missing']) <= lost[topic], (topic, v)
+        assert float(v['loss_fraction']) > 0.3
+    assert statuses['input air_data'].level == DiagnosticStatus.OK
+
+
+def test_input_loss_warning_threshold_is_a_parameter(rig):
+    r = rig(Parameter('input_loss_warn', value=0.5))
+    messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=2.0)]
+    imu = 0
+    for topic, data in messages:
+        if topic == 'imu':
+            imu += 1
+            if imu % 4 == 0:                 # a quarter lost: below 0.5
+                continue
+        r.callbacks[topic](data)
+    status = r.report()['input imu']
+    assert status.level == DiagnosticStatus.OK and int(values(status)['missing']) > 50
+
+
+def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_context):
+    """
+    Publish 5 kHz IMU for 2 s to the real executable (the issue's overload).
+
+    Whatever this machine manages, what the node did not get it reports
+    missing, as a lower bound (``imu_expected_rate_hz`` 5000: a node that
+    takes one message in ten sees no two in a row to learn the rate from),
+    and it warns.
+    """
+    namespace = f'/load{os.getpid()}'
+    proc = subprocess.Popen(
+        [sys.executable, '-c', 'import sys; from aerostate_ros.ros import estimator_main; '
+                               'sys.exit(estimator_main())', '--ros-args', '-r',
+         f'__ns:={namespace}', '-p', 'imu_expected_rate_hz:=5000.0'],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = rclpy.create_node('load_probe', namespace=namespace, context=ros_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(probe)
+    try:
+        pub = probe.create_publisher(Imu, 'imu', QoSProfile(depth=10))
+        reports = []
+        own = f'{namespace}/aerostate_estimator'
+        probe.create_subscription(
+            DiagnosticArray, '/diagnostics',
+            lambda m: reports.append(m) if m.status[0].hardware_id == own else None, 10)
+        client = probe.create_client(Trigger, 'aerostate_estimator/reset')
+        assert client.wait_for_service(timeout_sec=60.0), 'the node did not come up'
+        while not pub.get_subscription_count():
+            executor.spin_once(timeout_sec=0.05)
+        rate_hz, sent = 5000.0, 10_000
+        start = time.monotonic()
+        for k in range(sent):
+            sample = records.ImuSample(k / rate_hz, np.zeros(3), np.array([0.0, 0.0, -9.81]))
+            pub.publish(serialize_message(records.imu_to_msg(sample)))
+            while time.monotonic() < start + (k + 1) / rate_hz:
+                pass
+        elapsed = time.monotonic() - start
+        count = len(reports)
+        deadline = time.monotonic() + 20.0
+        while len(reports) < count + 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert proc.poll() is None
+        imu = [s for m in reports for s in m.status if s.name.endswith(': input imu')]
+        last = values(imu[-1])
+        received, missing = int(last['received']), int(last['missing'])
+        print(f'sent {sent} in {elapsed:.2f} s, received {received}, missing {missing}')
+        # never more missing than did not arrive: a lower bound (gaps beyond
+        # max_stamp_jump_s, which a stalled node also makes, are not counted)
+        assert received + missing <= sent
+        if received + 0.05 * sent < sent:        # shed: it shows
+            assert missing > 0
+            assert any(s.level == DiagnosticStatus.WARN and 'missing by the stamps' in s.message
+                       for s in imu)
+    finally:
+        executor.remove_node(probe)
+        executor.shutdown()
+        probe.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0
+
+
+# -- a storm of reset calls -----------------------------------------------------------
+
+def test_a_hundred_concurrent_resets_are_all_answered(rig):
+    """
+    Call ``~/reset`` 100 times at once (20 clients, 5 calls in flight each).
+
+    The node's request queue is what is tested; node and clients share a
+    SingleThreadedExecutor, because rclpy's EventsExecutor loses replies on
+    the client side (100 requests served, 10 replies taken).
+    """
+    r = rig(executor=SingleThreadedExecutor)
+    for topic, msg in bag_messages(BAG, until=0.5):
+        r.callbacks[topic](serialize_message(msg))
+    assert r.node.estimator.health['initialized']
+    service = r.node.get_fully_qualified_name() + '/reset'
+    clients = [r.tester.create_client(Trigger, service) for _ in range(20)]
+    r.spin_until(lambda: all(c.service_is_ready() for c in clients), 'service')
+    futures = [c.call_async(Trigger.Request()) for c in clients for _ in range(5)]
+    r.spin_until(lambda: all(f.done() for f in futures), 'every reply')
+    replies = [f.result() for f in futures]
+    assert all(reply.success for reply in replies)
+    messages = {reply.message.split(';')[0] for reply in replies}
+    assert messages == {'estimator reset', 'already reset'}
+    # one reset: the calls before the next input are the same request
+    assert r.node.estimator.health['resets'] == 1
+    for topic, msg in bag_messages(BAG, until=1.0)[200:]:
+        r.callbacks[topic](serialize_message(msg))
+    assert r.node.estimator.health['initialized']
+    futures = [clients[0].call_async(Trigger.Request()) for _ in range(3)]
+    r.spin_until(lambda: all(f.done() for f in futures), 'replies')
+    assert r.node.estimator.health['resets'] == 2
+
+
+# -- QoS ---------------------------------------------------------------------------
+
+def _info(node, topic, kind):
+    get = node.get_subscriptions_info_by_topic if kind == 'sub' else \
+        node.get_publishers_info_by_topic
+    infos = [i for i in get(topic) if i.node_name == 'aerostate_estimator']
+    assert len(infos) == 1, infos
+    return infos[0].qos_profile
+
+
+def test_default_qos_follows_rep_2003(rig):
+    r = rig(namespace='/qos_default')
+    for topic in ('air_data', 'air_data/dynamic_pressure', 'imu', 'control_surfaces'):
+        qos = _info(r.tester, f'/qos_default/{topic}', 'sub')
+        assert qos.reliability == ReliabilityPolicy.BEST_EFFORT, topic
+        assert qos.durability == DurabilityPolicy.VOLATILE, topic
+    for topic in ('aero/coefficients', 'aero/coefficients_measured', 'aero/flow_state'):
+        assert _info(r.tester, f'/qos_default/{topic}', 'pub').reliability == \
+            ReliabilityPolicy.RELIABLE
+    imu = [s for s in r.node.subscriptions if s.topic_name.endswith('/imu')][0]
+    assert imu.qos_profile.depth == 5 and imu.qos_profile.history == HistoryPolicy.KEEP_LAST
+
+
+def test_qos_overrides_parameters_set_input_and_output_qos(rig):
+    r = rig(Parameter('qos_overrides./qos/imu.subscription.reliability', value='reliable'),
+            Parameter('qos_overrides./qos/imu.subscription.depth', value=200),
+            Parameter('qos_overrides./qos/aero/coefficients.publisher.depth', value=50),
+            Parameter('qos_overrides./qos/aero/flow_state.publisher.reliability',
+                      value='best_effort'),
+            namespace='/qos')
+    imu = [s for s in r.node.subscriptions if s.topic_name == '/qos/imu'][0]
+    assert imu.qos_profile.depth == 200
+    assert imu.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    assert _info(r.tester, '/qos/imu', 'sub').reliability == ReliabilityPolicy.RELIABLE
+    assert _info(r.tester, '/qos/air_data', 'sub').reliability == ReliabilityPolicy.BEST_EFFORT
+    assert _info(r.tester, '/qos/aero/flow_state', 'pub').reliability == \
+        ReliabilityPolicy.BEST_EFFORT
+    coefficients = [p for p in r.node.publishers if p.topic_name == '/qos/aero/coefficients']
+    assert coefficients[0].qos_profile.depth == 50
+    # only where overridden: the packaged profiles stay as they are
+    assert _info(r.tester, '/qos/aero/coefficients_measured', 'pub').reliability == \
+        ReliabilityPolicy.RELIABLE
+    assert qos_profile_sensor_data.depth == 5
+    assert qos_profile_sensor_data.reliability == ReliabilityPolicy.BEST_EFFORT
+    # the overrides are read-only parameters of the node, as rclpy declares them
+    described = r.node.describe_parameter('qos_overrides./qos/imu.subscription.depth')
+    assert described.read_only
