@@ -19,11 +19,18 @@ import textwrap
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC
+from aerostate_ros.estimation.settings import NODE_NAME
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
+from rclpy.utilities import remove_ros_args
 
 SETTINGS_KEYS = EstimatorSettings.keys()
+USAGE = (
+    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
+    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
+    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
+    'service ~/reset. ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
 
 
 _TYPE_NAMES = {
@@ -112,6 +119,9 @@ def declare_settings(node) -> EstimatorSettings:
 
 
 LEVELS = ('OK', 'WARN', 'ERROR')
+# the inputs, by the settings' timeout of each (no numpy here: ``--help`` answers fast)
+_INPUT_NAMES = tuple(name.removesuffix('_timeout_s') for name in SETTINGS_KEYS
+                     if name.endswith('_timeout_s') and name != 'rejection_timeout_s')
 # The node's own parameters, beside the estimator's settings:
 # name -> (default, description, range or choices, changeable at run time).
 NODE_PARAMETERS = {
@@ -123,7 +133,7 @@ NODE_PARAMETERS = {
         'missing by their stamps in a period', (0.0, 1.0), True),
     **{f'{name}_expected_rate_hz': (
         0.0, f'the rate {name} messages are sent at, for the loss on /diagnostics; 0: learned '
-        'from their stamps', (0.0, 1e5), True) for name in INPUT_OF_TOPIC.values()},
+        'from their stamps', (0.0, 1e5), True) for name in _INPUT_NAMES},
     'margin_warn_level': (
         'WARN', 'level of the stall margin status (a flight condition) below margin_warn',
         LEVELS, True),
@@ -182,6 +192,7 @@ def declare_node_parameters(node) -> dict:
 
 
 def timeout_s(settings: EstimatorSettings, topic: str) -> float:
+    from aerostate_ros.estimation.validation import INPUT_OF_TOPIC  # not for --help: numpy
     return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
 
 
@@ -213,3 +224,13 @@ def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def parse_command_line(argv) -> None:
+    """
+    Parse the ``estimator`` executable's arguments outside ``--ros-args``.
+
+    Only ``--help`` is accepted there: it prints the usage and every
+    parameter and exits (status 0); anything else exits with status 2.
+    """
+    argument_parser('estimator', USAGE).parse_args(remove_ros_args(argv)[1:])
