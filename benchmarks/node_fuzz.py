@@ -13,6 +13,9 @@ every float it published is finite, and that what it received and dropped
 status 0, no traceback). Prints a JSON summary; exit status 1 when a check
 failed.
 
+The node's inputs are made reliable with a deep queue (``qos_overrides``
+parameters), so that every message sent reaches it.
+
 ``python benchmarks/node_fuzz.py --messages 10000`` (the issue's figure);
 the suite runs it with a few hundred (``test_ros_node_hostile.py``).
 """
@@ -137,8 +140,14 @@ def run(count: int, seed: int, bag: Path, seconds: float, rate_hz: float) -> dic
 
     namespace = f'/fuzz{os.getpid()}'
     messages = bag_inputs(bag, seconds)
+    # inputs reliable with a deep queue (the QoS overrides): every message sent is delivered
+    overrides = []
+    for topic in INPUT_TOPICS:
+        override = f'qos_overrides.{namespace}/{topic}.subscription'
+        overrides += ['-p', f'{override}.reliability:=reliable',
+                      '-p', f'{override}.depth:=10000']
     node_proc = subprocess.Popen(
-        _estimator_command() + ['--ros-args', '-r', f'__ns:={namespace}'],
+        _estimator_command() + ['--ros-args', '-r', f'__ns:={namespace}', *overrides],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     context = Context()
     rclpy.init(args=[], context=context)
@@ -228,6 +237,8 @@ def run(count: int, seed: int, bag: Path, seconds: float, rate_hz: float) -> dic
         'estimates published': outputs['coefficients'] > 0,
         'every published float finite': outputs['non_finite'] == 0,
         'a /diagnostics report after the last message': bool(diagnostics),
+        'every message sent received': sum(summary['received'].values())
+        == sum(summary['sent'].values()),
         'no callback error': summary.get('callback_errors') == 0,
     }
     summary['failed'] = [name for name, ok in checks.items() if not ok]
