@@ -1,4 +1,5 @@
-"""The estimator under model error: fresh seeds per case, the tables it is given wrong.
+"""
+The estimator under model error: fresh seeds per case, the tables it is given wrong.
 
 Test bed (until the synthesis presets with model error exist): each seed's
 bag is synthesized with the packaged configuration (the truth), and the
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 from pathlib import Path
 import sys
@@ -48,7 +48,7 @@ ENVELOPES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
 BUFFET_C_Z_STD = 0.05
 CASES = ('exact', 'env10', 'env20', 'tau', 'buffet')
 TARGETS = {'exact': {}, 'env10': {'x_rmse': 0.05, 'coverage': 0.9, 'nees': (0.3, 3.0),
-                                   'ratio': 3.0},
+                                  'ratio': 3.0},
            'env20': {'x_rmse': 0.08, 'coverage': 0.85}, 'tau': {'x_rmse': 0.03},
            'buffet': {'x_rmse': 0.05, 'coverage': 0.9}}
 CACHE = Path(os.environ.get('AEROSTATE_BENCH_CACHE', Path(tempfile.gettempdir())
@@ -56,7 +56,7 @@ CACHE = Path(os.environ.get('AEROSTATE_BENCH_CACHE', Path(tempfile.gettempdir())
 
 
 def bag_for(preset: str, seed: int) -> Path:
-    """The synthesized bag of (preset, seed) with the packaged configuration (cached)."""
+    """Return the synthesized bag of (preset, seed) with the packaged configuration (cached)."""
     CACHE.mkdir(parents=True, exist_ok=True)
     path = CACHE / f'{preset}_{seed}.mcap'
     if not path.is_file():
@@ -80,7 +80,7 @@ def envelope_factor(alpha_deg, amplitude: float, rng) -> np.ndarray:
 
 
 def perturbed_config(case: str, seed: int, directory: Path) -> Path:
-    """The configuration the estimator is given in ``case`` (written to ``directory``)."""
+    """Return the configuration the estimator is given in ``case`` (written to ``directory``)."""
     source = resolve_config('generic_fighter.yaml')
     data = read_yaml(source)
     rng = np.random.default_rng([seed, CASES.index(case)])
@@ -100,8 +100,11 @@ def perturbed_config(case: str, seed: int, directory: Path) -> Path:
 
 
 def buffeted(inputs, truth, model, seed: int):
-    """IMU samples with a band-limited C_Z load of 1σ 0.05·(1 − x_true) added to the specific
-    force (z, through q̄S/m with the bag's dynamic pressure)."""
+    """
+    Return the IMU samples with a band-limited C_Z load added to the specific force.
+
+    The load has 1σ 0.05·(1 − x_true), added along z through q̄S/m with the bag's dynamic pressure.
+    """
     imu = [i for i, r in enumerate(inputs) if isinstance(r, records.ImuSample)]
     t = np.array([inputs[i].t for i in imu])
     pressure = [r for r in inputs if isinstance(r, records.DynamicPressure)]

@@ -15,7 +15,7 @@ def test_quick_run_of_selected_benchmarks_prints_the_table(capsys):
     out = capsys.readouterr().out
     assert 'machine:' in out and 'python:' in out and 'date:' in out
     for name, unit in (('separation_step', 'steps/s'), ('aircraft_outputs', 'evals/s')):
-        assert re.search(rf"^{name}\s+[\d,.]+\s+{re.escape(unit)}", out, re.MULTILINE), out
+        assert re.search(rf'^{name}\s+[\d,.]+\s+{re.escape(unit)}', out, re.MULTILINE), out
     assert 'aircraft_step' not in out
 
 
@@ -23,7 +23,7 @@ def test_every_registered_benchmark_runs_quickly(capsys):
     assert run.main(['--quick', '--repeats', '1']) == 0
     out = capsys.readouterr().out
     for name, registered in run.BENCHMARKS.items():
-        found = re.search(rf"^{name}\s+[\d,.]+\s", out, re.MULTILINE)
+        found = re.search(rf'^{name}\s+[\d,.]+\s', out, re.MULTILINE)
         assert bool(found) != registered.long, name       # the soaks only with --long
 
 

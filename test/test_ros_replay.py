@@ -1,4 +1,5 @@
-"""Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
+"""
+Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
 
 The central property: on every bundled bag, the estimates of the replay
 through the node equal those of ``aerostate replay --direct`` (the core run
@@ -20,13 +21,13 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.replay.direct import load_settings, run_direct
+from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import (
     measured_for_publication,
     TOPIC_COEFFICIENTS,
     TOPIC_COEFFICIENTS_MEASURED,
     TOPIC_FLOW_STATE,
 )
-from aerostate_ros.replay.through_node import replay_through_node
 import numpy as np
 import pytest
 import rclpy
@@ -67,8 +68,12 @@ def input_counts(bag):
 
 
 def sliced(bag, out_dir):
-    """``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`, else a
-    copy of its first SLICE_S seconds (every topic, the same bytes, log times and metadata)."""
+    """
+    Return ``bag`` itself, or a copy of its first SLICE_S seconds.
+
+    ``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`; the copy has every
+    topic, the same bytes, log times and metadata.
+    """
     reader = BagReader(bag)
     messages = list(reader.messages(raw=True))
     end = messages[0][1] + int(SLICE_S * 1e9)

@@ -1,4 +1,5 @@
-"""Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
+"""
+Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
 
 Reads the sensor topics of each bag (IMU, air data, control surfaces and,
 when the bag has them, dynamic pressure or static pressure and
@@ -156,7 +157,7 @@ def run(args) -> int:
              for name in free}
     for nuisance in NUISANCE:
         scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
-                                                  f'{nuisance.name}[{b}] [{nuisance.unit}]')
+                                                f'{nuisance.name}[{b}] [{nuisance.unit}]')
                       for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
     print(f"fitted to {', '.join(fit.fit)}; residual std per bag (C_Z, C_m, C_l): "

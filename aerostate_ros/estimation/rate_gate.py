@@ -1,4 +1,5 @@
-"""Innovation gates of the signals that drive the prediction: IMU axes and control surfaces.
+"""
+Innovation gates of the signals that drive the prediction: IMU axes and control surfaces.
 
 The IMU drives every prediction (the air-data tracker integrates it, the
 angular-acceleration fit differentiates it) and the control surfaces enter
@@ -35,7 +36,8 @@ CONTROLS = 'controls'
 
 
 class ChangeGate:
-    """Per-component gate of a sampled vector against its last accepted value.
+    """
+    Per-component gate of a sampled vector against its last accepted value.
 
     ``components``: one (group name, σ_d, σ_n²) per component; events are
     reported per group.
@@ -58,8 +60,11 @@ class ChangeGate:
         self._candidate = [None] * len(self._components)     # (t, last rejected value)
 
     def check(self, t: float, values):
-        """(the values to use, {group: "rejected" | "shift_accepted"}) for one sample;
-        ``values`` itself when nothing was rejected."""
+        """
+        Return (the values to use, {group: "rejected" | "shift_accepted"}) for one sample.
+
+        ``values`` itself when nothing was rejected.
+        """
         sample = [float(v) for v in values]
         reference = self._reference
         if reference is None or t <= self._t:
