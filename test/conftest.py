@@ -1,4 +1,5 @@
-"""Shared test set-up for aerostate_ros.
+"""
+Shared test set-up for aerostate_ros.
 
 Runs before any test module is imported, so the ROS environment below is in
 place before anything imports rclpy:
@@ -55,13 +56,13 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope='session')
 def repo_root():
-    """The repository root (the directory holding package.xml)."""
+    """Return the repository root (the directory holding package.xml)."""
     return REPO_ROOT
 
 
 @pytest.fixture
 def out_dir(tmp_path):
-    """An empty per-test output directory (tmp_path/out)."""
+    """Return an empty per-test output directory (tmp_path/out)."""
     path = tmp_path / 'out'
     path.mkdir()
     return path
@@ -69,7 +70,8 @@ def out_dir(tmp_path):
 
 @pytest.fixture
 def write_yaml(tmp_path):
-    """Write a mapping (or YAML text) to a file under tmp_path; return its Path.
+    """
+    Write a mapping (or YAML text) to a file under tmp_path; return its Path.
 
     ``write_yaml({"a": 1})`` writes tmp_path/config.yaml;
     ``write_yaml(text, name="bad.yaml")`` writes the text verbatim.
@@ -90,7 +92,8 @@ def write_yaml(tmp_path):
 
 @pytest.fixture
 def run_aerostate(tmp_path):
-    """Run the ``aerostate`` CLI in a subprocess of this venv's Python.
+    """
+    Run the ``aerostate`` CLI in a subprocess of this venv's Python.
 
     ``run_aerostate("simulate", "cfg.yaml", cwd=...)`` returns the
     CompletedProcess (text output captured, no exception on non-zero exit).
@@ -120,7 +123,8 @@ def run_aerostate(tmp_path):
 
 @pytest.fixture
 def ros_context():
-    """A fresh, initialised rclpy Context for one test; shut down afterwards.
+    """
+    Yield a fresh, initialised rclpy Context for one test; shut down afterwards.
 
     Destroy any node created on it before the test ends (or let the node
     fixture that uses it do so).
@@ -271,8 +275,14 @@ class NodeHarness:
         """Make the node publish /diagnostics now; return name (without prefix) -> status."""
         count = len(self.diagnostics)
         self.node.publish_diagnostics()
-        self.spin_until(lambda: len(self.diagnostics) > count, '/diagnostics')
-        return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}
+        # /diagnostics is one topic for every node: the hardware id (by default the node's
+        # fully qualified name) tells this one's reports apart
+        own = self.node.hardware_id
+
+        def reports():
+            return [m for m in self.diagnostics[count:] if m.status[0].hardware_id == own]
+        self.spin_until(reports, '/diagnostics')
+        return {s.name.split(': ', 1)[1]: s for s in reports()[-1].status}
 
     def reports(self, name: str, since: int) -> list:
         """Return the status ``name`` of every /diagnostics received from index ``since`` on."""

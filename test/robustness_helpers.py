@@ -7,8 +7,8 @@ from pathlib import Path
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.replay.direct import load_estimator_model, read_bag
 from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline
+from aerostate_ros.replay.direct import load_estimator_model, read_bag
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
@@ -30,7 +30,7 @@ def bag_data(name: str):
 
 
 def bag_records(name: str, until=None) -> list:
-    """Copies of a bundled bag's input records (up to ``until`` s), safe to mutate."""
+    """Return copies of a bundled bag's input records (up to ``until`` s), safe to mutate."""
     inputs, _ = bag_data(name)
     return [copy.deepcopy(r) for r in inputs if until is None or r.t <= until]
 

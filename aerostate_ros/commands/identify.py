@@ -157,7 +157,7 @@ def run(args) -> int:
              for name in free}
     for nuisance in NUISANCE:
         scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
-                                                  f'{nuisance.name}[{b}] [{nuisance.unit}]')
+                                                f'{nuisance.name}[{b}] [{nuisance.unit}]')
                       for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
     print(f"fitted to {', '.join(fit.fit)}; residual std per bag (C_Z, C_m, C_l): "

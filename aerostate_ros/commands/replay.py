@@ -1,4 +1,5 @@
-"""Replay a bag through the flow-state estimator and write its estimates as CSV.
+"""
+Replay a bag through the flow-state estimator and write its estimates as CSV.
 
 With --direct the estimator core runs on the bag's sensor topics without
 ROS (aerostate_ros.replay.direct.run_direct), in the bag's order
@@ -41,8 +42,8 @@ import math
 from pathlib import Path
 import sys
 
-from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
@@ -118,7 +119,10 @@ def run(args) -> int:
 
 def run_campaign(args, bags) -> int:
     """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
-    from aerostate_ros.replay.campaign import Engine, plot_campaign, replay_figures, write_campaign_csv
+    from aerostate_ros.replay.campaign import (
+        Engine, plot_campaign, replay_figures, write_campaign_csv)
+    from aerostate_ros.replay.direct import load_settings
+    from tqdm import tqdm
     if not args.direct or args.out is not None or args.rate is not None:
         raise AerostateError('a campaign runs the estimator core on each bag: give --direct '
                              '(and no --out or --rate)')
@@ -136,8 +140,8 @@ def run_campaign(args, bags) -> int:
                 if outcome.error:
                     tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
             outcomes = engine.run_all(replay_figures, bags,
-                                  {'config': args.config, 'csv_dir': args.csv_dir},
-                                  progress=progress)
+                                      {'config': args.config, 'csv_dir': args.csv_dir},
+                                      progress=progress)
     write_campaign_csv(args.csv, outcomes, protect=protect)
     if args.plot is not None:
         plot_campaign(args.plot, outcomes, protect=protect)
@@ -156,7 +160,7 @@ def run_campaign(args, bags) -> int:
 
 
 def finish(result, args) -> int:
-    """Outputs shared by every replay mode: CSV, plot, summary table."""
+    """Write the outputs shared by every replay mode: CSV, plot, summary table."""
     from aerostate_ros.replay import report
     report.write_csv(args.csv, result)
     if args.plot is not None:

@@ -145,6 +145,7 @@ def _print_list():
             for p in PRESETS.values()]
     widths = [max(len(row[i]) for row in rows + [('preset', 'kind', 'duration', '')])
               for i in range(3)]
-    print(f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
+    print(
+        f"{'preset':<{widths[0]}}  {'kind':<{widths[1]}}  {'duration':>{widths[2]}}  description")
     for name, kind, duration, description in rows:
         print(f'{name:<{widths[0]}}  {kind:<{widths[1]}}  {duration:>{widths[2]}}  {description}')

@@ -1,4 +1,5 @@
-"""The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
+"""
+The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
 
 A preset names a truth simulation with fixed parameters, its default
 configuration file and duration, and its instrumentation. A run is
@@ -41,7 +42,8 @@ KINDS = ('flight', 'tunnel')
 
 @dataclass(frozen=True)
 class Preset:
-    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
+    """
+    One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
 
     ``parameters`` is the dataclass the run is built from (a rig, a motion or
     the flight maneuver); its fields are recorded in the bag's metadata.
@@ -99,7 +101,7 @@ class RollOscillation:
 
 
 def _tunnel_model(config: dict, source: str):
-    """The model and its ``tunnel.airspeed_mps``."""
+    """Return the model and its ``tunnel.airspeed_mps``."""
     model = build_model(config, source=source)
     if model.tunnel_airspeed_mps is None:
         raise AerostateError(f'{source}: tunnel.airspeed_mps: needed for a wind-tunnel run')
@@ -322,7 +324,7 @@ def model_error_metadata(nominal, error: ModelError) -> dict:
 
 
 def _parameters_yaml(parameters) -> str:
-    """The numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
+    """Return the numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
     values = {}
     for f in fields(parameters):
         value = getattr(parameters, f.name)
