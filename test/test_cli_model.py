@@ -59,6 +59,7 @@ def test_simulate_harmonic_writes_the_model_response(configs, out_dir, capsys):
     assert [p.name for p in out_dir.iterdir()] == ['harmonic.csv']
 
 
+@pytest.mark.slow
 def test_simulate_default_ramp_with_plot(configs, out_dir, capsys):
     """The `make demo` command: `simulate config/naca0015.yaml --motion ramp`, defaults 0 → 30° at 0.02."""
     csv_path, png_path = out_dir / 'ramp.csv', out_dir / 'ramp.png'
@@ -88,6 +89,7 @@ def test_simulate_aircraft_down_ramp_has_all_six_coefficients(configs, out_dir, 
     assert columns['alpha_deg'][-1] == pytest.approx(5.0)
 
 
+@pytest.mark.slow
 def test_simulate_roll_harmonic(configs, out_dir, capsys):
     out, png = out_dir / 'roll.csv', out_dir / 'roll.png'
     code, _, err = run(['simulate', configs['delta_wing_a15_wind'], '--motion', 'roll-harmonic',
@@ -190,6 +192,7 @@ def test_bad_input_gives_one_line_error(configs, out_dir, write_yaml, capsys, ar
     assert list(out_dir.iterdir()) == []              # nothing written, no partial file
 
 
+@pytest.mark.slow
 def test_cli_subprocess_smoke(run_aerostate, configs, out_dir):
     result = run_aerostate('derivatives', configs['delta_wing_a15_wind'], '--alpha-deg', '30',
                            '--reduced-frequency', '0.03', '--coefficient', 'C_l',

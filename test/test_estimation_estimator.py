@@ -31,6 +31,7 @@ def run(estimator, inputs):
     return out
 
 
+@pytest.mark.slow
 def test_one_estimate_per_imu_sample_after_the_first_air_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     out = run(est, doublet_records)
@@ -102,6 +103,7 @@ def test_an_accelerometer_spike_is_gated_out(fighter, doublet_records):
     assert abs(hit.state[0] - out[0].state[0]) < 0.01
 
 
+@pytest.mark.slow
 def test_reset_starts_again_from_the_next_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     run(est, doublet_records)

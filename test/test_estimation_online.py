@@ -12,6 +12,8 @@ from aerostate_ros.model.config import build_model, read_yaml
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow
+
 START_OFF = {'tau1': 1.3, 'tau2': 0.7}      # 30% off, in opposite directions
 TAU1_TOLERANCE = 0.10                       # issue 6: within 10% before the end of the bag
 

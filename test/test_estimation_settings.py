@@ -73,3 +73,14 @@ def test_config_resolution(tmp_path):
     path = tmp_path / 'x.yaml'
     path.write_text('a: 1\n')
     assert resolve_config(str(path)) == path
+
+
+def test_per_coefficient_and_per_state_views_follow_the_flat_parameters():
+    settings = EstimatorSettings.default().with_changes(C_m_bias_std=0.05, C_l_vor_initial_std=0.2)
+    assert settings.coefficient('C_m').bias_std == 0.05
+    assert settings.coefficient('C_Z').model_std == settings.C_Z_model_std
+    assert settings.coefficient('C_l').bias_random_walk == settings.C_l_bias_random_walk
+    assert settings.flow_state('C_l_vor').initial_std == 0.2
+    assert settings.flow_state('x').process_noise == settings.x_process_noise
+    with pytest.raises(KeyError):
+        settings.coefficient('C_X')

@@ -41,6 +41,7 @@ def _pitch_table(model, rng):
                                   _noisy(rows[:, 3], rng))
 
 
+@pytest.mark.slow
 def test_cli_recovers_tau1_from_noisy_derivatives_output(run_aerostate, repo_root, tmp_path,
                                                          wind_wing):
     config = repo_root / 'config' / 'delta_wing_a15_wind.yaml'
@@ -73,6 +74,7 @@ def test_cli_recovers_tau1_from_noisy_derivatives_output(run_aerostate, repo_roo
     assert meta['reduced_frequencies'] == list(FIG4_FREQUENCIES)
 
 
+@pytest.mark.slow
 def test_two_standard_error_interval_covers_tau1_at_the_nominal_rate(wind_wing):
     rng = np.random.default_rng(7)
     covered = []
@@ -95,6 +97,7 @@ def test_given_attached_damping_is_held_and_recovered_without_noise(wind_wing):
     assert fit.static_slope == pytest.approx(slopes, rel=1e-6, abs=1e-8)
 
 
+@pytest.mark.slow
 def test_roll_fit_recovers_tau1_and_roll_gain_with_eq12(wind_wing, repo_root, run_aerostate,
                                                         tmp_path):
     rng = np.random.default_rng(3)
@@ -124,6 +127,7 @@ def test_one_frequency_cannot_separate_tau1_from_the_gain(wind_wing):
         fit_forced_oscillation(ForcedOscillationTable(*rows.T))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('content, args, message', [
     ('alpha_deg,in_phase,out_of_phase\n30,1,2\n', (), 'missing column(s) reduced_frequency'),
     ('alpha_deg,reduced_frequency,in_phase,out_of_phase\n30,0.1,x,2\n', (), 'line 2'),

@@ -116,7 +116,7 @@ def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identifi
 
     Over 20 seeds the calibration
     (``python -m benchmarks.calibration --prediction``) has
-    17 within 10%, the worst 1.31 (README, Identification): blend_a, which
+    17 within 10%, the worst 1.31 (doc/benchmarks.md): blend_a, which
     the two training bags fix only to about 5%, moves the x the estimator
     reads from C_Z.
     """

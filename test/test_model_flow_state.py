@@ -145,6 +145,7 @@ def test_held_step_is_the_closed_form_relaxation():
         assert model.step([x], u, u, h)[0] == pytest.approx(expected, abs=1e-15)
 
 
+@pytest.mark.slow
 # --- x stays in [0, 1] --------------------------------------------------------
 
 @settings(max_examples=40, deadline=None)
@@ -233,6 +234,7 @@ def continuous_reference(model, times, alpha, alpha_dot, airspeed):
                      rtol=1e-11, atol=1e-13, dense_output=True)
 
 
+@pytest.mark.slow
 def test_step_converges_with_order_two_to_the_continuous_ode(repo_root):
     """With the target only sampled, the hold's interpolation error makes the step O(h²).
 
@@ -253,6 +255,7 @@ def test_step_converges_with_order_two_to_the_continuous_ode(repo_root):
     assert errors[-1] < 1e-6
 
 
+@pytest.mark.slow
 def test_step_at_the_filter_rate_against_the_continuous_ode(repo_root):
     """The aircraft at the estimator's 200 Hz IMU rate (V = 100 m/s, c̄/V = 34.5 ms, h = 0.145 c̄/V).
 

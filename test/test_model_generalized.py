@@ -155,6 +155,7 @@ def test_generalized_step_is_exact_for_a_linearly_varying_target(fighter):
     assert np.ptp(states[:, 0]) > 0.3
 
 
+@pytest.mark.slow
 def test_generalized_step_matches_solve_ivp_of_the_continuous_model(fighter):
     """Inputs linear between 2 ms samples, x0 nonlinear: the step matches the ODE to 1e-6."""
     general = GeneralizedSeparation(GeneralizedFlowState(fighter.flow, tau_q=-2.0))
@@ -273,6 +274,7 @@ def jump_angle(alpha, x):
     return alpha[i] + (0.5 - x[i]) * (alpha[i + 1] - alpha[i]) / (x[i + 1] - x[i])
 
 
+@pytest.mark.slow
 def test_static_hysteresis_loop_jumps_at_the_fold_angles(bistable, fighter):
     """Slow sweeps follow each branch to its fold; the jump delay → 0 as rate^(2/3).
 
@@ -301,6 +303,7 @@ def test_static_hysteresis_loop_jumps_at_the_fold_angles(bistable, fighter):
         assert math.degrees(abs(extrapolated - fold)) < 0.1
 
 
+@pytest.mark.slow
 def test_slow_sweeps_trace_the_two_stable_branches(bistable):
     """Up and down sweeps give different x at the same α: the static loop."""
     reattach, stall = bistable.fold_angles()
@@ -325,6 +328,7 @@ def test_slow_sweeps_trace_the_two_stable_branches(bistable):
     assert abs(loop_area) > 0.05
 
 
+@pytest.mark.slow
 def test_airfoil_lift_hysteresis_with_a_tabulated_separation(naca):
     """The Kirchhoff C_L (Eq. 2) of the NACA 0015 with the bistable flow state."""
     slope = -np.min(naca.flow.x0.derivative(np.radians(np.linspace(0.0, 30.0, 3001))))

@@ -121,6 +121,7 @@ def test_airfoil_eq4_at_high_frequency_is_the_small_amplitude_limit(repo_root):
     assert np.all(error < TOLERANCE / 4), error
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name, airspeed, frequencies', [
     # The paper's wind-tunnel frequencies ω = 0.015, 0.144, 0.306 V/c (Fig. 4), and two more.
     ('delta_wing_a15_wind', 30.0, [0.015, 0.05, 0.144, 0.306, 0.6]),
@@ -134,6 +135,7 @@ def test_delta_wing_pitch_eq8(repo_root, name, airspeed, frequencies):
     assert np.all(error < TOLERANCE), error
 
 
+@pytest.mark.slow
 def test_delta_wing_roll_eq12(repo_root):
     """Rolling sting (β = φ·sin α, p = φ̇), k = ω·b/V, the paper's 0.030, 0.061, 0.122 V/b and two more.
 
@@ -149,6 +151,7 @@ def test_delta_wing_roll_eq12(repo_root):
     assert np.all(error < TOLERANCE), error
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('output', ['C_Z', 'C_m'])
 def test_aircraft_pitch_derivatives(repo_root, output):
     """Generic fighter, smooth x0 (α* = 30°), 20–40°, k = ω·c̄/V from 0.01 to 0.6, V = 100 m/s."""

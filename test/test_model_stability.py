@@ -86,6 +86,7 @@ def simulate_perturbation(system, delta_alpha, duration=8.0):
     return times, sol.y - z0[:, None]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('alpha_deg', (10.0, 30.0, 45.0))
 def test_linear_modes_predict_the_nonlinear_small_perturbation_response(fighter, alpha_deg):
     system = short_period(fighter, alpha_deg)
@@ -182,6 +183,7 @@ def test_stability_table_rows(fighter):
     assert text.count('flow_state') == sum(r['model'] == 'flow_state' for r in rows)
 
 
+@pytest.mark.slow
 def test_stability_command_prints_and_writes_csv(run_aerostate, repo_root, out_dir):
     csv_path = out_dir / 'stability.csv'
     result = run_aerostate('stability', str(repo_root / 'config' / 'generic_fighter.yaml'),
@@ -199,6 +201,7 @@ def test_stability_command_prints_and_writes_csv(run_aerostate, repo_root, out_d
         assert float(row['eigenvalue_im']) == pytest.approx(ref['eigenvalue_im'], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_stability_command_refuses_bad_input(run_aerostate, repo_root):
     naca = run_aerostate('stability', str(repo_root / 'config' / 'naca0015.yaml'),
                          '--alpha-deg', '10')

@@ -81,6 +81,7 @@ COMMANDS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('command', COMMANDS)
 @pytest.mark.parametrize('bad', BAD)
 def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsys, command,
@@ -93,6 +94,7 @@ def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsy
     assert not list(tmp_path.iterdir())                       # no output, not even a partial
 
 
+@pytest.mark.slow
 def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path, capsys):
     status, out, _ = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
                                tmp_path / 'full.csv')
@@ -131,6 +133,7 @@ def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, capsy
     assert (tmp_path / 'node.csv').read_text().startswith('# salvaged: ')
 
 
+@pytest.mark.slow
 def test_salvage_plot(bad_bags, tmp_path, capsys):
     status, out, _ = aerostate(capsys, 'plot', bad_bags / 'truncated.mcap', '--out',
                                tmp_path / 'p.png', '--salvage')
@@ -138,6 +141,7 @@ def test_salvage_plot(bad_bags, tmp_path, capsys):
     assert (tmp_path / 'p.png').read_bytes()[:4] == b'\x89PNG'
 
 
+@pytest.mark.slow
 def test_an_input_file_is_never_overwritten(tmp_path, capsys):
     bag = tmp_path / 'in.mcap'
     bag.write_bytes(SOURCE.read_bytes())
@@ -161,6 +165,7 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
     assert start.read_text() == text
 
 
+@pytest.mark.slow
 def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, capsys):
     """The CSV and plot are written through a private temporary file (mkstemp, 0600); a new
     output gets 0666 less the user's umask, and one written over keeps its mode, as with
@@ -262,6 +267,7 @@ def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
     assert len(lines) == 1 and 'interrupted' in lines[0], err
 
 
+@pytest.mark.slow
 def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_yaml):
     bad = write_yaml('aerostate_estimator:\n  ros__parameters:\n    gate: -3.0\n'
                      '    imu_timeout_s: fast\n    margin_error: 0.9\n    no_such_key: 1\n',

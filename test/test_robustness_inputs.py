@@ -105,6 +105,7 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     assert v.total == len(bad)
 
 
+@pytest.mark.slow
 def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_nothing(clean):
     inputs = bag_records(BAG, until=6.0)
     imu = next(r for r in inputs if isinstance(r, records.ImuSample) and r.t > 3.0)
@@ -148,6 +149,7 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     assert sum(est.health['invalid_records'].values()) == 7
 
 
+@pytest.mark.slow
 def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
     first = bag_records(BAG, until=3.0)
     second = bag_records(BAG, until=3.0)        # the same stamps again: the clock was reset
@@ -165,6 +167,7 @@ def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
     assert p.estimator.health['resets'] == 1
 
 
+@pytest.mark.slow
 def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     inputs = bag_records(BAG, until=8.0)
     gap = (3.0, 13.0)                # 10 s without any input, then the rest shifted on
@@ -185,6 +188,7 @@ def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     assert error[t > gap[1] + 2.0].max() <= X_TARGET
 
 
+@pytest.mark.slow
 def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():
     inputs = bag_records(BAG, until=4.0)
     for record in inputs:
@@ -197,6 +201,7 @@ def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():
     assert out[-1].t == pytest.approx(4.0, abs=0.01) and 'controls' in out[-1].stale
 
 
+@pytest.mark.slow
 # -- valid data the estimator must cope with ---------------------------------------
 
 def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
@@ -276,6 +281,7 @@ _KIND = {'airspeed': records.AirData, 'alpha vane': records.AirData,
          'elevator': records.Controls}
 
 
+@pytest.mark.slow
 def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
     inputs = bag_records(BAG, until=6.0)
     for channel, (at, alter, _) in SPIKES.items():
@@ -298,6 +304,7 @@ def _shift_from(inputs, start, kind, alter):
             alter(record)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('timeout_s', [0.2, 0.5])
 def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s):
     start = 3.0
@@ -321,6 +328,7 @@ def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s)
     assert not any(e.rejected.get('alpha') for e in later[-100:])
 
 
+@pytest.mark.slow
 def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     start = 3.0
     inputs = bag_records(BAG, until=6.0)
@@ -339,6 +347,7 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
 
 
+@pytest.mark.slow
 def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recover():
     """Found by the property test: garbage air data arriving early with later stamps made
     the reorder window drop the good IMU and air data of 0.2 s; the tracker, back from the
@@ -364,6 +373,7 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
     assert all(all_finite(e) for e in out)
 
 
+@pytest.mark.slow
 def test_a_sustained_density_shift_is_accepted():
     inputs = bag_records(BAG, until=5.0)
     _shift_from(inputs, 3.0, records.DynamicPressure, lambda r: setattr(r, 'pascal',
@@ -378,6 +388,7 @@ def test_a_sustained_density_shift_is_accepted():
                                                                  if 2.0 < e.t < 3.0]) / 1.1
 
 
+@pytest.mark.slow
 # -- the filter's own guarantees ------------------------------------------------------
 
 def test_covariance_stays_symmetric_positive_definite_and_x_in_bounds_under_bad_input():

@@ -144,6 +144,7 @@ def env_synthesis():
     return synthesize('pitch_up_60_env20', seed=SEED, duration=6.0)
 
 
+@pytest.mark.slow
 def test_bag_metadata_names_the_nominal_configuration_and_what_differs(
         env_synthesis, fighter):
     metadata = env_synthesis.metadata
@@ -176,6 +177,7 @@ def test_truth_coefficients_are_the_truth_models_not_the_configurations(
     assert np.max(np.abs(recorded - fighter.outputs(states, u)['C_Z'])) > 0.02
 
 
+@pytest.mark.slow
 def test_regeneration_from_metadata_is_identical(env_synthesis):
     metadata = env_synthesis.metadata
     again = synthesize(metadata['preset'], seed=int(metadata['seed']),
@@ -184,6 +186,7 @@ def test_regeneration_from_metadata_is_identical(env_synthesis):
     assert np.array_equal(again.truth.coefficients, env_synthesis.truth.coefficients)
 
 
+@pytest.mark.slow
 def test_buffet_flight_loads_grow_with_separation_and_leave_x_alone(fighter):
     synthesis = synthesize('pitch_up_60_buffet', seed=SEED, duration=8.0)
     history = synthesis.truth
@@ -218,6 +221,7 @@ def test_tunnel_presets_refuse_a_model_error():
         synthesize('tunnel_free_pitch', seed=1, duration=1.0, model_error='envelopes=0.1')
 
 
+@pytest.mark.slow
 def test_cli_refuses_a_bad_spec(run_aerostate, tmp_path):
     out = tmp_path / 'bad.mcap'
     result = run_aerostate('synth', 'pitch_up_60', '--out', str(out), '--model-error',

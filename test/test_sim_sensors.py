@@ -179,6 +179,7 @@ def test_balance_keeps_undescribed_components_nan(truth):
         synthesize_sensors(partial, FLIGHT_SENSORS, seed=1)
 
 
+@pytest.mark.slow
 def test_messages_are_in_stamp_order_with_the_contract_types(streams):
     messages = streams.messages()
     stamps = [stamp for stamp, _, _ in messages]

@@ -195,14 +195,15 @@ class FlowStateEstimator:
         names = self.model.state_names
         # With τ1 in the state, the error of the rate 1/τ1 is estimated, not noise.
         rate_noise = 0.0 if settings.tau_online_std > 0.0 else settings.x_rate_noise
+        states = [settings.flow_state(n) for n in names]
+        coefficients = [settings.coefficient(n) for n in self._fused]
         self._process_noise = ProcessNoise(
-            self.model, [getattr(settings, f'{n}_process_noise') for n in names],
+            self.model, [s.process_noise for s in states],
             math.radians(settings.x_target_noise_deg), rate_noise)
-        self._initial_std = np.array([getattr(settings, f'{n}_initial_std') for n in names])
-        self._bias_std = np.array([getattr(settings, f'{n}_bias_std') for n in self._fused])
-        self._bias_noise = np.array([getattr(settings, f'{n}_bias_random_walk')
-                                     for n in self._fused])
-        self._model_var = np.array([getattr(settings, f'{n}_model_std') ** 2 for n in self._fused])
+        self._initial_std = np.array([s.initial_std for s in states])
+        self._bias_std = np.array([c.bias_std for c in coefficients])
+        self._bias_noise = np.array([c.bias_random_walk for c in coefficients])
+        self._model_var = np.array([c.model_std ** 2 for c in coefficients])
         self._gate2 = settings.gate ** 2
         self._timeouts = {name: settings.timeout_s(name) for name in INPUT_NAMES}
         self._limits = Limits(settings)

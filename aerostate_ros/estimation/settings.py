@@ -30,6 +30,23 @@ FILTER_KINDS = ('ekf',)
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 
 
+@dataclass(frozen=True)
+class FlowStateNoise:
+    """The process noise and initial 1-sigma of one flow state (``x``, ``C_l_vor``)."""
+
+    process_noise: float        # white-noise intensity on its rate, 1/s
+    initial_std: float          # 1-sigma at (re)initialisation
+
+
+@dataclass(frozen=True)
+class CoefficientNoise:
+    """The measurement model of one fused coefficient (``C_Z``, ``C_m``, ``C_l``)."""
+
+    model_std: float            # model and input error added to the sensor noise, 1-sigma
+    bias_std: float             # 1-sigma of its bias at initialisation
+    bias_random_walk: float     # random-walk density of the bias, 1/sqrt(s)
+
+
 def _setting(description: str, unit: str = '', low=None, high=None, choices=None,
              runtime: bool = False):
     """Field metadata: what the node declares (description, range) and validation uses."""
@@ -283,6 +300,19 @@ class EstimatorSettings:
     def vane_noise_rad(self) -> float:
         return math.radians(self.vane_noise_deg)
 
+    def flow_state(self, name: str) -> FlowStateNoise:
+        """Return the noise settings of the flow state ``name`` (``x``, ``C_l_vor``)."""
+        return FlowStateNoise(getattr(self, f'{name}_process_noise'),
+                              getattr(self, f'{name}_initial_std'))
+
+    def coefficient(self, name: str) -> CoefficientNoise:
+        """Return the measurement settings of the fusible coefficient ``name`` (e.g. ``C_Z``)."""
+        if name not in FUSIBLE_COEFFICIENTS:
+            raise KeyError(f"{name}: not one of {', '.join(FUSIBLE_COEFFICIENTS)}")
+        return CoefficientNoise(getattr(self, f'{name}_model_std'),
+                                getattr(self, f'{name}_bias_std'),
+                                getattr(self, f'{name}_bias_random_walk'))
+
     def timeout_s(self, input_name: str) -> float:
         """Timeout of an input: ``air_data``, ``dynamic_pressure``, ``imu`` or ``controls``."""
         return getattr(self, f'{input_name}_timeout_s')
@@ -377,5 +407,5 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
-           'config_directories', 'resolve_config']
+__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
+           'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'config_directories', 'resolve_config']

@@ -19,7 +19,7 @@ x by noise, the smoother's two-sided use of the data more than the
 filter's. The estimator therefore smooths a second run of the filter with
 less x process noise, not the online run
 (:meth:`~aerostate_ros.estimation.estimator.FlowStateEstimator.smoothed`;
-README, "The smoother's pass").
+doc/design.md, "The smoother's pass").
 """
 
 from __future__ import annotations

@@ -38,7 +38,7 @@ re-initialises from the new data. A single input with a bad clock never
 gets there: the other inputs' accepted records break the run.
 
 What is *not* rejected here, because it is valid data the estimator must
-handle (README, "Robustness"): a low airspeed (predict only), α or β beyond
+handle (doc/inputs.md): a low airspeed (predict only), α or β beyond
 the model's tables (clamped and flagged), spikes (the innovation gates),
 gaps (staleness).
 """
@@ -52,7 +52,7 @@ from aerostate_ros import records
 from aerostate_ros.errors import InvalidInput
 from aerostate_ros.estimation.reorder import ReorderBuffer
 
-# reason -> what it means (README "Robustness", /diagnostics, the replay summary)
+# reason -> what it means (doc/inputs.md, /diagnostics, the replay summary)
 REASONS = {
     'unknown_frame': 'frame_id neither base_link (FLU) nor base_link_frd (FRD)',
     'wrong_length': 'control_surfaces: name and position arrays of different lengths',
