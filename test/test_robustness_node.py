@@ -1,4 +1,5 @@
-"""What the node says about bad input: /diagnostics per reason and state, log lines, outputs.
+"""
+What the node says about bad input: /diagnostics per reason and state, log lines, outputs.
 
 A real EstimatorNode in a real Context; its subscription callbacks are fed
 the bundled pitch-up bag's messages (some altered), and a subscriber node
@@ -57,7 +58,7 @@ def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
     assert r.node.dropped_counts()[records.TOPIC_IMU] == {'non_finite': 2}
 
 
-def test_published_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(harness):
+def test_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(harness):
     r = harness()
     r.feed(bag_messages(BAG, until=1.0))
     model = [records.coefficients_from_msg(m).values for m in r.received[TOPIC_COEFFICIENTS]]
@@ -106,7 +107,7 @@ def test_a_sustained_shift_is_a_warning_and_a_log_line(harness, capfd):
 
 
 def test_a_divergence_is_an_error_with_a_log_line(harness, capfd):
-    """x's variance grows without bound with an absurd process noise and no air data."""
+    """The variance of x grows without bound with an absurd process noise and no air data."""
     r = harness(Parameter('x_process_noise', value=10.0))
     messages = [(t, m) for t, m in bag_messages(BAG, until=1.5)
                 if not (t == records.TOPIC_AIR_DATA and _stamp(m) > 1.0)]
@@ -147,8 +148,11 @@ def test_alpha_beyond_the_tables_is_a_warning(harness):
 
 
 def _xcdr2_imu(msg) -> bytes:
-    """An Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8): an
-    encoding rclpy reads and records.imu_from_cdr leaves to it."""
+    """
+    Return an Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8).
+
+    An encoding rclpy reads and records.imu_from_cdr leaves to it.
+    """
     frame = msg.header.frame_id.encode() + b'\0'
     body = struct.pack('<iII', msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
     body += bytes(-len(body) % 4)

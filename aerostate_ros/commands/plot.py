@@ -1,4 +1,5 @@
-"""Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
+"""
+Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
 
 Reads the truth topics (truth/air_data, truth/flow_state,
 truth/coefficients) of a bag written by `aerostate synth` and draws, in
@@ -110,7 +111,7 @@ def _read(reader) -> dict:
 
 
 def _model(metadata: dict, source: str):
-    """The model of the configuration in the metadata, or None when the bag has none."""
+    """Return the model of the configuration in the metadata, or None when the bag has none."""
     from aerostate_ros.model.config import build_model
     import yaml
     text = metadata.get('config_yaml')

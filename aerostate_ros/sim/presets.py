@@ -1,4 +1,5 @@
-"""The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
+"""
+The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
 
 A preset names a truth simulation with fixed parameters, its default
 configuration file and duration, and its instrumentation. A run is
@@ -41,7 +42,8 @@ KINDS = ('flight', 'tunnel')
 
 @dataclass(frozen=True)
 class Preset:
-    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
+    """
+    One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
 
     ``parameters`` is the dataclass the run is built from (a rig, a motion or
     the flight maneuver); its fields are recorded in the bag's metadata.
@@ -99,7 +101,7 @@ class RollOscillation:
 
 
 def _tunnel_model(config: dict, source: str):
-    """The model and its ``tunnel.airspeed_mps``."""
+    """Return the model and its ``tunnel.airspeed_mps``."""
     model = build_model(config, source=source)
     if model.tunnel_airspeed_mps is None:
         raise AerostateError(f'{source}: tunnel.airspeed_mps: needed for a wind-tunnel run')
@@ -246,14 +248,16 @@ class Synthesis:
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
-               progress=None, model_error: str | None = None) -> Synthesis:
+               progress=None, model_error: str | None = None,
+               sensors: dict | None = None) -> Synthesis:
     """
     Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
-    (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
-    truth simulation. ``model_error`` is a
+    (:meth:`SensorSpec.with_mapping`), and ``sensors`` (the same YAML keys)
+    overrides both. ``progress(fraction)`` follows the truth simulation.
+    ``model_error`` is a
     :meth:`~aerostate_ros.sim.model_error.ModelError.parse` specification
     that replaces the preset's model error (``'none'``: the exact model);
     the bag's metadata then holds the configuration the estimator is given
@@ -269,7 +273,8 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     path = resolve_config(preset.default_config if config is None else config)
     text = path.read_bytes()
     data = read_yaml(path)
-    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
+    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path)).with_mapping(
+        sensors, source='sensor settings')
     error = preset.model_error
     if model_error is not None:
         error = None if model_error.strip() == 'none' else ModelError.parse(model_error)
@@ -319,7 +324,7 @@ def model_error_metadata(nominal, error: ModelError) -> dict:
 
 
 def _parameters_yaml(parameters) -> str:
-    """The numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
+    """Return the numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
     values = {}
     for f in fields(parameters):
         value = getattr(parameters, f.name)
