@@ -32,6 +32,8 @@ from robustness_helpers import bag_messages
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 BAG = 'pitch_up_60'
 TIMEOUT_S = 30.0
 
