@@ -119,6 +119,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('record', type=Path, help='fAttas_qst01.asc (or another ATTAS record)')
     parser.add_argument('--out', required=True, help='the MCAP recording to write')
+    parser.add_argument('--relative-names', action='store_true',
+                        help='topic names without the leading slash (imu, air_data, ...)')
     args = parser.parse_args(argv)
     from aerostate_ros.bag import BagWriter
     try:
@@ -132,7 +134,7 @@ def main(argv=None) -> int:
         return 2
     with BagWriter(args.out, None, protect=[args.record]) as writer:
         for topic, msg in messages(data):
-            writer.write(topic, msg)
+            writer.write(topic.lstrip('/') if args.relative_names else topic, msg)
     print(f'{args.out}: {len(data)} samples at {1.0 / np.median(np.diff(data[:, 0])):.4g} Hz, '
           f'{data[-1, 0] - data[0, 0]:g} s')
     return 0
