@@ -135,3 +135,16 @@ def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerost
         assert result.returncode == 2, result.stderr
         assert result.stderr.strip().count('\n') == 0 and message in result.stderr
         assert not (tmp_path / 'fit.yaml').exists()
+
+
+def test_metadata_that_disagrees_with_the_parameter_file_is_noted():
+    """This project's sensor_spec fills nothing: a differing boom position is a note."""
+    from aerostate_ros.identification.maneuver import Instruments, metadata_conflicts
+    from aerostate_ros.sim.sensors import FLIGHT_SENSORS
+    metadata = {'sensor_spec': FLIGHT_SENSORS.to_yaml()}            # boom (7.5, 0, 0)
+    assert metadata_conflicts(metadata, Instruments(boom_position=(7.5, 0.0, 0.0))) == []
+    assert metadata_conflicts({}, Instruments()) == []
+    notes = metadata_conflicts(metadata, Instruments(boom_position=(5.0, 0.0, 0.0),
+                                                     source='my.yaml'))
+    assert notes == ['air-data head position: the bag metadata says [7.5, 0.0, 0.0] m, my.yaml '
+                     '[5.0, 0.0, 0.0] m; using my.yaml']
