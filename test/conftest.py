@@ -150,12 +150,16 @@ class NodeHarness:
     them over); outputs come back over DDS into :attr:`received` (per output
     topic, also as :attr:`coefficients`, :attr:`flow_states`,
     :attr:`diagnostics`), estimates into :attr:`estimates`. Waits are for
-    matching and delivery counters, never fixed sleeps.
+    matching and delivery counters, never fixed sleeps. ``topics=False``
+    connects only ``/diagnostics`` (for tests that set the node's QoS
+    themselves: a publisher or subscriber of the harness with other QoS would
+    not match); ``executor``: an executor class instead of the node's own.
     """
 
-    TIMEOUT_S = 10.0
+    TIMEOUT_S = 30.0
 
-    def __init__(self, context, parameters=(), namespace=None, name='aerostate_test'):
+    def __init__(self, context, parameters=(), namespace=None, name='aerostate_test',
+                 executor=None, topics=True):
         from aerostate_ros import records
         from aerostate_ros.ros.estimator_node import (
             EstimatorNode,
@@ -175,13 +179,13 @@ class NodeHarness:
         self._records, self._clock_type = records, Clock
         self._topics = (TOPIC_COEFFICIENTS, TOPIC_FLOW_STATE, TOPIC_DIAGNOSTICS)
         self.context = context
-        self.executor = make_executor(context)
+        self.executor = make_executor(context) if executor is None else executor(context=context)
         self.estimates = []
         self.node = EstimatorNode(context=context, namespace=namespace,
                                   parameter_overrides=list(parameters),
                                   on_estimate=self.estimates.append)
         self.tester = rclpy.create_node(name, context=context, namespace=namespace)
-        self.pubs = {
+        self.pubs = {} if not topics else {
             records.TOPIC_AIR_DATA: self.tester.create_publisher(
                 TwistWithCovarianceStamped, records.TOPIC_AIR_DATA, qos_profile_sensor_data),
             records.TOPIC_IMU: self.tester.create_publisher(
@@ -192,6 +196,8 @@ class NodeHarness:
         output_types = {TOPIC_COEFFICIENTS: WrenchStamped,
                         TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
                         TOPIC_FLOW_STATE: JointState, TOPIC_DIAGNOSTICS: DiagnosticArray}
+        if not topics:
+            output_types = {TOPIC_DIAGNOSTICS: DiagnosticArray}
         self.received = {topic: [] for topic in output_types}
         deep = QoSProfile(depth=10_000)    # nothing lost between two spins
         self.subs = [self.tester.create_subscription(kind, topic, self.received[topic].append,
@@ -202,24 +208,25 @@ class NodeHarness:
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
                         and all(s.get_publisher_count() > 0 for s in self.subs),
                         'inputs and outputs matched')
-        self.callbacks = {s.topic_name.lstrip('/'): s.callback for s in self.node.subscriptions}
+        prefix = len(self.node.get_namespace().rstrip('/')) + 1
+        self.callbacks = {s.topic_name[prefix:]: s.callback for s in self.node.subscriptions}
 
     @property
     def coefficients(self) -> list:
-        return self.received[self._topics[0]]
+        return self.received.get(self._topics[0], [])
 
     @property
     def flow_states(self) -> list:
-        return self.received[self._topics[1]]
+        return self.received.get(self._topics[1], [])
 
     @property
     def diagnostics(self) -> list:
         return self.received[self._topics[2]]
 
-    def spin_until(self, done, what):
-        """Spin the executor until ``done()``; fail naming ``what`` after TIMEOUT_S."""
+    def spin_until(self, done, what, timeout_s=None):
+        """Spin the executor until ``done()``; fail naming ``what`` after ``timeout_s``."""
         import time
-        deadline = time.monotonic() + self.TIMEOUT_S
+        deadline = time.monotonic() + (self.TIMEOUT_S if timeout_s is None else timeout_s)
         while not done():
             assert time.monotonic() < deadline, f'timed out waiting for: {what}'
             self.executor.spin_once(timeout_sec=0.02)

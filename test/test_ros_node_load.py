@@ -13,7 +13,6 @@ import sys
 import time
 
 from aerostate_ros import records
-from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
@@ -38,71 +37,19 @@ BAG = 'pitch_up_60'
 TIMEOUT_S = 30.0
 
 
-class Rig:
-    """An EstimatorNode and a tester node in one executor."""
-
-    def __init__(self, context, parameters=(), namespace=None, executor=None):
-        self.executor = make_executor(context) if executor is None else executor(context=context)
-        self.node = EstimatorNode(context=context, namespace=namespace,
-                                  parameter_overrides=list(parameters))
-        self.tester = rclpy.create_node('load_tester', context=context, namespace=namespace)
-        self.diagnostics = []
-        self.sub = self.tester.create_subscription(DiagnosticArray, '/diagnostics',
-                                                   self.diagnostics.append, 100)
-        for n in (self.node, self.tester):
-            self.executor.add_node(n)
-        self.spin_until(lambda: self.sub.get_publisher_count(), 'matching')
-        ns = self.node.get_namespace().rstrip('/')
-        self.callbacks = {s.topic_name[len(ns) + 1:]: s.callback for s in self.node.subscriptions}
-
-    def spin_until(self, done, what, timeout_s=TIMEOUT_S):
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            assert time.monotonic() < deadline, f'timed out: {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def report(self) -> dict:
-        """Return the node's statuses of a report made now (name without the node prefix)."""
-        self.diagnostics.clear()
-        self.node.publish_diagnostics()
-        own = self.node.hardware_id
-        self.spin_until(lambda: any(m.status[0].hardware_id == own for m in self.diagnostics),
-                        '/diagnostics')
-        msg = [m for m in self.diagnostics if m.status[0].hardware_id == own][-1]
-        return {s.name.split(': ', 1)[1]: s for s in msg.status}
-
-    def close(self):
-        for n in (self.node, self.tester):
-            self.executor.remove_node(n)
-            n.destroy_node()
-        self.executor.shutdown()
-
-
-@pytest.fixture
-def rig(ros_context):
-    made = []
-
-    def make(*parameters, **kwargs):
-        made.append(Rig(ros_context, parameters, **kwargs))
-        return made[-1]
-    yield make
-    for r in made:
-        r.close()
-
-
 def values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
 # -- input loss ---------------------------------------------------------------------
 
-def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(rig):
-    r = rig()
+def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(harness):
+    r = harness(topics=False)
     messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=3.0)]
     clean, rest = messages[:600], messages[600:]
     for topic, data in clean:
         r.callbacks[topic](data)
-    statuses = r.report()
+    statuses = r.statuses()
     imu = values(statuses['input imu'])
     assert statuses['input imu'].level == DiagnosticStatus.OK, statuses['input imu'].message
     # learned from the stamps: a low quantile of their intervals, a little above 200 Hz with
@@ -120,7 +67,7 @@ def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(rig
         kept.append((topic, data))
     for topic, data in kept:
         r.callbacks[topic](data)
-    statuses = r.report()
+    statuses = r.statuses()
     for topic in lost:
         status = statuses[f'input {topic}']
         v = values(status)
@@ -132,8 +79,8 @@ def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(rig
     assert statuses['input air_data'].level == DiagnosticStatus.OK
 
 
-def test_input_loss_warning_threshold_is_a_parameter(rig):
-    r = rig(Parameter('input_loss_warn', value=0.5))
+def test_input_loss_warning_threshold_is_a_parameter(harness):
+    r = harness(Parameter('input_loss_warn', value=0.5), topics=False)
     messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=2.0)]
     imu = 0
     for topic, data in messages:
@@ -142,7 +89,7 @@ def test_input_loss_warning_threshold_is_a_parameter(rig):
             if imu % 4 == 0:                 # a quarter lost: below 0.5
                 continue
         r.callbacks[topic](data)
-    status = r.report()['input imu']
+    status = r.statuses()['input imu']
     assert status.level == DiagnosticStatus.OK and int(values(status)['missing']) > 50
 
 
@@ -214,7 +161,7 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
 
 # -- a storm of reset calls -----------------------------------------------------------
 
-def test_a_hundred_concurrent_resets_are_all_answered(rig):
+def test_a_hundred_concurrent_resets_are_all_answered(harness):
     """
     Call ``~/reset`` 100 times at once (20 clients, 5 calls in flight each).
 
@@ -222,7 +169,7 @@ def test_a_hundred_concurrent_resets_are_all_answered(rig):
     SingleThreadedExecutor, because rclpy's EventsExecutor loses replies on
     the client side (100 requests served, 10 replies taken).
     """
-    r = rig(executor=SingleThreadedExecutor)
+    r = harness(topics=False, executor=SingleThreadedExecutor)
     for topic, msg in bag_messages(BAG, until=0.5):
         r.callbacks[topic](serialize_message(msg))
     assert r.node.estimator.health['initialized']
@@ -255,8 +202,8 @@ def _info(node, topic, kind):
     return infos[0].qos_profile
 
 
-def test_default_qos_follows_rep_2003(rig):
-    r = rig(namespace='/qos_default')
+def test_default_qos_follows_rep_2003(harness):
+    r = harness(topics=False, namespace='/qos_default')
     for topic in ('air_data', 'air_data/dynamic_pressure', 'imu', 'control_surfaces'):
         qos = _info(r.tester, f'/qos_default/{topic}', 'sub')
         assert qos.reliability == ReliabilityPolicy.BEST_EFFORT, topic
@@ -268,13 +215,13 @@ def test_default_qos_follows_rep_2003(rig):
     assert imu.qos_profile.depth == 5 and imu.qos_profile.history == HistoryPolicy.KEEP_LAST
 
 
-def test_qos_overrides_parameters_set_input_and_output_qos(rig):
-    r = rig(Parameter('qos_overrides./qos/imu.subscription.reliability', value='reliable'),
-            Parameter('qos_overrides./qos/imu.subscription.depth', value=200),
-            Parameter('qos_overrides./qos/aero/coefficients.publisher.depth', value=50),
-            Parameter('qos_overrides./qos/aero/flow_state.publisher.reliability',
-                      value='best_effort'),
-            namespace='/qos')
+def test_qos_overrides_parameters_set_input_and_output_qos(harness):
+    r = harness(Parameter('qos_overrides./qos/imu.subscription.reliability', value='reliable'),
+                Parameter('qos_overrides./qos/imu.subscription.depth', value=200),
+                Parameter('qos_overrides./qos/aero/coefficients.publisher.depth', value=50),
+                Parameter('qos_overrides./qos/aero/flow_state.publisher.reliability',
+                          value='best_effort'),
+                namespace='/qos', topics=False)
     imu = [s for s in r.node.subscriptions if s.topic_name == '/qos/imu'][0]
     assert imu.qos_profile.depth == 200
     assert imu.qos_profile.reliability == ReliabilityPolicy.RELIABLE
