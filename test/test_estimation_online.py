@@ -16,6 +16,8 @@ from aerostate_ros.replay.direct import load_settings, run_direct
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow
+
 START_OFF = {'tau1': 1.3, 'tau2': 0.7}      # 30% off, in opposite directions
 TAU1_TOLERANCE = 0.10                       # issue 6: within 10% before the end of the bag
 

@@ -15,6 +15,7 @@ import math
 from aerostate_ros.errors import AerostateError
 import pytest
 
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]
 SEED = 4242
 PRESETS = ('pitch_up_60', 'roll_oscillation_35')
 RATES = {25: (25, 25, 25), 200: (200, 100, 50)}     # IMU, air data, controls [Hz]
@@ -121,7 +122,7 @@ def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerost
     maneuver = read_maneuver(recorded[25][0], model, instruments())
     problem = OutputErrorProblem(start, [maneuver], ('tau1', 'tau2'), fit=fit_names)
     assert len(problem.residuals(problem.start_vector())) == 2 * len(maneuver.t)
-    assert [n.name for n in problem.nuisance] == ['alpha_bias', 'beta_bias', 'accel_bias_z']
+    assert [n.name for n in problem.nuisance] == ['alpha_bias', 'accel_bias_z']   # not beta
     fit = fit_output_error(start, [maneuver], ('tau1', 'tau2'), fit=('C_m',))
     assert fit.fit == ('C_m',)
     assert 'accel_bias_z[1]' not in fit.estimate.names      # moves only C_Z
@@ -134,3 +135,16 @@ def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerost
         assert result.returncode == 2, result.stderr
         assert result.stderr.strip().count('\n') == 0 and message in result.stderr
         assert not (tmp_path / 'fit.yaml').exists()
+
+
+def test_metadata_that_disagrees_with_the_parameter_file_is_noted():
+    """This project's sensor_spec fills nothing: a differing boom position is a note."""
+    from aerostate_ros.identification.maneuver import Instruments, metadata_conflicts
+    from aerostate_ros.sim.sensors import FLIGHT_SENSORS
+    metadata = {'sensor_spec': FLIGHT_SENSORS.to_yaml()}            # boom (7.5, 0, 0)
+    assert metadata_conflicts(metadata, Instruments(boom_position=(7.5, 0.0, 0.0))) == []
+    assert metadata_conflicts({}, Instruments()) == []
+    notes = metadata_conflicts(metadata, Instruments(boom_position=(5.0, 0.0, 0.0),
+                                                     source='my.yaml'))
+    assert notes == ['air-data head position: the bag metadata says [7.5, 0.0, 0.0] m, my.yaml '
+                     '[5.0, 0.0, 0.0] m; using my.yaml']
