@@ -1,7 +1,8 @@
 # Flow-state estimator (aerostate_ros.estimation) and the `estimator` node.
 # Descriptions, units, ranges: aerostate_ros/estimation/settings.py
 # (`estimator --help` lists them). Angles in degrees, everything else SI.
-aerostate_estimator:
+# Keyed /** (any node): applies under any namespace (-r __ns:=/ac1) and node name.
+/**:
   ros__parameters:
     model_config: generic_fighter.yaml
     filter: ekf

@@ -11,7 +11,7 @@ import yaml
 
 def test_packaged_file_holds_exactly_the_settings(repo_root):
     data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
-    params = data[NODE_NAME]['ros__parameters']
+    params = data['/**']['ros__parameters']   # any node: any namespace, any name
     assert list(params) == list(EstimatorSettings.keys())
     default = EstimatorSettings.default()
     assert default.to_dict() == {k: (list(v) if isinstance(v, list) else v)

@@ -134,7 +134,7 @@ def test_a_params_file_in_the_format_of_config_estimator_yaml_sets_the_parameter
     import yaml
 
     data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
-    data['aerostate_estimator']['ros__parameters'].update(gate=4.5, reorder_window_s=0.05)
+    data['/**']['ros__parameters'].update(gate=4.5, reorder_window_s=0.05)
     path = write_yaml(data, name='estimator.yaml')
     context = Context()
     rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context)
@@ -338,7 +338,7 @@ def test_main_reports_a_bad_parameter_in_one_line(repo_root, write_yaml):
     import yaml
 
     data = yaml.safe_load((repo_root / 'config' / 'estimator.yaml').read_text())
-    data['aerostate_estimator']['ros__parameters']['imu_timeout_s'] = -1.0
+    data['/**']['ros__parameters']['imu_timeout_s'] = -1.0
     path = write_yaml(data, name='estimator.yaml')
     for args in (('-p', 'gate:=500.0'), ('--params-file', str(path))):
         proc = _run_module('--ros-args', *args)

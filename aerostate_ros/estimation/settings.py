@@ -24,6 +24,9 @@ from aerostate_ros.config_files import config_directories, read_yaml, resolve_co
 from aerostate_ros.errors import AerostateError
 
 NODE_NAME = 'aerostate_estimator'
+# The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
+# that it applies under any namespace and node name), the node under any namespace, its name.
+NODE_KEYS = ('/**', f'/**/{NODE_NAME}', NODE_NAME)
 SETTINGS_FILE = 'estimator.yaml'
 # The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
@@ -214,11 +217,14 @@ class EstimatorSettings:
     def from_yaml(cls, path) -> 'EstimatorSettings':
         """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
-        if NODE_NAME in data:
-            data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
-                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
-            data = data['ros__parameters']
+        for key in NODE_KEYS:
+            if key in data:
+                data = data[key]
+                if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'),
+                                                                dict):
+                    raise AerostateError(f'{path}: {key}: expected a ros__parameters mapping')
+                data = data['ros__parameters']
+                break
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod

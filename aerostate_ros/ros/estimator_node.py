@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections import Counter
 import copy
+import difflib
 import gc
 import math
 import sys
@@ -193,11 +194,31 @@ class EstimatorNode(Node):
             self._reset, 'reset', on_error=self._reset_failed), qos_profile=SERVICE_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._contained(
             self.publish_diagnostics, 'diagnostics'))
+        self._refuse_undeclared()
         self.add_on_set_parameters_callback(self._contained(
             self._on_set_parameters, 'parameters', on_error=self._parameters_failed))
         self.get_logger().info(
             f"estimating {', '.join(model.state_names)} of {model.name} "
             f"({self.settings.filter}); inputs {', '.join(INPUT_TOPICS)}")
+
+    def _refuse_undeclared(self) -> None:
+        """
+        Refuse a parameter given to the node (file, ``-p``) that it does not declare.
+
+        rclpy keeps such a value aside, unused, so a misspelt name would
+        otherwise start the node on the default; one AerostateError names
+        each, with the closest declared name.
+        """
+        declared = list(self._parameters)
+        # rclpy's own record of the values given for this node (no public accessor)
+        unknown = [name for name in self._parameter_overrides if name not in self._parameters]
+        if unknown:
+            problems = []
+            for name in unknown:
+                close = difflib.get_close_matches(name, declared, n=1)
+                hint = f' (did you mean {close[0]}?)' if close else ''
+                problems.append(f'parameter {name}: not a parameter of {self.get_name()}{hint}')
+            raise AerostateError('; '.join(problems))
 
     # -- containment ----------------------------------------------------
     def _contained(self, callback, name: str, on_error=None):

@@ -31,7 +31,9 @@ USAGE = (
     '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
     'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
     'service ~/reset. ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
+    'estimator --ros-args --params-file my_estimator.yaml -r __ns:=/ac1 -p use_sim_time:=true '
+    '(the defaults are the packaged share/aerostate_ros/config/estimator.yaml, keyed /** so '
+    'that a copy applies under any namespace; ros2 pkg prefix aerostate_ros names the prefix)')
 
 
 _TYPE_NAMES = {
