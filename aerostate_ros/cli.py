@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     'identify_fo',
     'identify',
     'replay',
+    'config',
 )
 
 
