@@ -47,7 +47,7 @@ def _read_back(context, node, names) -> dict:
         while not future.done():
             assert time.monotonic() < deadline, 'parameter reply'
             executor.spin_once(timeout_sec=0.05)
-        return {name: value for name, value in zip(names, future.result().values)}
+        return dict(zip(names, future.result().values))
     finally:
         for n in (node, reader):
             executor.remove_node(n)
