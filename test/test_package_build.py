@@ -47,7 +47,7 @@ COLCON = [
 
 def _source_version(repo_root):
     text = (repo_root / PKG / '__init__.py').read_text(encoding='utf-8')
-    return re.search(r'^__version__\s*=\s*"([^"]+)"', text, re.M).group(1)
+    return re.search(r'^__version__\s*=\s*[\'"]([^\'"]+)[\'"]', text, re.M).group(1)
 
 
 @pytest.fixture(scope='module')
@@ -275,3 +275,9 @@ def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
             proc.kill()
             proc.communicate()
     return proc.returncode, waited, out, err
+
+
+def test_benchmarks_and_tests_are_not_installed(site_packages):
+    """benchmarks/ and test/ live in the repository only (setup.py excludes them)."""
+    assert not (site_packages / 'benchmarks').exists()
+    assert not (site_packages / 'test').exists()
