@@ -19,6 +19,8 @@ from rclpy.context import Context
 from rclpy.parameter_client import AsyncParameterClient
 import yaml
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture
 def packaged(repo_root) -> dict:
