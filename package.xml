@@ -17,6 +17,10 @@
        topics and parameters, rosidl_parser for the CDR walk); std_msgs also for
        the .msg text of std_msgs/Header in the bag schemas. -->
   <exec_depend>rclpy</exec_depend>
+  <!-- launch/estimator.launch.py -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosidl_parser</exec_depend>

@@ -54,6 +54,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', files('config/*.yaml')),
+        ('share/' + package_name + '/launch', files('launch/*.launch.py')),
         ('share/' + package_name + '/bags', files('bags/*.mcap')),
     ],
     # Runtime dependencies are pinned in requirements.txt (development venv)

@@ -155,7 +155,8 @@ def test_ament_index_marker_and_share_files(prefix, repo_root):
     installed_xml = prefix / 'share' / PKG / 'package.xml'
     assert installed_xml.is_file()
     assert installed_xml.read_bytes() == (repo_root / 'package.xml').read_bytes()
-    for pattern, dest in (('config/*.yaml', 'config'), ('bags/*.mcap', 'bags')):
+    for pattern, dest in (('config/*.yaml', 'config'), ('bags/*.mcap', 'bags'),
+                          ('launch/*.launch.py', 'launch')):
         expected = sorted(p.name for p in repo_root.glob(pattern))
         installed = sorted(p.name for p in (prefix / 'share' / PKG / dest).glob('*'))
         assert installed == expected, f'share/{PKG}/{dest}'

@@ -30,7 +30,8 @@ ROSDEP_KEY = {
 }
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'rosidl_parser',
                 'ament_index_python', 'sensor_msgs', 'geometry_msgs', 'std_msgs', 'std_srvs',
-                'diagnostic_msgs', 'rosgraph_msgs', 'ament_flake8', 'ament_pep257'}
+                'diagnostic_msgs', 'rosgraph_msgs', 'ament_flake8', 'ament_pep257', 'launch',
+                'launch_ros'}
 LOCAL = {'aerostate_ros', 'benchmarks', 'robustness_helpers', 'conftest'}
 # Used at run time without an import: the bag schemas hold std_msgs/Header's .msg text,
 # read from the installed share/std_msgs/msg/ (aerostate_ros.bag.msgdefs).
@@ -67,10 +68,10 @@ def _key(module: str):
 
 def test_every_import_of_the_package_is_an_exec_depend():
     exec_keys = _declared()['exec_depend'] | _declared()['depend']
-    for module in sorted(_imports(REPO / 'aerostate_ros')):
+    for module in sorted(_imports(REPO / 'aerostate_ros') | _imports(REPO / 'launch')):
         key = _key(module)
         if key is not None:
-            assert key in exec_keys, f'{module} is imported by aerostate_ros; add {key}'
+            assert key in exec_keys, f'{module} is imported by the package; add {key}'
 
 
 def test_every_import_of_the_tests_is_declared():
@@ -84,7 +85,8 @@ def test_every_import_of_the_tests_is_declared():
 
 def test_every_declared_key_is_used_and_test_only_ones_are_test_depends():
     declared = _declared()
-    package = {_key(m) for m in _imports(REPO / 'aerostate_ros')} | USED_WITHOUT_IMPORT
+    package = {_key(m) for m in _imports(REPO / 'aerostate_ros') | _imports(REPO / 'launch')}
+    package |= USED_WITHOUT_IMPORT
     tests = {_key(m) for m in _imports(REPO / 'test')}
     assert declared['exec_depend'] - package == set(), 'exec_depend the package never imports'
     assert declared['test_depend'] - tests == set(), 'test_depend the tests never import'
