@@ -24,6 +24,8 @@ import rclpy
 from rclpy.parameter_client import AsyncParameterClient
 import yaml
 
+pytestmark = pytest.mark.ros    # imports rclpy; the last test starts the node
+
 REPO = Path(__file__).resolve().parent.parent
 LAUNCH = REPO / 'launch' / 'estimator.launch.py'
 
@@ -111,7 +113,6 @@ def _command_line(executable, namespace, params_file, use_sim_time, tmp_path) ->
             '--params-file', str(params_file), '--params-file', str(overrides)]
 
 
-@pytest.mark.ros
 def test_the_command_line_the_launch_file_stands_for_starts_the_node_so(
         launch, tmp_path, ros_context):
     params = yaml.safe_load((REPO / 'config' / 'estimator.yaml').read_text())
