@@ -236,31 +236,45 @@ def test_installed_estimator_starts_and_stops_on_ctrl_c(prefix, sourced_env, tmp
     probe = rclpy.create_node('aerostate_build_probe', context=ros_context)
     client = probe.create_client(Trigger, f'{namespace}/aerostate_estimator/reset')
     status, up, out, err = _installed_estimator_interrupted(
-        prefix, sourced_env, tmp_path, lambda: client.wait_for_service(timeout_sec=60.0),
+        prefix, sourced_env, tmp_path, lambda _: client.wait_for_service(timeout_sec=60.0),
         '--ros-args', '-r', f'__ns:={namespace}')
     assert up, f'the installed estimator did not come up; stderr:\n{err}'
     assert status == 0, err
     assert 'Traceback' not in out + err, err
 
 
-@pytest.mark.parametrize('delay_s', [0.3, 0.6, 0.9])
+@pytest.mark.parametrize('delay_s', [0.0, 0.3, 0.6])
 def test_installed_estimator_stopped_while_it_starts_exits_quietly(prefix, sourced_env,
                                                                    tmp_path, delay_s):
     """
     A Ctrl-C while rclpy, numpy and scipy load: exit status 0 and no traceback.
 
-    It comes in the first second or so; the result is as when it comes while the node runs.
+    Sent ``delay_s`` after the executable reported that its own code runs
+    (``AEROSTATE_ANNOUNCE_START``: a line on stderr), never earlier, however
+    loaded the machine: before that line the interpreter and the
+    console-script wrapper run, whose Ctrl-C is Python's (the promise starts
+    at the package's first line).
     """
-    status, _, out, err = _installed_estimator_interrupted(prefix, sourced_env, tmp_path,
-                                                           lambda: time.sleep(delay_s))
+    from aerostate_ros.ros import ANNOUNCE_START, STARTING_LINE
+
+    env = dict(sourced_env, **{ANNOUNCE_START: '1'})
+    started = []
+
+    def wait_for_start(proc):
+        started.append(proc.stderr.readline().strip())
+        time.sleep(delay_s)
+
+    status, _, out, err = _installed_estimator_interrupted(prefix, env, tmp_path,
+                                                           wait_for_start)
+    assert started == [STARTING_LINE], (started, err)
     assert status == 0 and 'Traceback' not in out + err, err
 
 
 def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
     """
-    Start the installed ``estimator ARGS``, send it Ctrl-C once ``wait()`` has returned.
+    Start the installed ``estimator ARGS``, send it Ctrl-C once ``wait(process)`` returned.
 
-    (exit status, what wait() returned, stdout, stderr).
+    Return (exit status, what wait() returned, stdout, stderr).
     """
     import signal
 
@@ -268,7 +282,7 @@ def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
                             env=sourced_env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        waited = wait()
+        waited = wait(proc)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:

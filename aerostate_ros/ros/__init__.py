@@ -14,7 +14,13 @@ Everything else in the package is ROS-free; message conversion is in
 :mod:`aerostate_ros.records`.
 """
 
+import os
 import sys
+
+# With this environment variable set, the executable writes STARTING_LINE on stderr the
+# moment its own code runs: from there on a Ctrl-C is its to handle (tests wait for it).
+ANNOUNCE_START = 'AEROSTATE_ANNOUNCE_START'
+STARTING_LINE = 'estimator: starting'
 
 
 def estimator_main(args=None) -> int:
@@ -24,9 +30,14 @@ def estimator_main(args=None) -> int:
     ``--help`` is answered from the parameters' metadata before the node's
     modules load; they are imported here, so that a Ctrl-C while rclpy,
     numpy and scipy load ends it as quietly as a Ctrl-C while the node runs:
-    exit status 0, no traceback.
+    exit status 0, no traceback. That holds from this function's first line
+    on; a Ctrl-C before it (the interpreter starting, the console-script
+    wrapper importing this package, a few tens of milliseconds) is Python's
+    own: a KeyboardInterrupt traceback.
     """
     try:
+        if os.environ.get(ANNOUNCE_START):
+            print(STARTING_LINE, file=sys.stderr, flush=True)
         from aerostate_ros.ros import parameters
         # --help answers before the node's modules (the filter, scipy) load.
         parameters.parse_command_line(sys.argv if args is None else args)
