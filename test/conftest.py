@@ -40,10 +40,36 @@ if 'ROS_LOG_DIR' not in os.environ:
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+# A test module that imports one of these (or something defined in one) starts nodes:
+# rclpy's serialization alone, as the bag tests use it, does not.
+NODE_MODULES = ('rclpy', 'rclpy.node', 'rclpy.context', 'aerostate_ros.ros.estimator_node',
+                'aerostate_ros.replay.through_node')
+
+
+def starts_nodes(module) -> bool:
+    """Tell whether a test module imports rclpy's nodes or the estimator node at its top."""
+    for value in vars(module).values():
+        name = value.__name__ if isinstance(value, type(os)) else getattr(value, '__module__', '')
+        if name in NODE_MODULES:
+            return True
+    return False
+
+
 def pytest_collection_modifyitems(config, items):
-    """Mark ``ros`` every test that gets an rclpy context (``ros_context``, ``harness``)."""
+    """
+    Mark ``ros`` every test that can start DDS nodes.
+
+    Those that get an rclpy context (``ros_context``, ``harness``) and those
+    of a module that imports nodes (:func:`starts_nodes`), so that
+    ``make test-fast`` (``-m 'not ros ...'``) starts none, whoever adds them.
+    """
+    verdicts = {}
     for item in items:
-        if {'ros_context', 'harness'} & set(getattr(item, 'fixturenames', ())):
+        module = getattr(item, 'module', None)
+        if module is not None and module not in verdicts:
+            verdicts[module] = starts_nodes(module)
+        if ({'ros_context', 'harness'} & set(getattr(item, 'fixturenames', ()))
+                or verdicts.get(module)):
             item.add_marker(pytest.mark.ros)
 
 

@@ -136,31 +136,11 @@ def test_a_cycle_is_found():
     assert _cycles(graph) == [['a', 'b', 'c']]
 
 
-# Top-level imports that mean a test module starts nodes (not just rclpy's serialization).
-NODE_IMPORTS = ('rclpy', 'rclpy.node', 'rclpy.context', 'aerostate_ros.ros.estimator_node',
-                'aerostate_ros.replay.through_node')
+def test_test_modules_that_start_nodes_are_marked_ros_by_conftest():
+    """`make test-fast` (-m 'not ros ...') starts no DDS: conftest marks such modules."""
+    import importlib
 
-
-def _marks(tree) -> set:
-    """Return the marker names of a test module's ``pytestmark``."""
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(
-                isinstance(t, ast.Name) and t.id == 'pytestmark' for t in node.targets):
-            return {n.attr for n in ast.walk(node.value) if isinstance(n, ast.Attribute)}
-    return set()
-
-
-def test_test_modules_that_start_nodes_are_marked_ros():
-    """`make test-fast` (-m 'not ros ...') must not start DDS through a module left unmarked."""
-    unmarked = []
-    for path in sorted((REPO / 'test').glob('test_*.py')):
-        tree = ast.parse(path.read_text(encoding='utf-8'))
-        imported = set()
-        for node in tree.body:
-            if isinstance(node, ast.Import):
-                imported.update(a.name for a in node.names)
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                imported.add(node.module)
-        if imported & set(NODE_IMPORTS) and 'ros' not in _marks(tree):
-            unmarked.append(path.name)
-    assert unmarked == []
+    from conftest import starts_nodes
+    assert starts_nodes(importlib.import_module('test_ros_node'))
+    assert not starts_nodes(importlib.import_module('test_bag_io'))      # serialization only
+    assert not starts_nodes(importlib.import_module('test_model_config'))
