@@ -1,7 +1,11 @@
 """The ``aerostate`` command line: one entry point, one module per subcommand.
 
 Each module in :mod:`aerostate_ros.commands` exposes ``NAME``, ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``.
+``add_arguments(parser)``, ``run(args) -> int`` and the argument names of
+its input and output files, ``INPUTS`` and ``OUTPUTS``. Every command runs
+inside one :class:`~aerostate_ros.output_files.OutputSet`: its outputs are
+checked against its inputs before the work starts, written under names
+private to the run, and committed together when it succeeds.
 """
 
 import argparse
@@ -10,6 +14,7 @@ import sys
 
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.output_files import OutputSet
 
 # Subcommand modules, in the order `aerostate --help` lists them.
 COMMAND_MODULES = (
@@ -36,8 +41,27 @@ def build_parser():
         module = importlib.import_module(f'aerostate_ros.commands.{name}')
         cmd = sub.add_parser(module.NAME, help=module.HELP, description=module.__doc__)
         module.add_arguments(cmd)
-        cmd.set_defaults(run=module.run)
+        cmd.set_defaults(run=module.run, files=(module.INPUTS, module.OUTPUTS))
     return parser
+
+
+def _paths(args, dests):
+    """(flag, path) of each file the arguments ``dests`` name (a list names several)."""
+    for dest in dests:
+        value = getattr(args, dest, None)
+        for path in value if isinstance(value, list) else [value]:
+            if path is not None:
+                yield f"--{dest.replace('_', '-')}", path
+
+
+def _run(args) -> int:
+    inputs, outputs = args.files
+    with OutputSet(path for _, path in _paths(args, inputs)) as run:
+        for flag, path in _paths(args, outputs):
+            if run.has(path):
+                raise AerostateError(f'{flag}: {path} is already another output of this run')
+            run.add(path)
+        return int(args.run(args) or 0)
 
 
 def main(argv=None):
@@ -47,7 +71,7 @@ def main(argv=None):
         print('aerostate: interrupted', file=sys.stderr)
         return 130
     try:
-        return int(args.run(args) or 0)
+        return _run(args)
     except AerostateError as exc:
         print(f'aerostate {args.command}: error: {exc}', file=sys.stderr)
         return 2

@@ -229,7 +229,7 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
     proc = _aerostate_process(tmp_path, 'replay', SOURCE, '--csv', csv_path, '--out', out_bag,
                               '--rate', '1')
     try:
-        _wait_for(lambda: (tmp_path / 'o.mcap.partial').exists(), 60, 'the partial output')
+        _wait_for(lambda: list(tmp_path.glob('.o.mcap.*.partial.mcap')), 60, 'the partial output')
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)

@@ -38,8 +38,11 @@ Where it differs, on purpose:
   (``name=``), written at the start so that a salvage read of a truncated file
   still finds it.
 
-Output is atomic: the file is written as ``<path>.partial`` in the same
-directory and renamed onto ``<path>`` only when it is complete.
+Output is atomic, through :mod:`aerostate_ros.output_files` as every other
+output: the bag is written to a private temporary file in the same
+directory and renamed onto ``<path>`` when it is complete (inside an active
+:class:`~aerostate_ros.output_files.OutputSet`, together with the run's other
+outputs).
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ import struct
 from typing import Any, Iterable, Iterator, Mapping
 import zlib
 
-from aerostate_ros import __version__
+from aerostate_ros import __version__, output_files
 from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
@@ -74,7 +77,6 @@ METADATA_NAME = 'aerostate'
 LIBRARY = f'aerostate_ros {__version__} (mcap-python {_mcap_version})'
 # libmcap's DefaultChunkSize, which rosbag2 uses.
 DEFAULT_CHUNK_SIZE = 768 * 1024
-PARTIAL_SUFFIX = '.partial'
 
 MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
@@ -111,38 +113,17 @@ def _normalize_type(type_or_class) -> str:
     return msgdefs.type_name_of(type_or_class)
 
 
-def _same_file(a: str, b: str) -> bool:
-    try:
-        if os.path.exists(a) and os.path.exists(b):
-            return os.path.samefile(a, b)
-    except OSError:
-        pass
-    return os.path.normcase(os.path.realpath(a)) == os.path.normcase(os.path.realpath(b))
-
-
-def _fsync_directory(directory: str) -> None:
-    """Make a rename durable (best effort: not every platform can fsync a directory)."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 class BagWriter:
     """Write ROS 2 messages to an MCAP bag that ``ros2 bag play`` and Foxglove read.
 
-    ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens
-    ``path + '.partial'``; :meth:`close` (or leaving the ``with`` block
-    normally) completes the file and renames it onto ``path``. An exception in
-    the ``with`` block, or :meth:`abort`, deletes the partial file, so a
-    half-written bag never sits under the final name (a killed process can
-    leave the ``.partial`` file behind, never ``path``).
+    ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens a
+    private temporary file beside ``path``
+    (:class:`aerostate_ros.output_files.OutputSet`); :meth:`close` (or leaving
+    the ``with`` block normally) completes it and renames it onto ``path``,
+    or, inside an active output set, leaves the rename to that set's commit.
+    An exception in the ``with`` block, or :meth:`abort`, deletes the
+    temporary file, so a half-written bag never sits under the final name (a
+    killed process can leave the temporary behind, never ``path``).
 
     ``metadata`` (str -> str) is stored as an MCAP metadata record called
     ``name``. ``protect`` lists input files the output must not replace.
@@ -161,7 +142,6 @@ class BagWriter:
         chunk_size: int = DEFAULT_CHUNK_SIZE,
     ) -> None:
         self.path = os.fspath(path)
-        self.partial_path = self.path + PARTIAL_SUFFIX
         if compression not in _COMPRESSION:
             raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}, not {compression!r}')
         if metadata is not None:
@@ -170,15 +150,18 @@ class BagWriter:
                     raise TypeError(
                         f'bag metadata must map str to str; {key!r}: {type(value).__name__}'
                     )
-        for protected in protect:
-            protected = os.fspath(protected)
-            if _same_file(self.path, protected) or _same_file(self.partial_path, protected):
-                raise AerostateError(
-                    f'refusing to write {self.path}: it is the input file {protected}'
-                )
+        self._run = output_files.active()
+        self._own = self._run is None       # a run of its own: commit on close
+        if self._own:
+            self._run = output_files.OutputSet(protect)
+        else:
+            for protected in protect:
+                self._run.add_input(protected)
+        self.partial_path = os.fspath(self._run.add(self.path))
         try:
             self._file = open(self.partial_path, 'wb')
         except OSError as exc:
+            self._run.drop(self.path)
             raise AerostateError(f'cannot create {self.path}: {exc.strerror or exc}') from None
         self._writer = Writer(
             self._file,
@@ -190,6 +173,7 @@ class BagWriter:
         self._sequence: dict[int, int] = {}
         self._classes: dict[str, Any] = {}  # topic -> message class, for write_serialized
         self._closed = False
+        self.size: int | None = None    # bytes written, once closed
         try:
             self._writer.start(profile=PROFILE, library=LIBRARY)
             if metadata is not None:
@@ -312,9 +296,11 @@ class BagWriter:
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
+            self.size = self._file.tell()
             self._file.close()
-            os.replace(self.partial_path, self.path)
-            _fsync_directory(os.path.dirname(os.path.abspath(self.path)))
+            self._run.written(self.path)
+            if self._own:
+                self._run.commit()
         except BaseException as exc:
             self.abort()
             if isinstance(exc, OSError):
@@ -323,16 +309,13 @@ class BagWriter:
         self._closed = True
 
     def abort(self) -> None:
-        """Discard the output: close and delete the partial file. Idempotent."""
+        """Discard the output: close and delete the temporary file. Idempotent."""
         self._closed = True
         try:
             self._file.close()
         except OSError:
             pass
-        try:
-            os.remove(self.partial_path)
-        except FileNotFoundError:
-            pass
+        self._run.drop(self.path)
 
     @property
     def closed(self) -> bool:
@@ -375,6 +358,7 @@ class BagReader:
         self._metadata: dict[str, dict[str, str]] = {}
         self._linear = False  # no usable summary: read front to back
         self._classes: dict[str, Any] = {}
+        output_files.note_input(self.path)
         self._open()
 
     def __enter__(self) -> 'BagReader':

@@ -36,6 +36,7 @@ import importlib.util
 import json
 import os
 from pathlib import Path
+import re
 import sys
 
 from aerostate_ros.errors import AerostateError
@@ -64,6 +65,16 @@ def type_name_of(msg_or_class) -> str:
     return f'{parts[0]}/msg/{cls.__name__}'
 
 
+# The message packages whose types a bag may name (ROS 2 common_interfaces and the
+# rcl_interfaces ones they use); a schema name is resolved by importing <package>.msg.
+MESSAGE_PACKAGES = (
+    'builtin_interfaces', 'diagnostic_msgs', 'geometry_msgs', 'nav_msgs', 'rosgraph_msgs',
+    'sensor_msgs', 'shape_msgs', 'std_msgs', 'stereo_msgs', 'tf2_msgs', 'trajectory_msgs',
+    'visualization_msgs',
+)
+_TYPE_NAME = re.compile(r'[A-Z][A-Za-z0-9]*')
+
+
 def split_type_name(type_name: str) -> tuple[str, str]:
     """``pkg/msg/Type`` or ``pkg/Type`` -> ``(pkg, Type)``; ValueError otherwise."""
     parts = type_name.split('/')
@@ -79,9 +90,16 @@ def message_class(type_name: str):
 
     rosidl_runtime_py.utilities.get_message does the same; that package is not
     part of the pip ROS wheels, so the class is imported from ``pkg.msg``.
-    Raises LookupError if the package or type is not installed.
+    Only the packages of :data:`MESSAGE_PACKAGES` are imported: a type name
+    read from a file never names an arbitrary module. Raises LookupError if
+    the package is not one of them, or the package or type is not installed.
     """
     pkg, name = split_type_name(type_name)
+    if pkg not in MESSAGE_PACKAGES:
+        raise LookupError(f'message package {pkg!r} is not one this package reads '
+                          f"({', '.join(MESSAGE_PACKAGES)})")
+    if not _TYPE_NAME.fullmatch(name):
+        raise LookupError(f'{name!r} is not a message type name')
     try:
         module = importlib.import_module(f'{pkg}.msg')
     except ImportError as exc:

@@ -21,6 +21,9 @@ from aerostate_ros.output_files import write_csv
 
 NAME = 'derivatives'
 HELP = 'linearized in-phase/out-of-phase derivatives (Eqs. 4, 8, 12) per angle and frequency'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('csv',)
 COLUMNS = ('alpha_deg', 'reduced_frequency', 'in_phase', 'out_of_phase')
 
 

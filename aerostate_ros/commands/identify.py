@@ -29,13 +29,16 @@ from aerostate_ros.identification.output_error import (
 )
 from aerostate_ros.model.aircraft import Aircraft
 from aerostate_ros.model.config import build_model, read_yaml
-from aerostate_ros.output_files import atomic_path, check_not_input
+from aerostate_ros.output_files import atomic_path
 from aerostate_ros.sim.presets import resolve_config
 from tqdm import tqdm
 import yaml
 
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bags', 'config')
+OUTPUTS = ('out', 'plot')
 
 
 def add_arguments(parser):
@@ -87,7 +90,6 @@ def _plot(path, fit):
 def run(args) -> int:
     free = parse_free(args.free)
     start_path = _start_config(args)
-    check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
@@ -104,9 +106,9 @@ def run(args) -> int:
     header = ('# Configuration fitted by `aerostate identify` (output error) to '
               + ', '.join(args.bags) + f'\n# start: {start_path}; see identification: below for '
               'standard errors, correlations and warnings\n')
-    with atomic_path(args.out, protect=[start_path, *args.bags]) as temporary:
+    with atomic_path(args.out) as temporary:
         temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
-    build_model(read_yaml(args.out), source=args.out)     # what was written loads as it is
+        build_model(read_yaml(temporary), source=args.out)     # what is written loads as it is
 
     estimate = fit.estimate
     scale = {name: (PARAMETERS[name].file_scale,

@@ -27,6 +27,9 @@ import yaml
 
 NAME = 'identify-fo'
 HELP = 'fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('table', 'config')
+OUTPUTS = ('out',)
 ROLL_COEFFICIENT = 'C_l'
 
 

@@ -25,11 +25,14 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.output_files import atomic_path
 from aerostate_ros.sim.tunnel import lift_coefficient
+from aerostate_ros.yaml_files import load_text
 import numpy as np
-import yaml
 
 NAME = 'plot'
 HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bag',)
+OUTPUTS = ('out',)
 
 TRUTH_TOPICS = {name: records.TOPIC_TYPES[name] for name in (
     records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
@@ -112,10 +115,7 @@ def _model(metadata: dict, source: str):
     text = metadata.get('config_yaml')
     if text is None:
         return None
-    try:
-        config = yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise AerostateError(f'{source}: metadata config_yaml is not valid YAML') from None
+    config = load_text(text, f'{source}: metadata config_yaml')
     if not isinstance(config, dict):
         raise AerostateError(f'{source}: metadata config_yaml is not a mapping')
     return build_model(config, source=f'{source} (metadata config_yaml)')

@@ -32,6 +32,9 @@ import numpy as np
 
 NAME = 'simulate'
 HELP = 'simulate a model through a harmonic, ramp or roll motion; write CSV and plot'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('csv', 'plot')
 
 MOTIONS = ('harmonic', 'ramp', 'roll-harmonic')
 # Airspeed for a configuration without a tunnel block (the aircraft, in flight).

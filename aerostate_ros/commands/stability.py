@@ -24,6 +24,9 @@ from aerostate_ros.output_files import atomic_path
 
 NAME = 'stability'
 HELP = 'short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('csv',)
 
 
 def add_arguments(parser):

@@ -15,7 +15,6 @@ specification. `aerostate synth --list` lists the presets.
 from __future__ import annotations
 
 import math
-import os
 import sys
 
 from aerostate_ros.bag import BagWriter
@@ -25,6 +24,9 @@ from tqdm import tqdm
 
 NAME = 'synth'
 HELP = 'synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('out',)
 
 
 def add_arguments(parser):
@@ -72,7 +74,7 @@ def run(args) -> int:
         for _, topic, msg in tqdm(messages, desc=f'{args.preset}: write', unit='msg',
                                   file=sys.stderr):
             writer.write(topic, msg)
-    size = os.path.getsize(args.out)
+    size = writer.size
     print(f'{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, '
           f'{len(messages)} messages, {size / 1e6:.2f} MB')
     return 0

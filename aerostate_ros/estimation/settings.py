@@ -15,6 +15,7 @@ sheet, not with a simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+import difflib
 from functools import lru_cache
 import math
 import os
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import read_yaml
+from aerostate_ros.yaml_files import short_repr
 
 NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
@@ -232,7 +234,7 @@ class EstimatorSettings:
         if base is ...:
             base = cls.default()
         known = {f.name: f for f in fields(cls)}
-        problems = [f'{key}: unknown setting' for key in data if key not in known]
+        problems = [_unknown(key, known) for key in data if key not in known]
         values = {}
         for name, f in known.items():
             if name in data:
@@ -308,30 +310,37 @@ def _cross_problems(values: dict) -> list:
     return problems
 
 
+def _unknown(key, known) -> str:
+    close = difflib.get_close_matches(str(key), sorted(known), n=1)
+    hint = f' (did you mean {close[0]}?)' if close else ''
+    return f'{short_repr(key)}: unknown setting{hint}' if not isinstance(key, str) else \
+        f'{short_repr(key)[1:-1]}: unknown setting{hint}'
+
+
 def _coerce(f, value):
     """A YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
         if not isinstance(value, str):
-            raise AerostateError(f'{name}: must be a string, got {value!r}')
+            raise AerostateError(f'{name}: must be a string, got {short_repr(value)}')
         return value
     if kind == 'tuple':
         if not isinstance(value, (list, tuple)):
-            raise AerostateError(f'{name}: must be a list, got {value!r}')
+            raise AerostateError(f'{name}: must be a list, got {short_repr(value)}')
         if f.metadata['choices']:
             if not all(isinstance(v, str) for v in value):
-                raise AerostateError(f'{name}: must be a list of names, got {value!r}')
+                raise AerostateError(f'{name}: must be a list of names, got {short_repr(value)}')
             return tuple(value)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise AerostateError(f'{name}: must be a list of numbers, got {value!r}')
+            raise AerostateError(f'{name}: must be a list of numbers, got {short_repr(value)}')
         return tuple(float(v) for v in value)
     if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
-            raise AerostateError(f'{name}: must be an integer, got {value!r}')
+            raise AerostateError(f'{name}: must be an integer, got {short_repr(value)}')
         return int(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise AerostateError(f'{name}: must be a number, got {value!r}')
+        raise AerostateError(f'{name}: must be a number, got {short_repr(value)}')
     return float(value)
 
 
@@ -341,14 +350,14 @@ def _check(f, value):
     choices = meta['choices']
     if f.type == 'str':
         if choices and value not in choices:
-            return f"{name}: must be one of {', '.join(choices)}, got {value!r}"
+            return f"{name}: must be one of {', '.join(choices)}, got {short_repr(value)}"
         if not choices and not value:
             return f'{name}: must not be empty'
         return None
     if f.type == 'tuple' and choices:
         bad = [v for v in value if v not in choices]
         if bad or not value:
-            return f"{name}: must be a non-empty list of {', '.join(choices)}, got {list(value)!r}"
+            return f"{name}: must be a non-empty list of {', '.join(choices)}, got {short_repr(list(value))}"
         if len(set(value)) != len(value):
             return f'{name}: lists a coefficient twice'
         return None
@@ -358,7 +367,7 @@ def _check(f, value):
     low, high = meta['range']
     for v in numbers:
         if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
-            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
+            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {short_repr(v)}'
     return None
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.statistics import estimate_from_jacobian, ParameterEstimate
+from aerostate_ros.output_files import note_input
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -56,6 +57,7 @@ class ForcedOscillationTable:
     @classmethod
     def read_csv(cls, path) -> 'ForcedOscillationTable':
         path = Path(path)
+        note_input(path)
         if not path.is_file():
             raise AerostateError(f'{path}: table file not found')
         text = path.read_bytes()

@@ -62,10 +62,10 @@ from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim.consistency import measured_coefficients, smooth
 from aerostate_ros.sim.sensors import SensorSpec
+from aerostate_ros.yaml_files import load_text
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
-import yaml
 
 FITTED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 FIT_RATE_HZ = 50.0
@@ -208,7 +208,8 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     if spec_text is None:
         raise AerostateError(f'{path}: no sensor_spec in the bag metadata (needed for the '
                              'air-data boom position)')
-    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f'{path} metadata')
+    spec = SensorSpec().with_mapping(load_text(spec_text, f'{path} metadata sensor_spec'),
+                                    source=f'{path} metadata')
 
     t_imu = np.array([s.t for s in imu])
     gyro = np.array([s.angular_velocity for s in imu])

@@ -3,11 +3,13 @@
 Angles in the files are degrees (keys end in ``_deg``); everything is
 converted to radians here, at the edge. Times τ are in the paper's units,
 reference length over airspeed. Every invalid value is reported with the
-key that holds it; all problems found are listed at once.
+key that holds it, every key the model does not read as unknown (with the
+closest known key as a suggestion); all problems found are listed at once.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 from pathlib import Path
 
@@ -21,10 +23,15 @@ from aerostate_ros.model.flow_state import (
     Table1D,
     TabulatedSeparation,
 )
+from aerostate_ros.yaml_files import load_file, short_repr
 import numpy as np
-import yaml
 
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
+# Sections other tools keep in a configuration file; the model ignores them.
+FOREIGN_SECTIONS = ('identification', 'sensors')
+# The top-level keys some kind of model reads.
+MODEL_SECTIONS = ('model', 'name', 'reference', 'tunnel', 'flow_state', 'geometry', 'attached',
+                  'roll', 'mass', 'tables', 'derivatives', 'blend_a', 'roll_vortex')
 
 AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
 AIRCRAFT_DERIVATIVES = (
@@ -55,6 +62,12 @@ class _Reader:
         self.data = data
         self.source = source
         self.problems: list[str] = []
+        self.leaves: set[str] = set()     # the dotted keys asked for
+        self.sections: set[str] = set()   # their parents
+
+    def allow(self, key: str):
+        """Count ``key`` as known, read or not."""
+        self.leaves.add(key)
 
     def problem(self, text: str):
         if text not in self.problems:
@@ -63,9 +76,11 @@ class _Reader:
     def get(self, key: str, kind=float, default=None, required=True, check=None):
         node = self.data
         parts = key.split('.')
+        self.leaves.add(key)
+        self.sections.update('.'.join(parts[:depth]) for depth in range(1, len(parts)))
         for depth, part in enumerate(parts):
             if not isinstance(node, dict):
-                self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, got {node!r}")
+                self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, got {short_repr(node)}")
                 return None
             if part not in node:
                 if required and default is None:
@@ -74,10 +89,10 @@ class _Reader:
             node = node[part]
         if kind is float:
             if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
-                self.problem(f'{key}: must be a finite number, got {node!r}')
+                self.problem(f'{key}: must be a finite number, got {short_repr(node)}')
                 return None
             if check is not None and not check[0](float(node)):
-                self.problem(f'{key}: must be {check[1]}, got {node!r}')
+                self.problem(f'{key}: must be {check[1]}, got {short_repr(node)}')
                 return None
             return float(node)
         if kind is list:
@@ -93,7 +108,7 @@ class _Reader:
             return values
         if kind is str:
             if not isinstance(node, str):
-                self.problem(f'{key}: must be a string, got {node!r}')
+                self.problem(f'{key}: must be a string, got {short_repr(node)}')
                 return None
             return node
         return node
@@ -125,26 +140,46 @@ class _Reader:
             self.problem(message if message.startswith(key) else f'{key}: {message}')
             return None
 
+    def unknown_keys(self, node=None, prefix: str = '', known_top=None):
+        """
+        Report every key of the data that no getter asked for, with the closest known one.
+
+        ``known_top``: check only the top level, against these names (when the
+        model's kind, and so what it reads, is not known).
+        """
+        node = self.data if node is None else node
+        known = self.leaves | self.sections
+        for key in node:
+            name = f'{prefix}{key}'
+            if prefix == '' and key in FOREIGN_SECTIONS:
+                continue
+            if known_top is not None:
+                if key not in known_top:
+                    self.problem(self._unknown(name, str(key), known_top))
+                continue
+            if name in self.leaves:
+                continue
+            if name in self.sections:
+                if isinstance(node[key], dict):
+                    self.unknown_keys(node[key], f'{name}.')
+                continue
+            siblings = {k[len(prefix):].split('.')[0] for k in known if k.startswith(prefix)}
+            self.problem(self._unknown(name, str(key), siblings))
+
+    @staticmethod
+    def _unknown(name: str, key: str, candidates) -> str:
+        close = difflib.get_close_matches(key, sorted(candidates), n=1, cutoff=0.6)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        return f'{short_repr(name)[1:-1]}: unknown key{hint}'
+
     def finish(self):
         if self.problems:
             raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
 
 
 def read_yaml(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise AerostateError(f'{path}: configuration file not found')
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AerostateError(f'{path}: cannot read: {exc}') from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark else ''
-        raise AerostateError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise AerostateError(f'{path}: expected a mapping at the top level')
-    return data
+    """The top-level mapping of a configuration file (:func:`aerostate_ros.yaml_files.load_file`)."""
+    return load_file(path, 'configuration')
 
 
 def load_model(path):
@@ -173,7 +208,7 @@ def _separation(r: _Reader, key: str):
             return None
         return r.guard(key, lambda: separation_from_static_lift(alpha, lift))
     if form is not None:
-        r.problem(f'{key}.form: must be smooth, table or static_lift, got {form!r}')
+        r.problem(f'{key}.form: must be smooth, table or static_lift, got {short_repr(form)}')
     return None
 
 
@@ -194,12 +229,18 @@ def _table(r: _Reader, key: str, grid_key: str, alpha_rad):
 
 
 def build_model(data: dict, source: str = 'configuration'):
+    """
+    The model the configuration mapping ``data`` describes.
+
+    AerostateError listing every problem, unknown keys included, one after
+    another on one line; an invalid ``model:`` does not hide the others.
+    """
     r = _Reader(data, source)
     kind = r.get('model', kind=str)
-    if kind not in MODEL_KINDS:
-        if kind is not None:
-            r.problem(f"model: must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
-        r.finish()
+    if kind is not None and kind not in MODEL_KINDS:
+        close = difflib.get_close_matches(kind, MODEL_KINDS, n=1)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        r.problem(f"model: must be one of {', '.join(MODEL_KINDS)}, got {short_repr(kind)}{hint}")
     chord = r.get('reference.chord_m', check=POSITIVE)
     name = r.get('name', kind=str, default=Path(source).stem, required=False)
     airspeed = r.get('tunnel.airspeed_mps', check=POSITIVE, required=False)
@@ -210,8 +251,12 @@ def build_model(data: dict, source: str = 'configuration'):
             model = Airfoil(flow)
     elif kind == 'delta_wing':
         model = _delta_wing(r, flow, chord)
-    else:
+    elif kind == 'aircraft':
         model = _aircraft(r, flow, chord)
+    if kind in MODEL_KINDS:
+        r.unknown_keys()
+    else:
+        r.unknown_keys(known_top=MODEL_SECTIONS)
     r.finish()
     model.name = name
     model.reference_length_m = chord
@@ -226,6 +271,8 @@ def _delta_wing(r: _Reader, flow, chord):
                  k_p=r.get('geometry.k_p', required=False),
                  k_v=r.get('geometry.k_v', default=math.pi, required=False))
     if 'roll' not in r.data:
+        r.allow('roll')     # a candidate for a misspelt roll block
+        r.allow('reference.span_m')     # the roll model's; kept by a pitch-only file
         if flow is None or r.problems:
             return None
         return r.guard('geometry', lambda: DeltaWing(flow, aspect, chord, **pitch))
