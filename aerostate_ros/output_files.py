@@ -48,7 +48,7 @@ _KINDS = (
 
 
 def _stat(path: Path):
-    """``os.stat`` of ``path`` (links followed), None if there is nothing there."""
+    """Return ``os.stat(path)`` (links followed), None if there is nothing there."""
     try:
         return os.stat(path)
     except (FileNotFoundError, NotADirectoryError):
@@ -65,7 +65,7 @@ def _resolved(path: Path) -> Path:
 
 
 def _same_file(path: Path, other: Path) -> bool:
-    """Whether ``path`` and ``other`` name one file: same inode, or the same resolved path."""
+    """Tell whether ``path`` and ``other`` name one file: one inode, or one resolved path."""
     try:
         if os.path.samefile(path, other):
             return True
@@ -90,11 +90,6 @@ def check_output(path, inputs=()) -> None:
             raise AerostateError(f'refusing to write {path}: it is the input file {given}')
 
 
-def check_not_input(path, inputs) -> None:
-    """AerostateError if the output ``path`` is one of ``inputs`` (also through a link)."""
-    check_output(path, inputs)
-
-
 def _umask() -> int:
     """The process's umask, read without changing it where Linux shows it."""
     try:
@@ -110,7 +105,7 @@ def _umask() -> int:
 
 
 def _mode_for(path: Path) -> int:
-    """The mode a plain open() would leave ``path`` with: its own, else 0666 less the umask."""
+    """Return the mode open() would leave ``path`` with: its own, else 0666 less the umask."""
     try:
         return stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
@@ -142,7 +137,7 @@ def _interrupts_held():
 
 
 def _backup(path: Path) -> Path | None:
-    """A hard link to the file at ``path`` under a private name, None if there is none."""
+    """Link the file at ``path`` to a private name (a hard link); None if there is none."""
     if not path.is_file():
         return None
     for _ in range(100):
@@ -236,7 +231,7 @@ class OutputSet:
             self._outputs.remove(output)
 
     def has(self, path) -> bool:
-        """Whether ``path`` is already an output of this run."""
+        """Tell whether ``path`` is already an output of this run."""
         return self._find(Path(path)) is not None
 
     # -- finishing ----------------------------------------------------------
@@ -333,7 +328,7 @@ def _fsync_directories(directories) -> None:
 
 
 def active() -> OutputSet | None:
-    """The run whose outputs are being written in this context, if any."""
+    """Return the run whose outputs are being written in this context, if any."""
     return _ACTIVE.get()
 
 
@@ -389,5 +384,5 @@ def write_csv(path, columns: dict, comment: str | None = None):
                        fmt='%.12g')
 
 
-__all__ = ['OutputSet', 'active', 'atomic_path', 'check_not_input', 'check_output',
+__all__ = ['OutputSet', 'active', 'atomic_path', 'check_output',
            'note_input', 'write_csv']

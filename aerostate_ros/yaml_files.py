@@ -135,7 +135,7 @@ def _check_budget(text: str) -> None:
 
 def load_text(text: str, source: str):
     """
-    The document of the YAML ``text``; AerostateError naming ``source`` when it is refused.
+    Load the YAML ``text``; AerostateError naming ``source`` when it is refused.
 
     The budget of :func:`_check_budget` applies, and :data:`MAX_BYTES`.
     """
@@ -159,7 +159,7 @@ def load_text(text: str, source: str):
 
 def load_file(path, what: str = 'configuration') -> dict:
     """
-    The top-level mapping of the YAML file ``path`` (an input of the active run).
+    Load the top-level mapping of the YAML file ``path`` (an input of the active run).
 
     AerostateError, one line naming the file, when it is missing, too large,
     not UTF-8, not valid YAML, refused by the budget or not a mapping.

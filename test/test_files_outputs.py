@@ -86,8 +86,12 @@ def _argv(template, folder: Path, out) -> tuple[list[str], Path]:
 @pytest.mark.parametrize('link', ['same', 'symlink', 'hardlink', 'other spelling'])
 @pytest.mark.parametrize('command', COMMANDS)
 def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, capsys, command, link):
-    """The issue's `stability config.yaml ... --csv config.yaml`, for every command and every
-    kind of link."""
+    """
+    Refuse an output that is an input, for every command and every kind of link.
+
+    The issue's `stability config.yaml ... --csv config.yaml`, for every command and every kind of
+    link.
+    """
     _, target = _argv(COMMANDS[command], inputs, 'x')
     out = {'same': target, 'symlink': inputs / 'link', 'hardlink': inputs / 'hard',
            'other spelling': inputs / '.' / target.name}[link]
@@ -127,8 +131,12 @@ def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, capsys, 
 
 
 def test_an_input_found_while_running_is_protected_too(inputs, capsys):
-    """replay reads the model configuration its settings name (here one named model.csv): it
-    may not be the --csv either, though the command line does not name it."""
+    """
+    Protect the inputs a command finds while it runs.
+
+    replay reads the model configuration its settings name (here one named model.csv): it may not
+    be the --csv either, though the command line does not name it.
+    """
     model = inputs / 'model.csv'
     model.write_bytes(FIGHTER.read_bytes())
     (inputs / 'settings.yaml').write_text(f'model_config: {model}\n')
@@ -148,8 +156,12 @@ def test_two_outputs_of_one_run_must_differ(inputs, capsys):
 
 
 def test_outputs_are_committed_together_or_not_at_all(inputs, capsys):
-    """The issue's `replay --out r.mcap --csv r.csv --plot /missing/p.png`: nothing is left, and
-    it fails before the replay, not after it."""
+    """
+    Leave nothing when one output of a set cannot be written.
+
+    The issue's `replay --out r.mcap --csv r.csv --plot /missing/p.png`: nothing is left, and it
+    fails before the replay, not after it.
+    """
     status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--csv',
                                inputs / 'r.csv', '--out', inputs / 'r.mcap', '--plot',
                                '/missing/p.png')
@@ -170,8 +182,12 @@ def test_a_failure_after_some_outputs_are_written_commits_none(tmp_path):
 
 
 def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch):
-    """A real SIGINT while the set renames its outputs (raised from inside the second rename):
-    the first, already renamed, is put back; the interrupt is delivered afterwards."""
+    """
+    Put every target back when Ctrl-C comes during the renames.
+
+    A real SIGINT while the set renames its outputs (raised from inside the second rename): the
+    first, already renamed, is put back; the interrupt is delivered afterwards.
+    """
     first, second = tmp_path / 'a.csv', tmp_path / 'b.csv'
     first.write_text('old a\n')
     replace, calls = os.replace, []
@@ -196,8 +212,12 @@ def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch)
 
 
 def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monkeypatch):
-    """Ctrl-C while the CSV is written, after the node's bag is complete (the README promised
-    no OUT.mcap then either)."""
+    """
+    Leave no output when Ctrl-C comes after the bag is complete.
+
+    Ctrl-C while the CSV is written, after the node's bag is complete (the README promised no
+    OUT.mcap then either).
+    """
     from aerostate_ros.estimation import report
 
     def interrupted(*_):
@@ -213,9 +233,13 @@ def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monke
 
 
 def test_two_writers_of_one_bag_each_write_a_whole_bag(tmp_path):
-    """Two runs writing the same bag at once (interleaved here, message by message): each
-    writes a file of its own, the last to finish wins with a complete bag. (With one fixed
-    OUT.partial name both wrote into the same file, and one exited 0 with a corrupt bag.)"""
+    """
+    Give two writers of one bag a temporary each.
+
+    Two runs writing the same bag at once (interleaved here, message by message): each writes a
+    file of its own, the last to finish wins with a complete bag. (With one fixed OUT.partial name
+    both wrote into the same file, and one exited 0 with a corrupt bag.)
+    """
     reader = BagReader(BAG)
     messages = list(reader.messages(['imu', 'air_data']))[:400]
     out = tmp_path / 'o.mcap'
@@ -236,8 +260,12 @@ def test_two_writers_of_one_bag_each_write_a_whole_bag(tmp_path):
 
 
 def test_two_runs_to_one_out_at_once_both_complete(tmp_path):
-    """The issue's two runs to one --out at once, as two processes: both exit 0 and the bag
-    left is one of theirs, whole."""
+    """
+    Let two processes write one --out at once.
+
+    The issue's two runs to one --out at once, as two processes: both exit 0 and the bag left is
+    one of theirs, whole.
+    """
     out = tmp_path / 'o.mcap'
     env = dict(os.environ, PYTHONPATH=str(REPO))
     runs = [subprocess.Popen([sys.executable, '-m', 'aerostate_ros.cli', 'synth',

@@ -59,6 +59,7 @@ from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.yaml_files import short_repr
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -69,6 +70,11 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
 import zstandard
+
+try:
+    import lz4.frame as _lz4_frame
+except ImportError:     # lz4 chunks then cannot be read (the mcap library says the same)
+    _lz4_frame = None
 
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
@@ -83,6 +89,9 @@ _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset
 _SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 
+# A chunk's uncompressed size above this is damage (BagWriter and rosbag2 write 768 KiB).
+MAX_CHUNK_BYTES = 1 << 30
+
 # What damaged MCAP data raises inside the mcap library, zstandard and lz4.
 _DAMAGE = (
     McapError, EOFError, struct.error, ValueError, KeyError, IndexError,
@@ -96,6 +105,69 @@ def _one_line(exc: BaseException) -> str:
     if not text:
         return type(exc).__name__
     return text if isinstance(exc, McapError) else f'{type(exc).__name__}: {text}'
+
+
+class _SizedFile:
+    """
+    Refuse, before allocating them, reads of more bytes than the file has left.
+
+    The mcap library reads a length field, then that many bytes: handed this
+    file, every length field in a bag is checked against the file's size, so a
+    damaged one (2^40 bytes) is an McapError, not a MemoryError.
+    """
+
+    def __init__(self, f, size: int):
+        self._f, self._size = f, size
+
+    def read(self, n: int = -1) -> bytes:
+        if n is not None and n > 0:
+            position = self._f.tell()
+            if n > self._size - position:
+                raise McapError(f'a length field at byte {position} asks for {n} bytes; the '
+                                f'file has {self._size - position} left')
+        return self._f.read(n)
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+
+def _decompressed(chunk: Chunk) -> bytes:
+    """Decompress a chunk's records within the size its record states (bounded)."""
+    size = chunk.uncompressed_size
+    if size > MAX_CHUNK_BYTES:
+        raise McapError(f'chunk says it holds {size} bytes uncompressed, more than '
+                        f'{MAX_CHUNK_BYTES}')
+    if chunk.compression == 'zstd':
+        declared = zstandard.frame_content_size(chunk.data)
+        if declared >= 0 and declared != size:
+            raise McapError(f'chunk of {size} bytes holds a zstd frame of {declared}')
+        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
+    if chunk.compression == 'lz4':
+        if _lz4_frame is None:
+            raise McapError('lz4-compressed chunk, and the lz4 module is not installed')
+        return _lz4_frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size)
+    if chunk.compression:
+        raise McapError(f'chunk compression {short_repr(chunk.compression)} is not supported')
+    return chunk.data
+
+
+def _chunk_records(chunk: Chunk) -> list:
+    """Return the records of a chunk (its CRC checked), decompressed within bounds."""
+    plain = Chunk(compression='', data=_decompressed(chunk),
+                  message_start_time=chunk.message_start_time,
+                  message_end_time=chunk.message_end_time,
+                  uncompressed_crc=chunk.uncompressed_crc,
+                  uncompressed_size=chunk.uncompressed_size)
+    return breakup_chunk(plain, validate_crc=True)
 
 
 def _stamp_ns(msg) -> int | None:
@@ -409,7 +481,7 @@ class BagReader:
     def _read_summary(self, f, size: int) -> None:
         """Header, footer and summary of an intact file; sets _linear if there is no summary."""
         f.seek(0)
-        reader = SeekingReader(f, validate_crcs=True)
+        reader = SeekingReader(_SizedFile(f, size), validate_crcs=True, record_size_limit=size)
         header = reader.get_header()
         self.profile, self.library = header.profile, header.library
         if size < len(MAGIC) * 2 + _FOOTER_LEN:
@@ -431,8 +503,8 @@ class BagReader:
             if zlib.crc32(covered) != summary_crc:
                 raise McapError('summary section CRC mismatch')
         summary = reader.get_summary()
-        if summary is None:
-            self._linear = True  # valid MCAP without a summary section
+        if summary is None or not summary.chunk_indexes:
+            self._linear = True  # valid MCAP without a summary section, or without chunks
             return
         self._schemas = dict(summary.schemas)
         self._channels = dict(summary.channels)
@@ -502,14 +574,15 @@ class BagReader:
         finally:
             self.message_count = count
 
-    def _scanned_messages(self, f, topics) -> Iterator[Message]:
-        """The messages found by _scan, merged into log-time order.
+    def _merged_messages(self, f, index, topics) -> Iterator[Message]:
+        """Merge the messages of the records ``index`` lists into log-time order.
 
-        Same order as mcap's indexed reader: by log time, then file position.
-        Only the records whose time range has been reached are decoded.
+        ``index``: (earliest log time, offset, length) per record holding
+        messages. Same order as mcap's indexed reader: by log time, then file
+        position. Only the records whose time range has been reached are decoded.
         """
         wanted = None if topics is None else set(topics)
-        heap: list[tuple[int, int, int, Any]] = [(t, off, -1, n) for t, off, n in self._index]
+        heap: list[tuple[int, int, int, Any]] = [(t, off, -1, n) for t, off, n in index]
         heapq.heapify(heap)
         while heap:
             _, offset, position, item = heapq.heappop(heap)
@@ -518,9 +591,11 @@ class BagReader:
                 continue
             f.seek(offset)
             raw = f.read(item)
-            if len(raw) != item:
-                raise McapError(f'record at byte {offset} changed since the file was opened')
+            if len(raw) != item or item < 9:
+                raise McapError(f'record at byte {offset} is cut short')
             opcode, length = struct.unpack('<BQ', raw[:9])
+            if length != item - 9:
+                raise McapError(f'record at byte {offset} is not the length its index says')
             records = self._parse_record(opcode, raw[9:]) or []
             messages = [r for r in records if isinstance(r, Message)]
             for position, message in enumerate(messages):
@@ -534,16 +609,24 @@ class BagReader:
 
         When the chunks, in file order, cover times one after the other (as BagWriter and
         rosbag2 write them from messages in time order), sorting each chunk on its own by
-        log time (stable) gives that same order; mcap's ``iter_messages(log_time_order=True)``
-        merges every message through a heap of Python objects instead, which cost as much as
-        the rest of reading. Files whose chunks overlap in time go through mcap's merge.
+        log time (stable) gives that same order, without merging every message through a
+        heap of Python objects (which cost as much as the rest of reading). Files whose
+        chunks overlap in time are merged as a front-to-back read is. Every chunk is read
+        whole (its index's length, checked against the file) before it is decoded.
         """
-        reader = SeekingReader(f, validate_crcs=True)
+        size = os.fstat(f.fileno()).st_size
+        reader = SeekingReader(_SizedFile(f, size), validate_crcs=True, record_size_limit=size)
         summary = reader.get_summary()
         chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-        if not chunks or any(a.message_end_time > b.message_start_time
-                             for a, b in zip(chunks, chunks[1:])):
-            yield from (m for _, _, m in reader.iter_messages(topics=topics, log_time_order=True))
+        for chunk in chunks:
+            if not (9 <= chunk.chunk_length
+                    and chunk.chunk_start_offset + chunk.chunk_length <= size):
+                raise McapError(f'chunk index points at bytes {chunk.chunk_start_offset} + '
+                                f'{chunk.chunk_length}, outside the file of {size}')
+        if any(a.message_end_time > b.message_start_time for a, b in zip(chunks, chunks[1:])):
+            yield from self._merged_messages(
+                f, [(c.message_start_time, c.chunk_start_offset, c.chunk_length)
+                    for c in chunks], topics)
             return
         wanted = None if topics is None else {
             channel_id for channel_id, channel in summary.channels.items()
@@ -552,8 +635,13 @@ class BagReader:
             indexed = chunk_index.message_index_offsets
             if wanted is not None and indexed and wanted.isdisjoint(indexed):
                 continue
-            f.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and length
-            records = breakup_chunk(Chunk.read(ReadDataStream(f)), validate_crc=True)
+            f.seek(chunk_index.chunk_start_offset)
+            raw = f.read(chunk_index.chunk_length)
+            opcode, length = struct.unpack('<BQ', raw[:9])
+            if opcode != Opcode.CHUNK or length != chunk_index.chunk_length - 9:
+                raise McapError(f'no chunk of the indexed length at byte '
+                                f'{chunk_index.chunk_start_offset}')
+            records = self._parse_record(opcode, raw[9:])
             messages = [r for r in records if isinstance(r, Message)
                         and (wanted is None or r.channel_id in wanted)]
             messages.sort(key=lambda m: m.log_time)
@@ -563,7 +651,7 @@ class BagReader:
     def _parse_record(opcode: int, body: bytes) -> list | None:
         stream = ReadDataStream(io.BytesIO(body))
         if opcode == Opcode.CHUNK:
-            return breakup_chunk(Chunk.read(stream), validate_crc=True)
+            return _chunk_records(Chunk.read(stream))
         if opcode == Opcode.MESSAGE:
             return [Message.read(stream, len(body))]
         if opcode == Opcode.SCHEMA:
@@ -579,6 +667,16 @@ class BagReader:
         return []  # indexes, attachments, unknown records
 
     def _check_encodings(self) -> None:
+        types: dict[str, set[str]] = {}
+        for channel in self._channels.values():
+            schema = self._schemas.get(channel.schema_id)
+            if schema is not None:
+                types.setdefault(channel.topic, set()).add(schema.name)
+        for topic, names in types.items():
+            if len(names) > 1:
+                kinds = ', '.join(sorted(map(short_repr, names)))
+                raise self._fail(f'topic {short_repr(topic)[1:-1]} has channels of '
+                                 f'{len(names)} types ({kinds}); a topic has one type')
         for channel in self._channels.values():
             if channel.message_encoding != MESSAGE_ENCODING:
                 raise self._fail(
@@ -658,7 +756,7 @@ class BagReader:
         topics = None if topics is None else list(topics)
         with open(self.path, 'rb') as f:
             if self._linear:
-                source = self._scanned_messages(f, topics)
+                source = self._merged_messages(f, self._index, topics)
             else:
                 source = self._indexed_messages(f, topics)
             channels = self._channels

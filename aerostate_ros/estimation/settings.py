@@ -357,7 +357,8 @@ def _check(f, value):
     if f.type == 'tuple' and choices:
         bad = [v for v in value if v not in choices]
         if bad or not value:
-            return f"{name}: must be a non-empty list of {', '.join(choices)}, got {short_repr(list(value))}"
+            return (f"{name}: must be a non-empty list of {', '.join(choices)}, "
+                    f'got {short_repr(list(value))}')
         if len(set(value)) != len(value):
             return f'{name}: lists a coefficient twice'
         return None

@@ -105,9 +105,22 @@ class ForcedOscillationFit:
     estimate: ParameterEstimate
 
 
+# What a derivative table can hold: beyond these the fit's sums of squares overflow, and no
+# wind-tunnel or model table comes near them.
+TABLE_LIMITS = {'alpha_deg': 180.0, 'reduced_frequency': 100.0, 'in_phase': 1e6,
+                'out_of_phase': 1e6}
+
+
 def _check_table(table: ForcedOscillationTable, motion: str):
     if motion not in MOTIONS:
         raise AerostateError(f"motion: must be one of {', '.join(MOTIONS)}, got {motion!r}")
+    columns = {'alpha_deg': np.degrees(table.alpha), 'reduced_frequency': table.reduced_frequency,
+               'in_phase': table.in_phase, 'out_of_phase': table.out_of_phase}
+    for name, limit in TABLE_LIMITS.items():
+        worst = float(np.max(np.abs(columns[name])))
+        if worst > limit:
+            raise AerostateError(f'{table.source}: {name}: {worst:.6g} is out of range '
+                                 f'(|value| <= {limit:g})')
     frequencies = np.unique(table.reduced_frequency)
     if np.any(frequencies < 0.0):
         raise AerostateError(f'{table.source}: reduced_frequency must not be negative')

@@ -192,6 +192,12 @@ def _sensor_arrays(reader: BagReader, source: str):
                          ('imu', imu), ('control_surfaces', controls)):
         if len(stream) < 20:
             raise AerostateError(f'{source}: topic {name} has {len(stream)} messages, too few to fit')
+        steps = np.diff([sample.t for sample in stream])
+        if not np.all(steps > 0.0):
+            raise AerostateError(
+                f'{source}: topic {name}: {int(np.count_nonzero(steps <= 0.0))} of '
+                f'{len(stream)} messages repeat or precede an earlier stamp; the fit needs '
+                'stamps that increase on each topic')
     return air, pressure, imu, controls
 
 
@@ -209,7 +215,7 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
         raise AerostateError(f'{path}: no sensor_spec in the bag metadata (needed for the '
                              'air-data boom position)')
     spec = SensorSpec().with_mapping(load_text(spec_text, f'{path} metadata sensor_spec'),
-                                    source=f'{path} metadata')
+                                     source=f'{path} metadata')
 
     t_imu = np.array([s.t for s in imu])
     gyro = np.array([s.angular_velocity for s in imu])

@@ -80,7 +80,8 @@ class _Reader:
         self.sections.update('.'.join(parts[:depth]) for depth in range(1, len(parts)))
         for depth, part in enumerate(parts):
             if not isinstance(node, dict):
-                self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, got {short_repr(node)}")
+                self.problem(f"{'.'.join(parts[:depth])}: must be a mapping, "
+                             f'got {short_repr(node)}')
                 return None
             if part not in node:
                 if required and default is None:
@@ -178,7 +179,7 @@ class _Reader:
 
 
 def read_yaml(path) -> dict:
-    """The top-level mapping of a configuration file (:func:`aerostate_ros.yaml_files.load_file`)."""
+    """Read the top-level mapping of a configuration file (one loader: ``yaml_files``)."""
     return load_file(path, 'configuration')
 
 
@@ -230,7 +231,7 @@ def _table(r: _Reader, key: str, grid_key: str, alpha_rad):
 
 def build_model(data: dict, source: str = 'configuration'):
     """
-    The model the configuration mapping ``data`` describes.
+    Build the model the configuration mapping ``data`` describes.
 
     AerostateError listing every problem, unknown keys included, one after
     another on one line; an invalid ``model:`` does not hide the others.

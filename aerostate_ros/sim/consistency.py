@@ -36,6 +36,9 @@ DEFAULT_WINDOW_S = 0.1
 
 
 def _window_length(window_s: float, interval: float) -> int:
+    if not interval > 0.0:
+        raise AerostateError(f'smoothing: the sample times do not increase '
+                             f'(interval {interval:g} s)')
     n = int(round(window_s / interval)) | 1
     if n <= POLYORDER:
         raise AerostateError(f'window_s: {window_s:g} s spans fewer than {POLYORDER + 1} samples')

@@ -233,6 +233,11 @@ class Synthesis:
         return self.streams.messages()
 
 
+# The longest run synthesized: every message is held in memory until the bag is written
+# (about 1 kB each, some 800 a second of flight).
+MAX_DURATION_S = 900.0
+
+
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
                progress=None) -> Synthesis:
     """Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
@@ -246,11 +251,12 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise AerostateError(f'seed: must be a non-negative integer, got {seed!r}')
     duration = preset.default_duration_s if duration is None else float(duration)
-    if not (math.isfinite(duration) and duration > 0.0):
-        raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
+    if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+        raise AerostateError(f'duration: must be a number of seconds in (0, {MAX_DURATION_S:g}], '
+                             f'got {duration!r}')
     path = resolve_config(preset.default_config if config is None else config)
+    data = read_yaml(path)      # the size-limited loader first, then the bytes it checked
     text = path.read_bytes()
-    data = read_yaml(path)
     spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
     truth = preset.truth(data, str(path), duration, seed, progress)
     streams = synthesize_sensors(truth, spec, seed, balance=preset.kind == 'tunnel')

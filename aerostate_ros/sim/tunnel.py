@@ -333,6 +333,9 @@ def free_pitch_release(model: Aircraft, rig: FreePitchRig, duration: float,
 
         α̇ = q,   I_yy·q̇ = q̄·S·c̄·C_m(α, x, q, α̇ = q, δe),   ẋ = f(x, u)  (Eqs. 3, 13)
     """
+    if not duration > rig.release_s:
+        raise AerostateError(f'duration: the free-pitch model is released at {rig.release_s:g} s; '
+                             f'a run of {duration:g} s ends there or before')
     elevator = rig.trim_elevator(model)
     V, qbar = rig.airspeed, 0.5 * rig.density * rig.airspeed ** 2
     moment_scale = qbar * model.geometry.area_m2 * model.geometry.chord_m / rig.pitch_inertia
