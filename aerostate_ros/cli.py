@@ -15,6 +15,10 @@ import sys
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.output_files import OutputSet
+from aerostate_ros.yaml_files import truncate
+
+# An error is one line; beyond this many characters it is cut.
+MAX_ERROR_CHARS = 900
 
 # Subcommand modules, in the order `aerostate --help` lists them.
 COMMAND_MODULES = (
@@ -73,7 +77,8 @@ def main(argv=None):
     try:
         return _run(args)
     except AerostateError as exc:
-        print(f'aerostate {args.command}: error: {exc}', file=sys.stderr)
+        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f'aerostate {args.command}: interrupted', file=sys.stderr)

@@ -34,7 +34,6 @@ import stat
 import tempfile
 
 from aerostate_ros.errors import AerostateError
-import numpy as np
 
 _ACTIVE: contextvars.ContextVar = contextvars.ContextVar('aerostate_output_set', default=None)
 
@@ -374,6 +373,8 @@ def write_csv(path, columns: dict, comment: str | None = None):
 
     ``comment``, if given, goes before it as ``#`` lines.
     """
+    import numpy as np      # here, not at import: the command line starts without numpy
+
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_path(path) as temporary:

@@ -167,8 +167,7 @@ def load_file(path, what: str = 'configuration') -> dict:
     path = Path(path)
     note_input(path)
     if not path.is_file():
-        kind = 'is not a regular file' if path.exists() else 'not found'
-        raise AerostateError(f'{path}: {what} file {kind}')
+        raise AerostateError(f'{path}: {what} file not found')
     try:
         with open(path, 'rb') as handle:
             size = os.fstat(handle.fileno()).st_size
@@ -181,7 +180,7 @@ def load_file(path, what: str = 'configuration') -> dict:
     try:
         text = data.decode('utf-8')
     except UnicodeDecodeError as exc:
-        raise AerostateError(f'{path}: not UTF-8 text (byte {exc.start})') from None
+        raise AerostateError(f'{path}: cannot read: not UTF-8 text (byte {exc.start})') from None
     document = load_text(text, str(path))
     if not isinstance(document, dict):
         raise AerostateError(f'{path}: expected a mapping at the top level')

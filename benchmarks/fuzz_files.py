@@ -57,16 +57,16 @@ YAML_SNIPPETS = (b'&a ', b'*a', b'<<: *a\n', b'!!python/object:os.system ', b'? 
 
 
 def make_seeds(folder: Path) -> dict:
-    """Return the seed file of each kind: a 1.5 s bag, two models, settings, a table."""
+    """Return the seed file of each kind: a 0.4 s bag, two models, settings, a table."""
     from aerostate_ros import cli
     bag = folder / 'seed.mcap'
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        status = cli.main(['synth', 'elevator_doublet', '--duration', '1.5', '--out', str(bag)])
+        status = cli.main(['synth', 'elevator_doublet', '--duration', '0.4', '--out', str(bag)])
         if status:
             raise SystemExit('fuzz_files: could not synthesize the seed bag')
         table = folder / 'seed_table.csv'
         status = cli.main(['derivatives', str(REPO / 'config' / 'naca0015.yaml'),
-                           '--alpha-deg', '5,10,15,20', '--reduced-frequency', '0.05,0.1,0.2',
+                           '--alpha-deg', '5,15', '--reduced-frequency', '0.05,0.2',
                            '--coefficient', 'C_L', '--csv', str(table)])
         if status:
             raise SystemExit('fuzz_files: could not tabulate the seed derivatives')

@@ -146,7 +146,7 @@ def test_derivatives_csv_equals_the_analytic_method(configs, out_dir, capsys, na
     (['derivatives', '{naca0015}', '--alpha-deg', '10,x', '--reduced-frequency', '0.1',
       '--csv', '{out}/d.csv'], "--alpha-deg: 'x' is not a number"),
     (['derivatives', '{naca0015}', '--alpha-deg', '10', '--reduced-frequency', '-0.1',
-      '--csv', '{out}/d.csv'], '--reduced-frequency: must not be negative'),
+      '--csv', '{out}/d.csv'], '--reduced-frequency: must lie in [0, 100]'),
     (['derivatives', '{naca0015}', '--alpha-deg', '10', '--reduced-frequency', '0.1',
       '--coefficient', 'C_Z', '--csv', '{out}/d.csv'], '--coefficient: naca0015 outputs C_L, C_m, not C_Z'),
     (['derivatives', '{generic_fighter}', '--alpha-deg', '10', '--reduced-frequency', '0.1',

@@ -218,7 +218,7 @@ def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monke
     Ctrl-C while the CSV is written, after the node's bag is complete (the README promised no
     OUT.mcap then either).
     """
-    from aerostate_ros.estimation import report
+    from aerostate_ros.replay import report
 
     def interrupted(*_):
         raise KeyboardInterrupt

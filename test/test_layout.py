@@ -16,7 +16,7 @@ UPPER = ('aerostate_ros.ros', 'aerostate_ros.replay', 'aerostate_ros.commands',
          'aerostate_ros.cli')
 CORE = ('aerostate_ros.model', 'aerostate_ros.estimation', 'aerostate_ros.identification',
         'aerostate_ros.sim', 'aerostate_ros.bag', 'aerostate_ros.records',
-        'aerostate_ros.output_files', 'aerostate_ros.errors')
+        'aerostate_ros.output_files', 'aerostate_ros.yaml_files', 'aerostate_ros.errors')
 
 
 def _modules() -> dict:

@@ -66,7 +66,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
 import zstandard
@@ -160,14 +160,47 @@ def _decompressed(chunk: Chunk) -> bytes:
     return chunk.data
 
 
+_RECORD_HEAD = struct.Struct('<BQ')
+_MESSAGE_HEAD = struct.Struct('<HIQQ')      # channel id, sequence, log time, publish time
+
+
+def _stream(data: bytes) -> ReadDataStream:
+    """Return a stream over ``data`` whose length fields are checked against its size."""
+    return ReadDataStream(_SizedFile(io.BytesIO(data), len(data)))
+
+
 def _chunk_records(chunk: Chunk) -> list:
-    """Return the records of a chunk (its CRC checked), decompressed within bounds."""
-    plain = Chunk(compression='', data=_decompressed(chunk),
-                  message_start_time=chunk.message_start_time,
-                  message_end_time=chunk.message_end_time,
-                  uncompressed_crc=chunk.uncompressed_crc,
-                  uncompressed_size=chunk.uncompressed_size)
-    return breakup_chunk(plain, validate_crc=True)
+    """
+    Return the schemas, channels and messages of a chunk, decompressed within bounds.
+
+    As ``mcap.stream_reader.breakup_chunk``, with the CRC checked and every
+    record's length checked against what the chunk holds.
+    """
+    data = _decompressed(chunk)
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data),
+                                 record=chunk)
+    records = []
+    offset, end = 0, len(data)
+    while offset < end:
+        if end - offset < 9:
+            raise McapError(f'record header cut short at byte {offset} of a chunk')
+        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+        offset += 9
+        if length > end - offset:
+            raise McapError(f'record at byte {offset - 9} of a chunk says {length} bytes; the '
+                            f'chunk has {end - offset} left')
+        if opcode == Opcode.MESSAGE:    # the bulk of a chunk: unpacked here, without a stream
+            if length < _MESSAGE_HEAD.size:
+                raise McapError(f'message record of {length} bytes in a chunk')
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, offset)
+            records.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                                   publish_time=publish_time,
+                                   data=data[offset + _MESSAGE_HEAD.size:offset + length]))
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            records.extend(BagReader._parse_record(opcode, data[offset:offset + length]))
+        offset += length
+    return records
 
 
 def _stamp_ns(msg) -> int | None:
@@ -649,7 +682,7 @@ class BagReader:
 
     @staticmethod
     def _parse_record(opcode: int, body: bytes) -> list | None:
-        stream = ReadDataStream(io.BytesIO(body))
+        stream = _stream(body)
         if opcode == Opcode.CHUNK:
             return _chunk_records(Chunk.read(stream))
         if opcode == Opcode.MESSAGE:

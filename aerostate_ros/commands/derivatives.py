@@ -25,6 +25,8 @@ HELP = 'linearized in-phase/out-of-phase derivatives (Eqs. 4, 8, 12) per angle a
 INPUTS = ('config',)
 OUTPUTS = ('csv',)
 COLUMNS = ('alpha_deg', 'reduced_frequency', 'in_phase', 'out_of_phase')
+# Beyond it the derivatives' (k·τ)² terms overflow; tunnel and flight data stay below 1.
+MAX_REDUCED_FREQUENCY = 100.0
 
 
 def add_arguments(parser):
@@ -71,8 +73,9 @@ def run(args) -> int:
             raise AerostateError(f"--alpha-deg: {angle:g} deg is outside the configuration's tables "
                                  f'[{math.degrees(low):g}, {math.degrees(high):g}] deg')
     for k in frequencies:
-        if k < 0.0:
-            raise AerostateError(f'--reduced-frequency: must not be negative, got {k:g}')
+        if not 0.0 <= k <= MAX_REDUCED_FREQUENCY:
+            raise AerostateError(f'--reduced-frequency: must lie in [0, {MAX_REDUCED_FREQUENCY:g}]'
+                                 f', got {k:g}')
     roll = (coefficient == getattr(model, 'lateral_output', None)
             and hasattr(model, 'roll_forced_oscillation_derivatives'))
     rows = []

@@ -20,6 +20,7 @@ from aerostate_ros.identification.forced_oscillation import (
     fit_forced_oscillation,
     fit_to_mapping,
     ForcedOscillationTable,
+    TABLE_LIMITS,
 )
 from aerostate_ros.model.config import read_yaml
 from aerostate_ros.output_files import atomic_path
@@ -55,8 +56,10 @@ def _attached(text: str):
         value = float(text)
     except ValueError:
         raise AerostateError(f"--attached: must be a number or 'fitted', got {text!r}") from None
-    if not math.isfinite(value):
-        raise AerostateError(f'--attached: must be finite, got {text!r}')
+    limit = TABLE_LIMITS['out_of_phase']
+    if not (math.isfinite(value) and abs(value) <= limit):
+        raise AerostateError(f'--attached: must be finite, at most {limit:g} in size, '
+                             f'got {text!r}')
     return value
 
 

@@ -44,6 +44,9 @@ AIRCRAFT_DERIVATIVES = (
 )
 
 
+# An error message lists this many problems, then how many more there are.
+MAX_LISTED_PROBLEMS = 16
+
 # Checks on a number: (predicate, what the message says it must be).
 POSITIVE = (lambda v: v > 0.0, 'positive')
 NON_NEGATIVE = (lambda v: v >= 0.0, 'non-negative')
@@ -175,7 +178,12 @@ class _Reader:
 
     def finish(self):
         if self.problems:
-            raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
+            # a misspelt key is often why another is missing: the unknown keys first
+            ordered = sorted(self.problems, key=lambda text: 'unknown key' not in text)
+            if len(ordered) > MAX_LISTED_PROBLEMS:     # one line a user can read
+                ordered[MAX_LISTED_PROBLEMS:] = [
+                    f'and {len(ordered) - MAX_LISTED_PROBLEMS} more problems']
+            raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(ordered))
 
 
 def read_yaml(path) -> dict:

@@ -45,11 +45,12 @@ def harmonic_signal(times, mean: float, amplitude: float, omega: float):
 MAX_SAMPLES = 5_000_000
 
 
-def _sample_count(intervals: int) -> int:
-    if intervals + 1 > MAX_SAMPLES:
-        raise AerostateError(f'motion: {intervals + 1} samples is more than {MAX_SAMPLES}; '
+def _sample_count(span: float) -> int:
+    """Return the number of sample intervals over ``span`` sample intervals (rounded up)."""
+    if not span + 1.0 <= MAX_SAMPLES:      # also inf and nan, before int() meets them
+        raise AerostateError(f'motion: {span + 1.0:.3g} samples is more than {MAX_SAMPLES}; '
                              'use a lower sample rate or a shorter motion')
-    return intervals
+    return math.ceil(span - 1e-9)
 
 
 def _periodic_times(omega: float, cycles: float, sample_interval: float):
@@ -60,7 +61,7 @@ def _periodic_times(omega: float, cycles: float, sample_interval: float):
         raise AerostateError(f'cycles: must be positive, got {cycles!r}')
     _check_interval(sample_interval)
     duration = cycles * 2.0 * math.pi / omega
-    intervals = _sample_count(max(1, math.ceil(duration / sample_interval - 1e-9)))
+    intervals = max(1, _sample_count(duration / sample_interval))
     return np.linspace(0.0, duration, intervals + 1)
 
 
@@ -118,7 +119,7 @@ def pitch_ramp(alpha_start: float, alpha_end: float, rate: float, airspeed: floa
         raise AerostateError('ramp: hold times must not be negative')
     ramp_start = hold_before
     ramp_end = hold_before + (alpha_end - alpha_start) / rate
-    intervals = _sample_count(math.ceil((ramp_end + hold_after) / sample_interval - 1e-9))
+    intervals = _sample_count((ramp_end + hold_after) / sample_interval)
     times = np.arange(intervals + 1) * sample_interval
     alpha = np.clip(alpha_start + rate * (times - ramp_start),
                     min(alpha_start, alpha_end), max(alpha_start, alpha_end))

@@ -73,11 +73,24 @@ def _require_aircraft(model):
             f'{type(model).__name__}')
 
 
+# Flight conditions the trim and linearization stay finite over (beyond them the dynamic
+# pressure or the time scale c/V overflows); any real flight or tunnel lies well inside.
+AIRSPEED_RANGE_MPS = (1e-2, 1e4)
+AIR_DENSITY_RANGE = (1e-4, 1e4)
+
+
 def _check_flight_condition(airspeed: float, air_density: float):
     if not (math.isfinite(airspeed) and airspeed > 0.0):
         raise AerostateError(f'airspeed: must be a positive number of m/s, got {airspeed!r}')
     if not (math.isfinite(air_density) and air_density > 0.0):
         raise AerostateError(f'air density: must be a positive number of kg/m³, got {air_density!r}')
+    low, high = AIRSPEED_RANGE_MPS
+    if not low <= airspeed <= high:
+        raise AerostateError(f'airspeed: must lie in [{low:g}, {high:g}] m/s, got {airspeed:g}')
+    low, high = AIR_DENSITY_RANGE
+    if not low <= air_density <= high:
+        raise AerostateError(f'air density: must lie in [{low:g}, {high:g}] kg/m³, '
+                             f'got {air_density:g}')
 
 
 @dataclass(frozen=True)
