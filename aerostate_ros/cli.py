@@ -15,7 +15,6 @@ import sys
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.output_files import OutputSet
-from aerostate_ros.yaml_files import truncate
 
 # An error is one line; beyond this many characters it is cut.
 MAX_ERROR_CHARS = 900
@@ -77,6 +76,7 @@ def main(argv=None):
     try:
         return _run(args)
     except AerostateError as exc:
+        from aerostate_ros.yaml_files import truncate
         print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
               file=sys.stderr)
         return 2

@@ -16,15 +16,6 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.identification.forced_oscillation import (
-    fit_forced_oscillation,
-    fit_to_mapping,
-    ForcedOscillationTable,
-    TABLE_LIMITS,
-)
-from aerostate_ros.model.config import read_yaml
-from aerostate_ros.output_files import atomic_path
-import yaml
 
 NAME = 'identify-fo'
 HELP = 'fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)'
@@ -56,6 +47,7 @@ def _attached(text: str):
         value = float(text)
     except ValueError:
         raise AerostateError(f"--attached: must be a number or 'fitted', got {text!r}") from None
+    from aerostate_ros.identification.forced_oscillation import TABLE_LIMITS
     limit = TABLE_LIMITS['out_of_phase']
     if not (math.isfinite(value) and abs(value) <= limit):
         raise AerostateError(f'--attached: must be finite, at most {limit:g} in size, '
@@ -64,6 +56,7 @@ def _attached(text: str):
 
 
 def _roll_time_scale(config_path) -> float:
+    from aerostate_ros.model.config import read_yaml
     if config_path is None:
         raise AerostateError('--coefficient C_l: needs --config for c/b (k is in V/b, tau1 in c/V)')
     data = read_yaml(config_path)
@@ -76,6 +69,13 @@ def _roll_time_scale(config_path) -> float:
 
 
 def run(args) -> int:
+    from aerostate_ros.identification.forced_oscillation import (
+        fit_forced_oscillation,
+        fit_to_mapping,
+        ForcedOscillationTable,
+    )
+    from aerostate_ros.output_files import atomic_path
+    import yaml
     attached = _attached(args.attached)
     table = ForcedOscillationTable.read_csv(args.table)
     roll = args.coefficient == ROLL_COEFFICIENT

@@ -13,6 +13,7 @@ import difflib
 import math
 from pathlib import Path
 
+from aerostate_ros.config_files import read_yaml
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, Geometry, MassProperties
 from aerostate_ros.model.airfoil import Airfoil, separation_from_static_lift
@@ -23,7 +24,7 @@ from aerostate_ros.model.flow_state import (
     Table1D,
     TabulatedSeparation,
 )
-from aerostate_ros.yaml_files import load_file, short_repr
+from aerostate_ros.yaml_files import short_repr
 import numpy as np
 
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
@@ -184,11 +185,6 @@ class _Reader:
                 ordered[MAX_LISTED_PROBLEMS:] = [
                     f'and {len(ordered) - MAX_LISTED_PROBLEMS} more problems']
             raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(ordered))
-
-
-def read_yaml(path) -> dict:
-    """Read the top-level mapping of a configuration file (one loader: ``yaml_files``)."""
-    return load_file(path, 'configuration')
 
 
 def load_model(path):
