@@ -22,6 +22,7 @@ from pathlib import Path
 
 from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.yaml_files import short_repr
 
 NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
