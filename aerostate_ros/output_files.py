@@ -90,7 +90,7 @@ def check_output(path, inputs=()) -> None:
 
 
 def _umask() -> int:
-    """The process's umask, read without changing it where Linux shows it."""
+    """Return the process's umask, read without changing it where Linux shows it."""
     try:
         with open('/proc/self/status', encoding='ascii') as status:
             for line in status:

@@ -1,4 +1,5 @@
-"""Output-error identification of the flow-state parameters from recorded maneuvers.
+"""
+Output-error identification of the flow-state parameters from recorded maneuvers.
 
 The model (Goman & Khrabrov 1994, Eqs. 3, 9–14, :class:`~aerostate_ros.model.aircraft.Aircraft`)
 is driven along the *measured* α(t), V(t), β(t), rates and controls of each
@@ -124,7 +125,7 @@ NUISANCE = (
 
 
 def config_value(data: dict, key: str):
-    """The value at a dotted ``key`` of a configuration mapping."""
+    """Return the value at a dotted ``key`` of a configuration mapping."""
     node = data
     for part in key.split('.'):
         if not isinstance(node, dict) or part not in node:
@@ -155,7 +156,7 @@ def parse_fit(text: str) -> tuple:
 
 
 def default_free(fit=FITTED_COEFFICIENTS) -> tuple:
-    """The parameters of :data:`DEFAULT_FREE` that move a coefficient of ``fit``."""
+    """Return the parameters of :data:`DEFAULT_FREE` that move a coefficient of ``fit``."""
     return tuple(name for name in DEFAULT_FREE if set(MOVES[name]) & set(fit))
 
 
@@ -180,7 +181,8 @@ def parse_free(text: str) -> tuple:
 
 
 def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
-    """(N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
+    """
+    (N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
 
     ``biases`` maps :data:`NUISANCE` names to values (internal units; absent
     ones are 0): the model is driven with the measured α − b_α and β − b_β,
@@ -276,8 +278,7 @@ class OutputErrorProblem:
                                for b, w in zip(blocks, self.weights)])
 
     def series(self) -> list:
-        """Per bag, the (N, C) rows of :meth:`residuals` at each time step and fitted
-        coefficient."""
+        """Return per bag the (N, C) rows of :meth:`residuals`, per time step and coefficient."""
         out, offset = [], 0
         channels = np.arange(len(self.channels))
         for m in self.maneuvers:
@@ -287,7 +288,8 @@ class OutputErrorProblem:
         return out
 
     def sparsity(self) -> np.ndarray:
-        """Which residuals each parameter can move: a bag's biases only their channels of it.
+        """
+        Which residuals each parameter can move: a bag's biases only their channels of it.
 
         Lets ``least_squares`` perturb all bags' biases in one evaluation.
         """
@@ -318,7 +320,8 @@ def local_residual_sigma(t, block) -> np.ndarray:
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
                      source: str = 'start', on_evaluation=None,
                      fit=FITTED_COEFFICIENTS) -> OutputErrorFit:
-    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring).
+    """
+    Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring).
 
     ``fit``: the coefficients of :data:`FITTED_COEFFICIENTS` in the cost.
     """
@@ -359,7 +362,7 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
 
 
 def identification_block(fit: OutputErrorFit) -> dict:
-    """The ``identification:`` metadata the fitted configuration carries (the loader ignores it)."""
+    """Return the ``identification:`` metadata of the fitted configuration (not loaded)."""
     est = fit.estimate
     parameters = {}
     for i, name in enumerate(fit.free):

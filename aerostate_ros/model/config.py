@@ -1,4 +1,5 @@
-"""Model configurations: YAML files in ``config/`` to model instances.
+"""
+Model configurations: YAML files in ``config/`` to model instances.
 
 Angles in the files are degrees (keys end in ``_deg``); everything is
 converted to radians here, at the edge. Times τ are in the paper's units,
@@ -56,7 +57,8 @@ SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, 'in [-1, 1]')
 
 
 class _Reader:
-    """Walks a nested dict, collecting every problem with its dotted key.
+    """
+    Walks a nested dict, collecting every problem with its dotted key.
 
     A getter that finds a problem records it and returns None; the model is
     only built when no problem was found, so every problem is listed at once.
@@ -93,7 +95,8 @@ class _Reader:
                 return default
             node = node[part]
         if kind is float:
-            if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
+            number = isinstance(node, (int, float)) and not isinstance(node, bool)
+            if not number or not math.isfinite(node):
                 self.problem(f'{key}: must be a finite number, got {short_repr(node)}')
                 return None
             if check is not None and not check[0](float(node)):
@@ -119,7 +122,7 @@ class _Reader:
         return node
 
     def grid(self, key: str):
-        """A strictly increasing α grid in degrees, returned in rad."""
+        """Return a strictly increasing α grid in degrees, returned in rad."""
         alpha = self.get(key, kind=list)
         if alpha is None:
             return None
@@ -129,7 +132,7 @@ class _Reader:
         return np.radians(alpha)
 
     def column(self, key: str, grid_key: str, grid, check=None):
-        """A list of values, one per point of the grid at ``grid_key``."""
+        """Return a list of values, one per point of the grid at ``grid_key``."""
         values = self.get(key, kind=list, check=check)
         if values is not None and grid is not None and len(values) != len(grid):
             self.problem(f'{key}: has {len(values)} values, {grid_key} has {len(grid)}')
@@ -271,10 +274,10 @@ def build_model(data: dict, source: str = 'configuration'):
 
 def _delta_wing(r: _Reader, flow, chord):
     aspect = r.get('geometry.aspect_ratio', check=POSITIVE)
-    pitch = dict(C_Lq=r.get('attached.C_Lq', default=0.0, required=False),
-                 C_Lalpha_dot=r.get('attached.C_Lalpha_dot', default=0.0, required=False),
-                 k_p=r.get('geometry.k_p', required=False),
-                 k_v=r.get('geometry.k_v', default=math.pi, required=False))
+    pitch = {'C_Lq': r.get('attached.C_Lq', default=0.0, required=False),
+             'C_Lalpha_dot': r.get('attached.C_Lalpha_dot', default=0.0, required=False),
+             'k_p': r.get('geometry.k_p', required=False),
+             'k_v': r.get('geometry.k_v', default=math.pi, required=False)}
     if 'roll' not in r.data:
         r.allow('roll')     # a candidate for a misspelt roll block
         r.allow('reference.span_m')     # the roll model's; kept by a pitch-only file

@@ -1,4 +1,5 @@
-"""The ROS 2 side: the ``estimator`` node.
+"""
+The ROS 2 side: the ``estimator`` node.
 
 * :mod:`aerostate_ros.ros.estimator_node` -- :class:`EstimatorNode` and the
   ``estimator`` executable's ``main()`` (entered through :func:`estimator_main`);
