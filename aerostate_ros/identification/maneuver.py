@@ -182,6 +182,17 @@ def _same_topic(a: str, b: str) -> bool:
     return a.lstrip('/') == b.lstrip('/')
 
 
+# The message type of each input the fit reads.
+_MESSAGE_TYPES = {
+    'imu': 'sensor_msgs/msg/Imu',
+    'air_data': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+    'controls': 'sensor_msgs/msg/JointState',
+    'dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
+    'static_pressure': 'sensor_msgs/msg/FluidPressure',
+    'temperature': 'sensor_msgs/msg/Temperature',
+}
+
+
 def _bag_topic(have: dict, wanted: str):
     """Return the bag's spelling of topic ``wanted`` (relative and absolute names are the same)."""
     for topic in have:
@@ -228,6 +239,9 @@ def _read_topics(reader: BagReader, instruments: Instruments, source: str) -> di
                  'temperature'):
         topic = _bag_topic(have, instruments.topics[name])
         if topic is not None:
+            if have[topic] != _MESSAGE_TYPES[name]:     # else its fields are not there
+                raise AerostateError(f'{source}: topic {topic} has type {have[topic]}, '
+                                     f'expected {_MESSAGE_TYPES[name]}')
             names[topic] = name
         elif name in ('imu', 'air_data', 'controls'):
             raise AerostateError(f'{source}: no topic {instruments.topics[name]} ({name}); '
