@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     'identify_fo',
     'identify',
     'replay',
+    'config',
 )
 
 

@@ -26,11 +26,31 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.yaml_files import short_repr
 
 NODE_NAME = 'aerostate_estimator'
+# The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
+# that it applies under any namespace and node name), the node under any namespace, its name.
+NODE_KEYS = ('/**', f'/**/{NODE_NAME}', NODE_NAME)
 SETTINGS_FILE = 'estimator.yaml'
 # The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
+
+
+@dataclass(frozen=True)
+class FlowStateNoise:
+    """The process noise and initial 1-sigma of one flow state (``x``, ``C_l_vor``)."""
+
+    process_noise: float        # white-noise intensity on its rate, 1/s
+    initial_std: float          # 1-sigma at (re)initialisation
+
+
+@dataclass(frozen=True)
+class CoefficientNoise:
+    """The measurement model of one fused coefficient (``C_Z``, ``C_m``, ``C_l``)."""
+
+    model_std: float            # model and input error added to the sensor noise, 1-sigma
+    bias_std: float             # 1-sigma of its bias at initialisation
+    bias_random_walk: float     # random-walk density of the bias, 1/sqrt(s)
 
 
 def _setting(description: str, unit: str = '', low=None, high=None, choices=None,
@@ -216,11 +236,14 @@ class EstimatorSettings:
     def from_yaml(cls, path) -> 'EstimatorSettings':
         """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
-        if NODE_NAME in data:
-            data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
-                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
-            data = data['ros__parameters']
+        for key in NODE_KEYS:
+            if key in data:
+                data = data[key]
+                if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'),
+                                                                dict):
+                    raise AerostateError(f'{path}: {key}: expected a ros__parameters mapping')
+                data = data['ros__parameters']
+                break
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod
@@ -289,6 +312,19 @@ class EstimatorSettings:
     @property
     def vane_noise_rad(self) -> float:
         return math.radians(self.vane_noise_deg)
+
+    def flow_state(self, name: str) -> FlowStateNoise:
+        """Return the noise settings of the flow state ``name`` (``x``, ``C_l_vor``)."""
+        return FlowStateNoise(getattr(self, f'{name}_process_noise'),
+                              getattr(self, f'{name}_initial_std'))
+
+    def coefficient(self, name: str) -> CoefficientNoise:
+        """Return the measurement settings of the fusible coefficient ``name`` (e.g. ``C_Z``)."""
+        if name not in FUSIBLE_COEFFICIENTS:
+            raise KeyError(f"{name}: not one of {', '.join(FUSIBLE_COEFFICIENTS)}")
+        return CoefficientNoise(getattr(self, f'{name}_model_std'),
+                                getattr(self, f'{name}_bias_std'),
+                                getattr(self, f'{name}_bias_random_walk'))
 
     def timeout_s(self, input_name: str) -> float:
         """Timeout of an input: ``air_data``, ``dynamic_pressure``, ``imu`` or ``controls``."""
@@ -396,5 +432,5 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
-           'config_directories', 'resolve_config']
+__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
+           'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'config_directories', 'resolve_config']
