@@ -76,6 +76,7 @@ READERS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('salvage', [False, True])
 @pytest.mark.parametrize('command', READERS)
 def test_a_length_field_of_two_to_the_40_is_one_line(tmp_path, capsys, command, salvage):
@@ -148,6 +149,7 @@ def test_a_second_channel_of_another_type_on_a_known_topic_is_one_line(
     assert not list(out.iterdir())
 
 
+@pytest.mark.slow
 def test_a_schema_name_never_imports_a_module_outside_the_message_packages(tmp_path, capsys):
     """
     Resolve schema names only within the message packages.

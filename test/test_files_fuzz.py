@@ -12,6 +12,9 @@ from pathlib import Path
 import random
 
 from benchmarks import fuzz_files
+import pytest
+
+pytestmark = [pytest.mark.jsbsim, pytest.mark.slow]     # the seed bag is synthesized
 
 CASES_PER_KIND = 5
 KINDS = ('bag', 'model', 'aircraft', 'settings', 'table')

@@ -42,6 +42,9 @@ COMMANDS = {
                         '{in:settings.yaml}', '--plot', '{out}'],
     'replay --out': ['replay', '{in:bag.mcap}', '--csv', '{dir}/r.csv', '--out', '{out}'],
     'synth': ['synth', 'elevator_doublet', '--config', '{in:fighter.yaml}', '--out', '{out}'],
+    'config': ['config', '{in:table.csv}', '--out', '{out}', '--chord-m', '3', '--span-m', '9',
+               '--area-m2', '27', '--mass-kg', '9000', '--inertia-kgm2', '1e4,5e4,6e4',
+               '--tau1', '2', '--tau2', '4', '--a1-per-rad', '20', '--alpha-star-deg', '30'],
 }
 
 
@@ -110,7 +113,7 @@ def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, capsys, comma
 
 @pytest.mark.parametrize('kind', ['character device', 'directory', 'fifo'])
 @pytest.mark.parametrize('command', ['simulate', 'stability', 'identify-fo', 'plot',
-                                     'replay --csv', 'replay --out', 'synth'])
+                                     'replay --csv', 'replay --out', 'synth', 'config'])
 def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, capsys, command, kind):
     if kind == 'character device':
         out = Path('/dev/null')
@@ -128,6 +131,19 @@ def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, capsys, 
     assert checksums(inputs) == before
     assert out.is_char_device() if kind == 'character device' else (
         out.is_dir() if kind == 'directory' else out.is_fifo())
+
+
+def test_every_command_names_its_input_and_output_files():
+    """Check that each command's INPUTS and OUTPUTS are arguments it has (the CLI's check)."""
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if a.dest == 'command').choices
+    assert set(commands) == {m.replace('_', '-') for m in cli.COMMAND_MODULES}
+    for name, sub in commands.items():
+        inputs, outputs = sub.get_default('files')
+        dests = {action.dest for action in sub._actions}
+        assert outputs and set(inputs) | set(outputs) <= dests, name
+    tested = {argv[0] for argv in COMMANDS.values()}
+    assert tested == set(commands)      # every command in the refusal tests above
 
 
 def test_an_input_found_while_running_is_protected_too(inputs, capsys):
@@ -211,6 +227,7 @@ def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch)
     assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv']
 
 
+@pytest.mark.slow
 def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monkeypatch):
     """
     Leave no output when Ctrl-C comes after the bag is complete.
@@ -259,6 +276,8 @@ def test_two_writers_of_one_bag_each_write_a_whole_bag(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ['o.mcap']
 
 
+@pytest.mark.jsbsim
+@pytest.mark.slow
 def test_two_runs_to_one_out_at_once_both_complete(tmp_path):
     """
     Let two processes write one --out at once.

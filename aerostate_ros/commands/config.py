@@ -34,6 +34,9 @@ from aerostate_ros.errors import AerostateError
 
 NAME = 'config'
 HELP = 'build an aircraft model configuration from a CSV of coefficients against alpha'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('table',)
+OUTPUTS = ('out',)
 ENVELOPE_KINDS = ('tables', 'static')
 # The model's names (aerostate_ros.model.config), spelled here so that --help loads no numpy.
 AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
@@ -96,7 +99,9 @@ def _number(value, what: str) -> float:
 
 def read_table(path: Path, columns: dict) -> dict:
     """Read the CSV's columns (model name → array), rows sorted by alpha, in radians."""
+    from aerostate_ros.output_files import note_input
     import numpy as np
+    note_input(path)
     if not path.is_file():
         raise AerostateError(f'{path}: table not found')
     try:
@@ -259,15 +264,14 @@ def build_configuration(args) -> tuple:
 
 def run(args) -> int:
     from aerostate_ros.model.config import build_model, read_yaml
-    from aerostate_ros.output_files import atomic_path, check_not_input
+    from aerostate_ros.output_files import atomic_path
     import yaml
-    check_not_input(args.out, [args.table])
     data, header = build_configuration(args)
     build_model(data, source=f'{args.table} (as a configuration)')
     with atomic_path(args.out, protect=[args.table]) as temporary:
         text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=99)
         temporary.write_text(header + text, encoding='utf-8')
-    model = build_model(read_yaml(args.out), source=args.out)
+        model = build_model(read_yaml(temporary), source=args.out)     # loads as written
     low, high = (math.degrees(a) for a in model.alpha_range)
     print(f'wrote {args.out}: {model.name}, alpha {low:g} to {high:g} deg, '
           f"{len(data['tables']) - 1} tables, {len(data['derivatives'])} derivatives")
