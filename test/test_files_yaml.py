@@ -163,9 +163,11 @@ def test_an_invalid_model_kind_does_not_hide_the_other_problems():
 
 def test_every_shipped_and_bundled_configuration_still_loads():
     from aerostate_ros.model.config import load_model
-    for path in sorted((REPO / 'config').glob('*.yaml')):
-        if path.name != 'estimator.yaml':
-            load_model(path)
+    models = [path for path in sorted((REPO / 'config').glob('*.yaml'))
+              if 'model' in yaml.safe_load(path.read_text())]
+    assert len(models) >= 4
+    for path in models:
+        load_model(path)
 
 
 def test_an_unknown_setting_is_reported_with_the_closest_known_one(tmp_path, capsys):
