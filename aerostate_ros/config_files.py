@@ -60,20 +60,6 @@ def display_path(path) -> str:
 
 
 def read_yaml(path) -> dict:
-    """Return the top-level mapping of the YAML file ``path``; one-line AerostateError if not."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise AerostateError(f'{path}: configuration file not found')
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AerostateError(f'{path}: cannot read: {exc}') from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark else ''
-        raise AerostateError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise AerostateError(f'{path}: expected a mapping at the top level')
-    return data
+    """Return the top-level mapping of the YAML file ``path`` (the one loader, ``yaml_files``)."""
+    from aerostate_ros.yaml_files import load_file
+    return load_file(path, 'configuration')

@@ -20,6 +20,9 @@ from aerostate_ros.errors import AerostateError
 
 NAME = 'identify-fo'
 HELP = 'fit tau1 and K(alpha) to forced-oscillation derivative tables (Eqs. 8, 12)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('table', 'config')
+OUTPUTS = ('out',)
 ROLL_COEFFICIENT = 'C_l'
 
 
@@ -46,8 +49,11 @@ def _attached(text: str):
         value = float(text)
     except ValueError:
         raise AerostateError(f"--attached: must be a number or 'fitted', got {text!r}") from None
-    if not math.isfinite(value):
-        raise AerostateError(f'--attached: must be finite, got {text!r}')
+    from aerostate_ros.identification.forced_oscillation import TABLE_LIMITS
+    limit = TABLE_LIMITS['out_of_phase']
+    if not (math.isfinite(value) and abs(value) <= limit):
+        raise AerostateError(f'--attached: must be finite, at most {limit:g} in size, '
+                             f'got {text!r}')
     return value
 
 
