@@ -30,6 +30,9 @@ from aerostate_ros.errors import AerostateError
 
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bags', 'config')
+OUTPUTS = ('out', 'plot')
 
 
 def add_arguments(parser):
@@ -115,7 +118,7 @@ def run(args) -> int:
     )
     from aerostate_ros.model.aircraft import Aircraft
     from aerostate_ros.model.config import build_model, read_yaml
-    from aerostate_ros.output_files import atomic_path, check_not_input
+    from aerostate_ros.output_files import atomic_path
     from tqdm import tqdm
     import yaml
     fit_names = parse_fit(args.fit)
@@ -123,7 +126,6 @@ def run(args) -> int:
     check_free(free, fit_names)
     instruments = _instruments(args)
     start_path = _start_config(args)
-    check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
@@ -147,9 +149,9 @@ def run(args) -> int:
     header = ('# Configuration fitted by `aerostate identify` (output error) to '
               + ', '.join(args.bags) + f'\n# start: {start_path}; see identification: below for '
               'standard errors, correlations and warnings\n')
-    with atomic_path(args.out, protect=[start_path, *args.bags]) as temporary:
+    with atomic_path(args.out) as temporary:
         temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
-    build_model(read_yaml(args.out), source=args.out)     # what was written loads as it is
+        build_model(read_yaml(temporary), source=args.out)     # what is written loads as it is
 
     estimate = fit.estimate
     scale = {name: (PARAMETERS[name].file_scale,

@@ -16,6 +16,9 @@ import math
 
 NAME = 'stability'
 HELP = 'short-period + flow-state eigenvalues at trims over alpha (aircraft configurations)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('csv',)
 
 
 def add_arguments(parser):
