@@ -18,6 +18,7 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 
 from aerostate_ros import records
 from aerostate_ros.errors import InvalidInput
@@ -242,7 +243,9 @@ def test_the_estimator_executable_survives_the_issues_messages(ros_context):
     proc = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from aerostate_ros.ros import estimator_main; '
                                'sys.exit(estimator_main())', '--ros-args', '-r',
-         f'__ns:={namespace}'],
+         f'__ns:={namespace}',
+         # reliable: both messages arrive however loaded the machine (best effort may drop)
+         '-p', f'qos_overrides.{namespace}/imu.subscription.reliability:=reliable'],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     probe = rclpy.create_node('hostile_probe', namespace=namespace, context=ros_context)
     try:
@@ -270,9 +273,8 @@ def test_the_estimator_executable_survives_the_issues_messages(ros_context):
                         if values['dropped_undecodable'] == '2':
                             return True
             return False
-        for _ in range(400):
-            if dropped() or proc.poll() is not None:
-                break
+        deadline = time.monotonic() + 60.0
+        while not dropped() and proc.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert proc.poll() is None, proc.communicate()[1]
         assert dropped()
