@@ -121,9 +121,13 @@ def _interrupts_held():
     """
     Hold back Ctrl-C (SIGINT) for the duration; yield the list of those that came.
 
-    Only the main thread can change a signal handler; elsewhere nothing is held.
+    Only the main thread can change a signal handler, and only one set from Python is
+    restored; otherwise nothing is held.
     """
     caught: list[int] = []
+    if signal.getsignal(signal.SIGINT) is None:     # a handler from C: left as it is
+        yield caught, None
+        return
     try:
         previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     except ValueError:

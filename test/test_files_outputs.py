@@ -227,24 +227,30 @@ def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch)
     assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv']
 
 
+@pytest.mark.ros
 @pytest.mark.slow
-def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monkeypatch):
+@pytest.mark.parametrize('where', ['smoothing', 'csv'])
+def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monkeypatch, where):
     """
-    Leave no output when Ctrl-C comes after the bag is complete.
+    Leave no output when Ctrl-C comes after the node's bag is complete.
 
-    Ctrl-C while the CSV is written, after the node's bag is complete (the README promised no
-    OUT.mcap then either).
+    The issue's Ctrl-C during smoothing, CSV or plot left OUT.mcap: here through the node, the
+    interrupt raised where the smoother or the CSV writer runs.
     """
+    from aerostate_ros.estimation.estimator import FlowStateEstimator
     from aerostate_ros.replay import report
 
-    def interrupted(*_):
+    def interrupted(*_, **__):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(report, 'write_csv', interrupted)
+    if where == 'smoothing':
+        monkeypatch.setattr(FlowStateEstimator, 'smoothed', interrupted)
+    else:
+        monkeypatch.setattr(report, 'write_csv', interrupted)
     before = checksums(inputs)
-    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--direct', '--csv',
-                               inputs / 'r.csv', '--plot', inputs / 'r.png')
-    assert status == 130 and err == ['aerostate replay: interrupted'], err
+    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--csv', inputs / 'r.csv',
+                               '--out', inputs / 'r.mcap', '--plot', inputs / 'r.png')
+    assert status == 130 and err[-1] == 'aerostate replay: interrupted', err
     assert checksums(inputs) == before and sorted(p.name for p in inputs.iterdir()) == \
         sorted(before)
 
