@@ -11,7 +11,7 @@ K_beta, tau3, those that move a --fit coefficient) plus, per bag, the vane
 biases of alpha and beta and the accelerometer's z bias by least squares,
 on the coefficients of --fit (default C_Z,C_m,C_l). The instruments
 (topics, IMU frame, rotation and lever arm, air-data head position, joint
-names, density) are those of the estimator parameter file --params-file
+names, density) are those of the estimator parameter file --params
 (default: the packaged one); no bag metadata is needed. Rates are measured
 from the stamps; a note says when a smoothing window is widened for a low
 rate or the fit runs at a rate below the data's. Writes the start
@@ -50,7 +50,7 @@ def add_arguments(parser):
     parser.add_argument('--window-s', type=float, metavar='S',
                         help="the reduction's smoothing window (default 0.1 s, widened with a "
                              'note where a rate is too low for it)')
-    parser.add_argument('--params-file', metavar='ESTIMATOR.yaml',
+    parser.add_argument('--params', '--params-file', dest='params_file', metavar='ESTIMATOR.yaml',
                         help='estimator parameter file describing the instruments (default: '
                              'the packaged config/estimator.yaml)')
     parser.add_argument('--plot', metavar='OUT.png',
