@@ -46,8 +46,11 @@ Reading, a topic is looked up by either spelling: ``imu`` and ``/imu`` name
 the same topic (:func:`qualified_topic`), so bags written before the names
 were qualified read as new ones do.
 
-Output is atomic: the file is written as ``<path>.partial`` in the same
-directory and renamed onto ``<path>`` only when it is complete.
+Output is atomic, through :mod:`aerostate_ros.output_files` as every other
+output: the bag is written to a private temporary file in the same
+directory and renamed onto ``<path>`` when it is complete (inside an active
+:class:`~aerostate_ros.output_files.OutputSet`, together with the run's other
+outputs).
 """
 
 from __future__ import annotations
@@ -59,22 +62,28 @@ import struct
 from typing import Any, Iterable, Iterator, Mapping
 import zlib
 
-from aerostate_ros import __version__
+from aerostate_ros import __version__, output_files
 from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.yaml_files import short_repr
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 from rclpy.serialization import deserialize_message, serialize_message
 import yaml
 import zstandard
+
+try:
+    import lz4.frame as _lz4_frame
+except ImportError:     # lz4 chunks then cannot be read (the mcap library says the same)
+    _lz4_frame = None
 
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
@@ -90,13 +99,15 @@ ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 LIBRARY = f'aerostate_ros {__version__} (mcap-python {_mcap_version})'
 # libmcap's DefaultChunkSize, which rosbag2 uses.
 DEFAULT_CHUNK_SIZE = 768 * 1024
-PARTIAL_SUFFIX = '.partial'
 
 MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 _SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
 _COMPRESSION = {'zstd': CompressionType.ZSTD,
                 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+
+# A chunk's uncompressed size above this is damage (BagWriter and rosbag2 write 768 KiB).
+MAX_CHUNK_BYTES = 1 << 30
 
 # What damaged MCAP data raises inside the mcap library, zstandard and lz4.
 _DAMAGE = (
@@ -149,6 +160,102 @@ class TopicTypes(dict):
         return dict.get(self, self._stored(topic), default)
 
 
+class _SizedFile:
+    """
+    Refuse, before allocating them, reads of more bytes than the file has left.
+
+    The mcap library reads a length field, then that many bytes: handed this
+    file, every length field in a bag is checked against the file's size, so a
+    damaged one (2^40 bytes) is an McapError, not a MemoryError.
+    """
+
+    def __init__(self, f, size: int):
+        self._f, self._size = f, size
+
+    def read(self, n: int = -1) -> bytes:
+        if n is not None and n > 0:
+            position = self._f.tell()
+            if n > self._size - position:
+                raise McapError(f'a length field at byte {position} asks for {n} bytes; the '
+                                f'file has {self._size - position} left')
+        return self._f.read(n)
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+
+def _decompressed(chunk: Chunk) -> bytes:
+    """Decompress a chunk's records within the size its record states (bounded)."""
+    size = chunk.uncompressed_size
+    if size > MAX_CHUNK_BYTES:
+        raise McapError(f'chunk says it holds {size} bytes uncompressed, more than '
+                        f'{MAX_CHUNK_BYTES}')
+    if chunk.compression == 'zstd':
+        declared = zstandard.frame_content_size(chunk.data)
+        if declared >= 0 and declared != size:
+            raise McapError(f'chunk of {size} bytes holds a zstd frame of {declared}')
+        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
+    if chunk.compression == 'lz4':
+        if _lz4_frame is None:
+            raise McapError('lz4-compressed chunk, and the lz4 module is not installed')
+        return _lz4_frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size)
+    if chunk.compression:
+        raise McapError(f'chunk compression {short_repr(chunk.compression)} is not supported')
+    return chunk.data
+
+
+_RECORD_HEAD = struct.Struct('<BQ')
+_MESSAGE_HEAD = struct.Struct('<HIQQ')      # channel id, sequence, log time, publish time
+
+
+def _stream(data: bytes) -> ReadDataStream:
+    """Return a stream over ``data`` whose length fields are checked against its size."""
+    return ReadDataStream(_SizedFile(io.BytesIO(data), len(data)))
+
+
+def _chunk_records(chunk: Chunk) -> list:
+    """
+    Return the schemas, channels and messages of a chunk, decompressed within bounds.
+
+    As ``mcap.stream_reader.breakup_chunk``, with the CRC checked and every
+    record's length checked against what the chunk holds.
+    """
+    data = _decompressed(chunk)
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data),
+                                 record=chunk)
+    records = []
+    offset, end = 0, len(data)
+    while offset < end:
+        if end - offset < 9:
+            raise McapError(f'record header cut short at byte {offset} of a chunk')
+        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+        offset += 9
+        if length > end - offset:
+            raise McapError(f'record at byte {offset - 9} of a chunk says {length} bytes; the '
+                            f'chunk has {end - offset} left')
+        if opcode == Opcode.MESSAGE:    # the bulk of a chunk: unpacked here, without a stream
+            if length < _MESSAGE_HEAD.size:
+                raise McapError(f'message record of {length} bytes in a chunk')
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, offset)
+            records.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                                   publish_time=publish_time,
+                                   data=data[offset + _MESSAGE_HEAD.size:offset + length]))
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            records.extend(BagReader._parse_record(opcode, data[offset:offset + length]))
+        offset += length
+    return records
+
+
 def _stamp_ns(msg) -> int | None:
     header = getattr(msg, 'header', None)
     stamp = getattr(header, 'stamp', None)
@@ -164,39 +271,18 @@ def _normalize_type(type_or_class) -> str:
     return msgdefs.type_name_of(type_or_class)
 
 
-def _same_file(a: str, b: str) -> bool:
-    try:
-        if os.path.exists(a) and os.path.exists(b):
-            return os.path.samefile(a, b)
-    except OSError:
-        pass
-    return os.path.normcase(os.path.realpath(a)) == os.path.normcase(os.path.realpath(b))
-
-
-def _fsync_directory(directory: str) -> None:
-    """Make a rename durable (best effort: not every platform can fsync a directory)."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 class BagWriter:
     """
     Write ROS 2 messages to an MCAP bag that ``ros2 bag play`` and Foxglove read.
 
-    ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens
-    ``path + '.partial'``; :meth:`close` (or leaving the ``with`` block
-    normally) completes the file and renames it onto ``path``. An exception in
-    the ``with`` block, or :meth:`abort`, deletes the partial file, so a
-    half-written bag never sits under the final name (a killed process can
-    leave the ``.partial`` file behind, never ``path``).
+    ``BagWriter(path, metadata, name="aerostate", protect=(), ...)`` opens a
+    private temporary file beside ``path``
+    (:class:`aerostate_ros.output_files.OutputSet`); :meth:`close` (or leaving
+    the ``with`` block normally) completes it and renames it onto ``path``,
+    or, inside an active output set, leaves the rename to that set's commit.
+    An exception in the ``with`` block, or :meth:`abort`, deletes the
+    temporary file, so a half-written bag never sits under the final name (a
+    killed process can leave the temporary behind, never ``path``).
 
     ``metadata`` (str -> str) is stored as an MCAP metadata record called
     ``name``. ``protect`` lists input files the output must not replace.
@@ -215,7 +301,6 @@ class BagWriter:
         chunk_size: int = DEFAULT_CHUNK_SIZE,
     ) -> None:
         self.path = os.fspath(path)
-        self.partial_path = self.path + PARTIAL_SUFFIX
         if compression not in _COMPRESSION:
             raise ValueError(
                 f'compression must be one of {sorted(_COMPRESSION)}, not {compression!r}')
@@ -225,15 +310,18 @@ class BagWriter:
                     raise TypeError(
                         f'bag metadata must map str to str; {key!r}: {type(value).__name__}'
                     )
-        for protected in protect:
-            protected = os.fspath(protected)
-            if _same_file(self.path, protected) or _same_file(self.partial_path, protected):
-                raise AerostateError(
-                    f'refusing to write {self.path}: it is the input file {protected}'
-                )
+        self._run = output_files.active()
+        self._own = self._run is None       # a run of its own: commit on close
+        if self._own:
+            self._run = output_files.OutputSet(protect)
+        else:
+            for protected in protect:
+                self._run.add_input(protected)
+        self.partial_path = os.fspath(self._run.add(self.path))
         try:
             self._file = open(self.partial_path, 'wb')
         except OSError as exc:
+            self._run.drop(self.path)
             raise AerostateError(f'cannot create {self.path}: {exc.strerror or exc}') from None
         self._writer = Writer(
             self._file,
@@ -247,6 +335,7 @@ class BagWriter:
         self._offered: dict[str, tuple] = {}  # topic -> (QoS profile, type hash)
         self._time_range: list[int] = []      # [first, last] log time, ns
         self._closed = False
+        self.size: int | None = None    # bytes written, once closed
         try:
             self._writer.start(profile=PROFILE, library=LIBRARY)
             if metadata is not None:
@@ -385,9 +474,11 @@ class BagWriter:
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
+            self.size = self._file.tell()
             self._file.close()
-            os.replace(self.partial_path, self.path)
-            _fsync_directory(os.path.dirname(os.path.abspath(self.path)))
+            self._run.written(self.path)
+            if self._own:
+                self._run.commit()
         except BaseException as exc:
             self.abort()
             if isinstance(exc, OSError):
@@ -441,16 +532,13 @@ class BagWriter:
         return yaml.safe_dump(information, sort_keys=False, default_flow_style=False)
 
     def abort(self) -> None:
-        """Discard the output: close and delete the partial file. Idempotent."""
+        """Discard the output: close and delete the temporary file. Idempotent."""
         self._closed = True
         try:
             self._file.close()
         except OSError:
             pass
-        try:
-            os.remove(self.partial_path)
-        except FileNotFoundError:
-            pass
+        self._run.drop(self.path)
 
     @property
     def closed(self) -> bool:
@@ -495,6 +583,7 @@ class BagReader:
         self._metadata: dict[str, dict[str, str]] = {}
         self._linear = False  # no usable summary: read front to back
         self._classes: dict[str, Any] = {}
+        output_files.note_input(self.path)
         self._open()
 
     def __enter__(self) -> 'BagReader':
@@ -545,7 +634,7 @@ class BagReader:
     def _read_summary(self, f, size: int) -> None:
         """Header, footer and summary of an intact file; sets _linear if there is no summary."""
         f.seek(0)
-        reader = SeekingReader(f, validate_crcs=True)
+        reader = SeekingReader(_SizedFile(f, size), validate_crcs=True, record_size_limit=size)
         header = reader.get_header()
         self.profile, self.library = header.profile, header.library
         if size < len(MAGIC) * 2 + _FOOTER_LEN:
@@ -567,8 +656,8 @@ class BagReader:
             if zlib.crc32(covered) != summary_crc:
                 raise McapError('summary section CRC mismatch')
         summary = reader.get_summary()
-        if summary is None:
-            self._linear = True  # valid MCAP without a summary section
+        if summary is None or not summary.chunk_indexes:
+            self._linear = True  # valid MCAP without a summary section, or without chunks
             return
         self._schemas = dict(summary.schemas)
         self._channels = dict(summary.channels)
@@ -638,15 +727,16 @@ class BagReader:
         finally:
             self.message_count = count
 
-    def _scanned_messages(self, f, topics) -> Iterator[Message]:
+    def _merged_messages(self, f, index, topics) -> Iterator[Message]:
         """
-        Yield the messages found by _scan, merged into log-time order.
+        Merge the messages of the records ``index`` lists into log-time order.
 
-        Same order as mcap's indexed reader: by log time, then file position.
-        Only the records whose time range has been reached are decoded.
+        ``index``: (earliest log time, offset, length) per record holding
+        messages. Same order as mcap's indexed reader: by log time, then file
+        position. Only the records whose time range has been reached are decoded.
         """
         wanted = None if topics is None else set(topics)
-        heap: list[tuple[int, int, int, Any]] = [(t, off, -1, n) for t, off, n in self._index]
+        heap: list[tuple[int, int, int, Any]] = [(t, off, -1, n) for t, off, n in index]
         heapq.heapify(heap)
         while heap:
             _, offset, position, item = heapq.heappop(heap)
@@ -655,9 +745,11 @@ class BagReader:
                 continue
             f.seek(offset)
             raw = f.read(item)
-            if len(raw) != item:
-                raise McapError(f'record at byte {offset} changed since the file was opened')
+            if len(raw) != item or item < 9:
+                raise McapError(f'record at byte {offset} is cut short')
             opcode, length = struct.unpack('<BQ', raw[:9])
+            if length != item - 9:
+                raise McapError(f'record at byte {offset} is not the length its index says')
             records = self._parse_record(opcode, raw[9:]) or []
             messages = [r for r in records if isinstance(r, Message)]
             for position, message in enumerate(messages):
@@ -673,16 +765,24 @@ class BagReader:
 
         When the chunks, in file order, cover times one after the other (as BagWriter and
         rosbag2 write them from messages in time order), sorting each chunk on its own by
-        log time (stable) gives that same order; mcap's ``iter_messages(log_time_order=True)``
-        merges every message through a heap of Python objects instead, which cost as much as
-        the rest of reading. Files whose chunks overlap in time go through mcap's merge.
+        log time (stable) gives that same order, without merging every message through a
+        heap of Python objects (which cost as much as the rest of reading). Files whose
+        chunks overlap in time are merged as a front-to-back read is. Every chunk is read
+        whole (its index's length, checked against the file) before it is decoded.
         """
-        reader = SeekingReader(f, validate_crcs=True)
+        size = os.fstat(f.fileno()).st_size
+        reader = SeekingReader(_SizedFile(f, size), validate_crcs=True, record_size_limit=size)
         summary = reader.get_summary()
         chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-        if not chunks or any(a.message_end_time > b.message_start_time
-                             for a, b in zip(chunks, chunks[1:])):
-            yield from (m for _, _, m in reader.iter_messages(topics=topics, log_time_order=True))
+        for chunk in chunks:
+            if not (9 <= chunk.chunk_length
+                    and chunk.chunk_start_offset + chunk.chunk_length <= size):
+                raise McapError(f'chunk index points at bytes {chunk.chunk_start_offset} + '
+                                f'{chunk.chunk_length}, outside the file of {size}')
+        if any(a.message_end_time > b.message_start_time for a, b in zip(chunks, chunks[1:])):
+            yield from self._merged_messages(
+                f, [(c.message_start_time, c.chunk_start_offset, c.chunk_length)
+                    for c in chunks], topics)
             return
         wanted = None if topics is None else {
             channel_id for channel_id, channel in summary.channels.items()
@@ -691,8 +791,13 @@ class BagReader:
             indexed = chunk_index.message_index_offsets
             if wanted is not None and indexed and wanted.isdisjoint(indexed):
                 continue
-            f.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and length
-            records = breakup_chunk(Chunk.read(ReadDataStream(f)), validate_crc=True)
+            f.seek(chunk_index.chunk_start_offset)
+            raw = f.read(chunk_index.chunk_length)
+            opcode, length = struct.unpack('<BQ', raw[:9])
+            if opcode != Opcode.CHUNK or length != chunk_index.chunk_length - 9:
+                raise McapError(f'no chunk of the indexed length at byte '
+                                f'{chunk_index.chunk_start_offset}')
+            records = self._parse_record(opcode, raw[9:])
             messages = [r for r in records if isinstance(r, Message)
                         and (wanted is None or r.channel_id in wanted)]
             messages.sort(key=lambda m: m.log_time)
@@ -700,9 +805,9 @@ class BagReader:
 
     @staticmethod
     def _parse_record(opcode: int, body: bytes) -> list | None:
-        stream = ReadDataStream(io.BytesIO(body))
+        stream = _stream(body)
         if opcode == Opcode.CHUNK:
-            return breakup_chunk(Chunk.read(stream), validate_crc=True)
+            return _chunk_records(Chunk.read(stream))
         if opcode == Opcode.MESSAGE:
             return [Message.read(stream, len(body))]
         if opcode == Opcode.SCHEMA:
@@ -718,6 +823,16 @@ class BagReader:
         return []  # indexes, attachments, unknown records
 
     def _check_encodings(self) -> None:
+        types: dict[str, set[str]] = {}
+        for channel in self._channels.values():
+            schema = self._schemas.get(channel.schema_id)
+            if schema is not None:
+                types.setdefault(channel.topic, set()).add(schema.name)
+        for topic, names in types.items():
+            if len(names) > 1:
+                kinds = ', '.join(sorted(map(short_repr, names)))
+                raise self._fail(f'topic {short_repr(topic)[1:-1]} has channels of '
+                                 f'{len(names)} types ({kinds}); a topic has one type')
         for channel in self._channels.values():
             if channel.message_encoding != MESSAGE_ENCODING:
                 raise self._fail(
@@ -808,7 +923,7 @@ class BagReader:
             topics = list(spelling)
         with open(self.path, 'rb') as f:
             if self._linear:
-                source = self._scanned_messages(f, topics)
+                source = self._merged_messages(f, self._index, topics)
             else:
                 source = self._indexed_messages(f, topics)
             channels = self._channels

@@ -23,6 +23,9 @@ from aerostate_ros.errors import AerostateError
 
 NAME = 'plot'
 HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bag',)
+OUTPUTS = ('out',)
 
 
 def _truth_topics() -> dict:
@@ -113,14 +116,11 @@ def _read(reader) -> dict:
 def _model(metadata: dict, source: str):
     """Return the model of the configuration in the metadata, or None when the bag has none."""
     from aerostate_ros.model.config import build_model
-    import yaml
+    from aerostate_ros.yaml_files import load_text
     text = metadata.get('config_yaml')
     if text is None:
         return None
-    try:
-        config = yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise AerostateError(f'{source}: metadata config_yaml is not valid YAML') from None
+    config = load_text(text, f'{source}: metadata config_yaml')
     if not isinstance(config, dict):
         raise AerostateError(f'{source}: metadata config_yaml is not a mapping')
     return build_model(config, source=f'{source} (metadata config_yaml)')

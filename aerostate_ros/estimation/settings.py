@@ -16,14 +16,19 @@ sheet, not with a simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+import difflib
 from functools import lru_cache
 import math
 from pathlib import Path
 
 from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.yaml_files import short_repr
 
 NODE_NAME = 'aerostate_estimator'
+# The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
+# that it applies under any namespace and node name), the node under any namespace, its name.
+NODE_KEYS = ('/**', f'/**/{NODE_NAME}', NODE_NAME)
 SETTINGS_FILE = 'estimator.yaml'
 # The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
@@ -231,11 +236,14 @@ class EstimatorSettings:
     def from_yaml(cls, path) -> 'EstimatorSettings':
         """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
-        if NODE_NAME in data:
-            data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
-                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
-            data = data['ros__parameters']
+        for key in NODE_KEYS:
+            if key in data:
+                data = data[key]
+                if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'),
+                                                                dict):
+                    raise AerostateError(f'{path}: {key}: expected a ros__parameters mapping')
+                data = data['ros__parameters']
+                break
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod
@@ -253,7 +261,7 @@ class EstimatorSettings:
         if base is ...:
             base = cls.default()
         known = {f.name: f for f in fields(cls)}
-        problems = [f'{key}: unknown setting' for key in data if key not in known]
+        problems = [_unknown(key, known) for key in data if key not in known]
         values = {}
         for name, f in known.items():
             if name in data:
@@ -345,30 +353,37 @@ def _cross_problems(values: dict) -> list:
     return problems
 
 
+def _unknown(key, known) -> str:
+    close = difflib.get_close_matches(str(key), sorted(known), n=1)
+    hint = f' (did you mean {close[0]}?)' if close else ''
+    return f'{short_repr(key)}: unknown setting{hint}' if not isinstance(key, str) else \
+        f'{short_repr(key)[1:-1]}: unknown setting{hint}'
+
+
 def _coerce(f, value):
     """Return a YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
         if not isinstance(value, str):
-            raise AerostateError(f'{name}: must be a string, got {value!r}')
+            raise AerostateError(f'{name}: must be a string, got {short_repr(value)}')
         return value
     if kind == 'tuple':
         if not isinstance(value, (list, tuple)):
-            raise AerostateError(f'{name}: must be a list, got {value!r}')
+            raise AerostateError(f'{name}: must be a list, got {short_repr(value)}')
         if f.metadata['choices']:
             if not all(isinstance(v, str) for v in value):
-                raise AerostateError(f'{name}: must be a list of names, got {value!r}')
+                raise AerostateError(f'{name}: must be a list of names, got {short_repr(value)}')
             return tuple(value)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise AerostateError(f'{name}: must be a list of numbers, got {value!r}')
+            raise AerostateError(f'{name}: must be a list of numbers, got {short_repr(value)}')
         return tuple(float(v) for v in value)
     if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
-            raise AerostateError(f'{name}: must be an integer, got {value!r}')
+            raise AerostateError(f'{name}: must be an integer, got {short_repr(value)}')
         return int(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise AerostateError(f'{name}: must be a number, got {value!r}')
+        raise AerostateError(f'{name}: must be a number, got {short_repr(value)}')
     return float(value)
 
 
@@ -378,14 +393,15 @@ def _check(f, value):
     choices = meta['choices']
     if f.type == 'str':
         if choices and value not in choices:
-            return f"{name}: must be one of {', '.join(choices)}, got {value!r}"
+            return f"{name}: must be one of {', '.join(choices)}, got {short_repr(value)}"
         if not choices and not value:
             return f'{name}: must not be empty'
         return None
     if f.type == 'tuple' and choices:
         bad = [v for v in value if v not in choices]
         if bad or not value:
-            return f"{name}: must be a non-empty list of {', '.join(choices)}, got {list(value)!r}"
+            return (f"{name}: must be a non-empty list of {', '.join(choices)}, "
+                    f'got {short_repr(list(value))}')
         if len(set(value)) != len(value):
             return f'{name}: lists a coefficient twice'
         return None
@@ -396,7 +412,7 @@ def _check(f, value):
     for v in numbers:
         below = low is not None and v < low
         if not math.isfinite(v) or below or (high is not None and v > high):
-            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
+            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {short_repr(v)}'
     return None
 
 
