@@ -24,6 +24,17 @@ aerostate_estimator:
     C_m_bias_random_walk: 0.0005
     C_l_bias_std: 0.001
     C_l_bias_random_walk: 0.0001
+    # static envelope tables: their relative uncertainty, corrections learned in flight
+    table_corrections: learn
+    table_correction_spacing_deg: 10.0
+    C_Z1_table_std: 0.1
+    C_Z2_table_std: 0.1
+    C_m1_table_std: 0.1
+    C_m2_table_std: 0.1
+    table_correction_random_walk: 0.01
+    # buffet: measurement noise estimated from the innovations (0: off)
+    buffet_time_constant_s: 0.5
+    buffet_correlation_s: 0.05
     # online identification of tau1, tau2 (0: off)
     tau_online_std: 0.0
     tau_online_random_walk: 0.0

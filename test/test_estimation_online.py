@@ -81,7 +81,8 @@ def test_without_the_option_there_are_no_time_constant_states(fighter):
     settings = load_settings()
     assert settings.tau_online_std == 0.0
     off = FlowStateEstimator(fighter, settings).flow_filter
-    assert off.dim == fighter.n_states + len(settings.fused_coefficients)
+    corrections = off.corrections.size
+    assert off.dim == fighter.n_states + len(settings.fused_coefficients) + corrections
     assert off.time_constants is None
     on = FlowStateEstimator(fighter, settings.with_changes(tau_online_std=0.3)).flow_filter
     assert on.dim == off.dim + 2

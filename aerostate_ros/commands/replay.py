@@ -20,6 +20,11 @@ handed over one at a time, so none is dropped, and the estimates equal those
 of --direct. --rate R paces the player at R times the bag's speed. The CSV,
 plot and summary are those of --direct.
 
+--write-config OUT.yaml (with --direct) writes the aircraft configuration
+with its static envelopes corrected where the flight taught the estimator
+(table_corrections: learn), with their 1-sigma as table_std, for the next
+flight.
+
 --salvage replays what a truncated or corrupt bag holds before the damage;
 the summary's first line, a '#' comment line at the top of the CSV and
 (through the node) a metadata record of the output bag say so.
@@ -31,8 +36,13 @@ import sys
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import report
+from aerostate_ros.estimation.corrections import corrected_configuration
 from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.estimation.settings import resolve_config
+from aerostate_ros.model.config import read_yaml
+from aerostate_ros.output_files import atomic_path, check_not_input
 from tqdm import tqdm
+import yaml
 
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
@@ -56,14 +66,30 @@ def add_arguments(parser):
     parser.add_argument('--salvage', action='store_true',
                         help='read a truncated or corrupt bag up to the damage (the output '
                              'says so)')
+    parser.add_argument('--write-config', metavar='OUT.yaml',
+                        help='with --direct: write the aircraft configuration with its static '
+                             'envelopes corrected by what the flight taught the estimator and '
+                             'their 1-sigma (table_std), for the next flight (needs '
+                             'table_corrections: learn)')
     parser.add_argument('--rate', type=float, metavar='R',
                         help="through the node: publish at R times the bag's speed (1: real "
                              'time; default: as fast as the node keeps up without a drop)')
 
 
-def _check_outputs(args) -> None:
+def _check_outputs(args, settings) -> None:
     if not args.csv.endswith('.csv'):
         raise AerostateError(f'--csv: must name a .csv file, got {args.csv}')
+    if args.write_config is not None:
+        if not args.direct:
+            raise AerostateError('--write-config: needs --direct')
+        if not args.write_config.endswith(('.yaml', '.yml')):
+            raise AerostateError(f'--write-config: must name a .yaml file, '
+                                 f'got {args.write_config}')
+        if settings.table_corrections != 'learn':
+            raise AerostateError('--write-config: the estimator learns no table corrections '
+                                 f'(table_corrections: {settings.table_corrections})')
+        check_not_input(args.write_config, [resolve_config(settings.model_config), args.bag]
+                        + ([args.config] if args.config else []))
     if args.plot is not None and not args.plot.endswith('.png'):
         raise AerostateError(f'--plot: must name a .png file, got {args.plot}')
 
@@ -74,8 +100,8 @@ def _progress(bag):
 
 
 def run(args) -> int:
-    _check_outputs(args)
     settings = load_settings(args.config)
+    _check_outputs(args, settings)
     if args.direct:
         if args.out is not None or args.rate is not None:
             raise AerostateError('--out and --rate are for the replay through the node, '
@@ -88,11 +114,28 @@ def run(args) -> int:
     return finish(result, args)
 
 
+def _write_config(path, result) -> None:
+    """The model configuration with the learned envelope corrections, written atomically."""
+    learned = result.extra.get('table_corrections')
+    if learned is None:
+        raise AerostateError('--write-config: the estimator learned no table corrections '
+                             '(no x-dependent coefficient fused)')
+    source = resolve_config(result.settings.model_config)
+    data = corrected_configuration(read_yaml(source), *learned)
+    text = (f'# {source.name} with its static envelopes corrected by the flight '
+            f'{result.bag} (aerostate replay --write-config); table_std: their 1-sigma\n'
+            + yaml.safe_dump(data, sort_keys=False))
+    with atomic_path(path, protect=(source,)) as temporary:
+        temporary.write_text(text, encoding='utf-8')
+
+
 def finish(result, args) -> int:
     """Outputs shared by every replay mode: CSV, plot, summary table."""
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)
+    if getattr(args, 'write_config', None) is not None:
+        _write_config(args.write_config, result)
     pitch_up = result.metadata.get('preset', '').startswith('pitch_up')
     print(report.format_summary(report.summary(result), title=f'{args.bag}: {result.model.name}, '
                                 f'{result.settings.filter}', pitch_up=pitch_up))

@@ -76,6 +76,12 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.buffet import BuffetNoise
+from aerostate_ros.estimation.corrections import (
+    correction_nodes,
+    EnvelopeCorrections,
+    FrozenCorrections,
+)
 from aerostate_ros.estimation.filter import FlowStateFilter, ProcessNoise
 from aerostate_ros.estimation.kinematics import (
     AIR_DATA_NAMES,
@@ -130,7 +136,13 @@ class Estimate:
     ``predict_only``, ``shift_accepted``, ``diverged`` (the filter restarted
     in this step). ``time_constants`` (and ``time_constant_std``): the online
     estimates of ``tau1`` and ``tau2`` (c/V) with ``tau_online_std`` > 0, else
-    empty.
+    empty. ``table_corrections`` (and ``table_correction_std``): the learned
+    corrections of the static envelopes at their α nodes
+    (:class:`~aerostate_ros.estimation.corrections.EnvelopeCorrections`,
+    e.g. ``C_Z1_correction_30deg``) with ``table_corrections: learn``, else
+    empty; ``coefficients`` include them. ``buffet_std``: the buffet 1σ
+    estimated for each fused coefficient
+    (:class:`~aerostate_ros.estimation.buffet.BuffetNoise`).
     """
 
     t: float
@@ -157,6 +169,9 @@ class Estimate:
     flags: tuple = field(default=())
     time_constants: dict = field(default_factory=dict)
     time_constant_std: dict = field(default_factory=dict)
+    table_corrections: dict = field(default_factory=dict)
+    table_correction_std: dict = field(default_factory=dict)
+    buffet_std: dict = field(default_factory=dict)
 
 
 def require_aircraft(model) -> None:
@@ -191,6 +206,7 @@ class FlowStateEstimator:
         self._extractor = CoefficientExtractor(model)
         self._fused = tuple(settings.fused_coefficients)
         self._fused_rows = np.array([COEFFICIENTS.index(n) for n in self._fused])
+        self._corrections = self._envelope_corrections(settings)
         self._configure(settings)
         self._health = self._new_health()
         self._start()
@@ -230,6 +246,10 @@ class FlowStateEstimator:
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
         self._filter.gate = new.gate
+        self._buffet.configure(new.buffet_time_constant_s, new.buffet_correlation_s, new.gate)
+        if self._corrections is not None:
+            self._corrections.random_walk = new.table_correction_random_walk
+            self._filter.refresh_correction_noise()
         if new.tau_online_std > 0.0:
             self._filter.time_constant_noise = new.tau_online_random_walk
 
@@ -263,9 +283,16 @@ class FlowStateEstimator:
         flow = self.model.flow
         time_constants = None if s.tau_online_std == 0.0 else (
             flow.tau1, flow.tau2, s.tau_online_std, s.tau_online_random_walk)
-        self._filter = FlowStateFilter(self.model, self._fused, self._process_noise,
-                                       self._bias_noise, s.gate, time_constants=time_constants,
-                                       record_inputs=self.keep_history)
+        learned = s.table_corrections == 'learn'
+        corrections = self._corrections
+        self._filter = FlowStateFilter(
+            self.model, self._fused, self._process_noise, self._bias_noise, s.gate,
+            time_constants=time_constants, record_inputs=self.keep_history,
+            corrections=corrections if learned else None,
+            frozen_corrections=None if learned or corrections is None else FrozenCorrections(
+                corrections, np.zeros(corrections.size), np.diag(corrections.prior_std ** 2)))
+        self._buffet = BuffetNoise(len(self._fused), s.buffet_time_constant_s,
+                                   s.buffet_correlation_s, s.gate)
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
@@ -507,8 +534,12 @@ class FlowStateEstimator:
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
             sensor_var = self._extractor.variances(qbar, s.accel_noise_mps2, gyro)
-            variances = (sensor_var[self._fused_rows] + self._model_var).tolist()
+            dt = 0.0 if self._t_filter is None else t - self._t_filter
+            buffet = self._buffet.added_variance(dt)
+            variances = [v + b for v, b in zip(
+                (sensor_var[self._fused_rows] + self._model_var).tolist(), buffet)]
             y, test, keep = filt.update(u, z, variances)
+            self._buffet.observe(dt, y, filt.innovation_variances, buffet)
             counts = self._health
             for i, name in enumerate(self._fused):
                 if not available[i]:
@@ -660,6 +691,8 @@ class FlowStateEstimator:
         x = mean[:n].copy()
         m = len(self._fused)
         out = model.outputs(x, u)
+        for name in ('C_Z', 'C_m'):
+            out[name] += self._filter.correction(name, float(x[0]), u.alpha)
         static = model.steady_state(Inputs(alpha=u.alpha, airspeed=u.airspeed, beta=u.beta))
         quasi = model.outputs(static, u)
         return Estimate(
@@ -675,7 +708,8 @@ class FlowStateEstimator:
             margin=float(x[0]), stale=stale,
             biases=dict(zip(self._fused, mean[n:n + m].tolist())),
             bias_std=dict(zip(self._fused, std[n:n + m].tolist())), flags=flags,
-            **self._time_constant_estimates())
+            buffet_std=dict(zip(self._fused, (math.sqrt(b) for b in self._buffet.variance))),
+            **self._time_constant_estimates(), **self._table_correction_estimates())
 
     def _time_constant_estimates(self) -> dict:
         """Estimate's ``time_constants`` and ``time_constant_std`` ({} when not estimated)."""
@@ -685,6 +719,36 @@ class FlowStateEstimator:
         values, std = estimated
         return {'time_constants': dict(zip(TIME_CONSTANTS, values.tolist())),
                 'time_constant_std': dict(zip(TIME_CONSTANTS, std.tolist()))}
+
+    def _table_correction_estimates(self) -> dict:
+        """Estimate's ``table_corrections`` and ``table_correction_std`` ({} unless learned)."""
+        learned = self._filter.table_corrections
+        if learned is None:
+            return {}
+        values, covariance = learned
+        names = self._corrections.names
+        std = np.sqrt(np.maximum(covariance.diagonal(), 0.0))
+        return {'table_corrections': dict(zip(names, values.tolist())),
+                'table_correction_std': dict(zip(names, std.tolist()))}
+
+    def _envelope_corrections(self, settings):
+        """The :class:`EnvelopeCorrections` of the fused x-dependent coefficients (None with
+        ``table_corrections: exact`` or none fused)."""
+        coefficients = [c for c in self._fused if c in ('C_Z', 'C_m')]
+        if settings.table_corrections == 'exact' or not coefficients:
+            return None
+        nodes = correction_nodes(self.model.alpha_range,
+                                 math.radians(settings.table_correction_spacing_deg))
+        relative = {table: getattr(settings, f'{table}_table_std')
+                    for table in ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')}
+        return EnvelopeCorrections(self.model, coefficients, nodes, relative,
+                                   settings.table_correction_random_walk)
+
+    @property
+    def table_corrections(self):
+        """(:class:`EnvelopeCorrections`, values, covariance) learned so far, or None."""
+        learned = self._filter.table_corrections
+        return None if learned is None else (self._corrections, *learned)
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
@@ -703,7 +767,7 @@ class FlowStateEstimator:
         if not self.keep_history:
             raise AerostateError('smoother: the estimator was made without keep_history=True')
         history = self._filter.rerun(self.settings.smoother_process_noise_scale,
-                                     restart=self._restart_state)
+                                     restart=self._restart_state, freeze_corrections=True)
         xs, Ps = rts_smooth(history, self.model)
         n = self.model.n_states
         std = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2), 0.0))

@@ -40,9 +40,10 @@ import math
 from operator import mul
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.corrections import FrozenCorrections
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import block_diag, lapack
 
 
 class _ModelEKF(ExtendedKalmanFilter):
@@ -80,8 +81,8 @@ class _TimeConstantEKF(_ModelEKF):
     relative.
     """
 
-    def __init__(self, model, n_biases: int):
-        super().__init__(model, n_biases, n_extra=2)
+    def __init__(self, model, n_biases: int, n_corrections: int = 0):
+        super().__init__(model, n_biases, n_extra=n_corrections + 2)
 
     def predict_x(self, u=0):
         u0, u1, dt = u
@@ -163,7 +164,8 @@ class FlowStateFilter:
     """
 
     def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise, gate: float,
-                 keep_history: bool = False, time_constants=None, record_inputs: bool = False):
+                 keep_history: bool = False, time_constants=None, record_inputs: bool = False,
+                 corrections=None, frozen_corrections=None):
         self.model = model
         self._time_constants = time_constants
         self.outputs = tuple(outputs)
@@ -171,18 +173,22 @@ class FlowStateFilter:
         self.gate = gate
         self.n = n = model.n_states
         m = len(self.outputs)
-        self.dim = n + m
+        self.corrections = corrections
+        self.frozen_corrections = frozen_corrections
+        c = 0 if corrections is None else corrections.size
+        self._corrections_at = n + m           # first correction state
+        self.dim = n + m + c
         self.bias_noise = bias_noise
         self._tau_start = None
         self._tau_variance = None
         if time_constants is None:
-            self._kf = _ModelEKF(model, m)
+            self._kf = _ModelEKF(model, m, n_extra=c)
         else:
             tau1, tau2, relative_std, random_walk = time_constants
             self.dim += 2
             self._tau_start = ([math.log(tau1), math.log(tau2)], relative_std ** 2)
             self.time_constant_noise = random_walk
-            self._kf = _TimeConstantEKF(model, m)
+            self._kf = _TimeConstantEKF(model, m, c)
         self._Q = np.zeros((self.dim, self.dim))
         self._Q_diagonal = self._Q.reshape(-1)[::self.dim + 1]
         self._R = np.zeros((m, m))
@@ -193,9 +199,12 @@ class FlowStateFilter:
         self._bounds = [(i, low, high) for i, low, high in zip(range(n), lower.tolist(),
                                                                upper.tolist())
                         if math.isfinite(low) or math.isfinite(high)]
+        self._correction_variance = (
+            [] if corrections is None else list(corrections.process_variance))
         self.keep_history = keep_history
         self.history = FilterHistory(self.dim) if keep_history else None
         self.inputs = [] if record_inputs else None
+        self.innovation_variances = [math.nan] * m     # S of each output at the last update
 
     @property
     def bias_noise(self) -> np.ndarray:
@@ -205,6 +214,11 @@ class FlowStateFilter:
     @bias_noise.setter
     def bias_noise(self, density) -> None:
         self._bias_variance = [float(d) ** 2 for d in density]
+
+    def refresh_correction_noise(self) -> None:
+        """Take the corrections' process variances again (after their random walk changed)."""
+        if self.corrections is not None:
+            self._correction_variance = list(self.corrections.process_variance)
 
     @property
     def time_constant_noise(self) -> float:
@@ -239,21 +253,49 @@ class FlowStateFilter:
         values = np.exp(self._kf.x[i:])
         return values, values * np.sqrt(np.maximum(self._kf.P.diagonal()[i:], 0.0))
 
-    def _start(self, x, std, bias_std, keep_time_constants=False):
+    @property
+    def table_corrections(self):
+        """(values, covariance) of the envelope corrections, or None without them."""
+        if self.corrections is None:
+            return None
+        i, j = self._corrections_at, self._corrections_at + self.corrections.size
+        return self._kf.x[i:j].copy(), self._kf.P[i:j, i:j].copy()
+
+    def correction(self, name: str, x: float, alpha: float) -> float:
+        """The envelope corrections' term ΔC of coefficient ``name`` at (x, α) (0 without)."""
+        if self.frozen_corrections is not None:
+            return self.frozen_corrections.terms(name, x, alpha)[0]
+        if self.corrections is None:
+            return 0.0
+        i = self._corrections_at
+        values = self._kf.x[i:i + self.corrections.size].tolist()
+        return self.corrections.terms(name, x, alpha, values)[0]
+
+    def _start(self, x, std, bias_std, keep_aircraft=False):
+        """Start at (x, std), biases 0 (bias_std); the aircraft's parameters (envelope
+        corrections, ln τ1, ln τ2) at their priors, or with ``keep_aircraft`` at their
+        current estimate when it is finite."""
         kf = self._kf
-        if self._tau_start is None:
-            kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n)))
-            kf.P = np.diag(np.concatenate((std, bias_std)) ** 2)
-            return
-        i = self.dim - 2
-        if keep_time_constants and math.isfinite(kf.x[i:].sum() + kf.P[i:, i:].sum()):
-            tau, tau_P = kf.x[i:].copy(), kf.P[i:, i:].copy()
-        else:
-            tau, tau_P = self._tau_start[0], np.eye(2) * self._tau_start[1]
-        kf.x = np.concatenate((np.asarray(x, dtype=float), np.zeros(self.dim - self.n - 2), tau))
-        kf.P = np.zeros((self.dim, self.dim))
-        kf.P[:i, :i] = np.diag(np.concatenate((std, bias_std)) ** 2)
-        kf.P[i:, i:] = tau_P
+        i = self._corrections_at
+        prior = []
+        if self.corrections is not None:
+            prior.append((np.zeros(self.corrections.size),
+                          np.diag(self.corrections.prior_std ** 2)))
+        if self._tau_start is not None:
+            prior.append((np.array(self._tau_start[0]), np.eye(2) * self._tau_start[1]))
+        kept = None
+        if prior:
+            kept = (np.concatenate([p[0] for p in prior]),
+                    block_diag(*[p[1] for p in prior]))
+            if keep_aircraft and math.isfinite(kf.x[i:].sum() + kf.P[i:, i:].sum()):
+                kept = (kf.x[i:].copy(), kf.P[i:, i:].copy())
+        start = np.concatenate((np.asarray(x, dtype=float), np.zeros(i - self.n)))
+        P = np.zeros((self.dim, self.dim))
+        P[:i, :i] = np.diag(np.concatenate((std, bias_std)) ** 2)
+        if kept is not None:
+            start = np.concatenate((start, kept[0]))
+            P[i:, i:] = kept[1]
+        kf.x, kf.P = start, P
 
     def initialize(self, x, std, bias_std) -> None:
         """Start at flow state x (1σ ``std``), biases 0 (1σ ``bias_std``); ln τ1, ln τ2 (when
@@ -266,10 +308,11 @@ class FlowStateFilter:
 
     def reinitialize(self, x, std, bias_std) -> None:
         """Start again at this step (after a numerical failure), unrelated to the past. The
-        time constants, a property of the aircraft, keep their estimate (when finite)."""
+        envelope corrections and time constants, properties of the aircraft, keep their
+        estimate (when finite)."""
         if self.inputs is not None:
             self.inputs.append((_RESTART, (x, std, bias_std)))
-        self._start(x, std, bias_std, keep_time_constants=True)
+        self._start(x, std, bias_std, keep_aircraft=True)
         if self.keep_history:
             self.history.restart(self._kf.x, self._kf.P)
 
@@ -295,8 +338,10 @@ class FlowStateFilter:
         kf = self._kf
         if self.inputs is not None:
             self.inputs.append((_PREDICT, (u0, u1, dt, self.process_noise, self._bias_variance,
-                                           self._tau_variance)))
+                                           self._tau_variance, self._correction_variance)))
         q = self.process_noise.intensities(kf.x, u1) + self._bias_variance
+        if self.corrections is not None:
+            q += self._correction_variance
         if self._tau_start is not None:
             q += self._tau_variance
         q = [qi * dt for qi in q]
@@ -337,11 +382,14 @@ class FlowStateFilter:
         jacobian = self.model.output_jacobian(states, u, self.outputs)
         H = self._H
         H[:, :n] = jacobian
+        if self.corrections is not None or self.frozen_corrections is not None:
+            variances = self._add_corrections(states, u, out, H, mean, variances)
         # S_i = H_i·P·H_iᵀ in floats over the nonzero entries of H's row (a 4x4 P: numpy's
         # per-call cost would exceed the arithmetic).
         prior = kf.P.tolist()
         gate2 = self.gate * self.gate
         predicted, innovations, ratios, fused = [], [], [], []
+        self.innovation_variances = spread = []
         for name, row, zi, ri, bi in zip(self.outputs, H.tolist(), z, variances, mean[n:]):
             si = 0.0
             for hj, covariance_row in zip(row, prior):
@@ -351,6 +399,7 @@ class FlowStateFilter:
             y = zi - hi
             ratio = y * y / (gate2 * (si + ri))
             predicted.append(hi)
+            spread.append(si + ri)
             innovations.append(y)
             ratios.append(ratio)
             fused.append(ratio <= 1.0)            # False for NaN (not measured)
@@ -376,8 +425,35 @@ class FlowStateFilter:
             self.history.updated(kf.x, kf.P)
         return innovations, ratios, fused
 
+    def _add_corrections(self, states, u, out, H, mean, variances) -> list:
+        """Add the envelope corrections' terms to the predicted outputs ``out`` and to H
+        (learned: their columns; frozen: their variance to the returned ``variances``)."""
+        x = float(states[0])
+        alpha = u.alpha
+        frozen = self.frozen_corrections
+        if frozen is not None:
+            variances = list(variances)
+            for r, name in enumerate(self.outputs):
+                delta, slope, variance = frozen.terms(name, x, alpha)
+                out[name] += delta
+                H[r, 0] += slope
+                variances[r] += variance
+            return variances
+        corrections = self.corrections
+        first = self._corrections_at
+        H[:, first:first + corrections.size] = 0.0
+        values = mean[first:first + corrections.size]
+        for r, name in enumerate(self.outputs):
+            delta, slope, columns = corrections.terms(name, x, alpha, values)
+            out[name] += delta
+            H[r, 0] += slope
+            for j, weight in columns:
+                H[r, first + j] = weight
+        return variances
+
     # -- the smoother's pass ---------------------------------------------------------------
-    def rerun(self, process_noise_scale: float, restart=None) -> 'FilterHistory':
+    def rerun(self, process_noise_scale: float, restart=None,
+              freeze_corrections: bool = False) -> 'FilterHistory':
         """The history of a filter like this one run again over :attr:`inputs` (the same
         starts, restarts, predictions and measurements, each with the settings it had), with
         q_x multiplied by ``process_noise_scale`` (:meth:`ProcessNoise.scaled`); 1 repeats
@@ -390,16 +466,23 @@ class FlowStateFilter:
         """
         if self.inputs is None:
             raise AerostateError('smoother: the filter was made without record_inputs=True')
+        corrections, frozen = self.corrections, None
+        if freeze_corrections and corrections is not None:
+            frozen = FrozenCorrections(corrections, *self.table_corrections)
+            corrections = None
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
-                               self.gate, keep_history=True, time_constants=self._time_constants)
+                               self.gate, keep_history=True, time_constants=self._time_constants,
+                               corrections=corrections, frozen_corrections=frozen)
         scaled = {}                 # id -> scaled copy; the inputs keep the originals alive
         for kind, args in self.inputs:
             if kind is _PREDICT:
-                u0, u1, dt, noise, bias_variance, tau_variance = args
+                u0, u1, dt, noise, bias_variance, tau_variance, correction_variance = args
                 if id(noise) not in scaled:
                     scaled[id(noise)] = noise.scaled(process_noise_scale)
                 twin.process_noise = scaled[id(noise)]
                 twin._bias_variance, twin._tau_variance = bias_variance, tau_variance
+                if twin.corrections is not None:
+                    twin._correction_variance = correction_variance
                 twin.predict(u0, u1, dt)
             elif kind is _UPDATE:
                 u, z, variances, twin.gate = args

@@ -194,6 +194,8 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
         damage=reader.damage)
     if smooth and len(estimates) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
+    if estimator.table_corrections is not None:
+        result.extra['table_corrections'] = estimator.table_corrections
     return result
 
 

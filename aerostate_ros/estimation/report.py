@@ -70,6 +70,11 @@ def columns(result) -> dict:
     for name in est[0].time_constants:            # tau_online_std > 0
         out[name] = np.array([e.time_constants[name] for e in est])
         out[f'{name}_std'] = np.array([e.time_constant_std[name] for e in est])
+    for name in est[0].table_corrections:         # table_corrections: learn
+        out[name] = np.array([e.table_corrections[name] for e in est])
+        out[f'{name}_std'] = np.array([e.table_correction_std[name] for e in est])
+    for name in est[0].buffet_std:
+        out[f'{name}_buffet_std'] = np.array([e.buffet_std.get(name, math.nan) for e in est])
     for suffix, values in (('', coeff), ('_meas', measured), ('_qs', quasi)):
         for name in REPORTED_COEFFICIENTS:
             out[f'{name}{suffix}'] = values[:, COEFFICIENTS.index(name)]

@@ -27,6 +27,8 @@ NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
 # filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
 FILTER_KINDS = ('ekf',)
+# How the estimator treats the static envelope tables (EstimatorSettings.table_corrections).
+TABLE_CORRECTION_MODES = ('learn', 'consider', 'exact')
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 
@@ -96,6 +98,33 @@ class EstimatorSettings:
     C_l_bias_random_walk: float = _setting(
         'C_l measurement bias: random-walk density', '1/sqrt(s)', 0.0, 1.0, runtime=True)
 
+    table_corrections: str = _setting(
+        'static envelopes C_Z1, C_Z2 (and C_m1, C_m2 when C_m is fused): learn, corrections '
+        'estimated in flight on an alpha grid (states of the filter, starting at 0 with the '
+        "tables' uncertainty); consider, the tables' uncertainty only, in the measurement "
+        'noise; exact, the tables taken as exact', choices=TABLE_CORRECTION_MODES)
+    table_correction_spacing_deg: float = _setting(
+        'alpha spacing of the envelope corrections (hat functions between nodes)', 'deg',
+        1.0, 90.0)
+    C_Z1_table_std: float = _setting(
+        'relative 1-sigma of the C_Z1 envelope table (x = 1) the model configuration gives',
+        '', 0.0, 1.0)
+    C_Z2_table_std: float = _setting(
+        'relative 1-sigma of the C_Z2 envelope table (x = 0)', '', 0.0, 1.0)
+    C_m1_table_std: float = _setting(
+        'relative 1-sigma of the C_m1 envelope table (x = 1)', '', 0.0, 1.0)
+    C_m2_table_std: float = _setting(
+        'relative 1-sigma of the C_m2 envelope table (x = 0)', '', 0.0, 1.0)
+    table_correction_random_walk: float = _setting(
+        'envelope corrections: random-walk density as a fraction of their prior 1-sigma',
+        '1/sqrt(s)', 0.0, 10.0, runtime=True)
+    buffet_time_constant_s: float = _setting(
+        'buffet: time constant of the buffet variance of each fused coefficient, estimated '
+        'from the excess of its squared innovations over their predicted variance and added '
+        'to its measurement noise; 0 turns it off', 's', 0.0, 100.0, runtime=True)
+    buffet_correlation_s: float = _setting(
+        'buffet: correlation time of the buffet loads (band-limited); their variance is '
+        'fused as that of max(1, 2*this/dt) white samples', 's', 0.0, 10.0, runtime=True)
     tau_online_std: float = _setting(
         'online identification of the flow-state time constants: tau1 and tau2 are added to '
         "the filter's state (as ln tau) and start at the model configuration's values with "
@@ -407,4 +436,5 @@ def _packaged_default() -> EstimatorSettings:
 
 
 __all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
+           'TABLE_CORRECTION_MODES',
            'config_directories', 'resolve_config']

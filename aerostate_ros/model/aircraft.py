@@ -103,6 +103,8 @@ class Aircraft(RelaxationModel):
         self.K_beta = float(K_beta)
         self.tau3 = float(tau3)
         self.tables = tables
+        # Optional 1σ of envelope tables (name -> Table1D), from the configuration.
+        self.table_std = {}
         self.d = derivatives
         (self._Z1, self._Z2, self._m1, self._m2, self._X0,
          self._lbeta, self._nbeta, self._Dvor) = (

@@ -27,6 +27,8 @@ import yaml
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
 
 AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
+# The static envelopes of Eq. 14 (x = 1 and x = 0), whose 1-sigma a configuration may give.
+ENVELOPE_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
 AIRCRAFT_DERIVATIVES = (
     'C_Xq', 'C_Xde',
     'C_Ybeta', 'C_Yp', 'C_Yr', 'C_Yda', 'C_Ydr',
@@ -252,6 +254,13 @@ def _aircraft(r: _Reader, flow, chord):
     tables = {name: _table(r, f'tables.{name}', 'tables.alpha_deg', alpha)
               for name in AIRCRAFT_TABLES}
     derivatives = {name: r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
+    # Optional 1-sigma of envelope tables (absolute, on the tables' grid), e.g. written by
+    # `aerostate replay --write-config` for the estimator's prior on its table corrections.
+    table_std = {name: _table(r, f'table_std.{name}', 'tables.alpha_deg', alpha)
+                 for name in ENVELOPE_TABLES if name in (r.data.get('table_std') or {})}
+    for name, table in table_std.items():
+        if table is not None and np.any(table.values < 0.0):
+            r.problem(f'table_std.{name}: must not be negative')
     blend_a = r.get('blend_a', check=SYMMETRIC_UNIT_INTERVAL)
     K_beta = r.get('roll_vortex.K_beta')
     tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE)
@@ -261,5 +270,8 @@ def _aircraft(r: _Reader, flow, chord):
     mass = r.guard('mass', lambda: MassProperties(**mass_values))
     if geometry is None or mass is None:
         return None
-    return r.guard('aircraft', lambda: Aircraft(flow, geometry, mass, tables, derivatives,
-                                                blend_a, K_beta, tau3))
+    aircraft = r.guard('aircraft', lambda: Aircraft(flow, geometry, mass, tables, derivatives,
+                                                    blend_a, K_beta, tau3))
+    if aircraft is not None:
+        aircraft.table_std = table_std
+    return aircraft
