@@ -31,13 +31,13 @@ import time
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagWriter
-from aerostate_ros.estimation import report
 from aerostate_ros.estimation.estimator import FlowStateEstimator
-from aerostate_ros.estimation.replay import load_settings, read_bag, ReplayResult
 from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.model.config import build_model, read_yaml
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, read_bag, ReplayResult
 from aerostate_ros.sim.presets import synthesize
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
@@ -46,8 +46,8 @@ import yaml
 ENVELOPES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
 BUFFET_C_Z_STD = 0.05
 CASES = ('exact', 'env10', 'env20', 'tau', 'buffet')
-TARGETS = {'exact': {}, 'env10': {'x_rmse': 0.05, 'coverage': 0.9, 'nees': (0.3, 3.0),
-                                   'ratio': 3.0},
+TARGETS = {'exact': {},
+           'env10': {'x_rmse': 0.05, 'coverage': 0.9, 'nees': (0.3, 3.0), 'ratio': 3.0},
            'env20': {'x_rmse': 0.08, 'coverage': 0.85}, 'tau': {'x_rmse': 0.03},
            'buffet': {'x_rmse': 0.05, 'coverage': 0.9}}
 CACHE = Path(os.environ.get('AEROSTATE_BENCH_CACHE', Path(tempfile.gettempdir())

@@ -13,17 +13,18 @@ import dataclasses
 import math
 
 from aerostate_ros import records
-from aerostate_ros.estimation import FlowStateEstimator, report
+from aerostate_ros.estimation import FlowStateEstimator
 from aerostate_ros.estimation.buffet import BuffetNoise
 from aerostate_ros.estimation.corrections import (
     corrected_configuration,
     correction_nodes,
     EnvelopeCorrections,
 )
-from aerostate_ros.estimation.replay import load_settings, read_bag, ReplayResult
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.model.config import build_model, read_yaml
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, read_bag, ReplayResult
 import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt
@@ -44,8 +45,9 @@ def perturbed(nominal, amplitude=0.1, seed=5):
     alpha = np.asarray(data['tables']['alpha_deg'], dtype=float)
     rng = np.random.default_rng(seed)
     for name in ENVELOPES:
-        s = sum(rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * alpha / rng.uniform(40, 160)
-                                                + rng.uniform(0, 6.3)) for _ in range(3))
+        s = sum(rng.uniform(0.3, 1.0)
+                * np.sin(2 * np.pi * alpha / rng.uniform(40, 160) + rng.uniform(0, 6.3))
+                for _ in range(3))
         data['tables'][name] = (np.asarray(data['tables'][name])
                                 * (1.0 + amplitude * s / np.abs(s).max())).tolist()
     return data
