@@ -91,7 +91,7 @@ def perturbed_config(case: str, seed: int, directory: Path) -> Path:
             data['tables'][name] = [float(v) for v in np.asarray(data['tables'][name]) * factor]
     elif case == 'tau':
         for key in ('tau1', 'tau2'):
-            data['flow_state'][key] *= 1.0 + 0.3 * rng.choice([-1.0, 1.0])
+            data['flow_state'][key] *= float(1.0 + 0.3 * rng.choice([-1.0, 1.0]))
     path = directory / f'{case}_{seed}.yaml'
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     build_model(read_yaml(path), source=str(path))      # fails here if it is not loadable

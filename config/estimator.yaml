@@ -31,7 +31,7 @@ aerostate_estimator:
     C_Z2_table_std: 0.1
     C_m1_table_std: 0.1
     C_m2_table_std: 0.1
-    table_correction_random_walk: 0.01
+    table_correction_random_walk: 0.05
     # buffet: measurement noise estimated from the innovations (0: off)
     buffet_time_constant_s: 0.5
     buffet_correlation_s: 0.05

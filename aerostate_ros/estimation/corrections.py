@@ -107,6 +107,12 @@ class EnvelopeCorrections:
         i = bisect.bisect_right(nodes, alpha) - 1
         return i, (alpha - nodes[i]) / (nodes[i + 1] - nodes[i])
 
+    def columns(self, alpha: float) -> list:
+        """Indices of the corrections that are nonzero at α (every coefficient's)."""
+        i, _ = self.hats(alpha)
+        k = len(self.nodes)
+        return [j * k + i + d for j in range(len(self.tables)) for d in (0, 1)]
+
     def terms(self, name: str, x: float, alpha: float, values):
         """(ΔC, ∂ΔC/∂x, [(index, ∂ΔC/∂c_index), …]) of coefficient ``name``; ``values`` the
         correction vector (a list)."""
@@ -162,13 +168,15 @@ def corrected_configuration(data: dict, corrections: EnvelopeCorrections, values
 
 
 class FrozenCorrections:
-    """Corrections held at ``values`` with covariance ``covariance``: constants of the
-    measurement model, their uncertainty added to the measurement variance."""
+    """Corrections held at ``values`` with covariance ``covariance`` (an array, or a mapping
+    i → j → value over the ones used): constants of the measurement model, their uncertainty
+    added to the measurement variance."""
 
     def __init__(self, corrections: EnvelopeCorrections, values, covariance):
         self.corrections = corrections
         self.values = [float(v) for v in values]
-        self.covariance = np.asarray(covariance, dtype=float).tolist()
+        self.covariance = (np.asarray(covariance, dtype=float).tolist()
+                           if isinstance(covariance, np.ndarray) else covariance)
 
     def terms(self, name, x, alpha):
         """(ΔC, ∂ΔC/∂x, variance of ΔC) of coefficient ``name``."""

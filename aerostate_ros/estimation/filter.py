@@ -370,7 +370,8 @@ class FlowStateFilter:
         kf = self._kf
         m = len(self.outputs)
         if self.inputs is not None:
-            self.inputs.append((_UPDATE, (u, z, variances, self.gate)))
+            self.inputs.append((_UPDATE, (u, z, variances, self.gate,
+                                          self._corrections_now(u, z))))
         if z is None:
             if self.keep_history:
                 self.history.updated(kf.x, kf.P)
@@ -425,6 +426,19 @@ class FlowStateFilter:
             self.history.updated(kf.x, kf.P)
         return innovations, ratios, fused
 
+    def _corrections_now(self, u, z):
+        """(values, {i: {j: covariance}} over the corrections in use at u.α), what an update
+        with learned corrections used, for a rerun that holds them as they were; else None."""
+        corrections = self.corrections
+        if corrections is None or z is None:
+            return None
+        first = self._corrections_at
+        values = self._kf.x[first:first + corrections.size].tolist()
+        used = corrections.columns(u.alpha)
+        P = self._kf.P
+        covariance = {i: {j: float(P[first + i, first + j]) for j in used} for i in used}
+        return values, covariance
+
     def _add_corrections(self, states, u, out, H, mean, variances) -> list:
         """Add the envelope corrections' terms to the predicted outputs ``out`` and to H
         (learned: their columns; frozen: their variance to the returned ``variances``)."""
@@ -468,7 +482,7 @@ class FlowStateFilter:
             raise AerostateError('smoother: the filter was made without record_inputs=True')
         corrections, frozen = self.corrections, None
         if freeze_corrections and corrections is not None:
-            frozen = FrozenCorrections(corrections, *self.table_corrections)
+            frozen = FrozenCorrections(corrections, *self.table_corrections)   # until the first
             corrections = None
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
                                self.gate, keep_history=True, time_constants=self._time_constants,
@@ -485,7 +499,10 @@ class FlowStateFilter:
                     twin._correction_variance = correction_variance
                 twin.predict(u0, u1, dt)
             elif kind is _UPDATE:
-                u, z, variances, twin.gate = args
+                u, z, variances, twin.gate, corrections_now = args
+                if frozen is not None and corrections_now is not None:
+                    twin.frozen_corrections = FrozenCorrections(self.corrections,
+                                                                *corrections_now)
                 twin.update(u, z, variances)
                 problem = twin.divergence()
                 if problem is not None:
