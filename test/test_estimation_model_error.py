@@ -1,4 +1,5 @@
-"""The estimator given tables that are wrong: envelope corrections, table uncertainty, buffet.
+"""
+The estimator given tables that are wrong: envelope corrections, table uncertainty, buffet.
 
 The bundled pitch-up bag was synthesized with the packaged configuration;
 here the estimator is given a copy whose static envelopes are off by a
@@ -39,8 +40,11 @@ def nominal(repo_root):
 
 
 def perturbed(nominal, amplitude=0.1, seed=3):
-    """The configuration with each envelope times 1 + A·s(α), s a normalized sum of three
-    seeded sinusoids."""
+    """
+    Return the configuration with each envelope times 1 + A·s(α).
+
+    s is a normalized sum of three seeded sinusoids in α.
+    """
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in nominal.items()}
     alpha = np.asarray(data['tables']['alpha_deg'], dtype=float)
     rng = np.random.default_rng(seed)
@@ -73,8 +77,12 @@ def run(bag, model, settings, transform=None):
 
 @pytest.fixture(scope='module')
 def wrong_tables(repo_root, nominal):
-    """pitch_up_60 with the envelopes ±10 % off: (learned run, run taking the tables as
-    exact, the given model, its configuration)."""
+    """
+    Run pitch_up_60 with the envelopes ±10 % off.
+
+    Returns (learned run, run taking the tables as exact, the given model, its
+    configuration).
+    """
     data = perturbed(nominal)
     model = build_model(data, source='perturbed')
     bag = repo_root / 'bags' / 'pitch_up_60.mcap'
@@ -190,8 +198,12 @@ def test_buffet_variance_from_the_innovations():
 
 
 def buffet(seed=11, std=0.05):
-    """A transform adding band-limited (2-12 Hz) C_Z loads of 1σ std·(1 − x_true) to the
-    accelerometer, through q̄S/m."""
+    """
+    Return a transform adding buffet to the inputs.
+
+    Band-limited (2-12 Hz) C_Z loads of 1σ std·(1 − x_true) enter the
+    accelerometer through q̄S/m.
+    """
     def transform(inputs, truth):
         model_scale = 27.87 / 9298.6           # S/m of the packaged configuration
         imu = [i for i, r in enumerate(inputs) if isinstance(r, records.ImuSample)]

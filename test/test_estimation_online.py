@@ -1,14 +1,18 @@
-"""Online identification of τ1 and τ2 (``tau_online_std`` > 0): the augmented step's
-sensitivities against finite differences, and convergence on the pitch-up bags (issue 6)."""
+"""
+Online identification of τ1 and τ2 (``tau_online_std`` > 0).
+
+The augmented step's sensitivities against finite differences, and convergence on the pitch-up
+bags.
+"""
 
 import math
 
 from aerostate_ros.estimation import FlowStateEstimator
-from aerostate_ros.replay import report
-from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.model import Inputs, load_model
 from aerostate_ros.model.config import build_model, read_yaml
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, run_direct
 import numpy as np
 import pytest
 

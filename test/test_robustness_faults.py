@@ -1,4 +1,5 @@
-"""Faults: an input topic stops and comes back; the node is reset mid-manoeuvre.
+"""
+Faults: an input topic stops and comes back; the node is reset mid-manoeuvre.
 
 The bags are derived from the bundled pitch-up (``pitch_up_60``: α from 8°
 to 63° and back between 1.5 and 3.5 s, x from 1 down to 0.07 and up again) by
@@ -12,8 +13,8 @@ import math
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.replay.direct import load_settings, run_direct
-from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 from aerostate_ros.replay.through_node import replay_through_node
+from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
@@ -22,13 +23,15 @@ from rclpy.serialization import serialize_message
 from robustness_helpers import bag_messages, BAGS, truth, X_TARGET
 from std_srvs.srv import Trigger
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 BAG = 'pitch_up_60'
 GAP = (2.0, 5.0)                    # 3 s, over the manoeuvre
 NAME = 'aerostate_estimator'
 
 
 def derived_bag(path, drop) -> None:
-    """The bundled bag without the messages ``drop(topic, t_s)`` selects."""
+    """Write the bundled bag without the messages ``drop(topic, t_s)`` selects."""
     reader = BagReader(BAGS / f'{BAG}.mcap')
     with BagWriter(path, reader.metadata()) as writer:
         for topic, time_ns, msg in reader.messages():

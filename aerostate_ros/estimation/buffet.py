@@ -1,4 +1,5 @@
-"""Buffet intensity from the innovations: measurement noise that grows with unsteady loads.
+"""
+Buffet intensity from the innovations: measurement noise that grows with unsteady loads.
 
 In separated flow the coefficients carry broadband fluctuations (buffet)
 that are not a change of the flow state: Eq. 3 describes the mean flow,
@@ -39,15 +40,19 @@ class BuffetNoise:
         self.variance = [0.0] * len(self.variance)
 
     def added_variance(self, dt: float) -> list:
-        """What to add to each coefficient's measurement variance this step (interval dt)."""
+        """Return what to add to each coefficient's measurement variance (step interval dt)."""
         if self.time_constant_s <= 0.0:
             return [0.0] * len(self.variance)
         factor = max(1.0, 2.0 * self.correlation_s / dt) if dt > 0.0 else 1.0
         return [b * factor for b in self.variance]
 
     def observe(self, dt: float, innovations, innovation_variances, added) -> None:
-        """Update b from one step's innovations y (NaN: not measured), their variances S as
-        gated and the buffet variance ``added`` to them (:meth:`added_variance`)."""
+        """
+        Update b from one step's innovations.
+
+        ``innovations``: y (NaN: not measured), ``innovation_variances`` their variances S
+        as gated, ``added`` the buffet variance in them (:meth:`added_variance`).
+        """
         if self.time_constant_s <= 0.0 or dt <= 0.0:
             return
         weight = -math.expm1(-dt / self.time_constant_s)

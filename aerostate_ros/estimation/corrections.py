@@ -1,4 +1,5 @@
-"""Corrections of the static envelopes C_1(α), C_2(α) learned in flight, and their prior.
+"""
+Corrections of the static envelopes C_1(α), C_2(α) learned in flight, and their prior.
 
 The aircraft model's x-dependent coefficients (C_Z, C_m) blend two static
 envelopes by the flow state (Goman & Khrabrov 1994, Eq. 14):
@@ -58,7 +59,8 @@ def correction_nodes(alpha_range, spacing: float) -> list:
 
 
 class EnvelopeCorrections:
-    """Hat-function corrections of the envelopes of ``coefficients`` (``C_Z``, ``C_m``).
+    """
+    Hat-function corrections of the envelopes of ``coefficients`` (``C_Z``, ``C_m``).
 
     ``relative_std`` maps each envelope table name (``C_Z1`` …) to its
     relative 1σ; ``random_walk`` is the density (1/√s) of each correction
@@ -108,14 +110,18 @@ class EnvelopeCorrections:
         return i, (alpha - nodes[i]) / (nodes[i + 1] - nodes[i])
 
     def columns(self, alpha: float) -> list:
-        """Indices of the corrections that are nonzero at α (every coefficient's)."""
+        """Return the indices of the corrections that are nonzero at α (every table's)."""
         i, _ = self.hats(alpha)
         k = len(self.nodes)
         return [j * k + i + d for j in range(len(self.tables)) for d in (0, 1)]
 
     def terms(self, name: str, x: float, alpha: float, values):
-        """(ΔC, ∂ΔC/∂x, [(index, ∂ΔC/∂c_index), …]) of coefficient ``name``; ``values`` the
-        correction vector (a list)."""
+        """
+        Return (ΔC, ∂ΔC/∂x, [(index, ∂ΔC/∂c_index), …]) of coefficient ``name``.
+
+        ``values`` is the correction vector (a list); a coefficient without envelopes has
+        (0, 0, ()).
+        """
         offset = self._offset.get(name)
         if offset is None:
             return 0.0, 0.0, ()
@@ -144,10 +150,14 @@ class EnvelopeCorrections:
 
 def corrected_configuration(data: dict, corrections: EnvelopeCorrections, values,
                             covariance) -> dict:
-    """A copy of the aircraft configuration ``data`` with each corrected envelope table
-    replaced by C_i(α_j) + Σ_k h_k(α_j)·c_k on its own α grid, and ``table_std`` (the
-    corrections' posterior 1σ there, √(h·P·hᵀ)) beside it: the next flight's tables and
-    prior. Where the flight did not reach, c stays at 0 with its prior 1σ."""
+    """
+    Return the aircraft configuration ``data`` with its envelope tables corrected.
+
+    Each corrected table becomes C_i(α_j) + Σ_k h_k(α_j)·c_k on its own α
+    grid, with ``table_std`` (the corrections' posterior 1σ there,
+    √(h·P·hᵀ)) beside it: the next flight's tables and prior. Where the
+    flight did not reach, c stays at 0 with its prior 1σ.
+    """
     out = {key: (dict(value) if isinstance(value, dict) else value)
            for key, value in data.items()}
     alpha = np.radians(np.asarray(data['tables']['alpha_deg'], dtype=float))
@@ -168,9 +178,12 @@ def corrected_configuration(data: dict, corrections: EnvelopeCorrections, values
 
 
 class FrozenCorrections:
-    """Corrections held at ``values`` with covariance ``covariance`` (an array, or a mapping
-    i → j → value over the ones used): constants of the measurement model, their uncertainty
-    added to the measurement variance."""
+    """
+    Corrections held at ``values``: constants of the measurement model.
+
+    ``covariance`` (an array, or a mapping i → j → value over the ones
+    used) gives their uncertainty, added to the measurement variance.
+    """
 
     def __init__(self, corrections: EnvelopeCorrections, values, covariance):
         self.corrections = corrections

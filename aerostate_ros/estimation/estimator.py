@@ -1,4 +1,5 @@
-"""The online flow-state estimator: sensor records in, :class:`Estimate` out.
+"""
+The online flow-state estimator: sensor records in, :class:`Estimate` out.
 
 Pipeline, per record, in stamp order (each input is used at its own stamp):
 
@@ -11,10 +12,8 @@ Pipeline, per record, in stamp order (each input is used at its own stamp):
   q̄ = ½ρV̂² then uses the tracker's smooth airspeed V̂. Without this topic
   ρ is ``density_kgpm3``.
 * ``Controls`` (50 Hz): extrapolated linearly from the last two samples (at
-  most one interval ahead). Holding them instead lags the surfaces by half
-  an interval, 10 ms, and with the elevator power of the model
-  (C_mδe = −0.9, C_Zδe = −0.6) that was the largest error of the pitch-ups:
-  x RMSE 0.009 with a hold, 0.003 with the extrapolation (bundled bags).
+  most one interval ahead; a hold would lag the surfaces by half an
+  interval).
 * ``ImuSample`` (200 Hz) drives the output: the tracker predicts to the
   stamp and gives (V, α, β) and, from the kinematic relation, (α̇, β̇); the
   gyro gives (p, q, r) and, through a causal Savitzky–Golay fit, ω̇; the
@@ -26,11 +25,9 @@ Pipeline, per record, in stamp order (each input is used at its own stamp):
   model's exact step from the previous IMU stamp. One :class:`Estimate`
   per IMU sample.
 
-Fused by default: C_Z (it carries x: ∂C_Z/∂x ≈ −1.6 at 40°) and C_l (the
-only measurement of C_l^vor). C_m can be fused too (``fused_coefficients``)
-but is not by default: ∂C_m/∂x is ten times smaller and its measurement
-carries the angular-acceleration noise, and on the bundled pitch-up bags
-fusing it made the x RMSE 2.4–6× worse.
+Fused by default: C_Z (it carries x) and C_l (the only measurement of
+C_l^vor); C_m can be fused too (``fused_coefficients``). Why these, and the
+reasons behind the other choices here: ``doc/design.md``.
 
 Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
 with test ratio > 1 is rejected and counted. This holds for the fused
@@ -45,9 +42,8 @@ restarts with the bias's 1σ widened to the shift, for the air data the
 tracker's velocity is reset to the measurement and the flow-state filter
 restarted (its x and biases were estimated with the tracker's wrong α, β,
 V), for the density it is set to the sample. No coefficient shift is
-taken while the air data are being rejected: the coefficient innovations
-are then those of doubtful α, β, V, and a bias that took them up would
-hold x off for seconds after the air data are right again.
+taken while the air data are being rejected (the coefficient innovations
+are then those of doubtful α, β, V).
 
 Predict only (no coefficient update, counted by reason): stale air data
 (older than ``air_data_timeout_s`` at an IMU stamp), dynamic pressure below
@@ -115,7 +111,8 @@ _SAME_INSTANT_S = 1e-4
 
 @dataclass
 class Estimate:
-    """One filter output, SI units, radians, body FRD.
+    """
+    One filter output, SI units, radians, body FRD.
 
     ``coefficients`` are the model's C_X … C_n (COEFFICIENTS order) at the
     estimated state; ``measured`` those extracted from the sensors (NaN
@@ -175,7 +172,7 @@ class Estimate:
 
 
 def require_aircraft(model) -> None:
-    """The estimator measures coefficients with mass, inertia and reference geometry."""
+    """Check that the model is an aircraft (mass, inertia, reference geometry)."""
     if not all(hasattr(model, a) for a in ('geometry', 'mass', 'output_jacobian')) or tuple(
             model.output_names) != COEFFICIENTS:
         name = getattr(model, 'name', type(model).__name__)
@@ -185,7 +182,8 @@ def require_aircraft(model) -> None:
 
 
 class FlowStateEstimator:
-    """Estimates the Goman–Khrabrov flow states of an aircraft from its sensor records.
+    """
+    Estimates the Goman–Khrabrov flow states of an aircraft from its sensor records.
 
     ``process(record)`` takes one :class:`~aerostate_ros.records.AirData`,
     :class:`~aerostate_ros.records.DynamicPressure`,
@@ -256,16 +254,16 @@ class FlowStateEstimator:
     def _new_health(self) -> dict:
         gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
         return {
-            'records': {name: 0 for name in INPUT_NAMES},
-            'invalid_records': {name: 0 for name in INPUT_NAMES},
+            'records': dict.fromkeys(INPUT_NAMES, 0),
+            'invalid_records': dict.fromkeys(INPUT_NAMES, 0),
             'dropped_out_of_order': 0,
             'estimates': 0,
-            'fused': {name: 0 for name in gated},
-            'rejected': {name: 0 for name in gated},
-            'shifts_accepted': {name: 0 for name in gated},
-            'stale': {name: 0 for name in INPUT_NAMES},
+            'fused': dict.fromkeys(gated, 0),
+            'rejected': dict.fromkeys(gated, 0),
+            'shifts_accepted': dict.fromkeys(gated, 0),
+            'stale': dict.fromkeys(INPUT_NAMES, 0),
             'predict_only': 0,
-            'predict_only_reasons': {name: 0 for name in PREDICT_ONLY_REASONS},
+            'predict_only_reasons': dict.fromkeys(PREDICT_ONLY_REASONS, 0),
             'low_dynamic_pressure': 0,
             'clamped': {'alpha': 0, 'beta': 0},
             'divergences': 0,
@@ -314,8 +312,12 @@ class FlowStateEstimator:
         self._times = []
 
     def reset(self) -> None:
-        """Forget everything; re-initialise from the next valid data. With ``keep_history``
-        the run recorded so far is kept: the smoother covers it all, not across the reset."""
+        """
+        Forget everything; re-initialise from the next valid data.
+
+        With ``keep_history``
+        the run recorded so far is kept: the smoother covers it all, not across the reset.
+        """
         inputs, times = self._filter.inputs, self._times
         self._start()
         if self.keep_history:
@@ -324,17 +326,24 @@ class FlowStateEstimator:
 
     @property
     def flow_filter(self):
-        """The :class:`~aerostate_ros.estimation.filter.FlowStateFilter` (benchmarks, analysis)."""
+        """
+        Return the :class:`~aerostate_ros.estimation.filter.FlowStateFilter`.
+
+        For benchmarks and analysis.
+        """
         return self._filter
 
     @property
     def health(self) -> dict:
-        """Counters: records per input, invalid and out-of-order ones dropped, fusions,
-        rejections and accepted sustained shifts per gated measurement, IMU steps with a stale
-        input, predict-only steps (and per reason), air-data samples below
-        ``min_dynamic_pressure_pa``, steps with α or β clamped, divergences (and the last
-        one's reason), resets, re-initialisations of the filter (divergence or a coefficient's
-        sustained shift); and ``initialized``."""
+        """
+        Return the counters of the run and ``initialized``.
+
+        Counters: records per input, invalid and out-of-order ones dropped, fusions, rejections and
+        accepted sustained shifts per gated measurement, IMU steps with a stale input, predict-only
+        steps (and per reason), air-data samples below ``min_dynamic_pressure_pa``, steps with α or
+        β clamped, divergences (and the last one's reason), resets, re-initialisations of the
+        filter (divergence or a coefficient's sustained shift).
+        """
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
         out['initialized'] = self._filter_ready
         return out
@@ -422,7 +431,8 @@ class FlowStateEstimator:
             self._pressure_pending = record
 
     def _update_density(self, pressure, air) -> None:
-        """ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
+        """
+        ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
 
         Gate: the sample's relative 1σ is taken as 2σ_V/V (q̄ and V from one
         pitot, ``airspeed_noise_mps``): test ratio (ρ_s − ρ̂)²/(gate²·(2σ_V/V·ρ̂)²).
@@ -506,6 +516,11 @@ class FlowStateEstimator:
         if not self._filter_ready:
             filt.initialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
             self._filter_ready = True
+        elif t - self._t_filter > s.max_stamp_jump_s:
+            # a jump of the time line (or an IMU outage as long): nothing to predict across
+            # with; the filter starts over, online tau1 and tau2 from the configuration too
+            self._health['reinitialisations'] += 1
+            filt.initialize(*self._restart_state(u))
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
 
@@ -596,7 +611,7 @@ class FlowStateEstimator:
                 self._shift_accepted = True
 
     def _controls(self, record):
-        """The record with its spiked surfaces held at their last accepted positions."""
+        """Return the record with its spiked surfaces held at their last accepted positions."""
         last = self._last.get('controls')
         if last is not None and record.t - last.t > self._timeouts['controls']:
             self._controls_gate.reset()        # after a gap: no reference to hold to
@@ -606,7 +621,7 @@ class FlowStateEstimator:
         return records.Controls(record.t, *used) if events else record
 
     def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
-        """The model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
+        """Return the model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
         low, high = self._alpha_range
         clamped = self._health['clamped']
         if not low <= alpha <= high:
@@ -626,8 +641,11 @@ class FlowStateEstimator:
         self._health['last_divergence'] = f'at {t:.3f} s: {problem}'
 
     def _restart_state(self, u):
-        """(x, 1σ, bias 1σ) the flow-state filter starts again from: the steady state of
-        ``u``."""
+        """
+        Return the (x, 1σ, bias 1σ) the flow-state filter starts again from at ``u``.
+
+        x is the steady state of ``u``.
+        """
         return self.model.steady_state(u), self._start_std(u), self._bias_std
 
     def _restart_filter(self, u) -> None:
@@ -637,9 +655,12 @@ class FlowStateEstimator:
         self._rejected_since = [math.inf] * len(self._fused)
 
     def _accept_shift(self, u, z, shifted) -> None:
-        """A fused coefficient rejected for ``rejection_timeout_s``: restart at the steady
-        state with the 1σ of its bias widened to the residual there, so that the next update
-        fuses it (instead of locking it out) and splits it between x and the bias."""
+        """
+        Restart at the steady state after a coefficient's rejection for ``rejection_timeout_s``.
+
+        The 1σ of its bias is widened to the residual there, so that the next update fuses it
+        (instead of locking it out) and splits it between x and the bias.
+        """
         self._health['reinitialisations'] += 1
         start = self.model.steady_state(u)
         outputs = self.model.outputs(start, u)
@@ -653,8 +674,12 @@ class FlowStateEstimator:
         self._shift_accepted = True
 
     def _controls_at(self, t: float):
-        """Control positions at ``t``: the line through the last two samples, extrapolated at
-        most one sample interval; held when stale; zero before any sample."""
+        """
+        Return the control positions at ``t``.
+
+        They follow the line through the last two samples, extrapolated at most one sample
+        interval; held when stale; zero before any sample.
+        """
         latest = self._last.get('controls')
         if latest is None:
             return 0.0, 0.0, 0.0
@@ -668,7 +693,8 @@ class FlowStateEstimator:
             now, (before.elevator, before.aileron, before.rudder)))
 
     def _start_std(self, u) -> np.ndarray:
-        """1σ of the flow states when the filter starts at the steady state of ``u``.
+        """
+        1σ of the flow states when the filter starts at the steady state of ``u``.
 
         x lies between its static value now and the one a relaxation time
         ago (Eq. 3), so its 1σ is ``x_initial_std`` plus
@@ -732,8 +758,11 @@ class FlowStateEstimator:
                 'table_correction_std': dict(zip(names, std.tolist()))}
 
     def _envelope_corrections(self, settings):
-        """The :class:`EnvelopeCorrections` of the fused x-dependent coefficients (None with
-        ``table_corrections: exact`` or none fused)."""
+        """
+        Return the :class:`EnvelopeCorrections` of the fused x-dependent coefficients.
+
+        None with ``table_corrections: exact`` or none of them fused.
+        """
         coefficients = [c for c in self._fused if c in ('C_Z', 'C_m')]
         if settings.table_corrections == 'exact' or not coefficients:
             return None
@@ -752,7 +781,8 @@ class FlowStateEstimator:
 
     # -- post-flight -----------------------------------------------------------------------
     def smoothed(self):
-        """(times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far.
+        """
+        Return (times (N,), smoothed states (N, n), smoothed 1σ (N, n)) of the run so far.
 
         The flow-state filter runs again over the same steps with its x process
         noise scaled by ``smoother_process_noise_scale``

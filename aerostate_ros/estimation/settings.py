@@ -1,4 +1,5 @@
-"""Estimator settings: one flat record, the node's ROS parameters, one source of truth.
+"""
+Estimator settings: one flat record, the node's ROS parameters, one source of truth.
 
 The values live in ``config/estimator.yaml`` (under
 ``aerostate_estimator: ros__parameters:``, so the same file is the node's
@@ -17,15 +18,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 import math
-import os
 from pathlib import Path
 
+from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.config import read_yaml
 
 NODE_NAME = 'aerostate_estimator'
 SETTINGS_FILE = 'estimator.yaml'
-# filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
+# The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
 # How the estimator treats the static envelope tables (EstimatorSettings.table_corrections).
 TABLE_CORRECTION_MODES = ('learn', 'consider', 'exact')
@@ -42,7 +42,8 @@ def _setting(description: str, unit: str = '', low=None, high=None, choices=None
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """All estimator parameters (flat names = ROS parameter names).
+    """
+    All estimator parameters (flat names = ROS parameter names).
 
     ``runtime`` settings (noise, gate, thresholds, timeouts) may change while
     the filter runs (:meth:`FlowStateEstimator.update_settings`); the others
@@ -51,8 +52,8 @@ class EstimatorSettings:
 
     model_config: str = _setting(
         "aircraft model configuration: absolute path, or a file name in the package's config/")
-    filter: str = _setting("flow-state filter: filterpy's ExtendedKalmanFilter (ekf)",
-                           choices=FILTER_KINDS)
+    filter: str = _setting(  # noqa: A003 (the ROS parameter name; shadows only in the class body)
+        "flow-state filter: filterpy's ExtendedKalmanFilter (ekf)", choices=FILTER_KINDS)
     fused_coefficients: tuple = _setting(
         'measured coefficients fused by the flow-state filter', choices=FUSIBLE_COEFFICIENTS)
 
@@ -235,12 +236,12 @@ class EstimatorSettings:
 
     @classmethod
     def default(cls) -> 'EstimatorSettings':
-        """The settings of the packaged ``config/estimator.yaml``."""
+        """Return the settings of the packaged ``config/estimator.yaml``."""
         return _packaged_default()
 
     @classmethod
     def from_yaml(cls, path) -> 'EstimatorSettings':
-        """Settings from a ROS parameter file (``<node>: ros__parameters:``) or a flat mapping."""
+        """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
         if NODE_NAME in data:
             data = data[NODE_NAME]
@@ -251,7 +252,10 @@ class EstimatorSettings:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = 'estimator settings', base=...):
-        """Settings from a flat mapping; keys it lacks come from ``base`` (the packaged defaults).
+        """
+        Build settings from a flat mapping; keys it lacks come from ``base``.
+
+        ``base`` is by default the packaged defaults.
 
         Every invalid or unknown key is reported, all at once, in one
         AerostateError.
@@ -285,7 +289,7 @@ class EstimatorSettings:
         return settings
 
     def with_changes(self, **changes) -> 'EstimatorSettings':
-        """A validated copy with ``changes`` (same names and units as the YAML)."""
+        """Return a validated copy with ``changes`` (same names and units as the YAML)."""
         return EstimatorSettings.from_dict(changes, source='settings update', base=self)
 
     def to_dict(self) -> dict:
@@ -324,8 +328,11 @@ class EstimatorSettings:
 
 
 def _cross_problems(values: dict) -> list:
-    """Problems between settings (each key checked alone elsewhere); keys not in ``values``
-    (unreadable ones) are skipped."""
+    """
+    Problems between settings (each key checked alone elsewhere).
+
+    Keys not in ``values`` (unreadable ones) are skipped.
+    """
     problems = []
     error, warn = values.get('margin_error'), values.get('margin_warn')
     if error is not None and warn is not None and error > warn:
@@ -338,7 +345,7 @@ def _cross_problems(values: dict) -> list:
 
 
 def _coerce(f, value):
-    """A YAML/ROS value to the field's type; AerostateError naming the key."""
+    """Return a YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
@@ -365,7 +372,7 @@ def _coerce(f, value):
 
 
 def _check(f, value):
-    """The problem with one value, or None."""
+    """Return the problem with one value, or None."""
     name, meta = f.name, f.metadata
     choices = meta['choices']
     if f.type == 'str':
@@ -386,41 +393,14 @@ def _check(f, value):
         return f'{name}: must be 3 numbers (x, y, z), got {len(numbers)}'
     low, high = meta['range']
     for v in numbers:
-        if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
+        below = low is not None and v < low
+        if not math.isfinite(v) or below or (high is not None and v > high):
             return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
     return None
 
 
 def _unit(meta) -> str:
     return f" {meta['unit']}" if meta['unit'] else ''
-
-
-# -- the package's config directory -------------------------------------------------
-
-def config_directories() -> list:
-    """Where the package's ``config/`` files are: the source tree, then the install share."""
-    package_dir = Path(__file__).resolve().parent.parent
-    candidates = [package_dir.parent / 'config']
-    # colcon/pip install: <prefix>/lib/pythonX.Y/site-packages/aerostate_ros
-    candidates += [prefix / 'share' / 'aerostate_ros' / 'config'
-                   for prefix in package_dir.parents]
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / 'share' / 'aerostate_ros' / 'config')
-    return [c for c in candidates if c.is_dir()]
-
-
-def resolve_config(name) -> Path:
-    """A configuration file: an existing path as given, else a file of the package's config/."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    if not path.is_absolute():
-        for directory in config_directories():
-            if (directory / path).is_file():
-                return directory / path
-    raise AerostateError(f'{name}: configuration file not found (looked in '
-                         f"{', '.join(map(str, config_directories())) or 'no config directory'})")
 
 
 def _is_packaged(path) -> bool:

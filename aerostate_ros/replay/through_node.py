@@ -1,4 +1,5 @@
-"""Replay a bag through the estimator node: player -> node -> recorder, in one process.
+"""
+Replay a bag through the estimator node: player -> node -> recorder, in one process.
 
 :func:`replay_through_node` starts three nodes on a private rclpy
 :class:`~rclpy.context.Context` and one executor:
@@ -23,9 +24,8 @@ output the node has published; only then the next message goes out. The node
 therefore sees the bag's messages in the bag's order, as
 ``aerostate replay --direct`` feeds them to the core, which is what makes
 both paths give the same estimates. (In one process ``publish()`` hands a
-message to the subscriptions before it returns, so sending a window of
-messages before spinning would save no work: measured, the same CPU time
-per message.) A message that does not arrive within
+message to the subscriptions before it returns, so a window of messages in
+flight would save no work.) A message that does not arrive within
 :data:`DELIVERY_TIMEOUT_S` is an error, never a silent drop. ``rate=None``
 runs as fast as this allows; ``rate=R`` also paces the messages at R× the
 bag's time.
@@ -47,7 +47,7 @@ from aerostate_ros import __version__, records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.replay.direct import read_bag, ReplayResult
+from aerostate_ros.replay.direct import NodeTraffic, read_bag, ReplayResult
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     INPUT_TOPICS,
@@ -74,7 +74,8 @@ REQUIRED_TOPICS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 
 
 class BagPlayer(Node):
-    """Publishes recorded input messages and the bag's time on ``/clock``.
+    """
+    Publishes recorded input messages and the bag's time on ``/clock``.
 
     :meth:`publish` takes a message or, as :meth:`BagReader.messages` gives it
     with ``raw=True``, its CDR bytes, which go out as they are (rclpy's
@@ -106,7 +107,8 @@ class BagPlayer(Node):
 
 
 class BagRecorder(Node):
-    """Writes every message of the given topics into a :class:`BagWriter`.
+    """
+    Writes every message of the given topics into a :class:`BagWriter`.
 
     Each topic is in the bag, with the QoS its publisher offers (rclpy's
     default, reliable keep last 10), even if no message comes. The
@@ -139,7 +141,7 @@ class BagRecorder(Node):
 
 
 def private_context() -> Context:
-    """An initialised rclpy Context whose nodes see only each other (discovery off)."""
+    """Return an initialised rclpy Context whose nodes see only each other (discovery off)."""
     context = Context()
     previous = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     # rcl reads the discovery range from the environment when a context is
@@ -183,17 +185,17 @@ def _input_counts(path, topics) -> dict:
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                         rate: float | None = None, smooth: bool = True,
                         progress: bool = True, salvage: bool = False) -> ReplayResult:
-    """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
+    """
+    Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
 
     The node runs with ``settings`` as its parameters. ``rate``: None for as
     fast as the node keeps up, else the speed-up over the bag's time.
     ``smooth`` records the filter's inputs and smooths after the run, as
-    the direct replay does. Returns the :class:`ReplayResult` of the direct replay
-    (``elapsed_s`` is the wall time of the whole replay through ROS), with
-    ``extra``: messages published per input topic (``messages_in``), recorded
-    per output topic (``messages_out``) and dropped by the node
-    (``dropped``), and the CPU time of this process over the same span
-    (``cpu_s``: what the replay costs, whatever else the machine runs).
+    the direct replay does. Returns a :class:`ReplayResult` as the direct
+    replay does (``elapsed_s`` is the wall time of the whole replay through
+    ROS), with ``node`` the :class:`NodeTraffic`: messages published per
+    input topic, recorded per output topic, dropped by the node, and the CPU
+    time of this process over the same span.
     ``salvage`` replays a truncated or corrupt bag up to the damage; the
     result's ``damage`` and a metadata record ``aerostate_salvage`` in the
     output bag say what it was.
@@ -227,15 +229,18 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             for n in nodes:
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
-                        'discovery of the player, node and recorder')
+                       'discovery of the player, node and recorder')
             published, spin_once = node.published, executor.spin_once
 
             def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
-                """Spin until the node has taken the message just sent on ``topic`` and the
-                /clock sent with it, then until the recorder holds every output published
-                so far. (The recorder gets only what the node publishes: as many in total
-                is as many per topic.) Loops of their own rather than spin_until: this
-                runs for every message."""
+                """
+                Spin until the node has taken the message just sent on ``topic``, then the outputs.
+
+                Spin until the node has taken the message and the /clock sent with it, then until
+                the recorder holds every output published so far. (The recorder gets only what the
+                node publishes: as many in total is as many per topic.) Loops of their own rather
+                than spin_until: this runs for every message.
+                """
                 monitor, sent = node.inputs[topic], player.sent[topic]
                 deadline = time.monotonic() + DELIVERY_TIMEOUT_S
                 while monitor.received != sent or (clock_ns is not None
@@ -285,9 +290,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             dropped_by_reorder=node.reorder.dropped,
             rejected=node.pipeline.validator.counts(),
             new_timelines=node.pipeline.validator.new_timelines, damage=reader.damage,
-            extra={'messages_in': dict(player.sent), 'messages_out': dict(recorder.received),
-                   'cpu_s': cpu,
-                   'dropped': node.dropped_counts()},
+            node=NodeTraffic(messages_in=dict(player.sent),
+                             messages_out=dict(recorder.received),
+                             dropped=node.dropped_counts(), cpu_s=cpu),
             metadata=reader.metadata())
         if smooth and len(estimates) >= 2:
             _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
@@ -301,18 +306,21 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
 
 
 def run_command(args, settings: EstimatorSettings) -> ReplayResult:
-    """``aerostate replay BAG --out OUT.mcap ...`` (without --direct): replay, then one line
-    on what went through."""
+    """
+    Run ``aerostate replay BAG --out OUT.mcap ...`` (without --direct).
+
+    Replay, then print one line on what went through.
+    """
     if args.out is None:
         raise AerostateError("--out: required without --direct (the bag of the node's outputs)")
     if not args.out.endswith('.mcap'):
         raise AerostateError(f'--out: must name a .mcap file, got {args.out}')
     result = replay_through_node(args.bag, args.out, settings, rate=args.rate,
                                  salvage=args.salvage)
-    dropped = {f'{topic} {reason}': n for topic, reasons in result.extra['dropped'].items()
+    dropped = {f'{topic} {reason}': n for topic, reasons in result.node.dropped.items()
                for reason, n in reasons.items() if n}
     print(f'through the node: {result.records} messages published and taken, '
-          f"{sum(result.extra['messages_out'].values())} outputs recorded to {args.out}; "
+          f'{sum(result.node.messages_out.values())} outputs recorded to {args.out}; '
           f"dropped: {', '.join(f'{k} {v}' for k, v in dropped.items()) or 'none'}"
           + (f'; salvaged: read up to the damage ({result.damage})' if result.damage else ''))
     return result

@@ -1,4 +1,5 @@
-"""Simulated flight tests: the truth history of a named maneuver.
+"""
+Simulated flight tests: the truth history of a named maneuver.
 
 :func:`simulate_flight` trims the generic fighter (``config/``) in JSBSim,
 lets a preset's pilot fly the maneuver (:data:`FLIGHT_PRESETS`,
@@ -20,6 +21,7 @@ from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import load_model
 from aerostate_ros.sim.flight_jsbsim import FlightSimulation, fly
 from aerostate_ros.sim.flight_maneuvers import FLIGHT_PRESETS, FlightPreset, PilotVariation
+from aerostate_ros.sim.model_error import truth_model
 import numpy as np
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'generic_fighter.yaml'
@@ -27,7 +29,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'generic_fight
 
 @dataclass
 class FlightHistory:
-    """Truth of one simulated flight, sampled at every simulation step.
+    """
+    Truth of one simulated flight, sampled at every simulation step.
 
     Every array has one entry per sample ``t`` = k/``rate_hz`` (s); vectors
     are (N, 3) arrays. ``mass_kg`` and the reference geometry (``area_m2``,
@@ -147,7 +150,7 @@ class FlightHistory:
         return np.column_stack([self.u, self.v, self.w])
 
     def model_inputs(self) -> Inputs:
-        """The aerodynamic model's inputs of every sample, as an Inputs of arrays."""
+        """Return the aerodynamic model's inputs of every sample, as an Inputs of arrays."""
         return Inputs(alpha=self.alpha, airspeed=self.airspeed, alpha_dot=self.alpha_dot,
                       beta=self.beta, beta_dot=self.beta_dot, p=self.p, q=self.q, r=self.r,
                       elevator=self.elevator, aileron=self.aileron, rudder=self.rudder)
@@ -162,8 +165,9 @@ def get_flight_preset(name: str) -> FlightPreset:
 
 def simulate_flight(preset_name: str, duration: float | None = None, seed: int | None = None,
                     config_path=DEFAULT_CONFIG, rate_hz: float = 400.0,
-                    progress=None) -> FlightHistory:
-    """Fly preset ``preset_name`` and return its truth history.
+                    progress=None, model_error=None) -> FlightHistory:
+    """
+    Fly preset ``preset_name`` and return its truth history.
 
     ``duration`` (s) defaults to the preset's; ``seed`` (None or a
     non-negative integer) varies the pilot slightly
@@ -171,7 +175,11 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
     seed giving the same history; ``config_path`` is an aircraft
     configuration with a JSBSim definition in ``aerostate_ros/sim/aircraft``;
     ``rate_hz`` is the simulation and sample rate; ``progress(fraction)`` is
-    called as the flight proceeds.
+    called as the flight proceeds. ``model_error``
+    (:class:`~aerostate_ros.sim.model_error.ModelError`, its seed resolved)
+    makes the truth differ from the configuration: the aircraft flown, its
+    pilot's feedforward and the recorded coefficients are the truth's
+    (:func:`~aerostate_ros.sim.model_error.truth_model`).
     """
     preset = get_flight_preset(preset_name)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -180,7 +188,11 @@ def simulate_flight(preset_name: str, duration: float | None = None, seed: int |
     if not (math.isfinite(duration) and duration > 0.0):
         raise AerostateError(f'duration: must be a positive number of seconds, got {duration!r}')
     model = load_model(config_path)
-    simulation = FlightSimulation(model, rate_hz)
+    loads = None
+    if model_error is not None:
+        truth = truth_model(model, model_error, rate_hz)
+        model, loads = truth.aircraft, truth.buffet
+    simulation = FlightSimulation(model, rate_hz, unsteady_loads=loads)
     trim = simulation.trim(preset.altitude_m, math.radians(preset.trim_alpha_deg))
     pilot = preset.make_pilot(trim, model, PilotVariation(seed))
     n_samples = int(round(duration * simulation.rate_hz)) + 1

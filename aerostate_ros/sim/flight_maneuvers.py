@@ -1,4 +1,5 @@
-"""Flight maneuvers: the pilots that fly them and the named presets.
+"""
+Flight maneuvers: the pilots that fly them and the named presets.
 
 A pilot is a callable ``pilot(state: FlightState) -> ControlCommand`` called
 once per simulation step; the maneuvers are flown, not prescribed: the
@@ -49,7 +50,8 @@ class PilotVariation:
 
 
 class AlphaHold:
-    """α-command law on the elevator (an autopilot, or a pilot holding an α).
+    """
+    α-command law on the elevator (an autopilot, or a pilot holding an α).
 
         δe_cmd = δe_st(α_c) + s·[k_α·(α − α_c) + k_i·∫(α − α_c)dt + k_q·q]
 
@@ -113,7 +115,8 @@ class AltitudeHold:
 
 
 class PitchUpPilot:
-    """Rapid pitch-up and recovery, the Cobra-like maneuver of Fig. 7.
+    """
+    Rapid pitch-up and recovery, the Cobra-like maneuver of Fig. 7.
 
     Trimmed flight until ``pull_s``; then full aft stick with full throttle
     until α reaches ``push_alpha`` (or the pitch rate reverses more than
@@ -159,8 +162,11 @@ class AlphaProgram:
 
 
 class AlphaProgramPilot:
-    """Follows an α program with :class:`AlphaHold`, wings level (:class:`BankHold`),
-    at the trim altitude (:class:`AltitudeHold` on the throttle).
+    """
+    Follow an α program with :class:`AlphaHold`, wings level, at the trim altitude.
+
+    Wings are held level by :class:`BankHold`, the altitude by :class:`AltitudeHold` on the
+    throttle.
 
     ``roll_input(t)`` (rad, optional) adds an aileron command on top of the
     bank hold, e.g. the roll oscillation.
@@ -193,7 +199,8 @@ def doublet(t: float, start: float, half_period: float, amplitude: float) -> flo
 
 
 class DoubletPilot:
-    """Open-loop doublets on one surface about the trim controls (stick-fixed response).
+    """
+    Open-loop doublets on one surface about the trim controls (stick-fixed response).
 
     ``surface`` is ``"elevator"`` or ``"aileron"``; one doublet starts at
     each time in ``starts``.
@@ -219,7 +226,8 @@ class DoubletPilot:
 
 @dataclass(frozen=True)
 class FlightPreset:
-    """A named maneuver: trimmed start (altitude, α) and the pilot that flies it.
+    """
+    A named maneuver: trimmed start (altitude, α) and the pilot that flies it.
 
     ``make_pilot(trim, model, variation)`` returns the pilot callable.
     """
@@ -249,6 +257,18 @@ def _stall_approach(trim, model, variation):
     top = start + (peak - trim.alpha) / rate
     hold = top + variation.scale(4.0, 0.1)
     program = AlphaProgram((start, top, hold, hold + (peak - recovery) / (3.0 * DEG)),
+                           (trim.alpha, peak, peak, recovery))
+    return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program)
+
+
+def _stall_sweep(trim, model, variation):
+    """α from trim to 50 deg at 1.5 deg/s, held 3 s, back to 10 deg at 1.5 deg/s."""
+    start = variation.shift(2.0, 0.3)
+    rate = variation.scale(1.5, 0.1) * DEG
+    peak, recovery = variation.shift(50.0, 1.0) * DEG, 10.0 * DEG
+    top = start + (peak - trim.alpha) / rate
+    hold = top + variation.scale(3.0, 0.1)
+    program = AlphaProgram((start, top, hold, hold + (peak - recovery) / rate),
                            (trim.alpha, peak, peak, recovery))
     return AlphaProgramPilot(trim, AlphaHold(model, REFERENCE_QBAR), program)
 
@@ -314,4 +334,10 @@ FLIGHT_PRESETS = {p.name: p for p in (
         'Aileron doublets +/-5 deg (0.8 s each way) at 2 s and 9 s from level flight at '
         'alpha 5 deg, 3000 m: attached flow, x ~ 1',
         15.0, 3000.0, 5.0, _doublets('aileron', 5.0, 0.8)),
+    FlightPreset(
+        'stall_sweep',
+        'Quasi-steady stall sweep, the static identification maneuver: from level flight at '
+        'alpha 12 deg, 4000 m, throttle holding altitude, alpha-hold ramps alpha to 50 deg '
+        'at 1.5 deg/s, holds 3 s, ramps back to 10 deg at 1.5 deg/s',
+        56.0, 4000.0, 12.0, _stall_sweep),
 )}
