@@ -15,9 +15,18 @@ estimator is given a PERTURBED copy of it, written to a temporary directory:
   force (through q̄S/m) before the estimator sees it;
 * ``exact``: the packaged configuration itself.
 
-Usage: ``python benchmarks/model_error.py [--cases env10,env20] [--seeds 101-110]
-[--presets pitch_up_60,pitch_up_90] [--settings KEY=VALUE ...]``; prints one
-row per (case, preset, seed) and the mean per case against the targets.
+With ``--testbed`` the truth itself flies the model error instead (the
+synthesis presets ``<maneuver>_<case>`` of doc/model-error.md: env10,
+env20, tau_reattach, x0_skew, buffet; ``exact`` the maneuver itself) and the
+estimator is given the packaged configuration.
+
+``python -m benchmarks --long --only model_error_env10_x_rmse`` (``make
+bench`` with ``--long``) runs the ±10 % case as one figure. Usage:
+``python -m benchmarks.model_error [--testbed] [--cases env10,env20]
+[--seeds 101-110] [--presets pitch_up_60,pitch_up_90] [--settings KEY=VALUE ...]``;
+prints one row per (case, preset, seed) and the mean per case against the
+targets. Bags are cached in ``$AEROSTATE_BENCH_CACHE`` (default: a folder
+in the temporary directory).
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.replay import report
 from aerostate_ros.replay.direct import load_settings, read_bag, ReplayResult
 from aerostate_ros.sim.presets import synthesize
+from benchmarks.registry import benchmark
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 import yaml
@@ -50,6 +60,7 @@ CASES = ('exact', 'env10', 'env20', 'tau', 'buffet')
 TARGETS = {'exact': {},
            'env10': {'x_rmse': 0.05, 'coverage': 0.9, 'nees': (0.3, 3.0), 'ratio': 3.0},
            'env20': {'x_rmse': 0.08, 'coverage': 0.85}, 'tau': {'x_rmse': 0.03},
+           'tau_reattach': {'x_rmse': 0.03, 'smoother <= filter': True},
            'buffet': {'x_rmse': 0.05, 'coverage': 0.9}}
 CACHE = Path(os.environ.get('AEROSTATE_BENCH_CACHE', Path(tempfile.gettempdir())
                             / 'aerostate_model_error_bags'))
@@ -122,15 +133,27 @@ def buffeted(inputs, truth, model, seed: int):
     return out
 
 
-def run_case(case, preset, seed, settings, directory):
+def run_case(case, preset, seed, settings, directory, testbed=False):
+    """Return the replay summary of one (case, preset, seed)."""
+    if testbed:        # the truth flies the model error; the estimator has the configuration
+        bag = bag_for(preset if case == 'exact' else f'{preset}_{case}', seed)
+        model = load_model(resolve_config('generic_fighter.yaml'))
+        return _replay(bag, model, settings, None)
     bag = bag_for(preset, seed)
-    config = perturbed_config(case, seed, directory)
-    model = load_model(config)
+    model = load_model(perturbed_config(case, seed, directory))
+    if case != 'buffet':
+        return _replay(bag, model, settings, None)
+    nominal = load_model(resolve_config('generic_fighter.yaml'))
+    return _replay(bag, model, settings,
+                   lambda inputs, truth: buffeted(inputs, truth, nominal, seed))
+
+
+def _replay(bag, model, settings, transform):
     estimator = FlowStateEstimator(model, settings, keep_history=True)
     pipeline = InputPipeline(estimator, settings)
     inputs, truth = read_bag(bag, validator=pipeline.validator)
-    if case == 'buffet':
-        inputs = buffeted(inputs, truth, load_model(resolve_config('generic_fighter.yaml')), seed)
+    if transform is not None:
+        inputs = transform(inputs, truth)
     start = time.perf_counter()
     estimates = []
     for record in inputs:
@@ -142,6 +165,16 @@ def run_case(case, preset, seed, settings, directory):
                           duration_s=inputs[-1].t - inputs[0].t, truth=truth)
     _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return report.summary(result)
+
+
+@benchmark('model_error_env10_x_rmse', unit='x RMSE', target=0.05, lower_is_better=True,
+           long=True)
+def env10_x_rmse(runner):
+    """Online x RMSE, envelopes +-10 %, pitch_up_60, mean of seeds 101-110 (perturbed bed)."""
+    settings = load_settings()
+    with tempfile.TemporaryDirectory() as tmp:
+        return float(np.mean([run_case('env10', 'pitch_up_60', seed, settings, Path(tmp))
+                              ['x_rmse_filter'] for seed in range(101, 111)]))
 
 
 def parse_seeds(text):
@@ -157,6 +190,10 @@ def main(argv=None):
     parser.add_argument('--presets', default='pitch_up_60,pitch_up_90')
     parser.add_argument('--seeds', default='101-110')
     parser.add_argument('--settings', nargs='*', default=[], metavar='KEY=VALUE')
+    parser.add_argument('--testbed', action='store_true',
+                        help="the synthesis presets' model errors (the truth flies them: "
+                             '<preset>_<case>, cases env10, env20, tau_reattach, x0_skew, '
+                             'buffet, exact) instead of a perturbed configuration')
     args = parser.parse_args(argv)
     changes = {}
     for item in args.settings:
@@ -172,15 +209,15 @@ def main(argv=None):
             rows = []
             for preset in args.presets.split(','):
                 for seed in parse_seeds(args.seeds):
-                    f = run_case(case, preset, seed, settings, Path(tmp))
+                    f = run_case(case, preset, seed, settings, Path(tmp), args.testbed)
                     rows.append([f[k] for k in keys])
                     print(f'{case:7} {preset:12} {seed:4d} '
                           + ' '.join(f'{v:7.4f}' for v in rows[-1]), flush=True)
             mean = np.nanmean(np.array(rows), axis=0)
             worst_ratio = np.nanmax(np.array(rows)[:, 1] / np.array(rows)[:, 0])
             print(f'{case:7} {"MEAN":12} {"":4} ' + ' '.join(f'{v:7.4f}' for v in mean)
-                  + f'   worst smoother/filter {worst_ratio:.3f}   targets {TARGETS[case]}',
-                  flush=True)
+                  + f'   worst smoother/filter {worst_ratio:.3f}   '
+                  + f'targets {TARGETS.get(case, {})}', flush=True)
     return 0
 
 

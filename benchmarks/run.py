@@ -6,7 +6,15 @@ this module imports them all, the registry none (no import loop).
 """
 
 # Imported for their @benchmark registrations.
-from benchmarks import campaign, estimation, model, node, soak, startup  # noqa: F401
+from benchmarks import (  # noqa: F401
+    campaign,
+    estimation,
+    model,
+    model_error,
+    node,
+    soak,
+    startup,
+)
 from benchmarks.registry import BENCHMARKS, main as run_registered
 
 __all__ = ['BENCHMARKS', 'main']

@@ -232,3 +232,22 @@ def test_buffet_raises_the_noise_not_x(repo_root, nominal):
     assert max(e.buffet_std['C_Z'] for e in result.estimates) > 0.02
     unaware, _ = run(bag, model, settings.with_changes(buffet_time_constant_s=0.0), buffet())
     assert report.summary(unaware)['x_rmse_filter'] > 1.3 * figures['x_rmse_filter']
+
+
+def test_replay_writes_the_next_flights_configuration(repo_root, run_aerostate, tmp_path):
+    bag = repo_root / 'bags' / 'elevator_doublet.mcap'
+    out = tmp_path / 'next.yaml'
+    done = run_aerostate('replay', bag, '--direct', '--csv', tmp_path / 'e.csv',
+                         '--write-config', out, timeout=600)
+    assert done.returncode == 0, done.stderr
+    model = load_model(out)
+    assert set(model.table_std) == {'C_Z1', 'C_Z2'}
+    # The doublets fly at alpha 3-7 deg: the tables are taught there, not at 60 deg.
+    narrow = float(model.table_std['C_Z1'](math.radians(5.0)))
+    wide = float(model.table_std['C_Z1'](math.radians(60.0)))
+    assert narrow < 0.5 * wide
+    refused = run_aerostate('replay', bag, '--csv', tmp_path / 'f.csv', '--out',
+                            tmp_path / 'o.mcap', '--write-config', tmp_path / 'x.yaml')
+    assert refused.returncode == 2
+    assert refused.stderr.strip().count('\n') == 0 and '--write-config' in refused.stderr
+    assert not (tmp_path / 'x.yaml').exists() and not (tmp_path / 'f.csv').exists()

@@ -155,7 +155,7 @@ def _write_config(path, result) -> None:
     from aerostate_ros.model.config import read_yaml
     from aerostate_ros.output_files import atomic_path
     import yaml
-    learned = result.extra.get('table_corrections')
+    learned = result.table_corrections
     if learned is None:
         raise AerostateError('--write-config: the estimator learned no table corrections '
                              '(no x-dependent coefficient fused)')

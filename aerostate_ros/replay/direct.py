@@ -102,6 +102,8 @@ class ReplayResult:
     rejected: dict = field(default_factory=dict)    # input -> {reason: count}
     new_timelines: int = 0
     damage: str | None = None           # salvage: what stopped the read of a damaged bag
+    # (EnvelopeCorrections, values, covariance) learned over the run (table_corrections: learn)
+    table_corrections: tuple | None = None
 
 
 def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
@@ -211,8 +213,7 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
         damage=reader.damage)
     if smooth and len(estimates) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
-    if estimator.table_corrections is not None:
-        result.extra['table_corrections'] = estimator.table_corrections
+    result.table_corrections = estimator.table_corrections
     return result
 
 
