@@ -19,7 +19,7 @@ UPPER = ('aerostate_ros.ros', 'aerostate_ros.replay', 'aerostate_ros.commands',
          'aerostate_ros.cli')
 CORE = ('aerostate_ros.model', 'aerostate_ros.estimation', 'aerostate_ros.identification',
         'aerostate_ros.sim', 'aerostate_ros.bag', 'aerostate_ros.records',
-        'aerostate_ros.output_files', 'aerostate_ros.errors')
+        'aerostate_ros.output_files', 'aerostate_ros.yaml_files', 'aerostate_ros.errors')
 
 
 def _modules() -> dict:
@@ -134,3 +134,13 @@ def test_the_core_imports_no_upper_layer():
 def test_a_cycle_is_found():
     graph = {'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'a'}}
     assert _cycles(graph) == [['a', 'b', 'c']]
+
+
+def test_test_modules_that_start_nodes_are_marked_ros_by_conftest():
+    """`make test-fast` (-m 'not ros ...') starts no DDS: conftest marks such modules."""
+    import importlib
+
+    from conftest import starts_nodes
+    assert starts_nodes(importlib.import_module('test_ros_node'))
+    assert not starts_nodes(importlib.import_module('test_bag_io'))      # serialization only
+    assert not starts_nodes(importlib.import_module('test_model_config'))

@@ -29,13 +29,15 @@ shape, buffet; doc/model-error.md); the metadata records 'model_error'
 from __future__ import annotations
 
 import math
-import os
 import sys
 
 from aerostate_ros.errors import AerostateError
 
 NAME = 'synth'
 HELP = 'synthesize a flight or wind-tunnel preset into an MCAP bag (--list lists them)'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('config',)
+OUTPUTS = ('out',)
 
 
 def add_arguments(parser):
@@ -124,7 +126,7 @@ def run(args) -> int:
         for log_ns, topic, msg in tqdm(messages, desc=f'{args.preset}: write', unit='msg',
                                        file=sys.stderr):
             writer.write(topic, msg, log_ns)
-    size = os.path.getsize(args.out)
+    size = writer.size
     print(f'{args.out}: {args.preset}, seed {args.seed}, {synthesis.duration:g} s, '
           f'{len(messages)} messages, {size / 1e6:.2f} MB')
     if args.recorded:
