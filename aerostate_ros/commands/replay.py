@@ -104,7 +104,7 @@ def _check_outputs(args) -> None:
 def _check_write_config(args, settings) -> None:
     """--write-config: with --direct, a .yaml that is no input, corrections learned."""
     from aerostate_ros.estimation.settings import resolve_config
-    from aerostate_ros.output_files import check_not_input
+    from aerostate_ros.output_files import check_output
     if args.write_config is not None:
         if not args.direct:
             raise AerostateError('--write-config: needs --direct')
@@ -114,8 +114,8 @@ def _check_write_config(args, settings) -> None:
         if settings.table_corrections != 'learn':
             raise AerostateError('--write-config: the estimator learns no table corrections '
                                  f'(table_corrections: {settings.table_corrections})')
-        check_not_input(args.write_config, [resolve_config(settings.model_config), args.bag]
-                        + ([args.config] if args.config else []))
+        check_output(args.write_config, [resolve_config(settings.model_config), args.bag]
+                     + ([args.config] if args.config else []))
 
 
 def _progress(bag):
