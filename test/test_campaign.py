@@ -163,3 +163,22 @@ def test_campaign_refusals_are_one_line(campaign_dir, out_dir, run_aerostate):
     for result in (through_node, workers, single):
         assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert not (out_dir / 'c.csv').exists()
+
+
+def test_campaign_figures_sum_only_counts_and_flatten_other_figures():
+    from aerostate_ros.replay.campaign import _scalar_figures
+    summary = {
+        'rejected': {'air_data': {'nan': 2, 'stamp_repeated': 1}, 'imu': {}},
+        'nis': {'C_Z': {'samples': 3000, 'mean_nis': 1.2, 'nis_bounds': (0.9, 1.1),
+                        'autocorrelation': [0.3, 0.1, 0.0]},
+                'alpha': {'samples': 1500, 'mean_nis': 0.8}},
+        'regimes': {'attached': 0.7, 'separated': 0.1, 'transitional': 0.2},
+        'x_rmse_filter': 0.01, 'damage': None, 'last_divergence': 'at 1 s: nan',
+    }
+    figures = _scalar_figures(summary)
+    assert figures['rejected'] == 3
+    assert figures['nis.C_Z.mean_nis'] == 1.2 and figures['nis.alpha.samples'] == 1500
+    assert figures['regimes.attached'] == 0.7 and 'regimes' not in figures
+    assert 'nis' not in figures and 'nis.C_Z.nis_bounds' not in figures
+    assert figures['x_rmse_filter'] == 0.01 and figures['damage'] is None
+    assert figures['last_divergence'] == 'at 1 s: nan'

@@ -181,14 +181,26 @@ class Engine:
         return outcomes
 
 
-def _scalar_figures(figures: dict) -> dict:
-    """Reduce a summary to scalars: the counts of a dict summed, text kept."""
+def _scalar_figures(figures: dict, prefix: str = '') -> dict:
+    """
+    Reduce a summary to scalars, one column each.
+
+    A dict of counts only (integers, e.g. rejections per reason; empty: 0)
+    becomes its total; any other dict (figures per measurement: mean NIS, RMS, shares) is
+    flattened to ``name.key`` columns, since a sum of unlike figures means
+    nothing. Numbers, text and None are kept; sequences are left out.
+    """
     out = {}
     for name, value in figures.items():
+        column = f'{prefix}{name}'
         if isinstance(value, dict):
-            out[name] = sum(v for v in _leaves(value))
+            leaves = list(_leaves(value))
+            if all(isinstance(v, int) and not isinstance(v, bool) for v in leaves):
+                out[column] = sum(leaves)
+            else:
+                out.update(_scalar_figures(value, prefix=f'{column}.'))
         elif isinstance(value, (int, float)) or value is None or isinstance(value, str):
-            out[name] = value
+            out[column] = value
     return out
 
 
@@ -196,7 +208,7 @@ def _leaves(value):
     for item in value.values():
         if isinstance(item, dict):
             yield from _leaves(item)
-        elif isinstance(item, (int, float)):
+        else:
             yield item
 
 
