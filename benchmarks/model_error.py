@@ -32,13 +32,13 @@ import time
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagWriter
-from aerostate_ros.estimation import report
+from aerostate_ros.config_files import resolve_config
 from aerostate_ros.estimation.estimator import FlowStateEstimator
-from aerostate_ros.estimation.replay import load_settings, read_bag, ReplayResult
-from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.model.config import build_model, read_yaml
+from aerostate_ros.replay import report
+from aerostate_ros.replay.direct import load_settings, read_bag, ReplayResult
 from aerostate_ros.sim.presets import synthesize
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
