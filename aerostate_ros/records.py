@@ -2,7 +2,7 @@
 Sensor and truth records of the topic contract, and their ROS messages.
 
 The core (estimator, synthesis, identification) works on these plain
-records, in SI units, radians and the body frame FRD (REP-147
+records, in SI units, radians and the body frame FRD (PX4/MAVROS
 ``base_link_frd``). This module is the one place where they are converted
 from and to the ROS messages of the topic contract (README, "Topic
 contract"); it uses message classes and no DDS.

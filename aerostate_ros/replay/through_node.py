@@ -4,8 +4,8 @@ Replay a bag through the estimator node: player -> node -> recorder, in one proc
 :func:`replay_through_node` starts three nodes on a private rclpy
 :class:`~rclpy.context.Context` and one executor:
 
-* :class:`BagPlayer` publishes the bag's input topics (sensor-data QoS, as
-  the sensor drivers do) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 40 Hz
+* :class:`BagPlayer` publishes the bag's input topics (sensor-data QoS, the
+  profile the node subscribes with) and ``/clock`` (``rosgraph_msgs/msg/Clock``, 40 Hz
   of bag time, as ``ros2 bag play --clock`` publishes it by default);
 * the :class:`~aerostate_ros.ros.estimator_node.EstimatorNode`, the node
   that runs on the aircraft, here with ``use_sim_time`` on;

@@ -35,7 +35,7 @@ class FlightHistory:
     Every array has one entry per sample ``t`` = k/``rate_hz`` (s); vectors
     are (N, 3) arrays. ``mass_kg`` and the reference geometry (``area_m2``,
     ``chord_m``, ``span_m``) are the configuration's (and JSBSim's). Units SI, angles rad, body
-    axes FRD (REP-147 ``base_link_frd``); coefficients in the aerospace body
+    axes FRD (``base_link_frd``, PX4/MAVROS); coefficients in the aerospace body
     convention (Goman & Khrabrov 1994, Eqs. 13, 14). There is no wind or
     turbulence, so air-relative and Earth-relative velocities coincide.
 

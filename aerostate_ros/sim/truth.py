@@ -7,7 +7,7 @@ simulation returns its own, aircraft-specific record
 :meth:`TruthHistory.from_flight` converts. This type is the one the sensor
 models read; it is generic over the flow states (x for an airfoil, x_l and
 x_r for a rolling delta wing, x and C_l^vor for an aircraft). Every array
-is SI, radians, body axes FRD (REP-147 ``base_link_frd``); vectors are
+is SI, radians, body axes FRD (``base_link_frd``, the PX4/MAVROS name); vectors are
 (N, 3) arrays.
 """
 
