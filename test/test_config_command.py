@@ -83,6 +83,8 @@ def test_static_table_gives_its_static_curve_back_where_separated(tmp_path, figh
     (['alpha_deg', 'C_Z1', 'C_Z2'], [[0, 0, 0], [5, 1, 1]], [], 'no column C_m1, C_m2'),
     (['alpha_deg', 'C_Z1', 'C_Z2', 'C_m1', 'C_m2'], [[0, 0, 0, 0, 0], [5, 1, 1, 1, 1]],
      ['--columns', 'C_Z1=CZ'], '--columns: t.csv has no column CZ'),
+    (['alpha_deg', 'C_Z1', 'C_Z2', 'C_m1', 'C_m2'], [[0, 0, 0, 0, 0], [5, 1, 1, 1, 1]],
+     ['--a1-per-rad', 'inf'], '--a1-per-rad: must be finite, got inf'),
 ])
 def test_bad_table_is_one_line(run_aerostate, tmp_path, header, rows, extra, message):
     _write(tmp_path / 't.csv', header, rows)

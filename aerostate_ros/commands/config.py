@@ -191,10 +191,10 @@ def _x0(table, args, source: str):
     if args.a1_per_rad is None or args.alpha_star_deg is None:
         raise AerostateError(f'{source}: no x0 column: --a1-per-rad and --alpha-star-deg are '
                              'needed (x0 = (1 - tanh(a1 (alpha - alpha*)))/2)')
-    values = 0.5 * (1.0 - np.tanh(args.a1_per_rad * (table['alpha']
-                                                     - math.radians(args.alpha_star_deg))))
-    return {'form': 'smooth', 'a1_per_rad': float(args.a1_per_rad),
-            'alpha_star_deg': float(args.alpha_star_deg)}, values
+    a1 = _number(args.a1_per_rad, '--a1-per-rad')
+    alpha_star_deg = _number(args.alpha_star_deg, '--alpha-star-deg')
+    values = 0.5 * (1.0 - np.tanh(a1 * (table['alpha'] - math.radians(alpha_star_deg))))
+    return {'form': 'smooth', 'a1_per_rad': a1, 'alpha_star_deg': alpha_star_deg}, values
 
 
 def _list(values) -> list:
