@@ -61,11 +61,9 @@ def bag_for(preset: str, seed: int) -> Path:
     path = CACHE / f'{preset}_{seed}.mcap'
     if not path.is_file():
         synthesis = synthesize(preset, seed=seed)
-        partial = path.with_suffix('.partial.mcap')
-        with BagWriter(str(partial), synthesis.metadata) as writer:
+        with BagWriter(str(path), synthesis.metadata) as writer:     # atomic itself
             for _, topic, msg in synthesis.messages():
                 writer.write(topic, msg)
-        partial.rename(path)
     return path
 
 

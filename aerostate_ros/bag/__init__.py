@@ -5,7 +5,8 @@ ROS-free core: rclpy.serialization and the generated message classes, no
 rclpy.init and no DDS. See :mod:`aerostate_ros.bag.mcap_io` for what matches
 rosbag2 and what differs.
 
-* :class:`BagWriter` -- atomic writer (``<path>.partial`` renamed on close);
+* :class:`BagWriter` -- atomic writer (a private temporary renamed on close,
+  :mod:`aerostate_ros.output_files`);
 * :class:`BagReader` -- validating reader, with a ``salvage`` mode for
   truncated files;
 * :func:`full_definition` -- the ``ros2msg`` schema text rosbag2 stores;
