@@ -7,7 +7,11 @@ from and to the ROS messages of the topic contract (README, "Topic
 contract"); it uses message classes and no DDS.
 
 Frames: ``base_link`` is FLU (REP-103), ``base_link_frd`` FRD. A vector
-converts between them by negating y and z.
+converts between them by negating y and z. A sensor's own frame (an IMU in
+``imu_link``, REP-145) is accepted when a :class:`Mounting` describes it:
+its rotation to ``base_link_frd``. Where the sensor sits (its lever arm)
+is the estimator's business, not the conversion's: the conversion only
+turns axes.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ TOPIC_AIR_DATA = 'air_data'
 TOPIC_DYNAMIC_PRESSURE = 'air_data/dynamic_pressure'
 TOPIC_IMU = 'imu'
 TOPIC_CONTROLS = 'control_surfaces'
+TOPIC_THRUST = 'thrust'
 TOPIC_TRUTH_AIR_DATA = 'truth/air_data'
 TOPIC_TRUTH_FLOW_STATE = 'truth/flow_state'
 TOPIC_TRUTH_COEFFICIENTS = 'truth/coefficients'
@@ -38,6 +43,7 @@ TOPIC_TYPES = {
     TOPIC_DYNAMIC_PRESSURE: 'sensor_msgs/msg/FluidPressure',
     TOPIC_IMU: 'sensor_msgs/msg/Imu',
     TOPIC_CONTROLS: 'sensor_msgs/msg/JointState',
+    TOPIC_THRUST: 'geometry_msgs/msg/WrenchStamped',
     TOPIC_TRUTH_AIR_DATA: 'geometry_msgs/msg/TwistWithCovarianceStamped',
     TOPIC_TRUTH_FLOW_STATE: 'sensor_msgs/msg/JointState',
     TOPIC_TRUTH_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
@@ -109,6 +115,15 @@ class Controls:
 
 
 @dataclass
+class Thrust:
+    """Propulsion force (N) and moment (N·m) at the CG, body FRD."""
+
+    t: float
+    force: np.ndarray
+    moment: np.ndarray
+
+
+@dataclass
 class FlowStateTruth:
     t: float
     names: tuple
@@ -136,13 +151,79 @@ def seconds_to_stamp(t: float):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw)·Ry(pitch)·Rx(roll), radians: the z-y-x (yaw, pitch, roll) rotation of a
+    frame's axes in its parent (URDF ``rpy``, tf2's ``setRPY``); v_parent = R·v_frame."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+class Mounting:
+    """The frames each input's messages may come in, and the control-surface joint names.
+
+    ``frames[input]`` maps a frame_id to the rotation from its axes to
+    ``base_link_frd`` (None: already FRD). ``base_link`` and ``base_link_frd``
+    are accepted on every input; ``sensor_frames`` adds, per input name, a
+    (frame_id, 3x3 rotation) pair. ``joints`` names the elevator, aileron and
+    rudder in the control-surface JointState.
+    """
+
+    def __init__(self, sensor_frames=None, joints=CONTROL_NAMES):
+        self.frames = {}
+        for name in ('air_data', 'imu'):
+            frames = {FRAME_FRD: None, FRAME_FLU: _FLU}
+            extra = (sensor_frames or {}).get(name)
+            if extra is not None and extra[0] not in frames:
+                frames[extra[0]] = np.asarray(extra[1], dtype=float)
+            self.frames[name] = frames
+        self.joints = tuple(joints)
+
+    @classmethod
+    def from_settings(cls, settings) -> 'Mounting':
+        """The mounting of the estimator settings' ``*_frame_id``, ``*_rotation_rpy_deg`` and
+        ``*_joint``."""
+        frames = {name: (getattr(settings, f'{name}_frame_id'), rotation_from_rpy(
+            *(math.radians(a) for a in getattr(settings, f'{name}_rotation_rpy_deg'))))
+            for name in ('air_data', 'imu')}
+        return cls(frames, (settings.elevator_joint, settings.aileron_joint,
+                            settings.rudder_joint))
+
+
+_FLU = np.diag(_FLU_FROM_FRD)
+DEFAULT_MOUNTING = Mounting()
+
+
+def _rotation(frames: dict, frame_id: str, what: str):
+    try:
+        return frames[frame_id]
+    except KeyError:
+        expected = ' or '.join(map(repr, frames))
+        raise InvalidInput('unknown_frame',
+                           f'{what}: frame_id {frame_id!r}: expected {expected}') from None
+
+
+def _turn(vector, rotation) -> np.ndarray:
+    v = np.asarray(vector, dtype=float)
+    if rotation is None:
+        return v
+    if rotation is _FLU:
+        return v * _FLU_FROM_FRD
+    return rotation @ v
+
+
+def _turn_covariance(cov3, rotation):
+    if rotation is None:
+        return cov3
+    return rotation @ cov3 @ rotation.T
+
+
 def to_frd(vector, frame_id: str) -> np.ndarray:
-    if frame_id == FRAME_FRD:
-        return np.asarray(vector, dtype=float)
-    if frame_id == FRAME_FLU:
-        return np.asarray(vector, dtype=float) * _FLU_FROM_FRD
-    raise InvalidInput('unknown_frame',
-                       f'frame_id {frame_id!r}: expected {FRAME_FRD!r} or {FRAME_FLU!r}')
+    """``vector`` in ``base_link`` or ``base_link_frd`` axes, in FRD."""
+    return _turn(vector, _rotation(DEFAULT_MOUNTING.frames['imu'], frame_id, 'vector'))
 
 
 def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
@@ -156,13 +237,6 @@ def _check_covariance(cov, what: str, absent_marker: bool = False) -> None:
                            f'{what}: covariance has a negative or non-finite value')
 
 
-def _covariance_to_frd(cov3, frame_id):
-    if frame_id == FRAME_FLU:
-        flip = np.diag(_FLU_FROM_FRD)
-        return flip @ cov3 @ flip
-    return cov3
-
-
 def _header(msg_header, t, frame_id):
     ns = int(round(t * 1e9))
     msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -173,28 +247,30 @@ def air_data_to_msg(record: AirData, frame_id: str = FRAME_FRD):
     from geometry_msgs.msg import TwistWithCovarianceStamped
     msg = TwistWithCovarianceStamped()
     _header(msg.header, record.t, frame_id)
-    v = to_frd(record.velocity, frame_id)   # FRD↔FLU is its own inverse
+    turn = _rotation(DEFAULT_MOUNTING.frames['air_data'], frame_id, 'air_data')
+    v = _turn(record.velocity, turn)   # FRD↔FLU is its own inverse
     msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = map(float, v)
     cov = np.zeros((6, 6))
-    cov[:3, :3] = _covariance_to_frd(np.asarray(record.covariance, float), frame_id)
+    cov[:3, :3] = _turn_covariance(np.asarray(record.covariance, float), turn)
     msg.twist.covariance = [float(c) for c in cov.ravel()]
     return msg
 
 
-def air_data_from_msg(msg) -> AirData:
+def air_data_from_msg(msg, mounting=None) -> AirData:
     lin = msg.twist.twist.linear
     return _air_data(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
-                     [lin.x, lin.y, lin.z], msg.twist.covariance)
+                     [lin.x, lin.y, lin.z], msg.twist.covariance, mounting)
 
 
 _LINEAR_BLOCK = (0, 1, 2, 6, 7, 8, 12, 13, 14)   # rows and columns 0-2 of a row-major 6x6
 
 
-def _air_data(t, frame, linear, covariance6x6) -> AirData:
+def _air_data(t, frame, linear, covariance6x6, mounting=None) -> AirData:
+    turn = _rotation((mounting or DEFAULT_MOUNTING).frames['air_data'], frame, 'air_data')
     block = [covariance6x6[i] for i in _LINEAR_BLOCK]
     _check_covariance(block, 'air_data linear velocity')
-    return AirData(t, to_frd(linear, frame),
-                   _covariance_to_frd(np.array(block, dtype=float).reshape(3, 3), frame))
+    return AirData(t, _turn(linear, turn),
+                   _turn_covariance(np.array(block, dtype=float).reshape(3, 3), turn))
 
 
 def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
@@ -206,7 +282,7 @@ def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
     return msg
 
 
-def dynamic_pressure_from_msg(msg) -> DynamicPressure:
+def dynamic_pressure_from_msg(msg, mounting=None) -> DynamicPressure:
     return _dynamic_pressure(stamp_to_seconds(msg.header.stamp), msg.fluid_pressure,
                              msg.variance)
 
@@ -222,8 +298,9 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
     from sensor_msgs.msg import Imu
     msg = Imu()
     _header(msg.header, record.t, frame_id)
-    w = to_frd(record.angular_velocity, frame_id)
-    a = to_frd(record.linear_acceleration, frame_id)
+    turn = _rotation(DEFAULT_MOUNTING.frames['imu'], frame_id, 'imu')
+    w = _turn(record.angular_velocity, turn)
+    a = _turn(record.linear_acceleration, turn)
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(float, w)
     msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = map(float, a)
     msg.orientation_covariance[0] = -1.0            # no orientation estimate (sensor_msgs/Imu)
@@ -232,20 +309,21 @@ def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
     return msg
 
 
-def imu_from_msg(msg) -> ImuSample:
+def imu_from_msg(msg, mounting=None) -> ImuSample:
     """Rates and specific force; the orientation (and its covariance) is not used, so a
     zero or non-finite quaternion does not matter."""
     w, a = msg.angular_velocity, msg.linear_acceleration
     return _imu(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
                 [w.x, w.y, w.z], msg.angular_velocity_covariance,
-                [a.x, a.y, a.z], msg.linear_acceleration_covariance)
+                [a.x, a.y, a.z], msg.linear_acceleration_covariance, mounting)
 
 
 def _imu(t, frame, angular_velocity, angular_velocity_covariance, linear_acceleration,
-         linear_acceleration_covariance) -> ImuSample:
+         linear_acceleration_covariance, mounting=None) -> ImuSample:
+    turn = _rotation((mounting or DEFAULT_MOUNTING).frames['imu'], frame, 'imu')
     _check_covariance(angular_velocity_covariance, 'imu angular_velocity', True)
     _check_covariance(linear_acceleration_covariance, 'imu linear_acceleration', True)
-    return ImuSample(t, to_frd(angular_velocity, frame), to_frd(linear_acceleration, frame))
+    return ImuSample(t, _turn(angular_velocity, turn), _turn(linear_acceleration, turn))
 
 
 def controls_to_msg(record: Controls):
@@ -257,20 +335,50 @@ def controls_to_msg(record: Controls):
     return msg
 
 
-def controls_from_msg(msg) -> Controls:
-    return _controls(stamp_to_seconds(msg.header.stamp), list(msg.name), msg.position)
+def controls_from_msg(msg, mounting=None) -> Controls:
+    return _controls(stamp_to_seconds(msg.header.stamp), list(msg.name), msg.position,
+                     mounting)
 
 
-def _controls(t, names, positions) -> Controls:
+def _controls(t, names, positions, mounting=None) -> Controls:
+    """The elevator, aileron and rudder of a JointState by the mounting's joint names; other
+    joints (trim tabs, flaps) are ignored."""
     if len(positions) != len(names):
         raise InvalidInput('wrong_length',
                            f'control_surfaces: {len(names)} names but {len(positions)} '
                            f'positions')
-    missing = [n for n in CONTROL_NAMES if n not in names]
-    if missing:
-        raise InvalidInput('missing_name', f"control_surfaces: missing {', '.join(missing)}")
+    joints = (mounting or DEFAULT_MOUNTING).joints
     pos = dict(zip(names, positions))
-    return Controls(t, *(float(pos[n]) for n in CONTROL_NAMES))
+    try:
+        return Controls(t, float(pos[joints[0]]), float(pos[joints[1]]), float(pos[joints[2]]))
+    except KeyError:
+        missing = [n for n in joints if n not in pos]
+        raise InvalidInput('missing_name',
+                           f"control_surfaces: missing {', '.join(missing)}") from None
+
+
+def thrust_to_msg(record: Thrust, frame_id: str = FRAME_FRD):
+    from geometry_msgs.msg import WrenchStamped
+    msg = WrenchStamped()
+    _header(msg.header, record.t, frame_id)
+    turn = _rotation(DEFAULT_MOUNTING.frames['imu'], frame_id, 'thrust')
+    f, m = _turn(record.force, turn), _turn(record.moment, turn)
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = map(float, f)
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = map(float, m)
+    return msg
+
+
+def thrust_from_msg(msg, mounting=None) -> Thrust:
+    """Thrust of a WrenchStamped in ``base_link_frd`` or ``base_link``: force and moment at
+    the CG."""
+    f, m = msg.wrench.force, msg.wrench.torque
+    return _thrust(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
+                   (f.x, f.y, f.z), (m.x, m.y, m.z))
+
+
+def _thrust(t, frame, force, moment) -> Thrust:
+    turn = _rotation(DEFAULT_MOUNTING.frames['imu'], frame, 'thrust')
+    return Thrust(t, _turn(force, turn), _turn(moment, turn))
 
 
 def flow_state_to_msg(record: FlowStateTruth, stddev=None, msg=None):
@@ -361,27 +469,27 @@ def _doubles(data: bytes, order: str, pos: int, count: int) -> tuple:
         raise NotCdr(str(exc)) from None
 
 
-def air_data_from_cdr(data: bytes) -> AirData:
+def air_data_from_cdr(data: bytes, mounting=None) -> AirData:
     """:func:`air_data_from_msg` of a TwistWithCovarianceStamped's CDR."""
     order, t, frame, pos = _cdr_header(data)
     values = _doubles(data, order, pos, 42)        # twist (linear, angular), covariance 6x6
-    return _air_data(t, frame, values[0:3], values[6:42])
+    return _air_data(t, frame, values[0:3], values[6:42], mounting)
 
 
-def dynamic_pressure_from_cdr(data: bytes) -> DynamicPressure:
+def dynamic_pressure_from_cdr(data: bytes, mounting=None) -> DynamicPressure:
     """:func:`dynamic_pressure_from_msg` of a FluidPressure's CDR."""
     order, t, _, pos = _cdr_header(data)
     pascal, variance = _doubles(data, order, pos, 2)
     return _dynamic_pressure(t, pascal, variance)
 
 
-def imu_from_cdr(data: bytes) -> ImuSample:
+def imu_from_cdr(data: bytes, mounting=None) -> ImuSample:
     """:func:`imu_from_msg` of an Imu's CDR."""
     order, t, frame, pos = _cdr_header(data)
     # orientation 4, its covariance 9, angular_velocity 3, covariance 9, linear_acceleration
     # 3, covariance 9
     v = _doubles(data, order, pos, 37)
-    return _imu(t, frame, v[13:16], v[16:25], v[25:28], v[28:37])
+    return _imu(t, frame, v[13:16], v[16:25], v[25:28], v[28:37], mounting)
 
 
 def _sequence_count(data: bytes, order: str, pos: int) -> tuple:
@@ -391,8 +499,9 @@ def _sequence_count(data: bytes, order: str, pos: int) -> tuple:
     return struct.unpack_from(order + 'I', data, pos)[0], pos + 4
 
 
-def controls_from_cdr(data: bytes) -> Controls:
-    """:func:`controls_from_msg` of a JointState's CDR (names and positions)."""
+def _joint_state_from_cdr(data: bytes, sequences: int) -> tuple:
+    """(stamp, names, and the first ``sequences`` of position, velocity, effort) of a
+    JointState's CDR."""
     order, t, _, pos = _cdr_header(data)
     count, pos = _sequence_count(data, order, pos)
     names = []
@@ -402,8 +511,37 @@ def controls_from_cdr(data: bytes) -> Controls:
             raise NotCdr('name runs past the data')
         names.append(data[pos:pos + length - 1].decode())
         pos += length
-    count, pos = _sequence_count(data, order, pos)
-    return _controls(t, names, _doubles(data, order, pos, count) if count else ())
+    values = []
+    for _ in range(sequences):
+        count, pos = _sequence_count(data, order, pos)
+        values.append(_doubles(data, order, pos, count) if count else ())
+        pos = _align(pos, 8) + 8 * count if count else pos
+    return t, names, values
+
+
+def controls_from_cdr(data: bytes, mounting=None) -> Controls:
+    """:func:`controls_from_msg` of a JointState's CDR (names and positions)."""
+    t, names, (positions,) = _joint_state_from_cdr(data, 1)
+    return _controls(t, names, positions, mounting)
+
+
+def flow_state_from_cdr(data: bytes) -> FlowStateTruth:
+    """:func:`flow_state_from_msg` of a JointState's CDR."""
+    t, names, (values, rates) = _joint_state_from_cdr(data, 2)
+    return FlowStateTruth(t, tuple(names), np.asarray(values, float), np.asarray(rates, float))
+
+
+def coefficients_from_cdr(data: bytes) -> Coefficients:
+    """:func:`coefficients_from_msg` of a WrenchStamped's CDR."""
+    order, t, _, pos = _cdr_header(data)
+    return Coefficients(t, np.array(_doubles(data, order, pos, 6), dtype=float))
+
+
+def thrust_from_cdr(data: bytes, mounting=None) -> Thrust:
+    """:func:`thrust_from_msg` of a WrenchStamped's CDR."""
+    order, t, frame, pos = _cdr_header(data)
+    v = _doubles(data, order, pos, 6)
+    return _thrust(t, frame, v[0:3], v[3:6])
 
 
 def _cdr_string(s: str, pos: int) -> tuple:
@@ -478,11 +616,3 @@ def flow_state_to_cdr(record: FlowStateTruth, stddev=None) -> bytes:
                                             (len(values), len(rates), len(effort)))
     return (_CDR_LITTLE_ENDIAN + _stamp_bytes(record.t) + middle
             + sequences.pack(len(values), *values, len(rates), *rates, len(effort), *effort))
-
-
-FROM_CDR = {
-    TOPIC_AIR_DATA: air_data_from_cdr,
-    TOPIC_DYNAMIC_PRESSURE: dynamic_pressure_from_cdr,
-    TOPIC_IMU: imu_from_cdr,
-    TOPIC_CONTROLS: controls_from_cdr,
-}

@@ -29,12 +29,28 @@ aerostate_estimator:
     tau_online_random_walk: 0.0
     # post-flight RTS smoother: its filter pass's x process noise, times the above
     smoother_process_noise_scale: 0.1
-    # instrumentation (the aircraft's data sheet)
+    # the instruments (doc/inputs.md): topics, mounting, expected rates, noise (data sheet)
+    imu_topic: imu
+    air_data_topic: air_data
+    dynamic_pressure_topic: air_data/dynamic_pressure
+    controls_topic: control_surfaces
+    thrust_topic: thrust
+    imu_frame_id: imu_link
+    imu_rotation_rpy_deg: [180.0, 0.0, 0.0]
+    imu_lever_arm_m: [0.0, 0.0, 0.0]
+    air_data_frame_id: air_data_link
+    air_data_rotation_rpy_deg: [180.0, 0.0, 0.0]
+    air_data_lever_arm_m: [7.5, 0.0, 0.0]
+    elevator_joint: elevator
+    aileron_joint: aileron
+    rudder_joint: rudder
+    imu_rate_hz: 200.0
+    air_data_rate_hz: 100.0
+    controls_rate_hz: 50.0
     accel_noise_mps2: 0.014
     gyro_noise_deg_s: 0.07
     vane_noise_deg: 0.15
     airspeed_noise_mps: 0.6
-    boom_position_m: [7.5, 0.0, 0.0]
     # air-data tracker and angular-acceleration fit
     specific_force_process_noise_mps2: 0.05
     gravity_random_walk_mps2: 0.02
@@ -53,6 +69,7 @@ aerostate_estimator:
     dynamic_pressure_timeout_s: 0.1
     imu_timeout_s: 0.05
     controls_timeout_s: 0.2
+    thrust_timeout_s: 0.2
     # robustness (README "Robustness"): time line, low airspeed, model range, instrument ranges
     max_stamp_jump_s: 0.2
     min_dynamic_pressure_pa: 100.0

@@ -4,16 +4,16 @@ import copy
 from functools import lru_cache
 from pathlib import Path
 
-from aerostate_ros import records
+from aerostate_ros import inputs, records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.replay import load_estimator_model, read_bag
-from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline
+from aerostate_ros.estimation.validation import InputPipeline
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 BAGS = REPO / 'bags'
-INPUT_TOPICS = tuple(CONVERTERS)
+INPUT_TOPICS = tuple(entry.default_topic for entry in inputs.INPUTS)
 # issue 4's accuracy target on every flight bag: |x - x_true| RMSE <= 0.05
 X_TARGET = 0.05
 

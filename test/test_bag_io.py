@@ -20,6 +20,7 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, full_definition, mcap_io, msgdefs
 from aerostate_ros.bag.cdr import canonical_cdr
 from aerostate_ros.errors import AerostateError, InvalidInput
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
@@ -625,7 +626,7 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
                                       type_name, little_endian=False))
         assert big[1] == 0
         for data in (little, big):
-            assert _record_or_reason(records.FROM_CDR[topic], data) == expected, (topic, msg)
+            assert _record_or_reason(BY_DEFAULT_TOPIC[topic].from_cdr, data) == expected, (topic, msg)
     assert reasons == {'ok', 'unknown_frame', 'no_data', 'bad_covariance', 'wrong_length'}
     for data in (b'', b'\x00\x07\x00\x00' + bytes(40), serialize_message(imu)[:30]):
         with pytest.raises(records.NotCdr):

@@ -203,7 +203,7 @@ def test_the_bounds_catch_a_broken_filter(repo_root, case):
     elif case == 'time_constants_x10':
         model = perturbed_model(resolve_config(settings.model_config), 10.0)
     else:
-        settings = settings.with_changes(boom_position_m=[0.0, 0.0, 0.0])
+        settings = settings.with_changes(air_data_lever_arm_m=[0.0, 0.0, 0.0])
     f = report.summary(run_direct(bag_path(repo_root, 'pitch_up_90'), settings, model))
     passes = (f['x_rmse_filter'] <= x_bound('pitch_up_90')
               and f['coverage_2sigma'] >= COVERAGE_BOUND and f['x_nees'] <= NEES_BOUND
@@ -255,7 +255,7 @@ def test_cli_replay_of_a_tunnel_bag_says_that_its_estimates_mean_nothing(repo_ro
     (('replay', 'no_such.mcap', '--direct', '--csv', 'o.csv'), 'no_such.mcap'),
     (('replay', 'BAG', '--direct', '--csv', 'o.txt'), '--csv'),
     (('replay', 'BAG', '--direct', '--csv', 'o.csv', '--plot', 'o.jpg'), '--plot'),
-    (('replay', 'BAG', '--direct', '--csv', 'o.csv', '--config', 'none.yaml'), 'none.yaml'),
+    (('replay', 'BAG', '--direct', '--csv', 'o.csv', '--params', 'none.yaml'), 'none.yaml'),
 ])
 def test_cli_errors_are_one_line(repo_root, run_aerostate, tmp_path, args, message):
     bag = str(bag_path(repo_root, 'elevator_doublet'))

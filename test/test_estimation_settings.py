@@ -22,7 +22,8 @@ def test_every_setting_has_description_and_a_range_or_choices():
     for name, meta in EstimatorSettings.parameters():
         assert meta['description'], name
         low, high = meta['range']
-        if name != 'model_config':     # a path
+        # a path, topic, frame and joint names
+        if name != 'model_config' and not name.endswith(('_topic', '_frame_id', '_joint')):
             assert meta['choices'] or (low is not None and high is not None), name
         assert isinstance(meta['runtime'], bool)
 
@@ -31,11 +32,11 @@ def test_all_problems_are_reported_at_once_by_key():
     with pytest.raises(AerostateError) as err:
         EstimatorSettings.from_dict({'gate': -1.0, 'no_such_key': 1, 'filter': 'particle',
                                      'angular_accel_window': 2.5,
-                                     'boom_position_m': [1.0, 2.0],
+                                     'air_data_lever_arm_m': [1.0, 2.0],
                                      'fused_coefficients': ['C_X']})
     message = str(err.value)
     assert '\n' not in message
-    for key in ('gate', 'no_such_key', 'filter', 'angular_accel_window', 'boom_position_m',
+    for key in ('gate', 'no_such_key', 'filter', 'angular_accel_window', 'air_data_lever_arm_m',
                 'fused_coefficients'):
         assert key in message, key
 

@@ -262,7 +262,7 @@ def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_y
                      '    imu_timeout_s: fast\n    margin_error: 0.9\n    no_such_key: 1\n',
                      name='bad.yaml')
     status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--config', bad)
+                               tmp_path / 'o.csv', '--params', bad)
     assert status == 2 and len(err) == 1
     for key in ('gate:', 'imu_timeout_s:', 'margin_error:', 'no_such_key:'):
         assert key in err[0], err[0]
@@ -284,7 +284,7 @@ def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, capsys, w
                        name='model.yaml')
     settings = write_yaml({'model_config': str(model)}, name='settings.yaml')
     status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--config', settings)
+                               tmp_path / 'o.csv', '--params', settings)
     assert status == 2 and len(err) == 1
     for key in ('reference.chord_m: must be positive', 'reference.span_m', 'flow_state.tau1',
                 'mass.mass_kg', 'tables.C_Z1'):

@@ -8,6 +8,7 @@ unaltered run or the truth.
 
 import math
 
+from aerostate_ros import inputs as inputs_registry
 from aerostate_ros import records
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.validation import (
@@ -16,6 +17,7 @@ from aerostate_ros.estimation.validation import (
     REASONS,
     record_problem,
 )
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC, BY_NAME
 import numpy as np
 import pytest
 from robustness_helpers import (
@@ -69,7 +71,7 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     msg.linear_acceleration_covariance[4] = math.inf
     bad.append((records.TOPIC_IMU, msg, 'bad_covariance'))
     msg = records.imu_to_msg(imu, records.FRAME_FLU)
-    msg.header.frame_id = 'imu_link'
+    msg.header.frame_id = 'imu_mount'       # no mounting parameter describes it
     bad.append((records.TOPIC_IMU, msg, 'unknown_frame'))
     msg = records.dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
     msg.variance = math.nan
@@ -81,12 +83,13 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     msg.name = ['elevator', 'aileron', 'rudr']
     bad.append((records.TOPIC_CONTROLS, msg, 'missing_name'))
     for topic, msg, reason in bad:
-        assert v.convert(topic, msg) is None, reason
+        assert v.convert(BY_DEFAULT_TOPIC[topic], msg) is None, reason
     assert v.counts() == {
         'air_data': {'unknown_frame': 1, 'bad_covariance': 2},
         'imu': {'no_data': 1, 'bad_covariance': 1, 'unknown_frame': 1},
         'dynamic_pressure': {'bad_covariance': 1},
         'controls': {'wrong_length': 1, 'missing_name': 1},
+        'thrust': {},
     }
     assert 'rudder' in v.rejections['controls'].last
     assert set().union(*(r.by_reason for r in v.rejections.values())) <= set(REASONS)
@@ -97,10 +100,10 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     msg.orientation_covariance[0] = 0.0
     msg.angular_velocity_covariance[:] = 0.0
     msg.linear_acceleration_covariance[:] = 0.0
-    assert v.convert(records.TOPIC_IMU, msg) is not None
+    assert v.convert(BY_NAME['imu'], msg) is not None
     msg.orientation.w = math.nan
-    assert v.convert(records.TOPIC_IMU, msg) is not None
-    assert v.convert(records.TOPIC_AIR_DATA, records.air_data_to_msg(
+    assert v.convert(BY_NAME['imu'], msg) is not None
+    assert v.convert(BY_NAME['air_data'], records.air_data_to_msg(
         records.AirData.from_angles(1.0, 100.0, 0.1, 0.0))) is not None
     assert v.total == len(bad)
 
@@ -133,7 +136,7 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     altered = inputs[:k] + [record for record, _, _ in bad] + inputs[k:]
     p = pipeline()
     out = run_records(p, altered)
-    expected = {'imu': {}, 'air_data': {}, 'dynamic_pressure': {}, 'controls': {}}
+    expected = {name: {} for name in inputs_registry.NAMES}
     for _, name, reason in bad:
         expected[name][reason] = expected[name].get(reason, 0) + 1
     assert p.validator.counts() == expected

@@ -10,6 +10,7 @@ import math
 import struct
 
 from aerostate_ros import records
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     make_executor,
@@ -250,7 +251,7 @@ def test_inputs_in_another_cdr_encoding_give_the_same_estimates(rig):
     r.node.finish()
     r.drain()
     reference = pipeline()
-    expected = [e for topic, msg in messages for e in reference.push_message(topic, msg)]
+    expected = [e for topic, msg in messages for e in reference.push_message(BY_DEFAULT_TOPIC[topic], msg)]
     expected += reference.finish()
     published = r.received[TOPIC_COEFFICIENTS]
     assert len(published) == len(expected) > 150

@@ -34,6 +34,7 @@ import os
 import random
 
 from aerostate_ros import records
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     make_executor,
@@ -363,7 +364,7 @@ def _feed(rig, messages) -> None:
     published, received = rig['node'].published, rig['outputs'].received
     for topic, msg in messages:
         callbacks[topic](serialize_message(msg))     # the node's (raw) subscription callback
-        rig['core_estimates'].extend(core.push_message(topic, msg))
+        rig['core_estimates'].extend(core.push_message(BY_DEFAULT_TOPIC[topic], msg))
         if published[TOPIC_FLOW_STATE] - received[TOPIC_FLOW_STATE] >= DRAIN_EVERY:
             _drain(rig)
 

@@ -200,8 +200,8 @@ def test_run_time_parameter_change_is_applied_and_invalid_values_are_refused(har
     assert set_one('gate', 3.0).successful
     assert h.node.estimator.settings.gate == 3.0
     assert h.node.get_parameter('gate').value == 3.0
-    assert set_one('boom_position_m', [7.0, 0.0, 0.1]).successful       # a double array
-    assert h.node.estimator.settings.boom_position_m == (7.0, 0.0, 0.1)
+    assert set_one('air_data_lever_arm_m', [7.0, 0.0, 0.1]).successful   # a double array
+    assert h.node.estimator.settings.air_data_lever_arm_m == (7.0, 0.0, 0.1)
 
     refused = {
         'gate': -1.0,                       # outside the declared range (rclpy checks)
@@ -320,15 +320,16 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
 
     count = len(frd.estimates)
     topic, msg = stream(0.4, 0.005)[-1]          # an IMU message
-    msg.header.frame_id = 'imu_link'
+    msg.header.frame_id = 'imu_mount'      # no mounting parameter describes it
     frd.send(topic, msg)
     assert len(frd.estimates) == count
+    frd.diagnostics.clear()          # the timer's reports so far came before the drop
     frd.node.publish_diagnostics()
     frd.spin_until(lambda: frd.diagnostics, '/diagnostics')
-    imu_status = {s.name: s for s in frd.diagnostics[-1].status}['aerostate_estimator: input imu']
+    imu_status = {s.name: s for s in frd.diagnostics[0].status}['aerostate_estimator: input imu']
     assert imu_status.level == DiagnosticStatus.WARN
     assert values(imu_status)['dropped_unknown_frame'] == '1'
-    assert 'imu_link' in imu_status.message
+    assert 'imu_mount' in imu_status.message
 
 
 def test_online_time_constants_are_published_on_flow_state(harness):

@@ -1,7 +1,9 @@
 """Fit the flow-state parameters of an aircraft configuration to recorded maneuvers (output error).
 
-Reads the sensor topics of each bag (air_data, air_data/dynamic_pressure,
-imu, control_surfaces; truth topics are ignored), reduces them to measured
+Reads the input topics of each bag (air data, IMU, control surfaces and,
+if recorded, dynamic pressure; truth topics are ignored) with the
+instruments of the estimator parameter file (--params: topics, mounting,
+lever arms, joint names, density; --remap renames a topic), reduces them to measured
 C_Z, C_m and C_l with the configuration's mass and geometry, drives the
 model (Goman & Khrabrov 1994, Eqs. 3, 9–14) along the measured motion and
 fits the --free parameters (default tau1, tau2, a1, alpha_star, blend_a,
@@ -17,6 +19,7 @@ from __future__ import annotations
 import sys
 
 from aerostate_ros.bag import BagReader
+from aerostate_ros.commands.instruments import add_input_arguments, input_settings
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.output_error import (
     DEFAULT_FREE,
@@ -43,21 +46,25 @@ def add_arguments(parser):
     parser.add_argument('--out', required=True, metavar='FIT.yaml',
                         help='fitted configuration (written atomically)')
     parser.add_argument('--config', metavar='START.yaml',
-                        help='start configuration (default: the one the first bag names)')
+                        help="start configuration (default: --params' model_config, else the "
+                             "one the first bag names, else the packaged parameters' "
+                             'model_config)')
+    add_input_arguments(parser)
     parser.add_argument('--free', default=','.join(DEFAULT_FREE), metavar='LIST',
                         help='parameters to fit, comma-separated (default: %(default)s)')
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
 
-def _start_config(args):
+def _start_config(args, settings):
     if args.config is not None:
         return args.config
-    with BagReader(args.bags[0]) as reader:
-        named = reader.metadata().get('config')
-    if named is None:
-        raise AerostateError(f'{args.bags[0]}: names no configuration; give --config')
-    return str(resolve_config(named))
+    if args.params is None:
+        with BagReader(args.bags[0]) as reader:
+            named = reader.metadata().get('config')
+        if named is not None:
+            return str(resolve_config(named))
+    return str(resolve_config(settings.model_config))
 
 
 def _plot(path, fit):
@@ -86,14 +93,16 @@ def _plot(path, fit):
 
 def run(args) -> int:
     free = parse_free(args.free)
-    start_path = _start_config(args)
+    instruments = [input_settings(args, path) for path in args.bags]
+    start_path = _start_config(args, instruments[0][0])
     check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
                              f"(model: aircraft), not {start.get('model')!r}")
-    maneuvers = [read_maneuver(path, model) for path in args.bags]
+    maneuvers = [read_maneuver(path, model, settings=settings, remaps=remaps)
+                 for path, (settings, remaps) in zip(args.bags, instruments)]
     with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
         fit = fit_output_error(start, maneuvers, free, source=str(start_path),
                                on_evaluation=bar.update)

@@ -20,7 +20,10 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
+from aerostate_ros.commands.instruments import add_input_arguments, input_settings
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.validation import InputValidator
+from aerostate_ros.inputs import BY_NAME, match_topics
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.config import build_model
 from aerostate_ros.output_files import atomic_path
@@ -43,17 +46,20 @@ def add_arguments(parser):
     parser.add_argument('--out', required=True, metavar='PNG', help='output image (.png)')
     parser.add_argument('--salvage', action='store_true',
                         help='read a truncated or corrupt bag up to the damage')
+    add_input_arguments(parser)
 
 
 def run(args) -> int:
     if not args.out.lower().endswith('.png'):
         raise AerostateError(f'--out: must name a .png file, got {args.out}')
+    settings, remaps = input_settings(args, args.bag)
     reader = BagReader(args.bag, salvage=args.salvage)
-    expected = dict(TRUTH_TOPICS)
-    if records.TOPIC_AIR_DATA in reader.topics():       # optional, but of the contract's type
-        expected[records.TOPIC_AIR_DATA] = records.TOPIC_TYPES[records.TOPIC_AIR_DATA]
-    reader.require(expected)
-    data = _read(reader)
+    reader.require(TRUTH_TOPICS)
+    # the air data (optional) as the estimator reads them: topic, frame, type checked
+    air = [topic for topic, entry in match_topics(reader.topics(), settings, remaps,
+                                                  source=args.bag, needed=()).items()
+           if entry.name == 'air_data']
+    data = _read(reader, air, InputValidator(settings))
     metadata = reader.metadata()
     model = _model(metadata, args.bag)
     _draw(args, data, model, metadata, reader.damage)
@@ -63,28 +69,35 @@ def run(args) -> int:
     return 0
 
 
-def _read(reader: BagReader) -> dict:
+def _read(reader: BagReader, air_topics, validator) -> dict:
+    """
+    Read the truth topics and the air data's α (at the head).
+
+    From their CDR bytes, with the estimator's converters.
+    """
     columns = {'truth_t': [], 'velocity': [], 'flow_t': [], 'flow': [], 'coeff_t': [],
                'coefficients': [], 'vane_t': [], 'vane': []}
     names = None
-    for topic, _, msg in reader.messages(list(TRUTH_TOPICS) + [records.TOPIC_AIR_DATA]):
+    air_entry = BY_NAME['air_data']
+    for topic, _, data in reader.messages(list(TRUTH_TOPICS) + air_topics, raw=True):
         if topic == records.TOPIC_TRUTH_AIR_DATA:
-            record = records.air_data_from_msg(msg)
+            record = records.air_data_from_cdr(data)
             columns['truth_t'].append(record.t)
             columns['velocity'].append(record.velocity)
         elif topic == records.TOPIC_TRUTH_FLOW_STATE:
-            record = records.flow_state_from_msg(msg)
+            record = records.flow_state_from_cdr(data)
             names = record.names if names is None else names
             columns['flow_t'].append(record.t)
             columns['flow'].append(record.values)
         elif topic == records.TOPIC_TRUTH_COEFFICIENTS:
-            record = records.coefficients_from_msg(msg)
+            record = records.coefficients_from_cdr(data)
             columns['coeff_t'].append(record.t)
             columns['coefficients'].append(record.values)
         else:
-            record = records.air_data_from_msg(msg)
-            columns['vane_t'].append(record.t)
-            columns['vane'].append(record.alpha)
+            record = validator.convert_cdr(air_entry, data, air_entry.deserialize)
+            if record is not None:
+                columns['vane_t'].append(record.t)
+                columns['vane'].append(record.alpha)
     if not columns['truth_t'] or not columns['coeff_t'] or not columns['flow_t']:
         raise AerostateError(f'{reader.path}: the truth topics hold no messages')
     velocity = np.array(columns['velocity'])

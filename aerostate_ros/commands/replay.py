@@ -29,9 +29,10 @@ from __future__ import annotations
 
 import sys
 
+from aerostate_ros.commands.instruments import add_input_arguments, input_settings
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import report
-from aerostate_ros.estimation.replay import load_settings, run_direct
+from aerostate_ros.estimation.replay import run_direct
 from tqdm import tqdm
 
 NAME = 'replay'
@@ -45,9 +46,7 @@ def add_arguments(parser):
                         help='run the estimator core directly, without ROS')
     parser.add_argument('--csv', metavar='OUT.csv', required=True,
                         help='estimates, one row per IMU sample (written atomically)')
-    parser.add_argument('--config', metavar='FILE',
-                        help='estimator parameter file (default: the packaged '
-                             'config/estimator.yaml)')
+    add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha')
     parser.add_argument('--out', metavar='OUT.mcap',
@@ -75,16 +74,16 @@ def _progress(bag):
 
 def run(args) -> int:
     _check_outputs(args)
-    settings = load_settings(args.config)
+    settings, remaps = input_settings(args, args.bag)
     if args.direct:
         if args.out is not None or args.rate is not None:
             raise AerostateError('--out and --rate are for the replay through the node, '
                                  'not --direct')
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
-                            salvage=args.salvage)
+                            salvage=args.salvage, remaps=remaps)
     else:
         from aerostate_ros.ros.replay import run_command  # rclpy only for this mode
-        result = run_command(args, settings)
+        result = run_command(args, settings, remaps)
     return finish(result, args)
 
 

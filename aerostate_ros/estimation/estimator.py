@@ -81,6 +81,7 @@ from aerostate_ros.estimation.kinematics import (
     AIR_DATA_NAMES,
     AirDataTracker,
     AngularAccelerationFit,
+    specific_force_at_cg,
 )
 from aerostate_ros.estimation.measurements import CoefficientExtractor
 from aerostate_ros.estimation.rate_gate import (
@@ -92,12 +93,12 @@ from aerostate_ros.estimation.rate_gate import (
 )
 from aerostate_ros.estimation.settings import EstimatorSettings
 from aerostate_ros.estimation.smoother import rts_smooth
-from aerostate_ros.estimation.validation import INPUT_OF_RECORD, Limits, record_problem
+from aerostate_ros.inputs import BY_RECORD, Limits, NAMES, record_problem
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.base import Inputs
 import numpy as np
 
-INPUT_NAMES = ('air_data', 'dynamic_pressure', 'imu', 'controls')
+INPUT_NAMES = NAMES
 # The gated measurement of the dynamic pressure: the density it implies with the airspeed.
 DENSITY = 'density'
 PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measurement')
@@ -213,6 +214,9 @@ class FlowStateEstimator:
         self._limits = Limits(settings)
         self._beta_limit = math.radians(settings.beta_limit_deg)
         self._alpha_range = self.model.alpha_range
+        arm = tuple(float(v) for v in settings.imu_lever_arm_m)
+        self._imu_arm = arm if any(arm) else None
+        self._imu_arm_length = math.sqrt(sum(v * v for v in arm))
 
     def update_settings(self, **changes) -> None:
         """Change run-time settings (noise, gate, thresholds, timeouts) without a restart."""
@@ -315,9 +319,10 @@ class FlowStateEstimator:
     # -- records ---------------------------------------------------------------------------
     def process(self, record) -> list:
         """Advance to ``record.t`` and use the record; returns 0 or 1 :class:`Estimate`."""
-        name = INPUT_OF_RECORD.get(type(record))
-        if name is None:
+        entry = BY_RECORD.get(type(record))
+        if entry is None:
             raise AerostateError(f'estimator: cannot use a {type(record).__name__} record')
+        name = entry.name
         if record_problem(record, self._limits) is not None:
             self._health['invalid_records'][name] += 1
             return []
@@ -332,6 +337,8 @@ class FlowStateEstimator:
             self._air_data(record)
         elif name == 'dynamic_pressure':
             self._dynamic_pressure(record)
+        elif name == 'thrust':
+            pass                       # used as the latest record (_thrust_at)
         else:
             record = self._controls(record)
             self._controls_before = self._last.get('controls')
@@ -439,6 +446,9 @@ class FlowStateEstimator:
         self._count_gated(IMU_SENSORS, events)
         flags = ()
         fit = self._fit.push(t, w)
+        if self._imu_arm is not None:
+            f = specific_force_at_cg(f, w, (0.0, 0.0, 0.0) if fit is None else fit[0],
+                                     self._imu_arm)
         self._last['imu'] = record
         tracker = self._tracker
         if tracker.initialized:
@@ -468,7 +478,7 @@ class FlowStateEstimator:
 
         stale = ()
         last, timeouts = self._last, self._timeouts
-        for name in ('air_data', 'dynamic_pressure', 'controls'):
+        for name in ('air_data', 'dynamic_pressure', 'controls', 'thrust'):
             latest = last.get(name)
             if latest is None and name == 'air_data' or (
                     latest is not None and t - latest.t > timeouts[name]):
@@ -490,7 +500,8 @@ class FlowStateEstimator:
             measured = np.full(len(COEFFICIENTS), math.nan)
         else:
             angular_accel = None if fit is None else fit[0]
-            measured = self._extractor.measure(qbar, f, w, angular_accel)
+            thrust = None if 'thrust' in stale else last.get('thrust')
+            measured = self._extractor.measure(qbar, f, w, angular_accel, thrust)
         z = measured[self._fused_rows].tolist()
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
         available = [v == v for v in z]          # not NaN
@@ -506,7 +517,11 @@ class FlowStateEstimator:
             since[:] = [math.inf] * len(since)
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
-            sensor_var = self._extractor.variances(qbar, s.accel_noise_mps2, gyro)
+            accel = s.accel_noise_mps2
+            if self._imu_arm is not None and fit is not None:
+                # the lever-arm correction's ω̇ × r carries the fit's noise
+                accel = math.hypot(accel, gyro * self._imu_arm_length)
+            sensor_var = self._extractor.variances(qbar, accel, gyro)
             variances = (sensor_var[self._fused_rows] + self._model_var).tolist()
             y, test, keep = filt.update(u, z, variances)
             counts = self._health

@@ -50,6 +50,19 @@ def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+def specific_force_at_cg(f, w, w_dot, r) -> tuple:
+    """
+    Return the specific force at the CG of an accelerometer at ``r`` from it (body FRD).
+
+    A point at r on a rigid body accelerates by ω̇ × r + ω × (ω × r) more
+    than the CG: f_cg = f_r − ω̇ × r − ω × (ω × r).
+    """
+    tangential = cross(w_dot, r)
+    centripetal = cross(w, cross(w, r))
+    return (f[0] - tangential[0] - centripetal[0], f[1] - tangential[1] - centripetal[1],
+            f[2] - tangential[2] - centripetal[2])
+
+
 def rotation_and_integral(w, h: float):
     """R = exp(−[ω×]h) and Γ = ∫₀ʰ exp(−[ω×]s) ds, ω held (Rodrigues' formula).
 
@@ -118,7 +131,7 @@ class AirDataTracker:
         self.t = None
 
     def configure(self, settings) -> None:
-        self.boom = tuple(settings.boom_position_m)
+        self.boom = tuple(settings.air_data_lever_arm_m)
         self.sigma_f = settings.specific_force_process_noise_mps2
         self.sigma_g = settings.gravity_random_walk_mps2
         self.R = np.diag([settings.airspeed_noise_mps ** 2, settings.vane_noise_rad ** 2,
@@ -336,4 +349,4 @@ class AngularAccelerationFit:
 
 
 __all__ = ['AIR_DATA_NAMES', 'AirDataTracker', 'AngularAccelerationFit', 'angles',
-           'angles_jacobian', 'cross', 'rotation_and_integral', 'skew']
+           'angles_jacobian', 'cross', 'rotation_and_integral', 'skew', 'specific_force_at_cg']

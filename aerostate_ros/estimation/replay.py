@@ -20,17 +20,15 @@ from dataclasses import dataclass, field
 import math
 import time
 
-from aerostate_ros import records
+from aerostate_ros import inputs, records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.estimator import FlowStateEstimator
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
-from aerostate_ros.estimation.validation import CONVERTERS, InputPipeline, InputValidator
+from aerostate_ros.estimation.validation import InputPipeline, InputValidator
 from aerostate_ros.model import load_model
 import numpy as np
 
-INPUT_CONVERTERS = CONVERTERS
-REQUIRED_INPUTS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
                 records.TOPIC_TRUTH_COEFFICIENTS)
 
@@ -89,47 +87,63 @@ class ReplayResult:
     damage: str | None = None           # salvage: what stopped the read of a damaged bag
 
 
-def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
-             reader: BagReader | None = None):
-    """(input records in bag order, Truth or None) of a bag with the topic contract.
+_TRUTH_FROM_CDR = {
+    records.TOPIC_TRUTH_AIR_DATA: records.air_data_from_cdr,
+    records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_cdr,
+    records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_cdr,
+}
 
+
+def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
+             reader: BagReader | None = None, remaps=()):
+    """
+    Return (input records in bag order, Truth or None) of a bag.
+
+    The bag's input topics are those of the validator's settings
+    (``*_topic``, absolute or relative names alike) after ``remaps``
+    (:func:`aerostate_ros.inputs.parse_remaps`); other topics are ignored.
     ``with_inputs=False`` reads only the truth topics and returns no input
     records (the replay through the node publishes the inputs itself).
-    Input messages go through ``validator.convert`` (the records boundary:
-    what it rejects is counted there, as the node counts it); a validator
-    with the packaged settings if None. ``reader``: the
-    :class:`~aerostate_ros.bag.BagReader` to read with (a salvage reader for
-    a damaged bag); one on ``path`` if None. A topic of the contract with
-    another type is an error.
+    Input messages are read from their CDR bytes by ``validator.convert_cdr``
+    (the node's converters: what it rejects is counted there, as the node
+    counts it); a validator with the packaged settings if None. ``reader``:
+    the :class:`~aerostate_ros.bag.BagReader` to read with (a salvage reader
+    for a damaged bag); one on ``path`` if None. An input topic of another
+    type, or no air data or IMU topic, is an error.
     """
     reader = BagReader(path) if reader is None else reader
     validator = InputValidator(EstimatorSettings.default()) if validator is None else validator
     with reader:
         topics = reader.topics()
-        missing = [t for t in REQUIRED_INPUTS if t not in topics]
-        if missing:
-            raise AerostateError(f"{path}: no {' and no '.join(missing)} topic; the estimator "
-                                 f'needs air data and IMU')
-        has_truth = all(t in topics for t in TRUTH_TOPICS)
-        wanted = [t for t in ((list(INPUT_CONVERTERS) if with_inputs else [])
-                              + (list(TRUTH_TOPICS) if has_truth else [])) if t in topics]
-        reader.require({t: records.TOPIC_TYPES[t] for t in wanted})
-        inputs = []
-        truth_air, truth_flow, truth_coeff = [], [], []
-        for topic, _, msg in reader.messages(topics=wanted):
-            if topic in INPUT_CONVERTERS:
-                record = validator.convert(topic, msg)
+        matched = inputs.match_topics(topics, validator.settings, remaps, source=str(path))
+        truth_topics = {}
+        for topic in topics:
+            name = inputs.resolve_name(topic)[1:]
+            if name in _TRUTH_FROM_CDR:
+                truth_topics.setdefault(topic, name)
+        has_truth = set(truth_topics.values()) == set(_TRUTH_FROM_CDR)
+        if has_truth:
+            reader.require({t: records.TOPIC_TYPES[n] for t, n in truth_topics.items()})
+        wanted = (list(matched) if with_inputs else []) + (list(truth_topics) if has_truth
+                                                           else [])
+        convert = validator.convert_cdr
+        records_in = []
+        truth = {name: [] for name in _TRUTH_FROM_CDR}
+        for topic, _, data in reader.messages(topics=wanted, raw=True):
+            entry = matched.get(topic)
+            if entry is not None:
+                record = convert(entry, data, entry.deserialize)
                 if record is not None:
-                    inputs.append(record)
-            elif topic == records.TOPIC_TRUTH_AIR_DATA:
-                truth_air.append(records.air_data_from_msg(msg))
-            elif topic == records.TOPIC_TRUTH_FLOW_STATE:
-                truth_flow.append(records.flow_state_from_msg(msg))
+                    records_in.append(record)
             else:
-                truth_coeff.append(records.coefficients_from_msg(msg))
-    truth = None
+                name = truth_topics[topic]
+                truth[name].append(_TRUTH_FROM_CDR[name](data))
+    truth_air = truth[records.TOPIC_TRUTH_AIR_DATA]
+    truth_flow = truth[records.TOPIC_TRUTH_FLOW_STATE]
+    truth_coeff = truth[records.TOPIC_TRUTH_COEFFICIENTS]
+    result = None
     if has_truth and truth_air and truth_flow and truth_coeff:
-        truth = Truth(
+        result = Truth(
             air_t=np.array([r.t for r in truth_air]),
             alpha=np.array([r.alpha for r in truth_air]),
             beta=np.array([r.beta for r in truth_air]),
@@ -139,7 +153,7 @@ def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = 
             flow=np.array([r.values for r in truth_flow]),
             coefficients_t=np.array([r.t for r in truth_coeff]),
             coefficients=np.array([r.values for r in truth_coeff]))
-    return inputs, truth
+    return records_in, result
 
 
 def bag_metadata(path) -> dict:
@@ -158,25 +172,27 @@ def load_estimator_model(settings: EstimatorSettings):
 
 
 def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool = True,
-               progress=None, salvage: bool = False) -> ReplayResult:
+               progress=None, salvage: bool = False, remaps=()) -> ReplayResult:
     """Run the estimator over a bag's sensor topics in the bag's order.
 
     ``model`` defaults to the one ``settings.model_config`` names;
     ``progress``, if given, wraps the record sequence (e.g. tqdm);
     ``salvage`` reads a truncated or corrupt bag up to the damage (the
-    result's ``damage`` says what it was) instead of refusing it.
+    result's ``damage`` says what it was) instead of refusing it;
+    ``remaps``: (from, to) topic remapping rules.
     """
     model = load_estimator_model(settings) if model is None else model
     estimator = FlowStateEstimator(model, settings, keep_history=smooth)
     pipeline = InputPipeline(estimator, settings)
     reader = BagReader(bag_path, salvage=salvage)
-    inputs, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader)
-    if not inputs:
+    records_in, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader,
+                                 remaps=remaps)
+    if not records_in:
         raise AerostateError(f'{bag_path}: no usable sensor messages'
                              + (f' before the damage ({reader.damage})' if reader.damage
                                 else ''))
     estimates = []
-    sequence = inputs if progress is None else progress(inputs)
+    sequence = records_in if progress is None else progress(records_in)
     start = time.perf_counter()
     for record in sequence:
         estimates.extend(pipeline.push(record))
@@ -187,8 +203,8 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
                              f'(no IMU sample after the first air data)')
     result = ReplayResult(
         bag=str(bag_path), model=model, settings=settings, estimates=estimates,
-        health=estimator.health, elapsed_s=elapsed, records=len(inputs),
-        duration_s=inputs[-1].t - inputs[0].t, truth=truth,
+        health=estimator.health, elapsed_s=elapsed, records=len(records_in),
+        duration_s=records_in[-1].t - records_in[0].t, truth=truth,
         dropped_by_reorder=pipeline.reorder.dropped, metadata=reader.metadata(),
         rejected=pipeline.validator.counts(), new_timelines=pipeline.validator.new_timelines,
         damage=reader.damage)
@@ -209,5 +225,5 @@ def perturbed_model(path, tau_scale: float):
     return build_model(data, source=f'{path} (tau x {tau_scale:g})')
 
 
-__all__ = ['INPUT_CONVERTERS', 'ReplayResult', 'Truth', 'bag_metadata', 'load_estimator_model',
+__all__ = ['ReplayResult', 'Truth', 'bag_metadata', 'load_estimator_model',
            'load_settings', 'perturbed_model', 'read_bag', 'run_direct']

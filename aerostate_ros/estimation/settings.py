@@ -109,17 +109,57 @@ class EstimatorSettings:
         'this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the '
         "online filter's own run (never more noise than online)", '', 1e-3, 1.0, runtime=True)
 
+    # -- the instruments: topics, mounting, noise (data-sheet figures), expected rates -------
+    imu_topic: str = _setting('IMU topic (sensor_msgs/msg/Imu); relative names resolve in '
+                              "the node's namespace")
+    air_data_topic: str = _setting(
+        'air-data topic (geometry_msgs/msg/TwistWithCovarianceStamped: the air-relative '
+        'velocity at the air-data head)')
+    dynamic_pressure_topic: str = _setting(
+        'dynamic-pressure topic (sensor_msgs/msg/FluidPressure), optional: without it the '
+        'dynamic pressure is 1/2 density_kgpm3 V^2')
+    controls_topic: str = _setting(
+        'control-surface topic (sensor_msgs/msg/JointState), optional')
+    thrust_topic: str = _setting(
+        'thrust topic (geometry_msgs/msg/WrenchStamped: propulsion force and moment at the CG, '
+        'body FRD, N and N m), optional: without it C_X and the thrust moment are not measured')
+    imu_frame_id: str = _setting(
+        "frame_id of IMU messages whose axes are the IMU's own (besides base_link and "
+        'base_link_frd, always accepted); messages in any other frame are dropped and counted')
+    imu_rotation_rpy_deg: tuple = _setting(
+        'IMU mounting: roll, pitch, yaw (z-y-x) of the imu_frame_id axes in the body frame FRD '
+        '(base_link_frd); [180, 0, 0]: the axes of base_link (FLU)', 'deg', -360.0, 360.0)
+    imu_lever_arm_m: tuple = _setting(
+        'IMU position from the CG, body FRD (x, y, z); the accelerometer then senses '
+        'dw/dt x r + w x (w x r) more, which is taken out', 'm', -50.0, 50.0, runtime=True)
+    air_data_frame_id: str = _setting(
+        "frame_id of air-data messages in the air-data head's own axes (besides base_link and "
+        'base_link_frd); messages in any other frame are dropped and counted')
+    air_data_rotation_rpy_deg: tuple = _setting(
+        'air-data head mounting: roll, pitch, yaw (z-y-x) of the air_data_frame_id axes in '
+        'the body frame FRD; [180, 0, 0]: the axes of base_link (FLU)', 'deg', -360.0, 360.0)
+    air_data_lever_arm_m: tuple = _setting(
+        'air-data head (vanes, pitot) position from the CG, body FRD (x, y, z): it sees the '
+        'velocity v + w x r', 'm', -50.0, 50.0, runtime=True)
+    elevator_joint: str = _setting(
+        'name of the elevator in the control-surface JointState (other joints are ignored)')
+    aileron_joint: str = _setting('name of the aileron in the control-surface JointState')
+    rudder_joint: str = _setting('name of the rudder in the control-surface JointState')
+    imu_rate_hz: float = _setting(
+        'expected IMU rate (a measured rate too low for a setting is reported)', 'Hz',
+        1.0, 10000.0)
+    air_data_rate_hz: float = _setting('expected air-data rate', 'Hz', 1.0, 10000.0)
+    controls_rate_hz: float = _setting('expected control-surface rate', 'Hz', 1.0, 10000.0)
     accel_noise_mps2: float = _setting(
-        'accelerometer white noise per sample, 1-sigma', 'm/s^2', 0.0, 10.0, runtime=True)
-    gyro_noise_deg_s: float = _setting(
-        'gyro white noise per sample, 1-sigma', 'deg/s', 0.0, 10.0, runtime=True)
-    vane_noise_deg: float = _setting(
-        'alpha and beta vane white noise, 1-sigma', 'deg', 0.001, 10.0, runtime=True)
-    airspeed_noise_mps: float = _setting(
-        'pitot airspeed white noise, 1-sigma', 'm/s', 0.001, 20.0, runtime=True)
-    boom_position_m: tuple = _setting(
-        'air-data head (vanes, pitot) from the CG, body FRD (x, y, z)', 'm', -50.0, 50.0,
+        'accelerometer white noise per sample, 1-sigma (data sheet)', 'm/s^2', 0.0, 10.0,
         runtime=True)
+    gyro_noise_deg_s: float = _setting(
+        'gyro white noise per sample, 1-sigma (data sheet)', 'deg/s', 0.0, 10.0, runtime=True)
+    vane_noise_deg: float = _setting(
+        'alpha and beta vane white noise, 1-sigma (data sheet)', 'deg', 0.001, 10.0,
+        runtime=True)
+    airspeed_noise_mps: float = _setting(
+        'pitot airspeed white noise, 1-sigma (data sheet)', 'm/s', 0.001, 20.0, runtime=True)
     specific_force_process_noise_mps2: float = _setting(
         'air-data tracker: specific-force error (accelerometer noise, turbulence), 1-sigma '
         'per IMU interval', 'm/s^2', 0.0, 50.0, runtime=True)
@@ -168,6 +208,9 @@ class EstimatorSettings:
         'imu older than this is stale', 's', 0.001, 60.0, runtime=True)
     controls_timeout_s: float = _setting(
         'control_surfaces older than this is stale: the last positions are held', 's',
+        0.001, 60.0, runtime=True)
+    thrust_timeout_s: float = _setting(
+        'thrust older than this is stale: C_X and the thrust moment are not measured', 's',
         0.001, 60.0, runtime=True)
     max_stamp_jump_s: float = _setting(
         'an input stamp further than this after the newest accepted one is rejected (far in '
@@ -285,13 +328,81 @@ class EstimatorSettings:
         return math.radians(self.vane_noise_deg)
 
     def timeout_s(self, input_name: str) -> float:
-        """Timeout of an input: ``air_data``, ``dynamic_pressure``, ``imu`` or ``controls``."""
+        """Timeout of an input (:data:`aerostate_ros.inputs.NAMES`)."""
         return getattr(self, f'{input_name}_timeout_s')
 
     def changed_structure(self, other: 'EstimatorSettings') -> list:
         """Names of non-runtime settings that differ between self and other."""
         return [f.name for f in fields(self)
                 if not f.metadata['runtime'] and getattr(self, f.name) != getattr(other, f.name)]
+
+
+# A bag's own sensor description (``aerostate`` metadata, ``sensor_spec``, written by
+# ``aerostate synth``): its keys that describe what a parameter describes.
+_SENSOR_SPEC_KEYS = {'boom_position_m': 'air_data_lever_arm_m', 'imu_rate_hz': 'imu_rate_hz',
+                     'air_data_rate_hz': 'air_data_rate_hz',
+                     'controls_rate_hz': 'controls_rate_hz'}
+
+
+def load_parameters(path=None, metadata=None, source: str = 'bag'):
+    """
+    Return (settings, note) of the estimator parameter file and a bag's metadata.
+
+    The one loader of the instrument description for every command and the
+    node: ``path`` is a parameter file (``--params``), or None for the
+    packaged ``config/estimator.yaml``. A bag's ``sensor_spec`` metadata
+    (``metadata``, never required) fills the mounting and the expected rates
+    when no parameter file is given; with one, what the bag says otherwise is
+    named in ``note`` (one line; the parameter file wins). ``note`` is None
+    when there is nothing to say.
+    """
+    settings = (EstimatorSettings.default() if path is None
+                else EstimatorSettings.from_yaml(path))
+    spec = _sensor_spec(metadata)
+    if not spec:
+        return settings, None
+    if path is None:
+        return settings.with_changes(**spec), None
+    conflicts = [f'{key} {_shown(value)} (parameters: {_shown(getattr(settings, key))})'
+                 for key, value in spec.items() if not _same(value, getattr(settings, key))]
+    if not conflicts:
+        return settings, None
+    differences = '; '.join(conflicts)
+    return settings, (f'note: {source}: its sensor_spec differs from {path}: {differences}; '
+                      f'using {path}')
+
+
+def _sensor_spec(metadata) -> dict:
+    import yaml
+    text = (metadata or {}).get('sensor_spec')
+    if not text:
+        return {}
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    out = {}
+    for key, name in _SENSOR_SPEC_KEYS.items():
+        value = data.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[name] = float(value)
+        elif isinstance(value, list) and len(value) == 3:
+            out[name] = [float(v) for v in value]
+    return out
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (list, tuple)):
+        return all(math.isclose(x, y, abs_tol=1e-9) for x, y in zip(a, b))
+    return math.isclose(a, b, abs_tol=1e-9)
+
+
+def _shown(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(f'{v:g}' for v in value) + ']'
+    return f'{value:g}'
 
 
 def _cross_problems(values: dict) -> list:
@@ -407,4 +518,4 @@ def _packaged_default() -> EstimatorSettings:
 
 
 __all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
-           'config_directories', 'resolve_config']
+           'config_directories', 'load_parameters', 'resolve_config']

@@ -48,15 +48,18 @@ from __future__ import annotations
 from collections import Counter
 import math
 
-from aerostate_ros import records
+from aerostate_ros import inputs, records
 from aerostate_ros.errors import InvalidInput
 from aerostate_ros.estimation.reorder import ReorderBuffer
+from aerostate_ros.inputs import Limits, record_problem
 
 # reason -> what it means (README "Robustness", /diagnostics, the replay summary)
 REASONS = {
-    'unknown_frame': 'frame_id neither base_link (FLU) nor base_link_frd (FRD)',
+    'unknown_frame': 'frame_id neither base_link (FLU), base_link_frd (FRD) nor the '
+                     "sensor's own frame of the mounting settings (imu_frame_id, "
+                     'air_data_frame_id)',
     'wrong_length': 'control_surfaces: name and position arrays of different lengths',
-    'missing_name': 'control_surfaces: elevator, aileron or rudder missing',
+    'missing_name': 'control_surfaces: the elevator, aileron or rudder joint is missing',
     'bad_covariance': 'a negative or non-finite variance in the message',
     'no_data': 'sensor_msgs/Imu: covariance[0] = -1 on the rates or the specific force',
     'non_finite': 'a NaN or infinite stamp or value',
@@ -68,74 +71,6 @@ REASONS = {
 }
 # Consecutive stamp-rejected but mutually consistent records that start a new time line.
 NEW_TIMELINE_RECORDS = 20
-CONTROL_LIMIT_RAD = math.pi / 2.0
-
-INPUT_OF_TOPIC = {
-    records.TOPIC_AIR_DATA: 'air_data',
-    records.TOPIC_DYNAMIC_PRESSURE: 'dynamic_pressure',
-    records.TOPIC_IMU: 'imu',
-    records.TOPIC_CONTROLS: 'controls',
-}
-CONVERTERS = {
-    records.TOPIC_AIR_DATA: records.air_data_from_msg,
-    records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
-    records.TOPIC_IMU: records.imu_from_msg,
-    records.TOPIC_CONTROLS: records.controls_from_msg,
-}
-INPUT_OF_RECORD = {records.AirData: 'air_data', records.DynamicPressure: 'dynamic_pressure',
-                   records.ImuSample: 'imu', records.Controls: 'controls'}
-
-
-class Limits:
-    """The instrument ranges of :func:`record_problem`, in SI units, from the settings."""
-
-    def __init__(self, settings):
-        self.gyro = math.radians(settings.gyro_range_deg_s)
-        self.accel = settings.accel_range_mps2
-        self.airspeed = settings.airspeed_range_mps
-        # q̄ of the airspeed range at twice sea-level density
-        self.pressure = 0.5 * 2.45 * self.airspeed ** 2
-
-
-def _beyond(values, limit: float) -> bool:
-    return abs(values[0]) > limit or abs(values[1]) > limit or abs(values[2]) > limit
-
-
-def record_problem(record, limits: Limits):
-    """(reason, one-line text) of what makes ``record`` unusable, or None.
-
-    Finite stamp and values, each within its instrument range (a NaN fails
-    every comparison, so ``not (|v| <= limit)`` catches it too).
-    """
-    name = INPUT_OF_RECORD[type(record)]
-    if not math.isfinite(record.t):
-        return 'non_finite', f'{name}: stamp {record.t!r}'
-    isfinite = math.isfinite
-    if name == 'imu':
-        w, f = record.angular_velocity, record.linear_acceleration
-        if not all(isfinite(v) for v in (w[0], w[1], w[2], f[0], f[1], f[2])):
-            return 'non_finite', f'imu at {record.t:.6f} s: non-finite rate or specific force'
-        if _beyond(w, limits.gyro) or _beyond(f, limits.accel):
-            return 'out_of_range', (f'imu at {record.t:.6f} s: beyond the gyro or '
-                                    f'accelerometer range')
-    elif name == 'air_data':
-        v = record.velocity
-        if not all(isfinite(c) for c in (v[0], v[1], v[2])):
-            return 'non_finite', f'air_data at {record.t:.6f} s: non-finite velocity'
-        if _beyond(v, limits.airspeed):
-            return 'out_of_range', f'air_data at {record.t:.6f} s: beyond the airspeed range'
-    elif name == 'dynamic_pressure':
-        if not isfinite(record.pascal):
-            return 'non_finite', f'dynamic_pressure at {record.t:.6f} s: {record.pascal!r} Pa'
-        if not 0.0 <= record.pascal <= limits.pressure:
-            return 'out_of_range', f'dynamic_pressure at {record.t:.6f} s: {record.pascal:g} Pa'
-    else:
-        positions = (record.elevator, record.aileron, record.rudder)
-        if not all(isfinite(v) for v in positions):
-            return 'non_finite', f'control_surfaces at {record.t:.6f} s: non-finite position'
-        if _beyond(positions, CONTROL_LIMIT_RAD):
-            return 'out_of_range', f'control_surfaces at {record.t:.6f} s: beyond 90 deg'
-    return None
 
 
 class Rejections:
@@ -157,14 +92,14 @@ class Rejections:
 class InputValidator:
     """Accepts or rejects each input message/record, counting rejections per input and reason.
 
-    ``rejections[input]`` is a :class:`Rejections` (inputs: ``air_data``,
-    ``dynamic_pressure``, ``imu``, ``controls``); ``new_timelines`` counts
+    ``rejections[input]`` is a :class:`Rejections` (one per input of
+    :data:`aerostate_ros.inputs.INPUTS`); ``new_timelines`` counts
     the time-line changes taken (see the module docstring); :meth:`late`
     returns True for a record that starts one behind.
     """
 
     def __init__(self, settings):
-        self.rejections = {name: Rejections() for name in INPUT_OF_TOPIC.values()}
+        self.rejections = {name: Rejections() for name in inputs.NAMES}
         self.new_timelines = 0
         self.configure(settings)
         self._last = {}                # input -> last accepted stamp
@@ -176,8 +111,10 @@ class InputValidator:
         self._run_newest = -math.inf
 
     def configure(self, settings) -> None:
-        """Take new run-time settings (ranges, ``max_stamp_jump_s``)."""
+        """Take new settings (ranges, ``max_stamp_jump_s``, the mounting's frames)."""
+        self.settings = settings
         self.limits = Limits(settings)
+        self.mounting = records.Mounting.from_settings(settings)
         self.max_jump_s = settings.max_stamp_jump_s
 
     @property
@@ -188,29 +125,30 @@ class InputValidator:
         """input -> {reason: count} (only reasons that occurred)."""
         return {name: dict(r.by_reason) for name, r in self.rejections.items()}
 
-    def convert(self, topic: str, msg):
-        """The record of a message on an input topic, or None (rejected and counted)."""
+    def convert(self, entry, msg):
+        """The record of a message of input ``entry`` (:class:`aerostate_ros.inputs.Input`),
+        or None (rejected and counted)."""
         try:
-            return CONVERTERS[topic](msg)
+            return entry.from_msg(msg, self.mounting)
         except InvalidInput as exc:
-            self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
+            self.rejections[entry.name].add(exc.reason, str(exc))
             return None
 
-    def convert_cdr(self, topic: str, data: bytes, deserialize):
+    def convert_cdr(self, entry, data: bytes, deserialize):
         """:meth:`convert` of a message's CDR bytes, read straight into the record
-        (``records.*_from_cdr``); bytes in another encoding are first made a message by
-        ``deserialize(data)``."""
+        (``entry.from_cdr``); bytes in another encoding are first made a message by
+        ``deserialize(data)`` (rclpy)."""
         try:
-            return records.FROM_CDR[topic](data)
+            return entry.from_cdr(data, self.mounting)
         except InvalidInput as exc:
-            self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
+            self.rejections[entry.name].add(exc.reason, str(exc))
             return None
         except records.NotCdr:
-            return self.convert(topic, deserialize(data))
+            return self.convert(entry, deserialize(data))
 
     def admit(self, record) -> bool:
         """Whether ``record`` may go on to the estimator; a rejection is counted."""
-        name = INPUT_OF_RECORD[type(record)]
+        name = inputs.BY_RECORD[type(record)].name
         problem = record_problem(record, self.limits)
         if problem is not None:
             self.rejections[name].add(*problem)
@@ -234,7 +172,7 @@ class InputValidator:
     def late(self, record) -> bool:
         """``record``, admitted, was older than what the reorder window had released: count
         it (``stamp_backwards``); True if it starts a new time line (then push it again)."""
-        name = INPUT_OF_RECORD[type(record)]
+        name = inputs.BY_RECORD[type(record)].name
         if self._before is None:
             del self._last[name]
         else:
@@ -285,8 +223,8 @@ class InputPipeline:
     def configure(self, settings) -> None:
         self.validator.configure(settings)
 
-    def push_message(self, topic: str, msg) -> list:
-        record = self.validator.convert(topic, msg)
+    def push_message(self, entry, msg) -> list:
+        record = self.validator.convert(entry, msg)
         return [] if record is None else self.push(record)
 
     def push(self, record) -> list:
@@ -321,5 +259,5 @@ class InputPipeline:
         return out
 
 
-__all__ = ['CONVERTERS', 'INPUT_OF_TOPIC', 'InputPipeline', 'InputValidator', 'Limits',
-           'NEW_TIMELINE_RECORDS', 'REASONS', 'Rejections', 'record_problem']
+__all__ = ['InputPipeline', 'InputValidator', 'Limits', 'NEW_TIMELINE_RECORDS', 'REASONS',
+           'Rejections', 'record_problem']

@@ -57,27 +57,20 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.statistics import estimate_from_jacobian, ParameterEstimate
+from aerostate_ros.inputs import record_problem
 from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES, Inputs
 from aerostate_ros.model.config import build_model
-from aerostate_ros.sim.consistency import measured_coefficients, smooth
-from aerostate_ros.sim.sensors import SensorSpec
+from aerostate_ros.sim.consistency import DEFAULT_WINDOW_S, measured_coefficients, smooth
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
-import yaml
 
 FITTED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
 FIT_RATE_HZ = 50.0
 ANGLE_RATE_WINDOW_S = 0.2
 BETA_RATE_WINDOW_S = 0.4
 VARIANCE_WINDOW_S = 1.0
-SENSOR_TOPICS = {
-    records.TOPIC_AIR_DATA: records.TOPIC_TYPES[records.TOPIC_AIR_DATA],
-    records.TOPIC_DYNAMIC_PRESSURE: records.TOPIC_TYPES[records.TOPIC_DYNAMIC_PRESSURE],
-    records.TOPIC_IMU: records.TOPIC_TYPES[records.TOPIC_IMU],
-    records.TOPIC_CONTROLS: records.TOPIC_TYPES[records.TOPIC_CONTROLS],
-}
 
 
 @dataclass(frozen=True)
@@ -177,48 +170,66 @@ class Maneuver:
         return float(self.t[-1] - self.t[0])
 
 
-def _sensor_arrays(reader: BagReader, source: str):
-    air, pressure, imu, controls = [], [], [], []
-    for topic, _, msg in reader.messages(list(SENSOR_TOPICS)):
-        if topic == records.TOPIC_AIR_DATA:
-            air.append(records.air_data_from_msg(msg))
-        elif topic == records.TOPIC_DYNAMIC_PRESSURE:
-            pressure.append(records.dynamic_pressure_from_msg(msg))
-        elif topic == records.TOPIC_IMU:
-            imu.append(records.imu_from_msg(msg))
-        else:
-            controls.append(records.controls_from_msg(msg))
-    for name, stream in (('air_data', air), ('air_data/dynamic_pressure', pressure),
-                         ('imu', imu), ('control_surfaces', controls)):
+def _sensor_records(path, settings, remaps):
+    """(air data, dynamic pressure, IMU, controls, metadata) records of a bag's inputs, read
+    through the input registry's converters (topics, frames and joint names of
+    ``settings``)."""
+    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.estimation.validation import InputValidator
+
+    validator = InputValidator(settings)
+    reader = BagReader(path)
+    metadata = reader.metadata()
+    records_in, _ = read_bag(path, validator=validator, reader=reader, remaps=remaps)
+    streams = {kind: [] for kind in (records.AirData, records.DynamicPressure,
+                                     records.ImuSample, records.Controls)}
+    for record in records_in:
+        if type(record) in streams and record_problem(record, validator.limits) is None:
+            streams[type(record)].append(record)
+    air, pressure, imu, controls = streams.values()
+    for name, stream in (('air_data', air), ('imu', imu), ('controls', controls)):
         if len(stream) < 20:
-            raise AerostateError(f'{source}: topic {name} has {len(stream)} messages, too few to fit')
-    return air, pressure, imu, controls
+            raise AerostateError(f'{path}: input {name} has {len(stream)} usable messages, '
+                                 f'too few to fit')
+    return air, pressure, imu, controls, metadata
 
 
-def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Maneuver:
-    """Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients."""
+def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ, settings=None,
+                  remaps=()) -> Maneuver:
+    """
+    Reduce a bag's sensor topics (not its truth) to model inputs and measured coefficients.
+
+    The instruments are those of the estimator parameters ``settings``
+    (default: the packaged ones): topics (after ``remaps``), frames, joint
+    names, the air-data head's and the IMU's lever arms, and the density
+    that gives the dynamic pressure when the bag has none.
+    """
+    from aerostate_ros.estimation.kinematics import specific_force_at_cg
+    from aerostate_ros.estimation.settings import EstimatorSettings
+
     path = Path(path)
     if not path.is_file():
         raise AerostateError(f'{path}: bag not found')
-    with BagReader(path) as reader:
-        reader.require(SENSOR_TOPICS)
-        metadata = reader.metadata()
-        air, pressure, imu, controls = _sensor_arrays(reader, str(path))
-    spec_text = metadata.get('sensor_spec')
-    if spec_text is None:
-        raise AerostateError(f'{path}: no sensor_spec in the bag metadata (needed for the '
-                             'air-data boom position)')
-    spec = SensorSpec().with_mapping(yaml.safe_load(spec_text), source=f'{path} metadata')
+    settings = EstimatorSettings.default() if settings is None else settings
+    air, pressure, imu, controls, metadata = _sensor_records(path, settings, remaps)
 
     t_imu = np.array([s.t for s in imu])
     gyro = np.array([s.angular_velocity for s in imu])
     accel = np.array([s.linear_acceleration for s in imu])
+    arm = np.asarray(settings.imu_lever_arm_m, dtype=float)
+    if arm.any():
+        gyro_dot = smooth(t_imu, gyro, DEFAULT_WINDOW_S, deriv=1)
+        accel = np.array([specific_force_at_cg(f, w, wd, arm)
+                          for f, w, wd in zip(accel, gyro, gyro_dot)])
     t_air = np.array([s.t for s in air])
     velocity = np.array([s.velocity for s in air])
-    t_q = np.array([s.t for s in pressure])
-    qbar = np.interp(t_air, t_q, [s.pascal for s in pressure])
+    if pressure:
+        t_q = np.array([s.t for s in pressure])
+        qbar = np.interp(t_air, t_q, [s.pascal for s in pressure])
+    else:     # q̄ = ½ρV² at the head, with the parameters' density
+        qbar = 0.5 * settings.density_kgpm3 * np.sum(velocity ** 2, axis=1)
     reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
-                                    model.mass, spec.boom_position)
+                                    model.mass, settings.air_data_lever_arm_m)
     alpha_dot = smooth(t_imu, reduced.alpha, ANGLE_RATE_WINDOW_S, deriv=1)
     beta_dot = smooth(t_imu, reduced.beta, BETA_RATE_WINDOW_S, deriv=1, polyorder=1)
     t_c = np.array([c.t for c in controls])
@@ -228,7 +239,8 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
     # Both ends lose the filters' edge fits (at least half of each window).
     edge = max(ANGLE_RATE_WINDOW_S, 0.5 * BETA_RATE_WINDOW_S)
     start, stop = t_imu[0] + edge, t_imu[-1] - edge
-    stride = max(1, int(round(spec.imu_rate_hz / fit_rate_hz)))
+    imu_rate_hz = 1.0 / float(np.median(np.diff(t_imu)))     # measured, not assumed
+    stride = max(1, int(round(imu_rate_hz / fit_rate_hz)))
     keep = np.flatnonzero((t_imu >= start) & (t_imu <= stop))[::stride]
     fields = dict(alpha=reduced.alpha, airspeed=reduced.airspeed, alpha_dot=alpha_dot,
                   beta=reduced.beta, beta_dot=beta_dot, p=reduced.rates[:, 0],

@@ -1,6 +1,6 @@
 """The ``estimator`` node: the flow-state estimator on live topics.
 
-``ros2 run aerostate_ros estimator [--ros-args --params-file config/estimator.yaml]``
+``ros2 run aerostate_ros estimator [--params FILE] [--ros-args --params-file FILE ...]``
 
 Subscribes (sensor-data QoS, REP-2003) to ``air_data``, ``imu`` and the
 optional ``air_data/dynamic_pressure`` and ``control_surfaces``; passes
@@ -32,14 +32,15 @@ import gc
 import math
 import sys
 
-from aerostate_ros import records
+from aerostate_ros import inputs, records
+from aerostate_ros.bag import message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
+from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -48,7 +49,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import FluidPressure, Imu, JointState
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 NODE_NAME = 'aerostate_estimator'
@@ -58,13 +59,9 @@ TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
 TOPIC_FLOW_STATE = 'aero/flow_state'
 TOPIC_DIAGNOSTICS = '/diagnostics'
 
-# topic -> (message class, required)
-INPUTS = {
-    records.TOPIC_AIR_DATA: (TwistWithCovarianceStamped, True),
-    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, False),
-    records.TOPIC_IMU: (Imu, True),
-    records.TOPIC_CONTROLS: (JointState, False),
-}
+# default topic -> (message class, required), for tools that publish the inputs
+INPUTS = {entry.default_topic: (message_class(entry.type_name), entry.required)
+          for entry in inputs.INPUTS}
 INPUT_TOPICS = tuple(INPUTS)
 OUTPUT_TOPICS = {
     TOPIC_COEFFICIENTS: WrenchStamped,
@@ -77,8 +74,11 @@ USAGE = (
     f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
     '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
     'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
-    'service ~/reset. ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
+    'service ~/reset. --params FILE reads an estimator parameter file as `aerostate replay '
+    "--params` does (the node's section or a flat mapping; -p after --ros-args overrides it). "
+    'ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true '
+    '-r imu:=/fmu/imu')
 
 
 def measured_for_publication(estimate) -> np.ndarray:
@@ -142,19 +142,21 @@ class EstimatorNode(Node):
         self._reporter = diagnostics.EstimatorReporter(self.get_name())
 
         rejections = self.pipeline.validator.rejections
+        # topic -> input of the registry (its topic in the settings; ROS remapping applies)
+        self._entries = {entry.topic(self.settings): entry for entry in inputs.INPUTS}
         self.inputs = {
-            topic: diagnostics.InputMonitor(topic, parameters.timeout_s(self.settings, topic),
-                                            required, rejections[INPUT_OF_TOPIC[topic]])
-            for topic, (_, required) in INPUTS.items()
+            topic: diagnostics.InputMonitor(topic, entry.timeout_s(self.settings),
+                                            entry.required, rejections[entry.name])
+            for topic, entry in self._entries.items()
         }
         self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
         # Inputs taken as their CDR bytes and read straight into records, estimates published
         # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
         # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
         # per message than the estimator's own work on it.
-        for topic, (msg_class, _) in INPUTS.items():
-            self.create_subscription(msg_class, topic, self._receiver(topic),
-                                     qos_profile_sensor_data, raw=True)
+        for topic, entry in self._entries.items():
+            self.create_subscription(message_class(entry.type_name), topic,
+                                     self._receiver(topic), qos_profile_sensor_data, raw=True)
         self._pubs = {topic: self.create_publisher(cls, topic, 10)
                       for topic, cls in OUTPUT_TOPICS.items()}
         self.create_service(Trigger, '~/reset', self._reset)
@@ -162,7 +164,7 @@ class EstimatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"estimating {', '.join(model.state_names)} of {model.name} "
-            f"({self.settings.filter}); inputs {', '.join(INPUT_TOPICS)}")
+            f"({self.settings.filter}); inputs {', '.join(self._entries)}")
 
     # -- inputs ---------------------------------------------------------
     def clock_ns(self) -> int:
@@ -170,7 +172,8 @@ class EstimatorNode(Node):
 
     def _receiver(self, topic):
         monitor = self.inputs[topic]
-        msg_class = INPUTS[topic][0]
+        entry = self._entries[topic]
+        msg_class = message_class(entry.type_name)
         convert, push = self.pipeline.validator.convert_cdr, self.pipeline.push
 
         def deserialize(data: bytes):        # another encoding: rclpy reads it
@@ -179,7 +182,7 @@ class EstimatorNode(Node):
         def receive(data: bytes):
             self._arrival_s = self.clock_ns() * 1e-9
             monitor.arrived(self._arrival_s)
-            record = convert(topic, data, deserialize)
+            record = convert(entry, data, deserialize)
             if record is not None:
                 for estimate in push(record):
                     self._publish(estimate)
@@ -286,15 +289,22 @@ class EstimatorNode(Node):
         self.settings = self.estimator.settings
         self.pipeline.configure(self.settings)
         for topic, monitor in self.inputs.items():
-            monitor.timeout_s = parameters.timeout_s(self.settings, topic)
+            monitor.timeout_s = self._entries[topic].timeout_s(self.settings)
         return SetParametersResult(successful=True)
 
 
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
-    argv = sys.argv if args is None else args
+    argv = list(sys.argv if args is None else args)
     parser = parameters.argument_parser('estimator', USAGE)
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and nothing else, outside --ros-args
+    # --help and --params, and nothing else, outside --ros-args
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    if options.params is not None:
+        try:
+            argv = parameters.with_parameter_file(argv, options.params)
+        except AerostateError as exc:
+            print(f'estimator: error: {exc}', file=sys.stderr)
+            return 2
     try:
         rclpy.init(args=argv)
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError

@@ -15,11 +15,12 @@ from __future__ import annotations
 import argparse
 import array
 from dataclasses import fields
+import json
 import textwrap
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC
+from aerostate_ros.estimation.settings import load_parameters
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 
@@ -111,10 +112,6 @@ def declare_settings(node) -> EstimatorSettings:
     return settings
 
 
-def timeout_s(settings: EstimatorSettings, topic: str) -> float:
-    return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
-
-
 def parameters_help() -> str:
     """The parameter list for ``estimator --help``."""
     defaults = EstimatorSettings.default().to_dict()
@@ -138,7 +135,45 @@ def parameters_help() -> str:
 
 
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """Parser of the non-ROS arguments: only --help, which also lists the parameters."""
-    return argparse.ArgumentParser(
+    """Parser of the non-ROS arguments: --help, which also lists the parameters, and
+    --params."""
+    parser = argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--params', metavar='FILE',
+                        help='estimator parameter file, read as every aerostate command reads '
+                             "it (--params): the node's section or a flat mapping")
+    return parser
+
+
+def _ros_value(value) -> str:
+    """A setting as the YAML value of a ``-p NAME:=VALUE`` override."""
+    if isinstance(value, str):
+        return json.dumps(value)        # a YAML string, whatever it spells
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_ros_value(v) for v in value) + ']'
+    return repr(value)
+
+
+def with_parameter_file(argv: list, path) -> list:
+    """
+    Return ``argv`` with the settings of parameter file ``path`` as ROS overrides.
+
+    The file is read by :func:`~aerostate_ros.estimation.settings.load_parameters`
+    (so it is checked as the aerostate commands check it: one AerostateError
+    naming every bad key); its values go in as ``-p`` overrides before the
+    user's own ROS arguments, which therefore still override them.
+    """
+    settings, _ = load_parameters(path)
+    values = settings.to_dict()
+    overrides = [arg for name, value in values.items()
+                 for arg in ('-p', f'{name}:={_ros_value(value)}')]
+    rest, skip = [], False
+    for arg in argv[1:]:
+        if skip:
+            skip = False
+        elif arg == '--params':
+            skip = True
+        elif not arg.startswith('--params='):
+            rest.append(arg)
+    return [argv[0], '--ros-args', *overrides, '--', *rest]

@@ -48,9 +48,10 @@ from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.replay import read_bag, ReplayResult
+from aerostate_ros.estimation.validation import InputValidator
+from aerostate_ros.inputs import match_topics
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
-    INPUT_TOPICS,
     make_executor,
     NODE_NAME,
     OUTPUT_TOPICS,
@@ -70,7 +71,6 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 # Deep enough that the recorder never loses an output between two spins.
 RECORDER_QOS = QoSProfile(depth=1000)
 DELIVERY_TIMEOUT_S = 10.0
-REQUIRED_TOPICS = (records.TOPIC_AIR_DATA, records.TOPIC_IMU)
 
 
 class BagPlayer(Node):
@@ -182,7 +182,8 @@ def _input_counts(path, topics) -> dict:
 
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
                         rate: float | None = None, smooth: bool = True,
-                        progress: bool = True, salvage: bool = False) -> ReplayResult:
+                        progress: bool = True, salvage: bool = False,
+                        remaps=()) -> ReplayResult:
     """Replay ``bag_path`` through an :class:`EstimatorNode`; record its outputs to ``out_path``.
 
     The node runs with ``settings`` as its parameters. ``rate``: None for as
@@ -196,17 +197,20 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     (``cpu_s``: what the replay costs, whatever else the machine runs).
     ``salvage`` replays a truncated or corrupt bag up to the damage; the
     result's ``damage`` and a metadata record ``aerostate_salvage`` in the
-    output bag say what it was.
+    output bag say what it was. The bag's input topics are matched to the
+    inputs as the direct replay matches them (``remaps``: (from, to) rules);
+    the player publishes each on the node's topic of that input.
     """
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise AerostateError(f'--rate: must be a positive number, got {rate}')
     reader = BagReader(bag_path, salvage=salvage)
-    bag_topics = reader.topics()
-    inputs = {topic: bag_topics[topic] for topic in INPUT_TOPICS if topic in bag_topics}
-    reader.require({topic: records.TOPIC_TYPES[topic]
-                    for topic in REQUIRED_TOPICS + tuple(inputs)})
-    total = None if reader.damage else sum(_input_counts(bag_path, inputs).values()) or None
-    _, truth = read_bag(bag_path, with_inputs=False, reader=BagReader(bag_path, salvage=salvage))
+    matched = match_topics(reader.topics(), settings, remaps, source=str(bag_path))
+    # bag topic -> the node's topic of its input
+    node_topic = {topic: entry.topic(settings) for topic, entry in matched.items()}
+    inputs = {node_topic[topic]: entry.type_name for topic, entry in matched.items()}
+    total = None if reader.damage else sum(_input_counts(bag_path, matched).values()) or None
+    _, truth = read_bag(bag_path, with_inputs=False, reader=BagReader(bag_path, salvage=salvage),
+                        validator=InputValidator(settings), remaps=remaps)
     estimates = []
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter('use_sim_time', value=True))
@@ -227,7 +231,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             for n in nodes:
                 executor.add_node(n)
             spin_until(executor, lambda: player.matched() and recorder.matched(),
-                        'discovery of the player, node and recorder')
+                       'discovery of the player, node and recorder')
             published, spin_once = node.published, executor.spin_once
 
             def deliver(topic: str, time_ns: int, clock_ns: int | None) -> None:
@@ -253,7 +257,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             start, start_cpu = time.perf_counter(), time.process_time()
             with tqdm(total=total, unit='msg', desc=f'{bag_path}: through the node',
                       disable=not progress, leave=False, mininterval=0.5) as bar:
-                for topic, time_ns, data in reader.messages(list(inputs), raw=True):
+                for bag_topic, time_ns, data in reader.messages(list(matched), raw=True):
+                    topic = node_topic[bag_topic]
                     if first_ns is None:
                         first_ns = time_ns
                     last_ns = time_ns
@@ -300,7 +305,7 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     return result
 
 
-def run_command(args, settings: EstimatorSettings) -> ReplayResult:
+def run_command(args, settings: EstimatorSettings, remaps=()) -> ReplayResult:
     """``aerostate replay BAG --out OUT.mcap ...`` (without --direct): replay, then one line
     on what went through."""
     if args.out is None:
@@ -308,7 +313,7 @@ def run_command(args, settings: EstimatorSettings) -> ReplayResult:
     if not args.out.endswith('.mcap'):
         raise AerostateError(f'--out: must name a .mcap file, got {args.out}')
     result = replay_through_node(args.bag, args.out, settings, rate=args.rate,
-                                 salvage=args.salvage)
+                                 salvage=args.salvage, remaps=remaps)
     dropped = {f'{topic} {reason}': n for topic, reasons in result.extra['dropped'].items()
                for reason, n in reasons.items() if n}
     print(f'through the node: {result.records} messages published and taken, '

@@ -1,0 +1,49 @@
+"""
+The options every bag-reading command shares: ``--params FILE`` and ``--remap FROM:=TO``.
+
+``--params`` names the estimator parameter file (the node's
+``--params-file``, default the packaged ``config/estimator.yaml``), the one
+description of the aircraft's instruments: topics, mounting, noise,
+expected rates, joint names. ``--remap`` renames an input topic in the
+ROS spelling (``imu:=/fmu/imu``).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.settings import load_parameters
+from aerostate_ros.inputs import parse_remaps
+
+
+def add_input_arguments(parser) -> None:
+    """Add ``--params`` and ``--remap`` to a command's parser."""
+    parser.add_argument('--params', metavar='FILE',
+                        help='estimator parameter file: the instruments (topics, mounting, '
+                             'noise, rates, joint names) and the estimator (default: the '
+                             'packaged config/estimator.yaml)')
+    parser.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
+                        help='rename an input topic, ROS spelling (e.g. imu:=/fmu/imu); '
+                             'repeatable')
+
+
+def input_settings(args, bag):
+    """
+    Return (settings, remapping rules) of ``--params`` and ``--remap`` for ``bag``.
+
+    A bag's ``sensor_spec`` that differs from the parameter file is one line on stderr.
+    """
+    from aerostate_ros.bag import BagReader
+
+    remaps = parse_remaps(args.remap)
+    metadata = {}
+    try:
+        with BagReader(bag) as reader:
+            metadata = reader.metadata()
+    except AerostateError:   # the command's own read reports a bad bag (or salvages it)
+        pass
+    settings, note = load_parameters(args.params, metadata, source=str(bag))
+    if note:
+        print(note, file=sys.stderr)
+    return settings, remaps

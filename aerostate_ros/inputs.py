@@ -1,0 +1,263 @@
+"""
+The estimator's inputs: one entry per input, iterated over by every path.
+
+An :class:`Input` says all there is about one input: its name (the key of
+its counters, its ``<name>_topic`` and ``<name>_timeout_s`` settings), its
+message type, the record it becomes, the CDR and message converters of
+:mod:`aerostate_ros.records`, the check of the record's values against the
+instrument ranges, and whether the estimator needs it. The node subscribes
+to :data:`INPUTS`, both replays and identification read a bag's topics
+through :func:`match_topics` and the converters, validation checks records
+with :func:`record_problem`, diagnostics report per entry. A new input is
+one entry here and one handler in the estimator.
+
+Topic names follow ROS: a relative name (``imu``) resolves in a namespace
+(the root one for a bag: ``imu`` and ``/imu`` are the same topic), and a
+remapping ``FROM:=TO`` (``imu:=/fmu/imu``) renames an input's topic as
+``--ros-args -r`` does for the node. A bag's other topics are ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Callable
+
+from aerostate_ros import records
+from aerostate_ros.errors import AerostateError
+
+CONTROL_LIMIT_RAD = math.pi / 2.0
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input of the estimator."""
+
+    name: str
+    default_topic: str         # the packaged <name>_topic setting
+    type_name: str
+    record: type
+    from_cdr: Callable
+    from_msg: Callable
+    check: Callable
+    required: bool
+    description: str
+
+    @property
+    def topic_setting(self) -> str:
+        return f'{self.name}_topic'
+
+    def topic(self, settings) -> str:
+        """Return the input's topic name in the settings (before remapping)."""
+        return getattr(settings, self.topic_setting)
+
+    def timeout_s(self, settings) -> float:
+        return getattr(settings, f'{self.name}_timeout_s')
+
+    def deserialize(self, data: bytes):
+        """
+        Return the message of CDR bytes, read by rclpy.
+
+        The fallback for bytes that are not the plain CDR the ``from_cdr``
+        converters read (rclpy loads only when it is needed).
+        """
+        from aerostate_ros.bag import message_class
+        from rclpy.serialization import deserialize_message
+        return deserialize_message(data, message_class(self.type_name))
+
+
+class Limits:
+    """The instrument ranges of :func:`record_problem`, in SI units, from the settings."""
+
+    def __init__(self, settings):
+        self.gyro = math.radians(settings.gyro_range_deg_s)
+        self.accel = settings.accel_range_mps2
+        self.airspeed = settings.airspeed_range_mps
+        # q̄ of the airspeed range at twice sea-level density
+        self.pressure = 0.5 * 2.45 * self.airspeed ** 2
+        # the thrust of a rocket-assisted take-off is below this many g of a 100 t aircraft
+        self.thrust = 1.0e7
+
+
+def _beyond(values, limit: float) -> bool:
+    return abs(values[0]) > limit or abs(values[1]) > limit or abs(values[2]) > limit
+
+
+def _finite(values) -> bool:
+    isfinite = math.isfinite
+    return all(isfinite(v) for v in values)
+
+
+def _imu_problem(record, limits):
+    w, f = record.angular_velocity, record.linear_acceleration
+    if not _finite((w[0], w[1], w[2], f[0], f[1], f[2])):
+        return 'non_finite', f'imu at {record.t:.6f} s: non-finite rate or specific force'
+    if _beyond(w, limits.gyro) or _beyond(f, limits.accel):
+        return 'out_of_range', f'imu at {record.t:.6f} s: beyond the gyro or accelerometer range'
+    return None
+
+
+def _air_data_problem(record, limits):
+    v = record.velocity
+    if not _finite((v[0], v[1], v[2])):
+        return 'non_finite', f'air_data at {record.t:.6f} s: non-finite velocity'
+    if _beyond(v, limits.airspeed):
+        return 'out_of_range', f'air_data at {record.t:.6f} s: beyond the airspeed range'
+    return None
+
+
+def _dynamic_pressure_problem(record, limits):
+    if not math.isfinite(record.pascal):
+        return 'non_finite', f'dynamic_pressure at {record.t:.6f} s: {record.pascal!r} Pa'
+    if not 0.0 <= record.pascal <= limits.pressure:
+        return 'out_of_range', f'dynamic_pressure at {record.t:.6f} s: {record.pascal:g} Pa'
+    return None
+
+
+def _controls_problem(record, limits):
+    positions = (record.elevator, record.aileron, record.rudder)
+    if not _finite(positions):
+        return 'non_finite', f'control_surfaces at {record.t:.6f} s: non-finite position'
+    if _beyond(positions, CONTROL_LIMIT_RAD):
+        return 'out_of_range', f'control_surfaces at {record.t:.6f} s: beyond 90 deg'
+    return None
+
+
+def _thrust_problem(record, limits):
+    f, m = record.force, record.moment
+    if not _finite((f[0], f[1], f[2], m[0], m[1], m[2])):
+        return 'non_finite', f'thrust at {record.t:.6f} s: non-finite force or moment'
+    if _beyond(f, limits.thrust) or _beyond(m, limits.thrust):
+        return 'out_of_range', f'thrust at {record.t:.6f} s: beyond 1e7 N or N m'
+    return None
+
+
+def _entry(name, topic, record, from_cdr, from_msg, check, required, description) -> Input:
+    return Input(name, topic, records.TOPIC_TYPES[topic], record, from_cdr, from_msg, check,
+                 required, description)
+
+
+INPUTS = (
+    _entry('air_data', records.TOPIC_AIR_DATA, records.AirData, records.air_data_from_cdr,
+           records.air_data_from_msg, _air_data_problem, True,
+           'air-relative velocity at the air-data head'),
+    _entry('dynamic_pressure', records.TOPIC_DYNAMIC_PRESSURE, records.DynamicPressure,
+           records.dynamic_pressure_from_cdr, records.dynamic_pressure_from_msg,
+           _dynamic_pressure_problem, False, 'dynamic pressure at the air-data head'),
+    _entry('imu', records.TOPIC_IMU, records.ImuSample, records.imu_from_cdr,
+           records.imu_from_msg, _imu_problem, True, 'body rates and specific force'),
+    _entry('controls', records.TOPIC_CONTROLS, records.Controls, records.controls_from_cdr,
+           records.controls_from_msg, _controls_problem, False, 'control-surface positions'),
+    _entry('thrust', records.TOPIC_THRUST, records.Thrust, records.thrust_from_cdr,
+           records.thrust_from_msg, _thrust_problem, False,
+           'propulsion force and moment at the CG'),
+)
+BY_NAME = {entry.name: entry for entry in INPUTS}
+BY_RECORD = {entry.record: entry for entry in INPUTS}
+BY_DEFAULT_TOPIC = {entry.default_topic: entry for entry in INPUTS}
+NAMES = tuple(BY_NAME)
+
+
+def record_problem(record, limits: Limits):
+    """
+    Return (reason, one-line text) of what makes ``record`` unusable, or None.
+
+    Finite stamp and values, each within its instrument range (a NaN fails
+    every comparison, so ``not (|v| <= limit)`` catches it too).
+    """
+    entry = BY_RECORD[type(record)]
+    if not math.isfinite(record.t):
+        return 'non_finite', f'{entry.name}: stamp {record.t!r}'
+    return entry.check(record, limits)
+
+
+# -- topic names ------------------------------------------------------------------------------
+
+def resolve_name(name: str, namespace: str = '/') -> str:
+    """Make a topic name absolute as ROS resolves it: ``imu`` in ``/`` is ``/imu``."""
+    name = name.strip()
+    if name.startswith('/'):
+        return '/' + name.strip('/')
+    return namespace.rstrip('/') + '/' + name.strip('/')
+
+
+def parse_remaps(texts) -> list:
+    """
+    Return (from, to) pairs of ``FROM:=TO`` remapping rules, in the ROS spelling.
+
+    Raises AerostateError (one line) for a rule that is not ``FROM:=TO``.
+    """
+    rules = []
+    for text in texts or ():
+        source, sep, target = text.partition(':=')
+        if not sep or not source.strip() or not target.strip() or ':=' in target:
+            raise AerostateError(f'--remap: expected FROM:=TO (e.g. imu:=/fmu/imu), got {text!r}')
+        rules.append((resolve_name(source), resolve_name(target)))
+    return rules
+
+
+def input_topics(settings, remaps=(), namespace: str = '/') -> dict:
+    """
+    Map each input's name to its resolved topic.
+
+    The settings' name, then the first remapping rule that matches it (as
+    ROS applies rules).
+    """
+    out = {}
+    for entry in INPUTS:
+        topic = resolve_name(entry.topic(settings), namespace)
+        for source, target in remaps:
+            if source == topic:
+                topic = target
+                break
+        out[entry.name] = topic
+    return out
+
+
+def match_topics(bag_topics: dict, settings, remaps=(), source: str = 'bag',
+                 needed=None) -> dict:
+    """
+    Map a bag's topics to the inputs: {bag topic: :class:`Input`}.
+
+    ``bag_topics``: topic -> type name (``BagReader.topics()``), names
+    absolute or relative. Topics no input names are left out (ignored). A
+    remapping rule that matches no input's topic, an input topic of another
+    type, and a missing input of ``needed`` (names; default: the required
+    inputs) are errors, each one line naming ``source``.
+    """
+    wanted = input_topics(settings, remaps)
+    names = {resolve_name(entry.topic(settings)) for entry in INPUTS}
+    for rule_source, rule_target in remaps:
+        if rule_source not in names:
+            raise AerostateError(f'--remap {rule_source}:={rule_target}: {rule_source} is no '
+                                 f"input topic (they are {', '.join(sorted(names))})")
+    by_resolved = {}
+    for topic in bag_topics:
+        by_resolved.setdefault(resolve_name(topic), topic)
+    needed = {e.name for e in INPUTS if e.required} if needed is None else set(needed)
+    out, missing = {}, []
+    for entry in INPUTS:
+        topic = by_resolved.get(wanted[entry.name])
+        if topic is None:
+            if entry.name in needed:
+                missing.append(f'{entry.name} ({wanted[entry.name]}, {entry.type_name})')
+            continue
+        if _type_name(bag_topics[topic]) != entry.type_name:
+            raise AerostateError(f'{source}: topic {topic} has type {bag_topics[topic]}, '
+                                 f'expected {entry.type_name} ({entry.name})')
+        out[topic] = entry
+    if missing:
+        raise AerostateError(f"{source}: no {' and no '.join(missing)} topic; topics in the "
+                             f"bag: {', '.join(sorted(bag_topics)) or 'none'} (--remap "
+                             f'FROM:=TO renames an input topic)')
+    return out
+
+
+def _type_name(type_name: str) -> str:
+    """``pkg/msg/Type`` of ``pkg/Type`` or ``pkg/msg/Type``."""
+    parts = type_name.split('/')
+    return f'{parts[0]}/msg/{parts[-1]}' if len(parts) in (2, 3) else type_name
+
+
+__all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
+           'input_topics', 'match_topics', 'parse_remaps', 'record_problem', 'resolve_name']
