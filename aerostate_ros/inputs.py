@@ -253,6 +253,36 @@ def match_topics(bag_topics: dict, settings, remaps=(), source: str = 'bag',
     return out
 
 
+def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
+                 with_inputs: bool = True) -> list:
+    """
+    Read a bag's input records, in bag order, through the registry's converters.
+
+    ``reader``: an open :class:`~aerostate_ros.bag.BagReader`; the input
+    topics are matched by :func:`match_topics` to ``validator.settings``
+    (after ``remaps``), each message's CDR bytes converted by
+    ``validator.convert_cdr`` (an
+    :class:`~aerostate_ros.estimation.validation.InputValidator`, which
+    counts what it rejects, as the node counts it). ``others``: bag topic ->
+    ``callback(data)`` for other topics read in the same pass (truth).
+    ``with_inputs=False`` reads only those.
+    """
+    matched = match_topics(reader.topics(), validator.settings, remaps, source=source)
+    others = others or {}
+    wanted = (list(matched) if with_inputs else []) + list(others)
+    convert = validator.convert_cdr
+    out = []
+    for topic, _, data in reader.messages(topics=wanted, raw=True):
+        entry = matched.get(topic)
+        if entry is None:
+            others[topic](data)
+            continue
+        record = convert(entry, data, entry.deserialize)
+        if record is not None:
+            out.append(record)
+    return out
+
+
 def _type_name(type_name: str) -> str:
     """``pkg/msg/Type`` of ``pkg/Type`` or ``pkg/msg/Type``."""
     parts = type_name.split('/')
@@ -260,4 +290,5 @@ def _type_name(type_name: str) -> str:
 
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
-           'input_topics', 'match_topics', 'parse_remaps', 'record_problem', 'resolve_name']
+           'input_topics', 'match_topics', 'parse_remaps', 'read_records', 'record_problem',
+           'resolve_name']

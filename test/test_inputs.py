@@ -17,7 +17,7 @@ from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.kinematics import cross
-from aerostate_ros.estimation.replay import run_direct
+from aerostate_ros.replay.direct import run_direct
 from aerostate_ros.estimation.settings import load_parameters, NODE_NAME
 from aerostate_ros.estimation.validation import InputValidator
 import numpy as np
@@ -61,7 +61,7 @@ def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
     R = _rotation()
     mass = None
     if thrust is not None:
-        from aerostate_ros.estimation.replay import load_estimator_model
+        from aerostate_ros.replay.direct import load_estimator_model
         mass = load_estimator_model(EstimatorSettings.default()).mass.mass_kg
     k = 0
     with BagWriter(path, None) as writer:
@@ -252,7 +252,7 @@ def test_an_undescribed_imu_frame_is_dropped_and_counted(recorded_bag, write_yam
     with pytest.raises(AerostateError, match='no estimate'):
         run_direct(recorded_bag, settings, smooth=False)
     validator = InputValidator(settings)
-    from aerostate_ros.estimation.replay import read_bag
+    from aerostate_ros.replay.direct import read_bag
     records_in, _ = read_bag(recorded_bag, validator=validator)
     assert not any(isinstance(r, records.ImuSample) for r in records_in)
     with BagReader(recorded_bag) as reader:

@@ -174,13 +174,13 @@ def _sensor_records(path, settings, remaps):
     """(air data, dynamic pressure, IMU, controls, metadata) records of a bag's inputs, read
     through the input registry's converters (topics, frames and joint names of
     ``settings``)."""
-    from aerostate_ros.estimation.replay import read_bag
     from aerostate_ros.estimation.validation import InputValidator
+    from aerostate_ros.inputs import read_records
 
     validator = InputValidator(settings)
-    reader = BagReader(path)
-    metadata = reader.metadata()
-    records_in, _ = read_bag(path, validator=validator, reader=reader, remaps=remaps)
+    with BagReader(path) as reader:
+        metadata = reader.metadata()
+        records_in = read_records(reader, validator, remaps, source=str(path))
     streams = {kind: [] for kind in (records.AirData, records.DynamicPressure,
                                      records.ImuSample, records.Controls)}
     for record in records_in:

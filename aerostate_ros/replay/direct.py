@@ -10,7 +10,7 @@ the smoothed flow states, the bag's truth topics when it has them, health
 and rejection counters and the estimator's wall time. With ``salvage`` a
 truncated or corrupt bag is read up to the damage, and the result says
 what the damage was. The CSV, summary and plot of a result are in
-:mod:`aerostate_ros.estimation.report`, shared with the replay through the
+:mod:`aerostate_ros.replay.report`, shared with the replay through the
 node.
 """
 
@@ -113,31 +113,21 @@ def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = 
     """
     reader = BagReader(path) if reader is None else reader
     validator = InputValidator(EstimatorSettings.default()) if validator is None else validator
+    truth = {name: [] for name in _TRUTH_FROM_CDR}
     with reader:
-        topics = reader.topics()
-        matched = inputs.match_topics(topics, validator.settings, remaps, source=str(path))
         truth_topics = {}
-        for topic in topics:
+        for topic in reader.topics():
             name = inputs.resolve_name(topic)[1:]
             if name in _TRUTH_FROM_CDR:
                 truth_topics.setdefault(topic, name)
         has_truth = set(truth_topics.values()) == set(_TRUTH_FROM_CDR)
+        others = {}
         if has_truth:
             reader.require({t: records.TOPIC_TYPES[n] for t, n in truth_topics.items()})
-        wanted = (list(matched) if with_inputs else []) + (list(truth_topics) if has_truth
-                                                           else [])
-        convert = validator.convert_cdr
-        records_in = []
-        truth = {name: [] for name in _TRUTH_FROM_CDR}
-        for topic, _, data in reader.messages(topics=wanted, raw=True):
-            entry = matched.get(topic)
-            if entry is not None:
-                record = convert(entry, data, entry.deserialize)
-                if record is not None:
-                    records_in.append(record)
-            else:
-                name = truth_topics[topic]
-                truth[name].append(_TRUTH_FROM_CDR[name](data))
+            others = {topic: (lambda data, name=name: truth[name].append(
+                _TRUTH_FROM_CDR[name](data))) for topic, name in truth_topics.items()}
+        records_in = inputs.read_records(reader, validator, remaps, source=str(path),
+                                         others=others, with_inputs=with_inputs)
     truth_air = truth[records.TOPIC_TRUTH_AIR_DATA]
     truth_flow = truth[records.TOPIC_TRUTH_FLOW_STATE]
     truth_coeff = truth[records.TOPIC_TRUTH_COEFFICIENTS]
