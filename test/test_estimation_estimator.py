@@ -1,4 +1,4 @@
-"""FlowStateEstimator's behaviour on real bag records: ordering, staleness, gating, reset, settings."""
+"""FlowStateEstimator on real bag records: ordering, staleness, gating, reset, settings."""
 
 import copy
 import math
@@ -6,8 +6,8 @@ import math
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.replay.direct import read_bag
 from aerostate_ros.model import COEFFICIENTS, load_model
+from aerostate_ros.replay.direct import read_bag
 import numpy as np
 import pytest
 
@@ -19,7 +19,7 @@ def fighter(repo_root):
 
 @pytest.fixture(scope='module')
 def doublet_records(repo_root):
-    """The first 3 s of the elevator doublet's sensor records, in bag order."""
+    """Return the first 3 s of the elevator doublet's sensor records, in bag order."""
     inputs, _ = read_bag(repo_root / 'bags' / 'elevator_doublet.mcap')
     return [r for r in inputs if r.t <= 3.0]
 

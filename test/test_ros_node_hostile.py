@@ -23,7 +23,7 @@ from aerostate_ros import records
 from aerostate_ros.errors import InvalidInput
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.filter import TIME_CONSTANT_RANGE_CV
-from aerostate_ros.estimation.validation import CONVERTERS
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -45,6 +45,8 @@ from robustness_helpers import (
 )
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
+
+pytestmark = pytest.mark.ros
 
 BAG = 'pitch_up_60'
 OUTPUTS = {'aero/coefficients': WrenchStamped, 'aero/coefficients_measured': WrenchStamped,
@@ -179,7 +181,8 @@ def test_malformed_messages_are_dropped_as_undecodable_and_change_nothing(live):
     assert sum(n.node.callback_errors.values()) == 0
     # the estimates are those of the clean stream
     reference = pipeline()
-    expected = [e for topic, msg in messages for e in reference.push_message(topic, msg)]
+    expected = [e for topic, msg in messages
+                for e in reference.push_message(BY_DEFAULT_TOPIC[topic], msg)]
     expected += reference.finish()
     published = n.received['aero/coefficients']
     assert len(published) == len(expected) > 150
@@ -321,7 +324,7 @@ def test_fuzz_in_process_ten_thousand_messages_over_every_topic(live):
     received = sum(m.received for m in n.node.inputs.values())
     assert received == len(stream)
     dropped = n.node.dropped_counts()
-    assert all(d.get('undecodable', 0) > 100 for d in dropped.values()), dropped
+    assert all(dropped[t].get('undecodable', 0) > 100 for t in dict(messages)), dropped
     floats = n.published_floats()
     assert len(n.received['aero/coefficients']) > 150
     assert np.isfinite(floats).all()
@@ -391,10 +394,10 @@ def test_a_nanosec_of_a_second_or_more_is_an_invalid_stamp(live):
         for nanosec in (1_000_000_000, 2 ** 32 - 1):
             msg.header.stamp.nanosec = nanosec
             with pytest.raises(InvalidInput) as raised:                   # plain CDR
-                records.FROM_CDR[topic](serialize_message(msg))
+                BY_DEFAULT_TOPIC[topic].from_cdr(serialize_message(msg))
             assert raised.value.reason == 'invalid_stamp'
             with pytest.raises(InvalidInput) as raised:                   # message
-                CONVERTERS[topic](msg)
+                BY_DEFAULT_TOPIC[topic].from_msg(msg)
             assert raised.value.reason == 'invalid_stamp'
     n = live()
     bad = []
@@ -404,7 +407,7 @@ def test_a_nanosec_of_a_second_or_more_is_an_invalid_stamp(live):
         bad += [(topic, data), (topic, _xcdr2(data))]
     n.feed(messages + bad)
     counts = n.node.dropped_counts()
-    assert all(c == {'invalid_stamp': 2} for c in counts.values()), counts
+    assert all(counts[t] == {'invalid_stamp': 2} for t in firsts), counts
 
 
 # -- class 4: online tau1, tau2 across a jump of the time line -----------------------------

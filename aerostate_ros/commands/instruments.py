@@ -13,8 +13,6 @@ from __future__ import annotations
 import sys
 
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation.settings import load_parameters
-from aerostate_ros.inputs import parse_remaps
 
 
 def add_input_arguments(parser) -> None:
@@ -35,6 +33,8 @@ def input_settings(args, bag):
     A bag's ``sensor_spec`` that differs from the parameter file is one line on stderr.
     """
     from aerostate_ros.bag import BagReader
+    from aerostate_ros.estimation.settings import load_parameters
+    from aerostate_ros.inputs import parse_remaps
 
     remaps = parse_remaps(args.remap)
     metadata = {}

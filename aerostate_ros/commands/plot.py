@@ -1,4 +1,5 @@
-"""Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
+"""
+Plot a synthesized bag: α(t), the flow states x(t), and the coefficient loop against α.
 
 Reads the truth topics (truth/air_data, truth/flow_state,
 truth/coefficients) of a bag written by `aerostate synth` and draws, in
@@ -18,25 +19,21 @@ from __future__ import annotations
 
 import math
 
-from aerostate_ros import records
-from aerostate_ros.bag import BagReader
-from aerostate_ros.commands.instruments import add_input_arguments, input_settings
+from aerostate_ros.commands.instruments import add_input_arguments
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.estimation.validation import InputValidator
-from aerostate_ros.inputs import BY_NAME, match_topics
-from aerostate_ros.model.base import Inputs
-from aerostate_ros.model.config import build_model
-from aerostate_ros.output_files import atomic_path
-from aerostate_ros.sim.tunnel import lift_coefficient
-import numpy as np
-import yaml
 
 NAME = 'plot'
 HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
 
-TRUTH_TOPICS = {name: records.TOPIC_TYPES[name] for name in (
-    records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
-    records.TOPIC_TRUTH_COEFFICIENTS)}
+
+def _truth_topics() -> dict:
+    """Return the truth topics the plot reads, with their types."""
+    from aerostate_ros import records
+    return {name: records.TOPIC_TYPES[name] for name in (
+        records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
+        records.TOPIC_TRUTH_COEFFICIENTS)}
+
+
 # Below this β range the lateral panel is left out.
 LATERAL_PANEL_MIN_BETA = math.radians(1.0)
 
@@ -50,11 +47,15 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.estimation.validation import InputValidator
+    from aerostate_ros.inputs import match_topics
     if not args.out.lower().endswith('.png'):
         raise AerostateError(f'--out: must name a .png file, got {args.out}')
     settings, remaps = input_settings(args, args.bag)
     reader = BagReader(args.bag, salvage=args.salvage)
-    reader.require(TRUTH_TOPICS)
+    reader.require(_truth_topics())
     # the air data (optional) as the estimator reads them: topic, frame, type checked
     air = [topic for topic, entry in match_topics(reader.topics(), settings, remaps,
                                                   source=args.bag, needed=()).items()
@@ -69,17 +70,20 @@ def run(args) -> int:
     return 0
 
 
-def _read(reader: BagReader, air_topics, validator) -> dict:
+def _read(reader, air_topics, validator) -> dict:
     """
     Read the truth topics and the air data's α (at the head).
 
     From their CDR bytes, with the estimator's converters.
     """
+    from aerostate_ros import records
+    from aerostate_ros.inputs import BY_NAME
+    import numpy as np
     columns = {'truth_t': [], 'velocity': [], 'flow_t': [], 'flow': [], 'coeff_t': [],
                'coefficients': [], 'vane_t': [], 'vane': []}
     names = None
     air_entry = BY_NAME['air_data']
-    for topic, _, data in reader.messages(list(TRUTH_TOPICS) + air_topics, raw=True):
+    for topic, _, data in reader.messages(list(_truth_topics()) + air_topics, raw=True):
         if topic == records.TOPIC_TRUTH_AIR_DATA:
             record = records.air_data_from_cdr(data)
             columns['truth_t'].append(record.t)
@@ -121,7 +125,9 @@ def _read(reader: BagReader, air_topics, validator) -> dict:
 
 
 def _model(metadata: dict, source: str):
-    """The model of the configuration in the metadata, or None when the bag has none."""
+    """Return the model of the configuration in the metadata, or None when the bag has none."""
+    from aerostate_ros.model.config import build_model
+    import yaml
     text = metadata.get('config_yaml')
     if text is None:
         return None
@@ -135,6 +141,10 @@ def _model(metadata: dict, source: str):
 
 
 def _draw(args, data, model, metadata, damage=None):
+    from aerostate_ros.model.base import Inputs
+    from aerostate_ros.output_files import atomic_path
+    from aerostate_ros.sim.tunnel import lift_coefficient
+    import numpy as np
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -1,4 +1,5 @@
-"""Replay a bag through the flow-state estimator and write its estimates as CSV.
+"""
+Replay a bag through the flow-state estimator and write its estimates as CSV.
 
 With --direct the estimator core runs on the bag's sensor topics without
 ROS (aerostate_ros.replay.direct.run_direct), in the bag's order
@@ -41,12 +42,9 @@ import math
 from pathlib import Path
 import sys
 
-from aerostate_ros.commands.instruments import add_input_arguments, input_settings
+from aerostate_ros.commands.instruments import add_input_arguments
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.replay import report
 from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
-from aerostate_ros.replay.direct import load_settings, run_direct
-from tqdm import tqdm
 
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
@@ -90,11 +88,14 @@ def _check_outputs(args) -> None:
 
 
 def _progress(bag):
+    from tqdm import tqdm
     return lambda records: tqdm(records, desc=f'{bag}: estimate', unit='msg', file=sys.stderr,
                                 mininterval=0.5)
 
 
 def run(args) -> int:
+    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.replay.direct import run_direct
     _check_outputs(args)
     bags = expand_bags(args.bag)
     if len(args.bag) > 1 or is_pattern_or_folder(args.bag[0]):
@@ -118,15 +119,18 @@ def run(args) -> int:
 
 def run_campaign(args, bags) -> int:
     """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
-    from aerostate_ros.replay.campaign import Engine, plot_campaign, replay_figures, write_campaign_csv
+    from aerostate_ros.replay.campaign import (
+        Engine, plot_campaign, replay_figures, write_campaign_csv)
+    from aerostate_ros.replay.direct import load_settings
+    from tqdm import tqdm
     if not args.direct or args.out is not None or args.rate is not None:
         raise AerostateError('a campaign runs the estimator core on each bag: give --direct '
                              '(and no --out or --rate)')
+    if args.salvage:
+        raise AerostateError('--salvage: replay a damaged bag on its own')
     if args.remap:
         raise AerostateError('--remap: not for a campaign; give the topics in --params '
                              '(imu_topic, air_data_topic, ...)')
-    if args.salvage:
-        raise AerostateError('--salvage: replay a damaged bag on its own')
     protect = list(bags) + ([args.params] if args.params else [])
     if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
         raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
@@ -139,8 +143,8 @@ def run_campaign(args, bags) -> int:
                 if outcome.error:
                     tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
             outcomes = engine.run_all(replay_figures, bags,
-                                  {'config': args.params, 'csv_dir': args.csv_dir},
-                                  progress=progress)
+                                      {'config': args.params, 'csv_dir': args.csv_dir},
+                                      progress=progress)
     write_campaign_csv(args.csv, outcomes, protect=protect)
     if args.plot is not None:
         plot_campaign(args.plot, outcomes, protect=protect)
@@ -159,7 +163,8 @@ def run_campaign(args, bags) -> int:
 
 
 def finish(result, args) -> int:
-    """Outputs shared by every replay mode: CSV, plot, summary table."""
+    """Write the outputs shared by every replay mode: CSV, plot, summary table."""
+    from aerostate_ros.replay import report
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)

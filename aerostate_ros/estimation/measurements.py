@@ -1,4 +1,5 @@
-"""Aerodynamic coefficients measured by the IMU, and their noise.
+"""
+Aerodynamic coefficients measured by the IMU, and their noise.
 
 Forces. The accelerometer at the CG senses the specific force f (gravity is
 not in it, REP-145), so the aerodynamic force is m·f (plus thrust) and

@@ -1,4 +1,5 @@
-"""Sensor input validation: the one place where an input is accepted or rejected, and why.
+"""
+Sensor input validation: the one place where an input is accepted or rejected, and why.
 
 The node and ``aerostate replay --direct`` feed the estimator through the
 same :class:`InputPipeline` (validation, then the
@@ -95,7 +96,8 @@ class Rejections:
 
 
 class InputValidator:
-    """Accepts or rejects each input message/record, counting rejections per input and reason.
+    """
+    Accepts or rejects each input message/record, counting rejections per input and reason.
 
     ``rejections[input]`` is a :class:`Rejections` (one per input of
     :data:`aerostate_ros.inputs.INPUTS`); ``new_timelines`` counts
@@ -127,12 +129,15 @@ class InputValidator:
         return sum(r.total for r in self.rejections.values())
 
     def counts(self) -> dict:
-        """input -> {reason: count} (only reasons that occurred)."""
+        """Return input -> {reason: count} (only reasons that occurred)."""
         return {name: dict(r.by_reason) for name, r in self.rejections.items()}
 
     def convert(self, entry, msg):
-        """The record of a message of input ``entry`` (:class:`aerostate_ros.inputs.Input`),
-        or None (rejected and counted)."""
+        """
+        Return the record of a message of input ``entry``, or None (rejected and counted).
+
+        ``entry``: an :class:`aerostate_ros.inputs.Input`.
+        """
         try:
             return entry.from_msg(msg, self.mounting)
         except InvalidInput as exc:
@@ -140,9 +145,12 @@ class InputValidator:
             return None
 
     def convert_cdr(self, entry, data: bytes, deserialize):
-        """:meth:`convert` of a message's CDR bytes, read straight into the record
-        (``entry.from_cdr``); bytes in another encoding are first made a message by
-        ``deserialize(data)`` (rclpy)."""
+        """
+        Apply :meth:`convert` to a message's CDR bytes, read straight into the record.
+
+        The reading is ``entry.from_cdr``; bytes in another encoding are first made a message
+        by ``deserialize(data)`` (rclpy).
+        """
         try:
             return entry.from_cdr(data, self.mounting)
         except InvalidInput as exc:
@@ -183,8 +191,12 @@ class InputValidator:
         return True
 
     def late(self, record) -> bool:
-        """``record``, admitted, was older than what the reorder window had released: count
-        it (``stamp_backwards``); True if it starts a new time line (then push it again)."""
+        """
+        Count ``record``, admitted but older than what the reorder window had released.
+
+        It is counted as ``stamp_backwards``; True if it starts a new time line (then push it
+        again).
+        """
         name = inputs.BY_RECORD[type(record)].name
         if self._before is None:
             del self._last[name]
@@ -221,7 +233,8 @@ class InputValidator:
 
 
 class InputPipeline:
-    """Validation, reorder window and estimator, as the node and the direct replay run them.
+    """
+    Validation, reorder window and estimator, as the node and the direct replay run them.
 
     :meth:`push_message` (a ROS message on an input topic) and :meth:`push`
     (a record) return the estimates produced; :meth:`finish` releases what
@@ -258,8 +271,7 @@ class InputPipeline:
         return out
 
     def _new_timeline(self) -> list:
-        """A time line behind: release the old one's records, then start the estimator
-        again."""
+        """Handle a time line behind: release the old one's records, restart the estimator."""
         out = self.finish()
         self.reorder.clear()
         self.estimator.reset()

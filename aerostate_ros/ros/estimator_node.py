@@ -1,4 +1,5 @@
-"""The ``estimator`` node: the flow-state estimator on live topics.
+"""
+The ``estimator`` node: the flow-state estimator on live topics.
 
 ``ros2 run aerostate_ros estimator [--params FILE] [--ros-args --params-file FILE ...]``
 
@@ -41,6 +42,7 @@ from aerostate_ros import inputs, records
 from aerostate_ros.bag import message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
@@ -53,11 +55,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-
-NODE_NAME = 'aerostate_estimator'
 
 TOPIC_COEFFICIENTS = 'aero/coefficients'
 TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
@@ -75,29 +74,24 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
-USAGE = (
-    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
-    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
-    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
-    'service ~/reset. --params FILE reads an estimator parameter file as `aerostate replay '
-    "--params` does (the node's section or a flat mapping; -p after --ros-args overrides it). "
-    'ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true '
-    '-r imu:=/fmu/imu')
 
 
 def measured_for_publication(estimate) -> np.ndarray:
-    """What ``aero/coefficients_measured`` carries: the measured coefficients, and where one
-    is not measured (C_X, which needs thrust; the moments until the angular-acceleration fit
-    has filled; all six while predicting only) the model's value from ``aero/coefficients``.
-    Every field stays finite and measured − model is 0 where nothing was measured; which
-    ones were measured is on /diagnostics (``filter``: ``measured``)."""
+    """
+    Return what ``aero/coefficients_measured`` carries: the measured coefficients.
+
+    Where one is not measured (C_X, which needs thrust; the moments until the angular-acceleration
+    fit has filled; all six while predicting only) it carries the model's value from
+    ``aero/coefficients``. Every field stays finite and measured − model is 0 where nothing was
+    measured; which ones were measured is on /diagnostics (``filter``: ``measured``).
+    """
     measured = estimate.measured
     return np.where(np.isnan(measured), estimate.coefficients, measured)
 
 
 def make_executor(context=None):
-    """The executor the node runs in (also for in-process replays).
+    """
+    Return the executor the node runs in (also for in-process replays).
 
     rclpy's experimental EventsExecutor (C++, shipped with Jazzy's rclpy)
     rather than the SingleThreadedExecutor: it relays messages several times
@@ -120,7 +114,8 @@ def make_executor(context=None):
 
 
 class EstimatorNode(Node):
-    """rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
+    """
+    rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
 
     ``on_estimate``, if given, is called with each published
     :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` records
@@ -285,8 +280,11 @@ class EstimatorNode(Node):
             self._on_estimate(estimate)
 
     def _log_flags(self, flags) -> None:
-        """A log line for a divergence and an accepted shift, and when a low dynamic pressure
-        or α or β beyond the model's range begins."""
+        """
+        Log a divergence, an accepted shift, and the start of a low q̄ or of α, β out of range.
+
+        A log line for each, when a low dynamic pressure or α or β beyond the model's range begins.
+        """
         log = self.get_logger()
         if 'diverged' in flags:
             log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
@@ -323,8 +321,11 @@ class EstimatorNode(Node):
         self._send(TOPIC_DIAGNOSTICS, msg)
 
     def dropped_counts(self) -> dict:
-        """topic -> {reason: count} of the inputs the node did not use (the reasons of
-        :data:`aerostate_ros.estimation.validation.REASONS` that occurred)."""
+        """
+        Return topic -> {reason: count} of the inputs the node did not use.
+
+        The reasons are those of :data:`aerostate_ros.estimation.validation.REASONS` that occurred.
+        """
         return {topic: dict(m.rejections.by_reason) for topic, m in self.inputs.items()}
 
     # -- service and parameters ----------------------------------------------
@@ -355,16 +356,12 @@ class EstimatorNode(Node):
 
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
-    argv = list(sys.argv if args is None else args)
-    parser = parameters.argument_parser('estimator', USAGE)
-    # --help and --params, and nothing else, outside --ros-args
-    options = parser.parse_args(remove_ros_args(argv)[1:])
-    if options.params is not None:
-        try:
-            argv = parameters.with_parameter_file(argv, options.params)
-        except AerostateError as exc:
-            print(f'estimator: error: {exc}', file=sys.stderr)
-            return 2
+    argv = sys.argv if args is None else args
+    try:     # --help and --params, nothing else, outside --ros-args
+        argv = parameters.parse_command_line(argv)
+    except AerostateError as exc:
+        print(f'estimator: error: {exc}', file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=argv)
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError

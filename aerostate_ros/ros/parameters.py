@@ -1,4 +1,5 @@
-"""The node's ROS parameters, declared from :class:`EstimatorSettings`' field metadata.
+"""
+The node's ROS parameters, declared from :class:`EstimatorSettings`' field metadata.
 
 Every setting is one parameter of the same name. Its descriptor comes from
 the field's metadata (the single source of truth): the description with
@@ -20,11 +21,21 @@ import textwrap
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
-from aerostate_ros.estimation.settings import load_parameters
+from aerostate_ros.estimation.settings import NODE_NAME
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
+from rclpy.utilities import remove_ros_args
 
 SETTINGS_KEYS = EstimatorSettings.keys()
+USAGE = (
+    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
+    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
+    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
+    'service ~/reset. --params FILE reads an estimator parameter file as `aerostate replay '
+    "--params` does (the node's section or a flat mapping; -p after --ros-args overrides it). "
+    'ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true '
+    '-r imu:=/fmu/imu')
 
 
 _TYPE_NAMES = {
@@ -52,7 +63,7 @@ def _field_types() -> dict:
 
 
 def descriptors() -> dict:
-    """name -> ParameterDescriptor, in the order EstimatorSettings declares them."""
+    """Return name -> ParameterDescriptor, in the order EstimatorSettings declares them."""
     types = _field_types()
     out = {}
     for name, meta in EstimatorSettings.parameters():
@@ -82,12 +93,13 @@ def descriptors() -> dict:
 
 
 def plain(value):
-    """A ROS parameter value as EstimatorSettings takes it (lists, not array.array)."""
+    """Return a ROS parameter value as EstimatorSettings takes it (lists, not array.array)."""
     return list(value) if isinstance(value, (array.array, list, tuple)) else value
 
 
 def declare_settings(node) -> EstimatorSettings:
-    """Declare every setting on ``node`` (packaged defaults); return the validated settings.
+    """
+    Declare every setting on ``node`` (packaged defaults); return the validated settings.
 
     Raises one AerostateError listing every parameter whose override has
     the wrong type or is out of range, and every value that fails the
@@ -113,7 +125,7 @@ def declare_settings(node) -> EstimatorSettings:
 
 
 def parameters_help() -> str:
-    """The parameter list for ``estimator --help``."""
+    """Return the parameter list for ``estimator --help``."""
     defaults = EstimatorSettings.default().to_dict()
     lines = ['parameters (--ros-args -p NAME:=VALUE or --params-file FILE; '
              '* = changeable at run time):']
@@ -135,7 +147,7 @@ def parameters_help() -> str:
 
 
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """Parser of the non-ROS arguments: --help, which also lists the parameters, and
+    """Return the parser of the non-ROS arguments: --help (which lists the parameters) and
     --params."""
     parser = argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
@@ -146,8 +158,20 @@ def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def parse_command_line(argv) -> list:
+    """
+    Parse the ``estimator`` executable's arguments outside ``--ros-args``; return rclpy's.
+
+    ``--help`` prints the usage and every parameter and exits (status 0);
+    ``--params FILE`` becomes ROS overrides (:func:`with_parameter_file`);
+    anything else exits with status 2.
+    """
+    options = argument_parser('estimator', USAGE).parse_args(remove_ros_args(argv)[1:])
+    return list(argv) if options.params is None else with_parameter_file(argv, options.params)
+
+
 def _ros_value(value) -> str:
-    """A setting as the YAML value of a ``-p NAME:=VALUE`` override."""
+    """Return a setting as the YAML value of a ``-p NAME:=VALUE`` override."""
     if isinstance(value, str):
         return json.dumps(value)        # a YAML string, whatever it spells
     if isinstance(value, (list, tuple)):
@@ -164,9 +188,9 @@ def with_parameter_file(argv: list, path) -> list:
     naming every bad key); its values go in as ``-p`` overrides before the
     user's own ROS arguments, which therefore still override them.
     """
+    from aerostate_ros.estimation.settings import load_parameters
     settings, _ = load_parameters(path)
-    values = settings.to_dict()
-    overrides = [arg for name, value in values.items()
+    overrides = [arg for name, value in settings.to_dict().items()
                  for arg in ('-p', f'{name}:={_ros_value(value)}')]
     rest, skip = [], False
     for arg in argv[1:]:

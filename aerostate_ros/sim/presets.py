@@ -1,4 +1,5 @@
-"""The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
+"""
+The registry of synthesis presets (flight and wind tunnel) and :func:`synthesize`.
 
 A preset names a truth simulation with fixed parameters, its default
 configuration file and duration, and its instrumentation. A run is
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 from aerostate_ros import __version__
+from aerostate_ros.config_files import display_path, resolve_config
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim import tunnel
@@ -38,37 +40,10 @@ import yaml
 KINDS = ('flight', 'tunnel')
 
 
-def config_directory() -> Path:
-    """The configuration files: ``config/`` of a source tree, else share/aerostate_ros/config."""
-    source = Path(__file__).resolve().parents[2] / 'config'
-    if source.is_dir():
-        return source
-    from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory('aerostate_ros')) / 'config'
-
-
-def resolve_config(path) -> Path:
-    """``path`` if it is a file, else the file of that name in :func:`config_directory`."""
-    given = Path(path)
-    if given.is_file():
-        return given
-    bundled = config_directory() / given
-    if not given.is_absolute() and bundled.is_file():
-        return bundled
-    raise AerostateError(f'{path}: configuration file not found')
-
-
-def _display_path(path: Path) -> str:
-    """The path relative to the config directory when it is a bundled file."""
-    try:
-        return str(path.resolve().relative_to(config_directory().resolve()))
-    except ValueError:
-        return str(path)
-
-
 @dataclass(frozen=True)
 class Preset:
-    """One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
+    """
+    One named run: ``truth(config, source, duration, seed, progress) -> TruthHistory``.
 
     ``parameters`` is the dataclass the run is built from (a rig, a motion or
     the flight maneuver); its fields are recorded in the bag's metadata.
@@ -126,7 +101,7 @@ class RollOscillation:
 
 
 def _tunnel_model(config: dict, source: str):
-    """The model and its ``tunnel.airspeed_mps``."""
+    """Return the model and its ``tunnel.airspeed_mps``."""
     model = build_model(config, source=source)
     if model.tunnel_airspeed_mps is None:
         raise AerostateError(f'{source}: tunnel.airspeed_mps: needed for a wind-tunnel run')
@@ -273,14 +248,16 @@ class Synthesis:
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
-               progress=None, model_error: str | None = None) -> Synthesis:
+               progress=None, model_error: str | None = None,
+               sensors: dict | None = None) -> Synthesis:
     """
     Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
     ``config`` is a configuration file (default: the preset's); its optional
     ``sensors:`` section overrides the preset's instrumentation
-    (:meth:`SensorSpec.with_mapping`). ``progress(fraction)`` follows the
-    truth simulation. ``model_error`` is a
+    (:meth:`SensorSpec.with_mapping`), and ``sensors`` (the same YAML keys)
+    overrides both. ``progress(fraction)`` follows the truth simulation.
+    ``model_error`` is a
     :meth:`~aerostate_ros.sim.model_error.ModelError.parse` specification
     that replaces the preset's model error (``'none'``: the exact model);
     the bag's metadata then holds the configuration the estimator is given
@@ -296,7 +273,8 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     path = resolve_config(preset.default_config if config is None else config)
     text = path.read_bytes()
     data = read_yaml(path)
-    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path))
+    spec = preset.sensors.with_mapping(data.get('sensors'), source=str(path)).with_mapping(
+        sensors, source='sensor settings')
     error = preset.model_error
     if model_error is not None:
         error = None if model_error.strip() == 'none' else ModelError.parse(model_error)
@@ -315,7 +293,7 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         'description': preset.description,
         'seed': str(seed),
         'duration_s': repr(duration),
-        'config': _display_path(path),
+        'config': display_path(path),
         'config_sha256': hashlib.sha256(text).hexdigest(),
         'config_yaml': text.decode('utf-8'),
         'package_version': __version__,
@@ -346,7 +324,7 @@ def model_error_metadata(nominal, error: ModelError) -> dict:
 
 
 def _parameters_yaml(parameters) -> str:
-    """The numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
+    """Return the numeric fields of a preset's parameter dataclass (SI units, angles in rad)."""
     values = {}
     for f in fields(parameters):
         value = getattr(parameters, f.name)
@@ -357,5 +335,5 @@ def _parameters_yaml(parameters) -> str:
     return yaml.safe_dump(values, sort_keys=False)
 
 
-__all__ = ['KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis', 'config_directory',
-           'get_preset', 'model_error_metadata', 'resolve_config', 'synthesize']
+__all__ = ['KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis', 'get_preset',
+           'model_error_metadata', 'resolve_config', 'synthesize']
