@@ -1,7 +1,8 @@
 # Flow-state estimator (aerostate_ros.estimation) and the `estimator` node.
 # Descriptions, units, ranges: aerostate_ros/estimation/settings.py
 # (`estimator --help` lists them). Angles in degrees, everything else SI.
-aerostate_estimator:
+# Keyed /** (any node): applies under any namespace (-r __ns:=/ac1) and node name.
+/**:
   ros__parameters:
     model_config: generic_fighter.yaml
     filter: ekf
@@ -44,9 +45,6 @@ aerostate_estimator:
     elevator_joint: elevator
     aileron_joint: aileron
     rudder_joint: rudder
-    imu_rate_hz: 200.0
-    air_data_rate_hz: 100.0
-    controls_rate_hz: 50.0
     accel_noise_mps2: 0.014
     gyro_noise_deg_s: 0.07
     vane_noise_deg: 0.15

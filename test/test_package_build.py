@@ -47,7 +47,7 @@ COLCON = [
 
 def _source_version(repo_root):
     text = (repo_root / PKG / '__init__.py').read_text(encoding='utf-8')
-    return re.search(r'^__version__\s*=\s*"([^"]+)"', text, re.M).group(1)
+    return re.search(r'^__version__\s*=\s*[\'"]([^\'"]+)[\'"]', text, re.M).group(1)
 
 
 @pytest.fixture(scope='module')
@@ -155,7 +155,8 @@ def test_ament_index_marker_and_share_files(prefix, repo_root):
     installed_xml = prefix / 'share' / PKG / 'package.xml'
     assert installed_xml.is_file()
     assert installed_xml.read_bytes() == (repo_root / 'package.xml').read_bytes()
-    for pattern, dest in (('config/*.yaml', 'config'), ('bags/*.mcap', 'bags')):
+    for pattern, dest in (('config/*.yaml', 'config'), ('bags/*.mcap', 'bags'),
+                          ('launch/*.launch.py', 'launch')):
         expected = sorted(p.name for p in repo_root.glob(pattern))
         installed = sorted(p.name for p in (prefix / 'share' / PKG / dest).glob('*'))
         assert installed == expected, f'share/{PKG}/{dest}'
@@ -275,3 +276,9 @@ def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
             proc.kill()
             proc.communicate()
     return proc.returncode, waited, out, err
+
+
+def test_benchmarks_and_tests_are_not_installed(site_packages):
+    """benchmarks/ and test/ live in the repository only (setup.py excludes them)."""
+    assert not (site_packages / 'benchmarks').exists()
+    assert not (site_packages / 'test').exists()

@@ -16,19 +16,41 @@ sheet, not with a simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+import difflib
 from functools import lru_cache
 import math
 from pathlib import Path
 
 from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.yaml_files import short_repr
 
 NODE_NAME = 'aerostate_estimator'
+# The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
+# that it applies under any namespace and node name), the node under any namespace, its name.
+NODE_KEYS = ('/**', f'/**/{NODE_NAME}', NODE_NAME)
 SETTINGS_FILE = 'estimator.yaml'
 # The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
+
+
+@dataclass(frozen=True)
+class FlowStateNoise:
+    """The process noise and initial 1-sigma of one flow state (``x``, ``C_l_vor``)."""
+
+    process_noise: float        # white-noise intensity on its rate, 1/s
+    initial_std: float          # 1-sigma at (re)initialisation
+
+
+@dataclass(frozen=True)
+class CoefficientNoise:
+    """The measurement model of one fused coefficient (``C_Z``, ``C_m``, ``C_l``)."""
+
+    model_std: float            # model and input error added to the sensor noise, 1-sigma
+    bias_std: float             # 1-sigma of its bias at initialisation
+    bias_random_walk: float     # random-walk density of the bias, 1/sqrt(s)
 
 
 def _setting(description: str, unit: str = '', low=None, high=None, choices=None,
@@ -146,11 +168,6 @@ class EstimatorSettings:
         'name of the elevator in the control-surface JointState (other joints are ignored)')
     aileron_joint: str = _setting('name of the aileron in the control-surface JointState')
     rudder_joint: str = _setting('name of the rudder in the control-surface JointState')
-    imu_rate_hz: float = _setting(
-        'expected IMU rate (a measured rate too low for a setting is reported)', 'Hz',
-        1.0, 10000.0)
-    air_data_rate_hz: float = _setting('expected air-data rate', 'Hz', 1.0, 10000.0)
-    controls_rate_hz: float = _setting('expected control-surface rate', 'Hz', 1.0, 10000.0)
     accel_noise_mps2: float = _setting(
         'accelerometer white noise per sample, 1-sigma (data sheet)', 'm/s^2', 0.0, 10.0,
         runtime=True)
@@ -257,11 +274,14 @@ class EstimatorSettings:
     def from_yaml(cls, path) -> 'EstimatorSettings':
         """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
-        if NODE_NAME in data:
-            data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
-                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
-            data = data['ros__parameters']
+        for key in NODE_KEYS:
+            if key in data:
+                data = data[key]
+                if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'),
+                                                                dict):
+                    raise AerostateError(f'{path}: {key}: expected a ros__parameters mapping')
+                data = data['ros__parameters']
+                break
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod
@@ -279,7 +299,7 @@ class EstimatorSettings:
         if base is ...:
             base = cls.default()
         known = {f.name: f for f in fields(cls)}
-        problems = [f'{key}: unknown setting' for key in data if key not in known]
+        problems = [_unknown(key, known) for key in data if key not in known]
         values = {}
         for name, f in known.items():
             if name in data:
@@ -331,6 +351,19 @@ class EstimatorSettings:
     def vane_noise_rad(self) -> float:
         return math.radians(self.vane_noise_deg)
 
+    def flow_state(self, name: str) -> FlowStateNoise:
+        """Return the noise settings of the flow state ``name`` (``x``, ``C_l_vor``)."""
+        return FlowStateNoise(getattr(self, f'{name}_process_noise'),
+                              getattr(self, f'{name}_initial_std'))
+
+    def coefficient(self, name: str) -> CoefficientNoise:
+        """Return the measurement settings of the fusible coefficient ``name`` (e.g. ``C_Z``)."""
+        if name not in FUSIBLE_COEFFICIENTS:
+            raise KeyError(f"{name}: not one of {', '.join(FUSIBLE_COEFFICIENTS)}")
+        return CoefficientNoise(getattr(self, f'{name}_model_std'),
+                                getattr(self, f'{name}_bias_std'),
+                                getattr(self, f'{name}_bias_random_walk'))
+
     def timeout_s(self, input_name: str) -> float:
         """Timeout of an input (:data:`aerostate_ros.inputs.NAMES`)."""
         return getattr(self, f'{input_name}_timeout_s')
@@ -343,9 +376,7 @@ class EstimatorSettings:
 
 # A bag's own sensor description (``aerostate`` metadata, ``sensor_spec``, written by
 # ``aerostate synth``): its keys that describe what a parameter describes.
-_SENSOR_SPEC_KEYS = {'boom_position_m': 'air_data_lever_arm_m', 'imu_rate_hz': 'imu_rate_hz',
-                     'air_data_rate_hz': 'air_data_rate_hz',
-                     'controls_rate_hz': 'controls_rate_hz'}
+_SENSOR_SPEC_KEYS = {'boom_position_m': 'air_data_lever_arm_m'}
 
 
 def load_parameters(path=None, metadata=None, source: str = 'bag'):
@@ -355,8 +386,8 @@ def load_parameters(path=None, metadata=None, source: str = 'bag'):
     The one loader of the instrument description for every command and the
     node: ``path`` is a parameter file (``--params``), or None for the
     packaged ``config/estimator.yaml``. A bag's ``sensor_spec`` metadata
-    (``metadata``, never required) fills the mounting and the expected rates
-    when no parameter file is given; with one, what the bag says otherwise is
+    (``metadata``, never required) fills the air-data head's position when
+    no parameter file is given; with one, what the bag says otherwise is
     named in ``note`` (one line; the parameter file wins). ``note`` is None
     when there is nothing to say.
     """
@@ -426,30 +457,37 @@ def _cross_problems(values: dict) -> list:
     return problems
 
 
+def _unknown(key, known) -> str:
+    close = difflib.get_close_matches(str(key), sorted(known), n=1)
+    hint = f' (did you mean {close[0]}?)' if close else ''
+    return f'{short_repr(key)}: unknown setting{hint}' if not isinstance(key, str) else \
+        f'{short_repr(key)[1:-1]}: unknown setting{hint}'
+
+
 def _coerce(f, value):
     """Return a YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
         if not isinstance(value, str):
-            raise AerostateError(f'{name}: must be a string, got {value!r}')
+            raise AerostateError(f'{name}: must be a string, got {short_repr(value)}')
         return value
     if kind == 'tuple':
         if not isinstance(value, (list, tuple)):
-            raise AerostateError(f'{name}: must be a list, got {value!r}')
+            raise AerostateError(f'{name}: must be a list, got {short_repr(value)}')
         if f.metadata['choices']:
             if not all(isinstance(v, str) for v in value):
-                raise AerostateError(f'{name}: must be a list of names, got {value!r}')
+                raise AerostateError(f'{name}: must be a list of names, got {short_repr(value)}')
             return tuple(value)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise AerostateError(f'{name}: must be a list of numbers, got {value!r}')
+            raise AerostateError(f'{name}: must be a list of numbers, got {short_repr(value)}')
         return tuple(float(v) for v in value)
     if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
-            raise AerostateError(f'{name}: must be an integer, got {value!r}')
+            raise AerostateError(f'{name}: must be an integer, got {short_repr(value)}')
         return int(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise AerostateError(f'{name}: must be a number, got {value!r}')
+        raise AerostateError(f'{name}: must be a number, got {short_repr(value)}')
     return float(value)
 
 
@@ -459,14 +497,15 @@ def _check(f, value):
     choices = meta['choices']
     if f.type == 'str':
         if choices and value not in choices:
-            return f"{name}: must be one of {', '.join(choices)}, got {value!r}"
+            return f"{name}: must be one of {', '.join(choices)}, got {short_repr(value)}"
         if not choices and not value:
             return f'{name}: must not be empty'
         return None
     if f.type == 'tuple' and choices:
         bad = [v for v in value if v not in choices]
         if bad or not value:
-            return f"{name}: must be a non-empty list of {', '.join(choices)}, got {list(value)!r}"
+            return (f"{name}: must be a non-empty list of {', '.join(choices)}, "
+                    f'got {short_repr(list(value))}')
         if len(set(value)) != len(value):
             return f'{name}: lists a coefficient twice'
         return None
@@ -477,7 +516,7 @@ def _check(f, value):
     for v in numbers:
         below = low is not None and v < low
         if not math.isfinite(v) or below or (high is not None and v > high):
-            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
+            return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {short_repr(v)}'
     return None
 
 
@@ -497,5 +536,6 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
-           'config_directories', 'load_parameters', 'resolve_config']
+__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
+           'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'config_directories', 'load_parameters',
+           'resolve_config']

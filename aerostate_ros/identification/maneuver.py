@@ -40,7 +40,6 @@ from pathlib import Path
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.inputs import BY_NAME
 from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES
 from aerostate_ros.sim.consistency import (
@@ -51,9 +50,9 @@ from aerostate_ros.sim.consistency import (
 )
 from aerostate_ros.sim.recorded import SPECIFIC_GAS_CONSTANT
 from aerostate_ros.sim.sensors import SensorSpec
+from aerostate_ros.yaml_files import load_text
 import numpy as np
 from scipy.spatial.transform import Rotation
-import yaml
 
 # The coefficients the model is fitted to (a subset may enter the cost).
 MEASURED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
@@ -146,7 +145,8 @@ def metadata_conflicts(metadata: dict, instruments: Instruments) -> list:
     text = metadata.get('sensor_spec')
     if text is None:
         return []
-    spec = SensorSpec().with_mapping(yaml.safe_load(text), source='bag metadata')
+    spec = SensorSpec().with_mapping(load_text(text, 'bag metadata sensor_spec'),
+                                     source='bag metadata')
     out = []
     for name, recorded, described in (('air-data head position', spec.boom_position,
                                        instruments.boom_position),
@@ -182,9 +182,15 @@ def _same_topic(a: str, b: str) -> bool:
     return a.lstrip('/') == b.lstrip('/')
 
 
-_TOPIC_TYPES = {name: entry.type_name for name, entry in BY_NAME.items()}
-_TOPIC_TYPES.update(static_pressure='sensor_msgs/msg/FluidPressure',
-                    temperature='sensor_msgs/msg/Temperature')
+# The message type of each input the fit reads.
+_MESSAGE_TYPES = {
+    'imu': 'sensor_msgs/msg/Imu',
+    'air_data': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+    'controls': 'sensor_msgs/msg/JointState',
+    'dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
+    'static_pressure': 'sensor_msgs/msg/FluidPressure',
+    'temperature': 'sensor_msgs/msg/Temperature',
+}
 
 
 def _bag_topic(have: dict, wanted: str):
@@ -233,10 +239,9 @@ def _read_topics(reader: BagReader, instruments: Instruments, source: str) -> di
                  'temperature'):
         topic = _bag_topic(have, instruments.topics[name])
         if topic is not None:
-            expected = _TOPIC_TYPES[name]
-            if have[topic].replace('/msg/', '/') != expected.replace('/msg/', '/'):
+            if have[topic] != _MESSAGE_TYPES[name]:     # else its fields are not there
                 raise AerostateError(f'{source}: topic {topic} has type {have[topic]}, '
-                                     f'expected {expected} ({name})')
+                                     f'expected {_MESSAGE_TYPES[name]}')
             names[topic] = name
         elif name in ('imu', 'air_data', 'controls'):
             raise AerostateError(f'{source}: no topic {instruments.topics[name]} ({name}); '
@@ -248,6 +253,13 @@ def _read_topics(reader: BagReader, instruments: Instruments, source: str) -> di
         if len(data[name]) < MIN_MESSAGES:
             raise AerostateError(f'{source}: topic {instruments.topics[name]} has '
                                  f'{len(data[name])} messages, too few to fit')
+    for topic, name in names.items():
+        steps = np.diff([_stamp(m) for m in data[name]])
+        if not np.all(steps > 0.0):     # rates, filters and interpolation need increasing t
+            raise AerostateError(
+                f'{source}: topic {topic}: {int(np.count_nonzero(steps <= 0.0))} of '
+                f'{len(data[name])} messages repeat or precede an earlier stamp; the fit needs '
+                'stamps that increase on each topic')
     return data
 
 
