@@ -23,8 +23,9 @@ config/estimator.yaml. Do not edit by hand: test/test_docs.py fails when it is s
 
 Every setting of the estimator is one ROS parameter of the `{node}` node
 (same name), one key of `config/estimator.yaml` (under
-`{node}: ros__parameters:`) and one key of a file given to
-`aerostate replay --config`. *Run time*: may change while the node runs
+`{node}: ros__parameters:`) and one key of a file given to `--params`
+(`aerostate replay`, `identify`, `plot` and `estimator`: [inputs.md](inputs.md)).
+*Run time*: may change while the node runs
 (`ros2 param set /{node} NAME VALUE`); *read only*: defines the filter's
 structure, set at start-up. Angles at this edge are degrees (`*_deg`),
 everything else SI.
