@@ -12,7 +12,8 @@ biases of alpha and beta and the accelerometer's z bias by least squares,
 on the coefficients of --fit (default C_Z,C_m,C_l). The instruments
 (topics, IMU frame, rotation and lever arm, air-data head position, joint
 names, density) are those of the estimator parameter file --params
-(default: the packaged one); no bag metadata is needed. Rates are measured
+(default: the packaged one; --remap renames an input topic); no bag metadata
+is needed. Rates are measured
 from the stamps; a note says when a smoothing window is widened for a low
 rate or the fit runs at a rate below the data's. Writes the start
 configuration with the fitted values, loadable as it is; an
@@ -50,9 +51,8 @@ def add_arguments(parser):
     parser.add_argument('--window-s', type=float, metavar='S',
                         help="the reduction's smoothing window (default 0.1 s, widened with a "
                              'note where a rate is too low for it)')
-    parser.add_argument('--params', '--params-file', dest='params_file', metavar='ESTIMATOR.yaml',
-                        help='estimator parameter file describing the instruments (default: '
-                             'the packaged config/estimator.yaml)')
+    from aerostate_ros.commands.instruments import add_input_arguments
+    add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
@@ -70,13 +70,20 @@ def _start_config(args):
 
 
 def _instruments(args):
-    from aerostate_ros.estimation.settings import EstimatorSettings
+    """The instruments of ``--params`` (and a first bag's metadata), topics after
+    ``--remap``."""
+    from dataclasses import replace
+
+    from aerostate_ros.commands.instruments import input_settings
     from aerostate_ros.identification.maneuver import Instruments
-    if args.params_file is None:
-        return Instruments.from_settings(EstimatorSettings.default(),
-                                         source='the packaged parameter file')
-    return Instruments.from_settings(EstimatorSettings.from_yaml(args.params_file),
-                                     source=args.params_file)
+    from aerostate_ros.inputs import input_topics
+    settings, remaps = input_settings(args, args.bags[0])
+    instruments = Instruments.from_settings(settings, source=args.params or 'the packaged '
+                                            'parameter file')
+    topics = dict(instruments.topics)
+    topics.update({name: topic for name, topic in input_topics(settings, remaps).items()
+                   if name in topics})
+    return replace(instruments, topics=topics)
 
 
 def _plot(path, fit):
