@@ -41,8 +41,8 @@ import time
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagWriter
+from aerostate_ros.config_files import resolve_config
 from aerostate_ros.estimation.estimator import FlowStateEstimator
-from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.model.config import build_model, read_yaml
@@ -72,11 +72,9 @@ def bag_for(preset: str, seed: int) -> Path:
     path = CACHE / f'{preset}_{seed}.mcap'
     if not path.is_file():
         synthesis = synthesize(preset, seed=seed)
-        partial = path.with_suffix('.partial.mcap')
-        with BagWriter(str(partial), synthesis.metadata) as writer:
+        with BagWriter(str(path), synthesis.metadata) as writer:     # atomic itself
             for _, topic, msg in synthesis.messages():
                 writer.write(topic, msg)
-        partial.rename(path)
     return path
 
 
