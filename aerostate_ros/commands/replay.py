@@ -114,7 +114,7 @@ def _check_write_config(args, settings) -> None:
             raise AerostateError('--write-config: the estimator learns no table corrections '
                                  f'(table_corrections: {settings.table_corrections})')
         check_output(args.write_config, [resolve_config(settings.model_config), args.bag]
-                     + ([args.config] if args.config else []))
+                     + ([args.params] if args.params else []))
 
 
 def _progress(bag):
