@@ -136,8 +136,8 @@ class Instruments:
         if self.imu_frame is not None and frame == self.imu_frame:
             return vectors @ self.imu_rotation.T
         known = ', '.join(BODY_FRAMES + ((self.imu_frame,) if self.imu_frame else ()))
-        raise AerostateError(f'{what}: IMU frame_id {frame!r} is not described by {self.source} '
-                             f'(known: {known})')
+        raise AerostateError(f'{what}: IMU frame_id {frame!r} is not described ({self.source}: '
+                             f'imu_frame_id; known: {known})')
 
 
 def metadata_conflicts(metadata: dict, instruments: Instruments) -> list:
