@@ -8,6 +8,7 @@ import contextlib
 import io
 import math
 
+from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import load_model, read_yaml
 from aerostate_ros.replay import direct, report
 import numpy as np
@@ -132,8 +133,8 @@ def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root
     start['roll_vortex']['tau3'] = 4.2
     model = load_model(repo_root / 'config' / 'generic_fighter.yaml')
     maneuver = read_maneuver(fresh_bags['pitch_up_60'], model)
-    fit = fit_output_error(start, [maneuver], free=('tau3',))
-    assert any('tau3' in w for w in fit.estimate.warnings), fit.estimate.warnings
+    with pytest.raises(AerostateError, match=r'excite none of the free parameters \(tau3\)'):
+        fit_output_error(start, [maneuver], free=('tau3',))
 
 
 @pytest.mark.parametrize('args, message', [

@@ -5,11 +5,18 @@ imu, control_surfaces; truth topics are ignored), reduces them to measured
 C_Z, C_m and C_l with the configuration's mass and geometry, drives the
 model (Goman & Khrabrov 1994, Eqs. 3, 9–14) along the measured motion and
 fits the --free parameters (default tau1, tau2, a1, alpha_star, blend_a,
-K_beta, tau3) plus, per bag, the vane biases of alpha and beta and the
-accelerometer's z bias by least squares. Writes the start configuration
-with the fitted values, loadable as it is; an `identification:` block
-(ignored by the loader) holds the start values, estimates, standard errors,
-correlations, sensor biases, warnings and the bags.
+K_beta, tau3; envelope values at alpha nodes as env_<table>@<deg>,
+env_<table>@* or env@*) plus, per bag, the vane biases of alpha and beta
+and the accelerometer's z bias by least squares, after a global stage over
+alpha_star, tau1 and a1. Parameters the data do not excite are held at
+their start (and named), channels no parameter moves are left out. Every
+fit is checked (alpha_star near the data, x varying, no parameter at a
+bound, finite standard errors); a fit failing a check exits 2 naming it and
+writes nothing, unless --accept-failed-checks. Writes the start
+configuration with the fitted values, loadable as it is; an
+`identification:` block (ignored by the loader) holds the start values,
+estimates, standard errors, correlations, sensor biases, checks, warnings
+and the bags.
 """
 
 from __future__ import annotations
@@ -23,7 +30,6 @@ from aerostate_ros.identification.output_error import (
     fit_output_error,
     identification_block,
     NUISANCE,
-    PARAMETERS,
     parse_free,
     read_maneuver,
 )
@@ -45,7 +51,14 @@ def add_arguments(parser):
     parser.add_argument('--config', metavar='START.yaml',
                         help='start configuration (default: the one the first bag names)')
     parser.add_argument('--free', default=','.join(DEFAULT_FREE), metavar='LIST',
-                        help='parameters to fit, comma-separated (default: %(default)s)')
+                        help='parameters to fit, comma-separated (default: %(default)s); '
+                             'envelope nodes as env_C_Z1@30, env_C_Z1@* (its nodes the data '
+                             'cover) or env@* (those of C_Z1, C_Z2, C_m1, C_m2)')
+    parser.add_argument('--accept-failed-checks', action='store_true',
+                        help='write the fit even when a check fails (the failures are recorded '
+                             'in its identification: block)')
+    parser.add_argument('--no-global', action='store_true',
+                        help='skip the global stage (grid over alpha_star, tau1, a1)')
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
@@ -85,10 +98,10 @@ def _plot(path, fit):
 
 
 def run(args) -> int:
-    free = parse_free(args.free)
     start_path = _start_config(args)
     check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
+    free, covered_only = parse_free(args.free, start)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
@@ -96,7 +109,14 @@ def run(args) -> int:
     maneuvers = [read_maneuver(path, model) for path in args.bags]
     with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
         fit = fit_output_error(start, maneuvers, free, source=str(start_path),
-                               on_evaluation=bar.update)
+                               on_evaluation=bar.update, covered_only=covered_only,
+                               global_stage=not args.no_global)
+    failed = fit.failed_checks
+    if failed and not args.accept_failed_checks:
+        raise AerostateError('identify: the fit fails check ' + '; '.join(
+            f'{c.name} ({c.detail})' for c in failed) + '; nothing written '
+            '(--accept-failed-checks writes it anyway)')
+    free = fit.free
     document = dict(fit.config)
     block = identification_block(fit)
     block['start_config'] = str(start_path)
@@ -109,13 +129,12 @@ def run(args) -> int:
     build_model(read_yaml(args.out), source=args.out)     # what was written loads as it is
 
     estimate = fit.estimate
-    scale = {name: (PARAMETERS[name].file_scale,
-                    f'{name} [{PARAMETERS[name].unit}]' if PARAMETERS[name].unit else name)
-             for name in free}
+    scale = {p.name: (p.file_scale, f'{p.name} [{p.unit}]' if p.unit else p.name)
+             for p in fit.parameters}
     for nuisance in NUISANCE:
-        scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
-                                                  f'{nuisance.name}[{b}] [{nuisance.unit}]')
-                      for b in range(1, len(maneuvers) + 1)})
+        scale.update({f'{nuisance.name}[{b}]': (
+            nuisance.file_scale, f'{nuisance.name}[{b}] [{nuisance.unit}]')
+            for b in range(1, len(maneuvers) + 1)})
     print(estimate.table(scale))
     print('residual std per bag (C_Z, C_m, C_l): '
           + '; '.join(', '.join(f'{v:.3g}' for v in row) for row in fit.residual_std))
@@ -123,6 +142,8 @@ def run(args) -> int:
           + ', '.join(f'{name} {v:.3g}' for name, v in zip(free, estimate.variance_inflation)))
     for warning in estimate.warnings:
         print(f'warning: {warning}')
+    for check in failed:
+        print(f'warning: accepted a fit failing check {check.name}: {check.detail}')
     if args.plot:
         _plot(args.plot, fit)
         print(f'wrote {args.plot}')

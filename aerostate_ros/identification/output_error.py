@@ -82,7 +82,14 @@ SENSOR_TOPICS = {
 
 @dataclass(frozen=True)
 class Parameter:
-    """A fittable parameter: its configuration key, and the factor from SI to the file's unit."""
+    """
+    A fittable parameter: its configuration key, and the factor from SI to the file's unit.
+
+    ``index`` selects one entry of a list (an envelope table's value at one
+    α node); ``screen`` is the change of the parameter whose effect on the
+    weighted residuals decides whether the data excite it
+    (:data:`EXCITATION`).
+    """
 
     name: str
     key: str                 # dotted key in the configuration YAML
@@ -90,6 +97,9 @@ class Parameter:
     unit: str
     lower: float
     upper: float
+    screen: float = 0.1      # relative to |start| when relative, else absolute
+    relative: bool = True
+    index: int | None = None
 
 
 DEG = math.pi / 180.0
@@ -97,12 +107,18 @@ PARAMETERS = {p.name: p for p in (
     Parameter('tau1', 'flow_state.tau1', 1.0, 'c/V', 1e-3, math.inf),
     Parameter('tau2', 'flow_state.tau2', 1.0, 'c/V', 0.0, math.inf),
     Parameter('a1', 'flow_state.x0.a1_per_rad', 1.0, '1/rad', 1e-3, math.inf),
-    Parameter('alpha_star', 'flow_state.x0.alpha_star_deg', 1.0 / DEG, 'deg', -math.pi, math.pi),
-    Parameter('blend_a', 'blend_a', 1.0, '', -1.0, 1.0),
+    Parameter('alpha_star', 'flow_state.x0.alpha_star_deg', 1.0 / DEG, 'deg', -math.pi, math.pi,
+              screen=1.0 * DEG, relative=False),
+    Parameter('blend_a', 'blend_a', 1.0, '', -1.0, 1.0, screen=0.05, relative=False),
     Parameter('K_beta', 'roll_vortex.K_beta', 1.0, '1/rad', -math.inf, math.inf),
     Parameter('tau3', 'roll_vortex.tau3', 1.0, 'c/V', 0.0, math.inf),
 )}
 DEFAULT_FREE = tuple(PARAMETERS)
+# The static envelopes whose values at the α nodes of tables.alpha_deg can be
+# fitted, as env_<table>@<alpha_deg> (Goman & Khrabrov 1994, Eq. 14).
+ENVELOPE_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
+# An envelope node is screened with a change of this fraction of its table's largest |value|.
+ENVELOPE_SCREEN = 0.01
 
 
 @dataclass(frozen=True)
@@ -129,35 +145,94 @@ NUISANCE = (
 )
 
 
-def config_value(data: dict, key: str):
-    """The value at a dotted ``key`` of a configuration mapping."""
+def config_value(data: dict, key: str, index: int | None = None):
+    """Return the value at a dotted ``key`` of a configuration mapping (``index``: of a list)."""
     node = data
     for part in key.split('.'):
         if not isinstance(node, dict) or part not in node:
             raise AerostateError(f'{key}: missing from the start configuration')
         node = node[part]
-    return node
+    return node if index is None else node[index]
 
 
-def set_config_value(data: dict, key: str, value: float):
+def set_config_value(data: dict, key: str, value: float, index: int | None = None):
     """Set the value at a dotted ``key`` (its parents exist) of a configuration mapping."""
     *parents, last = key.split('.')
     node = data
     for part in parents:
         node = node[part]
-    node[last] = value
+    if index is None:
+        node[last] = value
+    else:
+        node[last][index] = value
 
 
-def parse_free(text: str) -> tuple:
-    """Comma-separated parameter names, checked against :data:`PARAMETERS`."""
-    names = tuple(name.strip() for name in text.split(',') if name.strip())
-    unknown = [name for name in names if name not in PARAMETERS]
-    if unknown or not names:
-        raise AerostateError(f"--free: unknown parameter(s) {', '.join(unknown) or '(none)'}; "
-                             f"choose from {', '.join(PARAMETERS)}")
+def envelope_parameter(name: str, start_config: dict) -> Parameter:
+    """
+    Return the parameter ``env_<table>@<alpha_deg>``: the value of an envelope at one node.
+
+    The node must be a point of the start configuration's ``tables.alpha_deg``.
+    """
+    table, _, where = name[len('env_'):].partition('@')
+    if table not in ENVELOPE_TABLES:
+        raise AerostateError(f'--free: {name}: the envelope must be one of '
+                             f"{', '.join(ENVELOPE_TABLES)}")
+    grid = [float(a) for a in config_value(start_config, 'tables.alpha_deg')]
+    try:
+        alpha = float(where)
+    except ValueError:
+        raise AerostateError(f'--free: {name}: {where!r} is not an angle in degrees') from None
+    matches = [i for i, a in enumerate(grid) if abs(a - alpha) < 1e-9]
+    if not matches:
+        raise AerostateError(f'--free: {name}: {alpha:g} deg is not a node of tables.alpha_deg '
+                             f"({', '.join(f'{a:g}' for a in grid)})")
+    values = [float(v) for v in config_value(start_config, f'tables.{table}')]
+    scale = ENVELOPE_SCREEN * max(max(abs(v) for v in values), 1e-3)
+    return Parameter(name, f'tables.{table}', 1.0, '', -math.inf, math.inf, screen=scale,
+                     relative=False, index=matches[0])
+
+
+def parameter(name: str, start_config: dict) -> Parameter:
+    """Return the parameter called ``name``: of :data:`PARAMETERS`, or an envelope node."""
+    if name in PARAMETERS:
+        return PARAMETERS[name]
+    if name.startswith('env_'):
+        return envelope_parameter(name, start_config)
+    raise AerostateError(f'--free: unknown parameter(s) {name}; choose from '
+                         f"{', '.join(PARAMETERS)} or env_<table>@<alpha_deg>, "
+                         f"env_<table>@*, env@* (<table> one of {', '.join(ENVELOPE_TABLES)})")
+
+
+def parse_free(text: str, start_config: dict | None = None) -> tuple:
+    """
+    Return (names, covered_only) from comma-separated parameter names.
+
+    ``env_<table>@*`` stands for every node of that table, ``env@*`` for
+    every node of the four envelopes; those nodes are ``covered_only``: kept
+    only where the data excite them. Needs ``start_config`` for envelopes.
+    """
+    items = [name.strip() for name in text.split(',') if name.strip()]
+    if not items:
+        raise AerostateError('--free: unknown parameter(s) (none); choose from '
+                             + ', '.join(PARAMETERS))
+    names, covered_only = [], set()
+    for item in items:
+        if item.endswith('@*') and item.startswith('env'):
+            tables = ENVELOPE_TABLES if item == 'env@*' else (item[len('env_'):-2],)
+            if start_config is None or any(t not in ENVELOPE_TABLES for t in tables):
+                parameter(item[:-2] + '@0', start_config or {'tables': {}})
+            grid = config_value(start_config, 'tables.alpha_deg')
+            expanded = [f'env_{t}@{float(a):g}' for t in tables for a in grid]
+            names += expanded
+            covered_only.update(expanded)
+        else:
+            if item.startswith('env_') and start_config is None:
+                raise AerostateError(f'--free: {item}: needs the start configuration')
+            parameter(item, start_config)
+            names.append(item)
     if len(set(names)) != len(names):
         raise AerostateError('--free: a parameter is listed twice')
-    return names
+    return tuple(names), frozenset(covered_only)
 
 
 @dataclass
@@ -241,18 +316,16 @@ def read_maneuver(path, model: Aircraft, fit_rate_hz: float = FIT_RATE_HZ) -> Ma
                     reduced.dynamic_pressure[keep])
 
 
-def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
-    """(N, 3) C_Z, C_m, C_l the sensors would give along the maneuver (model from steady state).
-
-    ``biases`` maps :data:`NUISANCE` names to values (internal units; absent
-    ones are 0): the model is driven with the measured α − b_α and β − b_β,
-    and an accelerometer bias adds m·b_z/(q̄·S) to the C_Z of the reduction
-    (C_Z = m·f_z/(q̄·S)).
-    """
-    biases = biases or {}
+def _driven_inputs(maneuver: Maneuver, biases: dict) -> dict:
     arrays = dict(maneuver.inputs)
     arrays['alpha'] = arrays['alpha'] - biases.get('alpha_bias', 0.0)
     arrays['beta'] = arrays['beta'] - biases.get('beta_bias', 0.0)
+    return arrays
+
+
+def simulate_states(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
+    """Return the (N, n_states) flow states along the maneuver, from the steady state."""
+    arrays = _driven_inputs(maneuver, biases or {})
     inputs = [Inputs(*row) for row in zip(*(arrays[name].tolist() for name in INPUT_NAMES))]
     states = np.empty((len(maneuver.t), model.n_states))
     x = model.steady_state(inputs[0])
@@ -260,38 +333,105 @@ def predict(model: Aircraft, maneuver: Maneuver, biases=None) -> np.ndarray:
     for k in range(1, len(inputs)):
         x = model.step(x, inputs[k - 1], inputs[k], maneuver.t[k] - maneuver.t[k - 1])
         states[k] = x
-    outputs = model.outputs(states.T, Inputs(**arrays))
+    return states
+
+
+def predict(model: Aircraft, maneuver: Maneuver, biases=None, states=None) -> np.ndarray:
+    """
+    Return the (N, 3) C_Z, C_m, C_l the sensors would give along the maneuver.
+
+    The model starts from its steady state. ``biases`` maps :data:`NUISANCE`
+    names to values (internal units; absent ones are 0): the model is driven
+    with the measured α − b_α and β − b_β, and an accelerometer bias adds
+    m·b_z/(q̄·S) to the C_Z of the reduction (C_Z = m·f_z/(q̄·S)). ``states``
+    are :func:`simulate_states` of the same model and biases, if known.
+    """
+    biases = biases or {}
+    if states is None:
+        states = simulate_states(model, maneuver, biases)
+    outputs = model.outputs(states.T, Inputs(**_driven_inputs(maneuver, biases)))
     predicted = np.column_stack([outputs[name] for name in FITTED_COEFFICIENTS])
     predicted[:, 0] += (model.mass.mass_kg * biases.get('accel_bias_z', 0.0)
                         / (maneuver.dynamic_pressure * model.geometry.area_m2))
     return predicted
 
 
+# Excitation: a parameter (or a bag's channel) counts as excited by the data
+# when changing it by its screening step moves the weighted residuals (unit
+# variance each) by at least this norm; otherwise it is held at its start
+# value (the channel: left out of the cost), since the data cannot determine it.
+EXCITATION = 3.0
+# Smoothness prior of fitted envelope nodes: the second difference of the
+# corrections (fit − start) of three neighbouring nodes, over this fraction of
+# the table's largest |value|, is one more unit-variance residual.
+SMOOTHNESS_PRIOR = 0.05
+# Global stage: the start is replaced by the best of a grid of (α*, τ1, a1)
+# over the data's α range; local fits run from the best few of them.
+GLOBAL_ALPHA_STAR_POINTS = 7
+GLOBAL_TAU1_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0)
+GLOBAL_A1_FACTORS = (0.6, 1.0, 1.6)
+GLOBAL_CANDIDATES = 2
+# Checks: α* within this margin of the data's α range; x must vary by at least
+# MIN_X_RANGE along the data; a parameter within BOUND_TOLERANCE (relative) of
+# a finite bound is at it.
+ALPHA_STAR_MARGIN = 5.0 * DEG
+MIN_X_RANGE = 0.2
+BOUND_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check of a fit: its name, whether it passed, and what was found."""
+
+    name: str
+    passed: bool
+    detail: str
+
+
 @dataclass
 class OutputErrorFit:
-    """The fitted configuration, the estimate and the per-bag residuals."""
+    """The fitted configuration, the estimate, the per-bag residuals and the checks."""
 
     config: dict                    # start configuration with the fitted values
     estimate: ParameterEstimate     # internal units (rad, c/V)
-    free: tuple
+    free: tuple                     # the fitted parameters (the excited ones of those asked)
     maneuvers: list
     residual_std: np.ndarray        # (bags, 3): σ of C_Z, C_m, C_l residuals
     start_prediction: list
     fitted_prediction: list
+    parameters: list = None         # Parameter of each name in free
+    not_excited: tuple = ()         # asked for but held at the start: the data do not excite them
+    dropped_channels: tuple = ()    # (bag number, coefficient) left out of the cost
+    checks: tuple = ()
+    global_stage: dict = None
+
+    @property
+    def failed_checks(self) -> list:
+        return [c for c in self.checks if not c.passed]
 
 
 class OutputErrorProblem:
-    """Weighted residuals for θ = (free parameters…, each :data:`NUISANCE` bias for every bag…)."""
+    """
+    Weighted residuals for θ = (free parameters…, each :data:`NUISANCE` bias for every bag…).
+
+    ``active`` (default all) selects the entries of θ that are fitted; the
+    others stay at :meth:`start_vector`'s values. Residuals are those of the
+    data (weighted) followed by the smoothness prior of the envelope nodes.
+    """
 
     def __init__(self, start_config: dict, maneuvers: list, free: tuple, source: str = 'start'):
         self.start_config = start_config
         self.maneuvers = maneuvers
-        self.free = free
+        self.free = tuple(free)
         self.source = source
-        self.parameters = [PARAMETERS[name] for name in free]
+        self.parameters = [parameter(name, start_config) for name in self.free]
         # per bag, the weight of each residual: (3,) per coefficient or (N, 3) per sample
         self.weights = [np.ones(len(FITTED_COEFFICIENTS)) for _ in maneuvers]
         self.on_evaluation = None
+        self.active = np.arange(len(self.names))
+        self.base = self.start_vector()
+        self._cache = [None] * len(maneuvers)
+        self._prior_rows = self._smoothness_rows()
 
     @property
     def names(self) -> tuple:
@@ -299,14 +439,20 @@ class OutputErrorProblem:
         return self.free + tuple(f'{n.name}[{b}]' for n in NUISANCE for b in bags)
 
     def start_vector(self) -> np.ndarray:
-        flow = [float(config_value(self.start_config, p.key)) / p.file_scale
+        flow = [float(config_value(self.start_config, p.key, p.index)) / p.file_scale
                 for p in self.parameters]
         return np.concatenate((flow, np.zeros(len(NUISANCE) * len(self.maneuvers))))
+
+    def full(self, reduced) -> np.ndarray:
+        """θ with the active entries from ``reduced``, the others from :attr:`base`."""
+        theta = self.base.copy()
+        theta[self.active] = reduced
+        return theta
 
     def config_for(self, theta) -> dict:
         data = copy.deepcopy(self.start_config)
         for p, value in zip(self.parameters, theta):
-            set_config_value(data, p.key, float(value) * p.file_scale)
+            set_config_value(data, p.key, float(value) * p.file_scale, p.index)
         return data
 
     def biases(self, theta) -> np.ndarray:
@@ -317,18 +463,62 @@ class OutputErrorProblem:
     def predictions(self, theta) -> list:
         model = build_model(self.config_for(theta), source=self.source)
         names = [n.name for n in NUISANCE]
-        return [predict(model, m, dict(zip(names, biases)))
-                for m, biases in zip(self.maneuvers, self.biases(theta))]
+        # The envelopes do not enter the flow states (Eq. 3): states are reused while
+        # only envelope nodes, blend_a or the accelerometer bias change.
+        dynamic = tuple(float(v) for p, v in zip(self.parameters, theta)
+                        if p.index is None and p.name != 'blend_a')
+        out = []
+        for b, (m, biases) in enumerate(zip(self.maneuvers, self.biases(theta))):
+            bias = dict(zip(names, biases))
+            key = dynamic + (bias['alpha_bias'], bias['beta_bias'])
+            if self._cache[b] is None or self._cache[b][0] != key:
+                self._cache[b] = (key, simulate_states(model, m, bias))
+            out.append(predict(model, m, bias, states=self._cache[b][1]))
+        return out
 
     def residual_blocks(self, theta) -> list:
         """Per bag, (N, 3) unweighted measured − predicted."""
         return [m.measured - p for m, p in zip(self.maneuvers, self.predictions(theta))]
 
-    def residuals(self, theta) -> np.ndarray:
+    def _smoothness_rows(self) -> list:
+        """(i, j, k, σ): θ indices of three neighbouring nodes of one table, and the prior σ."""
+        nodes = {}
+        for i, p in enumerate(self.parameters):
+            if p.index is not None:
+                nodes.setdefault(p.key, {})[p.index] = i
+        rows = []
+        for key, by_index in nodes.items():
+            values = [float(v) for v in config_value(self.start_config, key)]
+            sigma = SMOOTHNESS_PRIOR * max(max(abs(v) for v in values), 1e-3)
+            for index, i in by_index.items():
+                if index - 1 in by_index and index + 1 in by_index:
+                    rows.append((by_index[index - 1], i, by_index[index + 1], sigma))
+        return rows
+
+    def prior_residuals(self, theta) -> np.ndarray:
+        start = self.start_vector()
+        d = theta - start
+        return np.array([(d[i] - 2.0 * d[j] + d[k]) / sigma
+                         for i, j, k, sigma in self._prior_rows
+                         if {i, j, k} <= set(self.active.tolist())])
+
+    def residuals_full(self, theta) -> np.ndarray:
         if self.on_evaluation is not None:
             self.on_evaluation()
         blocks = self.residual_blocks(theta)
-        return np.concatenate([(b * w).ravel(order='F') for b, w in zip(blocks, self.weights)])
+        data = np.concatenate([(b * w).ravel(order='F') for b, w in zip(blocks, self.weights)])
+        return np.concatenate((data, self.prior_residuals(theta)))
+
+    def residuals(self, reduced) -> np.ndarray:
+        return self.residuals_full(self.full(reduced))
+
+    def cost(self, theta) -> float:
+        r = self.residuals_full(theta)
+        return float(r @ r)
+
+    @property
+    def data_rows(self) -> int:
+        return sum(len(m.t) for m in self.maneuvers) * len(FITTED_COEFFICIENTS)
 
     def series(self) -> list:
         """Per bag, the (N, 3) rows of :meth:`residuals` at each time step and coefficient."""
@@ -341,24 +531,45 @@ class OutputErrorProblem:
         return out
 
     def sparsity(self) -> np.ndarray:
-        """Which residuals each parameter can move: a bag's biases only their channels of it.
+        """
+        Return which residuals each active parameter can move.
 
-        Lets ``least_squares`` perturb all bags' biases in one evaluation.
+        A bag's biases move only their channels of it; an envelope node only
+        its coefficient's rows where the measured α lies within two nodes of
+        it (PCHIP's support), widened by the α bias bound; a prior row only
+        its nodes. Lets ``least_squares`` perturb many of them in one evaluation.
         """
         series = self.series()
-        pattern = np.zeros((sum(rows.size for rows in series), len(self.names)))
-        pattern[:, :len(self.free)] = 1.0
+        rows = self.data_rows + len(self.prior_residuals(self.base))
+        pattern = np.zeros((rows, len(self.names)))
+        grid = np.radians([float(a) for a in config_value(self.start_config, 'tables.alpha_deg')])
+        margin = NUISANCE[0].bound
+        for j, p in enumerate(self.parameters):
+            if p.index is None:
+                pattern[:self.data_rows, j] = 1.0
+                continue
+            channel = FITTED_COEFFICIENTS.index(p.key.split('.')[-1][:3])
+            low = grid[max(p.index - 2, 0)] - margin
+            high = grid[min(p.index + 2, len(grid) - 1)] + margin
+            for m, block in zip(self.maneuvers, series):
+                near = (m.inputs['alpha'] >= low) & (m.inputs['alpha'] <= high)
+                pattern[block[near, channel], j] = 1.0
         column = len(self.free)
         for nuisance in NUISANCE:
-            for rows in series:
-                pattern[rows[:, list(nuisance.channels)].ravel(), column] = 1.0
+            for block in series:
+                pattern[block[:, list(nuisance.channels)].ravel(), column] = 1.0
                 column += 1
-        return pattern
+        active = set(self.active.tolist())
+        prior = [r for r in self._prior_rows if {r[0], r[1], r[2]} <= active]
+        for row, (i, j, k, _) in enumerate(prior):
+            pattern[self.data_rows + row, [i, j, k]] = 1.0
+        return pattern[:, self.active]
 
     def bounds(self):
         bias = np.repeat([n.bound for n in NUISANCE], len(self.maneuvers))
-        return (np.concatenate(([p.lower for p in self.parameters], -bias)),
-                np.concatenate(([p.upper for p in self.parameters], bias)))
+        lower = np.concatenate(([p.lower for p in self.parameters], -bias))
+        upper = np.concatenate(([p.upper for p in self.parameters], bias))
+        return lower[self.active], upper[self.active]
 
 
 def local_residual_sigma(t, block) -> np.ndarray:
@@ -368,9 +579,93 @@ def local_residual_sigma(t, block) -> np.ndarray:
     return np.sqrt(np.maximum(mean_square, 1e-18))
 
 
+def _screen(problem: OutputErrorProblem, start: np.ndarray, start_blocks: list):
+    """
+    Return (excited parameter mask, excited channel mask per bag) at the start.
+
+    Each free parameter is moved by its screening step; its effect on bag
+    b's channel c is the norm of the change of that channel's weighted
+    residuals. A channel no parameter moves by :data:`EXCITATION` is not
+    excited (e.g. C_l in a longitudinal maneuver); a parameter whose effect
+    on the excited channels is below it is not either.
+    """
+    n_free = len(problem.free)
+    effects = np.zeros((n_free, len(problem.maneuvers), len(FITTED_COEFFICIENTS)))
+    for j, p in enumerate(problem.parameters):
+        step = p.screen * (abs(start[j]) if p.relative else 1.0)
+        if step == 0.0:
+            step = p.screen
+        theta = start.copy()
+        theta[j] = start[j] + step if start[j] + step <= p.upper else start[j] - step
+        blocks = problem.residual_blocks(theta)
+        for b, (new, old, w) in enumerate(zip(blocks, start_blocks, problem.weights)):
+            effects[j, b] = np.sqrt(np.sum(np.square((new - old) * w), axis=0))
+    channels = effects.max(axis=0) >= EXCITATION if n_free else np.ones(
+        (len(problem.maneuvers), len(FITTED_COEFFICIENTS)), bool)
+    excited = np.sqrt(np.sum(np.square(effects * channels[None]), axis=(1, 2))) >= EXCITATION
+    return excited, channels
+
+
+def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
+    """
+    Return (the start vectors to fit locally from, a summary) of the global stage.
+
+    A grid over α* (across the data's α range), τ1 and a1 (factors of their
+    starts), whichever of them are fitted, the other parameters at their
+    starts; the cost of each point is one model run per bag. The best
+    :data:`GLOBAL_CANDIDATES` of these points and the start are returned.
+    """
+    index = {name: problem.free.index(name) for name in ('alpha_star', 'tau1', 'a1')
+             if name in problem.free and problem.free.index(name) in problem.active}
+    if not index:
+        return [start], None
+    alpha = np.concatenate([m.inputs['alpha'] for m in problem.maneuvers])
+    axes = {'alpha_star': np.linspace(alpha.min(), alpha.max(), GLOBAL_ALPHA_STAR_POINTS),
+            'tau1': start[index['tau1']] * np.array(GLOBAL_TAU1_FACTORS) if 'tau1' in index
+            else None,
+            'a1': start[index['a1']] * np.array(GLOBAL_A1_FACTORS) if 'a1' in index else None}
+    names = list(index)
+    grid = np.array(np.meshgrid(*(axes[n] for n in names), indexing='ij')).reshape(
+        len(names), -1).T
+    scored = []
+    for point in grid:
+        theta = start.copy()
+        theta[[index[n] for n in names]] = point
+        scored.append((problem.cost(theta), theta))
+    start_cost = problem.cost(start)
+    scored.append((start_cost, start))
+    scored.sort(key=lambda item: item[0])
+    candidates = [theta for _, theta in scored[:GLOBAL_CANDIDATES]]
+    summary = {'grid': {n: [float(v) for v in axes[n]] for n in names},
+               'points': len(grid), 'best_cost': float(scored[0][0]),
+               'start_cost': float(start_cost)}
+    return candidates, summary
+
+
+def _local_fit(problem: OutputErrorProblem, theta: np.ndarray):
+    lower, upper = problem.bounds()
+    reduced = np.clip(theta[problem.active], lower, upper)
+    return least_squares(problem.residuals, reduced, bounds=(lower, upper),
+                         x_scale='jac', method='trf', diff_step=1e-4,
+                         jac_sparsity=problem.sparsity(), tr_solver='lsmr',
+                         xtol=1e-10, ftol=1e-10, max_nfev=200)
+
+
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
-                     source: str = 'start', on_evaluation=None) -> OutputErrorFit:
-    """Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring)."""
+                     source: str = 'start', on_evaluation=None, covered_only=frozenset(),
+                     global_stage: bool = True) -> OutputErrorFit:
+    """
+    Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring).
+
+    Stages: screening (:func:`_screen`: unexcited parameters are held at their
+    start, unexcited channels left out; ``covered_only`` names parameters,
+    e.g. envelope nodes from ``env@*``, that are silently left out when
+    unexcited, the others are reported), the global stage
+    (:func:`_global_candidates`, when ``global_stage``), local least squares
+    from each candidate with the channels' spread as weights, and a second
+    fit from the best with the local residual σ as weights. The result
+    carries its :func:`check_fit` checks.
+    """
     if not maneuvers:
         raise AerostateError('identify: no maneuvers to fit')
     problem = OutputErrorProblem(start_config, maneuvers, tuple(free), source)
@@ -380,39 +675,136 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     if np.any(start < lower) or np.any(start > upper):
         raise AerostateError(f"{source}: a start value lies outside its parameter's bounds")
     start_blocks = problem.residual_blocks(start)
-    theta, blocks = start, start_blocks
     # Weights: first each channel's spread about the start, then the first
     # fit's local residual σ (the C_Z noise goes as 1/q̄ along a maneuver).
-    problem.weights = [1.0 / np.maximum(np.std(b, axis=0), 1e-9) for b in blocks]
-    for round_ in range(2):
-        if round_:
-            problem.weights = [1.0 / local_residual_sigma(m.t, b)
-                               for m, b in zip(maneuvers, blocks)]
-        solution = least_squares(problem.residuals, theta, bounds=(lower, upper),
-                                 x_scale='jac', method='trf', diff_step=1e-4,
-                                 jac_sparsity=problem.sparsity(), tr_solver='lsmr',
-                                 xtol=1e-10, ftol=1e-10, max_nfev=200)
-        theta = solution.x
-        blocks = problem.residual_blocks(theta)
+    spread = [np.std(b, axis=0) for b in start_blocks]
+    problem.weights = [1.0 / np.maximum(s, 1e-9) for s in spread]
+    excited, channels = _screen(problem, start, start_blocks)
+    for b, s in enumerate(spread):        # an exactly-zero channel carries no information
+        channels[b] &= s > 1e-12
+    not_excited = tuple(n for n, e in zip(problem.free, excited)
+                        if not e and n not in covered_only)
+    keep = [n for n, e in zip(problem.free, excited) if e]
+    dropped = tuple((b + 1, FITTED_COEFFICIENTS[c]) for b in range(len(maneuvers))
+                    for c in range(len(FITTED_COEFFICIENTS)) if not channels[b, c])
+    # Refit on the excited parameters alone; a bias no kept channel sees is held at 0.
+    problem = OutputErrorProblem(start_config, maneuvers, tuple(keep), source)
+    problem.on_evaluation = on_evaluation
+    start = problem.start_vector()
+    problem.base = start.copy()
+    mask = channels.astype(float)
+    problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(spread)]
+    active = list(range(len(keep)))
+    column = len(keep)
+    for nuisance in NUISANCE:
+        for b in range(len(maneuvers)):
+            if channels[b, list(nuisance.channels)].any():
+                active.append(column)
+            column += 1
+    problem.active = np.array(active, dtype=int)
+    if not keep:
+        raise AerostateError('identify: the data excite none of the free parameters ('
+                             + ', '.join(not_excited or free) + '); nothing to fit')
+
+    candidates, summary = (_global_candidates(problem, start) if global_stage
+                           else ([start], None))
+    best = None
+    for candidate in candidates:
+        solution = _local_fit(problem, candidate)
+        if best is None or solution.cost < best.cost:
+            best = solution
+    theta = problem.full(best.x)
+    if summary is not None:
+        summary['local_fits'] = len(candidates)
+    blocks = problem.residual_blocks(theta)
+    problem.weights = [mask[b] / local_residual_sigma(m.t, block)
+                       for b, (m, block) in enumerate(zip(maneuvers, blocks))]
+    solution = _local_fit(problem, theta)
+    theta = problem.full(solution.x)
+    blocks = problem.residual_blocks(theta)
     residual_std = np.array([[float(np.std(b[:, c])) for c in range(b.shape[1])] for b in blocks])
     jacobian = solution.jac.toarray() if hasattr(solution.jac, 'toarray') else solution.jac
-    estimate = estimate_from_jacobian(problem.names, start, theta, jacobian, solution.fun,
-                                      series=problem.series(), checked=problem.free,
-                                      correlated=problem.free)
+    rows = problem.data_rows
+    active_names = tuple(problem.names[i] for i in problem.active)
+    series = [np.asarray(s) for s in problem.series()]
+    estimate = estimate_from_jacobian(active_names, start[problem.active], solution.x,
+                                      jacobian[:rows], solution.fun[:rows], series=series,
+                                      checked=problem.free, correlated=problem.free)
+    estimate = _full_estimate(problem, estimate, start, theta)
+    for name in not_excited:
+        estimate.warnings.append(f'{name}: not excited by these data (held at its start value)')
     start_prediction = [m.measured - b for m, b in zip(maneuvers, start_blocks)]
     fitted_prediction = [m.measured - b for m, b in zip(maneuvers, blocks)]
-    return OutputErrorFit(problem.config_for(theta), estimate, problem.free, maneuvers,
-                          residual_std, start_prediction, fitted_prediction)
+    fit = OutputErrorFit(problem.config_for(theta), estimate, problem.free, maneuvers,
+                         residual_std, start_prediction, fitted_prediction,
+                         parameters=problem.parameters, not_excited=not_excited,
+                         dropped_channels=dropped, global_stage=summary)
+    fit.checks = tuple(check_fit(fit))
+    return fit
+
+
+def _full_estimate(problem, estimate: ParameterEstimate, start, theta) -> ParameterEstimate:
+    """Return the estimate over every name of the problem; held entries get zero variance."""
+    n = len(problem.names)
+    covariance = np.zeros((n, n))
+    idx = problem.active
+    covariance[np.ix_(idx, idx)] = estimate.covariance
+    inflation = np.ones(n)
+    inflation[idx] = estimate.variance_inflation
+    return ParameterEstimate(problem.names, start, theta, covariance, estimate.residual_rms,
+                             estimate.n_residuals, inflation, estimate.warnings)
+
+
+def check_fit(fit: OutputErrorFit) -> list:
+    """
+    Return the :class:`Check` of a fit.
+
+    ``alpha_star_in_data``: a fitted α* within :data:`ALPHA_STAR_MARGIN` of
+    the data's α range; ``x_varies``: the fitted model's x spans at least
+    :data:`MIN_X_RANGE` along the data (else the flow parameters describe
+    no separation the data show); ``no_parameter_at_bound``; and
+    ``finite_standard_errors`` of every fitted parameter.
+    """
+    est, checks = fit.estimate, []
+    alpha = np.concatenate([m.inputs['alpha'] for m in fit.maneuvers])
+    if 'alpha_star' in fit.free:
+        star = est.value('alpha_star')
+        inside = alpha.min() - ALPHA_STAR_MARGIN <= star <= alpha.max() + ALPHA_STAR_MARGIN
+        checks.append(Check('alpha_star_in_data', inside,
+                            f'alpha_star {math.degrees(star):.1f} deg, data alpha '
+                            f'{math.degrees(alpha.min()):.1f} to {math.degrees(alpha.max()):.1f} '
+                            'deg'))
+    model = build_model(fit.config)
+    x = np.concatenate([simulate_states(model, m, _bias_dict(fit, b))[:, 0]
+                        for b, m in enumerate(fit.maneuvers)])
+    checks.append(Check('x_varies', float(np.ptp(x)) >= MIN_X_RANGE,
+                        f'x spans {float(np.ptp(x)):.3f} along the data (at least '
+                        f'{MIN_X_RANGE:g} needed)'))
+    at_bound = []
+    for p in fit.parameters:
+        value = est.value(p.name)
+        for bound in (p.lower, p.upper):
+            tolerance = BOUND_TOLERANCE * max(1.0, abs(bound))
+            if math.isfinite(bound) and abs(value - bound) <= tolerance:
+                at_bound.append(f'{p.name} at its bound {bound * p.file_scale:g} {p.unit}'.strip())
+    checks.append(Check('no_parameter_at_bound', not at_bound, '; '.join(at_bound) or 'none'))
+    infinite = [name for name in fit.free if not math.isfinite(est.standard_error(name))]
+    checks.append(Check('finite_standard_errors', not infinite,
+                        ('infinite for ' + ', '.join(infinite)) if infinite else 'all finite'))
+    return checks
+
+
+def _bias_dict(fit: OutputErrorFit, bag: int) -> dict:
+    return {n.name: fit.estimate.value(f'{n.name}[{bag + 1}]') for n in NUISANCE}
 
 
 def identification_block(fit: OutputErrorFit) -> dict:
-    """The ``identification:`` metadata the fitted configuration carries (the loader ignores it)."""
+    """Return the ``identification:`` block the fitted configuration carries (not loaded)."""
     est = fit.estimate
     parameters = {}
-    for i, name in enumerate(fit.free):
-        p = PARAMETERS[name]
-        parameters[name] = {
-            'key': p.key, 'unit': p.unit,
+    for i, p in enumerate(fit.parameters):
+        parameters[p.name] = {
+            'key': p.key if p.index is None else f'{p.key}[{p.index}]', 'unit': p.unit,
             'start': float(f'{est.start[i] * p.file_scale:.6g}'),
             'estimate': float(f'{est.values[i] * p.file_scale:.6g}'),
             'standard_error': float(f'{est.standard_errors[i] * p.file_scale:.4g}'),
@@ -434,6 +826,10 @@ def identification_block(fit: OutputErrorFit) -> dict:
                    'the residuals of each bag (variance_inflation: over the white-residual '
                    'value)'),
         'parameters': parameters,
+        'not_excited': list(fit.not_excited),
+        'dropped_channels': [f'{c}[{b}]' for b, c in fit.dropped_channels],
+        'global_stage': fit.global_stage,
+        'checks': {c.name: {'passed': bool(c.passed), 'detail': c.detail} for c in fit.checks},
         'sensor_biases': biases,
         'correlation': {'order': list(fit.free),
                         'matrix': [[float(f'{v:.4f}') for v in row]
@@ -447,7 +843,9 @@ def identification_block(fit: OutputErrorFit) -> dict:
     }
 
 
-__all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'DEFAULT_FREE', 'FITTED_COEFFICIENTS',
-           'FIT_RATE_HZ', 'Maneuver', 'NUISANCE', 'VARIANCE_WINDOW_S', 'Nuisance', 'OutputErrorFit',
-           'OutputErrorProblem', 'PARAMETERS', 'Parameter', 'config_value', 'fit_output_error',
-           'identification_block', 'local_residual_sigma', 'parse_free', 'predict', 'read_maneuver', 'set_config_value']
+__all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'Check', 'DEFAULT_FREE',
+           'ENVELOPE_TABLES', 'EXCITATION', 'FITTED_COEFFICIENTS', 'FIT_RATE_HZ', 'Maneuver',
+           'NUISANCE', 'Nuisance', 'OutputErrorFit', 'OutputErrorProblem', 'PARAMETERS',
+           'Parameter', 'VARIANCE_WINDOW_S', 'check_fit', 'config_value', 'envelope_parameter',
+           'fit_output_error', 'identification_block', 'local_residual_sigma', 'parameter',
+           'parse_free', 'predict', 'read_maneuver', 'set_config_value', 'simulate_states']
