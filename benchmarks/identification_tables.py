@@ -24,7 +24,7 @@ a1 within 20 % of the truth; a fit outside it must be refused by a check.
 Target: ≥ 19 of 20 seeds in the right basin, the others refused.
 
     python -m benchmarks.identification_tables --case envelopes|basin
-        [--seeds 20] [--first 2001] [--bags DIR]
+        [--seeds 20] [--first 2001] [--bags DIR] [--fit-rate HZ]
 
 Seeds: the bundled bags (seeds 7, 17, 27) were used while developing the
 fit; the benchmark's default seeds start at 2001 and were not looked at
@@ -49,6 +49,7 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.output_error import (
     config_value,
     fit_output_error,
+    FIT_RATE_HZ,
     PARAMETERS,
     parse_free,
     read_maneuver,
@@ -117,14 +118,14 @@ def envelope_errors(fit, start: dict, truth_tables: dict) -> list:
     return out
 
 
-def run_envelopes(seed: int, directory: Path) -> dict:
+def run_envelopes(seed: int, directory: Path, fit_rate_hz: float) -> dict:
     paths = [bag(directory, preset, seed) for preset in CASES['envelopes']]
     with BagReader(paths[0]) as reader:
         metadata = reader.metadata()
     start = yaml.safe_load(metadata['config_yaml'])
     truth_tables = yaml.safe_load(metadata['model_error_truth'])['truth_tables']
     model = build_model(start)
-    maneuvers = [read_maneuver(p, model) for p in paths]
+    maneuvers = [read_maneuver(p, model, fit_rate_hz) for p in paths]
     names, covered = parse_free(','.join(FLOW_FREE) + ',env@*', start)
     fit = fit_output_error(start, maneuvers, names, covered_only=covered)
     truth = truth_values(start)             # the envelope error leaves τ, x0 as configured
@@ -133,7 +134,7 @@ def run_envelopes(seed: int, directory: Path) -> dict:
             'tau': {n: fit.estimate.value(n) / truth[n] - 1.0 for n in ('tau1', 'tau2')}}
 
 
-def run_basin(seed: int, directory: Path) -> dict:
+def run_basin(seed: int, directory: Path, fit_rate_hz: float) -> dict:
     paths = [bag(directory, preset, seed) for preset in CASES['basin']]
     truth_config = read_yaml(resolve_config(CONFIG))
     truth = truth_values(truth_config)
@@ -147,7 +148,7 @@ def run_basin(seed: int, directory: Path) -> dict:
             if name == 'blend_a' else float(config_value(start, p.key)) * factors[name]
         set_config_value(start, p.key, value)
     model = build_model(truth_config)
-    maneuvers = [read_maneuver(p, model) for p in paths]
+    maneuvers = [read_maneuver(p, model, fit_rate_hz) for p in paths]
     fit = fit_output_error(start, maneuvers, FLOW_FREE)
     values = {n: fit.estimate.value(n) for n in FLOW_FREE}
     right = (abs(values['alpha_star'] - truth['alpha_star']) <= BASIN['alpha_star']
@@ -163,6 +164,8 @@ def main(argv=None) -> int:
     parser.add_argument('--seeds', type=int, default=20)
     parser.add_argument('--first', type=int, default=2001)
     parser.add_argument('--bags', type=Path, help='keep (and reuse) the synthesized bags here')
+    parser.add_argument('--fit-rate', type=float, default=FIT_RATE_HZ,
+                        help="fit samples per second (default %(default)g, identify's)")
     args = parser.parse_args(argv)
     began = time.time()
     results = []
@@ -172,7 +175,7 @@ def main(argv=None) -> int:
         for seed in range(args.first, args.first + args.seeds):
             run = run_envelopes if args.case == 'envelopes' else run_basin
             try:
-                result = run(seed, directory)
+                result = run(seed, directory, args.fit_rate)
             except AerostateError as exc:
                 print(f'seed {seed}: error: {exc}', flush=True)
                 continue

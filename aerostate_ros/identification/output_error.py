@@ -375,6 +375,8 @@ GLOBAL_CANDIDATES = 2
 # MIN_X_RANGE along the data; a parameter within BOUND_TOLERANCE (relative) of
 # a finite bound is at it.
 ALPHA_STAR_MARGIN = 5.0 * DEG
+# Screening steps of the sensor biases (internal units).
+NUISANCE_SCREEN = {'alpha_bias': 0.1 * DEG, 'beta_bias': 0.1 * DEG, 'accel_bias_z': 0.02}
 MIN_X_RANGE = 0.2
 BOUND_TOLERANCE = 1e-6
 
@@ -612,8 +614,9 @@ def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
 
     A grid over α* (across the data's α range), τ1 and a1 (factors of their
     starts), whichever of them are fitted, the other parameters at their
-    starts; the cost of each point is one model run per bag. The best
-    :data:`GLOBAL_CANDIDATES` of these points and the start are returned.
+    starts; the cost of each point is one model run per bag. The start and
+    those of the best :data:`GLOBAL_CANDIDATES` points that cost less than
+    it are returned.
     """
     index = {name: problem.free.index(name) for name in ('alpha_star', 'tau1', 'a1')
              if name in problem.free and problem.free.index(name) in problem.active}
@@ -633,10 +636,11 @@ def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
         theta[[index[n] for n in names]] = point
         scored.append((problem.cost(theta), theta))
     start_cost = problem.cost(start)
-    scored.append((start_cost, start))
     scored.sort(key=lambda item: item[0])
-    candidates = [theta for _, theta in scored[:GLOBAL_CANDIDATES]]
-    summary = {'grid': {n: [float(v) for v in axes[n]] for n in names},
+    candidates = [start] + [theta for cost, theta in scored[:GLOBAL_CANDIDATES]
+                            if cost < start_cost]
+    scale = {n: PARAMETERS[n].file_scale for n in names}
+    summary = {'grid': {n: [float(f'{v * scale[n]:.6g}') for v in axes[n]] for n in names},
                'points': len(grid), 'best_cost': float(scored[0][0]),
                'start_cost': float(start_cost)}
     return candidates, summary
@@ -645,9 +649,12 @@ def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
 def _local_fit(problem: OutputErrorProblem, theta: np.ndarray):
     lower, upper = problem.bounds()
     reduced = np.clip(theta[problem.active], lower, upper)
+    # scipy's lsmr trust-region step needs two or more unknowns; one or two go dense.
+    sparse = len(reduced) > 2
     return least_squares(problem.residuals, reduced, bounds=(lower, upper),
                          x_scale='jac', method='trf', diff_step=1e-4,
-                         jac_sparsity=problem.sparsity(), tr_solver='lsmr',
+                         jac_sparsity=problem.sparsity() if sparse else None,
+                         tr_solver='lsmr' if sparse else 'exact',
                          xtol=1e-10, ftol=1e-10, max_nfev=200)
 
 
@@ -678,7 +685,10 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     # Weights: first each channel's spread about the start, then the first
     # fit's local residual σ (the C_Z noise goes as 1/q̄ along a maneuver).
     spread = [np.std(b, axis=0) for b in start_blocks]
-    problem.weights = [1.0 / np.maximum(s, 1e-9) for s in spread]
+    # Screening weighs by the sample-to-sample noise (differences remove a start's slow
+    # misfit, which would make a start far off look as if nothing were excited).
+    noise = [np.std(np.diff(b, axis=0), axis=0) / math.sqrt(2.0) for b in start_blocks]
+    problem.weights = [1.0 / np.maximum(s, 1e-9) for s in noise]
     excited, channels = _screen(problem, start, start_blocks)
     for b, s in enumerate(spread):        # an exactly-zero channel carries no information
         channels[b] &= s > 1e-12
@@ -687,24 +697,29 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     keep = [n for n, e in zip(problem.free, excited) if e]
     dropped = tuple((b + 1, FITTED_COEFFICIENTS[c]) for b in range(len(maneuvers))
                     for c in range(len(FITTED_COEFFICIENTS)) if not channels[b, c])
-    # Refit on the excited parameters alone; a bias no kept channel sees is held at 0.
+    if not keep:
+        raise AerostateError('identify: the data excite none of the free parameters ('
+                             + ', '.join(not_excited or free) + '); nothing to fit')
+    # Refit on the excited parameters alone; a bias that moves no kept channel is held at 0.
     problem = OutputErrorProblem(start_config, maneuvers, tuple(keep), source)
     problem.on_evaluation = on_evaluation
     start = problem.start_vector()
     problem.base = start.copy()
     mask = channels.astype(float)
-    problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(spread)]
+    problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(noise)]
     active = list(range(len(keep)))
-    column = len(keep)
-    for nuisance in NUISANCE:
-        for b in range(len(maneuvers)):
-            if channels[b, list(nuisance.channels)].any():
-                active.append(column)
-            column += 1
+    bias_start = problem.start_vector()
+    for j in range(len(keep), len(problem.names)):
+        nuisance = NUISANCE[(j - len(keep)) // len(maneuvers)]
+        b = (j - len(keep)) % len(maneuvers)
+        theta = bias_start.copy()
+        theta[j] = NUISANCE_SCREEN[nuisance.name]
+        moved = problem.residual_blocks(theta)[b] - start_blocks[b]
+        effect = np.sqrt(np.sum(np.square(moved * problem.weights[b])))
+        if effect >= EXCITATION:        # e.g. no beta bias where nothing depends on beta
+            active.append(j)
     problem.active = np.array(active, dtype=int)
-    if not keep:
-        raise AerostateError('identify: the data excite none of the free parameters ('
-                             + ', '.join(not_excited or free) + '); nothing to fit')
+    problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(spread)]
 
     candidates, summary = (_global_candidates(problem, start) if global_stage
                            else ([start], None))
@@ -770,7 +785,7 @@ def check_fit(fit: OutputErrorFit) -> list:
     if 'alpha_star' in fit.free:
         star = est.value('alpha_star')
         inside = alpha.min() - ALPHA_STAR_MARGIN <= star <= alpha.max() + ALPHA_STAR_MARGIN
-        checks.append(Check('alpha_star_in_data', inside,
+        checks.append(Check('alpha_star_in_data', bool(inside),
                             f'alpha_star {math.degrees(star):.1f} deg, data alpha '
                             f'{math.degrees(alpha.min()):.1f} to {math.degrees(alpha.max()):.1f} '
                             'deg'))
@@ -787,6 +802,13 @@ def check_fit(fit: OutputErrorFit) -> list:
             tolerance = BOUND_TOLERANCE * max(1.0, abs(bound))
             if math.isfinite(bound) and abs(value - bound) <= tolerance:
                 at_bound.append(f'{p.name} at its bound {bound * p.file_scale:g} {p.unit}'.strip())
+    bags = len(fit.maneuvers)
+    for i, name in enumerate(est.names[len(fit.free):]):
+        nuisance = NUISANCE[i // bags]
+        value = est.values[len(fit.free) + i]
+        if abs(abs(value) - nuisance.bound) <= BOUND_TOLERANCE * nuisance.bound:
+            at_bound.append(f'{name} at its bound {value * nuisance.file_scale:+g} '
+                            f'{nuisance.unit}')
     checks.append(Check('no_parameter_at_bound', not at_bound, '; '.join(at_bound) or 'none'))
     infinite = [name for name in fit.free if not math.isfinite(est.standard_error(name))]
     checks.append(Check('finite_standard_errors', not infinite,
