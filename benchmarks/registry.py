@@ -1,4 +1,5 @@
-"""The benchmark registry and runner behind ``python -m benchmarks`` (``make bench``).
+"""
+The benchmark registry and runner behind ``python -m benchmarks`` (``make bench``).
 
 A benchmark is a function registered with :func:`benchmark` that takes the
 :class:`Runner` and returns one figure (e.g. model steps per second). Later
@@ -19,7 +20,8 @@ suites (:mod:`benchmarks.model`, :mod:`benchmarks.estimation`,
 node's benchmarks run DDS and a node process of their own and describe their
 method in their module; everything else runs in this one Python thread
 (single core). Each figure is the median over ``--repeats`` timed batches
-(time.perf_counter) after one untimed warm-up batch, with the garbage collector paused as in ``timeit``.
+(time.perf_counter) after one untimed warm-up batch, with the garbage
+collector paused as in ``timeit``.
 The machine is shared with other work, so the load average is printed too,
 and, for the figures measured with :meth:`Runner.rate`, the same rate per
 second of this process's CPU time (time.process_time, median over the same
@@ -61,9 +63,12 @@ BENCHMARKS: dict[str, Benchmark] = {}
 
 def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
               lower_is_better: bool = False, long: bool = False):
-    """Register ``function(runner) -> figure`` under ``name``; a higher figure is better
-    unless ``lower_is_better`` (a latency). ``long`` ones (the soaks: an hour and more) run
-    only with ``--long``."""
+    """
+    Register ``function(runner) -> figure`` under ``name``.
+
+    A higher figure is better unless ``lower_is_better`` (a latency). ``long`` ones (the
+    soaks: an hour and more) run only with ``--long``.
+    """
 
     def register(function):
         if name in BENCHMARKS:
@@ -78,8 +83,11 @@ def benchmark(name: str, unit: str = 'steps/s', target: float | None = None,
 
 @dataclass
 class Runner:
-    """What a benchmark gets: the run settings and the timing loop (which keeps, in
-    ``cpu_rates``, the rate per CPU second of each :meth:`rate` call)."""
+    """
+    What a benchmark gets: the run settings and the timing loop.
+
+    The loop keeps, in ``cpu_rates``, the rate per CPU second of each :meth:`rate` call.
+    """
 
     quick: bool = False
     repeats: int = 5
@@ -135,8 +143,11 @@ def _format_figure(value: float) -> str:
 
 
 def format_results(results) -> str:
-    """Table of (Benchmark, figure[, figure per CPU second or None]): name, figure, unit,
-    target, ratio, the CPU-time figure, description."""
+    """
+    Format a table of (Benchmark, figure[, figure per CPU second or None]).
+
+    Columns: name, figure, unit, target, ratio, the CPU-time figure, description.
+    """
     header = (f"{'benchmark':<18} {'figure':>12} {'unit':<9} {'target':>10} {'ratio':>6} "
               f"{'on CPU':>10}  what")
     lines = [header, '-' * len(header)]

@@ -1,4 +1,4 @@
-"""FlowStateEstimator's behaviour on real bag records: ordering, staleness, gating, reset, settings."""
+"""FlowStateEstimator on real bag records: ordering, staleness, gating, reset, settings."""
 
 import copy
 import math
@@ -6,8 +6,8 @@ import math
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
-from aerostate_ros.replay.direct import read_bag
 from aerostate_ros.model import COEFFICIENTS, load_model
+from aerostate_ros.replay.direct import read_bag
 import numpy as np
 import pytest
 
@@ -19,7 +19,7 @@ def fighter(repo_root):
 
 @pytest.fixture(scope='module')
 def doublet_records(repo_root):
-    """The first 3 s of the elevator doublet's sensor records, in bag order."""
+    """Return the first 3 s of the elevator doublet's sensor records, in bag order."""
     inputs, _ = read_bag(repo_root / 'bags' / 'elevator_doublet.mcap')
     return [r for r in inputs if r.t <= 3.0]
 
@@ -31,6 +31,7 @@ def run(estimator, inputs):
     return out
 
 
+@pytest.mark.slow
 def test_one_estimate_per_imu_sample_after_the_first_air_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     out = run(est, doublet_records)
@@ -102,6 +103,7 @@ def test_an_accelerometer_spike_is_gated_out(fighter, doublet_records):
     assert abs(hit.state[0] - out[0].state[0]) < 0.01
 
 
+@pytest.mark.slow
 def test_reset_starts_again_from_the_next_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     run(est, doublet_records)

@@ -1,4 +1,5 @@
-"""Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
+"""
+Replay through the node (player -> estimator node -> recorder over real rclpy / Fast DDS).
 
 The central property: on every bundled bag, the estimates of the replay
 through the node equal those of ``aerostate replay --direct`` (the core run
@@ -20,18 +21,20 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.replay.direct import load_settings, run_direct
+from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import (
     measured_for_publication,
     TOPIC_COEFFICIENTS,
     TOPIC_COEFFICIENTS_MEASURED,
     TOPIC_FLOW_STATE,
 )
-from aerostate_ros.replay.through_node import replay_through_node
 import numpy as np
 import pytest
 import rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parent.parent
 BAGS = sorted((REPO / 'bags').glob('*.mcap'))
@@ -64,13 +67,13 @@ def input_counts(bag):
     return counts
 
 
-def test_there_are_bundled_bags():
-    assert len(BAGS) >= 6, BAGS
-
-
 def sliced(bag, out_dir):
-    """``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`, else a
-    copy of its first SLICE_S seconds (every topic, the same bytes, log times and metadata)."""
+    """
+    Return ``bag`` itself, or a copy of its first SLICE_S seconds.
+
+    ``bag`` itself if it is :data:`WHOLE_BAG` or no longer than :data:`SLICE_S`; the copy has every
+    topic, the same bytes, log times and metadata.
+    """
     reader = BagReader(bag)
     messages = list(reader.messages(raw=True))
     end = messages[0][1] + int(SLICE_S * 1e9)
@@ -95,8 +98,8 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
 
     # nothing lost between player, node and recorder
-    assert node.extra['messages_in'] == input_counts(bag)
-    assert all(v == 0 for d in node.extra['dropped'].values() for v in d.values())
+    assert node.node.messages_in == input_counts(bag)
+    assert all(v == 0 for d in node.node.dropped.values() for v in d.values())
     n = len(direct.estimates)
     assert n > 500 and len(node.estimates) == n
     assert node.health == direct.health

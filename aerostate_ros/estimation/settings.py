@@ -1,4 +1,5 @@
-"""Estimator settings: one flat record, the node's ROS parameters, one source of truth.
+"""
+Estimator settings: one flat record, the node's ROS parameters, one source of truth.
 
 The values live in ``config/estimator.yaml`` (under
 ``aerostate_estimator: ros__parameters:``, so the same file is the node's
@@ -17,18 +18,37 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 import math
-import os
 from pathlib import Path
 
+from aerostate_ros.config_files import config_directories, read_yaml, resolve_config
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.model.config import read_yaml
 
 NODE_NAME = 'aerostate_estimator'
+# The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
+# that it applies under any namespace and node name), the node under any namespace, its name.
+NODE_KEYS = ('/**', f'/**/{NODE_NAME}', NODE_NAME)
 SETTINGS_FILE = 'estimator.yaml'
-# filterpy's UKF was compared on the bags and not adopted (aerostate_ros/estimation/filter.py).
+# The EKF only: why not filterpy's UKF, doc/design.md.
 FILTER_KINDS = ('ekf',)
 # The coefficients that depend on the aircraft model's flow states.
 FUSIBLE_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
+
+
+@dataclass(frozen=True)
+class FlowStateNoise:
+    """The process noise and initial 1-sigma of one flow state (``x``, ``C_l_vor``)."""
+
+    process_noise: float        # white-noise intensity on its rate, 1/s
+    initial_std: float          # 1-sigma at (re)initialisation
+
+
+@dataclass(frozen=True)
+class CoefficientNoise:
+    """The measurement model of one fused coefficient (``C_Z``, ``C_m``, ``C_l``)."""
+
+    model_std: float            # model and input error added to the sensor noise, 1-sigma
+    bias_std: float             # 1-sigma of its bias at initialisation
+    bias_random_walk: float     # random-walk density of the bias, 1/sqrt(s)
 
 
 def _setting(description: str, unit: str = '', low=None, high=None, choices=None,
@@ -40,7 +60,8 @@ def _setting(description: str, unit: str = '', low=None, high=None, choices=None
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """All estimator parameters (flat names = ROS parameter names).
+    """
+    All estimator parameters (flat names = ROS parameter names).
 
     ``runtime`` settings (noise, gate, thresholds, timeouts) may change while
     the filter runs (:meth:`FlowStateEstimator.update_settings`); the others
@@ -49,8 +70,8 @@ class EstimatorSettings:
 
     model_config: str = _setting(
         "aircraft model configuration: absolute path, or a file name in the package's config/")
-    filter: str = _setting("flow-state filter: filterpy's ExtendedKalmanFilter (ekf)",
-                           choices=FILTER_KINDS)
+    filter: str = _setting(  # noqa: A003 (the ROS parameter name; shadows only in the class body)
+        "flow-state filter: filterpy's ExtendedKalmanFilter (ekf)", choices=FILTER_KINDS)
     fused_coefficients: tuple = _setting(
         'measured coefficients fused by the flow-state filter', choices=FUSIBLE_COEFFICIENTS)
 
@@ -206,23 +227,29 @@ class EstimatorSettings:
 
     @classmethod
     def default(cls) -> 'EstimatorSettings':
-        """The settings of the packaged ``config/estimator.yaml``."""
+        """Return the settings of the packaged ``config/estimator.yaml``."""
         return _packaged_default()
 
     @classmethod
     def from_yaml(cls, path) -> 'EstimatorSettings':
-        """Settings from a ROS parameter file (``<node>: ros__parameters:``) or a flat mapping."""
+        """Read settings from a parameter file (``<node>: ros__parameters:``) or a mapping."""
         data = read_yaml(path)
-        if NODE_NAME in data:
-            data = data[NODE_NAME]
-            if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'), dict):
-                raise AerostateError(f'{path}: {NODE_NAME}: expected a ros__parameters mapping')
-            data = data['ros__parameters']
+        for key in NODE_KEYS:
+            if key in data:
+                data = data[key]
+                if not isinstance(data, dict) or not isinstance(data.get('ros__parameters'),
+                                                                dict):
+                    raise AerostateError(f'{path}: {key}: expected a ros__parameters mapping')
+                data = data['ros__parameters']
+                break
         return cls.from_dict(data, source=str(path), base=None if _is_packaged(path) else ...)
 
     @classmethod
     def from_dict(cls, data: dict, source: str = 'estimator settings', base=...):
-        """Settings from a flat mapping; keys it lacks come from ``base`` (the packaged defaults).
+        """
+        Build settings from a flat mapping; keys it lacks come from ``base``.
+
+        ``base`` is by default the packaged defaults.
 
         Every invalid or unknown key is reported, all at once, in one
         AerostateError.
@@ -256,7 +283,7 @@ class EstimatorSettings:
         return settings
 
     def with_changes(self, **changes) -> 'EstimatorSettings':
-        """A validated copy with ``changes`` (same names and units as the YAML)."""
+        """Return a validated copy with ``changes`` (same names and units as the YAML)."""
         return EstimatorSettings.from_dict(changes, source='settings update', base=self)
 
     def to_dict(self) -> dict:
@@ -284,6 +311,19 @@ class EstimatorSettings:
     def vane_noise_rad(self) -> float:
         return math.radians(self.vane_noise_deg)
 
+    def flow_state(self, name: str) -> FlowStateNoise:
+        """Return the noise settings of the flow state ``name`` (``x``, ``C_l_vor``)."""
+        return FlowStateNoise(getattr(self, f'{name}_process_noise'),
+                              getattr(self, f'{name}_initial_std'))
+
+    def coefficient(self, name: str) -> CoefficientNoise:
+        """Return the measurement settings of the fusible coefficient ``name`` (e.g. ``C_Z``)."""
+        if name not in FUSIBLE_COEFFICIENTS:
+            raise KeyError(f"{name}: not one of {', '.join(FUSIBLE_COEFFICIENTS)}")
+        return CoefficientNoise(getattr(self, f'{name}_model_std'),
+                                getattr(self, f'{name}_bias_std'),
+                                getattr(self, f'{name}_bias_random_walk'))
+
     def timeout_s(self, input_name: str) -> float:
         """Timeout of an input: ``air_data``, ``dynamic_pressure``, ``imu`` or ``controls``."""
         return getattr(self, f'{input_name}_timeout_s')
@@ -295,8 +335,11 @@ class EstimatorSettings:
 
 
 def _cross_problems(values: dict) -> list:
-    """Problems between settings (each key checked alone elsewhere); keys not in ``values``
-    (unreadable ones) are skipped."""
+    """
+    Problems between settings (each key checked alone elsewhere).
+
+    Keys not in ``values`` (unreadable ones) are skipped.
+    """
     problems = []
     error, warn = values.get('margin_error'), values.get('margin_warn')
     if error is not None and warn is not None and error > warn:
@@ -309,7 +352,7 @@ def _cross_problems(values: dict) -> list:
 
 
 def _coerce(f, value):
-    """A YAML/ROS value to the field's type; AerostateError naming the key."""
+    """Return a YAML/ROS value to the field's type; AerostateError naming the key."""
     name = f.name
     kind = f.type
     if kind == 'str':
@@ -336,7 +379,7 @@ def _coerce(f, value):
 
 
 def _check(f, value):
-    """The problem with one value, or None."""
+    """Return the problem with one value, or None."""
     name, meta = f.name, f.metadata
     choices = meta['choices']
     if f.type == 'str':
@@ -357,41 +400,14 @@ def _check(f, value):
         return f'{name}: must be 3 numbers (x, y, z), got {len(numbers)}'
     low, high = meta['range']
     for v in numbers:
-        if not math.isfinite(v) or (low is not None and v < low) or (high is not None and v > high):
+        below = low is not None and v < low
+        if not math.isfinite(v) or below or (high is not None and v > high):
             return f'{name}: must lie in [{low:g}, {high:g}]{_unit(meta)}, got {v!r}'
     return None
 
 
 def _unit(meta) -> str:
     return f" {meta['unit']}" if meta['unit'] else ''
-
-
-# -- the package's config directory -------------------------------------------------
-
-def config_directories() -> list:
-    """Where the package's ``config/`` files are: the source tree, then the install share."""
-    package_dir = Path(__file__).resolve().parent.parent
-    candidates = [package_dir.parent / 'config']
-    # colcon/pip install: <prefix>/lib/pythonX.Y/site-packages/aerostate_ros
-    candidates += [prefix / 'share' / 'aerostate_ros' / 'config'
-                   for prefix in package_dir.parents]
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / 'share' / 'aerostate_ros' / 'config')
-    return [c for c in candidates if c.is_dir()]
-
-
-def resolve_config(name) -> Path:
-    """A configuration file: an existing path as given, else a file of the package's config/."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    if not path.is_absolute():
-        for directory in config_directories():
-            if (directory / path).is_file():
-                return directory / path
-    raise AerostateError(f'{name}: configuration file not found (looked in '
-                         f"{', '.join(map(str, config_directories())) or 'no config directory'})")
 
 
 def _is_packaged(path) -> bool:
@@ -406,5 +422,5 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ['EstimatorSettings', 'FILTER_KINDS', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME',
-           'config_directories', 'resolve_config']
+__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
+           'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'config_directories', 'resolve_config']

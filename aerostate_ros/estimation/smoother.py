@@ -1,4 +1,5 @@
-"""Offline Rauch–Tung–Striebel smoothing of a recorded filter run (post-flight analysis).
+"""
+Offline Rauch–Tung–Striebel smoothing of a recorded filter run (post-flight analysis).
 
 filterpy's ``KalmanFilter.rts_smoother(Xs, Ps, Fs, Qs)`` takes per-step
 transition matrices and process noise (Fs[k], Qs[k] predict step k from
@@ -19,7 +20,7 @@ x by noise, the smoother's two-sided use of the data more than the
 filter's. The estimator therefore smooths a second run of the filter with
 less x process noise, not the online run
 (:meth:`~aerostate_ros.estimation.estimator.FlowStateEstimator.smoothed`;
-README, "The smoother's pass").
+doc/design.md, "The smoother's pass").
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ import numpy as np
 
 
 def rts_smooth(history, model):
-    """(smoothed means (N, d), covariances (N, d, d)) of a :class:`FilterHistory`.
+    """
+    (smoothed means (N, d), covariances (N, d, d)) of a :class:`FilterHistory`.
 
     The first ``model.n_states`` components (the flow states) are kept in
     the model's bounds.

@@ -1,4 +1,5 @@
-"""Sensor input validation: the one place where an input is accepted or rejected, and why.
+"""
+Sensor input validation: the one place where an input is accepted or rejected, and why.
 
 The node and ``aerostate replay --direct`` feed the estimator through the
 same :class:`InputPipeline` (validation, then the
@@ -38,7 +39,7 @@ re-initialises from the new data. A single input with a bad clock never
 gets there: the other inputs' accepted records break the run.
 
 What is *not* rejected here, because it is valid data the estimator must
-handle (README, "Robustness"): a low airspeed (predict only), α or β beyond
+handle (doc/inputs.md): a low airspeed (predict only), α or β beyond
 the model's tables (clamped and flagged), spikes (the innovation gates),
 gaps (staleness).
 """
@@ -52,7 +53,7 @@ from aerostate_ros import records
 from aerostate_ros.errors import InvalidInput
 from aerostate_ros.estimation.reorder import ReorderBuffer
 
-# reason -> what it means (README "Robustness", /diagnostics, the replay summary)
+# reason -> what it means (doc/inputs.md, /diagnostics, the replay summary)
 REASONS = {
     'unknown_frame': 'frame_id neither base_link (FLU) nor base_link_frd (FRD)',
     'wrong_length': 'control_surfaces: name and position arrays of different lengths',
@@ -65,6 +66,11 @@ REASONS = {
     'stamp_repeated': "the same stamp as the input's previous record",
     'stamp_backwards': 'a stamp older than what the reorder window has already released',
     'stamp_future': 'a stamp more than max_stamp_jump_s after the newest accepted one',
+    'invalid_stamp': 'a header stamp whose nanosec is 10^9 or more (no builtin_interfaces/Time)',
+    'undecodable': "bytes that are not a message of the topic's type: truncated, another "
+                   'encapsulation, a string that is not valid UTF-8',
+    'callback_error': "an error of the node's own while it handled the message (logged with "
+                      'its type; the estimator restarts from the next data)',
 }
 # Consecutive stamp-rejected but mutually consistent records that start a new time line.
 NEW_TIMELINE_RECORDS = 20
@@ -102,7 +108,8 @@ def _beyond(values, limit: float) -> bool:
 
 
 def record_problem(record, limits: Limits):
-    """(reason, one-line text) of what makes ``record`` unusable, or None.
+    """
+    (reason, one-line text) of what makes ``record`` unusable, or None.
 
     Finite stamp and values, each within its instrument range (a NaN fails
     every comparison, so ``not (|v| <= limit)`` catches it too).
@@ -155,7 +162,8 @@ class Rejections:
 
 
 class InputValidator:
-    """Accepts or rejects each input message/record, counting rejections per input and reason.
+    """
+    Accepts or rejects each input message/record, counting rejections per input and reason.
 
     ``rejections[input]`` is a :class:`Rejections` (inputs: ``air_data``,
     ``dynamic_pressure``, ``imu``, ``controls``); ``new_timelines`` counts
@@ -185,11 +193,11 @@ class InputValidator:
         return sum(r.total for r in self.rejections.values())
 
     def counts(self) -> dict:
-        """input -> {reason: count} (only reasons that occurred)."""
+        """Return input -> {reason: count} (only reasons that occurred)."""
         return {name: dict(r.by_reason) for name, r in self.rejections.items()}
 
     def convert(self, topic: str, msg):
-        """The record of a message on an input topic, or None (rejected and counted)."""
+        """Return the record of a message on an input topic, or None (rejected and counted)."""
         try:
             return CONVERTERS[topic](msg)
         except InvalidInput as exc:
@@ -197,16 +205,27 @@ class InputValidator:
             return None
 
     def convert_cdr(self, topic: str, data: bytes, deserialize):
-        """:meth:`convert` of a message's CDR bytes, read straight into the record
-        (``records.*_from_cdr``); bytes in another encoding are first made a message by
-        ``deserialize(data)``."""
+        """
+        Apply :meth:`convert` to a message's CDR bytes, read straight into the record.
+
+        The reading is ``records.*_from_cdr``; bytes in another encoding are first made a message
+        by ``deserialize(data)``.
+        """
         try:
             return records.FROM_CDR[topic](data)
         except InvalidInput as exc:
             self.rejections[INPUT_OF_TOPIC[topic]].add(exc.reason, str(exc))
             return None
         except records.NotCdr:
-            return self.convert(topic, deserialize(data))
+            pass
+        try:
+            msg = deserialize(data)
+        except Exception as exc:   # rclpy raises several types (RCLError, UnicodeDecodeError)
+            self.rejections[INPUT_OF_TOPIC[topic]].add(
+                'undecodable', f'{topic}: {len(data)} bytes that do not deserialize '
+                f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]})")
+            return None
+        return self.convert(topic, msg)
 
     def admit(self, record) -> bool:
         """Whether ``record`` may go on to the estimator; a rejection is counted."""
@@ -232,8 +251,12 @@ class InputValidator:
         return True
 
     def late(self, record) -> bool:
-        """``record``, admitted, was older than what the reorder window had released: count
-        it (``stamp_backwards``); True if it starts a new time line (then push it again)."""
+        """
+        Count ``record``, admitted but older than what the reorder window had released.
+
+        It is counted as ``stamp_backwards``; True if it starts a new time line (then push it
+        again).
+        """
         name = INPUT_OF_RECORD[type(record)]
         if self._before is None:
             del self._last[name]
@@ -270,7 +293,8 @@ class InputValidator:
 
 
 class InputPipeline:
-    """Validation, reorder window and estimator, as the node and the direct replay run them.
+    """
+    Validation, reorder window and estimator, as the node and the direct replay run them.
 
     :meth:`push_message` (a ROS message on an input topic) and :meth:`push`
     (a record) return the estimates produced; :meth:`finish` releases what
@@ -307,8 +331,7 @@ class InputPipeline:
         return out
 
     def _new_timeline(self) -> list:
-        """A time line behind: release the old one's records, then start the estimator
-        again."""
+        """Handle a time line behind: release the old one's records, restart the estimator."""
         out = self.finish()
         self.reorder.clear()
         self.estimator.reset()

@@ -1,4 +1,5 @@
-"""Model configurations: YAML files in ``config/`` to model instances.
+"""
+Model configurations: YAML files in ``config/`` to model instances.
 
 Angles in the files are degrees (keys end in ``_deg``); everything is
 converted to radians here, at the edge. Times τ are in the paper's units,
@@ -11,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from aerostate_ros.config_files import read_yaml
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.aircraft import Aircraft, Geometry, MassProperties
 from aerostate_ros.model.airfoil import Airfoil, separation_from_static_lift
@@ -22,11 +24,14 @@ from aerostate_ros.model.flow_state import (
     TabulatedSeparation,
 )
 import numpy as np
-import yaml
 
 MODEL_KINDS = ('airfoil', 'delta_wing', 'aircraft')
 
 AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2', 'C_X0', 'C_l_beta', 'C_n_beta', 'dCl_vor_dx')
+# What a longitudinal study must give; the other tables (C_X0 and the lateral ones), the
+# lateral derivatives and the roll vortex (roll_vortex.K_beta, tau3) are zero when absent.
+REQUIRED_AIRCRAFT_TABLES = ('C_Z1', 'C_Z2', 'C_m1', 'C_m2')
+LATERAL_DERIVATIVE_PREFIXES = ('C_Y', 'C_l', 'C_n')
 AIRCRAFT_DERIVATIVES = (
     'C_Xq', 'C_Xde',
     'C_Ybeta', 'C_Yp', 'C_Yr', 'C_Yda', 'C_Ydr',
@@ -45,7 +50,8 @@ SYMMETRIC_UNIT_INTERVAL = (lambda v: -1.0 <= v <= 1.0, 'in [-1, 1]')
 
 
 class _Reader:
-    """Walks a nested dict, collecting every problem with its dotted key.
+    """
+    Walks a nested dict, collecting every problem with its dotted key.
 
     A getter that finds a problem records it and returns None; the model is
     only built when no problem was found, so every problem is listed at once.
@@ -73,7 +79,8 @@ class _Reader:
                 return default
             node = node[part]
         if kind is float:
-            if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
+            number = isinstance(node, (int, float)) and not isinstance(node, bool)
+            if not number or not math.isfinite(node):
                 self.problem(f'{key}: must be a finite number, got {node!r}')
                 return None
             if check is not None and not check[0](float(node)):
@@ -99,7 +106,7 @@ class _Reader:
         return node
 
     def grid(self, key: str):
-        """A strictly increasing α grid in degrees, returned in rad."""
+        """Return a strictly increasing α grid in degrees, returned in rad."""
         alpha = self.get(key, kind=list)
         if alpha is None:
             return None
@@ -109,7 +116,7 @@ class _Reader:
         return np.radians(alpha)
 
     def column(self, key: str, grid_key: str, grid, check=None):
-        """A list of values, one per point of the grid at ``grid_key``."""
+        """Return a list of values, one per point of the grid at ``grid_key``."""
         values = self.get(key, kind=list, check=check)
         if values is not None and grid is not None and len(values) != len(grid):
             self.problem(f'{key}: has {len(values)} values, {grid_key} has {len(grid)}')
@@ -127,24 +134,8 @@ class _Reader:
 
     def finish(self):
         if self.problems:
-            raise AerostateError(f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
-
-
-def read_yaml(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise AerostateError(f'{path}: configuration file not found')
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AerostateError(f'{path}: cannot read: {exc}') from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark else ''
-        raise AerostateError(f'{path}: not valid YAML{where}') from None
-    if not isinstance(data, dict):
-        raise AerostateError(f'{path}: expected a mapping at the top level')
-    return data
+            raise AerostateError(
+                f'{self.source}: invalid configuration: ' + '; '.join(self.problems))
 
 
 def load_model(path):
@@ -221,10 +212,10 @@ def build_model(data: dict, source: str = 'configuration'):
 
 def _delta_wing(r: _Reader, flow, chord):
     aspect = r.get('geometry.aspect_ratio', check=POSITIVE)
-    pitch = dict(C_Lq=r.get('attached.C_Lq', default=0.0, required=False),
-                 C_Lalpha_dot=r.get('attached.C_Lalpha_dot', default=0.0, required=False),
-                 k_p=r.get('geometry.k_p', required=False),
-                 k_v=r.get('geometry.k_v', default=math.pi, required=False))
+    pitch = {'C_Lq': r.get('attached.C_Lq', default=0.0, required=False),
+             'C_Lalpha_dot': r.get('attached.C_Lalpha_dot', default=0.0, required=False),
+             'k_p': r.get('geometry.k_p', required=False),
+             'k_v': r.get('geometry.k_v', default=math.pi, required=False)}
     if 'roll' not in r.data:
         if flow is None or r.problems:
             return None
@@ -249,12 +240,19 @@ def _aircraft(r: _Reader, flow, chord):
     mass_values = {k: r.get(f'mass.{k}', check=POSITIVE) for k in ('mass_kg', 'Ixx', 'Iyy', 'Izz')}
     mass_values['Ixz'] = r.get('mass.Ixz', default=0.0, required=False)
     alpha = r.grid('tables.alpha_deg')
+    given = r.data.get('tables') if isinstance(r.data.get('tables'), dict) else {}
     tables = {name: _table(r, f'tables.{name}', 'tables.alpha_deg', alpha)
-              for name in AIRCRAFT_TABLES}
-    derivatives = {name: r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
+              for name in AIRCRAFT_TABLES if name in REQUIRED_AIRCRAFT_TABLES or name in given}
+    if alpha is not None:
+        for name in AIRCRAFT_TABLES:
+            if name not in tables:
+                tables[name] = Table1D(alpha, np.zeros(len(alpha)), name=f'tables.{name}')
+    derivatives = {name: r.get(f'derivatives.{name}', default=0.0, required=False)
+                   if name.startswith(LATERAL_DERIVATIVE_PREFIXES)
+                   else r.get(f'derivatives.{name}') for name in AIRCRAFT_DERIVATIVES}
     blend_a = r.get('blend_a', check=SYMMETRIC_UNIT_INTERVAL)
-    K_beta = r.get('roll_vortex.K_beta')
-    tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE)
+    K_beta = r.get('roll_vortex.K_beta', default=0.0, required=False)
+    tau3 = r.get('roll_vortex.tau3', check=NON_NEGATIVE, default=0.0, required=False)
     if flow is None or r.problems:
         return None
     geometry = r.guard('reference', lambda: Geometry(area, chord, span))

@@ -1,4 +1,5 @@
-"""The ``estimator`` node: the flow-state estimator on live topics.
+"""
+The ``estimator`` node: the flow-state estimator on live topics.
 
 ``ros2 run aerostate_ros estimator [--ros-args --params-file config/estimator.yaml]``
 
@@ -20,6 +21,11 @@ Service ``~/reset`` (``std_srvs/srv/Trigger``). Parameters: the fields of
 :class:`~aerostate_ros.estimation.EstimatorSettings` (``estimator --help``
 lists them).
 
+Every callback is made through one wrapper that contains its failures: a
+message that does not decode is dropped as ``undecodable``, any other
+exception is counted (``callback_error``), logged, and the estimator
+restarts; nothing a message holds ends the node.
+
 Time is the header stamps of the inputs; staleness (input timeouts) is
 judged on the node's clock, so ``use_sim_time`` with ``/clock`` works for
 replays.
@@ -28,6 +34,8 @@ replays.
 from __future__ import annotations
 
 from collections import Counter
+import copy
+import difflib
 import gc
 import math
 import sys
@@ -35,6 +43,7 @@ import sys
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
@@ -45,13 +54,11 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_srvs.srv import Trigger
-
-NODE_NAME = 'aerostate_estimator'
 
 TOPIC_COEFFICIENTS = 'aero/coefficients'
 TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
@@ -66,6 +73,7 @@ INPUTS = {
     records.TOPIC_CONTROLS: (JointState, False),
 }
 INPUT_TOPICS = tuple(INPUTS)
+TOPIC_OF_INPUT = {name: topic for topic, name in INPUT_OF_TOPIC.items()}
 OUTPUT_TOPICS = {
     TOPIC_COEFFICIENTS: WrenchStamped,
     TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
@@ -73,26 +81,33 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
-USAGE = (
-    f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
-    '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
-    'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
-    'service ~/reset. ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true')
+# REP-2003: sensor data are subscribed with the sensor-data profile (best effort, keep last
+# 5); the outputs go out with the system default (reliable, keep last 10). Both can be
+# changed at start-up with the qos_overrides.<topic>.<subscription|publisher>.<policy>
+# parameters (rclpy's QoS overriding options: history, depth, reliability).
+INPUT_QOS = qos_profile_sensor_data
+OUTPUT_QOS = QoSProfile(depth=10)
+# Requests wait in the service's queue while the node handles inputs: deep enough that a
+# storm of calls is answered, each one, rather than dropped by the middleware.
+SERVICE_QOS = QoSProfile(depth=1000)
 
 
 def measured_for_publication(estimate) -> np.ndarray:
-    """What ``aero/coefficients_measured`` carries: the measured coefficients, and where one
-    is not measured (C_X, which needs thrust; the moments until the angular-acceleration fit
-    has filled; all six while predicting only) the model's value from ``aero/coefficients``.
-    Every field stays finite and measured − model is 0 where nothing was measured; which
-    ones were measured is on /diagnostics (``filter``: ``measured``)."""
+    """
+    Return what ``aero/coefficients_measured`` carries: the measured coefficients.
+
+    Where one is not measured (C_X, which needs thrust; the moments until the angular-acceleration
+    fit has filled; all six while predicting only) it carries the model's value from
+    ``aero/coefficients``. Every field stays finite and measured − model is 0 where nothing was
+    measured; which ones were measured is on /diagnostics (``filter``: ``measured``).
+    """
     measured = estimate.measured
     return np.where(np.isnan(measured), estimate.coefficients, measured)
 
 
 def make_executor(context=None):
-    """The executor the node runs in (also for in-process replays).
+    """
+    Return the executor the node runs in (also for in-process replays).
 
     rclpy's experimental EventsExecutor (C++, shipped with Jazzy's rclpy)
     rather than the SingleThreadedExecutor: it relays messages several times
@@ -115,7 +130,8 @@ def make_executor(context=None):
 
 
 class EstimatorNode(Node):
-    """rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
+    """
+    rclpy node around :class:`~aerostate_ros.estimation.FlowStateEstimator`.
 
     ``on_estimate``, if given, is called with each published
     :class:`~aerostate_ros.estimation.Estimate`, and ``keep_history`` records
@@ -127,7 +143,15 @@ class EstimatorNode(Node):
                  on_estimate=None, keep_history=False):
         super().__init__(NODE_NAME, context=context, namespace=namespace,
                          parameter_overrides=parameter_overrides)
-        self.settings = parameters.declare_settings(self)
+        declared, problems = [], []
+        for declare in (parameters.declare_settings, parameters.declare_node_parameters):
+            try:
+                declared.append(declare(self))
+            except AerostateError as exc:
+                problems.append(str(exc))
+        if problems:
+            raise AerostateError('; '.join(problems))
+        self.settings, options = declared
         model = load_model(resolve_config(self.settings.model_config))
         self.estimator = FlowStateEstimator(model, self.settings, keep_history=keep_history)
         self.pipeline = InputPipeline(self.estimator, self.settings)
@@ -139,30 +163,111 @@ class EstimatorNode(Node):
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
         self._arrival_s = None         # node clock at the input being handled
-        self._reporter = diagnostics.EstimatorReporter(self.get_name())
+        self.hardware_id = options['hardware_id'] or self.get_fully_qualified_name()
+        self._reporter = diagnostics.EstimatorReporter(self.get_name(), self.hardware_id)
 
         rejections = self.pipeline.validator.rejections
         self.inputs = {
             topic: diagnostics.InputMonitor(topic, parameters.timeout_s(self.settings, topic),
-                                            required, rejections[INPUT_OF_TOPIC[topic]])
+                                            required, rejections[INPUT_OF_TOPIC[topic]],
+                                            max_gap_s=self.settings.max_stamp_jump_s)
             for topic, (_, required) in INPUTS.items()
         }
+        self._apply_node_parameters(options)
         self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
         # Inputs taken as their CDR bytes and read straight into records, estimates published
         # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
         # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
         # per message than the estimator's own work on it.
+        self.callback_errors = Counter()   # callback -> exceptions contained
+        overridable = QoSOverridingOptions.with_default_policies
         for topic, (msg_class, _) in INPUTS.items():
-            self.create_subscription(msg_class, topic, self._receiver(topic),
-                                     qos_profile_sensor_data, raw=True)
-        self._pubs = {topic: self.create_publisher(cls, topic, 10)
+            self.create_subscription(msg_class, topic, self._contained(
+                self._receiver(topic), topic, on_error=self._input_failed(topic)),
+                copy.copy(INPUT_QOS), raw=True, qos_overriding_options=overridable())
+        # (copies: rclpy applies the overrides to the profile it is given)
+        self._pubs = {topic: self.create_publisher(cls, topic, copy.copy(OUTPUT_QOS),
+                                                   qos_overriding_options=overridable())
                       for topic, cls in OUTPUT_TOPICS.items()}
-        self.create_service(Trigger, '~/reset', self._reset)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._reset_pending = False    # reset, and no input taken since
+        self.create_service(Trigger, '~/reset', self._contained(
+            self._reset, 'reset', on_error=self._reset_failed), qos_profile=SERVICE_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._contained(
+            self.publish_diagnostics, 'diagnostics'))
+        self._refuse_undeclared()
+        self.add_on_set_parameters_callback(self._contained(
+            self._on_set_parameters, 'parameters', on_error=self._parameters_failed))
         self.get_logger().info(
             f"estimating {', '.join(model.state_names)} of {model.name} "
             f"({self.settings.filter}); inputs {', '.join(INPUT_TOPICS)}")
+
+    def _refuse_undeclared(self) -> None:
+        """
+        Refuse a parameter given to the node (file, ``-p``) that it does not declare.
+
+        rclpy keeps such a value aside, unused, so a misspelt name would
+        otherwise start the node on the default; one AerostateError names
+        each, with the closest declared name.
+        """
+        declared = list(self._parameters)
+        # rclpy's own record of the values given for this node (no public accessor)
+        unknown = [name for name in self._parameter_overrides if name not in self._parameters]
+        if unknown:
+            problems = []
+            for name in unknown:
+                close = difflib.get_close_matches(name, declared, n=1)
+                hint = f' (did you mean {close[0]}?)' if close else ''
+                problems.append(f'parameter {name}: not a parameter of {self.get_name()}{hint}')
+            raise AerostateError('; '.join(problems))
+
+    # -- containment ----------------------------------------------------
+    def _contained(self, callback, name: str, on_error=None):
+        """
+        Wrap ``callback`` so that its failures are contained.
+
+        The one way every callback of the node is made: an exception (a
+        defect, or data nothing else caught) is counted in
+        :attr:`callback_errors` under ``name``, logged with its type, and
+        answered by ``on_error(exception, *args)`` (its value returned); it
+        never reaches the executor, which would end the node.
+        """
+        def run(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:
+                self.callback_errors[name] += 1
+                self.get_logger().error(
+                    f"{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}",
+                    throttle_duration_sec=1.0)
+                return None if on_error is None else on_error(exc, *args)
+        return run
+
+    def _input_failed(self, topic):
+        """
+        Make the answer to a failed callback of ``topic``.
+
+        The message is dropped (``callback_error``) and the estimator, whose
+        state the failure may have left half-updated, starts again.
+        """
+        rejections = self.inputs[topic].rejections
+
+        def failed(exc, data):
+            rejections.add('callback_error', f'{topic}: {type(exc).__name__} while handling '
+                                             f'a message of {len(data)} bytes')
+            self.pipeline.reorder.clear()
+            self.estimator.reset()
+        return failed
+
+    @staticmethod
+    def _reset_failed(exc, request, response):
+        response.success = False
+        response.message = f'reset failed: {type(exc).__name__}'
+        return response
+
+    @staticmethod
+    def _parameters_failed(exc, params):
+        return SetParametersResult(successful=False,
+                                   reason=f'refused: {type(exc).__name__} while applying them')
 
     # -- inputs ---------------------------------------------------------
     def clock_ns(self) -> int:
@@ -181,6 +286,8 @@ class EstimatorNode(Node):
             monitor.arrived(self._arrival_s)
             record = convert(topic, data, deserialize)
             if record is not None:
+                monitor.stamped(record.t)
+                self._reset_pending = False
                 for estimate in push(record):
                     self._publish(estimate)
         return receive
@@ -223,8 +330,11 @@ class EstimatorNode(Node):
             self._on_estimate(estimate)
 
     def _log_flags(self, flags) -> None:
-        """A log line for a divergence and an accepted shift, and when a low dynamic pressure
-        or α or β beyond the model's range begins."""
+        """
+        Log a divergence, an accepted shift, and the start of a low q̄ or of α, β out of range.
+
+        A log line for each, when a low dynamic pressure or α or β beyond the model's range begins.
+        """
         log = self.get_logger()
         if 'diverged' in flags:
             log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
@@ -251,33 +361,63 @@ class EstimatorNode(Node):
         age = math.inf if self._last_estimate_s is None else now_s - self._last_estimate_s
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
-        msg.status = [monitor.report(self.get_name(), now_s) for monitor in self.inputs.values()]
+        msg.status = [monitor.report(self.get_name(), now_s, self.hardware_id)
+                      for monitor in self.inputs.values()]
         node_counts = {'dropped_reorder_window': self.reorder.dropped,
                        'new_timelines': self.pipeline.validator.new_timelines,
-                       'withheld_non_finite': self.withheld}
+                       'withheld_non_finite': self.withheld,
+                       'callback_errors': sum(self.callback_errors.values())}
         msg.status += self._reporter.report(self.estimator.health, self._last_estimate, age,
                                             self.settings, node_counts)
         self._send(TOPIC_DIAGNOSTICS, msg)
 
     def dropped_counts(self) -> dict:
-        """topic -> {reason: count} of the inputs the node did not use (the reasons of
-        :data:`aerostate_ros.estimation.validation.REASONS` that occurred)."""
+        """
+        Return topic -> {reason: count} of the inputs the node did not use.
+
+        The reasons are those of :data:`aerostate_ros.estimation.validation.REASONS` that occurred.
+        """
         return {topic: dict(m.rejections.by_reason) for topic, m in self.inputs.items()}
 
     # -- service and parameters ----------------------------------------------
     def _reset(self, request, response):
+        """Reset the estimator, once for any number of calls that come before the next input."""
+        response.success = True
+        if self._reset_pending:
+            response.message = 'already reset; it re-initialises from the next valid data'
+            return response
         self.estimator.reset()
+        self._reset_pending = True
         self._last_estimate = self._last_estimate_s = None
         self._reporter.reset()
-        response.success = True
         response.message = 'estimator reset; it re-initialises from the next valid data'
         self.get_logger().info(response.message)
         return response
 
+    def _apply_node_parameters(self, values: dict) -> None:
+        for name, value in values.items():
+            if name == 'input_loss_warn':
+                for monitor in self.inputs.values():
+                    monitor.loss_warn = value
+            elif name.endswith('_expected_rate_hz'):
+                self.inputs[TOPIC_OF_INPUT[name.removesuffix('_expected_rate_hz')]] \
+                    .expected_rate_hz = value
+            elif name in ('margin_warn_level', 'margin_error_level'):
+                levels = list(self._reporter.margin_levels)
+                levels[name == 'margin_error_level'] = diagnostics.LEVEL_OF_NAME[value]
+                self._reporter.margin_levels = tuple(levels)
+
     def _on_set_parameters(self, params) -> SetParametersResult:
+        node_changes = {p.name: p.value for p in params if p.name in parameters.NODE_PARAMETERS}
+        for name, value in node_changes.items():
+            problem = parameters.node_parameter_problem(name, value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
         changes = {p.name: parameters.plain(p.value) for p in params
                    if p.name in parameters.SETTINGS_KEYS}
         if not changes:
+            if node_changes:
+                self._apply_node_parameters(node_changes)
             return SetParametersResult(successful=True)
         try:
             self.estimator.update_settings(**changes)
@@ -287,14 +427,15 @@ class EstimatorNode(Node):
         self.pipeline.configure(self.settings)
         for topic, monitor in self.inputs.items():
             monitor.timeout_s = parameters.timeout_s(self.settings, topic)
+            monitor.max_gap_s = self.settings.max_stamp_jump_s
+        self._apply_node_parameters(node_changes)
         return SetParametersResult(successful=True)
 
 
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
     argv = sys.argv if args is None else args
-    parser = parameters.argument_parser('estimator', USAGE)
-    parser.parse_args(remove_ros_args(argv)[1:])   # --help, and nothing else, outside --ros-args
+    parameters.parse_command_line(argv)     # --help, and nothing else, outside --ros-args
     try:
         rclpy.init(args=argv)
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError
