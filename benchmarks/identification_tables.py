@@ -125,7 +125,7 @@ def run_envelopes(seed: int, directory: Path, fit_rate_hz: float) -> dict:
     start = yaml.safe_load(metadata['config_yaml'])
     truth_tables = yaml.safe_load(metadata['model_error_truth'])['truth_tables']
     model = build_model(start)
-    maneuvers = [read_maneuver(p, model, fit_rate_hz) for p in paths]
+    maneuvers = [read_maneuver(p, model, fit_rate_hz=fit_rate_hz) for p in paths]
     names, covered = parse_free(','.join(FLOW_FREE) + ',env@*', start)
     fit = fit_output_error(start, maneuvers, names, covered_only=covered)
     truth = truth_values(start)             # the envelope error leaves τ, x0 as configured
@@ -148,7 +148,7 @@ def run_basin(seed: int, directory: Path, fit_rate_hz: float) -> dict:
             if name == 'blend_a' else float(config_value(start, p.key)) * factors[name]
         set_config_value(start, p.key, value)
     model = build_model(truth_config)
-    maneuvers = [read_maneuver(p, model, fit_rate_hz) for p in paths]
+    maneuvers = [read_maneuver(p, model, fit_rate_hz=fit_rate_hz) for p in paths]
     fit = fit_output_error(start, maneuvers, FLOW_FREE)
     values = {n: fit.estimate.value(n) for n in FLOW_FREE}
     right = (abs(values['alpha_star'] - truth['alpha_star']) <= BASIN['alpha_star']

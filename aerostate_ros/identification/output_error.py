@@ -182,7 +182,7 @@ def default_free(fit=FITTED_COEFFICIENTS) -> tuple:
 
 
 def moves(name: str) -> tuple:
-    """Return the coefficients a parameter moves (an envelope node: its table's)."""
+    """Return the coefficients that a parameter changes (for an envelope node, its table)."""
     if name.startswith('env_'):
         return (name[len('env_'):len('env_') + 3],)
     return MOVES[name]
