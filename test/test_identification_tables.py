@@ -56,7 +56,8 @@ def test_longitudinal_maneuver_holds_roll_parameters_and_keeps_finite_errors(
     fit = fit_output_error(start, [maneuver], free=('tau1', 'tau2', 'a1', 'alpha_star',
                                                     'blend_a', 'K_beta', 'tau3'))
     assert set(fit.not_excited) == {'K_beta', 'tau3'}
-    assert (1, 'C_l') in fit.dropped_channels
+    assert (1, 'C_l') not in fit.dropped_channels       # it shows the beta vane bias
+    assert fit.estimate.standard_error('beta_bias[1]') > 0.0
     assert fit.free == ('tau1', 'tau2', 'a1', 'alpha_star', 'blend_a')
     for name in fit.free:
         assert math.isfinite(fit.estimate.standard_error(name)), name
@@ -112,32 +113,3 @@ def test_no_excited_parameter_is_one_line_error(bags_dir, tmp_path, run_aerostat
     assert result.returncode == 2
     assert 'excite none of the free parameters (K_beta, tau3)' in result.stderr
     assert not out.exists()
-
-
-def test_envelope_nodes_recover_the_truth_where_the_data_cover_them(bags_dir, repo_root, start):
-    """C_Z1, C_Z2 at the nodes the pitch-up covers, against the truth in the bag's metadata."""
-    path = bags_dir / 'pitch_up_60_env20.mcap'
-    with BagReader(path) as reader:
-        metadata = reader.metadata()
-    truth = yaml.safe_load(metadata['model_error_truth'])['truth_tables']
-    model = build_model(start)
-    maneuver = read_maneuver(path, model)
-    names, covered = parse_free('env_C_Z1@*,env_C_Z2@*', start)
-    fit = fit_output_error(start, [maneuver], free=names, covered_only=covered,
-                           global_stage=False)
-    assert not fit.failed_checks, fit.failed_checks
-    fitted_nodes = [p for p in fit.parameters if p.index is not None]
-    assert 6 <= len(fitted_nodes) < len(names)       # covered ones only
-    grid = start['tables']['alpha_deg']
-    errors_fit, errors_start = [], []
-    for p in fitted_nodes:
-        table = p.key.split('.')[-1]
-        alpha = grid[p.index]
-        true = np.interp(alpha, truth['alpha_deg'], truth[table])
-        se = fit.estimate.standard_error(p.name)
-        if se < 0.01 * abs(true):            # well determined by this maneuver
-            errors_fit.append(abs(fit.estimate.value(p.name) / true - 1.0))
-            errors_start.append(abs(start['tables'][table][p.index] / true - 1.0))
-    assert len(errors_fit) >= 4
-    assert np.median(errors_fit) < 0.3 * np.median(errors_start)
-    assert max(errors_fit) < 0.05

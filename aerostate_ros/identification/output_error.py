@@ -643,6 +643,16 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     noise = [np.std(np.diff(b, axis=0), axis=0) / math.sqrt(2.0) for b in start_blocks]
     problem.weights = [1.0 / np.maximum(s, 1e-9) for s in noise]
     excited, channels = _screen(problem, start, start_blocks)
+    # A channel a sensor bias moves stays in as well (a beta vane bias shows in C_l).
+    bias_effect = {}
+    for j in range(len(problem.free), len(problem.names)):
+        bags = len(maneuvers)
+        nuisance, b = NUISANCE[(j - len(problem.free)) // bags], (j - len(problem.free)) % bags
+        theta = start.copy()
+        theta[j] = NUISANCE_SCREEN[nuisance.name]
+        moved = (problem.residual_blocks(theta)[b] - start_blocks[b]) * problem.weights[b]
+        bias_effect[(nuisance.name, b)] = np.sqrt(np.sum(np.square(moved), axis=0))
+        channels[b] |= bias_effect[(nuisance.name, b)] >= EXCITATION
     in_cost = np.array([c in fit for c in FITTED_COEFFICIENTS])
     for b, s in enumerate(spread):        # an exactly-zero channel carries no information
         channels[b] &= (s > 1e-12) & in_cost
@@ -662,14 +672,10 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     mask = channels.astype(float)
     problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(noise)]
     active = list(range(len(keep)))
-    bias_start = problem.start_vector()
     for j in range(len(keep), len(problem.names)):
         nuisance = NUISANCE[(j - len(keep)) // len(maneuvers)]
         b = (j - len(keep)) % len(maneuvers)
-        theta = bias_start.copy()
-        theta[j] = NUISANCE_SCREEN[nuisance.name]
-        moved = problem.residual_blocks(theta)[b] - start_blocks[b]
-        effect = np.sqrt(np.sum(np.square(moved * problem.weights[b])))
+        effect = np.linalg.norm(bias_effect[(nuisance.name, b)] * channels[b])
         if effect >= EXCITATION:        # e.g. no beta bias where nothing depends on beta
             active.append(j)
     problem.active = np.array(active, dtype=int)
