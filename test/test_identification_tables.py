@@ -9,15 +9,13 @@ import contextlib
 import io
 import math
 
-from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.output_error import (
     fit_output_error,
     parse_free,
     read_maneuver,
 )
-from aerostate_ros.model.config import build_model, load_model, read_yaml
-import numpy as np
+from aerostate_ros.model.config import load_model, read_yaml
 import pytest
 import yaml
 

@@ -11,7 +11,7 @@ K_beta, tau3, those that move a --fit coefficient) plus, per bag, the vane
 biases of alpha and beta and the accelerometer's z bias by least squares,
 on the coefficients of --fit (default C_Z,C_m,C_l). The instruments
 (topics, IMU frame, rotation and lever arm, air-data head position, joint
-names, density) are those of the estimator parameter file --params-file
+names, density) are those of the estimator parameter file --params
 (default: the packaged one); no bag metadata is needed. Rates are measured
 from the stamps; a note says when a smoothing window is widened for a low
 rate or the fit runs at a rate below the data's. Writes the start
@@ -38,6 +38,9 @@ from aerostate_ros.errors import AerostateError
 
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bags', 'config')
+OUTPUTS = ('out', 'plot')
 
 
 def add_arguments(parser):
@@ -61,7 +64,7 @@ def add_arguments(parser):
     parser.add_argument('--window-s', type=float, metavar='S',
                         help="the reduction's smoothing window (default 0.1 s, widened with a "
                              'note where a rate is too low for it)')
-    parser.add_argument('--params-file', metavar='ESTIMATOR.yaml',
+    parser.add_argument('--params', '--params-file', dest='params_file', metavar='ESTIMATOR.yaml',
                         help='estimator parameter file describing the instruments (default: '
                              'the packaged config/estimator.yaml)')
     parser.add_argument('--plot', metavar='OUT.png',
@@ -128,13 +131,12 @@ def run(args) -> int:
     )
     from aerostate_ros.model.aircraft import Aircraft
     from aerostate_ros.model.config import build_model, read_yaml
-    from aerostate_ros.output_files import atomic_path, check_not_input
+    from aerostate_ros.output_files import atomic_path
     from tqdm import tqdm
     import yaml
     fit_names = parse_fit(args.fit)
     instruments = _instruments(args)
     start_path = _start_config(args)
-    check_not_input(args.out, [start_path, *args.bags])     # before the fit, not after it
     start = read_yaml(start_path)
     free, covered_only = ((default_free(fit_names), frozenset()) if args.free is None
                           else parse_free(args.free, start))
@@ -168,9 +170,9 @@ def run(args) -> int:
     header = ('# Configuration fitted by `aerostate identify` (output error) to '
               + ', '.join(args.bags) + f'\n# start: {start_path}; see identification: below for '
               'standard errors, correlations and warnings\n')
-    with atomic_path(args.out, protect=[start_path, *args.bags]) as temporary:
+    with atomic_path(args.out) as temporary:
         temporary.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
-    build_model(read_yaml(args.out), source=args.out)     # what was written loads as it is
+        build_model(read_yaml(temporary), source=args.out)     # what is written loads as it is
 
     estimate = fit.estimate
     scale = {p.name: (p.file_scale, f'{p.name} [{p.unit}]' if p.unit else p.name)

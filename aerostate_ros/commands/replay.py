@@ -48,6 +48,9 @@ from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
         'ROS); CSV, plot, summary')
+# The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
+INPUTS = ('bag', 'config')
+OUTPUTS = ('csv', 'plot', 'out')
 
 
 def add_arguments(parser):
