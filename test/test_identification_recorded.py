@@ -111,7 +111,7 @@ def test_undescribed_imu_frame_is_refused(recorded):
 def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerostate):
     """--fit C_Z,C_m leaves the roll-vortex parameters out and refuses them when named."""
     from aerostate_ros.identification.output_error import (
-        check_free, default_free, fit_output_error, OutputErrorProblem, parse_fit)
+        check_free, default_free, fit_output_error, parse_fit)
     from aerostate_ros.identification.maneuver import read_maneuver
     fit_names = parse_fit('C_m, C_Z')
     assert fit_names == ('C_Z', 'C_m')
@@ -120,12 +120,11 @@ def test_fit_chooses_the_coefficients_in_the_cost(recorded, tmp_path, run_aerost
         check_free(('tau1', 'K_beta'), fit_names)
     model, start = model_and_start()
     maneuver = read_maneuver(recorded[25][0], model, instruments())
-    problem = OutputErrorProblem(start, [maneuver], ('tau1', 'tau2'), fit=fit_names)
-    assert len(problem.residuals(problem.start_vector())) == 2 * len(maneuver.t)
-    assert [n.name for n in problem.nuisance] == ['alpha_bias', 'accel_bias_z']   # not beta
     fit = fit_output_error(start, [maneuver], ('tau1', 'tau2'), fit=('C_m',))
     assert fit.fit == ('C_m',)
-    assert 'accel_bias_z[1]' not in fit.estimate.names      # moves only C_Z
+    # the accelerometer bias moves only C_Z, the beta vane bias only C_l: both held at 0
+    for name in ('accel_bias_z[1]', 'beta_bias[1]'):
+        assert fit.estimate.value(name) == 0.0 and fit.estimate.standard_error(name) == 0.0
 
     for args, message in ((('--fit', 'C_X'), '--fit: unknown coefficient(s) C_X'),
                           (('--fit', 'C_Z,C_m', '--free', 'tau3'), '--free tau3: moves only C_l'),
