@@ -11,11 +11,13 @@ private to the run, and committed together when it succeeds.
 
 import argparse
 import importlib
+import os
 import sys
 
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.output_files import OutputSet
+from aerostate_ros.ros import ANNOUNCE_START
 
 # An error is one line; beyond this many characters it is cut.
 MAX_ERROR_CHARS = 900
@@ -69,8 +71,21 @@ def _run(args) -> int:
         return int(args.run(args) or 0)
 
 
+STARTING_LINE = 'aerostate: starting'
+
+
 def main(argv=None):
+    """
+    Run one ``aerostate`` command; return its exit status.
+
+    From this function's first line on, a Ctrl-C ends the command with one
+    line and status 130 (with ``AEROSTATE_ANNOUNCE_START`` set, that line is
+    announced on stderr as :data:`STARTING_LINE`); before it, while the
+    interpreter starts and this module loads, a Ctrl-C is Python's own.
+    """
     try:                 # the commands' modules load here: Ctrl-C may come meanwhile
+        if os.environ.get(ANNOUNCE_START):
+            print(STARTING_LINE, file=sys.stderr, flush=True)
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:
         print('aerostate: interrupted', file=sys.stderr)

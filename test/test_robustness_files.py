@@ -203,8 +203,8 @@ _CLI_WITH_SIGINT = ('import runpy, signal, sys; '
                     "run_name='__main__')")
 
 
-def _aerostate_process(tmp_path, *args):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+def _aerostate_process(tmp_path, *args, env=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
     return subprocess.Popen([sys.executable, '-c', _CLI_WITH_SIGINT, *map(str, args)],
                             cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -258,21 +258,30 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('delay_s', [0.2, 0.5, 0.8])
+@pytest.mark.parametrize('delay_s', [0.0, 0.2, 0.5, 0.8])
 def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
     """
     A Ctrl-C while the command's modules load: one line and exit status 130.
 
     The modules are numpy, scipy, rclpy, ...; the result is as later in the run.
+    Sent ``delay_s`` after the CLI announced that its own code runs
+    (``AEROSTATE_ANNOUNCE_START``), never earlier, however loaded the machine:
+    before that line the interpreter starts, whose Ctrl-C is Python's.
     """
+    from aerostate_ros.cli import STARTING_LINE
+    from aerostate_ros.ros import ANNOUNCE_START
+
     proc = _aerostate_process(tmp_path, 'replay', SOURCE, '--csv', tmp_path / 'o.csv',
-                              '--out', tmp_path / 'o.mcap', '--rate', '1')
+                              '--out', tmp_path / 'o.mcap', '--rate', '1',
+                              env={ANNOUNCE_START: '1'})
     try:
+        started = proc.stderr.readline().strip()
         time.sleep(delay_s)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
+    assert started == STARTING_LINE, (started, err)
     lines = [line for line in err.splitlines() if line.strip() and 'msg/s' not in line]
     assert proc.returncode == 130 and 'Traceback' not in err, err
     assert len(lines) == 1 and 'interrupted' in lines[0], err
