@@ -146,9 +146,9 @@ def test_held_step_is_the_closed_form_relaxation():
         assert model.step([x], u, u, h)[0] == pytest.approx(expected, abs=1e-15)
 
 
-@pytest.mark.slow
 # --- x stays in [0, 1] --------------------------------------------------------
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.5, 2.0), st.floats(-20.0, 20.0), st.floats(-1.0, 1.0)),
                 min_size=2, max_size=40),

@@ -19,6 +19,7 @@ from aerostate_ros.model.generalized import (
     GeneralizedSeparation,
     ModelCoefficients,
 )
+from aerostate_ros.numpy_compat import trapezoid
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -325,8 +326,8 @@ def test_slow_sweeps_trace_the_two_stable_branches(bistable):
     cz_up = np.interp(mid, alpha_up, out_up['C_Z'])
     cz_down = np.interp(mid, alpha_down[::-1], out_down['C_Z'][::-1])
     assert cz_up < cz_down - 0.5                          # more (negative-Z) lift while attached
-    loop_area = (np.trapezoid(out_up['C_Z'], alpha_up) - np.trapezoid(out_down['C_Z'][::-1],
-                                                                      alpha_down[::-1]))
+    loop_area = (trapezoid(out_up['C_Z'], alpha_up)
+                 - trapezoid(out_down['C_Z'][::-1], alpha_down[::-1]))
     assert abs(loop_area) > 0.05
 
 

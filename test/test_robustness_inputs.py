@@ -205,9 +205,9 @@ def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():
     assert out[-1].t == pytest.approx(4.0, abs=0.01) and 'controls' in out[-1].stale
 
 
-@pytest.mark.slow
 # -- valid data the estimator must cope with ---------------------------------------
 
+@pytest.mark.slow
 def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
     inputs = bag_records(BAG, until=6.0)
     low = (3.0, 4.0)
@@ -395,9 +395,9 @@ def test_a_sustained_density_shift_is_accepted():
                                                                  if 2.0 < e.t < 3.0]) / 1.1
 
 
-@pytest.mark.slow
 # -- the filter's own guarantees ------------------------------------------------------
 
+@pytest.mark.slow
 def test_covariance_stays_symmetric_positive_definite_and_x_in_bounds_under_bad_input():
     inputs = bag_records(BAG)
     rng = np.random.default_rng(7)

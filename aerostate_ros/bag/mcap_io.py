@@ -619,7 +619,8 @@ class BagReader:
             self.message_count = count
 
     def _merged_messages(self, f, index, topics) -> Iterator[Message]:
-        """Merge the messages of the records ``index`` lists into log-time order.
+        """
+        Merge the messages of the records ``index`` lists into log-time order.
 
         ``index``: (earliest log time, offset, length) per record holding
         messages. Same order as mcap's indexed reader: by log time, then file

@@ -28,6 +28,7 @@ import math
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.model.motions import angular_frequency, harmonic_pitch, harmonic_roll
+from aerostate_ros.numpy_compat import trapezoid
 import numpy as np
 
 # 0.25°: the fundamental's nonlinear part stays below
@@ -52,8 +53,8 @@ def fourier_projection(times, signal, omega: float):
     periods = span * omega / (2.0 * math.pi)
     if len(times) < 3 or abs(periods - round(periods)) > 1e-6 or round(periods) < 1:
         raise AerostateError('fourier_projection: the samples must span whole periods')
-    a = 2.0 / span * np.trapezoid(signal * np.sin(omega * times), times)
-    b = 2.0 / span * np.trapezoid(signal * np.cos(omega * times), times)
+    a = 2.0 / span * trapezoid(signal * np.sin(omega * times), times)
+    b = 2.0 / span * trapezoid(signal * np.cos(omega * times), times)
     return a, b
 
 
