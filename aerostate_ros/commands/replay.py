@@ -42,6 +42,7 @@ import math
 from pathlib import Path
 import sys
 
+from aerostate_ros.commands.instruments import add_input_arguments
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 
@@ -61,9 +62,7 @@ def add_arguments(parser):
                         help='run the estimator core directly, without ROS')
     parser.add_argument('--csv', metavar='OUT.csv', required=True,
                         help='estimates, one row per IMU sample (written atomically)')
-    parser.add_argument('--config', metavar='FILE',
-                        help='estimator parameter file (default: the packaged '
-                             'config/estimator.yaml)')
+    add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha')
     parser.add_argument('--out', metavar='OUT.mcap',
@@ -98,7 +97,8 @@ def _progress(bag):
 
 
 def run(args) -> int:
-    from aerostate_ros.replay.direct import load_settings, run_direct
+    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.replay.direct import run_direct
     _check_outputs(args)
     bags = expand_bags(args.bag)
     if len(args.bag) > 1 or is_pattern_or_folder(args.bag[0]):
@@ -107,16 +107,16 @@ def run(args) -> int:
         raise AerostateError('--csv-dir, --scheduler and --workers are for a campaign '
                              '(several bags, a folder or a pattern)')
     args.bag = bags[0]
-    settings = load_settings(args.config)
+    settings, remaps = input_settings(args, args.bag)
     if args.direct:
         if args.out is not None or args.rate is not None:
             raise AerostateError('--out and --rate are for the replay through the node, '
                                  'not --direct')
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
-                            salvage=args.salvage)
+                            salvage=args.salvage, remaps=remaps)
     else:
         from aerostate_ros.replay.through_node import run_command  # rclpy only for this mode
-        result = run_command(args, settings)
+        result = run_command(args, settings, remaps)
     return finish(result, args)
 
 
@@ -131,10 +131,13 @@ def run_campaign(args, bags) -> int:
                              '(and no --out or --rate)')
     if args.salvage:
         raise AerostateError('--salvage: replay a damaged bag on its own')
-    protect = list(bags) + ([args.config] if args.config else [])
+    if args.remap:
+        raise AerostateError('--remap: not for a campaign; give the topics in --params '
+                             '(imu_topic, air_data_topic, ...)')
+    protect = list(bags) + ([args.params] if args.params else [])
     if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
         raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
-    load_settings(args.config)          # a bad parameter file fails here, not in every worker
+    load_settings(args.params)          # a bad parameter file fails here, not in every worker
     with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
         print(f'campaign: {len(bags)} bags on {engine.description}', file=sys.stderr)
         with tqdm(total=len(bags), desc='campaign', unit='bag', file=sys.stderr) as bar:
@@ -143,7 +146,7 @@ def run_campaign(args, bags) -> int:
                 if outcome.error:
                     tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
             outcomes = engine.run_all(replay_figures, bags,
-                                      {'config': args.config, 'csv_dir': args.csv_dir},
+                                      {'config': args.params, 'csv_dir': args.csv_dir},
                                       progress=progress)
     write_campaign_csv(args.csv, outcomes, protect=protect)
     if args.plot is not None:

@@ -38,9 +38,15 @@ def estimator_main(args=None) -> int:
     try:
         if os.environ.get(ANNOUNCE_START):
             print(STARTING_LINE, file=sys.stderr, flush=True)
+        from aerostate_ros.errors import AerostateError
         from aerostate_ros.ros import parameters
-        # --help answers before the node's modules (the filter, scipy) load.
-        parameters.parse_command_line(sys.argv if args is None else args)
+        # --help answers before the node's modules (the filter, scipy) load; a bad --params
+        # file is refused here too.
+        try:
+            parameters.parse_command_line(sys.argv if args is None else args)
+        except AerostateError as exc:
+            print(f'estimator: error: {exc}', file=sys.stderr)
+            return 2
         from aerostate_ros.ros.estimator_node import main
         return main(args)
     except KeyboardInterrupt:

@@ -1,7 +1,7 @@
 """
 The ``estimator`` node: the flow-state estimator on live topics.
 
-``ros2 run aerostate_ros estimator [--ros-args --params-file config/estimator.yaml]``
+``ros2 run aerostate_ros estimator [--params FILE] [--ros-args --params-file FILE ...]``
 
 Subscribes (sensor-data QoS, REP-2003) to ``air_data``, ``imu`` and the
 optional ``air_data/dynamic_pressure`` and ``control_surfaces``; passes
@@ -40,15 +40,16 @@ import gc
 import math
 import sys
 
-from aerostate_ros import records
+from aerostate_ros import inputs, records
+from aerostate_ros.bag import message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
 from aerostate_ros.estimation.settings import NODE_NAME
-from aerostate_ros.estimation.validation import INPUT_OF_TOPIC, InputPipeline
+from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -57,7 +58,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import FluidPressure, Imu, JointState
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 TOPIC_COEFFICIENTS = 'aero/coefficients'
@@ -65,15 +66,10 @@ TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
 TOPIC_FLOW_STATE = 'aero/flow_state'
 TOPIC_DIAGNOSTICS = '/diagnostics'
 
-# topic -> (message class, required)
-INPUTS = {
-    records.TOPIC_AIR_DATA: (TwistWithCovarianceStamped, True),
-    records.TOPIC_DYNAMIC_PRESSURE: (FluidPressure, False),
-    records.TOPIC_IMU: (Imu, True),
-    records.TOPIC_CONTROLS: (JointState, False),
-}
+# default topic -> (message class, required), for tools that publish the inputs
+INPUTS = {entry.default_topic: (message_class(entry.type_name), entry.required)
+          for entry in inputs.INPUTS}
 INPUT_TOPICS = tuple(INPUTS)
-TOPIC_OF_INPUT = {name: topic for topic, name in INPUT_OF_TOPIC.items()}
 OUTPUT_TOPICS = {
     TOPIC_COEFFICIENTS: WrenchStamped,
     TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
@@ -167,11 +163,13 @@ class EstimatorNode(Node):
         self._reporter = diagnostics.EstimatorReporter(self.get_name(), self.hardware_id)
 
         rejections = self.pipeline.validator.rejections
+        # topic -> input of the registry (its topic in the settings; ROS remapping applies)
+        self._entries = {entry.topic(self.settings): entry for entry in inputs.INPUTS}
         self.inputs = {
-            topic: diagnostics.InputMonitor(topic, parameters.timeout_s(self.settings, topic),
-                                            required, rejections[INPUT_OF_TOPIC[topic]],
+            topic: diagnostics.InputMonitor(topic, entry.timeout_s(self.settings),
+                                            entry.required, rejections[entry.name],
                                             max_gap_s=self.settings.max_stamp_jump_s)
-            for topic, (_, required) in INPUTS.items()
+            for topic, entry in self._entries.items()
         }
         self._apply_node_parameters(options)
         self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
@@ -181,8 +179,8 @@ class EstimatorNode(Node):
         # per message than the estimator's own work on it.
         self.callback_errors = Counter()   # callback -> exceptions contained
         overridable = QoSOverridingOptions.with_default_policies
-        for topic, (msg_class, _) in INPUTS.items():
-            self.create_subscription(msg_class, topic, self._contained(
+        for topic, entry in self._entries.items():
+            self.create_subscription(message_class(entry.type_name), topic, self._contained(
                 self._receiver(topic), topic, on_error=self._input_failed(topic)),
                 copy.copy(INPUT_QOS), raw=True, qos_overriding_options=overridable())
         # (copies: rclpy applies the overrides to the profile it is given)
@@ -199,7 +197,7 @@ class EstimatorNode(Node):
             self._on_set_parameters, 'parameters', on_error=self._parameters_failed))
         self.get_logger().info(
             f"estimating {', '.join(model.state_names)} of {model.name} "
-            f"({self.settings.filter}); inputs {', '.join(INPUT_TOPICS)}")
+            f"({self.settings.filter}); inputs {', '.join(self._entries)}")
 
     def _refuse_undeclared(self) -> None:
         """
@@ -275,7 +273,8 @@ class EstimatorNode(Node):
 
     def _receiver(self, topic):
         monitor = self.inputs[topic]
-        msg_class = INPUTS[topic][0]
+        entry = self._entries[topic]
+        msg_class = message_class(entry.type_name)
         convert, push = self.pipeline.validator.convert_cdr, self.pipeline.push
 
         def deserialize(data: bytes):        # another encoding: rclpy reads it
@@ -284,7 +283,7 @@ class EstimatorNode(Node):
         def receive(data: bytes):
             self._arrival_s = self.clock_ns() * 1e-9
             monitor.arrived(self._arrival_s)
-            record = convert(topic, data, deserialize)
+            record = convert(entry, data, deserialize)
             if record is not None:
                 monitor.stamped(record.t)
                 self._reset_pending = False
@@ -400,8 +399,8 @@ class EstimatorNode(Node):
                 for monitor in self.inputs.values():
                     monitor.loss_warn = value
             elif name.endswith('_expected_rate_hz'):
-                self.inputs[TOPIC_OF_INPUT[name.removesuffix('_expected_rate_hz')]] \
-                    .expected_rate_hz = value
+                entry = inputs.BY_NAME[name.removesuffix('_expected_rate_hz')]
+                self.inputs[entry.topic(self.settings)].expected_rate_hz = value
             elif name in ('margin_warn_level', 'margin_error_level'):
                 levels = list(self._reporter.margin_levels)
                 levels[name == 'margin_error_level'] = diagnostics.LEVEL_OF_NAME[value]
@@ -426,7 +425,7 @@ class EstimatorNode(Node):
         self.settings = self.estimator.settings
         self.pipeline.configure(self.settings)
         for topic, monitor in self.inputs.items():
-            monitor.timeout_s = parameters.timeout_s(self.settings, topic)
+            monitor.timeout_s = self._entries[topic].timeout_s(self.settings)
             monitor.max_gap_s = self.settings.max_stamp_jump_s
         self._apply_node_parameters(node_changes)
         return SetParametersResult(successful=True)
@@ -435,7 +434,11 @@ class EstimatorNode(Node):
 def main(args=None):
     """``estimator``: run the node until Ctrl-C (demo_nodes_py style)."""
     argv = sys.argv if args is None else args
-    parameters.parse_command_line(argv)     # --help, and nothing else, outside --ros-args
+    try:     # --help and --params, nothing else, outside --ros-args
+        argv = parameters.parse_command_line(argv)
+    except AerostateError as exc:
+        print(f'estimator: error: {exc}', file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=argv)
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError

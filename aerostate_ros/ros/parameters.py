@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import array
 from dataclasses import fields
+import json
 import textwrap
 
 from aerostate_ros.errors import AerostateError
@@ -30,8 +31,11 @@ USAGE = (
     f'ROS 2 node {NODE_NAME}: estimates the Goman-Khrabrov flow state from air_data and imu '
     '(and, if published, air_data/dynamic_pressure and control_surfaces); publishes '
     'aero/coefficients, aero/coefficients_measured, aero/flow_state and /diagnostics; '
-    'service ~/reset. ROS arguments go after --ros-args, e.g. '
-    'estimator --ros-args --params-file my_estimator.yaml -r __ns:=/ac1 -p use_sim_time:=true '
+    'service ~/reset. --params FILE reads an estimator parameter file as `aerostate replay '
+    "--params` does (the node's section or a flat mapping; -p after --ros-args overrides it). "
+    'ROS arguments go after --ros-args, e.g. '
+    'estimator --ros-args --params-file my_estimator.yaml -r __ns:=/ac1 -r imu:=/fmu/imu '
+    '-p use_sim_time:=true '
     '(the defaults are the packaged share/aerostate_ros/config/estimator.yaml, keyed /** so '
     'that a copy applies under any namespace; ros2 pkg prefix aerostate_ros names the prefix)')
 
@@ -195,11 +199,6 @@ def declare_node_parameters(node) -> dict:
     return values
 
 
-def timeout_s(settings: EstimatorSettings, topic: str) -> float:
-    from aerostate_ros.estimation.validation import INPUT_OF_TOPIC  # not for --help: numpy
-    return settings.timeout_s(INPUT_OF_TOPIC[topic])  # its input's name
-
-
 def parameters_help() -> str:
     """Return the parameter list for ``estimator --help``."""
     defaults = EstimatorSettings.default().to_dict()
@@ -224,17 +223,57 @@ def parameters_help() -> str:
 
 
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """Parser of the non-ROS arguments: only --help, which also lists the parameters."""
-    return argparse.ArgumentParser(
+    """Return the parser of the non-ROS arguments: --help (which lists the parameters) and
+    --params."""
+    parser = argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--params', metavar='FILE',
+                        help='estimator parameter file, read as every aerostate command reads '
+                             "it (--params): the node's section or a flat mapping")
+    return parser
 
 
-def parse_command_line(argv) -> None:
+def parse_command_line(argv) -> list:
     """
-    Parse the ``estimator`` executable's arguments outside ``--ros-args``.
+    Parse the ``estimator`` executable's arguments outside ``--ros-args``; return rclpy's.
 
-    Only ``--help`` is accepted there: it prints the usage and every
-    parameter and exits (status 0); anything else exits with status 2.
+    ``--help`` prints the usage and every parameter and exits (status 0);
+    ``--params FILE`` becomes ROS overrides (:func:`with_parameter_file`);
+    anything else exits with status 2.
     """
-    argument_parser('estimator', USAGE).parse_args(remove_ros_args(argv)[1:])
+    options = argument_parser('estimator', USAGE).parse_args(remove_ros_args(argv)[1:])
+    return list(argv) if options.params is None else with_parameter_file(argv, options.params)
+
+
+def _ros_value(value) -> str:
+    """Return a setting as the YAML value of a ``-p NAME:=VALUE`` override."""
+    if isinstance(value, str):
+        return json.dumps(value)        # a YAML string, whatever it spells
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_ros_value(v) for v in value) + ']'
+    return repr(value)
+
+
+def with_parameter_file(argv: list, path) -> list:
+    """
+    Return ``argv`` with the settings of parameter file ``path`` as ROS overrides.
+
+    The file is read by :func:`~aerostate_ros.estimation.settings.load_parameters`
+    (so it is checked as the aerostate commands check it: one AerostateError
+    naming every bad key); its values go in as ``-p`` overrides before the
+    user's own ROS arguments, which therefore still override them.
+    """
+    from aerostate_ros.estimation.settings import load_parameters
+    settings, _ = load_parameters(path)
+    overrides = [arg for name, value in settings.to_dict().items()
+                 for arg in ('-p', f'{name}:={_ros_value(value)}')]
+    rest, skip = [], False
+    for arg in argv[1:]:
+        if skip:
+            skip = False
+        elif arg == '--params':
+            skip = True
+        elif not arg.startswith('--params='):
+            rest.append(arg)
+    return [argv[0], '--ros-args', *overrides, '--', *rest]
