@@ -20,6 +20,14 @@ configuration with the fitted values, loadable as it is; an
 `identification:` block (ignored by the loader) holds the start values,
 estimates, standard errors, correlations, sensor biases, warnings and the
 bags with their rates and notes.
+
+Envelope values at alpha nodes can be freed as env_<table>@<deg>,
+env_<table>@* or env@*; a global stage over alpha_star, tau1 and a1 comes
+first (--no-global skips it). Parameters the data do not excite are held at
+their start (and named), channels no parameter moves are left out. Every fit
+is checked (alpha_star near the data, x varying, no parameter at a bound,
+finite standard errors); a fit failing a check exits 2 naming it and writes
+nothing, unless --accept-failed-checks.
 """
 
 from __future__ import annotations
@@ -45,7 +53,13 @@ def add_arguments(parser):
     parser.add_argument('--free', metavar='LIST',
                         help='parameters to fit, comma-separated (default: those of tau1, tau2, '
                              'a1, alpha_star, blend_a, K_beta, tau3 that move a --fit '
-                             'coefficient)')
+                             'coefficient); envelope nodes as env_C_Z1@30, env_C_Z1@* (its '
+                             'nodes the data cover) or env@* (those of C_Z1, C_Z2, C_m1, C_m2)')
+    parser.add_argument('--accept-failed-checks', action='store_true',
+                        help='write the fit even when a check fails (the failures are recorded '
+                             'in its identification: block)')
+    parser.add_argument('--no-global', action='store_true',
+                        help='skip the global stage (grid over alpha_star, tau1, a1)')
     parser.add_argument('--fit', default='C_Z,C_m,C_l', metavar='LIST',
                         help='coefficients in the cost, comma-separated (default: %(default)s)')
     parser.add_argument('--window-s', type=float, metavar='S',
@@ -119,7 +133,6 @@ def run(args) -> int:
         fit_output_error,
         identification_block,
         NUISANCE,
-        PARAMETERS,
         parse_fit,
         parse_free,
     )
@@ -129,11 +142,12 @@ def run(args) -> int:
     from tqdm import tqdm
     import yaml
     fit_names = parse_fit(args.fit)
-    free = default_free(fit_names) if args.free is None else parse_free(args.free)
-    check_free(free, fit_names)
     instruments = _instruments(args)
     start_path = _start_config(args)
     start = read_yaml(start_path)
+    free, covered_only = ((default_free(fit_names), frozenset()) if args.free is None
+                          else parse_free(args.free, start))
+    check_free(free, fit_names)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
@@ -148,7 +162,14 @@ def run(args) -> int:
             print(f'note: {note}')
     with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
         fit = fit_output_error(start, maneuvers, free, source=str(start_path),
-                               on_evaluation=bar.update, fit=fit_names)
+                               on_evaluation=bar.update, fit=fit_names,
+                               covered_only=covered_only, global_stage=not args.no_global)
+    failed = fit.failed_checks
+    if failed and not args.accept_failed_checks:
+        raise AerostateError('identify: the fit fails check ' + '; '.join(
+            f'{c.name} ({c.detail})' for c in failed) + '; nothing written '
+            '(--accept-failed-checks writes it anyway)')
+    free = fit.free
     document = dict(fit.config)
     block = identification_block(fit)
     block['start_config'] = str(start_path)
@@ -161,9 +182,8 @@ def run(args) -> int:
         build_model(read_yaml(temporary), source=args.out)     # what is written loads as it is
 
     estimate = fit.estimate
-    scale = {name: (PARAMETERS[name].file_scale,
-                    f'{name} [{PARAMETERS[name].unit}]' if PARAMETERS[name].unit else name)
-             for name in free}
+    scale = {p.name: (p.file_scale, f'{p.name} [{p.unit}]' if p.unit else p.name)
+             for p in fit.parameters}
     for nuisance in NUISANCE:
         scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
                                                 f'{nuisance.name}[{b}] [{nuisance.unit}]')
@@ -175,6 +195,8 @@ def run(args) -> int:
           + ', '.join(f'{name} {v:.3g}' for name, v in zip(free, estimate.variance_inflation)))
     for warning in estimate.warnings:
         print(f'warning: {warning}')
+    for check in failed:
+        print(f'warning: accepted a fit failing check {check.name}: {check.detail}')
     if args.plot:
         _plot(args.plot, fit)
         print(f'wrote {args.plot}')
