@@ -160,7 +160,13 @@ def test_campaign_refusals_are_one_line(campaign_dir, out_dir, run_aerostate):
     single = run_aerostate('replay', bags[0], '--direct', '--csv', str(out_dir / 'c.csv'),
                            '--workers', '2')
     assert single.returncode == 2 and 'campaign' in single.stderr
-    for result in (through_node, workers, single):
+    twin = out_dir / 'twin'
+    twin.mkdir()
+    shutil.copy(bags[0], twin / Path(bags[0]).name)
+    same_stem = run_aerostate('replay', bags[0], str(twin / Path(bags[0]).name), '--direct',
+                              '--csv', str(out_dir / 'c.csv'), '--csv-dir', str(out_dir))
+    assert same_stem.returncode == 2 and 'would both write' in same_stem.stderr
+    for result in (through_node, workers, single, same_stem):
         assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert not (out_dir / 'c.csv').exists()
 

@@ -137,6 +137,13 @@ def run_campaign(args, bags) -> int:
     protect = list(bags) + ([args.params] if args.params else [])
     if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
         raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
+    if args.csv_dir is not None:
+        stems = {}
+        for bag in bags:           # DIR/<stem>.csv: one bag's CSV would replace another's
+            other = stems.setdefault(Path(bag).stem, bag)
+            if other != bag:
+                raise AerostateError(f'--csv-dir: {other} and {bag} would both write '
+                                     f'{Path(args.csv_dir) / (Path(bag).stem + ".csv")}')
     load_settings(args.params)          # a bad parameter file fails here, not in every worker
     with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
         print(f'campaign: {len(bags)} bags on {engine.description}', file=sys.stderr)
