@@ -201,8 +201,12 @@ def _input_stamp(stamp) -> float:
 
 
 def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw)·Ry(pitch)·Rx(roll), radians: the z-y-x (yaw, pitch, roll) rotation of a
-    frame's axes in its parent (URDF ``rpy``, tf2's ``setRPY``); v_parent = R·v_frame."""
+    """
+    Return R = Rz(yaw)·Ry(pitch)·Rx(roll), angles in radians.
+
+    The z-y-x (yaw, pitch, roll) rotation of a frame's axes in its parent
+    (URDF ``rpy``, tf2's ``setRPY``); v_parent = R·v_frame.
+    """
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -212,7 +216,8 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 class Mounting:
-    """The frames each input's messages may come in, and the control-surface joint names.
+    """
+    The frames each input's messages may come in, and the control-surface joint names.
 
     ``frames[input]`` maps a frame_id to the rotation from its axes to
     ``base_link_frd`` (None: already FRD). ``base_link`` and ``base_link_frd``
@@ -233,8 +238,11 @@ class Mounting:
 
     @classmethod
     def from_settings(cls, settings) -> 'Mounting':
-        """The mounting of the estimator settings' ``*_frame_id``, ``*_rotation_rpy_deg`` and
-        ``*_joint``."""
+        """
+        Return the mounting the estimator settings describe.
+
+        From their ``*_frame_id``, ``*_rotation_rpy_deg`` and ``*_joint``.
+        """
         frames = {name: (getattr(settings, f'{name}_frame_id'), rotation_from_rpy(
             *(math.radians(a) for a in getattr(settings, f'{name}_rotation_rpy_deg'))))
             for name in ('air_data', 'imu')}
@@ -396,8 +404,11 @@ def controls_from_msg(msg, mounting=None) -> Controls:
 
 
 def _controls(t, names, positions, mounting=None) -> Controls:
-    """The elevator, aileron and rudder of a JointState by the mounting's joint names; other
-    joints (trim tabs, flaps) are ignored."""
+    """
+    Return the elevator, aileron and rudder of a JointState by the mounting's joint names.
+
+    Other joints (trim tabs, flaps) are ignored.
+    """
     if len(positions) != len(names):
         raise InvalidInput('wrong_length',
                            f'control_surfaces: {len(names)} names but {len(positions)} '
@@ -424,8 +435,11 @@ def thrust_to_msg(record: Thrust, frame_id: str = FRAME_FRD):
 
 
 def thrust_from_msg(msg, mounting=None) -> Thrust:
-    """Thrust of a WrenchStamped in ``base_link_frd`` or ``base_link``: force and moment at
-    the CG."""
+    """
+    Return the thrust of a WrenchStamped in ``base_link_frd`` or ``base_link``.
+
+    Force and moment at the CG.
+    """
     f, m = msg.wrench.force, msg.wrench.torque
     return _thrust(_input_stamp(msg.header.stamp), msg.header.frame_id,
                    (f.x, f.y, f.z), (m.x, m.y, m.z))
@@ -564,8 +578,11 @@ def _sequence_count(data: bytes, order: str, pos: int) -> tuple:
 
 
 def _joint_state_from_cdr(data: bytes, sequences: int) -> tuple:
-    """(stamp, names, and the first ``sequences`` of position, velocity, effort) of a
-    JointState's CDR."""
+    """
+    Read a JointState's CDR.
+
+    Return (stamp, names, and the first ``sequences`` of position, velocity, effort).
+    """
     order, t, _, pos = _cdr_header(data)
     count, pos = _sequence_count(data, order, pos)
     names = []

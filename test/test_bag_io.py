@@ -646,7 +646,8 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
         big = bytes(typestore.serialize_cdr(decoded, type_name, little_endian=False))
         assert big[1] == 0
         for data in (little, big):
-            assert _record_or_reason(BY_DEFAULT_TOPIC[topic].from_cdr, data) == expected, (topic, msg)
+            reason = _record_or_reason(BY_DEFAULT_TOPIC[topic].from_cdr, data)
+            assert reason == expected, (topic, msg)
     assert reasons == {'ok', 'unknown_frame', 'no_data', 'bad_covariance', 'wrong_length'}
     for data in (b'', b'\x00\x07\x00\x00' + bytes(40), serialize_message(imu)[:30]):
         with pytest.raises(records.NotCdr):

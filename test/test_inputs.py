@@ -17,9 +17,9 @@ from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.kinematics import cross
-from aerostate_ros.replay.direct import run_direct
 from aerostate_ros.estimation.settings import load_parameters, NODE_NAME
 from aerostate_ros.estimation.validation import InputValidator
+from aerostate_ros.replay.direct import run_direct
 import numpy as np
 import pytest
 from scipy.signal import savgol_filter
@@ -101,7 +101,7 @@ DENSITY_KGPM3 = 0.905
 
 
 def recorded_params(write_yaml, **extra):
-    """A parameter file describing the recorded-style bags' IMU and air density."""
+    """Write a parameter file describing the recorded-style bags' IMU and air density."""
     values = {'imu_frame_id': 'imu_link', 'imu_rotation_rpy_deg': list(IMU_RPY_DEG),
               'imu_lever_arm_m': list(IMU_ARM_M), 'density_kgpm3': DENSITY_KGPM3, **extra}
     name = 'recorded' + ''.join(f'_{k}' for k in sorted(extra)) + '.yaml'
@@ -115,7 +115,7 @@ def bundled(repo_root):
 
 @pytest.fixture(scope='module')
 def reference(bundled):
-    """The estimates of the bundled bag (packaged settings)."""
+    """Return the estimates of the bundled bag (packaged settings)."""
     return run_direct(bundled, EstimatorSettings.default(), smooth=False)
 
 

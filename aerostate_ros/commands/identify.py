@@ -84,8 +84,11 @@ def _start_config(args):
 
 
 def _instruments(args):
-    """The instruments of ``--params`` (and a first bag's metadata), topics after
-    ``--remap``."""
+    """
+    Return the instruments of ``--params`` and a first bag's metadata.
+
+    Their topics are those after ``--remap``.
+    """
     from dataclasses import replace
 
     from aerostate_ros.commands.instruments import input_settings

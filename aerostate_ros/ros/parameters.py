@@ -223,8 +223,11 @@ def parameters_help() -> str:
 
 
 def argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """Return the parser of the non-ROS arguments: --help (which lists the parameters) and
-    --params."""
+    """
+    Return the parser of the non-ROS arguments.
+
+    They are --help (which lists the parameters) and --params.
+    """
     parser = argparse.ArgumentParser(
         prog=prog, description=textwrap.fill(description, 79), epilog=parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
