@@ -122,10 +122,11 @@ def _interrupts_held():
     Hold back Ctrl-C (SIGINT) for the duration; yield the list of those that came.
 
     Only the main thread can change a signal handler, and only one set from Python is
-    restored; otherwise nothing is held.
+    restored; otherwise nothing is held. A SIGINT the process ignores stays ignored.
     """
     caught: list[int] = []
-    if signal.getsignal(signal.SIGINT) is None:     # a handler from C: left as it is
+    # a handler from C, or SIGINT ignored (SIG_IGN): left as it is
+    if signal.getsignal(signal.SIGINT) in (None, signal.SIG_IGN):
         yield caught, None
         return
     try:

@@ -227,6 +227,35 @@ def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch)
     assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv']
 
 
+def test_an_ignored_sigint_during_the_renames_commits_every_output(tmp_path, monkeypatch):
+    """
+    Commit every output when SIGINT comes during the renames of a process that ignores it.
+
+    A run started with SIGINT ignored (SIG_IGN, as a background job's children) must not
+    roll its outputs back and exit 0 with nothing written.
+    """
+    first, second = tmp_path / 'a.csv', tmp_path / 'b.csv'
+    replace, calls = os.replace, []
+
+    def replace_then_interrupt(src, dst):
+        calls.append(dst)
+        replace(src, dst)
+        if len(calls) == 1:
+            signal.raise_signal(signal.SIGINT)
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        monkeypatch.setattr(os, 'replace', replace_then_interrupt)
+        with output_files.OutputSet([]):
+            output_files.write_csv(first, {'x': [1.0]})
+            output_files.write_csv(second, {'x': [2.0]})
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert first.exists() and second.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv', 'b.csv']
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.parametrize('where', ['smoothing', 'csv'])

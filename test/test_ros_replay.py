@@ -186,9 +186,10 @@ def test_replay_errors_name_the_problem(tmp_path):
     with pytest.raises(AerostateError, match='no such file'):
         replay_through_node(tmp_path / 'missing.mcap', tmp_path / 'o.mcap', settings,
                             progress=False)
-    with pytest.raises(AerostateError, match='--rate'):
-        replay_through_node(_shortest_bag(), tmp_path / 'o.mcap', settings, rate=0.0,
-                            progress=False)
+    for rate in (0.0, 1e-300, 1e9, float('nan')):     # 1e-300: a replay that never ends
+        with pytest.raises(AerostateError, match='--rate'):
+            replay_through_node(_shortest_bag(), tmp_path / 'o.mcap', settings, rate=rate,
+                                progress=False)
     with pytest.raises(AerostateError, match='input file'):
         replay_through_node(_shortest_bag(), _shortest_bag(), settings, progress=False)
     no_imu = tmp_path / 'no_imu.mcap'

@@ -65,6 +65,9 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from tqdm import tqdm
 
+# Pacing of the player (--rate): slower than 1/100 of real time is a hang in practice.
+MIN_RATE = 0.01
+MAX_RATE = 1000.0
 CLOCK_PERIOD_NS = 25_000_000
 # rclpy's TimeSource subscribes /clock best effort, depth 1.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -203,8 +206,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     inputs as the direct replay matches them (``remaps``: (from, to) rules);
     the player publishes each on the node's topic of that input.
     """
-    if rate is not None and not (math.isfinite(rate) and rate > 0.0):
-        raise AerostateError(f'--rate: must be a positive number, got {rate}')
+    if rate is not None and not (math.isfinite(rate) and MIN_RATE <= rate <= MAX_RATE):
+        raise AerostateError(f'--rate: must be between {MIN_RATE:g} and {MAX_RATE:g} times '
+                             f"the bag's speed, got {rate:g}")
     reader = BagReader(bag_path, salvage=salvage)
     matched = match_topics(reader.topics(), settings, remaps, source=str(bag_path))
     # bag topic -> the node's topic of its input
