@@ -163,7 +163,7 @@ def _argv(kind: str, path: Path, out: Path, seeds: dict, salvage: bool):
             ['o.csv']
     if kind == 'settings':
         return ['replay', str(seeds['bag']), '--direct', '--csv', str(out / 'o.csv'),
-                '--config', str(path)], ['o.csv']
+                '--params', str(path)], ['o.csv']
     return ['identify-fo', str(path), '--out', str(out / 'fit.yaml')], ['fit.yaml']
 
 

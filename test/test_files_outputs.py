@@ -38,7 +38,7 @@ COMMANDS = {
     'identify-fo': ['identify-fo', '{in:table.csv}', '--out', '{out}'],
     'plot': ['plot', '{in:bag.mcap}', '--out', '{out}'],
     'replay --csv': ['replay', '{in:bag.mcap}', '--direct', '--csv', '{out}'],
-    'replay --config': ['replay', '{bag}', '--direct', '--csv', '{dir}/r.csv', '--config',
+    'replay --params': ['replay', '{bag}', '--direct', '--csv', '{dir}/r.csv', '--params',
                         '{in:settings.yaml}', '--plot', '{out}'],
     'replay --out': ['replay', '{in:bag.mcap}', '--csv', '{dir}/r.csv', '--out', '{out}'],
     'synth': ['synth', 'elevator_doublet', '--config', '{in:fighter.yaml}', '--out', '{out}'],
@@ -158,7 +158,7 @@ def test_an_input_found_while_running_is_protected_too(inputs, capsys):
     (inputs / 'settings.yaml').write_text(f'model_config: {model}\n')
     before = checksums(inputs)
     status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--direct', '--csv',
-                               model, '--config', inputs / 'settings.yaml')
+                               model, '--params', inputs / 'settings.yaml')
     assert status == 2 and len(err) == 1, err
     assert f'refusing to write {model}: it is the input file' in err[0], err[0]
     assert checksums(inputs) == before

@@ -3,7 +3,7 @@ Hostile and mistyped YAML: one loader with a size limit and an alias budget, key
 
 Through the command line (in this process, :func:`aerostate_ros.cli.main`):
 a model configuration (simulate, synth --config), an estimator parameter
-file (replay --config) and a model configuration named by one. Every case
+file (replay --params) and a model configuration named by one. Every case
 must end with one readable line and exit status 2.
 """
 
@@ -71,10 +71,10 @@ def _commands(path: Path, tmp_path: Path) -> dict:
         'simulate': ['simulate', path, '--motion', 'ramp', '--csv', tmp_path / 'o.csv'],
         'synth --config': ['synth', 'elevator_doublet', '--config', path, '--out',
                            tmp_path / 'o.mcap'],
-        'replay --config': ['replay', BAG, '--direct', '--csv', tmp_path / 'o.csv', '--config',
+        'replay --params': ['replay', BAG, '--direct', '--csv', tmp_path / 'o.csv', '--params',
                             path],
         'replay, model_config': ['replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
-                                 '--config', settings],
+                                 '--params', settings],
     }
 
 
@@ -83,7 +83,7 @@ def test_hostile_yaml_is_one_readable_line_in_every_reader(tmp_path, capsys, hos
     text, message = HOSTILE[hostile]
     path = _write(tmp_path / 'hostile.yaml', text)
     for command, argv in _commands(path, tmp_path).items():
-        if hostile == 'small alias bomb' and command == 'replay --config':
+        if hostile == 'small alias bomb' and command == 'replay --params':
             continue    # a valid YAML document, not settings: its keys are unknown settings
         status, _, err = aerostate(capsys, *argv)
         assert status == 2 and len(err) == 1, (command, err)
@@ -108,7 +108,7 @@ def test_a_file_beyond_the_size_limit_is_refused_before_it_is_read(tmp_path, cap
         f.write('model_config: generic_fighter\n')
         f.write(('# ' + 'x' * 1000 + '\n') * 50_000)
     status, _, err = aerostate(capsys, 'replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
-                               '--config', path)
+                               '--params', path)
     assert status == 2 and len(err) == 1 and 'larger than 2 MiB' in err[0], err
 
 
@@ -173,6 +173,6 @@ def test_every_shipped_and_bundled_configuration_still_loads():
 def test_an_unknown_setting_is_reported_with_the_closest_known_one(tmp_path, capsys):
     path = _write(tmp_path / 's.yaml', 'model_confg: generic_fighter\ngate_sigmaa: 3\n')
     status, _, err = aerostate(capsys, 'replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
-                               '--config', path)
+                               '--params', path)
     assert status == 2 and len(err) == 1, err
     assert 'model_confg: unknown setting (did you mean model_config?)' in err[0], err[0]

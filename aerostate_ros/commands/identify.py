@@ -40,7 +40,7 @@ from aerostate_ros.errors import AerostateError
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
 # The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
-INPUTS = ('bags', 'config')
+INPUTS = ('bags', 'config', 'params')
 OUTPUTS = ('out', 'plot')
 
 

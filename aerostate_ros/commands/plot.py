@@ -25,7 +25,7 @@ from aerostate_ros.errors import AerostateError
 NAME = 'plot'
 HELP = 'plot a synthesized bag: alpha(t), x(t) and the coefficient loop with the static curve'
 # The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
-INPUTS = ('bag',)
+INPUTS = ('bag', 'params')
 OUTPUTS = ('out',)
 
 

@@ -55,8 +55,8 @@ NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
         'ROS); CSV, plot, summary')
 # The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
-INPUTS = ('bag', 'config')
-OUTPUTS = ('csv', 'plot', 'out')
+INPUTS = ('bag', 'params')
+OUTPUTS = ('csv', 'plot', 'out', 'write_config')
 
 
 def add_arguments(parser):
