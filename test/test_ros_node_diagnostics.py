@@ -8,7 +8,7 @@ against the statuses the node really publishes.
 
 import math
 
-from aerostate_ros import records
+from aerostate_ros import inputs
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 from rclpy.parameter import Parameter
@@ -101,5 +101,5 @@ def test_the_aggregator_analyzers_group_every_status_the_node_publishes(repo_roo
         assert len(matched) == 1, (name, matched)
         groups.setdefault(matched[0], []).append(name)
     assert groups['Aircraft/Flight condition'] == ['aerostate_estimator: stall margin']
-    assert len(groups['Aircraft/Aerostate estimator/Inputs']) == len(records.FROM_CDR)
+    assert len(groups['Aircraft/Aerostate estimator/Inputs']) == len(inputs.INPUTS)
     assert set(groups) == {path for path, _ in analyzers}
