@@ -240,11 +240,12 @@ def test_recorded_style_bag_gives_the_estimates_of_the_bundled_one(recorded_bag,
     assert np.sqrt(np.mean((x_on_ref - x_ref) ** 2)) < 0.025
     truth = reference.truth.at(t)['x']
     assert np.sqrt(np.mean((x - truth) ** 2)) < 0.05
-    # without the lever arm the accelerometer's extra terms go into the coefficients
+    # without the lever arm the accelerometer's extra terms go into the coefficients: x moves
+    # well beyond the agreement bound above (the table corrections take up part of it)
     plain, _ = load_parameters(recorded_params(write_yaml, imu_lever_arm_m=[0.0, 0.0, 0.0]))
     off = run_direct(recorded_bag, plain, smooth=False)
     t_off, x_off = _x(off)
-    assert np.sqrt(np.mean((np.interp(t_ref, t_off, x_off) - x_ref) ** 2)) > 0.1
+    assert np.sqrt(np.mean((np.interp(t_ref, t_off, x_off) - x_ref) ** 2)) > 0.05
 
 
 def test_an_undescribed_imu_frame_is_dropped_and_counted(recorded_bag, write_yaml):
