@@ -8,8 +8,8 @@ import xml.etree.ElementTree as ET
 REPO = Path(__file__).resolve().parent.parent
 
 # Top-level module -> the rosdep key (ROS package or ros/rosdistro rosdep/python.yaml key)
-# that installs it. mcap and zstandard have no key of their own: mcap-ros2-support's pip
-# package pulls in mcap, which pulls in zstandard. jsbsim, dask and distributed have no key
+# that installs it. mcap, zstandard and lz4 have no key of their own: mcap-ros2-support's pip
+# package pulls in mcap, which pulls in zstandard and lz4. jsbsim, dask and distributed have no key
 # (package.xml says so).
 ROSDEP_KEY = {
     'numpy': 'python3-numpy',
@@ -21,6 +21,7 @@ ROSDEP_KEY = {
     'mcap': 'mcap-ros2-support',
     'mcap_ros2': 'mcap-ros2-support',
     'zstandard': 'mcap-ros2-support',
+    'lz4': 'mcap-ros2-support',
     'rosbags': 'python3-rosbags-pip',
     'hypothesis': 'python3-hypothesis',
     'pytest': 'python3-pytest',
