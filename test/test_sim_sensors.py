@@ -191,7 +191,8 @@ def test_messages_are_in_stamp_order_with_the_contract_types(streams):
     for stamp, topic, msg in messages:
         types.setdefault(topic, type(msg).__module__.split('.')[0] + '/msg/' + type(msg).__name__)
         assert stamp == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    assert types == records.TOPIC_TYPES
+    # the optional thrust input is not synthesized (a real aircraft does not measure it)
+    assert types == {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
     first_air = next(msg for _, topic, msg in messages if topic == records.TOPIC_AIR_DATA)
     assert first_air.header.frame_id == records.FRAME_FRD
     assert np.count_nonzero(np.asarray(first_air.twist.covariance).reshape(6, 6)[:3, :3]) >= 3

@@ -134,7 +134,8 @@ def test_bundled_bags_cover_every_preset_within_the_size_budget():
 @pytest.mark.parametrize('name', names())
 def test_bag_reads_back_with_rosbags_and_rclpy(name):
     bag = load(name)
-    expected = dict(records.TOPIC_TYPES)
+    # the optional thrust input is not synthesized (a real aircraft does not measure it)
+    expected = {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
     if bag.preset.kind == 'tunnel':
         expected.update(records.TUNNEL_TOPIC_TYPES)
     assert bag.topics == expected
