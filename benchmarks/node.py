@@ -67,12 +67,12 @@ def flight_bags() -> list:
 
 
 def _input_messages(bag, limit=None, raw=False) -> list:
-    """(topic, message) of the bag's input topics in bag order; ``raw``: CDR bytes."""
+    """(node topic, message) of the bag's input topics in bag order; ``raw``: CDR bytes."""
     from aerostate_ros.bag import BagReader
     from aerostate_ros.ros.estimator_node import INPUT_TOPICS
     out = []
     for topic, _, msg in BagReader(bag).messages(list(INPUT_TOPICS), raw=raw):
-        out.append((topic, msg))
+        out.append((topic[1:], msg))    # /imu in the bag, imu for the node
         if limit is not None and len(out) >= limit:
             break
     return out

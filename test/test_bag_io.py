@@ -21,6 +21,7 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, full_definition, mcap_io, msgdefs
 from aerostate_ros.bag.cdr import canonical_cdr
 from aerostate_ros.errors import AerostateError, InvalidInput
+from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
@@ -611,7 +612,7 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
                 records.TOPIC_IMU: records.imu_from_msg,
                 records.TOPIC_CONTROLS: records.controls_from_msg}
     bag = Path(__file__).resolve().parent.parent / 'bags' / 'tunnel_free_pitch.mcap'
-    cases = [(topic, msg) for topic, _, msg in
+    cases = [(topic[1:], msg) for topic, _, msg in      # the node's name of /imu is imu
              itertools.islice(BagReader(bag).messages(list(from_msg)), 200)]
     imu = records.imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
                                                np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)
@@ -649,7 +650,8 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
         big = bytes(typestore.serialize_cdr(decoded, type_name, little_endian=False))
         assert big[1] == 0
         for data in (little, big):
-            assert _record_or_reason(records.FROM_CDR[topic], data) == expected, (topic, msg)
+            reason = _record_or_reason(BY_DEFAULT_TOPIC[topic].from_cdr, data)
+            assert reason == expected, (topic, msg)
     assert reasons == {'ok', 'unknown_frame', 'no_data', 'bad_covariance', 'wrong_length'}
     for data in (b'', b'\x00\x07\x00\x00' + bytes(40), serialize_message(imu)[:30]):
         with pytest.raises(records.NotCdr):

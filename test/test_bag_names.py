@@ -10,8 +10,9 @@ import dataclasses
 from pathlib import Path
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader, BagWriter, full_definition, qualified_topic
+from aerostate_ros.bag import BagReader, BagWriter, full_definition
 from aerostate_ros.bag.mcap_io import ROSBAG2_METADATA_VERSION
+from aerostate_ros.inputs import resolve_name
 from aerostate_ros.replay.direct import read_bag
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -24,6 +25,9 @@ import yaml
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 BAG = BAGS / 'pitch_up_60.mcap'
+
+# the contract's topics less the optional thrust input, which synthesis does not write
+SYNTHESIZED = {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
 
 
 def _imu(t_ns):
@@ -76,7 +80,7 @@ def test_rosbag2_record_is_the_bag_information_of_the_file(tmp_path):
                               'duration': info['duration'], 'message_count': stats.message_count}]
     channels = {c.topic: c for c in summary.channels.values()}
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
-    assert set(topics) == set(channels) == {qualified_topic(t) for t in records.TOPIC_TYPES}
+    assert set(topics) == set(channels) == {resolve_name(t) for t in SYNTHESIZED}
     for name, topic in topics.items():
         channel, meta = channels[name], topic['topic_metadata']
         assert topic['message_count'] == stats.channel_message_counts[channel.id]
@@ -144,14 +148,18 @@ def test_a_bag_with_relative_names_reads_as_the_bag_with_qualified_ones(tmp_path
     old = tmp_path / 'old_layout.mcap'
     _relative_copy(BAG, old)
     reader = BagReader(old)
-    assert set(reader.topics()) == set(records.TOPIC_TYPES)        # stored relative
+    # stored relative, named fully qualified, found by either spelling
+    assert {c.topic for c in _summary(old)[0].channels.values()} == set(SYNTHESIZED)
+    assert set(reader.topics()) == {resolve_name(t) for t in SYNTHESIZED}
     assert '/imu' in reader.topics() and 'imu' in reader.topics()
     assert reader.topics()['/imu'] == reader.topics()['imu'] == 'sensor_msgs/msg/Imu'
-    reader.require({qualified_topic(t): ty for t, ty in records.TOPIC_TYPES.items()})
-    # a message comes back under the caller's spelling of its topic
-    assert {t for t, _, _ in reader.messages(['/imu'], raw=True)} == {'/imu'}
-    assert {t for t, _, _ in reader.messages(['imu'], raw=True)} == {'imu'}
-    assert {t for t, _, _ in BagReader(BAG).messages(['imu'], raw=True)} == {'imu'}
+    reader.require(SYNTHESIZED)
+    # one spelling out, whichever the file stores and whichever the caller asks for
+    for bag in (reader, BagReader(BAG)):
+        assert {t for t, _, _ in bag.messages(['/imu'], raw=True)} == {'/imu'}
+        assert {t for t, _, _ in bag.messages(['imu'], raw=True)} == {'/imu'}
+        assert {t for t, _, _ in bag.messages(raw=True)} == {
+            resolve_name(t) for t in SYNTHESIZED}
     old_inputs, old_truth = read_bag(old)
     new_inputs, new_truth = read_bag(BAG)
     assert len(old_inputs) == len(new_inputs) > 1000

@@ -145,7 +145,8 @@ def test_a_second_channel_of_another_type_on_a_known_topic_is_one_line(
     out.mkdir()
     status, _, err = aerostate(capsys, *READERS[command](bag, out))
     assert status == 2 and len(err) == 1, err
-    assert f'topic {topic} has channels of 2 types' in err[0], err[0]
+    # the bag's own channel is /imu: a channel named imu is the same topic
+    assert f'topic /{topic} has channels of 2 types' in err[0], err[0]
     assert not list(out.iterdir())
 
 

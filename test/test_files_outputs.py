@@ -38,7 +38,7 @@ COMMANDS = {
     'identify-fo': ['identify-fo', '{in:table.csv}', '--out', '{out}'],
     'plot': ['plot', '{in:bag.mcap}', '--out', '{out}'],
     'replay --csv': ['replay', '{in:bag.mcap}', '--direct', '--csv', '{out}'],
-    'replay --config': ['replay', '{bag}', '--direct', '--csv', '{dir}/r.csv', '--config',
+    'replay --params': ['replay', '{bag}', '--direct', '--csv', '{dir}/r.csv', '--params',
                         '{in:settings.yaml}', '--plot', '{out}'],
     'replay --out': ['replay', '{in:bag.mcap}', '--csv', '{dir}/r.csv', '--out', '{out}'],
     'synth': ['synth', 'elevator_doublet', '--config', '{in:fighter.yaml}', '--out', '{out}'],
@@ -158,7 +158,7 @@ def test_an_input_found_while_running_is_protected_too(inputs, capsys):
     (inputs / 'settings.yaml').write_text(f'model_config: {model}\n')
     before = checksums(inputs)
     status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--direct', '--csv',
-                               model, '--config', inputs / 'settings.yaml')
+                               model, '--params', inputs / 'settings.yaml')
     assert status == 2 and len(err) == 1, err
     assert f'refusing to write {model}: it is the input file' in err[0], err[0]
     assert checksums(inputs) == before
@@ -225,6 +225,35 @@ def test_ctrl_c_during_the_renames_puts_every_target_back(tmp_path, monkeypatch)
         signal.signal(signal.SIGINT, previous)
     assert first.read_text() == 'old a\n' and not second.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv']
+
+
+def test_an_ignored_sigint_during_the_renames_commits_every_output(tmp_path, monkeypatch):
+    """
+    Commit every output when SIGINT comes during the renames of a process that ignores it.
+
+    A run started with SIGINT ignored (SIG_IGN, as a background job's children) must not
+    roll its outputs back and exit 0 with nothing written.
+    """
+    first, second = tmp_path / 'a.csv', tmp_path / 'b.csv'
+    replace, calls = os.replace, []
+
+    def replace_then_interrupt(src, dst):
+        calls.append(dst)
+        replace(src, dst)
+        if len(calls) == 1:
+            signal.raise_signal(signal.SIGINT)
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        monkeypatch.setattr(os, 'replace', replace_then_interrupt)
+        with output_files.OutputSet([]):
+            output_files.write_csv(first, {'x': [1.0]})
+            output_files.write_csv(second, {'x': [2.0]})
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert first.exists() and second.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a.csv', 'b.csv']
 
 
 @pytest.mark.ros

@@ -19,6 +19,7 @@ import time
 
 from aerostate_ros import cli, records
 from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.inputs import resolve_name
 from mcap.reader import make_reader
 import pytest
 from sensor_msgs.msg import Imu
@@ -31,7 +32,7 @@ BAD = {   # name -> what the one error line must say
     'truncated': 'truncated or corrupt MCAP file',
     'corrupt': 'crc validation failed',
     'missing_topics': 'topic',            # with the name of the one missing
-    'wrong_type': 'topic air_data has type sensor_msgs/msg/Imu',
+    'wrong_type': 'topic /air_data has type sensor_msgs/msg/Imu',
 }
 
 
@@ -51,11 +52,12 @@ def bad_bags(tmp_path_factory):
     reader = BagReader(SOURCE)
     with BagWriter(d / 'missing_topics.mcap', reader.metadata()) as w:
         for topic, t, msg in reader.messages():
-            if topic not in (records.TOPIC_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE):
+            if topic not in (resolve_name(records.TOPIC_AIR_DATA),
+                             resolve_name(records.TOPIC_TRUTH_FLOW_STATE)):
                 w.write(topic, msg, t)
     with BagWriter(d / 'wrong_type.mcap', reader.metadata()) as w:
         for topic, t, msg in reader.messages():
-            if topic == records.TOPIC_AIR_DATA:
+            if topic == resolve_name(records.TOPIC_AIR_DATA):
                 imu = Imu()
                 imu.header = msg.header
                 msg = imu
@@ -203,8 +205,8 @@ _CLI_WITH_SIGINT = ('import runpy, signal, sys; '
                     "run_name='__main__')")
 
 
-def _aerostate_process(tmp_path, *args):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+def _aerostate_process(tmp_path, *args, env=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
     return subprocess.Popen([sys.executable, '-c', _CLI_WITH_SIGINT, *map(str, args)],
                             cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -258,21 +260,30 @@ def test_an_interrupted_replay_leaves_no_output_under_the_final_names(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('delay_s', [0.2, 0.5, 0.8])
+@pytest.mark.parametrize('delay_s', [0.0, 0.2, 0.5, 0.8])
 def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
     """
     A Ctrl-C while the command's modules load: one line and exit status 130.
 
     The modules are numpy, scipy, rclpy, ...; the result is as later in the run.
+    Sent ``delay_s`` after the CLI announced that its own code runs
+    (``AEROSTATE_ANNOUNCE_START``), never earlier, however loaded the machine:
+    before that line the interpreter starts, whose Ctrl-C is Python's.
     """
+    from aerostate_ros.cli import STARTING_LINE
+    from aerostate_ros.ros import ANNOUNCE_START
+
     proc = _aerostate_process(tmp_path, 'replay', SOURCE, '--csv', tmp_path / 'o.csv',
-                              '--out', tmp_path / 'o.mcap', '--rate', '1')
+                              '--out', tmp_path / 'o.mcap', '--rate', '1',
+                              env={ANNOUNCE_START: '1'})
     try:
+        started = proc.stderr.readline().strip()
         time.sleep(delay_s)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
+    assert started == STARTING_LINE, (started, err)
     lines = [line for line in err.splitlines() if line.strip() and 'msg/s' not in line]
     assert proc.returncode == 130 and 'Traceback' not in err, err
     assert len(lines) == 1 and 'interrupted' in lines[0], err
@@ -284,7 +295,7 @@ def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_y
                      '    imu_timeout_s: fast\n    margin_error: 0.9\n    no_such_key: 1\n',
                      name='bad.yaml')
     status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--config', bad)
+                               tmp_path / 'o.csv', '--params', bad)
     assert status == 2 and len(err) == 1
     for key in ('gate:', 'imu_timeout_s:', 'margin_error:', 'no_such_key:'):
         assert key in err[0], err[0]
@@ -306,7 +317,7 @@ def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, capsys, w
                        name='model.yaml')
     settings = write_yaml({'model_config': str(model)}, name='settings.yaml')
     status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--config', settings)
+                               tmp_path / 'o.csv', '--params', settings)
     assert status == 2 and len(err) == 1
     for key in ('reference.chord_m: must be positive', 'reference.span_m', 'flow_state.tau1',
                 'mass.mass_kg', 'tables.C_Z1'):

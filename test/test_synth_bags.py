@@ -18,7 +18,8 @@ import math
 from pathlib import Path
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader, message_class, qualified_topic
+from aerostate_ros.bag import BagReader, message_class
+from aerostate_ros.inputs import resolve_name
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim import consistency
@@ -64,7 +65,7 @@ class Bag:
         self.raw = defaultdict(list)            # topic -> [(log time ns, CDR bytes)]
         self.records = defaultdict(list)
         self.mismatches = []
-        converters = {qualified_topic(topic): convert for topic, convert in {
+        converters = {resolve_name(topic): convert for topic, convert in {
             records.TOPIC_AIR_DATA: records.air_data_from_msg,
             records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
             records.TOPIC_IMU: records.imu_from_msg,
@@ -137,11 +138,12 @@ def test_bundled_bags_cover_every_preset_within_the_size_budget():
 @pytest.mark.parametrize('name', names())
 def test_bag_reads_back_with_rosbags_and_rclpy(name):
     bag = load(name)
-    expected = dict(records.TOPIC_TYPES)
+    # the optional thrust input is not synthesized (a real aircraft does not measure it)
+    expected = {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
     if bag.preset.kind == 'tunnel':
         expected.update(records.TUNNEL_TOPIC_TYPES)
     # stored fully qualified, as ros2 bag record stores them (and ros2 bag play --topics expects)
-    assert bag.topics == {qualified_topic(t): type_name for t, type_name in expected.items()}
+    assert bag.topics == {resolve_name(t): type_name for t, type_name in expected.items()}
     assert sum(len(v) for v in bag.raw.values()) == bag.message_count
     assert bag.mismatches == []                 # type, log time = header stamp, both readers agree
     for topic, items in bag.raw.items():
@@ -160,7 +162,7 @@ def test_bag_regenerates_from_its_metadata(name):
     assert bag.regenerated.metadata == bag.metadata
     regenerated = defaultdict(list)
     for stamp, topic, msg in bag.regenerated.messages():
-        regenerated[qualified_topic(topic)].append((stamp, canonical(msg)))
+        regenerated[resolve_name(topic)].append((stamp, canonical(msg)))
     assert sorted(regenerated) == sorted(bag.raw)
     for topic, items in bag.raw.items():
         cls = message_class(bag.topics[topic])

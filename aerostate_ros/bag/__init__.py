@@ -5,7 +5,8 @@ ROS-free core: rclpy.serialization and the generated message classes, no
 rclpy.init and no DDS. See :mod:`aerostate_ros.bag.mcap_io` for what matches
 rosbag2 and what differs.
 
-* :class:`BagWriter` -- atomic writer (``<path>.partial`` renamed on close);
+* :class:`BagWriter` -- atomic writer (a private temporary renamed on close,
+  :mod:`aerostate_ros.output_files`);
 * :class:`BagReader` -- validating reader, with a ``salvage`` mode for
   truncated files;
 * :func:`full_definition` -- the ``ros2msg`` schema text rosbag2 stores;
@@ -14,7 +15,7 @@ rosbag2 and what differs.
 """
 
 from aerostate_ros.bag.cdr import canonical_cdr
-from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME, qualified_topic
+from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME
 from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
 from aerostate_ros.bag.qos import offered_qos_profiles_yaml, RELIABLE, SENSOR_DATA
 
@@ -28,6 +29,5 @@ __all__ = [
     'full_definition',
     'message_class',
     'offered_qos_profiles_yaml',
-    'qualified_topic',
     'type_name_of',
 ]

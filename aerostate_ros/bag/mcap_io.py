@@ -42,9 +42,13 @@ Where it differs, on purpose:
   (``name=``), written at the start so that a salvage read of a truncated file
   still finds it.
 
-Reading, a topic is looked up by either spelling: ``imu`` and ``/imu`` name
-the same topic (:func:`qualified_topic`), so bags written before the names
-were qualified read as new ones do.
+Reading, every topic is named by its fully qualified name, whatever the
+file stores (bags written before the names were qualified store ``imu``):
+:meth:`BagReader.topics` and :meth:`BagReader.messages` give ``/imu``, and
+take either spelling in (:func:`aerostate_ros.inputs.resolve_name`, as
+``ros2 bag play --topics`` expands its arguments). That is the one
+spelling of a bag's topics in this package; the input registry's relative
+names (``imu``) are names in the node's namespace.
 
 Output is atomic, through :mod:`aerostate_ros.output_files` as every other
 output: the bag is written to a private temporary file in the same
@@ -67,6 +71,7 @@ from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.inputs import resolve_name
 from aerostate_ros.yaml_files import short_repr
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream
@@ -124,40 +129,23 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, McapError) else f'{type(exc).__name__}: {text}'
 
 
-def qualified_topic(topic: str) -> str:
-    """
-    Return the fully qualified name of a topic name: a relative one taken in the root namespace.
-
-    ``ros2 bag record`` stores fully qualified names, and ``ros2 bag play --topics``
-    compares its (expanded) arguments with them.
-    """
-    return topic if topic.startswith('/') else '/' + topic
-
-
 class TopicTypes(dict):
     """
-    Topic -> type name, keyed by the stored names, looked up by either spelling.
+    Topic -> type name, keyed by fully qualified names, looked up by either spelling.
 
-    ``'imu' in topics`` and ``topics['imu']`` find a topic stored as ``/imu``
-    (and ``'/imu'`` one stored as ``imu``): both name the topic ``/imu``.
+    ``'imu' in topics`` and ``topics['imu']`` find ``/imu``: in a bag (the
+    root namespace) both name the same topic.
     """
 
-    def _stored(self, topic):
-        if dict.__contains__(self, topic) or not isinstance(topic, str):
-            return topic
-        for stored in self:
-            if qualified_topic(stored) == qualified_topic(topic):
-                return stored
-        return topic
-
     def __contains__(self, topic) -> bool:
-        return dict.__contains__(self, self._stored(topic))
+        return isinstance(topic, str) and dict.__contains__(self, resolve_name(topic))
 
     def __getitem__(self, topic):
-        return dict.__getitem__(self, self._stored(topic))
+        return dict.__getitem__(self, resolve_name(topic))
 
     def get(self, topic, default=None):
-        return dict.get(self, self._stored(topic), default)
+        return dict.get(self, resolve_name(topic), default) if isinstance(
+            topic, str) else default
 
 
 class _SizedFile:
@@ -366,7 +354,7 @@ class BagWriter:
         10, reliable, volatile) or ``'sensor_data'`` (keep_last 5, best_effort).
         """
         self._check_open()
-        topic = qualified_topic(topic)
+        topic = resolve_name(topic)
         type_name = _normalize_type(msg_type)
         known = self._channels.get(topic)
         if known is not None:
@@ -404,7 +392,7 @@ class BagWriter:
         ``log_time``. ``qos`` applies only when this call registers the topic.
         """
         self._check_open()
-        topic = qualified_topic(topic)
+        topic = resolve_name(topic)
         if topic not in self._channels:
             self.add_topic(topic, type(msg), qos=qos)
         type_name = self._channels[topic][1]
@@ -425,7 +413,7 @@ class BagWriter:
         same record either way.
         """
         self._check_open()
-        topic = qualified_topic(topic)
+        topic = resolve_name(topic)
         if topic not in self._channels:
             raise ValueError(f'topic {topic} is not registered; add_topic() it first')
         cls = self._classes.get(topic)
@@ -827,7 +815,7 @@ class BagReader:
         for channel in self._channels.values():
             schema = self._schemas.get(channel.schema_id)
             if schema is not None:
-                types.setdefault(channel.topic, set()).add(schema.name)
+                types.setdefault(resolve_name(channel.topic), set()).add(schema.name)
         for topic, names in types.items():
             if len(names) > 1:
                 kinds = ', '.join(sorted(map(short_repr, names)))
@@ -862,12 +850,12 @@ class BagReader:
         return '; '.join(dict.fromkeys(parts)) or None
 
     def topics(self) -> TopicTypes:
-        """Return topic -> type name ``pkg/msg/Type`` (stored names; either spelling finds one)."""
+        """Return fully qualified topic -> type ``pkg/msg/Type`` (either spelling finds one)."""
         out = TopicTypes()
         for channel in sorted(self._channels.values(), key=lambda c: c.id):
             schema = self._schemas.get(channel.schema_id)
             if schema is not None:
-                out[channel.topic] = schema.name
+                out[resolve_name(channel.topic)] = schema.name
         return out
 
     def metadata(self) -> dict[str, str]:
@@ -907,20 +895,18 @@ class BagReader:
         """
         Yield ``(topic, log_time_ns, message)`` in log-time order.
 
-        ``topics`` restricts the output to those topics (unknown names yield
-        nothing). With ``raw=True`` the message is its CDR ``bytes``, not
+        ``topic`` is the fully qualified name (``/imu``). ``topics``
+        restricts the output to those topics, in either spelling (unknown
+        names yield nothing). With ``raw=True`` the message is its CDR ``bytes``, not
         deserialized (as rclpy's ``raw=True`` subscriptions give it; a
         publisher takes such bytes too). Each call reads the file anew.
         """
         if isinstance(topics, str):
             topics = [topics]
-        spelling = None
         if topics is not None:
-            # stored name -> the caller's spelling of it (``imu`` finds ``/imu`` and back)
-            asked = {qualified_topic(t): t for t in topics}
-            spelling = {c.topic: asked[qualified_topic(c.topic)] for c in self._channels.values()
-                        if qualified_topic(c.topic) in asked}
-            topics = list(spelling)
+            asked = {resolve_name(t) for t in topics}
+            topics = {c.topic for c in self._channels.values()
+                      if resolve_name(c.topic) in asked}    # as stored
         with open(self.path, 'rb') as f:
             if self._linear:
                 source = self._merged_messages(f, self._index, topics)
@@ -945,7 +931,7 @@ class BagReader:
                     if not self.salvage:
                         raise self._fail(problem)
                     continue
-                topic = channel.topic if spelling is None else spelling[channel.topic]
+                topic = resolve_name(channel.topic)
                 if raw:
                     yield topic, message.log_time, message.data
                     continue

@@ -12,13 +12,22 @@ biases of alpha and beta and the accelerometer's z bias by least squares,
 on the coefficients of --fit (default C_Z,C_m,C_l). The instruments
 (topics, IMU frame, rotation and lever arm, air-data head position, joint
 names, density) are those of the estimator parameter file --params
-(default: the packaged one); no bag metadata is needed. Rates are measured
+(default: the packaged one; --remap renames an input topic); no bag metadata
+is needed. Rates are measured
 from the stamps; a note says when a smoothing window is widened for a low
 rate or the fit runs at a rate below the data's. Writes the start
 configuration with the fitted values, loadable as it is; an
 `identification:` block (ignored by the loader) holds the start values,
 estimates, standard errors, correlations, sensor biases, warnings and the
 bags with their rates and notes.
+
+Envelope values at alpha nodes can be freed as env_<table>@<deg>,
+env_<table>@* or env@*; a global stage over alpha_star, tau1 and a1 comes
+first (--no-global skips it). Parameters the data do not excite are held at
+their start (and named), channels no parameter moves are left out. Every fit
+is checked (alpha_star near the data, x varying, no parameter at a bound,
+finite standard errors); a fit failing a check exits 2 naming it and writes
+nothing, unless --accept-failed-checks.
 """
 
 from __future__ import annotations
@@ -31,7 +40,7 @@ from aerostate_ros.errors import AerostateError
 NAME = 'identify'
 HELP = 'output-error fit of tau1, tau2, x0, blend_a, K_beta, tau3 to recorded bags'
 # The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
-INPUTS = ('bags', 'config')
+INPUTS = ('bags', 'config', 'params')
 OUTPUTS = ('out', 'plot')
 
 
@@ -44,15 +53,20 @@ def add_arguments(parser):
     parser.add_argument('--free', metavar='LIST',
                         help='parameters to fit, comma-separated (default: those of tau1, tau2, '
                              'a1, alpha_star, blend_a, K_beta, tau3 that move a --fit '
-                             'coefficient)')
+                             'coefficient); envelope nodes as env_C_Z1@30, env_C_Z1@* (its '
+                             'nodes the data cover) or env@* (those of C_Z1, C_Z2, C_m1, C_m2)')
+    parser.add_argument('--accept-failed-checks', action='store_true',
+                        help='write the fit even when a check fails (the failures are recorded '
+                             'in its identification: block)')
+    parser.add_argument('--no-global', action='store_true',
+                        help='skip the global stage (grid over alpha_star, tau1, a1)')
     parser.add_argument('--fit', default='C_Z,C_m,C_l', metavar='LIST',
                         help='coefficients in the cost, comma-separated (default: %(default)s)')
     parser.add_argument('--window-s', type=float, metavar='S',
                         help="the reduction's smoothing window (default 0.1 s, widened with a "
                              'note where a rate is too low for it)')
-    parser.add_argument('--params', '--params-file', dest='params_file', metavar='ESTIMATOR.yaml',
-                        help='estimator parameter file describing the instruments (default: '
-                             'the packaged config/estimator.yaml)')
+    from aerostate_ros.commands.instruments import add_input_arguments
+    add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
 
@@ -70,13 +84,23 @@ def _start_config(args):
 
 
 def _instruments(args):
-    from aerostate_ros.estimation.settings import EstimatorSettings
+    """
+    Return the instruments of ``--params`` and a first bag's metadata.
+
+    Their topics are those after ``--remap``.
+    """
+    from dataclasses import replace
+
+    from aerostate_ros.commands.instruments import input_settings
     from aerostate_ros.identification.maneuver import Instruments
-    if args.params_file is None:
-        return Instruments.from_settings(EstimatorSettings.default(),
-                                         source='the packaged parameter file')
-    return Instruments.from_settings(EstimatorSettings.from_yaml(args.params_file),
-                                     source=args.params_file)
+    from aerostate_ros.inputs import input_topics
+    settings, remaps = input_settings(args, args.bags[0])
+    instruments = Instruments.from_settings(settings, source=args.params or 'the packaged '
+                                            'parameter file')
+    topics = dict(instruments.topics)
+    topics.update({name: topic for name, topic in input_topics(settings, remaps).items()
+                   if name in topics})
+    return replace(instruments, topics=topics)
 
 
 def _plot(path, fit):
@@ -112,7 +136,6 @@ def run(args) -> int:
         fit_output_error,
         identification_block,
         NUISANCE,
-        PARAMETERS,
         parse_fit,
         parse_free,
     )
@@ -122,11 +145,12 @@ def run(args) -> int:
     from tqdm import tqdm
     import yaml
     fit_names = parse_fit(args.fit)
-    free = default_free(fit_names) if args.free is None else parse_free(args.free)
-    check_free(free, fit_names)
     instruments = _instruments(args)
     start_path = _start_config(args)
     start = read_yaml(start_path)
+    free, covered_only = ((default_free(fit_names), frozenset()) if args.free is None
+                          else parse_free(args.free, start))
+    check_free(free, fit_names)
     model = build_model(start, source=str(start_path))
     if not isinstance(model, Aircraft):
         raise AerostateError(f'{start_path}: identify fits aircraft configurations '
@@ -141,7 +165,14 @@ def run(args) -> int:
             print(f'note: {note}')
     with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
         fit = fit_output_error(start, maneuvers, free, source=str(start_path),
-                               on_evaluation=bar.update, fit=fit_names)
+                               on_evaluation=bar.update, fit=fit_names,
+                               covered_only=covered_only, global_stage=not args.no_global)
+    failed = fit.failed_checks
+    if failed and not args.accept_failed_checks:
+        raise AerostateError('identify: the fit fails check ' + '; '.join(
+            f'{c.name} ({c.detail})' for c in failed) + '; nothing written '
+            '(--accept-failed-checks writes it anyway)')
+    free = fit.free
     document = dict(fit.config)
     block = identification_block(fit)
     block['start_config'] = str(start_path)
@@ -154,9 +185,8 @@ def run(args) -> int:
         build_model(read_yaml(temporary), source=args.out)     # what is written loads as it is
 
     estimate = fit.estimate
-    scale = {name: (PARAMETERS[name].file_scale,
-                    f'{name} [{PARAMETERS[name].unit}]' if PARAMETERS[name].unit else name)
-             for name in free}
+    scale = {p.name: (p.file_scale, f'{p.name} [{p.unit}]' if p.unit else p.name)
+             for p in fit.parameters}
     for nuisance in NUISANCE:
         scale.update({f'{nuisance.name}[{b}]': (nuisance.file_scale,
                                                 f'{nuisance.name}[{b}] [{nuisance.unit}]')
@@ -168,6 +198,8 @@ def run(args) -> int:
           + ', '.join(f'{name} {v:.3g}' for name, v in zip(free, estimate.variance_inflation)))
     for warning in estimate.warnings:
         print(f'warning: {warning}')
+    for check in failed:
+        print(f'warning: accepted a fit failing check {check.name}: {check.detail}')
     if args.plot:
         _plot(args.plot, fit)
         print(f'wrote {args.plot}')

@@ -21,6 +21,11 @@ handed over one at a time, so none is dropped, and the estimates equal those
 of --direct. --rate R paces the player at R times the bag's speed. The CSV,
 plot and summary are those of --direct.
 
+--write-config OUT.yaml (with --direct) writes the aircraft configuration
+with its static envelopes corrected where the flight taught the estimator
+(table_corrections: learn), with their 1-sigma as table_std, for the next
+flight.
+
 --salvage replays what a truncated or corrupt bag holds before the damage;
 the summary's first line, a '#' comment line at the top of the CSV and
 (through the node) a metadata record of the output bag say so.
@@ -42,6 +47,7 @@ import math
 from pathlib import Path
 import sys
 
+from aerostate_ros.commands.instruments import add_input_arguments
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.replay.campaign import expand_bags, is_pattern_or_folder
 
@@ -49,8 +55,8 @@ NAME = 'replay'
 HELP = ('run the flow-state estimator over a bag, through the ROS node (--direct: without '
         'ROS); CSV, plot, summary')
 # The arguments naming input and output files (checked, then committed, by aerostate_ros.cli).
-INPUTS = ('bag', 'config')
-OUTPUTS = ('csv', 'plot', 'out')
+INPUTS = ('bag', 'params')
+OUTPUTS = ('csv', 'plot', 'out', 'write_config')
 
 
 def add_arguments(parser):
@@ -61,9 +67,7 @@ def add_arguments(parser):
                         help='run the estimator core directly, without ROS')
     parser.add_argument('--csv', metavar='OUT.csv', required=True,
                         help='estimates, one row per IMU sample (written atomically)')
-    parser.add_argument('--config', metavar='FILE',
-                        help='estimator parameter file (default: the packaged '
-                             'config/estimator.yaml)')
+    add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='x(t) with its 2-sigma band vs truth; C_Z and C_m vs alpha')
     parser.add_argument('--out', metavar='OUT.mcap',
@@ -72,6 +76,11 @@ def add_arguments(parser):
     parser.add_argument('--salvage', action='store_true',
                         help='read a truncated or corrupt bag up to the damage (the output '
                              'says so)')
+    parser.add_argument('--write-config', metavar='OUT.yaml',
+                        help='with --direct: write the aircraft configuration with its static '
+                             'envelopes corrected by what the flight taught the estimator and '
+                             'their 1-sigma (table_std), for the next flight (needs '
+                             'table_corrections: learn)')
     parser.add_argument('--rate', type=float, metavar='R',
                         help="through the node: publish at R times the bag's speed (1: real "
                              'time; default: as fast as the node keeps up without a drop)')
@@ -91,6 +100,23 @@ def _check_outputs(args) -> None:
         raise AerostateError(f'--plot: must name a .png file, got {args.plot}')
 
 
+def _check_write_config(args, settings) -> None:
+    """--write-config: with --direct, a .yaml that is no input, corrections learned."""
+    from aerostate_ros.config_files import resolve_config
+    from aerostate_ros.output_files import check_output
+    if args.write_config is not None:
+        if not args.direct:
+            raise AerostateError('--write-config: needs --direct')
+        if not args.write_config.endswith(('.yaml', '.yml')):
+            raise AerostateError(f'--write-config: must name a .yaml file, '
+                                 f'got {args.write_config}')
+        if settings.table_corrections != 'learn':
+            raise AerostateError('--write-config: the estimator learns no table corrections '
+                                 f'(table_corrections: {settings.table_corrections})')
+        check_output(args.write_config, [resolve_config(settings.model_config), args.bag]
+                     + ([args.params] if args.params else []))
+
+
 def _progress(bag):
     from tqdm import tqdm
     return lambda records: tqdm(records, desc=f'{bag}: estimate', unit='msg', file=sys.stderr,
@@ -98,26 +124,51 @@ def _progress(bag):
 
 
 def run(args) -> int:
-    from aerostate_ros.replay.direct import load_settings, run_direct
+    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.replay.direct import run_direct
     _check_outputs(args)
     bags = expand_bags(args.bag)
     if len(args.bag) > 1 or is_pattern_or_folder(args.bag[0]):
+        if args.write_config is not None:
+            raise AerostateError('--write-config: replay one bag (the flight whose tables it '
+                                 'writes), not a campaign')
         return run_campaign(args, bags)
     if args.csv_dir is not None or args.scheduler is not None or args.workers is not None:
         raise AerostateError('--csv-dir, --scheduler and --workers are for a campaign '
                              '(several bags, a folder or a pattern)')
     args.bag = bags[0]
-    settings = load_settings(args.config)
+    settings, remaps = input_settings(args, args.bag)
+    _check_write_config(args, settings)
     if args.direct:
         if args.out is not None or args.rate is not None:
             raise AerostateError('--out and --rate are for the replay through the node, '
                                  'not --direct')
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
-                            salvage=args.salvage)
+                            salvage=args.salvage, remaps=remaps)
     else:
         from aerostate_ros.replay.through_node import run_command  # rclpy only for this mode
-        result = run_command(args, settings)
+        result = run_command(args, settings, remaps)
     return finish(result, args)
+
+
+def _write_config(path, result) -> None:
+    """Write the model configuration with the learned envelope corrections, atomically."""
+    from aerostate_ros.estimation.corrections import corrected_configuration
+    from aerostate_ros.config_files import resolve_config
+    from aerostate_ros.model.config import read_yaml
+    from aerostate_ros.output_files import atomic_path
+    import yaml
+    learned = result.table_corrections
+    if learned is None:
+        raise AerostateError('--write-config: the estimator learned no table corrections '
+                             '(no x-dependent coefficient fused)')
+    source = resolve_config(result.settings.model_config)
+    data = corrected_configuration(read_yaml(source), *learned)
+    text = (f'# {source.name} with its static envelopes corrected by the flight '
+            f'{result.bag} (aerostate replay --write-config); table_std: their 1-sigma\n'
+            + yaml.safe_dump(data, sort_keys=False))
+    with atomic_path(path, protect=(source,)) as temporary:
+        temporary.write_text(text, encoding='utf-8')
 
 
 def run_campaign(args, bags) -> int:
@@ -131,10 +182,20 @@ def run_campaign(args, bags) -> int:
                              '(and no --out or --rate)')
     if args.salvage:
         raise AerostateError('--salvage: replay a damaged bag on its own')
-    protect = list(bags) + ([args.config] if args.config else [])
+    if args.remap:
+        raise AerostateError('--remap: not for a campaign; give the topics in --params '
+                             '(imu_topic, air_data_topic, ...)')
+    protect = list(bags) + ([args.params] if args.params else [])
     if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
         raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
-    load_settings(args.config)          # a bad parameter file fails here, not in every worker
+    if args.csv_dir is not None:
+        stems = {}
+        for bag in bags:           # DIR/<stem>.csv: one bag's CSV would replace another's
+            other = stems.setdefault(Path(bag).stem, bag)
+            if other != bag:
+                raise AerostateError(f'--csv-dir: {other} and {bag} would both write '
+                                     f'{Path(args.csv_dir) / (Path(bag).stem + ".csv")}')
+    load_settings(args.params)          # a bad parameter file fails here, not in every worker
     with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
         print(f'campaign: {len(bags)} bags on {engine.description}', file=sys.stderr)
         with tqdm(total=len(bags), desc='campaign', unit='bag', file=sys.stderr) as bar:
@@ -143,7 +204,7 @@ def run_campaign(args, bags) -> int:
                 if outcome.error:
                     tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
             outcomes = engine.run_all(replay_figures, bags,
-                                      {'config': args.config, 'csv_dir': args.csv_dir},
+                                      {'config': args.params, 'csv_dir': args.csv_dir},
                                       progress=progress)
     write_campaign_csv(args.csv, outcomes, protect=protect)
     if args.plot is not None:
@@ -168,6 +229,8 @@ def finish(result, args) -> int:
     report.write_csv(args.csv, result)
     if args.plot is not None:
         report.plot(args.plot, result)
+    if getattr(args, 'write_config', None) is not None:
+        _write_config(args.write_config, result)
     pitch_up = result.metadata.get('preset', '').startswith('pitch_up')
     print(report.format_summary(report.summary(result), title=f'{args.bag}: {result.model.name}, '
                                 f'{result.settings.filter}', pitch_up=pitch_up))
