@@ -53,7 +53,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', files('config/*.yaml')),
+        ('share/' + package_name + '/config', files('config/*.yaml') + files('config/*.json')),
         ('share/' + package_name + '/launch', files('launch/*.launch.py')),
         ('share/' + package_name + '/bags', files('bags/*.mcap')),
     ],

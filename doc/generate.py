@@ -1,10 +1,12 @@
 """
-Generate ``doc/parameters.md`` from :class:`EstimatorSettings`' field metadata.
+Generate ``doc/parameters.md`` and ``config/foxglove_layout.json`` from the code.
 
-``python doc/generate.py`` (``make doc``) rewrites the page;
-``python doc/generate.py --check`` exits 1 when the page on disk differs
-from what the metadata and the packaged ``config/estimator.yaml`` give
-(the test suite runs the same comparison).
+The page from :class:`EstimatorSettings`' field metadata, the Foxglove
+layout from the node's output contract
+(:mod:`aerostate_ros.ros.foxglove_layout`). ``python doc/generate.py``
+(``make doc``) rewrites both; ``python doc/generate.py --check`` exits 1
+when a file on disk differs from what the code gives (the test suite runs
+the same comparisons).
 """
 
 import argparse
@@ -13,6 +15,7 @@ from pathlib import Path
 import sys
 
 PAGE = Path(__file__).resolve().parent / 'parameters.md'
+LAYOUT = Path(__file__).resolve().parent.parent / 'config' / 'foxglove_layout.json'
 
 HEADER = """\
 # Estimator parameters
@@ -80,21 +83,28 @@ def parameters_markdown() -> str:
     return HEADER.format(node=NODE_NAME) + '\n'.join(rows) + '\n'
 
 
+def layout_json() -> str:
+    """Return the text of ``config/foxglove_layout.json``."""
+    from aerostate_ros.ros.foxglove_layout import layout_json as build
+    return build()
+
+
 def main(argv=None) -> int:
-    """Write the page, or with ``--check`` compare it; exit status 1 when stale."""
+    """Write the files, or with ``--check`` compare them; exit status 1 when one is stale."""
     parser = argparse.ArgumentParser(prog='python doc/generate.py', description=__doc__)
     parser.add_argument('--check', action='store_true',
                         help='compare instead of writing; exit status 1 when stale')
     args = parser.parse_args(argv)
-    text = parameters_markdown()
-    if args.check:
-        current = PAGE.read_text(encoding='utf-8') if PAGE.exists() else ''
-        if current != text:
-            print(f'{PAGE}: stale; run python doc/generate.py', file=sys.stderr)
-            return 1
-        return 0
-    PAGE.write_text(text, encoding='utf-8')
-    return 0
+    stale = 0
+    for path, text in ((PAGE, parameters_markdown()), (LAYOUT, layout_json())):
+        if args.check:
+            current = path.read_text(encoding='utf-8') if path.exists() else ''
+            if current != text:
+                print(f'{path}: stale; run python doc/generate.py', file=sys.stderr)
+                stale = 1
+        else:
+            path.write_text(text, encoding='utf-8')
+    return stale
 
 
 if __name__ == '__main__':

@@ -190,17 +190,17 @@ class NodeHarness:
         from aerostate_ros.ros.estimator_node import (
             EstimatorNode,
             make_executor,
+            OUTPUT_TOPICS,
             TOPIC_COEFFICIENTS,
-            TOPIC_COEFFICIENTS_MEASURED,
             TOPIC_DIAGNOSTICS,
             TOPIC_FLOW_STATE,
         )
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
+        from geometry_msgs.msg import TwistWithCovarianceStamped
         import rclpy
         from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import Imu, JointState
+        from sensor_msgs.msg import Imu
 
         self._records, self._clock_type = records, Clock
         self._topics = (TOPIC_COEFFICIENTS, TOPIC_FLOW_STATE, TOPIC_DIAGNOSTICS)
@@ -219,9 +219,7 @@ class NodeHarness:
         }
         self.clock_pub = self.tester.create_publisher(
             Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        output_types = {TOPIC_COEFFICIENTS: WrenchStamped,
-                        TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
-                        TOPIC_FLOW_STATE: JointState, TOPIC_DIAGNOSTICS: DiagnosticArray}
+        output_types = dict(OUTPUT_TOPICS)      # every output of the node's contract
         if not topics:
             output_types = {TOPIC_DIAGNOSTICS: DiagnosticArray}
         self.received = {topic: [] for topic in output_types}

@@ -155,11 +155,12 @@ def test_ament_index_marker_and_share_files(prefix, repo_root):
     installed_xml = prefix / 'share' / PKG / 'package.xml'
     assert installed_xml.is_file()
     assert installed_xml.read_bytes() == (repo_root / 'package.xml').read_bytes()
-    for pattern, dest in (('config/*.yaml', 'config'), ('bags/*.mcap', 'bags'),
-                          ('launch/*.launch.py', 'launch')):
-        expected = sorted(p.name for p in repo_root.glob(pattern))
+    for patterns, dest in ((('config/*.yaml', 'config/*.json'), 'config'),
+                           (('bags/*.mcap',), 'bags'), (('launch/*.launch.py',), 'launch')):
+        expected = sorted(p.name for pattern in patterns for p in repo_root.glob(pattern))
         installed = sorted(p.name for p in (prefix / 'share' / PKG / dest).glob('*'))
         assert installed == expected, f'share/{PKG}/{dest}'
+    assert (prefix / 'share' / PKG / 'config' / 'foxglove_layout.json').is_file()
 
 
 def test_versions_agree(repo_root, site_packages):

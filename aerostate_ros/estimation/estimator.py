@@ -108,6 +108,8 @@ PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measuremen
 TIME_CONSTANTS = ('tau1', 'tau2')
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
 _SAME_INSTANT_S = 1e-4
+# The keys of Estimate.air_data_std, in the order of the tracker's motion_std after q̄.
+AIR_DATA_STD = ('airspeed', 'qbar', 'alpha', 'beta', 'alpha_dot', 'beta_dot')
 
 
 @dataclass
@@ -140,7 +142,11 @@ class Estimate:
     e.g. ``C_Z1_correction_30deg``) with ``table_corrections: learn``, else
     empty; ``coefficients`` include them. ``buffet_std``: the buffet 1σ
     estimated for each fused coefficient
-    (:class:`~aerostate_ros.estimation.buffet.BuffetNoise`).
+    (:class:`~aerostate_ros.estimation.buffet.BuffetNoise`). ``air_data_std``:
+    the 1σ of ``alpha``, ``beta``, ``airspeed``, ``qbar``, ``alpha_dot`` and
+    ``beta_dot`` (keyed so) from the air-data tracker's covariance
+    (:meth:`~aerostate_ros.estimation.kinematics.AirDataTracker.motion_std`;
+    q̄'s with the density held: 2·q̄·σ_V/V).
     """
 
     t: float
@@ -170,6 +176,7 @@ class Estimate:
     table_corrections: dict = field(default_factory=dict)
     table_correction_std: dict = field(default_factory=dict)
     buffet_std: dict = field(default_factory=dict)
+    air_data_std: dict = field(default_factory=dict)
 
 
 def require_aircraft(model) -> None:
@@ -537,6 +544,8 @@ class FlowStateEstimator:
 
         density = s.density_kgpm3 if self._density is None else self._density
         qbar = 0.5 * density * V * V
+        sigma_v, *sigma = tracker.motion_std(w, f, s.accel_noise_mps2, s.gyro_noise_radps)
+        self._air_data_std = dict(zip(AIR_DATA_STD, (sigma_v, 2.0 * qbar * sigma_v / V, *sigma)))
         low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
         if low_qbar:             # force/(q̄S) means nothing: nothing is measured
             flags += ('low_dynamic_pressure',)
@@ -751,6 +760,7 @@ class FlowStateEstimator:
             biases=dict(zip(self._fused, mean[n:n + m].tolist())),
             bias_std=dict(zip(self._fused, std[n:n + m].tolist())), flags=flags,
             buffet_std=dict(zip(self._fused, (math.sqrt(b) for b in self._buffet.variance))),
+            air_data_std=self._air_data_std,
             **self._time_constant_estimates(), **self._table_correction_estimates())
 
     def _time_constant_estimates(self) -> dict:

@@ -309,6 +309,54 @@ class AirDataTracker:
         beta = math.asin(max(-1.0, min(1.0, side / max(V, MIN_AIRSPEED_MPS))))
         return V, math.atan2(w, u), beta, alpha_dot, beta_dot
 
+    def motion_std(self, rates, specific_force, accel_noise: float, gyro_noise: float):
+        """
+        Return the 1σ of (V, α, β, α̇, β̇) of :meth:`motion`, linearized.
+
+        σ² = J·P·Jᵀ + σ_f²·J_f·J_fᵀ + σ_ω²·J_ω·J_ωᵀ: J = ∂(V, α, β, α̇, β̇)/∂(v, g)
+        on the tracker's covariance P, and the white noise of the accelerometer
+        (σ_f, m/s²) and gyro (σ_ω, rad/s) of the one sample the rates are taken
+        from (dv/dt = f + g − ω × v).
+        """
+        x = self._kf.x
+        u, side, w = float(x[0]), float(x[1]), float(x[2])
+        p, q, r = rates
+        wxv = cross(rates, (u, side, w))
+        du = specific_force[0] + x[3] - wxv[0]
+        dv = specific_force[1] + x[4] - wxv[1]
+        dw = specific_force[2] + x[5] - wxv[2]
+        uw2 = max(u * u + w * w, MIN_AIRSPEED_MPS ** 2)
+        V2 = uw2 + side * side
+        s = math.sqrt(uw2)
+        D = V2 * s
+        alpha_dot = (u * dw - w * du) / uw2
+        beta_dot = (dv * uw2 - side * (u * du + w * dw)) / D
+        # the rates by (u, v, w) at fixed dv/dt, and by dv/dt (a_d, b_d)
+        a_v = (dw / uw2 - 2.0 * u * alpha_dot / uw2, 0.0, -du / uw2 - 2.0 * w * alpha_dot / uw2)
+        a_d = (-w / uw2, 0.0, u / uw2)
+        dD = (2.0 * u * s + V2 * u / s, 2.0 * side * s, 2.0 * w * s + V2 * w / s)
+        dN = (2.0 * u * dv - side * du, -(u * du + w * dw), 2.0 * w * dv - side * dw)
+        b_v = tuple((n - beta_dot * d) / D for n, d in zip(dN, dD))
+        b_d = (-side * u / D, uw2 / D, -side * w / D)
+        # rows of J: ∂(V, α, β)/∂v (angles_jacobian), then α̇, β̇ through
+        # dv/dt = f + g − ω × v: ∂/∂v = −[ω×], ∂/∂g = ∂/∂f = I, ∂/∂ω = [v×]
+        V = math.sqrt(V2)
+        rows = [[u / V, side / V, w / V, 0.0, 0.0, 0.0],
+                [-w / uw2, 0.0, u / uw2, 0.0, 0.0, 0.0],
+                [-u * side / D, s / V2, -side * w / D, 0.0, 0.0, 0.0]]
+        for by_v, by_d in ((a_v, a_d), (b_v, b_d)):
+            rows.append([by_v[0] - by_d[1] * r + by_d[2] * q, by_v[1] + by_d[0] * r - by_d[2] * p,
+                         by_v[2] - by_d[0] * q + by_d[1] * p, by_d[0], by_d[1], by_d[2]])
+        J = np.array(rows)
+        variance = ((J @ self._kf.P) * J).sum(axis=1).tolist()     # diag(J·P·Jᵀ)
+        sigma = [math.sqrt(max(v, 0.0)) for v in variance]
+        for i, by_d in ((3, a_d), (4, b_d)):
+            by_gyro = cross((u, side, w), by_d)      # the row (∂/∂d)·[v×], negated
+            sensor = accel_noise ** 2 * (by_d[0] ** 2 + by_d[1] ** 2 + by_d[2] ** 2) + (
+                gyro_noise ** 2 * (by_gyro[0] ** 2 + by_gyro[1] ** 2 + by_gyro[2] ** 2))
+            sigma[i] = math.sqrt(max(variance[i], 0.0) + sensor)
+        return tuple(sigma)
+
 
 class AngularAccelerationFit:
     """

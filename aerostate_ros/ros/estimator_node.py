@@ -12,11 +12,15 @@ each message through the core's
 accepted), validation (every rejection counted by reason), the reorder
 window by header stamp, the
 :class:`~aerostate_ros.estimation.FlowStateEstimator`; publishes each
-estimate on ``aero/coefficients``, ``aero/coefficients_measured``
-(``geometry_msgs/msg/WrenchStamped``, ``base_link_frd``) and
-``aero/flow_state`` (``sensor_msgs/msg/JointState``: position = estimate,
-velocity = rate, effort = 1σ; with ``tau_online_std`` > 0 also ``tau1`` and
-``tau2`` in c/V, velocity 0), and ``/diagnostics`` once a second.
+estimate on ``aero/coefficients``, ``aero/coefficients_measured``,
+``aero/coefficients_quasi_steady`` (``geometry_msgs/msg/WrenchStamped``,
+``base_link_frd``), ``aero/flow_state`` (``sensor_msgs/msg/JointState``:
+position = estimate, velocity = rate, effort = 1σ; with ``tau_online_std`` >
+0 also ``tau1`` and ``tau2`` in c/V, velocity 0), ``aero/air_data``
+(JointState, :data:`AIR_DATA_NAMES`: position = estimate, effort = 1σ) and
+``aero/flags`` (JointState, :func:`flag_names`: position 1 where the flag
+holds, else 0), and ``/diagnostics`` once a second (the field mapping of
+every output: ``doc/node.md``).
 Service ``~/reset`` (``std_srvs/srv/Trigger``). Parameters: the fields of
 :class:`~aerostate_ros.estimation.EstimatorSettings` (``estimator --help``
 lists them).
@@ -44,6 +48,7 @@ from aerostate_ros import inputs, records
 from aerostate_ros.bag import message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import FlowStateEstimator, resolve_config
+from aerostate_ros.estimation.kinematics import AIR_DATA_NAMES as GATED_AIR_DATA
 from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
@@ -63,8 +68,25 @@ from std_srvs.srv import Trigger
 
 TOPIC_COEFFICIENTS = 'aero/coefficients'
 TOPIC_COEFFICIENTS_MEASURED = 'aero/coefficients_measured'
+TOPIC_COEFFICIENTS_QUASI_STEADY = 'aero/coefficients_quasi_steady'
 TOPIC_FLOW_STATE = 'aero/flow_state'
+TOPIC_AIR_DATA_ESTIMATE = 'aero/air_data'
+TOPIC_FLAGS = 'aero/flags'
 TOPIC_DIAGNOSTICS = '/diagnostics'
+
+# aero/air_data: published name -> the Estimate attribute (and air_data_std key) it carries
+AIR_DATA_FIELDS = {'alpha': 'alpha', 'beta': 'beta', 'airspeed': 'airspeed',
+                   'dynamic_pressure': 'qbar', 'alpha_dot': 'alpha_dot', 'beta_dot': 'beta_dot'}
+AIR_DATA_NAMES = tuple(AIR_DATA_FIELDS)
+# aero/flags, in this order: the estimate's flags, an input gone stale (the IMU drives the
+# output: without it there is none), a gated air-data quantity rejected; these names and
+# places are the same for every node. Then each fused coefficient rejected (flag_names).
+ESTIMATE_FLAGS = ('predict_only', 'low_dynamic_pressure', 'alpha_clamped', 'beta_clamped',
+                  'shift_accepted', 'diverged')
+FIXED_FLAG_NAMES = (ESTIMATE_FLAGS
+                    + tuple(f'stale_{entry.name}' for entry in inputs.INPUTS
+                            if entry.name != 'imu')
+                    + tuple(f'rejected_{name}' for name in GATED_AIR_DATA))
 
 # default topic -> (message class, required), for tools that publish the inputs
 INPUTS = {entry.default_topic: (message_class(entry.type_name), entry.required)
@@ -73,7 +95,10 @@ INPUT_TOPICS = tuple(INPUTS)
 OUTPUT_TOPICS = {
     TOPIC_COEFFICIENTS: WrenchStamped,
     TOPIC_COEFFICIENTS_MEASURED: WrenchStamped,
+    TOPIC_COEFFICIENTS_QUASI_STEADY: WrenchStamped,
     TOPIC_FLOW_STATE: JointState,
+    TOPIC_AIR_DATA_ESTIMATE: JointState,
+    TOPIC_FLAGS: JointState,
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
@@ -99,6 +124,19 @@ def measured_for_publication(estimate) -> np.ndarray:
     """
     measured = estimate.measured
     return np.where(np.isnan(measured), estimate.coefficients, measured)
+
+
+def flag_names(settings) -> tuple:
+    """Return the names of ``aero/flags``: :data:`FIXED_FLAG_NAMES`, then each fused one's."""
+    return FIXED_FLAG_NAMES + tuple(f'rejected_{c}' for c in settings.fused_coefficients)
+
+
+def flag_values(estimate, names) -> list:
+    """Return 1.0 for each of ``names`` (:func:`flag_names`) holding for ``estimate``, else 0."""
+    on = set(estimate.flags)
+    on.update(f'stale_{name}' for name in estimate.stale)
+    on.update(f'rejected_{name}' for name, rejected in estimate.rejected.items() if rejected)
+    return [1.0 if name in on else 0.0 for name in names]
 
 
 def make_executor(context=None):
@@ -156,6 +194,7 @@ class EstimatorNode(Node):
         self.published = Counter()
         self.withheld = 0              # estimates with a non-finite value, not published
         self._previous_flags = ()
+        self._flag_names = flag_names(self.settings)
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
         self._arrival_s = None         # node clock at the input being handled
@@ -300,8 +339,11 @@ class EstimatorNode(Node):
     # -- outputs --------------------------------------------------------
     def _publish(self, estimate) -> None:
         measured = measured_for_publication(estimate)
-        if not np.isfinite(np.concatenate((estimate.coefficients, measured, estimate.state,
-                                           estimate.state_rate, estimate.state_std))).all():
+        if not np.isfinite(np.concatenate((
+                estimate.coefficients, measured, estimate.quasi_steady, estimate.state,
+                estimate.state_rate, estimate.state_std,
+                [getattr(estimate, a) for a in AIR_DATA_FIELDS.values()],
+                list(estimate.air_data_std.values())))).all():
             self.withheld += 1          # the core's guarantees failed: never publish it
             self.get_logger().error(f'estimate at {estimate.t:.6f} s has a non-finite value; '
                                     f'not published', throttle_duration_sec=1.0)
@@ -323,6 +365,14 @@ class EstimatorNode(Node):
             std = np.concatenate((std, list(estimate.time_constant_std.values())))
         self._send(TOPIC_FLOW_STATE, records.flow_state_to_cdr(
             records.FlowStateTruth(t, names, state, rate), stddev=std))
+        self._send(TOPIC_COEFFICIENTS_QUASI_STEADY, records.coefficients_to_cdr(
+            records.Coefficients(t, estimate.quasi_steady)))
+        sigma = estimate.air_data_std
+        self._send(TOPIC_AIR_DATA_ESTIMATE, records.flow_state_to_cdr(records.FlowStateTruth(
+            t, AIR_DATA_NAMES, [getattr(estimate, a) for a in AIR_DATA_FIELDS.values()], ()),
+            stddev=[sigma[a] for a in AIR_DATA_FIELDS.values()]))
+        self._send(TOPIC_FLAGS, records.flow_state_to_cdr(records.FlowStateTruth(
+            t, self._flag_names, flag_values(estimate, self._flag_names), ())))
         self._last_estimate = estimate
         self._last_estimate_s = self._arrival_s   # published in the callback of that arrival
         if self._on_estimate is not None:
