@@ -136,8 +136,8 @@ def test_the_smoother_pass_at_scale_1_repeats_the_online_run(repo_root, name, ta
         settings = settings.with_changes(tau_online_std=0.3, tau_online_random_walk=0.01)
     estimator, estimates, _ = _run_with_events(repo_root, name, settings, shift)
     health = estimator.health
-    assert health['resets'] == 1
-    assert not shift or sum(health['shifts_accepted'].values()) >= 1
+    assert health.resets == 1
+    assert not shift or health.shifts_accepted >= 1
     n = estimator.model.n_states
     again = estimator.flow_filter.rerun(1.0)
     assert len(again) == len(estimates)
@@ -165,7 +165,7 @@ def test_the_packaged_smoother_pass_beats_the_rts_over_the_online_run(repo_root)
 
     estimator, estimates, truth = _run_with_events(repo_root, 'aileron_doublet',
                                                    load_settings(), air_data_gap=True)
-    assert estimator.health['predict_only'] > 0 and estimator.health['divergences'] == 0
+    assert estimator.health.predict_only.total > 0 and estimator.health.divergences == 0
     x_true = truth.at(np.array([e.t for e in estimates]))['x']
 
     def rmse(x):

@@ -50,8 +50,9 @@ def test_one_estimate_per_imu_sample_after_the_first_air_data(fighter, doublet_r
     assert not any(e.rejected.values()) and e.stale == ()
     assert set(e.biases) == {'C_Z', 'C_l'}
     health = est.health
-    assert health['estimates'] == len(out) and health['initialized']
-    assert health['rejected']['C_Z'] == 0 and health['fused']['C_Z'] == len(out)
+    assert health.estimates == len(out) and health.initialized
+    c_z = health.aid_sources['C_Z']
+    assert c_z.rejected_count == 0 and c_z.fused_count == len(out)
 
 
 def test_older_records_are_dropped_and_counted(fighter, doublet_records):
@@ -59,7 +60,7 @@ def test_older_records_are_dropped_and_counted(fighter, doublet_records):
     run(est, doublet_records)
     late = copy.copy(next(r for r in doublet_records if isinstance(r, records.ImuSample)))
     assert est.process(late) == []
-    assert est.health['dropped_out_of_order'] == 1
+    assert est.health.dropped_out_of_order == 1
 
 
 def test_invalid_records_are_counted_not_used(fighter, doublet_records):
@@ -67,7 +68,7 @@ def test_invalid_records_are_counted_not_used(fighter, doublet_records):
     run(est, doublet_records)
     bad = records.ImuSample(10.0, np.array([0.0, math.nan, 0.0]), np.zeros(3))
     assert est.process(bad) == []
-    assert est.health['invalid_records']['imu'] == 1
+    assert est.health.inputs['imu'].invalid == 1
     with pytest.raises(AerostateError, match='FlowStateTruth'):
         est.process(records.FlowStateTruth(10.0, ('x',), np.ones(1), np.zeros(1)))
 
@@ -83,7 +84,7 @@ def test_stale_air_data_means_predict_only(fighter, doublet_records):
     stale = [e for e in out if 'air_data' in e.stale]
     last_air = max(r.t for r in inputs if isinstance(r, records.AirData))
     assert all(e.t > last_air + est.settings.air_data_timeout_s for e in stale)
-    assert est.health['predict_only'] == est.health['stale']['air_data'] == len(stale)
+    assert est.health.predict_only.total == est.health.inputs['air_data'].stale_steps == len(stale)
     # unobserved, the C_Z bias random-walks (x itself relaxes towards x0(alpha) regardless)
     assert late[-1].bias_std['C_Z'] > late[0].bias_std['C_Z']
 
@@ -99,7 +100,7 @@ def test_an_accelerometer_spike_is_gated_out(fighter, doublet_records):
     out = run(est, spiked)
     hit = next(e for e in out if e.t == original.t)
     assert hit.rejected['C_Z'] and hit.test_ratios['C_Z'] > 1.0
-    assert est.health['rejected']['C_Z'] == 1
+    assert est.health.aid_sources['C_Z'].rejected_count == 1
     assert abs(hit.state[0] - out[0].state[0]) < 0.01
 
 
@@ -108,9 +109,9 @@ def test_reset_starts_again_from_the_next_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     run(est, doublet_records)
     est.reset()
-    assert est.health['resets'] == 1 and not est.health['initialized']
+    assert est.health.resets == 1 and not est.health.initialized
     again = run(est, doublet_records)          # same stamps again: accepted after a reset
-    assert again and est.health['dropped_out_of_order'] == 0
+    assert again and est.health.dropped_out_of_order == 0
 
 
 def test_runtime_settings_change_and_structure_is_refused(fighter, doublet_records):

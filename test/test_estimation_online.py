@@ -75,7 +75,7 @@ def test_online_tau1_converges_within_10_percent_on_the_pitch_up_bags(online_run
     # the pitch-up is what informs it: the 1σ shrinks well below the start's
     assert last.time_constant_std['tau1'] < 0.2 * first.time_constant_std['tau1']
     assert abs(last.time_constants['tau2'] / truth['tau2'] - 1.0) < 0.25
-    assert runs[bag].health['divergences'] == 0
+    assert runs[bag].health.divergences == 0
 
 
 def test_online_time_constants_are_csv_columns(online_runs):

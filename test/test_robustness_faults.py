@@ -82,7 +82,7 @@ def test_air_data_stop_means_stale_and_predict_only_then_recovery(tmp_path, sett
                e.innovations == during[0].innovations for e in during)
     after = [e for e in node.estimates if e.t > GAP[1] + 0.05]
     assert after and not any('predict_only' in e.flags for e in after)
-    assert node.health['predict_only_reasons']['stale_air_data'] >= len(during)
+    assert node.health.predict_only.stale_air_data >= len(during)
 
     statuses = diagnostics(out)
     in_gap_reports = [(t, s) for t, s in statuses if GAP[0] + 0.5 < t < GAP[1]]
@@ -146,14 +146,14 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
         for topic, msg in before:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)
-        assert node.estimator.health['initialized']
+        assert node.estimator.health.initialized
         future = client.call_async(Trigger.Request())
         for _ in range(200):
             if future.done():
                 break
             executor.spin_once(timeout_sec=0.05)
         assert future.result().success
-        assert node.estimator.health['resets'] == 1 and not node.estimator.health['initialized']
+        assert node.estimator.health.resets == 1 and not node.estimator.health.initialized
         for topic, msg in messages[len(before):]:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
     finally:

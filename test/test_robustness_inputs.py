@@ -150,7 +150,7 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     for record, name, reason in bad[:7]:
         assert record_problem(record, est._limits)[0] == reason
         assert est.process(record) == []
-    assert sum(est.health['invalid_records'].values()) == 7
+    assert sum(c.invalid for c in est.health.inputs.values()) == 7
 
 
 @pytest.mark.slow
@@ -168,7 +168,7 @@ def test_a_source_whose_clock_restarts_gets_a_new_time_line_and_a_fresh_start():
     after = run_records(pipeline(), second[NEW_TIMELINE_RECORDS - 1:])
     assert [e.t for e in out] == [e.t for e in before + after]
     np.testing.assert_array_equal(_states(out), _states(before + after))
-    assert p.estimator.health['resets'] == 1
+    assert p.estimator.health.resets == 1
 
 
 @pytest.mark.slow
@@ -183,7 +183,7 @@ def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     assert p.validator.new_timelines == 1
     rejected = p.validator.counts()
     assert sum(r.get('stamp_future', 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
-    assert p.estimator.health['resets'] == 0 and p.estimator.health['divergences'] == 0
+    assert p.estimator.health.resets == 0 and p.estimator.health.divergences == 0
     after = [e for e in out if e.t > gap[1]]
     assert after and all(all_finite(e) for e in after)
     t = np.array([e.t for e in after])
@@ -222,12 +222,12 @@ def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health['low_dynamic_pressure'] == changed
+    assert health.low_dynamic_pressure_samples == changed
     during = [e for e in out if low[0] + 0.01 < e.t <= low[1]]
     assert during and all('low_dynamic_pressure' in e.flags and 'predict_only' in e.flags
                           for e in during)
     assert all(np.isnan(e.measured).all() for e in during)
-    assert health['predict_only_reasons']['low_dynamic_pressure'] >= len(during)
+    assert health.predict_only.low_dynamic_pressure >= len(during)
     assert all(all_finite(e) for e in out)
     t, error = x_error(out, BAG)
     assert error[t > low[1] + 0.5].max() <= X_TARGET
@@ -251,7 +251,8 @@ def test_alpha_and_beta_beyond_the_model_are_clamped_and_flagged():
     out = run_records(p, _steady_stream(high + math.radians(5.0), math.radians(40.0)))
     assert out and all({'alpha_clamped', 'beta_clamped'} <= set(e.flags) for e in out)
     assert all(e.alpha > high and e.beta > math.radians(30.0) for e in out)   # as measured
-    assert p.estimator.health['clamped'] == {'alpha': len(out), 'beta': len(out)}
+    health = p.estimator.health
+    assert health.clamped_alpha == health.clamped_beta == len(out)
     # the model saw the clamped values: the same coefficients as at the limits
     at_limit = run_records(pipeline(), _steady_stream(high, math.radians(30.0)))
     np.testing.assert_allclose(out[-1].quasi_steady, at_limit[-1].quasi_steady, atol=1e-6)
@@ -294,8 +295,8 @@ def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
     out = run_records(p, inputs)
     health = p.estimator.health
     for channel, (_, _, gate) in SPIKES.items():
-        assert health['rejected'][gate] >= 1, channel
-    assert sum(health['shifts_accepted'].values()) == 0 and health['divergences'] == 0
+        assert health.aid_sources[gate].rejected_count >= 1, channel
+    assert health.shifts_accepted == 0 and health.divergences == 0
     # the estimate hardly moves: within 0.01 of the unaltered run, and within the target
     assert [e.t for e in out] == [e.t for e in clean]
     assert np.abs(_states(out)[:, 0] - _states(clean)[:, 0]).max() < 0.01
@@ -321,7 +322,8 @@ def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s)
     p = pipeline(settings)
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health['shifts_accepted']['alpha'] == 1 and health['rejected']['alpha'] > 5
+    alpha = health.aid_sources['alpha']
+    assert alpha.shifts_accepted == 1 and alpha.rejected_count > 5
     accepted = next(e for e in out if 'shift_accepted' in e.flags)
     assert start + timeout_s <= accepted.t <= start + timeout_s + 0.02
     # from then on the vane is fused again: the estimate follows it (truth + 4 deg)
@@ -345,7 +347,7 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health['shifts_accepted']['C_Z'] >= 1 and health['divergences'] == 0
+    assert health.aid_sources['C_Z'].shifts_accepted >= 1 and health.divergences == 0
     accepted = next(e for e in out if 'shift_accepted' in e.flags)
     assert accepted.t >= start + p.estimator.settings.rejection_timeout_s
     later = [e for e in out if e.t > accepted.t + 0.1]
@@ -378,7 +380,7 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
         inputs.append(record)
     p = pipeline()
     out = run_records(p, inputs)
-    assert p.estimator.health['shifts_accepted']['alpha'] >= 1
+    assert p.estimator.health.aid_sources['alpha'].shifts_accepted >= 1
     t, error = x_error([e for e in out if end + 2.0 <= e.t <= end + 2.25], BAG)
     assert len(t) >= 40 and np.sqrt(np.mean(error ** 2)) <= X_TARGET
     assert all(all_finite(e) for e in out)
@@ -392,8 +394,8 @@ def test_a_sustained_density_shift_is_accepted():
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health['shifts_accepted']['density'] == 1
-    assert health['rejected']['density'] >= 40          # 0.5 s of 100 Hz samples
+    assert health.aid_sources['density'].shifts_accepted == 1
+    assert health.aid_sources['density'].rejected_count >= 40      # 0.5 s of 100 Hz samples
     late = [e for e in out if e.t > 4.0]
     assert np.median([e.qbar for e in late]) > 1.25 * np.median([e.qbar for e in out
                                                                  if 2.0 < e.t < 3.0]) / 1.1
@@ -420,7 +422,7 @@ def test_covariance_stays_symmetric_positive_definite_and_x_in_bounds_under_bad_
             np.linalg.cholesky(P)
             assert 0.0 <= estimate.state[0] <= 1.0 and all_finite(estimate)
             checked += 1
-    assert checked > 2900 and p.estimator.health['divergences'] == 0
+    assert checked > 2900 and p.estimator.health.divergences == 0
 
 
 def test_divergence_restarts_the_filter_and_is_reported():
@@ -436,8 +438,8 @@ def test_divergence_restarts_the_filter_and_is_reported():
     p = pipeline(settings)
     out = run_records(p, inputs)
     health = p.estimator.health
-    assert health['divergences'] >= 5
-    assert 'x 1-sigma' in health['last_divergence'] and 'above 1' in health['last_divergence']
+    assert health.divergences >= 5
+    assert 'x 1-sigma' in health.last_divergence and 'above 1' in health.last_divergence
     diverged = [e for e in out if 'diverged' in e.flags]
-    assert len(diverged) == health['divergences']
+    assert len(diverged) == health.divergences
     assert all(e.state_std[0] <= 1.0 and all_finite(e) for e in out)

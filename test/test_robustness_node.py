@@ -142,7 +142,7 @@ def test_alpha_beyond_the_tables_is_a_warning(harness):
     since = len(r.received['/diagnostics'])
     r.feed(messages[300:])
     status = r.statuses()['filter']
-    assert int(values(status)['clamped_alpha_steps']) == r.node.estimator.health['estimates']
+    assert int(values(status)['clamped_alpha_steps']) == r.node.estimator.health.estimates
     assert any(s.level == DiagnosticStatus.WARN
                and "alpha outside the model's range: clamped" in s.message
                for s in r.reports('filter', since))

@@ -424,8 +424,8 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
     core, node_estimates = rig['core_estimates'], rig['node_estimates']
     print(f"\n{rig['examples']} bursts, {rig['generated']} generated messages to each of node "
           f"and core; worst recovery x RMSE {rig['worst_recovery']:.4f}; rejected by reason "
-          f"{rig['node'].dropped_counts()}; health {rig['node'].estimator.health['divergences']}"
-          f" divergences, {sum(rig['node'].estimator.health['shifts_accepted'].values())} "
+          f"{rig['node'].dropped_counts()}; health {rig['node'].estimator.health.divergences}"
+          f" divergences, {rig['node'].estimator.health.shifts_accepted} "
           f"shifts accepted, {rig['core'].validator.new_timelines} new time lines")
     assert rig['generated'] >= (MIN_GENERATED if not EXPLORE else 1)
     assert all(all_finite(e) and np.isfinite(measured_for_publication(e)).all() for e in core)

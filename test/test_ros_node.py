@@ -187,15 +187,15 @@ def test_reset_service_reinitialises_the_filter(harness):
     h = harness()
     before, after = stream(0.0, 0.5), stream(0.5, 0.3)
     h.send_all(before)
-    assert h.node.estimator.health['initialized']
+    assert h.node.estimator.health.initialized
     client = h.tester.create_client(Trigger, '/aerostate_estimator/reset')
     h.spin_until(client.service_is_ready, '~/reset service')
     response = _call(h, client.call_async(Trigger.Request()))
     assert response.success, response.message
     health = h.node.estimator.health
-    assert health['resets'] == 1 and not health['initialized']
+    assert health.resets == 1 and not health.initialized
     h.send_all(after)
-    assert h.node.estimator.health['initialized']
+    assert h.node.estimator.health.initialized
     # the same as the core reset at that point of the stream, and not as no reset
     expected = core_pipeline(before + after, reset_before=len(before))
     without_reset = core_pipeline(before + after)
@@ -264,12 +264,12 @@ def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
     assert not h.estimates[-1].stale
     # air data stops; the IMU goes on past air_data_timeout_s (0.1 s)
     imu_only = [(topic, msg) for topic, msg in stream(0.9, 0.3) if topic == records.TOPIC_IMU]
-    predict_only_before = h.node.estimator.health['predict_only']
+    predict_only_before = h.node.estimator.health.predict_only.total
     for topic, msg in imu_only:
         h.set_clock(records.stamp_to_seconds(msg.header.stamp))
         h.send(topic, msg)
     assert h.estimates[-1].stale == ('air_data',)
-    assert h.node.estimator.health['predict_only'] > predict_only_before
+    assert h.node.estimator.health.predict_only.total > predict_only_before
     # the diagnostics timer runs on /clock: it fired at 1 s of sim time
     statuses = h.wait_for_diagnostics(1.0)
     stamp = records.stamp_to_seconds(h.diagnostics[-1].header.stamp)

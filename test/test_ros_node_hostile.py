@@ -224,7 +224,7 @@ def test_a_failure_inside_a_callback_is_contained_counted_and_the_estimator_rest
     assert count == 1
     assert {t: d for t, d in n.node.dropped_counts().items() if d} == {
         topic: {'callback_error': 1}}
-    assert n.node.estimator.health['resets'] == 1
+    assert n.node.estimator.health.resets == 1
     assert len(calls) > 200                  # it went on, and re-initialised
     assert n.statuses()['filter']['callback_errors'] == '1'
     # the report of the period it happened in (the node's 1 Hz timer reports too)

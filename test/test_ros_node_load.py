@@ -172,7 +172,7 @@ def test_a_hundred_concurrent_resets_are_all_answered(harness):
     r = harness(topics=False, executor=SingleThreadedExecutor)
     for topic, msg in bag_messages(BAG, until=0.5):
         r.callbacks[topic](serialize_message(msg))
-    assert r.node.estimator.health['initialized']
+    assert r.node.estimator.health.initialized
     service = r.node.get_fully_qualified_name() + '/reset'
     clients = [r.tester.create_client(Trigger, service) for _ in range(20)]
     r.spin_until(lambda: all(c.service_is_ready() for c in clients), 'service')
@@ -183,13 +183,13 @@ def test_a_hundred_concurrent_resets_are_all_answered(harness):
     messages = {reply.message.split(';')[0] for reply in replies}
     assert messages == {'estimator reset', 'already reset'}
     # one reset: the calls before the next input are the same request
-    assert r.node.estimator.health['resets'] == 1
+    assert r.node.estimator.health.resets == 1
     for topic, msg in bag_messages(BAG, until=1.0)[200:]:
         r.callbacks[topic](serialize_message(msg))
-    assert r.node.estimator.health['initialized']
+    assert r.node.estimator.health.initialized
     futures = [clients[0].call_async(Trigger.Request()) for _ in range(3)]
     r.spin_until(lambda: all(f.done() for f in futures), 'replies')
-    assert r.node.estimator.health['resets'] == 2
+    assert r.node.estimator.health.resets == 2
 
 
 # -- QoS ---------------------------------------------------------------------------

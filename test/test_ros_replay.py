@@ -102,7 +102,7 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     assert all(v == 0 for d in node.node.dropped.values() for v in d.values())
     n = len(direct.estimates)
     assert n > 500 and len(node.estimates) == n
-    assert node.health == direct.health
+    assert repr(node.health) == repr(direct.health)      # NaN == NaN in its text
 
     for name in ESTIMATE_SCALARS + ESTIMATE_ARRAYS:
         assert_close([getattr(e, name) for e in direct.estimates],

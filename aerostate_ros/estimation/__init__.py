@@ -14,6 +14,8 @@ The names load on first use (PEP 562), so that reading the settings -- as
 import importlib
 
 _EXPORTS = {
+    'AidSourceStatus': 'aerostate_ros.estimation.aid_source',
+    'EstimatorHealth': 'aerostate_ros.estimation.aid_source',
     'Estimate': 'aerostate_ros.estimation.estimator',
     'FlowStateEstimator': 'aerostate_ros.estimation.estimator',
     'ReorderBuffer': 'aerostate_ros.estimation.reorder',

@@ -29,21 +29,26 @@ Fused by default: C_Z (it carries x) and C_l (the only measurement of
 C_l^vor); C_m can be fused too (``fused_coefficients``). Why these, and the
 reasons behind the other choices here: ``doc/design.md``.
 
-Gating (PX4 EKF2 style): test ratio = innovation²/(gate²·S); a measurement
-with test ratio > 1 is rejected and counted. This holds for the fused
-coefficients, the air-data airspeed, α and β, the density 2q̄/V² implied
-by the dynamic pressure, and each gyro, accelerometer and control-surface
-component against its previous value
-(:class:`~aerostate_ros.estimation.rate_gate.ChangeGate`; a rejected one is
-held at its last accepted value). A single-sample spike is rejected; a
-measurement rejected for ``rejection_timeout_s`` is a sustained shift and
-is accepted (counted in ``shifts_accepted``): for a coefficient the filter
-restarts with the bias's 1σ widened to the shift, for the air data the
+Gating: every measurement is an aid source with one
+:class:`~aerostate_ros.estimation.aid_source.AidSourceStatus` (PX4 EKF2's
+aid-source status) and one gate for all,
+:class:`~aerostate_ros.estimation.aid_source.InnovationGate`: test ratio =
+innovation²/(gate²·S); a measurement with test ratio > 1 is rejected and
+counted. The aid sources are the fused coefficients, the air-data airspeed,
+α and β, the density 2q̄/V² implied by the dynamic pressure, and the gyro,
+the accelerometer and the control surfaces, each component against its
+previous value (:class:`~aerostate_ros.estimation.rate_gate.ChangeGate`; a
+rejected one is held at its last accepted value). A single-sample spike is
+rejected; a measurement rejected for ``rejection_timeout_s`` is a sustained
+shift and is accepted (counted in ``shifts_accepted``): for a coefficient the
+filter restarts with the bias's 1σ widened to the shift, for the air data the
 tracker's velocity is reset to the measurement and the flow-state filter
 restarted (its x and biases were estimated with the tracker's wrong α, β,
 V), for the density it is set to the sample. No coefficient shift is
 taken while the air data are being rejected (the coefficient innovations
-are then those of doubtful α, β, V).
+are then those of doubtful α, β, V). The statuses and the estimator's
+counters are its :attr:`FlowStateEstimator.health`
+(:class:`~aerostate_ros.estimation.aid_source.EstimatorHealth`).
 
 Predict only (no coefficient update, counted by reason): stale air data
 (older than ``air_data_timeout_s`` at an IMU stamp), dynamic pressure below
@@ -72,6 +77,7 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.aid_source import EstimatorHealth, InnovationGate
 from aerostate_ros.estimation.buffet import BuffetNoise
 from aerostate_ros.estimation.corrections import (
     correction_nodes,
@@ -103,7 +109,6 @@ import numpy as np
 INPUT_NAMES = NAMES
 # The gated measurement of the dynamic pressure: the density it implies with the airspeed.
 DENSITY = 'density'
-PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measurement')
 # Estimated online with tau_online_std > 0 (Goman & Khrabrov 1994, Eq. 3), in c/V.
 TIME_CONSTANTS = ('tau1', 'tau2')
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
@@ -206,8 +211,14 @@ class FlowStateEstimator:
         self._fused = tuple(settings.fused_coefficients)
         self._fused_rows = np.array([COEFFICIENTS.index(n) for n in self._fused])
         self._corrections = self._envelope_corrections(settings)
+        self._gate = InnovationGate(settings.gate, settings.rejection_timeout_s)
         self._configure(settings)
-        self._health = self._new_health()
+        self._health = EstimatorHealth.new(
+            INPUT_NAMES, self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,))
+        sources = self._health.aid_sources
+        self._coefficient_status = [sources[name] for name in self._fused]
+        self._air_status = [sources[name] for name in AIR_DATA_NAMES]
+        self._density_status = sources[DENSITY]
         self._start()
 
     # -- configuration -------------------------------------------------------------
@@ -224,7 +235,7 @@ class FlowStateEstimator:
         self._bias_std = np.array([c.bias_std for c in coefficients])
         self._bias_noise = np.array([c.bias_random_walk for c in coefficients])
         self._model_var = np.array([c.model_std ** 2 for c in coefficients])
-        self._gate2 = settings.gate ** 2
+        self._gate.configure(settings.gate, settings.rejection_timeout_s)
         self._timeouts = {name: settings.timeout_s(name) for name in INPUT_NAMES}
         self._limits = Limits(settings)
         self._beta_limit = math.radians(settings.beta_limit_deg)
@@ -243,9 +254,8 @@ class FlowStateEstimator:
         self.settings = new
         self._configure(new)
         self._tracker.configure(new)
-        self._imu_gate.configure(imu_components(new), new.gate, new.rejection_timeout_s)
-        self._controls_gate.configure(control_components(new), new.gate,
-                                      new.rejection_timeout_s)
+        self._imu_gate.configure(imu_components(new))
+        self._controls_gate.configure(control_components(new))
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
         self._filter.gate = new.gate
@@ -256,32 +266,13 @@ class FlowStateEstimator:
         if new.tau_online_std > 0.0:
             self._filter.time_constant_noise = new.tau_online_random_walk
 
-    def _new_health(self) -> dict:
-        gated = self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,)
-        return {
-            'records': dict.fromkeys(INPUT_NAMES, 0),
-            'invalid_records': dict.fromkeys(INPUT_NAMES, 0),
-            'dropped_out_of_order': 0,
-            'estimates': 0,
-            'fused': dict.fromkeys(gated, 0),
-            'rejected': dict.fromkeys(gated, 0),
-            'shifts_accepted': dict.fromkeys(gated, 0),
-            'stale': dict.fromkeys(INPUT_NAMES, 0),
-            'predict_only': 0,
-            'predict_only_reasons': dict.fromkeys(PREDICT_ONLY_REASONS, 0),
-            'low_dynamic_pressure': 0,
-            'clamped': {'alpha': 0, 'beta': 0},
-            'divergences': 0,
-            'last_divergence': '',
-            'resets': 0,
-            'reinitialisations': 0,
-        }
-
     def _start(self) -> None:
         s = self.settings
         self._tracker = AirDataTracker(s)
-        self._imu_gate = ChangeGate(imu_components(s), s.gate, s.rejection_timeout_s)
-        self._controls_gate = ChangeGate(control_components(s), s.gate, s.rejection_timeout_s)
+        self._imu_gate = ChangeGate(imu_components(s), self._gate)
+        self._controls_gate = ChangeGate(control_components(s), self._gate)
+        for status in self._health.aid_sources.values():
+            self._gate.end_run(status)         # no run of rejections spans a restart
         self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
         flow = self.model.flow
         time_constants = None if s.tau_online_std == 0.0 else (
@@ -301,8 +292,6 @@ class FlowStateEstimator:
         self._last = {}               # input name -> latest record
         self._air_usable = None       # latest air data with enough dynamic pressure
         self._air_low = False         # the latest air data had too little
-        self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
-        self._density_rejected_since = math.inf
         self._shift_accepted = False
         self._air_data_shifted = False  # the tracker was reset to the air data: restart the filter
         self._imu_t = None
@@ -313,7 +302,6 @@ class FlowStateEstimator:
         self._u_prev = None
         self._t_filter = None
         self._air_report = ({}, {}, {})
-        self._rejected_since = [math.inf] * len(self._fused)   # start of a run of rejections
         self._times = []
 
     def reset(self) -> None:
@@ -327,7 +315,7 @@ class FlowStateEstimator:
         self._start()
         if self.keep_history:
             self._filter.inputs, self._times = inputs, times
-        self._health['resets'] += 1
+        self._health.resets += 1
 
     @property
     def flow_filter(self):
@@ -339,18 +327,17 @@ class FlowStateEstimator:
         return self._filter
 
     @property
-    def health(self) -> dict:
+    def health(self) -> EstimatorHealth:
         """
-        Return the counters of the run and ``initialized``.
+        Return a snapshot of the run's health (:class:`EstimatorHealth`).
 
-        Counters: records per input, invalid and out-of-order ones dropped, fusions, rejections and
-        accepted sustained shifts per gated measurement, IMU steps with a stale input, predict-only
-        steps (and per reason), air-data samples below ``min_dynamic_pressure_pa``, steps with α or
-        β clamped, divergences (and the last one's reason), resets, re-initialisations of the
-        filter (divergence or a coefficient's sustained shift).
+        Counts per input, the status of every aid source (the fused
+        coefficients, the air-data airspeed, α and β, the density, the gyro,
+        the accelerometer and the controls), the filter's own counters and
+        whether it is initialised.
         """
-        out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
-        out['initialized'] = self._filter_ready
+        out = self._health.copy()
+        out.initialized = self._filter_ready
         return out
 
     # -- records ---------------------------------------------------------------------------
@@ -361,13 +348,13 @@ class FlowStateEstimator:
             raise AerostateError(f'estimator: cannot use a {type(record).__name__} record')
         name = entry.name
         if record_problem(record, self._limits) is not None:
-            self._health['invalid_records'][name] += 1
+            self._health.inputs[name].invalid += 1
             return []
         if self._t is not None and record.t < self._t:
-            self._health['dropped_out_of_order'] += 1
+            self._health.dropped_out_of_order += 1
             return []
         self._t = record.t
-        self._health['records'][name] += 1
+        self._health.inputs[name].records += 1
         if name == 'imu':
             return self._imu(record)
         if name == 'air_data':
@@ -388,7 +375,7 @@ class FlowStateEstimator:
         density = s.density_kgpm3 if self._density is None else self._density
         self._air_low = 0.5 * density * record.airspeed ** 2 < s.min_dynamic_pressure_pa
         if self._air_low:
-            self._health['low_dynamic_pressure'] += 1
+            self._health.low_dynamic_pressure_samples += 1
             self._pressure_pending = None
             return
         tracker = self._tracker
@@ -409,27 +396,33 @@ class FlowStateEstimator:
             self._pressure_pending = None
 
     def _fuse_air_data(self, tracker, record) -> None:
-        report = tracker.update(record.airspeed, record.alpha, record.beta)
-        self._air_report = report
-        since = self._air_rejected_since
-        counts = self._health
+        """
+        Gate and fuse the airspeed, α and β of one sample (the air-data aid sources).
+
+        A sustained shift of any of them resets the tracker's velocity to the
+        sample (the measurement is right, not the tracker) and restarts the
+        flow-state filter at the next IMU step.
+        """
+        t = record.t
+        y, variances, ratios, fused = tracker.update(record.airspeed, record.alpha, record.beta)
+        self._air_report = (dict(zip(AIR_DATA_NAMES, y)), dict(zip(AIR_DATA_NAMES, ratios)),
+                            {name: not keep for name, keep in zip(AIR_DATA_NAMES, fused)})
+        gate = self._gate
         shifted = []
-        for key, rejected in report[2].items():
-            counts['rejected' if rejected else 'fused'][key] += 1
-            if not rejected:
-                since[key] = math.inf
-                continue
-            since[key] = min(since[key], record.t)
-            if record.t - since[key] >= self.settings.rejection_timeout_s:
-                shifted.append(key)
-        if shifted:      # a sustained shift: the measurement is right, not the tracker
+        for status, yi, si, ratio, keep in zip(self._air_status, y, variances, ratios, fused):
+            gate.record(status, t, yi, si, ratio, keep)
+            if not keep and gate.sustained(status, t):
+                shifted.append(status)
+        if shifted:
             tracker.reset_velocity(record.airspeed, record.alpha, record.beta,
                                    gravity_in_doubt=True)
-            for key in shifted:
-                counts['shifts_accepted'][key] += 1
+            for status in self._air_status:
+                if status in shifted:
+                    gate.accept_shift(status)
+                else:
+                    gate.end_run(status)
             self._shift_accepted = True
             self._air_data_shifted = True
-            self._air_rejected_since = dict.fromkeys(AIR_DATA_NAMES, math.inf)
 
     def _dynamic_pressure(self, record) -> None:
         air = self._air_usable
@@ -449,20 +442,15 @@ class FlowStateEstimator:
         sample = 2.0 * pressure.pascal / air.airspeed ** 2
         t = max(pressure.t, air.t)
         tau = s.density_time_constant_s
-        counts = self._health
         if self._density is not None:
             spread = 2.0 * s.airspeed_noise_mps / air.airspeed * self._density
-            if (sample - self._density) ** 2 > self._gate2 * spread * spread:
-                counts['rejected'][DENSITY] += 1
-                self._density_rejected_since = min(self._density_rejected_since, t)
-                if t - self._density_rejected_since < s.rejection_timeout_s:
+            status, gate = self._density_status, self._gate
+            if not gate.check(status, t, sample - self._density, spread * spread):
+                if not gate.sustained(status, t):
                     return
-                counts['shifts_accepted'][DENSITY] += 1
+                gate.accept_shift(status)
                 self._shift_accepted = True
                 self._density = None           # a sustained shift: start from this sample
-            else:
-                counts['fused'][DENSITY] += 1
-            self._density_rejected_since = math.inf
         if self._density is None or tau <= 0.0:
             self._density = sample
         else:
@@ -478,10 +466,11 @@ class FlowStateEstimator:
             self._imu_gate.reset()
         self._imu_t = t
         w, f = record.angular_velocity, record.linear_acceleration
-        used, events = self._imu_gate.check(t, (w[0], w[1], w[2], f[0], f[1], f[2]))
-        if events:
+        sample = (w[0], w[1], w[2], f[0], f[1], f[2])
+        used, shifted = self._imu_gate.check(t, sample, self._health.aid_sources)
+        if used is not sample:
             w, f = used[:3], used[3:]
-        self._count_gated(IMU_SENSORS, events)
+        self._shift_accepted |= shifted
         flags = ()
         fit = self._fit.push(t, w)
         if self._imu_arm is not None:
@@ -521,7 +510,7 @@ class FlowStateEstimator:
             if latest is None and name == 'air_data' or (
                     latest is not None and t - latest.t > timeouts[name]):
                 stale += (name,)
-                self._health['stale'][name] += 1
+                self._health.inputs[name].stale_steps += 1
 
         filt = self._filter
         if not self._filter_ready:
@@ -530,7 +519,7 @@ class FlowStateEstimator:
         elif t - self._t_filter > s.max_stamp_jump_s:
             # a jump of the time line (or an IMU outage as long): nothing to predict across
             # with; the filter starts over, online tau1 and tau2 from the configuration too
-            self._health['reinitialisations'] += 1
+            self._health.reinitialisations += 1
             filt.initialize(*self._restart_state(u))
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
@@ -548,16 +537,17 @@ class FlowStateEstimator:
         z = measured[self._fused_rows].tolist()
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
         available = [v == v for v in z]          # not NaN
-        since = self._rejected_since
+        gate, statuses = self._gate, self._coefficient_status
         reason = ('stale_air_data' if 'air_data' in stale else
                   'low_dynamic_pressure' if low_qbar else
                   None if any(available) else 'no_measurement')
         if reason is not None:
             filt.update(u)
-            self._health['predict_only'] += 1
-            self._health['predict_only_reasons'][reason] += 1
+            predict_only = self._health.predict_only
+            setattr(predict_only, reason, getattr(predict_only, reason) + 1)
             flags += ('predict_only',)
-            since[:] = [math.inf] * len(since)
+            for status in statuses:
+                gate.end_run(status)
         else:
             gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
             accel = s.accel_noise_mps2
@@ -570,27 +560,22 @@ class FlowStateEstimator:
             variances = [v + b for v, b in zip(
                 (sensor_var[self._fused_rows] + self._model_var).tolist(), buffet)]
             y, test, keep = filt.update(u, z, variances)
-            self._buffet.observe(dt, y, filt.innovation_variances, buffet)
-            counts = self._health
+            spread = filt.innovation_variances
+            self._buffet.observe(dt, y, spread, buffet)
             for i, name in enumerate(self._fused):
                 if not available[i]:
-                    since[i] = math.inf
+                    gate.end_run(statuses[i])
                     continue
                 innovations[name] = y[i]
                 ratios[name] = test[i]
                 rejected[name] = not keep[i]
-                if keep[i]:
-                    since[i] = math.inf
-                    counts['fused'][name] += 1
-                else:
-                    since[i] = min(since[i], t)
-                    counts['rejected'][name] += 1
+                gate.record(statuses[i], t, y[i], spread[i], test[i], keep[i])
         problem = filt.divergence()
         # While the air data are rejected the tracked α, β, V are in doubt, and with them
         # every coefficient innovation: no coefficient shift is taken as real then.
-        air_in_doubt = any(v < math.inf for v in self._air_rejected_since.values())
+        air_in_doubt = any(status.rejecting for status in self._air_status)
         shifted = [] if air_in_doubt else [
-            i for i, v in enumerate(since) if t - v >= s.rejection_timeout_s]
+            i for i, status in enumerate(statuses) if gate.sustained(status, t)]
         if problem is not None or 'diverged' in flags:
             if problem is not None:
                 self._diverged(t, problem)
@@ -610,42 +595,30 @@ class FlowStateEstimator:
         self._t_filter = t
         if self.keep_history:
             self._times.append(t)
-        self._health['estimates'] += 1
+        self._health.estimates += 1
         return [self._estimate(t, u, alpha, beta, qbar, measured, innovations, ratios, rejected,
                                stale, flags)]
-
-    def _count_gated(self, names, events) -> None:
-        counts = self._health
-        for name in names:
-            event = events.get(name)
-            if event is None:
-                counts['fused'][name] += 1
-            elif event == 'rejected':
-                counts['rejected'][name] += 1
-            else:
-                counts['shifts_accepted'][name] += 1
-                self._shift_accepted = True
 
     def _controls(self, record):
         """Return the record with its spiked surfaces held at their last accepted positions."""
         last = self._last.get('controls')
         if last is not None and record.t - last.t > self._timeouts['controls']:
             self._controls_gate.reset()        # after a gap: no reference to hold to
-        used, events = self._controls_gate.check(
-            record.t, (record.elevator, record.aileron, record.rudder))
-        self._count_gated((CONTROLS,), events)
-        return records.Controls(record.t, *used) if events else record
+        sample = (record.elevator, record.aileron, record.rudder)
+        used, shifted = self._controls_gate.check(record.t, sample, self._health.aid_sources)
+        self._shift_accepted |= shifted
+        return record if used is sample else records.Controls(record.t, *used)
 
     def _model_inputs(self, V, alpha, beta, alpha_dot, beta_dot, w, t) -> Inputs:
         """Return the model's inputs; α clamped to its tables' range, β to ±``beta_limit_deg``."""
         low, high = self._alpha_range
-        clamped = self._health['clamped']
+        health = self._health
         if not low <= alpha <= high:
-            clamped['alpha'] += 1
+            health.clamped_alpha += 1
             alpha = min(max(alpha, low), high)
         limit = self._beta_limit
         if not -limit <= beta <= limit:
-            clamped['beta'] += 1
+            health.clamped_beta += 1
             beta = min(max(beta, -limit), limit)
         elevator, aileron, rudder = self._controls_at(t)
         return Inputs(alpha=alpha, airspeed=V, alpha_dot=alpha_dot, beta=beta,
@@ -653,8 +626,8 @@ class FlowStateEstimator:
                       elevator=elevator, aileron=aileron, rudder=rudder)
 
     def _diverged(self, t: float, problem: str) -> None:
-        self._health['divergences'] += 1
-        self._health['last_divergence'] = f'at {t:.3f} s: {problem}'
+        self._health.divergences += 1
+        self._health.last_divergence = f'at {t:.3f} s: {problem}'
 
     def _restart_state(self, u):
         """
@@ -666,9 +639,10 @@ class FlowStateEstimator:
 
     def _restart_filter(self, u) -> None:
         """Start the flow-state filter again at the steady state of ``u``."""
-        self._health['reinitialisations'] += 1
+        self._health.reinitialisations += 1
         self._filter.reinitialize(*self._restart_state(u))
-        self._rejected_since = [math.inf] * len(self._fused)
+        for status in self._coefficient_status:
+            self._gate.end_run(status)
 
     def _accept_shift(self, u, z, shifted) -> None:
         """
@@ -677,16 +651,18 @@ class FlowStateEstimator:
         The 1σ of its bias is widened to the residual there, so that the next update fuses it
         (instead of locking it out) and splits it between x and the bias.
         """
-        self._health['reinitialisations'] += 1
+        self._health.reinitialisations += 1
         start = self.model.steady_state(u)
         outputs = self.model.outputs(start, u)
         bias_std = self._bias_std.copy()
         for i in shifted:
-            name = self._fused[i]
-            bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[name])
-            self._health['shifts_accepted'][name] += 1
+            bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[self._fused[i]])
         self._filter.reinitialize(start, self._start_std(u), bias_std)
-        self._rejected_since = [math.inf] * len(self._fused)
+        for i, status in enumerate(self._coefficient_status):
+            if i in shifted:
+                self._gate.accept_shift(status)
+            else:
+                self._gate.end_run(status)
         self._shift_accepted = True
 
     def _controls_at(self, t: float):

@@ -36,6 +36,7 @@ import math
 from operator import mul
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.aid_source import innovation_test_ratio
 from aerostate_ros.estimation.corrections import FrozenCorrections
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
@@ -432,7 +433,7 @@ class FlowStateFilter:
         # S_i = H_i·P·H_iᵀ in floats over the nonzero entries of H's row (a 4x4 P: numpy's
         # per-call cost would exceed the arithmetic).
         prior = kf.P.tolist()
-        gate2 = self.gate * self.gate
+        gate = self.gate
         predicted, innovations, ratios, fused = [], [], [], []
         self.innovation_variances = spread = []
         for name, row, zi, ri, bi in zip(self.outputs, H.tolist(), z, variances, mean[n:]):
@@ -442,7 +443,7 @@ class FlowStateFilter:
                     si += hj * sum(map(mul, row, covariance_row))
             hi = out[name] + bi
             y = zi - hi
-            ratio = y * y / (gate2 * (si + ri))
+            ratio = innovation_test_ratio(y, si + ri, gate)
             predicted.append(hi)
             spread.append(si + ri)
             innovations.append(y)

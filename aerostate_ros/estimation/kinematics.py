@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 
+from aerostate_ros.estimation.aid_source import innovation_test_ratio
 from aerostate_ros.model.base import MIN_AIRSPEED_MPS
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
@@ -269,7 +270,14 @@ class AirDataTracker:
         return x[:3] + np.array(cross(rates, self.boom))
 
     def update(self, airspeed: float, alpha: float, beta: float):
-        """Fuse one air-data sample at the current time; (innovations, test_ratios, rejected)."""
+        """
+        Gate and fuse one air-data sample at the current time.
+
+        Returns (innovations, their variances, test ratios, fused flags), lists in
+        :data:`AIR_DATA_NAMES` order; the test ratio is the aid sources' one
+        (:func:`~aerostate_ros.estimation.aid_source.innovation_test_ratio`), each
+        component gated on its own.
+        """
         kf = self._kf
         v_boom = self._boom_velocity(kf.x, self._imu_line(self.t)[:3])
         predicted = angles(v_boom)
@@ -278,7 +286,7 @@ class AirDataTracker:
         z = np.array([airspeed, alpha, beta])
         y = z - predicted
         S = H @ kf.P @ H.T + self.R
-        ratios = y * y / (self.gate ** 2 * np.diag(S))
+        ratios = innovation_test_ratio(y, np.diag(S), self.gate)
         keep = ratios <= 1.0
         if keep.all():
             hx = np.asarray(predicted)
@@ -288,8 +296,7 @@ class AirDataTracker:
             Hk = H[rows]
             hx = np.asarray(predicted)[rows]
             kf.update(z[rows], lambda _x: Hk, lambda _x: hx, R=self.R[np.ix_(rows, rows)])
-        return (dict(zip(AIR_DATA_NAMES, y.tolist())), dict(zip(AIR_DATA_NAMES, ratios.tolist())),
-                dict(zip(AIR_DATA_NAMES, (~keep).tolist())))
+        return y.tolist(), np.diag(S).tolist(), ratios.tolist(), keep.tolist()
 
     def motion(self, rates, specific_force):
         """(V, α, β, α̇, β̇) at the CG now, from the state and dv/dt = f + g − ω × v."""

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import math
 
+from aerostate_ros.estimation.aid_source import innovation_test_ratio
+
 IMU_SENSORS = ('gyro', 'accelerometer')
 CONTROLS = 'controls'
 
@@ -39,18 +41,23 @@ class ChangeGate:
     """
     Per-component gate of a sampled vector against its last accepted value.
 
-    ``components``: one (group name, σ_d, σ_n²) per component; events are
-    reported per group.
+    ``components``: one (aid source name, σ_d, σ_n²) per component;
+    ``gate``: the :class:`~aerostate_ros.estimation.aid_source.InnovationGate`
+    (its gate and ``timeout_s``). Each aid source's components are gated on
+    their own and the source's
+    :class:`~aerostate_ros.estimation.aid_source.AidSourceStatus` counts one
+    outcome per sample: a shift accepted when one of its components took a
+    new level, else rejected when one was rejected, else fused.
     """
 
-    def __init__(self, components, gate: float, timeout_s: float):
-        self.configure(components, gate, timeout_s)
+    def __init__(self, components, gate):
+        self.gate = gate
+        self.configure(components)
         self.reset()
 
-    def configure(self, components, gate: float, timeout_s: float) -> None:
+    def configure(self, components) -> None:
         self._components = list(components)
-        self.gate2 = gate * gate
-        self.timeout_s = timeout_s
+        self._sources = tuple(dict.fromkeys(c[0] for c in self._components))
 
     def reset(self) -> None:
         """Forget the references (the next sample is taken as it is: after a gap)."""
@@ -59,40 +66,73 @@ class ChangeGate:
         self._rejected_since = [math.inf] * len(self._components)
         self._candidate = [None] * len(self._components)     # (t, last rejected value)
 
-    def check(self, t: float, values):
+    def check(self, t: float, values, statuses):
         """
-        Return (the values to use, {group: "rejected" | "shift_accepted"}) for one sample.
+        Return (the values to use, whether a shift was accepted) for one sample.
 
-        ``values`` itself when nothing was rejected.
+        ``statuses``: aid source name → its status, where the outcome is
+        recorded. The values are ``values`` itself when nothing was
+        rejected, else the last accepted values in place of the rejected
+        ones.
         """
         sample = [float(v) for v in values]
         reference = self._reference
         if reference is None or t <= self._t:
             self._reference, self._t = sample, t
-            return values, {}
+            for name in self._sources:            # nothing to test against: taken as it is
+                status = statuses[name]
+                status.fused, status.rejected = True, False
+                status.fused_count += 1
+                status.time_last_fuse = t
+            return values, False
         h = t - self._t
         self._t = t
-        events = {}
         since, candidates = self._rejected_since, self._candidate
-        gate2 = self.gate2
-        for i, (group, change_std, noise_var) in enumerate(self._components):
+        gate, timeout = self.gate.gate, self.gate.timeout_s
+        # per source: [worst ratio, its innovation, its variance, rejected, shifted]
+        outcome = {name: [-1.0, math.nan, math.nan, False, False] for name in self._sources}
+        changed = False
+        for i, (name, change_std, noise_var) in enumerate(self._components):
             y = sample[i] - reference[i]
-            if y * y <= gate2 * ((change_std * h) ** 2 + 2.0 * noise_var):
+            variance = (change_std * h) ** 2 + 2.0 * noise_var
+            ratio = innovation_test_ratio(y, variance, gate)
+            worst = outcome[name]
+            if ratio > worst[0]:
+                worst[0], worst[1], worst[2] = ratio, y, variance
+            if ratio <= 1.0:
                 reference[i] = sample[i]
                 since[i], candidates[i] = math.inf, None
                 continue
+            changed = True
             since[i] = min(since[i], t)
             candidate = candidates[i]
-            agrees = candidate is not None and (sample[i] - candidate[1]) ** 2 <= gate2 * (
-                (change_std * (t - candidate[0])) ** 2 + 2.0 * noise_var)
-            if agrees or t - since[i] >= self.timeout_s:   # a new level: take it
+            agrees = candidate is not None and innovation_test_ratio(
+                sample[i] - candidate[1],
+                (change_std * (t - candidate[0])) ** 2 + 2.0 * noise_var, gate) <= 1.0
+            if agrees or t - since[i] >= timeout:   # a new level: take it
                 reference[i] = sample[i]
                 since[i], candidates[i] = math.inf, None
-                events[group] = 'shift_accepted'
+                worst[4] = True
             else:
                 candidates[i] = (t, sample[i])
-                events.setdefault(group, 'rejected')
-        return (values, {}) if not events else (list(reference), events)
+                worst[3] = True
+        shift = False
+        for name, (ratio, y, variance, rejected, shifted) in outcome.items():
+            status = statuses[name]
+            status.rejected_since = min(s for (group, _, _), s in zip(self._components, since)
+                                        if group == name)
+            status.innovation, status.innovation_variance, status.test_ratio = y, variance, ratio
+            status.fused = not (rejected or shifted)
+            status.rejected = rejected and not shifted
+            if shifted:
+                status.shifts_accepted += 1
+                shift = True
+            elif rejected:
+                status.rejected_count += 1
+            else:
+                status.fused_count += 1
+                status.time_last_fuse = t
+        return (list(reference) if changed else values), shift
 
 
 def imu_components(settings) -> list:

@@ -24,6 +24,7 @@ import time
 from aerostate_ros import inputs, records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.aid_source import EstimatorHealth
 from aerostate_ros.estimation.estimator import FlowStateEstimator
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.validation import InputPipeline, InputValidator
@@ -87,7 +88,7 @@ class ReplayResult:
     model: object
     settings: EstimatorSettings
     estimates: list
-    health: dict
+    health: EstimatorHealth
     elapsed_s: float                    # wall time spent in the estimator
     records: int                        # input records fed to it
     duration_s: float                   # bag time covered by the inputs

@@ -135,21 +135,23 @@ def summary(result) -> dict:
     """Return the figures of the module docstring (NaN where the bag has no truth)."""
     est = result.estimates
     steps = len(est)
+    health = result.health
     out = {
         'estimates': steps,
         'duration_s': result.duration_s,
         'imu_steps_per_s': steps / result.elapsed_s if result.elapsed_s > 0 else math.inf,
         'real_time_factor': (result.duration_s / result.elapsed_s
                              if result.elapsed_s > 0 else math.inf),
-        'rejected': dict(result.health['rejected']),
-        'predict_only': result.health['predict_only'],
-        'predict_only_reasons': dict(result.health['predict_only_reasons']),
+        'rejected': {name: s.rejected_count for name, s in health.aid_sources.items()},
+        'predict_only': health.predict_only.total,
+        'predict_only_reasons': health.predict_only.by_reason(),
         'rejected_inputs': {name: dict(reasons) for name, reasons in result.rejected.items()
                             if reasons},
-        'shifts_accepted': {k: v for k, v in result.health['shifts_accepted'].items() if v},
-        'divergences': result.health['divergences'],
-        'last_divergence': result.health['last_divergence'],
-        'clamped': dict(result.health['clamped']),
+        'shifts_accepted': {name: s.shifts_accepted for name, s in health.aid_sources.items()
+                            if s.shifts_accepted},
+        'divergences': health.divergences,
+        'last_divergence': health.last_divergence,
+        'clamped': {'alpha': health.clamped_alpha, 'beta': health.clamped_beta},
         'new_timelines': result.new_timelines,
         'damage': result.damage,
     }

@@ -9,11 +9,15 @@ One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
   :data:`aerostate_ros.estimation.validation.REASONS` (``dropped_<reason>``).
   STALE when the last message is older than the topic's timeout, or none
   ever came on a required topic. WARN while messages are being dropped.
-* ``measurement <name>``: one per measurement the filters gate (the fused
-  coefficients and the air-data airspeed, α, β): the last normalized test
-  ratio innovation²/(gate²·S) (PX4 EKF2 style) and innovation, fusions,
-  rejections and accepted sustained shifts; WARN when some were rejected or
-  a shift was accepted in the period.
+* ``measurement <name>``: one per aid source the estimator gates (the fused
+  coefficients, the air-data airspeed, α, β, the density, the gyro, the
+  accelerometer, the controls), its
+  :class:`~aerostate_ros.estimation.aid_source.AidSourceStatus` as it is:
+  the last test ratio innovation²/(gate²·S) (PX4 EKF2 style), innovation and
+  its variance, whether it was rejected, the stamp of the last fusion,
+  fusions, rejections and accepted sustained shifts, and the stamp a run of
+  rejections began (``none`` when none is under way); WARN when some were
+  rejected or a shift was accepted in the period.
 * ``filter``: the core's health counters. ERROR when the filter diverged
   (and was restarted), an estimate was withheld for a non-finite value or
   a callback failed (``callback_errors``: contained, logged, the estimator
@@ -29,8 +33,10 @@ One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 import math
 
+from aerostate_ros.estimation.aid_source import AidSourceStatus, EstimatorHealth
 from aerostate_ros.estimation.validation import REASONS
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -179,12 +185,28 @@ class InputMonitor:
         return status(f'{node_name}: input {self.topic}', level, message, values, hardware_id)
 
 
+@dataclass(frozen=True)
+class NodeCounts:
+    """
+    The node's own counters, totals.
+
+    Messages dropped by the reorder window, new input time lines taken,
+    estimates withheld for a non-finite value, callback errors contained.
+    """
+
+    dropped_reorder_window: int = 0
+    new_timelines: int = 0
+    withheld_non_finite: int = 0
+    callback_errors: int = 0
+
+
 class EstimatorReporter:
     """
-    Statuses of the filter, its measurements and the stall margin, per period.
+    Statuses of the filter, its aid sources and the stall margin, per period.
 
-    Compares the core's health counters (:attr:`FlowStateEstimator.health`)
-    with those of the previous report to say what happened in the period.
+    Renders the core's :class:`~aerostate_ros.estimation.aid_source.EstimatorHealth`
+    (:attr:`FlowStateEstimator.health`) and compares it with the previous
+    report's to say what happened in the period.
     """
 
     def __init__(self, node_name: str, hardware_id: str = ''):
@@ -192,80 +214,80 @@ class EstimatorReporter:
         self.hardware_id = hardware_id
         # levels of the stall margin below margin_warn and below margin_error
         self.margin_levels = (WARN, WARN)
-        self._previous: dict | None = None
+        self._previous: tuple | None = None     # (EstimatorHealth, NodeCounts)
 
     def reset(self) -> None:
         self._previous = None
 
-    def report(self, health: dict, last_estimate, estimate_age_s: float, settings,
-               node_counts: dict) -> list:
-        """
-        Publish the statuses of ``health`` and ``node_counts``.
-
-        ``node_counts``: the node's own counters (``dropped_reorder_window``, ``new_timelines``,
-        ``withheld_non_finite``, ``callback_errors``), totals.
-        """
-        counts = {**health, **node_counts}
-        previous = self._previous or _zeroed(counts)
-        self._previous = counts
-        statuses = [self._filter(counts, previous, estimate_age_s, settings, last_estimate)]
-        for name in health['fused']:
-            statuses.append(self._measurement(name, health, previous, last_estimate))
+    def report(self, health: EstimatorHealth, last_estimate, estimate_age_s: float, settings,
+               node: NodeCounts) -> list:
+        """Return the statuses of ``health`` and the node's counters ``node``."""
+        if self._previous is None:
+            self._previous = (EstimatorHealth.new(health.inputs, health.aid_sources),
+                              NodeCounts())
+        before, node_before = self._previous
+        self._previous = (health, node)
+        statuses = [self._filter(health, before, node, node_before, estimate_age_s, settings,
+                                 last_estimate)]
+        for name, source in health.aid_sources.items():
+            statuses.append(self._aid_source(source, before.aid_sources.get(name)))
         statuses.append(self._margin(last_estimate, settings))
         return statuses
 
-    def _filter(self, health, previous, estimate_age_s, settings, last_estimate):
-        def new(key, name=None):
-            if name is None:
-                return health[key] - previous[key]
-            return health[key][name] - previous[key][name]
-
-        reasons = health['predict_only_reasons']
+    def _filter(self, health, before, node, node_before, estimate_age_s, settings,
+                last_estimate):
+        reasons = health.predict_only.by_reason()
         values = {
-            'initialized': health['initialized'],
-            'estimates': health['estimates'],
+            'initialized': health.initialized,
+            'estimates': health.estimates,
             'estimate_age_s': estimate_age_s,
-            'predict_only_steps': health['predict_only'],
+            'predict_only_steps': health.predict_only.total,
             **{f'predict_only_{k}': v for k, v in reasons.items()},
-            'low_dynamic_pressure_samples': health['low_dynamic_pressure'],
-            'clamped_alpha_steps': health['clamped']['alpha'],
-            'clamped_beta_steps': health['clamped']['beta'],
-            'divergences': health['divergences'],
-            'last_divergence': health['last_divergence'],
-            'reinitialisations': health['reinitialisations'],
-            'resets': health['resets'],
-            'new_timelines': health['new_timelines'],
-            'withheld_non_finite': health['withheld_non_finite'],
-            'callback_errors': health['callback_errors'],
-            'dropped_reorder_window': health['dropped_reorder_window'],
-            'dropped_out_of_order': health['dropped_out_of_order'],
-            **{f'records_{k}': v for k, v in health['records'].items()},
-            **{f'invalid_{k}': v for k, v in health['invalid_records'].items()},
-            **{f'stale_steps_{k}': v for k, v in health['stale'].items()},
+            'low_dynamic_pressure_samples': health.low_dynamic_pressure_samples,
+            'clamped_alpha_steps': health.clamped_alpha,
+            'clamped_beta_steps': health.clamped_beta,
+            'divergences': health.divergences,
+            'last_divergence': health.last_divergence,
+            'reinitialisations': health.reinitialisations,
+            'resets': health.resets,
+            'new_timelines': node.new_timelines,
+            'withheld_non_finite': node.withheld_non_finite,
+            'callback_errors': node.callback_errors,
+            'dropped_reorder_window': node.dropped_reorder_window,
+            'dropped_out_of_order': health.dropped_out_of_order,
+            **{f'records_{k}': v.records for k, v in health.inputs.items()},
+            **{f'invalid_{k}': v.invalid for k, v in health.inputs.items()},
+            **{f'stale_steps_{k}': v.stale_steps for k, v in health.inputs.items()},
             # the components of aero/coefficients_measured that are measured (the others
             # carry the model's value)
             'measured': '' if last_estimate is None else ' '.join(
                 name for name, v in zip(COEFFICIENTS, last_estimate.measured) if v == v),
         }
-        predict_only = {k: new('predict_only_reasons', k) for k in reasons}
-        shifted = [k for k in health['shifts_accepted'] if new('shifts_accepted', k)]
-        clamped = [k for k in ('alpha', 'beta') if new('clamped', k)]
-        if new('divergences'):
+        before_reasons = before.predict_only.by_reason()
+        predict_only = {k: n - before_reasons[k] for k, n in reasons.items()}
+        shifted = [name for name, source in health.aid_sources.items()
+                   if source.shifts_accepted > _shifts(before, name)]
+        clamped = {name: now - then for name, now, then in (
+            ('alpha', health.clamped_alpha, before.clamped_alpha),
+            ('beta', health.clamped_beta, before.clamped_beta)) if now > then}
+        divergences = health.divergences - before.divergences
+        withheld = node.withheld_non_finite - node_before.withheld_non_finite
+        errors = node.callback_errors - node_before.callback_errors
+        reinitialisations = health.reinitialisations - before.reinitialisations
+        if divergences:
             level = ERROR
-            message = (f"diverged {new('divergences')}x and restarted: "
-                       f"{health['last_divergence']}")
-        elif new('withheld_non_finite'):
+            message = f'diverged {divergences}x and restarted: {health.last_divergence}'
+        elif withheld:
             level = ERROR
-            message = f"{new('withheld_non_finite')} estimates with a non-finite value withheld"
-        elif new('callback_errors'):
+            message = f'{withheld} estimates with a non-finite value withheld'
+        elif errors:
             level = ERROR
-            message = (f"{new('callback_errors')} callback errors contained (see the log); "
-                       f'the estimator restarted')
+            message = f'{errors} callback errors contained (see the log); the estimator restarted'
         elif estimate_age_s > settings.imu_timeout_s:
             level = STALE
             message = ('no estimate yet' if math.isinf(estimate_age_s)
                        else f'no estimate for {estimate_age_s:.3g} s')
-        elif not health['initialized']:
+        elif not health.initialized:
             level, message = WARN, 'not initialised'
         elif any(predict_only.values()):
             why = {'stale_air_data': 'air data stale',
@@ -282,34 +304,36 @@ class EstimatorReporter:
         elif clamped:
             level = WARN
             message = (', '.join(clamped) + " outside the model's range: clamped "
-                       f"({', '.join(str(new('clamped', k)) for k in clamped)} steps)")
-        elif new('new_timelines'):
+                       f"({', '.join(str(n) for n in clamped.values())} steps)")
+        elif node.new_timelines > node_before.new_timelines:
             level, message = WARN, 'input stamps jumped: new time line taken, filter restarted'
-        elif new('reinitialisations'):
-            level, message = WARN, f"re-initialised {new('reinitialisations')}x"
+        elif reinitialisations:
+            level, message = WARN, f're-initialised {reinitialisations}x'
         else:
             level, message = OK, f'{settings.filter} running'
         return status(f'{self.node_name}: filter', level, message, values, self.hardware_id)
 
-    def _measurement(self, name, health, previous, last_estimate):
-        fused = health['fused'][name] - previous['fused'][name]
-        rejected = health['rejected'][name] - previous['rejected'][name]
-        shifted = health['shifts_accepted'][name] - previous['shifts_accepted'][name]
-        values = {'fused': health['fused'][name], 'rejected': health['rejected'][name],
-                  'shifts_accepted': health['shifts_accepted'][name]}
-        if last_estimate is not None and name in last_estimate.test_ratios:
-            values['test_ratio'] = last_estimate.test_ratios[name]
-            values['innovation'] = last_estimate.innovations[name]
-            values['last_rejected'] = last_estimate.rejected[name]
-        ratio = values.get('test_ratio')
-        ratio_text = 'no test yet' if ratio is None else f'test ratio {ratio:.3g}'
+    def _aid_source(self, source: AidSourceStatus, before: AidSourceStatus | None):
+        """Render one aid source's status (PX4 EKF2's aid-source status) and its period."""
+        before = AidSourceStatus(source.name) if before is None else before
+        fused = source.fused_count - before.fused_count
+        rejected = source.rejected_count - before.rejected_count
+        shifted = source.shifts_accepted - before.shifts_accepted
+        values = {'fused': source.fused_count, 'rejected': source.rejected_count,
+                  'shifts_accepted': source.shifts_accepted,
+                  'test_ratio': source.test_ratio, 'innovation': source.innovation,
+                  'innovation_variance': source.innovation_variance,
+                  'last_rejected': source.rejected, 'time_last_fuse_s': source.time_last_fuse,
+                  'rejected_since_s': source.rejected_since}
+        ratio = source.test_ratio
+        ratio_text = 'no test yet' if ratio != ratio else f'test ratio {ratio:.3g}'
         if shifted:
             level, message = WARN, f'{ratio_text}; sustained shift accepted'
         elif rejected:
             level, message = WARN, f'{ratio_text}; {rejected} of {fused + rejected} rejected'
         else:
             level, message = OK, f'{ratio_text}; {fused} fused'
-        return status(f'{self.node_name}: measurement {name}', level, message, values,
+        return status(f'{self.node_name}: measurement {source.name}', level, message, values,
                       self.hardware_id)
 
     def _margin(self, last_estimate, settings):
@@ -337,6 +361,6 @@ class EstimatorReporter:
         return status(name, level, message, values, self.hardware_id)
 
 
-def _zeroed(health: dict) -> dict:
-    return {k: (dict.fromkeys(v, 0) if isinstance(v, dict) else 0 if isinstance(v, int) else v)
-            for k, v in health.items()}
+def _shifts(health: EstimatorHealth, name: str) -> int:
+    source = health.aid_sources.get(name)
+    return 0 if source is None else source.shifts_accepted

@@ -336,7 +336,7 @@ class EstimatorNode(Node):
         """
         log = self.get_logger()
         if 'diverged' in flags:
-            log.error(f"filter diverged {self.estimator.health['last_divergence']}; restarted")
+            log.error(f'filter diverged {self.estimator.health.last_divergence}; restarted')
         if 'shift_accepted' in flags:
             log.warning(f'a measurement rejected for {self.settings.rejection_timeout_s:g} s '
                         f'was accepted as a sustained shift')
@@ -362,10 +362,11 @@ class EstimatorNode(Node):
         msg.header.stamp = now.to_msg()
         msg.status = [monitor.report(self.get_name(), now_s, self.hardware_id)
                       for monitor in self.inputs.values()]
-        node_counts = {'dropped_reorder_window': self.reorder.dropped,
-                       'new_timelines': self.pipeline.validator.new_timelines,
-                       'withheld_non_finite': self.withheld,
-                       'callback_errors': sum(self.callback_errors.values())}
+        node_counts = diagnostics.NodeCounts(
+            dropped_reorder_window=self.reorder.dropped,
+            new_timelines=self.pipeline.validator.new_timelines,
+            withheld_non_finite=self.withheld,
+            callback_errors=sum(self.callback_errors.values()))
         msg.status += self._reporter.report(self.estimator.health, self._last_estimate, age,
                                             self.settings, node_counts)
         self._send(TOPIC_DIAGNOSTICS, msg)
