@@ -77,6 +77,9 @@ class Limits:
         self.pressure = 0.5 * 2.45 * self.airspeed ** 2
         # the thrust of a rocket-assisted take-off is below this many g of a 100 t aircraft
         self.thrust = 1.0e7
+        # the ambient pressure from a 30 km flight to a deep mine, outside air -100..+100 °C
+        self.static_pressure = (1.0e3, 1.2e5)
+        self.temperature = (173.15, 373.15)
 
 
 def _beyond(values, limit: float) -> bool:
@@ -123,6 +126,26 @@ def _controls_problem(record, limits):
     return None
 
 
+def _static_pressure_problem(record, limits):
+    if not math.isfinite(record.pascal):
+        return 'non_finite', f'static_pressure at {record.t:.6f} s: {record.pascal!r} Pa'
+    low, high = limits.static_pressure
+    if not low <= record.pascal <= high:
+        return 'out_of_range', (f'static_pressure at {record.t:.6f} s: {record.pascal:g} Pa '
+                                f'outside [{low:g}, {high:g}] Pa')
+    return None
+
+
+def _temperature_problem(record, limits):
+    if not math.isfinite(record.kelvin):
+        return 'non_finite', f'temperature at {record.t:.6f} s: {record.kelvin!r} K'
+    low, high = limits.temperature
+    if not low <= record.kelvin <= high:
+        return 'out_of_range', (f'temperature at {record.t:.6f} s: {record.kelvin:g} K '
+                                f'outside [{low:g}, {high:g}] K')
+    return None
+
+
 def _thrust_problem(record, limits):
     f, m = record.force, record.moment
     if not _finite((f[0], f[1], f[2], m[0], m[1], m[2])):
@@ -151,6 +174,13 @@ INPUTS = (
     _entry('thrust', records.TOPIC_THRUST, records.Thrust, records.thrust_from_cdr,
            records.thrust_from_msg, _thrust_problem, False,
            'propulsion force and moment at the CG'),
+    _entry('static_pressure', records.TOPIC_STATIC_PRESSURE, records.StaticPressure,
+           records.static_pressure_from_cdr, records.static_pressure_from_msg,
+           _static_pressure_problem, False,
+           'ambient static pressure (with temperature: the density p/(R T))'),
+    _entry('temperature', records.TOPIC_TEMPERATURE, records.AirTemperature,
+           records.temperature_from_cdr, records.temperature_from_msg, _temperature_problem,
+           False, 'outside air temperature (with static pressure: the density p/(R T))'),
 )
 BY_NAME = {entry.name: entry for entry in INPUTS}
 BY_RECORD = {entry.record: entry for entry in INPUTS}
@@ -253,6 +283,29 @@ def match_topics(bag_topics: dict, settings, remaps=(), source: str = 'bag',
     return out
 
 
+def density_problem(bag_topics: dict, settings, remaps=(), density_set: bool = False,
+                    source: str = 'bag'):
+    """
+    Return the one-line refusal of a bag whose air density nothing gives, or None.
+
+    The density of q̄ = ½ρV² comes from a dynamic-pressure topic (with the
+    airspeed), else from static pressure and temperature (p/(R·T)), else
+    from ``density_kgpm3``, which must then be set by the parameter file
+    (``density_set``): the packaged value (sea level) would be silently
+    wrong at altitude.
+    """
+    present = {entry.name for entry in match_topics(bag_topics, settings, remaps, source,
+                                                    needed=()).values()}
+    if density_set or 'dynamic_pressure' in present or {'static_pressure',
+                                                         'temperature'} <= present:
+        return None
+    wanted = input_topics(settings, remaps)
+    return (f"{source}: no {wanted['dynamic_pressure']} topic and no "
+            f"{wanted['static_pressure']} and {wanted['temperature']} topics, so nothing "
+            'measures the air density of q = 1/2 rho V^2: set density_kgpm3 (kg/m^3, the '
+            "flight's) in the parameter file (--params), or --remap the topics")
+
+
 def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
                  with_inputs: bool = True) -> list:
     """
@@ -290,5 +343,5 @@ def _type_name(type_name: str) -> str:
 
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
-           'input_topics', 'match_topics', 'parse_remaps', 'read_records', 'record_problem',
+           'density_problem', 'input_topics', 'match_topics', 'parse_remaps', 'read_records', 'record_problem',
            'resolve_name']

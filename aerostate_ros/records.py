@@ -35,6 +35,8 @@ TOPIC_DYNAMIC_PRESSURE = 'air_data/dynamic_pressure'
 TOPIC_IMU = 'imu'
 TOPIC_CONTROLS = 'control_surfaces'
 TOPIC_THRUST = 'thrust'
+TOPIC_STATIC_PRESSURE = 'air_data/static_pressure'
+TOPIC_TEMPERATURE = 'air_data/temperature'
 TOPIC_TRUTH_AIR_DATA = 'truth/air_data'
 TOPIC_TRUTH_FLOW_STATE = 'truth/flow_state'
 TOPIC_TRUTH_COEFFICIENTS = 'truth/coefficients'
@@ -45,6 +47,8 @@ TOPIC_TYPES = {
     TOPIC_IMU: 'sensor_msgs/msg/Imu',
     TOPIC_CONTROLS: 'sensor_msgs/msg/JointState',
     TOPIC_THRUST: 'geometry_msgs/msg/WrenchStamped',
+    TOPIC_STATIC_PRESSURE: 'sensor_msgs/msg/FluidPressure',
+    TOPIC_TEMPERATURE: 'sensor_msgs/msg/Temperature',
     TOPIC_TRUTH_AIR_DATA: 'geometry_msgs/msg/TwistWithCovarianceStamped',
     TOPIC_TRUTH_FLOW_STATE: 'sensor_msgs/msg/JointState',
     TOPIC_TRUTH_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
@@ -56,6 +60,8 @@ TOPIC_TUNNEL_BALANCE = 'tunnel/balance'
 TUNNEL_TOPIC_TYPES = {TOPIC_TUNNEL_BALANCE: 'geometry_msgs/msg/WrenchStamped'}
 
 _FLU_FROM_FRD = np.array([1.0, -1.0, -1.0])
+SPECIFIC_GAS_CONSTANT = 287.05287       # J/(kg·K), dry air (ISA)
+CELSIUS_ZERO_K = 273.15
 
 
 @dataclass
@@ -94,6 +100,29 @@ class DynamicPressure:
     t: float
     pascal: float
     variance: float = 0.0
+
+
+@dataclass
+class StaticPressure:
+    """Static (ambient) pressure of the air-data computer, Pa, and its variance, Pa²."""
+
+    t: float
+    pascal: float
+    variance: float = 0.0
+
+
+@dataclass
+class AirTemperature:
+    """Outside (static) air temperature, K, and its variance, K²."""
+
+    t: float
+    kelvin: float
+    variance: float = 0.0
+
+
+def air_density(pascal: float, kelvin: float) -> float:
+    """ρ = p/(R·T) of dry air (ideal gas), kg/m³."""
+    return pascal / (SPECIFIC_GAS_CONSTANT * kelvin)
 
 
 @dataclass
@@ -353,6 +382,46 @@ def _dynamic_pressure(t, pascal, variance) -> DynamicPressure:
     return DynamicPressure(t, float(pascal), float(variance))
 
 
+def static_pressure_to_msg(record: StaticPressure, frame_id: str = FRAME_FRD):
+    from sensor_msgs.msg import FluidPressure
+    msg = FluidPressure()
+    _header(msg.header, record.t, frame_id)
+    msg.fluid_pressure = float(record.pascal)
+    msg.variance = float(record.variance)
+    return msg
+
+
+def static_pressure_from_msg(msg, mounting=None) -> StaticPressure:
+    return _static_pressure(_input_stamp(msg.header.stamp), msg.fluid_pressure, msg.variance)
+
+
+def _static_pressure(t, pascal, variance) -> StaticPressure:
+    if not variance >= 0.0:          # 0: unknown (sensor_msgs/FluidPressure); NaN fails too
+        raise InvalidInput('bad_covariance', f'static pressure variance {variance!r}')
+    return StaticPressure(t, float(pascal), float(variance))
+
+
+def temperature_to_msg(record: AirTemperature, frame_id: str = FRAME_FRD):
+    """Return the sensor_msgs/Temperature (°C) of a record (K)."""
+    from sensor_msgs.msg import Temperature
+    msg = Temperature()
+    _header(msg.header, record.t, frame_id)
+    msg.temperature = float(record.kelvin - CELSIUS_ZERO_K)
+    msg.variance = float(record.variance)
+    return msg
+
+
+def temperature_from_msg(msg, mounting=None) -> AirTemperature:
+    """Return the record (K) of a sensor_msgs/Temperature (°C)."""
+    return _temperature(_input_stamp(msg.header.stamp), msg.temperature, msg.variance)
+
+
+def _temperature(t, celsius, variance) -> AirTemperature:
+    if not variance >= 0.0:          # 0: unknown (sensor_msgs/Temperature); NaN fails too
+        raise InvalidInput('bad_covariance', f'temperature variance {variance!r}')
+    return AirTemperature(t, float(celsius) + CELSIUS_ZERO_K, float(variance))
+
+
 def imu_to_msg(record: ImuSample, frame_id: str = FRAME_FRD, gyro_variance=0.0,
                accel_variance=0.0):
     from sensor_msgs.msg import Imu
@@ -559,6 +628,20 @@ def dynamic_pressure_from_cdr(data: bytes, mounting=None) -> DynamicPressure:
     order, t, _, pos = _cdr_header(data)
     pascal, variance = _doubles(data, order, pos, 2)
     return _dynamic_pressure(t, pascal, variance)
+
+
+def static_pressure_from_cdr(data: bytes, mounting=None) -> StaticPressure:
+    """:func:`static_pressure_from_msg` of a FluidPressure's CDR."""
+    order, t, _, pos = _cdr_header(data)
+    pascal, variance = _doubles(data, order, pos, 2)
+    return _static_pressure(t, pascal, variance)
+
+
+def temperature_from_cdr(data: bytes, mounting=None) -> AirTemperature:
+    """:func:`temperature_from_msg` of a Temperature's CDR."""
+    order, t, _, pos = _cdr_header(data)
+    celsius, variance = _doubles(data, order, pos, 2)
+    return _temperature(t, celsius, variance)
 
 
 def imu_from_cdr(data: bytes, mounting=None) -> ImuSample:

@@ -47,6 +47,8 @@
     dynamic_pressure_topic: air_data/dynamic_pressure
     controls_topic: control_surfaces
     thrust_topic: thrust
+    static_pressure_topic: air_data/static_pressure
+    temperature_topic: air_data/temperature
     imu_frame_id: imu_link
     imu_rotation_rpy_deg: [180.0, 0.0, 0.0]
     imu_lever_arm_m: [0.0, 0.0, 0.0]
@@ -76,6 +78,8 @@
     reorder_window_s: 0.02
     air_data_timeout_s: 0.1
     dynamic_pressure_timeout_s: 0.1
+    static_pressure_timeout_s: 1.0
+    temperature_timeout_s: 5.0
     imu_timeout_s: 0.05
     controls_timeout_s: 0.2
     thrust_timeout_s: 0.2

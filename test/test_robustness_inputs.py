@@ -77,6 +77,12 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     msg = records.dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
     msg.variance = math.nan
     bad.append((records.TOPIC_DYNAMIC_PRESSURE, msg, 'bad_covariance'))
+    msg = records.static_pressure_to_msg(records.StaticPressure(1.0, 80000.0, 4.0))
+    msg.variance = math.nan
+    bad.append((records.TOPIC_STATIC_PRESSURE, msg, 'bad_covariance'))
+    msg = records.temperature_to_msg(records.AirTemperature(1.0, 270.0, 0.25))
+    msg.variance = -1.0
+    bad.append((records.TOPIC_TEMPERATURE, msg, 'bad_covariance'))
     msg = records.controls_to_msg(controls)
     msg.position = [0.0, 0.0]
     bad.append((records.TOPIC_CONTROLS, msg, 'wrong_length'))
@@ -91,6 +97,8 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
         'dynamic_pressure': {'bad_covariance': 1},
         'controls': {'wrong_length': 1, 'missing_name': 1},
         'thrust': {},
+        'static_pressure': {'bad_covariance': 1},
+        'temperature': {'bad_covariance': 1},
     }
     assert 'rudder' in v.rejections['controls'].last
     assert set().union(*(r.by_reason for r in v.rejections.values())) <= set(REASONS)
@@ -127,6 +135,9 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
          'air_data', 'out_of_range'),
         (records.DynamicPressure(air.t + 0.001, -5.0), 'dynamic_pressure', 'out_of_range'),
         (records.Controls(air.t + 0.001, 2.0, 0.0, 0.0), 'controls', 'out_of_range'),
+        (records.StaticPressure(air.t + 0.001, 3.0e5), 'static_pressure', 'out_of_range'),
+        (records.AirTemperature(air.t + 0.001, math.nan), 'temperature', 'non_finite'),
+        (records.AirTemperature(air.t + 0.002, 20.0), 'temperature', 'out_of_range'),
         (records.ImuSample(imu.t, imu.angular_velocity, imu.linear_acceleration),
          'imu', 'stamp_repeated'),
         (records.ImuSample(imu.t + 5.0, imu.angular_velocity, imu.linear_acceleration),
@@ -147,10 +158,10 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     np.testing.assert_array_equal(_states(out), _states(clean))
     # the estimator's own entry check (for records given to it directly) is the same function
     est = FlowStateEstimator(model(), EstimatorSettings.default())
-    for record, name, reason in bad[:7]:
+    for record, name, reason in bad[:10]:
         assert record_problem(record, est._limits)[0] == reason
         assert est.process(record) == []
-    assert sum(est.health['invalid_records'].values()) == 7
+    assert sum(est.health['invalid_records'].values()) == 10
 
 
 @pytest.mark.slow

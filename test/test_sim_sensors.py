@@ -19,6 +19,8 @@ DEG = math.pi / 180.0
 DURATION = 20.0
 ALPHA, V, Q, RHO = 10.0 * DEG, 100.0, 0.2, 0.9
 EARTH_RATE = np.array([3e-5, 0.0, -6e-5])
+UNSYNTHESIZED = (records.TOPIC_THRUST, records.TOPIC_STATIC_PRESSURE,
+                 records.TOPIC_TEMPERATURE)
 
 
 def steady_truth(duration=DURATION, rate_hz=400.0):
@@ -191,8 +193,9 @@ def test_messages_are_in_stamp_order_with_the_contract_types(streams):
     for stamp, topic, msg in messages:
         types.setdefault(topic, type(msg).__module__.split('.')[0] + '/msg/' + type(msg).__name__)
         assert stamp == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    # the optional thrust input is not synthesized (a real aircraft does not measure it)
-    assert types == {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
+    # not synthesized in the project layout: the optional thrust input (a real aircraft does
+    # not measure it), static pressure and temperature (the bag has the dynamic pressure)
+    assert types == {t: v for t, v in records.TOPIC_TYPES.items() if t not in UNSYNTHESIZED}
     first_air = next(msg for _, topic, msg in messages if topic == records.TOPIC_AIR_DATA)
     assert first_air.header.frame_id == records.FRAME_FRD
     assert np.count_nonzero(np.asarray(first_air.twist.covariance).reshape(6, 6)[:3, :3]) >= 3

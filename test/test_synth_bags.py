@@ -116,6 +116,10 @@ def load(name: str) -> Bag:
     return Bag(BAG_DIR / f'{name}.mcap')
 
 
+UNSYNTHESIZED = (records.TOPIC_THRUST, records.TOPIC_STATIC_PRESSURE,
+                 records.TOPIC_TEMPERATURE)
+
+
 def names(kind=None):
     return [p.stem for p in BAGS
             if kind is None or PRESETS.get(p.stem) is not None and PRESETS[p.stem].kind == kind]
@@ -134,8 +138,9 @@ def test_bundled_bags_cover_every_preset_within_the_size_budget():
 @pytest.mark.parametrize('name', names())
 def test_bag_reads_back_with_rosbags_and_rclpy(name):
     bag = load(name)
-    # the optional thrust input is not synthesized (a real aircraft does not measure it)
-    expected = {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
+    # not synthesized in the project layout: the optional thrust input (a real aircraft does
+    # not measure it), static pressure and temperature (the bag has the dynamic pressure)
+    expected = {t: v for t, v in records.TOPIC_TYPES.items() if t not in UNSYNTHESIZED}
     if bag.preset.kind == 'tunnel':
         expected.update(records.TUNNEL_TOPIC_TYPES)
     assert bag.topics == expected

@@ -91,10 +91,12 @@ def _instruments(args):
     """
     from dataclasses import replace
 
-    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.commands.instruments import input_settings, require_density
     from aerostate_ros.identification.maneuver import Instruments
     from aerostate_ros.inputs import input_topics
     settings, remaps = input_settings(args, args.bags[0])
+    for bag in args.bags:
+        require_density(bag, settings, remaps, args.params)
     instruments = Instruments.from_settings(settings, source=args.params or 'the packaged '
                                             'parameter file')
     topics = dict(instruments.topics)

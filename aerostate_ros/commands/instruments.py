@@ -47,3 +47,26 @@ def input_settings(args, bag):
     if note:
         print(note, file=sys.stderr)
     return settings, remaps
+
+
+def require_density(bag, settings, remaps, params) -> None:
+    """
+    Refuse (AerostateError, one line) a bag whose air density nothing gives.
+
+    :func:`aerostate_ros.inputs.density_problem`: no dynamic pressure, no
+    static pressure and temperature, and ``density_kgpm3`` not set in the
+    parameter file ``params``.
+    """
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.estimation.settings import parameter_file_sets
+    from aerostate_ros.inputs import density_problem
+
+    try:
+        with BagReader(bag) as reader:
+            topics = reader.topics()
+    except AerostateError:   # the command's own read reports a bad bag (or salvages it)
+        return
+    problem = density_problem(topics, settings, remaps,
+                              parameter_file_sets(params, 'density_kgpm3'), source=str(bag))
+    if problem is not None:
+        raise AerostateError(problem)

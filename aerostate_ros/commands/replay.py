@@ -124,7 +124,7 @@ def _progress(bag):
 
 
 def run(args) -> int:
-    from aerostate_ros.commands.instruments import input_settings
+    from aerostate_ros.commands.instruments import input_settings, require_density
     from aerostate_ros.replay.direct import run_direct
     _check_outputs(args)
     bags = expand_bags(args.bag)
@@ -138,6 +138,7 @@ def run(args) -> int:
                              '(several bags, a folder or a pattern)')
     args.bag = bags[0]
     settings, remaps = input_settings(args, args.bag)
+    require_density(args.bag, settings, remaps, args.params)
     _check_write_config(args, settings)
     if args.direct:
         if args.out is not None or args.rate is not None:

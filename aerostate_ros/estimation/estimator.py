@@ -10,7 +10,9 @@ Pipeline, per record, in stamp order (each input is used at its own stamp):
 * ``DynamicPressure``: with the air-data airspeed of the same instant it
   gives the density ρ = 2q̄/V², low-passed (``density_time_constant_s``);
   q̄ = ½ρV̂² then uses the tracker's smooth airspeed V̂. Without this topic
-  ρ is ``density_kgpm3``.
+  ρ = p/(R·T) of the latest ``StaticPressure`` and ``AirTemperature``
+  (neither stale), else ``density_kgpm3``; ``health['density_source']``
+  counts the estimates made with each (:data:`DENSITY_SOURCES`).
 * ``Controls`` (50 Hz): extrapolated linearly from the last two samples (at
   most one interval ahead; a hold would lag the surfaces by half an
   interval).
@@ -104,6 +106,8 @@ INPUT_NAMES = NAMES
 # The gated measurement of the dynamic pressure: the density it implies with the airspeed.
 DENSITY = 'density'
 PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measurement')
+# Where the density of q̄ = ½ρV² came from: q̄ and V measured, p/(R T) measured, the setting.
+DENSITY_SOURCES = ('dynamic_pressure', 'static_pressure_temperature', 'density_kgpm3')
 # Estimated online with tau_online_std > 0 (Goman & Khrabrov 1994, Eq. 3), in c/V.
 TIME_CONSTANTS = ('tau1', 'tau2')
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
@@ -270,6 +274,8 @@ class FlowStateEstimator:
             'predict_only': 0,
             'predict_only_reasons': dict.fromkeys(PREDICT_ONLY_REASONS, 0),
             'low_dynamic_pressure': 0,
+            'density_source': dict.fromkeys(DENSITY_SOURCES, 0),
+            'without_thrust': 0,
             'clamped': {'alpha': 0, 'beta': 0},
             'divergences': 0,
             'last_divergence': '',
@@ -345,9 +351,11 @@ class FlowStateEstimator:
 
         Counters: records per input, invalid and out-of-order ones dropped, fusions, rejections and
         accepted sustained shifts per gated measurement, IMU steps with a stale input, predict-only
-        steps (and per reason), air-data samples below ``min_dynamic_pressure_pa``, steps with α or
-        β clamped, divergences (and the last one's reason), resets, re-initialisations of the
-        filter (divergence or a coefficient's sustained shift).
+        steps (and per reason), air-data samples below ``min_dynamic_pressure_pa``, estimates per
+        density source (``density_source``), estimates whose coefficients were measured without
+        a thrust input (``without_thrust``: C_X not measured, C_m with the thrust moment in it),
+        steps with α or β clamped, divergences (and the last one's reason), resets,
+        re-initialisations of the filter (divergence or a coefficient's sustained shift).
         """
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._health.items()}
         out['initialized'] = self._filter_ready
@@ -374,8 +382,8 @@ class FlowStateEstimator:
             self._air_data(record)
         elif name == 'dynamic_pressure':
             self._dynamic_pressure(record)
-        elif name == 'thrust':
-            pass                       # used as the latest record (_thrust_at)
+        elif name in ('thrust', 'static_pressure', 'temperature'):
+            pass                       # used as the latest record (thrust, _density_at)
         else:
             record = self._controls(record)
             self._controls_before = self._last.get('controls')
@@ -385,8 +393,8 @@ class FlowStateEstimator:
     def _air_data(self, record) -> None:
         s = self.settings
         t = record.t
-        density = s.density_kgpm3 if self._density is None else self._density
-        self._air_low = 0.5 * density * record.airspeed ** 2 < s.min_dynamic_pressure_pa
+        self._air_low = (0.5 * self._density_at(t)[0] * record.airspeed ** 2
+                         < s.min_dynamic_pressure_pa)
         if self._air_low:
             self._health['low_dynamic_pressure'] += 1
             self._pressure_pending = None
@@ -470,6 +478,23 @@ class FlowStateEstimator:
             self._density += weight * (sample - self._density)
         self._density_t = t
 
+    def _density_at(self, t: float) -> tuple:
+        """
+        Return (ρ, source) at ``t``: of q̄ and V, else p/(R·T), else ``density_kgpm3``.
+
+        The source is one of :data:`DENSITY_SOURCES`; p and T count only when neither is
+        older than its timeout.
+        """
+        if self._density is not None:
+            return self._density, DENSITY_SOURCES[0]
+        last, timeouts = self._last, self._timeouts
+        pressure, temperature = last.get('static_pressure'), last.get('temperature')
+        if (pressure is not None and temperature is not None
+                and t - pressure.t <= timeouts['static_pressure']
+                and t - temperature.t <= timeouts['temperature']):
+            return records.air_density(pressure.pascal, temperature.kelvin), DENSITY_SOURCES[1]
+        return self.settings.density_kgpm3, DENSITY_SOURCES[2]
+
     def _imu(self, record) -> list:
         t = record.t
         s = self.settings
@@ -516,7 +541,8 @@ class FlowStateEstimator:
 
         stale = ()
         last, timeouts = self._last, self._timeouts
-        for name in ('air_data', 'dynamic_pressure', 'controls', 'thrust'):
+        for name in ('air_data', 'dynamic_pressure', 'controls', 'thrust', 'static_pressure',
+                     'temperature'):
             latest = last.get(name)
             if latest is None and name == 'air_data' or (
                     latest is not None and t - latest.t > timeouts[name]):
@@ -535,7 +561,8 @@ class FlowStateEstimator:
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
 
-        density = s.density_kgpm3 if self._density is None else self._density
+        density, density_source = self._density_at(t)
+        self._health['density_source'][density_source] += 1
         qbar = 0.5 * density * V * V
         low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
         if low_qbar:             # force/(q̄S) means nothing: nothing is measured
@@ -544,6 +571,8 @@ class FlowStateEstimator:
         else:
             angular_accel = None if fit is None else fit[0]
             thrust = None if 'thrust' in stale else last.get('thrust')
+            if thrust is None:
+                self._health['without_thrust'] += 1
             measured = self._extractor.measure(qbar, f, w, angular_accel, thrust)
         z = measured[self._fused_rows].tolist()
         innovations, ratios, rejected = (dict(d) for d in self._air_report)
@@ -820,4 +849,5 @@ class FlowStateEstimator:
         return np.array(self._times), xs[:, :n], std[:, :n]
 
 
-__all__ = ['Estimate', 'FlowStateEstimator', 'INPUT_NAMES', 'TIME_CONSTANTS', 'require_aircraft']
+__all__ = ['DENSITY_SOURCES', 'Estimate', 'FlowStateEstimator', 'INPUT_NAMES', 'TIME_CONSTANTS',
+           'require_aircraft']

@@ -175,6 +175,12 @@ class EstimatorSettings:
     thrust_topic: str = _setting(
         'thrust topic (geometry_msgs/msg/WrenchStamped: propulsion force and moment at the CG, '
         'body FRD, N and N m), optional: without it C_X and the thrust moment are not measured')
+    static_pressure_topic: str = _setting(
+        'static-pressure topic (sensor_msgs/msg/FluidPressure, Pa), optional: with the '
+        'temperature topic and without a dynamic-pressure topic the density is p/(R T)')
+    temperature_topic: str = _setting(
+        'outside-air-temperature topic (sensor_msgs/msg/Temperature, deg C), optional: with '
+        'the static-pressure topic the density is p/(R T)')
     imu_frame_id: str = _setting(
         "frame_id of IMU messages whose axes are the IMU's own (besides base_link and "
         'base_link_frd, always accepted); messages in any other frame are dropped and counted')
@@ -219,8 +225,10 @@ class EstimatorSettings:
     angular_accel_order: int = _setting(
         'polynomial order of that fit (2: no lag on locally quadratic rates)', '', 1, 4)
     density_kgpm3: float = _setting(
-        'air density when no dynamic-pressure topic is received', 'kg/m^3', 0.01, 2.0,
-        runtime=True)
+        'air density when neither a dynamic-pressure topic nor the static-pressure and '
+        'temperature topics are received (a replay of such a bag needs it set in its '
+        'parameter file; the node WARNs on /diagnostics while it uses it)', 'kg/m^3', 0.01,
+        2.0, runtime=True)
     density_time_constant_s: float = _setting(
         'low-pass time constant of the density implied by dynamic pressure and airspeed', 's',
         0.0, 100.0, runtime=True)
@@ -250,6 +258,12 @@ class EstimatorSettings:
         runtime=True)
     dynamic_pressure_timeout_s: float = _setting(
         'air_data/dynamic_pressure older than this is stale: density_kgpm3 is used', 's',
+        0.001, 60.0, runtime=True)
+    static_pressure_timeout_s: float = _setting(
+        'air_data/static_pressure older than this is stale: no density from p/(R T)', 's',
+        0.001, 60.0, runtime=True)
+    temperature_timeout_s: float = _setting(
+        'air_data/temperature older than this is stale: no density from p/(R T)', 's',
         0.001, 60.0, runtime=True)
     imu_timeout_s: float = _setting(
         'imu older than this is stale', 's', 0.001, 60.0, runtime=True)
@@ -436,6 +450,22 @@ def load_parameters(path=None, metadata=None, source: str = 'bag'):
                       f'using {path}')
 
 
+def parameter_file_sets(path, key: str) -> bool:
+    """
+    Whether the parameter file ``path`` gives ``key`` itself (not from the packaged defaults).
+
+    None (the packaged file) gives none; the file must be readable (:meth:`from_yaml` read it).
+    """
+    if path is None or _is_packaged(path):
+        return False
+    data = read_yaml(path)
+    for node_key in NODE_KEYS:
+        if node_key in data:
+            data = data[node_key].get('ros__parameters', {})
+            break
+    return key in data
+
+
 def _sensor_spec(metadata) -> dict:
     import yaml
     text = (metadata or {}).get('sensor_spec')
@@ -567,5 +597,5 @@ def _packaged_default() -> EstimatorSettings:
 
 __all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
            'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'TABLE_CORRECTION_MODES', 'config_directories',
-           'load_parameters',
+           'load_parameters', 'parameter_file_sets',
            'resolve_config']

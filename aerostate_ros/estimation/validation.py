@@ -65,7 +65,9 @@ REASONS = {
     'no_data': 'sensor_msgs/Imu: covariance[0] = -1 on the rates or the specific force',
     'non_finite': 'a NaN or infinite stamp or value',
     'out_of_range': "beyond the instrument's range (gyro_range_deg_s, accel_range_mps2, "
-                    'airspeed_range_mps), a negative dynamic pressure, a surface beyond 90 deg',
+                    'airspeed_range_mps), a negative dynamic pressure, a static pressure '
+                    'outside 1-120 kPa, a temperature outside -100..100 deg C, a surface beyond '
+                    '90 deg',
     'stamp_repeated': "the same stamp as the input's previous record",
     'stamp_backwards': 'a stamp older than what the reorder window has already released',
     'stamp_future': 'a stamp more than max_stamp_jump_s after the newest accepted one',

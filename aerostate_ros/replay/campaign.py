@@ -220,9 +220,11 @@ def replay_figures(bag, config=None, csv_dir=None) -> dict:
     ``csv_dir``: a folder to write the bag's estimate CSV to, as
     ``<bag stem>.csv`` (none written if None).
     """
+    from aerostate_ros.commands.instruments import require_density
     from aerostate_ros.replay import report
     from aerostate_ros.replay.direct import load_settings, run_direct
     settings = load_settings(config)
+    require_density(bag, settings, (), config)
     result = run_direct(bag, settings)
     if csv_dir is not None:
         report.write_csv(Path(csv_dir) / f'{Path(bag).stem}.csv', result)

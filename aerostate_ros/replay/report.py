@@ -24,6 +24,9 @@ compared at the estimate stamps, truth linearly interpolated):
   against truth, of the quasi-steady baseline's, and their ratio;
 * throughput: IMU steps (predict + update) per second of estimator wall
   time and the real-time factor;
+* what was not measured: the air density's source per estimate (a
+  WARNING row when ``density_kgpm3`` was assumed), and without a thrust
+  input C_X and the thrust moment in C_m;
 * robustness: inputs rejected per input and reason, predict-only steps per
   reason, sustained shifts accepted, divergences, steps with α or β
   clamped, new input time lines, and for a salvaged bag what the damage was
@@ -152,6 +155,8 @@ def summary(result) -> dict:
         'clamped': dict(result.health['clamped']),
         'new_timelines': result.new_timelines,
         'damage': result.damage,
+        'density_kgpm3': result.settings.density_kgpm3,
+        **_unmeasured(result.health),
     }
     t = _column(est, 't')
     x = np.array([e.state[0] for e in est])
@@ -190,6 +195,38 @@ def summary(result) -> dict:
         out[f'{name}_rmse_dynamic_quasi_steady'] = qs
         out[f'{name}_ratio_dynamic'] = qs / filt if filt > 0 else math.nan
     return out
+
+
+def _unmeasured(health: dict) -> dict:
+    """
+    Figures of what the inputs did not measure.
+
+    ``density_sources``: estimates per source of the density (text);
+    ``density_assumed_estimates``: those made with the parameter
+    ``density_kgpm3`` (no measured density); ``without_thrust``: estimates
+    whose coefficients had no thrust input (C_X not measured, C_m with the
+    thrust moment in it).
+    """
+    sources = health.get('density_source', {})
+    return {'density_sources': _counts(sources),
+            'density_assumed_estimates': sources.get('density_kgpm3', 0),
+            'without_thrust': health.get('without_thrust', 0)}
+
+
+def unmeasured_rows(figures: dict) -> list:
+    """Summary rows naming what was not measured: the density, C_X and the thrust moment."""
+    rows = [('air density from (estimates)', figures['density_sources'], '')]
+    assumed = figures['density_assumed_estimates']
+    if assumed:
+        rows.append(('WARNING: density not measured',
+                     f"density_kgpm3 {figures['density_kgpm3']:g} kg/m^3 assumed in {assumed} of "
+                     f"{figures['estimates']} estimates (no dynamic pressure, no static pressure "
+                     'and temperature)', ''))
+    if figures['without_thrust']:
+        rows.append(('not measured without a thrust input',
+                     f"C_X; C_m carries the thrust moment ({figures['without_thrust']} of "
+                     f"{figures['estimates']} estimates)", ''))
+    return rows
 
 
 def _fmt(value, digits=4):
@@ -269,6 +306,7 @@ def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> st
                 (f'{name} quasi-steady/filter ratio ({share:.0%} dynamic)',
                  figures[f'{name}_ratio_dynamic'], f'>= {TARGET_RATIO:g}'),
             ]
+    rows += unmeasured_rows(figures)
     rows += [
         ('x std min / median', f"{_fmt(figures['x_std_min'])} / {_fmt(figures['x_std_median'])}",
          ''),

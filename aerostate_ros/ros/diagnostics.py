@@ -179,6 +179,10 @@ class InputMonitor:
         return status(f'{node_name}: input {self.topic}', level, message, values, hardware_id)
 
 
+# What the coefficients lack without a thrust input (the filter status names it).
+UNMEASURED_WITHOUT_THRUST = 'no thrust input: C_X not measured, C_m carries the thrust moment'
+
+
 class EstimatorReporter:
     """
     Statuses of the filter, its measurements and the stall margin, per period.
@@ -246,7 +250,14 @@ class EstimatorReporter:
             # carry the model's value)
             'measured': '' if last_estimate is None else ' '.join(
                 name for name, v in zip(COEFFICIENTS, last_estimate.measured) if v == v),
+            **{f'density_source_{k}': v for k, v in health.get('density_source', {}).items()},
+            'steps_without_thrust': health.get('without_thrust', 0),
         }
+        assumed = new('density_source', 'density_kgpm3') if 'density_source' in health else 0
+        unmeasured = (UNMEASURED_WITHOUT_THRUST
+                      if health.get('without_thrust', 0) - previous.get('without_thrust', 0)
+                      else '')
+        values['not_measured'] = unmeasured
         predict_only = {k: new('predict_only_reasons', k) for k in reasons}
         shifted = [k for k in health['shifts_accepted'] if new('shifts_accepted', k)]
         clamped = [k for k in ('alpha', 'beta') if new('clamped', k)]
@@ -287,8 +298,15 @@ class EstimatorReporter:
             level, message = WARN, 'input stamps jumped: new time line taken, filter restarted'
         elif new('reinitialisations'):
             level, message = WARN, f"re-initialised {new('reinitialisations')}x"
+        elif assumed:
+            level = WARN
+            message = (f'air density not measured: density_kgpm3 {settings.density_kgpm3:g} '
+                       f'kg/m^3 assumed ({assumed} steps; no dynamic pressure, no static '
+                       'pressure and temperature)')
         else:
             level, message = OK, f'{settings.filter} running'
+        if unmeasured and level == OK:
+            message += f'; {unmeasured}'
         return status(f'{self.node_name}: filter', level, message, values, self.hardware_id)
 
     def _measurement(self, name, health, previous, last_estimate):

@@ -36,7 +36,7 @@ import math
 from aerostate_ros import records
 import numpy as np
 
-SPECIFIC_GAS_CONSTANT = 287.05287       # J/(kg·K), dry air (ISA)
+SPECIFIC_GAS_CONSTANT = records.SPECIFIC_GAS_CONSTANT
 _SEA_LEVEL_TEMPERATURE = 288.15         # K
 _SEA_LEVEL_DENSITY = 1.225              # kg/m³
 # ISA troposphere: ρ/ρ0 = (T/T0)^(g/(L·R) − 1), lapse L = 0.0065 K/m.
@@ -123,17 +123,11 @@ def _controls_msg(record, layout):
 
 def _pressure_msgs(record, density, layout):
     """Return the (static pressure, temperature) messages of one air-data sample at density ρ."""
-    from sensor_msgs.msg import FluidPressure, Temperature
-    temperature = float(isa_temperature(density))
-    pressure = FluidPressure()
-    records._header(pressure.header, record.t, layout.air_data_frame)
-    pressure.fluid_pressure = float(density * SPECIFIC_GAS_CONSTANT * temperature)
-    pressure.variance = 0.0
-    air_temperature = Temperature()
-    records._header(air_temperature.header, record.t, layout.air_data_frame)
-    air_temperature.temperature = temperature - 273.15
-    air_temperature.variance = 0.0
-    return pressure, air_temperature
+    kelvin = float(isa_temperature(density))
+    pressure = records.StaticPressure(record.t, float(density * SPECIFIC_GAS_CONSTANT * kelvin))
+    return (records.static_pressure_to_msg(pressure, layout.air_data_frame),
+            records.temperature_to_msg(records.AirTemperature(record.t, kelvin),
+                                       layout.air_data_frame))
 
 
 def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LAYOUT,
