@@ -85,6 +85,10 @@ def test_static_table_gives_its_static_curve_back_where_separated(tmp_path, figh
      ['--columns', 'C_Z1=CZ'], '--columns: t.csv has no column CZ'),
     (['alpha_deg', 'C_Z1', 'C_Z2', 'C_m1', 'C_m2'], [[0, 0, 0, 0, 0], [5, 1, 1, 1, 1]],
      ['--a1-per-rad', 'inf'], '--a1-per-rad: must be finite, got inf'),
+    (['alpha_deg', 'C_Z1', 'C_Z2', 'C_m1', 'C_m2'], [[0, 0, 0, 0, 0], [5, 1, 1, 1, 1]],
+     ['--alpha-star-deg', '1e308'], '--alpha-star-deg: must lie between -90 and 90'),
+    (['alpha_deg', 'C_Z1', 'C_Z2', 'C_m1', 'C_m2'], [[0, 0, 0, 0, 0], [5, 1, 1, 1, 1]],
+     ['--a1-per-rad', '-3'], '--a1-per-rad: must be > 0'),
 ])
 def test_bad_table_is_one_line(run_aerostate, tmp_path, header, rows, extra, message):
     _write(tmp_path / 't.csv', header, rows)

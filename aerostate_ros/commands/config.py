@@ -193,6 +193,12 @@ def _x0(table, args, source: str):
                              'needed (x0 = (1 - tanh(a1 (alpha - alpha*)))/2)')
     a1 = _number(args.a1_per_rad, '--a1-per-rad')
     alpha_star_deg = _number(args.alpha_star_deg, '--alpha-star-deg')
+    if a1 <= 0.0:
+        raise AerostateError(f'--a1-per-rad: must be > 0 (x0 falls as alpha grows), got {a1:g}')
+    # x0 is a stall: its alpha* lies where an angle of attack can be
+    if not -90.0 < alpha_star_deg < 90.0:
+        raise AerostateError('--alpha-star-deg: must lie between -90 and 90, '
+                             f'got {alpha_star_deg:g}')
     values = 0.5 * (1.0 - np.tanh(a1 * (table['alpha'] - math.radians(alpha_star_deg))))
     return {'form': 'smooth', 'a1_per_rad': a1, 'alpha_star_deg': alpha_star_deg}, values
 
