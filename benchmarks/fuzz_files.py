@@ -171,9 +171,13 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+# tqdm's status: "[elapsed<remaining, rate]" or "[elapsed, rate]"; an error line that merely
+# quotes a '|' or a '%' from the mutated file is not one
+_PROGRESS = re.compile(r'\[\d+:\d\d(:\d\d)?(<[\d:?]+)?, [^\]]*(/s|s/\w+|\?)[^\]]*\]')
+
+
 def _error_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines()
-            if line.strip() and not re.search(r'(it/s|msg/s|run/s|s/it|\d%\||\| *\d)', line)]
+    return [line for line in text.splitlines() if line.strip() and not _PROGRESS.search(line)]
 
 
 def run_case(kind, data, name, work: Path, seeds: dict, subprocess_run: bool,

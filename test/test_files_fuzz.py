@@ -37,3 +37,10 @@ def test_mutated_files_are_read_or_refused_in_one_line(tmp_path):
     failed = [o for o in outcomes if o[3] not in ('ok', 'refused')]
     assert not failed, failed
     assert {o[3] for o in outcomes} == {'ok', 'refused'}     # both paths were taken
+
+
+def test_the_fuzzers_progress_filter_keeps_an_error_line_that_quotes_a_bar():
+    """Only tqdm's status lines are filtered: an error quoting '| 3' from a file still counts."""
+    error = "s.yaml: gate: not a number: '| 3'"
+    bar = 'b.mcap: estimate:  45%|####      | 450/1000 [00:01<00:02, 230.1msg/s]'
+    assert fuzz_files._error_lines(f'{bar}\n{error}\n') == [error]
