@@ -296,8 +296,8 @@ def density_problem(bag_topics: dict, settings, remaps=(), density_set: bool = F
     """
     present = {entry.name for entry in match_topics(bag_topics, settings, remaps, source,
                                                     needed=()).values()}
-    if density_set or 'dynamic_pressure' in present or {'static_pressure',
-                                                         'temperature'} <= present:
+    pressure_and_temperature = {'static_pressure', 'temperature'} <= present
+    if density_set or 'dynamic_pressure' in present or pressure_and_temperature:
         return None
     wanted = input_topics(settings, remaps)
     return (f"{source}: no {wanted['dynamic_pressure']} topic and no "
@@ -343,5 +343,5 @@ def _type_name(type_name: str) -> str:
 
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
-           'density_problem', 'input_topics', 'match_topics', 'parse_remaps', 'read_records', 'record_problem',
-           'resolve_name']
+           'density_problem', 'input_topics', 'match_topics', 'parse_remaps', 'read_records',
+           'record_problem', 'resolve_name']

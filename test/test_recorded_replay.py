@@ -119,7 +119,7 @@ def test_replay_refuses_a_bag_whose_density_nothing_gives(bags, tmp_path, capsys
 
 
 def test_a_density_set_in_the_parameter_file_is_used_with_a_warning(bags, tmp_path, capsys,
-                                                                     write_yaml):
+                                                                    write_yaml):
     params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters(
         density_kgpm3=0.9)}}, name='density.yaml')
     csv = tmp_path / 'out.csv'
