@@ -184,7 +184,7 @@ def test_buffet_variance_from_the_innovations():
         for _ in range(4000):        # the filter's S includes what the buffet added
             added = noise.added_variance(0.005)
             noise.observe(0.005, [rng.normal(0.0, math.sqrt(variance))], [s + added[0]],
-                          added)
+                          added, [True])
 
     noise = BuffetNoise(1, 0.5, 0.0, 5.0)
     feed(noise, s + b)
@@ -195,6 +195,43 @@ def test_buffet_variance_from_the_innovations():
     assert noise.added_variance(0.005) == [noise.variance[0]]
     noise.configure(0.5, 0.05, 5.0)
     assert noise.added_variance(0.005)[0] == pytest.approx(20.0 * noise.variance[0])
+
+
+def test_buffet_variance_ignores_a_sustained_step_in_the_innovations():
+    """
+    A step the gate rejects, then the filter's absorbing it, leave b at the noise's level.
+
+    Taking y² as it came (clipped at the gate), b rose to about 24 times the noise's variance.
+    """
+    rng = np.random.default_rng(4)
+    s = 0.01 ** 2
+    noise = BuffetNoise(1, 0.5, 0.05, 5.0)
+    for k in range(2000):
+        step = 0.2 if 200 <= k < 300 else 0.0   # rejected for 0.5 s, then taken up: y ~ 0
+        added = noise.added_variance(0.005)
+        y = step + rng.normal(0.0, 0.01)
+        noise.observe(0.005, [y], [s + added[0]], added, [y * y <= 25.0 * (s + added[0])])
+        assert noise.variance[0] < 2.0 * s
+    b = 0.03 ** 2
+    rho = math.exp(-0.005 / 0.05)                  # buffet correlated over 0.05 s
+    ou = np.zeros(8000)
+    for k in range(1, len(ou)):
+        ou[k] = rho * ou[k - 1] + math.sqrt(1.0 - rho * rho) * rng.standard_normal()
+    sos = butter(2, [2.0, 10.0], btype='bandpass', fs=200.0, output='sos')
+    band = sosfiltfilt(sos, rng.standard_normal(8000))
+    found = []
+    for shape in (ou, band / band.std()):
+        estimate = BuffetNoise(1, 0.5, 0.05, 5.0)
+        estimates = []
+        for k, load in enumerate(math.sqrt(b) * shape):
+            added = estimate.added_variance(0.005)
+            estimate.observe(0.005, [load + rng.normal(0.0, 0.01)], [s + added[0]], added,
+                             [True])
+            if k >= 2000:
+                estimates.append(estimate.variance[0])
+        found.append(np.mean(estimates))
+    assert found[0] == pytest.approx(b, rel=0.3)
+    assert b < found[1] < 2.0 * b              # less low-frequency power: conservative
 
 
 def buffet(seed=11, std=0.05):

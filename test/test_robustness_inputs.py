@@ -333,16 +333,19 @@ def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason='known defect: the buffet-noise estimator '
-                   '(estimation/buffet.py) takes a sustained accelerometer scale shift for '
-                   'buffet (C_Z sigma 0.16), so the shift is neither rejected nor accepted as '
-                   'a shift and x is 0.09 off after it')
 def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
+    """
+    A 25 % accelerometer scale shift is rejected, then accepted as a shift, not taken as buffet.
+
+    With the tables taken as exact only the shift logic can take it up; with the tables learned
+    (the default, next test) a C_Z scale error is also what a table error looks like, and the
+    corrections share it.
+    """
     start = 3.0
     inputs = bag_records(BAG, until=6.0)
     _shift_from(inputs, start, records.ImuSample, lambda r: setattr(
         r, 'linear_acceleration', r.linear_acceleration * [1.0, 1.0, 1.25]))
-    p = pipeline()
+    p = pipeline(EstimatorSettings.default().with_changes(table_corrections='exact'))
     out = run_records(p, inputs)
     health = p.estimator.health
     assert health['shifts_accepted']['C_Z'] >= 1 and health['divergences'] == 0
@@ -352,6 +355,23 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     fused = sum(not e.rejected['C_Z'] for e in later)
     assert fused >= 0.95 * len(later)         # fused again, not gated out for good
     assert abs(later[-1].biases['C_Z']) > 0.05  # the bias took the shift up
+    assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
+    assert max(e.buffet_std['C_Z'] for e in out) < 0.02    # not buffet
+
+
+@pytest.mark.slow
+def test_a_sustained_coefficient_shift_with_learned_tables_is_not_taken_for_buffet():
+    start = 3.0
+    inputs = bag_records(BAG, until=6.0)
+    _shift_from(inputs, start, records.ImuSample, lambda r: setattr(
+        r, 'linear_acceleration', r.linear_acceleration * [1.0, 1.0, 1.25]))
+    p = pipeline()
+    out = run_records(p, inputs)
+    assert p.estimator.health['divergences'] == 0
+    assert out[-1].buffet_std['C_Z'] < 0.01
+    later = [e for e in out if e.t > 5.0]
+    assert sum(not e.rejected['C_Z'] for e in later) >= 0.95 * len(later)
+    assert np.abs(x_error(later, BAG)[1]).max() <= X_TARGET
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
 
 

@@ -570,7 +570,7 @@ class FlowStateEstimator:
             variances = [v + b for v, b in zip(
                 (sensor_var[self._fused_rows] + self._model_var).tolist(), buffet)]
             y, test, keep = filt.update(u, z, variances)
-            self._buffet.observe(dt, y, filt.innovation_variances, buffet)
+            self._buffet.observe(dt, y, filt.innovation_variances, buffet, keep)
             counts = self._health
             for i, name in enumerate(self._fused):
                 if not available[i]:
@@ -668,6 +668,7 @@ class FlowStateEstimator:
         """Start the flow-state filter again at the steady state of ``u``."""
         self._health['reinitialisations'] += 1
         self._filter.reinitialize(*self._restart_state(u))
+        self._buffet.restart()
         self._rejected_since = [math.inf] * len(self._fused)
 
     def _accept_shift(self, u, z, shifted) -> None:
@@ -686,6 +687,7 @@ class FlowStateEstimator:
             bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[name])
             self._health['shifts_accepted'][name] += 1
         self._filter.reinitialize(start, self._start_std(u), bias_std)
+        self._buffet.restart()
         self._rejected_since = [math.inf] * len(self._fused)
         self._shift_accepted = True
 
