@@ -91,8 +91,8 @@ class BuffetNoise:
         w = -math.expm1(-dt / self.correlation_s) if smoothing else 0.0
         kept_fraction = KEPT_FRACTION if smoothing else 1.0
         out = self.variance
-        for i, (y, s, a, keep) in enumerate(zip(innovations, innovation_variances, added,
-                                                 kept)):
+        rows = zip(innovations, innovation_variances, added, kept)
+        for i, (y, s, a, keep) in enumerate(rows):
             if y != y or s != s:
                 continue
             smoothed = self._smoothed[i]
