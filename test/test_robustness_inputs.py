@@ -77,6 +77,12 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     msg = records.dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
     msg.variance = math.nan
     bad.append((records.TOPIC_DYNAMIC_PRESSURE, msg, 'bad_covariance'))
+    msg = records.static_pressure_to_msg(records.StaticPressure(1.0, 80000.0, 4.0))
+    msg.variance = math.nan
+    bad.append((records.TOPIC_STATIC_PRESSURE, msg, 'bad_covariance'))
+    msg = records.temperature_to_msg(records.AirTemperature(1.0, 270.0, 0.25))
+    msg.variance = -1.0
+    bad.append((records.TOPIC_TEMPERATURE, msg, 'bad_covariance'))
     msg = records.controls_to_msg(controls)
     msg.position = [0.0, 0.0]
     bad.append((records.TOPIC_CONTROLS, msg, 'wrong_length'))
@@ -91,6 +97,8 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
         'dynamic_pressure': {'bad_covariance': 1},
         'controls': {'wrong_length': 1, 'missing_name': 1},
         'thrust': {},
+        'static_pressure': {'bad_covariance': 1},
+        'temperature': {'bad_covariance': 1},
     }
     assert 'rudder' in v.rejections['controls'].last
     assert set().union(*(r.by_reason for r in v.rejections.values())) <= set(REASONS)
@@ -127,6 +135,9 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
          'air_data', 'out_of_range'),
         (records.DynamicPressure(air.t + 0.001, -5.0), 'dynamic_pressure', 'out_of_range'),
         (records.Controls(air.t + 0.001, 2.0, 0.0, 0.0), 'controls', 'out_of_range'),
+        (records.StaticPressure(air.t + 0.001, 3.0e5), 'static_pressure', 'out_of_range'),
+        (records.AirTemperature(air.t + 0.001, math.nan), 'temperature', 'non_finite'),
+        (records.AirTemperature(air.t + 0.002, 20.0), 'temperature', 'out_of_range'),
         (records.ImuSample(imu.t, imu.angular_velocity, imu.linear_acceleration),
          'imu', 'stamp_repeated'),
         (records.ImuSample(imu.t + 5.0, imu.angular_velocity, imu.linear_acceleration),
@@ -147,10 +158,10 @@ def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_no
     np.testing.assert_array_equal(_states(out), _states(clean))
     # the estimator's own entry check (for records given to it directly) is the same function
     est = FlowStateEstimator(model(), EstimatorSettings.default())
-    for record, name, reason in bad[:7]:
+    for record, name, reason in bad[:10]:
         assert record_problem(record, est._limits)[0] == reason
         assert est.process(record) == []
-    assert sum(c.invalid for c in est.health.inputs.values()) == 7
+    assert sum(c.invalid for c in est.health.inputs.values()) == 10
 
 
 @pytest.mark.slow
@@ -335,16 +346,19 @@ def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason='known defect: the buffet-noise estimator '
-                   '(estimation/buffet.py) takes a sustained accelerometer scale shift for '
-                   'buffet (C_Z sigma 0.16), so the shift is neither rejected nor accepted as '
-                   'a shift and x is 0.09 off after it')
 def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
+    """
+    A 25 % accelerometer scale shift is rejected, then accepted as a shift, not taken as buffet.
+
+    With the tables taken as exact only the shift logic can take it up; with the tables learned
+    (the default, next test) a C_Z scale error is also what a table error looks like, and the
+    corrections share it.
+    """
     start = 3.0
     inputs = bag_records(BAG, until=6.0)
     _shift_from(inputs, start, records.ImuSample, lambda r: setattr(
         r, 'linear_acceleration', r.linear_acceleration * [1.0, 1.0, 1.25]))
-    p = pipeline()
+    p = pipeline(EstimatorSettings.default().with_changes(table_corrections='exact'))
     out = run_records(p, inputs)
     health = p.estimator.health
     assert health.aid_sources['C_Z'].shifts_accepted >= 1 and health.divergences == 0
@@ -354,6 +368,23 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     fused = sum(not e.rejected['C_Z'] for e in later)
     assert fused >= 0.95 * len(later)         # fused again, not gated out for good
     assert abs(later[-1].biases['C_Z']) > 0.05  # the bias took the shift up
+    assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
+    assert max(e.buffet_std['C_Z'] for e in out) < 0.02    # not buffet
+
+
+@pytest.mark.slow
+def test_a_sustained_coefficient_shift_with_learned_tables_is_not_taken_for_buffet():
+    start = 3.0
+    inputs = bag_records(BAG, until=6.0)
+    _shift_from(inputs, start, records.ImuSample, lambda r: setattr(
+        r, 'linear_acceleration', r.linear_acceleration * [1.0, 1.0, 1.25]))
+    p = pipeline()
+    out = run_records(p, inputs)
+    assert p.estimator.health.divergences == 0
+    assert out[-1].buffet_std['C_Z'] < 0.01
+    later = [e for e in out if e.t > 5.0]
+    assert sum(not e.rejected['C_Z'] for e in later) >= 0.95 * len(later)
+    assert np.abs(x_error(later, BAG)[1]).max() <= X_TARGET
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
 
 

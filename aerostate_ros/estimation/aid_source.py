@@ -162,6 +162,29 @@ class PredictOnlyCounts:
 
 
 @dataclass(slots=True)
+class DensitySourceCounts:
+    """
+    Estimates per source of the density of q̄ = ½ρV².
+
+    q̄ and V measured (``dynamic_pressure``), p/(R·T) measured
+    (``static_pressure_temperature``), the setting (``density_kgpm3``).
+    """
+
+    dynamic_pressure: int = 0
+    static_pressure_temperature: int = 0
+    density_kgpm3: int = 0
+
+    def by_source(self) -> dict:
+        """Return source → estimates, in the order of the fields."""
+        return {'dynamic_pressure': self.dynamic_pressure,
+                'static_pressure_temperature': self.static_pressure_temperature,
+                'density_kgpm3': self.density_kgpm3}
+
+    def copy(self) -> 'DensitySourceCounts':
+        return replace(self)
+
+
+@dataclass(slots=True)
 class EstimatorHealth:
     """
     The estimator's health: one record per input and per aid source, and its own counters.
@@ -171,7 +194,10 @@ class EstimatorHealth:
     records older than the last one; ``estimates``: IMU steps that gave an
     estimate; ``predict_only``: those that only predicted, per reason;
     ``low_dynamic_pressure_samples``: air-data samples below
-    ``min_dynamic_pressure_pa``; ``clamped_alpha``/``clamped_beta``: steps
+    ``min_dynamic_pressure_pa``; ``density_source``: estimates per source of
+    the density; ``without_thrust``: estimates whose coefficients were
+    measured without a thrust input (C_X not measured, C_m with the thrust
+    moment in it); ``clamped_alpha``/``clamped_beta``: steps
     with α or β clamped to the model's range; ``divergences`` and
     ``last_divergence`` (its stamp and reason); ``resets`` of the whole
     estimator; ``reinitialisations`` of the flow-state filter (divergence, a
@@ -185,6 +211,8 @@ class EstimatorHealth:
     dropped_out_of_order: int = 0
     estimates: int = 0
     low_dynamic_pressure_samples: int = 0
+    density_source: DensitySourceCounts = field(default_factory=DensitySourceCounts)
+    without_thrust: int = 0
     clamped_alpha: int = 0
     clamped_beta: int = 0
     divergences: int = 0
@@ -207,8 +235,9 @@ class EstimatorHealth:
         """Return a snapshot that later steps do not change."""
         return replace(self, inputs={k: v.copy() for k, v in self.inputs.items()},
                        aid_sources={k: v.copy() for k, v in self.aid_sources.items()},
-                       predict_only=self.predict_only.copy())
+                       predict_only=self.predict_only.copy(),
+                       density_source=self.density_source.copy())
 
 
-__all__ = ['AidSourceStatus', 'EstimatorHealth', 'InnovationGate', 'InputCounts',
-           'PREDICT_ONLY_REASONS', 'PredictOnlyCounts', 'innovation_test_ratio']
+__all__ = ['AidSourceStatus', 'DensitySourceCounts', 'EstimatorHealth', 'InnovationGate',
+           'InputCounts', 'PREDICT_ONLY_REASONS', 'PredictOnlyCounts', 'innovation_test_ratio']

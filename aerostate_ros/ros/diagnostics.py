@@ -200,6 +200,10 @@ class NodeCounts:
     callback_errors: int = 0
 
 
+# What the coefficients lack without a thrust input (the filter status names it).
+UNMEASURED_WITHOUT_THRUST = 'no thrust input: C_X not measured, C_m carries the thrust moment'
+
+
 class EstimatorReporter:
     """
     Statuses of the filter, its aid sources and the stall margin, per period.
@@ -262,6 +266,8 @@ class EstimatorReporter:
             # carry the model's value)
             'measured': '' if last_estimate is None else ' '.join(
                 name for name, v in zip(COEFFICIENTS, last_estimate.measured) if v == v),
+            **{f'density_source_{k}': v for k, v in health.density_source.by_source().items()},
+            'steps_without_thrust': health.without_thrust,
         }
         before_reasons = before.predict_only.by_reason()
         predict_only = {k: n - before_reasons[k] for k, n in reasons.items()}
@@ -274,6 +280,10 @@ class EstimatorReporter:
         withheld = node.withheld_non_finite - node_before.withheld_non_finite
         errors = node.callback_errors - node_before.callback_errors
         reinitialisations = health.reinitialisations - before.reinitialisations
+        assumed = health.density_source.density_kgpm3 - before.density_source.density_kgpm3
+        unmeasured = (UNMEASURED_WITHOUT_THRUST if health.without_thrust > before.without_thrust
+                      else '')
+        values['not_measured'] = unmeasured
         if divergences:
             level = ERROR
             message = f'diverged {divergences}x and restarted: {health.last_divergence}'
@@ -309,8 +319,15 @@ class EstimatorReporter:
             level, message = WARN, 'input stamps jumped: new time line taken, filter restarted'
         elif reinitialisations:
             level, message = WARN, f're-initialised {reinitialisations}x'
+        elif assumed:
+            level = WARN
+            message = (f'air density not measured: density_kgpm3 {settings.density_kgpm3:g} '
+                       f'kg/m^3 assumed ({assumed} steps; no dynamic pressure, no static '
+                       'pressure and temperature)')
         else:
             level, message = OK, f'{settings.filter} running'
+        if unmeasured and level == OK:
+            message += f'; {unmeasured}'
         return status(f'{self.node_name}: filter', level, message, values, self.hardware_id)
 
     def _aid_source(self, source: AidSourceStatus, before: AidSourceStatus | None):
