@@ -26,8 +26,10 @@ import yaml
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 BAG = BAGS / 'pitch_up_60.mcap'
 
-# the contract's topics less the optional thrust input, which synthesis does not write
-SYNTHESIZED = {t: v for t, v in records.TOPIC_TYPES.items() if t != records.TOPIC_THRUST}
+# the contract's topics less the inputs synthesis does not write (thrust; static pressure and
+# temperature, which only the recorded layout has)
+UNSYNTHESIZED = (records.TOPIC_THRUST, records.TOPIC_STATIC_PRESSURE, records.TOPIC_TEMPERATURE)
+SYNTHESIZED = {t: v for t, v in records.TOPIC_TYPES.items() if t not in UNSYNTHESIZED}
 
 
 def _imu(t_ns):

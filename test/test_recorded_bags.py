@@ -47,7 +47,7 @@ def recorded_bag(tmp_path_factory):
 def test_recorded_bag_has_absolute_topics_and_no_metadata(recorded_bag):
     with BagReader(recorded_bag) as reader:
         assert set(reader.topics()) == TOPICS
-        assert reader.metadata_records() == {}
+        assert set(reader.metadata_records()) == {'rosbag2'}    # no aerostate record
         frames = {topic: msg.header.frame_id for topic, _, msg in reader.messages()}
         log_after_stamp = all(
             0.0 < log_ns - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
