@@ -306,6 +306,57 @@ def density_problem(bag_topics: dict, settings, remaps=(), density_set: bool = F
             "flight's) in the parameter file (--params), or --remap the topics")
 
 
+def measured_rates(records_in) -> dict:
+    """
+    Return input name -> samples per second of its median stamp interval.
+
+    From a sequence of input records; inputs with fewer than 3 records are left out.
+    """
+    import numpy as np
+    stamps = {}
+    for record in records_in:
+        stamps.setdefault(BY_RECORD[type(record)].name, []).append(record.t)
+    out = {}
+    for name, t in stamps.items():
+        steps = np.diff(np.sort(np.asarray(t, dtype=float)))
+        steps = steps[steps > 0.0]
+        if len(steps) >= 2:
+            out[name] = 1.0 / float(np.median(steps))
+    return out
+
+
+def rate_problem(rates: dict, settings, remaps=(), source: str = 'bag'):
+    """
+    Return the one-line refusal of an input rate too low for a setting, or None.
+
+    ``rates``: :func:`measured_rates`. The angular-acceleration fit needs
+    ``angular_accel_order + 2`` IMU samples within ``angular_accel_window_s``;
+    each input's ``<name>_timeout_s`` must not be shorter than its sample
+    interval (every sample would be stale before the next).
+    """
+    topics = input_topics(settings, remaps)
+    imu = rates.get('imu')
+    if imu is not None:
+        window, order = settings.angular_accel_window_s, settings.angular_accel_order
+        samples = int(math.floor(window * imu + 0.5)) + 1     # as the fit counts them
+        if samples < order + 2:
+            return (f"{source}: {topics['imu']} at its measured {imu:.4g} Hz: "
+                    f'angular_accel_window_s {window:g} s holds {samples} samples, its order-'
+                    f'{order} fit needs {order + 2} (angular_accel_window_s at least '
+                    f'{(order + 1) / imu:.3g} s)')
+    for entry in INPUTS:
+        rate = rates.get(entry.name)
+        if rate is None:
+            continue
+        timeout = entry.timeout_s(settings)
+        if timeout * rate < 1.0 - 1e-6:
+            return (f'{source}: {topics[entry.name]} at its measured {rate:.4g} Hz '
+                    f'({1.0 / rate:.3g} s apart): {entry.name}_timeout_s {timeout:g} s is '
+                    'shorter than its interval, every sample would go stale before the next '
+                    f'(set {entry.name}_timeout_s above {1.0 / rate:.3g} s)')
+    return None
+
+
 def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
                  with_inputs: bool = True) -> list:
     """
@@ -343,5 +394,5 @@ def _type_name(type_name: str) -> str:
 
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
-           'density_problem', 'input_topics', 'match_topics', 'parse_remaps', 'read_records',
-           'record_problem', 'resolve_name']
+           'density_problem', 'input_topics', 'match_topics', 'measured_rates', 'parse_remaps',
+           'rate_problem', 'read_records', 'record_problem', 'resolve_name']

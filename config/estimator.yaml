@@ -63,9 +63,9 @@
     vane_noise_deg: 0.15
     airspeed_noise_mps: 0.6
     # air-data tracker and angular-acceleration fit
-    specific_force_process_noise_mps2: 0.05
+    specific_force_process_noise_mps2: 0.0035355
     gravity_random_walk_mps2: 0.02
-    angular_accel_window: 21
+    angular_accel_window_s: 0.1
     angular_accel_order: 2
     density_kgpm3: 1.225
     density_time_constant_s: 0.1

@@ -59,7 +59,7 @@ def test_air_data_angles_and_jacobian():
 
 
 def test_angular_acceleration_fit_has_no_lag_on_quadratics_and_its_stated_noise():
-    fit = AngularAccelerationFit(21, 2)
+    fit = AngularAccelerationFit(0.1, 2)         # 21 samples at 200 Hz
     h = 0.005
     result = None
     for k in range(60):
@@ -190,3 +190,42 @@ def test_divergence_names_non_finite_and_indefinite_states(fighter):
     filt._kf.P = healthy_P.copy()
     filt._kf.P[0, 0] = 1.5
     assert filt.divergence().startswith('x 1-sigma')
+
+
+@pytest.mark.parametrize('rate_hz,samples', [(50.0, 6), (200.0, 21), (400.0, 41)])
+def test_angular_acceleration_fit_window_is_in_seconds(rate_hz, samples):
+    """The 0.1 s window keeps its span at every rate, its count steady under stamp jitter."""
+    h = 1.0 / rate_hz
+    fit = AngularAccelerationFit(0.1, 2)
+    result = None
+    for k in range(int(rate_hz)):
+        t = k * h
+        result = fit.push(t, np.array([1.0 + 2.0 * t + 3.0 * t * t, -t * t, 0.5]))
+    assert fit._samples == samples
+    assert np.allclose(result[0], [2.0 + 6.0 * t, -2.0 * t, 0.0], atol=1e-8)
+    fit.reset()
+    rng = np.random.default_rng(3)
+    counts = set()
+    for k in range(int(rate_hz)):
+        if fit.push(k * h + rng.uniform(-0.05, 0.05) * h, np.zeros(3)) is not None:
+            counts.add(fit._samples)
+    assert counts == {samples}
+
+
+def test_air_data_tracker_process_noise_is_per_second_not_per_imu_sample():
+    """One second of prediction adds the same velocity variance at 25 Hz as at 400 Hz."""
+    from aerostate_ros.estimation.kinematics import AirDataTracker
+    # gravity known and fixed: only the specific-force error moves the velocity's variance
+    settings = EstimatorSettings.default().with_changes(gravity_random_walk_mps2=0.0)
+    growth = []
+    for rate in (25.0, 400.0):
+        tracker = AirDataTracker(settings)
+        tracker.initialize(0.0, 100.0, 0.1, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81))
+        tracker._kf.P[3:, :] = 0.0
+        tracker._kf.P[:, 3:] = 0.0
+        before = tracker._kf.P[:3, :3].copy()
+        for k in range(1, int(rate) + 1):
+            tracker.add_imu(k / rate, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81))
+        growth.append(np.trace(tracker._kf.P[:3, :3] - before))
+    expected = 3.0 * settings.specific_force_process_noise_mps2 ** 2 * 1.0
+    assert growth == pytest.approx([expected, expected], rel=1e-6)

@@ -119,8 +119,8 @@ def test_runtime_settings_change_and_structure_is_refused(fighter, doublet_recor
     est.update_settings(gate=2.0, vane_noise_deg=0.3)
     assert est.settings.gate == 2.0
     run(est, doublet_records[400:])
-    with pytest.raises(AerostateError, match='angular_accel_window'):
-        est.update_settings(angular_accel_window=31)
+    with pytest.raises(AerostateError, match='angular_accel_window_s'):
+        est.update_settings(angular_accel_window_s=0.2)
     with pytest.raises(AerostateError, match='gate'):
         est.update_settings(gate=0.1)
     assert est.settings.gate == 2.0

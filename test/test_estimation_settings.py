@@ -31,12 +31,12 @@ def test_every_setting_has_description_and_a_range_or_choices():
 def test_all_problems_are_reported_at_once_by_key():
     with pytest.raises(AerostateError) as err:
         EstimatorSettings.from_dict({'gate': -1.0, 'no_such_key': 1, 'filter': 'particle',
-                                     'angular_accel_window': 2.5,
+                                     'angular_accel_window_s': -0.1,
                                      'air_data_lever_arm_m': [1.0, 2.0],
                                      'fused_coefficients': ['C_X']})
     message = str(err.value)
     assert '\n' not in message
-    for key in ('gate', 'no_such_key', 'filter', 'angular_accel_window', 'air_data_lever_arm_m',
+    for key in ('gate', 'no_such_key', 'filter', 'angular_accel_window_s', 'air_data_lever_arm_m',
                 'fused_coefficients'):
         assert key in message, key
 
@@ -44,8 +44,9 @@ def test_all_problems_are_reported_at_once_by_key():
 def test_cross_field_checks():
     with pytest.raises(AerostateError, match='margin_error'):
         EstimatorSettings.default().with_changes(margin_error=0.9, margin_warn=0.5)
-    with pytest.raises(AerostateError, match='angular_accel_order'):
-        EstimatorSettings.default().with_changes(angular_accel_window=3, angular_accel_order=3)
+    # the fit's window is in seconds now: the samples-count key is unknown, its successor named
+    with pytest.raises(AerostateError, match='did you mean angular_accel_window_s'):
+        EstimatorSettings.default().with_changes(angular_accel_window=21)
 
 
 def test_with_changes_keeps_the_rest_and_units_convert():
@@ -53,8 +54,8 @@ def test_with_changes_keeps_the_rest_and_units_convert():
     assert s.gate == 3.0 and s.vane_noise_rad == pytest.approx(math.radians(0.3))
     assert s.x_process_noise == EstimatorSettings.default().x_process_noise
     assert s.changed_structure(EstimatorSettings.default()) == []
-    other = s.with_changes(angular_accel_window=31)
-    assert s.changed_structure(other) == ['angular_accel_window']
+    other = s.with_changes(angular_accel_window_s=0.2)
+    assert s.changed_structure(other) == ['angular_accel_window_s']
 
 
 def test_parameter_file_and_flat_yaml(write_yaml):

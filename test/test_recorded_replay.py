@@ -153,3 +153,134 @@ def test_without_thrust_the_unmeasured_is_named_in_summary_and_diagnostics(recor
     status = reporter.report(health, recorded_result.estimates[-1], 0.0, settings,
                              node_counts)[0]
     assert status.level == WARN and 'air density not measured' in status.message
+
+
+# -- rates: every window and time constant in seconds ----------------------------------------
+
+# the angular-acceleration fit's 0.1 s holds 3 samples at 25 Hz, fewer than its order-2 fit's 4
+RATE_PARAMETERS = {25.0: {'angular_accel_window_s': 0.2}, 50.0: {}, 400.0: {}}
+
+
+@pytest.fixture(scope='module')
+def rate_bags(tmp_path_factory):
+    """Return rate -> the recorded-style run (seed 7) with its IMU at that rate."""
+    folder = tmp_path_factory.mktemp('recorded_rates')
+    out = {}
+    for rate in RATE_PARAMETERS:
+        path = folder / f'imu_{rate:g}.mcap'
+        assert main(['synth', PRESET, '--recorded', '--truth', '--seed', str(SEED),
+                     '--imu-rate-hz', f'{rate:g}', '--out', str(path)]) == 0
+        out[rate] = path
+    return out
+
+
+@pytest.mark.parametrize('rate', sorted(RATE_PARAMETERS))
+def test_recorded_bags_at_other_imu_rates_agree_with_the_200_hz_project_bag(
+        rate, rate_bags, project_result):
+    settings = EstimatorSettings.from_dict(recorded_parameters(**RATE_PARAMETERS[rate]))
+    result = run_direct(rate_bags[rate], settings, smooth=False)
+    figures = report.summary(result)
+    assert figures['x_rmse_filter'] <= report.TARGET_X_RMSE_PITCH_UP
+    assert figures['coverage_2sigma'] >= report.TARGET_COVERAGE
+    for name in ('C_Z', 'C_m'):
+        assert figures[f'{name}_ratio_dynamic'] >= report.TARGET_RATIO
+    assert sum(result.health['rejected'].values()) == 0
+    t = np.array([e.t for e in result.estimates])
+    t_ref = np.array([e.t for e in project_result.estimates])
+    inside = (t_ref >= t[0]) & (t_ref <= t[-1])
+    x = np.interp(t_ref[inside], t, _x(result))
+    assert math.sqrt(np.mean((x - _x(project_result)[inside]) ** 2)) <= (
+        report.TARGET_X_RMSE_PITCH_UP)
+
+
+def test_a_rate_too_low_for_a_setting_is_one_line_in_both_replays(rate_bags, tmp_path, capsys,
+                                                                  write_yaml):
+    params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters()}}, name='p.yaml')
+    for mode in (['--direct'], ['--out', str(tmp_path / 'node.mcap')]):
+        csv = tmp_path / 'out.csv'
+        code = main(['replay', str(rate_bags[25.0]), '--params', str(params), '--csv', str(csv),
+                     *mode])
+        err = capsys.readouterr().err
+        assert code == 2 and not csv.exists() and not (tmp_path / 'node.mcap').exists()
+        assert err.strip().count('\n') == 0 and 'Traceback' not in err
+        assert '/imu at its measured 24.99 Hz' in err or '/imu at its measured 25 Hz' in err
+        assert 'angular_accel_window_s 0.1 s' in err
+    params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters(
+        angular_accel_window_s=0.2, imu_timeout_s=0.03)}}, name='timeout.yaml')
+    code = main(['replay', str(rate_bags[25.0]), '--direct', '--params', str(params), '--csv',
+                 str(tmp_path / 'out.csv')])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip().count('\n') == 0
+    assert 'imu_timeout_s 0.03 s is shorter than its interval' in err and '/imu' in err
+
+
+# -- gates that respect a real instrument -----------------------------------------------------
+
+AIR_DATA_GATES = ('airspeed', 'alpha', 'beta')
+
+
+def _rejected_share(result) -> float:
+    fused, rejected = result.health['fused'], result.health['rejected']
+    return max(rejected[k] / max(fused[k] + rejected[k], 1) for k in AIR_DATA_GATES)
+
+
+def _true_airspeed_noise(bag) -> float:
+    """Return the pitot airspeed's 1-sigma of a synthesized bag: sigma_q / (rho V) at median V."""
+    import yaml
+    from aerostate_ros.bag import BagReader
+    from aerostate_ros.replay.direct import read_bag
+    from aerostate_ros import records
+    with BagReader(bag) as reader:
+        spec = yaml.safe_load(reader.metadata()['sensor_spec'])
+    records_in, _ = read_bag(bag)
+    air = {round(r.t, 6): r.airspeed for r in records_in if isinstance(r, records.AirData)}
+    pairs = [(q.pascal, air[round(q.t, 6)]) for q in records_in
+             if isinstance(q, records.DynamicPressure) and round(q.t, 6) in air]
+    density = np.median([2.0 * p / v ** 2 for p, v in pairs])
+    speed = np.median([v for _, v in pairs])
+    return float(spec['dynamic_pressure_noise_pa'] / (density * speed))
+
+
+@pytest.mark.parametrize('name', ['pitch_up_60', 'roll_oscillation_35'])
+def test_bundled_bags_with_their_true_noise_figures_reject_at_most_one_percent(name, repo_root):
+    """The bags' own sensor figures as the data sheet (airspeed: its pitot's, at median V)."""
+    bag = repo_root / 'bags' / f'{name}.mcap'
+    airspeed = _true_airspeed_noise(bag)
+    assert 0.2 < airspeed < 1.0
+    settings = EstimatorSettings.default().with_changes(airspeed_noise_mps=airspeed)
+    result = run_direct(bag, settings, smooth=False)
+    assert _rejected_share(result) <= 0.01
+    assert not any(result.health['shifts_accepted'][k] for k in AIR_DATA_GATES)
+
+
+@pytest.fixture(scope='module')
+def precise_sensors(tmp_path_factory, repo_root):
+    """Synthesize a precise air-data system: pitot airspeed ~0.04 m/s (4 Pa), vanes 0.05 deg."""
+    folder = tmp_path_factory.mktemp('precise')
+    config = folder / 'precise.yaml'
+    config.write_text((repo_root / 'config' / 'generic_fighter.yaml').read_text()
+                      + '\nsensors:\n  dynamic_pressure_noise_pa: 4.0\n  vane_noise_deg: 0.05\n')
+    project, recorded = folder / 'project.mcap', folder / 'recorded_25.mcap'
+    assert main(['synth', PRESET, '--config', str(config), '--seed', str(SEED), '--out',
+                 str(project)]) == 0
+    assert main(['synth', PRESET, '--recorded', '--truth', '--imu-rate-hz', '25', '--config',
+                 str(config), '--seed', str(SEED), '--out', str(recorded)]) == 0
+    return project, recorded
+
+
+def test_a_precise_air_data_system_at_its_true_figures_keeps_the_gates_open(precise_sensors):
+    project, recorded = precise_sensors
+    airspeed = _true_airspeed_noise(project)
+    assert 0.02 < airspeed < 0.08
+    true = {'airspeed_noise_mps': airspeed, 'vane_noise_deg': 0.05}
+    for bag, settings in ((project, EstimatorSettings.default().with_changes(**true)),
+                          (recorded, EstimatorSettings.from_dict(recorded_parameters(
+                              angular_accel_window_s=0.2, **true)))):
+        result = run_direct(bag, settings, smooth=False)
+        assert _rejected_share(result) <= 0.01, bag
+        assert not any(result.health['shifts_accepted'][k] for k in AIR_DATA_GATES)
+        assert report.summary(result)['x_rmse_filter'] <= report.TARGET_X_RMSE_PITCH_UP
+    # the control: a figure ten times below the bag's true one shuts the airspeed gate
+    result = run_direct(project, EstimatorSettings.default().with_changes(
+        airspeed_noise_mps=0.1 * airspeed, vane_noise_deg=0.05), smooth=False)
+    assert result.health['rejected']['airspeed'] > 0.1 * result.health['fused']['airspeed']

@@ -288,7 +288,7 @@ class FlowStateEstimator:
         self._tracker = AirDataTracker(s)
         self._imu_gate = ChangeGate(imu_components(s), s.gate, s.rejection_timeout_s)
         self._controls_gate = ChangeGate(control_components(s), s.gate, s.rejection_timeout_s)
-        self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
+        self._fit = AngularAccelerationFit(s.angular_accel_window_s, s.angular_accel_order)
         flow = self.model.flow
         time_constants = None if s.tau_online_std == 0.0 else (
             flow.tau1, flow.tau2, s.tau_online_std, s.tau_online_random_walk)

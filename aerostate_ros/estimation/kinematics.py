@@ -30,6 +30,7 @@ them from a causal Savitzky–Golay fit of the gyro samples.
 
 from __future__ import annotations
 
+from functools import lru_cache
 import math
 
 from aerostate_ros.model.base import MIN_AIRSPEED_MPS
@@ -117,9 +118,11 @@ class AirDataTracker:
     two samples, where the next one is not known yet, the line through the
     last two is extrapolated, at most one sample interval (then held: an IMU
     gap must not run the line off). A zero-order hold instead would lag α by
-    half an IMU interval times α̇ (0.15° at 60°/s and 200 Hz). Process noise:
-    (σ_f·h)² on v (specific-force error over the interval), σ_g²·h on g
-    (random walk that also absorbs accelerometer bias). Measurement: the
+    half an IMU interval times α̇ (0.15° at 60°/s and 200 Hz). Process noise,
+    per second so that it does not change with the IMU rate: σ_f²·h on v
+    (white specific-force error of density σ_f integrated over the
+    interval: a velocity random walk), σ_g²·h on g (random walk that also
+    absorbs accelerometer bias). Measurement: the
     air-data head at ``boom`` r sees v + ω × r, read as (V, α, β) with
     independent pitot and vane noise; each is gated on its own.
     """
@@ -259,7 +262,7 @@ class AirDataTracker:
         B[:3, :] = gamma
         kf = self._kf
         kf.F, kf.B = F, B
-        q_v = (self.sigma_f * h) ** 2
+        q_v = self.sigma_f ** 2 * h
         q_g = self.sigma_g ** 2 * h
         kf.Q = np.diag([q_v, q_v, q_v, q_g, q_g, q_g])
         kf.predict(u=mean[3:])
@@ -310,51 +313,89 @@ class AirDataTracker:
         return V, math.atan2(w, u), beta, alpha_dot, beta_dot
 
 
+# The most gyro samples the angular-acceleration fit holds (1 s at 1 kHz).
+MAX_FIT_SAMPLES = 1024
+
+
+@lru_cache(maxsize=64)
+def _savgol_unit(count: int, order: int) -> tuple:
+    """Return (coefficients, norm) of the causal derivative fit over ``count`` samples 1 apart."""
+    unit = savgol_coeffs(count, order, deriv=1, delta=1.0, pos=count - 1, use='dot')
+    return unit, float(np.sqrt(np.sum(unit ** 2)))
+
+
 class AngularAccelerationFit:
     """
-    dω/dt from the last N gyro samples: a causal Savitzky–Golay fit (scipy's savgol_coeffs).
+    dω/dt from the gyro samples of the last ``window_s``: a causal Savitzky–Golay fit.
 
-    A polynomial of order ``order`` is fitted by least squares to the N
-    newest samples and differentiated at the newest one, so it uses no
-    future data. For order ≥ 2 it is exact on rates that are locally
-    quadratic, i.e. no lag at low frequency; the price is noise: the
-    derivative's σ is ``noise_gain`` × the gyro's σ (≈ 28/s for N = 21,
-    order 2, 200 Hz). Samples are taken as equally spaced at the window's
-    mean interval. A linear fit (order 1) is quiet but lags half its
+    A polynomial of order ``order`` is fitted by least squares (scipy's
+    savgol_coeffs) to the samples no older than ``window_s`` before the
+    newest and differentiated at the newest one, so it uses no future data.
+    The window is in seconds: at 200 Hz 0.1 s holds 21 samples, at 50 Hz 6,
+    so a rate changes the sample count, not the time span (at least
+    ``order + 2`` samples are taken, a wider span when the rate is too low
+    for the window: the replays refuse that beforehand, see
+    :func:`aerostate_ros.inputs.rate_problem`; at most
+    :data:`MAX_FIT_SAMPLES`). Samples are taken as equally spaced at the
+    window's mean interval. For order ≥ 2 it is exact on rates that are
+    locally quadratic, i.e. no lag at low frequency; the price is noise: the
+    derivative's σ is ``noise_gain`` × the gyro's σ (≈ 28/s for 0.1 s,
+    order 2, 200 Hz). A linear fit (order 1) is quiet but lags half its
     window. The choice of the packaged window and order: ``doc/design.md``.
     """
 
-    def __init__(self, window: int, order: int):
-        self.window = window
-        unit = savgol_coeffs(window, order, deriv=1, delta=1.0, pos=window - 1, use='dot')
-        # Row k: the coefficients for a ring buffer whose oldest sample is at index k.
-        self._coeffs = np.stack([np.roll(unit, k) for k in range(window)])
-        self._unit_gain = float(np.sqrt(np.sum(unit ** 2)))
+    def __init__(self, window_s: float, order: int):
+        self.window_s = float(window_s)
+        self.order = int(order)
+        self.min_samples = self.order + 2
         self.reset()
 
     def reset(self) -> None:
-        self._rates = np.zeros((self.window, 3))
-        self._stamps = np.zeros(self.window)
+        # each sample is stored twice (k and k + M) so the newest n are one contiguous slice
+        self._rates = np.zeros((2 * MAX_FIT_SAMPLES, 3))
+        self._stamps = np.zeros(2 * MAX_FIT_SAMPLES)
         self._count = 0
+        self._samples = None           # samples in the window at the last fit's mean interval
+        self._unit_gain = math.nan
 
     def noise_gain(self, interval_s: float) -> float:
-        """σ(dω/dt)/σ(ω) for samples ``interval_s`` apart, 1/s."""
+        """σ(dω/dt)/σ(ω) of the last fit, for samples ``interval_s`` apart, 1/s."""
         return self._unit_gain / interval_s
 
     def push(self, t: float, rates):
-        """Add a gyro sample; return (dω/dt, sample interval) or None until the window fills."""
-        slot = self._count % self.window
+        """
+        Add a gyro sample; return (dω/dt, mean sample interval), or None until it can fit.
+
+        The fit takes n = round(``window_s`` / mean interval) + 1 samples, the mean interval that
+        of the previous fit's samples (all so far until then), so that the count holds steady
+        under stamp jitter; n is at least ``order + 2`` and at most :data:`MAX_FIT_SAMPLES`.
+        """
+        M = MAX_FIT_SAMPLES
+        slot = self._count % M
         self._rates[slot] = rates
+        self._rates[slot + M] = rates
         self._stamps[slot] = t
+        self._stamps[slot + M] = t
         self._count += 1
-        if self._count < self.window:
+        held = min(self._count, M)
+        if held < 2:
             return None
-        oldest = self._count % self.window
-        interval = (t - self._stamps[oldest]) / (self.window - 1)
+        end = slot + M + 1
+        stamps = self._stamps
+        span = held if self._samples is None else min(self._samples, held)
+        interval = (t - stamps[end - span]) / (span - 1)
         if interval <= 0.0:
             return None
-        return self._coeffs[oldest] @ self._rates / interval, interval
+        samples = min(max(int(math.floor(self.window_s / interval + 0.5)) + 1,
+                          self.min_samples), M)
+        if samples > held:
+            return None
+        self._samples = samples
+        interval = (t - stamps[end - samples]) / (samples - 1)
+        unit, self._unit_gain = _savgol_unit(samples, self.order)
+        return unit @ self._rates[end - samples:end] / interval, interval
 
 
-__all__ = ['AIR_DATA_NAMES', 'AirDataTracker', 'AngularAccelerationFit', 'angles',
+__all__ = ['AIR_DATA_NAMES', 'AirDataTracker', 'AngularAccelerationFit', 'MAX_FIT_SAMPLES',
+           'angles',
            'angles_jacobian', 'cross', 'rotation_and_integral', 'skew', 'specific_force_at_cg']

@@ -214,14 +214,16 @@ class EstimatorSettings:
     airspeed_noise_mps: float = _setting(
         'pitot airspeed white noise, 1-sigma (data sheet)', 'm/s', 0.001, 20.0, runtime=True)
     specific_force_process_noise_mps2: float = _setting(
-        'air-data tracker: specific-force error (accelerometer noise, turbulence), 1-sigma '
-        'per IMU interval', 'm/s^2', 0.0, 50.0, runtime=True)
+        'air-data tracker: white-noise density of the specific-force error (accelerometer '
+        'noise, turbulence): the velocity random walk per second, independent of the IMU rate',
+        'm/s^2/sqrt(Hz)', 0.0, 50.0, runtime=True)
     gravity_random_walk_mps2: float = _setting(
         'air-data tracker: random walk of the body-axis gravity (and accelerometer-bias) '
         'estimate', 'm/s^2/sqrt(s)', 0.0, 50.0, runtime=True)
-    angular_accel_window: int = _setting(
-        'gyro samples in the causal Savitzky-Golay fit that gives the angular acceleration',
-        'samples', 3, 201)
+    angular_accel_window_s: float = _setting(
+        'time span of the gyro samples in the causal Savitzky-Golay fit that gives the '
+        'angular acceleration (it must hold angular_accel_order + 2 samples at the IMU rate)',
+        's', 0.001, 1.0)
     angular_accel_order: int = _setting(
         'polynomial order of that fit (2: no lag on locally quadratic rates)', '', 1, 4)
     density_kgpm3: float = _setting(
@@ -509,10 +511,6 @@ def _cross_problems(values: dict) -> list:
     error, warn = values.get('margin_error'), values.get('margin_warn')
     if error is not None and warn is not None and error > warn:
         problems.append(f'margin_error: must not exceed margin_warn ({warn:g}), got {error:g}')
-    order, window = values.get('angular_accel_order'), values.get('angular_accel_window')
-    if order is not None and window is not None and order >= window:
-        problems.append(f'angular_accel_order: must be below angular_accel_window '
-                        f'({window}), got {order}')
     return problems
 
 

@@ -199,6 +199,7 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
         raise AerostateError(f'{bag_path}: no usable sensor messages'
                              + (f' before the damage ({reader.damage})' if reader.damage
                                 else ''))
+    check_rates(records_in, settings, remaps, str(bag_path))
     estimates = []
     sequence = records_in if progress is None else progress(records_in)
     start = time.perf_counter()
@@ -222,6 +223,13 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     return result
 
 
+def check_rates(records_in, settings, remaps=(), source: str = 'bag') -> None:
+    """Refuse (one line) input rates too low for the settings (:func:`inputs.rate_problem`)."""
+    problem = inputs.rate_problem(inputs.measured_rates(records_in), settings, remaps, source)
+    if problem is not None:
+        raise AerostateError(problem)
+
+
 def perturbed_model(path, tau_scale: float):
     """
     Return the model of ``path`` with its flow-state τ1 and τ2 multiplied by ``tau_scale``.
@@ -237,5 +245,5 @@ def perturbed_model(path, tau_scale: float):
     return build_model(data, source=f'{path} (tau x {tau_scale:g})')
 
 
-__all__ = ['ReplayResult', 'Truth', 'bag_metadata', 'load_estimator_model',
+__all__ = ['ReplayResult', 'Truth', 'bag_metadata', 'check_rates', 'load_estimator_model',
            'load_settings', 'perturbed_model', 'read_bag', 'run_direct']

@@ -49,7 +49,7 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.validation import InputValidator
 from aerostate_ros.inputs import match_topics
-from aerostate_ros.replay.direct import NodeTraffic, read_bag, ReplayResult
+from aerostate_ros.replay.direct import check_rates, NodeTraffic, read_bag, ReplayResult
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     make_executor,
@@ -215,8 +215,10 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     node_topic = {topic: entry.topic(settings) for topic, entry in matched.items()}
     inputs = {node_topic[topic]: entry.type_name for topic, entry in matched.items()}
     total = None if reader.damage else sum(_input_counts(bag_path, matched).values()) or None
-    _, truth = read_bag(bag_path, with_inputs=False, reader=BagReader(bag_path, salvage=salvage),
-                        validator=InputValidator(settings), remaps=remaps)
+    # the inputs read too (as the node will see them) for their rates
+    records_in, truth = read_bag(bag_path, reader=BagReader(bag_path, salvage=salvage),
+                                 validator=InputValidator(settings), remaps=remaps)
+    check_rates(records_in, settings, remaps, str(bag_path))
     estimates = []
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter('use_sim_time', value=True))
