@@ -104,7 +104,8 @@ def test_explicit_window_too_short_for_the_rate_is_one_line(recorded):
 def test_undescribed_imu_frame_is_refused(recorded):
     from aerostate_ros.identification.maneuver import Instruments, read_maneuver
     model, _ = model_and_start()
-    with pytest.raises(AerostateError, match="IMU frame_id 'imu_link' is not described"):
+    with pytest.raises(AerostateError, match=r'imu messages do not fit .*\(unknown_frame; '
+                       r"last: imu: frame_id 'imu_link'"):
         read_maneuver(recorded[25][0], model, Instruments(boom_position=(7.5, 0.0, 0.0)))
 
 

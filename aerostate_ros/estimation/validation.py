@@ -101,14 +101,19 @@ class InputValidator:
     """
     Accepts or rejects each input message/record, counting rejections per input and reason.
 
+    ``mounting``: the :class:`~aerostate_ros.records.Mounting` of the
+    converters, if not the one the settings describe (identification's own
+    description).
+
     ``rejections[input]`` is a :class:`Rejections` (one per input of
     :data:`aerostate_ros.inputs.INPUTS`); ``new_timelines`` counts
     the time-line changes taken (see the module docstring); :meth:`late`
     returns True for a record that starts one behind.
     """
 
-    def __init__(self, settings):
+    def __init__(self, settings, mounting=None):
         self.rejections = {name: Rejections() for name in inputs.NAMES}
+        self._mounting = mounting
         self.new_timelines = 0
         self.configure(settings)
         self._last = {}                # input -> last accepted stamp
@@ -123,7 +128,8 @@ class InputValidator:
         """Take new settings (ranges, ``max_stamp_jump_s``, the mounting's frames)."""
         self.settings = settings
         self.limits = Limits(settings)
-        self.mounting = records.Mounting.from_settings(settings)
+        self.mounting = (records.Mounting.from_settings(settings) if self._mounting is None
+                         else self._mounting)
         self.max_jump_s = settings.max_stamp_jump_s
 
     @property

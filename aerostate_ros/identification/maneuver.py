@@ -9,7 +9,10 @@ metadata is needed. Where a bag carries this project's ``sensor_spec``
 metadata, a boom position that differs from the description is reported
 (:func:`metadata_conflicts`), never used silently.
 
-Topics: an input's topic in the description, relative (``imu``) or absolute
+The bag is read as the estimator reads it: through the input registry
+(:mod:`aerostate_ros.inputs`) and the node's CDR converters, so topics,
+types, frames, joints and value checks are those of the node. Topics: an
+input's topic in the description, relative (``imu``) or absolute
 (``/imu``), the two spellings being the same topic of a bag; other topics
 are ignored. IMU samples in ``base_link_frd`` or ``base_link`` are body
 axes; in the description's IMU frame they are rotated to the body axes and
@@ -18,7 +21,8 @@ the accelerometer's lever-arm terms ω̇ × r + ω × (ω × r) are taken out
 ``air_data/dynamic_pressure`` when the bag has it, else
 q̄ = ½ρV² at the air-data head with ρ = p/(R·T) from the static pressure
 and temperature topics when the bag has both, else the description's
-density.
+density. A thrust topic's force is subtracted in the reduction (C_m still
+carries the thrust moment).
 
 Rates are measured from the stamps (median interval) and every window is
 in seconds (:data:`ANGLE_RATE_WINDOW_S`, :data:`BETA_RATE_WINDOW_S`, the
@@ -40,6 +44,8 @@ from pathlib import Path
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.validation import InputValidator
+from aerostate_ros.inputs import BY_RECORD, read_records, record_problem
 from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES
 from aerostate_ros.sim.consistency import (
@@ -48,11 +54,9 @@ from aerostate_ros.sim.consistency import (
     POLYORDER,
     smooth,
 )
-from aerostate_ros.sim.recorded import SPECIFIC_GAS_CONSTANT
 from aerostate_ros.sim.sensors import SensorSpec
 from aerostate_ros.yaml_files import load_text
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 # The coefficients the model is fitted to (a subset may enter the cost).
 MEASURED_COEFFICIENTS = ('C_Z', 'C_m', 'C_l')
@@ -125,19 +129,18 @@ class Instruments:
     @property
     def imu_rotation(self) -> np.ndarray:
         """R with v_frd = R·v_imu (z-y-x roll, pitch, yaw)."""
-        return Rotation.from_euler('ZYX', self.imu_rotation_rpy[::-1]).as_matrix()
+        return records.rotation_from_rpy(*self.imu_rotation_rpy)
 
-    def imu_to_body(self, frame: str, vectors: np.ndarray, what: str) -> np.ndarray:
-        """(N, 3) IMU vectors of one frame in the body axes FRD."""
-        if frame == records.FRAME_FRD:
-            return vectors
-        if frame == records.FRAME_FLU:
-            return vectors * np.array([1.0, -1.0, -1.0])
-        if self.imu_frame is not None and frame == self.imu_frame:
-            return vectors @ self.imu_rotation.T
-        known = ', '.join(BODY_FRAMES + ((self.imu_frame,) if self.imu_frame else ()))
-        raise AerostateError(f'{what}: IMU frame_id {frame!r} is not described ({self.source}: '
-                             f'imu_frame_id; known: {known})')
+    def mounting(self) -> records.Mounting:
+        """Return the frames and joint names for the node's converters (a ``records.Mounting``)."""
+        frames = {} if self.imu_frame is None else {'imu': (self.imu_frame, self.imu_rotation)}
+        return records.Mounting(frames, tuple(self.joints[n] for n in records.CONTROL_NAMES))
+
+    def settings(self):
+        """Return estimator settings with this description's topics (for the input registry)."""
+        from aerostate_ros.estimation.settings import EstimatorSettings
+        return EstimatorSettings.default().with_changes(
+            **{f'{name}_topic': topic for name, topic in self.topics.items()})
 
 
 def metadata_conflicts(metadata: dict, instruments: Instruments) -> list:
@@ -178,33 +181,6 @@ class Maneuver:
         return float(self.t[-1] - self.t[0])
 
 
-def _same_topic(a: str, b: str) -> bool:
-    return a.lstrip('/') == b.lstrip('/')
-
-
-# The message type of each input the fit reads.
-_MESSAGE_TYPES = {
-    'imu': 'sensor_msgs/msg/Imu',
-    'air_data': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    'controls': 'sensor_msgs/msg/JointState',
-    'dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
-    'static_pressure': 'sensor_msgs/msg/FluidPressure',
-    'temperature': 'sensor_msgs/msg/Temperature',
-}
-
-
-def _bag_topic(have: dict, wanted: str):
-    """Return the bag's spelling of topic ``wanted`` (relative and absolute names are the same)."""
-    for topic in have:
-        if _same_topic(topic, wanted):
-            return topic
-    return None
-
-
-def _stamp(msg) -> float:
-    return records.stamp_to_seconds(msg.header.stamp)
-
-
 def measured_rate(t) -> float:
     """Return the samples per second of the median stamp interval."""
     return 1.0 / float(np.median(np.diff(t)))
@@ -232,74 +208,60 @@ def window_for(window_s, default_s: float, rate_hz: float, topic: str, setting: 
     return span
 
 
-def _read_topics(reader: BagReader, instruments: Instruments, source: str) -> dict:
-    have = reader.topics()
-    names = {}
-    for name in ('imu', 'air_data', 'controls', 'dynamic_pressure', 'static_pressure',
-                 'temperature'):
-        topic = _bag_topic(have, instruments.topics[name])
-        if topic is not None:
-            if have[topic] != _MESSAGE_TYPES[name]:     # else its fields are not there
-                raise AerostateError(f'{source}: topic {topic} has type {have[topic]}, '
-                                     f'expected {_MESSAGE_TYPES[name]}')
-            names[topic] = name
-        elif name in ('imu', 'air_data', 'controls'):
-            raise AerostateError(f'{source}: no topic {instruments.topics[name]} ({name}); '
-                                 f"the bag has {', '.join(sorted(have)) or 'no topics'}")
-    data = {name: [] for name in names.values()}
-    for topic, _, msg in reader.messages(list(names)):
-        data[names[topic]].append(msg)
+# Conversion problems that say the description does not fit the bag (not a bad message).
+_DESCRIPTION_REASONS = ('unknown_frame', 'missing_name', 'wrong_length')
+
+
+def _read_records(reader: BagReader, instruments: Instruments, source: str) -> tuple:
+    """
+    Return (input name -> its records in stamp order, notes) of a bag's input topics.
+
+    Read through the input registry and the node's CDR converters
+    (:func:`aerostate_ros.inputs.read_records`) with the description's
+    topics, IMU frame and joint names. A message the description does not
+    fit (its frame, its joints) is an error; one with an invalid value
+    (non-finite, beyond the instrument's range, a bad variance) is left out
+    and counted in a note.
+    """
+    validator = InputValidator(instruments.settings(), mounting=instruments.mounting())
+    by_input = {}
+    dropped = {}
+    for record in read_records(reader, validator, source=source):
+        name = BY_RECORD[type(record)].name
+        problem = record_problem(record, validator.limits)
+        if problem is not None:
+            dropped.setdefault(name, {}).setdefault(problem[0], 0)
+            dropped[name][problem[0]] += 1
+            continue
+        by_input.setdefault(name, []).append(record)
+    for name, rejected in validator.rejections.items():
+        for reason in _DESCRIPTION_REASONS:
+            if rejected.by_reason.get(reason):
+                raise AerostateError(
+                    f'{source}: {rejected.by_reason[reason]} {name} messages do not fit '
+                    f'{instruments.source} ({reason}; last: {rejected.last})')
+        for reason, count in rejected.by_reason.items():
+            dropped.setdefault(name, {}).setdefault(reason, 0)
+            dropped[name][reason] += count
+    notes = [f"{name}: left out {', '.join(f'{n} {r}' for r, n in reasons.items())}"
+             for name, reasons in dropped.items()]
     for name in ('imu', 'air_data', 'controls'):
-        if len(data[name]) < MIN_MESSAGES:
-            raise AerostateError(f'{source}: topic {instruments.topics[name]} has '
-                                 f'{len(data[name])} messages, too few to fit')
-    for topic, name in names.items():
-        steps = np.diff([_stamp(m) for m in data[name]])
+        count = len(by_input.get(name, ()))
+        if count < MIN_MESSAGES:
+            raise AerostateError(f'{source}: topic {instruments.topics[name]} ({name}) has '
+                                 f'{count} usable messages, too few to fit')
+    for name, got in by_input.items():
+        steps = np.diff([r.t for r in got])
         if not np.all(steps > 0.0):     # rates, filters and interpolation need increasing t
             raise AerostateError(
-                f'{source}: topic {topic}: {int(np.count_nonzero(steps <= 0.0))} of '
-                f'{len(data[name])} messages repeat or precede an earlier stamp; the fit needs '
-                'stamps that increase on each topic')
-    return data
+                f'{source}: topic {instruments.topics.get(name, name)}: '
+                f'{int(np.count_nonzero(steps <= 0.0))} of {len(got)} messages repeat or '
+                'precede an earlier stamp; the fit needs stamps that increase on each topic')
+    return by_input, notes
 
 
-def _imu_arrays(messages, instruments: Instruments, source: str):
-    t = np.array([_stamp(m) for m in messages])
-    gyro = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
-                     for m in messages])
-    accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
-                       m.linear_acceleration.z] for m in messages])
-    frames = np.array([m.header.frame_id for m in messages])
-    for frame in np.unique(frames):
-        rows = frames == frame
-        gyro[rows] = instruments.imu_to_body(str(frame), gyro[rows], source)
-        accel[rows] = instruments.imu_to_body(str(frame), accel[rows], source)
-    return t, gyro, accel
-
-
-def _air_arrays(messages, source: str):
-    t, velocity = [], []
-    for m in messages:
-        lin = m.twist.twist.linear
-        try:
-            velocity.append(records.to_frd([lin.x, lin.y, lin.z], m.header.frame_id))
-        except records.InvalidInput as exc:
-            raise AerostateError(f'{source}: air data: {exc}') from None
-        t.append(_stamp(m))
-    return np.array(t), np.array(velocity)
-
-
-def _controls(messages, joints: dict, source: str) -> tuple:
-    t, values = [], []
-    for m in messages:
-        positions = dict(zip(m.name, m.position))
-        missing = [joints[n] for n in records.CONTROL_NAMES if joints[n] not in positions]
-        if missing:
-            raise AerostateError(f"{source}: control_surfaces: no joint {', '.join(missing)} "
-                                 f"(the message names {', '.join(m.name)})")
-        t.append(_stamp(m))
-        values.append([positions[joints[n]] for n in records.CONTROL_NAMES])
-    return np.array(t), np.array(values)
+def _times(got) -> np.ndarray:
+    return np.array([r.t for r in got])
 
 
 def _take_out_lever_arm(t, accel, gyro, position, window_s):
@@ -315,17 +277,17 @@ def _take_out_lever_arm(t, accel, gyro, position, window_s):
 def _dynamic_pressure(data, t_air, velocity, instruments, notes):
     """q̄ at the air-data head at ``t_air``: its topic, else ½ρV² (module docstring)."""
     if data.get('dynamic_pressure'):
-        t_q = np.array([_stamp(m) for m in data['dynamic_pressure']])
-        return np.interp(t_air, t_q, [m.fluid_pressure for m in data['dynamic_pressure']])
+        return np.interp(t_air, _times(data['dynamic_pressure']),
+                         [r.pascal for r in data['dynamic_pressure']])
     speed2 = np.sum(velocity ** 2, axis=1)
     if data.get('static_pressure') and data.get('temperature'):
-        t_p = np.array([_stamp(m) for m in data['static_pressure']])
-        t_T = np.array([_stamp(m) for m in data['temperature']])
-        pressure = np.interp(t_air, t_p, [m.fluid_pressure for m in data['static_pressure']])
-        kelvin = np.interp(t_air, t_T, [m.temperature + 273.15 for m in data['temperature']])
+        pressure = np.interp(t_air, _times(data['static_pressure']),
+                             [r.pascal for r in data['static_pressure']])
+        kelvin = np.interp(t_air, _times(data['temperature']),
+                           [r.kelvin for r in data['temperature']])
         notes.append('dynamic pressure: 1/2 rho V^2, rho from the static pressure and '
                      'temperature topics')
-        return 0.5 * pressure / (SPECIFIC_GAS_CONSTANT * kelvin) * speed2
+        return 0.5 * records.air_density(pressure, kelvin) * speed2
     notes.append(f'dynamic pressure: 1/2 rho V^2 with the density {instruments.density:g} kg/m^3 '
                  f'of {instruments.source} (no dynamic-pressure, static-pressure or '
                  'temperature topic)')
@@ -351,11 +313,17 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
         raise AerostateError(f'{path}: bag not found')
     with BagReader(path) as reader:
         metadata = reader.metadata()
-        data = _read_topics(reader, instruments, source)
-    notes = [f'{source}: {line}' for line in metadata_conflicts(metadata, instruments)]
-    t_imu, gyro, accel = _imu_arrays(data['imu'], instruments, source)
-    t_air, velocity = _air_arrays(data['air_data'], source)
-    t_c, surfaces = _controls(data['controls'], instruments.joints, source)
+        data, read_notes = _read_records(reader, instruments, source)
+    notes = [f'{source}: {line}' for line in metadata_conflicts(metadata, instruments)
+             + read_notes]
+    t_imu = _times(data['imu'])
+    gyro = np.array([r.angular_velocity for r in data['imu']])
+    accel = np.array([r.linear_acceleration for r in data['imu']])
+    t_air = _times(data['air_data'])
+    velocity = np.array([r.velocity for r in data['air_data']])
+    t_c = _times(data['controls'])
+    surfaces = np.array([[getattr(r, n) for n in records.CONTROL_NAMES]
+                         for r in data['controls']])
     topics = instruments.topics
     rates = {topics['imu']: measured_rate(t_imu), topics['air_data']: measured_rate(t_air),
              topics['controls']: measured_rate(t_c)}
@@ -369,8 +337,15 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
                              'BETA_RATE_WINDOW_S', local)
     accel = _take_out_lever_arm(t_imu, accel, gyro, instruments.imu_position, window)
     qbar = _dynamic_pressure(data, t_air, velocity, instruments, local)
+    thrust = None
+    if data.get('thrust'):
+        t_thrust = _times(data['thrust'])
+        thrust = np.column_stack([np.interp(t_imu, t_thrust, [r.force[i] for r in data['thrust']])
+                                  for i in range(3)])
+        local.append('thrust: its force subtracted (C_m still carries its moment)')
     reduced = measured_coefficients(t_imu, gyro, accel, t_air, velocity, qbar, model.geometry,
-                                    model.mass, instruments.boom_position, window_s=window)
+                                    model.mass, instruments.boom_position, thrust=thrust,
+                                    window_s=window)
     alpha_dot = smooth(t_imu, reduced.alpha, alpha_window, deriv=1)
     beta_dot = smooth(t_imu, reduced.beta, beta_window, deriv=1, polyorder=1)
     controls = {name: np.interp(t_imu, t_c, surfaces[:, i])
