@@ -107,9 +107,14 @@ class ProcessNoise:
       argument (α, α̇ and τ2 errors, the position of the static curve) moves
       ẋ by x0'/τ1 times it;
     * its rate 1/τ1: a relative error of density σ_r (√s) moves ẋ by
-      (x0 − x)/τ1 times it;
+      (x0 − x)/τ1 times it, whose mean square over x's uncertainty (variance
+      P_xx) is ((x0 − x̂)² + P_xx)/τ1²;
 
-        q_x = q_0 + (x0'(α − τ2·α̇)/τ1)²·σ_t² + ((x0 − x)/τ1)²·σ_r²
+        q_x = q_0 + (x0'(α − τ2·α̇)/τ1)²·σ_t² + ((x0 − x̂)² + P_xx)/τ1²·σ_r²
+
+    (with x̂ alone, x's σ relaxed with the model's τ1 after a transient as
+    if x̂ were the flow's x, and a flow that reattaches slower than the model
+    was covered too briefly)
 
     so x is held to the model where x0 is flat and settled (attached flow,
     where C_Z hardly depends on x) and freed where the flow is changing.
@@ -135,15 +140,16 @@ class ProcessNoise:
         out.rate_var = self.rate_var * factor
         return out
 
-    def intensities(self, x, u) -> list:
-        """q_i of each flow state (Python floats) at flow state x and inputs u."""
+    def intensities(self, x, u, x_variance: float = 0.0) -> list:
+        """q_i of each flow state (Python floats) at flow state x (its variance) and inputs u."""
         flow = self.flow
         argument = flow.delayed_alpha(u)
         tau = flow.tau1_s(u.airspeed)
         slope = flow.x0.derivative(argument) / tau
         gap = (flow.x0(argument) - float(x[0])) / tau
         q = list(self.floor)
-        q[0] += slope * slope * self.target_var + gap * gap * self.rate_var
+        q[0] += slope * slope * self.target_var + (
+            gap * gap + x_variance / (tau * tau)) * self.rate_var
         return q
 
 
@@ -376,7 +382,7 @@ class FlowStateFilter:
         if self.inputs is not None:
             self.inputs.append((_PREDICT, (u0, u1, dt, self.process_noise, self._bias_variance,
                                            self._tau_variance, self._correction_variance)))
-        q = self.process_noise.intensities(kf.x, u1) + self._bias_variance
+        q = self.process_noise.intensities(kf.x, u1, float(kf.P[0, 0])) + self._bias_variance
         if self.corrections is not None:
             q += self._correction_variance
         if self._tau_start is not None:
