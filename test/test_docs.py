@@ -50,3 +50,16 @@ def test_the_index_links_every_page():
 
 def test_readme_stays_short():
     assert len((REPO / 'README.md').read_text(encoding='utf-8').splitlines()) <= 250
+
+
+def test_readme_topic_contract_lists_every_input_with_its_type():
+    """Every entry of the input registry appears in the README's topic table, with its type."""
+    from aerostate_ros import inputs
+    readme = (REPO / 'README.md').read_text(encoding='utf-8')
+    rows = [line for line in readme.splitlines() if line.startswith('| `')]
+    missing = []
+    for entry in inputs.INPUTS:
+        row = next((r for r in rows if f'`{entry.default_topic}`' in r.split('|')[1]), None)
+        if row is None or f'`{entry.type_name}`' not in row:
+            missing.append(f'{entry.default_topic} ({entry.type_name})')
+    assert missing == []
