@@ -14,6 +14,7 @@ import math
 
 from aerostate_ros.cli import main
 from aerostate_ros.estimation import EstimatorSettings
+from aerostate_ros.estimation.aid_source import DensitySourceCounts
 from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.replay import report
 from aerostate_ros.replay.direct import run_direct
@@ -66,11 +67,11 @@ def test_recorded_bag_takes_its_density_from_static_pressure_and_temperature(
         project_result, recorded_result):
     figures = report.summary(recorded_result)
     estimates = len(recorded_result.estimates)
-    assert recorded_result.health['density_source'] == {
-        'dynamic_pressure': 0, 'static_pressure_temperature': estimates, 'density_kgpm3': 0}
+    assert recorded_result.health.density_source == DensitySourceCounts(
+        dynamic_pressure=0, static_pressure_temperature=estimates, density_kgpm3=0)
     assert figures['density_assumed_estimates'] == 0
     reference = report.summary(project_result)
-    assert project_result.health['density_source']['dynamic_pressure'] == len(
+    assert project_result.health.density_source.dynamic_pressure == len(
         project_result.estimates)
     # within the estimator's pitch-up target, as the project layout's run is
     assert figures['x_rmse_filter'] <= report.TARGET_X_RMSE_PITCH_UP
@@ -131,14 +132,13 @@ def test_a_density_set_in_the_parameter_file_is_used_with_a_warning(bags, tmp_pa
 
 
 def test_without_thrust_the_unmeasured_is_named_in_summary_and_diagnostics(recorded_result):
-    from aerostate_ros.ros.diagnostics import EstimatorReporter, OK, WARN
+    from aerostate_ros.ros.diagnostics import EstimatorReporter, NodeCounts, OK, WARN
     figures = report.summary(recorded_result)
     assert figures['without_thrust'] == len(recorded_result.estimates)
     assert ('not measured without a thrust input' in report.format_summary(figures)
             and 'C_X; C_m carries the thrust moment' in report.format_summary(figures))
     settings = recorded_result.settings
-    node_counts = {'dropped_reorder_window': 0, 'new_timelines': 0, 'withheld_non_finite': 0,
-                   'callback_errors': 0}
+    node_counts = NodeCounts()
     reporter = EstimatorReporter('estimator')
     filter_status = reporter.report(recorded_result.health, recorded_result.estimates[-1], 0.0,
                                     settings, node_counts)[0]
@@ -148,8 +148,8 @@ def test_without_thrust_the_unmeasured_is_named_in_summary_and_diagnostics(recor
         filter_status.message)
     assert values['not_measured'] != '' and values['density_source_density_kgpm3'] == '0'
     # a period in which the density was assumed: WARN
-    health = dict(recorded_result.health)
-    health['density_source'] = dict(health['density_source'], density_kgpm3=5)
+    health = recorded_result.health.copy()
+    health.density_source.density_kgpm3 = 5
     status = reporter.report(health, recorded_result.estimates[-1], 0.0, settings,
                              node_counts)[0]
     assert status.level == WARN and 'air density not measured' in status.message
@@ -184,7 +184,7 @@ def test_recorded_bags_at_other_imu_rates_agree_with_the_200_hz_project_bag(
     assert figures['coverage_2sigma'] >= report.TARGET_COVERAGE
     for name in ('C_Z', 'C_m'):
         assert figures[f'{name}_ratio_dynamic'] >= report.TARGET_RATIO
-    assert sum(result.health['rejected'].values()) == 0
+    assert sum(a.rejected_count for a in result.health.aid_sources.values()) == 0
     t = np.array([e.t for e in result.estimates])
     t_ref = np.array([e.t for e in project_result.estimates])
     inside = (t_ref >= t[0]) & (t_ref <= t[-1])
@@ -220,8 +220,11 @@ AIR_DATA_GATES = ('airspeed', 'alpha', 'beta')
 
 
 def _rejected_share(result) -> float:
-    fused, rejected = result.health['fused'], result.health['rejected']
-    return max(rejected[k] / max(fused[k] + rejected[k], 1) for k in AIR_DATA_GATES)
+    shares = []
+    for name in AIR_DATA_GATES:
+        source = result.health.aid_sources[name]
+        shares.append(source.rejected_count / max(source.fused_count + source.rejected_count, 1))
+    return max(shares)
 
 
 def _true_airspeed_noise(bag) -> float:
@@ -250,7 +253,7 @@ def test_bundled_bags_with_their_true_noise_figures_reject_at_most_one_percent(n
     settings = EstimatorSettings.default().with_changes(airspeed_noise_mps=airspeed)
     result = run_direct(bag, settings, smooth=False)
     assert _rejected_share(result) <= 0.01
-    assert not any(result.health['shifts_accepted'][k] for k in AIR_DATA_GATES)
+    assert not any(result.health.aid_sources[k].shifts_accepted for k in AIR_DATA_GATES)
 
 
 @pytest.fixture(scope='module')
@@ -278,9 +281,10 @@ def test_a_precise_air_data_system_at_its_true_figures_keeps_the_gates_open(prec
                               angular_accel_window_s=0.2, **true)))):
         result = run_direct(bag, settings, smooth=False)
         assert _rejected_share(result) <= 0.01, bag
-        assert not any(result.health['shifts_accepted'][k] for k in AIR_DATA_GATES)
+        assert not any(result.health.aid_sources[k].shifts_accepted for k in AIR_DATA_GATES)
         assert report.summary(result)['x_rmse_filter'] <= report.TARGET_X_RMSE_PITCH_UP
     # the control: a figure ten times below the bag's true one shuts the airspeed gate
     result = run_direct(project, EstimatorSettings.default().with_changes(
         airspeed_noise_mps=0.1 * airspeed, vane_noise_deg=0.05), smooth=False)
-    assert result.health['rejected']['airspeed'] > 0.1 * result.health['fused']['airspeed']
+    airspeed = result.health.aid_sources['airspeed']
+    assert airspeed.rejected_count > 0.1 * airspeed.fused_count
