@@ -288,3 +288,35 @@ def test_a_precise_air_data_system_at_its_true_figures_keeps_the_gates_open(prec
         airspeed_noise_mps=0.1 * airspeed, vane_noise_deg=0.05), smooth=False)
     airspeed = result.health.aid_sources['airspeed']
     assert airspeed.rejected_count > 0.1 * airspeed.fused_count
+
+
+def test_identify_refuses_a_bag_whose_density_nothing_gives(bags, tmp_path, capsys):
+    out = tmp_path / 'fit.yaml'
+    code = main(['identify', str(bags[1]), '--config', 'generic_fighter.yaml', '--out',
+                 str(out), '--params', str(bags[2]), '--remap',
+                 'air_data/static_pressure:=/nothing'])
+    err = capsys.readouterr().err
+    assert code == 2 and not out.exists()
+    assert err.strip().count('\n') == 0 and 'Traceback' not in err
+    assert 'no /air_data/dynamic_pressure topic and no /nothing and /air_data/temperature' in err
+
+
+def test_identify_reads_static_pressure_and_temperature_topics_of_the_parameter_file(
+        bags, tmp_path):
+    """The description's topics are the parameter file's, for every input of the registry."""
+    from aerostate_ros.bag import BagReader, BagWriter
+    from aerostate_ros.identification.maneuver import Instruments, read_maneuver
+    from aerostate_ros.replay.direct import load_estimator_model
+    renamed = tmp_path / 'renamed.mcap'
+    with BagReader(bags[1]) as reader, BagWriter(renamed, None) as writer:
+        for topic, log_ns, msg in reader.messages():
+            writer.write({'/air_data/static_pressure': '/adc/p',
+                          '/air_data/temperature': '/adc/oat'}.get(topic, topic), msg, log_ns)
+    settings = EstimatorSettings.from_dict(recorded_parameters(
+        static_pressure_topic='/adc/p', temperature_topic='/adc/oat'))
+    instruments = Instruments.from_settings(settings)
+    assert instruments.topics['static_pressure'] == '/adc/p'
+    model = load_estimator_model(settings)
+    maneuver = read_maneuver(renamed, model, instruments)
+    assert any('rho from the static pressure and temperature topics' in n
+               for n in maneuver.notes)

@@ -45,7 +45,7 @@ from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.validation import InputValidator
-from aerostate_ros.inputs import BY_RECORD, read_records, record_problem
+from aerostate_ros.inputs import BY_RECORD, INPUTS, read_records, record_problem
 from aerostate_ros.model.aircraft import Aircraft, COEFFICIENTS
 from aerostate_ros.model.base import INPUT_NAMES
 from aerostate_ros.sim.consistency import (
@@ -96,12 +96,7 @@ class Instruments:
     imu_rotation_rpy: tuple = (0.0, 0.0, 0.0)
     imu_position: tuple = (0.0, 0.0, 0.0)
     density: float = 1.225
-    topics: dict = field(default_factory=lambda: {
-        'imu': records.TOPIC_IMU, 'air_data': records.TOPIC_AIR_DATA,
-        'dynamic_pressure': records.TOPIC_DYNAMIC_PRESSURE,
-        'controls': records.TOPIC_CONTROLS,
-        'static_pressure': 'air_data/static_pressure',
-        'temperature': 'air_data/temperature'})
+    topics: dict = field(default_factory=lambda: {e.name: e.default_topic for e in INPUTS})
     joints: dict = field(default_factory=lambda: {n: n for n in records.CONTROL_NAMES})
     source: str = 'instruments'
 
@@ -113,7 +108,7 @@ class Instruments:
         if boom is None:
             boom = getattr(settings, 'boom_position_m', None)
         topics = dict(default.topics)
-        for name in ('imu', 'air_data', 'dynamic_pressure', 'controls'):
+        for name in topics:
             topics[name] = getattr(settings, f'{name}_topic', None) or topics[name]
         joints = {n: getattr(settings, f'{n}_joint', None) or n for n in records.CONTROL_NAMES}
         rpy = getattr(settings, 'imu_rotation_rpy_deg', None)
