@@ -215,6 +215,7 @@ class FlowStateEstimator:
         self._fused = tuple(settings.fused_coefficients)
         self._fused_rows = np.array([COEFFICIENTS.index(n) for n in self._fused])
         self._corrections = self._envelope_corrections(settings)
+        self._state_names = tuple(model.state_names)
         self._gate = InnovationGate(settings.gate, settings.rejection_timeout_s)
         self._configure(settings)
         self._health = EstimatorHealth.new(
@@ -345,13 +346,21 @@ class FlowStateEstimator:
         return out
 
     # -- records ---------------------------------------------------------------------------
-    def process(self, record) -> list:
-        """Advance to ``record.t`` and use the record; returns 0 or 1 :class:`Estimate`."""
+    def process(self, record, checked: bool = False) -> list:
+        """
+        Advance to ``record.t`` and use the record; returns 0 or 1 :class:`Estimate`.
+
+        ``checked``: the caller has already refused the record if
+        :func:`~aerostate_ros.inputs.record_problem` finds a problem with it
+        under the same settings (the
+        :class:`~aerostate_ros.estimation.validation.InputPipeline` does), so
+        it is not checked twice.
+        """
         entry = BY_RECORD.get(type(record))
         if entry is None:
             raise AerostateError(f'estimator: cannot use a {type(record).__name__} record')
         name = entry.name
-        if record_problem(record, self._limits) is not None:
+        if not checked and record_problem(record, self._limits) is not None:
             self._health.inputs[name].invalid += 1
             return []
         if self._t is not None and record.t < self._t:
@@ -730,52 +739,44 @@ class FlowStateEstimator:
 
     def _estimate(self, t, u, alpha, beta, qbar, measured, innovations, ratios, rejected, stale,
                   flags) -> Estimate:
-        model = self.model
-        n = model.n_states
-        mean = self._filter.x
-        std = self._filter.std
+        model, filt = self.model, self._filter
+        n, m = model.n_states, len(self._fused)
+        mean = filt.x
+        std = filt.std
         x = mean[:n].copy()
-        m = len(self._fused)
-        out = model.outputs(x, u)
+        states = x.tolist()               # Python floats: numpy scalars are 5x slower
+        out = model.outputs(states, u)
         for name in ('C_Z', 'C_m'):
-            out[name] += self._filter.correction(name, float(x[0]), u.alpha)
+            out[name] += filt.correction(name, states[0], u.alpha)
         static = model.steady_state(Inputs(alpha=u.alpha, airspeed=u.airspeed, beta=u.beta))
-        quasi = model.outputs(static, u)
+        quasi = model.outputs(static.tolist(), u)
+        fused = self._fused
+        extra = {}
+        estimated = filt.time_constants
+        if estimated is not None:
+            values, tau_std = estimated
+            extra['time_constants'] = dict(zip(TIME_CONSTANTS, values.tolist()))
+            extra['time_constant_std'] = dict(zip(TIME_CONSTANTS, tau_std.tolist()))
+        if filt.corrections is not None:          # learned: states after the biases
+            names = self._corrections.names
+            first, last = n + m, n + m + len(names)
+            extra['table_corrections'] = dict(zip(names, mean[first:last].tolist()))
+            extra['table_correction_std'] = dict(zip(names, std[first:last].tolist()))
         return Estimate(
             t=t, alpha=alpha, beta=beta, airspeed=u.airspeed, qbar=qbar,
             alpha_dot=u.alpha_dot, beta_dot=u.beta_dot,
-            state_names=tuple(model.state_names), state=x,
+            state_names=self._state_names, state=x,
             state_rate=np.asarray(model.derivatives(x, u), dtype=float),
             state_std=std[:n],
             coefficients=np.array([out[name] for name in COEFFICIENTS]),
             measured=measured,
             quasi_steady=np.array([quasi[name] for name in COEFFICIENTS]),
             innovations=innovations, test_ratios=ratios, rejected=rejected,
-            margin=float(x[0]), stale=stale,
-            biases=dict(zip(self._fused, mean[n:n + m].tolist())),
-            bias_std=dict(zip(self._fused, std[n:n + m].tolist())), flags=flags,
-            buffet_std=dict(zip(self._fused, (math.sqrt(b) for b in self._buffet.variance))),
-            **self._time_constant_estimates(), **self._table_correction_estimates())
-
-    def _time_constant_estimates(self) -> dict:
-        """Estimate's ``time_constants`` and ``time_constant_std`` ({} when not estimated)."""
-        estimated = self._filter.time_constants
-        if estimated is None:
-            return {}
-        values, std = estimated
-        return {'time_constants': dict(zip(TIME_CONSTANTS, values.tolist())),
-                'time_constant_std': dict(zip(TIME_CONSTANTS, std.tolist()))}
-
-    def _table_correction_estimates(self) -> dict:
-        """Estimate's ``table_corrections`` and ``table_correction_std`` ({} unless learned)."""
-        learned = self._filter.table_corrections
-        if learned is None:
-            return {}
-        values, covariance = learned
-        names = self._corrections.names
-        std = np.sqrt(np.maximum(covariance.diagonal(), 0.0))
-        return {'table_corrections': dict(zip(names, values.tolist())),
-                'table_correction_std': dict(zip(names, std.tolist()))}
+            margin=states[0], stale=stale,
+            biases=dict(zip(fused, mean[n:n + m].tolist())),
+            bias_std=dict(zip(fused, std[n:n + m].tolist())), flags=flags,
+            buffet_std=dict(zip(fused, (math.sqrt(b) for b in self._buffet.variance))),
+            **extra)
 
     def _envelope_corrections(self, settings):
         """

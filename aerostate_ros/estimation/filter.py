@@ -359,9 +359,8 @@ class FlowStateFilter:
         left).
         """
         P = self._kf.P
-        # A sum is finite only if every term is (NaN and ±inf propagate); on 20 numbers
-        # Python's sum of the floats costs half of numpy's reductions.
-        if not math.isfinite(sum(map(sum, P.tolist())) + sum(self._kf.x.tolist())):
+        # A sum is finite only if every term is (NaN and ±inf propagate).
+        if not math.isfinite(P.sum() + self._kf.x.sum()):
             return 'non-finite mean or covariance'
         # LAPACK's Cholesky directly: numpy's wrapper costs 10x the factorisation of a 4x4.
         if lapack.dpotrf(P)[1] != 0:
@@ -430,13 +429,17 @@ class FlowStateFilter:
         H[:, :n] = jacobian
         if self.corrections is not None or self.frozen_corrections is not None:
             variances = self._add_corrections(states, u, out, H, mean, variances)
-        # S_i = H_i·P·H_iᵀ in floats over the nonzero entries of H's row (a 4x4 P: numpy's
-        # per-call cost would exceed the arithmetic).
-        prior = kf.P.tolist()
+        # S_i = H_i·P·H_iᵀ in floats over the columns where H is not zero (a handful of the
+        # states): numpy's per-call cost would exceed the arithmetic, and the zero terms add
+        # nothing.
+        rows = H.tolist()
+        columns = [k for k, entries in enumerate(zip(*rows)) if any(entries)]
+        prior = kf.P[columns][:, columns].tolist()
         gate = self.gate
         predicted, innovations, ratios, fused = [], [], [], []
         self.innovation_variances = spread = []
-        for name, row, zi, ri, bi in zip(self.outputs, H.tolist(), z, variances, mean[n:]):
+        for name, full_row, zi, ri, bi in zip(self.outputs, rows, z, variances, mean[n:]):
+            row = [full_row[k] for k in columns]
             si = 0.0
             for hj, covariance_row in zip(row, prior):
                 if hj:

@@ -130,6 +130,8 @@ class AirDataTracker:
         self._F = np.eye(6)
         self._B = np.zeros((6, 3))
         self._H = np.zeros((3, 6))
+        self._Q = np.zeros((6, 6))
+        self._Q_diagonal = self._Q.reshape(-1)[::7]
         self.configure(settings)
         self.t = None
 
@@ -220,7 +222,7 @@ class AirDataTracker:
         data with enough dynamic pressure).
         """
         x, P = self._kf.x, self._kf.P
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        if not math.isfinite(x.sum() + P.sum()):        # NaN and ±inf propagate
             return 'non-finite velocity, gravity or covariance'
         speed = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
         if speed < 1.0:
@@ -262,7 +264,8 @@ class AirDataTracker:
         kf.F, kf.B = F, B
         q_v = (self.sigma_f * h) ** 2
         q_g = self.sigma_g ** 2 * h
-        kf.Q = np.diag([q_v, q_v, q_v, q_g, q_g, q_g])
+        self._Q_diagonal[:] = (q_v, q_v, q_v, q_g, q_g, q_g)
+        kf.Q = self._Q
         kf.predict(u=mean[3:])
         self.t = t
 

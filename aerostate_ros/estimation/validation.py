@@ -269,7 +269,7 @@ class InputPipeline:
             ready = reorder.push(record)
         process = self.estimator.process
         for r in ready:
-            out += process(r)
+            out += process(r, checked=True)          # admit() checked it
         return out
 
     def _new_timeline(self) -> list:
@@ -282,7 +282,7 @@ class InputPipeline:
     def finish(self) -> list:
         out = []
         for ready in self.reorder.flush():
-            out += self.estimator.process(ready)
+            out += self.estimator.process(ready, checked=True)
         return out
 
 
