@@ -10,9 +10,16 @@ Throughput, registered in :mod:`benchmarks.registry` (single thread):
   gating, filterpy's Joseph-form update; ``divergence``) on a 200 Hz pitch
   oscillation 10°..50° with noisy C_Z and C_l; target 20,000 per second.
 * ``filterpy_step`` -- the reference for ``filter_step``: filterpy's
-  ``ExtendedKalmanFilter`` predict + update alone, same sizes, constant
-  matrices, nothing else; ``filter_step`` minus it is the estimator's own
-  per-sample work (model step, process noise, coefficients, gating, health).
+  ``ExtendedKalmanFilter`` predict + update alone, the estimator's sizes
+  (its states with the table corrections, its fused coefficients),
+  constant matrices, nothing else; ``filter_step`` minus it is the
+  estimator's own per-sample work (model step, process noise, coefficients,
+  gating, health).
+* ``core_vs_filterpy`` -- the CPU time per IMU step of the whole core
+  (input pipeline and :class:`FlowStateEstimator` over every record of the
+  bundled ``pitch_up_60`` bag: air data, dynamic pressure, controls and
+  IMU) over that of ``filterpy_step``, the two alternating in one run;
+  target at most 4.
 * ``estimator_imu`` -- :meth:`FlowStateEstimator.process` over every record
   of the bundled ``pitch_up_90`` bag (air data, dynamic pressure, controls,
   IMU: tracker, angular-acceleration fit, coefficient extraction, EKF,
@@ -31,10 +38,13 @@ import argparse
 from dataclasses import astuple
 from functools import lru_cache
 import math
+import os
 from pathlib import Path
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model import Inputs
@@ -85,27 +95,85 @@ def filter_step(runner) -> float:
     return runner.rate(batch, steps)
 
 
-@benchmark('filterpy_step', unit='steps/s', target=None)
-def filterpy_step(runner) -> float:
-    """Time the reference: bare filterpy EKF predict + update (4 states, 2 measurements)."""
+def _filterpy_reference(dim_x: int, dim_z: int, steps: int):
+    """
+    Return a batch of ``steps`` bare filterpy EKF predict + update calls of these sizes.
+
+    Constant F, Q, H, R: filterpy's own cost alone, the reference of the core's.
+    """
     from filterpy.kalman import ExtendedKalmanFilter
 
-    steps = runner.count(20_000, quick=500)
-    kf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
-    kf.F = np.diag([0.99, 0.99, 1.0, 1.0])
-    kf.Q = np.diag([1e-7, 1e-7, 1e-9, 1e-11])
-    kf.R = np.diag([0.02 ** 2, 0.001 ** 2])
-    H = np.array([[-1.6, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
-    z = np.array([-1.0, 0.01])
+    kf = ExtendedKalmanFilter(dim_x=dim_x, dim_z=dim_z)
+    kf.F = np.eye(dim_x) * 0.99
+    kf.Q = np.eye(dim_x) * 1e-7
+    kf.R = np.eye(dim_z) * 1e-4
+    H = np.zeros((dim_z, dim_x))
+    H[:, :dim_z] = np.eye(dim_z)
+    H[:, dim_z:2 * dim_z] = np.eye(dim_z)
+    z = np.linspace(-1.0, 0.01, dim_z)
 
     def batch():
-        kf.x = np.array([0.5, 0.01, 0.0, 0.0])
-        kf.P = np.diag([0.05, 0.01, 0.01, 0.001]) ** 2
-        for _ in range(steps):                  # constant F, Q, H, R: filterpy's cost alone
+        kf.x = np.zeros(dim_x)
+        kf.P = np.eye(dim_x) * 0.01
+        for _ in range(steps):
             kf.predict()
             kf.update(z, lambda _x: H, lambda _x: z)
 
-    return runner.rate(batch, steps)
+    return batch
+
+
+def _estimator_sizes():
+    """(states, fused measurements) of the flow-state filter with the packaged settings."""
+    from aerostate_ros.estimation.estimator import FlowStateEstimator
+    from aerostate_ros.estimation.settings import EstimatorSettings
+
+    settings = EstimatorSettings.default()
+    estimator = FlowStateEstimator(config_model('generic_fighter'), settings)
+    return estimator.flow_filter.dim, len(settings.fused_coefficients)
+
+
+@benchmark('filterpy_step', unit='steps/s', target=None)
+def filterpy_step(runner) -> float:
+    """Time the reference: bare filterpy EKF predict + update, the estimator's sizes."""
+    steps = runner.count(20_000, quick=500)
+    return runner.rate(_filterpy_reference(*_estimator_sizes(), steps), steps)
+
+
+@benchmark('core_vs_filterpy', unit='x', target=4.0, lower_is_better=True)
+def core_vs_filterpy(runner) -> float:
+    """CPU per IMU step of the core (pitch_up_60, all inputs) over a bare filterpy step."""
+    from aerostate_ros import records
+    from aerostate_ros.estimation.estimator import FlowStateEstimator
+    from aerostate_ros.estimation.settings import EstimatorSettings
+    from aerostate_ros.estimation.validation import InputPipeline
+
+    inputs = _bag_records('pitch_up_60')
+    if runner.quick:
+        inputs = [r for r in inputs if r.t < 1.0]
+    imu = sum(1 for r in inputs if isinstance(r, records.ImuSample))
+    settings = EstimatorSettings.default()
+    model = config_model('generic_fighter')
+    reference = _filterpy_reference(*_estimator_sizes(), imu)
+
+    def core():
+        pipeline = InputPipeline(FlowStateEstimator(model, settings), settings)
+        for record in inputs:
+            pipeline.push(record)
+        pipeline.finish()
+
+    core_cpu, reference_cpu = [], []
+    for _ in range(runner.repeats):            # alternating, so both see the same load
+        for batch, cpu in ((core, core_cpu), (reference, reference_cpu)):
+            start = time.process_time()
+            batch()
+            cpu.append(time.process_time() - start)
+    core_us = 1e6 * statistics.median(core_cpu) / imu
+    reference_us = 1e6 * statistics.median(reference_cpu) / imu
+    print(f'  core_vs_filterpy: core {core_us:.0f} us CPU per IMU step ({imu} IMU steps, '
+          f'{len(inputs)} records of pitch_up_60 through the input pipeline), bare filterpy '
+          f'predict + update {reference_us:.1f} us (medians of {runner.repeats}, alternating); '
+          f'load average {os.getloadavg()[0]:.1f}')
+    return core_us / reference_us
 
 
 @lru_cache(maxsize=1)
