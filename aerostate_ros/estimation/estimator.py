@@ -278,7 +278,7 @@ class FlowStateEstimator:
         self._controls_gate = ChangeGate(control_components(s), self._gate)
         for status in self._health.aid_sources.values():
             self._gate.end_run(status)         # no run of rejections spans a restart
-        self._fit = AngularAccelerationFit(s.angular_accel_window, s.angular_accel_order)
+        self._fit = AngularAccelerationFit(s.angular_accel_window_s, s.angular_accel_order)
         flow = self.model.flow
         time_constants = None if s.tau_online_std == 0.0 else (
             flow.tau1, flow.tau2, s.tau_online_std, s.tau_online_random_walk)
