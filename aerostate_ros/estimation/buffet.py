@@ -89,6 +89,10 @@ class BuffetNoise:
         weight = -math.expm1(-dt / self.time_constant_s)
         smoothing = self.correlation_s > 0.0
         w = -math.expm1(-dt / self.correlation_s) if smoothing else 0.0
+        # a step of many correlation times (an IMU gap): the forecast has nothing to go on
+        if w > 1.0 - 1e-9:
+            self.restart()
+        trend = w / (1.0 - w) if w <= 1.0 - 1e-9 else 0.0
         kept_fraction = KEPT_FRACTION if smoothing else 1.0
         out = self.variance
         rows = zip(innovations, innovation_variances, added, kept)
@@ -97,7 +101,7 @@ class BuffetNoise:
                 continue
             smoothed = self._smoothed[i]
             s1, s2 = smoothed
-            forecast = 2.0 * s1 - s2 + w / (1.0 - w) * (s1 - s2) if smoothing else 0.0
+            forecast = 2.0 * s1 - s2 + trend * (s1 - s2) if smoothing else 0.0
             deviation = y - forecast
             if keep:
                 excess = (y * deviation - (s - a)) / kept_fraction
