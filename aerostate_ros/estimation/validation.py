@@ -275,7 +275,7 @@ class InputPipeline:
             ready = reorder.push(record)
         process = self.estimator.process
         for r in ready:
-            out += process(r)
+            out += process(r, checked=True)          # admit() checked it
         return out
 
     def _new_timeline(self) -> list:
@@ -288,7 +288,7 @@ class InputPipeline:
     def finish(self) -> list:
         out = []
         for ready in self.reorder.flush():
-            out += self.estimator.process(ready)
+            out += self.estimator.process(ready, checked=True)
         return out
 
 
