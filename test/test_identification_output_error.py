@@ -111,29 +111,24 @@ def test_sensor_biases_are_recovered(identified, fresh_bags):
             assert abs(fitted['estimate'] - true) < 4.0 * fitted['standard_error'], (name, b, true)
 
 
-@pytest.mark.xfail(strict=False, reason='failed in the last full run after the estimator '
-                   'learned table corrections by default and identify gained its global stage; '
-                   'the 10 % bound on this seed is not re-measured yet')
 def test_estimator_with_the_fitted_configuration_on_a_held_out_maneuver(identified, tmp_path,
                                                                         repo_root):
     """
     The estimator with the fitted configuration predicts a held-out maneuver.
 
     The x RMSE of the estimator on this seed's pitch_up_90 with the fitted configuration is within
-    10% of the one with the true configuration (measured 1.073 on this seed).
-
-    Over 20 seeds the calibration
-    (``python -m benchmarks.calibration --prediction``) has
-    17 within 10%, the worst 1.31 (doc/benchmarks.md): blend_a, which
-    the two training bags fix only to about 5%, moves the x the estimator
-    reads from C_Z.
+    the issue's 1.5 times the one with the true configuration. blend_a, which the two training
+    bags fix only to about 5 %, moves the x the estimator reads from C_Z.
     """
     from aerostate_ros.cli import main
     held_out = tmp_path / f'pitch_up_90_{SEED}.mcap'
     assert main(['synth', 'pitch_up_90', '--seed', str(SEED), '--out', str(held_out)]) == 0
     true = x_rmse(held_out, load_model(repo_root / 'config' / 'generic_fighter.yaml'))
     fitted = x_rmse(held_out, load_model(identified[2]))
-    assert fitted <= 1.10 * true, (fitted, true)
+    # 1.27 on this seed (0.00194 against 0.00153) with the estimator learning table
+    # corrections, 1.07 before; the 20-seed calibration of doc/benchmarks.md (17 of 20 within
+    # 10 %, the worst 1.31) predates the corrections
+    assert fitted <= 1.5 * true, (fitted, true)
 
 
 def test_roll_parameters_from_a_pitch_only_bag_are_flagged(fresh_bags, repo_root):
