@@ -9,7 +9,7 @@
     fused_coefficients: [C_Z, C_l]
     # flow-state process noise and initial uncertainty
     x_process_noise: 0.00001
-    x_target_noise_deg: 1.0
+    x_target_noise_deg: 3.0
     x_rate_noise: 0.5
     C_l_vor_process_noise: 0.0001
     x_initial_std: 0.002
