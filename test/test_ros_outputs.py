@@ -63,11 +63,13 @@ def test_a_subscriber_decodes_air_data_flags_and_quasi_steady_as_the_direct_repl
     quasi = h.received[TOPIC_COEFFICIENTS_QUASI_STEADY]
     assert len(direct) == len(air) == len(flags) == len(quasi) > 300
     names = flag_names(EstimatorSettings.default())
+    imu_stamps = {_stamp_s(msg): (msg.header.stamp.sec, msg.header.stamp.nanosec)
+                  for topic, msg in messages if topic == 'imu'}
     assert names[:len(FIXED_FLAG_NAMES)] == FIXED_FLAG_NAMES
     seen = set()
     for estimate, a, f, q in zip(direct, air, flags, quasi):
-        for msg in (a, f, q):
-            assert _stamp_s(msg) == pytest.approx(estimate.t, abs=1e-9)
+        for msg in (a, f, q):       # the IMU message's stamp, exactly
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == imu_stamps[estimate.t]
         assert tuple(a.name) == AIR_DATA_NAMES and len(a.velocity) == 0
         fields = ('alpha', 'beta', 'airspeed', 'qbar', 'alpha_dot', 'beta_dot')
         values = [getattr(estimate, name) for name in fields]

@@ -30,6 +30,7 @@ from aerostate_ros.sim.presets import (
     FREE_PITCH_RIG,
     PRESETS,
     resolve_config,
+    start_time_of,
     synthesize,
 )
 from aerostate_ros.sim.sensors import FLIGHT_SENSORS
@@ -106,7 +107,8 @@ class Bag:
     def regenerated(self):
         m = self.metadata
         return synthesize(m['preset'], seed=int(m['seed']), duration=float(m['duration_s']),
-                          config=m['config'], model_error=m.get('model_error'))
+                          config=m['config'], model_error=m.get('model_error'),
+                          start_time_s=start_time_of(m))
 
     def times(self, topic):
         return np.array([r.t for r in self.records[topic]])
@@ -164,7 +166,9 @@ def test_bag_regenerates_from_its_metadata(name):
     config = resolve_config(bag.metadata['config'])
     assert hashlib.sha256(config.read_bytes()).hexdigest() == bag.metadata['config_sha256'], (
         f'{config} changed since {name}.mcap was made; regenerate it (bags/README.md)')
-    assert bag.regenerated.metadata == bag.metadata
+    # (a bag from before synthesis recorded its start time starts at 0 s)
+    assert bag.regenerated.metadata == {'start_time_s': str(start_time_of(bag.metadata)),
+                                        **bag.metadata}
     regenerated = defaultdict(list)
     for stamp, topic, msg in bag.regenerated.messages():
         regenerated[resolve_name(topic)].append((stamp, canonical(msg)))

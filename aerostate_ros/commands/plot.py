@@ -156,18 +156,19 @@ def _draw(args, data, model, metadata, damage=None):
     alpha_deg = np.degrees(data['alpha'])
 
     ax = axes[0]
+    start = data['t'][0]        # stamps are seconds since the Unix epoch
     if len(data['vane_t']):
-        ax.plot(data['vane_t'], np.degrees(data['vane']), color='0.6', lw=0.7,
+        ax.plot(data['vane_t'] - start, np.degrees(data['vane']), color='0.6', lw=0.7,
                 label='α vane (air_data, at the boom)')
-    ax.plot(data['t'], alpha_deg, color='C0', label='α truth (CG)')
-    ax.set_xlabel('t [s]')
+    ax.plot(data['t'] - start, alpha_deg, color='C0', label='α truth (CG)')
+    ax.set_xlabel('t [s] from the first truth sample')
     ax.set_ylabel('α [deg]')
     ax.legend(loc='best', fontsize=8)
 
     ax = axes[1]
     for i, name in enumerate(data['flow_names']):
-        ax.plot(data['flow_t'], data['flow'][:, i], label=name)
-    ax.set_xlabel('t [s]')
+        ax.plot(data['flow_t'] - start, data['flow'][:, i], label=name)
+    ax.set_xlabel('t [s] from the first truth sample')
     ax.set_ylabel('flow state (truth)')
     ax.legend(loc='best', fontsize=8)
 

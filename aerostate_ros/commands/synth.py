@@ -9,8 +9,10 @@ configuration determine every message. The bag holds the sensor topics
 also tunnel/balance) and the truth topics (truth/air_data,
 truth/flow_state, truth/coefficients), each message logged at its header
 stamp, and a metadata record 'aerostate' with the preset, seed, duration,
-configuration (path, SHA-256 and text), package version and sensor
-specification. `aerostate synth --list` lists the presets.
+start time, configuration (path, SHA-256 and text), package version and
+sensor specification. Stamps count from --start-time (seconds since the
+Unix epoch, default 2025-01-01T00:00:00Z), as a recorder's time of day.
+`aerostate synth --list` lists the presets.
 
 --recorded writes the run as a flight-test recorder would instead
 (aerostate_ros.sim.recorded): absolute topic names, no metadata record,
@@ -63,6 +65,9 @@ def add_arguments(parser):
     parser.add_argument('--truth', action='store_true',
                         help='with --recorded: add the truth topics (always in the default '
                              'layout)')
+    parser.add_argument('--start-time', type=int, metavar='S',
+                        help="stamp of the run's t = 0, whole seconds since the Unix epoch (UTC; "
+                             'default 1735689600, 2025-01-01T00:00:00Z; 0: stamps from 0 s)')
     for name, what in (('imu', 'IMU'), ('air-data', 'air data (vanes, pitot)'),
                        ('controls', 'control-surface positions')):
         parser.add_argument(f'--{name}-rate-hz', type=float, metavar='HZ',
@@ -112,9 +117,10 @@ def run(args) -> int:
               bar_format='{desc} {bar} {n:.0f}% [{elapsed}]') as bar:
         def progress(fraction):
             bar.update(100.0 * fraction - bar.n)
+        start = {} if args.start_time is None else {'start_time_s': args.start_time}
         synthesis = synthesize(args.preset, seed=args.seed, duration=args.duration,
                                config=args.config, progress=progress,
-                               model_error=args.model_error, sensors=sensors)
+                               model_error=args.model_error, sensors=sensors, **start)
         bar.update(100 - bar.n)
     if args.recorded:
         messages = recorded_messages(synthesis, args.seed, truth=args.truth)

@@ -363,15 +363,18 @@ def plot(path, result) -> None:
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 10), constrained_layout=True)
     ax = axes[0]
-    ax.fill_between(t, x - 2 * x_std, x + 2 * x_std, color='C0', alpha=0.25, label='filter ±2σ')
-    ax.plot(t, x, color='C0', lw=1.2, label='filter')
+    since = t - t[0]        # stamps are seconds since the Unix epoch
+    ax.fill_between(since, x - 2 * x_std, x + 2 * x_std, color='C0', alpha=0.25,
+                    label='filter ±2σ')
+    ax.plot(since, x, color='C0', lw=1.2, label='filter')
     if result.smoothed_state is not None:
-        ax.plot(t, result.smoothed_state[:, 0], color='C2', lw=1.0, ls='--', label='RTS smoother')
-    ax.plot(t, np.asarray(result.model.flow.x0(np.radians(alpha_deg))), color='C1', lw=0.8,
+        ax.plot(since, result.smoothed_state[:, 0], color='C2', lw=1.0, ls='--',
+                label='RTS smoother')
+    ax.plot(since, np.asarray(result.model.flow.x0(np.radians(alpha_deg))), color='C1', lw=0.8,
             ls=':', label='quasi-steady x0(α)')
     if true is not None and name in true:
-        ax.plot(t, true[name], color='k', lw=1.0, label='truth')
-    ax.set_xlabel('t [s]')
+        ax.plot(since, true[name], color='k', lw=1.0, label='truth')
+    ax.set_xlabel('t [s] from the first estimate')
     ax.set_ylabel(name)
     ax.set_title(result.bag.rsplit('/', 1)[-1])
     ax.legend(loc='best', fontsize=8)

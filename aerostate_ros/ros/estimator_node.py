@@ -42,6 +42,7 @@ import copy
 import difflib
 import gc
 import math
+import struct
 import sys
 
 from aerostate_ros import inputs, records
@@ -102,6 +103,11 @@ OUTPUT_TOPICS = {
     TOPIC_DIAGNOSTICS: DiagnosticArray,
 }
 DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
+# The outputs carry the header stamp of the IMU message they are the estimate of, its bytes as
+# received: the estimator's time, a float of seconds, resolves only ~0.24 µs at today's seconds
+# since the Unix epoch (1.7e9), so a stamp made from it would miss the IMU's by up to that.
+_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
+MAX_PENDING_STAMPS = 1000    # IMU stamps kept for estimates still in the reorder window
 # REP-2003: sensor data are subscribed with the sensor-data profile (best effort, keep last
 # 5); the outputs go out with the system default (reliable, keep last 10). Both can be
 # changed at start-up with the qos_overrides.<topic>.<subscription|publisher>.<policy>
@@ -195,6 +201,8 @@ class EstimatorNode(Node):
         self.withheld = 0              # estimates with a non-finite value, not published
         self._previous_flags = ()
         self._flag_names = flag_names(self.settings)
+        # IMU stamp (float s) -> its header stamp bytes, until the estimate of it is published
+        self._imu_stamps = {}
         self._last_estimate = None
         self._last_estimate_s = None   # node clock
         self._arrival_s = None         # node clock at the input being handled
@@ -319,6 +327,9 @@ class EstimatorNode(Node):
         def deserialize(data: bytes):        # another encoding: rclpy reads it
             return deserialize_message(data, msg_class)
 
+        drives_output = entry.name == 'imu'
+        stamps = self._imu_stamps
+
         def receive(data: bytes):
             self._arrival_s = self.clock_ns() * 1e-9
             monitor.arrived(self._arrival_s)
@@ -326,6 +337,9 @@ class EstimatorNode(Node):
             if record is not None:
                 monitor.stamped(record.t)
                 self._reset_pending = False
+                if drives_output and data[0] == 0 and data[1] <= 1:     # plain CDR
+                    stamps[record.t] = data[4:12] if data[1] else _STAMP_LE.pack(
+                        *_STAMP_BE.unpack_from(data, 4))
                 for estimate in push(record):
                     self._publish(estimate)
         return receive
@@ -351,10 +365,13 @@ class EstimatorNode(Node):
         if estimate.flags or self._previous_flags:
             self._log_flags(estimate.flags)
         t = estimate.t
+        stamp = self._imu_stamps.pop(t, None)
+        if len(self._imu_stamps) > MAX_PENDING_STAMPS:     # samples the pipeline dropped
+            self._imu_stamps = {k: v for k, v in self._imu_stamps.items() if k > t}
         self._send(TOPIC_COEFFICIENTS, records.coefficients_to_cdr(
-            records.Coefficients(t, estimate.coefficients)))
+            records.Coefficients(t, estimate.coefficients)), stamp)
         self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_cdr(
-            records.Coefficients(t, measured)))
+            records.Coefficients(t, measured)), stamp)
         names, state = estimate.state_names, estimate.state
         rate, std = estimate.state_rate, estimate.state_std
         if estimate.time_constants:        # tau_online_std > 0: tau1, tau2 after the states
@@ -364,15 +381,15 @@ class EstimatorNode(Node):
             rate = np.concatenate((rate, np.zeros(len(tau))))
             std = np.concatenate((std, list(estimate.time_constant_std.values())))
         self._send(TOPIC_FLOW_STATE, records.flow_state_to_cdr(
-            records.FlowStateTruth(t, names, state, rate), stddev=std))
+            records.FlowStateTruth(t, names, state, rate), stddev=std), stamp)
         self._send(TOPIC_COEFFICIENTS_QUASI_STEADY, records.coefficients_to_cdr(
-            records.Coefficients(t, estimate.quasi_steady)))
+            records.Coefficients(t, estimate.quasi_steady)), stamp)
         sigma = estimate.air_data_std
         self._send(TOPIC_AIR_DATA_ESTIMATE, records.flow_state_to_cdr(records.FlowStateTruth(
             t, AIR_DATA_NAMES, [getattr(estimate, a) for a in AIR_DATA_FIELDS.values()], ()),
-            stddev=[sigma[a] for a in AIR_DATA_FIELDS.values()]))
+            stddev=[sigma[a] for a in AIR_DATA_FIELDS.values()]), stamp)
         self._send(TOPIC_FLAGS, records.flow_state_to_cdr(records.FlowStateTruth(
-            t, self._flag_names, flag_values(estimate, self._flag_names), ())))
+            t, self._flag_names, flag_values(estimate, self._flag_names), ())), stamp)
         self._last_estimate = estimate
         self._last_estimate_s = self._arrival_s   # published in the callback of that arrival
         if self._on_estimate is not None:
@@ -400,7 +417,9 @@ class EstimatorNode(Node):
                 log.warning(text)
         self._previous_flags = flags
 
-    def _send(self, topic, msg) -> None:
+    def _send(self, topic, msg, stamp=None) -> None:
+        if stamp is not None:
+            msg = msg[:4] + stamp + msg[12:]
         self._pubs[topic].publish(msg)
         self.published[topic] += 1
 

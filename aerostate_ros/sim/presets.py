@@ -241,20 +241,37 @@ class Synthesis:
     truth: TruthHistory
     streams: SensorStreams
     metadata: dict
+    start_time_s: int = 0
 
     def messages(self):
-        """(stamp_ns, topic, ROS message), in stamp order."""
-        return self.streams.messages()
+        """Return (stamp_ns, topic, ROS message), in stamp order, t = 0 at ``start_time_s``."""
+        return self.streams.messages(start_time_s=self.start_time_s)
 
 
 # The longest run synthesized: every message is held in memory until the bag is written
 # (about 1 kB each, some 800 a second of flight).
 MAX_DURATION_S = 900.0
+# What the simulation's t = 0 is stamped, in seconds since the Unix epoch: 2025-01-01T00:00:00Z.
+# A recorder stamps messages with the time of day; a stamp near 0 (1970) is "unset" to tf2 and
+# message_filters, and a /clock of 0 is "no time yet" to a node with use_sim_time.
+DEFAULT_START_TIME_S = 1_735_689_600
+# The last second a builtin_interfaces/Time (int32 sec) holds.
+_LAST_STAMP_S = 2 ** 31 - 1
+
+
+def start_time_of(metadata: dict) -> int:
+    """
+    Return the start time (s since the Unix epoch) a bag's ``aerostate`` metadata records.
+
+    0 for a bag written before synthesis recorded one (its stamps start at 0 s).
+    """
+    return int(metadata.get('start_time_s', 0))
 
 
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
                progress=None, model_error: str | None = None,
-               sensors: dict | None = None) -> Synthesis:
+               sensors: dict | None = None,
+               start_time_s: int = DEFAULT_START_TIME_S) -> Synthesis:
     """
     Run preset ``name``: truth simulation, then the sensors, seeded by ``seed``.
 
@@ -267,7 +284,9 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     that replaces the preset's model error (``'none'``: the exact model);
     the bag's metadata then holds the configuration the estimator is given
     (``config_yaml``) and what the truth does differently (``model_error``,
-    ``model_error_truth``, :func:`model_error_metadata`).
+    ``model_error_truth``, :func:`model_error_metadata`). ``start_time_s``:
+    the stamp of t = 0, whole seconds since the Unix epoch (metadata
+    ``start_time_s``; 0 gives stamps from 0 s).
     """
     preset = get_preset(name)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -276,6 +295,11 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
     if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
         raise AerostateError(f'duration: must be a number of seconds in (0, {MAX_DURATION_S:g}], '
                              f'got {duration!r}')
+    if (isinstance(start_time_s, bool) or not isinstance(start_time_s, int)
+            or not 0 <= start_time_s <= _LAST_STAMP_S - math.ceil(duration) - 1):
+        raise AerostateError(f'start time: must be whole seconds since the Unix epoch in [0, '
+                             f'{_LAST_STAMP_S - math.ceil(duration) - 1}] (a stamp holds int32 '
+                             f'seconds), got {start_time_s!r}')
     path = resolve_config(preset.default_config if config is None else config)
     data = read_yaml(path)      # the size-limited loader first, then the bytes it checked
     text = path.read_bytes()
@@ -307,10 +331,11 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         'sensor_errors': yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
         'parameters': _parameters_yaml(preset.parameters),
         'frame_id': 'base_link_frd',
+        'start_time_s': str(start_time_s),
     }
     if error is not None:
         metadata.update(model_error_metadata(build_model(data, source=str(path)), error))
-    return Synthesis(preset, seed, duration, path, truth, streams, metadata)
+    return Synthesis(preset, seed, duration, path, truth, streams, metadata, start_time_s)
 
 
 def model_error_metadata(nominal, error: ModelError) -> dict:
@@ -341,5 +366,5 @@ def _parameters_yaml(parameters) -> str:
     return yaml.safe_dump(values, sort_keys=False)
 
 
-__all__ = ['KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis', 'get_preset',
-           'model_error_metadata', 'resolve_config', 'synthesize']
+__all__ = ['DEFAULT_START_TIME_S', 'KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis',
+           'get_preset', 'model_error_metadata', 'resolve_config', 'start_time_of', 'synthesize']

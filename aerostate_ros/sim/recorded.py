@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import math
 
 from aerostate_ros import records
+from aerostate_ros.sim.sensors import shift_stamp
 import numpy as np
 
 SPECIFIC_GAS_CONSTANT = records.SPECIFIC_GAS_CONSTANT
@@ -137,7 +138,8 @@ def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LA
 
     ``synthesis`` is a :class:`~aerostate_ros.sim.presets.Synthesis` whose
     sensors were sampled with ``imu_position`` = ``layout.imu_position_frd``;
-    ``seed`` draws the transport delays.
+    ``seed`` draws the transport delays. Stamps and log times count from
+    the synthesis' ``start_time_s``.
     """
     streams = synthesis.streams
     spec = streams.spec
@@ -170,8 +172,11 @@ def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LA
                         records.coefficients_to_msg(record)))
     delays = np.random.default_rng(np.random.SeedSequence([seed, 0x7ec0])).uniform(
         *layout.delay_s, size=len(out))
-    timed = [(int(round((t + delay) * 1e9)), i, topic, msg)
+    start_ns = synthesis.start_time_s * 1_000_000_000
+    timed = [(int(round((t + delay) * 1e9)) + start_ns, i, topic, msg)
              for i, ((t, topic, msg), delay) in enumerate(zip(out, delays))]
+    for _, _, _, msg in timed:
+        shift_stamp(msg, start_ns)
     timed.sort(key=lambda item: (item[0], item[1]))
     return [(log_ns, topic, msg) for log_ns, _, topic, msg in timed]
 

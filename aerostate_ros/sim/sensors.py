@@ -222,8 +222,14 @@ class SensorStreams:
     errors: SensorErrors
     spec: SensorSpec
 
-    def messages(self, frame_id: str = records.FRAME_FRD):
-        """(stamp_ns, topic, ROS message) of every record, sorted by stamp (then topic)."""
+    def messages(self, frame_id: str = records.FRAME_FRD, start_time_s: int = 0):
+        """
+        Return (stamp_ns, topic, ROS message) of every record, sorted by stamp (then topic).
+
+        A record's time t (from 0, the simulation's start) is stamped
+        ``start_time_s`` + t: seconds since the Unix epoch, in integer
+        nanoseconds (:func:`shift_stamp`).
+        """
         s = self.spec
         gyro_var, accel_var = s.gyro_noise ** 2, s.accel_noise ** 2
         streams = (
@@ -242,11 +248,26 @@ class SensorStreams:
              records.coefficients_to_msg),
         )
         out = []
+        start_ns = start_time_s * 1_000_000_000
         for order, (topic, items, convert) in enumerate(streams):
             for record in items:
-                out.append((int(round(record.t * 1e9)), order, topic, convert(record)))
+                msg = convert(record)
+                out.append((shift_stamp(msg, start_ns), order, topic, msg))
         out.sort(key=lambda item: (item[0], item[1]))
         return [(stamp, topic, msg) for stamp, _, topic, msg in out]
+
+
+def shift_stamp(msg, start_ns: int) -> int:
+    """
+    Move a message's header stamp by ``start_ns``; return the new stamp in nanoseconds.
+
+    In integers: a float of seconds since the Unix epoch (~1.7e9) resolves
+    only a quarter of a microsecond.
+    """
+    stamp = msg.header.stamp
+    ns = stamp.sec * 1_000_000_000 + stamp.nanosec + start_ns
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+    return ns
 
 
 def sample_times(rate_hz: float, t_end: float, jitter_s: float, rng) -> np.ndarray:
