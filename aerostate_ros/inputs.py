@@ -255,8 +255,14 @@ def match_topics(bag_topics: dict, settings, remaps=(), source: str = 'bag',
 
 def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
                  with_inputs: bool = True) -> list:
+    """Return the list of :func:`iter_records`."""
+    return list(iter_records(reader, validator, remaps, source, others, with_inputs))
+
+
+def iter_records(reader, validator, remaps=(), source: str = 'bag', others=None,
+                 with_inputs: bool = True):
     """
-    Read a bag's input records, in bag order, through the registry's converters.
+    Yield a bag's input records, in bag order, through the registry's converters.
 
     ``reader``: an open :class:`~aerostate_ros.bag.BagReader`; the input
     topics are matched by :func:`match_topics` to ``validator.settings``
@@ -271,7 +277,6 @@ def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
     others = others or {}
     wanted = (list(matched) if with_inputs else []) + list(others)
     convert = validator.convert_cdr
-    out = []
     for topic, _, data in reader.messages(topics=wanted, raw=True):
         entry = matched.get(topic)
         if entry is None:
@@ -279,8 +284,7 @@ def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
             continue
         record = convert(entry, data, entry.deserialize)
         if record is not None:
-            out.append(record)
-    return out
+            yield record
 
 
 def _type_name(type_name: str) -> str:
@@ -290,5 +294,6 @@ def _type_name(type_name: str) -> str:
 
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
-           'input_topics', 'match_topics', 'parse_remaps', 'read_records', 'record_problem',
+           'input_topics', 'iter_records', 'match_topics', 'parse_remaps', 'read_records',
+           'record_problem',
            'resolve_name']

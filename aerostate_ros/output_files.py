@@ -378,17 +378,30 @@ def write_csv(path, columns: dict, comment: str | None = None):
 
     ``comment``, if given, goes before it as ``#`` lines.
     """
+    write_csv_chunks(path, [columns], comment=comment)
+
+
+def write_csv_chunks(path, chunks, comment: str | None = None):
+    """
+    Write :func:`write_csv`'s file from consecutive chunks of rows, a chunk at a time.
+
+    ``chunks``: an iterable of dicts name → sequence, each with the names of the first.
+    """
     import numpy as np      # here, not at import: the command line starts without numpy
 
-    names = list(columns)
-    data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
+    names = None
     with atomic_path(path) as temporary:
         with open(temporary, 'w', encoding='utf-8') as handle:
             if comment:
                 handle.writelines(f'# {line}\n' for line in comment.splitlines())
-            np.savetxt(handle, data, delimiter=',', header=','.join(names), comments='',
-                       fmt='%.12g')
+            for columns in chunks:
+                header = names is None
+                names = list(columns) if header else names
+                data = np.column_stack([np.asarray(columns[name], dtype=float)
+                                        for name in names])
+                np.savetxt(handle, data, delimiter=',', header=','.join(names) if header else '',
+                           comments='', fmt='%.12g')
 
 
 __all__ = ['OutputSet', 'active', 'atomic_path', 'check_output',
-           'note_input', 'write_csv']
+           'note_input', 'write_csv', 'write_csv_chunks']

@@ -164,17 +164,14 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
     executor (or rclpy's SingleThreadedExecutor): the next message goes out when the previous one
     has been taken and every output it caused has reached the sink.
     """
-    from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor, OUTPUT_TOPICS
-    from aerostate_ros.replay.through_node import BagPlayer, private_context, spin_until
-    import rclpy
+    from aerostate_ros.ros.estimator_node import EstimatorNode, OUTPUT_TOPICS
+    from aerostate_ros.replay.through_node import BagPlayer, RosSession, spin_until
     from rclpy.executors import SingleThreadedExecutor
 
     topics = {topic: records.TOPIC_TYPES[topic] for topic in dict(messages)}
-    context = private_context()
-    executor = (SingleThreadedExecutor(context=context) if single_threaded
-                else make_executor(context))
-    nodes = []
-    try:
+    single = (lambda context: SingleThreadedExecutor(context=context)) if single_threaded else None
+    with RosSession(single) as session:
+        context, executor, nodes = session.context, session.executor, session.nodes
         player = BagPlayer(topics, context=context)
         nodes.append(player)
         if target in ('relay', 'raw relay'):
@@ -204,12 +201,6 @@ def _lockstep_rate(messages, target: str, single_threaded: bool = False) -> tupl
                        and received.total() == published.total(), f'{topic} through {target}')
         return (len(messages) / (time.perf_counter() - start),
                 len(messages) / (time.process_time() - start_cpu))
-    finally:
-        for n in nodes:
-            executor.remove_node(n)
-            n.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
 
 
 def _core_time(bag, count=None) -> tuple:

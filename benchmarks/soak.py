@@ -75,6 +75,30 @@ def _loop_length(stamps) -> float:
     return max(stamps) - min(stamps) + LOOP_GAP_S
 
 
+def looped(items, stamps, loop_s: float, minutes: int, end_of_minute):
+    """
+    Yield (minute, stamp, item) of ``items`` played in a loop for ``minutes`` minutes of stamps.
+
+    ``stamps`` are the items' own; each loop is shifted ``loop_s`` on from the one before.
+    ``end_of_minute()`` runs as each minute of stamps ends, before the item that starts the
+    next.
+    """
+    if minutes < 1:
+        return
+    t0 = stamps[0]
+    done, shift = 0, 0.0
+    while True:
+        for item, stamp in zip(items, stamps):
+            t = stamp + shift
+            if t - t0 >= 60.0 * (done + 1):         # a minute of stamps is over
+                end_of_minute()
+                done += 1
+                if done == minutes:
+                    return
+            yield done, t, item
+        shift += loop_s
+
+
 def _minutes_report(name: str, columns: dict) -> str:
     rows = [f'  {name}: minute, ' + ', '.join(columns)]
     rows += [f'    {i + 1:3d} ' + ' '.join(f'{column[i]:9.3f}' for column in columns.values())
@@ -105,34 +129,31 @@ def core_soak(quick: bool) -> dict:
     pipeline = InputPipeline(FlowStateEstimator(load_estimator_model(settings), settings),
                              settings)
     base, _ = read_bag(BAG)
-    t0 = base[0].t
     loop_s = _loop_length([r.t for r in base])
     total_s = CORE_SECONDS['quick' if quick else 'full']
     push, clock, cpu_clock = pipeline.push, time.perf_counter, time.thread_time
-    minutes = int(total_s // 60.0)
     rss, p99, wall_p99, minute_latency, minute_wall = [], [], [], [], []
+
+    def end_of_minute():
+        rss.append(resident_mb())
+        p99.append(float(np.percentile(minute_latency, 99)) * 1e3)
+        wall_p99.append(float(np.percentile(minute_wall, 99)) * 1e3)
+        minute_latency.clear()
+        minute_wall.clear()
+
     estimates = 0
     start = clock()
-    shift = 0.0
-    while len(rss) < minutes:
-        for record in base:
-            record = dataclasses.replace(record, t=record.t + shift)
-            if record.t - t0 >= 60.0 * (len(rss) + 1):         # a minute of bag time is over
-                rss.append(resident_mb())
-                p99.append(float(np.percentile(minute_latency, 99)) * 1e3)
-                wall_p99.append(float(np.percentile(minute_wall, 99)) * 1e3)
-                minute_latency, minute_wall = [], []
-                if len(rss) == minutes:
-                    break
-            if type(record) is records.ImuSample:
-                begin, begin_cpu = clock(), cpu_clock()
-                out = push(record)
-                minute_latency.append(cpu_clock() - begin_cpu)
-                minute_wall.append(clock() - begin)
-                estimates += len(out)
-            else:
-                push(record)
-        shift += loop_s
+    for _, t, record in looped(base, [r.t for r in base], loop_s, int(total_s // 60.0),
+                               end_of_minute):
+        record = dataclasses.replace(record, t=t)
+        if type(record) is records.ImuSample:
+            begin, begin_cpu = clock(), cpu_clock()
+            out = push(record)
+            minute_latency.append(cpu_clock() - begin_cpu)
+            minute_wall.append(clock() - begin)
+            estimates += len(out)
+        else:
+            push(record)
     elapsed = clock() - start
     print(f'  soak core: {len(rss)} minutes of {BAG.stem} looped ({loop_s:.1f} s a loop), '
           f'{estimates} estimates in {elapsed:.0f} s wall ({60.0 * len(rss) / elapsed:.1f}x '
@@ -177,28 +198,23 @@ def node_soak(quick: bool) -> dict:
         minutes = int(total_s // 60.0)
         rss = []                            # the node's, at the end of each minute
         cpu = [cpu_seconds(node_proc.pid)]  # the node's CPU time, at each minute's start
+
+        def end_of_minute():
+            rss.append(resident_mb(node_proc.pid))
+            cpu.append(cpu_seconds(node_proc.pid))
+
         t0 = stamps[0]
         start = time.perf_counter()
-        shift = 0.0
-        while len(rss) < minutes:
-            for (topic, msg), stamp in zip(messages, stamps):
-                t = stamp + shift
-                if t - t0 >= 60.0 * (len(rss) + 1):
-                    rss.append(resident_mb(node_proc.pid))
-                    cpu.append(cpu_seconds(node_proc.pid))
-                    if len(rss) == minutes:
-                        break
-                minute = len(rss)
-                due = start + t - t0
-                if (wait := due - time.perf_counter()) > 0.0:
-                    time.sleep(wait)
-                ns = int(round(t * 1e9))
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-                if topic == records.TOPIC_IMU:
-                    published.append((minute, repr(records.stamp_to_seconds(msg.header.stamp)),
-                                      time.time_ns()))
-                pubs[topic].publish(msg)
-            shift += loop_s
+        for minute, t, (topic, msg) in looped(messages, stamps, loop_s, minutes, end_of_minute):
+            due = start + t - t0
+            if (wait := due - time.perf_counter()) > 0.0:
+                time.sleep(wait)
+            ns = int(round(t * 1e9))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            if topic == records.TOPIC_IMU:
+                published.append((minute, repr(records.stamp_to_seconds(msg.header.stamp)),
+                                  time.time_ns()))
+            pubs[topic].publish(msg)
         time.sleep(1.0)
         output_ns = json.loads(probe_proc.communicate(timeout=60)[0])
     latency = [[] for _ in range(minutes)]

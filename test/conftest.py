@@ -148,6 +148,26 @@ def run_aerostate(tmp_path):
 
 
 @pytest.fixture
+def aerostate_cli(capsys):
+    """
+    Run the ``aerostate`` CLI in this process.
+
+    ``aerostate_cli("replay", bag, ...)`` returns (exit status, stdout, stderr lines without
+    progress bars).
+    """
+    from aerostate_ros import cli
+
+    def run(*args):
+        status = cli.main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        lines = [line for line in err.splitlines() if line.strip() and 'it/s' not in line
+                 and 'msg/s' not in line and 'run/s' not in line]
+        return status, out, lines
+
+    return run
+
+
+@pytest.fixture
 def ros_context():
     """
     Yield a fresh, initialised rclpy Context for one test; shut down afterwards.

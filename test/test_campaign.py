@@ -188,3 +188,55 @@ def test_campaign_figures_sum_only_counts_and_flatten_other_figures():
     assert 'nis' not in figures and 'nis.C_Z.nis_bounds' not in figures
     assert figures['x_rmse_filter'] == 0.01 and figures['damage'] is None
     assert figures['last_divergence'] == 'at 1 s: nan'
+
+
+def test_the_bags_csvs_are_committed_with_the_table_or_not_at_all(
+        campaign_dir, tmp_path, monkeypatch, capsys):
+    """A campaign that fails after its bags were replayed leaves no bag's CSV behind."""
+    from aerostate_ros import cli
+    from aerostate_ros.replay import campaign
+
+    def failing_plot(*args, **kwargs):
+        raise AerostateError('the plot cannot be drawn')
+
+    monkeypatch.setattr(campaign, 'plot_campaign', failing_plot)
+    per_bag = tmp_path / 'per_bag'
+    per_bag.mkdir()
+    status = cli.main(['replay', *(str(campaign_dir / name) for name in BAGS), '--direct',
+                       '--csv', str(tmp_path / 'c.csv'), '--csv-dir', str(per_bag),
+                       '--workers', '1', '--plot', str(tmp_path / 'c.png')])
+    assert status == 2 and 'the plot cannot be drawn' in capsys.readouterr().err
+    assert list(per_bag.iterdir()) == []
+    assert not (tmp_path / 'c.csv').exists()
+
+
+@pytest.fixture(scope='module')
+def identify_runs(campaign_dir, tmp_path_factory):
+    """`aerostate identify` of the folder (two bags and a broken one) on one and two workers."""
+    out = tmp_path_factory.mktemp('identify_out')
+    runs = {}
+    for workers in (1, 2):
+        fit = out / f'fit_{workers}.yaml'
+        result = _aerostate('identify', str(campaign_dir), '--config', 'generic_fighter.yaml',
+                            '--free', 'tau1,tau2,a1', '--fit', 'C_Z,C_m', '--out', fit,
+                            '--workers', workers, cwd=out)
+        runs[workers] = (result, fit)
+    return runs
+
+
+def test_identify_campaign_equal_for_one_and_two_workers_and_a_failing_bag_reported(
+        identify_runs, campaign_dir):
+    import yaml
+    texts = {}
+    for workers, (result, fit) in identify_runs.items():
+        assert result.returncode == 1, result.stderr        # the broken bag, the others fitted
+        assert 'Traceback' not in result.stderr
+        assert f'{workers} worker process' in result.stderr
+        broken = str(campaign_dir / 'broken.mcap')
+        assert f'{broken}: failed:' in result.stdout
+        texts[workers] = fit.read_text()
+        block = yaml.safe_load(texts[workers])['identification']
+        assert list(block['failed_bags']) == [broken]
+        assert block['global_stage']['points'] > 1 and block['global_stage']['local_fits'] >= 1
+        assert sorted(Path(b['path']).name for b in block['bags']) == sorted(BAGS)
+    assert texts[1] == texts[2]

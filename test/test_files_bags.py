@@ -12,7 +12,6 @@ from pathlib import Path
 import struct
 import sys
 
-from aerostate_ros import cli
 from aerostate_ros.bag import BagReader, BagWriter, msgdefs
 from aerostate_ros.errors import AerostateError
 from mcap.reader import make_reader
@@ -61,14 +60,6 @@ def _hostile_lengths(folder: Path) -> dict:
     }
 
 
-def aerostate(capsys, *args):
-    status = cli.main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    lines = [line for line in err.splitlines() if line.strip() and 'it/s' not in line
-             and 'msg/s' not in line and 'run/s' not in line]
-    return status, out, lines
-
-
 READERS = {
     'replay --direct': lambda bag, o, *s: ['replay', bag, '--direct', '--csv', o / 'o.csv', *s],
     'plot': lambda bag, o, *s: ['plot', bag, '--out', o / 'o.png', *s],
@@ -79,7 +70,7 @@ READERS = {
 @pytest.mark.slow
 @pytest.mark.parametrize('salvage', [False, True])
 @pytest.mark.parametrize('command', READERS)
-def test_a_length_field_of_two_to_the_40_is_one_line(tmp_path, capsys, command, salvage):
+def test_a_length_field_of_two_to_the_40_is_one_line(tmp_path, aerostate_cli, command, salvage):
     """
     Refuse a length field of 2^40 in one line, with --salvage too.
 
@@ -93,7 +84,7 @@ def test_a_length_field_of_two_to_the_40_is_one_line(tmp_path, capsys, command, 
     for what, bag in _hostile_lengths(bags).items():
         if salvage and command == 'identify':
             continue
-        status, stdout, err = aerostate(capsys, *READERS[command](
+        status, stdout, err = aerostate_cli(*READERS[command](
             bag, out, *(['--salvage'] if salvage else [])))
         if salvage and status == 0:
             assert 'salvaged: read up to the damage' in stdout, what
@@ -139,18 +130,19 @@ def _with_second_channel(path: Path, topic: str, type_name: str = 'std_msgs/msg/
 @pytest.mark.parametrize('topic', ['imu', 'air_data', 'truth/flow_state'])
 @pytest.mark.parametrize('command', READERS)
 def test_a_second_channel_of_another_type_on_a_known_topic_is_one_line(
-        tmp_path, capsys, command, topic):
+        tmp_path, aerostate_cli, command, topic):
     bag = _with_second_channel(tmp_path / 'two.mcap', topic)
     out = tmp_path / 'out'
     out.mkdir()
-    status, _, err = aerostate(capsys, *READERS[command](bag, out))
+    status, _, err = aerostate_cli(*READERS[command](bag, out))
     assert status == 2 and len(err) == 1, err
     assert f'topic {topic} has channels of 2 types' in err[0], err[0]
     assert not list(out.iterdir())
 
 
 @pytest.mark.slow
-def test_a_schema_name_never_imports_a_module_outside_the_message_packages(tmp_path, capsys):
+def test_a_schema_name_never_imports_a_module_outside_the_message_packages(
+        tmp_path, aerostate_cli):
     """
     Resolve schema names only within the message packages.
 
@@ -163,7 +155,7 @@ def test_a_schema_name_never_imports_a_module_outside_the_message_packages(tmp_p
         with pytest.raises(LookupError):
             msgdefs.message_class(name)
     bag = _with_second_channel(tmp_path / 'this.mcap', 'extra', schema_name='this/msg/String')
-    status, _, err = aerostate(capsys, 'replay', bag, '--direct', '--csv', tmp_path / 'o.csv')
+    status, _, err = aerostate_cli('replay', bag, '--direct', '--csv', tmp_path / 'o.csv')
     assert status == 0      # the replay reads only its own topics
     reader = BagReader(bag)
     with pytest.raises(AerostateError) as excinfo:

@@ -28,12 +28,19 @@ def _estimates(y, variance, gate=5.0, name='C_Z', alpha_dot=0.0):
     return out
 
 
+def _table(estimates, name='C_Z'):
+    """Return the self-check's columns of ``_estimates`` records (as the estimate table)."""
+    return {'t': np.array([e.t for e in estimates]),
+            f'{name}_innovation': np.array([e.innovations[name] for e in estimates]),
+            f'{name}_test_ratio': np.array([e.test_ratios[name] for e in estimates])}
+
+
 def test_nis_of_white_innovations_with_their_true_variance_is_chi2():
     from aerostate_ros.estimation import self_check
     rng = np.random.default_rng(1)
     variance = 0.04
     y = rng.normal(0.0, math.sqrt(variance), 4000)
-    figures = self_check.nis_figures(_estimates(y, variance), ('C_Z',), gate=5.0)['C_Z']
+    figures = self_check.nis_figures(_table(_estimates(y, variance)), ('C_Z',), gate=5.0)['C_Z']
     low, high = figures['nis_bounds']
     assert figures['samples'] == 4000
     assert low < figures['mean_nis'] < high
@@ -41,7 +48,8 @@ def test_nis_of_white_innovations_with_their_true_variance_is_chi2():
     assert all(abs(r) < 2.0 * figures['white_band'] for r in figures['autocorrelation'])
     assert math.isclose(figures['lag_s'], 0.01)
     # the same innovations with a variance set 4 times too large: NIS 1/4, below the bounds
-    quarter = self_check.nis_figures(_estimates(y, 4 * variance), ('C_Z',), gate=5.0)['C_Z']
+    quarter = self_check.nis_figures(_table(_estimates(y, 4 * variance)), ('C_Z',),
+                                     gate=5.0)['C_Z']
     assert quarter['mean_nis'] < 0.3 < low
 
 
@@ -60,7 +68,7 @@ def test_autocorrelation_of_an_ar1_sequence_is_its_coefficient():
 def test_repeated_air_data_updates_count_once_and_regimes_and_flags():
     from aerostate_ros.estimation import self_check
     est = _estimates([0.1, 0.1, -0.2, -0.2, 0.3], 0.01, name='alpha')
-    sequences = self_check.nis_sequences(est, (), gate=5.0)
+    sequences = self_check.nis_sequences(_table(est, 'alpha'), (), gate=5.0)
     np.testing.assert_allclose(sequences['alpha'][1], [0.1, -0.2, 0.3])
     est = _estimates(np.zeros(10), 1.0)
     est[3].flags = ('predict_only',)
@@ -69,7 +77,7 @@ def test_repeated_air_data_updates_count_once_and_regimes_and_flags():
     est[6].stale = ('controls',)
     flags = self_check.row_flags(est)
     assert [list(flags[n]).index(1) for n in self_check.FLAG_COLUMNS] == [3, 4, 5, 6]
-    shares = self_check.regime_shares(est)            # x from 1.0 down to 0.1
+    shares = self_check.regime_shares([e.state[0] for e in est])   # x from 1.0 down to 0.1
     assert shares == {'attached': 0.3, 'separated': 0.2, 'transitional': 0.5}
 
 

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import time
 
-from aerostate_ros import cli, records
+from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
 from mcap.reader import make_reader
 import pytest
@@ -63,15 +63,6 @@ def bad_bags(tmp_path_factory):
     return d
 
 
-def aerostate(capsys, *args):
-    """(exit status, stdout, stderr lines without progress bars) of ``aerostate ARGS``."""
-    status = cli.main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    lines = [line for line in err.splitlines() if line.strip() and 'it/s' not in line
-             and 'msg/s' not in line and 'run/s' not in line]
-    return status, out, lines
-
-
 COMMANDS = {
     'replay --direct': lambda bag, o: ['replay', bag, '--direct', '--csv', o / 'out.csv'],
     'replay (node)': lambda bag, o: ['replay', bag, '--csv', o / 'out.csv', '--out',
@@ -85,10 +76,10 @@ COMMANDS = {
 @pytest.mark.slow
 @pytest.mark.parametrize('command', COMMANDS)
 @pytest.mark.parametrize('bad', BAD)
-def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsys, command,
+def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, aerostate_cli, command,
                                                        bad):
     bag = bad_bags / f'{bad}.mcap'
-    status, _, err = aerostate(capsys, *COMMANDS[command](bag, tmp_path))
+    status, _, err = aerostate_cli(*COMMANDS[command](bag, tmp_path))
     assert status == 2
     assert len(err) == 1, err
     assert str(bag) in err[0] and BAD[bad].lower() in err[0].lower(), err[0]
@@ -96,15 +87,15 @@ def test_a_bad_bag_is_one_line_naming_file_and_problem(bad_bags, tmp_path, capsy
 
 
 @pytest.mark.slow
-def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path, capsys):
-    status, out, _ = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'full.csv')
+def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path, aerostate_cli):
+    status, out, _ = aerostate_cli('replay', SOURCE, '--direct', '--csv',
+                                   tmp_path / 'full.csv')
     assert status == 0 and 'salvaged' not in out
     full = (tmp_path / 'full.csv').read_text().splitlines()
     for bad in ('truncated', 'corrupt'):
         csv_path = tmp_path / f'{bad}.csv'
-        status, out, _ = aerostate(capsys, 'replay', bad_bags / f'{bad}.mcap', '--direct',
-                                   '--csv', csv_path, '--salvage')
+        status, out, _ = aerostate_cli('replay', bad_bags / f'{bad}.mcap', '--direct',
+                                       '--csv', csv_path, '--salvage')
         assert status == 0
         assert 'salvaged: read up to the damage' in out
         lines = csv_path.read_text().splitlines()
@@ -122,10 +113,10 @@ def test_salvage_replays_what_precedes_the_damage_and_says_so(bad_bags, tmp_path
 
 
 @pytest.mark.ros
-def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, capsys):
+def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, aerostate_cli):
     out_bag = tmp_path / 'node.mcap'
-    status, out, _ = aerostate(capsys, 'replay', bad_bags / 'corrupt.mcap', '--csv',
-                               tmp_path / 'node.csv', '--out', out_bag, '--salvage')
+    status, out, _ = aerostate_cli('replay', bad_bags / 'corrupt.mcap', '--csv',
+                                   tmp_path / 'node.csv', '--out', out_bag, '--salvage')
     assert status == 0
     assert 'salvaged: read up to the damage' in out
     record = BagReader(out_bag).metadata_records()['aerostate_salvage']
@@ -135,23 +126,23 @@ def test_salvage_through_the_node_marks_the_output_bag(bad_bags, tmp_path, capsy
 
 
 @pytest.mark.slow
-def test_salvage_plot(bad_bags, tmp_path, capsys):
-    status, out, _ = aerostate(capsys, 'plot', bad_bags / 'truncated.mcap', '--out',
-                               tmp_path / 'p.png', '--salvage')
+def test_salvage_plot(bad_bags, tmp_path, aerostate_cli):
+    status, out, _ = aerostate_cli('plot', bad_bags / 'truncated.mcap', '--out',
+                                   tmp_path / 'p.png', '--salvage')
     assert status == 0 and 'salvaged: read up to the damage' in out
     assert (tmp_path / 'p.png').read_bytes()[:4] == b'\x89PNG'
 
 
 @pytest.mark.slow
-def test_an_input_file_is_never_overwritten(tmp_path, capsys):
+def test_an_input_file_is_never_overwritten(tmp_path, aerostate_cli):
     bag = tmp_path / 'in.mcap'
     bag.write_bytes(SOURCE.read_bytes())
     link = tmp_path / 'link.mcap'
     link.symlink_to(bag)
     before = bag.read_bytes()
     for out in (bag, link):
-        status, _, err = aerostate(capsys, 'replay', bag, '--csv', tmp_path / 'o.csv',
-                                   '--out', out)
+        status, _, err = aerostate_cli('replay', bag, '--csv', tmp_path / 'o.csv',
+                                       '--out', out)
         assert status == 2 and len(err) == 1
         assert 'refusing to write' in err[0] and 'it is the input file' in err[0], err[0]
     assert bag.read_bytes() == before
@@ -161,13 +152,13 @@ def test_an_input_file_is_never_overwritten(tmp_path, capsys):
     start = tmp_path / 'start.yaml'
     start.write_text((REPO / 'config' / 'generic_fighter.yaml').read_text())
     text = start.read_text()
-    status, _, err = aerostate(capsys, 'identify', bag, '--config', start, '--out', start)
+    status, _, err = aerostate_cli('identify', bag, '--config', start, '--out', start)
     assert status == 2 and len(err) == 1 and 'it is the input file' in err[0], err
     assert start.read_text() == text
 
 
 @pytest.mark.slow
-def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, capsys):
+def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, aerostate_cli):
     """
     The CSV and plot are written through a private temporary file (mkstemp, 0600).
 
@@ -179,8 +170,8 @@ def test_outputs_get_the_mode_of_a_plain_open_not_the_temporary_files(tmp_path, 
     kept.chmod(0o604)
     old = os.umask(0o027)
     try:
-        status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                                   tmp_path / 'o.csv', '--plot', kept)
+        status, _, err = aerostate_cli('replay', SOURCE, '--direct', '--csv',
+                                       tmp_path / 'o.csv', '--plot', kept)
     finally:
         os.umask(old)
     assert status == 0, err
@@ -288,12 +279,12 @@ def test_ctrl_c_while_aerostate_starts_is_one_line(tmp_path, delay_s):
 
 
 @pytest.mark.slow
-def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_yaml):
+def test_invalid_settings_file_lists_every_invalid_key(tmp_path, aerostate_cli, write_yaml):
     bad = write_yaml('aerostate_estimator:\n  ros__parameters:\n    gate: -3.0\n'
                      '    imu_timeout_s: fast\n    margin_error: 0.9\n    no_such_key: 1\n',
                      name='bad.yaml')
-    status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--params', bad)
+    status, _, err = aerostate_cli('replay', SOURCE, '--direct', '--csv',
+                                   tmp_path / 'o.csv', '--params', bad)
     assert status == 2 and len(err) == 1
     for key in ('gate:', 'imu_timeout_s:', 'margin_error:', 'no_such_key:'):
         assert key in err[0], err[0]
@@ -310,12 +301,12 @@ def test_invalid_settings_file_lists_every_invalid_key(tmp_path, capsys, write_y
     assert 'Traceback' not in proc.stderr
 
 
-def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, capsys, write_yaml):
+def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, aerostate_cli, write_yaml):
     model = write_yaml({'model': 'aircraft', 'reference': {'chord_m': -1.0, 'span_m': 0.0}},
                        name='model.yaml')
     settings = write_yaml({'model_config': str(model)}, name='settings.yaml')
-    status, _, err = aerostate(capsys, 'replay', SOURCE, '--direct', '--csv',
-                               tmp_path / 'o.csv', '--params', settings)
+    status, _, err = aerostate_cli('replay', SOURCE, '--direct', '--csv',
+                                   tmp_path / 'o.csv', '--params', settings)
     assert status == 2 and len(err) == 1
     for key in ('reference.chord_m: must be positive', 'reference.span_m', 'flow_state.tau1',
                 'mass.mass_kg', 'tables.C_Z1'):

@@ -21,6 +21,14 @@ configuration with the fitted values, loadable as it is; an
 estimates, standard errors, correlations, sensor biases, warnings and the
 bags with their rates and notes.
 
+Several bags, a folder of bags or a glob pattern (quoted) make a campaign on
+Dask distributed (as replay's): an in-process local cluster with one worker
+process per core (--workers N) or a running scheduler (--scheduler ADDRESS).
+Each bag is read and reduced on a worker; a bag that cannot be read is
+reported ("BAG: failed: ...") and the fit runs on the others (exit status 1);
+the global stage's grid points and the local fits from its candidates run on
+the workers too, with the same results as in one process.
+
 Envelope values at alpha nodes can be freed as env_<table>@<deg>,
 env_<table>@* or env@*; a global stage over alpha_star, tau1 and a1 comes
 first (--no-global skips it). Parameters the data do not excite are held at
@@ -45,7 +53,9 @@ OUTPUTS = ('out', 'plot')
 
 
 def add_arguments(parser):
-    parser.add_argument('bags', nargs='+', metavar='BAG', help='recorded maneuvers (MCAP)')
+    parser.add_argument('bags', nargs='+', metavar='BAG',
+                        help='recorded maneuvers (MCAP); several bags, a folder or a glob '
+                             'pattern make a campaign on Dask')
     parser.add_argument('--out', required=True, metavar='FIT.yaml',
                         help='fitted configuration (written atomically)')
     parser.add_argument('--config', metavar='START.yaml',
@@ -69,6 +79,11 @@ def add_arguments(parser):
     add_input_arguments(parser)
     parser.add_argument('--plot', metavar='OUT.png',
                         help='measured, start and fitted C_Z, C_m, C_l per bag')
+    campaign = parser.add_argument_group('campaign (several bags)')
+    campaign.add_argument('--scheduler', metavar='ADDRESS',
+                          help='run on this Dask scheduler (default: a local cluster)')
+    campaign.add_argument('--workers', type=int, metavar='N',
+                          help='worker processes of the local cluster (default: one per core)')
 
 
 def _start_config(args):
@@ -128,6 +143,30 @@ def _plot(path, fit):
     plt.close(figure)
 
 
+def _read_one(bag, model, instruments, window_s):
+    """Read and reduce one bag on a campaign worker."""
+    from aerostate_ros.identification.maneuver import read_maneuver
+    return read_maneuver(bag, model, instruments, window_s=window_s)
+
+
+def _read_campaign(engine, bags, model, instruments, window_s):
+    """Return (maneuvers, bags read, {bag: error}) of the bags read on the engine's workers."""
+    from tqdm import tqdm
+    failed = {}
+    with tqdm(total=len(bags), desc='identify: read', unit='bag', file=sys.stderr) as bar:
+        def progress(outcome):
+            bar.update(1)
+            if outcome.error:
+                failed[outcome.bag] = outcome.error
+                tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
+        outcomes = engine.run_all(_read_one, bags, {'model': model, 'instruments': instruments,
+                                                    'window_s': window_s}, progress=progress)
+    read = [o for o in outcomes if not o.error]
+    if not read:
+        raise AerostateError(f'identify: none of the {len(bags)} bags could be read')
+    return [o.figures for o in read], [o.bag for o in read], failed
+
+
 def run(args) -> int:
     from aerostate_ros.identification.maneuver import read_maneuver
     from aerostate_ros.identification.output_error import (
@@ -142,8 +181,12 @@ def run(args) -> int:
     from aerostate_ros.model.aircraft import Aircraft
     from aerostate_ros.model.config import build_model, read_yaml
     from aerostate_ros.output_files import atomic_path
+    from aerostate_ros.replay.campaign import Engine, expand_bags, is_pattern_or_folder
     from tqdm import tqdm
     import yaml
+    campaign = (len(args.bags) > 1 or is_pattern_or_folder(args.bags[0])
+                or args.scheduler is not None or args.workers is not None)
+    args.bags = expand_bags(args.bags)
     fit_names = parse_fit(args.fit)
     instruments = _instruments(args)
     start_path = _start_config(args)
@@ -158,15 +201,31 @@ def run(args) -> int:
     if args.window_s is not None and not (math.isfinite(args.window_s) and args.window_s > 0.0):
         raise AerostateError(f'--window-s: must be a positive number of seconds, '
                              f'got {args.window_s:g}')
-    maneuvers = [read_maneuver(path, model, instruments, window_s=args.window_s)
-                 for path in args.bags]
-    for maneuver in maneuvers:
-        for note in maneuver.notes:
-            print(f'note: {note}')
-    with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
-        fit = fit_output_error(start, maneuvers, free, source=str(start_path),
-                               on_evaluation=bar.update, fit=fit_names,
-                               covered_only=covered_only, global_stage=not args.no_global)
+    failed_bags = {}
+    if campaign:
+        with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
+            print(f'identify: {len(args.bags)} bags on {engine.description}', file=sys.stderr)
+            maneuvers, args.bags, failed_bags = _read_campaign(engine, args.bags, model,
+                                                               instruments, args.window_s)
+            _print_notes(maneuvers)
+            with tqdm(desc='identify: model runs and worker tasks', unit='run',
+                      file=sys.stderr, delay=1.0) as bar:
+
+                def mapper(function, shared, items):
+                    return engine.map_shared(function, shared, items, progress=bar.update)
+
+                fit = fit_output_error(start, maneuvers, free, source=str(start_path),
+                                       on_evaluation=bar.update, fit=fit_names,
+                                       covered_only=covered_only,
+                                       global_stage=not args.no_global, mapper=mapper)
+    else:
+        maneuvers = [read_maneuver(path, model, instruments, window_s=args.window_s)
+                     for path in args.bags]
+        _print_notes(maneuvers)
+        with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
+            fit = fit_output_error(start, maneuvers, free, source=str(start_path),
+                                   on_evaluation=bar.update, fit=fit_names,
+                                   covered_only=covered_only, global_stage=not args.no_global)
     failed = fit.failed_checks
     if failed and not args.accept_failed_checks:
         raise AerostateError('identify: the fit fails check ' + '; '.join(
@@ -176,6 +235,8 @@ def run(args) -> int:
     document = dict(fit.config)
     block = identification_block(fit)
     block['start_config'] = str(start_path)
+    if failed_bags:
+        block['failed_bags'] = dict(failed_bags)
     document['identification'] = block
     header = ('# Configuration fitted by `aerostate identify` (output error) to '
               + ', '.join(args.bags) + f'\n# start: {start_path}; see identification: below for '
@@ -204,4 +265,15 @@ def run(args) -> int:
         _plot(args.plot, fit)
         print(f'wrote {args.plot}')
     print(f'wrote {args.out}')
-    return 0
+    for bag, error in failed_bags.items():
+        print(f'{bag}: failed: {error}')
+    if failed_bags:
+        print(f'identify: fitted to {len(args.bags)} of {len(args.bags) + len(failed_bags)} '
+              f'bags; {len(failed_bags)} could not be read')
+    return 1 if failed_bags else 0
+
+
+def _print_notes(maneuvers) -> None:
+    for maneuver in maneuvers:
+        for note in maneuver.notes:
+            print(f'note: {note}')

@@ -144,7 +144,7 @@ def run(args) -> int:
             raise AerostateError('--out and --rate are for the replay through the node, '
                                  'not --direct')
         result = run_direct(args.bag, settings, progress=_progress(args.bag),
-                            salvage=args.salvage, remaps=remaps)
+                            salvage=args.salvage, remaps=remaps, bounded=True)
     else:
         from aerostate_ros.replay.through_node import run_command  # rclpy only for this mode
         result = run_command(args, settings, remaps)
@@ -173,8 +173,9 @@ def _write_config(path, result) -> None:
 
 def run_campaign(args, bags) -> int:
     """Replay every bag on the campaign engine; campaign table, plot, one line per bag."""
+    from aerostate_ros.output_files import active
     from aerostate_ros.replay.campaign import (
-        Engine, plot_campaign, replay_figures, write_campaign_csv)
+        campaign_csv_paths, Engine, plot_campaign, replay_figures, write_campaign_csv)
     from aerostate_ros.replay.direct import load_settings
     from tqdm import tqdm
     if not args.direct or args.out is not None or args.rate is not None:
@@ -188,24 +189,24 @@ def run_campaign(args, bags) -> int:
     protect = list(bags) + ([args.params] if args.params else [])
     if args.csv_dir is not None and not Path(args.csv_dir).is_dir():
         raise AerostateError(f'--csv-dir: {args.csv_dir} is not a folder')
-    if args.csv_dir is not None:
-        stems = {}
-        for bag in bags:           # DIR/<stem>.csv: one bag's CSV would replace another's
-            other = stems.setdefault(Path(bag).stem, bag)
-            if other != bag:
-                raise AerostateError(f'--csv-dir: {other} and {bag} would both write '
-                                     f'{Path(args.csv_dir) / (Path(bag).stem + ".csv")}')
     load_settings(args.params)          # a bad parameter file fails here, not in every worker
+    # the command's outputs (aerostate_ros.cli): the bags' CSVs are committed with the table
+    outputs = active()
+    csv_paths = {} if args.csv_dir is None else campaign_csv_paths(outputs, bags, args.csv_dir)
     with Engine(scheduler=args.scheduler, workers=args.workers) as engine:
         print(f'campaign: {len(bags)} bags on {engine.description}', file=sys.stderr)
         with tqdm(total=len(bags), desc='campaign', unit='bag', file=sys.stderr) as bar:
             def progress(outcome):
                 bar.update(1)
+                if outcome.bag in csv_paths and outcome.error:   # its CSV is not committed
+                    outputs.drop(csv_paths[outcome.bag][0])
+                elif outcome.bag in csv_paths:
+                    outputs.written(csv_paths[outcome.bag][0])
                 if outcome.error:
                     tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
-            outcomes = engine.run_all(replay_figures, bags,
-                                      {'config': args.params, 'csv_dir': args.csv_dir},
-                                      progress=progress)
+            outcomes = engine.run_all(
+                replay_figures, bags, {'config': args.params}, progress=progress,
+                per_bag={bag: {'csv_path': str(paths[1])} for bag, paths in csv_paths.items()})
     write_campaign_csv(args.csv, outcomes, protect=protect)
     if args.plot is not None:
         plot_campaign(args.plot, outcomes, protect=protect)

@@ -193,15 +193,19 @@ class FlowStateEstimator:
     record is dropped and counted) and returns the estimates it produced:
     one for an IMU sample once the filter is initialised (it needs one air-
     data sample first), none otherwise. ``keep_history=True`` records the
-    flow-state filter's inputs for :meth:`smoothed`.
+    flow-state filter's inputs for :meth:`smoothed`; ``spill=True`` keeps
+    that record in temporary files, so that its memory does not grow with
+    the flight (:mod:`~aerostate_ros.estimation.spill`).
     """
 
-    def __init__(self, model, settings: EstimatorSettings, keep_history: bool = False):
+    def __init__(self, model, settings: EstimatorSettings, keep_history: bool = False,
+                 spill: bool = False):
         require_aircraft(model)
         settings.validate()
         self.model = model
         self.settings = settings
         self.keep_history = keep_history
+        self.spill = spill
         self._extractor = CoefficientExtractor(model)
         self._fused = tuple(settings.fused_coefficients)
         self._fused_rows = np.array([COEFFICIENTS.index(n) for n in self._fused])
@@ -290,7 +294,7 @@ class FlowStateEstimator:
         corrections = self._corrections
         self._filter = FlowStateFilter(
             self.model, self._fused, self._process_noise, self._bias_noise, s.gate,
-            time_constants=time_constants, record_inputs=self.keep_history,
+            time_constants=time_constants, record_inputs=self.keep_history, spill=self.spill,
             corrections=corrections if learned else None,
             frozen_corrections=None if learned or corrections is None else FrozenCorrections(
                 corrections, np.zeros(corrections.size), np.diag(corrections.prior_std ** 2)))
@@ -814,9 +818,8 @@ class FlowStateEstimator:
             raise AerostateError('smoother: the estimator was made without keep_history=True')
         history = self._filter.rerun(self.settings.smoother_process_noise_scale,
                                      restart=self._restart_state, freeze_corrections=True)
-        xs, Ps = rts_smooth(history, self.model)
+        xs, std = rts_smooth(history, self.model)
         n = self.model.n_states
-        std = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2), 0.0))
         return np.array(self._times), xs[:, :n], std[:, :n]
 
 

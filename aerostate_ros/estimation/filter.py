@@ -37,6 +37,7 @@ from operator import mul
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.corrections import FrozenCorrections
+from aerostate_ros.estimation.spill import StepArrays, StepLog
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
 from scipy.linalg import block_diag, lapack
@@ -171,13 +172,16 @@ class FlowStateFilter:
 
     ``record_inputs`` keeps what every call was given (:attr:`inputs`), so
     that :meth:`rerun` can run the same steps again for the smoother;
-    ``keep_history`` keeps the run itself (:class:`FilterHistory`).
+    ``keep_history`` keeps the run itself (:class:`FilterHistory`); ``spill``
+    keeps both in temporary files, a chunk at a time in memory
+    (:mod:`~aerostate_ros.estimation.spill`).
     """
 
     def __init__(self, model, outputs, process_noise: ProcessNoise, bias_noise, gate: float,
                  keep_history: bool = False, time_constants=None, record_inputs: bool = False,
-                 corrections=None, frozen_corrections=None):
+                 corrections=None, frozen_corrections=None, spill: bool = False):
         self.model = model
+        self.spill = spill
         self._time_constants = time_constants
         self.outputs = tuple(outputs)
         self.process_noise = process_noise
@@ -218,8 +222,8 @@ class FlowStateFilter:
         self._correction_variance = (
             [] if corrections is None else list(corrections.process_variance))
         self.keep_history = keep_history
-        self.history = FilterHistory(self.dim) if keep_history else None
-        self.inputs = [] if record_inputs else None
+        self.history = FilterHistory(self.dim, spill) if keep_history else None
+        self.inputs = StepLog(spill, shared=(ProcessNoise,)) if record_inputs else None
         self.innovation_variances = [math.nan] * m     # S of each output at the last update
 
     @property
@@ -543,10 +547,11 @@ class FlowStateFilter:
             corrections = None
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
                                self.gate, keep_history=True, time_constants=self._time_constants,
-                               corrections=corrections, frozen_corrections=frozen)
+                               corrections=corrections, frozen_corrections=frozen,
+                               spill=self.spill)
         scaled = {}                 # id -> scaled copy; the inputs keep the originals alive
         for kind, args in self.inputs:
-            if kind is _PREDICT:
+            if kind == _PREDICT:
                 u0, u1, dt, noise, bias_variance, tau_variance, correction_variance = args
                 if id(noise) not in scaled:
                     scaled[id(noise)] = noise.scaled(process_noise_scale)
@@ -555,7 +560,7 @@ class FlowStateFilter:
                 if twin.corrections is not None:
                     twin._correction_variance = correction_variance
                 twin.predict(u0, u1, dt)
-            elif kind is _UPDATE:
+            elif kind == _UPDATE:
                 u, z, variances, twin.gate, corrections_now = args
                 if frozen is not None and corrections_now is not None:
                     twin.frozen_corrections = FrozenCorrections(self.corrections,
@@ -566,7 +571,7 @@ class FlowStateFilter:
                     if restart is None:
                         raise AerostateError(f'smoother: its filter pass diverged ({problem})')
                     twin.reinitialize(*restart(u))
-            elif kind is _START:
+            elif kind == _START:
                 twin.initialize(*args)
             else:
                 twin.reinitialize(*args)
@@ -583,11 +588,26 @@ class FilterHistory:
 
     Step k holds the posterior (x_k, P_k), the prior mean x_k⁻ and the F_k,
     Q_k that predicted it from step k − 1 (identity and zero at k = 0).
+    ``spill`` keeps the steps in a temporary file, a chunk at a time in
+    memory (:class:`~aerostate_ros.estimation.spill.StepArrays`); the steps
+    read back are the same numbers either way.
     """
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, spill: bool = False):
         self.n = n
-        self.x, self.P, self.x_prior, self.F, self.Q = [], [], [], [], []
+        self._rows = StepArrays(2 * n + 3 * n * n, spill=spill)
+        self._step = None               # [x_prior, F, Q, x, P] of the latest step
+        self._updated = 0
+
+    def _begin(self, x_prior, F, Q) -> None:
+        if self._step is not None:      # the step before is complete: no restart replaces it
+            self._rows.append(self._pack(self._step))
+        self._step = [np.array(x_prior), F, Q, None, None]
+
+    @staticmethod
+    def _pack(step):
+        x_prior, F, Q, x, P = step
+        return np.concatenate((x, P.ravel(), x_prior, F.ravel(), Q.ravel()))
 
     def start(self, x, P=None) -> None:
         """
@@ -596,33 +616,55 @@ class FilterHistory:
         Its posterior follows with :meth:`updated`. After earlier steps (the estimator
         was reset) it is unrelated to them: F = 0, Q = P.
         """
-        self.x_prior.append(np.array(x))
-        if self.x:
-            self.F.append(np.zeros((self.n, self.n)))
-            self.Q.append(np.array(P))
+        n = self.n
+        if self._updated:
+            self._begin(x, np.zeros((n, n)), np.array(P))
         else:
-            self.F.append(np.eye(self.n))
-            self.Q.append(np.zeros((self.n, self.n)))
+            self._begin(x, np.eye(n), np.zeros((n, n)))
 
     def predicted(self, x_prior, F, Q) -> None:
-        self.x_prior.append(np.array(x_prior))
-        self.F.append(F)
-        self.Q.append(Q)
+        self._begin(x_prior, F, Q)
 
     def updated(self, x, P) -> None:
-        self.x.append(np.array(x))
-        self.P.append(np.array(P))
+        self._step[3:] = np.array(x), np.array(P)
+        self._updated += 1
 
     def restart(self, x, P) -> None:
         """Replace the last step by a fresh start: F = 0, Q = P, so no smoothing across it."""
-        self.x[-1] = np.array(x)
-        self.P[-1] = np.array(P)
-        self.x_prior[-1] = np.array(x)
-        self.F[-1] = np.zeros((self.n, self.n))
-        self.Q[-1] = np.array(P)
+        self._step[:] = [np.array(x), np.zeros((self.n, self.n)), np.array(P), np.array(x),
+                         np.array(P)]
 
     def __len__(self) -> int:
-        return len(self.x)
+        return self._updated
+
+    @property
+    def x(self) -> np.ndarray:
+        """Return the posterior means of every step, (N, n) (read back whole: for analysis)."""
+        return np.concatenate([piece[1] for piece in self.chunks()])
+
+    @property
+    def P(self) -> np.ndarray:
+        """Return the posterior covariances of every step, (N, n, n)."""
+        return np.concatenate([piece[2] for piece in self.chunks()])
+
+    def chunks(self, reverse: bool = False):
+        """
+        Yield (first step index, x, P, x_prior, F, Q) of consecutive runs of steps.
+
+        Arrays of shapes (k, n), (k, n, n), (k, n), (k, n, n), (k, n, n); the last run
+        first if ``reverse``.
+        """
+        n = self.n
+        pieces = list(self._rows.chunks(reverse=reverse))
+        if self._step is not None and self._step[3] is not None:
+            last = (len(self._rows), self._pack(self._step)[None, :])
+            pieces = [last] + pieces if reverse else pieces + [last]
+        cuts = np.cumsum([n, n * n, n, n * n])
+        shapes = ((n,), (n, n), (n,), (n, n), (n, n))
+        for start, rows in pieces:
+            parts = np.split(rows, cuts, axis=1)
+            yield (start,) + tuple(p.reshape((len(rows),) + shape)
+                                   for p, shape in zip(parts, shapes))
 
 
 __all__ = ['FilterHistory', 'FlowStateFilter', 'ProcessNoise']

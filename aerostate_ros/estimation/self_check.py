@@ -2,8 +2,11 @@
 How well a replay fits its own data: figures that need no truth.
 
 A real recording has no truth topics; these figures judge the estimator
-from the measurements alone, from the :class:`~aerostate_ros.estimation.estimator.Estimate`
-records of a run.
+from the measurements alone, from the columns of a run's estimates
+(name → array, one row per estimate, as
+:class:`~aerostate_ros.replay.table.EstimateTable` holds them: ``t``,
+``alpha_dot``, the first flow state, ``<C>_meas``, ``<C>``, ``<C>_qs``,
+``<name>_innovation``, ``<name>_test_ratio``, ``<C>_bias``).
 
 * Normalized innovation squared, per fused measurement (the fused
   coefficients and the air-data airspeed, α and β): NIS = y²/S, with y the
@@ -39,7 +42,6 @@ from __future__ import annotations
 import math
 
 from aerostate_ros.estimation.kinematics import AIR_DATA_NAMES
-from aerostate_ros.model.aircraft import COEFFICIENTS
 import numpy as np
 from scipy.stats import chi2
 
@@ -53,28 +55,25 @@ FLAG_COLUMNS = ('predict_only', 'clamped', 'rejected', 'stale')
 PREDICTED_COEFFICIENTS = ('C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
 
 
-def nis_sequences(estimates, fused, gate: float) -> dict:
+def nis_sequences(table, fused, gate: float) -> dict:
     """Measurement name → (stamps, innovations, NIS) of each sample once, in run order."""
-    names = tuple(fused) + AIR_DATA_MEASUREMENTS
-    out = {name: ([], [], []) for name in names}
-    last = {}
-    gate2 = gate * gate
-    for e in estimates:
-        for name in names:
-            y = e.innovations.get(name)
-            ratio = e.test_ratios.get(name)
-            if y is None or ratio is None or not (math.isfinite(y) and math.isfinite(ratio)):
-                continue
-            if name in AIR_DATA_MEASUREMENTS:
-                if last.get(name) == (y, ratio):
-                    continue               # the same air-data update, repeated
-                last[name] = (y, ratio)
-            t, ys, nis = out[name]
-            t.append(e.t)
-            ys.append(y)
-            nis.append(ratio * gate2)
-    return {name: tuple(np.asarray(v, dtype=float) for v in seq) for name, seq in out.items()
-            if seq[0]}
+    out = {}
+    t = np.asarray(table['t'], dtype=float)
+    for name in tuple(fused) + AIR_DATA_MEASUREMENTS:
+        if f'{name}_innovation' not in table:
+            continue
+        y = np.asarray(table[f'{name}_innovation'], dtype=float)
+        ratio = np.asarray(table[f'{name}_test_ratio'], dtype=float)
+        keep = np.isfinite(y) & np.isfinite(ratio)
+        if name in AIR_DATA_MEASUREMENTS:
+            # the same air-data update, repeated: equal to the sample kept before it
+            rows = np.flatnonzero(keep)
+            repeated = np.zeros(len(rows), dtype=bool)
+            repeated[1:] = (y[rows[1:]] == y[rows[:-1]]) & (ratio[rows[1:]] == ratio[rows[:-1]])
+            keep[rows[repeated]] = False
+        if keep.any():
+            out[name] = (t[keep], y[keep], ratio[keep] * (gate * gate))
+    return out
 
 
 def autocorrelation(values, lags: int) -> np.ndarray:
@@ -86,7 +85,7 @@ def autocorrelation(values, lags: int) -> np.ndarray:
     return np.array([float(np.dot(v[:-k], v[k:])) / denominator for k in range(1, lags + 1)])
 
 
-def nis_figures(estimates, fused, gate: float) -> dict:
+def nis_figures(table, fused, gate: float) -> dict:
     """
     Compute the NIS and whiteness figures of each fused measurement.
 
@@ -95,7 +94,7 @@ def nis_figures(estimates, fused, gate: float) -> dict:
     its white-noise band, and the interval of lag 1 (s).
     """
     out = {}
-    for name, (t, y, nis) in nis_sequences(estimates, fused, gate).items():
+    for name, (t, y, nis) in nis_sequences(table, fused, gate).items():
         n = len(nis)
         normalized = np.sign(y) * np.sqrt(nis)
         out[name] = {
@@ -115,28 +114,24 @@ def _rms(values) -> float:
     return float(np.sqrt(np.mean(values * values))) if values.size else math.nan
 
 
-def prediction_figures(estimates, fused) -> dict:
+def prediction_figures(table, fused) -> dict:
     """
     Compute the prediction figures of each coefficient.
 
     Per coefficient: the one-step-ahead prediction RMS and the quasi-steady residual RMS
     on the same samples, on the whole run and on the dynamic segments (module docstring).
     """
-    alpha_dot = np.array([e.alpha_dot for e in estimates], dtype=float)
-    dynamic = np.abs(alpha_dot) > DYNAMIC_ALPHA_RATE
-    measured = np.array([e.measured for e in estimates], dtype=float)
-    estimated = np.array([e.coefficients for e in estimates], dtype=float)
-    quasi = np.array([e.quasi_steady for e in estimates], dtype=float)
+    dynamic = np.abs(np.asarray(table['alpha_dot'], dtype=float)) > DYNAMIC_ALPHA_RATE
     out = {}
     for name in PREDICTED_COEFFICIENTS:
-        i = COEFFICIENTS.index(name)
+        measured = np.asarray(table[f'{name}_meas'], dtype=float)
+        quasi = np.asarray(table[f'{name}_qs'], dtype=float)
         if name in fused:
-            prediction = np.array([e.innovations.get(name, math.nan) for e in estimates])
-            bias = np.array([e.biases.get(name, 0.0) for e in estimates])
-            quasi_residual = measured[:, i] - quasi[:, i] - bias
+            prediction = np.asarray(table[f'{name}_innovation'], dtype=float)
+            quasi_residual = measured - quasi - np.asarray(table[f'{name}_bias'], dtype=float)
         else:
-            prediction = measured[:, i] - estimated[:, i]
-            quasi_residual = measured[:, i] - quasi[:, i]
+            prediction = measured - np.asarray(table[name], dtype=float)
+            quasi_residual = measured - quasi
         usable = np.isfinite(prediction) & np.isfinite(quasi_residual)
         if not usable.any():
             continue
@@ -151,9 +146,9 @@ def prediction_figures(estimates, fused) -> dict:
     return out
 
 
-def regime_shares(estimates) -> dict:
-    """Share of estimates attached, transitional and separated by the estimated x."""
-    x = np.array([e.state[0] for e in estimates], dtype=float)
+def regime_shares(x) -> dict:
+    """Share of estimates attached, transitional and separated by their estimated x."""
+    x = np.asarray(x, dtype=float)
     attached = x >= ATTACHED_X
     separated = x <= SEPARATED_X
     return {'attached': float(np.mean(attached)), 'separated': float(np.mean(separated)),
@@ -176,16 +171,15 @@ def row_flags(estimates) -> dict:
     return flags
 
 
-def figures(estimates, fused, gate: float) -> dict:
+def figures(table, fused, gate: float, state_name: str) -> dict:
     """Every figure of the module docstring, keyed as the replay summary reports them."""
-    flags = row_flags(estimates)
-    alpha_dot = np.array([e.alpha_dot for e in estimates], dtype=float)
+    alpha_dot = np.asarray(table['alpha_dot'], dtype=float)
     return {
-        'nis': nis_figures(estimates, fused, gate),
-        'prediction': prediction_figures(estimates, fused),
-        'regimes': regime_shares(estimates),
+        'nis': nis_figures(table, fused, gate),
+        'prediction': prediction_figures(table, fused),
+        'regimes': regime_shares(table[state_name]),
         'dynamic_fraction_estimated': float(np.mean(np.abs(alpha_dot) > DYNAMIC_ALPHA_RATE)),
-        'flagged_share': {name: float(np.mean(values)) for name, values in flags.items()},
+        'flagged_share': {name: float(np.mean(table[name])) for name in FLAG_COLUMNS},
     }
 
 

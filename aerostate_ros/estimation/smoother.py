@@ -32,29 +32,52 @@ import numpy as np
 
 def rts_smooth(history, model):
     """
-    (smoothed means (N, d), covariances (N, d, d)) of a :class:`FilterHistory`.
+    (smoothed means (N, d), smoothed 1σ (N, d)) of a :class:`FilterHistory`.
 
     The first ``model.n_states`` components (the flow states) are kept in
-    the model's bounds.
+    the model's bounds. The history is taken a run of steps at a time
+    (:meth:`FilterHistory.chunks`): forward for the offsets m_k, then
+    backward, each run smoothed by filterpy with its last step replaced by
+    the smoothed first step of the run after it, which is where the
+    backward recursion of one whole pass stands there (the same numbers).
     """
-    if len(history) < 2:
+    steps = len(history)
+    if steps < 2:
         raise AerostateError('smoother: the filter ran for fewer than 2 steps')
-    Xs = np.array(history.x)
-    Ps = np.array(history.P)
-    Fs = np.array(history.F)
-    Qs = np.array(history.Q)
-    prior = np.array(history.x_prior)
-    offsets = prior[1:] - np.einsum('kij,kj->ki', Fs[1:], Xs[:-1])
-    shift = np.zeros_like(Xs)
-    for k in range(1, len(Xs)):
-        shift[k] = Fs[k] @ shift[k - 1] + offsets[k - 1]
-    smoother = KalmanFilter(dim_x=Xs.shape[1], dim_z=1)
-    xs, Ps_smooth, _, _ = smoother.rts_smoother(Xs - shift, Ps, Fs, Qs)
-    xs += shift
+    d = history.n
+    shift = np.zeros((steps, d))
+    previous = None                     # (x, shift) of the step before the run
+    for start, Xs, _, prior, Fs, _ in history.chunks():
+        before = np.vstack((Xs[:1] if previous is None else previous[0][None, :], Xs[:-1]))
+        offsets = prior - np.einsum('kij,kj->ki', Fs, before)
+        last = np.zeros(d) if previous is None else previous[1]
+        for k in range(len(Xs)):
+            if start + k == 0:
+                continue
+            last = shift[start + k] = Fs[k] @ last + offsets[k]
+        previous = (Xs[-1], last)
+    smoother = KalmanFilter(dim_x=d, dim_z=1)
+    xs = np.empty((steps, d))
+    std = np.empty((steps, d))
+    after = None                        # (smoothed z, P) and (F, Q) of the step after the run
+    for start, Xs, Ps, _, Fs, Qs in history.chunks(reverse=True):
+        Zs = Xs - shift[start:start + len(Xs)]
+        if after is not None:
+            (z_next, P_next), (F_next, Q_next) = after
+            Zs = np.vstack((Zs, z_next[None, :]))
+            Ps = np.concatenate((Ps, P_next[None, :, :]))
+            Fs = np.concatenate((Fs, F_next[None, :, :]))
+            Qs = np.concatenate((Qs, Q_next[None, :, :]))
+        zs, Ps_smooth, _, _ = smoother.rts_smoother(Zs, Ps, Fs, Qs)
+        rows = len(Xs)
+        after = ((zs[0], Ps_smooth[0]), (Fs[0], Qs[0]))
+        xs[start:start + rows] = zs[:rows] + shift[start:start + rows]
+        std[start:start + rows] = np.sqrt(np.maximum(
+            np.diagonal(Ps_smooth[:rows], axis1=1, axis2=2), 0.0))
     n = model.n_states
     lower, upper = model.state_bounds
     xs[:, :n] = np.clip(xs[:, :n], lower, upper)
-    return xs, Ps_smooth
+    return xs, std
 
 
 __all__ = ['rts_smooth']

@@ -384,6 +384,11 @@ class OutputErrorProblem:
         self._cache = [None] * len(maneuvers)
         self._prior_rows = self._smoothness_rows()
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state['on_evaluation'] = None       # a copy in another process reports no progress here
+        return state
+
     @property
     def names(self) -> tuple:
         bags = range(1, len(self.maneuvers) + 1)
@@ -557,13 +562,24 @@ def _screen(problem: OutputErrorProblem, start: np.ndarray, start_blocks: list):
     return excited, channels
 
 
-def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
+def serial_map(function, shared, items) -> list:
+    """Return ``[function(shared, item) for item in items]``, in this process."""
+    return [function(shared, item) for item in items]
+
+
+def _cost(problem: OutputErrorProblem, theta: np.ndarray) -> float:
+    return problem.cost(theta)
+
+
+def _global_candidates(problem: OutputErrorProblem, start: np.ndarray,
+                       mapper=serial_map) -> tuple:
     """
     Return (the start vectors to fit locally from, a summary) of the global stage.
 
     A grid over α* (across the data's α range), τ1 and a1 (factors of their
     starts), whichever of them are fitted, the other parameters at their
-    starts; the cost of each point is one model run per bag. The start and
+    starts; the cost of each point is one model run per bag (the points
+    evaluated by ``mapper``, :func:`fit_output_error`). The start and
     those of the best :data:`GLOBAL_CANDIDATES` points that cost less than
     it are returned.
     """
@@ -579,11 +595,12 @@ def _global_candidates(problem: OutputErrorProblem, start: np.ndarray) -> tuple:
     names = list(index)
     grid = np.array(np.meshgrid(*(axes[n] for n in names), indexing='ij')).reshape(
         len(names), -1).T
-    scored = []
+    thetas = []
     for point in grid:
         theta = start.copy()
         theta[[index[n] for n in names]] = point
-        scored.append((problem.cost(theta), theta))
+        thetas.append(theta)
+    scored = list(zip(mapper(_cost, problem, thetas), thetas))
     start_cost = problem.cost(start)
     scored.sort(key=lambda item: item[0])
     candidates = [start] + [theta for cost, theta in scored[:GLOBAL_CANDIDATES]
@@ -609,7 +626,8 @@ def _local_fit(problem: OutputErrorProblem, theta: np.ndarray):
 
 def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
                      source: str = 'start', on_evaluation=None, fit=FITTED_COEFFICIENTS,
-                     covered_only=frozenset(), global_stage: bool = True) -> OutputErrorFit:
+                     covered_only=frozenset(), global_stage: bool = True,
+                     mapper=serial_map) -> OutputErrorFit:
     """
     Fit ``free`` parameters of the aircraft configuration to the maneuvers (module docstring).
 
@@ -622,7 +640,11 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     fit from the best with the local residual σ as weights. The result
     carries its :func:`check_fit` checks. ``fit``: the coefficients of
     :data:`FITTED_COEFFICIENTS` in the cost (the others are left out as
-    unexcited channels are).
+    unexcited channels are). ``mapper(function, problem, items)`` returns
+    ``[function(problem, item) for item in items]``, in order: the global
+    stage's grid points and the local fits from its candidates go through it
+    (:func:`serial_map` in this process; a Dask engine's ``map`` spreads
+    them over workers, with the same results).
     """
     if not maneuvers:
         raise AerostateError('identify: no maneuvers to fit')
@@ -681,11 +703,10 @@ def fit_output_error(start_config: dict, maneuvers: list, free=DEFAULT_FREE,
     problem.active = np.array(active, dtype=int)
     problem.weights = [mask[b] / np.maximum(s, 1e-9) for b, s in enumerate(spread)]
 
-    candidates, summary = (_global_candidates(problem, start) if global_stage
+    candidates, summary = (_global_candidates(problem, start, mapper) if global_stage
                            else ([start], None))
     best = None
-    for candidate in candidates:
-        solution = _local_fit(problem, candidate)
+    for solution in mapper(_local_fit, problem, candidates):
         if best is None or solution.cost < best.cost:
             best = solution
     theta = problem.full(best.x)
@@ -835,4 +856,5 @@ __all__ = ['ANGLE_RATE_WINDOW_S', 'BETA_RATE_WINDOW_S', 'Check', 'DEFAULT_FREE',
            'PARAMETERS', 'Parameter', 'VARIANCE_WINDOW_S', 'check_fit', 'check_free',
            'config_value', 'default_free', 'envelope_parameter', 'fit_output_error',
            'identification_block', 'local_residual_sigma', 'moves', 'parameter', 'parse_fit',
-           'parse_free', 'predict', 'read_maneuver', 'set_config_value', 'simulate_states']
+           'parse_free', 'predict', 'read_maneuver', 'serial_map', 'set_config_value',
+           'simulate_states']

@@ -31,9 +31,9 @@ class BagOutcome:
     """
     The result of one bag's task.
 
-    ``figures`` is the task's dict of figures (None if it failed), ``error``
-    the one-line reason it failed (None if it did not), ``seconds`` the
-    task's wall time in its worker.
+    ``figures`` is what the task returned (for a replay its dict of figures;
+    None if it failed), ``error`` the one-line reason it failed (None if it
+    did not), ``seconds`` the task's wall time in its worker.
     """
 
     bag: str
@@ -155,17 +155,19 @@ class Engine:
             return f'scheduler {self.scheduler}'
         return f'local cluster, {self.workers} worker process(es)'
 
-    def run_all(self, task, bags, arguments=None, progress=None) -> list:
+    def run_all(self, task, bags, arguments=None, progress=None, per_bag=None) -> list:
         """
         Run ``task(bag, **arguments)`` for every bag; outcomes in the order of ``bags``.
 
+        ``per_bag``: bag → more keyword arguments for that bag's task.
         ``progress``, if given, is called with each :class:`BagOutcome` as it
         completes (in completion order).
         """
         from distributed import as_completed
         arguments = dict(arguments or {})
-        futures = {self._client.submit(_run_one, task, bag, arguments, key=f'bag-{i}',
-                                       pure=False): i
+        per_bag = per_bag or {}
+        futures = {self._client.submit(_run_one, task, bag, {**arguments, **per_bag.get(bag, {})},
+                                       key=f'bag-{i}', pure=False): i
                    for i, bag in enumerate(bags)}
         outcomes = [None] * len(bags)
         for future in as_completed(futures):
@@ -179,6 +181,23 @@ class Engine:
             if progress is not None:
                 progress(outcome)
         return outcomes
+
+    def map_shared(self, function, shared, items, progress=None) -> list:
+        """
+        Return ``[function(shared, item) for item in items]``, each call on a worker.
+
+        ``shared`` goes to every worker once (Dask's scatter), not with every
+        call. Results in the order of ``items``; a call that raises raises
+        here. ``progress()``, if given, is called as each call completes.
+        """
+        from distributed import as_completed
+        client = self._client
+        sent = client.scatter(shared, broadcast=True, hash=False)
+        futures = [client.submit(function, sent, item, pure=False) for item in items]
+        if progress is not None:
+            for _ in as_completed(futures):
+                progress()
+        return client.gather(futures)
 
 
 def _scalar_figures(figures: dict, prefix: str = '') -> dict:
@@ -212,23 +231,45 @@ def _leaves(value):
             yield item
 
 
-def replay_figures(bag, config=None, csv_dir=None) -> dict:
+def replay_figures(bag, config=None, csv_path=None) -> dict:
     """
     Run the estimator core over one bag; the replay summary's figures as scalars.
 
     ``config``: the estimator parameter file (the packaged one if None);
-    ``csv_dir``: a folder to write the bag's estimate CSV to, as
-    ``<bag stem>.csv`` (none written if None).
+    ``csv_path``: the file to write the bag's estimate CSV to (none written
+    if None); the campaign gives the temporary of its output
+    (:func:`campaign_csv_paths`), which it commits with its other outputs.
     """
     from aerostate_ros.replay import report
     from aerostate_ros.replay.direct import load_settings, run_direct
     settings = load_settings(config)
-    result = run_direct(bag, settings)
-    if csv_dir is not None:
-        report.write_csv(Path(csv_dir) / f'{Path(bag).stem}.csv', result)
+    result = run_direct(bag, settings, bounded=True)
+    if csv_path is not None:
+        report.write_csv(csv_path, result)
     figures = _scalar_figures(report.summary(result))
     figures['model'] = result.model.name
     return figures
+
+
+def campaign_csv_paths(outputs, bags, csv_dir) -> dict:
+    """
+    Return bag → (its CSV ``csv_dir/<bag stem>.csv``, the temporary its worker writes).
+
+    The CSVs are outputs of ``outputs`` (the command's
+    :class:`~aerostate_ros.output_files.OutputSet`), committed together with
+    the campaign table and plot; two bags of one stem are refused (one CSV
+    would replace the other's), as is a CSV that is another output of the run.
+    """
+    stems, paths = {}, {}
+    for bag in bags:
+        target = Path(csv_dir) / f'{Path(bag).stem}.csv'
+        other = stems.setdefault(target.name, bag)
+        if other != bag:
+            raise AerostateError(f'--csv-dir: {other} and {bag} would both write {target}')
+        if outputs.has(target):
+            raise AerostateError(f'--csv-dir: {target} is already another output of this run')
+        paths[bag] = (target, outputs.add(target))
+    return paths
 
 
 TIMING_FIGURES = ('imu_steps_per_s', 'real_time_factor', 'seconds')
@@ -306,5 +347,5 @@ def plot_campaign(path, outcomes, protect=()) -> None:
 
 
 __all__ = ['BagOutcome', 'Engine', 'TIMING_FIGURES', 'campaign_columns', 'expand_bags',
-           'is_pattern_or_folder',
-           'plot_campaign', 'replay_figures', 'write_campaign_csv']
+           'campaign_csv_paths', 'is_pattern_or_folder', 'plot_campaign', 'replay_figures',
+           'write_campaign_csv']

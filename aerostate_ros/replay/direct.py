@@ -28,6 +28,7 @@ from aerostate_ros.estimation.estimator import FlowStateEstimator
 from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.validation import InputPipeline, InputValidator
 from aerostate_ros.model import load_model
+from aerostate_ros.replay.table import EstimateTable
 import numpy as np
 
 TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
@@ -81,12 +82,17 @@ class NodeTraffic:
 
 @dataclass
 class ReplayResult:
-    """What a replay produced; ``smoothed_*`` and ``truth`` are None when unavailable."""
+    """
+    What a replay produced; ``smoothed_*`` and ``truth`` are None when unavailable.
+
+    ``estimates``: the :class:`~aerostate_ros.estimation.estimator.Estimate` list, None
+    when only their ``table`` was kept (:meth:`estimate_table`).
+    """
 
     bag: str
     model: object
     settings: EstimatorSettings
-    estimates: list
+    estimates: list | None
     health: dict
     elapsed_s: float                    # wall time spent in the estimator
     records: int                        # input records fed to it
@@ -102,6 +108,13 @@ class ReplayResult:
     damage: str | None = None           # salvage: what stopped the read of a damaged bag
     # (EnvelopeCorrections, values, covariance) learned over the run (table_corrections: learn)
     table_corrections: tuple | None = None
+    table: EstimateTable | None = None
+
+    def estimate_table(self) -> EstimateTable:
+        """Return the estimates as columns (:class:`~aerostate_ros.replay.table.EstimateTable`)."""
+        if self.table is None:
+            self.table = EstimateTable.of(self.estimates, self.settings.fused_coefficients)
+        return self.table
 
 
 _TRUTH_FROM_CDR = {
@@ -109,6 +122,62 @@ _TRUTH_FROM_CDR = {
     records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_cdr,
     records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_cdr,
 }
+
+
+class BagStream:
+    """
+    A bag's input records in bag order, read as they are iterated; then its :attr:`truth`.
+
+    The arguments are :func:`read_bag`'s; :attr:`truth` (Truth or None) is set when the
+    iteration has ended.
+    """
+
+    def __init__(self, path, with_inputs: bool = True, validator: InputValidator | None = None,
+                 reader: BagReader | None = None, remaps=()):
+        self.path = path
+        self.reader = BagReader(path) if reader is None else reader
+        self.validator = (InputValidator(EstimatorSettings.default()) if validator is None
+                          else validator)
+        self.with_inputs = with_inputs
+        self.remaps = remaps
+        self.truth = None
+
+    def __iter__(self):
+        truth = {name: [] for name in _TRUTH_FROM_CDR}
+        with self.reader as reader:
+            truth_topics = {}
+            for topic in reader.topics():
+                name = inputs.resolve_name(topic)[1:]
+                if name in _TRUTH_FROM_CDR:
+                    truth_topics.setdefault(topic, name)
+            has_truth = set(truth_topics.values()) == set(_TRUTH_FROM_CDR)
+            others = {}
+            if has_truth:
+                reader.require({t: records.TOPIC_TYPES[n] for t, n in truth_topics.items()})
+                others = {topic: (lambda data, name=name: truth[name].append(
+                    _TRUTH_FROM_CDR[name](data))) for topic, name in truth_topics.items()}
+            yield from inputs.iter_records(reader, self.validator, self.remaps,
+                                           source=str(self.path), others=others,
+                                           with_inputs=self.with_inputs)
+        self.truth = _truth(truth) if has_truth else None
+
+
+def _truth(truth) -> Truth | None:
+    truth_air = truth[records.TOPIC_TRUTH_AIR_DATA]
+    truth_flow = truth[records.TOPIC_TRUTH_FLOW_STATE]
+    truth_coeff = truth[records.TOPIC_TRUTH_COEFFICIENTS]
+    if not (truth_air and truth_flow and truth_coeff):
+        return None
+    return Truth(
+        air_t=np.array([r.t for r in truth_air]),
+        alpha=np.array([r.alpha for r in truth_air]),
+        beta=np.array([r.beta for r in truth_air]),
+        airspeed=np.array([r.airspeed for r in truth_air]),
+        flow_t=np.array([r.t for r in truth_flow]),
+        flow_names=tuple(truth_flow[0].names),
+        flow=np.array([r.values for r in truth_flow]),
+        coefficients_t=np.array([r.t for r in truth_coeff]),
+        coefficients=np.array([r.values for r in truth_coeff]))
 
 
 def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
@@ -126,41 +195,12 @@ def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = 
     counts it); a validator with the packaged settings if None. ``reader``:
     the :class:`~aerostate_ros.bag.BagReader` to read with (a salvage reader
     for a damaged bag); one on ``path`` if None. An input topic of another
-    type, or no air data or IMU topic, is an error.
+    type, or no air data or IMU topic, is an error. :class:`BagStream` reads
+    the same records one at a time.
     """
-    reader = BagReader(path) if reader is None else reader
-    validator = InputValidator(EstimatorSettings.default()) if validator is None else validator
-    truth = {name: [] for name in _TRUTH_FROM_CDR}
-    with reader:
-        truth_topics = {}
-        for topic in reader.topics():
-            name = inputs.resolve_name(topic)[1:]
-            if name in _TRUTH_FROM_CDR:
-                truth_topics.setdefault(topic, name)
-        has_truth = set(truth_topics.values()) == set(_TRUTH_FROM_CDR)
-        others = {}
-        if has_truth:
-            reader.require({t: records.TOPIC_TYPES[n] for t, n in truth_topics.items()})
-            others = {topic: (lambda data, name=name: truth[name].append(
-                _TRUTH_FROM_CDR[name](data))) for topic, name in truth_topics.items()}
-        records_in = inputs.read_records(reader, validator, remaps, source=str(path),
-                                         others=others, with_inputs=with_inputs)
-    truth_air = truth[records.TOPIC_TRUTH_AIR_DATA]
-    truth_flow = truth[records.TOPIC_TRUTH_FLOW_STATE]
-    truth_coeff = truth[records.TOPIC_TRUTH_COEFFICIENTS]
-    result = None
-    if has_truth and truth_air and truth_flow and truth_coeff:
-        result = Truth(
-            air_t=np.array([r.t for r in truth_air]),
-            alpha=np.array([r.alpha for r in truth_air]),
-            beta=np.array([r.beta for r in truth_air]),
-            airspeed=np.array([r.airspeed for r in truth_air]),
-            flow_t=np.array([r.t for r in truth_flow]),
-            flow_names=tuple(truth_flow[0].names),
-            flow=np.array([r.values for r in truth_flow]),
-            coefficients_t=np.array([r.t for r in truth_coeff]),
-            coefficients=np.array([r.values for r in truth_coeff]))
-    return records_in, result
+    stream = BagStream(path, with_inputs, validator, reader, remaps)
+    records_in = list(stream)
+    return records_in, stream.truth
 
 
 def bag_metadata(path) -> dict:
@@ -179,7 +219,8 @@ def load_estimator_model(settings: EstimatorSettings):
 
 
 def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool = True,
-               progress=None, salvage: bool = False, remaps=()) -> ReplayResult:
+               progress=None, salvage: bool = False, remaps=(),
+               bounded: bool = False) -> ReplayResult:
     """
     Run the estimator over a bag's sensor topics in the bag's order.
 
@@ -187,36 +228,69 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     ``progress``, if given, wraps the record sequence (e.g. tqdm);
     ``salvage`` reads a truncated or corrupt bag up to the damage (the
     result's ``damage`` says what it was) instead of refusing it;
-    ``remaps``: (from, to) topic remapping rules.
+    ``remaps``: (from, to) topic remapping rules. The records are read as
+    they are used. ``bounded``: memory that does not grow with the flight:
+    the estimates are kept only as their spilled
+    :class:`~aerostate_ros.replay.table.EstimateTable` (the result's
+    ``estimates`` is None) and the smoother's record of the run is spilled
+    too (:mod:`~aerostate_ros.estimation.spill`); the numbers are the same.
     """
     model = load_estimator_model(settings) if model is None else model
-    estimator = FlowStateEstimator(model, settings, keep_history=smooth)
+    estimator = FlowStateEstimator(model, settings, keep_history=smooth, spill=bounded)
     pipeline = InputPipeline(estimator, settings)
     reader = BagReader(bag_path, salvage=salvage)
-    records_in, truth = read_bag(bag_path, validator=pipeline.validator, reader=reader,
-                                 remaps=remaps)
-    if not records_in:
+    stream = BagStream(bag_path, validator=pipeline.validator, reader=reader, remaps=remaps)
+    table = EstimateTable(settings.fused_coefficients, spill=bounded)
+    estimates = None if bounded else []
+    clock = time.perf_counter
+    elapsed, count, first, last = 0.0, 0, None, None
+    for record in (stream if progress is None else progress(stream)):
+        if first is None:
+            first = record.t
+        last = record.t
+        count += 1
+        start = clock()
+        produced = pipeline.push(record)
+        elapsed += clock() - start
+        table.extend(produced)
+        if estimates is not None:
+            estimates.extend(produced)
+    if not count:
         raise AerostateError(f'{bag_path}: no usable sensor messages'
                              + (f' before the damage ({reader.damage})' if reader.damage
                                 else ''))
-    estimates = []
-    sequence = records_in if progress is None else progress(records_in)
-    start = time.perf_counter()
-    for record in sequence:
-        estimates.extend(pipeline.push(record))
-    estimates.extend(pipeline.finish())
-    elapsed = time.perf_counter() - start
-    if not estimates:
+    start = clock()
+    produced = pipeline.finish()
+    elapsed += clock() - start
+    table.extend(produced)
+    if estimates is not None:
+        estimates.extend(produced)
+    return finished_replay(bag_path, estimator, pipeline, reader, settings=settings,
+                           estimates=estimates, table=table, elapsed_s=elapsed, records=count,
+                           duration_s=last - first, truth=stream.truth, smooth=smooth)
+
+
+def finished_replay(bag_path, estimator, pipeline, reader, *, settings, estimates, table,
+                    elapsed_s, records, duration_s, truth, smooth, node=None) -> ReplayResult:
+    """
+    Return the :class:`ReplayResult` of a replay that has run, smoothed if ``smooth``.
+
+    ``estimator`` and ``pipeline`` (its InputPipeline) give the health, the rejections and
+    the learned table corrections, ``reader`` (the BagReader the bag was read with) its
+    metadata and damage; ``estimates`` (None when only the ``table`` was kept), ``table``
+    (an :class:`EstimateTable` of them, or None to make one) and the remaining arguments are
+    the fields of the same names. No estimate is an error.
+    """
+    if not (len(table) if table is not None else estimates):
         raise AerostateError(f'{bag_path}: the estimator produced no estimate '
                              f'(no IMU sample after the first air data)')
     result = ReplayResult(
-        bag=str(bag_path), model=model, settings=settings, estimates=estimates,
-        health=estimator.health, elapsed_s=elapsed, records=len(records_in),
-        duration_s=records_in[-1].t - records_in[0].t, truth=truth,
-        dropped_by_reorder=pipeline.reorder.dropped, metadata=reader.metadata(),
-        rejected=pipeline.validator.counts(), new_timelines=pipeline.validator.new_timelines,
-        damage=reader.damage)
-    if smooth and len(estimates) >= 2:
+        bag=str(bag_path), model=estimator.model, settings=settings, estimates=estimates,
+        health=estimator.health, elapsed_s=elapsed_s, records=records, duration_s=duration_s,
+        truth=truth, dropped_by_reorder=pipeline.reorder.dropped, node=node,
+        metadata=reader.metadata(), rejected=pipeline.validator.counts(),
+        new_timelines=pipeline.validator.new_timelines, damage=reader.damage, table=table)
+    if smooth and len(result.estimate_table()) >= 2:
         _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     result.table_corrections = estimator.table_corrections
     return result
@@ -237,5 +311,5 @@ def perturbed_model(path, tau_scale: float):
     return build_model(data, source=f'{path} (tau x {tau_scale:g})')
 
 
-__all__ = ['ReplayResult', 'Truth', 'bag_metadata', 'load_estimator_model',
-           'load_settings', 'perturbed_model', 'read_bag', 'run_direct']
+__all__ = ['BagStream', 'ReplayResult', 'Truth', 'bag_metadata', 'finished_replay',
+           'load_estimator_model', 'load_settings', 'perturbed_model', 'read_bag', 'run_direct']

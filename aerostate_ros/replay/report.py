@@ -36,13 +36,14 @@ import math
 
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import self_check
+from aerostate_ros.estimation.self_check import FLAG_COLUMNS
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.output_files import atomic_path
-from aerostate_ros.output_files import write_csv as _write_columns
+from aerostate_ros.output_files import write_csv_chunks
+from aerostate_ros.replay.table import REPORTED_COEFFICIENTS
 import numpy as np
 
 DYNAMIC_ALPHA_RATE = math.radians(10.0)
-REPORTED_COEFFICIENTS = ('C_Y', 'C_Z', 'C_l', 'C_m', 'C_n')
 # The accuracy targets, printed beside the figures (doc/benchmarks.md).
 TARGET_X_RMSE = 0.05
 TARGET_X_RMSE_PITCH_UP = 0.03
@@ -50,77 +51,76 @@ TARGET_RATIO = 3.0
 TARGET_COVERAGE = 0.90
 
 
-def _column(estimates, attribute):
-    return np.array([getattr(e, attribute) for e in estimates], dtype=float)
+def _csv_columns(chunk, result, smoothed=None, truth=None) -> dict:
+    """CSV columns of a chunk of the estimate table (degrees only in *_deg columns)."""
+    table = result.estimate_table()
+    names = table.state_names
+    out = {
+        't_s': chunk['t'],
+        'alpha_deg': np.degrees(chunk['alpha']),
+        'beta_deg': np.degrees(chunk['beta']),
+        'airspeed_mps': chunk['airspeed'],
+        'qbar_pa': chunk['qbar'],
+        'alpha_dot_deg_s': np.degrees(chunk['alpha_dot']),
+        'beta_dot_deg_s': np.degrees(chunk['beta_dot']),
+    }
+    skip = set(out) | {'t', 'alpha', 'beta', 'airspeed', 'qbar', 'alpha_dot', 'beta_dot'}
+    fused = result.settings.fused_coefficients
+    for name in table.names:
+        if name in skip or name.endswith(('_innovation', '_test_ratio', '_bias')):
+            continue
+        if name in FLAG_COLUMNS:
+            continue
+        out[name] = chunk[name]
+    gate2 = result.settings.gate ** 2
+    for name in fused:
+        out[f'{name}_innovation'] = chunk[f'{name}_innovation']
+        out[f'{name}_test_ratio'] = chunk[f'{name}_test_ratio']
+        out[f'{name}_nis'] = out[f'{name}_test_ratio'] * gate2
+    for name in FLAG_COLUMNS:
+        out[name] = chunk[name]
+    if smoothed is not None:
+        state, std = smoothed
+        for i, name in enumerate(names):
+            out[f'{name}_smoothed'] = state[:, i]
+            out[f'{name}_smoothed_std'] = std[:, i]
+    if truth is not None:
+        true = truth.at(chunk['t'])
+        out['alpha_true_deg'] = np.degrees(true['alpha'])
+        out['alpha_dot_true_deg_s'] = np.degrees(true['alpha_dot'])
+        for name in names:
+            if name in true:
+                out[f'{name}_true'] = true[name]
+        for name in REPORTED_COEFFICIENTS:
+            out[f'{name}_true'] = true['coefficients'][:, COEFFICIENTS.index(name)]
+    return out
+
+
+def _csv_chunks(result):
+    start = 0
+    for chunk in result.estimate_table().chunks():
+        rows = len(chunk['t'])
+        smoothed = None if result.smoothed_state is None else (
+            result.smoothed_state[start:start + rows], result.smoothed_std[start:start + rows])
+        yield _csv_columns(chunk, result, smoothed, result.truth)
+        start += rows
 
 
 def columns(result) -> dict:
     """CSV columns, name → array, one row per estimate (degrees only in *_deg columns)."""
-    est = result.estimates
-    names = est[0].state_names
-    t = _column(est, 't')
-    state = np.array([e.state for e in est])
-    std = np.array([e.state_std for e in est])
-    rate = np.array([e.state_rate for e in est])
-    coeff = np.array([e.coefficients for e in est])
-    measured = np.array([e.measured for e in est])
-    quasi = np.array([e.quasi_steady for e in est])
-    out = {
-        't_s': t,
-        'alpha_deg': np.degrees(_column(est, 'alpha')),
-        'beta_deg': np.degrees(_column(est, 'beta')),
-        'airspeed_mps': _column(est, 'airspeed'),
-        'qbar_pa': _column(est, 'qbar'),
-        'alpha_dot_deg_s': np.degrees(_column(est, 'alpha_dot')),
-        'beta_dot_deg_s': np.degrees(_column(est, 'beta_dot')),
-    }
-    for i, name in enumerate(names):
-        out[name] = state[:, i]
-        out[f'{name}_std'] = std[:, i]
-        out[f'{name}_rate'] = rate[:, i]
-    out['margin'] = _column(est, 'margin')
-    for name in est[0].time_constants:            # tau_online_std > 0
-        out[name] = np.array([e.time_constants[name] for e in est])
-        out[f'{name}_std'] = np.array([e.time_constant_std[name] for e in est])
-    for name in est[0].table_corrections:         # table_corrections: learn
-        out[name] = np.array([e.table_corrections[name] for e in est])
-        out[f'{name}_std'] = np.array([e.table_correction_std[name] for e in est])
-    for name in est[0].buffet_std:
-        out[f'{name}_buffet_std'] = np.array([e.buffet_std.get(name, math.nan) for e in est])
-    for suffix, values in (('', coeff), ('_meas', measured), ('_qs', quasi)):
-        for name in REPORTED_COEFFICIENTS:
-            out[f'{name}{suffix}'] = values[:, COEFFICIENTS.index(name)]
-    gate2 = result.settings.gate ** 2
-    for name in result.settings.fused_coefficients:
-        out[f'{name}_innovation'] = np.array([e.innovations.get(name, math.nan) for e in est])
-        out[f'{name}_test_ratio'] = np.array([e.test_ratios.get(name, math.nan) for e in est])
-        out[f'{name}_nis'] = out[f'{name}_test_ratio'] * gate2
-    out.update(self_check.row_flags(est))
-    if result.smoothed_state is not None:
-        for i, name in enumerate(names):
-            out[f'{name}_smoothed'] = result.smoothed_state[:, i]
-            out[f'{name}_smoothed_std'] = result.smoothed_std[:, i]
-    if result.truth is not None:
-        truth = result.truth.at(t)
-        out['alpha_true_deg'] = np.degrees(truth['alpha'])
-        out['alpha_dot_true_deg_s'] = np.degrees(truth['alpha_dot'])
-        for name in names:
-            if name in truth:
-                out[f'{name}_true'] = truth[name]
-        for name in REPORTED_COEFFICIENTS:
-            out[f'{name}_true'] = truth['coefficients'][:, COEFFICIENTS.index(name)]
-    return out
+    pieces = list(_csv_chunks(result))
+    return {name: np.concatenate([p[name] for p in pieces]) for name in pieces[0]}
 
 
 def write_csv(path, result) -> None:
     """
-    Write the CSV of :func:`columns`, header row first, atomically.
+    Write the CSV of :func:`columns`, header row first, atomically, a chunk of rows at a time.
 
     A salvaged bag's damage in a ``#`` comment line before it.
     """
     comment = None if result.damage is None else (
         f'salvaged: {result.bag} was read up to the damage ({result.damage})')
-    _write_columns(path, columns(result), comment=comment)
+    write_csv_chunks(path, _csv_chunks(result), comment=comment)
 
 
 def _rmse(a, b, mask=None):
@@ -133,8 +133,8 @@ def _rmse(a, b, mask=None):
 
 def summary(result) -> dict:
     """Return the figures of the module docstring (NaN where the bag has no truth)."""
-    est = result.estimates
-    steps = len(est)
+    table = result.estimate_table()
+    steps = len(table)
     out = {
         'estimates': steps,
         'duration_s': result.duration_s,
@@ -153,20 +153,20 @@ def summary(result) -> dict:
         'new_timelines': result.new_timelines,
         'damage': result.damage,
     }
-    t = _column(est, 't')
-    x = np.array([e.state[0] for e in est])
-    x_std = np.array([e.state_std[0] for e in est])
+    state_name = table.state_names[0]
+    t = table['t']
+    x = table[state_name]
+    x_std = table[f'{state_name}_std']
     out['x_std_min'] = float(x_std.min())
     out['x_std_median'] = float(np.median(x_std))
-    out.update(self_check.figures(est, result.settings.fused_coefficients,
-                                  result.settings.gate))
+    out.update(self_check.figures(table, result.settings.fused_coefficients,
+                                  result.settings.gate, state_name))
     truth = result.truth
-    state_name = est[0].state_names[0]
     if truth is None or state_name not in truth.flow_names:
         return out
     true = truth.at(t)
     x_true = true[state_name]
-    alpha = _column(est, 'alpha')
+    alpha = table['alpha']
     x_static = np.asarray(result.model.flow.x0(alpha), dtype=float)
     error = x - x_true
     out['x_rmse_filter'] = _rmse(x, x_true)
@@ -179,13 +179,10 @@ def summary(result) -> dict:
     out['x_nees'] = float(np.mean((error / x_std) ** 2))
     dynamic = np.abs(true['alpha_dot']) > DYNAMIC_ALPHA_RATE
     out['dynamic_fraction'] = float(np.mean(dynamic))
-    coeff = np.array([e.coefficients for e in est])
-    quasi = np.array([e.quasi_steady for e in est])
     for name in ('C_Z', 'C_m'):
-        i = COEFFICIENTS.index(name)
-        c_true = true['coefficients'][:, i]
-        filt = _rmse(coeff[:, i], c_true, dynamic) if dynamic.any() else math.nan
-        qs = _rmse(quasi[:, i], c_true, dynamic) if dynamic.any() else math.nan
+        c_true = true['coefficients'][:, COEFFICIENTS.index(name)]
+        filt = _rmse(table[name], c_true, dynamic) if dynamic.any() else math.nan
+        qs = _rmse(table[f'{name}_qs'], c_true, dynamic) if dynamic.any() else math.nan
         out[f'{name}_rmse_dynamic'] = filt
         out[f'{name}_rmse_dynamic_quasi_steady'] = qs
         out[f'{name}_ratio_dynamic'] = qs / filt if filt > 0 else math.nan
@@ -310,16 +307,13 @@ def plot(path, result) -> None:
 
     if not str(path).endswith('.png'):
         raise AerostateError(f'--plot: must name a .png file, got {path}')
-    est = result.estimates
-    t = _column(est, 't')
-    alpha_deg = np.degrees(_column(est, 'alpha'))
-    x = np.array([e.state[0] for e in est])
-    x_std = np.array([e.state_std[0] for e in est])
-    coeff = np.array([e.coefficients for e in est])
-    measured = np.array([e.measured for e in est])
-    quasi = np.array([e.quasi_steady for e in est])
+    table = result.estimate_table()
+    name = table.state_names[0]
+    t = table['t']
+    alpha_deg = np.degrees(table['alpha'])
+    x = table[name]
+    x_std = table[f'{name}_std']
     true = result.truth.at(t) if result.truth is not None else None
-    name = est[0].state_names[0]
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 10), constrained_layout=True)
     ax = axes[0]
@@ -336,13 +330,12 @@ def plot(path, result) -> None:
     ax.set_title(result.bag.rsplit('/', 1)[-1])
     ax.legend(loc='best', fontsize=8)
     for ax, cname in zip(axes[1:], ('C_Z', 'C_m')):
-        i = COEFFICIENTS.index(cname)
-        ax.plot(alpha_deg, measured[:, i], '.', color='0.75', ms=1.5, label='measured')
-        ax.plot(alpha_deg, quasi[:, i], color='C1', lw=1.0, label='quasi-steady')
-        ax.plot(alpha_deg, coeff[:, i], color='C0', lw=1.2, label='estimate (GK model)')
+        ax.plot(alpha_deg, table[f'{cname}_meas'], '.', color='0.75', ms=1.5, label='measured')
+        ax.plot(alpha_deg, table[f'{cname}_qs'], color='C1', lw=1.0, label='quasi-steady')
+        ax.plot(alpha_deg, table[cname], color='C0', lw=1.2, label='estimate (GK model)')
         if true is not None:
-            ax.plot(np.degrees(true['alpha']), true['coefficients'][:, i], color='k', lw=0.8,
-                    label='truth')
+            ax.plot(np.degrees(true['alpha']), true['coefficients'][:, COEFFICIENTS.index(cname)],
+                    color='k', lw=0.8, label='truth')
         ax.set_xlabel('α [deg]')
         ax.set_ylabel(cname)
         ax.legend(loc='best', fontsize=8)

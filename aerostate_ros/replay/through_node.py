@@ -49,7 +49,7 @@ from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.validation import InputValidator
 from aerostate_ros.inputs import match_topics
-from aerostate_ros.replay.direct import NodeTraffic, read_bag, ReplayResult
+from aerostate_ros.replay.direct import finished_replay, NodeTraffic, read_bag, ReplayResult
 from aerostate_ros.ros.estimator_node import (
     EstimatorNode,
     make_executor,
@@ -161,6 +161,32 @@ def private_context() -> Context:
     return context
 
 
+class RosSession:
+    """
+    A :func:`private_context`, an executor on it and the nodes of one run, torn down together.
+
+    ``executor_factory(context)`` makes the executor (the node's :func:`make_executor` by
+    default). The nodes appended to :attr:`nodes` are removed from the executor and destroyed
+    on exit, then the executor and the context are shut down.
+    """
+
+    def __init__(self, executor_factory=None):
+        self.context = private_context()
+        self.executor = (make_executor if executor_factory is None
+                         else executor_factory)(self.context)
+        self.nodes = []
+
+    def __enter__(self) -> 'RosSession':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
 def not_delivered(what: str) -> AerostateError:
     return AerostateError(f'replay through the node: {what} not delivered within '
                           f'{DELIVERY_TIMEOUT_S:g} s')
@@ -221,10 +247,8 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
     overrides = [Parameter(k, value=v) for k, v in settings.to_dict().items()]
     overrides.append(Parameter('use_sim_time', value=True))
 
-    context = private_context()
-    executor = make_executor(context)
-    nodes = []
-    try:
+    with RosSession() as session:
+        context, executor, nodes = session.context, session.executor, session.nodes
         node = EstimatorNode(context=context, parameter_overrides=overrides,
                              on_estimate=estimates.append, keep_history=smooth)
         nodes.append(node)
@@ -287,30 +311,14 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
             if reader.damage:
                 writer.add_metadata('aerostate_salvage', {'source_bag': os.fspath(bag_path),
                                                           'damage': reader.damage})
-        if not estimates:
-            raise AerostateError(f'{bag_path}: the estimator produced no estimate '
-                                 f'(no IMU sample after the first air data)')
-        estimator = node.estimator
-        result = ReplayResult(
-            bag=str(bag_path), model=estimator.model, settings=node.settings,
-            estimates=estimates, health=estimator.health, elapsed_s=elapsed,
+        result = finished_replay(
+            bag_path, node.estimator, node.pipeline, reader, settings=node.settings,
+            estimates=estimates, table=None, elapsed_s=elapsed,
             records=sum(player.sent.values()),
-            duration_s=(last_ns - first_ns) * 1e-9, truth=truth,
-            dropped_by_reorder=node.reorder.dropped,
-            rejected=node.pipeline.validator.counts(),
-            new_timelines=node.pipeline.validator.new_timelines, damage=reader.damage,
-            node=NodeTraffic(messages_in=dict(player.sent),
-                             messages_out=dict(recorder.received),
-                             dropped=node.dropped_counts(), cpu_s=cpu),
-            metadata=reader.metadata())
-        if smooth and len(estimates) >= 2:
-            _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
-    finally:
-        for n in nodes:
-            executor.remove_node(n)
-            n.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+            duration_s=None if first_ns is None else (last_ns - first_ns) * 1e-9, truth=truth,
+            smooth=smooth, node=NodeTraffic(messages_in=dict(player.sent),
+                                            messages_out=dict(recorder.received),
+                                            dropped=node.dropped_counts(), cpu_s=cpu))
     return result
 
 

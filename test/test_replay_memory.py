@@ -1,0 +1,105 @@
+"""
+Replay with memory that does not grow with the flight: the same numbers as the whole-run replay.
+
+``run_direct(..., bounded=True)`` (what ``aerostate replay --direct`` runs)
+reads the bag as it goes, keeps the estimates as a spilled column table and
+spills the smoother's record of the run to temporary files, smoothing it a
+chunk of steps at a time. With a chunk of 256 steps the bundled
+``pitch_up_60`` bag (2997 IMU steps) is spilled in 12 chunks; its smoothed
+states, CSV and summary must equal those of the in-memory run, and the
+chunked smoother must equal filterpy's RTS smoother over the whole run
+(tolerance 1e-12: rounding only; the chunked backward pass does the same
+arithmetic).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+TIMING = ('imu_steps_per_s', 'real_time_factor')
+
+
+@pytest.fixture(scope='module')
+def runs(repo_root):
+    from aerostate_ros.estimation import spill
+    from aerostate_ros.replay.direct import load_estimator_model, load_settings, run_direct
+    settings = load_settings()
+    model = load_estimator_model(settings)
+    bag = repo_root / 'bags' / 'pitch_up_60.mcap'
+    whole = run_direct(bag, settings, model)
+    chunk, spill.CHUNK = spill.CHUNK, 256
+    try:
+        bounded = run_direct(bag, settings, model, bounded=True)
+    finally:
+        spill.CHUNK = chunk
+    return whole, bounded
+
+
+def _equal_figures(a, b, path=''):
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for key in a:
+            if key not in TIMING:
+                _equal_figures(a[key], b[key], f'{path}.{key}')
+    elif isinstance(a, float) and math.isnan(a):
+        assert math.isnan(b), path
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _equal_figures(x, y, f'{path}[{i}]')
+    else:
+        assert a == b, path
+
+
+def test_bounded_replay_equals_the_whole_run(runs, tmp_path):
+    from aerostate_ros.replay import report
+    whole, bounded = runs
+    assert bounded.estimates is None and len(bounded.estimate_table()) == len(whole.estimates)
+    assert len(whole.estimates) > 10 * 256
+    np.testing.assert_allclose(bounded.smoothed_state, whole.smoothed_state, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(bounded.smoothed_std, whole.smoothed_std, rtol=0, atol=1e-12)
+    report.write_csv(tmp_path / 'whole.csv', whole)
+    report.write_csv(tmp_path / 'bounded.csv', bounded)
+    assert (tmp_path / 'whole.csv').read_text() == (tmp_path / 'bounded.csv').read_text()
+    _equal_figures(report.summary(whole), report.summary(bounded))
+
+
+def test_chunked_smoother_equals_filterpy_over_the_whole_run(repo_root):
+    """The smoother's spilled history, smoothed in chunks, against one filterpy pass."""
+    from aerostate_ros.estimation import spill
+    from aerostate_ros.estimation.estimator import FlowStateEstimator
+    from aerostate_ros.estimation.smoother import rts_smooth
+    from aerostate_ros.estimation.validation import InputPipeline
+    from aerostate_ros.replay.direct import BagStream, load_estimator_model, load_settings
+    from filterpy.kalman import KalmanFilter
+    settings = load_settings()
+    model = load_estimator_model(settings)
+    chunk, spill.CHUNK = spill.CHUNK, 256
+    try:
+        estimator = FlowStateEstimator(model, settings, keep_history=True, spill=True)
+        pipeline = InputPipeline(estimator, settings)
+        for record in BagStream(repo_root / 'bags' / 'stall_sweep.mcap',
+                                validator=pipeline.validator):
+            pipeline.push(record)
+        pipeline.finish()
+        history = estimator.flow_filter.rerun(settings.smoother_process_noise_scale,
+                                              restart=estimator._restart_state,
+                                              freeze_corrections=True)
+        pieces = list(history.chunks())
+        assert len(pieces) > 5
+        xs, std = rts_smooth(history, model)
+    finally:
+        spill.CHUNK = chunk
+    X, P, prior, F, Q = (np.concatenate([p[i] for p in pieces]) for i in range(1, 6))
+    offsets = prior[1:] - np.einsum('kij,kj->ki', F[1:], X[:-1])
+    shift = np.zeros_like(X)
+    for k in range(1, len(X)):
+        shift[k] = F[k] @ shift[k - 1] + offsets[k - 1]
+    ref, P_ref, _, _ = KalmanFilter(dim_x=X.shape[1], dim_z=1).rts_smoother(X - shift, P, F, Q)
+    ref += shift
+    n = model.n_states
+    ref[:, :n] = np.clip(ref[:, :n], *model.state_bounds)
+    np.testing.assert_allclose(xs, ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(std, np.sqrt(np.diagonal(P_ref, axis1=1, axis2=2)), rtol=0,
+                               atol=1e-12)
