@@ -240,9 +240,11 @@ def replay_figures(bag, config=None, csv_path=None) -> dict:
     if None); the campaign gives the temporary of its output
     (:func:`campaign_csv_paths`), which it commits with its other outputs.
     """
+    from aerostate_ros.commands.instruments import require_density
     from aerostate_ros.replay import report
     from aerostate_ros.replay.direct import load_settings, run_direct
     settings = load_settings(config)
+    require_density(bag, settings, (), config)
     result = run_direct(bag, settings, bounded=True)
     if csv_path is not None:
         report.write_csv(csv_path, result)
