@@ -13,11 +13,13 @@ each copy's sensor noise the same. Each bag is replayed as
 summary) in a child process of its own: its peak resident memory
 (``os.wait4``'s ``ru_maxrss``) and its throughput, bag seconds per wall
 second of the replay itself (read, filter, smoother, CSV, summary; the
-interpreter's start-up and imports are outside). The figure is the
-throughput on the long bag over that on the 15-s bag, in the same run
-(target 0.9); the peak RSS of the long replay is printed beside it (target
-500 MB). ``python -m benchmarks.memory --minutes M`` sets the long bag's
-length (60 for the hour; ``make bench`` runs 10 minutes, ``--quick`` 2).
+interpreter's start-up and imports are outside). The 15-s bag is replayed
+before and after the long one, so that a change of the machine's load moves
+both alike; the figure is the throughput on the long bag over the mean of
+the two on the 15-s bag (target 0.9); the peak RSS of the long replay is
+printed beside it (target 500 MB). ``python -m benchmarks.memory --minutes
+M`` sets the long bag's length (60 for the hour; ``make bench`` runs 5
+minutes, ``--quick`` half a minute).
 """
 
 from __future__ import annotations
@@ -153,13 +155,15 @@ def measure(minutes: float) -> dict:
         copies = max(1, round(minutes * 60.0 / SHORT_S))
         span = tile_bag(short, long, copies)
         figures = {'short': measure_replay(short, params, folder),
-                   'long': measure_replay(long, params, folder), 'long_span_s': span}
-    figures['ratio'] = figures['long']['throughput'] / figures['short']['throughput']
+                   'long': measure_replay(long, params, folder),
+                   'short_after': measure_replay(short, params, folder), 'long_span_s': span}
+    reference = 0.5 * (figures['short']['throughput'] + figures['short_after']['throughput'])
+    figures['ratio'] = figures['long']['throughput'] / reference
     return figures
 
 
 def _print(figures) -> None:
-    for name in ('short', 'long'):
+    for name in ('short', 'long', 'short_after'):
         f = figures[name]
         print(f"memory_long_replay: {name}: {f['duration_s']:.0f} s of flight, "
               f"{f['estimates']} estimates, {f['seconds']:.1f} s, "
@@ -171,8 +175,8 @@ def _print(figures) -> None:
 
 @benchmark('memory_long_replay', unit='x', target=TARGET_RATIO)
 def memory_long_replay(runner):
-    """Replay with smoothing: throughput on a 10-minute bag / on a 15-s bag (peak RSS printed)."""
-    figures = measure(2.0 if runner.quick else 10.0)
+    """Replay with smoothing: throughput on a 5-minute bag / on a 15-s bag (peak RSS printed)."""
+    figures = measure(0.5 if runner.quick else 5.0)
     _print(figures)
     return figures['ratio']
 

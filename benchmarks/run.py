@@ -9,6 +9,7 @@ this module imports them all, the registry none (no import loop).
 from benchmarks import (  # noqa: F401
     campaign,
     estimation,
+    memory,
     model,
     model_error,
     node,

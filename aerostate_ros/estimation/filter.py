@@ -32,6 +32,7 @@ writes into fixed arrays (F, Q, H, R). Why an EKF and not filterpy's UKF:
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from operator import mul
 
@@ -656,10 +657,10 @@ class FilterHistory:
         first if ``reverse``.
         """
         n = self.n
-        pieces = list(self._rows.chunks(reverse=reverse))
+        pieces = self._rows.chunks(reverse=reverse)        # read one at a time
         if self._step is not None and self._step[3] is not None:
-            last = (len(self._rows), self._pack(self._step)[None, :])
-            pieces = [last] + pieces if reverse else pieces + [last]
+            last = [(len(self._rows), self._pack(self._step)[None, :])]
+            pieces = itertools.chain(last, pieces) if reverse else itertools.chain(pieces, last)
         cuts = np.cumsum([n, n * n, n, n * n])
         shapes = ((n,), (n, n), (n,), (n, n), (n, n))
         for start, rows in pieces:

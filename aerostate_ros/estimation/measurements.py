@@ -34,10 +34,26 @@ INDEX = {name: i for i, name in enumerate(COEFFICIENTS)}
 
 
 class CoefficientExtractor:
-    """Measured (C_X … C_n) and their variances from specific force, rates and ω̇."""
+    """
+    Measured (C_X … C_n) and their variances from specific force, rates and ω̇.
+
+    The one reduction of sensors to coefficients: the estimator's, sample by
+    sample (:meth:`measure`), and the whole-record reduction of
+    :mod:`aerostate_ros.sim.consistency` and identification, on arrays
+    (:meth:`coefficients`).
+    """
 
     def __init__(self, model):
-        geometry, mass = model.geometry, model.mass
+        self._set(model.geometry, model.mass)
+
+    @classmethod
+    def of(cls, geometry, mass) -> 'CoefficientExtractor':
+        """Return the extractor of a :class:`Geometry` and :class:`MassProperties`."""
+        extractor = cls.__new__(cls)
+        extractor._set(geometry, mass)
+        return extractor
+
+    def _set(self, geometry, mass) -> None:
         self.mass = mass.mass_kg
         self.area = geometry.area_m2
         self.span = geometry.span_m
@@ -53,34 +69,43 @@ class CoefficientExtractor:
                 Iyy * wdot[1] + r * Iw[0] - p * Iw[2],
                 Izz * wdot[2] - Ixz * wdot[0] + p * Iw[1] - q * Iw[0])
 
+    def coefficients(self, qbar, specific_force, rates, angular_accel, thrust=None) -> list:
+        """
+        Return [C_X, C_Y, C_Z, C_l, C_m, C_n] (module docstring), NaN where not measured.
+
+        The arguments are floats (q̄, Pa) and 3-sequences (f, ω, ω̇, body FRD), or
+        component-wise equally long arrays (q̄ (N,), the sequences of (N,) arrays), which give
+        (N,) arrays. ``thrust``: (force, moment) at the CG, 3-sequences, or None (no thrust
+        input: C_X is not measured and T_y = T_z = 0). Not measured either: the moments when
+        ``angular_accel`` is None.
+        """
+        qs = qbar * self.area
+        f = specific_force
+        if thrust is None:
+            k = self.mass / qs
+            # NaN of f[0]'s kind: a float, or an array of NaN
+            out = [f[0] * math.nan, k * f[1], k * f[2]]
+        else:
+            force = thrust[0]
+            out = [(self.mass * f[i] - force[i]) / qs for i in range(3)]
+        if angular_accel is None:
+            return out + [qs * math.nan] * 3
+        L, M, N = self.moments(rates, angular_accel)
+        if thrust is not None:
+            moment = thrust[1]
+            L, M, N = L - moment[0], M - moment[1], N - moment[2]
+        return out + [L / (qs * self.span), M / (qs * self.chord), N / (qs * self.span)]
+
     def measure(self, qbar: float, specific_force, rates, angular_accel,
                 thrust=None) -> np.ndarray:
         """
-        Return the six coefficients, NaN where not measured.
+        Return the six coefficients of one sample (:meth:`coefficients`), NaN where not measured.
 
-        Not measured: C_X without ``thrust`` (a :class:`~aerostate_ros.records.Thrust`), the
-        moments until ω̇ exists.
+        ``thrust``: a :class:`~aerostate_ros.records.Thrust`, or None.
         """
-        qs = qbar * self.area
-        out = np.full(6, math.nan)
-        if thrust is None:
-            force = self.mass / (qbar * self.area)
-            out[1] = force * specific_force[1]
-            out[2] = force * specific_force[2]
-        else:
-            force = thrust.force
-            out[0] = (self.mass * specific_force[0] - force[0]) / qs
-            out[1] = (self.mass * specific_force[1] - force[1]) / qs
-            out[2] = (self.mass * specific_force[2] - force[2]) / qs
-        if angular_accel is not None:
-            L, M, N = self.moments(rates, angular_accel)
-            if thrust is not None:
-                moment = thrust.moment
-                L, M, N = L - moment[0], M - moment[1], N - moment[2]
-            out[3] = L / (qs * self.span)
-            out[4] = M / (qs * self.chord)
-            out[5] = N / (qs * self.span)
-        return out
+        return np.array(self.coefficients(
+            qbar, specific_force, rates, angular_accel,
+            None if thrust is None else (thrust.force, thrust.moment)))
 
     def variances(self, qbar: float, accel_noise: float, angular_accel_noise: float) -> np.ndarray:
         """White-noise variance of each coefficient's measurement (sensor part only)."""

@@ -57,7 +57,7 @@ def rts_smooth(history, model):
             last = shift[start + k] = Fs[k] @ last + offsets[k]
         previous = (Xs[-1], last)
     smoother = KalmanFilter(dim_x=d, dim_z=1)
-    xs = np.empty((steps, d))
+    xs = shift                          # each run's offsets give way to its smoothed means
     std = np.empty((steps, d))
     after = None                        # (smoothed z, P) and (F, Q) of the step after the run
     for start, Xs, Ps, _, Fs, Qs in history.chunks(reverse=True):
@@ -71,7 +71,7 @@ def rts_smooth(history, model):
         zs, Ps_smooth, _, _ = smoother.rts_smoother(Zs, Ps, Fs, Qs)
         rows = len(Xs)
         after = ((zs[0], Ps_smooth[0]), (Fs[0], Qs[0]))
-        xs[start:start + rows] = zs[:rows] + shift[start:start + rows]
+        xs[start:start + rows] = zs[:rows] + shift[start:start + rows]     # shift is xs
         std[start:start + rows] = np.sqrt(np.maximum(
             np.diagonal(Ps_smooth[:rows], axis1=1, axis2=2), 0.0))
     n = model.n_states

@@ -18,6 +18,7 @@ node.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import itertools
 import math
 import time
 
@@ -245,7 +246,11 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     estimates = None if bounded else []
     clock = time.perf_counter
     elapsed, count, first, last = 0.0, 0, None, None
-    for record in (stream if progress is None else progress(stream)):
+    records_in = iter(stream)
+    head = next(records_in, None)   # the bag's topics are matched (or refused) before the bar
+    if head is not None:
+        records_in = itertools.chain((head,), records_in)
+    for record in (records_in if progress is None else progress(records_in)):
         if first is None:
             first = record.t
         last = record.t

@@ -13,7 +13,9 @@ Reduction (body FRD, at the IMU samples):
   to the CG, q̄_cg = q̄_boom·|v_cg|²/|v_boom|² (same density);
 * forces: (C_X, C_Y, C_Z) = (m·f − T)/(q̄·S), f the specific force;
 * moments from the Euler equations, M = J·ω̇ + ω × (J·ω), with
-  C_l = M_x/(q̄·S·b), C_m = M_y/(q̄·S·c̄), C_n = M_z/(q̄·S·b);
+  C_l = M_x/(q̄·S·b), C_m = M_y/(q̄·S·c̄), C_n = M_z/(q̄·S·b)
+  (the estimator's reduction,
+  :meth:`~aerostate_ros.estimation.measurements.CoefficientExtractor.coefficients`);
 * ω, ω̇, f, T and the air data are smoothed (and ω differentiated) with a
   Savitzky–Golay filter (scipy ``savgol_filter``, cubic, ``window_s`` wide)
   on the nominal sample interval; the timestamp jitter is ignored.
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 import math
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.measurements import CoefficientExtractor
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -116,14 +119,11 @@ def measured_coefficients(t_imu, gyro, accel, t_air, velocity_boom, dynamic_pres
     qbar = qbar_boom * np.sum(v_cg ** 2, axis=1) / np.sum(v_boom ** 2, axis=1)
     alpha, beta, speed = flow_angles(v_cg)
 
-    S, c, b = geometry.area_m2, geometry.chord_m, geometry.span_m
     # smoothed like f, so that a thrust step cancels in m·f − T
     thrust = np.zeros_like(force) if thrust is None else smooth(t_imu, thrust, window_s)
-    forces = (mass.mass_kg * force - thrust) / (qbar * S)[:, None]
-    J = mass.inertia
-    moments = rates_dot @ J.T + np.cross(rates, rates @ J.T)
-    scale = np.column_stack((qbar * S * b, qbar * S * c, qbar * S * b))
-    coefficients = np.column_stack((forces, moments / scale))
+    # the estimator's reduction, on the whole record (no thrust moment: T acts at the CG)
+    coefficients = np.column_stack(CoefficientExtractor.of(geometry, mass).coefficients(
+        qbar, force.T, rates.T, rates_dot.T, (thrust.T, np.zeros(3))))
     return MeasuredCoefficients(t_imu, coefficients, alpha, beta, speed, qbar, rates, rates_dot)
 
 
