@@ -110,9 +110,14 @@ class ProcessNoise:
       argument (α, α̇ and τ2 errors, the position of the static curve) moves
       ẋ by x0'/τ1 times it;
     * its rate 1/τ1: a relative error of density σ_r (√s) moves ẋ by
-      (x0 − x)/τ1 times it;
+      (x0 − x)/τ1 times it, whose mean square over x's uncertainty (variance
+      P_xx) is ((x0 − x̂)² + P_xx)/τ1²;
 
-        q_x = q_0 + (x0'(α − τ2·α̇)/τ1)²·σ_t² + ((x0 − x)/τ1)²·σ_r²
+        q_x = q_0 + (x0'(α − τ2·α̇)/τ1)²·σ_t² + ((x0 − x̂)² + P_xx)/τ1²·σ_r²
+
+    (with x̂ alone, x's σ relaxed with the model's τ1 after a transient as
+    if x̂ were the flow's x, and a flow that reattaches slower than the model
+    was covered too briefly)
 
     so x is held to the model where x0 is flat and settled (attached flow,
     where C_Z hardly depends on x) and freed where the flow is changing.
@@ -138,15 +143,16 @@ class ProcessNoise:
         out.rate_var = self.rate_var * factor
         return out
 
-    def intensities(self, x, u) -> list:
-        """q_i of each flow state (Python floats) at flow state x and inputs u."""
+    def intensities(self, x, u, x_variance: float = 0.0) -> list:
+        """q_i of each flow state (Python floats) at flow state x (its variance) and inputs u."""
         flow = self.flow
         argument = flow.delayed_alpha(u)
         tau = flow.tau1_s(u.airspeed)
         slope = flow.x0.derivative(argument) / tau
         gap = (flow.x0(argument) - float(x[0])) / tau
         q = list(self.floor)
-        q[0] += slope * slope * self.target_var + gap * gap * self.rate_var
+        q[0] += slope * slope * self.target_var + (
+            gap * gap + x_variance / (tau * tau)) * self.rate_var
         return q
 
 
@@ -364,9 +370,8 @@ class FlowStateFilter:
         left).
         """
         P = self._kf.P
-        # A sum is finite only if every term is (NaN and ±inf propagate); on 20 numbers
-        # Python's sum of the floats costs half of numpy's reductions.
-        if not math.isfinite(sum(map(sum, P.tolist())) + sum(self._kf.x.tolist())):
+        # A sum is finite only if every term is (NaN and ±inf propagate).
+        if not math.isfinite(P.sum() + self._kf.x.sum()):
             return 'non-finite mean or covariance'
         # LAPACK's Cholesky directly: numpy's wrapper costs 10x the factorisation of a 4x4.
         if lapack.dpotrf(P)[1] != 0:
@@ -382,7 +387,7 @@ class FlowStateFilter:
         if self.inputs is not None:
             self.inputs.append((_PREDICT, (u0, u1, dt, self.process_noise, self._bias_variance,
                                            self._tau_variance, self._correction_variance)))
-        q = self.process_noise.intensities(kf.x, u1) + self._bias_variance
+        q = self.process_noise.intensities(kf.x, u1, float(kf.P[0, 0])) + self._bias_variance
         if self.corrections is not None:
             q += self._correction_variance
         if self._tau_start is not None:
@@ -435,13 +440,17 @@ class FlowStateFilter:
         H[:, :n] = jacobian
         if self.corrections is not None or self.frozen_corrections is not None:
             variances = self._add_corrections(states, u, out, H, mean, variances)
-        # S_i = H_i·P·H_iᵀ in floats over the nonzero entries of H's row (a 4x4 P: numpy's
-        # per-call cost would exceed the arithmetic).
-        prior = kf.P.tolist()
+        # S_i = H_i·P·H_iᵀ in floats over the columns where H is not zero (a handful of the
+        # states): numpy's per-call cost would exceed the arithmetic, and the zero terms add
+        # nothing.
+        rows = H.tolist()
+        columns = [k for k, entries in enumerate(zip(*rows)) if any(entries)]
+        prior = kf.P[columns][:, columns].tolist()
         gate = self.gate
         predicted, innovations, ratios, fused = [], [], [], []
         self.innovation_variances = spread = []
-        for name, row, zi, ri, bi in zip(self.outputs, H.tolist(), z, variances, mean[n:]):
+        for name, full_row, zi, ri, bi in zip(self.outputs, rows, z, variances, mean[n:]):
+            row = [full_row[k] for k in columns]
             si = 0.0
             for hj, covariance_row in zip(row, prior):
                 if hj:

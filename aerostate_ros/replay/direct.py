@@ -33,6 +33,9 @@ from aerostate_ros.model import load_model
 from aerostate_ros.replay.table import EstimateTable
 import numpy as np
 
+# The records the input rates are measured on before a replay (check_rates): 50 s of the
+# bundled bags' inputs, held in memory at once.
+RATE_PREFIX = 20_000
 TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
                 records.TOPIC_TRUTH_COEFFICIENTS)
 
@@ -247,9 +250,11 @@ def run_direct(bag_path, settings: EstimatorSettings, model=None, smooth: bool =
     clock = time.perf_counter
     elapsed, count, first, last = 0.0, 0, None, None
     records_in = iter(stream)
-    head = next(records_in, None)   # the bag's topics are matched (or refused) before the bar
-    if head is not None:
-        records_in = itertools.chain((head,), records_in)
+    # the input rates are measured on the first records, before the run (and the progress bar)
+    head = list(itertools.islice(records_in, RATE_PREFIX))
+    if head:
+        check_rates(head, settings, remaps, str(bag_path))
+    records_in = itertools.chain(head, records_in)
     for record in (records_in if progress is None else progress(records_in)):
         if first is None:
             first = record.t
@@ -302,6 +307,13 @@ def finished_replay(bag_path, estimator, pipeline, reader, *, settings, estimate
     return result
 
 
+def check_rates(records_in, settings, remaps=(), source: str = 'bag') -> None:
+    """Refuse (one line) input rates too low for the settings (:func:`inputs.rate_problem`)."""
+    problem = inputs.rate_problem(inputs.measured_rates(records_in), settings, remaps, source)
+    if problem is not None:
+        raise AerostateError(problem)
+
+
 def perturbed_model(path, tau_scale: float):
     """
     Return the model of ``path`` with its flow-state τ1 and τ2 multiplied by ``tau_scale``.
@@ -317,5 +329,6 @@ def perturbed_model(path, tau_scale: float):
     return build_model(data, source=f'{path} (tau x {tau_scale:g})')
 
 
-__all__ = ['BagStream', 'ReplayResult', 'Truth', 'bag_metadata', 'finished_replay',
-           'load_estimator_model', 'load_settings', 'perturbed_model', 'read_bag', 'run_direct']
+__all__ = ['BagStream', 'RATE_PREFIX', 'ReplayResult', 'Truth', 'bag_metadata', 'check_rates',
+           'finished_replay', 'load_estimator_model', 'load_settings', 'perturbed_model',
+           'read_bag', 'run_direct']
