@@ -125,8 +125,15 @@ def test_reorder_buffer_orders_holds_and_drops():
     assert ties.push(a) == [a] and ties.push(b) == [b]
 
 
-def test_smoother_equals_a_hand_written_rts_on_an_affine_system():
-    """Scalar x_k = a_k x_{k-1} + b_k + w: filterpy's RTS with the offset shift vs the textbook."""
+@pytest.mark.parametrize('spill', [False, True])
+def test_smoother_equals_a_hand_written_rts_on_an_affine_system(spill, monkeypatch):
+    """
+    Scalar x_k = a_k x_{k-1} + b_k + w: filterpy's RTS with the offset shift vs the textbook.
+
+    Also with the history spilled in chunks of 7 steps (smoothed a chunk at a time).
+    """
+    from aerostate_ros.estimation import spill as spill_files
+    monkeypatch.setattr(spill_files, 'CHUNK', 7)
     model = SeparationModel.__new__(SeparationModel)   # only state_bounds / n_states are used
     rng = np.random.default_rng(3)
     n = 60
@@ -134,7 +141,7 @@ def test_smoother_equals_a_hand_written_rts_on_an_affine_system():
     b = rng.uniform(0.0, 0.1, n)
     q = rng.uniform(1e-4, 1e-3, n)
     r = 1e-2
-    history = FilterHistory(1)
+    history = FilterHistory(1, spill=spill)
     x, P = 0.5, 0.04
     history.start(np.array([x]))
     history.updated(np.array([x]), np.array([[P]]))
@@ -152,9 +159,10 @@ def test_smoother_equals_a_hand_written_rts_on_an_affine_system():
         C = Ps[k] * a[k + 1] / Pps[k + 1]
         smooth_x[k] = xs[k] + C * (smooth_x[k + 1] - priors[k + 1])
         smooth_P[k] = Ps[k] + C * C * (smooth_P[k + 1] - Pps[k + 1])
-    got_x, got_P = rts_smooth(history, model)
+    got_x, got_std = rts_smooth(history, model)
+    assert (len(list(history.chunks())) > 5) == spill
     assert np.allclose(got_x[:, 0], smooth_x, atol=1e-12)
-    assert np.allclose(got_P[:, 0, 0], smooth_P, atol=1e-12)
+    assert np.allclose(got_std[:, 0], np.sqrt(smooth_P), atol=1e-12)
 
 
 def test_settings_noise_reaches_the_tracker():
