@@ -41,9 +41,9 @@ def truth(name: str):
 
 @lru_cache(maxsize=None)
 def _messages(name: str):
-    topics = list(INPUT_TOPICS)
-    return tuple((topic, msg) for topic, _, msg in
-                 BagReader(BAGS / f'{name}.mcap').messages(topics))
+    node_topic = {inputs.resolve_name(topic): topic for topic in INPUT_TOPICS}
+    return tuple((node_topic[topic], msg) for topic, _, msg in
+                 BagReader(BAGS / f'{name}.mcap').messages(list(INPUT_TOPICS)))
 
 
 def bag_messages(name: str, until=None) -> list:

@@ -212,7 +212,8 @@ def test_layout_matches_rosbag2(sample):
             c.compression == 'zstd' for c in summary.chunk_indexes)
         # the project metadata record
         records = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert records == {'aerostate': METADATA}
+        assert set(records) == {'aerostate', 'rosbag2'}    # the latter: test_bag_names.py
+        assert records['aerostate'] == METADATA
         # log/publish time = header stamp (or the explicit time); sequence per channel
         f.seek(0)
         by_topic = {}
@@ -275,9 +276,12 @@ def test_canonical_cdr_is_what_rosbags_serializes():
 
 
 def test_same_messages_give_the_same_file(tmp_path):
-    write_sample_bag(tmp_path / 'a.mcap', n=6)
-    write_sample_bag(tmp_path / 'b.mcap', n=6)
-    assert (tmp_path / 'a.mcap').read_bytes() == (tmp_path / 'b.mcap').read_bytes()
+    # the file name is part of the bag (the rosbag2 record's relative_file_paths)
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'b').mkdir()
+    write_sample_bag(tmp_path / 'a' / 'bag.mcap', n=6)
+    write_sample_bag(tmp_path / 'b' / 'bag.mcap', n=6)
+    assert (tmp_path / 'a' / 'bag.mcap').read_bytes() == (tmp_path / 'b' / 'bag.mcap').read_bytes()
 
 
 # -- reading back ----------------------------------------------------------
@@ -608,7 +612,7 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
                 records.TOPIC_IMU: records.imu_from_msg,
                 records.TOPIC_CONTROLS: records.controls_from_msg}
     bag = Path(__file__).resolve().parent.parent / 'bags' / 'tunnel_free_pitch.mcap'
-    cases = [(topic, msg) for topic, _, msg in
+    cases = [(topic[1:], msg) for topic, _, msg in      # the node's name of /imu is imu
              itertools.islice(BagReader(bag).messages(list(from_msg)), 200)]
     imu = records.imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
                                                np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)

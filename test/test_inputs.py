@@ -52,7 +52,7 @@ def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
     reader = BagReader(source)
     messages = list(reader.messages([records.TOPIC_AIR_DATA, records.TOPIC_IMU,
                                      records.TOPIC_CONTROLS]))
-    imu = [m for topic, _, m in messages if topic == records.TOPIC_IMU]
+    imu = [m for topic, _, m in messages if topic == '/' + records.TOPIC_IMU]
     t = np.array([_stamp(m) for m in imu])
     w = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                   for m in imu])
@@ -66,7 +66,7 @@ def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
     k = 0
     with BagWriter(path, None) as writer:
         for topic, log_ns, msg in messages:
-            if topic == records.TOPIC_IMU:
+            if topic == '/' + records.TOPIC_IMU:
                 index, k = k, k + 1
                 if index % imu_every:
                     continue
@@ -85,13 +85,13 @@ def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
                     writer.write('/thrust', records.thrust_to_msg(records.Thrust(
                         sample.t, np.asarray(thrust[0], float), np.asarray(thrust[1], float))),
                         log_ns)
-            elif topic == records.TOPIC_CONTROLS:
+            elif topic == '/' + records.TOPIC_CONTROLS:
                 if joints_extra:
                     msg.name = ['flaps', *msg.name, 'elevator_trim_tab']
                     msg.position = [0.1, *msg.position, -0.02]
                 writer.write('/control_surfaces', msg, log_ns)
             else:
-                writer.write('/' + topic, msg, log_ns)
+                writer.write(topic, msg, log_ns)
     return path
 
 

@@ -31,11 +31,15 @@ NAME = 'aerostate_estimator'
 
 
 def derived_bag(path, drop) -> None:
-    """Write the bundled bag without the messages ``drop(topic, t_s)`` selects."""
+    """
+    Write the bundled bag without the messages ``drop(topic, t_s)`` selects.
+
+    ``topic``: the node's (relative) name of the topic, as ``records.TOPIC_*``.
+    """
     reader = BagReader(BAGS / f'{BAG}.mcap')
     with BagWriter(path, reader.metadata()) as writer:
         for topic, time_ns, msg in reader.messages():
-            if not drop(topic, time_ns * 1e-9):
+            if not drop(topic[1:], time_ns * 1e-9):
                 writer.write(topic, msg, time_ns)
 
 

@@ -19,6 +19,7 @@ import time
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.inputs import resolve_name
 from mcap.reader import make_reader
 import pytest
 from sensor_msgs.msg import Imu
@@ -31,7 +32,7 @@ BAD = {   # name -> what the one error line must say
     'truncated': 'truncated or corrupt MCAP file',
     'corrupt': 'crc validation failed',
     'missing_topics': 'topic',            # with the name of the one missing
-    'wrong_type': 'topic air_data has type sensor_msgs/msg/Imu',
+    'wrong_type': 'topic /air_data has type sensor_msgs/msg/Imu',
 }
 
 
@@ -51,11 +52,12 @@ def bad_bags(tmp_path_factory):
     reader = BagReader(SOURCE)
     with BagWriter(d / 'missing_topics.mcap', reader.metadata()) as w:
         for topic, t, msg in reader.messages():
-            if topic not in (records.TOPIC_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE):
+            if topic not in (resolve_name(records.TOPIC_AIR_DATA),
+                             resolve_name(records.TOPIC_TRUTH_FLOW_STATE)):
                 w.write(topic, msg, t)
     with BagWriter(d / 'wrong_type.mcap', reader.metadata()) as w:
         for topic, t, msg in reader.messages():
-            if topic == records.TOPIC_AIR_DATA:
+            if topic == resolve_name(records.TOPIC_AIR_DATA):
                 imu = Imu()
                 imu.header = msg.header
                 msg = imu

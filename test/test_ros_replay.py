@@ -18,12 +18,14 @@ from pathlib import Path
 import threading
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader, BagWriter, message_class
+from aerostate_ros.bag import BagReader, BagWriter, message_class, type_name_of
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.inputs import resolve_name
 from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import (
     measured_for_publication,
+    OUTPUT_TOPICS,
     TOPIC_COEFFICIENTS,
     TOPIC_COEFFICIENTS_MEASURED,
     TOPIC_FLOW_STATE,
@@ -59,11 +61,13 @@ def recorded(path, topic):
 
 
 def input_counts(bag):
+    """Messages per input topic, under the node's (relative) name of the topic."""
+    names = [records.TOPIC_AIR_DATA, records.TOPIC_IMU, records.TOPIC_DYNAMIC_PRESSURE,
+             records.TOPIC_CONTROLS]
+    node_topic = {resolve_name(name): name for name in names}
     counts = {}
-    for topic, _, _ in BagReader(bag).messages([records.TOPIC_AIR_DATA, records.TOPIC_IMU,
-                                                records.TOPIC_DYNAMIC_PRESSURE,
-                                                records.TOPIC_CONTROLS], raw=True):
-        counts[topic] = counts.get(topic, 0) + 1
+    for topic, _, _ in BagReader(bag).messages(names, raw=True):
+        counts[node_topic[topic]] = counts.get(node_topic[topic], 0) + 1
     return counts
 
 
@@ -231,11 +235,12 @@ def test_cli_replay_through_the_node_writes_the_direct_csv_and_a_rosbag2_bag(run
     with AnyReader([out]) as reader:                 # an independent rosbag2/MCAP reader
         types = {c.topic: c.msgtype for c in reader.connections}
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert types == {TOPIC_COEFFICIENTS: 'geometry_msgs/msg/WrenchStamped',
-                     TOPIC_COEFFICIENTS_MEASURED: 'geometry_msgs/msg/WrenchStamped',
-                     TOPIC_FLOW_STATE: 'sensor_msgs/msg/JointState',
-                     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
-    assert counts[TOPIC_COEFFICIENTS] == counts[TOPIC_FLOW_STATE] == len(values)
+    # every output of the node's contract, under its fully qualified name
+    assert types == {'/' + topic.lstrip('/'): type_name_of(cls)
+                     for topic, cls in OUTPUT_TOPICS.items()}
+    assert types['/' + TOPIC_COEFFICIENTS] == 'geometry_msgs/msg/WrenchStamped'
+    assert len({counts[topic] for topic in types if topic.startswith('/aero/')}) == 1
+    assert counts['/' + TOPIC_COEFFICIENTS] == len(values)
 
 
 def test_cli_replay_errors_are_one_line(run_aerostate, tmp_path):

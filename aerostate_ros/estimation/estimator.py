@@ -117,6 +117,8 @@ DENSITY_SOURCES = ('dynamic_pressure', 'static_pressure_temperature', 'density_k
 TIME_CONSTANTS = ('tau1', 'tau2')
 # A dynamic-pressure sample pairs with the air-data sample of the same instant.
 _SAME_INSTANT_S = 1e-4
+# The keys of Estimate.air_data_std, in the order of the tracker's motion_std after q̄.
+AIR_DATA_STD = ('airspeed', 'qbar', 'alpha', 'beta', 'alpha_dot', 'beta_dot')
 
 
 @dataclass
@@ -149,7 +151,11 @@ class Estimate:
     e.g. ``C_Z1_correction_30deg``) with ``table_corrections: learn``, else
     empty; ``coefficients`` include them. ``buffet_std``: the buffet 1σ
     estimated for each fused coefficient
-    (:class:`~aerostate_ros.estimation.buffet.BuffetNoise`).
+    (:class:`~aerostate_ros.estimation.buffet.BuffetNoise`). ``air_data_std``:
+    the 1σ of ``alpha``, ``beta``, ``airspeed``, ``qbar``, ``alpha_dot`` and
+    ``beta_dot`` (keyed so) from the air-data tracker's covariance
+    (:meth:`~aerostate_ros.estimation.kinematics.AirDataTracker.motion_std`;
+    q̄'s with the density held: 2·q̄·σ_V/V).
     """
 
     t: float
@@ -179,6 +185,7 @@ class Estimate:
     table_corrections: dict = field(default_factory=dict)
     table_correction_std: dict = field(default_factory=dict)
     buffet_std: dict = field(default_factory=dict)
+    air_data_std: dict = field(default_factory=dict)
 
 
 def require_aircraft(model) -> None:
@@ -563,6 +570,8 @@ class FlowStateEstimator:
         sources = self._health.density_source
         setattr(sources, density_source, getattr(sources, density_source) + 1)
         qbar = 0.5 * density * V * V
+        sigma_v, *sigma = tracker.motion_std(w, f, s.accel_noise_mps2, s.gyro_noise_radps)
+        self._air_data_std = dict(zip(AIR_DATA_STD, (sigma_v, 2.0 * qbar * sigma_v / V, *sigma)))
         low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
         if low_qbar:             # force/(q̄S) means nothing: nothing is measured
             flags += ('low_dynamic_pressure',)
@@ -780,7 +789,7 @@ class FlowStateEstimator:
             biases=dict(zip(fused, mean[n:n + m].tolist())),
             bias_std=dict(zip(fused, std[n:n + m].tolist())), flags=flags,
             buffet_std=dict(zip(fused, (math.sqrt(b) for b in self._buffet.variance))),
-            **extra)
+            air_data_std=self._air_data_std, **extra)
 
     def _envelope_corrections(self, settings):
         """

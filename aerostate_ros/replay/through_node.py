@@ -48,7 +48,7 @@ from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.validation import InputValidator
-from aerostate_ros.inputs import match_topics
+from aerostate_ros.inputs import match_topics, resolve_name
 from aerostate_ros.replay.direct import (
     check_rates, finished_replay, NodeTraffic, read_bag, ReplayResult)
 from aerostate_ros.ros.estimator_node import (
@@ -209,7 +209,13 @@ def _input_counts(path, topics) -> dict:
     if summary is None or summary.statistics is None:
         return {}
     counts = summary.statistics.channel_message_counts
-    return {c.topic: counts.get(c.id, 0) for c in summary.channels.values() if c.topic in topics}
+    wanted = {resolve_name(t) for t in topics}
+    out = {}
+    for channel in summary.channels.values():
+        topic = resolve_name(channel.topic)
+        if topic in wanted:
+            out[topic] = out.get(topic, 0) + counts.get(channel.id, 0)
+    return out
 
 
 def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
