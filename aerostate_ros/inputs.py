@@ -25,6 +25,7 @@ from typing import Callable
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.records import resolve_name
 
 CONTROL_LIMIT_RAD = math.pi / 2.0
 
@@ -202,14 +203,6 @@ def record_problem(record, limits: Limits):
 
 
 # -- topic names ------------------------------------------------------------------------------
-
-def resolve_name(name: str, namespace: str = '/') -> str:
-    """Make a topic name absolute as ROS resolves it: ``imu`` in ``/`` is ``/imu``."""
-    name = name.strip()
-    if name.startswith('/'):
-        return '/' + name.strip('/')
-    return namespace.rstrip('/') + '/' + name.strip('/')
-
 
 def parse_remaps(texts) -> list:
     """

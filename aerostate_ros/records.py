@@ -176,6 +176,14 @@ STAMP_SEC_MIN, STAMP_SEC_MAX = -2 ** 31, 2 ** 31 - 1
 _NS_PER_S = 1_000_000_000
 
 
+def resolve_name(name: str, namespace: str = '/') -> str:
+    """Make a topic name absolute as ROS resolves it: ``imu`` in ``/`` is ``/imu``."""
+    name = name.strip()
+    if name.startswith('/'):
+        return '/' + name.strip('/')
+    return namespace.rstrip('/') + '/' + name.strip('/')
+
+
 def stamp_to_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 

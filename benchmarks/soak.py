@@ -159,7 +159,7 @@ def core_soak(quick: bool) -> dict:
           f'{estimates} estimates in {elapsed:.0f} s wall ({60.0 * len(rss) / elapsed:.1f}x '
           f'real time); rejected {pipeline.validator.counts()}; new time lines '
           f'{pipeline.validator.new_timelines}; divergences '
-          f"{pipeline.estimator.health.divergences}")
+          f'{pipeline.estimator.health.divergences}')
     print(f'  soak core: wall-clock p99 first minute {wall_p99[0]:.3f} ms, last '
           f'{wall_p99[-1]:.3f} ms (x{wall_p99[-1] / wall_p99[0]:.2f}); the figures below are '
           f'CPU time')

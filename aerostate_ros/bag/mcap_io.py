@@ -45,7 +45,7 @@ Where it differs, on purpose:
 Reading, every topic is named by its fully qualified name, whatever the
 file stores (bags written before the names were qualified store ``imu``):
 :meth:`BagReader.topics` and :meth:`BagReader.messages` give ``/imu``, and
-take either spelling in (:func:`aerostate_ros.inputs.resolve_name`, as
+take either spelling in (:func:`aerostate_ros.records.resolve_name`, as
 ``ros2 bag play --topics`` expands its arguments). That is the one
 spelling of a bag's topics in this package; the input registry's relative
 names (``imu``) are names in the node's namespace.
@@ -71,7 +71,7 @@ from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.inputs import resolve_name
+from aerostate_ros.records import resolve_name
 from aerostate_ros.yaml_files import short_repr
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream
