@@ -514,6 +514,7 @@ def main(args=None):
     except Exception as exc:   # rcl rejects malformed --ros-args with RCLError
         print(f"estimator: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    node = executor = None
     try:
         node = EstimatorNode()
         executor = make_executor()
@@ -532,6 +533,12 @@ def main(args=None):
         print(f'estimator: error: {exc}', file=sys.stderr)
         return 2
     finally:
+        # Entities destroyed before the executor and the context: left to the interpreter's
+        # exit, the EventsExecutor's C++ side can outlive them and crash (SIGSEGV)
+        if node is not None:
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
     return 0
 
