@@ -171,9 +171,11 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-# tqdm's status: "[elapsed<remaining, rate]" or "[elapsed, rate]"; an error line that merely
-# quotes a '|' or a '%' from the mutated file is not one
-_PROGRESS = re.compile(r'\[\d+:\d\d(:\d\d)?(<[\d:?]+)?, [^\]]*(/s|s/\w+|\?)[^\]]*\]')
+# tqdm's status, "[elapsed<remaining, rate]" or "[elapsed, rate]", or synth's "N% [elapsed]"; an
+# error line that merely quotes a '|' or a '%' from the mutated file is not one (the suite's
+# aerostate_cli fixture filters the same way)
+_PROGRESS = re.compile(r'\[\d+:\d\d(:\d\d)?(<[\d:?]+)?, [^\]]*(/s|s/\w+|\?)[^\]]*\]'
+                       r'|\d% \[\d+:\d\d(:\d\d)?\]$')
 
 
 def _error_lines(text: str) -> list[str]:

@@ -20,6 +20,7 @@ registered in pytest.ini.
 import atexit
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
@@ -147,6 +148,12 @@ def run_aerostate(tmp_path):
     return run
 
 
+# tqdm's status, "[elapsed<remaining, rate]" or "[elapsed, rate]", or synth's "N% [elapsed]": a
+# progress bar's line, not an error line that quotes a '%' or a '|'
+_TQDM_STATUS = re.compile(r'\[\d+:\d\d(:\d\d)?(<[\d:?]+)?, [^\]]*(/s|s/\w+|\?)[^\]]*\]'
+                          r'|\d% \[\d+:\d\d(:\d\d)?\]$')
+
+
 @pytest.fixture
 def aerostate_cli(capsys):
     """
@@ -160,9 +167,8 @@ def aerostate_cli(capsys):
     def run(*args):
         status = cli.main([str(a) for a in args])
         out, err = capsys.readouterr()
-        lines = [line for line in err.splitlines() if line.strip() and 'it/s' not in line
-                 and 'msg/s' not in line and 'run/s' not in line]
-        return status, out, lines
+        return status, out, [line for line in err.splitlines()
+                             if line.strip() and not _TQDM_STATUS.search(line)]
 
     return run
 

@@ -48,15 +48,6 @@ COMMANDS = {
 }
 
 
-def aerostate(capsys, *args):
-    """(exit status, stdout, stderr lines without progress bars) of ``aerostate ARGS``."""
-    status = cli.main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    lines = [line for line in err.splitlines() if line.strip() and 'it/s' not in line
-             and 'msg/s' not in line and 'run/s' not in line and '%' not in line]
-    return status, out, lines
-
-
 def checksums(folder: Path) -> dict:
     return {p.name: (p.is_symlink(), hashlib.sha256(p.read_bytes()).hexdigest())
             for p in folder.iterdir() if p.is_file()}
@@ -88,7 +79,7 @@ def _argv(template, folder: Path, out) -> tuple[list[str], Path]:
 
 @pytest.mark.parametrize('link', ['same', 'symlink', 'hardlink', 'other spelling'])
 @pytest.mark.parametrize('command', COMMANDS)
-def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, capsys, command, link):
+def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, aerostate_cli, command, link):
     """
     Refuse an output that is an input, for every command and every kind of link.
 
@@ -104,7 +95,7 @@ def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, capsys, comma
         os.link(target, out)
     before = checksums(inputs)
     argv, _ = _argv(COMMANDS[command], inputs, out)
-    status, _, err = aerostate(capsys, *argv)
+    status, _, err = aerostate_cli(*argv)
     assert status == 2 and len(err) == 1, err
     assert 'refusing to write' in err[0] and f'it is the input file {target}' in err[0], err[0]
     assert checksums(inputs) == before          # nothing replaced, nothing added
@@ -114,7 +105,8 @@ def test_an_output_that_is_or_links_to_an_input_is_refused(inputs, capsys, comma
 @pytest.mark.parametrize('kind', ['character device', 'directory', 'fifo'])
 @pytest.mark.parametrize('command', ['simulate', 'stability', 'identify-fo', 'plot',
                                      'replay --csv', 'replay --out', 'synth', 'config'])
-def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, capsys, command, kind):
+def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, aerostate_cli, command,
+                                                                kind):
     if kind == 'character device':
         out = Path('/dev/null')
     elif kind == 'directory':
@@ -125,7 +117,7 @@ def test_an_output_that_is_not_a_regular_file_is_never_replaced(inputs, capsys, 
         os.mkfifo(out)
     before = checksums(inputs)
     argv, _ = _argv(COMMANDS[command], inputs, out)
-    status, _, err = aerostate(capsys, *argv)
+    status, _, err = aerostate_cli(*argv)
     assert status == 2 and len(err) == 1, err
     assert f'refusing to write {out}: it is a {kind}, not a regular file' in err[0], err[0]
     assert checksums(inputs) == before
@@ -146,7 +138,7 @@ def test_every_command_names_its_input_and_output_files():
     assert tested == set(commands)      # every command in the refusal tests above
 
 
-def test_an_input_found_while_running_is_protected_too(inputs, capsys):
+def test_an_input_found_while_running_is_protected_too(inputs, aerostate_cli):
     """
     Protect the inputs a command finds while it runs.
 
@@ -157,30 +149,30 @@ def test_an_input_found_while_running_is_protected_too(inputs, capsys):
     model.write_bytes(FIGHTER.read_bytes())
     (inputs / 'settings.yaml').write_text(f'model_config: {model}\n')
     before = checksums(inputs)
-    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--direct', '--csv',
-                               model, '--params', inputs / 'settings.yaml')
+    status, _, err = aerostate_cli('replay', inputs / 'bag.mcap', '--direct', '--csv',
+                                   model, '--params', inputs / 'settings.yaml')
     assert status == 2 and len(err) == 1, err
     assert f'refusing to write {model}: it is the input file' in err[0], err[0]
     assert checksums(inputs) == before
     assert sorted(p.name for p in inputs.iterdir()) == sorted(before)
 
 
-def test_two_outputs_of_one_run_must_differ(inputs, capsys):
-    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--direct', '--csv',
-                               inputs / 'r.csv', '--plot', inputs / 'r.csv')
+def test_two_outputs_of_one_run_must_differ(inputs, aerostate_cli):
+    status, _, err = aerostate_cli('replay', inputs / 'bag.mcap', '--direct', '--csv',
+                                   inputs / 'r.csv', '--plot', inputs / 'r.csv')
     assert status == 2 and len(err) == 1 and 'already another output' in err[0], err
 
 
-def test_outputs_are_committed_together_or_not_at_all(inputs, capsys):
+def test_outputs_are_committed_together_or_not_at_all(inputs, aerostate_cli):
     """
     Leave nothing when one output of a set cannot be written.
 
     The issue's `replay --out r.mcap --csv r.csv --plot /missing/p.png`: nothing is left, and it
     fails before the replay, not after it.
     """
-    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--csv',
-                               inputs / 'r.csv', '--out', inputs / 'r.mcap', '--plot',
-                               '/missing/p.png')
+    status, _, err = aerostate_cli('replay', inputs / 'bag.mcap', '--csv',
+                                   inputs / 'r.csv', '--out', inputs / 'r.mcap', '--plot',
+                                   '/missing/p.png')
     assert status == 2 and len(err) == 1 and 'does not exist' in err[0], err
     assert not any(p.name.startswith(('r.', '.r.')) for p in inputs.iterdir())
 
@@ -259,7 +251,8 @@ def test_an_ignored_sigint_during_the_renames_commits_every_output(tmp_path, mon
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.parametrize('where', ['smoothing', 'csv'])
-def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monkeypatch, where):
+def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, aerostate_cli, monkeypatch,
+                                                           where):
     """
     Leave no output when Ctrl-C comes after the node's bag is complete.
 
@@ -277,8 +270,8 @@ def test_ctrl_c_after_the_bag_is_complete_leaves_no_output(inputs, capsys, monke
     else:
         monkeypatch.setattr(report, 'write_csv', interrupted)
     before = checksums(inputs)
-    status, _, err = aerostate(capsys, 'replay', inputs / 'bag.mcap', '--csv', inputs / 'r.csv',
-                               '--out', inputs / 'r.mcap', '--plot', inputs / 'r.png')
+    status, _, err = aerostate_cli('replay', inputs / 'bag.mcap', '--csv', inputs / 'r.csv',
+                                   '--out', inputs / 'r.mcap', '--plot', inputs / 'r.png')
     assert status == 130 and err[-1] == 'aerostate replay: interrupted', err
     assert checksums(inputs) == before and sorted(p.name for p in inputs.iterdir()) == \
         sorted(before)

@@ -9,7 +9,7 @@ must end with one readable line and exit status 2.
 
 from pathlib import Path
 
-from aerostate_ros import cli, yaml_files
+from aerostate_ros import yaml_files
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model
 import pytest
@@ -20,13 +20,6 @@ BAG = REPO / 'bags' / 'elevator_doublet.mcap'
 NACA = REPO / 'config' / 'naca0015.yaml'
 FIGHTER = REPO / 'config' / 'generic_fighter.yaml'
 LONGEST_LINE = 1000
-
-
-def aerostate(capsys, *args):
-    status = cli.main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    lines = [line for line in err.splitlines() if line.strip() and '%' not in line]
-    return status, out, lines
 
 
 def alias_bomb(levels: int, width: int = 9) -> str:
@@ -79,13 +72,13 @@ def _commands(path: Path, tmp_path: Path) -> dict:
 
 
 @pytest.mark.parametrize('hostile', HOSTILE)
-def test_hostile_yaml_is_one_readable_line_in_every_reader(tmp_path, capsys, hostile):
+def test_hostile_yaml_is_one_readable_line_in_every_reader(tmp_path, aerostate_cli, hostile):
     text, message = HOSTILE[hostile]
     path = _write(tmp_path / 'hostile.yaml', text)
     for command, argv in _commands(path, tmp_path).items():
         if hostile == 'small alias bomb' and command == 'replay --params':
             continue    # a valid YAML document, not settings: its keys are unknown settings
-        status, _, err = aerostate(capsys, *argv)
+        status, _, err = aerostate_cli(*argv)
         assert status == 2 and len(err) == 1, (command, err)
         assert message in err[0] and str(path) in err[0], (command, err[0])
         assert len(err[0]) < LONGEST_LINE, (command, len(err[0]))
@@ -101,14 +94,14 @@ def test_the_issues_480_byte_alias_bomb_is_refused_before_it_is_built():
     assert len(yaml_files.load_text(alias_bomb(4), 'small')['a3']) == 9
 
 
-def test_a_file_beyond_the_size_limit_is_refused_before_it_is_read(tmp_path, capsys):
+def test_a_file_beyond_the_size_limit_is_refused_before_it_is_read(tmp_path, aerostate_cli):
     """The issue's 50 MB settings file (221 s, 2.8 GB before): refused on its size."""
     path = tmp_path / 'big.yaml'
     with open(path, 'w') as f:
         f.write('model_config: generic_fighter\n')
         f.write(('# ' + 'x' * 1000 + '\n') * 50_000)
-    status, _, err = aerostate(capsys, 'replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
-                               '--params', path)
+    status, _, err = aerostate_cli('replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
+                                   '--params', path)
     assert status == 2 and len(err) == 1 and 'larger than 2 MiB' in err[0], err
 
 
@@ -123,7 +116,7 @@ def test_a_long_value_is_quoted_short():
     assert 'model: must be one of' in str(excinfo.value)
 
 
-def test_unknown_keys_are_reported_with_the_closest_known_one(tmp_path, capsys):
+def test_unknown_keys_are_reported_with_the_closest_known_one(tmp_path, aerostate_cli):
     """The issue's `refrence` and `tua2`, and keys deeper down."""
     data = yaml.safe_load(FIGHTER.read_text())
     data['refrence'] = data.pop('reference')
@@ -132,7 +125,7 @@ def test_unknown_keys_are_reported_with_the_closest_known_one(tmp_path, capsys):
     data['mass']['Iyyy'] = 1.0
     data['no_such_section'] = {'a': 1}
     path = _write(tmp_path / 'typos.yaml', yaml.safe_dump(data))
-    status, _, err = aerostate(capsys, 'stability', path, '--alpha-deg', '5')
+    status, _, err = aerostate_cli('stability', path, '--alpha-deg', '5')
     assert status == 2 and len(err) == 1, err
     for expected in ('refrence: unknown key (did you mean reference?)',
                      'flow_state.tua2: unknown key (did you mean tau2?)',
@@ -170,9 +163,9 @@ def test_every_shipped_and_bundled_configuration_still_loads():
         load_model(path)
 
 
-def test_an_unknown_setting_is_reported_with_the_closest_known_one(tmp_path, capsys):
+def test_an_unknown_setting_is_reported_with_the_closest_known_one(tmp_path, aerostate_cli):
     path = _write(tmp_path / 's.yaml', 'model_confg: generic_fighter\ngate_sigmaa: 3\n')
-    status, _, err = aerostate(capsys, 'replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
-                               '--params', path)
+    status, _, err = aerostate_cli('replay', BAG, '--direct', '--csv', tmp_path / 'o.csv',
+                                   '--params', path)
     assert status == 2 and len(err) == 1, err
     assert 'model_confg: unknown setting (did you mean model_config?)' in err[0], err[0]
