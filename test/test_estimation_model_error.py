@@ -113,6 +113,7 @@ def test_hat_corrections_and_their_jacobian(nominal):
         assert corrections.terms('C_l', 0.4, alpha, values) == (0.0, 0.0, ())
 
 
+@pytest.mark.slow
 def test_learned_tables_keep_x_and_its_sigma_honest(wrong_tables):
     (learned, _), (exact, _), _, _ = wrong_tables
     good, bad = report.summary(learned), report.summary(exact)
@@ -258,6 +259,7 @@ def buffet(seed=11, std=0.05):
     return transform
 
 
+@pytest.mark.slow
 def test_buffet_raises_the_noise_not_x(repo_root, nominal):
     model = build_model(nominal, source='nominal')
     bag = repo_root / 'bags' / 'pitch_up_60.mcap'
@@ -271,6 +273,7 @@ def test_buffet_raises_the_noise_not_x(repo_root, nominal):
     assert report.summary(unaware)['x_rmse_filter'] > 1.3 * figures['x_rmse_filter']
 
 
+@pytest.mark.slow
 def test_replay_writes_the_next_flights_configuration(repo_root, run_aerostate, tmp_path):
     bag = repo_root / 'bags' / 'elevator_doublet.mcap'
     out = tmp_path / 'next.yaml'

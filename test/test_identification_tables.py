@@ -46,6 +46,7 @@ def test_bad_free_lists_are_refused(start, text, message):
         parse_free(text, start)
 
 
+@pytest.mark.slow
 def test_longitudinal_maneuver_holds_roll_parameters_and_keeps_finite_errors(
         repo_root, start, bags_dir):
     """A pitch-up excites neither K_β nor τ3 nor C_l: those are held, the rest stays finite."""
@@ -81,6 +82,7 @@ def identify(*args):
     return status, out.getvalue(), err.getvalue()
 
 
+@pytest.mark.slow
 def test_a_fit_failing_a_check_is_refused_unless_accepted(
         bags_dir, tmp_path, run_aerostate, start):
     """Attached flow only (α ≈ 5°) from α* = 12°: the fit runs off to "no stall at all"."""
@@ -104,6 +106,7 @@ def test_a_fit_failing_a_check_is_refused_unless_accepted(
         part.split(' (')[0] for part in failed.split('; ')[:-1]]
 
 
+@pytest.mark.slow
 def test_no_excited_parameter_is_one_line_error(bags_dir, tmp_path, run_aerostate):
     out = tmp_path / 'fit.yaml'
     result = run_aerostate('identify', bags_dir / 'elevator_doublet.mcap', '--out', out,

@@ -224,6 +224,7 @@ def recorded_bag(bundled, tmp_path_factory):
     return write_recorded(bundled, tmp_path_factory.mktemp('recorded') / 'recorded.mcap')
 
 
+@pytest.mark.slow
 def test_recorded_style_bag_gives_the_estimates_of_the_bundled_one(recorded_bag, reference,
                                                                    write_yaml):
     """Absolute names, no metadata, no q̄ topic, a turned and offset IMU, extra joints."""
@@ -261,6 +262,7 @@ def test_an_undescribed_imu_frame_is_dropped_and_counted(recorded_bag, write_yam
     assert validator.counts()['imu'] == {'unknown_frame': imu_messages}
 
 
+@pytest.mark.slow
 def test_cli_takes_params_and_remap_and_refuses_in_one_line(recorded_bag, write_yaml,
                                                             run_aerostate, tmp_path):
     params = recorded_params(write_yaml)

@@ -52,6 +52,7 @@ def _equal_figures(a, b, path=''):
         assert a == b, path
 
 
+@pytest.mark.slow
 def test_bounded_replay_equals_the_whole_run(runs, tmp_path):
     from aerostate_ros.replay import report
     whole, bounded = runs
@@ -65,6 +66,7 @@ def test_bounded_replay_equals_the_whole_run(runs, tmp_path):
     _equal_figures(report.summary(whole), report.summary(bounded))
 
 
+@pytest.mark.slow
 def test_chunked_smoother_equals_filterpy_over_the_whole_run(repo_root):
     """The smoother's spilled history, smoothed in chunks, against one filterpy pass."""
     from aerostate_ros.estimation import spill
