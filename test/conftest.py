@@ -58,20 +58,24 @@ def starts_nodes(module) -> bool:
 
 def pytest_collection_modifyitems(config, items):
     """
-    Mark ``ros`` every test that can start DDS nodes.
+    Mark ``ros`` every test that can start DDS nodes, ``slow`` every CLI subprocess.
 
-    Those that get an rclpy context (``ros_context``, ``harness``) and those
-    of a module that imports nodes (:func:`starts_nodes`), so that
+    ``ros``: those that get an rclpy context (``ros_context``, ``harness``) and
+    those of a module that imports nodes (:func:`starts_nodes`), so that
     ``make test-fast`` (``-m 'not ros ...'``) starts none, whoever adds them.
+    ``slow``: those that run the CLI as a subprocess (``run_aerostate``: 1-2 s
+    of interpreter and import start-up each).
     """
     verdicts = {}
     for item in items:
         module = getattr(item, 'module', None)
         if module is not None and module not in verdicts:
             verdicts[module] = starts_nodes(module)
-        if ({'ros_context', 'harness'} & set(getattr(item, 'fixturenames', ()))
-                or verdicts.get(module)):
+        fixtures = set(getattr(item, 'fixturenames', ()))
+        if {'ros_context', 'harness'} & fixtures or verdicts.get(module):
             item.add_marker(pytest.mark.ros)
+        if 'run_aerostate' in fixtures:
+            item.add_marker(pytest.mark.slow)
 
 
 def pytest_report_header(config):

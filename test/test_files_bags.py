@@ -127,6 +127,7 @@ def _with_second_channel(path: Path, topic: str, type_name: str = 'std_msgs/msg/
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('topic', ['imu', 'air_data', 'truth/flow_state'])
 @pytest.mark.parametrize('command', READERS)
 def test_a_second_channel_of_another_type_on_a_known_topic_is_one_line(
