@@ -279,9 +279,12 @@ def _installed_estimator_interrupted(prefix, sourced_env, cwd, wait, *args):
     """
     import signal
 
+    # Ctrl-C as a terminal delivers it: a suite run as a background job (SIGINT ignored, which
+    # children inherit) must not make the estimator ignore it too
     proc = subprocess.Popen([str(prefix / 'lib' / PKG / 'estimator'), *args], cwd=str(cwd),
                             env=sourced_env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         waited = wait(proc)
         proc.send_signal(signal.SIGINT)
