@@ -44,7 +44,6 @@ import tempfile
 import time
 
 from aerostate_ros.bag import BagReader
-from aerostate_ros.cli import main as aerostate_main
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.identification.output_error import (
     config_value,
@@ -59,6 +58,7 @@ from aerostate_ros.identification.output_error import (
 from aerostate_ros.model.aircraft import blend
 from aerostate_ros.model.config import build_model, read_yaml
 from aerostate_ros.sim.presets import resolve_config
+from benchmarks.calibration import bag
 import numpy as np
 import yaml
 
@@ -72,15 +72,6 @@ ENVELOPE_TOLERANCE = 0.03
 TAU_TOLERANCE = 0.10
 BASIN = {'alpha_star': 2.0 * math.pi / 180.0, 'tau1': 0.2, 'a1': 0.2}
 OFF = 1.4
-
-
-def bag(directory: Path, preset: str, seed: int) -> Path:
-    """Return ``directory``/preset_seed.mcap, synthesized unless it is there already."""
-    path = directory / f'{preset}_{seed}.mcap'
-    if not path.is_file():
-        if aerostate_main(['synth', preset, '--seed', str(seed), '--out', str(path)]) != 0:
-            raise RuntimeError(f'aerostate synth {preset} --seed {seed} failed')
-    return path
 
 
 def truth_values(config: dict) -> dict:
