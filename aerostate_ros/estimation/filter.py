@@ -132,14 +132,15 @@ class ProcessNoise:
 
     def scaled(self, factor: float) -> 'ProcessNoise':
         """
-        Return a copy with q_x (all three of its terms) multiplied by ``factor``.
+        Return a copy with q_x's floor q_0 and rate term multiplied by ``factor``.
 
-        The other states' q_i unchanged (the smoother's pass,
-        :meth:`FlowStateFilter.rerun`).
+        The target term and the other states' q_i unchanged (the smoother's
+        pass, :meth:`FlowStateFilter.rerun`): the target noise stands for
+        errors of x0(α) itself, its shape and position, which persist and
+        which data read twice do not average away.
         """
         out = copy.copy(self)
         out.floor = [self.floor[0] * factor] + self.floor[1:]
-        out.target_var = self.target_var * factor
         out.rate_var = self.rate_var * factor
         return out
 
