@@ -3,8 +3,9 @@ The estimator's inputs: one entry per input, iterated over by every path.
 
 An :class:`Input` says all there is about one input: its name (the key of
 its counters, its ``<name>_topic`` and ``<name>_timeout_s`` settings), its
-message type, the record it becomes, the CDR and message converters of
-:mod:`aerostate_ros.records`, the check of the record's values against the
+message type, the record it becomes, its converters from CDR bytes
+(:mod:`aerostate_ros.wire.cdr`) and from message objects
+(:mod:`aerostate_ros.wire.messages`), the check of the record's values against the
 instrument ranges, and whether the estimator needs it. The node subscribes
 to :data:`INPUTS`, both replays and identification read a bag's topics
 through :func:`match_topics` and the converters, validation checks records
@@ -26,6 +27,24 @@ from typing import Callable
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.records import resolve_name
+from aerostate_ros.wire.cdr import (
+    air_data_from_cdr,
+    controls_from_cdr,
+    dynamic_pressure_from_cdr,
+    imu_from_cdr,
+    static_pressure_from_cdr,
+    temperature_from_cdr,
+    thrust_from_cdr,
+)
+from aerostate_ros.wire.messages import (
+    air_data_from_msg,
+    controls_from_msg,
+    dynamic_pressure_from_msg,
+    imu_from_msg,
+    static_pressure_from_msg,
+    temperature_from_msg,
+    thrust_from_msg,
+)
 
 CONTROL_LIMIT_RAD = math.pi / 2.0
 
@@ -162,25 +181,25 @@ def _entry(name, topic, record, from_cdr, from_msg, check, required, description
 
 
 INPUTS = (
-    _entry('air_data', records.TOPIC_AIR_DATA, records.AirData, records.air_data_from_cdr,
-           records.air_data_from_msg, _air_data_problem, True,
+    _entry('air_data', records.TOPIC_AIR_DATA, records.AirData, air_data_from_cdr,
+           air_data_from_msg, _air_data_problem, True,
            'air-relative velocity at the air-data head'),
     _entry('dynamic_pressure', records.TOPIC_DYNAMIC_PRESSURE, records.DynamicPressure,
-           records.dynamic_pressure_from_cdr, records.dynamic_pressure_from_msg,
+           dynamic_pressure_from_cdr, dynamic_pressure_from_msg,
            _dynamic_pressure_problem, False, 'dynamic pressure at the air-data head'),
-    _entry('imu', records.TOPIC_IMU, records.ImuSample, records.imu_from_cdr,
-           records.imu_from_msg, _imu_problem, True, 'body rates and specific force'),
-    _entry('controls', records.TOPIC_CONTROLS, records.Controls, records.controls_from_cdr,
-           records.controls_from_msg, _controls_problem, False, 'control-surface positions'),
-    _entry('thrust', records.TOPIC_THRUST, records.Thrust, records.thrust_from_cdr,
-           records.thrust_from_msg, _thrust_problem, False,
+    _entry('imu', records.TOPIC_IMU, records.ImuSample, imu_from_cdr,
+           imu_from_msg, _imu_problem, True, 'body rates and specific force'),
+    _entry('controls', records.TOPIC_CONTROLS, records.Controls, controls_from_cdr,
+           controls_from_msg, _controls_problem, False, 'control-surface positions'),
+    _entry('thrust', records.TOPIC_THRUST, records.Thrust, thrust_from_cdr,
+           thrust_from_msg, _thrust_problem, False,
            'propulsion force and moment at the CG'),
     _entry('static_pressure', records.TOPIC_STATIC_PRESSURE, records.StaticPressure,
-           records.static_pressure_from_cdr, records.static_pressure_from_msg,
+           static_pressure_from_cdr, static_pressure_from_msg,
            _static_pressure_problem, False,
            'ambient static pressure (with temperature: the density p/(R T))'),
     _entry('temperature', records.TOPIC_TEMPERATURE, records.AirTemperature,
-           records.temperature_from_cdr, records.temperature_from_msg, _temperature_problem,
+           temperature_from_cdr, temperature_from_msg, _temperature_problem,
            False, 'outside air temperature (with static pressure: the density p/(R T))'),
 )
 BY_NAME = {entry.name: entry for entry in INPUTS}

@@ -53,6 +53,7 @@ import sys
 import time
 
 from aerostate_ros import records
+from aerostate_ros.wire.messages import stamp_to_seconds
 from benchmarks.registry import benchmark
 import numpy as np
 
@@ -277,7 +278,7 @@ def latency_probe() -> None:
     source_ns = {}
 
     def on_coefficients(msg, info):
-        source_ns[repr(records.stamp_to_seconds(msg.header.stamp))] = info['source_timestamp']
+        source_ns[repr(stamp_to_seconds(msg.header.stamp))] = info['source_timestamp']
 
     sub = node.create_subscription(WrenchStamped, 'aero/coefficients', on_coefficients, 100)
     executor = SingleThreadedExecutor()   # message info: rclpy 7.1's EventsExecutor fails on it
@@ -413,12 +414,12 @@ def _latency_run(messages, reorder_window_s: float, warmup_s: float,
                          preexec=_node_preexec(node_priority)) as (node_proc, probe_proc, pubs):
         realtime_node = _is_realtime(node_proc.pid)
         published_ns, lateness = {}, []
-        t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
+        t0 = stamp_to_seconds(messages[0][1].header.stamp)
         realtime_input = _set_realtime(INPUT_PRIORITY)
         try:
             start = time.perf_counter()
             for topic, msg in messages:
-                stamp = records.stamp_to_seconds(msg.header.stamp)
+                stamp = stamp_to_seconds(msg.header.stamp)
                 due = start + stamp - t0
                 if (wait := due - time.perf_counter()) > 0.0:
                     time.sleep(wait)
@@ -448,9 +449,9 @@ def node_latency_p99(runner) -> float:
     seconds = 2.0 if runner.quick else 12.0
     bag = flight_bags()[0]
     messages = _input_messages(bag)
-    t0 = records.stamp_to_seconds(messages[0][1].header.stamp)
+    t0 = stamp_to_seconds(messages[0][1].header.stamp)
     messages = [(t, m) for t, m in messages
-                if records.stamp_to_seconds(m.header.stamp) - t0 < seconds]
+                if stamp_to_seconds(m.header.stamp) - t0 < seconds]
     p99 = None
     # (reorder window, node priority): the figure is the first, the node as `ros2 run`
     # starts it; then the same at SCHED_FIFO (as `chrt -f` deploys a latency-critical node)

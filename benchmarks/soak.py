@@ -186,10 +186,11 @@ def node_soak(quick: bool) -> dict:
     import json
 
     from aerostate_ros import records
+    from aerostate_ros.wire.messages import stamp_to_seconds
     from benchmarks.node import _input_messages, node_with_probe
 
     messages = _input_messages(BAG)
-    stamps = [records.stamp_to_seconds(m.header.stamp) for _, m in messages]
+    stamps = [stamp_to_seconds(m.header.stamp) for _, m in messages]
     loop_s = _loop_length(stamps)
     total_s = NODE_SECONDS['quick' if quick else 'full']
     with node_with_probe(dict(messages), ['--log-level', 'error'],
@@ -212,7 +213,7 @@ def node_soak(quick: bool) -> dict:
             ns = int(round(t * 1e9))
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
             if topic == records.TOPIC_IMU:
-                published.append((minute, repr(records.stamp_to_seconds(msg.header.stamp)),
+                published.append((minute, repr(stamp_to_seconds(msg.header.stamp)),
                                   time.time_ns()))
             pubs[topic].publish(msg)
         time.sleep(1.0)

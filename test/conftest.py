@@ -225,6 +225,7 @@ class NodeHarness:
             TOPIC_DIAGNOSTICS,
             TOPIC_FLOW_STATE,
         )
+        from aerostate_ros.wire import messages
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import TwistWithCovarianceStamped
         import rclpy
@@ -232,7 +233,7 @@ class NodeHarness:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu
 
-        self._records, self._clock_type = records, Clock
+        self._messages, self._clock_type = messages, Clock
         self._topics = (TOPIC_COEFFICIENTS, TOPIC_FLOW_STATE, TOPIC_DIAGNOSTICS)
         self.context = context
         self.executor = make_executor(context) if executor is None else executor(context=context)
@@ -319,7 +320,7 @@ class NodeHarness:
     def set_clock(self, t):
         """Publish ``/clock`` at ``t`` seconds and wait until the node's clock has it."""
         msg = self._clock_type()
-        msg.clock = self._records.seconds_to_stamp(t)
+        msg.clock = self._messages.seconds_to_stamp(t)
         self.clock_pub.publish(msg)
         self.spin_until(lambda: self.node.get_clock().now().nanoseconds >= int(round(t * 1e9)),
                         f'/clock at {t} s')
@@ -327,7 +328,7 @@ class NodeHarness:
     def wait_for_diagnostics(self, after_stamp_s):
         """Return the statuses of the first /diagnostics stamped at or after ``after_stamp_s``."""
         def latest_is_late_enough():
-            return self.diagnostics and self._records.stamp_to_seconds(
+            return self.diagnostics and self._messages.stamp_to_seconds(
                 self.diagnostics[-1].header.stamp) >= after_stamp_s
         self.spin_until(latest_is_late_enough, f'/diagnostics stamped at {after_stamp_s} s')
         return {s.name.split(': ', 1)[1]: s for s in self.diagnostics[-1].status}

@@ -4,11 +4,12 @@ import copy
 from functools import lru_cache
 from pathlib import Path
 
-from aerostate_ros import inputs, records
+from aerostate_ros import inputs
 from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.replay.direct import load_estimator_model, read_bag
+from aerostate_ros.wire.messages import stamp_to_seconds
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
@@ -49,7 +50,7 @@ def _messages(name: str):
 def bag_messages(name: str, until=None) -> list:
     """(topic, message) of a bundled bag's input topics in bag order (deep copies)."""
     return [(topic, copy.deepcopy(msg)) for topic, msg in _messages(name)
-            if until is None or records.stamp_to_seconds(msg.header.stamp) <= until]
+            if until is None or stamp_to_seconds(msg.header.stamp) <= until]
 
 
 def pipeline(settings=None, keep_history=False) -> InputPipeline:

@@ -19,9 +19,27 @@ import struct
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter, full_definition, mcap_io, msgdefs
-from aerostate_ros.bag.cdr import canonical_cdr
 from aerostate_ros.errors import AerostateError, InvalidInput
 from aerostate_ros.inputs import BY_DEFAULT_TOPIC
+from aerostate_ros.wire.cdr import (
+    canonical_cdr,
+    coefficients_to_cdr,
+    flow_state_to_cdr,
+    imu_from_cdr,
+    NotCdr,
+)
+from aerostate_ros.wire.messages import (
+    air_data_from_msg,
+    air_data_to_msg,
+    coefficients_to_msg,
+    controls_from_msg,
+    controls_to_msg,
+    dynamic_pressure_from_msg,
+    dynamic_pressure_to_msg,
+    flow_state_to_msg,
+    imu_from_msg,
+    imu_to_msg,
+)
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped, WrenchStamped
@@ -603,19 +621,19 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     """
     The node's raw-subscription path gives the records, or rejections, of the message path.
 
-    The raw path is records.*_from_cdr. Cases: bundled-bag messages, FLU frames, bad values, an odd
+    The raw path is wire.cdr's *_from_cdr. Cases: bundled-bag messages, FLU frames, bad values, an odd
     frame_id length, little- and big-endian CDR (rosbags writes the latter).
     """
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    from_msg = {records.TOPIC_AIR_DATA: records.air_data_from_msg,
-                records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
-                records.TOPIC_IMU: records.imu_from_msg,
-                records.TOPIC_CONTROLS: records.controls_from_msg}
+    from_msg = {records.TOPIC_AIR_DATA: air_data_from_msg,
+                records.TOPIC_DYNAMIC_PRESSURE: dynamic_pressure_from_msg,
+                records.TOPIC_IMU: imu_from_msg,
+                records.TOPIC_CONTROLS: controls_from_msg}
     bag = Path(__file__).resolve().parent.parent / 'bags' / 'tunnel_free_pitch.mcap'
     cases = [(topic[1:], msg) for topic, _, msg in      # the node's name of /imu is imu
              itertools.islice(BagReader(bag).messages(list(from_msg)), 200)]
-    imu = records.imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
-                                               np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)
+    imu = imu_to_msg(records.ImuSample(1.25, np.array([0.1, -0.2, 0.3]),
+                                       np.array([1.0, 2.0, -9.0])), records.FRAME_FLU)
     cases.append((records.TOPIC_IMU, imu))
     for frame in ('imu', 'base_link_frd', ''):                # unknown, FRD, empty
         odd = copy.deepcopy(imu)
@@ -624,15 +642,15 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     no_data = copy.deepcopy(imu)
     no_data.angular_velocity_covariance[0] = -1.0
     cases.append((records.TOPIC_IMU, no_data))
-    air = records.air_data_to_msg(records.AirData.from_angles(
+    air = air_data_to_msg(records.AirData.from_angles(
         2.5, 80.0, 0.4, -0.1, np.eye(3) * 0.04), records.FRAME_FLU)
     cases.append((records.TOPIC_AIR_DATA, air))
     bad_air = copy.deepcopy(air)
     bad_air.twist.covariance[7] = math.nan
     cases.append((records.TOPIC_AIR_DATA, bad_air))
-    cases.append((records.TOPIC_DYNAMIC_PRESSURE, records.dynamic_pressure_to_msg(
+    cases.append((records.TOPIC_DYNAMIC_PRESSURE, dynamic_pressure_to_msg(
         records.DynamicPressure(3.0, 5000.0, -1.0))))
-    controls = records.controls_to_msg(records.Controls(4.0, 0.1, -0.2, 0.3))
+    controls = controls_to_msg(records.Controls(4.0, 0.1, -0.2, 0.3))
     controls.name = ['rudder', 'elevator', 'flap', 'aileron']
     controls.position = [0.3, 0.1, 0.5, -0.2]
     cases.append((records.TOPIC_CONTROLS, controls))
@@ -654,13 +672,13 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
             assert reason == expected, (topic, msg)
     assert reasons == {'ok', 'unknown_frame', 'no_data', 'bad_covariance', 'wrong_length'}
     for data in (b'', b'\x00\x07\x00\x00' + bytes(40), serialize_message(imu)[:30]):
-        with pytest.raises(records.NotCdr):
-            records.imu_from_cdr(data)
+        with pytest.raises(NotCdr):
+            imu_from_cdr(data)
 
 
 def test_estimates_to_cdr_are_the_bytes_rclpy_serializes():
     """
-    The node's published bytes (records.*_to_cdr) are rclpy's serialization of the message.
+    The node's published bytes (wire.cdr's *_to_cdr) are rclpy's serialization of the message.
 
     They are the filled message cut to length with zero padding; rclpy reads them back to the same
     message.
@@ -668,15 +686,15 @@ def test_estimates_to_cdr_are_the_bytes_rclpy_serializes():
     values = np.array([0.1, -0.2, 3.0, math.nan, 1e-300, -7.0])
     for t in (0.0, 12.345678901, 1_700_000_000.5):
         record = records.Coefficients(t, values)
-        msg = records.coefficients_to_msg(record)
-        data = records.coefficients_to_cdr(record)
+        msg = coefficients_to_msg(record)
+        data = coefficients_to_cdr(record)
         assert data == canonical_cdr(serialize_message(msg), WrenchStamped)
         assert repr(deserialize_message(data, WrenchStamped)) == repr(msg)
     for names, stddev in ((('x', 'C_l_vor'), [0.01, 0.02]), (('x',), None),
                           (('abc', 'de', 'f'), [1.0, 2.0, 3.0]), ((), None)):
         record = records.FlowStateTruth(3.25, names, np.arange(len(names)) * 0.5,
                                         np.arange(len(names)) * -0.25)
-        msg = records.flow_state_to_msg(record, stddev)
-        data = records.flow_state_to_cdr(record, stddev)
+        msg = flow_state_to_msg(record, stddev)
+        data = flow_state_to_cdr(record, stddev)
         assert data == canonical_cdr(serialize_message(msg), JointState)
         assert deserialize_message(data, JointState) == msg

@@ -20,6 +20,14 @@ from aerostate_ros.estimation.kinematics import cross
 from aerostate_ros.estimation.settings import load_parameters, NODE_NAME
 from aerostate_ros.estimation.validation import InputValidator
 from aerostate_ros.replay.direct import run_direct
+from aerostate_ros.wire.fields import Mounting, rotation_from_rpy
+from aerostate_ros.wire.messages import (
+    controls_to_msg,
+    imu_from_msg,
+    imu_to_msg,
+    stamp_to_seconds,
+    thrust_to_msg,
+)
 import numpy as np
 import pytest
 from scipy.signal import savgol_filter
@@ -33,11 +41,11 @@ IMU_ARM_M = (1.2, 0.35, 0.25)
 
 
 def _rotation():
-    return records.rotation_from_rpy(*(math.radians(a) for a in IMU_RPY_DEG))
+    return rotation_from_rpy(*(math.radians(a) for a in IMU_RPY_DEG))
 
 
 def _stamp(msg) -> float:
-    return records.stamp_to_seconds(msg.header.stamp)
+    return stamp_to_seconds(msg.header.stamp)
 
 
 def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
@@ -70,19 +78,19 @@ def write_recorded(source, path, imu_every: int = 1, joints_extra: bool = True,
                 index, k = k, k + 1
                 if index % imu_every:
                     continue
-                sample = records.imu_from_msg(msg)
+                sample = imu_from_msg(msg)
                 f = sample.linear_acceleration
                 if thrust is not None:
                     f = f + np.asarray(thrust[0]) / mass
                 tangential = cross(w_dot[index], IMU_ARM_M)
                 centripetal = cross(w[index], cross(w[index], IMU_ARM_M))
                 f_imu = np.asarray(f) + tangential + centripetal
-                out = records.imu_to_msg(records.ImuSample(
+                out = imu_to_msg(records.ImuSample(
                     sample.t, R.T @ sample.angular_velocity, R.T @ f_imu), records.FRAME_FRD)
                 out.header.frame_id = 'imu_link'
                 writer.write('/imu', out, log_ns)
                 if thrust is not None:
-                    writer.write('/thrust', records.thrust_to_msg(records.Thrust(
+                    writer.write('/thrust', thrust_to_msg(records.Thrust(
                         sample.t, np.asarray(thrust[0], float), np.asarray(thrust[1], float))),
                         log_ns)
             elif topic == '/' + records.TOPIC_CONTROLS:
@@ -139,11 +147,11 @@ def test_every_input_is_one_entry_with_its_packaged_topic_and_timeout():
 def test_cdr_and_message_converters_agree_in_a_mounted_frame():
     from rclpy.serialization import serialize_message
     settings = EstimatorSettings.default().with_changes(imu_rotation_rpy_deg=list(IMU_RPY_DEG))
-    mounting = records.Mounting.from_settings(settings)
+    mounting = Mounting.from_settings(settings)
     body = records.ImuSample(2.5, np.array([0.1, -0.2, 0.3]), np.array([1.0, 2.0, -9.0]))
     R = _rotation()
-    msg = records.imu_to_msg(records.ImuSample(body.t, R.T @ body.angular_velocity,
-                                               R.T @ body.linear_acceleration))
+    msg = imu_to_msg(records.ImuSample(body.t, R.T @ body.angular_velocity,
+                                       R.T @ body.linear_acceleration))
     msg.header.frame_id = 'imu_link'
     entry = inputs.BY_NAME['imu']
     for record in (entry.from_msg(msg, mounting), entry.from_cdr(serialize_message(msg),
@@ -152,22 +160,22 @@ def test_cdr_and_message_converters_agree_in_a_mounted_frame():
         np.testing.assert_allclose(record.linear_acceleration, body.linear_acceleration,
                                    atol=1e-12)
     # the default imu_link is base_link's axes (FLU)
-    flu = records.imu_to_msg(body, records.FRAME_FLU)
+    flu = imu_to_msg(body, records.FRAME_FLU)
     flu.header.frame_id = 'imu_link'
-    np.testing.assert_allclose(entry.from_msg(flu, records.Mounting.from_settings(
+    np.testing.assert_allclose(entry.from_msg(flu, Mounting.from_settings(
         EstimatorSettings.default())).linear_acceleration, body.linear_acceleration)
     # a frame no parameter describes is refused; thrust and joint names through the registry
     msg.header.frame_id = 'imu_mount'
     v = InputValidator(settings)
     assert v.convert(entry, msg) is None
     assert v.counts()['imu'] == {'unknown_frame': 1}
-    thrust = records.thrust_to_msg(records.Thrust(1.0, np.array([5e3, 0.0, -1e2]),
-                                                  np.array([0.0, 2e3, 0.0])))
+    thrust = thrust_to_msg(records.Thrust(1.0, np.array([5e3, 0.0, -1e2]),
+                                          np.array([0.0, 2e3, 0.0])))
     record = inputs.BY_NAME['thrust'].from_cdr(serialize_message(thrust))
     np.testing.assert_allclose(record.force, [5e3, 0.0, -1e2])
     np.testing.assert_allclose(record.moment, [0.0, 2e3, 0.0])
-    joints = records.Mounting.from_settings(settings.with_changes(elevator_joint='stab'))
-    controls = records.controls_to_msg(records.Controls(1.0, 0.1, 0.2, 0.3))
+    joints = Mounting.from_settings(settings.with_changes(elevator_joint='stab'))
+    controls = controls_to_msg(records.Controls(1.0, 0.1, 0.2, 0.3))
     controls.name = ['stab', 'aileron', 'rudder', 'flaps']
     controls.position = [0.1, 0.2, 0.3, 0.4]
     got = inputs.BY_NAME['controls'].from_cdr(serialize_message(controls), joints)

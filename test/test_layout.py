@@ -18,8 +18,18 @@ ROOTS = ('aerostate_ros', 'benchmarks')
 UPPER = ('aerostate_ros.ros', 'aerostate_ros.replay', 'aerostate_ros.commands',
          'aerostate_ros.cli')
 CORE = ('aerostate_ros.model', 'aerostate_ros.estimation', 'aerostate_ros.identification',
-        'aerostate_ros.sim', 'aerostate_ros.bag', 'aerostate_ros.records',
-        'aerostate_ros.output_files', 'aerostate_ros.yaml_files', 'aerostate_ros.errors')
+        'aerostate_ros.sim', 'aerostate_ros.bag', 'aerostate_ros.inputs', 'aerostate_ros.wire',
+        'aerostate_ros.records', 'aerostate_ros.output_files', 'aerostate_ros.yaml_files',
+        'aerostate_ros.errors')
+# The bottom floors, each importing only itself and what it names: the plain records, then the
+# one codec layer between records and messages.
+FLOORS = {
+    'aerostate_ros.records': (),
+    'aerostate_ros.wire': ('aerostate_ros.records', 'aerostate_ros.errors'),
+}
+# Converters between records and messages are defined in the codec layer only.
+CODEC_LAYER = 'aerostate_ros.wire'
+CONVERTER_SUFFIXES = ('_from_cdr', '_to_cdr', '_from_msg', '_to_msg')
 
 
 def _modules() -> dict:
@@ -129,6 +139,30 @@ def test_the_core_imports_no_upper_layer():
     offenders = {m: sorted(i for i in imported if _within(i, UPPER))
                  for m, imported in graph.items() if _within(m, CORE)}
     assert {m: i for m, i in offenders.items() if i} == {}
+
+
+def test_the_bottom_floors_import_only_what_stands_below():
+    graph = _graph()
+    offenders = {}
+    for floor, below in FLOORS.items():
+        for module, imported in graph.items():
+            if _within(module, (floor,)):
+                wrong = sorted(i for i in imported if not _within(i, (floor,) + below))
+                if wrong:
+                    offenders[module] = wrong
+    assert offenders == {}
+
+
+def _converters(path: Path) -> list:
+    return [node.name for node in ast.walk(ast.parse(path.read_text(encoding='utf-8')))
+            if isinstance(node, ast.FunctionDef) and node.name.endswith(CONVERTER_SUFFIXES)]
+
+
+def test_message_converters_live_in_the_codec_layer_only():
+    modules = _modules()
+    assert _converters(modules['aerostate_ros.wire.cdr'])       # the scan finds them
+    outside = {m: _converters(p) for m, p in modules.items() if not _within(m, (CODEC_LAYER,))}
+    assert {m: names for m, names in outside.items() if names} == {}
 
 
 def test_a_cycle_is_found():

@@ -12,6 +12,7 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader
+from aerostate_ros.wire.messages import air_data_from_msg, stamp_to_seconds
 import numpy as np
 import pytest
 
@@ -90,7 +91,7 @@ def test_recorded_air_data_controls_and_density(runs):
     for _, topic, msg in recorded_messages(recorded, SEED):
         by_topic.setdefault(topic, []).append(msg)
     assert set(by_topic) == TOPICS
-    velocity = [records.air_data_from_msg(m).velocity for m in by_topic['/air_data']]
+    velocity = [air_data_from_msg(m).velocity for m in by_topic['/air_data']]
     np.testing.assert_allclose(velocity, [a.velocity for a in plain.streams.air_data],
                                atol=1e-9)
     joints = by_topic['/control_surfaces'][0].name
@@ -115,7 +116,7 @@ def test_recorded_imu_rate_option(tmp_path, rate):
     with BagReader(path) as reader:
         assert {'/truth/air_data', '/truth/flow_state',
                 '/truth/coefficients'} <= set(reader.topics())
-        stamps = [records.stamp_to_seconds(m.header.stamp)
+        stamps = [stamp_to_seconds(m.header.stamp)
                   for _, _, m in reader.messages(['/imu'])]
     assert math.isclose((len(stamps) - 1) / (stamps[-1] - stamps[0]), rate, rel_tol=1e-3)
 

@@ -15,6 +15,7 @@ from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+from aerostate_ros.wire.messages import stamp_to_seconds
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
@@ -51,7 +52,7 @@ def diagnostics(out_bag) -> list:
     """(stamp s, {status name without the node prefix: status}) of the recorded /diagnostics."""
     out = []
     for _, _, msg in BagReader(out_bag).messages('/diagnostics'):
-        out.append((records.stamp_to_seconds(msg.header.stamp),
+        out.append((stamp_to_seconds(msg.header.stamp),
                     {s.name.split(': ', 1)[1]: s for s in msg.status}))
     return out
 
@@ -146,7 +147,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
             executor.spin_once(timeout_sec=0.05)
         callbacks = {sub.topic_name.lstrip('/'): sub.callback for sub in node.subscriptions}
         messages = bag_messages(BAG, until=10.0)
-        before = [m for m in messages if records.stamp_to_seconds(m[1].header.stamp) <= RESET_AT_S]
+        before = [m for m in messages if stamp_to_seconds(m[1].header.stamp) <= RESET_AT_S]
         for topic, msg in before:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)

@@ -19,6 +19,14 @@ from aerostate_ros.estimation.validation import (
     record_problem,
 )
 from aerostate_ros.inputs import BY_DEFAULT_TOPIC, BY_NAME
+from aerostate_ros.wire.messages import (
+    air_data_to_msg,
+    controls_to_msg,
+    dynamic_pressure_to_msg,
+    imu_to_msg,
+    static_pressure_to_msg,
+    temperature_to_msg,
+)
 import numpy as np
 import pytest
 from robustness_helpers import (
@@ -54,7 +62,7 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     controls = records.Controls(1.0, 0.0, 0.0, 0.0)
 
     def air_msg(**cov):
-        msg = records.air_data_to_msg(air)
+        msg = air_data_to_msg(air)
         for index, value in cov.items():
             msg.twist.covariance[int(index[1:])] = value
         return msg
@@ -65,28 +73,28 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     bad.append((records.TOPIC_AIR_DATA, msg, 'unknown_frame'))
     bad.append((records.TOPIC_AIR_DATA, air_msg(c0=-1.0), 'bad_covariance'))
     bad.append((records.TOPIC_AIR_DATA, air_msg(c7=math.nan), 'bad_covariance'))
-    msg = records.imu_to_msg(imu)
+    msg = imu_to_msg(imu)
     msg.angular_velocity_covariance[0] = -1.0          # sensor_msgs: "no estimate"
     bad.append((records.TOPIC_IMU, msg, 'no_data'))
-    msg = records.imu_to_msg(imu)
+    msg = imu_to_msg(imu)
     msg.linear_acceleration_covariance[4] = math.inf
     bad.append((records.TOPIC_IMU, msg, 'bad_covariance'))
-    msg = records.imu_to_msg(imu, records.FRAME_FLU)
+    msg = imu_to_msg(imu, records.FRAME_FLU)
     msg.header.frame_id = 'imu_mount'       # no mounting parameter describes it
     bad.append((records.TOPIC_IMU, msg, 'unknown_frame'))
-    msg = records.dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
+    msg = dynamic_pressure_to_msg(records.DynamicPressure(1.0, 6000.0, 2500.0))
     msg.variance = math.nan
     bad.append((records.TOPIC_DYNAMIC_PRESSURE, msg, 'bad_covariance'))
-    msg = records.static_pressure_to_msg(records.StaticPressure(1.0, 80000.0, 4.0))
+    msg = static_pressure_to_msg(records.StaticPressure(1.0, 80000.0, 4.0))
     msg.variance = math.nan
     bad.append((records.TOPIC_STATIC_PRESSURE, msg, 'bad_covariance'))
-    msg = records.temperature_to_msg(records.AirTemperature(1.0, 270.0, 0.25))
+    msg = temperature_to_msg(records.AirTemperature(1.0, 270.0, 0.25))
     msg.variance = -1.0
     bad.append((records.TOPIC_TEMPERATURE, msg, 'bad_covariance'))
-    msg = records.controls_to_msg(controls)
+    msg = controls_to_msg(controls)
     msg.position = [0.0, 0.0]
     bad.append((records.TOPIC_CONTROLS, msg, 'wrong_length'))
-    msg = records.controls_to_msg(controls)
+    msg = controls_to_msg(controls)
     msg.name = ['elevator', 'aileron', 'rudr']
     bad.append((records.TOPIC_CONTROLS, msg, 'missing_name'))
     for topic, msg, reason in bad:
@@ -104,7 +112,7 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     assert set().union(*(r.by_reason for r in v.rejections.values())) <= set(REASONS)
 
     # accepted: all-zero covariances mean "unknown" (sensor_msgs), the orientation is unused
-    msg = records.imu_to_msg(imu)
+    msg = imu_to_msg(imu)
     msg.orientation.x = msg.orientation.y = msg.orientation.z = msg.orientation.w = 0.0
     msg.orientation_covariance[0] = 0.0
     msg.angular_velocity_covariance[:] = 0.0
@@ -112,7 +120,7 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
     assert v.convert(BY_NAME['imu'], msg) is not None
     msg.orientation.w = math.nan
     assert v.convert(BY_NAME['imu'], msg) is not None
-    assert v.convert(BY_NAME['air_data'], records.air_data_to_msg(
+    assert v.convert(BY_NAME['air_data'], air_data_to_msg(
         records.AirData.from_angles(1.0, 100.0, 0.1, 0.0))) is not None
     assert v.total == len(bad)
 

@@ -13,6 +13,8 @@ import struct
 from aerostate_ros import records
 from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from aerostate_ros.ros.estimator_node import TOPIC_COEFFICIENTS, TOPIC_COEFFICIENTS_MEASURED
+from aerostate_ros.wire.cdr import imu_from_cdr, NotCdr
+from aerostate_ros.wire.messages import coefficients_from_msg, seconds_to_stamp, stamp_to_seconds
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
@@ -30,7 +32,7 @@ def values(status) -> dict:
 
 
 def _stamp(msg):
-    return records.stamp_to_seconds(msg.header.stamp)
+    return stamp_to_seconds(msg.header.stamp)
 
 
 def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
@@ -62,8 +64,8 @@ def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
 def test_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured(harness):
     r = harness()
     r.feed(bag_messages(BAG, until=1.0))
-    model = [records.coefficients_from_msg(m).values for m in r.received[TOPIC_COEFFICIENTS]]
-    measured = [records.coefficients_from_msg(m).values
+    model = [coefficients_from_msg(m).values for m in r.received[TOPIC_COEFFICIENTS]]
+    measured = [coefficients_from_msg(m).values
                 for m in r.received[TOPIC_COEFFICIENTS_MEASURED]]
     assert len(measured) == len(model) > 150
     assert all(math.isfinite(v) for row in measured for v in row)
@@ -152,7 +154,7 @@ def _xcdr2_imu(msg) -> bytes:
     """
     Return an Imu as plain XCDR2 (encapsulation 0x0007; 8-byte values aligned to 4, not 8).
 
-    An encoding rclpy reads and records.imu_from_cdr leaves to it.
+    An encoding rclpy reads and imu_from_cdr leaves to it.
     """
     frame = msg.header.frame_id.encode() + b'\0'
     body = struct.pack('<iII', msg.header.stamp.sec, msg.header.stamp.nanosec, len(frame)) + frame
@@ -169,8 +171,8 @@ def test_inputs_in_another_cdr_encoding_give_the_same_estimates(harness):
     r = harness()
     messages = bag_messages(BAG, until=1.0)
     imu = next(msg for topic, msg in messages if topic == records.TOPIC_IMU)
-    with pytest.raises(records.NotCdr):
-        records.imu_from_cdr(_xcdr2_imu(imu))
+    with pytest.raises(NotCdr):
+        imu_from_cdr(_xcdr2_imu(imu))
     for i, (topic, msg) in enumerate(messages):
         r.callbacks[topic](_xcdr2_imu(msg) if topic == records.TOPIC_IMU
                            else serialize_message(msg))
@@ -185,7 +187,7 @@ def test_inputs_in_another_cdr_encoding_give_the_same_estimates(harness):
     published = r.received[TOPIC_COEFFICIENTS]
     assert len(published) == len(expected) > 150
     assert all(v == 0 for d in r.node.dropped_counts().values() for v in d.values())
-    assert [records.stamp_to_seconds(m.header.stamp) for m in published] == \
-        [records.stamp_to_seconds(records.seconds_to_stamp(e.t)) for e in expected]
-    assert all(np.array_equal(records.coefficients_from_msg(m).values, e.coefficients)
+    assert [stamp_to_seconds(m.header.stamp) for m in published] == \
+        [stamp_to_seconds(seconds_to_stamp(e.t)) for e in expected]
+    assert all(np.array_equal(coefficients_from_msg(m).values, e.coefficients)
                for m, e in zip(published, expected))

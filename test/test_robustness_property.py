@@ -44,6 +44,13 @@ from aerostate_ros.ros.estimator_node import (
     TOPIC_DIAGNOSTICS,
     TOPIC_FLOW_STATE,
 )
+from aerostate_ros.wire.messages import (
+    air_data_to_msg,
+    controls_to_msg,
+    dynamic_pressure_to_msg,
+    imu_to_msg,
+    stamp_to_seconds,
+)
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -107,7 +114,7 @@ class Stream:
         return self.loop * BAG_LENGTH_S
 
     def peek_time(self) -> float:
-        return records.stamp_to_seconds(self.base[self.index][1].header.stamp) + self.offset_s
+        return stamp_to_seconds(self.base[self.index][1].header.stamp) + self.offset_s
 
     def take(self):
         topic, msg = self.base[self.index]
@@ -202,14 +209,14 @@ def _message(topic, spec, base, rng):
             msg.position = [p + x / 100.0 for p, x in zip(msg.position, v)]
     else:
         if topic == records.TOPIC_AIR_DATA:
-            msg = records.air_data_to_msg(records.AirData(0.0, np.array(v[:3]), np.eye(3)))
+            msg = air_data_to_msg(records.AirData(0.0, np.array(v[:3]), np.eye(3)))
         elif topic == records.TOPIC_DYNAMIC_PRESSURE:
-            msg = records.dynamic_pressure_to_msg(records.DynamicPressure(0.0, v[0], 2500.0))
+            msg = dynamic_pressure_to_msg(records.DynamicPressure(0.0, v[0], 2500.0))
         elif topic == records.TOPIC_IMU:
-            msg = records.imu_to_msg(records.ImuSample(0.0, np.array(v[:3]), np.array(v[3:])),
-                                     gyro_variance=1e-6, accel_variance=2e-4)
+            msg = imu_to_msg(records.ImuSample(0.0, np.array(v[:3]), np.array(v[3:])),
+                             gyro_variance=1e-6, accel_variance=2e-4)
         else:
-            msg = records.controls_to_msg(records.Controls(0.0, *v[:3]))
+            msg = controls_to_msg(records.Controls(0.0, *v[:3]))
     if topic in (records.TOPIC_AIR_DATA, records.TOPIC_IMU):
         msg.header.frame_id = spec['frame']
     _covariance(msg, topic, spec['covariance'])

@@ -24,6 +24,14 @@ from aerostate_ros.estimation import (
 )
 from aerostate_ros.model import load_model
 from aerostate_ros.ros.estimator_node import EstimatorNode
+from aerostate_ros.wire.messages import (
+    air_data_from_msg,
+    air_data_to_msg,
+    coefficients_from_msg,
+    imu_from_msg,
+    imu_to_msg,
+    stamp_to_seconds,
+)
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
@@ -45,10 +53,10 @@ def stream(t0, seconds, frame=records.FRAME_FRD):
         if k % 2 == 0:
             air = records.AirData.from_angles(t, 100.0, alpha, math.radians(1.0),
                                               np.diag([0.25, 0.25, 0.25]))
-            out.append((records.TOPIC_AIR_DATA, records.air_data_to_msg(air, frame)))
+            out.append((records.TOPIC_AIR_DATA, air_data_to_msg(air, frame)))
         imu = records.ImuSample(t, np.array([0.01, q, 0.0]),
                                 np.array([0.5, 0.1, -9.81 * (1.0 + 2.0 * (alpha - 0.1))]))
-        out.append((records.TOPIC_IMU, records.imu_to_msg(imu, frame)))
+        out.append((records.TOPIC_IMU, imu_to_msg(imu, frame)))
     return out
 
 
@@ -172,8 +180,8 @@ def core_pipeline(messages, reset_before=None):
     settings = EstimatorSettings.default()
     estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
     reorder = ReorderBuffer(settings.reorder_window_s)
-    convert = {records.TOPIC_AIR_DATA: records.air_data_from_msg,
-               records.TOPIC_IMU: records.imu_from_msg}
+    convert = {records.TOPIC_AIR_DATA: air_data_from_msg,
+               records.TOPIC_IMU: imu_from_msg}
     out = []
     for i, (topic, msg) in enumerate(messages):
         if i == reset_before:
@@ -223,7 +231,7 @@ def test_flu_and_frd_inputs_give_the_same_estimates_and_other_frames_are_dropped
     frd.spin_until(lambda: len(frd.coefficients) == len(frd.estimates), 'coefficients received')
     last = frd.coefficients[-1]
     assert last.header.frame_id == records.FRAME_FRD
-    assert records.coefficients_from_msg(last).values.tolist() == \
+    assert coefficients_from_msg(last).values.tolist() == \
         frd.estimates[-1].coefficients.tolist()
 
     flu.close()       # from here on /diagnostics comes from frd's node only
@@ -257,7 +265,7 @@ def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
     h = harness(Parameter('use_sim_time', value=True))
     messages = stream(0.5, 0.4)
     for topic, msg in messages:               # /clock follows the data, 100 Hz
-        t = records.stamp_to_seconds(msg.header.stamp)
+        t = stamp_to_seconds(msg.header.stamp)
         if round(t * 1000) % 10 == 0:
             h.set_clock(t)
         h.send(topic, msg)
@@ -266,13 +274,13 @@ def test_sim_time_and_stale_air_data_make_the_filter_predict_only(harness):
     imu_only = [(topic, msg) for topic, msg in stream(0.9, 0.3) if topic == records.TOPIC_IMU]
     predict_only_before = h.node.estimator.health.predict_only.total
     for topic, msg in imu_only:
-        h.set_clock(records.stamp_to_seconds(msg.header.stamp))
+        h.set_clock(stamp_to_seconds(msg.header.stamp))
         h.send(topic, msg)
     assert h.estimates[-1].stale == ('air_data',)
     assert h.node.estimator.health.predict_only.total > predict_only_before
     # the diagnostics timer runs on /clock: it fired at 1 s of sim time
     statuses = h.wait_for_diagnostics(1.0)
-    stamp = records.stamp_to_seconds(h.diagnostics[-1].header.stamp)
+    stamp = stamp_to_seconds(h.diagnostics[-1].header.stamp)
     assert 1.0 <= stamp < 1.2
     h.set_clock(2.0)
     statuses = h.wait_for_diagnostics(2.0)

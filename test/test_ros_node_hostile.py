@@ -27,6 +27,16 @@ from aerostate_ros.estimation.filter import TIME_CONSTANT_RANGE_CV
 from aerostate_ros.inputs import BY_DEFAULT_TOPIC
 from aerostate_ros.model.base import Inputs
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+from aerostate_ros.wire.cdr import clock_to_cdr, coefficients_to_cdr, flow_state_to_cdr
+from aerostate_ros.wire.fields import stamp_parts, STAMP_SEC_MAX, STAMP_SEC_MIN
+from aerostate_ros.wire.messages import (
+    coefficients_from_msg,
+    coefficients_to_msg,
+    flow_state_to_msg,
+    imu_to_msg,
+    seconds_to_stamp,
+    stamp_to_seconds,
+)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -187,7 +197,7 @@ def test_malformed_messages_are_dropped_as_undecodable_and_change_nothing(live):
     expected += reference.finish()
     published = n.received['aero/coefficients']
     assert len(published) == len(expected) > 150
-    assert all(np.array_equal(records.coefficients_from_msg(m).values, e.coefficients)
+    assert all(np.array_equal(coefficients_from_msg(m).values, e.coefficients)
                for m, e in zip(published, expected))
     statuses = n.statuses()
     assert statuses['input imu']['dropped_undecodable'] == '6'
@@ -259,7 +269,7 @@ def test_the_estimator_executable_survives_the_issues_messages(ros_context):
         executor.add_node(probe)
         while not pub.get_subscription_count():
             executor.spin_once(timeout_sec=0.05)
-        imu = serialize_message(records.imu_to_msg(records.ImuSample(
+        imu = serialize_message(imu_to_msg(records.ImuSample(
             1.0, np.zeros(3), np.array([0.0, 0.0, -9.81]))))
         pub.publish(b'\x00\x01\x00\x00')
         pub.publish(_with_frame(imu, b'\xff' * len(records.FRAME_FRD)))
@@ -340,25 +350,25 @@ EDGES = [2147483647.999999999, 2147483648.0, 2147483647.5, 1e300, math.inf, -214
 
 @pytest.mark.parametrize('t', EDGES)
 def test_every_time_publishes_as_a_valid_stamp_the_nearest_one(t):
-    sec, nanosec = records.stamp_parts(t)
-    assert records.STAMP_SEC_MIN <= sec <= records.STAMP_SEC_MAX and 0 <= nanosec < 10 ** 9
-    if records.STAMP_SEC_MIN <= t < records.STAMP_SEC_MAX + 1:
+    sec, nanosec = stamp_parts(t)
+    assert STAMP_SEC_MIN <= sec <= STAMP_SEC_MAX and 0 <= nanosec < 10 ** 9
+    if STAMP_SEC_MIN <= t < STAMP_SEC_MAX + 1:
         assert abs(sec + nanosec * 1e-9 - t) <= 1e-6
     coefficients = records.Coefficients(t, np.arange(6.0))
-    msg = deserialize_message(records.coefficients_to_cdr(coefficients), WrenchStamped)
-    assert msg == records.coefficients_to_msg(coefficients)
+    msg = deserialize_message(coefficients_to_cdr(coefficients), WrenchStamped)
+    assert msg == coefficients_to_msg(coefficients)
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sec, nanosec)
     state = records.FlowStateTruth(t, ('x',), np.array([0.5]), np.array([0.0]))
-    assert deserialize_message(records.flow_state_to_cdr(state, stddev=[0.1]), JointState) \
-        == records.flow_state_to_msg(state, stddev=[0.1])
-    assert records.seconds_to_stamp(t).sec == sec
+    assert deserialize_message(flow_state_to_cdr(state, stddev=[0.1]), JointState) \
+        == flow_state_to_msg(state, stddev=[0.1])
+    assert seconds_to_stamp(t).sec == sec
 
 
 def test_clock_stamps_saturate_at_the_ends_of_the_type():
     from rosgraph_msgs.msg import Clock
     for ns, expected in ((2 ** 63, (2 ** 31 - 1, 999_999_999)), (-2 ** 63, (-2 ** 31, 0)),
                          (5_000_000_001, (5, 1))):
-        clock = deserialize_message(records.clock_to_cdr(ns), Clock).clock
+        clock = deserialize_message(clock_to_cdr(ns), Clock).clock
         assert (clock.sec, clock.nanosec) == expected
 
 
@@ -368,7 +378,7 @@ def test_inputs_at_the_largest_stamp_are_estimated_and_published(live):
     messages = bag_messages(BAG, until=1.0)
     while messages[-1][0] != records.TOPIC_IMU:      # end on an IMU sample: an estimate
         messages.pop()
-    last = records.stamp_to_seconds(messages[-1][1].header.stamp)
+    last = stamp_to_seconds(messages[-1][1].header.stamp)
     shift_ns = (2 ** 31 - 1) * 10 ** 9 + 999_999_999 - round(last * 1e9)
     for _, msg in messages:
         stamp = msg.header.stamp
@@ -453,7 +463,7 @@ def test_online_time_constants_through_the_node_across_a_jump(live):
              Parameter('tau_online_random_walk', value=0.5))
     messages = bag_messages(BAG, until=2.0)
     for _, msg in messages:
-        if records.stamp_to_seconds(msg.header.stamp) > 1.0:
+        if stamp_to_seconds(msg.header.stamp) > 1.0:
             msg.header.stamp.sec += 1_000_000_000
     n.feed(messages)
     assert sum(n.node.callback_errors.values()) == 0

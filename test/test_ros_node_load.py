@@ -13,6 +13,7 @@ import sys
 import time
 
 from aerostate_ros import records
+from aerostate_ros.wire.messages import imu_to_msg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
@@ -126,7 +127,7 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
         start = time.monotonic()
         for k in range(sent):
             sample = records.ImuSample(k / rate_hz, np.zeros(3), np.array([0.0, 0.0, -9.81]))
-            pub.publish(serialize_message(records.imu_to_msg(sample)))
+            pub.publish(serialize_message(imu_to_msg(sample)))
             while time.monotonic() < start + (k + 1) / rate_hz:
                 pass
         elapsed = time.monotonic() - start

@@ -30,6 +30,7 @@ from aerostate_ros.ros.estimator_node import (
     TOPIC_COEFFICIENTS_MEASURED,
     TOPIC_FLOW_STATE,
 )
+from aerostate_ros.wire.messages import air_data_to_msg, coefficients_from_msg, stamp_to_seconds
 import numpy as np
 import pytest
 import rclpy
@@ -123,14 +124,14 @@ def test_node_replay_equals_direct_replay(bag, tmp_path):
     flow = recorded(out, TOPIC_FLOW_STATE)
     assert len(coefficients) == len(measured) == len(flow) == n
     t = np.array([e.t for e in direct.estimates])
-    assert_close([records.stamp_to_seconds(m.header.stamp) for m in coefficients], t, 'stamps')
-    assert_close([records.coefficients_from_msg(m).values for m in coefficients],
+    assert_close([stamp_to_seconds(m.header.stamp) for m in coefficients], t, 'stamps')
+    assert_close([coefficients_from_msg(m).values for m in coefficients],
                  [e.coefficients for e in direct.estimates], 'aero/coefficients')
     # published: the measured values, the model's where not measured (all finite)
-    assert_close([records.coefficients_from_msg(m).values for m in measured],
+    assert_close([coefficients_from_msg(m).values for m in measured],
                  [measured_for_publication(e) for e in direct.estimates],
                  'aero/coefficients_measured')
-    assert all(np.isfinite(records.coefficients_from_msg(m).values).all() for m in measured)
+    assert all(np.isfinite(coefficients_from_msg(m).values).all() for m in measured)
     assert_close([m.position for m in flow], [e.state for e in direct.estimates],
                  'aero/flow_state position')
     assert_close([m.velocity for m in flow], [e.state_rate for e in direct.estimates],
@@ -198,7 +199,7 @@ def test_replay_errors_name_the_problem(tmp_path):
         replay_through_node(_shortest_bag(), _shortest_bag(), settings, progress=False)
     no_imu = tmp_path / 'no_imu.mcap'
     with BagWriter(no_imu, {}) as writer:
-        writer.write(records.TOPIC_AIR_DATA, records.air_data_to_msg(
+        writer.write(records.TOPIC_AIR_DATA, air_data_to_msg(
             records.AirData.from_angles(0.0, 100.0, 0.1, 0.0)))
     with pytest.raises(AerostateError, match='imu'):
         replay_through_node(no_imu, tmp_path / 'o.mcap', settings, progress=False)

@@ -34,6 +34,14 @@ from aerostate_ros.sim.presets import (
     synthesize,
 )
 from aerostate_ros.sim.sensors import FLIGHT_SENSORS
+from aerostate_ros.wire.messages import (
+    air_data_from_msg,
+    coefficients_from_msg,
+    controls_from_msg,
+    dynamic_pressure_from_msg,
+    flow_state_from_msg,
+    imu_from_msg,
+)
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
@@ -67,14 +75,14 @@ class Bag:
         self.records = defaultdict(list)
         self.mismatches = []
         converters = {resolve_name(topic): convert for topic, convert in {
-            records.TOPIC_AIR_DATA: records.air_data_from_msg,
-            records.TOPIC_DYNAMIC_PRESSURE: records.dynamic_pressure_from_msg,
-            records.TOPIC_IMU: records.imu_from_msg,
-            records.TOPIC_CONTROLS: records.controls_from_msg,
-            records.TOPIC_TUNNEL_BALANCE: records.coefficients_from_msg,
-            records.TOPIC_TRUTH_AIR_DATA: records.air_data_from_msg,
-            records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_msg,
-            records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_msg,
+            records.TOPIC_AIR_DATA: air_data_from_msg,
+            records.TOPIC_DYNAMIC_PRESSURE: dynamic_pressure_from_msg,
+            records.TOPIC_IMU: imu_from_msg,
+            records.TOPIC_CONTROLS: controls_from_msg,
+            records.TOPIC_TUNNEL_BALANCE: coefficients_from_msg,
+            records.TOPIC_TRUTH_AIR_DATA: air_data_from_msg,
+            records.TOPIC_TRUTH_FLOW_STATE: flow_state_from_msg,
+            records.TOPIC_TRUTH_COEFFICIENTS: coefficients_from_msg,
         }.items()}
         with AnyReader([path]) as rosbags_reader:
             for connection in rosbags_reader.connections:

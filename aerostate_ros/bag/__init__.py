@@ -10,11 +10,9 @@ rosbag2 and what differs.
 * :class:`BagReader` -- validating reader, with a ``salvage`` mode for
   truncated files;
 * :func:`full_definition` -- the ``ros2msg`` schema text rosbag2 stores;
-* :func:`canonical_cdr` -- rclpy's CDR cut to length with zeroed padding;
 * :func:`type_name_of` / :func:`message_class` -- ``pkg/msg/Type`` <-> class.
 """
 
-from aerostate_ros.bag.cdr import canonical_cdr
 from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME
 from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
 from aerostate_ros.bag.qos import offered_qos_profiles_yaml, RELIABLE, SENSOR_DATA
@@ -25,7 +23,6 @@ __all__ = [
     'METADATA_NAME',
     'RELIABLE',
     'SENSOR_DATA',
-    'canonical_cdr',
     'full_definition',
     'message_class',
     'offered_qos_profiles_yaml',

@@ -32,7 +32,7 @@ Where it differs, on purpose:
   chunk CRCs are written (rosbag2 sets ``noChunkCRC``);
 * ``sequence`` counts messages per channel from 0 (rosbag2 writes 0);
 * message data is ``serialize_message`` output cut to its true length with
-  zeroed padding (:mod:`aerostate_ros.bag.cdr`): the Jazzy wheels return
+  zeroed padding (:func:`aerostate_ros.wire.cdr.canonical_cdr`): the Jazzy wheels return
   trailing and padding bytes with uninitialized memory in them;
 * ``log_time`` and ``publish_time`` come from the message header stamp (rosbag2
   uses receive and send time);
@@ -69,9 +69,9 @@ import zlib
 from aerostate_ros import __version__, output_files
 from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
-from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.records import resolve_name
+from aerostate_ros.wire.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.yaml_files import short_repr
 from mcap import __version__ as _mcap_version
 from mcap.data_stream import ReadDataStream

@@ -79,8 +79,12 @@ def _read(reader, air_topics, validator) -> dict:
 
     From their CDR bytes, with the estimator's converters.
     """
-    from aerostate_ros import records
     from aerostate_ros.inputs import BY_NAME, resolve_name
+    from aerostate_ros.wire.cdr import (
+        air_data_from_cdr,
+        coefficients_from_cdr,
+        flow_state_from_cdr,
+    )
     import numpy as np
     columns = {'truth_t': [], 'velocity': [], 'flow_t': [], 'flow': [], 'coeff_t': [],
                'coefficients': [], 'vane_t': [], 'vane': []}
@@ -89,16 +93,16 @@ def _read(reader, air_topics, validator) -> dict:
     truth_air, truth_flow, truth_coefficients = (resolve_name(topic) for topic in _truth_topics())
     for topic, _, data in reader.messages(list(_truth_topics()) + air_topics, raw=True):
         if topic == truth_air:
-            record = records.air_data_from_cdr(data)
+            record = air_data_from_cdr(data)
             columns['truth_t'].append(record.t)
             columns['velocity'].append(record.velocity)
         elif topic == truth_flow:
-            record = records.flow_state_from_cdr(data)
+            record = flow_state_from_cdr(data)
             names = record.names if names is None else names
             columns['flow_t'].append(record.t)
             columns['flow'].append(record.values)
         elif topic == truth_coefficients:
-            record = records.coefficients_from_cdr(data)
+            record = coefficients_from_cdr(data)
             columns['coeff_t'].append(record.t)
             columns['coefficients'].append(record.values)
         else:

@@ -8,7 +8,7 @@ same :class:`InputPipeline` (validation, then the
 same inputs for the same reasons and count them alike. Two stages:
 
 * :meth:`InputValidator.convert` -- the message at the records boundary
-  (:mod:`aerostate_ros.records` raises :class:`~aerostate_ros.errors.InvalidInput`):
+  (:mod:`aerostate_ros.wire` raises :class:`~aerostate_ros.errors.InvalidInput`):
   an unknown ``frame_id``, a ``control_surfaces`` JointState whose arrays
   differ in length or that lacks a surface, a negative or non-finite
   variance, an IMU field marked absent (``covariance[0] = -1``).
@@ -49,10 +49,12 @@ from __future__ import annotations
 from collections import Counter
 import math
 
-from aerostate_ros import inputs, records
+from aerostate_ros import inputs
 from aerostate_ros.errors import InvalidInput
 from aerostate_ros.estimation.reorder import ReorderBuffer
 from aerostate_ros.inputs import Limits, record_problem
+from aerostate_ros.wire.cdr import NotCdr
+from aerostate_ros.wire.fields import Mounting
 
 # reason -> what it means (doc/inputs.md, /diagnostics, the replay summary)
 REASONS = {
@@ -101,7 +103,7 @@ class InputValidator:
     """
     Accepts or rejects each input message/record, counting rejections per input and reason.
 
-    ``mounting``: the :class:`~aerostate_ros.records.Mounting` of the
+    ``mounting``: the :class:`~aerostate_ros.wire.fields.Mounting` of the
     converters, if not the one the settings describe (identification's own
     description).
 
@@ -128,7 +130,7 @@ class InputValidator:
         """Take new settings (ranges, ``max_stamp_jump_s``, the mounting's frames)."""
         self.settings = settings
         self.limits = Limits(settings)
-        self.mounting = (records.Mounting.from_settings(settings) if self._mounting is None
+        self.mounting = (Mounting.from_settings(settings) if self._mounting is None
                          else self._mounting)
         self.max_jump_s = settings.max_stamp_jump_s
 
@@ -164,7 +166,7 @@ class InputValidator:
         except InvalidInput as exc:
             self.rejections[entry.name].add(exc.reason, str(exc))
             return None
-        except records.NotCdr:
+        except NotCdr:
             pass
         try:
             msg = deserialize(data)

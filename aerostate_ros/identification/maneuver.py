@@ -55,6 +55,7 @@ from aerostate_ros.sim.consistency import (
     smooth,
 )
 from aerostate_ros.sim.sensors import SensorSpec
+from aerostate_ros.wire.fields import Mounting, rotation_from_rpy
 from aerostate_ros.yaml_files import load_text
 import numpy as np
 
@@ -124,12 +125,12 @@ class Instruments:
     @property
     def imu_rotation(self) -> np.ndarray:
         """R with v_frd = R·v_imu (z-y-x roll, pitch, yaw)."""
-        return records.rotation_from_rpy(*self.imu_rotation_rpy)
+        return rotation_from_rpy(*self.imu_rotation_rpy)
 
-    def mounting(self) -> records.Mounting:
-        """Return the frames and joint names for the node's converters (a ``records.Mounting``)."""
+    def mounting(self) -> Mounting:
+        """Return the frames and joint names for the node's converters (a ``Mounting``)."""
         frames = {} if self.imu_frame is None else {'imu': (self.imu_frame, self.imu_rotation)}
-        return records.Mounting(frames, tuple(self.joints[n] for n in records.CONTROL_NAMES))
+        return Mounting(frames, tuple(self.joints[n] for n in records.CONTROL_NAMES))
 
     def settings(self):
         """Return estimator settings with this description's topics (for the input registry)."""

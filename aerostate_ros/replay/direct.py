@@ -31,6 +31,7 @@ from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.validation import InputPipeline, InputValidator
 from aerostate_ros.model import load_model
 from aerostate_ros.replay.table import EstimateTable
+from aerostate_ros.wire.cdr import air_data_from_cdr, coefficients_from_cdr, flow_state_from_cdr
 import numpy as np
 
 # The records the input rates are measured on before a replay (check_rates): 50 s of the
@@ -123,9 +124,9 @@ class ReplayResult:
 
 
 _TRUTH_FROM_CDR = {
-    records.TOPIC_TRUTH_AIR_DATA: records.air_data_from_cdr,
-    records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_cdr,
-    records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_cdr,
+    records.TOPIC_TRUTH_AIR_DATA: air_data_from_cdr,
+    records.TOPIC_TRUTH_FLOW_STATE: flow_state_from_cdr,
+    records.TOPIC_TRUTH_COEFFICIENTS: coefficients_from_cdr,
 }
 
 

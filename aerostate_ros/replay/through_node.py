@@ -43,7 +43,7 @@ import math
 import os
 import time
 
-from aerostate_ros import __version__, records
+from aerostate_ros import __version__
 from aerostate_ros.bag import BagReader, BagWriter, message_class
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
@@ -57,6 +57,7 @@ from aerostate_ros.ros.estimator_node import (
     NODE_NAME,
     OUTPUT_TOPICS,
 )
+from aerostate_ros.wire.cdr import clock_to_cdr
 from mcap.reader import make_reader
 import rclpy
 from rclpy.context import Context
@@ -101,7 +102,7 @@ class BagPlayer(Node):
         return all(p.get_subscription_count() > 0 for p in pubs)
 
     def publish_clock(self, time_ns: int) -> None:
-        self._clock_pub.publish(records.clock_to_cdr(time_ns))
+        self._clock_pub.publish(clock_to_cdr(time_ns))
         self.clock_ns = time_ns
 
     def publish(self, topic: str, msg) -> None:

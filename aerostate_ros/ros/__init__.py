@@ -11,7 +11,7 @@ The replay of bags through the node (``aerostate replay`` without
 ``--direct``) is :mod:`aerostate_ros.replay.through_node`.
 
 Everything else in the package is ROS-free; message conversion is in
-:mod:`aerostate_ros.records`.
+:mod:`aerostate_ros.wire`.
 """
 
 import os

@@ -8,7 +8,7 @@ optional ``air_data/dynamic_pressure`` and ``control_surfaces``; passes
 each message through the core's
 :class:`~aerostate_ros.estimation.validation.InputPipeline`, as
 ``aerostate replay --direct`` does: conversion with
-:mod:`aerostate_ros.records` (``base_link`` FLU and ``base_link_frd`` FRD
+:mod:`aerostate_ros.wire.cdr` (``base_link`` FLU and ``base_link_frd`` FRD
 accepted), validation (every rejection counted by reason), the reorder
 window by header stamp, the
 :class:`~aerostate_ros.estimation.FlowStateEstimator`; publishes each
@@ -42,7 +42,6 @@ import copy
 import difflib
 import gc
 import math
-import struct
 import sys
 
 from aerostate_ros import inputs, records
@@ -54,6 +53,7 @@ from aerostate_ros.estimation.settings import NODE_NAME
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.model import load_model
 from aerostate_ros.ros import diagnostics, parameters
+from aerostate_ros.wire.cdr import coefficients_to_cdr, flow_state_to_cdr, stamp_bytes, with_stamp
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -106,7 +106,6 @@ DIAGNOSTICS_PERIOD_S = 1.0   # diagnostic_updater's default period
 # The outputs carry the header stamp of the IMU message they are the estimate of, its bytes as
 # received: the estimator's time, a float of seconds, resolves only ~0.24 µs at today's seconds
 # since the Unix epoch (1.7e9), so a stamp made from it would miss the IMU's by up to that.
-_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
 MAX_PENDING_STAMPS = 1000    # IMU stamps kept for estimates still in the reorder window
 # REP-2003: sensor data are subscribed with the sensor-data profile (best effort, keep last
 # 5); the outputs go out with the system default (reliable, keep last 10). Both can be
@@ -221,7 +220,7 @@ class EstimatorNode(Node):
         self._apply_node_parameters(options)
         self._node_clock = self.get_clock()   # looked up once: clock_ns() runs per message
         # Inputs taken as their CDR bytes and read straight into records, estimates published
-        # as CDR bytes (records.*_from_cdr / *_to_cdr): rclpy's conversion between CDR and
+        # as CDR bytes (wire.cdr's *_from_cdr / *_to_cdr): rclpy's conversion between CDR and
         # Python message objects (a nested object per Header, Time, Vector3, ...) costs more
         # per message than the estimator's own work on it.
         self.callback_errors = Counter()   # callback -> exceptions contained
@@ -337,9 +336,10 @@ class EstimatorNode(Node):
             if record is not None:
                 monitor.stamped(record.t)
                 self._reset_pending = False
-                if drives_output and data[0] == 0 and data[1] <= 1:     # plain CDR
-                    stamps[record.t] = data[4:12] if data[1] else _STAMP_LE.pack(
-                        *_STAMP_BE.unpack_from(data, 4))
+                if drives_output:
+                    stamp = stamp_bytes(data)
+                    if stamp is not None:
+                        stamps[record.t] = stamp
                 for estimate in push(record):
                     self._publish(estimate)
         return receive
@@ -368,9 +368,9 @@ class EstimatorNode(Node):
         stamp = self._imu_stamps.pop(t, None)
         if len(self._imu_stamps) > MAX_PENDING_STAMPS:     # samples the pipeline dropped
             self._imu_stamps = {k: v for k, v in self._imu_stamps.items() if k > t}
-        self._send(TOPIC_COEFFICIENTS, records.coefficients_to_cdr(
+        self._send(TOPIC_COEFFICIENTS, coefficients_to_cdr(
             records.Coefficients(t, estimate.coefficients)), stamp)
-        self._send(TOPIC_COEFFICIENTS_MEASURED, records.coefficients_to_cdr(
+        self._send(TOPIC_COEFFICIENTS_MEASURED, coefficients_to_cdr(
             records.Coefficients(t, measured)), stamp)
         names, state = estimate.state_names, estimate.state
         rate, std = estimate.state_rate, estimate.state_std
@@ -380,15 +380,15 @@ class EstimatorNode(Node):
             state = np.concatenate((state, list(tau.values())))
             rate = np.concatenate((rate, np.zeros(len(tau))))
             std = np.concatenate((std, list(estimate.time_constant_std.values())))
-        self._send(TOPIC_FLOW_STATE, records.flow_state_to_cdr(
+        self._send(TOPIC_FLOW_STATE, flow_state_to_cdr(
             records.FlowStateTruth(t, names, state, rate), stddev=std), stamp)
-        self._send(TOPIC_COEFFICIENTS_QUASI_STEADY, records.coefficients_to_cdr(
+        self._send(TOPIC_COEFFICIENTS_QUASI_STEADY, coefficients_to_cdr(
             records.Coefficients(t, estimate.quasi_steady)), stamp)
         sigma = estimate.air_data_std
-        self._send(TOPIC_AIR_DATA_ESTIMATE, records.flow_state_to_cdr(records.FlowStateTruth(
+        self._send(TOPIC_AIR_DATA_ESTIMATE, flow_state_to_cdr(records.FlowStateTruth(
             t, AIR_DATA_NAMES, [getattr(estimate, a) for a in AIR_DATA_FIELDS.values()], ()),
             stddev=[sigma[a] for a in AIR_DATA_FIELDS.values()]), stamp)
-        self._send(TOPIC_FLAGS, records.flow_state_to_cdr(records.FlowStateTruth(
+        self._send(TOPIC_FLAGS, flow_state_to_cdr(records.FlowStateTruth(
             t, self._flag_names, flag_values(estimate, self._flag_names), ())), stamp)
         self._last_estimate = estimate
         self._last_estimate_s = self._arrival_s   # published in the callback of that arrival
@@ -419,7 +419,7 @@ class EstimatorNode(Node):
 
     def _send(self, topic, msg, stamp=None) -> None:
         if stamp is not None:
-            msg = msg[:4] + stamp + msg[12:]
+            msg = with_stamp(msg, stamp)
         self._pubs[topic].publish(msg)
         self.published[topic] += 1
 

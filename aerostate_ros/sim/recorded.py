@@ -35,6 +35,15 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.sim.sensors import shift_stamp
+from aerostate_ros.wire.fields import FLU, rotation_from_rpy
+from aerostate_ros.wire.messages import (
+    air_data_to_msg,
+    coefficients_to_msg,
+    flow_state_to_msg,
+    imu_to_msg,
+    static_pressure_to_msg,
+    temperature_to_msg,
+)
 import numpy as np
 
 SPECIFIC_GAS_CONSTANT = records.SPECIFIC_GAS_CONSTANT
@@ -42,16 +51,6 @@ _SEA_LEVEL_TEMPERATURE = 288.15         # K
 _SEA_LEVEL_DENSITY = 1.225              # kg/m³
 # ISA troposphere: ρ/ρ0 = (T/T0)^(g/(L·R) − 1), lapse L = 0.0065 K/m.
 _DENSITY_EXPONENT = 9.80665 / (0.0065 * SPECIFIC_GAS_CONSTANT) - 1.0
-_FLU = np.array([1.0, -1.0, -1.0])       # FRD ↔ FLU
-
-
-def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw)·Ry(pitch)·Rx(roll) (REP-103 fixed-axis roll, pitch, yaw), rad."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch),
-                              math.sin(pitch), math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
 
 
 def isa_temperature(density):
@@ -82,13 +81,13 @@ class RecordedLayout:
     @property
     def imu_position_frd(self) -> np.ndarray:
         """Return the IMU's lever arm from the CG, body FRD, m."""
-        return np.asarray(self.imu_translation_m, dtype=float) * _FLU
+        return np.asarray(self.imu_translation_m, dtype=float) * np.diag(FLU)
 
     @property
     def imu_rotation_frd(self) -> np.ndarray:
         """R with v_base_link_frd = R·v_imu_link."""
         rpy = [math.radians(a) for a in self.imu_rpy_deg]
-        return np.diag(_FLU) @ rotation_from_rpy(*rpy)
+        return FLU @ rotation_from_rpy(*rpy)
 
     @property
     def imu_rotation_rpy_frd_deg(self) -> tuple:
@@ -106,7 +105,7 @@ def _imu_msg(record, layout, rotation, gyro_var, accel_var):
     sensor = records.ImuSample(record.t, rotation.T @ record.angular_velocity,
                                rotation.T @ record.linear_acceleration)
     # frame_id set after conversion: imu_to_msg converts only the body frames
-    msg = records.imu_to_msg(sensor, records.FRAME_FRD, gyro_var, accel_var)
+    msg = imu_to_msg(sensor, records.FRAME_FRD, gyro_var, accel_var)
     msg.header.frame_id = layout.imu_frame
     return msg
 
@@ -126,9 +125,9 @@ def _pressure_msgs(record, density, layout):
     """Return the (static pressure, temperature) messages of one air-data sample at density ρ."""
     kelvin = float(isa_temperature(density))
     pressure = records.StaticPressure(record.t, float(density * SPECIFIC_GAS_CONSTANT * kelvin))
-    return (records.static_pressure_to_msg(pressure, layout.air_data_frame),
-            records.temperature_to_msg(records.AirTemperature(record.t, kelvin),
-                                       layout.air_data_frame))
+    return (static_pressure_to_msg(pressure, layout.air_data_frame),
+            temperature_to_msg(records.AirTemperature(record.t, kelvin),
+                               layout.air_data_frame))
 
 
 def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LAYOUT,
@@ -153,7 +152,7 @@ def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LA
                     _imu_msg(record, layout, rotation, gyro_var, accel_var)))
     for record, rho in zip(streams.air_data, density):
         out.append((record.t, layout.air_data_topic,
-                    records.air_data_to_msg(record, layout.air_data_frame)))
+                    air_data_to_msg(record, layout.air_data_frame)))
         pressure, temperature = _pressure_msgs(record, float(rho), layout)
         out.append((record.t, layout.static_pressure_topic, pressure))
         out.append((record.t, layout.temperature_topic, temperature))
@@ -163,13 +162,13 @@ def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LA
         prefix = layout.truth_prefix
         for record in streams.truth_air_data:
             out.append((record.t, prefix + records.TOPIC_TRUTH_AIR_DATA,
-                        records.air_data_to_msg(record, records.FRAME_FRD)))
+                        air_data_to_msg(record, records.FRAME_FRD)))
         for record in streams.truth_flow_state:
             out.append((record.t, prefix + records.TOPIC_TRUTH_FLOW_STATE,
-                        records.flow_state_to_msg(record)))
+                        flow_state_to_msg(record)))
         for record in streams.truth_coefficients:
             out.append((record.t, prefix + records.TOPIC_TRUTH_COEFFICIENTS,
-                        records.coefficients_to_msg(record)))
+                        coefficients_to_msg(record)))
     delays = np.random.default_rng(np.random.SeedSequence([seed, 0x7ec0])).uniform(
         *layout.delay_s, size=len(out))
     start_ns = synthesis.start_time_s * 1_000_000_000
@@ -182,4 +181,4 @@ def recorded_messages(synthesis, seed: int, layout: RecordedLayout = RECORDED_LA
 
 
 __all__ = ['RECORDED_LAYOUT', 'RecordedLayout', 'SPECIFIC_GAS_CONSTANT', 'isa_temperature',
-           'recorded_messages', 'rotation_from_rpy']
+           'recorded_messages']

@@ -46,6 +46,14 @@ import math
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.sim.truth import TruthHistory
+from aerostate_ros.wire.messages import (
+    air_data_to_msg,
+    coefficients_to_msg,
+    controls_to_msg,
+    dynamic_pressure_to_msg,
+    flow_state_to_msg,
+    imu_to_msg,
+)
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 import yaml
@@ -234,18 +242,18 @@ class SensorStreams:
         gyro_var, accel_var = s.gyro_noise ** 2, s.accel_noise ** 2
         streams = (
             (records.TOPIC_AIR_DATA, self.air_data,
-             lambda r: records.air_data_to_msg(r, frame_id)),
+             lambda r: air_data_to_msg(r, frame_id)),
             (records.TOPIC_DYNAMIC_PRESSURE, self.dynamic_pressure,
-             lambda r: records.dynamic_pressure_to_msg(r, frame_id)),
+             lambda r: dynamic_pressure_to_msg(r, frame_id)),
             (records.TOPIC_IMU, self.imu,
-             lambda r: records.imu_to_msg(r, frame_id, gyro_var, accel_var)),
-            (records.TOPIC_CONTROLS, self.controls, records.controls_to_msg),
-            (records.TOPIC_TUNNEL_BALANCE, self.balance, records.coefficients_to_msg),
+             lambda r: imu_to_msg(r, frame_id, gyro_var, accel_var)),
+            (records.TOPIC_CONTROLS, self.controls, controls_to_msg),
+            (records.TOPIC_TUNNEL_BALANCE, self.balance, coefficients_to_msg),
             (records.TOPIC_TRUTH_AIR_DATA, self.truth_air_data,
-             lambda r: records.air_data_to_msg(r, frame_id)),
-            (records.TOPIC_TRUTH_FLOW_STATE, self.truth_flow_state, records.flow_state_to_msg),
+             lambda r: air_data_to_msg(r, frame_id)),
+            (records.TOPIC_TRUTH_FLOW_STATE, self.truth_flow_state, flow_state_to_msg),
             (records.TOPIC_TRUTH_COEFFICIENTS, self.truth_coefficients,
-             records.coefficients_to_msg),
+             coefficients_to_msg),
         )
         out = []
         start_ns = start_time_s * 1_000_000_000
