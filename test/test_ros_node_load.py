@@ -6,6 +6,8 @@ callbacks fed directly where the loss must be exact), or the ``estimator``
 executable with a publisher faster than it can follow.
 """
 
+import contextlib
+import itertools
 import os
 import signal
 import subprocess
@@ -93,6 +95,47 @@ def test_input_loss_warning_threshold_is_a_parameter(harness):
     assert status.level == DiagnosticStatus.OK and int(values(status)['missing']) > 50
 
 
+@contextlib.contextmanager
+def running_estimator(ros_context, *parameters):
+    """
+    Run the ``estimator`` executable in a namespace of its own, with a probe node beside it.
+
+    Yields ``(process, probe node, executor, namespace)`` once the node's
+    ``~/reset`` service is up; on exit stops the executable with a Ctrl-C and
+    asserts it exited 0.
+    """
+    namespace = f'/load{os.getpid()}_{next(_RUNS)}'
+    arguments = ['--ros-args', '-r', f'__ns:={namespace}']
+    for parameter in parameters:
+        arguments += ['-p', parameter]
+    proc = subprocess.Popen(
+        [sys.executable, '-c', 'import sys; from aerostate_ros.ros import estimator_main; '
+                               'sys.exit(estimator_main())', *arguments],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = rclpy.create_node('load_probe', namespace=namespace, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(probe)
+    try:
+        client = probe.create_client(Trigger, 'aerostate_estimator/reset')
+        assert client.wait_for_service(timeout_sec=60.0), 'the node did not come up'
+        probe.destroy_client(client)
+        yield proc, probe, executor, namespace
+    finally:
+        executor.remove_node(probe)
+        executor.shutdown()
+        probe.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0
+
+
+_RUNS = itertools.count()
+
+
 def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_context):
     """
     Publish 5 kHz IMU for 2 s to the real executable (the issue's overload).
@@ -102,24 +145,14 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
     takes one message in ten sees no two in a row to learn the rate from),
     and it warns.
     """
-    namespace = f'/load{os.getpid()}'
-    proc = subprocess.Popen(
-        [sys.executable, '-c', 'import sys; from aerostate_ros.ros import estimator_main; '
-                               'sys.exit(estimator_main())', '--ros-args', '-r',
-         f'__ns:={namespace}', '-p', 'imu_expected_rate_hz:=5000.0'],
-        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    probe = rclpy.create_node('load_probe', namespace=namespace, context=ros_context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
-    executor.add_node(probe)
-    try:
+    with running_estimator(ros_context, 'imu_expected_rate_hz:=5000.0') as running:
+        proc, probe, executor, namespace = running
         pub = probe.create_publisher(Imu, 'imu', QoSProfile(depth=10))
         reports = []
         own = f'{namespace}/aerostate_estimator'
         probe.create_subscription(
             DiagnosticArray, '/diagnostics',
             lambda m: reports.append(m) if m.status[0].hardware_id == own else None, 10)
-        client = probe.create_client(Trigger, 'aerostate_estimator/reset')
-        assert client.wait_for_service(timeout_sec=60.0), 'the node did not come up'
         while not pub.get_subscription_count():
             executor.spin_once(timeout_sec=0.05)
         rate_hz, sent = 5000.0, 10_000
@@ -146,35 +179,24 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
             assert missing > 0
             assert any(s.level == DiagnosticStatus.WARN and 'missing by the stamps' in s.message
                        for s in imu)
-    finally:
-        executor.remove_node(probe)
-        executor.shutdown()
-        probe.destroy_node()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0
 
 
 # -- a storm of reset calls -----------------------------------------------------------
 
-def test_a_hundred_concurrent_resets_are_all_answered(harness):
-    """
-    Call ``~/reset`` 100 times at once (20 clients, 5 calls in flight each).
+# rclpy's default service QoS keeps 10: a client with more calls in flight than
+# its own depth loses replies (or requests) of any server, so these clients keep 100.
+CLIENT_QOS = QoSProfile(depth=100)
 
-    The node's request queue is what is tested; node and clients share a
-    SingleThreadedExecutor, because rclpy's EventsExecutor loses replies on
-    the client side (100 requests served, 10 replies taken).
-    """
-    r = harness(topics=False, executor=SingleThreadedExecutor)
+
+def test_a_hundred_concurrent_resets_are_all_answered(harness):
+    """Call ``~/reset`` 100 times at once in-process (20 clients, 5 calls in flight each)."""
+    r = harness(topics=False)
     for topic, msg in bag_messages(BAG, until=0.5):
         r.callbacks[topic](serialize_message(msg))
     assert r.node.estimator.health.initialized
     service = r.node.get_fully_qualified_name() + '/reset'
-    clients = [r.tester.create_client(Trigger, service) for _ in range(20)]
+    clients = [r.tester.create_client(Trigger, service, qos_profile=CLIENT_QOS)
+               for _ in range(20)]
     r.spin_until(lambda: all(c.service_is_ready() for c in clients), 'service')
     futures = [c.call_async(Trigger.Request()) for c in clients for _ in range(5)]
     r.spin_until(lambda: all(f.done() for f in futures), 'every reply')
@@ -190,6 +212,24 @@ def test_a_hundred_concurrent_resets_are_all_answered(harness):
     futures = [clients[0].call_async(Trigger.Request()) for _ in range(3)]
     r.spin_until(lambda: all(f.done() for f in futures), 'replies')
     assert r.node.estimator.health.resets == 2
+
+
+def test_resets_from_another_process_are_all_answered(ros_context):
+    """Call the real executable's ``~/reset`` 100 times at once from another process."""
+    with running_estimator(ros_context) as (proc, probe, executor, namespace):
+        clients = [probe.create_client(Trigger, 'aerostate_estimator/reset',
+                                       qos_profile=CLIENT_QOS) for _ in range(20)]
+        for client in clients:
+            assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+        futures = [c.call_async(Trigger.Request()) for c in clients for _ in range(5)]
+        deadline = time.monotonic() + TIMEOUT_S
+        while not all(f.done() for f in futures) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        answered = [f.result() for f in futures if f.done()]
+        assert len(answered) == len(futures), f'{len(answered)} of {len(futures)} answered'
+        # no input since start: every call is answered, none resets a filter twice
+        assert all(reply.success for reply in answered)
+        assert proc.poll() is None
 
 
 # -- QoS ---------------------------------------------------------------------------
