@@ -304,18 +304,24 @@ class AirDataTracker:
             kf.update(z[rows], lambda _x: Hk, lambda _x: hx, R=self.R[np.ix_(rows, rows)])
         return y.tolist(), np.diag(S).tolist(), ratios.tolist(), keep.tolist()
 
+    def _velocity_and_rate(self, rates, specific_force):
+        """
+        Return (u, v, w, u̇, v̇, ẇ, u² + w², V²) of the state now: dv/dt = f + g − ω × v.
+
+        u² + w² is floored: the tracker's speed is checked (:meth:`divergence`), the floor
+        only keeps a step that is about to be caught from dividing by zero.
+        """
+        u, side, w, g_x, g_y, g_z = self._kf.x.tolist()
+        wxv = cross(rates, (u, side, w))
+        du = specific_force[0] + g_x - wxv[0]
+        dv = specific_force[1] + g_y - wxv[1]
+        dw = specific_force[2] + g_z - wxv[2]
+        uw2 = max(u * u + w * w, MIN_AIRSPEED_MPS ** 2)
+        return u, side, w, du, dv, dw, uw2, uw2 + side * side
+
     def motion(self, rates, specific_force):
         """(V, α, β, α̇, β̇) at the CG now, from the state and dv/dt = f + g − ω × v."""
-        x = self._kf.x
-        u, side, w = x[0], x[1], x[2]
-        wxv = cross(rates, (u, side, w))
-        du = specific_force[0] + x[3] - wxv[0]
-        dv = specific_force[1] + x[4] - wxv[1]
-        dw = specific_force[2] + x[5] - wxv[2]
-        # u² + w² floored: the tracker's speed is checked (divergence()), this only keeps
-        # a step that is about to be caught from dividing by zero
-        uw2 = max(u * u + w * w, MIN_AIRSPEED_MPS ** 2)
-        V2 = uw2 + side * side
+        u, side, w, du, dv, dw, uw2, V2 = self._velocity_and_rate(rates, specific_force)
         V = math.sqrt(V2)
         alpha_dot = (u * dw - w * du) / uw2
         beta_dot = (dv * uw2 - side * (u * du + w * dw)) / (V2 * math.sqrt(uw2))
@@ -331,15 +337,8 @@ class AirDataTracker:
         (σ_f, m/s²) and gyro (σ_ω, rad/s) of the one sample the rates are taken
         from (dv/dt = f + g − ω × v).
         """
-        x = self._kf.x
-        u, side, w = float(x[0]), float(x[1]), float(x[2])
+        u, side, w, du, dv, dw, uw2, V2 = self._velocity_and_rate(rates, specific_force)
         p, q, r = rates
-        wxv = cross(rates, (u, side, w))
-        du = specific_force[0] + x[3] - wxv[0]
-        dv = specific_force[1] + x[4] - wxv[1]
-        dw = specific_force[2] + x[5] - wxv[2]
-        uw2 = max(u * u + w * w, MIN_AIRSPEED_MPS ** 2)
-        V2 = uw2 + side * side
         s = math.sqrt(uw2)
         D = V2 * s
         alpha_dot = (u * dw - w * du) / uw2
