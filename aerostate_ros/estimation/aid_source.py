@@ -13,7 +13,7 @@ with y the innovation and S its variance: a sample with test ratio ≤ 1 is
 fused, one above 1 rejected and counted. A run of rejections that lasts
 ``rejection_timeout_s`` is a sustained shift: the measurement is taken as
 right and its handler starts again from it (how depends on the source, see
-:mod:`aerostate_ros.estimation.estimator`). Each source keeps what happened
+:mod:`aerostate_ros.estimation.aid_sources`). Each source keeps what happened
 in an :class:`AidSourceStatus`, which ``/diagnostics`` renders as it is.
 """
 

@@ -31,7 +31,9 @@ Fused by default: C_Z (it carries x) and C_l (the only measurement of
 C_l^vor); C_m can be fused too (``fused_coefficients``). Why these, and the
 reasons behind the other choices here: ``doc/design.md``.
 
-Gating: every measurement is an aid source with one
+Gating: every measurement is an aid source with one handler
+(:mod:`~aerostate_ros.estimation.aid_sources`: its fusion step and what a
+shift means for it), one
 :class:`~aerostate_ros.estimation.aid_source.AidSourceStatus` (PX4 EKF2's
 aid-source status) and one gate for all,
 :class:`~aerostate_ros.estimation.aid_source.InnovationGate`: test ratio =
@@ -80,7 +82,12 @@ import math
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.aid_source import EstimatorHealth, InnovationGate
-from aerostate_ros.estimation.buffet import BuffetNoise
+from aerostate_ros.estimation.aid_sources import (
+    AirDataSource,
+    CoefficientSources,
+    DensitySource,
+    SignalSource,
+)
 from aerostate_ros.estimation.corrections import (
     correction_nodes,
     EnvelopeCorrections,
@@ -95,7 +102,6 @@ from aerostate_ros.estimation.kinematics import (
 )
 from aerostate_ros.estimation.measurements import CoefficientExtractor
 from aerostate_ros.estimation.rate_gate import (
-    ChangeGate,
     control_components,
     CONTROLS,
     imu_components,
@@ -115,8 +121,6 @@ DENSITY = 'density'
 DENSITY_SOURCES = ('dynamic_pressure', 'static_pressure_temperature', 'density_kgpm3')
 # Estimated online with tau_online_std > 0 (Goman & Khrabrov 1994, Eq. 3), in c/V.
 TIME_CONSTANTS = ('tau1', 'tau2')
-# A dynamic-pressure sample pairs with the air-data sample of the same instant.
-_SAME_INSTANT_S = 1e-4
 # The keys of Estimate.air_data_std, in the order of the tracker's motion_std after q̄.
 AIR_DATA_STD = ('airspeed', 'qbar', 'alpha', 'beta', 'alpha_dot', 'beta_dot')
 
@@ -231,10 +235,15 @@ class FlowStateEstimator:
         self._configure(settings)
         self._health = EstimatorHealth.new(
             INPUT_NAMES, self._fused + AIR_DATA_NAMES + (DENSITY,) + IMU_SENSORS + (CONTROLS,))
-        sources = self._health.aid_sources
-        self._coefficient_status = [sources[name] for name in self._fused]
-        self._air_status = [sources[name] for name in AIR_DATA_NAMES]
-        self._density_status = sources[DENSITY]
+        # the aid sources: one handler each (gate, status, shift, fusion step)
+        statuses, gate = self._health.aid_sources, self._gate
+        self._air = AirDataSource(gate, [statuses[name] for name in AIR_DATA_NAMES])
+        self._density_source = DensitySource(gate, statuses[DENSITY], settings)
+        self._imu_source = SignalSource(imu_components(settings), gate, statuses)
+        self._controls_source = SignalSource(control_components(settings), gate, statuses)
+        self._coefficients = CoefficientSources(
+            self._fused, self._fused_rows, gate, [statuses[name] for name in self._fused],
+            settings)
         self._start()
 
     # -- configuration -------------------------------------------------------------
@@ -250,7 +259,6 @@ class FlowStateEstimator:
         self._initial_std = np.array([s.initial_std for s in states])
         self._bias_std = np.array([c.bias_std for c in coefficients])
         self._bias_noise = np.array([c.bias_random_walk for c in coefficients])
-        self._model_var = np.array([c.model_std ** 2 for c in coefficients])
         self._gate.configure(settings.gate, settings.rejection_timeout_s)
         self._timeouts = {name: settings.timeout_s(name) for name in INPUT_NAMES}
         self._limits = Limits(settings)
@@ -270,12 +278,13 @@ class FlowStateEstimator:
         self.settings = new
         self._configure(new)
         self._tracker.configure(new)
-        self._imu_gate.configure(imu_components(new))
-        self._controls_gate.configure(control_components(new))
+        self._density_source.configure(new)
+        self._imu_source.configure(imu_components(new))
+        self._controls_source.configure(control_components(new))
+        self._coefficients.configure(new)
         self._filter.process_noise = self._process_noise
         self._filter.bias_noise = self._bias_noise
         self._filter.gate = new.gate
-        self._buffet.configure(new.buffet_time_constant_s, new.buffet_correlation_s, new.gate)
         if self._corrections is not None:
             self._corrections.random_walk = new.table_correction_random_walk
             self._filter.refresh_correction_noise()
@@ -285,8 +294,9 @@ class FlowStateEstimator:
     def _start(self) -> None:
         s = self.settings
         self._tracker = AirDataTracker(s)
-        self._imu_gate = ChangeGate(imu_components(s), self._gate)
-        self._controls_gate = ChangeGate(control_components(s), self._gate)
+        for source in (self._air, self._density_source, self._imu_source, self._controls_source,
+                       self._coefficients):
+            source.reset()
         for status in self._health.aid_sources.values():
             self._gate.end_run(status)         # no run of rejections spans a restart
         self._fit = AngularAccelerationFit(s.angular_accel_window_s, s.angular_accel_order)
@@ -301,23 +311,16 @@ class FlowStateEstimator:
             corrections=corrections if learned else None,
             frozen_corrections=None if learned or corrections is None else FrozenCorrections(
                 corrections, np.zeros(corrections.size), np.diag(corrections.prior_std ** 2)))
-        self._buffet = BuffetNoise(len(self._fused), s.buffet_time_constant_s,
-                                   s.buffet_correlation_s, s.gate)
         self._filter_ready = False
         self._t = None
         self._last = {}               # input name -> latest record
         self._air_usable = None       # latest air data with enough dynamic pressure
         self._air_low = False         # the latest air data had too little
-        self._shift_accepted = False
-        self._air_data_shifted = False  # the tracker was reset to the air data: restart the filter
+        self._shift_accepted = False    # by any aid source since the last estimate
         self._imu_t = None
         self._controls_before = None
-        self._pressure_pending = None
-        self._density = None
-        self._density_t = None
         self._u_prev = None
         self._t_filter = None
-        self._air_report = ({}, {}, {})
         self._times = []
 
     def reset(self) -> None:
@@ -384,7 +387,7 @@ class FlowStateEstimator:
         if name == 'air_data':
             self._air_data(record)
         elif name == 'dynamic_pressure':
-            self._dynamic_pressure(record)
+            self._shift_accepted |= self._density_source.pressure(record, self._air_usable)
         elif name in ('thrust', 'static_pressure', 'temperature'):
             pass                       # used as the latest record (thrust, _density_at)
         else:
@@ -400,7 +403,7 @@ class FlowStateEstimator:
                          < s.min_dynamic_pressure_pa)
         if self._air_low:
             self._health.low_dynamic_pressure_samples += 1
-            self._pressure_pending = None
+            self._density_source.drop_pending()
             return
         tracker = self._tracker
         previous = self._air_usable
@@ -413,74 +416,8 @@ class FlowStateEstimator:
                 # back after a gap: the IMU-only velocity has drifted, take the measurement
                 tracker.reset_velocity(record.airspeed, record.alpha, record.beta)
             else:
-                self._fuse_air_data(tracker, record)
-        pending = self._pressure_pending
-        if pending is not None:
-            self._update_density(pending, record)
-            self._pressure_pending = None
-
-    def _fuse_air_data(self, tracker, record) -> None:
-        """
-        Gate and fuse the airspeed, α and β of one sample (the air-data aid sources).
-
-        A sustained shift of any of them resets the tracker's velocity to the
-        sample (the measurement is right, not the tracker) and restarts the
-        flow-state filter at the next IMU step.
-        """
-        t = record.t
-        y, variances, ratios, fused = tracker.update(record.airspeed, record.alpha, record.beta)
-        self._air_report = (dict(zip(AIR_DATA_NAMES, y)), dict(zip(AIR_DATA_NAMES, ratios)),
-                            {name: not keep for name, keep in zip(AIR_DATA_NAMES, fused)})
-        gate = self._gate
-        shifted = []
-        for status, yi, si, ratio, keep in zip(self._air_status, y, variances, ratios, fused):
-            gate.record(status, t, yi, si, ratio, keep)
-            if not keep and gate.sustained(status, t):
-                shifted.append(status)
-        if shifted:
-            tracker.reset_velocity(record.airspeed, record.alpha, record.beta,
-                                   gravity_in_doubt=True)
-            for status in self._air_status:
-                if status in shifted:
-                    gate.accept_shift(status)
-                else:
-                    gate.end_run(status)
-            self._shift_accepted = True
-            self._air_data_shifted = True
-
-    def _dynamic_pressure(self, record) -> None:
-        air = self._air_usable
-        if air is not None and abs(air.t - record.t) <= _SAME_INSTANT_S:
-            self._update_density(record, air)
-        else:
-            self._pressure_pending = record
-
-    def _update_density(self, pressure, air) -> None:
-        """
-        ρ = 2q̄/V² of one (pressure, airspeed) pair, gated, low-passed.
-
-        Gate: the sample's relative 1σ is taken as 2σ_V/V (q̄ and V from one
-        pitot, ``airspeed_noise_mps``): test ratio (ρ_s − ρ̂)²/(gate²·(2σ_V/V·ρ̂)²).
-        """
-        s = self.settings
-        sample = 2.0 * pressure.pascal / air.airspeed ** 2
-        t = max(pressure.t, air.t)
-        tau = s.density_time_constant_s
-        if self._density is not None:
-            spread = 2.0 * s.airspeed_noise_mps / air.airspeed * self._density
-            status, gate = self._density_status, self._gate
-            if not gate.check(status, t, sample - self._density, spread * spread):
-                if not gate.sustained(status, t):
-                    return
-                gate.accept_shift(status)
-                self._shift_accepted = True
-                self._density = None           # a sustained shift: start from this sample
-        if self._density is None or tau <= 0.0:
-            self._density = sample
-        else:
-            weight = -math.expm1(-max(t - self._density_t, 0.0) / tau)
-            self._density += weight * (sample - self._density)
-        self._density_t = t
+                self._shift_accepted |= self._air.fuse(tracker, record)
+        self._shift_accepted |= self._density_source.air_data(record)
 
     def _density_at(self, t: float) -> tuple:
         """
@@ -489,8 +426,9 @@ class FlowStateEstimator:
         The source is one of :data:`DENSITY_SOURCES`; p and T count only when neither is
         older than its timeout.
         """
-        if self._density is not None:
-            return self._density, DENSITY_SOURCES[0]
+        density = self._density_source.value
+        if density is not None:
+            return density, DENSITY_SOURCES[0]
         last, timeouts = self._last, self._timeouts
         pressure, temperature = last.get('static_pressure'), last.get('temperature')
         if (pressure is not None and temperature is not None
@@ -500,24 +438,79 @@ class FlowStateEstimator:
         return self.settings.density_kgpm3, DENSITY_SOURCES[2]
 
     def _imu(self, record) -> list:
+        """
+        One IMU step: predict to its stamp, then fuse the coefficients; 0 or 1 :class:`Estimate`.
+
+        Nothing until the air-data tracker can start (it needs one air-data sample).
+        """
         t = record.t
-        s = self.settings
-        if self._imu_t is not None and t - self._imu_t > self._timeouts['imu']:
-            self._fit.reset()          # after an IMU gap: the fit's window would span it
-            self._imu_gate.reset()
+        w, f, fit = self._imu_sample(record)
+        flags = self._track(t, w, f)
+        if flags is None:
+            return []
+        u, alpha, beta, flags = self._motion(t, w, f, flags)
+        stale = self._stale_inputs(t)
+        self._predict_flow(t, u)
+        qbar = self._qbar(t, u.airspeed, w, f)
+        low_qbar = self._air_low or qbar < self.settings.min_dynamic_pressure_pa
+        if low_qbar:             # force/(q̄S) means nothing: nothing is measured
+            flags += ('low_dynamic_pressure',)
+        measured = self._measure(qbar, w, f, fit, stale, low_qbar)
+        z = measured[self._fused_rows].tolist()
+        report = tuple(dict(d) for d in self._air.report)     # + the coefficients' below
+        reason = ('stale_air_data' if 'air_data' in stale else
+                  'low_dynamic_pressure' if low_qbar else
+                  None if any(v == v for v in z) else 'no_measurement')     # NaN: not measured
+        if reason is None:
+            dt = 0.0 if self._t_filter is None else t - self._t_filter
+            self._coefficients.fuse(self._filter, u, z, self._sensor_variances(qbar, fit), t, dt,
+                                    report)
+        else:
+            self._filter.update(u)
+            predict_only = self._health.predict_only
+            setattr(predict_only, reason, getattr(predict_only, reason) + 1)
+            flags += ('predict_only',)
+            self._coefficients.skip()
+        flags = self._restart_if_needed(t, u, z, flags)
+        self._u_prev = u
+        self._t_filter = t
+        if self.keep_history:
+            self._times.append(t)
+        self._health.estimates += 1
+        return [self._estimate(t, u, alpha, beta, qbar, measured, *report, stale, flags)]
+
+    def _imu_sample(self, record):
+        """
+        Return (ω, f at the CG, the ω̇ fit or None) of an IMU sample, its spiked axes held.
+
+        The fit is (ω̇, its sample interval) (:class:`AngularAccelerationFit`).
+        """
+        t = record.t
+        after_gap = self._imu_t is not None and t - self._imu_t > self._timeouts['imu']
+        if after_gap:
+            self._fit.reset()          # the fit's window would span the gap
         self._imu_t = t
         w, f = record.angular_velocity, record.linear_acceleration
         sample = (w[0], w[1], w[2], f[0], f[1], f[2])
-        used, shifted = self._imu_gate.check(t, sample, self._health.aid_sources)
+        used, shifted = self._imu_source.gated(t, sample, after_gap)
         if used is not sample:
             w, f = used[:3], used[3:]
         self._shift_accepted |= shifted
-        flags = ()
         fit = self._fit.push(t, w)
         if self._imu_arm is not None:
             f = specific_force_at_cg(f, w, (0.0, 0.0, 0.0) if fit is None else fit[0],
                                      self._imu_arm)
         self._last['imu'] = record
+        return w, f, fit
+
+    def _track(self, t, w, f):
+        """
+        Advance the air-data tracker to ``t`` (start it if need be); return the step's flags.
+
+        None when it cannot start: no air data recent enough. A diverged tracker starts again.
+        """
+        s = self.settings
+        flags = ()
         tracker = self._tracker
         if tracker.initialized:
             if t - tracker.t > self._timeouts['imu']:
@@ -535,15 +528,22 @@ class FlowStateEstimator:
         if not tracker.initialized:
             air = self._air_usable
             if air is None or t - air.t > s.air_data_timeout_s:
-                return []
+                return None
             tracker.initialize(t, air.airspeed, air.alpha, air.beta, w, f)
-        V, alpha, beta, alpha_dot, beta_dot = tracker.motion(w, f)
+        return flags
+
+    def _motion(self, t, w, f, flags):
+        """Return (the model's inputs, α and β measured, flags with the clamps) at ``t``."""
+        V, alpha, beta, alpha_dot, beta_dot = self._tracker.motion(w, f)
         u = self._model_inputs(V, alpha, beta, alpha_dot, beta_dot, w, t)
         if u.alpha != alpha:
             flags += ('alpha_clamped',)
         if u.beta != beta:
             flags += ('beta_clamped',)
+        return u, alpha, beta, flags
 
+    def _stale_inputs(self, t: float) -> tuple:
+        """Return the inputs older than their timeout at ``t`` (air data also when none yet)."""
         stale = ()
         last, timeouts = self._last, self._timeouts
         for name in ('air_data', 'dynamic_pressure', 'controls', 'thrust', 'static_pressure',
@@ -553,12 +553,15 @@ class FlowStateEstimator:
                     latest is not None and t - latest.t > timeouts[name]):
                 stale += (name,)
                 self._health.inputs[name].stale_steps += 1
+        return stale
 
+    def _predict_flow(self, t: float, u) -> None:
+        """Predict the flow-state filter to ``t`` (start it at the steady state of ``u``)."""
         filt = self._filter
         if not self._filter_ready:
             filt.initialize(self.model.steady_state(u), self._start_std(u), self._bias_std)
             self._filter_ready = True
-        elif t - self._t_filter > s.max_stamp_jump_s:
+        elif t - self._t_filter > self.settings.max_stamp_jump_s:
             # a jump of the time line (or an IMU outage as long): nothing to predict across
             # with; the filter starts over, online tau1 and tau2 from the configuration too
             self._health.reinitialisations += 1
@@ -566,94 +569,68 @@ class FlowStateEstimator:
         else:
             filt.predict(self._u_prev, u, t - self._t_filter)
 
+    def _qbar(self, t: float, V: float, w, f) -> float:
+        """Return q̄ = ½ρV² at ``t`` (counting the density's source) and set the air data's 1σ."""
+        s = self.settings
         density, density_source = self._density_at(t)
         sources = self._health.density_source
         setattr(sources, density_source, getattr(sources, density_source) + 1)
         qbar = 0.5 * density * V * V
-        sigma_v, *sigma = tracker.motion_std(w, f, s.accel_noise_mps2, s.gyro_noise_radps)
+        sigma_v, *sigma = self._tracker.motion_std(w, f, s.accel_noise_mps2, s.gyro_noise_radps)
         self._air_data_std = dict(zip(AIR_DATA_STD, (sigma_v, 2.0 * qbar * sigma_v / V, *sigma)))
-        low_qbar = self._air_low or qbar < s.min_dynamic_pressure_pa
-        if low_qbar:             # force/(q̄S) means nothing: nothing is measured
-            flags += ('low_dynamic_pressure',)
-            measured = np.full(len(COEFFICIENTS), math.nan)
-        else:
-            angular_accel = None if fit is None else fit[0]
-            thrust = None if 'thrust' in stale else last.get('thrust')
-            if thrust is None:
-                self._health.without_thrust += 1
-            measured = self._extractor.measure(qbar, f, w, angular_accel, thrust)
-        z = measured[self._fused_rows].tolist()
-        innovations, ratios, rejected = (dict(d) for d in self._air_report)
-        available = [v == v for v in z]          # not NaN
-        gate, statuses = self._gate, self._coefficient_status
-        reason = ('stale_air_data' if 'air_data' in stale else
-                  'low_dynamic_pressure' if low_qbar else
-                  None if any(available) else 'no_measurement')
-        if reason is not None:
-            filt.update(u)
-            predict_only = self._health.predict_only
-            setattr(predict_only, reason, getattr(predict_only, reason) + 1)
-            flags += ('predict_only',)
-            for status in statuses:
-                gate.end_run(status)
-        else:
-            gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
-            accel = s.accel_noise_mps2
-            if self._imu_arm is not None and fit is not None:
-                # the lever-arm correction's ω̇ × r carries the fit's noise
-                accel = math.hypot(accel, gyro * self._imu_arm_length)
-            sensor_var = self._extractor.variances(qbar, accel, gyro)
-            dt = 0.0 if self._t_filter is None else t - self._t_filter
-            buffet = self._buffet.added_variance(dt)
-            variances = [v + b for v, b in zip(
-                (sensor_var[self._fused_rows] + self._model_var).tolist(), buffet)]
-            y, test, keep = filt.update(u, z, variances)
-            spread = filt.innovation_variances
-            self._buffet.observe(dt, y, spread, buffet, keep)
-            for i, name in enumerate(self._fused):
-                if not available[i]:
-                    gate.end_run(statuses[i])
-                    continue
-                innovations[name] = y[i]
-                ratios[name] = test[i]
-                rejected[name] = not keep[i]
-                gate.record(statuses[i], t, y[i], spread[i], test[i], keep[i])
-        problem = filt.divergence()
-        # While the air data are rejected the tracked α, β, V are in doubt, and with them
-        # every coefficient innovation: no coefficient shift is taken as real then.
-        air_in_doubt = any(status.rejecting for status in self._air_status)
-        shifted = [] if air_in_doubt else [
-            i for i, status in enumerate(statuses) if gate.sustained(status, t)]
+        return qbar
+
+    def _measure(self, qbar, w, f, fit, stale, low_qbar) -> np.ndarray:
+        """Return the six coefficients measured from the sensors (all NaN at low q̄)."""
+        if low_qbar:
+            return np.full(len(COEFFICIENTS), math.nan)
+        angular_accel = None if fit is None else fit[0]
+        thrust = None if 'thrust' in stale else self._last.get('thrust')
+        if thrust is None:
+            self._health.without_thrust += 1
+        return self._extractor.measure(qbar, f, w, angular_accel, thrust)
+
+    def _sensor_variances(self, qbar: float, fit) -> np.ndarray:
+        """Return the sensors' white-noise variance of each measured coefficient."""
+        s = self.settings
+        gyro = math.nan if fit is None else self._fit.noise_gain(fit[1]) * s.gyro_noise_radps
+        accel = s.accel_noise_mps2
+        if self._imu_arm is not None and fit is not None:
+            # the lever-arm correction's ω̇ × r carries the fit's noise
+            accel = math.hypot(accel, gyro * self._imu_arm_length)
+        return self._extractor.variances(qbar, accel, gyro)
+
+    def _restart_if_needed(self, t: float, u, z, flags) -> tuple:
+        """
+        Restart the flow-state filter if it diverged or an aid source shifted; return the flags.
+
+        While the air data are rejected the tracked α, β, V are in doubt, and with them every
+        coefficient innovation: no coefficient shift is taken as real then.
+        """
+        problem = self._filter.divergence()
         if problem is not None or 'diverged' in flags:
             if problem is not None:
                 self._diverged(t, problem)
                 flags += ('diverged',)
             self._restart_filter(u)
-        elif self._air_data_shifted:
+        elif self._air.restart_pending:
             # the tracker was wrong until now: so were the α, β, V the flow states and the
             # coefficient biases were estimated with
             self._restart_filter(u)
-        elif shifted:
+        elif not self._air.in_doubt and (shifted := self._coefficients.shifted(t)):
             self._accept_shift(u, z, shifted)
-        self._air_data_shifted = False
+        self._air.restart_pending = False
         if self._shift_accepted:
             flags += ('shift_accepted',)
             self._shift_accepted = False
-        self._u_prev = u
-        self._t_filter = t
-        if self.keep_history:
-            self._times.append(t)
-        self._health.estimates += 1
-        return [self._estimate(t, u, alpha, beta, qbar, measured, innovations, ratios, rejected,
-                               stale, flags)]
+        return flags
 
     def _controls(self, record):
         """Return the record with its spiked surfaces held at their last accepted positions."""
         last = self._last.get('controls')
-        if last is not None and record.t - last.t > self._timeouts['controls']:
-            self._controls_gate.reset()        # after a gap: no reference to hold to
+        after_gap = last is not None and record.t - last.t > self._timeouts['controls']
         sample = (record.elevator, record.aileron, record.rudder)
-        used, shifted = self._controls_gate.check(record.t, sample, self._health.aid_sources)
+        used, shifted = self._controls_source.gated(record.t, sample, after_gap)
         self._shift_accepted |= shifted
         return record if used is sample else records.Controls(record.t, *used)
 
@@ -689,30 +666,21 @@ class FlowStateEstimator:
         """Start the flow-state filter again at the steady state of ``u``."""
         self._health.reinitialisations += 1
         self._filter.reinitialize(*self._restart_state(u))
-        self._buffet.restart()
-        for status in self._coefficient_status:
-            self._gate.end_run(status)
+        self._coefficients.restart()
 
     def _accept_shift(self, u, z, shifted) -> None:
         """
         Restart at the steady state after a coefficient's rejection for ``rejection_timeout_s``.
 
-        The 1σ of its bias is widened to the residual there, so that the next update fuses it
-        (instead of locking it out) and splits it between x and the bias.
+        The 1σ of each shifted coefficient's bias is widened to the shift
+        (:meth:`~aerostate_ros.estimation.aid_sources.CoefficientSources.widened_bias_std`).
         """
         self._health.reinitialisations += 1
         start = self.model.steady_state(u)
-        outputs = self.model.outputs(start, u)
-        bias_std = self._bias_std.copy()
-        for i in shifted:
-            bias_std[i] = math.hypot(bias_std[i], z[i] - outputs[self._fused[i]])
+        bias_std = self._coefficients.widened_bias_std(
+            self._bias_std, z, self.model.outputs(start, u), shifted)
         self._filter.reinitialize(start, self._start_std(u), bias_std)
-        self._buffet.restart()
-        for i, status in enumerate(self._coefficient_status):
-            if i in shifted:
-                self._gate.accept_shift(status)
-            else:
-                self._gate.end_run(status)
+        self._coefficients.restart(shifted)
         self._shift_accepted = True
 
     def _controls_at(self, t: float):
@@ -764,6 +732,7 @@ class FlowStateEstimator:
         static = model.steady_state(Inputs(alpha=u.alpha, airspeed=u.airspeed, beta=u.beta))
         quasi = model.outputs(static.tolist(), u)
         fused = self._fused
+        buffet = self._coefficients.buffet.variance
         extra = {}
         estimated = filt.time_constants
         if estimated is not None:
@@ -788,7 +757,7 @@ class FlowStateEstimator:
             margin=states[0], stale=stale,
             biases=dict(zip(fused, mean[n:n + m].tolist())),
             bias_std=dict(zip(fused, std[n:n + m].tolist())), flags=flags,
-            buffet_std=dict(zip(fused, (math.sqrt(b) for b in self._buffet.variance))),
+            buffet_std=dict(zip(fused, (math.sqrt(b) for b in buffet))),
             air_data_std=self._air_data_std, **extra)
 
     def _envelope_corrections(self, settings):
