@@ -336,13 +336,18 @@ class NodeHarness:
     def statuses(self) -> dict:
         """Make the node publish /diagnostics now; return name (without prefix) -> status."""
         count = len(self.diagnostics)
+        # a report of the 1 Hz timer published before this call may still be on its way:
+        # only one stamped from now on is this call's
+        since_ns = self.node.get_clock().now().nanoseconds
         self.node.publish_diagnostics()
         # /diagnostics is one topic for every node: the hardware id (by default the node's
         # fully qualified name) tells this one's reports apart
         own = self.node.hardware_id
 
         def reports():
-            return [m for m in self.diagnostics[count:] if m.status[0].hardware_id == own]
+            return [m for m in self.diagnostics[count:] if m.status[0].hardware_id == own
+                    and m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                    >= since_ns]
         self.spin_until(reports, '/diagnostics')
         return {s.name.split(': ', 1)[1]: s for s in reports()[-1].status}
 

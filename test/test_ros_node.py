@@ -310,10 +310,7 @@ def test_reorder_window_sorts_late_inputs_and_drops_older_ones(harness):
     h.node.finish()
     assert [e.t for e in h.estimates] == sorted(e.t for e in h.estimates)
     assert len(h.estimates) == len(imu)
-    h.node.publish_diagnostics()
-    h.spin_until(lambda: h.diagnostics, '/diagnostics')
-    filter_status = {s.name: s for s in h.diagnostics[-1].status}['aerostate_estimator: filter']
-    assert values(filter_status)['dropped_reorder_window'] == '1'
+    assert values(h.statuses()['filter'])['dropped_reorder_window'] == '1'
 
 
 # -- the executable -----------------------------------------------------------------
