@@ -318,9 +318,23 @@ def density_problem(bag_topics: dict, settings, remaps=(), density_set: bool = F
             "flight's) in the parameter file (--params), or --remap the topics")
 
 
+def rate_of_intervals(intervals):
+    """
+    Return samples per second of the median of the positive stamp ``intervals``, or None.
+
+    None for fewer than 2 positive intervals. The one measure of an input's
+    rate, in the replays (:func:`measured_rates`) and on the node's
+    ``/diagnostics``.
+    """
+    import numpy as np
+    steps = np.asarray(intervals, dtype=float)
+    steps = steps[steps > 0.0]
+    return 1.0 / float(np.median(steps)) if len(steps) >= 2 else None
+
+
 def measured_rates(records_in) -> dict:
     """
-    Return input name -> samples per second of its median stamp interval.
+    Return input name -> :func:`rate_of_intervals` of its sorted stamps.
 
     From a sequence of input records; inputs with fewer than 3 records are left out.
     """
@@ -330,43 +344,59 @@ def measured_rates(records_in) -> dict:
         stamps.setdefault(BY_RECORD[type(record)].name, []).append(record.t)
     out = {}
     for name, t in stamps.items():
-        steps = np.diff(np.sort(np.asarray(t, dtype=float)))
-        steps = steps[steps > 0.0]
-        if len(steps) >= 2:
-            out[name] = 1.0 / float(np.median(steps))
+        rate = rate_of_intervals(np.diff(np.sort(np.asarray(t, dtype=float))))
+        if rate is not None:
+            out[name] = rate
     return out
+
+
+def rate_problems(rates: dict, settings, topics: dict) -> dict:
+    """
+    Return input name -> one line on its rate too low for a setting, per input that has one.
+
+    The line names the topic, its measured rate and the setting.
+
+    ``rates``: input name -> measured rate (:func:`rate_of_intervals`);
+    ``topics``: input name -> its topic as the line names it. The
+    angular-acceleration fit needs ``angular_accel_order + 2`` IMU samples
+    within ``angular_accel_window_s``; each input's ``<name>_timeout_s`` must
+    not be shorter than its sample interval (every sample would be stale
+    before the next). One line per input, the first problem found; inputs
+    without a problem are left out.
+    """
+    problems = {}
+    imu = rates.get('imu')
+    if imu is not None:
+        window, order = settings.angular_accel_window_s, settings.angular_accel_order
+        samples = int(math.floor(window * imu + 0.5)) + 1     # as the fit counts them
+        if samples < order + 2:
+            problems['imu'] = (f"{topics['imu']} at its measured {imu:.4g} Hz: "
+                               f'angular_accel_window_s {window:g} s holds {samples} samples, '
+                               f'its order-{order} fit needs {order + 2} '
+                               f'(angular_accel_window_s at least {(order + 1) / imu:.3g} s)')
+    for entry in INPUTS:
+        rate = rates.get(entry.name)
+        if rate is None or entry.name in problems:
+            continue
+        timeout = entry.timeout_s(settings)
+        if timeout * rate < 1.0 - 1e-6:
+            problems[entry.name] = (
+                f'{topics[entry.name]} at its measured {rate:.4g} Hz ({1.0 / rate:.3g} s '
+                f'apart): {entry.name}_timeout_s {timeout:g} s is shorter than its interval, '
+                'every sample would go stale before the next (set '
+                f'{entry.name}_timeout_s above {1.0 / rate:.3g} s)')
+    return problems
 
 
 def rate_problem(rates: dict, settings, remaps=(), source: str = 'bag'):
     """
     Return the one-line refusal of an input rate too low for a setting, or None.
 
-    ``rates``: :func:`measured_rates`. The angular-acceleration fit needs
-    ``angular_accel_order + 2`` IMU samples within ``angular_accel_window_s``;
-    each input's ``<name>_timeout_s`` must not be shorter than its sample
-    interval (every sample would be stale before the next).
+    The first of :func:`rate_problems` (the IMU's window first, then the
+    inputs in registry order), its topic after ``remaps``, prefixed with ``source``.
     """
-    topics = input_topics(settings, remaps)
-    imu = rates.get('imu')
-    if imu is not None:
-        window, order = settings.angular_accel_window_s, settings.angular_accel_order
-        samples = int(math.floor(window * imu + 0.5)) + 1     # as the fit counts them
-        if samples < order + 2:
-            return (f"{source}: {topics['imu']} at its measured {imu:.4g} Hz: "
-                    f'angular_accel_window_s {window:g} s holds {samples} samples, its order-'
-                    f'{order} fit needs {order + 2} (angular_accel_window_s at least '
-                    f'{(order + 1) / imu:.3g} s)')
-    for entry in INPUTS:
-        rate = rates.get(entry.name)
-        if rate is None:
-            continue
-        timeout = entry.timeout_s(settings)
-        if timeout * rate < 1.0 - 1e-6:
-            return (f'{source}: {topics[entry.name]} at its measured {rate:.4g} Hz '
-                    f'({1.0 / rate:.3g} s apart): {entry.name}_timeout_s {timeout:g} s is '
-                    'shorter than its interval, every sample would go stale before the next '
-                    f'(set {entry.name}_timeout_s above {1.0 / rate:.3g} s)')
-    return None
+    problems = rate_problems(rates, settings, input_topics(settings, remaps))
+    return f'{source}: {next(iter(problems.values()))}' if problems else None
 
 
 def read_records(reader, validator, remaps=(), source: str = 'bag', others=None,
@@ -411,4 +441,5 @@ def _type_name(type_name: str) -> str:
 
 __all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input', 'Limits', 'NAMES',
            'density_problem', 'input_topics', 'iter_records', 'match_topics', 'measured_rates',
-           'parse_remaps', 'rate_problem', 'read_records', 'record_problem', 'resolve_name']
+           'parse_remaps', 'rate_of_intervals', 'rate_problem', 'rate_problems', 'read_records',
+           'record_problem', 'resolve_name']

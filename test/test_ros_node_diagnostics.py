@@ -6,7 +6,9 @@ reports received over Fast DDS; the packaged aggregator analyzers checked
 against the statuses the node really publishes.
 """
 
+import itertools
 import math
+import re
 
 from aerostate_ros import inputs
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -103,3 +105,67 @@ def test_the_aggregator_analyzers_group_every_status_the_node_publishes(repo_roo
     assert groups['Aircraft/Flight condition'] == ['aerostate_estimator: stall margin']
     assert len(groups['Aircraft/Aerostate estimator/Inputs']) == len(inputs.INPUTS)
     assert set(groups) == {path for path, _ in analyzers}
+
+
+# -- input rates: the replays' check, live -----------------------------------------------------
+
+def _imu_thinned_to(rate_hz: float, until: float) -> list:
+    """Return the bag's inputs up to ``until`` s with its 200 Hz IMU thinned to ``rate_hz``."""
+    every = round(200.0 / rate_hz)
+    imu = itertools.count()
+    return [(topic, msg) for topic, msg in bag_messages(BAG, until=until)
+            if topic != 'imu' or next(imu) % every == 0]
+
+
+def _values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_an_imu_rate_too_low_for_a_setting_warns_naming_topic_rate_and_setting(harness):
+    """
+    A 25 Hz IMU with a 0.06 s angular-acceleration window (3 samples, the fit needs 4).
+
+    The node's WARN is the line with which both replays refuse such a bag:
+    the same check on the same measure of the rate. Sim time without
+    ``/clock``: the node's clock stands still, so nothing goes stale.
+    """
+    h = harness(Parameter('use_sim_time', value=True),
+                Parameter('angular_accel_window_s', value=0.06))
+    messages = _imu_thinned_to(25.0, 3.0)
+    h.feed(messages)
+    status = h.statuses()['input imu']
+    v = _values(status)
+    assert float(v['measured_rate_hz']) == pytest.approx(25.0, rel=1e-3)
+    assert status.level == DiagnosticStatus.WARN, status.message
+    said = re.match(r'/imu at its measured (\S+) Hz: angular_accel_window_s 0\.06 s holds 3 '
+                    r'samples, its order-2 fit needs 4 \(', status.message)
+    assert said and float(said.group(1)) == pytest.approx(float(v['measured_rate_hz']), rel=1e-3)
+    assert v['rate_problem'] == status.message
+    settings = h.node.settings
+    records_in = [inputs.BY_DEFAULT_TOPIC[topic].from_msg(msg) for topic, msg in messages]
+    replay_refusal = inputs.rate_problem(inputs.measured_rates(records_in), settings,
+                                         source='flight.mcap')
+    assert replay_refusal == f'flight.mcap: {status.message}'
+    others = h.statuses()
+    assert all(_values(s)['rate_problem'] == 'none' for name, s in others.items()
+               if name.startswith('input ') and name != 'input imu')
+
+
+def test_an_imu_timeout_shorter_than_its_interval_warns_and_a_fitting_setting_does_not(harness):
+    window = Parameter('angular_accel_window_s', value=0.2)     # 5 samples at 25 Hz
+    h = harness(Parameter('use_sim_time', value=True), window,
+                Parameter('imu_timeout_s', value=0.03))
+    h.feed(_imu_thinned_to(25.0, 2.0))
+    status = h.statuses()['input imu']
+    assert status.level == DiagnosticStatus.WARN, status.message
+    said = re.match(r'/imu at its measured (\S+) Hz \(0\.04 s apart\): imu_timeout_s 0\.03 s '
+                    r'is shorter than its interval', status.message)
+    assert said and float(said.group(1)) == pytest.approx(25.0, rel=1e-3), status.message
+    fitting = harness(Parameter('use_sim_time', value=True), window, namespace='/ac2',
+                      name='tester2')
+    fitting.feed(_imu_thinned_to(25.0, 2.0))      # the packaged imu_timeout_s holds at 25 Hz
+    status = fitting.statuses()['input imu']
+    assert status.level == DiagnosticStatus.OK, status.message
+    v = _values(status)
+    assert float(v['measured_rate_hz']) == pytest.approx(25.0, rel=1e-3)
+    assert v['rate_problem'] == 'none'

@@ -4,11 +4,17 @@
 One :class:`diagnostic_msgs.msg.DiagnosticStatus` per concern, named
 ``"<node>: <concern>"``, each covering the period since the previous report:
 
-* ``input <topic>`` (:class:`InputMonitor`): rate, age of the last message
-  on the node's clock, messages received and dropped, per reason of
+* ``input <topic>`` (:class:`InputMonitor`): rate, the measured rate of its
+  stamps (``measured_rate_hz``, :func:`aerostate_ros.inputs.rate_of_intervals`,
+  as the replays measure it), age of the last message on the node's clock,
+  messages received and dropped, per reason of
   :data:`aerostate_ros.estimation.validation.REASONS` (``dropped_<reason>``).
   STALE when the last message is older than the topic's timeout, or none
-  ever came on a required topic. WARN while messages are being dropped.
+  ever came on a required topic. WARN while the measured rate is too low for
+  a setting (``rate_problem``: the line of
+  :func:`aerostate_ros.inputs.rate_problems`, naming the topic, its measured
+  rate and the setting, as both replays refuse such a bag), and while
+  messages are being dropped.
 * ``measurement <name>``: one per aid source the estimator gates (the fused
   coefficients, the air-data airspeed, α, β, the density, the gyro, the
   accelerometer, the controls), its
@@ -38,6 +44,7 @@ import math
 
 from aerostate_ros.estimation.aid_source import AidSourceStatus, EstimatorHealth
 from aerostate_ros.estimation.validation import REASONS
+from aerostate_ros.inputs import rate_of_intervals
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
@@ -139,6 +146,10 @@ class InputMonitor:
         if interval <= self.max_gap_s:
             self.missing += max(0, round(interval / self.nominal_interval_s) - 1)
 
+    def measured_rate_hz(self) -> float | None:
+        """Return the rate of the recent stamp intervals (:func:`rate_of_intervals`), or None."""
+        return rate_of_intervals(self._intervals)
+
     def age_s(self, now_s: float) -> float:
         return math.inf if self.last_arrival_s is None else now_s - self.last_arrival_s
 
@@ -147,8 +158,14 @@ class InputMonitor:
             return self.required
         return self.age_s(now_s) > self.timeout_s
 
-    def report(self, node_name: str, now_s: float, hardware_id: str = '') -> DiagnosticStatus:
-        """Status for the period since the previous report, which starts a new period."""
+    def report(self, node_name: str, now_s: float, hardware_id: str = '',
+               rate_problem: str | None = None) -> DiagnosticStatus:
+        """
+        Return the status for the period since the previous report, which starts a new period.
+
+        ``rate_problem``: the line of :func:`aerostate_ros.inputs.rate_problems`
+        for this input's measured rate, if it has one.
+        """
         start_s, start_received, start_dropped, start_missing = self._period_start
         elapsed = 0.0 if start_s is None else now_s - start_s
         received_now = self.received - start_received
@@ -162,7 +179,10 @@ class InputMonitor:
         nominal = self.nominal_interval_s
         expected_rate = math.nan if not nominal else 1.0 / nominal
         loss = missing_now / (received_now + missing_now) if missing_now else 0.0
-        values = {'rate_hz': rate, 'expected_rate_hz': expected_rate, 'age_s': age,
+        measured = self.measured_rate_hz()
+        values = {'rate_hz': rate, 'expected_rate_hz': expected_rate,
+                  'measured_rate_hz': math.nan if measured is None else measured,
+                  'rate_problem': rate_problem or 'none', 'age_s': age,
                   'timeout_s': self.timeout_s, 'received': self.received,
                   'missing': self.missing, 'missing_in_period': missing_now,
                   'loss_fraction': loss, 'loss_warn': self.loss_warn, 'dropped': self.dropped,
@@ -173,6 +193,10 @@ class InputMonitor:
             message = 'no data' if self.required else 'not received (optional)'
         elif age > self.timeout_s:
             level, message = STALE, f'no data for {age:.3g} s (timeout {self.timeout_s:g} s)'
+            if rate_problem:
+                message += f'; {rate_problem}'
+        elif rate_problem:
+            level, message = WARN, rate_problem
         elif loss > self.loss_warn:
             level = WARN
             message = (f'{rate:.1f} Hz received, {missing_now} missing by the stamps '

@@ -225,10 +225,13 @@ class EstimatorNode(Node):
         # per message than the estimator's own work on it.
         self.callback_errors = Counter()   # callback -> exceptions contained
         overridable = QoSOverridingOptions.with_default_policies
+        self._subscribed = {}       # input name -> its topic as ROS resolved (and remapped) it
         for topic, entry in self._entries.items():
-            self.create_subscription(message_class(entry.type_name), topic, self._contained(
-                self._receiver(topic), topic, on_error=self._input_failed(topic)),
+            subscription = self.create_subscription(
+                message_class(entry.type_name), topic, self._contained(
+                    self._receiver(topic), topic, on_error=self._input_failed(topic)),
                 copy.copy(INPUT_QOS), raw=True, qos_overriding_options=overridable())
+            self._subscribed[entry.name] = subscription.topic_name
         # (copies: rclpy applies the overrides to the profile it is given)
         self._pubs = {topic: self.create_publisher(cls, topic, copy.copy(OUTPUT_QOS),
                                                    qos_overriding_options=overridable())
@@ -429,8 +432,14 @@ class EstimatorNode(Node):
         age = math.inf if self._last_estimate_s is None else now_s - self._last_estimate_s
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
-        msg.status = [monitor.report(self.get_name(), now_s, self.hardware_id)
-                      for monitor in self.inputs.values()]
+        rates = {self._entries[topic].name: monitor.measured_rate_hz()
+                 for topic, monitor in self.inputs.items()}
+        # the replays' refusal of a rate too low for a setting, here a WARN of that input
+        problems = inputs.rate_problems({n: r for n, r in rates.items() if r is not None},
+                                        self.settings, self._subscribed)
+        msg.status = [monitor.report(self.get_name(), now_s, self.hardware_id,
+                                     problems.get(self._entries[topic].name))
+                      for topic, monitor in self.inputs.items()]
         node_counts = diagnostics.NodeCounts(
             dropped_reorder_window=self.reorder.dropped,
             new_timelines=self.pipeline.validator.new_timelines,
