@@ -127,6 +127,7 @@ def test_learned_tables_keep_x_and_its_sigma_honest(wrong_tables):
     assert good['C_Z_ratio_dynamic'] >= 3.0
 
 
+@pytest.mark.slow
 def test_corrections_go_towards_the_true_tables_where_the_flight_covered_them(
         wrong_tables, nominal):
     (_, estimator), _, model, _ = wrong_tables
@@ -147,6 +148,7 @@ def test_corrections_go_towards_the_true_tables_where_the_flight_covered_them(
         np.mean(np.square(errors_before)))
 
 
+@pytest.mark.slow
 def test_corrections_and_buffet_are_csv_columns(wrong_tables):
     (learned, estimator), _, _, _ = wrong_tables
     columns = report.columns(learned)
@@ -156,6 +158,7 @@ def test_corrections_and_buffet_are_csv_columns(wrong_tables):
     assert np.all(columns['C_Z_buffet_std'] >= 0.0)
 
 
+@pytest.mark.slow
 def test_the_written_configuration_carries_the_learned_tables(wrong_tables, tmp_path):
     (_, estimator), _, model, data = wrong_tables
     corrections, values, covariance = estimator.table_corrections
