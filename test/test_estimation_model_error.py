@@ -294,32 +294,3 @@ def test_replay_writes_the_next_flights_configuration(repo_root, run_aerostate, 
     assert refused.returncode == 2
     assert refused.stderr.strip().count('\n') == 0 and '--write-config' in refused.stderr
     assert not (tmp_path / 'x.yaml').exists() and not (tmp_path / 'f.csv').exists()
-
-
-@pytest.mark.slow
-def test_the_smoother_reads_the_flight_with_the_tables_the_whole_flight_taught(repo_root,
-                                                                               nominal):
-    """
-    On the test bed's ±20 % envelopes, the smoother holding smoothed corrections beats the filter.
-
-    The truth of the bundled pitch_up_60_env20 flies the errors (its own JSBSim run), the
-    estimator has the nominal tables. The second pass holding, at each step, the corrections
-    the online filter had learned so far reads the early data with early tables; holding the
-    corrections smoothed over the flight it comes out below the filter and below that pass,
-    with its 1-sigma (the second pass's mean square error under the online model) covering.
-    """
-    from aerostate_ros.estimation.smoother import rts_smooth
-
-    model = build_model(nominal, source='nominal')
-    result, estimator = run(repo_root / 'bags' / 'pitch_up_60_env20.mcap', model,
-                            load_settings())
-    figures = report.summary(result)
-    x_true = result.truth.at(np.array([e.t for e in result.estimates]))['x']
-    online_tables = estimator.flow_filter.rerun(
-        estimator.settings.smoother_process_noise_scale, restart=estimator._restart_state,
-        freeze_corrections=True)
-    x_online_tables = rts_smooth(online_tables, model)[0][:, 0]
-    rmse_online_tables = float(np.sqrt(np.mean((x_online_tables - x_true) ** 2)))
-    assert figures['x_rmse_smoother'] < 0.95 * figures['x_rmse_filter'], figures
-    assert figures['x_rmse_smoother'] < 0.95 * rmse_online_tables, figures
-    assert figures['coverage_2sigma_smoother'] >= 0.9, figures

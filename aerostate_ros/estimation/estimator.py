@@ -797,28 +797,18 @@ class FlowStateEstimator:
         the same noise lets their errors into x, and a smoother, which takes
         the data on both sides of each step, would let in twice as many.
 
-        A first pass is the RTS over the online run itself (the online
-        filter's noise; envelope corrections, when learned, as states): the
-        smoothed envelope corrections, with what the dynamics may get wrong
-        left in x, not in the tables. The second run holds these smoothed
-        corrections at each step, so that early data are read with the
-        tables the whole flight taught, not with those learned so far.
-
-        The 1σ is that of the second pass's mean under the online filter's
-        model, whose conditional mean is the first pass's x_A (σ_A): the
-        error of x_A is orthogonal to any function of the data, so the mean
-        square error of x is σ_A² + (x − x_A)². The second pass's own σ
-        would claim the dynamics known to its reduced noise.
+        The 1σ is that of the second run's mean under the online filter's
+        model, whose conditional mean is the RTS over the online run itself,
+        x_A (1σ σ_A): the error of x_A is orthogonal to any function of the
+        data, so the mean square error of x is σ_A² + (x − x_A)². The second
+        run's own σ would claim the dynamics known to its reduced noise.
         """
         if not self.keep_history:
             raise AerostateError('smoother: the estimator was made without keep_history=True')
         first, first_std = rts_smooth(self._filter.rerun(1.0, restart=self._restart_state),
                                       self.model)
-        states = self._filter.correction_states
-        held = None if states is None else (first[:, states], first_std[:, states])
         history = self._filter.rerun(self.settings.smoother_process_noise_scale,
-                                     restart=self._restart_state, freeze_corrections=True,
-                                     held_corrections=held)
+                                     restart=self._restart_state, freeze_corrections=True)
         xs, _ = rts_smooth(history, self.model)
         n = self.model.n_states
         std = np.hypot(first_std[:, :n], xs[:, :n] - first[:, :n])

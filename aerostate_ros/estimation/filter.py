@@ -132,15 +132,14 @@ class ProcessNoise:
 
     def scaled(self, factor: float) -> 'ProcessNoise':
         """
-        Return a copy with q_x's floor q_0 and rate term multiplied by ``factor``.
+        Return a copy with q_x (all three of its terms) multiplied by ``factor``.
 
-        The target term and the other states' q_i unchanged (the smoother's
-        pass, :meth:`FlowStateFilter.rerun`): the target noise stands for
-        errors of x0(α) itself, its shape and position, which persist and
-        which data read twice do not average away.
+        The other states' q_i unchanged (the smoother's pass,
+        :meth:`FlowStateFilter.rerun`).
         """
         out = copy.copy(self)
         out.floor = [self.floor[0] * factor] + self.floor[1:]
+        out.target_var = self.target_var * factor
         out.rate_var = self.rate_var * factor
         return out
 
@@ -292,13 +291,6 @@ class FlowStateFilter:
             return None
         i, j = self._corrections_at, self._corrections_at + self.corrections.size
         return self._kf.x[i:j].copy(), self._kf.P[i:j, i:j].copy()
-
-    @property
-    def correction_states(self):
-        """Return the slice of the envelope corrections in the state vector, or None without."""
-        if self.corrections is None:
-            return None
-        return slice(self._corrections_at, self._corrections_at + self.corrections.size)
 
     def correction(self, name: str, x: float, alpha: float) -> float:
         """Return the envelope corrections' term ΔC of ``name`` at (x, α) (0 without)."""
@@ -541,8 +533,8 @@ class FlowStateFilter:
         return variances
 
     # -- the smoother's pass ---------------------------------------------------------------
-    def rerun(self, process_noise_scale: float, restart=None, freeze_corrections: bool = False,
-              held_corrections=None) -> 'FilterHistory':
+    def rerun(self, process_noise_scale: float, restart=None,
+              freeze_corrections: bool = False) -> 'FilterHistory':
         """
         Return the history of a filter like this one run again over :attr:`inputs`.
 
@@ -552,9 +544,6 @@ class FlowStateFilter:
         With ``freeze_corrections`` the envelope corrections are not states of the second
         run: each update holds those the online filter had at that step, as constants, with
         their variance added to the measurement's (:class:`FrozenCorrections`).
-        ``held_corrections`` = (values, 1σ), arrays (updates, corrections), holds instead
-        the given ones at the k-th update (e.g. smoothed over the whole flight), their
-        variances added to the measurement's as independent.
 
         The second run is checked as the first (:meth:`divergence` after each update):
         where it diverges on its own, ``restart(u)`` gives the (x, std, bias_std) it starts
@@ -564,11 +553,9 @@ class FlowStateFilter:
         if self.inputs is None:
             raise AerostateError('smoother: the filter was made without record_inputs=True')
         corrections, frozen = self.corrections, None
-        held = None if corrections is None else held_corrections
-        if (freeze_corrections or held is not None) and corrections is not None:
+        if freeze_corrections and corrections is not None:
             frozen = FrozenCorrections(corrections, *self.table_corrections)   # until the first
             corrections = None
-        updates = 0
         twin = FlowStateFilter(self.model, self.outputs, self.process_noise, self.bias_noise,
                                self.gate, keep_history=True, time_constants=self._time_constants,
                                corrections=corrections, frozen_corrections=frozen,
@@ -586,13 +573,10 @@ class FlowStateFilter:
                 twin.predict(u0, u1, dt)
             elif kind == _UPDATE:
                 u, z, variances, twin.gate, corrections_now = args
-                if held is not None and corrections_now is not None:
-                    corrections_now = _held(self.corrections, u.alpha, held, updates)
                 if frozen is not None and corrections_now is not None:
                     twin.frozen_corrections = FrozenCorrections(self.corrections,
                                                                 *corrections_now)
                 twin.update(u, z, variances)
-                updates += 1
                 problem = twin.divergence()
                 if problem is not None:
                     if restart is None:
@@ -603,15 +587,6 @@ class FlowStateFilter:
             else:
                 twin.reinitialize(*args)
         return twin.history
-
-
-def _held(corrections, alpha: float, held, k: int):
-    """(values, {i: {j: covariance}}) of the k-th update's ``held`` corrections at α."""
-    values, std = held
-    used = corrections.columns(alpha)
-    variance = {i: float(std[k, i]) ** 2 for i in used}
-    return values[k].tolist(), {i: {j: variance[i] if i == j else 0.0 for j in used}
-                                for i in used}
 
 
 # What FlowStateFilter.inputs records, per call.

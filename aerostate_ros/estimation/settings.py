@@ -157,7 +157,7 @@ class EstimatorSettings:
         0.0, 1.0, runtime=True)
     smoother_process_noise_scale: float = _setting(
         'post-flight smoother: the flow-state filter runs again with the x process noise '
-        '(x_process_noise and the variance of x_rate_noise; x_target_noise_deg as online) times '
+        '(x_process_noise and the variances of x_target_noise_deg and x_rate_noise) times '
         'this, then the Rauch-Tung-Striebel smoother goes back over that run; 1: over the '
         "online filter's own run (never more noise than online)", '', 1e-3, 1.0, runtime=True)
 
