@@ -381,15 +381,22 @@ def write_csv(path, columns: dict, comment: str | None = None):
     write_csv_chunks(path, [columns], comment=comment)
 
 
-def write_csv_chunks(path, chunks, comment: str | None = None):
+# 12 significant digits: every figure of the outputs, far below their noise, in short rows.
+CSV_FORMAT = '%.12g'
+
+
+def write_csv_chunks(path, chunks, comment: str | None = None, formats=None):
     """
     Write :func:`write_csv`'s file from consecutive chunks of rows, a chunk at a time.
 
     ``chunks``: an iterable of dicts name → sequence, each with the names of the first.
+    ``formats``: name → printf format of the columns not written with :data:`CSV_FORMAT`
+    (times of day need their nanoseconds: ``'%.9f'``).
     """
     import numpy as np      # here, not at import: the command line starts without numpy
 
     names = None
+    formats = {} if formats is None else formats
     with atomic_path(path) as temporary:
         with open(temporary, 'w', encoding='utf-8') as handle:
             if comment:
@@ -400,7 +407,7 @@ def write_csv_chunks(path, chunks, comment: str | None = None):
                 data = np.column_stack([np.asarray(columns[name], dtype=float)
                                         for name in names])
                 np.savetxt(handle, data, delimiter=',', header=','.join(names) if header else '',
-                           comments='', fmt='%.12g')
+                           comments='', fmt=[formats.get(name, CSV_FORMAT) for name in names])
 
 
 __all__ = ['OutputSet', 'active', 'atomic_path', 'check_output',

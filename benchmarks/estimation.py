@@ -149,7 +149,7 @@ def core_vs_filterpy(runner) -> float:
 
     inputs = _bag_records('pitch_up_60')
     if runner.quick:
-        inputs = [r for r in inputs if r.t < 1.0]
+        inputs = _first_second(inputs, 'pitch_up_60')
     imu = sum(1 for r in inputs if isinstance(r, records.ImuSample))
     settings = EstimatorSettings.default()
     model = config_model('generic_fighter')
@@ -176,6 +176,13 @@ def core_vs_filterpy(runner) -> float:
     return core_us / reference_us
 
 
+def _first_second(inputs, name: str) -> list:
+    """Return the records of the bag's first second (counted from the bag's start)."""
+    from aerostate_ros.bag import BagReader, seconds_since_start
+    start_ns = BagReader(BAGS_DIR / f'{name}.mcap').start_time_ns()
+    return [r for r in inputs if seconds_since_start(r.t, start_ns) < 1.0]
+
+
 @lru_cache(maxsize=1)
 def _bag_records(name: str):
     from aerostate_ros.replay.direct import read_bag
@@ -195,7 +202,7 @@ def estimator_imu(runner) -> float:
 
     inputs = _bag_records('pitch_up_90')
     if runner.quick:
-        inputs = [r for r in inputs if r.t < 1.0]
+        inputs = _first_second(inputs, 'pitch_up_90')
     imu = sum(1 for r in inputs if isinstance(r, records.ImuSample))
     model = config_model('generic_fighter')
     settings = EstimatorSettings.default()

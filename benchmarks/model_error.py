@@ -32,7 +32,7 @@ import sys
 import tempfile
 import time
 
-from aerostate_ros.bag import BagWriter
+from aerostate_ros.bag import BagReader, BagWriter
 from aerostate_ros.config_files import resolve_config
 from aerostate_ros.estimation.estimator import FlowStateEstimator
 from aerostate_ros.estimation.validation import InputPipeline
@@ -96,7 +96,8 @@ def _replay(bag, model, settings):
     elapsed = time.perf_counter() - start
     result = ReplayResult(bag=str(bag), model=model, settings=settings, estimates=estimates,
                           health=estimator.health, elapsed_s=elapsed, records=len(inputs),
-                          duration_s=inputs[-1].t - inputs[0].t, truth=truth)
+                          duration_s=inputs[-1].t - inputs[0].t,
+                          start_time_ns=BagReader(bag).start_time_ns(), truth=truth)
     _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return report.summary(result)
 

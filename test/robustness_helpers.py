@@ -1,11 +1,16 @@
-"""Shared data and helpers of the test_robustness_* modules (bundled bags, x error vs truth)."""
+"""
+Shared data and helpers of the test_robustness_* modules (bundled bags, x error vs truth).
+
+Time windows count seconds since the bag's start (:func:`since_start`,
+:func:`at`): the bundled bags' stamps are times of day.
+"""
 
 import copy
 from functools import lru_cache
 from pathlib import Path
 
 from aerostate_ros import inputs, records
-from aerostate_ros.bag import BagReader
+from aerostate_ros.bag import BagReader, seconds_since_start
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.estimation.validation import InputPipeline
 from aerostate_ros.replay.direct import load_estimator_model, read_bag
@@ -29,10 +34,26 @@ def bag_data(name: str):
     return read_bag(BAGS / f'{name}.mcap')
 
 
+@lru_cache(maxsize=None)
+def start_ns(name: str) -> int:
+    """Return a bundled bag's start (ns since the epoch)."""
+    return BagReader(BAGS / f'{name}.mcap').start_time_ns()
+
+
+def since_start(name: str, t):
+    """Return stamps ``t`` (s since the epoch) as seconds since the bag's start."""
+    return seconds_since_start(t, start_ns(name))
+
+
+def at(name: str, seconds: float) -> float:
+    """Return the stamp (s since the epoch) ``seconds`` after the bag's start."""
+    return start_ns(name) // 10 ** 9 + (start_ns(name) % 10 ** 9 * 1e-9 + seconds)
+
+
 def bag_records(name: str, until=None) -> list:
-    """Return copies of a bundled bag's input records (up to ``until`` s), safe to mutate."""
+    """Return copies of a bundled bag's input records (up to ``until`` s after its start)."""
     inputs, _ = bag_data(name)
-    return [copy.deepcopy(r) for r in inputs if until is None or r.t <= until]
+    return [copy.deepcopy(r) for r in inputs if until is None or since_start(name, r.t) <= until]
 
 
 def truth(name: str):
@@ -49,7 +70,8 @@ def _messages(name: str):
 def bag_messages(name: str, until=None) -> list:
     """(topic, message) of a bundled bag's input topics in bag order (deep copies)."""
     return [(topic, copy.deepcopy(msg)) for topic, msg in _messages(name)
-            if until is None or records.stamp_to_seconds(msg.header.stamp) <= until]
+            if until is None or since_start(name, records.stamp_to_seconds(msg.header.stamp))
+            <= until]
 
 
 def pipeline(settings=None, keep_history=False) -> InputPipeline:
@@ -66,7 +88,7 @@ def run_records(p: InputPipeline, inputs) -> list:
 
 
 def x_error(estimates, name: str) -> tuple:
-    """(estimate times, |x - x_true|) against the bag's truth."""
+    """(estimate stamps, s since the epoch; |x - x_true|) against the bag's truth."""
     t = np.array([e.t for e in estimates])
     x = np.array([e.state[0] for e in estimates])
     return t, np.abs(x - truth(name).at(t)['x'])

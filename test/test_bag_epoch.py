@@ -11,7 +11,8 @@ microsecond).
 """
 
 from aerostate_ros import cli
-from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.bag import BagReader, BagWriter, seconds_since_start
+from aerostate_ros.bag.start_time import nanoseconds_to_seconds_since_start
 from aerostate_ros.replay import report
 from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.replay.through_node import replay_through_node
@@ -78,6 +79,9 @@ def test_the_nodes_outputs_carry_the_imu_stamp_exactly(bags, tmp_path):
     imu = [(m.header.stamp.sec, m.header.stamp.nanosec)
            for _, _, m in BagReader(bag).messages(['imu'])]
     reader = BagReader(out)
+    # the outputs count time from the run's start, as the input bag does
+    start_ns = DEFAULT_START_TIME_S * 10 ** 9
+    assert reader.start_time_ns() == BagReader(bag).start_time_ns() == start_ns
     for topic in OUTPUT_TOPICS:
         if not topic.startswith('aero/'):
             continue
@@ -96,3 +100,37 @@ def test_a_start_time_a_stamp_cannot_hold_is_one_line(tmp_path, capsys):
         assert status == 2 and len(err) == 1, err
         assert 'start time: must be whole seconds since the Unix epoch' in err[0], err
         assert not list(tmp_path.iterdir())
+
+
+def test_a_bags_start_is_its_metadata_else_its_first_log_time(bags, tmp_path):
+    zero, epoch = (BagReader(path) for path in bags)
+    assert zero.start_time_ns() == 0 and epoch.start_time_ns() == DEFAULT_START_TIME_S * 10 ** 9
+    # a recording without the metadata (ros2 bag record's): its earliest log time
+    messages = list(epoch.messages(['imu', 'air_data'], raw=False))
+    plain = tmp_path / 'recorded.mcap'
+    with BagWriter(plain, {}, chunk_size=16_384) as writer:
+        for topic, time_ns, msg in messages:
+            writer.write(topic, msg, time_ns)
+    first_ns = messages[0][1]
+    assert first_ns > DEFAULT_START_TIME_S * 10 ** 9 and BagReader(plain).start_time_ns() == first_ns
+    # read front to back (no summary: what a killed recorder leaves), the same start
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(plain.read_bytes()[:plain.stat().st_size // 2])
+    salvaged = BagReader(cut, salvage=True)
+    assert salvaged.damage and salvaged.start_time_ns() == first_ns
+
+
+def test_seconds_since_the_start_carry_only_the_float_stamps_own_rounding():
+    rng = np.random.default_rng(5)
+    start_ns = DEFAULT_START_TIME_S * 10 ** 9 + 5_093_504          # a start with a fraction
+    offsets_ns = np.sort(rng.integers(0, 3600 * 10 ** 9, 20_000))
+    stamps_ns = start_ns + offsets_ns
+    t = np.array([sec + nanosec * 1e-9 for sec, nanosec in
+                  (divmod(int(ns), 10 ** 9) for ns in stamps_ns)])   # as inputs are read
+    exact = offsets_ns / 1e9
+    since = seconds_since_start(t, start_ns)
+    # within half a float spacing of the stamp (its own rounding), and that floor is there
+    assert np.all(np.abs(since - exact) <= np.spacing(t) / 2 + 1e-12)
+    assert np.abs(since - exact).max() > 5e-8
+    assert seconds_since_start(float(t[0]), start_ns) == since[0]
+    assert np.array_equal(nanoseconds_to_seconds_since_start(stamps_ns, start_ns), exact)

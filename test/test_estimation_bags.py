@@ -12,6 +12,8 @@ below on the same bag).
 import csv
 import math
 
+from aerostate_ros import records
+from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.settings import resolve_config
 from aerostate_ros.replay import report
@@ -21,6 +23,7 @@ from aerostate_ros.replay.direct import (
     perturbed_model,
     run_direct,
 )
+from aerostate_ros.sim.presets import DEFAULT_START_TIME_S
 import numpy as np
 import pytest
 
@@ -240,8 +243,17 @@ def test_cli_replay_direct_writes_csv_plot_and_summary(repo_root, run_aerostate,
         assert name in header, name
     data = np.array(rows[1:], dtype=float)
     assert len(data) > 2500
+    # the IMU stamps, seconds since the epoch (to the float's 0.24 us), and since the bag's start
     t = data[:, header.index('t_s')]
     assert np.all(np.diff(t) > 0)
+    imu = {records.stamp_to_seconds(m.header.stamp)
+           for _, _, m in BagReader(bag).messages('/imu')}
+    assert set(t) <= imu
+    since = data[:, header.index('t_since_start_s')]
+    start_s = int(BagReader(bag).metadata()['start_time_s'])
+    assert start_s == DEFAULT_START_TIME_S
+    np.testing.assert_allclose(t - start_s, since, rtol=0.0, atol=1e-9)
+    assert 0.0 < since[0] < 0.05 and 14.9 < since[-1] <= 15.0
     assert np.all(np.isfinite(data[:, header.index('x')]))
     alpha = data[:, header.index('alpha_deg')]
     assert 3.0 < np.median(alpha) < 7.0                       # degrees at the edge

@@ -4,6 +4,7 @@ import copy
 import math
 
 from aerostate_ros import records
+from aerostate_ros.bag import BagReader, seconds_since_start
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings, FlowStateEstimator
 from aerostate_ros.model import COEFFICIENTS, load_model
@@ -18,10 +19,16 @@ def fighter(repo_root):
 
 
 @pytest.fixture(scope='module')
-def doublet_records(repo_root):
+def doublet_start(repo_root):
+    """Return the elevator doublet's start (ns since the epoch): the times here count from it."""
+    return BagReader(repo_root / 'bags' / 'elevator_doublet.mcap').start_time_ns()
+
+
+@pytest.fixture(scope='module')
+def doublet_records(repo_root, doublet_start):
     """Return the first 3 s of the elevator doublet's sensor records, in bag order."""
     inputs, _ = read_bag(repo_root / 'bags' / 'elevator_doublet.mcap')
-    return [r for r in inputs if r.t <= 3.0]
+    return [r for r in inputs if seconds_since_start(r.t, doublet_start) <= 3.0]
 
 
 def run(estimator, inputs):
@@ -35,9 +42,10 @@ def run(estimator, inputs):
 def test_one_estimate_per_imu_sample_after_the_first_air_data(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     out = run(est, doublet_records)
-    first_air = next(r.t for r in doublet_records if isinstance(r, records.AirData))
-    imu_after = [r.t for r in doublet_records
-                 if isinstance(r, records.ImuSample) and r.t >= first_air]
+    # after it in bag order: as floats of seconds since the epoch, the first air data and the
+    # IMU sample 56 ns before it are the same time
+    first_air = next(i for i, r in enumerate(doublet_records) if isinstance(r, records.AirData))
+    imu_after = [r.t for r in doublet_records[first_air:] if isinstance(r, records.ImuSample)]
     assert [e.t for e in out] == imu_after
     e = out[-1]
     assert e.state_names == ('x', 'C_l_vor') and e.state.shape == e.state_std.shape == (2,)
@@ -66,19 +74,24 @@ def test_older_records_are_dropped_and_counted(fighter, doublet_records):
 def test_invalid_records_are_counted_not_used(fighter, doublet_records):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     run(est, doublet_records)
-    bad = records.ImuSample(10.0, np.array([0.0, math.nan, 0.0]), np.zeros(3))
+    later = doublet_records[-1].t + 7.0
+    bad = records.ImuSample(later, np.array([0.0, math.nan, 0.0]), np.zeros(3))
     assert est.process(bad) == []
     assert est.health.inputs['imu'].invalid == 1
     with pytest.raises(AerostateError, match='FlowStateTruth'):
-        est.process(records.FlowStateTruth(10.0, ('x',), np.ones(1), np.zeros(1)))
+        est.process(records.FlowStateTruth(later, ('x',), np.ones(1), np.zeros(1)))
 
 
-def test_stale_air_data_means_predict_only(fighter, doublet_records):
+def test_stale_air_data_means_predict_only(fighter, doublet_records, doublet_start):
     est = FlowStateEstimator(fighter, EstimatorSettings.default())
     cut = 1.5
-    inputs = [r for r in doublet_records if not (isinstance(r, records.AirData) and r.t > cut)]
+
+    def since_start(t):
+        return seconds_since_start(t, doublet_start)
+    inputs = [r for r in doublet_records
+              if not (isinstance(r, records.AirData) and since_start(r.t) > cut)]
     out = run(est, inputs)
-    late = [e for e in out if e.t > cut + est.settings.air_data_timeout_s + 0.01]
+    late = [e for e in out if since_start(e.t) > cut + est.settings.air_data_timeout_s + 0.01]
     assert late and all('air_data' in e.stale for e in late)
     assert all('C_Z' not in e.innovations for e in late)
     stale = [e for e in out if 'air_data' in e.stale]

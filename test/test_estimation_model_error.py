@@ -14,6 +14,7 @@ import dataclasses
 import math
 
 from aerostate_ros import records
+from aerostate_ros.bag import BagReader
 from aerostate_ros.estimation import FlowStateEstimator
 from aerostate_ros.estimation.buffet import BuffetNoise
 from aerostate_ros.estimation.corrections import (
@@ -70,7 +71,8 @@ def run(bag, model, settings, transform=None):
     estimates.extend(pipeline.finish())
     result = ReplayResult(bag=str(bag), model=model, settings=settings, estimates=estimates,
                           health=estimator.health, elapsed_s=1.0, records=len(inputs),
-                          duration_s=inputs[-1].t - inputs[0].t, truth=truth)
+                          duration_s=inputs[-1].t - inputs[0].t,
+                          start_time_ns=BagReader(bag).start_time_ns(), truth=truth)
     _, result.smoothed_state, result.smoothed_std = estimator.smoothed()
     return result, estimator
 

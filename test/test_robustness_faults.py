@@ -12,6 +12,7 @@ import math
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, BagWriter
+from aerostate_ros.bag.start_time import nanoseconds_to_seconds_since_start
 from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
@@ -20,7 +21,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.serialization import serialize_message
-from robustness_helpers import bag_messages, BAGS, truth, X_TARGET
+from robustness_helpers import bag_messages, BAGS, since_start, start_ns, truth, X_TARGET
 from std_srvs.srv import Trigger
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -34,30 +35,37 @@ def derived_bag(path, drop) -> None:
     """
     Write the bundled bag without the messages ``drop(topic, t_s)`` selects.
 
-    ``topic``: the node's (relative) name of the topic, as ``records.TOPIC_*``.
+    ``topic``: the node's (relative) name of the topic, as ``records.TOPIC_*``; ``t_s``: its
+    log time in seconds since the bag's start.
     """
     reader = BagReader(BAGS / f'{BAG}.mcap')
     with BagWriter(path, reader.metadata()) as writer:
         for topic, time_ns, msg in reader.messages():
-            if not drop(topic[1:], time_ns * 1e-9):
+            if not drop(topic[1:], nanoseconds_to_seconds_since_start(time_ns, start_ns(BAG))):
                 writer.write(topic, msg, time_ns)
 
 
+def _since(t):
+    """Seconds since the bag's start of stamps ``t``: the windows here count from it."""
+    return since_start(BAG, t)
+
+
 def in_gap(t_s: float) -> bool:
+    """``t_s``: seconds since the bag's start."""
     return GAP[0] < t_s < GAP[1]
 
 
 def diagnostics(out_bag) -> list:
-    """(stamp s, {status name without the node prefix: status}) of the recorded /diagnostics."""
+    """(s since the bag's start, {status name without the node prefix: status}) of /diagnostics."""
     out = []
     for _, _, msg in BagReader(out_bag).messages('/diagnostics'):
-        out.append((records.stamp_to_seconds(msg.header.stamp),
+        out.append((_since(records.stamp_to_seconds(msg.header.stamp)),
                     {s.name.split(': ', 1)[1]: s for s in msg.status}))
     return out
 
 
 def x_rmse(estimates, start, stop) -> float:
-    window = [e for e in estimates if start <= e.t <= stop]
+    window = [e for e in estimates if start <= _since(e.t) <= stop]
     assert len(window) >= 50
     t = np.array([e.t for e in window])
     error = np.array([e.state[0] for e in window]) - truth(BAG).at(t)['x']
@@ -79,12 +87,12 @@ def test_air_data_stop_means_stale_and_predict_only_then_recovery(tmp_path, sett
     assert [e.t for e in node.estimates] == [e.t for e in direct.estimates]
 
     timeout = settings.air_data_timeout_s
-    during = [e for e in node.estimates if GAP[0] + timeout + 0.02 < e.t < GAP[1]]
+    during = [e for e in node.estimates if GAP[0] + timeout + 0.02 < _since(e.t) < GAP[1]]
     assert len(during) > 500                                  # the IMU drives the output on
     assert all('air_data' in e.stale and 'predict_only' in e.flags for e in during)
     assert all(not any(n in e.innovations for n in settings.fused_coefficients) or
                e.innovations == during[0].innovations for e in during)
-    after = [e for e in node.estimates if e.t > GAP[1] + 0.05]
+    after = [e for e in node.estimates if _since(e.t) > GAP[1] + 0.05]
     assert after and not any('predict_only' in e.flags for e in after)
     assert node.health.predict_only.stale_air_data >= len(during)
 
@@ -111,8 +119,8 @@ def test_imu_stop_means_stale_and_no_output_then_recovery(tmp_path, settings):
     node = replay_through_node(bag, out, settings, smooth=False, progress=False)
     direct = run_direct(bag, settings, smooth=False)
     assert [e.t for e in node.estimates] == [e.t for e in direct.estimates]
-    assert not [e for e in node.estimates if in_gap(e.t)]       # no IMU, no estimate
-    after = [e for e in node.estimates if e.t > GAP[1]]
+    assert not [e for e in node.estimates if in_gap(_since(e.t))]       # no IMU, no estimate
+    after = [e for e in node.estimates if _since(e.t) > GAP[1]]
     assert len(after) > 1000 and all(math.isfinite(e.state[0]) for e in after)
 
     statuses = diagnostics(out)
@@ -146,7 +154,8 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
             executor.spin_once(timeout_sec=0.05)
         callbacks = {sub.topic_name.lstrip('/'): sub.callback for sub in node.subscriptions}
         messages = bag_messages(BAG, until=10.0)
-        before = [m for m in messages if records.stamp_to_seconds(m[1].header.stamp) <= RESET_AT_S]
+        before = [m for m in messages
+                  if _since(records.stamp_to_seconds(m[1].header.stamp)) <= RESET_AT_S]
         for topic, msg in before:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)
@@ -167,7 +176,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
         executor.shutdown()
     after = estimates[count:]
     first = after[0]
-    assert first.t - RESET_AT_S < 0.02                   # from the next valid data
+    assert _since(first.t) - RESET_AT_S < 0.02                   # from the next valid data
     errors = {f'{a:g}-{b:g} s': x_rmse(after, RESET_AT_S + a, RESET_AT_S + b)
               for a, b in ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 3.0))}
     print(f'\nx RMSE after a reset at {RESET_AT_S} s: {errors}')

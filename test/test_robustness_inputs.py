@@ -27,12 +27,18 @@ from robustness_helpers import (
     model,
     pipeline,
     run_records,
+    since_start,
     truth,
     x_error,
     X_TARGET,
 )
 
 BAG = 'pitch_up_60'
+
+
+def _since(t):
+    """Seconds since the bag's start of stamps ``t``: the windows below count from it."""
+    return since_start(BAG, t)
 
 
 @pytest.fixture(scope='module')
@@ -120,8 +126,8 @@ def test_message_problems_are_rejected_at_the_records_boundary_with_their_reason
 @pytest.mark.slow
 def test_non_finite_out_of_range_and_misplaced_stamps_are_rejected_and_change_nothing(clean):
     inputs = bag_records(BAG, until=6.0)
-    imu = next(r for r in inputs if isinstance(r, records.ImuSample) and r.t > 3.0)
-    air = next(r for r in inputs if isinstance(r, records.AirData) and r.t > 3.0)
+    imu = next(r for r in inputs if isinstance(r, records.ImuSample) and _since(r.t) > 3.0)
+    air = next(r for r in inputs if isinstance(r, records.AirData) and _since(r.t) > 3.0)
     bad = [
         (records.ImuSample(imu.t + 0.001, np.array([0.0, math.nan, 0.0]),
                            imu.linear_acceleration), 'imu', 'non_finite'),
@@ -187,7 +193,7 @@ def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     inputs = bag_records(BAG, until=8.0)
     gap = (3.0, 13.0)                # 10 s without any input, then the rest shifted on
     for record in inputs:
-        if record.t > gap[0]:
+        if _since(record.t) > gap[0]:
             record.t += gap[1] - gap[0]
     p = pipeline()
     out = run_records(p, inputs)
@@ -195,25 +201,25 @@ def test_data_resuming_after_a_total_outage_are_taken_without_a_restart():
     rejected = p.validator.counts()
     assert sum(r.get('stamp_future', 0) for r in rejected.values()) == NEW_TIMELINE_RECORDS - 1
     assert p.estimator.health.resets == 0 and p.estimator.health.divergences == 0
-    after = [e for e in out if e.t > gap[1]]
+    after = [e for e in out if _since(e.t) > gap[1]]
     assert after and all(all_finite(e) for e in after)
     t = np.array([e.t for e in after])
     x_true = truth(BAG).at(t - (gap[1] - gap[0]))['x']
     error = np.abs(np.array([e.state[0] for e in after]) - x_true)
-    assert error[t > gap[1] + 2.0].max() <= X_TARGET
+    assert error[_since(t) > gap[1] + 2.0].max() <= X_TARGET
 
 
 @pytest.mark.slow
 def test_a_single_input_with_a_bad_clock_never_moves_the_time_line():
     inputs = bag_records(BAG, until=4.0)
     for record in inputs:
-        if isinstance(record, records.Controls) and record.t > 2.0:
+        if isinstance(record, records.Controls) and _since(record.t) > 2.0:
             record.t += 50.0
     p = pipeline()
     out = run_records(p, inputs)
     assert p.validator.new_timelines == 0
     assert p.validator.counts()['controls']['stamp_future'] > 50
-    assert out[-1].t == pytest.approx(4.0, abs=0.01) and 'controls' in out[-1].stale
+    assert _since(out[-1].t) == pytest.approx(4.0, abs=0.01) and 'controls' in out[-1].stale
 
 
 # -- valid data the estimator must cope with ---------------------------------------
@@ -224,7 +230,7 @@ def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
     low = (3.0, 4.0)
     changed = 0
     for record in inputs:
-        if low[0] <= record.t <= low[1]:
+        if low[0] <= _since(record.t) <= low[1]:
             if isinstance(record, records.AirData):
                 record.velocity = record.velocity / np.linalg.norm(record.velocity) * 3.0
                 changed += 1
@@ -234,15 +240,15 @@ def test_airspeed_near_zero_means_predict_only_and_nothing_measured():
     out = run_records(p, inputs)
     health = p.estimator.health
     assert health.low_dynamic_pressure_samples == changed
-    during = [e for e in out if low[0] + 0.01 < e.t <= low[1]]
+    during = [e for e in out if low[0] + 0.01 < _since(e.t) <= low[1]]
     assert during and all('low_dynamic_pressure' in e.flags and 'predict_only' in e.flags
                           for e in during)
     assert all(np.isnan(e.measured).all() for e in during)
     assert health.predict_only.low_dynamic_pressure >= len(during)
     assert all(all_finite(e) for e in out)
     t, error = x_error(out, BAG)
-    assert error[t > low[1] + 0.5].max() <= X_TARGET
-    assert not any('low_dynamic_pressure' in e.flags for e in out if e.t > low[1] + 0.02)
+    assert error[_since(t) > low[1] + 0.5].max() <= X_TARGET
+    assert not any('low_dynamic_pressure' in e.flags for e in out if _since(e.t) > low[1] + 0.02)
 
 
 def _steady_stream(alpha, beta, seconds=1.0, airspeed=60.0):
@@ -301,7 +307,7 @@ _KIND = {'airspeed': records.AirData, 'alpha vane': records.AirData,
 def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
     inputs = bag_records(BAG, until=6.0)
     for channel, (at, alter, _) in SPIKES.items():
-        alter(next(r for r in inputs if isinstance(r, _KIND[channel]) and r.t >= at))
+        alter(next(r for r in inputs if isinstance(r, _KIND[channel]) and _since(r.t) >= at))
     p = pipeline()
     out = run_records(p, inputs)
     health = p.estimator.health
@@ -316,7 +322,7 @@ def test_single_sample_spikes_in_every_channel_are_gated_out(clean):
 
 def _shift_from(inputs, start, kind, alter):
     for record in inputs:
-        if isinstance(record, kind) and record.t >= start:
+        if isinstance(record, kind) and _since(record.t) >= start:
             alter(record)
 
 
@@ -336,7 +342,7 @@ def test_a_sustained_vane_shift_is_accepted_after_the_configured_time(timeout_s)
     alpha = health.aid_sources['alpha']
     assert alpha.shifts_accepted == 1 and alpha.rejected_count > 5
     accepted = next(e for e in out if 'shift_accepted' in e.flags)
-    assert start + timeout_s <= accepted.t <= start + timeout_s + 0.02
+    assert start + timeout_s <= _since(accepted.t) <= start + timeout_s + 0.02
     # from then on the vane is fused again: the estimate follows it (truth + 4 deg)
     later = [e for e in out if e.t > accepted.t + 0.5]
     alpha_true = truth(BAG).at([e.t for e in later])['alpha']
@@ -363,7 +369,7 @@ def test_a_sustained_coefficient_shift_is_accepted_not_locked_out():
     health = p.estimator.health
     assert health.aid_sources['C_Z'].shifts_accepted >= 1 and health.divergences == 0
     accepted = next(e for e in out if 'shift_accepted' in e.flags)
-    assert accepted.t >= start + p.estimator.settings.rejection_timeout_s
+    assert _since(accepted.t) >= start + p.estimator.settings.rejection_timeout_s
     later = [e for e in out if e.t > accepted.t + 0.1]
     fused = sum(not e.rejected['C_Z'] for e in later)
     assert fused >= 0.95 * len(later)         # fused again, not gated out for good
@@ -382,7 +388,7 @@ def test_a_sustained_coefficient_shift_with_learned_tables_is_not_taken_for_buff
     out = run_records(p, inputs)
     assert p.estimator.health.divergences == 0
     assert out[-1].buffet_std['C_Z'] < 0.01
-    later = [e for e in out if e.t > 5.0]
+    later = [e for e in out if _since(e.t) > 5.0]
     assert sum(not e.rejected['C_Z'] for e in later) >= 0.95 * len(later)
     assert np.abs(x_error(later, BAG)[1]).max() <= X_TARGET
     assert all(all_finite(e) and 0.0 <= e.state[0] <= 1.0 for e in out)
@@ -402,9 +408,9 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
     start, end = 1.0, 1.25
     inputs = []
     for record in bag_records(BAG, until=5.0):
-        if start < record.t <= end and isinstance(record, (records.ImuSample,
-                                                           records.AirData)):
-            if isinstance(record, records.ImuSample) and record.t <= end - 0.03:
+        if start < _since(record.t) <= end and isinstance(record, (records.ImuSample,
+                                                                   records.AirData)):
+            if isinstance(record, records.ImuSample) and _since(record.t) <= end - 0.03:
                 continue                                   # the IMU's good samples lost
             if isinstance(record, records.AirData):
                 record.velocity = -1.25 * record.velocity + [0.0, -90.0, 0.0]
@@ -412,7 +418,7 @@ def test_air_data_reversed_during_an_imu_gap_do_not_hold_x_off_after_they_recove
     p = pipeline()
     out = run_records(p, inputs)
     assert p.estimator.health.aid_sources['alpha'].shifts_accepted >= 1
-    t, error = x_error([e for e in out if end + 2.0 <= e.t <= end + 2.25], BAG)
+    t, error = x_error([e for e in out if end + 2.0 <= _since(e.t) <= end + 2.25], BAG)
     assert len(t) >= 40 and np.sqrt(np.mean(error ** 2)) <= X_TARGET
     assert all(all_finite(e) for e in out)
 
@@ -427,9 +433,9 @@ def test_a_sustained_density_shift_is_accepted():
     health = p.estimator.health
     assert health.aid_sources['density'].shifts_accepted == 1
     assert health.aid_sources['density'].rejected_count >= 40      # 0.5 s of 100 Hz samples
-    late = [e for e in out if e.t > 4.0]
+    late = [e for e in out if _since(e.t) > 4.0]
     assert np.median([e.qbar for e in late]) > 1.25 * np.median([e.qbar for e in out
-                                                                 if 2.0 < e.t < 3.0]) / 1.1
+                                                                 if 2.0 < _since(e.t) < 3.0]) / 1.1
 
 
 # -- the filter's own guarantees ------------------------------------------------------
@@ -464,7 +470,7 @@ def test_divergence_restarts_the_filter_and_is_reported():
     grows without bound.
     """
     inputs = [r for r in bag_records(BAG, until=4.0)
-              if not (isinstance(r, records.AirData) and r.t > 2.0)]
+              if not (isinstance(r, records.AirData) and _since(r.t) > 2.0)]
     settings = EstimatorSettings.default().with_changes(x_process_noise=10.0)
     p = pipeline(settings)
     out = run_records(p, inputs)

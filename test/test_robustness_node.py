@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
-from robustness_helpers import bag_messages, pipeline
+from robustness_helpers import bag_messages, pipeline, since_start
 
 pytestmark = pytest.mark.ros
 
@@ -29,8 +29,9 @@ def values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
-def _stamp(msg):
-    return records.stamp_to_seconds(msg.header.stamp)
+def _since_start(msg):
+    """Return a message's stamp in seconds since the bag's start (the windows count from it)."""
+    return since_start(BAG, records.stamp_to_seconds(msg.header.stamp))
 
 
 def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
@@ -75,7 +76,7 @@ def test_low_dynamic_pressure_is_a_warning_and_a_log_line(harness, capfd):
     r = harness()
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
-        if _stamp(msg) > 0.8:
+        if _since_start(msg) > 0.8:
             if topic == records.TOPIC_AIR_DATA:
                 lin = msg.twist.twist.linear
                 lin.x, lin.y, lin.z = lin.x * 0.05, lin.y * 0.05, lin.z * 0.05
@@ -93,7 +94,7 @@ def test_a_sustained_shift_is_a_warning_and_a_log_line(harness, capfd):
     r = harness(Parameter('rejection_timeout_s', value=0.2))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
-        if topic == records.TOPIC_AIR_DATA and _stamp(msg) > 0.8:
+        if topic == records.TOPIC_AIR_DATA and _since_start(msg) > 0.8:
             lin = msg.twist.twist.linear
             angle = math.atan2(lin.z, lin.x) + math.radians(5.0)
             speed = math.hypot(lin.x, lin.z)
@@ -111,7 +112,7 @@ def test_a_divergence_is_an_error_with_a_log_line(harness, capfd):
     """The variance of x grows without bound with an absurd process noise and no air data."""
     r = harness(Parameter('x_process_noise', value=10.0))
     messages = [(t, m) for t, m in bag_messages(BAG, until=1.5)
-                if not (t == records.TOPIC_AIR_DATA and _stamp(m) > 1.0)]
+                if not (t == records.TOPIC_AIR_DATA and _since_start(m) > 1.0)]
     since = len(r.received['/diagnostics'])
     r.feed(messages)
     assert int(values(r.statuses()['filter'])['divergences']) >= 1

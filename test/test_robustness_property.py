@@ -51,7 +51,7 @@ import pytest
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from robustness_helpers import all_finite, bag_messages, pipeline, truth, X_TARGET
+from robustness_helpers import all_finite, at, bag_messages, pipeline, since_start, truth, X_TARGET
 from std_srvs.srv import Trigger
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -95,7 +95,11 @@ burst_strategy = st.tuples(st.lists(template, min_size=25, max_size=45),
 
 
 class Stream:
-    """The bag's input messages looped without end (stamps shifted by BAG_LENGTH_S a loop)."""
+    """
+    The bag's input messages looped without end (stamps shifted by BAG_LENGTH_S a loop).
+
+    Its times (:meth:`peek_time`, :meth:`until`) are seconds since the bag's start.
+    """
 
     def __init__(self):
         self.base = bag_messages(BAG)
@@ -107,7 +111,8 @@ class Stream:
         return self.loop * BAG_LENGTH_S
 
     def peek_time(self) -> float:
-        return records.stamp_to_seconds(self.base[self.index][1].header.stamp) + self.offset_s
+        return since_start(BAG, records.stamp_to_seconds(self.base[self.index][1].header.stamp)) \
+            + self.offset_s
 
     def take(self):
         topic, msg = self.base[self.index]
@@ -162,10 +167,15 @@ def _set_stamp(msg, t: float) -> None:
 
 
 def _generated(templates, rng, good: list, t0: float) -> list:
-    """(topic, message) of the burst's generated messages, in no particular order."""
+    """
+    (topic, message) of the burst's generated messages, in no particular order.
+
+    ``t0``: the burst's start in seconds since the bag's start.
+    """
     nearest = {topic: [m for tp, m in good if tp == topic] for topic in KINDS}
     out = []
-    previous_stamp = t0
+    start = at(BAG, t0)                 # the stamps are times of day
+    previous_stamp = start
     for spec in templates:
         topic = spec['topic']
         for _ in range(spec['copies']):
@@ -173,10 +183,11 @@ def _generated(templates, rng, good: list, t0: float) -> list:
                 else None
             msg = _message(topic, spec, base, rng)
             kind = spec['stamp']
-            t = {'burst': t0 + rng.uniform(0.0, BURST_S), 'nan': NAN, 'inf': INF,
-                 'negative': -5.0, 'repeat': previous_stamp, 'ahead': t0 + rng.uniform(0.3, 2.0),
-                 'far_future': t0 + rng.uniform(1e3, 1e8),
-                 'behind': t0 - rng.uniform(0.05, 10.0)}[kind]
+            t = {'burst': start + rng.uniform(0.0, BURST_S), 'nan': NAN, 'inf': INF,
+                 'negative': -5.0, 'repeat': previous_stamp,
+                 'ahead': start + rng.uniform(0.3, 2.0),
+                 'far_future': start + rng.uniform(1e3, 1e8),
+                 'behind': start - rng.uniform(0.05, 10.0)}[kind]
             _set_stamp(msg, t)
             previous_stamp = t if math.isfinite(t) else previous_stamp
             out.append((topic, msg))
@@ -411,7 +422,8 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
         _drain(rig)
         assert not rig['outputs'].non_finite, rig['outputs'].non_finite[:1]
         window = [e for e in rig['core_estimates'][count:]
-                  if resumed + RECOVERY_WINDOW_S[0] <= e.t <= resumed + RECOVERY_WINDOW_S[1]]
+                  if resumed + RECOVERY_WINDOW_S[0] <= since_start(BAG, e.t)
+                  <= resumed + RECOVERY_WINDOW_S[1]]
         assert len(window) >= 40
         t = np.array([e.t for e in window]) - stream.offset_s
         error = np.array([e.state[0] for e in window]) - x_truth.at(t)['x']

@@ -43,6 +43,7 @@ from robustness_helpers import (
     pipeline,
     REPO,
     run_records,
+    since_start,
 )
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
@@ -368,8 +369,8 @@ def test_inputs_at_the_largest_stamp_are_estimated_and_published(live):
     messages = bag_messages(BAG, until=1.0)
     while messages[-1][0] != records.TOPIC_IMU:      # end on an IMU sample: an estimate
         messages.pop()
-    last = records.stamp_to_seconds(messages[-1][1].header.stamp)
-    shift_ns = (2 ** 31 - 1) * 10 ** 9 + 999_999_999 - round(last * 1e9)
+    last = messages[-1][1].header.stamp
+    shift_ns = (2 ** 31 - 1) * 10 ** 9 + 999_999_999 - (last.sec * 10 ** 9 + last.nanosec)
     for _, msg in messages:
         stamp = msg.header.stamp
         stamp.sec, stamp.nanosec = divmod(stamp.sec * 10 ** 9 + stamp.nanosec + shift_ns,
@@ -414,14 +415,15 @@ def test_a_nanosec_of_a_second_or_more_is_an_invalid_stamp(live):
 
 # -- class 4: online tau1, tau2 across a jump of the time line -----------------------------
 
-@pytest.mark.parametrize('jump_s, random_walk', [(1e9, 0.5), (1e9, 0.0), (50.0, 1.0),
+# (1e8 s: three years, about the largest jump a stamp can make from the bag's 2025 start)
+@pytest.mark.parametrize('jump_s, random_walk', [(1e8, 0.5), (1e8, 0.0), (50.0, 1.0),
                                                  (0.5, 0.5)])
 def test_online_time_constants_stay_bounded_and_restart_after_a_jump(jump_s, random_walk):
     settings = EstimatorSettings.default().with_changes(
         tau_online_std=0.5, tau_online_random_walk=random_walk)
     inputs = bag_records(BAG, until=6.0)
     for record in inputs:
-        if record.t > 3.0:
+        if since_start(BAG, record.t) > 3.0:
             record.t += jump_s
     p = pipeline(settings)
     out = run_records(p, inputs)
@@ -431,7 +433,7 @@ def test_online_time_constants_stay_bounded_and_restart_after_a_jump(jump_s, ran
         for name, tau in e.time_constants.items():
             assert low <= tau <= high, (e.t, name, tau)
             assert math.isfinite(e.time_constant_std[name])
-    after = [e for e in out if e.t > 3.0 + jump_s]
+    after = [e for e in out if since_start(BAG, e.t) > 3.0 + jump_s]
     flow = model().flow
     assert after[0].time_constants == pytest.approx({'tau1': flow.tau1, 'tau2': flow.tau2})
     assert after[0].time_constant_std == pytest.approx({'tau1': 0.5 * flow.tau1,
@@ -453,8 +455,8 @@ def test_online_time_constants_through_the_node_across_a_jump(live):
              Parameter('tau_online_random_walk', value=0.5))
     messages = bag_messages(BAG, until=2.0)
     for _, msg in messages:
-        if records.stamp_to_seconds(msg.header.stamp) > 1.0:
-            msg.header.stamp.sec += 1_000_000_000
+        if since_start(BAG, records.stamp_to_seconds(msg.header.stamp)) > 1.0:
+            msg.header.stamp.sec += 100_000_000             # three years on
     n.feed(messages)
     assert sum(n.node.callback_errors.values()) == 0
     flow_states = n.received['aero/flow_state']

@@ -25,10 +25,9 @@ from aerostate_ros.ros.estimator_node import (
 )
 import numpy as np
 import pytest
-from robustness_helpers import bag_messages, pipeline
+from robustness_helpers import bag_messages, pipeline, since_start
 
 BAG = 'pitch_up_60'
-START_S = 0.0      # the bag's first stamp is its start time plus one sample interval
 
 
 def _direct(messages):
@@ -49,7 +48,7 @@ def test_a_subscriber_decodes_air_data_flags_and_quasi_steady_as_the_direct_repl
         harness):
     # an air-data gap longer than its timeout: the filter predicts only, air data stale
     messages = [(topic, msg) for topic, msg in bag_messages(BAG, until=2.0)
-                if not (topic == 'air_data' and 1.0 < _stamp_s(msg) - START_S < 1.5)]
+                if not (topic == 'air_data' and 1.0 < since_start(BAG, _stamp_s(msg)) < 1.5)]
     h = harness()
     assert {TOPIC_AIR_DATA_ESTIMATE, TOPIC_FLAGS, TOPIC_COEFFICIENTS_QUASI_STEADY} <= set(
         OUTPUT_TOPICS)

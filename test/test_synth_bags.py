@@ -19,18 +19,22 @@ from pathlib import Path
 
 from aerostate_ros import records
 from aerostate_ros.bag import BagReader, message_class
+from aerostate_ros.bag.start_time import (
+    nanoseconds_to_seconds_since_start,
+    recorded_start_time_s,
+)
 from aerostate_ros.inputs import resolve_name
 from aerostate_ros.model.aircraft import COEFFICIENTS
 from aerostate_ros.model.config import build_model
 from aerostate_ros.sim import consistency
 from aerostate_ros.sim.presets import (
     AIRFOIL_RAMPS,
+    DEFAULT_START_TIME_S,
     DELTA_PITCH_OSCILLATIONS,
     DELTA_ROLL_OSCILLATIONS,
     FREE_PITCH_RIG,
     PRESETS,
     resolve_config,
-    start_time_of,
     synthesize,
 )
 from aerostate_ros.sim.sensors import FLIGHT_SENSORS
@@ -61,10 +65,12 @@ class Bag:
         self.path = path
         reader = BagReader(path)
         self.metadata = reader.metadata()
+        self.start_ns = reader.start_time_ns()          # what times() count from
         self.message_count = reader.message_count
         self.topics = {}
         self.raw = defaultdict(list)            # topic -> [(log time ns, CDR bytes)]
         self.records = defaultdict(list)
+        self.stamps = defaultdict(list)         # topic -> [header stamp ns]
         self.mismatches = []
         converters = {resolve_name(topic): convert for topic, convert in {
             records.TOPIC_AIR_DATA: records.air_data_from_msg,
@@ -77,6 +83,7 @@ class Bag:
             records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_msg,
         }.items()}
         with AnyReader([path]) as rosbags_reader:
+            self.first_log_ns = rosbags_reader.start_time
             for connection in rosbags_reader.connections:
                 self.topics[connection.topic] = connection.msgtype
             for connection, log_time, raw in rosbags_reader.messages():
@@ -91,9 +98,11 @@ class Bag:
                         == log_time and independent.header.frame_id == msg.header.frame_id):
                     self.mismatches.append((connection.topic, log_time))
                 self.records[connection.topic].append(converters[connection.topic](msg))
+                self.stamps[connection.topic].append(stamp)
         # every reader below looks topics up by the contract's (relative) names
         self.records = defaultdict(list, {name.lstrip('/'): items
                                           for name, items in self.records.items()})
+        self.stamps = {name.lstrip('/'): items for name, items in self.stamps.items()}
 
     @property
     def preset(self):
@@ -108,10 +117,11 @@ class Bag:
         m = self.metadata
         return synthesize(m['preset'], seed=int(m['seed']), duration=float(m['duration_s']),
                           config=m['config'], model_error=m.get('model_error'),
-                          start_time_s=start_time_of(m))
+                          start_time_s=recorded_start_time_s(m))
 
     def times(self, topic):
-        return np.array([r.t for r in self.records[topic]])
+        """Return the topic's header stamps in seconds since the bag's start (t of the run)."""
+        return nanoseconds_to_seconds_since_start(self.stamps[topic], self.start_ns)
 
     def values(self, topic, attribute):
         return np.array([getattr(r, attribute) for r in self.records[topic]])
@@ -166,9 +176,10 @@ def test_bag_regenerates_from_its_metadata(name):
     config = resolve_config(bag.metadata['config'])
     assert hashlib.sha256(config.read_bytes()).hexdigest() == bag.metadata['config_sha256'], (
         f'{config} changed since {name}.mcap was made; regenerate it (bags/README.md)')
-    # (a bag from before synthesis recorded its start time starts at 0 s)
-    assert bag.regenerated.metadata == {'start_time_s': str(start_time_of(bag.metadata)),
-                                        **bag.metadata}
+    # on the default epoch: t = 0 of the run stamped 2025-01-01T00:00:00Z, as synth does
+    assert recorded_start_time_s(bag.metadata) == DEFAULT_START_TIME_S
+    assert bag.first_log_ns == DEFAULT_START_TIME_S * 10 ** 9     # the truth's first sample
+    assert bag.regenerated.metadata == bag.metadata
     regenerated = defaultdict(list)
     for stamp, topic, msg in bag.regenerated.messages():
         regenerated[resolve_name(topic)].append((stamp, canonical(msg)))

@@ -11,13 +11,16 @@ rosbag2 and what differs.
   truncated files;
 * :func:`full_definition` -- the ``ros2msg`` schema text rosbag2 stores;
 * :func:`canonical_cdr` -- rclpy's CDR cut to length with zeroed padding;
-* :func:`type_name_of` / :func:`message_class` -- ``pkg/msg/Type`` <-> class.
+* :func:`type_name_of` / :func:`message_class` -- ``pkg/msg/Type`` <-> class;
+* :func:`seconds_since_start` -- stamps as seconds since the bag's start
+  (:meth:`BagReader.start_time_ns`, :mod:`aerostate_ros.bag.start_time`).
 """
 
 from aerostate_ros.bag.cdr import canonical_cdr
 from aerostate_ros.bag.mcap_io import BagReader, BagWriter, METADATA_NAME
 from aerostate_ros.bag.msgdefs import full_definition, message_class, type_name_of
 from aerostate_ros.bag.qos import offered_qos_profiles_yaml, RELIABLE, SENSOR_DATA
+from aerostate_ros.bag.start_time import seconds_since_start, START_TIME_KEY
 
 __all__ = [
     'BagReader',
@@ -25,9 +28,11 @@ __all__ = [
     'METADATA_NAME',
     'RELIABLE',
     'SENSOR_DATA',
+    'START_TIME_KEY',
     'canonical_cdr',
     'full_definition',
     'message_class',
     'offered_qos_profiles_yaml',
+    'seconds_since_start',
     'type_name_of',
 ]

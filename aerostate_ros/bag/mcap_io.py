@@ -69,6 +69,7 @@ import zlib
 from aerostate_ros import __version__, output_files
 from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
+from aerostate_ros.bag import start_time
 from aerostate_ros.bag.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.records import resolve_name
@@ -566,6 +567,7 @@ class BagReader:
         self.profile = ''
         self.library = ''
         self.message_count: int | None = None
+        self._first_log_time: int | None = None
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._metadata: dict[str, dict[str, str]] = {}
@@ -651,6 +653,7 @@ class BagReader:
         self._channels = dict(summary.channels)
         if summary.statistics is not None:
             self.message_count = summary.statistics.message_count
+        self._first_log_time = min(c.message_start_time for c in summary.chunk_indexes)
         for record in reader.iter_metadata():
             self._metadata[record.name] = dict(record.metadata)
 
@@ -710,6 +713,9 @@ class BagReader:
                         self.profile, self.library = record.profile, record.library
                 if times:
                     self._index.append((min(times), offset, 9 + length))
+                    earliest = min(times)
+                    if self._first_log_time is None or earliest < self._first_log_time:
+                        self._first_log_time = earliest
                     count += len(times)
                 offset += 9 + length
         finally:
@@ -861,6 +867,15 @@ class BagReader:
     def metadata(self) -> dict[str, str]:
         """Return the key/values of the metadata record ``name`` ('aerostate'); {} if absent."""
         return dict(self._metadata.get(self.name, {}))
+
+    def start_time_ns(self) -> int | None:
+        """
+        Return the instant the bag's times count from, in nanoseconds since the epoch.
+
+        The ``start_time_s`` of its metadata, else its earliest log time; None without
+        messages (:mod:`aerostate_ros.bag.start_time`).
+        """
+        return start_time.start_time_ns(self.metadata(), self._first_log_time)
 
     def metadata_records(self) -> dict[str, dict[str, str]]:
         """Every metadata record, by name."""

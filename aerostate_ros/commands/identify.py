@@ -129,7 +129,7 @@ def _plot(path, fit):
     bags = len(fit.maneuvers)
     figure, axes = plt.subplots(3, bags, figsize=(5 * bags, 7), sharex='col', squeeze=False)
     for b, maneuver in enumerate(fit.maneuvers):
-        t = maneuver.t - maneuver.t[0]
+        t = maneuver.t              # seconds since the bag's start
         for c, name in enumerate(('C_Z', 'C_m', 'C_l')):
             ax = axes[c, b]
             ax.plot(t, maneuver.measured[:, c], color='0.6', lw=0.8, label='measured')
@@ -137,7 +137,7 @@ def _plot(path, fit):
             ax.plot(t, fit.fitted_prediction[b][:, c], lw=1.0, label='fitted')
             ax.set_ylabel(name if name in fit.fit else f'{name} (not fitted)')
         axes[0, b].set_title(maneuver.description or maneuver.source, fontsize=9)
-        axes[-1, b].set_xlabel('t [s]')
+        axes[-1, b].set_xlabel("t [s] since the bag's start")
     axes[0, 0].legend(fontsize=8)
     figure.tight_layout()
     with atomic_path(path) as temporary:

@@ -64,6 +64,7 @@ def run(args) -> int:
                                                   source=args.bag, needed=()).items()
            if entry.name == 'air_data']
     data = _read(reader, air, InputValidator(settings))
+    data['start_time_ns'] = reader.start_time_ns()
     metadata = reader.metadata()
     model = _model(metadata, args.bag)
     _draw(args, data, model, metadata, reader.damage)
@@ -142,6 +143,7 @@ def _model(metadata: dict, source: str):
 
 
 def _draw(args, data, model, metadata, damage=None):
+    from aerostate_ros.bag import seconds_since_start
     from aerostate_ros.model.base import Inputs
     from aerostate_ros.output_files import atomic_path
     from aerostate_ros.sim.tunnel import lift_coefficient
@@ -156,19 +158,19 @@ def _draw(args, data, model, metadata, damage=None):
     alpha_deg = np.degrees(data['alpha'])
 
     ax = axes[0]
-    start = data['t'][0]        # stamps are seconds since the Unix epoch
+    start = data['start_time_ns']
     if len(data['vane_t']):
-        ax.plot(data['vane_t'] - start, np.degrees(data['vane']), color='0.6', lw=0.7,
-                label='α vane (air_data, at the boom)')
-    ax.plot(data['t'] - start, alpha_deg, color='C0', label='α truth (CG)')
-    ax.set_xlabel('t [s] from the first truth sample')
+        ax.plot(seconds_since_start(data['vane_t'], start), np.degrees(data['vane']),
+                color='0.6', lw=0.7, label='α vane (air_data, at the boom)')
+    ax.plot(seconds_since_start(data['t'], start), alpha_deg, color='C0', label='α truth (CG)')
+    ax.set_xlabel("t [s] since the bag's start")
     ax.set_ylabel('α [deg]')
     ax.legend(loc='best', fontsize=8)
 
     ax = axes[1]
     for i, name in enumerate(data['flow_names']):
-        ax.plot(data['flow_t'] - start, data['flow'][:, i], label=name)
-    ax.set_xlabel('t [s] from the first truth sample')
+        ax.plot(seconds_since_start(data['flow_t'], start), data['flow'][:, i], label=name)
+    ax.set_xlabel("t [s] since the bag's start")
     ax.set_ylabel('flow state (truth)')
     ax.legend(loc='best', fontsize=8)
 

@@ -42,7 +42,7 @@ import math
 from pathlib import Path
 
 from aerostate_ros import records
-from aerostate_ros.bag import BagReader
+from aerostate_ros.bag import BagReader, seconds_since_start
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.validation import InputValidator
 from aerostate_ros.inputs import BY_RECORD, INPUTS, read_records, record_problem
@@ -163,7 +163,7 @@ class Maneuver:
     source: str
     sha256: str
     description: str
-    t: np.ndarray
+    t: np.ndarray               # seconds since the bag's start
     inputs: dict               # input name → (N,) array (the fields of Inputs)
     measured: np.ndarray       # (N, 3): MEASURED_COEFFICIENTS
     dynamic_pressure: np.ndarray   # (N,) q̄ at the CG, Pa
@@ -255,8 +255,9 @@ def _read_records(reader: BagReader, instruments: Instruments, source: str) -> t
     return by_input, notes
 
 
-def _times(got) -> np.ndarray:
-    return np.array([r.t for r in got])
+def _times(got, start_ns: int) -> np.ndarray:
+    """Return the records' stamps in seconds since the bag's start (``start_ns``)."""
+    return seconds_since_start([r.t for r in got], start_ns)
 
 
 def _take_out_lever_arm(t, accel, gyro, position, window_s):
@@ -269,16 +270,16 @@ def _take_out_lever_arm(t, accel, gyro, position, window_s):
     return accel - np.cross(rates_dot, r) - np.cross(rates, np.cross(rates, r))
 
 
-def _dynamic_pressure(data, t_air, velocity, instruments, notes):
+def _dynamic_pressure(data, t_air, velocity, instruments, notes, start_ns):
     """q̄ at the air-data head at ``t_air``: its topic, else ½ρV² (module docstring)."""
     if data.get('dynamic_pressure'):
-        return np.interp(t_air, _times(data['dynamic_pressure']),
+        return np.interp(t_air, _times(data['dynamic_pressure'], start_ns),
                          [r.pascal for r in data['dynamic_pressure']])
     speed2 = np.sum(velocity ** 2, axis=1)
     if data.get('static_pressure') and data.get('temperature'):
-        pressure = np.interp(t_air, _times(data['static_pressure']),
+        pressure = np.interp(t_air, _times(data['static_pressure'], start_ns),
                              [r.pascal for r in data['static_pressure']])
-        kelvin = np.interp(t_air, _times(data['temperature']),
+        kelvin = np.interp(t_air, _times(data['temperature'], start_ns),
                            [r.kelvin for r in data['temperature']])
         notes.append('dynamic pressure: 1/2 rho V^2, rho from the static pressure and '
                      'temperature topics')
@@ -308,15 +309,16 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
         raise AerostateError(f'{path}: bag not found')
     with BagReader(path) as reader:
         metadata = reader.metadata()
+        start_ns = reader.start_time_ns()
         data, read_notes = _read_records(reader, instruments, source)
     notes = [f'{source}: {line}' for line in metadata_conflicts(metadata, instruments)
              + read_notes]
-    t_imu = _times(data['imu'])
+    t_imu = _times(data['imu'], start_ns)
     gyro = np.array([r.angular_velocity for r in data['imu']])
     accel = np.array([r.linear_acceleration for r in data['imu']])
-    t_air = _times(data['air_data'])
+    t_air = _times(data['air_data'], start_ns)
     velocity = np.array([r.velocity for r in data['air_data']])
-    t_c = _times(data['controls'])
+    t_c = _times(data['controls'], start_ns)
     surfaces = np.array([[getattr(r, n) for n in records.CONTROL_NAMES]
                          for r in data['controls']])
     topics = instruments.topics
@@ -331,10 +333,10 @@ def read_maneuver(path, model: Aircraft, instruments: Instruments | None = None,
     beta_window = window_for(None, BETA_RATE_WINDOW_S, rates[topics['imu']], topics['imu'],
                              'BETA_RATE_WINDOW_S', local)
     accel = _take_out_lever_arm(t_imu, accel, gyro, instruments.imu_position, window)
-    qbar = _dynamic_pressure(data, t_air, velocity, instruments, local)
+    qbar = _dynamic_pressure(data, t_air, velocity, instruments, local, start_ns)
     thrust = None
     if data.get('thrust'):
-        t_thrust = _times(data['thrust'])
+        t_thrust = _times(data['thrust'], start_ns)
         thrust = np.column_stack([np.interp(t_imu, t_thrust, [r.force[i] for r in data['thrust']])
                                   for i in range(3)])
         local.append('thrust: its force subtracted (C_m still carries its moment)')

@@ -23,7 +23,9 @@ import math
 import time
 
 from aerostate_ros import inputs, records
-from aerostate_ros.bag import BagReader
+from aerostate_ros.bag import BagReader, message_class, seconds_since_start
+from aerostate_ros.bag.cdr import header_stamp_ns
+from aerostate_ros.bag.start_time import nanoseconds_to_seconds_since_start
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.aid_source import EstimatorHealth
 from aerostate_ros.estimation.estimator import FlowStateEstimator
@@ -42,8 +44,14 @@ TRUTH_TOPICS = (records.TOPIC_TRUTH_AIR_DATA, records.TOPIC_TRUTH_FLOW_STATE,
 
 @dataclass
 class Truth:
-    """The bag's truth topics, each on its own time base (s, rad, FRD)."""
+    """
+    The bag's truth topics, each on its own time base (s, rad, FRD).
 
+    The times are seconds since ``start_time_ns`` (the bag's start, ns since the epoch), made
+    from the integer header stamps: differences of them (α̇) are exact at any epoch.
+    """
+
+    start_time_ns: int
     air_t: np.ndarray
     alpha: np.ndarray
     beta: np.ndarray
@@ -56,12 +64,12 @@ class Truth:
 
     def at(self, t) -> dict:
         """
-        Return the truth linearly interpolated to times ``t``.
+        Return the truth linearly interpolated to stamps ``t`` (s since the epoch, as estimates').
 
         Keys: alpha, alpha_dot, beta, airspeed, one entry per flow state name, and ``coefficients``
         (len(t), 6).
         """
-        t = np.asarray(t, dtype=float)
+        t = seconds_since_start(t, self.start_time_ns)
         out = {
             'alpha': np.interp(t, self.air_t, self.alpha),
             'alpha_dot': np.interp(t, self.air_t, np.gradient(self.alpha, self.air_t)),
@@ -102,6 +110,8 @@ class ReplayResult:
     elapsed_s: float                    # wall time spent in the estimator
     records: int                        # input records fed to it
     duration_s: float                   # bag time covered by the inputs
+    # the bag's start, ns since the epoch (BagReader.start_time_ns): what times count from
+    start_time_ns: int
     truth: Truth | None = None
     smoothed_state: np.ndarray | None = None
     smoothed_std: np.ndarray | None = None
@@ -115,6 +125,10 @@ class ReplayResult:
     table_corrections: tuple | None = None
     table: EstimateTable | None = None
 
+    def seconds_since_start(self, t):
+        """Return stamps ``t`` (s since the epoch) as seconds since the bag's start."""
+        return seconds_since_start(t, self.start_time_ns)
+
     def estimate_table(self) -> EstimateTable:
         """Return the estimates as columns (:class:`~aerostate_ros.replay.table.EstimateTable`)."""
         if self.table is None:
@@ -127,6 +141,7 @@ _TRUTH_FROM_CDR = {
     records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_cdr,
     records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_cdr,
 }
+_TRUTH_CLASSES = {name: message_class(records.TOPIC_TYPES[name]) for name in _TRUTH_FROM_CDR}
 
 
 class BagStream:
@@ -160,29 +175,36 @@ class BagStream:
             if has_truth:
                 reader.require({t: records.TOPIC_TYPES[n] for t, n in truth_topics.items()})
                 others = {topic: (lambda data, name=name: truth[name].append(
-                    _TRUTH_FROM_CDR[name](data))) for topic, name in truth_topics.items()}
+                    (header_stamp_ns(data, _TRUTH_CLASSES[name]), _TRUTH_FROM_CDR[name](data))))
+                    for topic, name in truth_topics.items()}
             yield from inputs.iter_records(reader, self.validator, self.remaps,
                                            source=str(self.path), others=others,
                                            with_inputs=self.with_inputs)
-        self.truth = _truth(truth) if has_truth else None
+        self.truth = _truth(truth, reader.start_time_ns()) if has_truth else None
 
 
-def _truth(truth) -> Truth | None:
+def _truth(truth, start_ns: int) -> Truth | None:
+    """Return the Truth of (header stamp ns, record) per truth topic; None if one is empty."""
     truth_air = truth[records.TOPIC_TRUTH_AIR_DATA]
     truth_flow = truth[records.TOPIC_TRUTH_FLOW_STATE]
     truth_coeff = truth[records.TOPIC_TRUTH_COEFFICIENTS]
     if not (truth_air and truth_flow and truth_coeff):
         return None
+
+    def since_start(items):
+        return nanoseconds_to_seconds_since_start([stamp for stamp, _ in items], start_ns)
+
     return Truth(
-        air_t=np.array([r.t for r in truth_air]),
-        alpha=np.array([r.alpha for r in truth_air]),
-        beta=np.array([r.beta for r in truth_air]),
-        airspeed=np.array([r.airspeed for r in truth_air]),
-        flow_t=np.array([r.t for r in truth_flow]),
-        flow_names=tuple(truth_flow[0].names),
-        flow=np.array([r.values for r in truth_flow]),
-        coefficients_t=np.array([r.t for r in truth_coeff]),
-        coefficients=np.array([r.values for r in truth_coeff]))
+        start_time_ns=start_ns,
+        air_t=since_start(truth_air),
+        alpha=np.array([r.alpha for _, r in truth_air]),
+        beta=np.array([r.beta for _, r in truth_air]),
+        airspeed=np.array([r.airspeed for _, r in truth_air]),
+        flow_t=since_start(truth_flow),
+        flow_names=tuple(truth_flow[0][1].names),
+        flow=np.array([r.values for _, r in truth_flow]),
+        coefficients_t=since_start(truth_coeff),
+        coefficients=np.array([r.values for _, r in truth_coeff]))
 
 
 def read_bag(path, with_inputs: bool = True, validator: InputValidator | None = None,
@@ -298,7 +320,8 @@ def finished_replay(bag_path, estimator, pipeline, reader, *, settings, estimate
     result = ReplayResult(
         bag=str(bag_path), model=estimator.model, settings=settings, estimates=estimates,
         health=estimator.health, elapsed_s=elapsed_s, records=records, duration_s=duration_s,
-        truth=truth, dropped_by_reorder=pipeline.reorder.dropped, node=node,
+        start_time_ns=reader.start_time_ns(), truth=truth,
+        dropped_by_reorder=pipeline.reorder.dropped, node=node,
         metadata=reader.metadata(), rejected=pipeline.validator.counts(),
         new_timelines=pipeline.validator.new_timelines, damage=reader.damage, table=table)
     if smooth and len(result.estimate_table()) >= 2:

@@ -47,6 +47,8 @@ from aerostate_ros.replay.table import REPORTED_COEFFICIENTS
 import numpy as np
 
 DYNAMIC_ALPHA_RATE = math.radians(10.0)
+# The CSV's times to the nanosecond (a time of day in 12 digits would keep only 10 ms).
+TIME_FORMATS = {'t_s': '%.9f', 't_since_start_s': '%.9f'}
 # The accuracy targets, printed beside the figures (doc/benchmarks.md).
 TARGET_X_RMSE = 0.05
 TARGET_X_RMSE_PITCH_UP = 0.03
@@ -60,6 +62,7 @@ def _csv_columns(chunk, result, smoothed=None, truth=None) -> dict:
     names = table.state_names
     out = {
         't_s': chunk['t'],
+        't_since_start_s': result.seconds_since_start(chunk['t']),
         'alpha_deg': np.degrees(chunk['alpha']),
         'beta_deg': np.degrees(chunk['beta']),
         'airspeed_mps': chunk['airspeed'],
@@ -123,7 +126,7 @@ def write_csv(path, result) -> None:
     """
     comment = None if result.damage is None else (
         f'salvaged: {result.bag} was read up to the damage ({result.damage})')
-    write_csv_chunks(path, _csv_chunks(result), comment=comment)
+    write_csv_chunks(path, _csv_chunks(result), comment=comment, formats=TIME_FORMATS)
 
 
 def _rmse(a, b, mask=None):
@@ -357,7 +360,7 @@ def plot(path, result) -> None:
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 10), constrained_layout=True)
     ax = axes[0]
-    since = t - t[0]        # stamps are seconds since the Unix epoch
+    since = result.seconds_since_start(t)
     ax.fill_between(since, x - 2 * x_std, x + 2 * x_std, color='C0', alpha=0.25,
                     label='filter ±2σ')
     ax.plot(since, x, color='C0', lw=1.2, label='filter')
@@ -368,7 +371,7 @@ def plot(path, result) -> None:
             ls=':', label='quasi-steady x0(α)')
     if true is not None and name in true:
         ax.plot(since, true[name], color='k', lw=1.0, label='truth')
-    ax.set_xlabel('t [s] from the first estimate')
+    ax.set_xlabel("t [s] since the bag's start")
     ax.set_ylabel(name)
     ax.set_title(result.bag.rsplit('/', 1)[-1])
     ax.legend(loc='best', fontsize=8)

@@ -44,7 +44,7 @@ import os
 import time
 
 from aerostate_ros import __version__, records
-from aerostate_ros.bag import BagReader, BagWriter, message_class
+from aerostate_ros.bag import BagReader, BagWriter, message_class, START_TIME_KEY
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation import EstimatorSettings
 from aerostate_ros.estimation.validation import InputValidator
@@ -263,6 +263,9 @@ def replay_through_node(bag_path, out_path, settings: EstimatorSettings, *,
         nodes.append(node)
         metadata = {'source_bag': os.fspath(bag_path), 'replay': 'node',
                     'package_version': __version__}
+        recorded_start = reader.metadata().get(START_TIME_KEY)
+        if recorded_start is not None:      # the outputs count time from the same start
+            metadata[START_TIME_KEY] = recorded_start
         with BagWriter(out_path, metadata, protect=[bag_path]) as writer:
             player = BagPlayer(inputs, context=context)
             recorder = BagRecorder(writer, OUTPUT_TOPICS, context=context)

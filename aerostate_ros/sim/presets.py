@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 from aerostate_ros import __version__
+from aerostate_ros.bag.start_time import START_TIME_KEY
 from aerostate_ros.config_files import display_path, resolve_config
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.model.config import build_model, read_yaml
@@ -259,15 +260,6 @@ DEFAULT_START_TIME_S = 1_735_689_600
 _LAST_STAMP_S = 2 ** 31 - 1
 
 
-def start_time_of(metadata: dict) -> int:
-    """
-    Return the start time (s since the Unix epoch) a bag's ``aerostate`` metadata records.
-
-    0 for a bag written before synthesis recorded one (its stamps start at 0 s).
-    """
-    return int(metadata.get('start_time_s', 0))
-
-
 def synthesize(name: str, seed: int = 0, duration: float | None = None, config=None,
                progress=None, model_error: str | None = None,
                sensors: dict | None = None,
@@ -331,7 +323,7 @@ def synthesize(name: str, seed: int = 0, duration: float | None = None, config=N
         'sensor_errors': yaml.safe_dump(streams.errors.to_mapping(), sort_keys=False),
         'parameters': _parameters_yaml(preset.parameters),
         'frame_id': 'base_link_frd',
-        'start_time_s': str(start_time_s),
+        START_TIME_KEY: str(start_time_s),
     }
     if error is not None:
         metadata.update(model_error_metadata(build_model(data, source=str(path)), error))
@@ -367,4 +359,4 @@ def _parameters_yaml(parameters) -> str:
 
 
 __all__ = ['DEFAULT_START_TIME_S', 'KINDS', 'MODEL_ERRORS', 'PRESETS', 'Preset', 'Synthesis',
-           'get_preset', 'model_error_metadata', 'resolve_config', 'start_time_of', 'synthesize']
+           'get_preset', 'model_error_metadata', 'resolve_config', 'synthesize']
