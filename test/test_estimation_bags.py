@@ -12,7 +12,6 @@ below on the same bag).
 import csv
 import math
 
-from aerostate_ros import records
 from aerostate_ros.bag import BagReader
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.settings import resolve_config
@@ -24,6 +23,7 @@ from aerostate_ros.replay.direct import (
     run_direct,
 )
 from aerostate_ros.sim.presets import DEFAULT_START_TIME_S
+from aerostate_ros.wire.messages import stamp_to_seconds
 import numpy as np
 import pytest
 
@@ -246,7 +246,7 @@ def test_cli_replay_direct_writes_csv_plot_and_summary(repo_root, run_aerostate,
     # the IMU stamps, seconds since the epoch (to the float's 0.24 us), and since the bag's start
     t = data[:, header.index('t_s')]
     assert np.all(np.diff(t) > 0)
-    imu = {records.stamp_to_seconds(m.header.stamp)
+    imu = {stamp_to_seconds(m.header.stamp)
            for _, _, m in BagReader(bag).messages('/imu')}
     assert set(t) <= imu
     since = data[:, header.index('t_since_start_s')]

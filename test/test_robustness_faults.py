@@ -16,6 +16,7 @@ from aerostate_ros.bag.start_time import nanoseconds_to_seconds_since_start
 from aerostate_ros.replay.direct import load_settings, run_direct
 from aerostate_ros.replay.through_node import replay_through_node
 from aerostate_ros.ros.estimator_node import EstimatorNode, make_executor
+from aerostate_ros.wire.messages import stamp_to_seconds
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
@@ -59,7 +60,7 @@ def diagnostics(out_bag) -> list:
     """(s since the bag's start, {status name without the node prefix: status}) of /diagnostics."""
     out = []
     for _, _, msg in BagReader(out_bag).messages('/diagnostics'):
-        out.append((_since(records.stamp_to_seconds(msg.header.stamp)),
+        out.append((_since(stamp_to_seconds(msg.header.stamp)),
                     {s.name.split(': ', 1)[1]: s for s in msg.status}))
     return out
 
@@ -155,7 +156,7 @@ def test_reset_mid_manoeuvre_reinitialises_and_reconverges(ros_context):
         callbacks = {sub.topic_name.lstrip('/'): sub.callback for sub in node.subscriptions}
         messages = bag_messages(BAG, until=10.0)
         before = [m for m in messages
-                  if _since(records.stamp_to_seconds(m[1].header.stamp)) <= RESET_AT_S]
+                  if _since(stamp_to_seconds(m[1].header.stamp)) <= RESET_AT_S]
         for topic, msg in before:
             callbacks[topic](serialize_message(msg))   # raw subscriptions: CDR bytes
         count = len(estimates)

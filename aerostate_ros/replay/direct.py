@@ -24,7 +24,6 @@ import time
 
 from aerostate_ros import inputs, records
 from aerostate_ros.bag import BagReader, message_class, seconds_since_start
-from aerostate_ros.bag.cdr import header_stamp_ns
 from aerostate_ros.bag.start_time import nanoseconds_to_seconds_since_start
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.estimation.aid_source import EstimatorHealth
@@ -33,6 +32,12 @@ from aerostate_ros.estimation.settings import EstimatorSettings, resolve_config
 from aerostate_ros.estimation.validation import InputPipeline, InputValidator
 from aerostate_ros.model import load_model
 from aerostate_ros.replay.table import EstimateTable
+from aerostate_ros.wire.cdr import (
+    air_data_from_cdr,
+    coefficients_from_cdr,
+    flow_state_from_cdr,
+    header_stamp_ns,
+)
 import numpy as np
 
 # The records the input rates are measured on before a replay (check_rates): 50 s of the
@@ -137,9 +142,9 @@ class ReplayResult:
 
 
 _TRUTH_FROM_CDR = {
-    records.TOPIC_TRUTH_AIR_DATA: records.air_data_from_cdr,
-    records.TOPIC_TRUTH_FLOW_STATE: records.flow_state_from_cdr,
-    records.TOPIC_TRUTH_COEFFICIENTS: records.coefficients_from_cdr,
+    records.TOPIC_TRUTH_AIR_DATA: air_data_from_cdr,
+    records.TOPIC_TRUTH_FLOW_STATE: flow_state_from_cdr,
+    records.TOPIC_TRUTH_COEFFICIENTS: coefficients_from_cdr,
 }
 _TRUTH_CLASSES = {name: message_class(records.TOPIC_TYPES[name]) for name in _TRUTH_FROM_CDR}
 
