@@ -112,7 +112,8 @@ def test_a_bags_start_is_its_metadata_else_its_first_log_time(bags, tmp_path):
         for topic, time_ns, msg in messages:
             writer.write(topic, msg, time_ns)
     first_ns = messages[0][1]
-    assert first_ns > DEFAULT_START_TIME_S * 10 ** 9 and BagReader(plain).start_time_ns() == first_ns
+    assert first_ns > DEFAULT_START_TIME_S * 10 ** 9
+    assert BagReader(plain).start_time_ns() == first_ns
     # read front to back (no summary: what a killed recorder leaves), the same start
     cut = tmp_path / 'cut.mcap'
     cut.write_bytes(plain.read_bytes()[:plain.stat().st_size // 2])

@@ -621,8 +621,8 @@ def test_records_from_cdr_equal_records_from_messages_in_both_byte_orders():
     """
     The node's raw-subscription path gives the records, or rejections, of the message path.
 
-    The raw path is wire.cdr's *_from_cdr. Cases: bundled-bag messages, FLU frames, bad values, an odd
-    frame_id length, little- and big-endian CDR (rosbags writes the latter).
+    The raw path is wire.cdr's *_from_cdr. Cases: bundled-bag messages, FLU frames, bad values,
+    an odd frame_id length, little- and big-endian CDR (rosbags writes the latter).
     """
     typestore = get_typestore(Stores.ROS2_JAZZY)
     from_msg = {records.TOPIC_AIR_DATA: air_data_from_msg,

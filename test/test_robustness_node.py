@@ -75,7 +75,9 @@ def test_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured
 
 
 def test_low_dynamic_pressure_is_a_warning_and_a_log_line(harness, capfd):
-    r = harness()
+    # the filter's STALE (no estimate within imu_timeout_s on the node's wall clock) would
+    # stand in for the WARN on a busy machine: the report comes after the last input
+    r = harness(Parameter('imu_timeout_s', value=60.0))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
         if _since_start(msg) > 0.8:

@@ -272,7 +272,7 @@ class CoefficientSources:
         return bias_std
 
     def restart(self, shifted=()) -> None:
-        """Note a restart of the flow-state filter: count the shifts of ``shifted``, end all runs."""
+        """Note a restart of the flow-state filter: count the shifts of ``shifted``; end runs."""
         self.buffet.restart()
         for i, status in enumerate(self.statuses):
             if i in shifted:
