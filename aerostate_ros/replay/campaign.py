@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import glob
+import logging
 import math
 import os
 from pathlib import Path
@@ -123,15 +124,18 @@ class Engine:
         import dask
         from distributed import Client, LocalCluster
         # The campaign's workers run Python code that holds the GIL: one process per core,
-        # one thread each; no dashboard (it needs bokeh and a port).
+        # one thread each. The scheduler's HTTP server takes a free port (':0'; None would
+        # mean 8787 and a warning when another cluster has it); distributed's own log lines
+        # stay quiet: what fails in a task reaches its bag's row, and a worker's heartbeat
+        # racing the shutdown is no failure.
         dask.config.set({'distributed.worker.daemon': False,
                          'distributed.scheduler.work-stealing': True,
                          'logging.distributed': 'error'})
         try:
             if self.scheduler is None:
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                             processes=True, dashboard_address=None,
-                                             silence_logs=40)
+                                             processes=True, dashboard_address=':0',
+                                             silence_logs=logging.CRITICAL)
                 self._client = Client(self._cluster)
             else:
                 self._client = Client(self.scheduler, timeout=30)
