@@ -12,7 +12,7 @@ from pathlib import Path
 import struct
 import sys
 
-from aerostate_ros.bag import BagReader, BagWriter, msgdefs
+from aerostate_ros.bag import BagReader, BagWriter, msgdefs, START_TIME_KEY
 from aerostate_ros.errors import AerostateError
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -139,6 +139,40 @@ def test_a_second_channel_of_another_type_on_a_known_topic_is_one_line(
     assert status == 2 and len(err) == 1, err
     # the bag's own channel is /imu: a channel named imu is the same topic
     assert f'topic /{topic} has channels of 2 types' in err[0], err[0]
+    assert not list(out.iterdir())
+
+
+def _with_start_time(path: Path, value: str) -> Path:
+    """Write the doublet with ``value`` as the start time of its metadata."""
+    reader = BagReader(SOURCE)
+    with BagWriter(path, {**reader.metadata(), START_TIME_KEY: value}) as writer:
+        for name, t, msg in reader.messages():
+            writer.write(name, msg, t)
+    return path
+
+
+@pytest.mark.parametrize('value', ['abc', '1e400', '9' * 23, '-5', '2147483648', ''])
+def test_a_start_time_no_stamp_can_carry_is_one_line(tmp_path, value):
+    bag = _with_start_time(tmp_path / 'start.mcap', value)
+    with pytest.raises(AerostateError) as excinfo:
+        BagReader(bag).start_time_ns()
+    message = str(excinfo.value)
+    assert message.startswith(f'{bag}: ') and START_TIME_KEY in message and '\n' not in message
+    assert BagReader(_with_start_time(tmp_path / 'edge.mcap', '2147483647')).start_time_ns() \
+        == 2147483647 * 10 ** 9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('command', [*READERS, 'replay'])
+def test_a_bad_start_time_is_one_line_for_every_reader(tmp_path, aerostate_cli, command):
+    bag = _with_start_time(tmp_path / 'start.mcap', 'abc')
+    out = tmp_path / 'out'
+    out.mkdir()
+    args = READERS[command](bag, out) if command in READERS else [
+        'replay', bag, '--out', out / 'o.mcap', '--csv', out / 'o.csv']
+    status, _, err = aerostate_cli(*args)
+    assert status == 2 and len(err) == 1, err
+    assert f"{START_TIME_KEY} 'abc' is not whole seconds" in err[0], err[0]
     assert not list(out.iterdir())
 
 

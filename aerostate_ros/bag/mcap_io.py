@@ -875,7 +875,10 @@ class BagReader:
         The ``start_time_s`` of its metadata, else its earliest log time; None without
         messages (:mod:`aerostate_ros.bag.start_time`).
         """
-        return start_time.start_time_ns(self.metadata(), self._first_log_time)
+        try:
+            return start_time.start_time_ns(self.metadata(), self._first_log_time)
+        except ValueError as exc:
+            raise self._fail(f"metadata '{self.name}': {exc}") from None
 
     def metadata_records(self) -> dict[str, dict[str, str]]:
         """Every metadata record, by name."""

@@ -27,10 +27,26 @@ START_TIME_KEY = 'start_time_s'
 NS_PER_S = 1_000_000_000
 
 
+# builtin_interfaces/Time's seconds are an int32
+LARGEST_START_TIME_S = 2 ** 31 - 1
+
+
 def recorded_start_time_s(metadata: Mapping[str, str]) -> int | None:
-    """Return the start time a bag's ``aerostate`` metadata records, None without one."""
+    """
+    Return the start time a bag's ``aerostate`` metadata records, None without one.
+
+    Raises ValueError, naming the value (cut short), unless it is a whole number
+    of seconds a stamp can carry (0 to 2^31 - 1).
+    """
     value = metadata.get(START_TIME_KEY)
-    return None if value is None else int(value)
+    if value is None:
+        return None
+    text = str(value).strip()
+    if not (text.isascii() and text.isdigit() and len(text) <= 10
+            and int(text) <= LARGEST_START_TIME_S):
+        raise ValueError(f'{START_TIME_KEY} {text[:40]!r} is not whole seconds from 0 to '
+                         f'{LARGEST_START_TIME_S}')
+    return int(text)
 
 
 def start_time_ns(metadata: Mapping[str, str], first_log_time_ns: int | None) -> int | None:
