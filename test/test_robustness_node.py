@@ -76,7 +76,7 @@ def test_measured_coefficients_are_finite_and_diagnostics_say_which_are_measured
 
 def test_low_dynamic_pressure_is_a_warning_and_a_log_line(harness, capfd):
     # the filter's STALE (no estimate within imu_timeout_s on the node's wall clock) would
-    # stand in for the WARN on a busy machine: the report comes after the last input
+    # stand in for the WARN on a busy machine: the reports come after the last input
     r = harness(Parameter('imu_timeout_s', value=60.0))
     messages = bag_messages(BAG, until=1.5)
     for topic, msg in messages:
@@ -92,6 +92,11 @@ def test_low_dynamic_pressure_is_a_warning_and_a_log_line(harness, capfd):
     assert 'predicting only: dynamic pressure below 100 Pa' in status.message
     assert int(values(status)['predict_only_low_dynamic_pressure']) > 100
     assert 'dynamic pressure below 100 Pa: predicting only' in capfd.readouterr().err
+    # no step since that report: the condition is still in force
+    again = r.statuses()['filter']
+    assert again.level == DiagnosticStatus.WARN
+    assert again.message == ('predicting only: dynamic pressure below 100 Pa '
+                             '(no step since the last report)')
 
 
 def test_a_sustained_shift_is_a_warning_and_a_log_line(harness, capfd):

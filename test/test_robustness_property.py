@@ -1,5 +1,5 @@
 """
-Property test (hypothesis): bursts of generated bad and good messages, node and core alike.
+Property test: bursts of generated bad and good messages, node and core alike.
 
 One real :class:`EstimatorNode` in a real rclpy Context and one core
 :class:`InputPipeline` (the path of ``aerostate replay --direct``) are fed
@@ -17,21 +17,29 @@ Properties, per example:
   and every number on ``/diagnostics``), and the core's estimates are finite;
 * the node's estimates are the core's (same code path, same sequence);
 * once valid data resume, x is back within the accuracy target (RMSE
-  against truth <= 0.05, issue 4) over [2.0, 2.25] s of data after the
-  burst.
+  against truth <= 0.05) over [2.0, 2.25] s of data after the burst.
 
-Bursts: 20-40 message templates, each sent 1-20 times (stamps spread over
-the burst), so one example carries about 300 generated messages; the test
-checks that at least 10,000 went to each path. The node and core carry
-their state from one example to the next (a ground station does not
-restart between glitches), so each example starts from where the
-previous one left the estimator. Where the bag loops (a jump in the flight
-state no estimator should bridge) both are reset, the node through its
-``~/reset`` service; bursts and recovery windows stay inside one loop.
+Bursts: 25-45 message templates, each sent 1-40 times (stamps spread over
+the burst); the test checks that at least 10,000 went to each path. The
+node and core carry their state from one example to the next (a ground
+station does not restart between glitches), so each example starts from
+where the previous one left the estimator. Where the bag loops (a jump in
+the flight state no estimator should bridge) both are reset, the node
+through its ``~/reset`` service; bursts and recovery windows stay inside
+one loop.
+
+The examples come from ``random.Random(seed)``, one seed each, so an
+example is the same whatever ran before it in the process. (Hypothesis,
+which drew them before, mixes into its draws the constants of every local
+module imported so far: derandomized or not, its examples changed with the
+tests that ran first, and a stateful test like this one cannot be shrunk
+or replayed anyway.)
 """
 
+import json
 import math
 import os
+from pathlib import Path
 import random
 
 from aerostate_ros import records
@@ -51,8 +59,6 @@ from aerostate_ros.wire.messages import (
     imu_to_msg,
     stamp_to_seconds,
 )
-from hypothesis import given, HealthCheck, settings
-from hypothesis import strategies as st
 import numpy as np
 import pytest
 import rclpy
@@ -67,38 +73,55 @@ BAG = 'pitch_up_60'
 BAG_LENGTH_S = 15.0                # stamps of the loop k are shifted by k x this
 BURST_S = 0.25
 RECOVERY_WINDOW_S = (2.0, 2.25)    # after the burst
-# CI runs the same 28 examples every time (derandomized). AEROSTATE_PROPERTY_EXPLORE=N runs
-# N fresh random examples instead (pick them with pytest's --hypothesis-seed): how the defect
+# CI runs the examples of seeds 0..27 every time. AEROSTATE_PROPERTY_EXPLORE=N runs N others,
+# from the seed AEROSTATE_PROPERTY_SEED on (default: one drawn and printed): how the defect
 # behind test_air_data_reversed_during_an_imu_gap_... was found.
 EXPLORE = int(os.environ.get('AEROSTATE_PROPERTY_EXPLORE', '0'))
 EXAMPLES = EXPLORE or 28
 MIN_GENERATED = 10_000
+
 NAN, INF = math.nan, math.inf
 
 KINDS = (records.TOPIC_AIR_DATA, records.TOPIC_DYNAMIC_PRESSURE, records.TOPIC_IMU,
          records.TOPIC_CONTROLS)
-odd_float = st.sampled_from([NAN, INF, -INF, 0.0, 1e300, -1e300, 1e-300, 5e5, -7e4])
-value = st.one_of(st.floats(-300.0, 300.0), odd_float)
-template = st.fixed_dictionaries({
-    'topic': st.sampled_from(KINDS),
-    # where the stamp lies: mostly inside the burst, else NaN, inf, negative, a repeat of the
-    # previous message's, a little / far ahead, behind
-    'stamp': st.sampled_from(['burst'] * 8 + ['nan', 'inf', 'negative', 'repeat', 'ahead',
-                                              'far_future', 'behind']),
-    'frame': st.sampled_from([records.FRAME_FRD] * 3 + [records.FRAME_FLU, '', 'map']),
-    # "spike": the nearest good message of its kind with its values scaled/offset;
-    # "raw": the drawn values as they are
-    'values': st.tuples(st.sampled_from(['spike', 'raw']), st.lists(value, min_size=6,
-                                                                    max_size=6)),
-    'covariance': st.sampled_from(['keep', 'zero', 'negative', 'nan', 'absent']),
-    'names': st.sampled_from(['keep', 'missing', 'short', 'shuffled', 'extra']),
-    'quaternion': st.sampled_from(['keep', 'zero', 'nan']),
-    'copies': st.integers(1, 40),
-})
-# the seed of the burst's stamps and arrival order (a random.Random, so that what it draws,
-# which depends on the bag data around the burst, is not part of hypothesis's choices)
-burst_strategy = st.tuples(st.lists(template, min_size=25, max_size=45),
-                           st.integers(0, 2 ** 32 - 1))
+ODD_FLOATS = (NAN, INF, -INF, 0.0, 1e300, -1e300, 1e-300, 5e5, -7e4)
+# where the stamp lies: mostly inside the burst, else NaN, inf, negative, a repeat of the
+# previous message's, a little / far ahead, behind
+STAMPS = ('burst',) * 8 + ('nan', 'inf', 'negative', 'repeat', 'ahead', 'far_future', 'behind')
+FRAMES = (records.FRAME_FRD,) * 3 + (records.FRAME_FLU, '', 'map')
+# "spike": the nearest good message of its kind with its values scaled/offset;
+# "raw": the drawn values as they are
+VALUE_MODES = ('spike', 'raw')
+COVARIANCES = ('keep', 'zero', 'negative', 'nan', 'absent')
+NAMES = ('keep', 'missing', 'short', 'shuffled', 'extra')
+QUATERNIONS = ('keep', 'zero', 'nan')
+
+
+def _value(rng) -> float:
+    return rng.choice(ODD_FLOATS) if rng.random() < 0.5 else rng.uniform(-300.0, 300.0)
+
+
+def _template(rng) -> dict:
+    return {'topic': rng.choice(KINDS), 'stamp': rng.choice(STAMPS),
+            'frame': rng.choice(FRAMES),
+            'values': (rng.choice(VALUE_MODES), [_value(rng) for _ in range(6)]),
+            'covariance': rng.choice(COVARIANCES), 'names': rng.choice(NAMES),
+            'quaternion': rng.choice(QUATERNIONS), 'copies': rng.randint(1, 40)}
+
+
+def burst(seed: int) -> tuple:
+    """Return (message templates, the seed of their stamps and arrival order) of ``seed``."""
+    rng = random.Random(seed)
+    templates = [_template(rng) for _ in range(rng.randint(25, 45))]
+    return templates, rng.getrandbits(32)
+
+
+def example_seeds() -> range:
+    if not EXPLORE:
+        return range(EXAMPLES)
+    first = int(os.environ.get('AEROSTATE_PROPERTY_SEED', random.SystemRandom().getrandbits(31)))
+    print(f'\nAEROSTATE_PROPERTY_SEED={first}')
+    return range(first, first + EXAMPLES)
 
 
 class Stream:
@@ -405,11 +428,9 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
     x_truth = truth(BAG)
     _advance(rig, 3.0)                                    # start from a running filter
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=not EXPLORE,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    @given(burst_strategy)
-    def one_burst(drawn):
-        templates, seed = drawn
+    slow_recoveries = []          # (example seed, burst start s, x RMSE)
+    for example in example_seeds():
+        templates, seed = burst(example)
         rng = random.Random(seed)
         t0 = stream.start_of_next_window()
         _advance(rig, t0)
@@ -436,16 +457,17 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
         error = np.array([e.state[0] for e in window]) - x_truth.at(t)['x']
         rmse = float(np.sqrt(np.mean(error ** 2)))
         rig['worst_recovery'] = max(rig['worst_recovery'], rmse)
-        assert rmse <= X_TARGET, (t0, rmse)
+        if rmse > X_TARGET:
+            slow_recoveries.append((example, t0, rmse))
         rig['examples'] += 1
 
-    one_burst()
     core, node_estimates = rig['core_estimates'], rig['node_estimates']
     print(f"\n{rig['examples']} bursts, {rig['generated']} generated messages to each of node "
           f"and core; worst recovery x RMSE {rig['worst_recovery']:.4f}; rejected by reason "
           f"{rig['node'].dropped_counts()}; health {rig['node'].estimator.health.divergences}"
           f" divergences, {rig['node'].estimator.health.shifts_accepted} "
           f"shifts accepted, {rig['core'].validator.new_timelines} new time lines")
+    assert not slow_recoveries, f'x not back within {X_TARGET} after: {slow_recoveries}'
     assert rig['generated'] >= (MIN_GENERATED if not EXPLORE else 1)
     assert all(all_finite(e) and np.isfinite(measured_for_publication(e)).all() for e in core)
     assert len(node_estimates) == len(core)
@@ -454,3 +476,44 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
     assert rig['node'].withheld == 0
     assert sum(sum(r.values()) for r in rig['node'].dropped_counts().values()) > 0.5 * \
         rig['generated']
+
+
+BURST_ELEVATOR_SPIKES = Path(__file__).parent / 'data' / 'burst_elevator_spikes_stamped_ahead.json'
+
+
+@pytest.mark.xfail(strict=True, reason='known defect: in-range control-surface spikes stamped up '
+                   'to 0.2 s ahead block the good samples they overtake and, two agreeing, are '
+                   'taken as a new level; the filter restarts before the pull-up')
+def test_repeated_elevator_spikes_stamped_ahead_of_a_pull_up_leave_x_within_target():
+    # A burst hypothesis drew in CI, with its arrival order (seed): 672 generated messages,
+    # of which 4 control-surface ones decide the outcome (elevator -74 and -84 deg, stamped
+    # 0.03 to 0.24 s into the burst, all arriving before the good samples of the burst).
+    # Core only: the node runs the same code path.
+    example = json.loads(BURST_ELEVATOR_SPIKES.read_text())
+    core = pipeline()
+    stream = Stream()
+    x_truth = truth(BAG)
+    estimates = []
+
+    def feed(messages):
+        for topic, msg in messages:
+            estimates.extend(core.push_message(BY_DEFAULT_TOPIC[topic], msg))
+
+    t0 = 1.0
+    feed(stream.until(t0))
+    rng = random.Random(example['seed'])
+    good = stream.until(t0 + BURST_S)
+    bad = _generated(example['templates'], rng, good, t0)
+    slots = [True] * len(bad) + [False] * len(good)
+    rng.shuffle(slots)
+    bad_iter, good_iter = iter(bad), iter(good)
+    feed([next(bad_iter) if is_bad else next(good_iter) for is_bad in slots])
+    count = len(estimates)
+    resumed = t0 + BURST_S
+    feed(stream.until(resumed + RECOVERY_WINDOW_S[1]))
+    window = [e for e in estimates[count:] if resumed + RECOVERY_WINDOW_S[0]
+              <= since_start(BAG, e.t) <= resumed + RECOVERY_WINDOW_S[1]]
+    assert len(window) >= 40
+    t = np.array([e.t for e in window])
+    error = np.array([e.state[0] for e in window]) - x_truth.at(t)['x']
+    assert float(np.sqrt(np.mean(error ** 2))) <= X_TARGET

@@ -143,11 +143,18 @@ PREDICT_ONLY_REASONS = ('stale_air_data', 'low_dynamic_pressure', 'no_measuremen
 
 @dataclass(slots=True)
 class PredictOnlyCounts:
-    """IMU steps that only predicted, per reason (:data:`PREDICT_ONLY_REASONS`)."""
+    """
+    IMU steps that only predicted, per reason (:data:`PREDICT_ONLY_REASONS`).
+
+    ``latest``: the reason of the latest IMU step, ``''`` when it fused: a
+    condition that lasts is in force until a step fuses again, whether or not
+    a step fell in a reporting period.
+    """
 
     stale_air_data: int = 0
     low_dynamic_pressure: int = 0
     no_measurement: int = 0
+    latest: str = ''
 
     @property
     def total(self) -> int:

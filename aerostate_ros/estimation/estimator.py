@@ -461,6 +461,7 @@ class FlowStateEstimator:
         reason = ('stale_air_data' if 'air_data' in stale else
                   'low_dynamic_pressure' if low_qbar else
                   None if any(v == v for v in z) else 'no_measurement')     # NaN: not measured
+        self._health.predict_only.latest = reason or ''
         if reason is None:
             dt = 0.0 if self._t_filter is None else t - self._t_filter
             self._coefficients.fuse(self._filter, u, z, self._sensor_variances(qbar, fit), t, dt,

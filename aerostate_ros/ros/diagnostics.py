@@ -323,14 +323,17 @@ class EstimatorReporter:
                        else f'no estimate for {estimate_age_s:.3g} s')
         elif not health.initialized:
             level, message = WARN, 'not initialised'
-        elif any(predict_only.values()):
+        elif any(predict_only.values()) or health.predict_only.latest:
             why = {'stale_air_data': 'air data stale',
                    'low_dynamic_pressure': f'dynamic pressure below '
                                            f'{settings.min_dynamic_pressure_pa:g} Pa',
                    'no_measurement': 'nothing measured'}
+            # the latest step's reason is in force even when no step fell in this period
+            latest = health.predict_only.latest
             level = WARN
             message = 'predicting only: ' + ', '.join(
-                f'{why[k]} ({n} steps)' for k, n in predict_only.items() if n)
+                f'{why[k]} ({n} steps)' if n else f'{why[k]} (no step since the last report)'
+                for k, n in predict_only.items() if n or k == latest)
         elif shifted:
             level = WARN
             message = (f'sustained shift accepted after {settings.rejection_timeout_s:g} s: '

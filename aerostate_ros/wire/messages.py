@@ -83,13 +83,18 @@ def air_data_from_msg(msg, mounting=None) -> AirData:
                            [lin.x, lin.y, lin.z], msg.twist.covariance, mounting)
 
 
-def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
+def _fluid_pressure_to_msg(record, frame_id: str):
+    """sensor_msgs/FluidPressure of a record with ``t``, ``pascal`` and ``variance``."""
     from sensor_msgs.msg import FluidPressure
     msg = FluidPressure()
     _header(msg.header, record.t, frame_id)
     msg.fluid_pressure = float(record.pascal)
     msg.variance = float(record.variance)
     return msg
+
+
+def dynamic_pressure_to_msg(record: DynamicPressure, frame_id: str = FRAME_FRD):
+    return _fluid_pressure_to_msg(record, frame_id)
 
 
 def dynamic_pressure_from_msg(msg, mounting=None) -> DynamicPressure:
@@ -98,12 +103,7 @@ def dynamic_pressure_from_msg(msg, mounting=None) -> DynamicPressure:
 
 
 def static_pressure_to_msg(record: StaticPressure, frame_id: str = FRAME_FRD):
-    from sensor_msgs.msg import FluidPressure
-    msg = FluidPressure()
-    _header(msg.header, record.t, frame_id)
-    msg.fluid_pressure = float(record.pascal)
-    msg.variance = float(record.variance)
-    return msg
+    return _fluid_pressure_to_msg(record, frame_id)
 
 
 def static_pressure_from_msg(msg, mounting=None) -> StaticPressure:
