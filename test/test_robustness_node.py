@@ -37,7 +37,9 @@ def _since_start(msg):
 
 
 def test_rejections_are_on_diagnostics_per_input_and_reason(harness):
-    r = harness()
+    # sim time without /clock: the node's clock stands still, so no input goes stale (on the
+    # wall clock the IMU's 0.05 s can pass before the report on a busy machine: STALE then)
+    r = harness(Parameter('use_sim_time', value=True))
     messages = bag_messages(BAG, until=2.0)
     r.feed(messages[:400])
     imu = next(m for t, m in messages[400:] if t == records.TOPIC_IMU)

@@ -47,7 +47,8 @@ def values(status) -> dict:
 # -- input loss ---------------------------------------------------------------------
 
 def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(harness):
-    r = harness(topics=False)
+    # sim time without /clock: the node's clock stands still, so no input goes stale
+    r = harness(Parameter('use_sim_time', value=True), topics=False)
     messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=3.0)]
     clean, rest = messages[:600], messages[600:]
     for topic, data in clean:
@@ -83,7 +84,8 @@ def test_no_loss_no_warning_and_messages_missing_by_their_stamps_are_counted(har
 
 
 def test_input_loss_warning_threshold_is_a_parameter(harness):
-    r = harness(Parameter('input_loss_warn', value=0.5), topics=False)
+    r = harness(Parameter('use_sim_time', value=True), Parameter('input_loss_warn', value=0.5),
+                topics=False)
     messages = [(t, serialize_message(m)) for t, m in bag_messages(BAG, until=2.0)]
     imu = 0
     for topic, data in messages:
