@@ -16,6 +16,7 @@ import sys
 
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.interrupts import interrupts_held
 from aerostate_ros.output_files import OutputSet
 from aerostate_ros.ros import ANNOUNCE_START
 
@@ -83,11 +84,13 @@ def main(argv=None):
     announced on stderr as :data:`STARTING_LINE`); before it, while the
     interpreter starts and this module loads, a Ctrl-C is Python's own.
     """
-    try:                 # the commands' modules load here: Ctrl-C may come meanwhile
+    # the commands' modules load here: a Ctrl-C meanwhile is held until they have (raised
+    # inside the import machinery, a KeyboardInterrupt can be swallowed)
+    with interrupts_held() as (caught, _):
         if os.environ.get(ANNOUNCE_START):
             print(STARTING_LINE, file=sys.stderr, flush=True)
         args = build_parser().parse_args(argv)
-    except KeyboardInterrupt:
+    if caught:
         print('aerostate: interrupted', file=sys.stderr)
         return 130
     try:

@@ -34,6 +34,7 @@ import stat
 import tempfile
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.interrupts import interrupts_held
 
 _ACTIVE: contextvars.ContextVar = contextvars.ContextVar('aerostate_output_set', default=None)
 
@@ -114,30 +115,6 @@ def _mode_for(path: Path) -> int:
 def _remove(path) -> None:
     with contextlib.suppress(FileNotFoundError, NotADirectoryError):
         os.unlink(path)
-
-
-@contextlib.contextmanager
-def _interrupts_held():
-    """
-    Hold back Ctrl-C (SIGINT) for the duration; yield the list of those that came.
-
-    Only the main thread can change a signal handler, and only one set from Python is
-    restored; otherwise nothing is held. A SIGINT the process ignores stays ignored.
-    """
-    caught: list[int] = []
-    # a handler from C, or SIGINT ignored (SIG_IGN): left as it is
-    if signal.getsignal(signal.SIGINT) in (None, signal.SIG_IGN):
-        yield caught, None
-        return
-    try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    except ValueError:
-        yield caught, None
-        return
-    try:
-        yield caught, previous
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _backup(path: Path) -> Path | None:
@@ -263,7 +240,7 @@ class OutputSet:
                 check_output(output.path, self._inputs)
                 # mkstemp makes the file private (0600); the output gets open()'s mode
                 os.chmod(output.temporary, _mode_for(output.path))
-            with _interrupts_held() as (caught, previous):
+            with interrupts_held() as (caught, previous):
                 self._rename_all(done, caught)
             if caught and callable(previous):
                 previous(signal.SIGINT, None)

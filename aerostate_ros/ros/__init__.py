@@ -30,16 +30,21 @@ def estimator_main(args=None) -> int:
     ``--help`` is answered from the parameters' metadata before the node's
     modules load; they are imported here, so that a Ctrl-C while rclpy,
     numpy and scipy load ends it as quietly as a Ctrl-C while the node runs:
-    exit status 0, no traceback. That holds from this function's first line
+    exit status 0, no traceback (it is held until the modules have loaded,
+    then taken). That holds from this function's first line
     on; a Ctrl-C before it (the interpreter starting, the console-script
     wrapper importing this package, a few tens of milliseconds) is Python's
     own: a KeyboardInterrupt traceback.
     """
+    from aerostate_ros.interrupts import interrupts_held
     try:
-        if os.environ.get(ANNOUNCE_START):
-            print(STARTING_LINE, file=sys.stderr, flush=True)
-        from aerostate_ros.errors import AerostateError
-        from aerostate_ros.ros import parameters
+        with interrupts_held() as (caught, _):
+            if os.environ.get(ANNOUNCE_START):
+                print(STARTING_LINE, file=sys.stderr, flush=True)
+            from aerostate_ros.errors import AerostateError
+            from aerostate_ros.ros import parameters
+        if caught:
+            return 0
         # --help answers before the node's modules (the filter, scipy) load; a bad --params
         # file is refused here too.
         try:
@@ -47,7 +52,10 @@ def estimator_main(args=None) -> int:
         except AerostateError as exc:
             print(f'estimator: error: {exc}', file=sys.stderr)
             return 2
-        from aerostate_ros.ros.estimator_node import main
+        with interrupts_held() as (caught, _):
+            from aerostate_ros.ros.estimator_node import main
+        if caught:
+            return 0
         return main(args)
     except KeyboardInterrupt:
         return 0
