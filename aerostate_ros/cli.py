@@ -16,7 +16,7 @@ import sys
 
 from aerostate_ros import __version__
 from aerostate_ros.errors import AerostateError
-from aerostate_ros.interrupts import interrupts_held
+from aerostate_ros.interrupts import caused_by_interrupt, interrupts_held
 from aerostate_ros.output_files import OutputSet
 from aerostate_ros.ros import ANNOUNCE_START
 
@@ -100,7 +100,10 @@ def main(argv=None):
         print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
               file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        # a Ctrl-C, or one a C extension reported as its own error (rclpy loading: ImportError)
+        if not (isinstance(exc, KeyboardInterrupt) or caused_by_interrupt(exc)):
+            raise
         print(f'aerostate {args.command}: interrupted', file=sys.stderr)
         return 130
 

@@ -36,4 +36,14 @@ def interrupts_held():
         signal.signal(signal.SIGINT, previous)
 
 
-__all__ = ['interrupts_held']
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """
+    Return whether ``exc`` is a Ctrl-C in disguise: raised from a KeyboardInterrupt.
+
+    C extensions report a KeyboardInterrupt that came while their code ran as an error of
+    their own: pybind11 as a TypeError, rpyutils (loading rclpy) as an ImportError.
+    """
+    return isinstance(exc.__cause__, KeyboardInterrupt)
+
+
+__all__ = ['caused_by_interrupt', 'interrupts_held']

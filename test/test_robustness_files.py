@@ -313,3 +313,25 @@ def test_invalid_model_configuration_lists_every_invalid_key(tmp_path, aerostate
     for key in ('reference.chord_m: must be positive', 'reference.span_m', 'flow_state.tau1',
                 'mass.mass_kg', 'tables.C_Z1'):
         assert key in err[0], err[0]
+
+
+def test_ctrl_c_reported_by_a_c_extension_as_its_own_error_is_one_line(
+        monkeypatch, capsys, tmp_path):
+    # what rpyutils does when a Ctrl-C comes while rclpy's C extension loads (seen in a run of
+    # the test above): an ImportError raised from the KeyboardInterrupt
+    from aerostate_ros import cli
+    from aerostate_ros.commands import replay
+
+    def loading_rclpy(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError('initialization failed') from exc
+
+    argv = ['replay', str(SOURCE), '--csv', str(tmp_path / 'o.csv')]
+    monkeypatch.setattr(replay, 'run', loading_rclpy)
+    assert cli.main(argv) == 130
+    assert capsys.readouterr().err.strip() == 'aerostate replay: interrupted'
+    monkeypatch.setattr(replay, 'run', lambda args: (_ for _ in ()).throw(ImportError('no')))
+    with pytest.raises(ImportError):          # an ImportError of its own stays one
+        cli.main(argv)

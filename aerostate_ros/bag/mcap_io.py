@@ -71,6 +71,7 @@ from aerostate_ros.bag import msgdefs
 from aerostate_ros.bag import qos as _qos
 from aerostate_ros.bag import start_time
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.interrupts import caused_by_interrupt
 from aerostate_ros.records import resolve_name
 from aerostate_ros.wire.cdr import canonical_cdr, header_stamp_ns
 from aerostate_ros.yaml_files import short_repr
@@ -957,9 +958,7 @@ class BagReader:
                 try:
                     msg = deserialize_message(message.data, cls)
                 except Exception as exc:  # the C type support raises various types
-                    if isinstance(exc.__cause__, KeyboardInterrupt):
-                        # Ctrl-C while rclpy's C code built the message: pybind11 reports
-                        # it as a TypeError caused by the KeyboardInterrupt
+                    if caused_by_interrupt(exc):     # Ctrl-C while rclpy's C code ran
                         raise KeyboardInterrupt from None
                     problem = (
                         f'message at {message.log_time} ns on {channel.topic} does not '
