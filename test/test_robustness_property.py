@@ -224,6 +224,14 @@ def _generated(templates, rng, good: list, t0: float) -> list:
     return out
 
 
+def _arrival_order(bad: list, good: list, rng) -> list:
+    """Arrival order of a glitching link: the generated messages anywhere, the good in order."""
+    slots = [True] * len(bad) + [False] * len(good)
+    rng.shuffle(slots)
+    bad_iter, good_iter = iter(bad), iter(good)
+    return [next(bad_iter) if is_bad else next(good_iter) for is_bad in slots]
+
+
 def _message(topic, spec, base, rng):
     mode, values = spec['values']
     v = list(values)
@@ -436,11 +444,7 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
         _advance(rig, t0)
         good = stream.until(t0 + BURST_S)
         bad = _generated(templates, rng, good, t0)
-        # arrival order of a glitching link: the generated ones anywhere, the good in order
-        slots = [True] * len(bad) + [False] * len(good)
-        rng.shuffle(slots)
-        bad_iter, good_iter = iter(bad), iter(good)
-        mixed = [next(bad_iter) if is_bad else next(good_iter) for is_bad in slots]
+        mixed = _arrival_order(bad, good, rng)
         rig['generated'] += len(bad)
         _feed(rig, mixed)
         resumed = t0 + BURST_S
@@ -504,10 +508,7 @@ def test_repeated_elevator_spikes_stamped_ahead_of_a_pull_up_leave_x_within_targ
     rng = random.Random(example['seed'])
     good = stream.until(t0 + BURST_S)
     bad = _generated(example['templates'], rng, good, t0)
-    slots = [True] * len(bad) + [False] * len(good)
-    rng.shuffle(slots)
-    bad_iter, good_iter = iter(bad), iter(good)
-    feed([next(bad_iter) if is_bad else next(good_iter) for is_bad in slots])
+    feed(_arrival_order(bad, good, rng))
     count = len(estimates)
     resumed = t0 + BURST_S
     feed(stream.until(resumed + RECOVERY_WINDOW_S[1]))
