@@ -125,6 +125,28 @@ def test_reorder_buffer_orders_holds_and_drops():
     assert ties.push(a) == [a] and ties.push(b) == [b]
 
 
+def _imu(t):
+    return records.ImuSample(t, np.zeros(3), np.zeros(3))
+
+
+def test_reorder_buffer_holds_records_stamped_ahead_of_its_clock_for_the_clock():
+    buf = ReorderBuffer(0.02, clock=records.ImuSample, hold_s=0.2)
+    out = []
+    for record in (_imu(0.00), _imu(0.01), _record(0.15), _record(0.16)):
+        out += [(type(r).__name__, r.t) for r in buf.push(record)]
+    # without the clock, the controls at 0.15/0.16 s would have released (and so made too
+    # late) every IMU sample up to 0.14 s
+    assert out == []
+    for t in (0.02, 0.03, 0.04):
+        out += [(type(r).__name__, r.t) for r in buf.push(_imu(t))]
+    assert out == [('ImuSample', 0.00), ('ImuSample', 0.01), ('ImuSample', 0.02)]
+    assert buf.dropped == 0
+    # ahead by more than hold_s (the clock has stopped): released hold_s behind the newest
+    late = [r.t for r in buf.push(_record(0.40))]
+    assert late == [0.03, 0.04, 0.15, 0.16]
+    assert buf.push(_imu(0.155)) == [] and buf.dropped == 1
+
+
 @pytest.mark.parametrize('spill', [False, True])
 def test_smoother_equals_a_hand_written_rts_on_an_affine_system(spill, monkeypatch):
     """

@@ -485,13 +485,12 @@ def test_generated_bursts_never_escape_nor_publish_non_finite_and_the_estimate_r
 BURST_ELEVATOR_SPIKES = Path(__file__).parent / 'data' / 'burst_elevator_spikes_stamped_ahead.json'
 
 
-@pytest.mark.xfail(strict=True, reason='known defect: in-range control-surface spikes stamped up '
-                   'to 0.2 s ahead block the good samples they overtake and, two agreeing, are '
-                   'taken as a new level; the filter restarts before the pull-up')
 def test_repeated_elevator_spikes_stamped_ahead_of_a_pull_up_leave_x_within_target():
-    # A burst hypothesis drew in CI, with its arrival order (seed): 672 generated messages,
-    # of which 4 control-surface ones decide the outcome (elevator -74 and -84 deg, stamped
-    # 0.03 to 0.24 s into the burst, all arriving before the good samples of the burst).
+    # A burst drawn in CI, with its arrival order (seed): 672 generated messages, of which 4
+    # control-surface ones decided the outcome (elevator -74 and -84 deg, stamped 0.03 to
+    # 0.24 s into the burst, all arriving before the good samples of the burst). Released
+    # by their own stamps they made the IMU samples they overtook too late (dropped), and
+    # two spikes then in a row were taken as a new elevator level: x 0.072 off 2 s later.
     # Core only: the node runs the same code path.
     example = json.loads(BURST_ELEVATOR_SPIKES.read_text())
     core = pipeline()
@@ -509,6 +508,7 @@ def test_repeated_elevator_spikes_stamped_ahead_of_a_pull_up_leave_x_within_targ
     good = stream.until(t0 + BURST_S)
     bad = _generated(example['templates'], rng, good, t0)
     feed(_arrival_order(bad, good, rng))
+    assert 'stamp_backwards' not in core.validator.counts()['imu']
     count = len(estimates)
     resumed = t0 + BURST_S
     feed(stream.until(resumed + RECOVERY_WINDOW_S[1]))

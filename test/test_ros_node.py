@@ -179,7 +179,8 @@ def core_pipeline(messages, reset_before=None):
     """Return what the node should compute, without ROS: records -> ReorderBuffer -> estimator."""
     settings = EstimatorSettings.default()
     estimator = FlowStateEstimator(load_model(resolve_config(settings.model_config)), settings)
-    reorder = ReorderBuffer(settings.reorder_window_s)
+    reorder = ReorderBuffer(settings.reorder_window_s, clock=records.ImuSample,
+                            hold_s=settings.max_stamp_jump_s)
     convert = {records.TOPIC_AIR_DATA: air_data_from_msg,
                records.TOPIC_IMU: imu_from_msg}
     out = []

@@ -254,10 +254,15 @@ class InputPipeline:
     def __init__(self, estimator, settings):
         self.estimator = estimator
         self.validator = InputValidator(settings)
-        self.reorder = ReorderBuffer(settings.reorder_window_s)
+        # The IMU steps the estimator: a record stamped ahead of it waits for it, up to
+        # max_stamp_jump_s (the furthest ahead a stamp is admitted).
+        self.reorder = ReorderBuffer(settings.reorder_window_s,
+                                     clock=inputs.BY_NAME['imu'].record,
+                                     hold_s=settings.max_stamp_jump_s)
 
     def configure(self, settings) -> None:
         self.validator.configure(settings)
+        self.reorder.hold_s = settings.max_stamp_jump_s
 
     def push_message(self, entry, msg) -> list:
         record = self.validator.convert(entry, msg)
