@@ -259,3 +259,30 @@ def test_air_data_tracker_process_noise_is_per_second_not_per_imu_sample():
         growth.append(np.trace(tracker._kf.P[:3, :3] - before))
     expected = 3.0 * settings.specific_force_process_noise_mps2 ** 2 * 1.0
     assert growth == pytest.approx([expected, expected], rel=1e-6)
+
+
+def test_change_gate_records_each_outcome_in_the_aid_source_status():
+    from aerostate_ros.estimation.aid_source import AidSourceStatus, InnovationGate
+    from aerostate_ros.estimation.rate_gate import ChangeGate, CONTROLS, control_components
+
+    settings = EstimatorSettings.default()
+    gate = ChangeGate(control_components(settings), InnovationGate(5.0, 0.5))
+    statuses = {CONTROLS: AidSourceStatus(CONTROLS)}
+    status = statuses[CONTROLS]
+    level, spike, step = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, 0.0]
+    assert gate.check(0.00, level, statuses) == (level, False)       # untested: taken
+    assert (status.fused, status.fused_count, math.isnan(status.test_ratio)) == (True, 1, True)
+    assert gate.check(0.02, level, statuses) == (level, False)
+    assert (status.fused_count, status.test_ratio) == (2, 0.0)
+    assert gate.check(0.04, spike, statuses) == (level, False)       # a spike: rejected
+    assert (status.rejected, status.rejected_count, status.rejected_since) == (True, 1, 0.04)
+    assert status.innovation == 1.0 and status.test_ratio > 1.0
+    assert gate.check(0.06, level, statuses) == (level, False)       # back: fused
+    assert (status.fused, status.rejected_since) == (True, math.inf)
+    assert gate.check(0.08, step, statuses) == (level, False)        # a step of the surface
+    assert gate.check(0.10, step, statuses) == (step, True)          # agrees: a new level
+    assert (status.fused, status.rejected, status.shifts_accepted) == (False, False, 1)
+    assert (status.rejected_count, status.fused_count, status.rejected_since) == (2, 3, math.inf)
+    gate.reset()
+    assert gate.check(0.12, level, statuses) == (level, False)       # after a restart
+    assert (status.fused, status.fused_count) == (True, 4)

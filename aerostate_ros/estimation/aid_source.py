@@ -109,6 +109,24 @@ class InnovationGate:
             if t < status.rejected_since:
                 status.rejected_since = t
 
+    @staticmethod
+    def record_untested(status: AidSourceStatus, t: float) -> None:
+        """Record a sample used without a test (nothing to test it against: after a restart)."""
+        status.fused, status.rejected = True, False
+        status.fused_count += 1
+        status.time_last_fuse = t
+        status.rejected_since = math.inf
+
+    @staticmethod
+    def record_shift(status: AidSourceStatus, innovation: float, variance: float,
+                     ratio: float) -> None:
+        """Record a sample rejected by its test but taken as a new level (a shift)."""
+        status.innovation = innovation
+        status.innovation_variance = variance
+        status.test_ratio = ratio
+        status.fused = status.rejected = False
+        status.shifts_accepted += 1
+
     def sustained(self, status: AidSourceStatus, t: float) -> bool:
         """Return whether ``status``'s run of rejections has lasted ``timeout_s`` at ``t``."""
         return t - status.rejected_since >= self.timeout_s

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import math
 
-from aerostate_ros.estimation.aid_source import innovation_test_ratio
-
 IMU_SENSORS = ('gyro', 'accelerometer')
 CONTROLS = 'controls'
 
@@ -80,22 +78,19 @@ class ChangeGate:
         if reference is None or t <= self._t:
             self._reference, self._t = sample, t
             for name in self._sources:            # nothing to test against: taken as it is
-                status = statuses[name]
-                status.fused, status.rejected = True, False
-                status.fused_count += 1
-                status.time_last_fuse = t
+                self.gate.record_untested(statuses[name], t)
             return values, False
         h = t - self._t
         self._t = t
         since, candidates = self._rejected_since, self._candidate
-        gate, timeout = self.gate.gate, self.gate.timeout_s
+        gate = self.gate
         # per source: [worst ratio, its innovation, its variance, rejected, shifted]
         outcome = {name: [-1.0, math.nan, math.nan, False, False] for name in self._sources}
         changed = False
         for i, (name, change_std, noise_var) in enumerate(self._components):
             y = sample[i] - reference[i]
             variance = (change_std * h) ** 2 + 2.0 * noise_var
-            ratio = innovation_test_ratio(y, variance, gate)
+            ratio = gate.ratio(y, variance)
             worst = outcome[name]
             if ratio > worst[0]:
                 worst[0], worst[1], worst[2] = ratio, y, variance
@@ -106,10 +101,10 @@ class ChangeGate:
             changed = True
             since[i] = min(since[i], t)
             candidate = candidates[i]
-            agrees = candidate is not None and innovation_test_ratio(
+            agrees = candidate is not None and gate.ratio(
                 sample[i] - candidate[1],
-                (change_std * (t - candidate[0])) ** 2 + 2.0 * noise_var, gate) <= 1.0
-            if agrees or t - since[i] >= timeout:   # a new level: take it
+                (change_std * (t - candidate[0])) ** 2 + 2.0 * noise_var) <= 1.0
+            if agrees or t - since[i] >= gate.timeout_s:   # a new level: take it
                 reference[i] = sample[i]
                 since[i], candidates[i] = math.inf, None
                 worst[4] = True
@@ -119,19 +114,14 @@ class ChangeGate:
         shift = False
         for name, (ratio, y, variance, rejected, shifted) in outcome.items():
             status = statuses[name]
+            if shifted:
+                gate.record_shift(status, y, variance, ratio)
+                shift = True
+            else:
+                gate.record(status, t, y, variance, ratio, not rejected)
+            # each component has its own run of rejections; the source's is the oldest's
             status.rejected_since = min(s for (group, _, _), s in zip(self._components, since)
                                         if group == name)
-            status.innovation, status.innovation_variance, status.test_ratio = y, variance, ratio
-            status.fused = not (rejected or shifted)
-            status.rejected = rejected and not shifted
-            if shifted:
-                status.shifts_accepted += 1
-                shift = True
-            elif rejected:
-                status.rejected_count += 1
-            else:
-                status.fused_count += 1
-                status.time_last_fuse = t
         return (list(reference) if changed else values), shift
 
 
