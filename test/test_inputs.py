@@ -331,3 +331,17 @@ def test_node_refuses_a_bad_parameter_file_in_one_line(write_yaml, repo_root):
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and 'gate' in lines[0] and 'Traceback' not in done.stderr
+
+
+@pytest.mark.parametrize('imu_hz, refused', [(24.9, False), (25.0, False), (25.1, False),
+                                             (23.5, True), (20.0, True), (200.0, False)])
+def test_the_angular_acceleration_window_may_stretch_a_quarter_to_take_its_samples(
+        imu_hz, refused):
+    # the packaged 0.1 s at 25 Hz: the fit's 4 samples span 0.12 s, whether the stamps are a
+    # hair under or over 0.04 s apart; below 24 Hz they would span more than 1.25x
+    settings = EstimatorSettings.default()
+    problems = inputs.rate_problems({'imu': imu_hz}, settings, {'imu': '/imu'})
+    assert ('imu' in problems) == refused
+    if refused:
+        assert problems['imu'].startswith(f'/imu at its measured {imu_hz:g} Hz: '
+                                          'angular_accel_window_s 0.1 s holds 3 samples')

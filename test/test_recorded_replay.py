@@ -157,8 +157,9 @@ def test_without_thrust_the_unmeasured_is_named_in_summary_and_diagnostics(recor
 
 # -- rates: every window and time constant in seconds ----------------------------------------
 
-# the angular-acceleration fit's 0.1 s holds 3 samples at 25 Hz, fewer than its order-2 fit's 4
-RATE_PARAMETERS = {25.0: {'angular_accel_window_s': 0.2}, 50.0: {}, 400.0: {}}
+# the packaged settings at every rate (at 25 Hz the angular-acceleration fit's 4 samples span
+# 0.12 s, its window 0.1 s)
+RATE_PARAMETERS = {25.0: {}, 50.0: {}, 400.0: {}}
 
 
 @pytest.fixture(scope='module')
@@ -195,7 +196,9 @@ def test_recorded_bags_at_other_imu_rates_agree_with_the_200_hz_project_bag(
 
 def test_a_rate_too_low_for_a_setting_is_one_line_in_both_replays(rate_bags, tmp_path, capsys,
                                                                   write_yaml):
-    params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters()}}, name='p.yaml')
+    # 0.08 s: the fit's 4 samples at 25 Hz would span 1.5 times the window
+    params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters(
+        angular_accel_window_s=0.08)}}, name='p.yaml')
     for mode in (['--direct'], ['--out', str(tmp_path / 'node.mcap')]):
         csv = tmp_path / 'out.csv'
         code = main(['replay', str(rate_bags[25.0]), '--params', str(params), '--csv', str(csv),
@@ -204,7 +207,7 @@ def test_a_rate_too_low_for_a_setting_is_one_line_in_both_replays(rate_bags, tmp
         assert code == 2 and not csv.exists() and not (tmp_path / 'node.mcap').exists()
         assert err.strip().count('\n') == 0 and 'Traceback' not in err
         assert '/imu at its measured 24.99 Hz' in err or '/imu at its measured 25 Hz' in err
-        assert 'angular_accel_window_s 0.1 s' in err
+        assert 'angular_accel_window_s 0.08 s holds 3 samples' in err
     params = write_yaml({NODE_NAME: {'ros__parameters': recorded_parameters(
         angular_accel_window_s=0.2, imu_timeout_s=0.03)}}, name='timeout.yaml')
     code = main(['replay', str(rate_bags[25.0]), '--direct', '--params', str(params), '--csv',

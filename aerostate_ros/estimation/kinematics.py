@@ -391,8 +391,9 @@ class AngularAccelerationFit:
     The window is in seconds: at 200 Hz 0.1 s holds 21 samples, at 50 Hz 6,
     so a rate changes the sample count, not the time span (at least
     ``order + 2`` samples are taken, a wider span when the rate is too low
-    for the window: the replays refuse that beforehand, see
-    :func:`aerostate_ros.inputs.rate_problem`; at most
+    for the window: the replays refuse a span more than
+    :data:`aerostate_ros.inputs.FIT_SPAN_STRETCH` times the window
+    beforehand, see :func:`aerostate_ros.inputs.rate_problem`; at most
     :data:`MAX_FIT_SAMPLES`). Samples are taken as equally spaced at the
     window's mean interval. For order ≥ 2 it is exact on rates that are
     locally quadratic, i.e. no lag at low frequency; the price is noise: the

@@ -222,7 +222,8 @@ class EstimatorSettings:
         'estimate', 'm/s^2/sqrt(s)', 0.0, 50.0, runtime=True)
     angular_accel_window_s: float = _setting(
         'time span of the gyro samples in the causal Savitzky-Golay fit that gives the '
-        'angular acceleration (it must hold angular_accel_order + 2 samples at the IMU rate)',
+        'angular acceleration (the angular_accel_order + 2 samples it needs at the IMU rate may '
+        'span at most 1.25 times it)',
         's', 0.001, 1.0)
     angular_accel_order: int = _setting(
         'polynomial order of that fit (2: no lag on locally quadratic rates)', '', 1, 4)
