@@ -240,3 +240,22 @@ def test_identify_campaign_equal_for_one_and_two_workers_and_a_failing_bag_repor
         assert block['global_stage']['points'] > 1 and block['global_stage']['local_fits'] >= 1
         assert sorted(Path(b['path']).name for b in block['bags']) == sorted(BAGS)
     assert texts[1] == texts[2]
+
+
+def test_a_bag_in_a_campaign_is_replayed_as_it_is_alone(tmp_path, repo_root, capsys):
+    """The bag's sensor_spec (here a tunnel model's air data at its reference point) counts."""
+    from aerostate_ros import cli
+
+    names = ('tunnel_free_pitch.mcap', 'tunnel_delta_roll_k122.mcap')
+    for name in names:
+        shutil.copy(repo_root / 'bags' / name, tmp_path / name)
+    per_bag = tmp_path / 'per_bag'
+    per_bag.mkdir()
+    assert cli.main(['replay', *(str(tmp_path / name) for name in names), '--direct',
+                     '--csv', str(tmp_path / 'campaign.csv'), '--csv-dir', str(per_bag),
+                     '--workers', '1']) == 0
+    for name in names:
+        alone = tmp_path / f'alone_{name}.csv'
+        assert cli.main(['replay', str(tmp_path / name), '--direct', '--csv', str(alone)]) == 0
+        assert (per_bag / name.replace('.mcap', '.csv')).read_bytes() == alone.read_bytes()
+    capsys.readouterr()

@@ -26,24 +26,36 @@ def add_input_arguments(parser) -> None:
                              'repeatable')
 
 
-def input_settings(args, bag):
+def bag_settings(bag, params=None):
     """
-    Return (settings, remapping rules) of ``--params`` and ``--remap`` for ``bag``.
+    Return (settings, note) of the parameter file ``params`` and ``bag``'s metadata.
 
-    A bag's ``sensor_spec`` that differs from the parameter file is one line on stderr.
+    :func:`~aerostate_ros.estimation.settings.load_parameters` with the
+    bag's ``sensor_spec`` (the packaged parameters if ``params`` is None);
+    ``note``: the one line on what the bag says otherwise, or None.
     """
     from aerostate_ros.bag import BagReader
     from aerostate_ros.estimation.settings import load_parameters
-    from aerostate_ros.inputs import parse_remaps
 
-    remaps = parse_remaps(args.remap)
     metadata = {}
     try:
         with BagReader(bag) as reader:
             metadata = reader.metadata()
     except AerostateError:   # the command's own read reports a bad bag (or salvages it)
         pass
-    settings, note = load_parameters(args.params, metadata, source=str(bag))
+    return load_parameters(params, metadata, source=str(bag))
+
+
+def input_settings(args, bag):
+    """
+    Return (settings, remapping rules) of ``--params`` and ``--remap`` for ``bag``.
+
+    A bag's ``sensor_spec`` that differs from the parameter file is one line on stderr.
+    """
+    from aerostate_ros.inputs import parse_remaps
+
+    remaps = parse_remaps(args.remap)
+    settings, note = bag_settings(bag, args.params)
     if note:
         print(note, file=sys.stderr)
     return settings, remaps

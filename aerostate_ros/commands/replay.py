@@ -220,6 +220,8 @@ def run_campaign(args, bags) -> int:
                   f"smoother {figures.get('x_rmse_smoother', math.nan):.4g}, "
                   f"quasi-steady {figures.get('x_rmse_quasi_steady', math.nan):.4g}, "
                   f'{outcome.seconds:.1f} s')
+            if figures.get('note'):
+                print(figures['note'], file=sys.stderr)
     failed = sum(1 for o in outcomes if o.error)
     print(f'campaign: {len(bags) - failed} of {len(bags)} bags replayed; table {args.csv}')
     return 1 if failed else 0

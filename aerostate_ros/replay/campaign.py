@@ -239,21 +239,25 @@ def replay_figures(bag, config=None, csv_path=None) -> dict:
     """
     Run the estimator core over one bag; the replay summary's figures as scalars.
 
-    ``config``: the estimator parameter file (the packaged one if None);
-    ``csv_path``: the file to write the bag's estimate CSV to (none written
-    if None); the campaign gives the temporary of its output
-    (:func:`campaign_csv_paths`), which it commits with its other outputs.
+    ``config``: the estimator parameter file (the packaged one if None),
+    read with the bag's ``sensor_spec`` as ``aerostate replay BAG`` reads it
+    (what the bag says otherwise: the figures' ``note``); ``csv_path``: the
+    file to write the bag's estimate CSV to (none written if None); the
+    campaign gives the temporary of its output (:func:`campaign_csv_paths`),
+    which it commits with its other outputs.
     """
-    from aerostate_ros.commands.instruments import require_density
+    from aerostate_ros.commands.instruments import bag_settings, require_density
     from aerostate_ros.replay import report
-    from aerostate_ros.replay.direct import load_settings, run_direct
-    settings = load_settings(config)
+    from aerostate_ros.replay.direct import run_direct
+    settings, note = bag_settings(bag, config)      # as `aerostate replay BAG` reads them
     require_density(bag, settings, (), config)
     result = run_direct(bag, settings, bounded=True)
     if csv_path is not None:
         report.write_csv(csv_path, result)
     figures = _scalar_figures(report.summary(result))
     figures['model'] = result.model.name
+    if note:
+        figures['note'] = note
     return figures
 
 
