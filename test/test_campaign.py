@@ -259,3 +259,13 @@ def test_a_bag_in_a_campaign_is_replayed_as_it_is_alone(tmp_path, repo_root, cap
         assert cli.main(['replay', str(tmp_path / name), '--direct', '--csv', str(alone)]) == 0
         assert (per_bag / name.replace('.mcap', '.csv')).read_bytes() == alone.read_bytes()
     capsys.readouterr()
+
+
+def test_each_call_on_one_engine_runs_its_own_bags():
+    from aerostate_ros.replay.campaign import Engine
+
+    with Engine(workers=1) as engine:
+        assert [o.figures for o in engine.run_all(os.path.basename, ['/a/one', '/a/two'])] == [
+            'one', 'two']
+        assert [o.figures for o in engine.run_all(os.path.basename, ['/b/three', '/b/four'])] \
+            == ['three', 'four']

@@ -23,6 +23,7 @@ import math
 import os
 from pathlib import Path
 import time
+import uuid
 
 from aerostate_ros.errors import AerostateError
 
@@ -170,8 +171,11 @@ class Engine:
         from distributed import as_completed
         arguments = dict(arguments or {})
         per_bag = per_bag or {}
+        # keys of this call only: a key of an earlier call whose result the scheduler still
+        # holds would be answered with that result
+        run = uuid.uuid4().hex
         futures = {self._client.submit(_run_one, task, bag, {**arguments, **per_bag.get(bag, {})},
-                                       key=f'bag-{i}', pure=False): i
+                                       key=f'bag-{i}-{run}', pure=False): i
                    for i, bag in enumerate(bags)}
         outcomes = [None] * len(bags)
         for future in as_completed(futures):
