@@ -91,6 +91,7 @@ def test_chunked_smoother_equals_filterpy_over_the_whole_run(repo_root):
         pieces = list(history.chunks())
         assert len(pieces) > 5
         xs, std = rts_smooth(history, model)
+        flow = rts_smooth(history, model, columns=model.n_states)   # what the replay keeps
     finally:
         spill.CHUNK = chunk
     X, P, prior, F, Q = (np.concatenate([p[i] for p in pieces]) for i in range(1, 6))
@@ -105,3 +106,5 @@ def test_chunked_smoother_equals_filterpy_over_the_whole_run(repo_root):
     np.testing.assert_allclose(xs, ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(std, np.sqrt(np.diagonal(P_ref, axis1=1, axis2=2)), rtol=0,
                                atol=1e-12)
+    np.testing.assert_array_equal(flow[0], xs[:, :n])
+    np.testing.assert_array_equal(flow[1], std[:, :n])

@@ -806,14 +806,14 @@ class FlowStateEstimator:
         """
         if not self.keep_history:
             raise AerostateError('smoother: the estimator was made without keep_history=True')
+        n = self.model.n_states
         first, first_std = rts_smooth(self._filter.rerun(1.0, restart=self._restart_state),
-                                      self.model)
+                                      self.model, columns=n)
         history = self._filter.rerun(self.settings.smoother_process_noise_scale,
                                      restart=self._restart_state, freeze_corrections=True)
-        xs, _ = rts_smooth(history, self.model)
-        n = self.model.n_states
-        std = np.hypot(first_std[:, :n], xs[:, :n] - first[:, :n])
-        return np.array(self._times), xs[:, :n], std
+        xs, _ = rts_smooth(history, self.model, columns=n)
+        std = np.hypot(first_std, xs - first)
+        return np.array(self._times), xs, std
 
 
 __all__ = ['DENSITY_SOURCES', 'Estimate', 'FlowStateEstimator', 'INPUT_NAMES', 'TIME_CONSTANTS',

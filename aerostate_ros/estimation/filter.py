@@ -37,6 +37,7 @@ import math
 from operator import mul
 
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation import spill as spill_files
 from aerostate_ros.estimation.aid_source import innovation_test_ratio
 from aerostate_ros.estimation.corrections import FrozenCorrections
 from aerostate_ros.estimation.spill import StepArrays, StepLog
@@ -606,9 +607,18 @@ class FilterHistory:
 
     def __init__(self, n: int, spill: bool = False):
         self.n = n
-        self._rows = StepArrays(2 * n + 3 * n * n, spill=spill)
+        width = 2 * n + 3 * n * n
+        # a step is 2n + 3n² numbers (17 kB with the table corrections): chunks of about
+        # CHUNK_BYTES, not of CHUNK steps, bound what a smoother pass holds at once
+        self._rows = StepArrays(width, spill=spill, chunk=min(
+            spill_files.CHUNK, max(64, spill_files.CHUNK_BYTES // (8 * width))))
         self._step = None               # [x_prior, F, Q, x, P] of the latest step
         self._updated = 0
+
+    @property
+    def spilled(self) -> bool:
+        """Return whether the steps are kept in a temporary file."""
+        return self._rows.spilled
 
     def _begin(self, x_prior, F, Q) -> None:
         if self._step is not None:      # the step before is complete: no restart replaces it

@@ -25,58 +25,96 @@ doc/design.md, "The smoother's pass").
 
 from __future__ import annotations
 
+import tempfile
+
 from aerostate_ros.errors import AerostateError
 from filterpy.kalman import KalmanFilter
 import numpy as np
 
 
-def rts_smooth(history, model):
-    """
-    (smoothed means (N, d), smoothed 1σ (N, d)) of a :class:`FilterHistory`.
+class _Offsets:
+    """The offsets m_k of each run of steps, kept in memory or in a temporary file."""
 
-    The first ``model.n_states`` components (the flow states) are kept in
-    the model's bounds. The history is taken a run of steps at a time
+    def __init__(self, spill: bool):
+        self._file = tempfile.TemporaryFile() if spill else None
+        self._kept = {}                 # first step -> the run's m_k (or their file offset)
+
+    def put(self, start: int, rows) -> None:
+        if self._file is None:
+            self._kept[start] = rows
+            return
+        self._file.seek(0, 2)
+        self._kept[start] = self._file.tell()
+        np.save(self._file, rows)
+
+    def get(self, start: int):
+        if self._file is None:
+            return self._kept[start]
+        self._file.seek(self._kept[start])
+        return np.load(self._file)
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+
+
+def rts_smooth(history, model, columns: int | None = None):
+    """
+    (smoothed means (N, c), smoothed 1σ (N, c)) of a :class:`FilterHistory`.
+
+    ``columns``: c, the first components returned (all d if None). The
+    first ``model.n_states`` components (the flow states) are kept in the
+    model's bounds. The history is taken a run of steps at a time
     (:meth:`FilterHistory.chunks`): forward for the offsets m_k, then
     backward, each run smoothed by filterpy with its last step replaced by
     the smoothed first step of the run after it, which is where the
     backward recursion of one whole pass stands there (the same numbers).
+    A spilled history's offsets are spilled too, so what stays in memory
+    for the whole flight is the c returned columns.
     """
     steps = len(history)
     if steps < 2:
         raise AerostateError('smoother: the filter ran for fewer than 2 steps')
     d = history.n
-    shift = np.zeros((steps, d))
-    previous = None                     # (x, shift) of the step before the run
-    for start, Xs, _, prior, Fs, _ in history.chunks():
-        before = np.vstack((Xs[:1] if previous is None else previous[0][None, :], Xs[:-1]))
-        offsets = prior - np.einsum('kij,kj->ki', Fs, before)
-        last = np.zeros(d) if previous is None else previous[1]
-        for k in range(len(Xs)):
-            if start + k == 0:
-                continue
-            last = shift[start + k] = Fs[k] @ last + offsets[k]
-        previous = (Xs[-1], last)
-    smoother = KalmanFilter(dim_x=d, dim_z=1)
-    xs = shift                          # each run's offsets give way to its smoothed means
-    std = np.empty((steps, d))
-    after = None                        # (smoothed z, P) and (F, Q) of the step after the run
-    for start, Xs, Ps, _, Fs, Qs in history.chunks(reverse=True):
-        Zs = Xs - shift[start:start + len(Xs)]
-        if after is not None:
-            (z_next, P_next), (F_next, Q_next) = after
-            Zs = np.vstack((Zs, z_next[None, :]))
-            Ps = np.concatenate((Ps, P_next[None, :, :]))
-            Fs = np.concatenate((Fs, F_next[None, :, :]))
-            Qs = np.concatenate((Qs, Q_next[None, :, :]))
-        zs, Ps_smooth, _, _ = smoother.rts_smoother(Zs, Ps, Fs, Qs)
-        rows = len(Xs)
-        after = ((zs[0], Ps_smooth[0]), (Fs[0], Qs[0]))
-        xs[start:start + rows] = zs[:rows] + shift[start:start + rows]     # shift is xs
-        std[start:start + rows] = np.sqrt(np.maximum(
-            np.diagonal(Ps_smooth[:rows], axis1=1, axis2=2), 0.0))
-    n = model.n_states
+    c = d if columns is None else columns
+    offsets_of_runs = _Offsets(history.spilled)
+    try:
+        previous = None                 # (x, m) of the step before the run
+        for start, Xs, _, prior, Fs, _ in history.chunks():
+            before = np.vstack((Xs[:1] if previous is None else previous[0][None, :], Xs[:-1]))
+            offsets = prior - np.einsum('kij,kj->ki', Fs, before)
+            shift = np.zeros((len(Xs), d))
+            last = np.zeros(d) if previous is None else previous[1]
+            for k in range(len(Xs)):
+                if start + k == 0:
+                    continue
+                last = shift[k] = Fs[k] @ last + offsets[k]
+            offsets_of_runs.put(start, shift)
+            previous = (Xs[-1], last)
+        smoother = KalmanFilter(dim_x=d, dim_z=1)
+        xs = np.empty((steps, c))
+        std = np.empty((steps, c))
+        after = None                    # (smoothed z, P) and (F, Q) of the step after the run
+        for start, Xs, Ps, _, Fs, Qs in history.chunks(reverse=True):
+            shift = offsets_of_runs.get(start)
+            Zs = Xs - shift
+            if after is not None:
+                (z_next, P_next), (F_next, Q_next) = after
+                Zs = np.vstack((Zs, z_next[None, :]))
+                Ps = np.concatenate((Ps, P_next[None, :, :]))
+                Fs = np.concatenate((Fs, F_next[None, :, :]))
+                Qs = np.concatenate((Qs, Q_next[None, :, :]))
+            zs, Ps_smooth, _, _ = smoother.rts_smoother(Zs, Ps, Fs, Qs)
+            rows = len(Xs)
+            after = ((zs[0], Ps_smooth[0]), (Fs[0], Qs[0]))
+            xs[start:start + rows] = (zs[:rows] + shift)[:, :c]
+            std[start:start + rows] = np.sqrt(np.maximum(
+                np.diagonal(Ps_smooth[:rows], axis1=1, axis2=2), 0.0))[:, :c]
+    finally:
+        offsets_of_runs.close()
+    n = min(model.n_states, c)
     lower, upper = model.state_bounds
-    xs[:, :n] = np.clip(xs[:, :n], lower, upper)
+    xs[:, :n] = np.clip(xs[:, :n], lower[:n], upper[:n])
     return xs, std
 
 

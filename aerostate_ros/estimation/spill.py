@@ -17,6 +17,8 @@ import tempfile
 import numpy as np
 
 CHUNK = 4096
+# Bytes of one spilled chunk of wide rows (the filter history's steps).
+CHUNK_BYTES = 8 * 2 ** 20
 
 
 class StepLog:
@@ -102,6 +104,11 @@ class StepArrays:
 
     def __len__(self) -> int:
         return self._spilled + len(self._tail)
+
+    @property
+    def spilled(self) -> bool:
+        """Return whether full chunks go to the temporary file."""
+        return self._file is not None
 
     def chunks(self, reverse: bool = False):
         """Yield (first row index, rows (k, width)) of the chunks, in order or ``reverse``."""
