@@ -146,7 +146,10 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
     Whatever this machine manages, what the node did not get it reports
     missing, as a lower bound (``imu_expected_rate_hz`` 5000: a node that
     takes one message in ten sees no two in a row to learn the rate from),
-    and it warns.
+    and a period that lost more than ``input_loss_warn`` warns. A stall
+    longer than ``max_stamp_jump_s`` (the node's start on a busy machine)
+    loses a gap that is not counted, so how much is counted depends on the
+    machine; what must hold does not.
     """
     with running_estimator(ros_context, 'imu_expected_rate_hz:=5000.0') as running:
         proc, probe, executor, namespace = running
@@ -178,10 +181,16 @@ def test_an_imu_faster_than_the_node_is_shed_and_that_shows_on_diagnostics(ros_c
         # never more missing than did not arrive: a lower bound (gaps beyond
         # max_stamp_jump_s, which a stalled node also makes, are not counted)
         assert received + missing <= sent
-        if received + 0.05 * sent < sent:        # shed: it shows
-            assert missing > 0
-            assert any(s.level == DiagnosticStatus.WARN and 'missing by the stamps' in s.message
-                       for s in imu)
+        periods = [(s, values(s)) for s in imu]
+        over = [(s, v) for s, v in periods if float(v['loss_fraction']) > float(v['loss_warn'])]
+        for s, v in over:          # a period that lost more than input_loss_warn says so
+            assert s.level in (DiagnosticStatus.WARN, DiagnosticStatus.STALE), s.message
+            if s.level == DiagnosticStatus.WARN and v['rate_problem'] == 'none':
+                assert 'missing by the stamps' in s.message, s.message
+        # the periods share the count out: more than input_loss_warn missing in all is more
+        # in one of them at least (whether the machine lets the node fall behind or not)
+        if missing > float(last['loss_warn']) * (received + missing):
+            assert over
 
 
 # -- a storm of reset calls -----------------------------------------------------------
