@@ -148,3 +148,30 @@ def test_metadata_that_disagrees_with_the_parameter_file_is_noted():
                                                      source='my.yaml'))
     assert notes == ['air-data head position: the bag metadata says [7.5, 0.0, 0.0] m, my.yaml '
                      '[5.0, 0.0, 0.0] m; using my.yaml']
+
+
+def test_each_bag_of_an_identification_is_read_with_its_own_sensor_spec(
+        tmp_path, repo_root, write_yaml, aerostate_cli):
+    """Two flights with their air-data booms in different places: each bag's own boom."""
+    from aerostate_ros import cli
+    from aerostate_ros.commands.identify import _instruments
+    from aerostate_ros.identification.maneuver import read_maneuver
+    from aerostate_ros.model.config import build_model, read_yaml
+
+    config = read_yaml(repo_root / 'config' / 'generic_fighter.yaml')
+    moved = write_yaml({**config, 'sensors': {'boom_position_m': [5.0, 0.0, -0.3]}},
+                       name='moved_boom.yaml')
+    bags = [tmp_path / 'packaged_boom.mcap', tmp_path / 'moved_boom.mcap']
+    assert aerostate_cli('synth', 'pitch_up_60', '--duration', 4, '--seed', 3,
+                         '--out', bags[0])[0] == 0
+    assert aerostate_cli('synth', 'pitch_up_60', '--duration', 4, '--seed', 3,
+                         '--config', moved, '--out', bags[1])[0] == 0
+    args = cli.build_parser().parse_args(['identify', *map(str, bags), '--out',
+                                          str(tmp_path / 'fit.yaml')])
+    instruments = _instruments(args)
+    booms = [instruments[str(b)].boom_position for b in bags]
+    assert booms == [(7.5, 0.0, 0.0), (5.0, 0.0, -0.3)]
+    model = build_model(config)
+    for bag in bags:
+        notes = read_maneuver(str(bag), model, instruments[str(bag)]).notes
+        assert not [n for n in notes if 'air-data head position' in n], notes

@@ -98,26 +98,29 @@ def _start_config(args):
     return str(resolve_config(named))
 
 
-def _instruments(args):
+def _instruments(args) -> dict:
     """
-    Return the instruments of ``--params`` and a first bag's metadata.
+    Return bag -> the instruments of ``--params`` and that bag's metadata.
 
-    Their topics are those after ``--remap``.
+    Their topics are those after ``--remap``; each bag's ``sensor_spec`` that
+    differs from the parameter file is one line on stderr.
     """
     from dataclasses import replace
 
     from aerostate_ros.commands.instruments import input_settings, require_density
     from aerostate_ros.identification.maneuver import Instruments
     from aerostate_ros.inputs import input_topics
-    settings, remaps = input_settings(args, args.bags[0])
+    out = {}
     for bag in args.bags:
+        settings, remaps = input_settings(args, bag)
         require_density(bag, settings, remaps, args.params)
-    instruments = Instruments.from_settings(settings, source=args.params or 'the packaged '
-                                            'parameter file')
-    topics = dict(instruments.topics)
-    topics.update({name: topic for name, topic in input_topics(settings, remaps).items()
-                   if name in topics})
-    return replace(instruments, topics=topics)
+        instruments = Instruments.from_settings(settings, source=args.params or 'the packaged '
+                                                'parameter file')
+        topics = dict(instruments.topics)
+        topics.update({name: topic for name, topic in input_topics(settings, remaps).items()
+                       if name in topics})
+        out[bag] = replace(instruments, topics=topics)
+    return out
 
 
 def _plot(path, fit):
@@ -152,7 +155,11 @@ def _read_one(bag, model, instruments, window_s):
 
 
 def _read_campaign(engine, bags, model, instruments, window_s):
-    """Return (maneuvers, bags read, {bag: error}) of the bags read on the engine's workers."""
+    """
+    Return (maneuvers, bags read, {bag: error}) of the bags read on the engine's workers.
+
+    ``instruments``: bag -> its :class:`~aerostate_ros.identification.maneuver.Instruments`.
+    """
     from tqdm import tqdm
     failed = {}
     with tqdm(total=len(bags), desc='identify: read', unit='bag', file=sys.stderr) as bar:
@@ -161,8 +168,9 @@ def _read_campaign(engine, bags, model, instruments, window_s):
             if outcome.error:
                 failed[outcome.bag] = outcome.error
                 tqdm.write(f'{outcome.bag}: failed: {outcome.error}', file=sys.stderr)
-        outcomes = engine.run_all(_read_one, bags, {'model': model, 'instruments': instruments,
-                                                    'window_s': window_s}, progress=progress)
+        outcomes = engine.run_all(_read_one, bags, {'model': model, 'window_s': window_s},
+                                  progress=progress,
+                                  per_bag={bag: {'instruments': instruments[bag]} for bag in bags})
     read = [o for o in outcomes if not o.error]
     if not read:
         raise AerostateError(f'identify: none of the {len(bags)} bags could be read')
@@ -221,7 +229,7 @@ def run(args) -> int:
                                        covered_only=covered_only,
                                        global_stage=not args.no_global, mapper=mapper)
     else:
-        maneuvers = [read_maneuver(path, model, instruments, window_s=args.window_s)
+        maneuvers = [read_maneuver(path, model, instruments[path], window_s=args.window_s)
                      for path in args.bags]
         _print_notes(maneuvers)
         with tqdm(desc='identify: model runs', unit='run', file=sys.stderr, delay=1.0) as bar:
