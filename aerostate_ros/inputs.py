@@ -26,6 +26,7 @@ from typing import Callable
 
 from aerostate_ros import records
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.settings import FIT_SPAN_STRETCH
 from aerostate_ros.records import resolve_name
 from aerostate_ros.wire.cdr import (
     air_data_from_cdr,
@@ -47,10 +48,6 @@ from aerostate_ros.wire.messages import (
 )
 
 CONTROL_LIMIT_RAD = math.pi / 2.0
-# How far the angular-acceleration fit may stretch its span beyond angular_accel_window_s to
-# take the samples it needs: 0.12 s for the packaged 0.1 s at 25 Hz (stamps a hair apart from
-# 0.04 s must not flip the verdict), 0.15 s at 20 Hz refused.
-FIT_SPAN_STRETCH = 1.25
 
 
 @dataclass(frozen=True)
@@ -364,8 +361,9 @@ def rate_problems(rates: dict, settings, topics: dict) -> dict:
     ``topics``: input name -> its topic as the line names it. The
     angular-acceleration fit needs ``angular_accel_order + 2`` IMU samples,
     whose span may exceed ``angular_accel_window_s`` by at most
-    :data:`FIT_SPAN_STRETCH` (the fit takes that many samples whatever the
-    window holds); each input's ``<name>_timeout_s`` must
+    :data:`~aerostate_ros.estimation.settings.FIT_SPAN_STRETCH` (the fit
+    takes that many samples whatever the window holds); each input's
+    ``<name>_timeout_s`` must
     not be shorter than its sample interval (every sample would be stale
     before the next). One line per input, the first problem found; inputs
     without a problem are left out.
@@ -445,7 +443,7 @@ def _type_name(type_name: str) -> str:
     return f'{parts[0]}/msg/{parts[-1]}' if len(parts) in (2, 3) else type_name
 
 
-__all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'FIT_SPAN_STRETCH', 'INPUTS', 'Input',
+__all__ = ['BY_DEFAULT_TOPIC', 'BY_NAME', 'BY_RECORD', 'INPUTS', 'Input',
            'Limits', 'NAMES', 'density_problem', 'input_topics', 'iter_records', 'match_topics',
            'measured_rates', 'parse_remaps', 'rate_of_intervals', 'rate_problem', 'rate_problems',
            'read_records', 'record_problem', 'resolve_name']

@@ -392,7 +392,7 @@ class AngularAccelerationFit:
     so a rate changes the sample count, not the time span (at least
     ``order + 2`` samples are taken, a wider span when the rate is too low
     for the window: the replays refuse a span more than
-    :data:`aerostate_ros.inputs.FIT_SPAN_STRETCH` times the window
+    :data:`aerostate_ros.estimation.settings.FIT_SPAN_STRETCH` times the window
     beforehand, see :func:`aerostate_ros.inputs.rate_problem`; at most
     :data:`MAX_FIT_SAMPLES`). Samples are taken as equally spaced at the
     window's mean interval. For order ≥ 2 it is exact on rates that are

@@ -25,6 +25,11 @@ from aerostate_ros.config_files import config_directories, read_yaml, resolve_co
 from aerostate_ros.errors import AerostateError
 from aerostate_ros.yaml_files import short_repr
 
+# How far the angular-acceleration fit may stretch its span beyond angular_accel_window_s to
+# take the samples it needs: 0.12 s for the packaged 0.1 s at 25 Hz (stamps a hair apart from
+# 0.04 s must not flip the verdict), 0.15 s at 20 Hz refused.
+FIT_SPAN_STRETCH = 1.25
+
 NODE_NAME = 'aerostate_estimator'
 # The keys of a ROS parameter file that apply to the node: any node (the packaged file's, so
 # that it applies under any namespace and node name), the node under any namespace, its name.
@@ -223,7 +228,7 @@ class EstimatorSettings:
     angular_accel_window_s: float = _setting(
         'time span of the gyro samples in the causal Savitzky-Golay fit that gives the '
         'angular acceleration (the angular_accel_order + 2 samples it needs at the IMU rate may '
-        'span at most 1.25 times it)',
+        f'span at most {FIT_SPAN_STRETCH:g} times it)',
         's', 0.001, 1.0)
     angular_accel_order: int = _setting(
         'polynomial order of that fit (2: no lag on locally quadratic rates)', '', 1, 4)
@@ -594,7 +599,6 @@ def _packaged_default() -> EstimatorSettings:
     return EstimatorSettings.from_yaml(resolve_config(SETTINGS_FILE))
 
 
-__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FlowStateNoise',
-           'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'TABLE_CORRECTION_MODES', 'config_directories',
-           'load_parameters', 'parameter_file_sets',
-           'resolve_config']
+__all__ = ['CoefficientNoise', 'EstimatorSettings', 'FILTER_KINDS', 'FIT_SPAN_STRETCH',
+           'FlowStateNoise', 'FUSIBLE_COEFFICIENTS', 'NODE_NAME', 'TABLE_CORRECTION_MODES',
+           'config_directories', 'load_parameters', 'parameter_file_sets', 'resolve_config']
