@@ -108,3 +108,23 @@ def test_chunked_smoother_equals_filterpy_over_the_whole_run(repo_root):
                                atol=1e-12)
     np.testing.assert_array_equal(flow[0], xs[:, :n])
     np.testing.assert_array_equal(flow[1], std[:, :n])
+
+
+@pytest.mark.parametrize('spill', [False, True])
+def test_step_arrays_give_back_rows_and_blocks_in_their_chunks(spill):
+    """Rows appended one at a time are cut every chunk; a block is a chunk of its own."""
+    from aerostate_ros.estimation.spill import StepArrays
+
+    table = StepArrays(2, spill=spill, chunk=3)
+    rows = np.arange(20.0).reshape(10, 2)
+    for row in rows[:4]:
+        table.append(row.tolist())
+    table.extend(rows[4:9])
+    table.append(rows[9].tolist())
+    chunks = list(table.chunks())
+    expected = [(0, 3), (3, 1), (4, 5), (9, 1)] if spill else [(0, 4), (4, 5), (9, 1)]
+    assert [(start, len(block)) for start, block in chunks] == expected
+    assert len(table) == 10
+    np.testing.assert_array_equal(np.vstack([block for _, block in chunks]), rows)
+    assert [start for start, _ in table.chunks(reverse=True)] == [s for s, _ in expected][::-1]
+    table.close()

@@ -25,37 +25,10 @@ doc/design.md, "The smoother's pass").
 
 from __future__ import annotations
 
-import tempfile
-
 from aerostate_ros.errors import AerostateError
+from aerostate_ros.estimation.spill import StepArrays
 from filterpy.kalman import KalmanFilter
 import numpy as np
-
-
-class _Offsets:
-    """The offsets m_k of each run of steps, kept in memory or in a temporary file."""
-
-    def __init__(self, spill: bool):
-        self._file = tempfile.TemporaryFile() if spill else None
-        self._kept = {}                 # first step -> the run's m_k (or their file offset)
-
-    def put(self, start: int, rows) -> None:
-        if self._file is None:
-            self._kept[start] = rows
-            return
-        self._file.seek(0, 2)
-        self._kept[start] = self._file.tell()
-        np.save(self._file, rows)
-
-    def get(self, start: int):
-        if self._file is None:
-            return self._kept[start]
-        self._file.seek(self._kept[start])
-        return np.load(self._file)
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
 
 
 def rts_smooth(history, model, columns: int | None = None):
@@ -77,7 +50,7 @@ def rts_smooth(history, model, columns: int | None = None):
         raise AerostateError('smoother: the filter ran for fewer than 2 steps')
     d = history.n
     c = d if columns is None else columns
-    offsets_of_runs = _Offsets(history.spilled)
+    offsets_of_runs = StepArrays(d, spill=history.spilled)
     try:
         previous = None                 # (x, m) of the step before the run
         for start, Xs, _, prior, Fs, _ in history.chunks():
@@ -89,14 +62,14 @@ def rts_smooth(history, model, columns: int | None = None):
                 if start + k == 0:
                     continue
                 last = shift[k] = Fs[k] @ last + offsets[k]
-            offsets_of_runs.put(start, shift)
+            offsets_of_runs.extend(shift)
             previous = (Xs[-1], last)
         smoother = KalmanFilter(dim_x=d, dim_z=1)
         xs = np.empty((steps, c))
         std = np.empty((steps, c))
         after = None                    # (smoothed z, P) and (F, Q) of the step after the run
-        for start, Xs, Ps, _, Fs, Qs in history.chunks(reverse=True):
-            shift = offsets_of_runs.get(start)
+        for (start, Xs, Ps, _, Fs, Qs), (_, shift) in zip(
+                history.chunks(reverse=True), offsets_of_runs.chunks(reverse=True), strict=True):
             Zs = Xs - shift
             if after is not None:
                 (z_next, P_next), (F_next, Q_next) = after

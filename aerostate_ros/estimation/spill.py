@@ -81,29 +81,47 @@ class StepArrays:
     """
     Append-only table of equally shaped float64 rows, read back as chunks of rows.
 
-    ``spill``: every ``chunk`` rows (:data:`CHUNK` if None) go to a temporary file.
+    ``spill``: every ``chunk`` rows (:data:`CHUNK` if None) go to a temporary
+    file. Rows come one at a time (:meth:`append`) or as a block
+    (:meth:`extend`), which is read back as one chunk of its own.
     """
 
     def __init__(self, width: int, spill: bool = False, chunk: int | None = None):
         self.width = width
         self._tail = []
         self._file = tempfile.TemporaryFile() if spill else None
-        self._chunks = []               # (offset, rows) of each spilled chunk
-        self._spilled = 0
+        self._chunks = []               # (first row, rows, file offset or the block in memory)
+        self._count = 0
         self._chunk = CHUNK if chunk is None else chunk
 
     def append(self, row) -> None:
         self._tail.append(row)
         if self._file is not None and len(self._tail) >= self._chunk:
-            block = np.array(self._tail, dtype=float)
-            self._file.seek(0, 2)
-            self._chunks.append((self._file.tell(), len(block)))
-            self._file.write(block.tobytes())
-            self._spilled += len(block)
+            self._close_tail()
+
+    def extend(self, block) -> None:
+        """Append the rows of ``block`` (k, width) as one chunk."""
+        self._close_tail()
+        self._store(np.ascontiguousarray(block, dtype=float).reshape(-1, self.width))
+
+    def _close_tail(self) -> None:
+        if self._tail:
+            block = np.array(self._tail, dtype=float).reshape(-1, self.width)
             self._tail = []
+            self._store(block)
+
+    def _store(self, block) -> None:
+        if self._file is None:
+            kept = block
+        else:
+            self._file.seek(0, 2)
+            kept = self._file.tell()
+            self._file.write(block.tobytes())
+        self._chunks.append((self._count, len(block), kept))
+        self._count += len(block)
 
     def __len__(self) -> int:
-        return self._spilled + len(self._tail)
+        return self._count + len(self._tail)
 
     @property
     def spilled(self) -> bool:
@@ -112,19 +130,23 @@ class StepArrays:
 
     def chunks(self, reverse: bool = False):
         """Yield (first row index, rows (k, width)) of the chunks, in order or ``reverse``."""
-        spans, start = [], 0
-        for offset, rows in self._chunks:
-            spans.append((start, offset, rows))
-            start += rows
+        spans = list(self._chunks)
         if self._tail:
-            spans.append((start, None, len(self._tail)))
-        for start, offset, rows in (reversed(spans) if reverse else spans):
-            if offset is None:
+            spans.append((self._count, len(self._tail), None))
+        for start, rows, kept in (reversed(spans) if reverse else spans):
+            if kept is None:
                 yield start, np.array(self._tail, dtype=float).reshape(rows, self.width)
+            elif isinstance(kept, np.ndarray):
+                yield start, kept
             else:
-                self._file.seek(offset)
+                self._file.seek(kept)
                 block = np.frombuffer(self._file.read(rows * self.width * 8), dtype=float)
                 yield start, block.reshape(rows, self.width)
+
+    def close(self) -> None:
+        """Delete the temporary file (if spilled); the table is unusable after."""
+        if self._file is not None:
+            self._file.close()
 
 
 __all__ = ['CHUNK', 'StepArrays', 'StepLog']
