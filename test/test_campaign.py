@@ -258,6 +258,11 @@ def test_a_bag_in_a_campaign_is_replayed_as_it_is_alone(tmp_path, repo_root, cap
         alone = tmp_path / f'alone_{name}.csv'
         assert cli.main(['replay', str(tmp_path / name), '--direct', '--csv', str(alone)]) == 0
         assert (per_bag / name.replace('.mcap', '.csv')).read_bytes() == alone.read_bytes()
+    with open(tmp_path / 'campaign.csv', encoding='utf-8', newline='') as handle:
+        rows = list(csv.DictReader(handle))
+    # the note a replay alone prints: a tunnel rig's IMU does not measure the model's loads
+    assert [('wind-tunnel run' in row['note'], '\n' in row['note']) for row in rows] == [
+        (True, False)] * len(names)
     capsys.readouterr()
 
 

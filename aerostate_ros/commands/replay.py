@@ -238,10 +238,7 @@ def finish(result, args) -> int:
     pitch_up = result.metadata.get('preset', '').startswith('pitch_up')
     print(report.format_summary(report.summary(result), title=f'{args.bag}: {result.model.name}, '
                                 f'{result.settings.filter}', pitch_up=pitch_up))
-    if result.metadata.get('kind') == 'tunnel':
-        print(f"note: {args.bag} is a wind-tunnel run ({result.metadata.get('config', '?')}); "
-              f'the estimator measures the coefficients of a flying aircraft from its IMU, and '
-              f'this IMU sits on the rig, which takes the loads (tunnel/balance): the estimates '
-              f'({result.model.name}) say nothing about this run; `aerostate plot` shows it',
-              file=sys.stderr)
+    note = report.tunnel_note(args.bag, result)
+    if note:
+        print(note, file=sys.stderr)
     return 0

@@ -245,7 +245,8 @@ def replay_figures(bag, config=None, csv_path=None) -> dict:
 
     ``config``: the estimator parameter file (the packaged one if None),
     read with the bag's ``sensor_spec`` as ``aerostate replay BAG`` reads it
-    (what the bag says otherwise: the figures' ``note``); ``csv_path``: the
+    (what the bag says otherwise, and what a tunnel run is not: the figures'
+    ``note``, one line of what ``aerostate replay BAG`` prints); ``csv_path``: the
     file to write the bag's estimate CSV to (none written if None); the
     campaign gives the temporary of its output (:func:`campaign_csv_paths`),
     which it commits with its other outputs.
@@ -260,8 +261,9 @@ def replay_figures(bag, config=None, csv_path=None) -> dict:
         report.write_csv(csv_path, result)
     figures = _scalar_figures(report.summary(result))
     figures['model'] = result.model.name
-    if note:
-        figures['note'] = note
+    notes = [line for line in (note, report.tunnel_note(bag, result)) if line]
+    if notes:
+        figures['note'] = '; '.join(notes)        # one line: one CSV cell
     return figures
 
 

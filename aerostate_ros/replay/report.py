@@ -337,6 +337,21 @@ def format_summary(figures: dict, title: str = '', pitch_up: bool = False) -> st
     return '\n'.join(lines)
 
 
+def tunnel_note(bag, result):
+    """
+    Return the one line on a wind-tunnel run replayed through the flight estimator, or None.
+
+    The estimator measures the coefficients of a flying aircraft from its
+    IMU; a tunnel rig's IMU measures the rig, which takes the loads.
+    """
+    if result.metadata.get('kind') != 'tunnel':
+        return None
+    return (f"note: {bag} is a wind-tunnel run ({result.metadata.get('config', '?')}); "
+            'the estimator measures the coefficients of a flying aircraft from its IMU, and '
+            'this IMU sits on the rig, which takes the loads (tunnel/balance): the estimates '
+            f'({result.model.name}) say nothing about this run; `aerostate plot` shows it')
+
+
 def plot(path, result) -> None:
     """
     x(t) with its ±2σ band against truth.
@@ -390,4 +405,4 @@ def plot(path, result) -> None:
     plt.close(fig)
 
 
-__all__ = ['columns', 'format_summary', 'plot', 'summary', 'write_csv']
+__all__ = ['columns', 'format_summary', 'plot', 'summary', 'tunnel_note', 'write_csv']
