@@ -11,13 +11,18 @@ inside each message's CDR bytes), so N × 15 s of flight at the bag's rates,
 each copy's sensor noise the same. Each bag is replayed as
 ``aerostate replay --direct`` replays it (``run_direct(bounded=True)``, CSV,
 summary) in a child process of its own: its peak resident memory
-(``os.wait4``'s ``ru_maxrss``) and its throughput, bag seconds per wall
+(``os.wait4``'s ``ru_maxrss``) and its throughput, bag seconds per CPU
 second of the replay itself (read, filter, smoother, CSV, summary; the
-interpreter's start-up and imports are outside). The 15-s bag is replayed
-before and after the long one, so that a change of the machine's load moves
-both alike; the figure is the throughput on the long bag over the mean of
-the two on the 15-s bag (target 0.9); the peak RSS of the long replay is
-printed beside it (target 500 MB). ``python -m benchmarks.memory --minutes
+interpreter's start-up and imports are outside), and per wall second beside
+it. The 15-s bag is replayed :data:`SHORT_REPEATS` times before and as
+many after the long one; the figure is the CPU throughput on the long bag
+over the median of those on the 15-s bag (target 0.9). CPU time, because
+the long replay runs for minutes and the short ones for seconds: on a
+shared machine the wall clock's speed changes within that time, the work a
+replay does per flight second much less (a process beside it still costs
+some through the shared caches: the median sets aside a short run it
+slowed). The wall-clock ratio and the long replay's peak RSS (target
+500 MB) are printed beside it. ``python -m benchmarks.memory --minutes
 M`` sets the long bag's length (60 for the hour; ``make bench`` runs 5
 minutes, ``--quick`` half a minute).
 """
@@ -28,6 +33,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import statistics
 import struct
 import subprocess
 import sys
@@ -41,6 +47,7 @@ TARGET_RSS_MB = 500.0
 SEED = 4101                     # not a seed of the bundled bags or of any tuning
 PRESET = 'pitch_up_60'
 SHORT_S = 15.0
+SHORT_REPEATS = 3             # 15-s replays before and after the long one
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -116,12 +123,12 @@ def replay_child(bag, params, csv) -> dict:
     from aerostate_ros.replay.direct import load_estimator_model, run_direct
     settings, _ = load_parameters(params)
     model = load_estimator_model(settings)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     result = run_direct(bag, settings, model, bounded=True)
     report.write_csv(csv, result)
     figures = report.summary(result)
-    return {'seconds': time.perf_counter() - start, 'duration_s': result.duration_s,
-            'estimates': figures['estimates']}
+    return {'seconds': time.perf_counter() - start, 'cpu_seconds': time.process_time() - start_cpu,
+            'duration_s': result.duration_s, 'estimates': figures['estimates']}
 
 
 def measure_replay(bag, params, folder) -> dict:
@@ -138,6 +145,7 @@ def measure_replay(bag, params, folder) -> dict:
     figures = json.loads(output.decode().strip().splitlines()[-1])
     figures['peak_rss_mb'] = usage.ru_maxrss / 1024.0       # kB on Linux
     figures['throughput'] = figures['duration_s'] / figures['seconds']
+    figures['cpu_throughput'] = figures['duration_s'] / figures['cpu_seconds']
     return figures
 
 
@@ -154,21 +162,28 @@ def measure(minutes: float) -> dict:
         long = Path(folder) / 'long.mcap'
         copies = max(1, round(minutes * 60.0 / SHORT_S))
         span = tile_bag(short, long, copies)
-        figures = {'short': measure_replay(short, params, folder),
-                   'long': measure_replay(long, params, folder),
-                   'short_after': measure_replay(short, params, folder), 'long_span_s': span}
-    reference = 0.5 * (figures['short']['throughput'] + figures['short_after']['throughput'])
-    figures['ratio'] = figures['long']['throughput'] / reference
+        before = [measure_replay(short, params, folder) for _ in range(SHORT_REPEATS)]
+        figures = {'long': measure_replay(long, params, folder), 'long_span_s': span}
+        after = [measure_replay(short, params, folder) for _ in range(SHORT_REPEATS)]
+    figures['short_runs'] = before + after
+    for kind in ('throughput', 'cpu_throughput'):
+        reference = statistics.median(run[kind] for run in figures['short_runs'])
+        figures[f'{kind}_ratio'] = figures['long'][kind] / reference
+    figures['ratio'] = figures['cpu_throughput_ratio']
     return figures
 
 
 def _print(figures) -> None:
-    for name in ('short', 'long', 'short_after'):
-        f = figures[name]
+    runs = [('short', run) for run in figures['short_runs']]
+    runs.insert(len(runs) // 2, ('long', figures['long']))
+    for name, f in runs:
         print(f"memory_long_replay: {name}: {f['duration_s']:.0f} s of flight, "
-              f"{f['estimates']} estimates, {f['seconds']:.1f} s, "
-              f"{f['throughput']:.2f} x real time, peak RSS {f['peak_rss_mb']:.0f} MB")
-    print(f"memory_long_replay: throughput ratio {figures['ratio']:.3f} (target {TARGET_RATIO}), "
+              f"{f['estimates']} estimates, {f['seconds']:.1f} s wall, "
+              f"{f['cpu_seconds']:.1f} s CPU, "
+              f"{f['throughput']:.2f} x real time, {f['cpu_throughput']:.2f} x per CPU second, "
+              f"peak RSS {f['peak_rss_mb']:.0f} MB")
+    print(f"memory_long_replay: throughput ratio {figures['ratio']:.3f} per CPU second "
+          f"(target {TARGET_RATIO}; {figures['throughput_ratio']:.3f} on the wall clock), "
           f"long replay peak RSS {figures['long']['peak_rss_mb']:.0f} MB "
           f'(target {TARGET_RSS_MB:.0f} MB)')
 
