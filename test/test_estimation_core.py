@@ -171,7 +171,7 @@ def test_smoother_equals_a_hand_written_rts_on_an_affine_system(spill, monkeypat
     z = rng.uniform(0.2, 0.8, n)
     for k in range(1, n):
         xp, Pp = a[k] * x + b[k], a[k] ** 2 * P + q[k]
-        history.predicted(np.array([xp]), np.array([[a[k]]]), np.array([[q[k]]]))
+        history.predicted(np.array([xp]), np.array([[a[k]]]), np.array([q[k]]))
         K = Pp / (Pp + r)
         x, P = xp + K * (z[k] - xp), (1 - K) * Pp
         history.updated(np.array([x]), np.array([[P]]))

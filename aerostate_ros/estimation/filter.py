@@ -231,7 +231,8 @@ class FlowStateFilter:
         self._correction_variance = (
             [] if corrections is None else list(corrections.process_variance))
         self.keep_history = keep_history
-        self.history = FilterHistory(self.dim, spill) if keep_history else None
+        self.history = (FilterHistory(self.dim, spill, dynamic_rows=model.n_states)
+                        if keep_history else None)
         self.inputs = StepLog(spill, shared=(ProcessNoise,)) if record_inputs else None
         self.innovation_variances = [math.nan] * m     # S of each output at the last update
 
@@ -408,7 +409,7 @@ class FlowStateFilter:
         kf.Q = Q
         kf.predict(u=(u0, u1, dt))
         if self.keep_history:
-            self.history.predicted(kf.x, kf.F.copy(), Q)
+            self.history.predicted(kf.x, kf.F[:self.model.n_states], q)
 
     # -- update ---------------------------------------------------------------------
     def update(self, u, z=None, variances=None):
@@ -599,20 +600,26 @@ class FilterHistory:
     Per-step means, covariances and transition data, for the RTS smoother.
 
     Step k holds the posterior (x_k, P_k), the prior mean x_k⁻ and the F_k,
-    Q_k that predicted it from step k − 1 (identity and zero at k = 0).
+    Q_k that predicted it from step k − 1 (identity and zero at k = 0). A
+    prediction's F is the identity but for its first ``dynamic_rows`` rows
+    (the model's states; the others are random walks) and its Q is
+    diagonal, so a step keeps those rows and that diagonal: 2n + n² + (r + 1)·n
+    numbers, not 2n + 3n². A (re)start's F and Q are kept whole, apart.
     ``spill`` keeps the steps in a temporary file, a chunk at a time in
     memory (:class:`~aerostate_ros.estimation.spill.StepArrays`); the steps
     read back are the same numbers either way.
     """
 
-    def __init__(self, n: int, spill: bool = False):
+    def __init__(self, n: int, spill: bool = False, dynamic_rows: int | None = None):
         self.n = n
-        width = 2 * n + 3 * n * n
-        # a step is 2n + 3n² numbers (17 kB with the table corrections): chunks of about
-        # CHUNK_BYTES, not of CHUNK steps, bound what a smoother pass holds at once
+        self.dynamic_rows = n if dynamic_rows is None else dynamic_rows
+        width = 2 * n + n * n + (self.dynamic_rows + 1) * n
+        # chunks of about CHUNK_BYTES, not of CHUNK steps, bound what a smoother pass holds at
+        # once (a step is 6 kB with the table corrections)
         self._rows = StepArrays(width, spill=spill, chunk=min(
             spill_files.CHUNK, max(64, spill_files.CHUNK_BYTES // (8 * width))))
-        self._step = None               # [x_prior, F, Q, x, P] of the latest step
+        self._step = None               # [x_prior, F rows, Q diagonal, x, P, whole (F, Q)]
+        self._whole = {}                # step index -> (F, Q) of the (re)starts
         self._updated = 0
 
     @property
@@ -620,15 +627,30 @@ class FilterHistory:
         """Return whether the steps are kept in a temporary file."""
         return self._rows.spilled
 
-    def _begin(self, x_prior, F, Q) -> None:
+    def _begin(self, x_prior, F_rows, q, whole=None) -> None:
         if self._step is not None:      # the step before is complete: no restart replaces it
+            self._keep(len(self._rows), self._step)
             self._rows.append(self._pack(self._step))
-        self._step = [np.array(x_prior), F, Q, None, None]
+        self._step = [np.array(x_prior), F_rows, q, None, None, whole]
 
-    @staticmethod
-    def _pack(step):
-        x_prior, F, Q, x, P = step
-        return np.concatenate((x, P.ravel(), x_prior, F.ravel(), Q.ravel()))
+    def _keep(self, index: int, step) -> None:
+        if step[5] is not None:
+            self._whole[index] = step[5]
+
+    def _pack(self, step):
+        x_prior, F_rows, q, x, P, whole = step
+        if whole is not None:           # its F and Q are in _whole
+            F_rows, q = np.zeros((self.dynamic_rows, self.n)), np.zeros(self.n)
+        return np.concatenate((x, P.ravel(), x_prior, np.ravel(F_rows), q))
+
+    def _whole_step(self, x, P) -> None:
+        """Begin a step whose F = 0 and Q = P (no smoothing across it) or F = I, Q = 0."""
+        n = self.n
+        if self._updated:
+            whole = np.zeros((n, n)), np.array(P)
+        else:
+            whole = np.eye(n), np.zeros((n, n))
+        self._begin(x, None, None, whole)
 
     def start(self, x, P=None) -> None:
         """
@@ -637,23 +659,25 @@ class FilterHistory:
         Its posterior follows with :meth:`updated`. After earlier steps (the estimator
         was reset) it is unrelated to them: F = 0, Q = P.
         """
-        n = self.n
-        if self._updated:
-            self._begin(x, np.zeros((n, n)), np.array(P))
-        else:
-            self._begin(x, np.eye(n), np.zeros((n, n)))
+        self._whole_step(x, P)
 
-    def predicted(self, x_prior, F, Q) -> None:
-        self._begin(x_prior, F, Q)
+    def predicted(self, x_prior, F_rows, q) -> None:
+        """
+        Record a prediction: prior mean, F's first ``dynamic_rows`` rows, Q's diagonal.
+
+        F is the identity below those rows and Q is zero off its diagonal.
+        """
+        self._begin(x_prior, np.array(F_rows, dtype=float), np.array(q, dtype=float))
 
     def updated(self, x, P) -> None:
-        self._step[3:] = np.array(x), np.array(P)
+        self._step[3:5] = np.array(x), np.array(P)
         self._updated += 1
 
     def restart(self, x, P) -> None:
         """Replace the last step by a fresh start: F = 0, Q = P, so no smoothing across it."""
-        self._step[:] = [np.array(x), np.zeros((self.n, self.n)), np.array(P), np.array(x),
-                         np.array(P)]
+        n = self.n
+        self._step[:] = [np.array(x), None, None, np.array(x), np.array(P),
+                         (np.zeros((n, n)), np.array(P))]
 
     def __len__(self) -> int:
         return self._updated
@@ -675,17 +699,28 @@ class FilterHistory:
         Arrays of shapes (k, n), (k, n, n), (k, n), (k, n, n), (k, n, n); the last run
         first if ``reverse``.
         """
-        n = self.n
+        n, r = self.n, self.dynamic_rows
+        whole = dict(self._whole)
         pieces = self._rows.chunks(reverse=reverse)        # read one at a time
         if self._step is not None and self._step[3] is not None:
-            last = [(len(self._rows), self._pack(self._step)[None, :])]
+            index = len(self._rows)
+            if self._step[5] is not None:
+                whole[index] = self._step[5]
+            last = [(index, self._pack(self._step)[None, :])]
             pieces = itertools.chain(last, pieces) if reverse else itertools.chain(pieces, last)
-        cuts = np.cumsum([n, n * n, n, n * n])
-        shapes = ((n,), (n, n), (n,), (n, n), (n, n))
+        cuts = np.cumsum([n, n * n, n, r * n])
+        diagonal = np.arange(n)
         for start, rows in pieces:
-            parts = np.split(rows, cuts, axis=1)
-            yield (start,) + tuple(p.reshape((len(rows),) + shape)
-                                   for p, shape in zip(parts, shapes))
+            k = len(rows)
+            x, P, x_prior, F_rows, q = np.split(rows, cuts, axis=1)
+            F = np.broadcast_to(np.eye(n), (k, n, n)).copy()
+            F[:, :r, :] = F_rows.reshape(k, r, n)
+            Q = np.zeros((k, n, n))
+            Q[:, diagonal, diagonal] = q
+            for index, (F_whole, Q_whole) in whole.items():
+                if start <= index < start + k:
+                    F[index - start], Q[index - start] = F_whole, Q_whole
+            yield start, x, P.reshape(k, n, n), x_prior, F, Q
 
 
 __all__ = ['FilterHistory', 'FlowStateFilter', 'ProcessNoise']
