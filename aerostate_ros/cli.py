@@ -100,6 +100,13 @@ def main(argv=None):
         print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
               file=sys.stderr)
         return 2
+    except OSError as exc:
+        # the machine refused what the command needed (a full disk, a file-size limit): what
+        # it was in one line; atomic outputs leave nothing under a final name
+        from aerostate_ros.yaml_files import truncate
+        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
+              file=sys.stderr)
+        return 2
     except BaseException as exc:
         # a Ctrl-C, or one a C extension reported as its own error (rclpy loading: ImportError)
         if not (isinstance(exc, KeyboardInterrupt) or caused_by_interrupt(exc)):

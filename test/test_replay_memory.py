@@ -128,3 +128,33 @@ def test_step_arrays_give_back_rows_and_blocks_in_their_chunks(spill):
     np.testing.assert_array_equal(np.vstack([block for _, block in chunks]), rows)
     assert [start for start, _ in table.chunks(reverse=True)] == [s for s, _ in expected][::-1]
     table.close()
+
+
+def test_a_replay_the_machine_refuses_room_to_ends_in_one_line(repo_root, tmp_path):
+    """A file-size limit (as a full disk) on the spill and the CSV: one line, nothing left."""
+    import os
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def limited():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)    # the write fails (EFBIG) instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (256 * 1024, 256 * 1024))
+
+    out = tmp_path / 'out'
+    out.mkdir()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(repo_root)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]),
+        TMPDIR=str(tmp_path))
+    result = subprocess.run(
+        [sys.executable, '-m', 'aerostate_ros.cli', 'replay', str(repo_root / 'bags' /
+                                                                  'pitch_up_60.mcap'),
+         '--direct', '--csv', str(out / 'pitch_up_60.csv')],
+        cwd=tmp_path, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+        timeout=300, preexec_fn=limited)
+    lines = [line for line in result.stderr.splitlines() if 'error' in line]
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert 'Traceback' not in result.stderr
+    assert lines == ['aerostate replay: error: [Errno 27] File too large'], lines
+    assert list(out.iterdir()) == []
