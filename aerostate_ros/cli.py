@@ -103,8 +103,15 @@ def main(argv=None):
     except OSError as exc:
         # the machine refused what the command needed (a full disk, a file-size limit): what
         # it was in one line; atomic outputs leave nothing under a final name
+        import errno
+        import tempfile
+
         from aerostate_ros.yaml_files import truncate
-        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
+        where = ''
+        if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) and exc.filename is None:
+            where = (f' (an output, or a temporary file in {tempfile.gettempdir()}; '
+                     'TMPDIR sets where those go)')
+        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}{where}',
               file=sys.stderr)
         return 2
     except BaseException as exc:

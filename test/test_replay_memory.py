@@ -156,5 +156,6 @@ def test_a_replay_the_machine_refuses_room_to_ends_in_one_line(repo_root, tmp_pa
     lines = [line for line in result.stderr.splitlines() if 'error' in line]
     assert result.returncode == 2, result.stderr[-2000:]
     assert 'Traceback' not in result.stderr
-    assert lines == ['aerostate replay: error: [Errno 27] File too large'], lines
+    assert lines == [f'aerostate replay: error: [Errno 27] File too large (an output, or a '
+                     f'temporary file in {tmp_path}; TMPDIR sets where those go)'], lines
     assert list(out.iterdir()) == []
