@@ -614,10 +614,10 @@ class FilterHistory:
         self.n = n
         self.dynamic_rows = n if dynamic_rows is None else dynamic_rows
         width = 2 * n + n * n + (self.dynamic_rows + 1) * n
-        # chunks of about CHUNK_BYTES, not of CHUNK steps, bound what a smoother pass holds at
-        # once (a step is 6 kB with the table corrections)
+        # chunks of about CHUNK_BYTES as a pass reads them back (x, P, x⁻, F, Q whole: 17 kB a
+        # step with the table corrections), not of CHUNK steps, bound what it holds at once
         self._rows = StepArrays(width, spill=spill, chunk=min(
-            spill_files.CHUNK, max(64, spill_files.CHUNK_BYTES // (8 * width))))
+            spill_files.CHUNK, max(64, spill_files.CHUNK_BYTES // (8 * (2 * n + 3 * n * n)))))
         self._step = None               # [x_prior, F rows, Q diagonal, x, P, whole (F, Q)]
         self._whole = {}                # step index -> (F, Q) of the (re)starts
         self._updated = 0
