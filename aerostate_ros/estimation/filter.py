@@ -401,12 +401,8 @@ class FlowStateFilter:
             prior, P = self._tau_start[1], kf.P
             for k in (-2, -1):
                 q[k] = max(0.0, min(q[k], prior - P[k, k]))
-        if self.keep_history:          # the smoother keeps every step's Q
-            Q = np.diag(q)
-        else:
-            Q = self._Q
-            self._Q_diagonal[:] = q
-        kf.Q = Q
+        self._Q_diagonal[:] = q
+        kf.Q = self._Q
         kf.predict(u=(u0, u1, dt))
         if self.keep_history:
             self.history.predicted(kf.x, kf.F[:self.model.n_states], q)
