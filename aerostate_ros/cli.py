@@ -75,6 +75,17 @@ def _run(args) -> int:
 STARTING_LINE = 'aerostate: starting'
 
 
+def _where_it_was_written(exc) -> str:
+    """Return where a write that found no room went (an OSError without a file name), or ''."""
+    import errno
+    import tempfile
+    if not isinstance(exc, OSError) or exc.filename is not None or exc.errno not in (
+            errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        return ''
+    return (f' (an output, or a temporary file in {tempfile.gettempdir()}; '
+            'TMPDIR sets where those go)')
+
+
 def main(argv=None):
     """
     Run one ``aerostate`` command; return its exit status.
@@ -95,24 +106,12 @@ def main(argv=None):
         return 130
     try:
         return _run(args)
-    except AerostateError as exc:
+    except (AerostateError, OSError) as exc:
+        # an OSError: the machine refused what the command needed (a full disk, a file-size
+        # limit); atomic outputs leave nothing under a final name
         from aerostate_ros.yaml_files import truncate
-        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}',
-              file=sys.stderr)
-        return 2
-    except OSError as exc:
-        # the machine refused what the command needed (a full disk, a file-size limit): what
-        # it was in one line; atomic outputs leave nothing under a final name
-        import errno
-        import tempfile
-
-        from aerostate_ros.yaml_files import truncate
-        where = ''
-        if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) and exc.filename is None:
-            where = (f' (an output, or a temporary file in {tempfile.gettempdir()}; '
-                     'TMPDIR sets where those go)')
-        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}{where}',
-              file=sys.stderr)
+        print(f'aerostate {args.command}: error: {truncate(exc, MAX_ERROR_CHARS)}'
+              f'{_where_it_was_written(exc)}', file=sys.stderr)
         return 2
     except BaseException as exc:
         # a Ctrl-C, or one a C extension reported as its own error (rclpy loading: ImportError)
