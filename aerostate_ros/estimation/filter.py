@@ -639,15 +639,6 @@ class FilterHistory:
             F_rows, q = np.zeros((self.dynamic_rows, self.n)), np.zeros(self.n)
         return np.concatenate((x, P.ravel(), x_prior, np.ravel(F_rows), q))
 
-    def _whole_step(self, x, P) -> None:
-        """Begin a step whose F = 0 and Q = P (no smoothing across it) or F = I, Q = 0."""
-        n = self.n
-        if self._updated:
-            whole = np.zeros((n, n)), np.array(P)
-        else:
-            whole = np.eye(n), np.zeros((n, n))
-        self._begin(x, None, None, whole)
-
     def start(self, x, P=None) -> None:
         """
         Record a (re)start's prior x (covariance P).
@@ -655,7 +646,12 @@ class FilterHistory:
         Its posterior follows with :meth:`updated`. After earlier steps (the estimator
         was reset) it is unrelated to them: F = 0, Q = P.
         """
-        self._whole_step(x, P)
+        n = self.n
+        if self._updated:
+            whole = np.zeros((n, n)), np.array(P)
+        else:
+            whole = np.eye(n), np.zeros((n, n))
+        self._begin(x, None, None, whole)
 
     def predicted(self, x_prior, F_rows, q) -> None:
         """
